@@ -1,0 +1,400 @@
+"""The bus layer: Zenoh sessions from config, and a typed, validated publish/subscribe API.
+
+Sessions
+    :class:`BusSettings` (the ``bus:`` section of ``config/robot.yaml``) selects one of
+    three modes. ``embedded`` (default): the supervisor runs a Zenoh router listening on
+    ``endpoint`` (``tcp/127.0.0.1:7447``) and every service connects to it as a client;
+    nothing else has to be installed. ``client``: connect to an external router
+    (``zenohd``) at ``connect``. ``peer``: peer mode with explicit ``listen``/``connect``
+    endpoints. Multicast scouting is off unless ``multicast_scouting`` is true.
+
+Threads
+    Zenoh calls subscriber and queryable callbacks on its own threads. The only hand-over
+    into asyncio is :meth:`Mailbox.post` (``loop.call_soon_threadsafe``). Each
+    subscription has a bounded queue and a policy: ``latest`` keeps only the newest
+    pending sample (sensor streams), ``fifo`` keeps them all up to ``maxsize`` and drops
+    newer ones beyond that (commands). One consumer task per bus hands messages to their
+    handlers in arrival order, one at a time, so a service's handlers never race.
+
+Validation
+    Payloads are decoded with the subscription's pydantic model and the robot's
+    :class:`~minibus.schemas.Vocabulary`. An invalid payload (not JSON, wrong schema, out
+    of range, unknown name) is dropped with a ``payload_rejected`` warning naming the key
+    and the reason, and counted in :attr:`BusStats.rejected`; it never raises.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import enum
+import inspect
+import json
+from dataclasses import dataclass
+from typing import Any, Awaitable, Callable, Literal, TypeVar
+
+import zenoh
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from minibus.errors import UserError
+from minibus.keys import Keys
+from minibus.log import get_logger
+from minibus.schemas import Message, Vocabulary
+
+M = TypeVar("M", bound=Message)
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+# -- settings and sessions --------------------------------------------------------------
+
+
+class BusSettings(BaseModel):
+    """How a process joins the Zenoh network (the ``bus:`` config section)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    mode: Literal["embedded", "client", "peer"] = "embedded"
+    endpoint: str = Field(DEFAULT_ENDPOINT, description="the embedded router's listen endpoint")
+    connect: list[str] = Field(default_factory=list, description="routers/peers to connect to")
+    listen: list[str] = Field(default_factory=list, description="endpoints a peer listens on")
+    multicast_scouting: bool = False
+    zenoh: dict[str, Any] = Field(
+        default_factory=dict,
+        description="extra Zenoh config entries, path -> value (e.g. transport/link/tls/...)",
+    )
+
+    @field_validator("endpoint", "connect", "listen")
+    @classmethod
+    def _endpoints(cls, value):
+        for ep in [value] if isinstance(value, str) else value:
+            if "/" not in ep or not ep.split("/", 1)[1]:
+                raise ValueError(f"endpoint {ep!r} is not of the form proto/address:port")
+        return value
+
+    def connect_endpoints(self) -> list[str]:
+        """Where a service of this robot connects."""
+        if self.mode == "embedded":
+            return self.connect or [self.endpoint]
+        return list(self.connect)
+
+
+def zenoh_config(settings: BusSettings, role: Literal["router", "service"] = "service") -> zenoh.Config:
+    """Build the ``zenoh.Config`` for a router (the supervisor's) or a service session."""
+    conf = zenoh.Config()
+    if role == "router":
+        conf.insert_json5("mode", '"router"')
+        conf.insert_json5("listen/endpoints", json.dumps([settings.endpoint, *settings.listen]))
+        if settings.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(settings.connect))
+    elif settings.mode == "peer":
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("listen/endpoints", json.dumps(settings.listen))
+        conf.insert_json5("connect/endpoints", json.dumps(settings.connect))
+    else:
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("connect/endpoints", json.dumps(settings.connect_endpoints()))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))
+    for path, value in settings.zenoh.items():
+        conf.insert_json5(path, json.dumps(value))
+    return conf
+
+
+def open_session(settings: BusSettings, role: Literal["router", "service"] = "service") -> zenoh.Session:
+    """Open a Zenoh session; an unreachable router or a busy port is a :class:`UserError`."""
+    try:
+        return zenoh.open(zenoh_config(settings, role))
+    except zenoh.ZError as exc:
+        text = str(exc).split(" at /", 1)[0]
+        if role == "router":
+            raise UserError(f"cannot start the embedded Zenoh router on {settings.endpoint} ({text}); "
+                            "is another `minibus up` running? choose another bus.endpoint") from None
+        where = ", ".join(settings.connect_endpoints() or settings.listen) or "(no endpoint)"
+        raise UserError(f"no Zenoh router reachable at {where} ({text}); start `minibus up` "
+                        "or pass --connect ENDPOINT") from None
+
+
+# -- the thread -> asyncio hand-over ----------------------------------------------------
+
+
+class Policy(str, enum.Enum):
+    """Overflow policy of a subscription's queue."""
+
+    LATEST = "latest"  #: keep only the newest pending sample (sensor streams)
+    FIFO = "fifo"  #: keep every sample up to maxsize, drop newer ones beyond (commands)
+
+
+@dataclass
+class BusStats:
+    """Counters of one bus (one service)."""
+
+    msgs_in: int = 0
+    msgs_out: int = 0
+    rejected: int = 0
+    dropped: int = 0
+    errors: int = 0
+
+
+Handler = Callable[..., Awaitable[None] | None]
+
+
+class Subscription:
+    """One typed subscription: its key, model, handler and bounded queue."""
+
+    def __init__(self, bus: "Bus", key: str, model: type[Message] | None, handler: Handler,
+                 policy: Policy, maxsize: int, kind: Literal["message", "liveliness", "query"] = "message",
+                 with_key: bool = False) -> None:
+        self.bus, self.key, self.model, self.handler = bus, key, model, handler
+        self.policy, self.maxsize, self.kind, self.with_key = Policy(policy), maxsize, kind, with_key
+        self.is_async = inspect.iscoroutinefunction(handler)
+        self.pending = 0
+        self.last_entry: list | None = None
+        self.zenoh_sub: Any = None
+
+    def close(self) -> None:
+        if self.zenoh_sub is not None:
+            self.zenoh_sub.undeclare()
+            self.zenoh_sub = None
+        self.bus._subs.discard(self)
+
+
+class Mailbox:
+    """The one place where Zenoh threads hand work to the asyncio loop.
+
+    Entries keep their arrival order across subscriptions; a ``latest`` subscription
+    replaces its pending entry (the old one is skipped, counted as dropped).
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, stats: BusStats, log) -> None:
+        self._loop, self._stats, self._log = loop, stats, log
+        self._queue: collections.deque[list] = collections.deque()
+        self._wake = asyncio.Event()
+        self._closed = False
+
+    def post(self, sub: Subscription | None, item: Any, key: str) -> None:
+        """Called on a Zenoh thread; never blocks, never raises."""
+        try:
+            self._loop.call_soon_threadsafe(self._accept, sub, item, key)
+        except RuntimeError:  # the loop is closed: the service is stopping
+            pass
+
+    def _accept(self, sub: Subscription | None, item: Any, key: str) -> None:
+        if self._closed:
+            return
+        entry = [sub, item, key]
+        if sub is not None:
+            if sub.policy is Policy.LATEST and sub.last_entry is not None and sub.last_entry[0] is not None:
+                sub.last_entry[0] = None  # superseded: the consumer skips it
+                sub.pending -= 1
+                self._stats.dropped += 1
+            elif sub.policy is Policy.FIFO and sub.pending >= sub.maxsize:
+                self._stats.dropped += 1
+                self._log.warning("queue_overflow", key=key, maxsize=sub.maxsize)
+                return
+            sub.pending += 1
+            sub.last_entry = entry
+        self._queue.append(entry)
+        self._wake.set()
+
+    async def run(self, deliver: Callable[[Subscription, Any, str], Awaitable[None]]) -> None:
+        queue = self._queue
+        while True:
+            if not queue:
+                self._wake.clear()
+                await self._wake.wait()
+                continue
+            sub, item, key = queue.popleft()
+            if sub is None:
+                continue
+            sub.pending -= 1
+            if sub.last_entry is not None and sub.last_entry[1] is item:
+                sub.last_entry = None
+            await deliver(sub, item, key)
+
+    def close(self) -> None:
+        self._closed = True
+        self._queue.clear()
+
+
+# -- the bus ----------------------------------------------------------------------------
+
+
+class Bus:
+    """Typed, validated publish/subscribe/query over one Zenoh session.
+
+    Lifecycle: ``Bus(session, robot_id, vocabulary)`` only configures; ``await start()``
+    binds the running loop and starts the consumer task; ``await close()`` undeclares
+    everything in reverse order (and closes the session if the bus owns it).
+    """
+
+    def __init__(self, session: zenoh.Session, robot_id: str, vocabulary: Vocabulary | None = None,
+                 *, log=None, owns_session: bool = False, default_maxsize: int = 1024) -> None:
+        self.session = session
+        self.keys = Keys(robot_id)
+        self.vocabulary = vocabulary or Vocabulary()
+        self._context = self.vocabulary.context()
+        self.log = log or get_logger(robot_id=robot_id)
+        self.stats = BusStats()
+        self.owns_session = owns_session
+        self.default_maxsize = default_maxsize
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._subs: set[Subscription] = set()
+        self._declared: list[Any] = []
+        self._mailbox: Mailbox | None = None
+        self._task: asyncio.Task | None = None
+
+    # lifecycle
+    async def start(self) -> None:
+        if self._mailbox is not None:
+            return
+        loop = asyncio.get_running_loop()
+        self._mailbox = Mailbox(loop, self.stats, self.log)
+        self._task = loop.create_task(self._mailbox.run(self._deliver), name="bus-mailbox")
+
+    async def close(self) -> None:
+        for sub in list(self._subs):
+            sub.close()
+        for entity in reversed(self._declared):
+            try:
+                entity.undeclare()
+            except Exception:  # already gone with the session
+                pass
+        self._declared.clear()
+        for pub in self._publishers.values():
+            try:
+                pub.undeclare()
+            except Exception:
+                pass
+        self._publishers.clear()
+        if self._mailbox is not None:
+            self._mailbox.close()
+        if self._task is not None:
+            self._task.cancel()
+            try:
+                await self._task
+            except (asyncio.CancelledError, Exception):
+                pass
+            self._task = None
+        self._mailbox = None
+        if self.owns_session and not self.session.is_closed():
+            self.session.close()
+
+    # publish
+    def publish(self, key: str, msg: Message) -> None:
+        """Publish ``msg`` (JSON) on ``key``."""
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self._publishers[key] = self.session.declare_publisher(key)
+        pub.put(msg.model_dump_json())
+        self.stats.msgs_out += 1
+
+    def publish_raw(self, key: str, payload: bytes | str) -> None:
+        """Publish bytes as they are (tools and tests that inject raw payloads)."""
+        self.session.put(key, payload)
+        self.stats.msgs_out += 1
+
+    # subscribe
+    def subscribe(self, key: str, model: type[M], handler: Callable[[M], Any], *,
+                  policy: Policy | str = Policy.FIFO, maxsize: int | None = None,
+                  with_key: bool = False) -> Subscription:
+        """Deliver every valid ``model`` published on ``key`` to ``handler`` (sync or async).
+
+        ``with_key=True`` calls ``handler(msg, key)``. Requires :meth:`start` first.
+        """
+        mailbox = self._require_started()
+        sub = Subscription(self, key, model, handler, Policy(policy), maxsize or self.default_maxsize,
+                           with_key=with_key)
+        sub.zenoh_sub = self.session.declare_subscriber(
+            key, lambda sample: mailbox.post(sub, sample.payload.to_bytes(), str(sample.key_expr)))
+        self._subs.add(sub)
+        return sub
+
+    def subscribe_liveliness(self, key: str, handler: Callable[[str, bool], Any], *,
+                             history: bool = True) -> Subscription:
+        """Call ``handler(token_key, alive)`` when a liveliness token appears or vanishes."""
+        mailbox = self._require_started()
+        sub = Subscription(self, key, None, handler, Policy.FIFO, self.default_maxsize, "liveliness")
+        sub.zenoh_sub = self.session.liveliness().declare_subscriber(
+            key, lambda s: mailbox.post(sub, s.kind == zenoh.SampleKind.PUT, str(s.key_expr)),
+            history=history)
+        self._subs.add(sub)
+        return sub
+
+    def declare_token(self, key: str) -> zenoh.LivelinessToken:
+        token = self.session.liveliness().declare_token(key)
+        self._declared.append(token)
+        return token
+
+    def declare_queryable(self, key: str, reply: Callable[[], Message | None]) -> None:
+        """Answer ``get`` on ``key`` with ``reply()`` (run in the loop, through the mailbox)."""
+        mailbox = self._require_started()
+        sub = Subscription(self, key, None, reply, Policy.FIFO, self.default_maxsize, "query")
+        self._declared.append(self.session.declare_queryable(key, lambda q: mailbox.post(sub, q, key)))
+        self._subs.add(sub)
+
+    async def query(self, key: str, model: type[M], timeout: float = 1.0) -> list[tuple[str, M]]:
+        """Ask every queryable matching ``key``; return the valid replies."""
+        def get() -> list[tuple[str, bytes]]:
+            out = []
+            for reply in self.session.get(key, timeout=timeout):
+                if reply.ok is not None:
+                    out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+            return out
+
+        replies = []
+        for rkey, payload in await asyncio.to_thread(get):
+            msg = self.decode(rkey, payload, model)
+            if msg is not None:
+                replies.append((rkey, msg))
+        return replies
+
+    async def alive(self, key: str, timeout: float = 1.0) -> list[str]:
+        """Keys of the liveliness tokens matching ``key`` alive now."""
+        def get() -> list[str]:
+            return [str(r.ok.key_expr) for r in self.session.liveliness().get(key, timeout=timeout)
+                    if r.ok is not None]
+
+        return await asyncio.to_thread(get)
+
+    # decoding and delivery (loop thread)
+    def decode(self, key: str, payload: bytes, model: type[M]) -> M | None:
+        """Validate ``payload`` as ``model``; on failure log, count and return ``None``."""
+        try:
+            return model.model_validate_json(payload, context=self._context)
+        except ValidationError as exc:
+            err = exc.errors(include_url=False)[0]
+            where = ".".join(str(p) for p in err.get("loc", ())) or "payload"
+            reason = f"{where}: {err.get('msg')}" + (f" (+{exc.error_count() - 1} more)" if exc.error_count() > 1 else "")
+        except Exception as exc:  # noqa: BLE001 - any undecodable payload is a reject
+            reason = f"undecodable payload: {exc}"
+        self.stats.rejected += 1
+        self.log.warning("payload_rejected", key=key, model=model.__name__, reason=reason)
+        return None
+
+    async def _deliver(self, sub: Subscription, item: Any, key: str) -> None:
+        try:
+            if sub.kind == "query":
+                msg = sub.handler()
+                if msg is not None:
+                    item.reply(item.key_expr, msg.model_dump_json())
+                item.drop()
+                return
+            if sub.kind == "liveliness":
+                result = sub.handler(key, item)
+            else:
+                msg = self.decode(key, item, sub.model)
+                if msg is None:
+                    return
+                self.stats.msgs_in += 1
+                result = sub.handler(msg, key) if sub.with_key else sub.handler(msg)
+            if sub.is_async or inspect.isawaitable(result):
+                await result
+        except asyncio.CancelledError:
+            raise
+        except Exception:  # noqa: BLE001 - a failing handler must not kill the service
+            self.stats.errors += 1
+            self.log.exception("handler_failed", key=key)
+
+    def _require_started(self) -> Mailbox:
+        if self._mailbox is None:
+            raise RuntimeError("Bus.start() must be awaited before subscribing")
+        return self._mailbox

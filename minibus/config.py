@@ -1,0 +1,134 @@
+"""The runtime part of a robot config: robot id, bus, supervisor policy, clock, services.
+
+``config/robot.yaml`` holds the whole robot. This module validates the sections the
+runtime owns (``robot_id``, ``bus``, ``supervisor``, ``clock``, ``services``); the model
+sections (processes, dopamine, arbiter, ...) are validated by :mod:`minibus.model`.
+Every service entry names an importable class and its ``params``; swapping a mock adapter
+for a real one is an edit of that entry.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from minibus.bus import BusSettings
+from minibus.errors import ConfigError
+from minibus.keys import check_segment
+from minibus.schemas import Vocabulary
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+RUNTIME_SECTIONS = ("robot_id", "bus", "supervisor", "clock", "services")
+
+
+def default_config_path(name: str = "robot.yaml") -> Path:
+    """``config/<name>`` of the working directory if present, else of the source tree."""
+    local = Path.cwd() / "config" / name
+    return local if local.exists() else REPO_ROOT / "config" / name
+
+
+class ServiceSpec(BaseModel):
+    """One service the supervisor runs: ``class`` is ``package.module:ClassName``."""
+
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+    name: str
+    cls: str = Field(alias="class")
+    params: dict[str, Any] = Field(default_factory=dict)
+    stepped: bool = Field(False, description="acknowledges clock ticks (lock-step sim)")
+    enabled: bool = True
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        return check_segment(v, "service name")
+
+    @field_validator("cls")
+    @classmethod
+    def _cls(cls, v: str) -> str:
+        if ":" not in v:
+            raise ValueError(f"{v!r} is not of the form package.module:ClassName")
+        return v
+
+
+class SupervisorPolicy(BaseModel):
+    """One-for-one restart policy with exponential back-off."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    max_restarts: int = Field(5, ge=0, description="restarts allowed within `window` seconds")
+    window: float = Field(60.0, gt=0)
+    backoff_initial: float = Field(0.5, ge=0, description="seconds before the first restart")
+    backoff_max: float = Field(10.0, ge=0)
+    stop_grace: float = Field(5.0, gt=0, description="seconds a child has to stop before SIGKILL")
+    health_period: float = Field(1.0, gt=0, description="seconds between health heartbeats")
+
+
+class ClockSettings(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    dt: float = Field(1.0, gt=0, description="seconds of robot time per step")
+    ack_timeout: float = Field(2.0, gt=0)
+    startup_timeout: float = Field(30.0, gt=0)
+
+
+class RuntimeConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    robot_id: str = "mini"
+    bus: BusSettings = Field(default_factory=BusSettings)
+    supervisor: SupervisorPolicy = Field(default_factory=SupervisorPolicy)
+    clock: ClockSettings = Field(default_factory=ClockSettings)
+    services: list[ServiceSpec] = Field(default_factory=list)
+
+    @field_validator("robot_id")
+    @classmethod
+    def _robot(cls, v: str) -> str:
+        return check_segment(v, "robot id")
+
+    @field_validator("services")
+    @classmethod
+    def _unique(cls, v: list[ServiceSpec]) -> list[ServiceSpec]:
+        names = [s.name for s in v]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"duplicate service names: {sorted(dup)}")
+        return v
+
+
+def read_yaml(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} does not exist") from None
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"cannot read config {path}: {exc}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config {path} must be a mapping at the top level")
+    return data
+
+
+def parse_runtime(raw: dict[str, Any], source: str = "config") -> RuntimeConfig:
+    try:
+        return RuntimeConfig.model_validate({k: raw[k] for k in RUNTIME_SECTIONS if k in raw})
+    except ValidationError as exc:
+        err = exc.errors(include_url=False)[0]
+        where = ".".join(str(p) for p in err.get("loc", ()))
+        raise ConfigError(f"{source}: {where}: {err['msg']}") from None
+
+
+def vocabulary_of(raw: dict[str, Any]) -> Vocabulary:
+    """The stimuli, actions and processes named by the config's ``processes`` list."""
+    procs = raw.get("processes") or []
+    if not isinstance(procs, list):
+        return Vocabulary()
+    pick = lambda field: frozenset(p[field] for p in procs if isinstance(p, dict) and field in p)  # noqa: E731
+    extra = raw.get("stimuli_extra") or []
+    return Vocabulary(stimuli=pick("stimulus") | frozenset(extra), actions=pick("action"),
+                      processes=pick("name"))

@@ -1,0 +1,49 @@
+"""Structured logging: one structlog configuration for every process.
+
+Logs go to stderr, as key=value lines by default or JSON lines when
+``MINIBUS_LOG_FORMAT=json``; ``MINIBUS_LOG_LEVEL`` (default ``info``) sets the level.
+Tests use :func:`structlog.testing.capture_logs` to assert on events.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+
+import structlog
+
+_configured = False
+
+
+def configure(level: str | None = None, fmt: str | None = None) -> None:
+    """Configure structlog once per process (idempotent)."""
+    global _configured
+    if _configured:
+        return
+    level = (level or os.environ.get("MINIBUS_LOG_LEVEL", "info")).upper()
+    fmt = fmt or os.environ.get("MINIBUS_LOG_FORMAT", "console")
+    renderer = (
+        structlog.processors.JSONRenderer()
+        if fmt == "json"
+        else structlog.dev.ConsoleRenderer(colors=False, exception_formatter=structlog.dev.plain_traceback)
+    )
+    structlog.configure(
+        processors=[
+            structlog.contextvars.merge_contextvars,
+            structlog.processors.add_log_level,
+            structlog.processors.TimeStamper(fmt="iso", utc=True),
+            structlog.processors.StackInfoRenderer(),
+            structlog.processors.format_exc_info if fmt == "json" else (lambda _l, _m, e: e),
+            renderer,
+        ],
+        wrapper_class=structlog.make_filtering_bound_logger(getattr(logging, level, logging.INFO)),
+        logger_factory=structlog.PrintLoggerFactory(sys.stderr),
+        cache_logger_on_first_use=False,
+    )
+    _configured = True
+
+
+def get_logger(**bound):
+    """A structlog logger with ``bound`` keys (e.g. ``service=..., robot_id=...``)."""
+    return structlog.get_logger().bind(**bound)

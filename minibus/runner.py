@@ -1,0 +1,94 @@
+"""Running one service: in a child process of the supervisor, or in-process for tests.
+
+:func:`child_main` is the target of the supervisor's ``spawn`` processes. It opens the
+child's own Zenoh session (never inherited across ``fork``), runs the service until
+SIGTERM/SIGINT, stops it cleanly and exits 0. A configuration error exits 2 without a
+restart; the child also asks Linux to SIGTERM it if the supervisor dies, so no orphan is
+left behind.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import ctypes
+import importlib
+import os
+import signal
+import sys
+from typing import Any
+
+from minibus.bus import Bus, BusSettings, open_session
+from minibus.errors import ConfigError, UserError
+from minibus.log import configure, get_logger
+from minibus.schemas import Vocabulary
+from minibus.service import Service, ServiceContext
+
+EXIT_CONFIG = 2
+
+
+def load_class(path: str) -> type[Service]:
+    module_name, _, attr = path.partition(":")
+    try:
+        cls = getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(f"cannot load service class {path!r}: {exc}") from None
+    if not (isinstance(cls, type) and issubclass(cls, Service)):
+        raise ConfigError(f"{path!r} is not a minibus Service class")
+    return cls
+
+
+def build_service(spec: dict[str, Any]) -> Service:
+    ctx = ServiceContext(
+        name=spec["name"], robot_id=spec["robot_id"], params=spec.get("params", {}),
+        bus=BusSettings.model_validate(spec["bus"]),
+        vocabulary=Vocabulary(**{k: frozenset(v) for k, v in spec.get("vocabulary", {}).items()}),
+        config=spec.get("config", {}), restarts=spec.get("restarts", 0),
+        health_period=spec.get("health_period", 1.0))
+    return load_class(spec["cls"])(ctx)
+
+
+async def serve(service: Service, session=None, stop: asyncio.Event | None = None) -> None:
+    """Run ``service`` on ``session`` (opened from its context if ``None``) until ``stop``."""
+    stop = stop or asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        try:
+            loop.add_signal_handler(sig, stop.set)
+        except (NotImplementedError, RuntimeError, ValueError):
+            pass
+    owns = session is None
+    if owns:
+        session = open_session(service.ctx.bus)
+    bus = Bus(session, service.ctx.robot_id, service.ctx.vocabulary, log=service.log, owns_session=owns)
+    await service.start(bus)
+    try:
+        await stop.wait()
+    finally:
+        await service.stop()
+
+
+def _die_with_parent() -> None:
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def child_main(spec: dict[str, Any]) -> None:
+    """Entry point of a supervised child process."""
+    _die_with_parent()
+    configure(spec.get("log_level"))
+    log = get_logger(service=spec["name"], robot_id=spec["robot_id"], pid=os.getpid())
+    try:
+        service = build_service(spec)
+        asyncio.run(serve(service))
+    except ConfigError as exc:
+        print(f"minibus: error: {exc}", file=sys.stderr)
+        sys.exit(EXIT_CONFIG)
+    except UserError as exc:
+        print(f"minibus: error: {spec['name']}: {exc}", file=sys.stderr)
+        sys.exit(1)
+    except KeyboardInterrupt:
+        pass
+    log.debug("child_exit")

@@ -1,0 +1,175 @@
+"""The service base class: one lifecycle, written down once.
+
+::
+
+    __init__(ctx)      configure only: validate params, no I/O
+    await start(bus)   declare liveliness token and health queryable, subscribe, on_start()
+        ... handlers run one at a time, in arrival order (see minibus.bus) ...
+        on_<message>(msg)   a handler a subclass registered in subscriptions()
+        on_tick(tick)       every clock tick, if the subclass defines it
+    await stop()       on_stop(), then the bus undeclares everything in reverse
+
+A subclass sets ``Params`` (a pydantic model of its ``params:`` config), overrides
+``subscriptions()`` to declare what it listens to, and ``on_tick`` if it is driven by the
+clock. A *stepped* service (``stepped = True``) acknowledges each tick once its step is
+done, so the lock-step clock can wait for it; by default the acknowledgement is sent
+right after ``on_tick`` returns, and a service whose step ends later (on another
+message) sets ``ack_after_tick = False`` and calls :meth:`ack` itself.
+
+Every service publishes a :class:`~minibus.schemas.Health` heartbeat on
+``health/<name>`` every ``health_period`` seconds and answers queries there.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, ClassVar
+
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from minibus.bus import Bus, BusSettings, Policy
+from minibus.errors import ConfigError
+from minibus.log import get_logger
+from minibus.schemas import Health, Message, Tick, TickAck, Vocabulary
+
+
+class NoParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+@dataclass
+class ServiceContext:
+    """What a service is given: its name, the robot, its params and the whole config."""
+
+    name: str
+    robot_id: str = "mini"
+    params: dict[str, Any] = field(default_factory=dict)
+    bus: BusSettings = field(default_factory=BusSettings)
+    vocabulary: Vocabulary = field(default_factory=Vocabulary)
+    config: dict[str, Any] = field(default_factory=dict)  # the robot's whole config, as loaded
+    restarts: int = 0
+    health_period: float = 1.0
+
+
+@dataclass(frozen=True)
+class Sub:
+    """A subscription a service declares in :meth:`Service.subscriptions`."""
+
+    key: str
+    model: type[Message]
+    handler: Callable[[Any], Any]
+    policy: Policy = Policy.FIFO
+    maxsize: int | None = None
+    with_key: bool = False
+
+
+class Service:
+    """Base of every Minibus service. See the module docstring for the lifecycle."""
+
+    Params: ClassVar[type[BaseModel]] = NoParams
+    stepped: ClassVar[bool] = False
+    ack_after_tick: ClassVar[bool] = True
+
+    def __init__(self, ctx: ServiceContext) -> None:
+        self.ctx = ctx
+        self.name = ctx.name
+        try:
+            self.params = self.Params.model_validate(ctx.params)
+        except ValidationError as exc:
+            raise ConfigError(f"service {ctx.name!r}: invalid params: {_first_error(exc)}") from None
+        self.log = get_logger(service=ctx.name, robot_id=ctx.robot_id)
+        self.bus: Bus | None = None
+        self.started_at = time.time()
+        self.state = "starting"
+        self.last_step = -1
+        self._heartbeat: asyncio.Task | None = None
+
+    # -- hooks for subclasses ------------------------------------------------------------
+    def subscriptions(self) -> list[Sub]:
+        """The messages this service handles (besides clock ticks)."""
+        return []
+
+    async def on_start(self) -> None:
+        """Called once subscriptions are open."""
+
+    async def on_stop(self) -> None:
+        """Called before the bus is closed: flush, checkpoint, release devices."""
+
+    on_tick: Callable[[Tick], Any] | None = None  # defined by clock-driven subclasses
+
+    # -- lifecycle -------------------------------------------------------------------------
+    async def start(self, bus: Bus) -> None:
+        self.bus = bus
+        self.keys = bus.keys
+        self.log = self.log.bind(pid=os.getpid())
+        await bus.start()
+        bus.declare_queryable(self.keys.health(self.name), self.health)
+        for sub in self.subscriptions():
+            bus.subscribe(sub.key, sub.model, sub.handler, policy=sub.policy, maxsize=sub.maxsize,
+                          with_key=sub.with_key)
+        if self.on_tick is not None:
+            bus.subscribe(self.keys.clock_tick(), Tick, self._tick, policy=Policy.FIFO)
+        await self.on_start()
+        bus.declare_token(self.keys.alive(self.name))
+        self.state = "running"
+        self._heartbeat = asyncio.get_running_loop().create_task(self._beat(), name=f"{self.name}-health")
+        self.log.info("service_started")
+
+    async def stop(self) -> None:
+        self.state = "stopping"
+        if self._heartbeat is not None:
+            self._heartbeat.cancel()
+            try:
+                await self._heartbeat
+            except asyncio.CancelledError:
+                pass
+        try:
+            await self.on_stop()
+        finally:
+            if self.bus is not None:
+                await self.bus.close()
+            self.log.info("service_stopped")
+
+    # -- helpers ---------------------------------------------------------------------------
+    def publish(self, key: str, msg: Message) -> None:
+        self.bus.publish(key, msg)
+
+    def ack(self, step: int) -> None:
+        """Tell the lock-step clock this service has finished ``step``."""
+        self.bus.publish(self.keys.clock_ack(self.name), TickAck(service=self.name, step=step))
+
+    def health(self) -> Health:
+        s = self.bus.stats if self.bus else None
+        return Health(
+            service=self.name, pid=os.getpid(), host=socket.gethostname(), started_at=self.started_at,
+            uptime=max(0.0, time.time() - self.started_at), msgs_in=s.msgs_in if s else 0,
+            msgs_out=s.msgs_out if s else 0, rejected=s.rejected if s else 0, dropped=s.dropped if s else 0,
+            errors=s.errors if s else 0,
+            restarts=self.ctx.restarts, state=self.state)
+
+    async def _tick(self, tick: Tick) -> None:
+        if tick.step <= self.last_step:  # a tick re-sent after a restart elsewhere: ack again
+            if self.stepped:
+                self.ack(tick.step)
+            return
+        self.last_step = tick.step
+        result = self.on_tick(tick)
+        if asyncio.iscoroutine(result):
+            await result
+        if self.stepped and self.ack_after_tick:
+            self.ack(tick.step)
+
+    async def _beat(self) -> None:
+        while True:
+            await asyncio.sleep(self.ctx.health_period)
+            self.bus.publish(self.keys.health(self.name), self.health())
+
+
+def _first_error(exc: ValidationError) -> str:
+    err = exc.errors(include_url=False)[0]
+    where = ".".join(str(p) for p in err.get("loc", ()))
+    return f"{where}: {err['msg']}" if where else err["msg"]

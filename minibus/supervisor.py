@@ -1,0 +1,186 @@
+"""The supervisor behind ``minibus up``: the embedded router, the clock and the children.
+
+Policy (one-for-one, from the ``supervisor:`` config section): every enabled service
+runs in its own child process, started with the ``spawn`` method so no Zenoh session
+crosses a ``fork``. A child that dies is restarted after ``backoff_initial * 2**k``
+seconds (capped at ``backoff_max``); a child that dies more than ``max_restarts`` times
+within ``window`` seconds makes the supervisor stop everything and exit 1. A child that
+exits with status 2 (a configuration error) is not restarted: the supervisor stops and
+exits 2. On SIGINT/SIGTERM every child gets SIGTERM, then SIGKILL after ``stop_grace``
+seconds, and the supervisor exits 0.
+
+The supervisor hosts the embedded Zenoh router (bus mode ``embedded``) and runs the
+clock in its own process, on the router's session: in simulation mode the run ends when
+the clock has done its steps.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import multiprocessing as mp
+import signal
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Awaitable, Callable
+
+from minibus.bus import Bus, open_session
+from minibus.clock import Clock
+from minibus.config import RuntimeConfig, ServiceSpec
+from minibus.log import get_logger
+from minibus.runner import EXIT_CONFIG, child_main
+from minibus.schemas import Vocabulary
+from minibus.service import ServiceContext
+
+_SPAWN = mp.get_context("spawn")
+
+
+@dataclass
+class Child:
+    spec: ServiceSpec
+    process: Any = None
+    restarts: int = 0
+    failures: deque = field(default_factory=deque)
+    restart_at: float | None = None
+    stopping: bool = False
+
+
+class Supervisor:
+    """Starts, watches and stops the services of one robot config."""
+
+    def __init__(self, config: RuntimeConfig, raw: dict[str, Any], vocabulary: Vocabulary, *,
+                 sim: bool = False, steps: int | None = None, period: float | None = None,
+                 log_level: str | None = None,
+                 on_started: Callable[["Supervisor"], Awaitable[None]] | None = None,
+                 on_finished: Callable[["Supervisor"], Awaitable[None]] | None = None) -> None:
+        self.config, self.raw, self.vocabulary = config, raw, vocabulary
+        self.sim, self.steps, self.period, self.log_level = sim, steps, period, log_level
+        self.on_started, self.on_finished = on_started, on_finished
+        self.children = [Child(s) for s in config.services if s.enabled]
+        self.log = get_logger(service="supervisor", robot_id=config.robot_id)
+        self.error: str | None = None
+        self.exit_code = 0
+        self.session = None
+        self.bus: Bus | None = None
+        self.clock: Clock | None = None
+        self._stop = asyncio.Event()
+
+    # -- children ------------------------------------------------------------------------
+    def _spec(self, child: Child) -> dict[str, Any]:
+        v = self.vocabulary
+        return {
+            "name": child.spec.name, "cls": child.spec.cls, "params": child.spec.params,
+            "robot_id": self.config.robot_id, "bus": self.config.bus.model_dump(),
+            "vocabulary": {"stimuli": sorted(v.stimuli), "actions": sorted(v.actions),
+                           "processes": sorted(v.processes)},
+            "config": self.raw, "restarts": child.restarts,
+            "health_period": self.config.supervisor.health_period, "log_level": self.log_level,
+        }
+
+    def _start(self, child: Child) -> None:
+        child.process = _SPAWN.Process(target=child_main, args=(self._spec(child),),
+                                       name=f"minibus-{child.spec.name}", daemon=False)
+        child.process.start()
+        child.restart_at = None
+        self.log.info("child_started", child=child.spec.name, pid=child.process.pid, restarts=child.restarts)
+
+    def _check(self, child: Child, now: float) -> None:
+        policy = self.config.supervisor
+        proc = child.process
+        if child.restart_at is not None:
+            if now >= child.restart_at:
+                self._start(child)
+            return
+        if proc is None or proc.exitcode is None:
+            return
+        code = proc.exitcode
+        proc.join()
+        self.log.warning("child_exited", child=child.spec.name, exitcode=code)
+        if code == EXIT_CONFIG:
+            self._fail(f"service {child.spec.name!r} has an invalid configuration (see above)", EXIT_CONFIG)
+            return
+        child.failures.append(now)
+        while child.failures and now - child.failures[0] > policy.window:
+            child.failures.popleft()
+        if len(child.failures) > policy.max_restarts:
+            self._fail(f"service {child.spec.name!r} keeps crashing ({len(child.failures)} exits in "
+                       f"{policy.window:g} s); giving up", 1)
+            return
+        delay = min(policy.backoff_initial * 2 ** (len(child.failures) - 1), policy.backoff_max)
+        child.restarts += 1
+        child.restart_at = now + delay
+        self.log.warning("child_restart_scheduled", child=child.spec.name, delay=delay, restarts=child.restarts)
+
+    def _fail(self, message: str, code: int) -> None:
+        if self.error is None:
+            self.error, self.exit_code = message, code
+            self.log.error("supervisor_giving_up", reason=message)
+        self._stop.set()
+
+    def _stop_children(self) -> None:
+        grace = self.config.supervisor.stop_grace
+        running = [c.process for c in self.children if c.process is not None and c.process.exitcode is None]
+        for proc in running:
+            proc.terminate()
+        deadline = time.monotonic() + grace
+        for proc in running:
+            proc.join(max(0.0, deadline - time.monotonic()))
+        for proc in running:
+            if proc.exitcode is None:
+                self.log.warning("child_killed", pid=proc.pid, grace=grace)
+                proc.kill()
+                proc.join(2.0)
+
+    # -- run -----------------------------------------------------------------------------
+    def request_stop(self) -> None:
+        self._stop.set()
+
+    async def run(self) -> int:
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, self.request_stop)
+        bus_settings = self.config.bus
+        self.session = open_session(bus_settings, "router" if bus_settings.mode == "embedded" else "service")
+        try:
+            self.bus = Bus(self.session, self.config.robot_id, self.vocabulary, log=self.log)
+            await self.bus.start()
+            for child in self.children:
+                self._start(child)
+            await self._start_clock()
+            if self.on_started is not None:
+                await self.on_started(self)
+            while not self._stop.is_set():
+                now = time.monotonic()
+                for child in self.children:
+                    self._check(child, now)
+                if self.clock is not None and self.clock.finished.is_set() and self.sim:
+                    if self.clock.error:
+                        self._fail(self.clock.error, 1)
+                    break
+                try:
+                    await asyncio.wait_for(self._stop.wait(), 0.05)
+                except asyncio.TimeoutError:
+                    pass
+            if self.on_finished is not None and self.error is None:
+                await self.on_finished(self)
+        finally:
+            if self.clock is not None:
+                await self.clock.stop()
+            await asyncio.to_thread(self._stop_children)
+            if self.bus is not None:
+                await self.bus.close()
+            self.session.close()
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
+        return self.exit_code
+
+    async def _start_clock(self) -> None:
+        c = self.config.clock
+        params = {"dt": c.dt, "mode": "sim" if self.sim else "realtime", "steps": self.steps,
+                  "period": self.period, "ack_timeout": c.ack_timeout, "startup_timeout": c.startup_timeout,
+                  "wait_for": [ch.spec.name for ch in self.children if ch.spec.stepped]}
+        ctx = ServiceContext(name="clock", robot_id=self.config.robot_id, params=params,
+                             bus=self.config.bus, vocabulary=self.vocabulary, config=self.raw,
+                             health_period=self.config.supervisor.health_period)
+        self.clock = Clock(ctx)
+        await self.clock.start(Bus(self.session, self.config.robot_id, self.vocabulary, log=self.clock.log))
