@@ -335,7 +335,9 @@ class Bus:
         """Ask every queryable matching ``key``; return the valid replies."""
         def get() -> list[tuple[str, bytes]]:
             out = []
-            for reply in self.session.get(key, timeout=timeout):
+            replies = self.session.get(key, target=zenoh.QueryTarget.ALL,
+                                       consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout)
+            for reply in replies:
                 if reply.ok is not None:
                     out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
             return out

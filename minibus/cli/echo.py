@@ -1,0 +1,109 @@
+"""``minibus echo TOPIC``: print the messages of a topic as a live table or JSON lines."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import sys
+
+from minibus.bus import Bus, open_session
+from minibus.cli.common import add_connection_args, client_settings, load
+from minibus.errors import UserError
+from minibus.keys import Keys
+from minibus.topics import TOPICS, resolve
+
+
+def register(sub) -> None:
+    p = sub.add_parser("echo", help="print the messages of a topic",
+                       description="Topics: " + ", ".join([*TOPICS, "sensor/<kind>", "actuator/<kind>"]))
+    p.add_argument("topic")
+    p.add_argument("--json", action="store_true", help="JSON lines instead of a table")
+    p.add_argument("--count", type=int, default=None, help="stop after N messages")
+    p.add_argument("--timeout", type=float, default=None, help="stop after S seconds")
+    add_connection_args(p)
+    p.set_defaults(func=run)
+
+
+def _cell(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.3f}"
+    if isinstance(value, dict):
+        return " ".join(f"{k}={_cell(v)}" for k, v in value.items()) or "-"
+    if isinstance(value, list):
+        return ",".join(map(str, value)) or "-"
+    return "-" if value is None else str(value)
+
+
+class Table:
+    """Fixed columns from the model's fields; widths grow to fit and the header repeats."""
+
+    def __init__(self, model, prefix: str) -> None:
+        self.fields = [f for f in model.model_fields if f != "v"]
+        self.prefix = prefix
+        self.widths = [max(len(f), 6) for f in ["key", *self.fields]]
+        self.rows = 0
+
+    def line(self, cells: list[str]) -> str:
+        return "  ".join(c.ljust(w) for c, w in zip(cells, self.widths)).rstrip()
+
+    def row(self, key: str, msg) -> str:
+        data = msg.model_dump()
+        cells = [key.removeprefix(self.prefix), *(_cell(data[f]) for f in self.fields)]
+        grew = False
+        for i, c in enumerate(cells):
+            if len(c) > self.widths[i] and len(c) <= 48:
+                self.widths[i], grew = len(c), True
+        out = []
+        if self.rows % 40 == 0 or grew:
+            out.append(self.line(["key", *self.fields]))
+        self.rows += 1
+        out.append(self.line(cells))
+        return "\n".join(out)
+
+
+async def _echo(args, settings, robot, vocab) -> int:
+    keys = Keys(robot)
+    key, model = resolve(args.topic, keys)
+    session = open_session(settings)
+    bus = Bus(session, robot, vocab, owns_session=True)
+    await bus.start()
+    table = Table(model, keys.prefix + "/")
+    done = asyncio.Event()
+    seen = 0
+
+    def show(msg, k: str) -> None:
+        nonlocal seen
+        if done.is_set():
+            return
+        seen += 1
+        if args.json:
+            print(json.dumps({"key": k, **msg.model_dump(mode="json")}), flush=True)
+        else:
+            print(table.row(k, msg), flush=True)
+        if args.count is not None and seen >= args.count:
+            done.set()
+
+    bus.subscribe(key, model, show, with_key=True)
+    try:
+        await asyncio.wait_for(done.wait(), args.timeout)
+    except asyncio.TimeoutError:
+        pass
+    finally:
+        await bus.close()
+    if args.count is not None and seen < args.count:
+        print(f"minibus: echo {args.topic}: {seen} of {args.count} messages within {args.timeout:g} s",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def run(args) -> int:
+    if args.count is not None and args.count < 1:
+        raise UserError("--count must be at least 1")
+    config, _raw, vocab = load(args)
+    settings, robot = client_settings(args, config)
+    resolve(args.topic, Keys(robot))  # an unknown topic fails before connecting
+    try:
+        return asyncio.run(_echo(args, settings, robot, vocab))
+    except KeyboardInterrupt:
+        return 0
