@@ -54,3 +54,20 @@ class Listener(Service):
 
     def on_tick(self, tick: Tick) -> None:
         pass
+
+
+class CrasherParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    after: float = 0.2
+
+
+class Crasher(Service):
+    """A service that dies ``after`` seconds after it starts: exercises the restart policy."""
+
+    Params = CrasherParams
+
+    async def on_start(self) -> None:
+        import asyncio
+        import os
+
+        asyncio.get_running_loop().call_later(self.params.after, os._exit, 1)

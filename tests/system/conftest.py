@@ -1,0 +1,114 @@
+"""Fixtures for system tests: ``minibus`` subprocesses on a free loopback port.
+
+Every process a test starts runs in its own session (process group) and is killed with
+its group at teardown, so a failing test never leaves a supervisor or child behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Cli:
+    """Runs ``minibus`` commands against one robot config on one endpoint."""
+
+    def __init__(self, tmp_path: Path, config: dict) -> None:
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        config = {**config, "bus": {**config.get("bus", {}), "mode": "embedded", "endpoint": self.endpoint}}
+        self.config_path = tmp_path / "robot.yaml"
+        self.config_path.write_text(yaml.safe_dump(config))
+        self.procs: list[subprocess.Popen] = []
+        self.env = {**os.environ, "MINIBUS_LOG_LEVEL": os.environ.get("MINIBUS_LOG_LEVEL", "info")}
+
+    def argv(self, *args: str) -> list[str]:
+        return [sys.executable, "-m", "minibus.cli.main", *args]
+
+    def run(self, *args: str, timeout: float = 30, config: bool = True) -> subprocess.CompletedProcess:
+        extra = ["--config", str(self.config_path)] if config else []
+        return subprocess.run(self.argv(*args, *extra), capture_output=True, text=True, timeout=timeout,
+                              cwd=REPO, env=self.env)
+
+    def start(self, *args: str) -> subprocess.Popen:
+        proc = subprocess.Popen(self.argv(*args, "--config", str(self.config_path)), cwd=REPO, env=self.env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True)
+        self.procs.append(proc)
+        return proc
+
+    def up(self, *args: str) -> subprocess.Popen:
+        proc = self.start("up", *args)
+        self.wait_for(lambda: proc.poll() is not None or len(self.services()) > 0, 20, "supervisor up")
+        return proc
+
+    def services(self) -> dict[str, dict]:
+        res = self.run("list", "--json", "--timeout", "0.5")
+        if res.returncode != 0:
+            return {}
+        rows = [json.loads(line) for line in res.stdout.splitlines() if line.strip()]
+        return {r["service"]: r for r in rows}
+
+    @staticmethod
+    def wait_for(pred, timeout: float, what: str, interval: float = 0.2):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            value = pred()
+            if value:
+                return value
+            time.sleep(interval)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+    def close(self) -> None:
+        for proc in self.procs:
+            if proc.poll() is None:
+                try:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+            try:
+                proc.communicate(timeout=10)
+            except Exception:  # noqa: BLE001
+                pass
+
+
+@pytest.fixture
+def cli_factory(tmp_path):
+    made: list[Cli] = []
+
+    def make(config: dict) -> Cli:
+        cli = Cli(tmp_path, config)
+        made.append(cli)
+        return cli
+
+    yield make
+    for cli in made:
+        cli.close()
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is dead for our purposes
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
