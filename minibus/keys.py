@@ -39,7 +39,7 @@ def check_segment(value: str, what: str = "key segment") -> str:
     """Return ``value`` if it is a safe single key segment (no ``/``, wildcard or ``$``)."""
     if value == WILD:
         return value
-    if not isinstance(value, str) or not _SEGMENT.match(value):
+    if not isinstance(value, str) or not _SEGMENT.fullmatch(value):
         raise ValueError(f"invalid {what} {value!r}: use letters, digits, '_', '-' or '.'")
     return value
 

@@ -1,0 +1,53 @@
+"""Fixtures shared by unit and functional tests.
+
+``async def`` tests run in a fresh event loop (``asyncio.run``) bounded by a timeout
+(``@pytest.mark.async_timeout(seconds)``, default :data:`ASYNC_TIMEOUT`), so no
+pytest-asyncio is needed. The ``router`` fixture is an embedded Zenoh router on a free
+loopback port, one per test, with multicast scouting off (:class:`minibus.testing.Router`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import inspect
+
+import pytest
+
+from minibus.testing import Router
+
+ASYNC_TIMEOUT = 15.0
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "async_timeout(seconds): bound of an async test's run time")
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_pyfunc_call(pyfuncitem: pytest.Function):
+    """Run ``async def`` tests with ``asyncio.run`` under a timeout."""
+    func = pyfuncitem.obj
+    if not inspect.iscoroutinefunction(func):
+        return None
+    marker = pyfuncitem.get_closest_marker("async_timeout")
+    timeout = marker.args[0] if marker else ASYNC_TIMEOUT
+    names = pyfuncitem._fixtureinfo.argnames
+    kwargs = {name: pyfuncitem.funcargs[name] for name in names}
+
+    async def bounded():
+        task = asyncio.ensure_future(func(**kwargs))
+        done, _ = await asyncio.wait({task}, timeout=timeout)
+        if not done:
+            task.cancel()
+            await asyncio.gather(task, return_exceptions=True)
+            pytest.fail(f"async test did not finish within {timeout}s")
+        task.result()
+
+    asyncio.run(bounded())
+    return True
+
+
+@pytest.fixture
+def router():
+    """An embedded Zenoh router on tcp/127.0.0.1:<free port>; closed after the test."""
+    with Router() as r:
+        yield r

@@ -1,0 +1,89 @@
+"""Key expressions: one builder per key family, all under mini/<robot_id>/."""
+
+import pytest
+
+from minibus.keys import Keys, check_segment
+
+K = Keys("mini")
+
+EXPECTED = [
+    (K.sensor("rfid"), "mini/mini/sensor/rfid"),
+    (K.stimulus("broccoli"), "mini/mini/stimulus/broccoli"),
+    (K.perception(), "mini/mini/perception"),
+    (K.feedback(), "mini/mini/feedback"),
+    (K.homeostasis_state(), "mini/mini/homeostasis/state"),
+    (K.clock_tick(), "mini/mini/clock/tick"),
+    (K.clock_ack("dopamine"), "mini/mini/clock/ack/dopamine"),
+    (K.dopamine("eat"), "mini/mini/dopamine/eat"),
+    (K.motivation(), "mini/mini/motivation"),
+    (K.decision(), "mini/mini/decision"),
+    (K.action_command("eat"), "mini/mini/action/eat/command"),
+    (K.action_status("eat"), "mini/mini/action/eat/status"),
+    (K.expression(), "mini/mini/expression"),
+    (K.actuator("leds"), "mini/mini/actuator/leds"),
+    (K.health("arbiter"), "mini/mini/health/arbiter"),
+    (K.alive("arbiter"), "mini/mini/alive/arbiter"),
+    (K.all(), "mini/mini/**"),
+]
+
+
+@pytest.mark.parametrize(("key", "expected"), EXPECTED, ids=[e for _, e in EXPECTED])
+def test_every_key_function(key, expected):
+    assert key == expected
+
+
+def test_robot_prefix_is_in_every_key():
+    keys = Keys("robot-2.lab")
+    assert keys.prefix == "mini/robot-2.lab"
+    assert keys.robot_id == "robot-2.lab"
+    assert keys.sensor("camera") == "mini/robot-2.lab/sensor/camera"
+    assert keys.action_status("sleep") == "mini/robot-2.lab/action/sleep/status"
+    assert keys.all() == "mini/robot-2.lab/**"
+
+
+@pytest.mark.parametrize("build", [
+    lambda k: k.sensor("*"), lambda k: k.stimulus("*"), lambda k: k.clock_ack("*"),
+    lambda k: k.dopamine("*"), lambda k: k.health("*"), lambda k: k.alive("*"),
+])
+def test_star_is_a_one_level_wildcard(build):
+    key = build(K)
+    assert key.endswith("/*") and key.count("*") == 1
+
+
+def test_wildcard_in_the_middle_of_a_key():
+    assert K.action_status("*") == "mini/mini/action/*/status"
+    assert K.action_command("*") == "mini/mini/action/*/command"
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "**", "a*", "$x", "a b", "ä", "x?", "#", "a\n"])
+def test_invalid_segments_are_rejected(bad):
+    with pytest.raises(ValueError, match="invalid"):
+        K.stimulus(bad)
+    with pytest.raises(ValueError, match="invalid"):
+        check_segment(bad)
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "*x", "$robot"])
+def test_invalid_robot_id_is_rejected(bad):
+    with pytest.raises(ValueError, match="robot id"):
+        Keys(bad)
+
+
+def test_error_names_what_was_invalid():
+    with pytest.raises(ValueError, match="invalid sensor kind 'a/b'"):
+        K.sensor("a/b")
+    with pytest.raises(ValueError, match="invalid service name"):
+        K.health("x y")
+
+
+def test_non_string_segment_is_rejected():
+    with pytest.raises(ValueError):
+        check_segment(3)  # type: ignore[arg-type]
+
+
+def test_service_of_reads_the_segment_under_a_family():
+    assert K.service_of("mini/mini/alive/arbiter", "alive") == "arbiter"
+    assert K.service_of("mini/mini/health/clock", "health") == "clock"
+    assert K.service_of("mini/mini/action/eat/status", "action") == "eat"
+    with pytest.raises(ValueError, match="not under"):
+        K.service_of("mini/other/alive/arbiter", "alive")
