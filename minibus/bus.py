@@ -377,7 +377,7 @@ class Bus:
             if sub.kind == "query":
                 msg = sub.handler()
                 if msg is not None:
-                    item.reply(item.key_expr, msg.model_dump_json())
+                    item.reply(key, msg.model_dump_json())  # the queryable's own key, not the query's wildcard
                 item.drop()
                 return
             if sub.kind == "liveliness":

@@ -1,0 +1,192 @@
+"""The bus over real Zenoh sessions: two clients of an embedded loopback router."""
+
+import asyncio
+
+from structlog.testing import capture_logs
+
+from minibus.schemas import Expression, HomeostasisState, Stimulus, Vocabulary
+from minibus.testing import Recorder, sync
+
+VOCAB = Vocabulary(stimuli=frozenset({"broccoli", "water"}), processes=frozenset({"hunger"}))
+
+
+async def test_typed_round_trip_between_two_clients(router):
+    sender, receiver = await router.bus(), await router.bus()
+    rec = await Recorder(receiver, receiver.keys.stimulus("*"), Stimulus).start()
+    sender.publish(sender.keys.stimulus("broccoli"), Stimulus(name="broccoli", present=True, step=3))
+    sender.publish(sender.keys.stimulus("water"), Stimulus(name="water", present=False, step=4))
+    items = await rec.wait_for(2)
+    assert items == [
+        ("mini/mini/stimulus/broccoli", Stimulus(name="broccoli", present=True, step=3)),
+        ("mini/mini/stimulus/water", Stimulus(name="water", present=False, step=4)),
+    ]
+    assert sender.stats.msgs_out == 2
+    assert receiver.stats.msgs_in == 2 and receiver.stats.rejected == 0
+
+
+async def test_other_robots_keys_are_not_delivered(router):
+    mini, other = await router.bus(), await router.bus(robot_id="other")
+    rec = await Recorder(mini, mini.keys.all(), Stimulus).start()
+    other.publish(other.keys.stimulus("water"), Stimulus(name="water", present=True))
+    mini.publish(mini.keys.stimulus("broccoli"), Stimulus(name="broccoli", present=True))
+    await rec.wait_for(1)
+    await asyncio.sleep(0.05)
+    assert [key for key, _ in rec.items] == ["mini/mini/stimulus/broccoli"]
+
+
+async def test_invalid_payloads_are_rejected_counted_and_logged(router):
+    sender, receiver = await router.bus(), await router.bus(vocabulary=VOCAB)
+    key = receiver.keys.homeostasis_state()
+    rec = await Recorder(receiver, key, HomeostasisState).start()
+    good = HomeostasisState(step=1, t=1.0, deficits={"hunger": 10.0}, wellbeing=90.0)
+    bad = {
+        "not json": b"{not json",
+        "wrong schema": b'{"step": 1, "t": 1.0, "colour": "red"}',
+        "out of range": good.model_dump_json().replace("10.0", "250.0"),
+        "unknown name": good.model_dump_json().replace("hunger", "loneliness"),
+        "nan": good.model_dump_json().replace("10.0", "NaN"),
+    }
+    with capture_logs() as logs:
+        for payload in bad.values():
+            sender.publish_raw(key, payload)
+        sender.publish(key, good)  # same link, so it arrives after the bad ones
+        await rec.wait_for(1)
+    assert rec.messages == [good]
+    assert receiver.stats.rejected == len(bad)
+    assert receiver.stats.msgs_in == 1
+    rejected = [e for e in logs if e["event"] == "payload_rejected"]
+    assert len(rejected) == len(bad)
+    assert all(e["key"] == key and e["model"] == "HomeostasisState" and e["log_level"] == "warning"
+               for e in rejected)
+    reasons = [e["reason"] for e in rejected]
+    assert "json" in reasons[0].lower()
+    assert reasons[1].startswith("deficits: Field required")
+    assert reasons[2].startswith("deficits.hunger:") and "100" in reasons[2]
+    assert "unknown process 'loneliness'" in reasons[3]
+    assert reasons[4].startswith("deficits.hunger:") and "finite" in reasons[4]
+
+
+async def test_a_failing_handler_is_counted_and_delivery_goes_on(router):
+    sender, receiver = await router.bus(), await router.bus()
+    seen = []
+
+    def sync_handler(msg):
+        seen.append(("sync", msg.name))
+        if msg.name == "boom":
+            raise RuntimeError("handler bug")
+
+    async def async_handler(msg):
+        await asyncio.sleep(0)
+        seen.append(("async", msg.name))
+        if msg.name == "boom":
+            raise ValueError("async handler bug")
+
+    key = receiver.keys.expression()
+    receiver.subscribe(key, Expression, sync_handler)
+    receiver.subscribe(key, Expression, async_handler)
+    rec = await Recorder(receiver, key, Expression).start()
+    with capture_logs() as logs:
+        for name in ("ok", "boom", "after"):
+            sender.publish(key, Expression(name=name, source="test"))
+        await rec.wait_for(3)
+        for _ in range(50):  # the other handlers of the last message may still be queued
+            if len(seen) == 6:
+                break
+            await asyncio.sleep(0.01)
+    assert sorted(seen) == sorted([(kind, n) for kind in ("sync", "async") for n in ("ok", "boom", "after")])
+    assert receiver.stats.errors == 2
+    failed = [e for e in logs if e["event"] == "handler_failed"]
+    assert len(failed) == 2 and all(e["key"] == key for e in failed)
+
+
+async def test_liveliness_token_appears_and_disappears(router):
+    owner, watcher = await router.bus(), await router.bus()
+    events = []
+    changed = asyncio.Event()
+
+    def on_alive(key, alive):
+        events.append((key, alive))
+        changed.set()
+
+    watcher.subscribe_liveliness(watcher.keys.alive("*"), on_alive)
+    await sync(watcher)
+    token = owner.declare_token(owner.keys.alive("probe"))
+    await asyncio.wait_for(changed.wait(), 2.0)
+    assert events == [("mini/mini/alive/probe", True)]
+    assert await watcher.alive(watcher.keys.alive("*")) == ["mini/mini/alive/probe"]
+
+    changed.clear()
+    token.undeclare()
+    await asyncio.wait_for(changed.wait(), 2.0)
+    assert events[-1] == ("mini/mini/alive/probe", False)
+    assert await watcher.alive(watcher.keys.alive("*")) == []
+
+
+async def test_liveliness_history_reports_tokens_already_there(router):
+    owner, watcher = await router.bus(), await router.bus()
+    owner.declare_token(owner.keys.alive("early"))
+    await sync(owner)
+    events = []
+    watcher.subscribe_liveliness(watcher.keys.alive("*"), lambda key, alive: events.append((key, alive)))
+    for _ in range(100):
+        if events:
+            break
+        await asyncio.sleep(0.01)
+    assert events == [("mini/mini/alive/early", True)]
+
+
+async def test_closing_a_bus_withdraws_its_token(router):
+    owner, watcher = await router.bus(), await router.bus()
+    owner.declare_token(owner.keys.alive("leaving"))
+    await sync(owner)
+    assert await watcher.alive(watcher.keys.alive("leaving")) == ["mini/mini/alive/leaving"]
+    await owner.close()
+    for _ in range(100):
+        if not await watcher.alive(watcher.keys.alive("leaving"), timeout=0.2):
+            break
+        await asyncio.sleep(0.01)
+    assert await watcher.alive(watcher.keys.alive("leaving"), timeout=0.2) == []
+
+
+async def test_query_round_trip(router):
+    server, client = await router.bus(), await router.bus()
+    calls = []
+
+    def reply():
+        calls.append(1)
+        return Expression(name="pong", source="server")
+
+    server.declare_queryable(server.keys.health("server"), reply)
+    await sync(server)
+    replies = await client.query(client.keys.health("*"), Expression, timeout=1.0)
+    assert replies == [("mini/mini/health/server", Expression(name="pong", source="server"))]
+    assert calls == [1]
+
+
+async def test_query_without_a_reply_returns_nothing_quickly(router):
+    server, client = await router.bus(), await router.bus()
+    server.declare_queryable(server.keys.health("silent"), lambda: None)
+    await sync(server)
+    loop = asyncio.get_running_loop()
+    start = loop.time()
+    assert await client.query(client.keys.health("silent"), Expression, timeout=2.0) == []
+    assert loop.time() - start < 1.5  # dropped queries finish at once, not at the timeout
+
+
+async def test_invalid_query_replies_are_rejected(router):
+    server, client = await router.bus(), await router.bus()
+    server.declare_queryable(server.keys.health("server"), lambda: Expression(name="pong", source="server"))
+    await sync(server)
+    replies = await client.query(client.keys.health("server"), Stimulus, timeout=1.0)
+    assert replies == [] and client.stats.rejected == 1
+
+
+async def test_subscribe_before_start_is_an_error(router):
+    from minibus.bus import Bus
+    bus = Bus(router.session(), "mini")
+    try:
+        bus.subscribe(bus.keys.perception(), Stimulus, lambda m: None)
+    except RuntimeError as exc:
+        assert "start()" in str(exc)
+    else:
+        raise AssertionError("subscribe before start() did not raise")
