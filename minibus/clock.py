@@ -1,13 +1,21 @@
 """The clock service: drives every clock-driven service in ``dt`` steps.
 
-Real-time mode publishes ``Tick`` every ``dt`` wall seconds (scheduled on the loop's
-monotonic clock, so it does not drift). Simulation mode is lock-stepped: it first waits
-until every service in ``wait_for`` is alive, then publishes tick ``n`` and waits until
-each of them has acknowledged step ``n`` before it publishes ``n + 1``. A tick whose
-acknowledgements do not all arrive within ``ack_timeout`` is published again (a
-restarted service picks it up; services that already did that step acknowledge again
-without redoing it), so a run never hangs on a lost message. Tick ``n`` carries
-``t = n * dt`` in both modes.
+A step is ticked phase by phase: ``wait_for`` maps each phase to the stepped services
+that work in it (a plain list means phase 0), and the clock publishes ``Tick(step=n,
+phase=p)`` for each phase in order, waiting for the acknowledgements of that phase's
+services before the next phase. Because each service acknowledges after it has
+published, and Zenoh delivers in order along the way, every phase sees what the earlier
+phases of the step published: a stimulus perceived in step ``n`` is decided on in step
+``n``, the same way in both modes.
+
+Simulation mode is lock-stepped: it first waits until every service in ``wait_for`` is
+alive, then steps as fast as the acknowledgements come. A tick whose acknowledgements do
+not all arrive within ``ack_timeout`` is published again (a restarted service picks it
+up; services that already did that step acknowledge again without redoing it), so a run
+never hangs on a lost message. Real-time mode starts a step every ``period`` wall seconds
+(on the loop's monotonic clock, so it does not drift) and waits for each phase at most
+``ack_timeout`` (and never past the step's period), then moves on: a dead service does
+not stop the robot. Tick ``n`` carries ``t = n * dt`` in both modes.
 
 Subscribes: ``clock/ack/*`` (``TickAck``), ``alive/*`` (liveliness).
 Publishes: ``clock/tick`` (``Tick``).
@@ -34,7 +42,8 @@ class ClockParams(BaseModel):
     mode: Literal["realtime", "sim"] = "realtime"
     period: float | None = Field(None, gt=0, description="wall seconds per tick in real time (default dt)")
     steps: int | None = Field(None, ge=1, description="stop after this many steps (sim: required)")
-    wait_for: list[str] = Field(default_factory=list, description="stepped services to wait for")
+    wait_for: list[str] | dict[int, list[str]] = Field(
+        default_factory=list, description="stepped services to wait for, per phase")
     ack_timeout: float = Field(2.0, gt=0)
     startup_timeout: float = Field(30.0, gt=0)
 
@@ -49,7 +58,12 @@ class Clock(Service):
         self.step = 0
         self.finished = asyncio.Event()
         self.error: str | None = None
-        self._acks: dict[int, set[str]] = {}
+        self._acks: dict[tuple[int, int], set[str]] = {}
+        wait = self.params.wait_for
+        self.phases: dict[int, set[str]] = (
+            {int(p): set(names) for p, names in wait.items()} if isinstance(wait, dict) else {0: set(wait)})
+        self.phases = {p: self.phases[p] for p in sorted(self.phases)} or {0: set()}
+        self.expected = set().union(*self.phases.values())
         self._ack_event = asyncio.Event()
         self._alive: set[str] = set()
         self._alive_event = asyncio.Event()
@@ -73,7 +87,7 @@ class Clock(Service):
 
     def on_ack(self, ack: TickAck) -> None:
         if ack.step >= self.step:
-            self._acks.setdefault(ack.step, set()).add(ack.service)
+            self._acks.setdefault((ack.step, ack.phase), set()).add(ack.service)
             self._ack_event.set()
 
     def on_alive(self, key: str, alive: bool) -> None:
@@ -81,8 +95,12 @@ class Clock(Service):
         (self._alive.add if alive else self._alive.discard)(name)
         self._alive_event.set()
 
-    def tick(self) -> Tick:
-        return Tick(step=self.step, t=self.step * self.params.dt, dt=self.params.dt, mode=self.params.mode)
+    def tick(self, phase: int = 0) -> Tick:
+        return Tick(step=self.step, phase=phase, t=self.step * self.params.dt, dt=self.params.dt,
+                    mode=self.params.mode)
+
+    def _acked(self, tick: Tick) -> bool:
+        return self.phases[tick.phase] <= self._acks.get((tick.step, tick.phase), set())
 
     async def _guard(self, run) -> None:
         try:
@@ -100,12 +118,21 @@ class Clock(Service):
         period = self.params.period or self.params.dt
         start = loop.time()
         while self.params.steps is None or self.step < self.params.steps:
-            self.publish(self.keys.clock_tick(), self.tick())
+            step_end = start + (self.step + 1) * period
+            for phase, names in self.phases.items():
+                tick = self.tick(phase)
+                self.publish(self.keys.clock_tick(), tick)
+                if names:
+                    budget = min(self.params.ack_timeout, max(0.0, step_end - loop.time()))
+                    if not await self._wait(lambda: self._acked(tick), self._ack_event, budget):
+                        missing = sorted(names - self._acks.get((tick.step, phase), set()))
+                        self.log.warning("phase_not_acked", step=tick.step, phase=phase, missing=missing)
+                self._acks.pop((tick.step, phase), None)
             self.step += 1
-            await asyncio.sleep(max(0.0, start + self.step * period - loop.time()))
+            await asyncio.sleep(max(0.0, step_end - loop.time()))
 
     async def _run_sim(self) -> None:
-        expected = set(self.params.wait_for)
+        expected = self.expected
         if not await self._wait(lambda: expected <= self._alive, self._alive_event, self.params.startup_timeout):
             missing = sorted(expected - self._alive)
             self.error = f"stepped services never came up: {', '.join(missing)}"
@@ -113,15 +140,15 @@ class Clock(Service):
             return
         steps = self.params.steps or 1
         while self.step < steps:
-            tick = self.tick()
-            while True:
-                self.publish(self.keys.clock_tick(), tick)
-                done = lambda: expected <= self._acks.get(tick.step, set())  # noqa: E731
-                if await self._wait(done, self._ack_event, self.params.ack_timeout):
-                    break
-                waiting = sorted(expected - self._acks.get(tick.step, set()))
-                self.log.warning("tick_resent", step=tick.step, waiting_for=waiting)
-            self._acks.pop(tick.step, None)
+            for phase, names in self.phases.items():
+                tick = self.tick(phase)
+                while True:
+                    self.publish(self.keys.clock_tick(), tick)
+                    if await self._wait(lambda: self._acked(tick), self._ack_event, self.params.ack_timeout):
+                        break
+                    waiting = sorted(names - self._acks.get((tick.step, phase), set()))
+                    self.log.warning("tick_resent", step=tick.step, phase=phase, waiting_for=waiting)
+                self._acks.pop((tick.step, phase), None)
             self.step += 1
 
     @staticmethod

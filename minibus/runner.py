@@ -43,19 +43,16 @@ def build_service(spec: dict[str, Any]) -> Service:
         bus=BusSettings.model_validate(spec["bus"]),
         vocabulary=Vocabulary(**{k: frozenset(v) for k, v in spec.get("vocabulary", {}).items()}),
         config=spec.get("config", {}), restarts=spec.get("restarts", 0),
-        health_period=spec.get("health_period", 1.0))
+        health_period=spec.get("health_period", 1.0), phase=spec.get("phase"), seed=spec.get("seed", 0))
     return load_class(spec["cls"])(ctx)
 
 
-async def serve(service: Service, session=None, stop: asyncio.Event | None = None) -> None:
+async def serve(service: Service, session=None, stop: asyncio.Event | None = None,
+                signals: bool = True) -> None:
     """Run ``service`` on ``session`` (opened from its context if ``None``) until ``stop``."""
     stop = stop or asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        try:
-            loop.add_signal_handler(sig, stop.set)
-        except (NotImplementedError, RuntimeError, ValueError):
-            pass
+    if signals:
+        _stop_on_signals(stop)
     owns = session is None
     if owns:
         session = open_session(service.ctx.bus)
@@ -67,6 +64,28 @@ async def serve(service: Service, session=None, stop: asyncio.Event | None = Non
         await service.stop()
 
 
+def _stop_on_signals(stop: asyncio.Event) -> None:
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        try:
+            loop.add_signal_handler(sig, stop.set)
+        except (NotImplementedError, RuntimeError, ValueError):
+            pass
+
+
+async def serve_all(services: list[Service]) -> None:
+    """Run several services in this process (a ``group``), each on its own session."""
+    stop = asyncio.Event()
+    _stop_on_signals(stop)
+    tasks = [asyncio.create_task(serve(s, stop=stop, signals=False), name=s.name) for s in services]
+    done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_EXCEPTION)
+    stop.set()
+    results = await asyncio.gather(*tasks, return_exceptions=True)
+    for r in results:
+        if isinstance(r, BaseException):
+            raise r
+
+
 def _die_with_parent() -> None:
     try:
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
@@ -75,19 +94,21 @@ def _die_with_parent() -> None:
         pass
 
 
-def child_main(spec: dict[str, Any]) -> None:
-    """Entry point of a supervised child process."""
+def child_main(specs: list[dict[str, Any]]) -> None:
+    """Entry point of a supervised child process running one group of services."""
     _die_with_parent()
-    configure(spec.get("log_level"))
-    log = get_logger(service=spec["name"], robot_id=spec["robot_id"], pid=os.getpid())
+    first = specs[0]
+    configure(first.get("log_level"))
+    names = ",".join(s["name"] for s in specs)
+    log = get_logger(service=names, robot_id=first["robot_id"], pid=os.getpid())
     try:
-        service = build_service(spec)
-        asyncio.run(serve(service))
+        services = [build_service(spec) for spec in specs]
+        asyncio.run(serve_all(services))
     except ConfigError as exc:
         print(f"minibus: error: {exc}", file=sys.stderr)
         sys.exit(EXIT_CONFIG)
     except UserError as exc:
-        print(f"minibus: error: {spec['name']}: {exc}", file=sys.stderr)
+        print(f"minibus: error: {names}: {exc}", file=sys.stderr)
         sys.exit(1)
     except KeyboardInterrupt:
         pass

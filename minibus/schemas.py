@@ -156,9 +156,14 @@ class HomeostasisState(Message):
 
 
 class Tick(Message):
-    """One clock step of ``dt`` seconds."""
+    """One phase of one clock step of ``dt`` seconds.
+
+    A step is ticked phase by phase (0, 1, ...): a stepped service works on the tick of
+    its own phase, so within a step every phase sees what the earlier phases published.
+    """
 
     step: Step
+    phase: int = Field(0, ge=0, le=99, description="phase of the step")
     t: Seconds
     dt: float = Field(gt=0, allow_inf_nan=False, description="step length, seconds")
     mode: Literal["realtime", "sim"]
@@ -169,6 +174,7 @@ class TickAck(Message):
 
     service: Name
     step: Step
+    phase: int = Field(0, ge=0, le=99)
 
 
 # -- dopamine and decision --------------------------------------------------------------

@@ -53,6 +53,8 @@ class ServiceContext:
     config: dict[str, Any] = field(default_factory=dict)  # the robot's whole config, as loaded
     restarts: int = 0
     health_period: float = 1.0
+    phase: int | None = None  # the phase of each step this service works in (default: class's)
+    seed: int = 0  # the run's seed; a service derives its own generator with rng()
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,7 @@ class Service:
     Params: ClassVar[type[BaseModel]] = NoParams
     stepped: ClassVar[bool] = False
     ack_after_tick: ClassVar[bool] = True
+    phase: int = 0  #: the phase of each step this service works in (config may override)
 
     def __init__(self, ctx: ServiceContext) -> None:
         self.ctx = ctx
@@ -86,6 +89,8 @@ class Service:
         self.started_at = time.time()
         self.state = "starting"
         self.last_step = -1
+        if ctx.phase is not None:
+            self.phase = ctx.phase
         self._heartbeat: asyncio.Task | None = None
 
     # -- hooks for subclasses ------------------------------------------------------------
@@ -139,8 +144,16 @@ class Service:
         self.bus.publish(key, msg)
 
     def ack(self, step: int) -> None:
-        """Tell the lock-step clock this service has finished ``step``."""
-        self.bus.publish(self.keys.clock_ack(self.name), TickAck(service=self.name, step=step))
+        """Tell the lock-step clock this service has finished its phase of ``step``."""
+        self.bus.publish(self.keys.clock_ack(self.name), TickAck(service=self.name, step=step, phase=self.phase))
+
+    def rng(self, salt: str = ""):
+        """A numpy generator seeded by the run's seed, this service's name and ``salt``."""
+        import zlib
+
+        import numpy as np
+
+        return np.random.default_rng([self.ctx.seed, zlib.crc32(f"{self.name}/{salt}".encode())])
 
     def health(self) -> Health:
         s = self.bus.stats if self.bus else None
@@ -152,6 +165,8 @@ class Service:
             restarts=self.ctx.restarts, state=self.state)
 
     async def _tick(self, tick: Tick) -> None:
+        if tick.phase != self.phase:
+            return
         if tick.step <= self.last_step:  # a tick re-sent after a restart elsewhere: ack again
             if self.stepped:
                 self.ack(tick.step)

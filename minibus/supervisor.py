@@ -28,7 +28,7 @@ from minibus.bus import Bus, open_session
 from minibus.clock import Clock
 from minibus.config import RuntimeConfig, ServiceSpec
 from minibus.log import get_logger
-from minibus.runner import EXIT_CONFIG, child_main
+from minibus.runner import EXIT_CONFIG, child_main, load_class
 from minibus.schemas import Vocabulary
 from minibus.service import ServiceContext
 
@@ -37,7 +37,10 @@ _SPAWN = mp.get_context("spawn")
 
 @dataclass
 class Child:
-    spec: ServiceSpec
+    """One child process: a group of one or more services."""
+
+    name: str
+    specs: list[ServiceSpec]
     process: Any = None
     restarts: int = 0
     failures: deque = field(default_factory=deque)
@@ -50,13 +53,21 @@ class Supervisor:
 
     def __init__(self, config: RuntimeConfig, raw: dict[str, Any], vocabulary: Vocabulary, *,
                  sim: bool = False, steps: int | None = None, period: float | None = None,
-                 log_level: str | None = None,
+                 log_level: str | None = None, seed: int = 0,
                  on_started: Callable[["Supervisor"], Awaitable[None]] | None = None,
                  on_finished: Callable[["Supervisor"], Awaitable[None]] | None = None) -> None:
         self.config, self.raw, self.vocabulary = config, raw, vocabulary
         self.sim, self.steps, self.period, self.log_level = sim, steps, period, log_level
         self.on_started, self.on_finished = on_started, on_finished
-        self.children = [Child(s) for s in config.services if s.enabled]
+        self.seed = seed
+        groups: dict[str, list[ServiceSpec]] = {}
+        self.phases: dict[str, int] = {}
+        for spec in config.services:
+            if spec.enabled:
+                groups.setdefault(spec.group or spec.name, []).append(spec)
+                cls = load_class(spec.cls)  # a wrong class path fails here, before anything starts
+                self.phases[spec.name] = spec.phase if spec.phase is not None else cls.phase
+        self.children = [Child(name, specs) for name, specs in groups.items()]
         self.log = get_logger(service="supervisor", robot_id=config.robot_id)
         self.error: str | None = None
         self.exit_code = 0
@@ -66,23 +77,25 @@ class Supervisor:
         self._stop = asyncio.Event()
 
     # -- children ------------------------------------------------------------------------
-    def _spec(self, child: Child) -> dict[str, Any]:
+    def _spec(self, child: Child, spec: ServiceSpec) -> dict[str, Any]:
         v = self.vocabulary
         return {
-            "name": child.spec.name, "cls": child.spec.cls, "params": child.spec.params,
+            "name": spec.name, "cls": spec.cls, "params": spec.params,
             "robot_id": self.config.robot_id, "bus": self.config.bus.model_dump(),
             "vocabulary": {"stimuli": sorted(v.stimuli), "actions": sorted(v.actions),
                            "processes": sorted(v.processes)},
-            "config": self.raw, "restarts": child.restarts,
-            "health_period": self.config.supervisor.health_period, "log_level": self.log_level,
+            "config": self.raw, "restarts": child.restarts, "phase": self.phases[spec.name],
+            "seed": self.seed, "health_period": self.config.supervisor.health_period,
+            "log_level": self.log_level,
         }
 
     def _start(self, child: Child) -> None:
-        child.process = _SPAWN.Process(target=child_main, args=(self._spec(child),),
-                                       name=f"minibus-{child.spec.name}", daemon=False)
+        specs = [self._spec(child, spec) for spec in child.specs]
+        child.process = _SPAWN.Process(target=child_main, args=(specs,), name=f"minibus-{child.name}",
+                                       daemon=False)
         child.process.start()
         child.restart_at = None
-        self.log.info("child_started", child=child.spec.name, pid=child.process.pid, restarts=child.restarts)
+        self.log.info("child_started", child=child.name, pid=child.process.pid, restarts=child.restarts)
 
     def _check(self, child: Child, now: float) -> None:
         policy = self.config.supervisor
@@ -95,21 +108,21 @@ class Supervisor:
             return
         code = proc.exitcode
         proc.join()
-        self.log.warning("child_exited", child=child.spec.name, exitcode=code)
+        self.log.warning("child_exited", child=child.name, exitcode=code)
         if code == EXIT_CONFIG:
-            self._fail(f"service {child.spec.name!r} has an invalid configuration (see above)", EXIT_CONFIG)
+            self._fail(f"service {child.name!r} has an invalid configuration (see above)", EXIT_CONFIG)
             return
         child.failures.append(now)
         while child.failures and now - child.failures[0] > policy.window:
             child.failures.popleft()
         if len(child.failures) > policy.max_restarts:
-            self._fail(f"service {child.spec.name!r} keeps crashing ({len(child.failures)} exits in "
+            self._fail(f"service {child.name!r} keeps crashing ({len(child.failures)} exits in "
                        f"{policy.window:g} s); giving up", 1)
             return
         delay = min(policy.backoff_initial * 2 ** (len(child.failures) - 1), policy.backoff_max)
         child.restarts += 1
         child.restart_at = now + delay
-        self.log.warning("child_restart_scheduled", child=child.spec.name, delay=delay, restarts=child.restarts)
+        self.log.warning("child_restart_scheduled", child=child.name, delay=delay, restarts=child.restarts)
 
     def _fail(self, message: str, code: int) -> None:
         if self.error is None:
@@ -174,11 +187,20 @@ class Supervisor:
                 loop.remove_signal_handler(sig)
         return self.exit_code
 
+    def wait_for(self) -> dict[int, list[str]]:
+        """The stepped services of each phase, for the clock."""
+        phases: dict[int, list[str]] = {}
+        for child in self.children:
+            for spec in child.specs:
+                if spec.stepped:
+                    phases.setdefault(self.phases[spec.name], []).append(spec.name)
+        return phases
+
     async def _start_clock(self) -> None:
         c = self.config.clock
         params = {"dt": c.dt, "mode": "sim" if self.sim else "realtime", "steps": self.steps,
                   "period": self.period, "ack_timeout": c.ack_timeout, "startup_timeout": c.startup_timeout,
-                  "wait_for": [ch.spec.name for ch in self.children if ch.spec.stepped]}
+                  "wait_for": self.wait_for()}
         ctx = ServiceContext(name="clock", robot_id=self.config.robot_id, params=params,
                              bus=self.config.bus, vocabulary=self.vocabulary, config=self.raw,
                              health_period=self.config.supervisor.health_period)
