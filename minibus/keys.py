@@ -6,11 +6,14 @@ Services never format key strings themselves: they call a method of :class:`Keys
 ========================  ==============================================  =============
 key                       message                                         publisher
 ========================  ==============================================  =============
+mock/<kind>               reading a mock adapter is told to produce        simulated user,
+                          (same models as sensor/<kind>)                   minibus pub
 sensor/<kind>             raw reading (``LightReading``, ``RfidReading``,  adapters
                           ``CameraReading``, ``TouchReading``)
 stimulus/<name>           ``Stimulus`` (onset/offset of a stimulus)        perception
 perception                ``Perception`` (every stimulus, once per step)   perception
 feedback                  ``Feedback`` (signed user reward)                perception
+user/profile              ``UserProfile`` (current user's preferences)      user profiles
 homeostasis/state         ``HomeostasisState``                             homeostasis
 clock/tick                ``Tick``                                         clock
 clock/ack/<service>       ``TickAck``                                      stepped services
@@ -59,6 +62,12 @@ class Keys:
 
     def sensor(self, kind: str) -> str:
         return self._k("sensor", check_segment(kind, "sensor kind"))
+
+    def mock(self, kind: str) -> str:
+        return self._k("mock", check_segment(kind, "sensor kind"))
+
+    def user_profile(self) -> str:
+        return self._k("user", "profile")
 
     def stimulus(self, name: str) -> str:
         return self._k("stimulus", check_segment(name, "stimulus"))

@@ -121,6 +121,7 @@ class Stimulus(Message):
     present: bool
     t: Seconds = 0.0
     step: Step = 0
+    source: Name = Field("cli", description="perception, or who injected it (cli, a test)")
 
 
 class Perception(Message):
@@ -152,7 +153,11 @@ class HomeostasisState(Message):
     t: Seconds
     deficits: Annotated[dict[Name, Deficit], _known("processes")]
     wellbeing: float = Field(ge=0, le=100, allow_inf_nan=False, description="well-being, 0 (lousy) .. 100 (ideal)")
-    active: list[Name] = Field(default_factory=list, description="processes whose deficit is active")
+    active: list[Name] = Field(default_factory=list, description="deficits that are active (d > threshold)")
+    reductions: Annotated[dict[Name, Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)]],
+                          _known("processes")] = Field(
+        default_factory=dict, description="deficit reduction Δd applied this step by the running action")
+    action: ActionName | None = Field(None, description="the action whose effect was applied this step")
 
 
 class Tick(Message):
@@ -201,7 +206,13 @@ class Motivation(Message):
 
     step: Step
     t: Seconds
-    intensities: Annotated[dict[Name, Finite], _known("actions")]
+    intensities: Annotated[dict[Name, Finite], _known("actions")] = Field(
+        description="motivation intensity M_a of each candidate (stimulus perceived, a deficit active)")
+    untried: list[Name] = Field(default_factory=list, description="candidates whose channel never paid out")
+    anticipation: Annotated[dict[Name, Finite], _known("actions")] = Field(
+        default_factory=dict, description="M_a each action would have if its stimulus appeared now")
+    deficits: Annotated[dict[Name, Deficit], _known("processes")] = Field(default_factory=dict)
+    preview: bool = Field(False, description="recomputed on a stimulus event between steps (real time)")
 
 
 class Decision(Message):
@@ -213,6 +224,8 @@ class Decision(Message):
     previous: ActionName | None = None
     reason: str = Field("", max_length=200)
     intensity: Finite = 0.0
+    wants: ActionName | None = Field(None, description="the action Mini asks the user to enable")
+    explored: bool = Field(False, description="chosen by exploration rather than greedily")
 
 
 class ActionCommand(Message):
@@ -231,6 +244,15 @@ class ActionStatus(Message):
     step: Step = 0
     t: Seconds = 0.0
     effect: dict[Name, Finite] = Field(default_factory=dict, description="deficit reduction applied this step, per process")
+
+
+class UserProfile(Message):
+    """The current user's preferences ``β`` per stimulus (Eq. 8); ``None`` user: nobody."""
+
+    user_id: Name | None
+    beta: Annotated[dict[Name, Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)]], _known("stimuli")] = \
+        Field(default_factory=dict)
+    t: Seconds = 0.0
 
 
 # -- expression -------------------------------------------------------------------------
