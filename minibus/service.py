@@ -27,6 +27,7 @@ import os
 import socket
 import time
 from dataclasses import dataclass, field
+from enum import IntEnum
 from typing import Any, Callable, ClassVar
 
 from pydantic import BaseModel, ConfigDict, ValidationError
@@ -35,6 +36,19 @@ from minibus.bus import Bus, BusSettings, Policy
 from minibus.errors import ConfigError
 from minibus.log import get_logger
 from minibus.schemas import Health, Message, Tick, TickAck, Vocabulary
+
+
+class Phase(IntEnum):
+    """The phases of one step, in the order the clock ticks them (see minibus.clock)."""
+
+    WORLD = 0  #: the simulated world and user act (mock side only)
+    SENSE = 1  #: hardware adapters publish their readings
+    PERCEIVE = 2  #: perception turns readings into stimuli and feedback; user profiles
+    FEEL = 3  #: homeostasis steps the internal processes
+    VALUE = 4  #: the dopamine engine steps and publishes motivations
+    DECIDE = 5  #: the arbiter decides and commands actions
+    ACT = 6  #: actions run, report their effect, ask for what they need
+    EXPRESS = 7  #: expression and liveliness managers drive the actuators
 
 
 class NoParams(BaseModel):
