@@ -323,6 +323,9 @@ class ServiceHarness:
         while not names <= self.alive:
             for run in runs:
                 if run.task.done():
+                    for other in runs:  # stopped here, so that leaving the harness does not report them again
+                        self._running.remove(other)
+                        await self._stop(other)
                     exc = None if run.task.cancelled() else run.task.exception()
                     raise AssertionError(f"service {run.service.name!r} exited while starting: {exc!r}") from exc
             remaining = deadline - loop.time()

@@ -1,0 +1,148 @@
+"""The clock: lock-step ordering in simulation, re-sent ticks, and the real-time rate.
+
+Expected lock-step trace for wait_for=[a, b] (acks of one step in either order)::
+
+    tick 0, ack a 0, ack b 0, tick 1, ack b 1, ack a 1, tick 2, ...
+"""
+
+import asyncio
+
+from pydantic import BaseModel, ConfigDict
+from structlog.testing import capture_logs
+
+from minibus.clock import Clock
+from minibus.schemas import Tick, TickAck
+from minibus.service import Service
+from minibus.testing import ServiceHarness, merged
+
+
+class StepperParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    delay: float = 0.0  # seconds each step takes
+    lose_ack_of: int | None = None  # the first ack of this step is "lost" (never sent)
+
+
+class Stepper(Service):
+    """A stepped test service: records the steps it did, acks each one (maybe late)."""
+
+    Params = StepperParams
+    stepped = True
+    ack_after_tick = False
+
+    def __init__(self, ctx):
+        super().__init__(ctx)
+        self.steps: list[int] = []
+
+    async def on_tick(self, tick: Tick) -> None:
+        self.steps.append(tick.step)
+        if self.params.delay:
+            await asyncio.sleep(self.params.delay)
+        if tick.step == self.params.lose_ack_of:
+            return  # the re-sent tick is acknowledged by the base class without redoing the step
+        self.ack(tick.step)
+
+
+def sim_clock(h, steps, wait_for, **params):
+    return Clock(h.context("clock", params={"mode": "sim", "dt": 0.5, "steps": steps,
+                                            "wait_for": wait_for, **params}))
+
+
+def check_lock_step(trace, services, steps):
+    """Every tick n+1 comes after every service's ack of n; each tick once, in order."""
+    ticks = [msg.step for _, msg in trace if isinstance(msg, Tick)]
+    assert ticks == list(range(steps)), trace
+    acked: dict[int, set[str]] = {}
+    for _, msg in trace:
+        if isinstance(msg, TickAck):
+            acked.setdefault(msg.step, set()).add(msg.service)
+        elif msg.step > 0:
+            assert acked.get(msg.step - 1) == set(services), f"tick {msg.step} before all acks of {msg.step - 1}"
+
+
+async def test_sim_clock_waits_for_every_stepped_service(router):
+    steps = 8
+    async with ServiceHarness(router) as h:
+        ticks = await h.record(h.keys.clock_tick(), Tick)
+        acks = await h.record(h.keys.clock_ack("*"), TickAck)
+        a, b = Stepper(h.context("a")), Stepper(h.context("b", params={"delay": 0.005}))
+        await h.start(a, b)
+        clock = sim_clock(h, steps, ["a", "b"])
+        await h.start(clock)
+        await asyncio.wait_for(clock.finished.wait(), 5.0)
+        assert clock.error is None
+        await acks.wait_for(2 * steps)
+        check_lock_step(merged(ticks, acks), {"a", "b"}, steps)
+        assert a.steps == b.steps == list(range(steps))
+        assert [(m.t, m.dt, m.mode) for m in ticks.messages][:3] == [(0.0, 0.5, "sim"), (0.5, 0.5, "sim"),
+                                                                    (1.0, 0.5, "sim")]
+
+
+async def test_a_slow_stepped_service_delays_the_clock(router):
+    steps, delay = 5, 0.06
+    async with ServiceHarness(router) as h:
+        ticks = await h.record(h.keys.clock_tick(), Tick)
+        acks = await h.record(h.keys.clock_ack("*"), TickAck)
+        await h.start(Stepper(h.context("fast")), Stepper(h.context("slow", params={"delay": delay})))
+        loop = asyncio.get_running_loop()
+        clock = sim_clock(h, steps, ["fast", "slow"])
+        start = loop.time()
+        await h.start(clock)
+        await asyncio.wait_for(clock.finished.wait(), 5.0)
+        elapsed = loop.time() - start
+        assert elapsed >= steps * delay * 0.9  # one slow step per tick, never overlapped
+        await acks.wait_for(2 * steps)
+        trace = merged(ticks, acks)
+        check_lock_step(trace, {"fast", "slow"}, steps)
+        for step in range(steps - 1):  # the next tick waits for the slow ack, not the fast one
+            order = [(type(m).__name__, getattr(m, "service", None)) for _, m in trace
+                     if m.step in (step, step + 1)]
+            assert order.index(("TickAck", "slow")) < order.index(("Tick", None), 1)
+
+
+async def test_a_tick_is_resent_when_an_ack_is_missing(router):
+    async with ServiceHarness(router) as h:
+        ticks = await h.record(h.keys.clock_tick(), Tick)
+        lossy = Stepper(h.context("lossy", params={"lose_ack_of": 1}))
+        await h.start(lossy, Stepper(h.context("steady")))
+        clock = sim_clock(h, 3, ["lossy", "steady"], ack_timeout=0.15)
+        with capture_logs() as logs:
+            await h.start(clock)
+            await asyncio.wait_for(clock.finished.wait(), 5.0)
+        assert clock.error is None
+        await ticks.wait_for(4)
+        assert [m.step for m in ticks.messages] == [0, 1, 1, 2]
+        resent = [e for e in logs if e["event"] == "tick_resent"]
+        assert [(e["step"], e["waiting_for"]) for e in resent] == [(1, ["lossy"])]
+        assert lossy.steps == [0, 1, 2]  # the re-sent tick was acknowledged, not redone
+
+
+async def test_sim_clock_reports_a_service_that_never_comes_up(router):
+    async with ServiceHarness(router) as h:
+        clock = sim_clock(h, 3, ["ghost"], startup_timeout=0.2)
+        await h.start(clock)
+        await asyncio.wait_for(clock.finished.wait(), 2.0)
+        assert clock.error == "stepped services never came up: ghost"
+
+
+async def test_realtime_clock_ticks_at_roughly_its_rate(router):
+    dt, window = 0.02, 0.5
+    async with ServiceHarness(router) as h:
+        ticks = await h.record(h.keys.clock_tick(), Tick)
+        await h.start(Clock(h.context("clock", params={"mode": "realtime", "dt": dt})))
+        await asyncio.sleep(window)
+        count = len(ticks)
+        assert window / dt * 0.4 <= count <= window / dt * 1.6 + 2, count  # ~25, loosely
+        steps = [m.step for m in ticks.messages]
+        assert steps == list(range(len(steps)))
+        assert all(m.mode == "realtime" and abs(m.t - m.step * dt) < 1e-9 for m in ticks.messages)
+
+
+async def test_realtime_clock_stops_after_its_steps(router):
+    async with ServiceHarness(router) as h:
+        ticks = await h.record(h.keys.clock_tick(), Tick)
+        clock = Clock(h.context("clock", params={"mode": "realtime", "dt": 0.01, "steps": 5}))
+        await h.start(clock)
+        await asyncio.wait_for(clock.finished.wait(), 2.0)
+        await ticks.wait_for(5)
+        await asyncio.sleep(0.05)
+        assert [m.step for m in ticks.messages] == [0, 1, 2, 3, 4]
