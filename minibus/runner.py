@@ -57,7 +57,11 @@ async def serve(service: Service, session=None, stop: asyncio.Event | None = Non
     if owns:
         session = open_session(service.ctx.bus)
     bus = Bus(session, service.ctx.robot_id, service.ctx.vocabulary, log=service.log, owns_session=owns)
-    await service.start(bus)
+    try:
+        await service.start(bus)
+    except BaseException:  # a failed start must not leave subscriptions, tasks or a session behind
+        await bus.close()
+        raise
     try:
         await stop.wait()
     finally:

@@ -309,7 +309,7 @@ class ServiceHarness:
         for service in services:
             stop = asyncio.Event()
             session = self.router.session()
-            task = asyncio.get_running_loop().create_task(serve(service, session, stop),
+            task = asyncio.get_running_loop().create_task(serve(service, session, stop, signals=False),
                                                           name=f"serve-{service.name}")
             run = _Running(service, session, stop, task)
             self._running.append(run)

@@ -65,10 +65,14 @@ async def test_merged_keeps_the_probe_arrival_order(router):
         assert [type(m).__name__ for _, m in merged(a, b)] == ["Expression", "Health", "Expression"]
 
 
-async def test_a_service_that_fails_to_start_is_reported(router):
+async def test_a_service_that_fails_to_start_is_reported_and_released(router):
     async with ServiceHarness(router) as h:
+        broken = BrokenStart(h.context("broken"))
         with pytest.raises(AssertionError, match="'broken' exited while starting: RuntimeError"):
-            await h.start(BrokenStart(h.context("broken")), timeout=2.0)
+            await h.start(broken, timeout=2.0)
+        mailboxes = [t for t in asyncio.all_tasks() if t.get_name() == "bus-mailbox"]
+        assert mailboxes == [h.probe._task]  # the broken service's bus was closed by serve()
+        assert broken.bus._subs == set()
 
 
 async def test_a_service_that_does_not_stop_is_reported_not_hung(router):

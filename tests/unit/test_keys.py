@@ -8,6 +8,8 @@ K = Keys("mini")
 
 EXPECTED = [
     (K.sensor("rfid"), "mini/mini/sensor/rfid"),
+    (K.mock("rfid"), "mini/mini/mock/rfid"),
+    (K.user_profile(), "mini/mini/user/profile"),
     (K.stimulus("broccoli"), "mini/mini/stimulus/broccoli"),
     (K.perception(), "mini/mini/perception"),
     (K.feedback(), "mini/mini/feedback"),
@@ -30,6 +32,14 @@ EXPECTED = [
 @pytest.mark.parametrize(("key", "expected"), EXPECTED, ids=[e for _, e in EXPECTED])
 def test_every_key_function(key, expected):
     assert key == expected
+
+
+def test_every_key_function_is_covered_here():
+    tested = {"sensor", "mock", "user_profile", "stimulus", "perception", "feedback", "homeostasis_state",
+              "clock_tick", "clock_ack", "dopamine", "motivation", "decision", "action_command",
+              "action_status", "expression", "actuator", "health", "alive", "all", "service_of"}
+    public = {n for n in dir(Keys) if not n.startswith("_") and callable(getattr(Keys, n))}
+    assert public == tested, "add the new key function to EXPECTED"
 
 
 def test_robot_prefix_is_in_every_key():

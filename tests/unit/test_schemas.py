@@ -24,7 +24,8 @@ VALID = {
     s.Perception: {"step": 1, "t": 1.0, "present": {"broccoli": True, "water": False}},
     s.Feedback: {"gesture": "hit", "reward": -0.5},
     s.HomeostasisState: {"step": 2, "t": 2.0, "deficits": {"hunger": 40.0, "thirst": 0.0},
-                         "wellbeing": 80.0, "active": ["hunger"]},
+                         "wellbeing": 80.0, "active": ["hunger"], "reductions": {"hunger": 2.0},
+                         "action": "eat"},
     s.Tick: {"step": 0, "t": 0.0, "dt": 1.0, "mode": "sim"},
     s.TickAck: {"service": "dopamine", "step": 0},
     s.Dopamine: {"action": "eat", "step": 3, "t": 3.0, "dopamine": 0.2, "expected_reward": 0.1},
@@ -34,6 +35,7 @@ VALID = {
     s.ActionStatus: {"action": "eat", "state": "running", "effect": {"hunger": 2.5}},
     s.Expression: {"name": "blink", "source": "liveliness", "priority": 10, "params": {"n": 2}},
     s.ActuatorCommand: {"kind": "leds", "command": "color", "params": {"rgb": "ff0000"}},
+    s.UserProfile: {"user_id": "ana", "beta": {"broccoli": 1.5}},
     s.Health: {"service": "clock", "pid": 12, "host": "mini", "started_at": 1.0, "uptime": 0.5},
 }
 
@@ -65,6 +67,11 @@ INVALID = [
     (s.Expression, "priority", 101),
     (s.Expression, "duration", 0),
     (s.ActuatorCommand, "command", "c" * 65),
+    (s.Tick, "phase", 100),
+    (s.TickAck, "phase", -1),
+    (s.HomeostasisState, "reductions", {"hunger": 101.0}),
+    (s.UserProfile, "beta", {"broccoli": 11.0}),
+    (s.UserProfile, "user_id", "Ana Maria"),
     (s.Health, "state", "zombie"),
     (s.Health, "pid", "one"),
 ]
@@ -75,11 +82,20 @@ FLOATS = [
     (s.HomeostasisState, "wellbeing"), (s.Tick, "dt"), (s.Tick, "t"), (s.Dopamine, "dopamine"),
     (s.Dopamine, "phi"), (s.Decision, "intensity"), (s.Expression, "duration"),
     (s.Health, "started_at"), (s.Health, "uptime"),
+    (s.HomeostasisState, "reductions"), (s.UserProfile, "beta"),
 ]
 
 
 def _with(model, field, value):
     return {**VALID[model], field: value}
+
+
+def _poison(model, field, value):
+    """``field`` set to ``value``, or to ``{key: value}`` for a dict of floats."""
+    current = VALID[model].get(field)
+    if isinstance(current, dict):
+        return _with(model, field, {k: value for k in current} or {"x": value})
+    return _with(model, field, value)
 
 
 @pytest.mark.parametrize("model", list(VALID), ids=lambda m: m.__name__)
@@ -103,7 +119,7 @@ def test_wrong_type_or_out_of_range_is_rejected(model, field, value):
 @pytest.mark.parametrize(("model", "field"), FLOATS, ids=[f"{m.__name__}.{f}" for m, f in FLOATS])
 def test_non_finite_numbers_are_rejected(model, field, bad):
     with pytest.raises(ValidationError):
-        model.model_validate(_with(model, field, bad))
+        model.model_validate(_poison(model, field, bad))
 
 
 @pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity"])
@@ -153,6 +169,12 @@ UNKNOWN = [
     (s.Decision, _with(s.Decision, "previous", "dance"), "action 'dance'"),
     (s.ActionCommand, _with(s.ActionCommand, "action", "dance"), "action 'dance'"),
     (s.ActionStatus, _with(s.ActionStatus, "action", "dance"), "action 'dance'"),
+    (s.HomeostasisState, _with(s.HomeostasisState, "reductions", {"loneliness": 1.0}), "process 'loneliness'"),
+    (s.HomeostasisState, _with(s.HomeostasisState, "action", "dance"), "action 'dance'"),
+    (s.Motivation, _with(s.Motivation, "anticipation", {"dance": 1.0}), "action 'dance'"),
+    (s.Motivation, _with(s.Motivation, "deficits", {"loneliness": 1.0}), "process 'loneliness'"),
+    (s.Decision, _with(s.Decision, "wants", "dance"), "action 'dance'"),
+    (s.UserProfile, _with(s.UserProfile, "beta", {"chocolate": 1.0}), "stimulus 'chocolate'"),
 ]
 
 
@@ -184,6 +206,12 @@ def test_error_lists_the_known_names():
 def test_names_follow_the_name_pattern(name):
     with pytest.raises(ValidationError):
         s.Stimulus(name=name, present=True)
+
+
+def test_every_message_family_is_covered_here():
+    families = {m for m in vars(s).values()
+                if isinstance(m, type) and issubclass(m, s.Message) and m is not s.Message}
+    assert families == set(VALID), "add a valid payload (and invalid ones) for the new message"
 
 
 def test_sensor_models_cover_every_sensor_kind():
