@@ -69,6 +69,7 @@ class ServiceContext:
     health_period: float = 1.0
     phase: int | None = None  # the phase of each step this service works in (default: class's)
     seed: int = 0  # the run's seed; a service derives its own generator with rng()
+    run: dict[str, Any] = field(default_factory=dict)  # run options: model, state_dir, sim
 
 
 @dataclass(frozen=True)
@@ -103,6 +104,7 @@ class Service:
         self.started_at = time.time()
         self.state = "starting"
         self.last_step = -1
+        self.acked_step = -1  # the last step acknowledged (a re-sent tick is re-acked only up to it)
         if ctx.phase is not None:
             self.phase = ctx.phase
         self._heartbeat: asyncio.Task | None = None
@@ -160,6 +162,7 @@ class Service:
     def ack(self, step: int) -> None:
         """Tell the lock-step clock this service has finished its phase of ``step``."""
         self.bus.publish(self.keys.clock_ack(self.name), TickAck(service=self.name, step=step, phase=self.phase))
+        self.acked_step = max(self.acked_step, step)
 
     def rng(self, salt: str = ""):
         """A numpy generator seeded by the run's seed, this service's name and ``salt``."""
@@ -181,8 +184,8 @@ class Service:
     async def _tick(self, tick: Tick) -> None:
         if tick.phase != self.phase:
             return
-        if tick.step <= self.last_step:  # a tick re-sent after a restart elsewhere: ack again
-            if self.stepped:
+        if tick.step <= self.last_step:  # a re-sent tick: ack again if that step is done
+            if self.stepped and tick.step <= self.acked_step:
                 self.ack(tick.step)
             return
         self.last_step = tick.step

@@ -11,7 +11,7 @@ from pydantic import BaseModel, ConfigDict
 from structlog.testing import capture_logs
 
 from minibus.clock import Clock
-from minibus.schemas import Tick, TickAck
+from minibus.schemas import Expression, Tick, TickAck
 from minibus.service import Service
 from minibus.testing import ServiceHarness, merged
 
@@ -19,7 +19,7 @@ from minibus.testing import ServiceHarness, merged
 class StepperParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
     delay: float = 0.0  # seconds each step takes
-    lose_ack_of: int | None = None  # the first ack of this step is "lost" (never sent)
+    lose_ack_of: int | None = None  # the first ack of this step is lost on the way
 
 
 class Stepper(Service):
@@ -32,14 +32,20 @@ class Stepper(Service):
     def __init__(self, ctx):
         super().__init__(ctx)
         self.steps: list[int] = []
+        self.lost = False
 
     async def on_tick(self, tick: Tick) -> None:
         self.steps.append(tick.step)
         if self.params.delay:
             await asyncio.sleep(self.params.delay)
-        if tick.step == self.params.lose_ack_of:
-            return  # the re-sent tick is acknowledged by the base class without redoing the step
         self.ack(tick.step)
+
+    def ack(self, step: int) -> None:
+        if step == self.params.lose_ack_of and not self.lost:  # sent, and lost on the way
+            self.lost = True
+            self.acked_step = step
+            return
+        super().ack(step)
 
 
 def sim_clock(h, steps, wait_for, **params):
@@ -113,7 +119,7 @@ async def test_a_tick_is_resent_when_an_ack_is_missing(router):
         assert [m.step for m in ticks.messages] == [0, 1, 1, 2]
         resent = [e for e in logs if e["event"] == "tick_resent"]
         assert [(e["step"], e["waiting_for"]) for e in resent] == [(1, ["lossy"])]
-        assert lossy.steps == [0, 1, 2]  # the re-sent tick was acknowledged, not redone
+        assert lossy.steps == [0, 1, 2]  # the re-sent tick was acknowledged again, not redone
 
 
 async def test_sim_clock_reports_a_service_that_never_comes_up(router):
@@ -146,3 +152,39 @@ async def test_realtime_clock_stops_after_its_steps(router):
         await ticks.wait_for(5)
         await asyncio.sleep(0.05)
         assert [m.step for m in ticks.messages] == [0, 1, 2, 3, 4]
+
+
+class Deferred(Service):
+    """A stepped service whose step ends on a later message (``ack_after_tick = False``)."""
+
+    stepped = True
+    ack_after_tick = False
+
+    def __init__(self, ctx):
+        super().__init__(ctx)
+        self.pending: int | None = None
+
+    def subscriptions(self):
+        from minibus.service import Sub
+        return [Sub(self.keys.expression(), Expression, self.on_expression)]
+
+    def on_tick(self, tick: Tick) -> None:
+        self.pending = tick.step
+
+    def on_expression(self, msg: Expression) -> None:
+        if msg.name == "done" and self.pending is not None:
+            self.ack(self.pending)
+            self.pending = None
+
+
+async def test_a_resent_tick_is_not_acked_before_the_step_is_done(router):
+    async with ServiceHarness(router) as h:
+        ticks = await h.record(h.keys.clock_tick(), Tick)
+        await h.start(Deferred(h.context("deferred")))
+        clock = sim_clock(h, 1, ["deferred"], ack_timeout=0.05)
+        await h.start(clock)
+        await ticks.wait_for(3)  # tick 0, re-sent twice while the step is still running
+        assert not clock.finished.is_set()
+        h.publish(h.keys.expression(), Expression(name="done", source="probe"))
+        await asyncio.wait_for(clock.finished.wait(), 2.0)
+        assert {m.step for m in ticks.messages} == {0}
