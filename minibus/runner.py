@@ -3,7 +3,8 @@
 :func:`child_main` is the target of the supervisor's ``spawn`` processes. It opens the
 child's own Zenoh session (never inherited across ``fork``), runs the service until
 SIGTERM/SIGINT, stops it cleanly and exits 0. A configuration error exits 2 without a
-restart; the child also asks Linux to SIGTERM it if the supervisor dies, so no orphan is
+restart (nor does any other user error, such as a missing device or a bad model file);
+the child also asks Linux to SIGTERM it if the supervisor dies, so no orphan is
 left behind.
 """
 
@@ -43,7 +44,8 @@ def build_service(spec: dict[str, Any]) -> Service:
         bus=BusSettings.model_validate(spec["bus"]),
         vocabulary=Vocabulary(**{k: frozenset(v) for k, v in spec.get("vocabulary", {}).items()}),
         config=spec.get("config", {}), restarts=spec.get("restarts", 0),
-        health_period=spec.get("health_period", 1.0), phase=spec.get("phase"), seed=spec.get("seed", 0))
+        health_period=spec.get("health_period", 1.0), phase=spec.get("phase"), seed=spec.get("seed", 0),
+        run=spec.get("run", {}))
     return load_class(spec["cls"])(ctx)
 
 
@@ -111,9 +113,9 @@ def child_main(specs: list[dict[str, Any]]) -> None:
     except ConfigError as exc:
         print(f"minibus: error: {exc}", file=sys.stderr)
         sys.exit(EXIT_CONFIG)
-    except UserError as exc:
+    except UserError as exc:  # a bad model file, a missing device: a restart would not help
         print(f"minibus: error: {names}: {exc}", file=sys.stderr)
-        sys.exit(1)
+        sys.exit(EXIT_CONFIG)
     except KeyboardInterrupt:
         pass
     log.debug("child_exit")

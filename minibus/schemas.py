@@ -154,6 +154,8 @@ class HomeostasisState(Message):
     deficits: Annotated[dict[Name, Deficit], _known("processes")]
     wellbeing: float = Field(ge=0, le=100, allow_inf_nan=False, description="well-being, 0 (lousy) .. 100 (ideal)")
     active: list[Name] = Field(default_factory=list, description="deficits that are active (d > threshold)")
+    before: Annotated[dict[Name, Deficit], _known("processes")] = Field(
+        default_factory=dict, description="deficits at the start of the step")
     reductions: Annotated[dict[Name, Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)]],
                           _known("processes")] = Field(
         default_factory=dict, description="deficit reduction Δd applied this step by the running action")
@@ -207,8 +209,10 @@ class Motivation(Message):
     step: Step
     t: Seconds
     intensities: Annotated[dict[Name, Finite], _known("actions")] = Field(
-        description="motivation intensity M_a of each candidate (stimulus perceived, a deficit active)")
-    untried: list[Name] = Field(default_factory=list, description="candidates whose channel never paid out")
+        description="motivation intensity M_a of each action whose stimulus is perceived")
+    candidates: list[Name] = Field(default_factory=list, description="actions that may start now "
+                                   "(stimulus perceived and a deficit active)")
+    untried: list[Name] = Field(default_factory=list, description="actions whose channel never paid out")
     anticipation: Annotated[dict[Name, Finite], _known("actions")] = Field(
         default_factory=dict, description="M_a each action would have if its stimulus appeared now")
     deficits: Annotated[dict[Name, Deficit], _known("processes")] = Field(default_factory=dict)

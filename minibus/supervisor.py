@@ -53,13 +53,14 @@ class Supervisor:
 
     def __init__(self, config: RuntimeConfig, raw: dict[str, Any], vocabulary: Vocabulary, *,
                  sim: bool = False, steps: int | None = None, period: float | None = None,
-                 log_level: str | None = None, seed: int = 0,
+                 log_level: str | None = None, seed: int = 0, run: dict[str, Any] | None = None,
                  on_started: Callable[["Supervisor"], Awaitable[None]] | None = None,
                  on_finished: Callable[["Supervisor"], Awaitable[None]] | None = None) -> None:
         self.config, self.raw, self.vocabulary = config, raw, vocabulary
         self.sim, self.steps, self.period, self.log_level = sim, steps, period, log_level
         self.on_started, self.on_finished = on_started, on_finished
         self.seed = seed
+        self.run_options = {"sim": sim, **(run or {})}
         groups: dict[str, list[ServiceSpec]] = {}
         self.phases: dict[str, int] = {}
         for spec in config.services:
@@ -85,7 +86,7 @@ class Supervisor:
             "vocabulary": {"stimuli": sorted(v.stimuli), "actions": sorted(v.actions),
                            "processes": sorted(v.processes)},
             "config": self.raw, "restarts": child.restarts, "phase": self.phases[spec.name],
-            "seed": self.seed, "health_period": self.config.supervisor.health_period,
+            "seed": self.seed, "run": self.run_options, "health_period": self.config.supervisor.health_period,
             "log_level": self.log_level,
         }
 
@@ -110,7 +111,7 @@ class Supervisor:
         proc.join()
         self.log.warning("child_exited", child=child.name, exitcode=code)
         if code == EXIT_CONFIG:
-            self._fail(f"service {child.name!r} has an invalid configuration (see above)", EXIT_CONFIG)
+            self._fail(f"service {child.name!r} cannot run (see the error above)", EXIT_CONFIG)
             return
         child.failures.append(now)
         while child.failures and now - child.failures[0] > policy.window:

@@ -1,0 +1,75 @@
+"""Homeostasis clock service: the robot's internal processes, deficits and well-being.
+
+Purpose
+    Owns the internal processes of MODEL.md §1 (:class:`minibus.model.homeostasis.Homeostasis`)
+    and advances them once per step.
+Subscribes
+    ``action/*/status`` (FIFO): the action running in the previous step, whose effect is
+    applied in this one (instead of its process's drift).
+Publishes
+    ``homeostasis/state`` every step (phase FEEL): deficits before and after the step,
+    well-being, active deficits, the reductions Δd applied and by which action.
+State
+    The current value of every process; ``initial`` param (deficit name -> value) or the
+    config's ``homeostasis.initial_deficit`` at start.
+Failure
+    Statuses of unknown actions are rejected by the bus layer (vocabulary).
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from minibus.errors import ConfigError
+from minibus.model.config import ModelConfig
+from minibus.model.homeostasis import Homeostasis
+from minibus.schemas import ActionStatus, HomeostasisState, Tick
+from minibus.service import Phase, Service, Sub
+
+
+class HomeostasisParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    initial: dict[str, float] = Field(default_factory=dict, description="deficit name -> initial deficit")
+
+
+class HomeostasisService(Service):
+    Params = HomeostasisParams
+    stepped = True
+    phase = Phase.FEEL
+
+    def __init__(self, ctx) -> None:
+        super().__init__(ctx)
+        self.model_config = ModelConfig.from_mapping(ctx.config)
+        self.model = Homeostasis(self.model_config)
+        self.deficit_names = self.model_config.deficit_names
+        if self.params.initial:
+            unknown = set(self.params.initial) - set(self.deficit_names)
+            if unknown:
+                raise ConfigError(f"homeostasis: unknown deficits {sorted(unknown)}; known: {self.deficit_names}")
+            self.model.set_deficits({self.model_config.process_names[self.deficit_names.index(k)]: v
+                                     for k, v in self.params.initial.items()})
+        self.status: dict[str, str] = {}
+
+    def subscriptions(self) -> list[Sub]:
+        return [Sub(self.keys.action_status("*"), ActionStatus, self.on_status)]
+
+    def on_status(self, msg: ActionStatus) -> None:
+        self.status[msg.action] = msg.state
+
+    def running(self) -> str | None:
+        running = [a for a in self.model_config.action_names if self.status.get(a) == "running"]
+        return running[0] if running else None
+
+    def on_tick(self, tick: Tick) -> None:
+        action = self.running()
+        r = self.model.step(running=action, dt=tick.dt)
+        names = self.deficit_names
+        self.publish(self.keys.homeostasis_state(), HomeostasisState(
+            step=tick.step, t=tick.t,
+            deficits={n: float(d) for n, d in zip(names, r.deficits)},
+            before={n: float(d) for n, d in zip(names, r.before)},
+            wellbeing=min(100.0, max(0.0, self.model.wellbeing())),
+            active=[n for n, a in zip(names, self.model.active()) if a],
+            reductions={n: float(x) for n, x in zip(names, r.reduction) if x > 0},
+            action=action))

@@ -1,0 +1,83 @@
+"""Perception manager service: raw sensor readings to stimuli, touch to signed feedback.
+
+Purpose
+    The paper's perception manager (§3.2.1): one uniform view of what the robot perceives.
+Subscribes
+    ``sensor/photosensor``, ``sensor/rfid``, ``sensor/camera`` (latest), ``sensor/touch``
+    (FIFO), ``stimulus/*`` (FIFO: injected stimuli, source other than perception).
+Publishes
+    ``stimulus/<name>`` on each onset/offset, ``perception`` every step (phase PERCEIVE),
+    ``feedback`` for each touch (caress positive, hit negative). In real time an onset is
+    published as soon as the reading arrives, not only at the next step.
+State
+    The debounced state of every stimulus (:mod:`services.perception.logic`).
+Failure
+    Invalid readings are rejected by the bus layer and change nothing.
+"""
+
+from __future__ import annotations
+
+from minibus.bus import Policy
+from minibus.model.config import ModelConfig
+from minibus.schemas import (CameraReading, Feedback, LightReading, Perception, RfidReading, Stimulus, Tick,
+                             TouchReading)
+from minibus.service import Phase, Service, Sub
+from services.perception.logic import Perception as PerceptionLogic
+from services.perception.logic import PerceptionParams
+
+
+class PerceptionService(Service):
+    Params = PerceptionParams
+    stepped = True
+    phase = Phase.PERCEIVE
+
+    def __init__(self, ctx) -> None:
+        super().__init__(ctx)
+        model = ModelConfig.from_mapping(ctx.config)
+        self.logic = PerceptionLogic(self.params, model.stimulus_names)
+        self.t = 0.0
+        self.step = 0
+        self.realtime = True
+        self.seen: dict[str, int] = {}
+
+    def subscriptions(self) -> list[Sub]:
+        k = self.keys
+        return [
+            Sub(k.sensor("photosensor"), LightReading, self.on_reading, Policy.LATEST),
+            Sub(k.sensor("rfid"), RfidReading, self.on_reading, Policy.LATEST),
+            Sub(k.sensor("camera"), CameraReading, self.on_reading, Policy.LATEST),
+            Sub(k.sensor("touch"), TouchReading, self.on_touch, Policy.FIFO),
+            Sub(k.stimulus("*"), Stimulus, self.on_stimulus, Policy.FIFO),
+        ]
+
+    def on_reading(self, msg) -> None:
+        self.logic.reading("", msg)
+        if self.realtime:
+            self._events()
+
+    def on_touch(self, msg: TouchReading) -> None:
+        reward = self.logic.touch(msg)
+        self.publish(self.keys.feedback(), Feedback(gesture=msg.gesture, reward=reward, user_id=msg.user_id,
+                                                    t=self.t, step=self.step))
+
+    def on_stimulus(self, msg: Stimulus) -> None:
+        if msg.source != "perception":
+            self.logic.inject(msg.name, msg.present)
+            if self.realtime:
+                self._events(publish=False)
+
+    def _events(self, publish: bool = True) -> dict[str, bool]:
+        events, present = self.logic.step(self.t)
+        for name, on in events:
+            if on:
+                self.seen[name] = self.seen.get(name, 0) + 1
+            if publish:
+                self.publish(self.keys.stimulus(name),
+                             Stimulus(name=name, present=on, t=self.t, step=self.step, source="perception"))
+        return present
+
+    def on_tick(self, tick: Tick) -> None:
+        self.t, self.step, self.realtime = tick.t, tick.step, tick.mode == "realtime"
+        present = self._events()
+        self.publish(self.keys.perception(), Perception(step=tick.step, t=tick.t, present=present,
+                                                        user_id=self.logic.user_id))
