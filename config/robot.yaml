@@ -32,6 +32,11 @@ dopamine:
   phi_congruent: 0.75    # same stimulus within the memory window after a reward
   phi_inconsistent: 0.5  # another stimulus within that window
   memory_window: 30.0    # s a reward's stimulus is remembered
+  # When a trace ends. horizon: it runs for `horizon` s after the onset whatever happens
+  # (a new onset of the stimulus, or an episode abandoned before any reward, ends it);
+  # reward: it ends on the step its action is over (MODEL.md §3 read literally). Only
+  # `horizon` gives the paper's Fig. 5a dip after an early reward (benchmarks/README.md).
+  trace_end: horizon
 
 arbiter:
   margin: 0.5            # a challenger must beat the running action's motivation by this

@@ -90,6 +90,12 @@ class DopamineParams(_Strict):
     phi_congruent: float = Field(0.75, gt=0.0, le=1.0)
     phi_inconsistent: float = Field(0.5, gt=0.0, le=1.0)
     memory_window: float = Field(30.0, ge=0.0, allow_inf_nan=False)
+    trace_end: Literal["horizon", "reward"] = Field(
+        "horizon",
+        description="horizon: a trace runs its whole horizon after the onset (a reward does "
+        "not end it; a new onset or an unrewarded abandonment does); reward: it ends on the "
+        "step its action is over (MODEL.md §3, literal reading)",
+    )
 
     @model_validator(mode="after")
     def _steps(self) -> DopamineParams:

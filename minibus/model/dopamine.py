@@ -21,8 +21,10 @@ One step (time ``t``, ``dt`` seconds), per slot, in this order:
 
 1. close: while a trace is live and unrewarded, ``Δ = t − ST``; the first step with a
    non-zero reward ``r`` sets ``RT = t`` (``Δ`` then stays ``RT − ST``) and records the
-   delay in the channel's running mean; a trace whose action ended (``ended``) or whose
-   age reached the horizon stops: from this step on ``x = 0``.
+   delay in the channel's running mean. A trace whose age reached the horizon stops;
+   with ``trace_end: reward`` a trace whose action ended (``ended``) stops too, with
+   ``trace_end: horizon`` (default) only one abandoned before any reward does. From the
+   step a trace stops, ``x = 0``.
 2. onsets: a rising edge of a stimulus binds its action's slot to channel (S(t), a),
    with ``φ`` from the reward memory (the stimulus of the last reward, for
    ``memory_window`` seconds: same stimulus → ``phi_congruent``, another →
@@ -52,7 +54,7 @@ Public API::
         external   float (A,)   signed external reward per action this step
         beta       float or (A,) user preference per stimulus (default users.default_beta)
         ended      bool (A,)    action episode over (reward delivered / abandoned); by
-                                default a trace ends on the step its action is rewarded
+                                default none (trace_end: reward - the rewarded step)
     tel: Telemetry  arrays per action: dreg, v, V, dvr, p, phi, discount, live,
                     candidate, motivation, untried; tel.as_dict() -> {action: {...}}
     eng.motivation(deficits, perceived) -> (M, candidates, untried)   # MODEL.md §7
@@ -126,7 +128,10 @@ def close_traces(
     st.delta[pending] = t - st.start[pending]
     newly = pending & (r != 0)
     st.reward_time[newly] = t
-    st.live &= ~ended
+    if p.trace_end == "reward":
+        st.live &= ~ended
+    else:  # only an episode abandoned before any reward ends its trace early
+        st.live &= ~(ended & np.isnan(st.reward_time))
     st.live &= (t - st.start) < p.horizon - 1e-9
     return newly
 
@@ -320,7 +325,10 @@ class DopamineEngine:
         gamma = 1.0 + deficits / prm.vmax
         pleasure_in = red * gamma
         r = pleasure_in + ext
-        ended = (r != 0) if ended is None else np.asarray(ended, dtype=bool).reshape(A)
+        if ended is None:
+            ended = (r != 0) if prm.trace_end == "reward" else np.zeros(A, dtype=bool)
+        else:
+            ended = np.asarray(ended, dtype=bool).reshape(A)
         st = self.state
         w_flat = self.w.reshape(-1, self.K)
 

@@ -41,6 +41,55 @@ class TrialsOutput:
     p: np.ndarray | None = None
 
 
+_CACHE: dict = {}
+
+
+def _linear(k: np.ndarray, live: np.ndarray, wk: np.ndarray, R: np.ndarray,
+            params: DopamineParams) -> np.ndarray:
+    """Weight change of ``B`` lanes that share one feature sequence, in closed form.
+
+    With the features ``x(i)`` common to all lanes, the eligibility traces ``e(i)`` are
+    common too (matrix ``E``), and ``V(i) = V0(i) + αv Σ_{τ<i} δvr(τ) E[τ, k(i)]`` is linear
+    in the past ``δvr``. The step equations then read ``(F − a D G) δvr = a (R + D V0)``
+    with ``a = dt/τδ``, ``F`` the filter ``δ(i) − (1−a) δ(i−1)``, ``D`` the difference
+    and ``G[i, τ] = αv E[τ, k(i)]`` for ``τ < i``: a unit lower-triangular system that
+    depends only on the features, so its inverse is computed once and reused by every
+    round. The result equals the step-by-step loop up to float rounding (~1e-13)."""
+    n = k.size
+    key = (k.tobytes(), live.tobytes(), wk.shape[1], params.lam, params.alpha_v,
+           params.dt, params.tau_delta)
+    cached = _CACHE.get(key)
+    if cached is None:
+        K = wk.shape[1]
+        E = np.zeros((n, K))
+        e = np.zeros(K)
+        for i in range(n):
+            e *= params.lam
+            if i > 0 and live[i - 1]:
+                e[k[i - 1]] += 1.0
+            E[i] = e
+        a = params.dt / params.tau_delta
+        G = params.alpha_v * (E[:, k].T * live[:, None])  # G[i, τ] = αv E[τ, k(i)] l(i)
+        G = np.tril(G, -1)
+        DG = G.copy()
+        DG[1:] -= G[:-1]
+        F = np.eye(n)
+        F[np.arange(1, n), np.arange(n - 1)] = -(1.0 - a)
+        Minv = np.linalg.inv(F - a * DG)
+        cached = (Minv, E, a)
+        if len(_CACHE) > 8:
+            _CACHE.clear()
+        _CACHE[key] = cached
+    Minv, E, a = cached
+    V0 = (wk[:, k] * live[None, :]).T  # (n, B)
+    rhs = R.copy()
+    rhs += V0
+    rhs[1:] -= V0[:-1]
+    rhs *= a
+    dvr = Minv @ rhs
+    return params.alpha_v * (E.T @ dvr)  # (K, B)
+
+
 def run_trials(
     ws: np.ndarray,
     onset: np.ndarray,
@@ -59,9 +108,10 @@ def run_trials(
 
     ``reward`` is each trial's total reward at ``reward_step`` (weighted deficit reduction
     plus external reward), ``pleasure_in`` its weighted deficit reduction ``Σ Δd γ``.
-    Without ``record`` the loop stops ``tail`` steps after the last reward (learning from
-    the eligibility tail is then below float resolution for the default parameters only
-    approximately; pass ``tail=None`` to run all ``steps``)."""
+    Without ``record`` the loop stops ``tail`` steps after the last trace ends (the reward
+    with ``trace_end: reward``, the horizon otherwise); the learning left in the decaying
+    eligibility tail after that is dropped (with the defaults it is below 1e-6 of a
+    weight after 20 steps). ``tail=None`` runs all ``steps``."""
     ws = np.array(ws, dtype=float)
     B, K = ws.shape
     onset = np.asarray(onset, dtype=np.int64).reshape(B)
@@ -70,13 +120,16 @@ def run_trials(
     dt = params.dt
     micro = params.micro_t
     horizon_steps = int(np.ceil(params.horizon / dt - 1e-9))
-    end = steps if (record or tail is None) else min(steps, int(rstep.max()) + 1 + tail)
+    last = rstep.max() if params.trace_end == "reward" else (onset + horizon_steps).max()
+    end = steps if (record or tail is None) else min(steps, int(last) + 1 + tail)
     start = int(max(0, onset.min()))
 
     # features of every step, precomputed: k (clipped at 0) and a live mask
     ti = np.arange(start, end)
     age = ti[:, None] - onset[None, :]
-    live = (age >= 0) & (ti[:, None] < rstep[None, :]) & (age < horizon_steps)
+    live = (age >= 0) & (age < horizon_steps)
+    if params.trace_end == "reward":
+        live &= ti[:, None] < rstep[None, :]
     k = np.where(live, np.floor(age * dt / micro + 1e-9).astype(np.int64), 0)
     k = np.minimum(k, K - 1)
     livef = live.astype(float)
@@ -95,31 +148,56 @@ def run_trials(
     if record:
         V_rec = np.zeros((steps, B))
         dvr_rec = np.zeros((steps, B))
+    if learn and not record and bool((onset == onset[0]).all()):
+        # every lane sees the same features: the trial is one linear system (see _linear)
+        wk += _linear(k[:, 0], live[:, 0], wk, R, params).T
+        ws[:, :k_eff] = wk
+        return TrialsOutput(ws=ws, delays=(rstep - onset) * dt)
     k_prev = np.zeros(B, dtype=np.int64)
     live_prev = np.zeros(B)
-    # all onsets at the same step (the usual case): one microstate column for every lane,
-    # so plain slices replace fancy indexing
+    # All onsets at the same step (the usual case): one microstate column for every lane,
+    # so plain slices replace fancy indexing. Columns above the highest microstate reached
+    # so far have e = 0 exactly and are skipped (adding 0 changes nothing).
     aligned = bool((onset == onset[0]).all())
-    kcol = k.max(axis=1) if aligned else None
+    kcol = k.max(axis=1).tolist()
+    all_live = live.all(axis=1).tolist()
+    has_r = (R != 0).any(axis=1).tolist()
+    keep = 1.0 - a_d
     kc_prev = 0
+    prev_all = False
+    kmax = 0
     for i in range(n):
         if aligned:
-            kc = int(kcol[i])
-            V = wk[:, kc] * livef[i]
+            kc = kcol[i]
+            V = wk[:, kc].copy() if all_live[i] else wk[:, kc] * livef[i]
         else:
             ki = k[i]
             V = wk[rows, ki] * livef[i]
-        eps = R[i] + V - V_prev
-        dvr += a_d * (eps - dvr)
-        e *= lam
+        x = V - V_prev
+        if has_r[i]:
+            x += R[i]
+        x *= a_d
+        dvr *= keep
+        dvr += x
         if aligned:
-            e[:, kc_prev] += live_prev
+            kmax = max(kmax, kc)
+            cols = slice(0, kmax + 1)
+            ec = e[:, cols]
+            ec *= lam
+            if prev_all:
+                e[:, kc_prev] += 1.0
+            else:
+                e[:, kc_prev] += live_prev
             kc_prev = kc
+            prev_all = all_live[i]
+            if learn:
+                wk[:, cols] += (alpha * dvr)[:, None] * ec
         else:
+            e *= lam
             e[rows, k_prev] += live_prev
             k_prev = ki
-        if learn:
-            wk += (alpha * dvr)[:, None] * e
+            if learn:
+                wk += (alpha * dvr)[:, None] * e
         V_prev = V
         live_prev = livef[i]
         if record:
