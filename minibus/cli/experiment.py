@@ -1,0 +1,69 @@
+"""``minibus experiment NAME``: reproduce one of the paper's experiments (or all).
+
+Writes ``OUT/NAME/NAME.png`` and ``OUT/NAME/metrics.json``; see
+:mod:`minibus.experiments.runner`.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from minibus.experiments.runner import NAMES, run_experiment
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "experiment",
+        help="reproduce the paper's experiments (figures and metrics)",
+        description="Reproduce the paper's experiments (Figures 4-8): "
+        f"NAME is one of {', '.join(NAMES)} or all.",
+    )
+    p.add_argument("name", metavar="NAME", help=f"{', '.join(NAMES)} or all")
+    p.add_argument("--out", default="results", metavar="DIR",
+                   help="output directory (default ./results)")
+    p.add_argument("--seed", type=int, default=None, metavar="N",
+                   help="random seed (default: seed of config/experiments.yaml)")
+    p.add_argument("--config", default=None, metavar="PATH",
+                   help="robot config (default config/robot.yaml)")
+    p.add_argument("--experiments-config", default=None, metavar="PATH",
+                   help="experiment protocols (default config/experiments.yaml)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   dest="overrides",
+                   help="override a parameter of either file (repeatable)")
+    p.add_argument("--model", default=None, metavar="PATH",
+                   help="trained .npz for wellbeing (default: train first)")
+    p.set_defaults(func=run)
+
+
+def _summary(name: str, m: dict) -> str:
+    if name == "anticipation":
+        parts = [f"round {r}: stimulus {v['stimulus_peak']:.2f} reward {v['reward_peak']:.2f}"
+                 for r, v in m["rounds"].items()]
+        return "; ".join(parts) + f"; v rises: {m['expected_reward_rises']}"
+    if name == "timing":
+        e, late = m["early"], m["late"]
+        return (f"early: burst {e['reward_peak']:.2f}, dip after {e['min_after_reward']:.2f}; "
+                f"late: dip before {late['min_before_reward']:.2f}, burst {late['reward_peak']:.2f}")
+    if name == "users":
+        return "; ".join(f"{u}: onset {v['onset_dopamine']:+.2f}, engages {v['engages']}"
+                         for u, v in m.items())
+    if name == "selection":
+        return f"{m['correct']}/{m['total']} situations correct"
+    if name == "wellbeing":
+        return f"initial {m['initial']:.1f}, mean over steps 60-300 {m['mean_60_300']:.2f}"
+    return ""
+
+
+def run(args: argparse.Namespace) -> int:
+    results = run_experiment(
+        args.name,
+        out_dir=args.out,
+        seed=args.seed,
+        config_path=args.config,
+        experiments_path=args.experiments_config,
+        overrides=args.overrides,
+        model_path=args.model,
+    )
+    for name, metrics in results.items():
+        print(f"{name}: {_summary(name, metrics)} -> {args.out}/{name}/")
+    return 0

@@ -1,0 +1,161 @@
+"""Run the paper's experiments by name and write their figures and metrics.
+
+``run_experiment(name, out_dir, ...)`` loads ``config/robot.yaml`` (the model) and
+``config/experiments.yaml`` (the protocols), applies ``SECTION.KEY=VALUE`` overrides to
+either file (a model section such as ``dopamine.tau`` or an experiment section such as
+``anticipation.rounds``), seeds one ``numpy.random.Generator`` per experiment from the
+same seed, runs it, and writes ``OUT/NAME/NAME.png`` and ``OUT/NAME/metrics.json``.
+Same seed, same configuration: same metrics, bit for bit.
+
+Public API::
+
+    NAMES                                          # the five experiment names
+    load_setup(config_path=None, experiments_path=None, overrides=()) -> Setup
+    run_one(name, setup, seed, progress=True, engine=None) -> Result
+    run_experiment(name, out_dir="results", seed=None, config_path=None,
+                   experiments_path=None, overrides=(), model_path=None,
+                   progress=True) -> dict[name, metrics]
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ValidationError
+
+from minibus.errors import ConfigError, UserError
+from minibus.experiments import anticipation, figures, selection, timing, users, wellbeing
+from minibus.experiments.common import Result
+from minibus.model import persistence
+from minibus.model.config import (
+    DEFAULT_CONFIG_PATH,
+    DEFAULT_EXPERIMENTS_PATH,
+    MODEL_SECTIONS,
+    ModelConfig,
+    apply_overrides,
+    format_validation_error,
+    load_yaml,
+    split_overrides,
+)
+from minibus.model.dopamine import DopamineEngine
+from minibus.progress import Progress
+
+MODULES = {
+    "anticipation": (anticipation, anticipation.AnticipationParams),
+    "timing": (timing, timing.TimingParams),
+    "users": (users, users.UsersParams),
+    "selection": (selection, selection.SelectionParams),
+    "wellbeing": (wellbeing, wellbeing.WellbeingParams),
+}
+NAMES = tuple(MODULES)
+
+
+@dataclass(frozen=True)
+class Setup:
+    config: ModelConfig
+    params: dict[str, BaseModel]
+    seed: int
+
+
+def load_setup(
+    config_path: str | Path | None = None,
+    experiments_path: str | Path | None = None,
+    overrides: Iterable[str] = (),
+) -> Setup:
+    config_path = Path(config_path) if config_path else DEFAULT_CONFIG_PATH
+    experiments_path = Path(experiments_path) if experiments_path else DEFAULT_EXPERIMENTS_PATH
+    mine, rest = split_overrides(overrides, MODEL_SECTIONS)
+    exp_over, unknown = split_overrides(rest, NAMES)
+    if unknown:
+        raise ConfigError(
+            f"bad --set {unknown[0].text!r}: unknown section {unknown[0].section!r} "
+            f"(model: {', '.join(MODEL_SECTIONS)}; experiments: {', '.join(NAMES)})"
+        )
+    raw = apply_overrides(load_yaml(config_path), mine)
+    config = ModelConfig.from_mapping(raw, source=str(config_path))
+    raw_exp = apply_overrides(load_yaml(experiments_path), exp_over)
+    extra = sorted(set(raw_exp) - set(NAMES) - {"seed"})
+    if extra:
+        raise ConfigError(f"{experiments_path}: {extra[0]}: unknown section")
+    params: dict[str, BaseModel] = {}
+    for name, (_, cls) in MODULES.items():
+        section = raw_exp.get(name) or {}
+        if not isinstance(section, dict):
+            raise ConfigError(f"{experiments_path}: {name}: must be a mapping")
+        try:
+            params[name] = cls.model_validate(section)
+        except ValidationError as exc:
+            msg = format_validation_error(exc)
+            raise ConfigError(f"{experiments_path}: {name}.{msg}") from None
+    seed = raw_exp.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise ConfigError(f"{experiments_path}: seed must be a non-negative integer")
+    return Setup(config, params, seed)
+
+
+def _total(name: str, setup: Setup, trained: bool) -> int:
+    p: Any = setup.params[name]
+    return {
+        "anticipation": lambda: p.rounds,
+        "timing": lambda: p.rounds,
+        "users": lambda: 2 * p.rounds,
+        "selection": lambda: p.rounds,
+        "wellbeing": lambda: 0 if trained else p.train_rounds,
+    }[name]()
+
+
+def run_one(name: str, setup: Setup, seed: int, progress: bool = True,
+            engine: DopamineEngine | None = None) -> Result:
+    module, _ = MODULES[name]
+    rng = np.random.default_rng(seed)
+    total = _total(name, setup, engine is not None)
+    with Progress(total, label=name, enabled=None if (progress and total) else False) as bar:
+        if name == "wellbeing":
+            return module.run(setup.config, setup.params[name], rng, bar, engine=engine,
+                              selection_params=setup.params["selection"])
+        return module.run(setup.config, setup.params[name], rng, bar)
+
+
+def metrics_json(metrics: dict) -> str:
+    return json.dumps(metrics, indent=2, allow_nan=True) + "\n"
+
+
+def run_experiment(
+    name: str,
+    out_dir: str | Path = "results",
+    seed: int | None = None,
+    config_path: str | Path | None = None,
+    experiments_path: str | Path | None = None,
+    overrides: Iterable[str] = (),
+    model_path: str | Path | None = None,
+    progress: bool = True,
+) -> dict[str, dict]:
+    names = NAMES if name == "all" else (name,)
+    if name != "all" and name not in MODULES:
+        raise UserError(f"unknown experiment {name!r} (choose from {', '.join(NAMES)}, all)")
+    setup = load_setup(config_path, experiments_path, list(overrides))
+    seed = setup.seed if seed is None else seed
+    engine = None
+    if model_path is not None:
+        if "wellbeing" not in names:
+            raise UserError("--model is only used by the wellbeing experiment")
+        engine = DopamineEngine(setup.config)
+        persistence.load_into(model_path, engine)
+    out_dir = Path(out_dir)
+    results: dict[str, dict] = {}
+    for n in names:
+        res = run_one(n, setup, seed, progress, engine if n == "wellbeing" else None)
+        target = out_dir / n
+        try:
+            target.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"cannot create {target}: {exc.strerror or exc}") from None
+        (target / "metrics.json").write_text(metrics_json(res.metrics), encoding="utf-8")
+        figures.draw(res, target / f"{n}.png", setup.config)
+        results[n] = res.metrics
+    return results
