@@ -1,0 +1,149 @@
+"""The hardware adapter interface: one per device kind, mock or real behind it.
+
+A *sensor adapter* turns a device into readings (the models of
+:data:`minibus.schemas.SENSOR_MODELS`); an *actuator adapter* drives a device with
+:class:`~minibus.schemas.ActuatorCommand` messages. Services own the bus, adapters own
+the device: an adapter never imports the bus, so it is tested with plain files.
+
+Lifecycle, the same for both::
+
+    Adapter(params, log=...)   configure only: validate ``params`` (its ``Params`` model), no I/O
+    open()                     acquire the device; a missing device is a ConfigError naming the path
+    poll(t) / apply(command)   many times
+    close()                    release the device; safe to call twice, and after a failed open()
+
+``poll(t)`` returns one reading, or ``None`` when nothing changed since the last poll
+(level-like devices: the reading is reported when it differs from the last one reported,
+ignoring its time ``t``; touch: every new touch). A device may have several readings
+waiting (touches): callers call ``poll`` again until it returns ``None``. Readings are
+stamped with the ``t`` they were polled at.
+
+Failure behaviour: a reading that fails (device gone, garbage) is never an exception out
+of ``poll``/``apply``: the adapter logs a structured warning once when the device starts
+failing (and ``device_recovered`` when it works again), counts it in ``failures`` and
+returns ``None``.
+
+Methods are plain (synchronous, non-blocking) because every device here is a file read
+or write that never waits; an adapter that must wait may define them ``async`` and the
+services await the result.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+from typing import Any, ClassVar
+
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from minibus.errors import ConfigError
+from minibus.log import get_logger
+from minibus.schemas import SENSOR_MODELS, ActuatorCommand, Message
+
+#: kinds of actuators an ActuatorService can drive
+ACTUATOR_KINDS = ("leds", "eyes", "speaker", "motors")
+
+
+class NoParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Adapter:
+    """Shared configuration, logging and failure reporting of every adapter."""
+
+    Params: ClassVar[type[BaseModel]] = NoParams
+    kind: ClassVar[str] = ""  #: the device kind: a key of SENSOR_MODELS or one of ACTUATOR_KINDS
+
+    def __init__(self, params: dict[str, Any] | None = None, *, log=None) -> None:
+        try:
+            self.params = self.Params.model_validate(params or {})
+        except ValidationError as exc:
+            err = exc.errors(include_url=False)[0]
+            where = ".".join(str(p) for p in err.get("loc", ()))
+            raise ConfigError(f"{type(self).__name__}: invalid adapter_params: "
+                              f"{where + ': ' if where else ''}{err['msg']}") from None
+        self.log = (log or get_logger()).bind(adapter=type(self).__name__, device=self.kind)
+        self.failures = 0  #: readings or writes that failed since the adapter was created
+        self._failing: str | None = None
+
+    def open(self) -> None:
+        """Acquire the device (no-op by default)."""
+
+    def close(self) -> None:
+        """Release the device (no-op by default)."""
+
+    # -- failure reporting -----------------------------------------------------------------
+    def failed(self, event: str, **fields: Any) -> None:
+        """Count a failure; log ``event`` (a warning) when it is not the failure already logged."""
+        self.failures += 1
+        what = f"{event}:{fields.get('reason', '')}"
+        if what != self._failing:
+            self._failing = what
+            self.log.warning(event, failures=self.failures, **fields)
+
+    def ok(self) -> None:
+        """The device works (again): log ``device_recovered`` after a failure."""
+        if self._failing is not None:
+            self._failing = None
+            self.log.info("device_recovered", failures=self.failures)
+
+
+class SensorAdapter(Adapter):
+    """A device that produces readings of one model (``model``)."""
+
+    model: ClassVar[type[Message]]
+
+    def __init_subclass__(cls, **kw: Any) -> None:
+        super().__init_subclass__(**kw)
+        if cls.kind and "model" not in cls.__dict__ and cls.kind in SENSOR_MODELS:
+            cls.model = SENSOR_MODELS[cls.kind]
+
+    def poll(self, t: float) -> Message | None:
+        """The reading if it changed since the last poll (touch: the next new touch), else ``None``."""
+        raise NotImplementedError
+
+
+class ChangeFilter:
+    """Remembers the last reading reported; ``changed(r)`` if ``r`` differs (``t`` ignored)."""
+
+    def __init__(self) -> None:
+        self.last: dict[str, Any] | None = None
+
+    def changed(self, reading: Message) -> bool:
+        value = reading.model_dump(exclude={"t", "v"})
+        if value == self.last:
+            return False
+        self.last = value
+        return True
+
+
+class ActuatorAdapter(Adapter):
+    """A device driven by :class:`ActuatorCommand`; ``history`` records every command applied."""
+
+    def __init__(self, params: dict[str, Any] | None = None, *, log=None) -> None:
+        super().__init__(params, log=log)
+        self.history: list[ActuatorCommand] = []
+
+    def apply(self, command: ActuatorCommand) -> None:
+        """Drive the device; record ``command`` in ``history`` (also when the device failed)."""
+        raise NotImplementedError
+
+
+def load_adapter(path: str, base: type[Adapter], params: dict[str, Any] | None = None, *, log=None) -> Adapter:
+    """Import ``"package.module:Class"``, check it is a ``base`` and build it with ``params``."""
+    module_name, sep, attr = path.partition(":")
+    if not sep or not module_name or not attr:
+        raise ConfigError(f"adapter {path!r} is not of the form package.module:ClassName")
+    try:
+        cls = getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(f"cannot load adapter {path!r}: {exc}") from None
+    if not (isinstance(cls, type) and issubclass(cls, base)):
+        raise ConfigError(f"adapter {path!r} is not a {base.__name__}")
+    return cls(params, log=log)
+
+
+async def call(fn, *args: Any) -> Any:
+    """Call an adapter method, awaiting the result if the adapter made it ``async``."""
+    result = fn(*args)
+    return await result if inspect.isawaitable(result) else result

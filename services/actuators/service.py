@@ -1,0 +1,74 @@
+"""The actuator service: applies ``actuator/<kind>`` commands to one actuator adapter."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from hardware_adapters.base import ActuatorAdapter, call, load_adapter
+from minibus.bus import Policy
+from minibus.errors import ConfigError
+from minibus.schemas import ActuatorCommand
+from minibus.service import Service, Sub
+
+
+class ActuatorParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    kind: Literal["leds", "eyes", "speaker", "motors"]
+    adapter: str = Field(description="package.module:Class of an ActuatorAdapter, e.g. hardware_adapters.mock.actuators:MockLeds")
+    adapter_params: dict[str, Any] = Field(default_factory=dict)
+
+
+class ActuatorService(Service):
+    """Purpose: drives one actuator (LEDs, eyes, speaker or motors) through its adapter.
+
+    Which adapter (mock or real) is one line of config: ``params.adapter``.
+
+    Subscribes: ``actuator/<kind>`` (``ActuatorCommand``, FIFO: every command, in order).
+    Publishes: nothing but its health; the adapter drives or records the device.
+    State: the adapter (and the device it holds open); ``applied``, commands applied.
+
+    Failure behaviour: an unknown adapter, invalid ``adapter_params``, an adapter for
+    another kind or a missing device at start is a ConfigError (the child exits 2, no
+    restart). A command whose ``kind`` is not this service's is skipped with an
+    ``actuator_kind_mismatch`` warning; a write that fails is the adapter's warning
+    (``actuator_write_failed``); an adapter that raises is logged (``actuator_failed``)
+    and counted in ``errors``. Invalid payloads are rejected by the bus. Not stepped: it
+    acts as soon as a command arrives, in both modes.
+    """
+
+    Params = ActuatorParams
+
+    def __init__(self, ctx) -> None:
+        super().__init__(ctx)
+        p = self.params
+        self.adapter: ActuatorAdapter = load_adapter(p.adapter, ActuatorAdapter, p.adapter_params,
+                                                     log=self.log.bind(device=p.kind))
+        if self.adapter.kind and self.adapter.kind != p.kind:
+            raise ConfigError(f"service {self.name!r}: adapter {p.adapter!r} drives {self.adapter.kind}, not {p.kind}")
+        self.applied = 0
+
+    def subscriptions(self) -> list[Sub]:
+        return [Sub(self.keys.actuator(self.params.kind), ActuatorCommand, self.on_command, policy=Policy.FIFO)]
+
+    async def on_start(self) -> None:
+        await call(self.adapter.open)
+        self.log.info("adapter_opened", device=self.params.kind, adapter=self.params.adapter)
+
+    async def on_stop(self) -> None:
+        await call(self.adapter.close)
+
+    async def on_command(self, command: ActuatorCommand) -> None:
+        if command.kind != self.params.kind:
+            self.log.warning("actuator_kind_mismatch", kind=command.kind, expected=self.params.kind,
+                             command=command.command)
+            return
+        try:
+            await call(self.adapter.apply, command)
+        except Exception:  # noqa: BLE001 - a broken adapter must not stop the service
+            self.bus.stats.errors += 1
+            self.log.exception("actuator_failed", command=command.command)
+            return
+        self.applied += 1
