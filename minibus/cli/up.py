@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import asyncio
+import json
+import shutil
 import sys
+import tempfile
+from pathlib import Path
 
 from minibus.cli.common import load
 from minibus.errors import UserError
 from minibus.log import configure
+from minibus.summary import SummaryCollector
 from minibus.supervisor import Supervisor
 
 
@@ -18,39 +23,93 @@ def register(sub) -> None:
     p.add_argument("--config", default=None, help="robot config (default: config/robot.yaml)")
     p.add_argument("--sim", action="store_true", help="lock-stepped simulation: run --steps steps as fast as possible")
     p.add_argument("--steps", type=int, default=None, help="number of steps (required with --sim)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every service's random generator (default 0)")
     p.add_argument("--tick", type=float, default=None, metavar="S",
                    help="wall seconds per tick in real time (default: the config's clock.dt)")
+    p.add_argument("--model", default=None, help="trained model (.npz) for the dopamine engine to start from")
+    p.add_argument("--state", default=None, metavar="DIR",
+                   help="where the dopamine engine checkpoints what it learns (default: state/<robot> in "
+                        "real time; a temporary directory, removed at the end, with --sim)")
+    p.add_argument("--summary-json", default=None, metavar="PATH", help="write the run's summary here")
     p.add_argument("--endpoint", default=None, help="embedded router endpoint (default: the config's bus.endpoint)")
-    p.add_argument("--log-level", default=None, help="debug, info, warning, error")
+    p.add_argument("--log-level", default=None, help="debug, info, warning, error (default: info; "
+                                                      "warning with --sim)")
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
-    from pathlib import Path
-
-    args.config = Path(args.config) if args.config else None
-    args.connect = args.robot = None
-    config, raw, vocabulary = load(args)
+def _check(args) -> None:
     if args.sim and not args.steps:
         raise UserError("--sim needs --steps N")
     if args.steps is not None and args.steps < 1:
         raise UserError("--steps must be at least 1")
     if args.tick is not None and args.tick <= 0:
         raise UserError("--tick must be positive")
+    if args.model is not None and not Path(args.model).is_file():
+        raise UserError(f"model file {args.model} does not exist (train one with `minibus train --out PATH`)")
+
+
+def print_summary(summary: dict, out=sys.stderr) -> None:
+    steps = summary["steps"]
+    mean_key = f"mean_wellbeing_60_{steps}"
+    mean = summary.get(mean_key)
+    def fmt(x):
+        return "-" if x is None else f"{x:.1f}"
+    lines = [f"minibus: {summary['steps_recorded']} steps; well-being initial {fmt(summary['initial_wellbeing'])}, "
+             f"mean {fmt(summary['mean_wellbeing'])}" + (f", mean over steps 60-{steps} {fmt(mean)}" if mean else ""),
+             "  final deficits: " + ", ".join(f"{k} {v:.1f}" for k, v in summary["final_deficits"].items()),
+             "  actions started: " + (", ".join(f"{k} {v}" for k, v in summary["actions"].items()) or "none"),
+             "  stimuli seen: " + (", ".join(f"{k} {v}" for k, v in summary["stimuli"].items()) or "none")]
+    print("\n".join(lines), file=out, flush=True)
+
+
+def run(args) -> int:
+    args.config = Path(args.config) if args.config else None
+    args.connect = args.robot = None
+    config, raw, vocabulary = load(args)
+    _check(args)
     if args.endpoint:
         config.bus.endpoint = args.endpoint
-    configure(args.log_level)
+    configure(args.log_level or ("warning" if args.sim else None))
     if not config.services:
         raise UserError("the config lists no services")
+    temp_state = args.state is None and args.sim
+    state = Path(tempfile.mkdtemp(prefix="minibus-state-")) if temp_state else \
+        Path(args.state or Path("state") / config.robot_id)
+    run_options = {"state_dir": str(state.resolve()),
+                   "model": str(Path(args.model).resolve()) if args.model else None}
+    collector: SummaryCollector | None = None
 
     async def started(sup: Supervisor) -> None:
-        mode = f"simulation, {args.steps} steps" if args.sim else "real time, Ctrl-C to stop"
-        print(f"minibus: robot {config.robot_id!r} up with {len(sup.children)} services on "
+        nonlocal collector
+        collector = SummaryCollector(sup.bus)
+        collector.start()
+        mode = f"simulation, {args.steps} steps, seed {args.seed}" if args.sim else "real time, Ctrl-C to stop"
+        print(f"minibus: robot {config.robot_id!r} up with {len(sup.children)} processes on "
               f"{config.bus.endpoint} ({mode})", file=sys.stderr, flush=True)
 
+    async def finished(sup: Supervisor) -> None:
+        steps = sup.clock.step if sup.clock else 0
+        if steps == 0 or collector is None:
+            return
+        await collector.wait_for_step(steps - 1)
+        summary = collector.summary(steps, args.seed)
+        print_summary(summary)
+        if args.summary_json:
+            path = Path(args.summary_json)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(summary, indent=1) + "\n")
+            print(f"minibus: summary written to {path}", file=sys.stderr)
+
     sup = Supervisor(config, raw, vocabulary, sim=args.sim, steps=args.steps, period=args.tick,
-                     log_level=args.log_level, on_started=started)
-    code = asyncio.run(sup.run())
+                     log_level=args.log_level or ("warning" if args.sim else None), seed=args.seed,
+                     run=run_options, on_started=started, on_finished=finished)
+    try:
+        code = asyncio.run(sup.run())
+    finally:
+        if temp_state:
+            shutil.rmtree(state, ignore_errors=True)
     if sup.error:
         print(f"minibus: error: {sup.error}", file=sys.stderr)
+    elif not temp_state and (state / "dopamine.npz").exists():
+        print(f"minibus: what the robot learned is in {state / 'dopamine.npz'}", file=sys.stderr)
     return code

@@ -1,0 +1,88 @@
+"""What a run did, collected from the bus by the supervisor: the ``--summary-json`` file.
+
+The collector subscribes to ``homeostasis/state``, ``decision``, ``stimulus/*`` and
+``action/*/command`` and keeps, per step, the well-being; it counts the actions started
+and the stimulus onsets. :meth:`SummaryCollector.summary` returns a JSON-ready dict:
+``steps``, ``wellbeing`` (one value per step), ``mean_wellbeing_60_N`` (N = steps),
+``mean_wellbeing``, ``initial_wellbeing``, ``final_deficits``, ``actions`` (starts per
+action), ``decisions`` (steps per chosen action, ``idle`` included), ``stimuli`` (onsets per
+stimulus) and ``feedback`` (count and total reward).
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections import Counter
+
+from minibus.bus import Bus
+from minibus.schemas import ActionCommand, Decision, Feedback, HomeostasisState, Stimulus
+
+
+class SummaryCollector:
+    def __init__(self, bus: Bus) -> None:
+        self.bus = bus
+        self.wellbeing: dict[int, float] = {}
+        self.final: HomeostasisState | None = None
+        self.actions: Counter[str] = Counter()
+        self.decisions: Counter[str] = Counter()
+        self.stimuli: Counter[str] = Counter()
+        self.feedback: list[float] = []
+        self.changed = asyncio.Event()
+
+    def start(self) -> None:
+        k = self.bus.keys
+        self.bus.subscribe(k.homeostasis_state(), HomeostasisState, self._state, maxsize=1_000_000)
+        self.bus.subscribe(k.decision(), Decision, self._decision, maxsize=1_000_000)
+        self.bus.subscribe(k.stimulus("*"), Stimulus, self._stimulus, maxsize=1_000_000)
+        self.bus.subscribe(k.action_command("*"), ActionCommand, self._command, maxsize=1_000_000)
+        self.bus.subscribe(k.feedback(), Feedback, lambda m: self.feedback.append(m.reward), maxsize=1_000_000)
+
+    def _state(self, msg: HomeostasisState) -> None:
+        self.wellbeing[msg.step] = msg.wellbeing
+        if self.final is None or msg.step >= self.final.step:
+            self.final = msg
+        self.changed.set()
+
+    def _decision(self, msg: Decision) -> None:
+        self.decisions[msg.action or "idle"] += 1
+
+    def _stimulus(self, msg: Stimulus) -> None:
+        if msg.present and msg.source == "perception":
+            self.stimuli[msg.name] += 1
+
+    def _command(self, msg: ActionCommand) -> None:
+        if msg.command == "start":
+            self.actions[msg.action] += 1
+
+    async def wait_for_step(self, step: int, timeout: float = 2.0) -> bool:
+        """Wait until the homeostasis state of ``step`` has arrived."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout
+        while step not in self.wellbeing:
+            remaining = deadline - loop.time()
+            if remaining <= 0:
+                return False
+            self.changed.clear()
+            try:
+                await asyncio.wait_for(self.changed.wait(), remaining)
+            except asyncio.TimeoutError:
+                pass
+        return True
+
+    def summary(self, steps: int, seed: int) -> dict:
+        trace = [round(self.wellbeing[s], 6) for s in sorted(self.wellbeing)]
+        tail = trace[60:steps]
+        return {
+            "steps": steps,
+            "seed": seed,
+            "steps_recorded": len(trace),
+            "initial_wellbeing": trace[0] if trace else None,
+            f"mean_wellbeing_60_{steps}": round(sum(tail) / len(tail), 6) if tail else None,
+            "mean_wellbeing": round(sum(trace) / len(trace), 6) if trace else None,
+            "final_deficits": {k: round(v, 6) for k, v in (self.final.deficits.items() if self.final else [])},
+            "actions": dict(sorted(self.actions.items())),
+            "decisions": dict(sorted(self.decisions.items())),
+            "stimuli": dict(sorted(self.stimuli.items())),
+            "feedback": {"count": len(self.feedback), "total": round(sum(self.feedback), 6)},
+            "wellbeing": trace,
+        }

@@ -1,0 +1,98 @@
+"""Action services: sleep, eat, drink, play — one service per action.
+
+Purpose
+    Execute one action (params ``action``) when the arbiter says so, apply its effect
+    through homeostasis, express it, and ask the user for its stimulus when the arbiter
+    wants it (Mini only asks for one thing at a time: the arbiter's ``wants``).
+Subscribes
+    ``action/<name>/command`` (FIFO), ``decision`` and ``homeostasis/state`` (latest).
+Publishes
+    ``action/<name>/status`` every step (phase ACT) with ``effect`` {deficit: amount}
+    while running; ``expression`` requests: the action's own expression when it starts,
+    ``ask_for_<stimulus>`` every ``ask_every`` seconds while it is wanted.
+State
+    The lifecycle (:mod:`services.actions.logic`).
+Failure
+    Commands that do not fit the state (resume while idle) are ignored and counted in
+    ``lifecycle.ignored``.
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from minibus.errors import ConfigError
+from minibus.model.config import ModelConfig
+from minibus.schemas import ActionCommand, ActionStatus, Decision, Expression, HomeostasisState, Tick
+from minibus.bus import Policy
+from minibus.service import Phase, Service, Sub
+from services.actions.logic import Lifecycle
+
+
+class ActionParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    action: str
+    ask_every: float = Field(10.0, gt=0, description="seconds between two requests for the stimulus")
+    ask_priority: int = Field(60, ge=0, le=100)
+    priority: int = Field(50, ge=0, le=100, description="priority of the action's own expression")
+
+
+class ActionService(Service):
+    Params = ActionParams
+    stepped = True
+    phase = Phase.ACT
+
+    def __init__(self, ctx) -> None:
+        super().__init__(ctx)
+        cfg = ModelConfig.from_mapping(ctx.config)
+        if self.params.action not in cfg.action_names:
+            raise ConfigError(f"action service {self.name!r}: unknown action {self.params.action!r}; "
+                              f"known: {', '.join(cfg.action_names)}")
+        i = cfg.action_names.index(self.params.action)
+        self.action = self.params.action
+        self.deficit = cfg.deficit_names[i]
+        self.stimulus = cfg.stimulus_names[i]
+        self.effect = cfg.processes[i].effect
+        self.lifecycle = Lifecycle()
+        self.deficit_now = 100.0
+        self.wanted = False
+        self.last_ask: float | None = None
+        self.started = 0
+
+    def subscriptions(self) -> list[Sub]:
+        k = self.keys
+        return [
+            Sub(k.action_command(self.action), ActionCommand, self.on_command),
+            Sub(k.decision(), Decision, self.on_decision, Policy.LATEST),
+            Sub(k.homeostasis_state(), HomeostasisState, self.on_homeostasis, Policy.LATEST),
+        ]
+
+    def on_command(self, msg: ActionCommand) -> None:
+        before = self.lifecycle.state
+        if self.lifecycle.command(msg.command):
+            self.log.info("action_" + msg.command, action=self.action, step=msg.step, was=before)
+            if msg.command in ("start", "resume"):
+                self.started += msg.command == "start"
+                self.publish(self.keys.expression(), Expression(
+                    name=self.action, source=self.name, priority=self.params.priority, duration=60.0))
+
+    def on_decision(self, msg: Decision) -> None:
+        self.wanted = msg.wants == self.action
+
+    def on_homeostasis(self, msg: HomeostasisState) -> None:
+        self.deficit_now = msg.deficits.get(self.deficit, self.deficit_now)
+
+    def on_tick(self, tick: Tick) -> None:
+        state = self.lifecycle.step(self.deficit_now)
+        effect = {self.deficit: self.effect} if state == "running" else {}
+        self.publish(self.keys.action_status(self.action), ActionStatus(
+            action=self.action, state=state, step=tick.step, t=tick.t, effect=effect))
+        if self.wanted and state == "idle":
+            if self.last_ask is None or tick.t - self.last_ask >= self.params.ask_every:
+                self.last_ask = tick.t
+                self.publish(self.keys.expression(), Expression(
+                    name=f"ask_for_{self.stimulus}", source=self.name, priority=self.params.ask_priority,
+                    duration=5.0, t=tick.t, params={"deficit": self.deficit}))
+        elif not self.wanted:
+            self.last_ask = None

@@ -1,0 +1,61 @@
+"""Arbiter service (decision-making, MODEL.md §7): chooses, starts, pauses, resumes, stops.
+
+Purpose
+    Turns the dopamine engine's motivations into one running action at a time.
+Subscribes
+    ``motivation`` (FIFO): every step's, and real-time previews between steps;
+    ``action/*/status`` (FIFO): an action that finished on its own gives the floor back.
+Publishes
+    ``decision`` for every step's motivation (phase DECIDE; a preview only when the choice
+    changes), ``action/<name>/command`` on each lifecycle change.
+State
+    The running and paused actions (:mod:`services.arbiter.logic`) and a seeded generator
+    for exploration (the run's seed and this service's name).
+Failure
+    Motivations naming unknown actions are rejected by the bus layer.
+"""
+
+from __future__ import annotations
+
+from minibus.model.config import ModelConfig
+from minibus.schemas import ActionCommand, ActionStatus, Decision, Motivation, Tick
+from minibus.service import Phase, Service, Sub
+from services.arbiter.logic import ArbiterLogic, ArbiterParams
+
+
+class ArbiterService(Service):
+    Params = ArbiterParams
+    stepped = True
+    phase = Phase.DECIDE
+
+    def __init__(self, ctx) -> None:
+        super().__init__(ctx)
+        self.logic = ArbiterLogic(ModelConfig.from_mapping(ctx.config), self.params)
+        self.decisions: dict[str, int] = {}
+
+    async def on_start(self) -> None:
+        self.generator = self.rng("exploration")
+
+    def subscriptions(self) -> list[Sub]:
+        return [Sub(self.keys.motivation(), Motivation, self.on_motivation),
+                Sub(self.keys.action_status("*"), ActionStatus, self.on_status)]
+
+    def on_status(self, msg: ActionStatus) -> None:
+        if msg.action == self.logic.running and msg.state in ("finished", "idle", "stopped"):
+            self.logic.running = None
+
+    def on_motivation(self, msg: Motivation) -> None:
+        out = self.logic.decide(msg.t, msg.intensities, msg.candidates, msg.untried, msg.anticipation,
+                                msg.deficits, self.generator)
+        for action, command in out.commands:
+            self.publish(self.keys.action_command(action), ActionCommand(action=action, command=command,
+                                                                         step=msg.step))
+            if command == "start":
+                self.decisions[action] = self.decisions.get(action, 0) + 1
+        if not msg.preview or out.commands:
+            self.publish(self.keys.decision(), Decision(
+                step=msg.step, t=msg.t, action=out.action, previous=out.previous, reason=out.reason,
+                intensity=out.intensity, wants=out.wants, explored=out.explored))
+
+    def on_tick(self, tick: Tick) -> None:
+        """The step's motivation arrived before this tick; nothing left to do but ack."""

@@ -1,0 +1,179 @@
+"""Dopamine engine service: the model of MODEL.md §2-6, learning online.
+
+Purpose
+    Steps :class:`minibus.model.dopamine.DopamineEngine` once per step with what the
+    robot perceives, its deficits, the reductions its actions achieved and the user's
+    feedback, and publishes every motivation's dopamine.
+Subscribes
+    ``perception`` and ``homeostasis/state`` (latest), ``feedback`` (FIFO),
+    ``user/profile`` (latest), ``action/*/status`` (FIFO), ``stimulus/*`` (FIFO, real-time
+    previews).
+Publishes
+    ``dopamine/<action>`` for every action and ``motivation`` every step (phase VALUE);
+    in real time also a ``motivation`` preview as soon as a stimulus appears.
+State
+    The engine (learned gain vectors and running traces). Learned knowledge is saved
+    atomically to ``<state_dir>/dopamine.npz`` every ``checkpoint_every`` steps and on
+    stop; at start the service resumes from that checkpoint if it exists, else from the
+    run's ``--model`` file, else it starts fresh.
+Failure
+    A missing, corrupt or mismatched model file stops the service with one clear line
+    (no restart: it would not help). Feedback arriving with no action to credit goes to
+    ``feedback_action`` (default: the action of the user stimulus).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from minibus.bus import Policy
+from minibus.errors import ConfigError
+from minibus.model import persistence
+from minibus.model.config import ModelConfig
+from minibus.model.dopamine import DopamineEngine
+from minibus.schemas import (ActionStatus, Dopamine, Feedback, HomeostasisState, Motivation, Perception, Stimulus,
+                             Tick, UserProfile)
+from minibus.service import Phase, Service, Sub
+
+
+class DopamineParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    learning: bool = True
+    checkpoint_every: int = Field(30, ge=1, description="steps between checkpoints")
+    model: str | None = Field(None, description="model file to start from (the run's --model wins)")
+    feedback_action: str | None = Field(None, description="action credited with feedback when none runs")
+
+
+class DopamineService(Service):
+    Params = DopamineParams
+    stepped = True
+    phase = Phase.VALUE
+
+    def __init__(self, ctx) -> None:
+        super().__init__(ctx)
+        self.config = ModelConfig.from_mapping(ctx.config)
+        self.engine = DopamineEngine(self.config, learning=self.params.learning)
+        cfg = self.config
+        self.actions, self.stimuli, self.deficit_names = cfg.action_names, cfg.stimulus_names, cfg.deficit_names
+        fb = self.params.feedback_action
+        if fb is None and "user" in self.stimuli:
+            fb = self.actions[self.stimuli.index("user")]
+        if fb is not None and fb not in self.actions:
+            raise ConfigError(f"dopamine: feedback_action {fb!r} is not an action ({', '.join(self.actions)})")
+        self.feedback_action = fb
+        state_dir = ctx.run.get("state_dir")
+        self.checkpoint = Path(state_dir) / "dopamine.npz" if state_dir else None
+        self.model_path = ctx.run.get("model") or self.params.model
+        self.perceived = np.zeros(len(self.actions), dtype=bool)
+        self.homeostasis: HomeostasisState | None = None
+        self.feedback = 0.0
+        self.beta = np.full(len(self.actions), cfg.users.default_beta)
+        self.status: dict[str, str] = {}
+        self.ended = np.zeros(len(self.actions), dtype=bool)
+        self.realtime = True
+        self.resumed_from: str | None = None
+
+    def subscriptions(self) -> list[Sub]:
+        k = self.keys
+        return [
+            Sub(k.perception(), Perception, self.on_perception, Policy.LATEST),
+            Sub(k.homeostasis_state(), HomeostasisState, self.on_homeostasis, Policy.LATEST),
+            Sub(k.feedback(), Feedback, self.on_feedback),
+            Sub(k.user_profile(), UserProfile, self.on_profile, Policy.LATEST),
+            Sub(k.action_status("*"), ActionStatus, self.on_status),
+            Sub(k.stimulus("*"), Stimulus, self.on_stimulus),
+        ]
+
+    async def on_start(self) -> None:
+        resume = self.checkpoint is not None and self.checkpoint.exists()
+        path = self.checkpoint if resume else self.model_path
+        if path is not None:
+            persistence.load_into(path, self.engine)  # ModelFileError: one clear line, no restart
+            self.resumed_from = str(path)
+            self.log.info("model_loaded", path=str(path), resumed=resume)
+
+    async def on_stop(self) -> None:
+        self.save()
+
+    def save(self) -> None:
+        if self.checkpoint is not None and self.engine.learning:
+            self.checkpoint.parent.mkdir(parents=True, exist_ok=True)
+            persistence.save(self.checkpoint, self.engine)
+
+    # -- inputs ----------------------------------------------------------------------------
+    def on_perception(self, msg: Perception) -> None:
+        self.perceived = np.array([msg.present.get(s, False) for s in self.stimuli])
+
+    def on_homeostasis(self, msg: HomeostasisState) -> None:
+        self.homeostasis = msg
+
+    def on_feedback(self, msg: Feedback) -> None:
+        self.feedback += msg.reward
+
+    def on_profile(self, msg: UserProfile) -> None:
+        default = self.config.users.default_beta
+        self.beta = np.array([msg.beta.get(s, default) for s in self.stimuli])
+
+    def on_status(self, msg: ActionStatus) -> None:
+        was = self.status.get(msg.action)
+        self.status[msg.action] = msg.state
+        if was in ("running", "paused") and msg.state in ("stopped", "finished", "idle"):
+            self.ended[self.actions.index(msg.action)] = True
+
+    def on_stimulus(self, msg: Stimulus) -> None:
+        if not (self.realtime and msg.present and self.homeostasis is not None):
+            return
+        perceived = self.perceived.copy()
+        perceived[self.stimuli.index(msg.name)] = True
+        self.publish(self.keys.motivation(), self._motivation(perceived, self.homeostasis, preview=True))
+
+    # -- one step ----------------------------------------------------------------------------
+    def _deficits(self, msg: HomeostasisState, field: str) -> np.ndarray:
+        values = getattr(msg, field) or msg.deficits
+        return np.array([values[d] for d in self.deficit_names])
+
+    def _motivation(self, perceived: np.ndarray, state: HomeostasisState, preview: bool,
+                    step: int | None = None, t: float | None = None) -> Motivation:
+        deficits = self._deficits(state, "deficits")
+        M, cand, untried = self.engine.motivation(deficits, perceived)
+        antic = self.engine.anticipation(deficits)
+        return Motivation(
+            step=state.step if step is None else step, t=state.t if t is None else t,
+            intensities={a: float(M[i]) for i, a in enumerate(self.actions) if perceived[i]},
+            candidates=[a for i, a in enumerate(self.actions) if cand[i]],
+            untried=[a for i, a in enumerate(self.actions) if untried[i]],
+            anticipation={a: float(x) for a, x in zip(self.actions, antic)},
+            deficits=dict(state.deficits), preview=preview)
+
+    def on_tick(self, tick: Tick) -> None:
+        self.realtime = tick.mode == "realtime"
+        state = self.homeostasis
+        if state is None:  # homeostasis has not spoken yet (it runs in an earlier phase)
+            return
+        before = self._deficits(state, "before")
+        reduction = np.array([state.reductions.get(d, 0.0) for d in self.deficit_names])
+        external = np.zeros(len(self.actions))
+        if self.feedback:
+            credit = state.action or self.feedback_action
+            if credit is not None:
+                external[self.actions.index(credit)] = self.feedback
+        self.feedback = 0.0
+        running = np.array([self.status.get(a) == "running" for a in self.actions])
+        ended = self.ended | (~self.perceived & ~running)
+        self.ended = np.zeros_like(self.ended)
+        tel = self.engine.step(self.perceived, before, reduction=reduction, external=external,
+                               beta=self.beta, ended=ended)
+        situation = [d for d in self.deficit_names if d in state.active]
+        for i, action in enumerate(self.actions):
+            self.publish(self.keys.dopamine(action), Dopamine(
+                action=action, step=tick.step, t=tick.t, situation=situation,
+                dopamine=float(tel.dreg[i]), expected_reward=float(tel.v[i]), value=float(tel.V[i]),
+                reward_dopamine=float(tel.dvr[i]), pleasure=float(tel.p[i]), phi=float(tel.phi[i]),
+                live=bool(tel.live[i])))
+        self.publish(self.keys.motivation(), self._motivation(self.perceived, state, False, tick.step, tick.t))
+        if tick.step % self.params.checkpoint_every == self.params.checkpoint_every - 1:
+            self.save()
