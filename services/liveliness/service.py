@@ -1,0 +1,90 @@
+"""The liveliness manager service: the bus shell around :mod:`.policy`."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from minibus.bus import Policy
+from minibus.errors import ConfigError
+from minibus.schemas import Decision, Expression, HomeostasisState, Tick
+from minibus.service import Phase, Service, Sub
+
+from .policy import Liveliness, LivelinessSettings
+
+
+class LivelinessParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    blink_period: float = Field(4.0, gt=0, description="seconds between blinks, on average")
+    blink_jitter: float = Field(1.5, ge=0, description="blink interval jitter, ± seconds (uniform)")
+    blink_duration: float = Field(0.5, gt=0, description="seconds a blink holds the eyes")
+    rate_calm: float = Field(0.2, gt=0, description="breaths per second with no deficit")
+    rate_stressed: float = Field(0.5, gt=0, description="breaths per second with a deficit at 100")
+    sleep_factor: float = Field(0.6, gt=0, le=1, description="breathing rate factor while sleeping")
+    rate_step: float = Field(0.02, ge=0, description="rate resolution; a smaller change is not re-sent")
+    breathe_duration: float = Field(10.0, gt=0, description="seconds a breathe request holds the LEDs")
+    priority: int = Field(1, ge=0, le=100, description="priority of the spontaneous expressions (low)")
+    sleep_action: str = Field("sleep", description="the action during which Mini's eyes are closed")
+
+
+class LivelinessManager(Service):
+    """Liveliness manager (paper §3.2): spontaneous expressions that make Mini look alive.
+
+    Purpose: blinks every ``blink_period`` s with seeded jitter (never while sleeping)
+    and breathes (heart LEDs) at a rate that follows the state: slower when sleeping or
+    when well-being is high, faster when a deficit is high (:mod:`.policy`).
+
+    Subscribes: ``homeostasis/state`` and ``decision`` (LATEST: only the current state
+    matters); clock ticks of its phase (EXPRESS).
+
+    Publishes: ``expression`` ``Expression(name=blink|breathe, source=<name>,
+    priority=<priority>, duration, params={rate} for breathe, t=tick.t)``.
+
+    State: the next blink time, the last breathing rate sent, the latest state and
+    decision. Sleeping means the latest decision's action (or, before any decision,
+    the homeostasis state's action) is ``sleep_action``. Stepped in lock-step runs so
+    the blink times are reproducible: the jitter comes from ``rng("blink")``.
+
+    Failure behaviour: inconsistent params are a ``ConfigError``; before any state has
+    arrived it breathes calmly and blinks (no deficits known).
+    """
+
+    Params = LivelinessParams
+    stepped = True
+    phase = Phase.EXPRESS
+
+    def __init__(self, ctx) -> None:
+        super().__init__(ctx)
+        p = self.params
+        try:
+            self.settings = LivelinessSettings(
+                p.blink_period, p.blink_jitter, p.blink_duration, p.rate_calm, p.rate_stressed,
+                p.sleep_factor, p.rate_step, p.breathe_duration)
+        except ValueError as exc:
+            raise ConfigError(f"service {ctx.name!r}: invalid params: {exc}") from None
+        self.policy = Liveliness(self.settings, self.rng("blink"))
+        self.state: HomeostasisState | None = None
+        self.decision: Decision | None = None
+
+    def subscriptions(self) -> list[Sub]:
+        return [Sub(self.keys.homeostasis_state(), HomeostasisState, self.on_state, Policy.LATEST),
+                Sub(self.keys.decision(), Decision, self.on_decision, Policy.LATEST)]
+
+    def on_state(self, msg: HomeostasisState) -> None:
+        self.state = msg
+
+    def on_decision(self, msg: Decision) -> None:
+        self.decision = msg
+
+    @property
+    def sleeping(self) -> bool:
+        if self.decision is not None:
+            return self.decision.action == self.params.sleep_action
+        return self.state is not None and self.state.action == self.params.sleep_action
+
+    def on_tick(self, tick: Tick) -> None:
+        deficits = self.state.deficits if self.state is not None else {}
+        for req in self.policy.step(tick.t, deficits, self.sleeping, tick.dt):
+            self.publish(self.keys.expression(), Expression(
+                name=req.name, source=self.name, priority=self.params.priority, duration=req.duration,
+                params=req.params, t=tick.t))

@@ -1,0 +1,58 @@
+"""Liveliness policy: seeded blink times, no blink while sleeping, breathing rate by state."""
+
+import numpy as np
+import pytest
+
+from services.liveliness import Liveliness, LivelinessSettings, breathing_rate
+
+
+def run(settings, steps, sleeping=lambda t: False, deficits=lambda t: {}, seed=3):
+    live = Liveliness(settings, np.random.default_rng(seed))
+    return [(t, r) for t in range(steps) for r in live.step(float(t), deficits(t), sleeping(t))]
+
+
+def blinks(trace):
+    return [t for t, r in trace if r.name == "blink"]
+
+
+def test_blinks_are_periodic_with_jitter_and_reproducible():
+    s = LivelinessSettings(blink_period=4.0, blink_jitter=1.5)
+    times = blinks(run(s, 200))
+    assert times == blinks(run(s, 200))
+    assert times != blinks(run(s, 200, seed=4))
+    gaps = np.diff(times)
+    assert gaps.min() >= 3 and gaps.max() <= 6  # 4 ± 1.5 s, on whole steps
+    assert 3.6 <= gaps.mean() <= 4.9
+    assert len(set(gaps)) > 1  # jitter
+
+
+def test_never_blinks_while_sleeping():
+    s = LivelinessSettings(blink_period=3.0, blink_jitter=0.0)
+    trace = run(s, 40, sleeping=lambda t: 10 <= t < 30)
+    times = blinks(trace)
+    assert not [t for t in times if 10 <= t < 30]
+    assert times[:3] == [3, 6, 9] and times[3] == 33  # rescheduled from waking up (t=30)
+
+
+def test_breathing_is_slower_asleep_and_faster_with_deficits():
+    s = LivelinessSettings(rate_calm=0.2, rate_stressed=0.5, sleep_factor=0.6, rate_step=0.02)
+    calm = breathing_rate(s, {"hunger": 0.0}, False)
+    stressed = breathing_rate(s, {"hunger": 90.0, "thirst": 10.0}, False)
+    asleep = breathing_rate(s, {"fatigue": 0.0}, True)
+    assert calm == pytest.approx(0.2) and stressed == pytest.approx(0.48) and asleep == pytest.approx(0.12)
+    assert asleep < calm < breathing_rate(s, {"hunger": 50.0}, False) < stressed
+
+
+def test_breathe_is_resent_on_a_rate_change_or_before_it_runs_out():
+    s = LivelinessSettings(breathe_duration=5.0, blink_period=100.0, blink_jitter=0.0)
+    trace = run(s, 12, deficits=lambda t: {"hunger": 0.0 if t < 8 else 80.0})
+    breathes = [(t, r.params["rate"], r.duration) for t, r in trace if r.name == "breathe"]
+    # t=0 first, t=4 renewal (one step before t=5), t=8 the rate jumps
+    assert breathes == [(0, 0.2, 5.0), (4, 0.2, 5.0), (8, pytest.approx(0.44), 5.0)]
+
+
+def test_invalid_settings_are_refused():
+    with pytest.raises(ValueError):
+        LivelinessSettings(blink_period=2.0, blink_jitter=3.0)
+    with pytest.raises(ValueError):
+        LivelinessSettings(rate_calm=0.6, rate_stressed=0.5)
