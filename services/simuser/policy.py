@@ -1,0 +1,209 @@
+"""The simulated user's pure logic: what the world does in reply to Mini's requests.
+
+No bus here. :class:`SimUser` is given what it heard (``ask_for_<stimulus>`` requests,
+action statuses) and, once per step, the robot time and returns the world changes to
+make, as :class:`WorldCommand` tuples ``(device kind, reading)`` for the mock adapters.
+All randomness comes from the generator it is given, drawn in a fixed order per step
+(new requests sorted by stimulus, then the touch), so the same seed and inputs give
+the same world.
+
+Per step (``t``):
+
+1. new requests (heard since the last step) for a stimulus the scenario brings, that
+   is neither pending nor in place, get a delay ``U(delay_min, delay_max)``; due at
+   ``request.t + delay``;
+2. a stimulus in place is taken away (device back to its default) when the action it
+   enables stopped, finished or went idle after it ran, or ``hold_max`` seconds after
+   it was brought;
+3. a due request is brought. The RFID reader holds one object: bringing water while
+   broccoli is on it replaces the broccoli;
+4. while the interaction action (the one the ``user`` stimulus enables: play) runs,
+   with probability ``touch_prob`` the user touches Mini: a friendly one caresses,
+   an unfriendly one hits, intensity ``U(lo, hi)``.
+
+Devices: ``lights_off`` is the photosensor (``dark_level`` / ``light_level``), ``user``
+the camera (present with ``user_id``), any other stimulus an RFID tag of that name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, NamedTuple
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from minibus.errors import ConfigError
+from minibus.schemas import CameraReading, LightReading, Message, RfidReading, TouchReading
+
+ENDED = ("stopped", "finished", "idle")
+
+
+class Scenario(BaseModel):
+    """How the simulated user behaves (``config/scenarios/*.yaml``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = ""
+    description: str = ""
+    brings: list[str] | Literal["all"] = Field("all", description="stimuli the user brings when asked")
+    delay_min: float = Field(2.0, ge=0, description="seconds from a request to the stimulus, at least")
+    delay_max: float = Field(8.0, ge=0, description="... at most")
+    hold_max: float = Field(60.0, gt=0, description="seconds a stimulus stays at most")
+    attitude: Literal["friendly", "unfriendly"] = "friendly"
+    touch_prob: float = Field(0.3, ge=0, le=1, description="probability of a touch per step while playing")
+    touch_intensity: tuple[float, float] = Field((0.5, 1.0), description="touch intensity U(lo, hi), lo > 0")
+    user_id: str | None = Field(None, pattern=r"^[a-z][a-z0-9_]*$", description="who the user is (camera face id)")
+    present: bool = Field(False, description="the user is in front of Mini by default")
+    dark_level: float = Field(0.05, ge=0, le=1, description="light level with the lights off")
+    light_level: float = Field(0.8, ge=0, le=1, description="light level with the lights on")
+    interaction_stimulus: str = Field("user", description="the stimulus whose action the user touches Mini during")
+
+    @model_validator(mode="after")
+    def _ranges(self) -> "Scenario":
+        if self.delay_min > self.delay_max:
+            raise ValueError(f"delay_min {self.delay_min} > delay_max {self.delay_max}")
+        lo, hi = self.touch_intensity
+        if not 0 < lo <= hi <= 100:
+            raise ValueError(f"touch_intensity must be 0 < lo <= hi <= 100, got {[lo, hi]}")
+        if self.dark_level >= self.light_level:
+            raise ValueError("dark_level must be below light_level")
+        return self
+
+
+def load_scenario(path: Path, stimuli: set[str] | None = None) -> Scenario:
+    """Read and validate a scenario file; unknown stimuli in ``brings`` are an error."""
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"scenario {path} does not exist") from None
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"scenario {path}: cannot read: {exc}") from None
+    try:
+        sc = Scenario.model_validate(raw if raw is not None else {})
+    except ValidationError as exc:
+        err = exc.errors(include_url=False)[0]
+        where = ".".join(str(p) for p in err.get("loc", ()))
+        raise ConfigError(f"scenario {path}: {where + ': ' if where else ''}{err['msg']}") from None
+    if stimuli and sc.brings != "all":
+        unknown = sorted(set(sc.brings) - stimuli)
+        if unknown:
+            raise ConfigError(f"scenario {path}: brings unknown stimulus {unknown[0]!r}; known: {sorted(stimuli)}")
+    return sc
+
+
+def stimulus_actions(processes: object) -> dict[str, str]:
+    """stimulus -> action, from the robot config's ``processes`` list."""
+    if not isinstance(processes, list) or not processes:
+        raise ConfigError("simulated user: the robot config has no `processes` list (stimulus -> action)")
+    out = {}
+    for p in processes:
+        if not isinstance(p, dict) or "stimulus" not in p or "action" not in p:
+            raise ConfigError(f"simulated user: process entry {p!r} needs `stimulus` and `action`")
+        out[str(p["stimulus"])] = str(p["action"])
+    return out
+
+
+class WorldCommand(NamedTuple):
+    """A reading a mock adapter is told to produce: publish ``reading`` on ``mock/<kind>``."""
+
+    kind: str
+    reading: Message
+
+
+@dataclass
+class InPlace:
+    stimulus: str
+    since: float
+    ran: bool = False  # its action has been seen running since it was brought
+
+
+@dataclass
+class SimUser:
+    """The simulated user: feed it with :meth:`heard_expression` / :meth:`heard_status`, then :meth:`step`."""
+
+    scenario: Scenario
+    actions: dict[str, str]  # stimulus -> action
+    rng: np.random.Generator
+    requests: dict[str, float] = field(default_factory=dict)  # heard, not yet scheduled: stimulus -> t
+    pending: dict[str, float] = field(default_factory=dict)  # stimulus -> due time
+    in_place: dict[str, InPlace] = field(default_factory=dict)
+    status: dict[str, str] = field(default_factory=dict)  # action -> latest state
+    started: bool = False
+    ignored: set[str] = field(default_factory=set)  # requested stimuli it does not know
+
+    def device(self, stimulus: str) -> str:
+        return {"lights_off": "photosensor", self.scenario.interaction_stimulus: "camera"}.get(stimulus, "rfid")
+
+    def brings(self, stimulus: str) -> bool:
+        return self.scenario.brings == "all" or stimulus in self.scenario.brings
+
+    # -- what it hears between steps ---------------------------------------------------
+    def heard_expression(self, name: str, t: float) -> None:
+        if not name.startswith("ask_for_"):
+            return
+        stimulus = name[len("ask_for_"):]
+        if stimulus not in self.actions:
+            self.ignored.add(stimulus)
+            return
+        self.requests.setdefault(stimulus, t)
+
+    def heard_status(self, action: str, state: str) -> None:
+        self.status[action] = state
+        if state == "running":
+            for place in self.in_place.values():
+                if self.actions.get(place.stimulus) == action:
+                    place.ran = True
+
+    # -- one step -----------------------------------------------------------------------
+    def default(self, device: str, t: float) -> WorldCommand:
+        s = self.scenario
+        if device == "photosensor":
+            return WorldCommand(device, LightReading(level=s.light_level, t=t))
+        if device == "camera":
+            return WorldCommand(device, CameraReading(user_present=s.present, user_id=s.user_id if s.present else None, t=t))
+        return WorldCommand(device, RfidReading(tag=None, t=t))
+
+    def bring(self, stimulus: str, t: float) -> WorldCommand:
+        device = self.device(stimulus)
+        if device == "photosensor":
+            return WorldCommand(device, LightReading(level=self.scenario.dark_level, t=t))
+        if device == "camera":
+            return WorldCommand(device, CameraReading(user_present=True, user_id=self.scenario.user_id, t=t))
+        return WorldCommand(device, RfidReading(tag=stimulus, t=t))
+
+    def step(self, t: float) -> list[WorldCommand]:
+        s = self.scenario
+        out: list[WorldCommand] = []
+        if not self.started:
+            self.started = True
+            out += [self.default(d, t) for d in ("photosensor", "rfid", "camera")]
+        for stimulus in sorted(self.requests):
+            asked_at = self.requests[stimulus]
+            if self.brings(stimulus) and stimulus not in self.pending and stimulus not in self.in_place:
+                self.pending[stimulus] = asked_at + float(self.rng.uniform(s.delay_min, s.delay_max))
+        self.requests.clear()
+        for stimulus in sorted(self.in_place):
+            place = self.in_place[stimulus]
+            ended = place.ran and self.status.get(self.actions[stimulus]) in ENDED
+            if ended or t - place.since >= s.hold_max:
+                del self.in_place[stimulus]
+                out.append(self.default(self.device(stimulus), t))
+        for stimulus in sorted(st for st, due in self.pending.items() if due <= t):
+            del self.pending[stimulus]
+            device = self.device(stimulus)
+            for other in [o for o in self.in_place if self.device(o) == device]:  # one object per reader
+                del self.in_place[other]
+            self.in_place[stimulus] = InPlace(stimulus, t)
+            out.append(self.bring(stimulus, t))
+        play = self.actions.get(s.interaction_stimulus)
+        if play is not None and self.status.get(play) == "running" and s.touch_prob > 0:
+            if self.rng.random() < s.touch_prob:
+                lo, hi = s.touch_intensity
+                out.append(WorldCommand("touch", TouchReading(
+                    gesture="caress" if s.attitude == "friendly" else "hit",
+                    intensity=float(self.rng.uniform(lo, hi)), user_id=s.user_id, t=t)))
+        return out
+

@@ -1,0 +1,98 @@
+"""The user profiles service: the bus shell around :mod:`.profiles`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from minibus.bus import Policy
+from minibus.config import REPO_ROOT
+from minibus.schemas import CameraReading, Tick, UserProfile
+from minibus.service import Phase, Service, Sub
+
+from .profiles import DEFAULT_STIMULI, ProfileBook, load_profiles
+
+
+class UsersParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    directory: str = Field("config/users", description="profiles directory (relative to the repo root, or absolute)")
+    default_beta: float = Field(1.0, ge=0, le=10, description="β of a stimulus a profile leaves out; of unknown users")
+    anonymous_id: str = Field("guest", pattern=r"^[a-z][a-z0-9_]*$",
+                              description="user id of a present but unrecognised user")
+
+
+def resolve(path: str) -> Path:
+    p = Path(path)
+    return p if p.is_absolute() else REPO_ROOT / p
+
+
+def stimuli_of(ctx) -> tuple[str, ...]:
+    """The robot's stimuli: the vocabulary, else the config's processes, else the defaults."""
+    if ctx.vocabulary.stimuli:
+        return tuple(sorted(ctx.vocabulary.stimuli))
+    procs = ctx.config.get("processes") or []
+    names = sorted({p["stimulus"] for p in procs if isinstance(p, dict) and "stimulus" in p})
+    return tuple(names) or DEFAULT_STIMULI
+
+
+class UserProfiles(Service):
+    """User profiles (the paper's user-adaptive system): the current user's preferences β.
+
+    Purpose: knows every user's preferences ``β`` per stimulus (one YAML file per user
+    in ``directory``) and tells the dopamine engine whose they are right now.
+
+    Subscribes: ``sensor/camera`` (LATEST: who is in front of Mini now); clock ticks of
+    its phase (PERCEIVE, stepped).
+
+    Publishes: ``user/profile`` ``UserProfile`` once on start (nobody: ``user_id=None``,
+    empty β) and then on its phase tick whenever the user changed; not every step.
+
+    State: the loaded profiles, the latest camera reading, the user last published.
+
+    Failure behaviour: the profiles are read on start; a missing directory, an
+    unreadable or invalid file (unknown stimulus, β outside [0, 10], duplicate id) is a
+    ``ConfigError`` naming the file, and the service does not start. An unknown user id
+    gets the default profile (``default_beta`` everywhere), logged once per id
+    (``unknown_user``).
+    """
+
+    Params = UsersParams
+    stepped = True
+    phase = Phase.PERCEIVE
+
+    def __init__(self, ctx) -> None:
+        super().__init__(ctx)
+        self.directory = resolve(self.params.directory)
+        self.stimuli = stimuli_of(ctx)
+        self.book: ProfileBook | None = None
+        self.camera: CameraReading | None = None
+        self.current: tuple[str | None, dict[str, float]] = (None, {})
+
+    def subscriptions(self) -> list[Sub]:
+        return [Sub(self.keys.sensor("camera"), CameraReading, self.on_camera, Policy.LATEST)]
+
+    async def on_start(self) -> None:
+        profiles = load_profiles(self.directory, self.stimuli, self.params.default_beta)
+        self.book = ProfileBook(profiles, self.stimuli, self.params.default_beta, self.params.anonymous_id)
+        self.log.info("profiles_loaded", directory=str(self.directory), users=sorted(profiles))
+        self._publish(0.0)
+
+    def on_camera(self, msg: CameraReading) -> None:
+        self.camera = msg
+
+    def on_tick(self, tick: Tick) -> None:
+        cam = self.camera
+        known = set(self.book.unknown)
+        now = self.book.current(cam.user_present, cam.user_id) if cam else (None, {})
+        for uid in sorted(self.book.unknown - known):
+            self.log.warning("unknown_user", user_id=uid, default_beta=self.params.default_beta)
+        if now != self.current:
+            self.current = now
+            self._publish(tick.t)
+
+    def _publish(self, t: float) -> None:
+        uid, beta = self.current
+        self.publish(self.keys.user_profile(), UserProfile(user_id=uid, beta=beta, t=t))
+        self.log.info("user_changed", user_id=uid)

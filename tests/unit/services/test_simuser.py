@@ -1,0 +1,137 @@
+"""The simulated user's policy: requests, seeded delays, taking things away, touches.
+
+Trace of the cooperative run (seed 0; delay drawn at the step after the request)::
+
+    t=0  first step: default world (lights on, rfid empty, camera absent)
+    t=0  hears ask_for_broccoli (t=0)   -> due at 0 + U(2, 8)
+    t=due                               -> rfid broccoli
+    eat running, then eat stopped       -> rfid None
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from minibus.config import REPO_ROOT
+from minibus.errors import ConfigError
+from services.simuser import Scenario, SimUser, load_scenario, stimulus_actions
+
+PROCESSES = [
+    {"name": "sleep", "stimulus": "lights_off", "action": "sleep"},
+    {"name": "feeding", "stimulus": "broccoli", "action": "eat"},
+    {"name": "moisturising", "stimulus": "water", "action": "drink"},
+    {"name": "entertainment", "stimulus": "user", "action": "play"},
+]
+ACTIONS = stimulus_actions(PROCESSES)
+
+
+def user(seed=0, **scenario):
+    return SimUser(Scenario(**scenario), ACTIONS, np.random.default_rng(seed))
+
+
+def world(cmds):
+    return [(c.kind, c.reading.model_dump(exclude={"v", "t"})) for c in cmds]
+
+
+def test_brings_after_the_seeded_delay_and_takes_it_away_when_the_action_stops():
+    u = user(delay_min=2.0, delay_max=8.0)
+    u.heard_expression("ask_for_broccoli", 0.0)
+    first = u.step(0.0)
+    assert world(first) == [("photosensor", {"level": 0.8}), ("rfid", {"tag": None}),
+                            ("camera", {"user_present": False, "user_id": None})]
+    due = u.pending["broccoli"]
+    assert due == pytest.approx(np.random.default_rng(0).uniform(2.0, 8.0))
+    brought = None
+    for t in range(1, 10):
+        u.heard_expression("ask_for_broccoli", t - 1.0)  # Mini keeps asking: no second delivery
+        cmds = u.step(float(t))
+        if cmds:
+            assert world(cmds) == [("rfid", {"tag": "broccoli"})]
+            brought = t
+            break
+    assert brought == int(np.ceil(due))
+    u.heard_status("eat", "stopped")  # stale: eat has not run with this broccoli yet
+    assert u.step(brought + 1.0) == []
+    u.heard_status("eat", "running")
+    assert u.step(brought + 2.0) == []
+    u.heard_status("eat", "finished")
+    assert world(u.step(brought + 3.0)) == [("rfid", {"tag": None})]
+    assert u.in_place == {} and u.pending == {}
+
+
+def test_each_device_and_hold_max():
+    u = user(delay_min=0.0, delay_max=0.0, hold_max=3.0, user_id="ana", present=False, dark_level=0.05)
+    u.step(0.0)
+    for name in ("lights_off", "user", "water"):
+        u.heard_expression(f"ask_for_{name}", 0.0)
+    assert world(u.step(1.0)) == [("photosensor", {"level": 0.05}),
+                                  ("camera", {"user_present": True, "user_id": "ana"}),
+                                  ("rfid", {"tag": "water"})]
+    assert u.step(3.0) == []
+    assert sorted(world(u.step(4.0))) == [("camera", {"user_present": False, "user_id": None}),
+                                          ("photosensor", {"level": 0.8}), ("rfid", {"tag": None})]
+
+
+def test_one_object_on_the_rfid_reader():
+    u = user(delay_min=0.0, delay_max=0.0)
+    u.step(0.0)
+    u.heard_expression("ask_for_broccoli", 0.0)
+    u.step(1.0)
+    u.heard_expression("ask_for_water", 1.0)
+    assert world(u.step(2.0)) == [("rfid", {"tag": "water"})]
+    assert sorted(u.in_place) == ["water"]
+
+
+def test_friendly_caresses_and_unfriendly_hits_only_while_playing():
+    for attitude, gesture in (("friendly", "caress"), ("unfriendly", "hit")):
+        u = user(seed=5, attitude=attitude, touch_prob=0.5, touch_intensity=(0.5, 1.0))
+        u.step(0.0)
+        assert u.step(1.0) == []  # not playing
+        u.heard_status("play", "running")
+        touches = [c.reading for t in range(2, 42) for c in u.step(float(t)) if c.kind == "touch"]
+        assert 10 <= len(touches) <= 30
+        assert {r.gesture for r in touches} == {gesture}
+        assert all(0.5 <= r.intensity <= 1.0 for r in touches)
+        u.heard_status("play", "paused")
+        assert all(c.kind != "touch" for t in range(42, 60) for c in u.step(float(t)))
+
+
+def test_absent_user_never_answers_and_unknown_requests_are_ignored():
+    u = SimUser(load_scenario(REPO_ROOT / "config/scenarios/absent.yaml", set(ACTIONS)), ACTIONS,
+                np.random.default_rng(0))
+    u.step(0.0)
+    u.heard_expression("ask_for_broccoli", 0.0)
+    u.heard_expression("ask_for_cake", 0.0)
+    u.heard_expression("blink", 0.0)
+    assert [c for t in range(1, 100) for c in u.step(float(t))] == []
+    assert u.ignored == {"cake"}
+
+
+def test_same_seed_same_world():
+    def trace(seed):
+        u = user(seed=seed, touch_prob=0.4)
+        out = []
+        for t in range(60):
+            if t % 10 == 0:
+                u.heard_expression("ask_for_water" if t % 20 else "ask_for_user", float(t))
+            u.heard_status("play", "running" if 20 <= t < 40 else "idle")
+            out += [(t, c.kind, c.reading.model_dump_json()) for c in u.step(float(t))]
+        return out
+    assert trace(1) == trace(1)
+    assert trace(1) != trace(2)
+
+
+def test_shipped_scenarios_and_invalid_ones(tmp_path):
+    for name, attitude in (("cooperative", "friendly"), ("unfriendly", "unfriendly"), ("absent", "friendly")):
+        assert load_scenario(REPO_ROOT / f"config/scenarios/{name}.yaml", set(ACTIONS)).attitude == attitude
+    bad = {"a.yaml": "delay_min: 5\ndelay_max: 2\n", "b.yaml": "attitude: grumpy\n",
+           "c.yaml": "brings: [cake]\n", "d.yaml": "colour: red\n", "e.yaml": "[unclosed\n"}
+    for fname, text in bad.items():
+        (tmp_path / fname).write_text(text)
+        with pytest.raises(ConfigError, match=fname.replace(".", r"\.")):
+            load_scenario(tmp_path / fname, set(ACTIONS))
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_scenario(tmp_path / "nope.yaml")
+    with pytest.raises(ConfigError, match="processes"):
+        stimulus_actions(None)
