@@ -220,6 +220,19 @@ async def sync(bus: Bus, timeout: float = 1.0) -> None:
     await bus.alive(bus.keys.alive("__sync__"), timeout=timeout)
 
 
+async def alive_keys(bus: Bus, expected: list[str], key: str | None = None, timeout: float = 1.0) -> list[str]:
+    """:meth:`Bus.alive` (``alive/*`` by default), asked again until it answers ``expected``
+    (sorted) or ``timeout`` passes; returns the last answer. A liveliness get issued right
+    after a token appeared or vanished can still answer with the previous state."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    while True:
+        got = sorted(await bus.alive(key or bus.keys.alive("*"), timeout=min(timeout, 0.5)))
+        if got == sorted(expected) or loop.time() >= deadline:
+            return got
+        await asyncio.sleep(0.02)
+
+
 class _Running:
     def __init__(self, service: Service, session: zenoh.Session, stop: asyncio.Event, task: asyncio.Task) -> None:
         self.service, self.session, self.stop, self.task = service, session, stop, task

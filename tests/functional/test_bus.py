@@ -5,7 +5,7 @@ import asyncio
 from structlog.testing import capture_logs
 
 from minibus.schemas import Expression, HomeostasisState, Stimulus, Vocabulary
-from minibus.testing import Recorder, sync
+from minibus.testing import Recorder, alive_keys, sync
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli", "water"}), processes=frozenset({"hunger"}))
 
@@ -113,13 +113,13 @@ async def test_liveliness_token_appears_and_disappears(router):
     token = owner.declare_token(owner.keys.alive("probe"))
     await asyncio.wait_for(changed.wait(), 2.0)
     assert events == [("mini/mini/alive/probe", True)]
-    assert await watcher.alive(watcher.keys.alive("*")) == ["mini/mini/alive/probe"]
+    assert await alive_keys(watcher, ["mini/mini/alive/probe"]) == ["mini/mini/alive/probe"]
 
     changed.clear()
     token.undeclare()
     await asyncio.wait_for(changed.wait(), 2.0)
     assert events[-1] == ("mini/mini/alive/probe", False)
-    assert await watcher.alive(watcher.keys.alive("*")) == []
+    assert await alive_keys(watcher, []) == []
 
 
 async def test_liveliness_history_reports_tokens_already_there(router):
@@ -139,13 +139,9 @@ async def test_closing_a_bus_withdraws_its_token(router):
     owner, watcher = await router.bus(), await router.bus()
     owner.declare_token(owner.keys.alive("leaving"))
     await sync(owner)
-    assert await watcher.alive(watcher.keys.alive("leaving")) == ["mini/mini/alive/leaving"]
+    assert await alive_keys(watcher, ["mini/mini/alive/leaving"]) == ["mini/mini/alive/leaving"]
     await owner.close()
-    for _ in range(100):
-        if not await watcher.alive(watcher.keys.alive("leaving"), timeout=0.2):
-            break
-        await asyncio.sleep(0.01)
-    assert await watcher.alive(watcher.keys.alive("leaving"), timeout=0.2) == []
+    assert await alive_keys(watcher, []) == []
 
 
 async def test_query_round_trip(router):

@@ -1,6 +1,7 @@
 """The clock: lock-step ordering in simulation, re-sent ticks, and the real-time rate.
 
-Expected lock-step trace for wait_for=[a, b] (acks of one step in either order)::
+Expected lock-step trace for wait_for=[a, b] (acks of one step in either order), checked
+on the journal the clock and the services write in this process::
 
     tick 0, ack a 0, ack b 0, tick 1, ack b 1, ack a 1, tick 2, ...
 """
@@ -45,24 +46,45 @@ class Stepper(Service):
             self.lost = True
             self.acked_step = step
             return
+        JOURNAL.append(("ack", self.name, step))
         super().ack(step)
 
 
+class JournalClock(Clock):
+    """The clock, writing each tick it publishes into :data:`JOURNAL`."""
+
+    def publish(self, key, msg):
+        if isinstance(msg, Tick):
+            JOURNAL.append(("tick", None, msg.step))
+        super().publish(key, msg)
+
+
+# Causal order of what the services and the clock did, all in this process: a service
+# writes its ack here before publishing it and the clock writes a tick before publishing
+# it, so a tick n+1 written before an ack of n was published before that ack existed.
+# (The probe's arrival order is not causal: two Zenoh routes can cross.)
+JOURNAL: list[tuple[str, str | None, int]] = []
+
+
 def sim_clock(h, steps, wait_for, **params):
-    return Clock(h.context("clock", params={"mode": "sim", "dt": 0.5, "steps": steps,
+    JOURNAL.clear()
+    return JournalClock(h.context("clock", params={"mode": "sim", "dt": 0.5, "steps": steps,
                                             "wait_for": wait_for, **params}))
 
 
 def check_lock_step(trace, services, steps):
-    """Every tick n+1 comes after every service's ack of n; each tick once, in order."""
-    ticks = [msg.step for _, msg in trace if isinstance(msg, Tick)]
-    assert ticks == list(range(steps)), trace
+    """The probe saw each tick once, in order, and every service's ack of every step;
+    the journal shows every tick n+1 published after every service's ack of n."""
+    assert [m.step for _, m in trace if isinstance(m, Tick)] == list(range(steps)), trace
+    assert sorted((m.step, m.service) for _, m in trace if isinstance(m, TickAck)) == sorted(
+        (step, name) for step in range(steps) for name in services)
+    assert [step for kind, _, step in JOURNAL if kind == "tick"] == list(range(steps))
     acked: dict[int, set[str]] = {}
-    for _, msg in trace:
-        if isinstance(msg, TickAck):
-            acked.setdefault(msg.step, set()).add(msg.service)
-        elif msg.step > 0:
-            assert acked.get(msg.step - 1) == set(services), f"tick {msg.step} before all acks of {msg.step - 1}"
+    for kind, name, step in JOURNAL:
+        if kind == "ack":
+            acked.setdefault(step, set()).add(name)
+        elif step > 0:
+            assert acked.get(step - 1) == set(services), f"tick {step} before all acks of {step - 1}: {JOURNAL}"
 
 
 async def test_sim_clock_waits_for_every_stepped_service(router):
@@ -97,12 +119,10 @@ async def test_a_slow_stepped_service_delays_the_clock(router):
         elapsed = loop.time() - start
         assert elapsed >= steps * delay * 0.9  # one slow step per tick, never overlapped
         await acks.wait_for(2 * steps)
-        trace = merged(ticks, acks)
-        check_lock_step(trace, {"fast", "slow"}, steps)
-        for step in range(steps - 1):  # the next tick waits for the slow ack, not the fast one
-            order = [(type(m).__name__, getattr(m, "service", None)) for _, m in trace
-                     if m.step in (step, step + 1)]
-            assert order.index(("TickAck", "slow")) < order.index(("Tick", None), 1)
+        check_lock_step(merged(ticks, acks), {"fast", "slow"}, steps)
+        for step in range(steps - 1):  # the next tick waits for the slow ack, which comes last
+            order = [(kind, name) for kind, name, s in JOURNAL if s in (step, step + 1)]
+            assert order[:4] == [("tick", None), ("ack", "fast"), ("ack", "slow"), ("tick", None)], order
 
 
 async def test_a_tick_is_resent_when_an_ack_is_missing(router):

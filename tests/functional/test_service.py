@@ -5,7 +5,7 @@ import asyncio
 from minibus.demo import Listener, Talker
 from minibus.schemas import Expression, Health, Tick
 from minibus.service import Service, Sub
-from minibus.testing import ServiceHarness
+from minibus.testing import ServiceHarness, alive_keys
 
 
 class Failing(Service):
@@ -85,8 +85,9 @@ async def test_liveliness_token_follows_the_service(router):
         talker = Talker(h.context("talker"))
         await h.start(talker)
         assert "talker" in h.alive
-        assert await h.probe.alive(h.keys.alive("*")) == ["mini/mini/alive/talker"]
+        assert await alive_keys(h.probe, ["mini/mini/alive/talker"]) == ["mini/mini/alive/talker"]
         await h.stop(talker)
         await h.wait_gone("talker")
-        assert await h.probe.alive(h.keys.alive("*")) == []
+        assert await alive_keys(h.probe, []) == []
         assert talker.state == "stopping"
+
