@@ -139,7 +139,7 @@ def load_adapter(path: str, base: type[Adapter], params: dict[str, Any] | None =
     except (ImportError, AttributeError) as exc:
         raise ConfigError(f"cannot load adapter {path!r}: {exc}") from None
     if not (isinstance(cls, type) and issubclass(cls, base)):
-        raise ConfigError(f"adapter {path!r} is not a {base.__name__}")
+        raise ConfigError(f"adapter {path!r} is not a subclass of {base.__name__}")
     return cls(params, log=log)
 
 
