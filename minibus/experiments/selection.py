@@ -104,7 +104,7 @@ def train(
             rew = red * (1.0 + dd / prm.vmax)
             out = run_trials(
                 w_flat[ch], np.zeros(lanes.size, dtype=np.int64), delay[lanes],
-                rew, rew, steps, prm, learn=True, tail=tail,
+                rew, rew, steps, prm, learn=True, tail=tail, closed_form=True,
             )
             w_flat[ch] = out.ws
             paid = rew != 0

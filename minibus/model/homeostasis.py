@@ -7,7 +7,7 @@ Public API::
 
     h = Homeostasis(config)              # every deficit at homeostasis.initial_deficit
     h.deficits -> np.ndarray (n,)        # d_i = |iv_i - cv_i|, 0..100
-    h.set_deficits(d)                    # array (n,) or {process name: deficit}
+    h.set_deficits(d)                    # array (n,) or {process or deficit name: value}
     r = h.step(running=None, dt=None)    # running: action index, action name, or None
     r.before, r.deficits, r.reduction    # deficits before/after, Δd_i >= 0 from actions
     h.wellbeing() -> float               # 100 - mean(d)
@@ -65,7 +65,7 @@ class Homeostasis:
         self._side = np.where(self.ideal <= 50.0, 1.0, -1.0)
         self.threshold = config.homeostasis.activation_threshold
         self.dt = config.homeostasis.dt
-        self.values = np.empty(len(procs))
+        self.values = np.zeros(len(procs))
         self.set_deficits(np.full(len(procs), config.homeostasis.initial_deficit))
 
     @property
@@ -78,9 +78,15 @@ class Homeostasis:
 
     def set_deficits(self, deficits: np.ndarray | Mapping[str, float]) -> None:
         if isinstance(deficits, Mapping):
-            d = self.deficits.copy() if hasattr(self, "values") else np.zeros(self.n)
+            d = self.deficits.copy()
+            deficit_names = self.config.deficit_names
             for name, value in deficits.items():
-                d[self.names.index(name)] = value
+                if name in self.names:
+                    d[self.names.index(name)] = value
+                elif name in deficit_names:
+                    d[deficit_names.index(name)] = value
+                else:
+                    raise KeyError(f"unknown process or deficit {name!r}")
         else:
             d = np.asarray(deficits, dtype=float).reshape(self.n)
         d = np.clip(d, 0.0, 100.0)

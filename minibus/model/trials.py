@@ -14,7 +14,8 @@ are computed after the loop from the recorded ``V`` and ``δvr``, and only when 
 Public API::
 
     out = run_trials(ws, onset, reward_step, reward, pleasure_in, steps, params,
-                     learn=True, record=False, beta=1.0, phi=1.0, tail=None)
+                     learn=True, record=False, beta=1.0, phi=1.0, tail=None,
+                     closed_form=False)
     out.ws                 (B, K) weights after the trials (a new array)
     out.delays             (B,) RT - ST in seconds
     out.t, out.dreg, out.v, out.V, out.dvr, out.p   (steps,) / (B, steps) when record
@@ -42,6 +43,12 @@ class TrialsOutput:
 
 
 _CACHE: dict = {}
+_CACHE_SIZE = 4
+
+
+def _key(k: np.ndarray, live: np.ndarray, K: int, params: DopamineParams) -> tuple:
+    return (k.tobytes(), live.tobytes(), K, params.lam, params.alpha_v, params.dt,
+            params.tau_delta)
 
 
 def _linear(k: np.ndarray, live: np.ndarray, wk: np.ndarray, R: np.ndarray,
@@ -56,8 +63,7 @@ def _linear(k: np.ndarray, live: np.ndarray, wk: np.ndarray, R: np.ndarray,
     depends only on the features, so its inverse is computed once and reused by every
     round. The result equals the step-by-step loop up to float rounding (~1e-13)."""
     n = k.size
-    key = (k.tobytes(), live.tobytes(), wk.shape[1], params.lam, params.alpha_v,
-           params.dt, params.tau_delta)
+    key = _key(k, live, wk.shape[1], params)
     cached = _CACHE.get(key)
     if cached is None:
         K = wk.shape[1]
@@ -77,8 +83,8 @@ def _linear(k: np.ndarray, live: np.ndarray, wk: np.ndarray, R: np.ndarray,
         F[np.arange(1, n), np.arange(n - 1)] = -(1.0 - a)
         Minv = np.linalg.inv(F - a * DG)
         cached = (Minv, E, a)
-        if len(_CACHE) > 8:
-            _CACHE.clear()
+        if len(_CACHE) >= _CACHE_SIZE:
+            _CACHE.pop(next(iter(_CACHE)))
         _CACHE[key] = cached
     Minv, E, a = cached
     V0 = (wk[:, k] * live[None, :]).T  # (n, B)
@@ -103,6 +109,7 @@ def run_trials(
     beta: np.ndarray | float = 1.0,
     phi: np.ndarray | float = 1.0,
     tail: int | None = None,
+    closed_form: bool = False,
 ) -> TrialsOutput:
     """Run ``B`` trials; ``onset``/``reward_step`` are step indices (``t = i * dt``).
 
@@ -111,7 +118,12 @@ def run_trials(
     Without ``record`` the loop stops ``tail`` steps after the last trace ends (the reward
     with ``trace_end: reward``, the horizon otherwise); the learning left in the decaying
     eligibility tail after that is dropped (with the defaults it is below 1e-6 of a
-    weight after 20 steps). ``tail=None`` runs all ``steps``."""
+    weight after 20 steps). ``tail=None`` runs all ``steps``.
+
+    ``closed_form=True`` lets a batch whose lanes share one feature sequence (same onset,
+    same trace end) be solved as one linear system (:func:`_linear`); it pays off when the
+    same sequence recurs (its matrix is cached), as in selection training. The choice is
+    the caller's, never the cache's, so results never depend on what ran before."""
     ws = np.array(ws, dtype=float)
     B, K = ws.shape
     onset = np.asarray(onset, dtype=np.int64).reshape(B)
@@ -148,7 +160,8 @@ def run_trials(
     if record:
         V_rec = np.zeros((steps, B))
         dvr_rec = np.zeros((steps, B))
-    if learn and not record and bool((onset == onset[0]).all()):
+    if (closed_form and learn and not record and bool((live == live[:, :1]).all())
+            and bool((k == k[:, :1]).all())):
         # every lane sees the same features: the trial is one linear system (see _linear)
         wk += _linear(k[:, 0], live[:, 0], wk, R, params).T
         ws[:, :k_eff] = wk
