@@ -9,8 +9,9 @@ Sessions
     endpoints. Multicast scouting is off unless ``multicast_scouting`` is true.
 
 Threads
-    Zenoh calls subscriber and queryable callbacks on its own threads. The only hand-over
-    into asyncio is :meth:`Mailbox.post` (``loop.call_soon_threadsafe``). Each
+    Zenoh calls subscriber and queryable callbacks on its own network threads (inline,
+    see :func:`_inline`, so samples keep their order across subscriptions). The only
+    hand-over into asyncio is :meth:`Mailbox.post` (``loop.call_soon_threadsafe``). Each
     subscription has a bounded queue and a policy: ``latest`` keeps only the newest
     pending sample (sensor streams), ``fifo`` keeps them all up to ``maxsize`` and drops
     newer ones beyond that (commands). One consumer task per bus hands messages to their
@@ -94,6 +95,8 @@ def zenoh_config(settings: BusSettings, role: Literal["router", "service"] = "se
         conf.insert_json5("mode", '"client"')
         conf.insert_json5("connect/endpoints", json.dumps(settings.connect_endpoints()))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))
+    if not settings.multicast_scouting:  # nothing to wait for: open at once, not after 0.5 s
+        conf.insert_json5("scouting/delay", "0")
     for path, value in settings.zenoh.items():
         conf.insert_json5(path, json.dumps(value))
     return conf
@@ -114,6 +117,17 @@ def open_session(settings: BusSettings, role: Literal["router", "service"] = "se
 
 
 # -- the thread -> asyncio hand-over ----------------------------------------------------
+
+
+def _inline(callback: Callable[[Any], None]) -> zenoh.handlers.Callback:
+    """Run ``callback`` on the Zenoh thread that received the sample.
+
+    zenoh-python's default runs each subscriber's Python callback on a thread of its own,
+    which loses the order of samples across subscriptions (measured: ~25 % of
+    consecutive samples on six keys arrived out of order). :meth:`Mailbox.post` is quick
+    and never blocks, so it can run inline, and arrival order is kept end to end.
+    """
+    return zenoh.handlers.Callback(callback, indirect=False)
 
 
 class Policy(str, enum.Enum):
@@ -169,13 +183,27 @@ class Mailbox:
         self._queue: collections.deque[list] = collections.deque()
         self._wake = asyncio.Event()
         self._closed = False
+        # posted by Zenoh threads, not yet accepted by the loop; one call_soon_threadsafe
+        # drains every sample posted while it was pending (deque appends/pops are atomic)
+        self._inbox: collections.deque[tuple] = collections.deque()
+        self._scheduled = False
 
     def post(self, sub: Subscription | None, item: Any, key: str) -> None:
         """Called on a Zenoh thread; never blocks, never raises."""
+        self._inbox.append((sub, item, key))
+        if self._scheduled:  # a drain is pending: it will take this entry too
+            return
+        self._scheduled = True
         try:
-            self._loop.call_soon_threadsafe(self._accept, sub, item, key)
+            self._loop.call_soon_threadsafe(self._drain)
         except RuntimeError:  # the loop is closed: the service is stopping
             pass
+
+    def _drain(self) -> None:
+        self._scheduled = False  # before popping: a post after this schedules a new drain
+        inbox, accept = self._inbox, self._accept
+        while inbox:
+            accept(*inbox.popleft())
 
     def _accept(self, sub: Subscription | None, item: Any, key: str) -> None:
         if self._closed:
@@ -213,6 +241,7 @@ class Mailbox:
     def close(self) -> None:
         self._closed = True
         self._queue.clear()
+        self._inbox.clear()
 
 
 # -- the bus ----------------------------------------------------------------------------
@@ -304,7 +333,7 @@ class Bus:
         sub = Subscription(self, key, model, handler, Policy(policy), maxsize or self.default_maxsize,
                            with_key=with_key)
         sub.zenoh_sub = self.session.declare_subscriber(
-            key, lambda sample: mailbox.post(sub, sample.payload.to_bytes(), str(sample.key_expr)))
+            key, _inline(lambda sample: mailbox.post(sub, sample.payload.to_bytes(), str(sample.key_expr))))
         self._subs.add(sub)
         return sub
 
@@ -314,7 +343,7 @@ class Bus:
         mailbox = self._require_started()
         sub = Subscription(self, key, None, handler, Policy.FIFO, self.default_maxsize, "liveliness")
         sub.zenoh_sub = self.session.liveliness().declare_subscriber(
-            key, lambda s: mailbox.post(sub, s.kind == zenoh.SampleKind.PUT, str(s.key_expr)),
+            key, _inline(lambda s: mailbox.post(sub, s.kind == zenoh.SampleKind.PUT, str(s.key_expr))),
             history=history)
         self._subs.add(sub)
         return sub
@@ -328,7 +357,7 @@ class Bus:
         """Answer ``get`` on ``key`` with ``reply()`` (run in the loop, through the mailbox)."""
         mailbox = self._require_started()
         sub = Subscription(self, key, None, reply, Policy.FIFO, self.default_maxsize, "query")
-        self._declared.append(self.session.declare_queryable(key, lambda q: mailbox.post(sub, q, key)))
+        self._declared.append(self.session.declare_queryable(key, _inline(lambda q: mailbox.post(sub, q, key))))
         self._subs.add(sub)
 
     async def query(self, key: str, model: type[M], timeout: float = 1.0) -> list[tuple[str, M]]:
@@ -388,7 +417,7 @@ class Bus:
                     return
                 self.stats.msgs_in += 1
                 result = sub.handler(msg, key) if sub.with_key else sub.handler(msg)
-            if sub.is_async or inspect.isawaitable(result):
+            if sub.is_async or (result is not None and inspect.isawaitable(result)):
                 await result
         except asyncio.CancelledError:
             raise

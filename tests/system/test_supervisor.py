@@ -54,7 +54,7 @@ def test_up_lists_services_restarts_killed_child_and_stops_cleanly(cli_factory):
 
 def test_sim_run_finishes_lockstepped(cli_factory):
     cli = cli_factory(DEMO)
-    res = cli.run("up", "--sim", "--steps", "30", timeout=60)
+    res = cli.run("up", "--sim", "--steps", "30", "--log-level", "info", timeout=60)
     assert res.returncode == 0, res.stderr
     heard = [line for line in res.stderr.splitlines() if " heard " in line]
     assert len(heard) == 30  # one expression per step, every one heard before the run ended
