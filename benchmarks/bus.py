@@ -47,6 +47,7 @@ PING, PONG, DATA = "mini/bench/stimulus/ping", "mini/bench/stimulus/pong", "mini
 VOCAB = Vocabulary(stimuli=frozenset({"lights_off", "broccoli", "water", "user"}))
 SETUP_TIMEOUT = 15.0  # s: child start, session open, route establishment
 RUN_TIMEOUT = 30.0  # s: one measurement
+IDLE_TIMEOUT = 2.0  # s without a message after the first: the rest was lost
 _SPAWN = mp.get_context("spawn")
 
 
@@ -91,6 +92,11 @@ def wait_matched(session: zenoh.Session, key: str, timeout: float = SETUP_TIMEOU
 # -- the far side (child process) -------------------------------------------------------
 
 
+def idle(last_ns: int) -> bool:
+    """Messages began to arrive, then stopped for IDLE_TIMEOUT: the rest was lost."""
+    return bool(last_ns) and time.perf_counter_ns() - last_ns > IDLE_TIMEOUT * 1e9
+
+
 def far_main(kind: str, test: str, settings: dict, messages: int, conn) -> None:
     """Ponger or receiver; reports ``("ready",)`` then its result, closes its session."""
     configure("error")
@@ -122,13 +128,15 @@ def far_raw(session: zenoh.Session, test: str, messages: int, conn) -> dict:
 
     def on_data(sample: zenoh.Sample) -> None:
         state["n"] += 1
+        state["last"] = time.perf_counter_ns()
         if state["n"] >= messages:
-            state["last"] = time.perf_counter_ns()
             done.set()
 
     sub = session.declare_subscriber(DATA, on_data)
     conn.send(("ready",))
-    done.wait(RUN_TIMEOUT)
+    deadline = time.monotonic() + RUN_TIMEOUT
+    while not done.wait(0.1) and time.monotonic() < deadline and not idle(state["last"]):
+        pass
     last = state["last"] or time.perf_counter_ns()
     sub.undeclare()
     return {"received": state["n"], "last_ns": last, "dropped": 0, "rejected": 0}
@@ -151,16 +159,19 @@ async def far_minibus(session: zenoh.Session, test: str, messages: int, conn) ->
                 state["order_ok"] = False
             state["prev"] = msg.step
             state["n"] += 1
+            state["last"] = time.perf_counter_ns()
             if state["n"] >= messages:
-                state["last"] = time.perf_counter_ns()
                 done.set()
 
         bus.subscribe(DATA, Stimulus, on_data, policy=Policy.FIFO, maxsize=messages + 16)
         conn.send(("ready",))
-        try:
-            await asyncio.wait_for(done.wait(), RUN_TIMEOUT)
-        except asyncio.TimeoutError:
-            pass
+        deadline = time.monotonic() + RUN_TIMEOUT
+        while time.monotonic() < deadline and not idle(state["last"]):
+            try:
+                await asyncio.wait_for(done.wait(), 0.1)
+                break
+            except asyncio.TimeoutError:
+                pass
         last = state["last"] or time.perf_counter_ns()
         return {"received": state["n"], "last_ns": last, "order_ok": state["order_ok"],
                 "dropped": bus.stats.dropped, "rejected": bus.stats.rejected}
