@@ -3,7 +3,8 @@
 ``run_experiment(name, out_dir, ...)`` loads ``config/robot.yaml`` (the model) and
 ``config/experiments.yaml`` (the protocols), applies ``SECTION.KEY=VALUE`` overrides to
 either file (a model section such as ``dopamine.tau`` or an experiment section such as
-``anticipation.rounds``), seeds one ``numpy.random.Generator`` per experiment from the
+``anticipation.rounds``; ``users.default_beta`` is the model's, any other ``users.KEY``
+the users experiment's), seeds one ``numpy.random.Generator`` per experiment from the
 same seed, runs it, and writes ``OUT/NAME/NAME.png`` and ``OUT/NAME/metrics.json``.
 Same seed, same configuration: same metrics, bit for bit.
 
@@ -42,6 +43,7 @@ from minibus.model.config import (
     load_yaml,
     split_overrides,
 )
+from minibus.model.config import UsersParams as ModelUsersParams
 from minibus.model.dopamine import DopamineEngine
 from minibus.progress import Progress
 
@@ -70,7 +72,12 @@ def load_setup(
     config_path = Path(config_path) if config_path else DEFAULT_CONFIG_PATH
     experiments_path = Path(experiments_path) if experiments_path else DEFAULT_EXPERIMENTS_PATH
     mine, rest = split_overrides(overrides, MODEL_SECTIONS)
-    exp_over, unknown = split_overrides(rest, NAMES)
+    # "users" names both a model section (users.default_beta) and an experiment: a key of
+    # the model section goes to robot.yaml, any other key to the experiment
+    shared = {"users": set(ModelUsersParams.model_fields)}
+    moved = [o for o in mine if o.section in shared and o.keys[0] not in shared[o.section]]
+    mine = [o for o in mine if o not in moved]
+    exp_over, unknown = split_overrides(rest + moved, NAMES)
     if unknown:
         raise ConfigError(
             f"bad --set {unknown[0].text!r}: unknown section {unknown[0].section!r} "

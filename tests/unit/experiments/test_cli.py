@@ -1,0 +1,91 @@
+"""``minibus experiment`` and ``minibus train``: outputs and user errors (exit 2, one line)."""
+
+import json
+
+import pytest
+
+from minibus.cli.main import main
+
+FAST = ["--set", "anticipation.rounds=3", "--set", "anticipation.shown_rounds=[1,3]",
+        "--set", "timing.rounds=3", "--set", "users.rounds=3",
+        "--set", "selection.rounds=5", "--set", "wellbeing.train_rounds=5",
+        "--set", "wellbeing.steps=80"]
+
+
+def test_experiment_all_writes_figures_and_metrics(tmp_path, capsys):
+    assert main(["experiment", "all", "--out", str(tmp_path), "--seed", "1", *FAST]) == 0
+    out = capsys.readouterr().out
+    for name in ("anticipation", "timing", "users", "selection", "wellbeing"):
+        assert (tmp_path / name / f"{name}.png").stat().st_size > 10_000
+        m = json.loads((tmp_path / name / "metrics.json").read_text())
+        assert m and name in out
+    m = json.loads((tmp_path / "anticipation" / "metrics.json").read_text())
+    assert set(m["rounds"]) == {"1", "3"}
+    sel = json.loads((tmp_path / "selection" / "metrics.json").read_text())
+    assert sel["total"] == 15
+    assert len(json.loads((tmp_path / "wellbeing" / "metrics.json").read_text())["wellbeing"]) == 80
+
+
+def test_same_seed_same_file(tmp_path):
+    for d in ("a", "b"):
+        assert main(["experiment", "timing", "--out", str(tmp_path / d), "--seed", "5",
+                     "--set", "timing.rounds=10"]) == 0
+    assert (tmp_path / "a/timing/metrics.json").read_bytes() == \
+        (tmp_path / "b/timing/metrics.json").read_bytes()
+
+
+def test_model_overrides_reach_the_experiment(tmp_path):
+    args = ["experiment", "anticipation", "--out", str(tmp_path), "--set",
+            "anticipation.rounds=1", "--set", "anticipation.shown_rounds=[1]"]
+    assert main(args) == 0
+    base = json.loads((tmp_path / "anticipation/metrics.json").read_text())
+    assert main(args + ["--set", "dopamine.eta=1.0"]) == 0
+    undiscounted = json.loads((tmp_path / "anticipation/metrics.json").read_text())
+    assert undiscounted["rounds"]["1"]["reward_peak"] > base["rounds"]["1"]["reward_peak"]
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["experiment", "dance"], "unknown experiment 'dance'"),
+        (["experiment", "timing", "--set", "timing.rounds"], "SECTION.KEY=VALUE"),
+        (["experiment", "timing", "--set", "timing.round=3"], "timing.round: unknown key"),
+        (["experiment", "timing", "--set", "timing.rounds=many"], "timing.rounds"),
+        (["experiment", "timing", "--set", "bus.mode=peer"], "unknown section 'bus'"),
+        (["experiment", "timing", "--set", "dopamine.tau=-1"], "dopamine.tau"),
+        (["experiment", "timing", "--config", "/nonexistent.yaml"], "cannot read config"),
+        (["experiment", "wellbeing", "--model", "/nonexistent.npz"], "does not exist"),
+        (["experiment", "timing", "--model", "/nonexistent.npz"], "only used by"),
+        (["train", "--rounds", "0", "--out", "/tmp/x.npz"], "--rounds"),
+    ],
+)
+def test_user_errors_exit_2_with_one_line(args, message, capsys, tmp_path):
+    if "--out" not in args and args[0] == "experiment":
+        args = args + ["--out", str(tmp_path)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("minibus: error: ") and message in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_train_then_wellbeing_with_the_model(tmp_path, capsys):
+    model = tmp_path / "mini.npz"
+    assert main(["train", "--rounds", "200", "--out", str(model), "--seed", "2"]) == 0
+    assert model.is_file() and "saved" in capsys.readouterr().out
+    assert main(["experiment", "wellbeing", "--model", str(model), "--out", str(tmp_path),
+                 "--set", "wellbeing.steps=100"]) == 0
+    m = json.loads((tmp_path / "wellbeing/metrics.json").read_text())
+    assert len(m["wellbeing"]) == 100
+
+
+def test_wellbeing_refuses_a_corrupt_or_foreign_model(tmp_path, capsys):
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"garbage")
+    assert main(["experiment", "wellbeing", "--model", str(bad), "--out", str(tmp_path)]) == 2
+    assert "corrupt" in capsys.readouterr().err
+    model = tmp_path / "m.npz"
+    assert main(["train", "--rounds", "2", "--out", str(model)]) == 0
+    capsys.readouterr()
+    assert main(["experiment", "wellbeing", "--model", str(model), "--out", str(tmp_path),
+                 "--set", "processes.feeding.action=munch"]) == 2
+    assert "made for actions" in capsys.readouterr().err
