@@ -46,3 +46,83 @@ arbiter:
 
 users:
   default_beta: 1.0      # preference of an unknown user for every stimulus
+
+# ---------------------------------------------------------------------------------------
+# The runtime (minibus.config): robot id, bus, supervision policy, clock and services.
+
+robot_id: mini
+
+bus:
+  mode: embedded               # embedded router in `minibus up`; client/peer towards zenohd
+  endpoint: tcp/127.0.0.1:7447
+  multicast_scouting: false
+
+supervisor:
+  max_restarts: 5              # restarts allowed within `window` seconds, then give up
+  window: 60
+  backoff_initial: 0.5         # seconds before the first restart, doubling up to backoff_max
+  backoff_max: 10
+  stop_grace: 5                # seconds a service has to stop before SIGKILL
+  health_period: 1.0
+
+clock:
+  dt: 1.0                      # seconds of robot time per step (must equal dopamine.dt)
+  ack_timeout: 2.0
+  startup_timeout: 60.0
+
+# Every service: an importable class, its params, and the group (child process) it runs
+# in. The phase of each step a service works in and whether the clock waits for it come
+# from its class (docs/runtime.md). To run on the real robot, swap each device's mock
+# adapter for the real one shown below it, and disable the simulated user.
+services:
+  # hardware adapters (phase SENSE for sensors; actuators follow actuator/<kind>)
+  - {name: photosensor, class: services.sensors:SensorService, group: devices,
+     params: {device: photosensor, adapter: hardware_adapters.mock.photosensor:MockPhotosensor}}
+  #  params: {device: photosensor, adapter: hardware_adapters.real.photosensor:IioPhotosensor,
+  #           adapter_params: {path: "/sys/bus/iio/devices/iio:device0/in_illuminance_raw", max_raw: 4095}}
+  - {name: rfid, class: services.sensors:SensorService, group: devices,
+     params: {device: rfid, adapter: hardware_adapters.mock.rfid:MockRfid}}
+  #  params: {device: rfid, adapter: hardware_adapters.real.rfid:SerialRfid,
+  #           adapter_params: {path: /dev/ttyUSB0, tags: {"0A1B2C3D4E": broccoli, "5F6E7D8C9B": water}}}
+  - {name: camera, class: services.sensors:SensorService, group: devices,
+     params: {device: camera, adapter: hardware_adapters.mock.camera:MockCamera}}
+  #  params: {device: camera, adapter: hardware_adapters.real.camera:FaceFeedCamera,
+  #           adapter_params: {path: /run/mini/faces.jsonl, stale_after: 10.0}}
+  - {name: touch, class: services.sensors:SensorService, group: devices,
+     params: {device: touch, adapter: hardware_adapters.mock.touch:MockTouch}}
+  #  params: {device: touch, adapter: hardware_adapters.real.touch:EvdevTouch,
+  #           adapter_params: {path: /dev/input/event3, keys: {330: caress}, axes: {24: hit}, scale: 0.1}}
+  - {name: leds, class: services.actuators:ActuatorService, group: devices,
+     params: {kind: leds, adapter: hardware_adapters.mock.actuators:MockLeds}}
+  - {name: eyes, class: services.actuators:ActuatorService, group: devices,
+     params: {kind: eyes, adapter: hardware_adapters.mock.actuators:MockEyes}}
+  - {name: speaker, class: services.actuators:ActuatorService, group: devices,
+     params: {kind: speaker, adapter: hardware_adapters.mock.actuators:MockSpeaker}}
+  #  params: {kind: speaker, adapter: hardware_adapters.real.speaker:CommandSpeaker,
+  #           adapter_params: {command: [espeak, "{text}"], timeout: 30}}
+  - {name: motors, class: services.actuators:ActuatorService, group: devices,
+     params: {kind: motors, adapter: hardware_adapters.mock.actuators:MockMotors}}
+
+  # the simulated user (mock side): brings what Mini asks for; see config/scenarios/
+  - {name: simuser, class: services.simuser:SimulatedUser, group: world,
+     params: {scenario: config/scenarios/cooperative.yaml}}
+
+  # perception and the user-adaptive system
+  - {name: perception, class: services.perception:PerceptionService, group: perception}
+  - {name: users, class: services.users:UserProfiles, group: perception,
+     params: {directory: config/users}}
+
+  # internal state, dopamine, decision
+  - {name: homeostasis, class: services.homeostasis:HomeostasisService}
+  - {name: dopamine, class: services.dopamine:DopamineService, params: {checkpoint_every: 30}}
+  - {name: arbiter, class: services.arbiter:ArbiterService, params: {resume_window: 10}}
+
+  # actions
+  - {name: sleep, class: services.actions:ActionService, group: actions, params: {action: sleep}}
+  - {name: eat, class: services.actions:ActionService, group: actions, params: {action: eat}}
+  - {name: drink, class: services.actions:ActionService, group: actions, params: {action: drink}}
+  - {name: play, class: services.actions:ActionService, group: actions, params: {action: play}}
+
+  # expression and liveliness
+  - {name: expression, class: services.expression:ExpressionManager, group: hri}
+  - {name: liveliness, class: services.liveliness:LivelinessManager, group: hri}

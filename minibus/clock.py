@@ -18,7 +18,7 @@ never hangs on a lost message. Real-time mode starts a step every ``period`` wal
 not stop the robot. Tick ``n`` carries ``t = n * dt`` in both modes.
 
 Subscribes: ``clock/ack/*`` (``TickAck``), ``alive/*`` (liveliness).
-Publishes: ``clock/tick`` (``Tick``).
+Publishes: ``clock/tick/<phase>`` (``Tick``): a service hears only its own phase.
 State: the step counter. Failure: a service that never comes up is reported after
 ``startup_timeout`` and the clock stops (``finished`` is set with ``error``).
 """
@@ -68,6 +68,8 @@ class Clock(Service):
         self._alive: set[str] = set()
         self._alive_event = asyncio.Event()
         self._task: asyncio.Task | None = None
+        self.elapsed: float | None = None  # wall seconds the lock-stepped steps took
+        self.phase_seconds: dict[int, float] = {}  # of which, per phase
 
     def subscriptions(self) -> list[Sub]:
         return [Sub(self.keys.clock_ack("*"), TickAck, self.on_ack, Policy.FIFO, maxsize=100_000)]
@@ -121,7 +123,7 @@ class Clock(Service):
             step_end = start + (self.step + 1) * period
             for phase, names in self.phases.items():
                 tick = self.tick(phase)
-                self.publish(self.keys.clock_tick(), tick)
+                self.publish(self.keys.clock_tick(tick.phase), tick)
                 if names:
                     budget = min(self.params.ack_timeout, max(0.0, step_end - loop.time()))
                     if not await self._wait(lambda: self._acked(tick), self._ack_event, budget):
@@ -139,17 +141,24 @@ class Clock(Service):
             self.log.error("clock_startup_timeout", missing=missing)
             return
         steps = self.params.steps or 1
+        loop = asyncio.get_running_loop()
+        started = loop.time()
         while self.step < steps:
             for phase, names in self.phases.items():
                 tick = self.tick(phase)
+                phase_start = loop.time()
                 while True:
-                    self.publish(self.keys.clock_tick(), tick)
+                    self.publish(self.keys.clock_tick(tick.phase), tick)
                     if await self._wait(lambda: self._acked(tick), self._ack_event, self.params.ack_timeout):
                         break
                     waiting = sorted(names - self._acks.get((tick.step, phase), set()))
                     self.log.warning("tick_resent", step=tick.step, phase=phase, waiting_for=waiting)
+                self.phase_seconds[phase] = self.phase_seconds.get(phase, 0.0) + loop.time() - phase_start
                 self._acks.pop((tick.step, phase), None)
             self.step += 1
+        self.elapsed = loop.time() - started
+        self.log.info("clock_finished", steps=self.step, seconds=round(self.elapsed, 3),
+                      phases={p: round(x, 3) for p, x in self.phase_seconds.items()})
 
     @staticmethod
     async def _wait(cond, event: asyncio.Event, timeout: float) -> bool:

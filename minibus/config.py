@@ -38,7 +38,7 @@ class ServiceSpec(BaseModel):
     name: str
     cls: str = Field(alias="class")
     params: dict[str, Any] = Field(default_factory=dict)
-    stepped: bool = Field(False, description="acknowledges clock ticks (lock-step sim)")
+    stepped: bool | None = Field(None, description="acknowledges clock ticks (default: the class's)")
     phase: int | None = Field(None, ge=0, le=99, description="phase of each step (default: the class's)")
     group: str | None = Field(None, description="services of one group share one child process")
     enabled: bool = True

@@ -15,7 +15,7 @@ perception                ``Perception`` (every stimulus, once per step)   perce
 feedback                  ``Feedback`` (signed user reward)                perception
 user/profile              ``UserProfile`` (current user's preferences)      user profiles
 homeostasis/state         ``HomeostasisState``                             homeostasis
-clock/tick                ``Tick``                                         clock
+clock/tick/<phase>        ``Tick`` of one phase of a step                  clock
 clock/ack/<service>       ``TickAck``                                      stepped services
 dopamine/<action>         ``Dopamine`` telemetry of one motivation         dopamine
 motivation                ``Motivation`` (all candidates' intensities)     dopamine
@@ -81,8 +81,9 @@ class Keys:
     def homeostasis_state(self) -> str:
         return self._k("homeostasis", "state")
 
-    def clock_tick(self) -> str:
-        return self._k("clock", "tick")
+    def clock_tick(self, phase: int | str = WILD) -> str:
+        """Ticks of one phase (``clock/tick/<phase>``); the default ``*`` matches every phase."""
+        return self._k("clock", "tick", str(int(phase)) if phase != WILD else WILD)
 
     def clock_ack(self, service: str) -> str:
         return self._k("clock", "ack", check_segment(service, "service name"))

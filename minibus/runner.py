@@ -80,13 +80,23 @@ def _stop_on_signals(stop: asyncio.Event) -> None:
 
 
 async def serve_all(services: list[Service]) -> None:
-    """Run several services in this process (a ``group``), each on its own session."""
+    """Run several services in this process (a ``group``) on one shared session.
+
+    Each service keeps its own :class:`Bus` (its own mailbox, counters and token); they
+    share the process's Zenoh session, so a message for several of them crosses the
+    network once.
+    """
     stop = asyncio.Event()
     _stop_on_signals(stop)
-    tasks = [asyncio.create_task(serve(s, stop=stop, signals=False), name=s.name) for s in services]
-    done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_EXCEPTION)
-    stop.set()
-    results = await asyncio.gather(*tasks, return_exceptions=True)
+    session = open_session(services[0].ctx.bus)
+    try:
+        tasks = [asyncio.create_task(serve(s, session=session, stop=stop, signals=False), name=s.name)
+                 for s in services]
+        await asyncio.wait(tasks, return_when=asyncio.FIRST_EXCEPTION)
+        stop.set()
+        results = await asyncio.gather(*tasks, return_exceptions=True)
+    finally:
+        session.close()
     for r in results:
         if isinstance(r, BaseException):
             raise r

@@ -44,11 +44,11 @@ class Phase(IntEnum):
     WORLD = 0  #: the simulated world and user act (mock side only)
     SENSE = 1  #: hardware adapters publish their readings
     PERCEIVE = 2  #: perception turns readings into stimuli and feedback; user profiles
-    FEEL = 3  #: homeostasis steps the internal processes
+    FEEL = 3  #: internal processes (homeostasis runs in PERCEIVE: it is independent of it)
     VALUE = 4  #: the dopamine engine steps and publishes motivations
     DECIDE = 5  #: the arbiter decides and commands actions
     ACT = 6  #: actions run, report their effect, ask for what they need
-    EXPRESS = 7  #: expression and liveliness managers drive the actuators
+    EXPRESS = 7  #: the expression manager drives the actuators (liveliness runs in ACT)
 
 
 class NoParams(BaseModel):
@@ -102,7 +102,7 @@ class Service:
         self.log = get_logger(service=ctx.name, robot_id=ctx.robot_id)
         self.bus: Bus | None = None
         self.started_at = time.time()
-        self.state = "starting"
+        self.run_state = "starting"
         self.last_step = -1
         self.acked_step = -1  # the last step acknowledged (a re-sent tick is re-acked only up to it)
         if ctx.phase is not None:
@@ -133,15 +133,15 @@ class Service:
             bus.subscribe(sub.key, sub.model, sub.handler, policy=sub.policy, maxsize=sub.maxsize,
                           with_key=sub.with_key)
         if self.on_tick is not None:
-            bus.subscribe(self.keys.clock_tick(), Tick, self._tick, policy=Policy.FIFO)
+            bus.subscribe(self.keys.clock_tick(self.phase), Tick, self._tick, policy=Policy.FIFO)
         await self.on_start()
         bus.declare_token(self.keys.alive(self.name))
-        self.state = "running"
+        self.run_state = "running"
         self._heartbeat = asyncio.get_running_loop().create_task(self._beat(), name=f"{self.name}-health")
         self.log.info("service_started")
 
     async def stop(self) -> None:
-        self.state = "stopping"
+        self.run_state = "stopping"
         if self._heartbeat is not None:
             self._heartbeat.cancel()
             try:
@@ -179,7 +179,7 @@ class Service:
             uptime=max(0.0, time.time() - self.started_at), msgs_in=s.msgs_in if s else 0,
             msgs_out=s.msgs_out if s else 0, rejected=s.rejected if s else 0, dropped=s.dropped if s else 0,
             errors=s.errors if s else 0,
-            restarts=self.ctx.restarts, state=self.state)
+            restarts=self.ctx.restarts, state=self.run_state)
 
     async def _tick(self, tick: Tick) -> None:
         if tick.phase != self.phase:

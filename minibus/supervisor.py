@@ -10,8 +10,9 @@ exits 2. On SIGINT/SIGTERM every child gets SIGTERM, then SIGKILL after ``stop_g
 seconds, and the supervisor exits 0.
 
 The supervisor hosts the embedded Zenoh router (bus mode ``embedded``) and runs the
-clock in its own process, on the router's session: in simulation mode the run ends when
-the clock has done its steps.
+clock in its own process, on a client session of its own (the router's threads only
+route, never wait for Python): in simulation mode the run ends when the clock has done
+its steps.
 """
 
 from __future__ import annotations
@@ -63,16 +64,19 @@ class Supervisor:
         self.run_options = {"sim": sim, **(run or {})}
         groups: dict[str, list[ServiceSpec]] = {}
         self.phases: dict[str, int] = {}
+        self.stepped: dict[str, bool] = {}
         for spec in config.services:
             if spec.enabled:
                 groups.setdefault(spec.group or spec.name, []).append(spec)
                 cls = load_class(spec.cls)  # a wrong class path fails here, before anything starts
                 self.phases[spec.name] = spec.phase if spec.phase is not None else cls.phase
+                self.stepped[spec.name] = spec.stepped if spec.stepped is not None else cls.stepped
         self.children = [Child(name, specs) for name, specs in groups.items()]
         self.log = get_logger(service="supervisor", robot_id=config.robot_id)
         self.error: str | None = None
         self.exit_code = 0
-        self.session = None
+        self.router = None  # the embedded router's session: routing only, no Python callbacks
+        self.session = None  # the supervisor's own client session (clock, summary)
         self.bus: Bus | None = None
         self.clock: Clock | None = None
         self._stop = asyncio.Event()
@@ -154,8 +158,10 @@ class Supervisor:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, self.request_stop)
         bus_settings = self.config.bus
-        self.session = open_session(bus_settings, "router" if bus_settings.mode == "embedded" else "service")
+        if bus_settings.mode == "embedded":
+            self.router = open_session(bus_settings, "router")
         try:
+            self.session = open_session(bus_settings)
             self.bus = Bus(self.session, self.config.robot_id, self.vocabulary, log=self.log)
             await self.bus.start()
             for child in self.children:
@@ -183,7 +189,10 @@ class Supervisor:
             await asyncio.to_thread(self._stop_children)
             if self.bus is not None:
                 await self.bus.close()
-            self.session.close()
+            if self.session is not None:
+                self.session.close()
+            if self.router is not None:
+                self.router.close()
             for sig in (signal.SIGINT, signal.SIGTERM):
                 loop.remove_signal_handler(sig)
         return self.exit_code
@@ -193,8 +202,9 @@ class Supervisor:
         phases: dict[int, list[str]] = {}
         for child in self.children:
             for spec in child.specs:
-                if spec.stepped:
-                    phases.setdefault(self.phases[spec.name], []).append(spec.name)
+                names = phases.setdefault(self.phases[spec.name], [])  # ticked even if no one waits
+                if self.stepped[spec.name]:
+                    names.append(spec.name)
         return phases
 
     async def _start_clock(self) -> None:

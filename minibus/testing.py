@@ -10,7 +10,7 @@ session per service, and a *probe* :class:`~minibus.bus.Bus` for the test itself
     async with Router() as router, ServiceHarness(router) as h:
         heard = await h.record(h.keys.expression(), Expression)   # before the publisher starts
         await h.start(Talker(h.context("talker")), Listener(h.context("listener")))
-        h.publish(h.keys.clock_tick(), Tick(step=0, t=0.0, dt=1.0, mode="sim"))
+        h.tick(Tick(step=0, t=0.0, dt=1.0, mode="sim"))   # on clock/tick/<its phase>
         (key, msg), = await heard.wait_for(1, timeout=2.0)
         assert msg.name == "hello"
 
@@ -309,6 +309,10 @@ class ServiceHarness:
 
     def publish_raw(self, key: str, payload: bytes | str) -> None:
         self._probe().publish_raw(key, payload)
+
+    def tick(self, tick: Message) -> None:
+        """Publish a ``Tick`` as the clock would: on the key of its phase."""
+        self._probe().publish(self.keys.clock_tick(tick.phase), tick)
 
     # -- services ------------------------------------------------------------------------
     async def start(self, *services: Service, timeout: float | None = None) -> None:

@@ -48,13 +48,14 @@ def _check(args) -> None:
         raise UserError(f"model file {args.model} does not exist (train one with `minibus train --out PATH`)")
 
 
-def print_summary(summary: dict, out=sys.stderr) -> None:
+def print_summary(summary: dict, elapsed: float | None = None, out=sys.stderr) -> None:
     steps = summary["steps"]
     mean_key = f"mean_wellbeing_60_{steps}"
     mean = summary.get(mean_key)
     def fmt(x):
         return "-" if x is None else f"{x:.1f}"
-    lines = [f"minibus: {summary['steps_recorded']} steps; well-being initial {fmt(summary['initial_wellbeing'])}, "
+    took = f" in {elapsed:.2f} s" if elapsed is not None else ""
+    lines = [f"minibus: {summary['steps_recorded']} steps{took}; well-being initial {fmt(summary['initial_wellbeing'])}, "
              f"mean {fmt(summary['mean_wellbeing'])}" + (f", mean over steps 60-{steps} {fmt(mean)}" if mean else ""),
              "  final deficits: " + ", ".join(f"{k} {v:.1f}" for k, v in summary["final_deficits"].items()),
              "  actions started: " + (", ".join(f"{k} {v}" for k, v in summary["actions"].items()) or "none"),
@@ -93,7 +94,7 @@ def run(args) -> int:
             return
         await collector.wait_for_step(steps - 1)
         summary = collector.summary(steps, args.seed)
-        print_summary(summary)
+        print_summary(summary, sup.clock.elapsed if sup.clock else None)
         if args.summary_json:
             path = Path(args.summary_json)
             path.parent.mkdir(parents=True, exist_ok=True)

@@ -7,8 +7,8 @@ Purpose
 Subscribes
     ``action/<name>/command`` (FIFO), ``decision`` and ``homeostasis/state`` (latest).
 Publishes
-    ``action/<name>/status`` every step (phase ACT) with ``effect`` {deficit: amount}
-    while running; ``expression`` requests: the action's own expression when it starts,
+    ``action/<name>/status`` (phase ACT) when its state changes, and every step while it
+    runs, with ``effect`` {deficit: amount}; ``expression`` requests: the action's own expression when it starts,
     ``ask_for_<stimulus>`` every ``ask_every`` seconds while it is wanted.
 State
     The lifecycle (:mod:`services.actions.logic`).
@@ -59,6 +59,7 @@ class ActionService(Service):
         self.wanted = False
         self.last_ask: float | None = None
         self.started = 0
+        self.reported: str | None = None
 
     def subscriptions(self) -> list[Sub]:
         k = self.keys
@@ -85,9 +86,11 @@ class ActionService(Service):
 
     def on_tick(self, tick: Tick) -> None:
         state = self.lifecycle.step(self.deficit_now)
-        effect = {self.deficit: self.effect} if state == "running" else {}
-        self.publish(self.keys.action_status(self.action), ActionStatus(
-            action=self.action, state=state, step=tick.step, t=tick.t, effect=effect))
+        if state != self.reported or state == "running":
+            effect = {self.deficit: self.effect} if state == "running" else {}
+            self.publish(self.keys.action_status(self.action), ActionStatus(
+                action=self.action, state=state, step=tick.step, t=tick.t, effect=effect))
+            self.reported = state
         if self.wanted and state == "idle":
             if self.last_ask is None or tick.t - self.last_ask >= self.params.ask_every:
                 self.last_ask = tick.t

@@ -7,8 +7,10 @@ Subscribes
     ``action/*/status`` (FIFO): the action running in the previous step, whose effect is
     applied in this one (instead of its process's drift).
 Publishes
-    ``homeostasis/state`` every step (phase FEEL): deficits before and after the step,
-    well-being, active deficits, the reductions Δd applied and by which action.
+    ``homeostasis/state`` every step: deficits before and after the step, well-being,
+    active deficits, the reductions Δd applied and by which action. It works in phase
+    PERCEIVE, beside perception: it needs nothing perceived in this step (only the
+    previous step's actions), and the clock then waits for one phase less.
 State
     The current value of every process; ``initial`` param (deficit name -> value) or the
     config's ``homeostasis.initial_deficit`` at start.
@@ -36,7 +38,7 @@ class HomeostasisParams(BaseModel):
 class HomeostasisService(Service):
     Params = HomeostasisParams
     stepped = True
-    phase = Phase.FEEL
+    phase = Phase.PERCEIVE
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)

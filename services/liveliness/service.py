@@ -35,7 +35,8 @@ class LivelinessManager(Service):
     when well-being is high, faster when a deficit is high (:mod:`.policy`).
 
     Subscribes: ``homeostasis/state`` and ``decision`` (LATEST: only the current state
-    matters); clock ticks of its phase (EXPRESS).
+    matters); clock ticks of its phase (ACT: it needs only the state and the decision of
+    the step, so it works beside the actions and the clock waits for one phase less).
 
     Publishes: ``expression`` ``Expression(name=blink|breathe, source=<name>,
     priority=<priority>, duration, params={rate} for breathe, t=tick.t)``.
@@ -51,7 +52,7 @@ class LivelinessManager(Service):
 
     Params = LivelinessParams
     stepped = True
-    phase = Phase.EXPRESS
+    phase = Phase.ACT
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)

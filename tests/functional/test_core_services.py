@@ -35,7 +35,7 @@ def harness(router) -> ServiceHarness:
 
 async def tick(h: ServiceHarness, acks, step: int, phase: Phase, service: str, mode: str = "sim") -> None:
     """Publish one phase tick and wait for ``service``'s acknowledgement of it."""
-    h.publish(h.keys.clock_tick(), Tick(step=step, phase=int(phase), t=float(step), dt=1.0, mode=mode))
+    h.tick(Tick(step=step, phase=int(phase), t=float(step), dt=1.0, mode=mode))
     await acks.wait_until(lambda msgs: any(a.step == step and a.service == service for a in msgs), timeout=3.0)
 
 
@@ -64,7 +64,7 @@ async def test_perception_turns_readings_into_stimuli_frames_and_feedback(router
         onsets = [m for m in stimuli.messages if m.source == "perception"]
         assert [(m.name, m.present, m.step) for m in onsets] == [("broccoli", True, 1)]
         # a tick of another phase does nothing; an injected stimulus shows in the next frame
-        h.publish(h.keys.clock_tick(), Tick(step=2, phase=int(Phase.SENSE), t=2.0, dt=1.0, mode="sim"))
+        h.tick(Tick(step=2, phase=int(Phase.SENSE), t=2.0, dt=1.0, mode="sim"))
         h.publish(h.keys.stimulus("water"), Stimulus(name="water", present=True, source="test"))
         await tick(h, acks, 2, Phase.PERCEIVE, "perception")
         await frames.wait_for(3)
@@ -76,11 +76,11 @@ async def test_homeostasis_drifts_and_applies_the_running_action(router):
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
         states = await h.record(h.keys.homeostasis_state(), HomeostasisState)
         await h.start(HomeostasisService(h.context("homeostasis", {"initial": {"hunger": 50}}, config=RAW)))
-        await tick(h, acks, 0, Phase.FEEL, "homeostasis")
+        await tick(h, acks, 0, Phase.PERCEIVE, "homeostasis")
         h.publish(h.keys.action_status("eat"), ActionStatus(action="eat", state="running", effect={"hunger": 10}))
-        await tick(h, acks, 1, Phase.FEEL, "homeostasis")
+        await tick(h, acks, 1, Phase.PERCEIVE, "homeostasis")
         h.publish(h.keys.action_status("eat"), ActionStatus(action="eat", state="stopped"))
-        await tick(h, acks, 2, Phase.FEEL, "homeostasis")
+        await tick(h, acks, 2, Phase.PERCEIVE, "homeostasis")
         s0, s1, s2 = (m for _, m in await states.wait_for(3))
         assert s0.deficits["hunger"] == pytest.approx(50.5) and s0.action is None
         assert s1.before["hunger"] == pytest.approx(50.5) and s1.deficits["hunger"] == pytest.approx(40.5)
@@ -178,7 +178,7 @@ async def test_action_runs_reports_effect_finishes_and_asks(router):
         await tick(h, acks, 4, Phase.ACT, "eat")
         h.publish(h.keys.homeostasis_state(), state(5, hunger=0))
         await tick(h, acks, 5, Phase.ACT, "eat")
-        msgs = [m for _, m in await status.wait_for(6)]
-        assert [m.state for m in msgs] == ["idle"] * 4 + ["running", "finished"]
-        assert msgs[4].effect == {"hunger": 10.0} and msgs[5].effect == {}
+        msgs = [m for _, m in await status.wait_for(3)]  # a status on each change, every step while running
+        assert [(m.step, m.state) for m in msgs] == [(0, "idle"), (4, "running"), (5, "finished")]
+        assert msgs[1].effect == {"hunger": 10.0} and msgs[2].effect == {}
         assert any(m.name == "eat" and m.source == "eat" for m in expr.messages)

@@ -46,16 +46,16 @@ async def test_mock_rfid_reading_is_published_on_the_sense_tick_then_acknowledge
         acks = await h.record(h.keys.clock_ack("rfid"), TickAck)
         rfid = sensor(h, "rfid")
         await h.start(rfid)
-        h.publish(h.keys.clock_tick(), tick(0))  # sim mode from now on; nothing to report yet
+        h.tick(tick(0))  # sim mode from now on; nothing to report yet
         await acks.wait_for(1)
         h.publish(h.keys.mock("rfid"), RfidReading(tag="broccoli"))
         await eventually(lambda: rfid.adapter.injected, what="the reading to reach the mock")
-        h.publish(h.keys.clock_tick(), tick(1, phase=Phase.WORLD))  # another phase: ignored
-        h.publish(h.keys.clock_tick(), tick(1))
+        h.tick(tick(1, phase=Phase.WORLD))  # another phase: ignored
+        h.tick(tick(1))
         await acks.wait_for(2)
         assert readings.items == [("mini/mini/sensor/rfid", RfidReading(tag="broccoli", t=1.0))]
         assert [(a.service, a.step, a.phase) for a in acks.messages] == [("rfid", 0, 1), ("rfid", 1, 1)]
-        h.publish(h.keys.clock_tick(), tick(2))  # unchanged: acknowledged, nothing published
+        h.tick(tick(2))  # unchanged: acknowledged, nothing published
         await acks.wait_for(3)
         assert len(readings) == 1
 
@@ -68,7 +68,7 @@ async def test_realtime_mock_reading_is_published_at_once_and_not_again_on_the_t
         h.publish(h.keys.mock("rfid"), RfidReading(tag="water", t=0.5))  # no tick yet: real time
         (_, first), = await readings.wait_for(1)
         assert first == RfidReading(tag="water", t=0.5)
-        h.publish(h.keys.clock_tick(), tick(3, mode="realtime"))
+        h.tick(tick(3, mode="realtime"))
         await acks.wait_for(1)
         h.publish(h.keys.mock("rfid"), RfidReading(tag=None))
         await readings.wait_for(2)
@@ -82,13 +82,13 @@ async def test_touches_in_sim_mode_are_all_published_in_order_on_the_tick(router
         acks = await h.record(h.keys.clock_ack("touch"), TickAck)
         touch = sensor(h, "touch")
         await h.start(touch)
-        h.publish(h.keys.clock_tick(), tick(0))
+        h.tick(tick(0))
         await acks.wait_for(1)
         for gesture, intensity in [("caress", 1.0), ("hit", 2.0), ("caress", 3.0)]:
             h.publish(h.keys.mock("touch"), TouchReading(gesture=gesture, intensity=intensity))
         await eventually(lambda: len(touch.adapter.injected) == 3, what="three touches (FIFO, none dropped)")
         assert len(touches) == 0  # sim mode: nothing before the tick
-        h.publish(h.keys.clock_tick(), tick(1))
+        h.tick(tick(1))
         await acks.wait_for(2)
         assert [(m.gesture, m.intensity, m.t) for m in touches.messages] == [
             ("caress", 1.0, 1.0), ("hit", 2.0, 1.0), ("caress", 3.0, 1.0)]
@@ -104,12 +104,12 @@ async def test_real_photosensor_reports_a_changed_level_on_its_ticks(router, tmp
                        path=str(raw), max_raw=1000)
         assert light.subscriptions() == []  # a real device: no mock/<device> input
         await h.start(light)
-        h.publish(h.keys.clock_tick(), tick(0))
+        h.tick(tick(0))
         await acks.wait_for(1)
         raw.write_text("50\n")  # lights off
-        h.publish(h.keys.clock_tick(), tick(1))
+        h.tick(tick(1))
         await acks.wait_for(2)
-        h.publish(h.keys.clock_tick(), tick(2))
+        h.tick(tick(2))
         await acks.wait_for(3)
         assert [(m.level, m.t) for m in levels.messages] == [(0.9, 0.0), (0.05, 1.0)]
 

@@ -54,7 +54,7 @@ async def delivered(predicate, timeout=2.0):
 async def tick(h, acks, step, phase, t=None):
     """Publish one phase tick and wait for the service's acknowledgement of it."""
     n = len(acks)
-    h.publish(h.keys.clock_tick(), Tick(step=step, phase=phase, t=float(step if t is None else t), dt=1.0, mode="sim"))
+    h.tick(Tick(step=step, phase=phase, t=float(step if t is None else t), dt=1.0, mode="sim"))
     await acks.wait_for(n + 1)
     assert acks.messages[-1].step == step
 
@@ -72,7 +72,7 @@ async def test_expression_manager_drives_actuators_by_priority_and_expires(route
         h.publish(h.keys.expression(), Expression(name="blink", source="liveliness", priority=1, t=1.0))  # dropped
         h.publish(h.keys.expression(), Expression(name="eat", source="eat", duration=2.0, t=1.0))
         await cmds.wait_for(4)
-        h.publish(h.keys.clock_tick(), Tick(step=3, phase=Phase.EXPRESS, t=3.0, dt=1.0, mode="sim"))
+        h.tick(Tick(step=3, phase=Phase.EXPRESS, t=3.0, dt=1.0, mode="sim"))
         await cmds.wait_for(6)
         assert [(k.rsplit("/", 1)[1], m.command, m.expression) for k, m in cmds.items] == [
             ("speaker", "say", "ask_for_broccoli"), ("eyes", "look", "ask_for_broccoli"),
@@ -93,17 +93,17 @@ async def test_liveliness_blinks_breathes_by_state_and_not_while_sleeping(router
         h.publish(h.keys.homeostasis_state(), state(0, calm))
         await delivered(lambda: svc.state is not None)
         for step in range(7):
-            await tick(h, acks, step, Phase.EXPRESS)
+            await tick(h, acks, step, Phase.ACT)
         h.publish(h.keys.decision(), Decision(step=7, t=7.0, action="sleep"))
         h.publish(h.keys.homeostasis_state(), state(7, calm, "sleep"))
         await delivered(lambda: svc.state.step == 7 and svc.decision is not None)
         for step in range(7, 14):
-            await tick(h, acks, step, Phase.EXPRESS)
+            await tick(h, acks, step, Phase.ACT)
         h.publish(h.keys.decision(), Decision(step=14, t=14.0, action=None))
         h.publish(h.keys.homeostasis_state(), state(14, {**calm, "hunger": 95.0}))
         await delivered(lambda: svc.state.step == 14 and svc.decision.step == 14)
         for step in range(14, 18):
-            await tick(h, acks, step, Phase.EXPRESS)
+            await tick(h, acks, step, Phase.ACT)
         # outputs and acks travel on different keys: wait for the outputs themselves
         await exprs.wait_until(lambda ms: any(m.name == "blink" and m.t == 17.0 for m in ms)
                                and any(m.name == "breathe" and m.t == 14.0 for m in ms))

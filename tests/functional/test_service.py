@@ -57,7 +57,7 @@ async def test_talker_speaks_on_each_tick_and_listener_hears(router):
         listener = Listener(h.context("listener"))
         await h.start(listener, Talker(h.context("talker", params={"word": "hola"})))
         for step in range(3):
-            h.publish(h.keys.clock_tick(), Tick(step=step, t=float(step), dt=1.0, mode="sim"))
+            h.tick(Tick(step=step, t=float(step), dt=1.0, mode="sim"))
         await heard.wait_for(3)
         assert [(m.name, m.source, m.params["step"]) for m in heard.messages] == [
             ("hola", "talker", 0), ("hola", "talker", 1), ("hola", "talker", 2)]
@@ -89,5 +89,5 @@ async def test_liveliness_token_follows_the_service(router):
         await h.stop(talker)
         await h.wait_gone("talker")
         assert await alive_keys(h.probe, []) == []
-        assert talker.state == "stopping"
+        assert talker.run_state == "stopping"
 
