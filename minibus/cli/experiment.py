@@ -29,7 +29,8 @@ def register(sub) -> None:
                    help="experiment protocols (default config/experiments.yaml)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    dest="overrides",
-                   help="override a parameter of either file (repeatable)")
+                   help="override a parameter of either file (repeatable); "
+                   "users.default_beta is the robot's, any other users.KEY the experiment's")
     p.add_argument("--model", default=None, metavar="PATH",
                    help="trained .npz for wellbeing (default: train first)")
     p.set_defaults(func=run)

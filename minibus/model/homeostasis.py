@@ -8,7 +8,9 @@ Public API::
     h = Homeostasis(config)              # every deficit at homeostasis.initial_deficit
     h.deficits -> np.ndarray (n,)        # d_i = |iv_i - cv_i|, 0..100
     h.set_deficits(d)                    # array (n,) or {process or deficit name: value}
-    r = h.step(running=None, dt=None)    # running: action index, action name, or None
+    r = h.step(running=None, dt=None, effects=None)
+                                         # running: action index, name, or None;
+                                         # effects: Δd applied per process (n,) instead
     r.before, r.deficits, r.reduction    # deficits before/after, Δd_i >= 0 from actions
     h.wellbeing() -> float               # 100 - mean(d)
     h.active() -> np.ndarray[bool]       # d_i > activation_threshold
@@ -106,16 +108,32 @@ class Homeostasis:
             return None if running is None else int(running)
         return self.config.action_names.index(running)
 
-    def step(self, running: int | str | None = None, dt: float | None = None) -> HomeostasisStep:
-        """Advance one step; ``running`` is the action that runs during it (or None)."""
+    def step(
+        self,
+        running: int | str | None = None,
+        dt: float | None = None,
+        effects: np.ndarray | None = None,
+    ) -> HomeostasisStep:
+        """Advance one step.
+
+        ``running`` is the action that runs during the step (index, name or None): its
+        configured effect applies to its process. Alternatively ``effects`` gives the
+        deficit reduction applied to each process this step (``(n,)``, >= 0; 0 means
+        "no action on this process"), e.g. as reported by action services. A process with
+        an effect does not drift this step; its deficit is floored at 0."""
         dt = self.dt if dt is None else dt
         before = self.deficits
-        self.values = np.clip(self.values + self.rate * dt, 0.0, 100.0)
-        reduction = np.zeros(self.n)
+        applied = np.zeros(self.n)
         a = self.action_index(running)
         if a is not None:
-            d = before[a]
-            new_d = max(0.0, d - self.effect[a])
-            reduction[a] = d - new_d
-            self.values[a] = np.clip(self.ideal[a] + self._side[a] * new_d, 0.0, 100.0)
+            applied[a] = self.effect[a]
+        if effects is not None:
+            applied = np.maximum(applied, np.asarray(effects, dtype=float).reshape(self.n))
+        self.values = np.clip(self.values + self.rate * dt, 0.0, 100.0)
+        acting = applied > 0
+        new_d = np.maximum(0.0, before - applied)
+        reduction = np.where(acting, before - new_d, 0.0)
+        self.values = np.where(
+            acting, np.clip(self.ideal + self._side * new_d, 0.0, 100.0), self.values
+        )
         return HomeostasisStep(before=before, deficits=self.deficits, reduction=reduction)

@@ -78,11 +78,13 @@ def save(path: str | Path, engine: DopamineEngine) -> Path:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except OSError:
             pass
+        if isinstance(exc, OSError):
+            raise ModelFileError(f"cannot save model {path}: {exc.strerror or exc}") from None
         raise
     try:
         dfd = os.open(directory, os.O_RDONLY)

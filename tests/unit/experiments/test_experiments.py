@@ -2,6 +2,8 @@
 
 Every experiment runs with the paper's round counts (all of them are quick)."""
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -69,7 +71,7 @@ def test_selection(selection_result):
 def test_wellbeing(setup, selection_result):
     # the model trained by the selection experiment (1000 rounds, same seed) drives the robot
     res = wellbeing.run(setup.config, setup.params["wellbeing"], np.random.default_rng(SEED),
-                        engine=selection_result.engine)
+                        engine=copy.deepcopy(selection_result.engine))
     m = res.metrics
     assert m["initial"] == 50.0 and len(m["wellbeing"]) == 300
     assert m["mean_60_300"] >= 88.0

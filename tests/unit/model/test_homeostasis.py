@@ -51,3 +51,10 @@ def test_active_mask_and_situation(h):
     assert h.situation() == 0b1010
     assert situation_mask(0b1010, 4).tolist() == [False, True, False, True]
     assert situation_index(np.array([[1, 0, 0, 0], [1, 1, 1, 1]], bool)).tolist() == [1, 15]
+
+
+def test_effects_given_per_process(h):
+    r = h.step(effects=np.array([0.0, 4.0, 0.0, 60.0]))
+    # hunger 50 -> 46 (no drift), boredom 50 -> 0 (floored), the others drift
+    assert np.allclose(r.deficits, [50.2, 46.0, 50.5, 0.0])
+    assert np.allclose(r.reduction, [0.0, 4.0, 0.0, 50.0])

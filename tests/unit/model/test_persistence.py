@@ -53,7 +53,7 @@ def test_overwrite_is_atomic_when_the_write_fails(tmp_path, trained, monkeypatch
         raise OSError("disk full")
 
     monkeypatch.setattr(np, "savez", boom)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(ModelFileError, match="disk full"):
         persistence.save(path, trained)
     assert path.read_bytes() == before
     assert os.listdir(tmp_path) == ["m.npz"]
@@ -121,6 +121,10 @@ def test_params_are_stored_as_json(tmp_path, trained):
         assert int(z["format_version"]) == persistence.FORMAT_VERSION
 
 
-def test_save_into_missing_directory(tmp_path, trained):
+def test_save_into_missing_directory_or_onto_a_directory(tmp_path, trained):
     with pytest.raises(ModelFileError, match="does not exist"):
         persistence.save(tmp_path / "no" / "m.npz", trained)
+    (tmp_path / "dir.npz").mkdir()
+    with pytest.raises(ModelFileError, match="cannot save model"):
+        persistence.save(tmp_path / "dir.npz", trained)
+    assert sorted(os.listdir(tmp_path)) == ["dir.npz"]
