@@ -74,7 +74,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from minibus.model.config import DopamineParams, ModelConfig
-from minibus.model.homeostasis import situation_index
 
 
 @dataclass
@@ -125,9 +124,9 @@ def close_traces(
     Returns the mask of slots whose trace got its first reward at ``t`` (their delay is
     ``st.delta``)."""
     pending = st.live & np.isnan(st.reward_time)
-    st.delta[pending] = t - st.start[pending]
+    st.delta = np.where(pending, t - st.start, st.delta)
     newly = pending & (r != 0)
-    st.reward_time[newly] = t
+    st.reward_time = np.where(newly, t, st.reward_time)
     if p.trace_end == "reward":
         st.live &= ~ended
     else:  # only an episode abandoned before any reward ends its trace early
@@ -167,6 +166,17 @@ def open_traces(
     st.phi[slots] = phi
 
 
+_ROWS: dict[int, np.ndarray] = {}
+
+
+def _rows(m: int) -> np.ndarray:
+    rows = _ROWS.get(m)
+    if rows is None:
+        rows = _ROWS[m] = np.arange(m)
+        rows.flags.writeable = False
+    return rows
+
+
 def advance(
     st: SlotState,
     t: float,
@@ -178,7 +188,7 @@ def advance(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Step 3: the equations of one step for every slot. Returns ``(V, δreg)``."""
     m, n_micro = st.e.shape
-    rows = np.arange(m)
+    rows = _rows(m)
     age = t - st.start
     k = np.where(st.live, np.floor(age / p.micro_t + 1e-9).astype(np.int64), -1)
     k = np.minimum(k, n_micro - 1)
@@ -257,6 +267,8 @@ class DopamineEngine:
         self.K = self.params.n_micro
         self.threshold = config.homeostasis.activation_threshold
         self.learning = learning
+        self._bits = np.left_shift(1, np.arange(self.n, dtype=np.int64))
+        self._actions = np.arange(self.A)
         self.w = np.zeros((2**self.n, self.A, self.K))
         self.delay_mean = np.zeros((2**self.n, self.A))
         self.delay_count = np.zeros((2**self.n, self.A), dtype=np.int64)
@@ -293,7 +305,8 @@ class DopamineEngine:
         self.state.ws[bound] = self.w.reshape(-1, self.K)[self.state.ch[bound]]
 
     def situation(self, deficits: np.ndarray) -> int:
-        return situation_index(np.asarray(deficits) > self.threshold)
+        """Situation index of ``deficits``: bit i set when deficit i is active."""
+        return int((np.asarray(deficits) > self.threshold) @ self._bits)
 
     def phi_now(self, t: float | None = None) -> np.ndarray:
         """φ that an onset of each stimulus would get at time ``t`` (default: now)."""
@@ -380,7 +393,7 @@ class DopamineEngine:
         self, S: int, perceived: np.ndarray, t: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         st = self.state
-        A = np.arange(self.A)
+        A = self._actions
         age = t - st.start
         k = np.where(st.live, np.floor(age / self.params.micro_t + 1e-9).astype(np.int64), 0)
         k = np.clip(k, 0, self.K - 1)

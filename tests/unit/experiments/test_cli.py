@@ -89,3 +89,21 @@ def test_wellbeing_refuses_a_corrupt_or_foreign_model(tmp_path, capsys):
     assert main(["experiment", "wellbeing", "--model", str(model), "--out", str(tmp_path),
                  "--set", "processes.feeding.action=munch"]) == 2
     assert "made for actions" in capsys.readouterr().err
+
+
+def test_progress_bar_draws_on_a_terminal_only():
+    import io
+
+    from minibus.progress import Progress
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    tty, pipe = Tty(), io.StringIO()
+    for stream in (tty, pipe):
+        with Progress(10, label="train", stream=stream) as bar:
+            for i in range(10):
+                bar.update(i + 1)
+    assert "10/10" in tty.getvalue() and tty.getvalue().endswith("\n")
+    assert pipe.getvalue() == ""
