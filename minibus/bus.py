@@ -21,7 +21,9 @@ Validation
     Payloads are decoded with the subscription's pydantic model and the robot's
     :class:`~minibus.schemas.Vocabulary`. An invalid payload (not JSON, wrong schema, out
     of range, unknown name) is dropped with a ``payload_rejected`` warning naming the key
-    and the reason, and counted in :attr:`BusStats.rejected`; it never raises.
+    and the reason, and counted in :attr:`BusStats.rejected`; it never raises. The
+    warning is logged for the 1st, 2nd, 4th, 8th, ... reject on a key (with ``count``),
+    so a flood of garbage is visible but cannot drown the log.
 """
 
 from __future__ import annotations
@@ -263,6 +265,7 @@ class Bus:
         self._context = self.vocabulary.context()
         self.log = log or get_logger(robot_id=robot_id)
         self.stats = BusStats()
+        self._rejected_on: dict[str, int] = {}
         self.owns_session = owns_session
         self.default_maxsize = default_maxsize
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -398,7 +401,9 @@ class Bus:
         except Exception as exc:  # noqa: BLE001 - any undecodable payload is a reject
             reason = f"undecodable payload: {exc}"
         self.stats.rejected += 1
-        self.log.warning("payload_rejected", key=key, model=model.__name__, reason=reason)
+        n = self._rejected_on[key] = self._rejected_on.get(key, 0) + 1
+        if n & (n - 1) == 0:  # the 1st, 2nd, 4th, 8th... on a key: a flood cannot drown the log
+            self.log.warning("payload_rejected", key=key, model=model.__name__, reason=reason, count=n)
         return None
 
     async def _deliver(self, sub: Subscription, item: Any, key: str) -> None:

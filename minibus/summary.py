@@ -5,8 +5,11 @@ The collector subscribes to ``homeostasis/state``, ``decision``, ``stimulus/*`` 
 and the stimulus onsets. :meth:`SummaryCollector.summary` returns a JSON-ready dict:
 ``steps``, ``wellbeing`` (one value per step), ``mean_wellbeing_60_N`` (N = steps),
 ``mean_wellbeing``, ``initial_wellbeing``, ``final_deficits``, ``actions`` (starts per
-action), ``decisions`` (steps per chosen action, ``idle`` included), ``stimuli`` (onsets per
-stimulus) and ``feedback`` (count and total reward).
+action), ``starts`` ([step, action] for each start), ``decisions`` (steps per chosen
+action, ``idle`` included), ``stimuli`` (onsets per stimulus), ``onsets`` (for each
+stimulus onset: its step, stimulus, action and *onset dopamine*: the dopamine of that
+action's channel with the largest magnitude in the ``onset_window`` steps from the onset,
+the response to the stimulus itself) and ``feedback`` (count and total reward).
 """
 
 from __future__ import annotations
@@ -15,12 +18,17 @@ import asyncio
 from collections import Counter
 
 from minibus.bus import Bus
-from minibus.schemas import ActionCommand, Decision, Feedback, HomeostasisState, Stimulus
+from minibus.schemas import ActionCommand, Decision, Dopamine, Feedback, HomeostasisState, Stimulus
 
 
 class SummaryCollector:
-    def __init__(self, bus: Bus) -> None:
+    def __init__(self, bus: Bus, stimulus_actions: dict[str, str] | None = None, onset_window: int = 10) -> None:
         self.bus = bus
+        self.stimulus_actions = stimulus_actions or {}
+        self.onset_window = onset_window
+        self.dopamine: dict[tuple[int, str], float] = {}
+        self.onsets: list[tuple[int, str]] = []
+        self.starts: list[tuple[int, str]] = []
         self.wellbeing: dict[int, float] = {}
         self.final: HomeostasisState | None = None
         self.actions: Counter[str] = Counter()
@@ -36,6 +44,10 @@ class SummaryCollector:
         self.bus.subscribe(k.stimulus("*"), Stimulus, self._stimulus, maxsize=1_000_000)
         self.bus.subscribe(k.action_command("*"), ActionCommand, self._command, maxsize=1_000_000)
         self.bus.subscribe(k.feedback(), Feedback, lambda m: self.feedback.append(m.reward), maxsize=1_000_000)
+        self.bus.subscribe(k.dopamine("*"), Dopamine, self._dopamine, maxsize=1_000_000)
+
+    def _dopamine(self, msg: Dopamine) -> None:
+        self.dopamine[(msg.step, msg.action)] = msg.dopamine
 
     def _state(self, msg: HomeostasisState) -> None:
         self.wellbeing[msg.step] = msg.wellbeing
@@ -49,10 +61,12 @@ class SummaryCollector:
     def _stimulus(self, msg: Stimulus) -> None:
         if msg.present and msg.source == "perception":
             self.stimuli[msg.name] += 1
+            self.onsets.append((msg.step, msg.name))
 
     def _command(self, msg: ActionCommand) -> None:
         if msg.command == "start":
             self.actions[msg.action] += 1
+            self.starts.append((msg.step, msg.action))
 
     async def wait_for_step(self, step: int, timeout: float = 2.0) -> bool:
         """Wait until the homeostasis state of ``step`` has arrived."""
@@ -69,6 +83,17 @@ class SummaryCollector:
                 pass
         return True
 
+    def _onsets(self) -> list[dict]:
+        out = []
+        for step, stimulus in sorted(self.onsets):
+            action = self.stimulus_actions.get(stimulus)
+            window = [self.dopamine[(s, action)] for s in range(step, step + self.onset_window)
+                      if (s, action) in self.dopamine]
+            peak = max(window, key=abs) if window else None
+            out.append({"step": step, "stimulus": stimulus, "action": action,
+                        "dopamine": None if peak is None else round(peak, 6)})
+        return out
+
     def summary(self, steps: int, seed: int) -> dict:
         trace = [round(self.wellbeing[s], 6) for s in sorted(self.wellbeing)]
         tail = trace[60:steps]
@@ -82,7 +107,9 @@ class SummaryCollector:
             "final_deficits": {k: round(v, 6) for k, v in (self.final.deficits.items() if self.final else [])},
             "actions": dict(sorted(self.actions.items())),
             "decisions": dict(sorted(self.decisions.items())),
+            "starts": [[step, action] for step, action in sorted(self.starts)],
             "stimuli": dict(sorted(self.stimuli.items())),
+            "onsets": self._onsets(),
             "feedback": {"count": len(self.feedback), "total": round(sum(self.feedback), 6)},
             "wellbeing": trace,
         }

@@ -19,6 +19,8 @@ def register(sub) -> None:
     p.add_argument("topic")
     p.add_argument("--json", action="store_true", help="JSON lines instead of a table")
     p.add_argument("--count", type=int, default=None, help="stop after N messages")
+    p.add_argument("--where", action="append", default=[], metavar="FIELD=VALUE",
+                   help="only messages whose FIELD equals VALUE (repeatable), e.g. --where action=eat")
     p.add_argument("--timeout", type=float, default=None, help="stop after S seconds")
     add_connection_args(p)
     p.set_defaults(func=run)
@@ -61,6 +63,21 @@ class Table:
         return "\n".join(out)
 
 
+def _text(value) -> str:
+    return "none" if value is None else str(value).lower() if isinstance(value, bool) else str(value)
+
+
+def _filters(items: list[str], model) -> list[tuple[str, str]]:
+    out = []
+    for item in items:
+        field, sep, value = item.partition("=")
+        if not sep or field not in model.model_fields:
+            fields = ", ".join(f for f in model.model_fields if f != "v")
+            raise UserError(f"--where {item!r}: say FIELD=VALUE with FIELD one of {fields}")
+        out.append((field, value))
+    return out
+
+
 async def _echo(args, settings, robot, vocab) -> int:
     keys = Keys(robot)
     key, model = resolve(args.topic, keys)
@@ -71,9 +88,11 @@ async def _echo(args, settings, robot, vocab) -> int:
     done = asyncio.Event()
     seen = 0
 
+    where = _filters(args.where, model)
+
     def show(msg, k: str) -> None:
         nonlocal seen
-        if done.is_set():
+        if done.is_set() or not all(_text(getattr(msg, f)) == v for f, v in where):
             return
         seen += 1
         if args.json:
@@ -102,7 +121,7 @@ def run(args) -> int:
         raise UserError("--count must be at least 1")
     config, _raw, vocab = load(args)
     settings, robot = client_settings(args, config)
-    resolve(args.topic, Keys(robot))  # an unknown topic fails before connecting
+    _filters(args.where, resolve(args.topic, Keys(robot))[1])  # bad topic or filter: fail before connecting
     try:
         return asyncio.run(_echo(args, settings, robot, vocab))
     except KeyboardInterrupt:

@@ -82,7 +82,9 @@ def run(args) -> int:
 
     async def started(sup: Supervisor) -> None:
         nonlocal collector
-        collector = SummaryCollector(sup.bus)
+        procs = raw.get("processes") or []
+        collector = SummaryCollector(sup.bus, {p["stimulus"]: p["action"] for p in procs
+                                               if isinstance(p, dict) and "stimulus" in p and "action" in p})
         collector.start()
         mode = f"simulation, {args.steps} steps, seed {args.seed}" if args.sim else "real time, Ctrl-C to stop"
         print(f"minibus: robot {config.robot_id!r} up with {len(sup.children)} processes on "

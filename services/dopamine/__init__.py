@@ -94,7 +94,8 @@ class DopamineService(Service):
         if path is not None:
             persistence.load_into(path, self.engine)  # ModelFileError: one clear line, no restart
             self.resumed_from = str(path)
-            self.log.info("model_loaded", path=str(path), resumed=resume)
+            self.log.info("model_loaded", path=str(path), resumed=resume,
+                          w_sum=round(float(np.abs(self.engine.w).sum()), 6))
 
     async def on_stop(self) -> None:
         self.save()

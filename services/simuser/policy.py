@@ -17,7 +17,9 @@ Per step (``t``):
    it was brought;
 3. a due request is brought. The RFID reader holds one object: bringing water while
    broccoli is on it replaces the broccoli;
-4. while the interaction action (the one the ``user`` stimulus enables: play) runs,
+4. with ``visit_every`` set, the user also comes by unasked every ``visit_every``
+   seconds and stays ``visit_stay`` seconds (longer if Mini plays: until play ends);
+5. while the interaction action (the one the ``user`` stimulus enables: play) runs,
    with probability ``touch_prob`` the user touches Mini: a friendly one caresses,
    an unfriendly one hits, intensity ``U(lo, hi)``.
 
@@ -60,6 +62,9 @@ class Scenario(BaseModel):
     dark_level: float = Field(0.05, ge=0, le=1, description="light level with the lights off")
     light_level: float = Field(0.8, ge=0, le=1, description="light level with the lights on")
     interaction_stimulus: str = Field("user", description="the stimulus whose action the user touches Mini during")
+    visit_every: float | None = Field(None, gt=0, description="the user also comes by on their own every this "
+                                      "many seconds (first visit at visit_every), asked or not")
+    visit_stay: float = Field(20.0, gt=0, description="seconds an unasked visit lasts if Mini does not play")
 
     @model_validator(mode="after")
     def _ranges(self) -> "Scenario":
@@ -118,6 +123,7 @@ class InPlace:
     stimulus: str
     since: float
     ran: bool = False  # its action has been seen running since it was brought
+    hold: float | None = None  # seconds it stays if its action never runs (default: hold_max)
 
 
 @dataclass
@@ -132,6 +138,7 @@ class SimUser:
     in_place: dict[str, InPlace] = field(default_factory=dict)
     status: dict[str, str] = field(default_factory=dict)  # action -> latest state
     started: bool = False
+    next_visit: float | None = None
     ignored: set[str] = field(default_factory=set)  # requested stimuli it does not know
 
     def device(self, stimulus: str) -> str:
@@ -188,7 +195,8 @@ class SimUser:
         for stimulus in sorted(self.in_place):
             place = self.in_place[stimulus]
             ended = place.ran and self.status.get(self.actions[stimulus]) in ENDED
-            if ended or t - place.since >= s.hold_max:
+            hold = s.hold_max if place.ran or place.hold is None else place.hold
+            if ended or t - place.since >= hold:
                 del self.in_place[stimulus]
                 out.append(self.default(self.device(stimulus), t))
         for stimulus in sorted(st for st, due in self.pending.items() if due <= t):
@@ -198,6 +206,15 @@ class SimUser:
                 del self.in_place[other]
             self.in_place[stimulus] = InPlace(stimulus, t)
             out.append(self.bring(stimulus, t))
+        if s.visit_every is not None:
+            if self.next_visit is None:
+                self.next_visit = s.visit_every
+            visitor = s.interaction_stimulus
+            if t >= self.next_visit:
+                self.next_visit += s.visit_every
+                if visitor not in self.in_place and visitor not in self.pending:
+                    self.in_place[visitor] = InPlace(visitor, t, hold=s.visit_stay)
+                    out.append(self.bring(visitor, t))
         play = self.actions.get(s.interaction_stimulus)
         if play is not None and self.status.get(play) == "running" and s.touch_prob > 0:
             if self.rng.random() < s.touch_prob:

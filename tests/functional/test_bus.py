@@ -46,24 +46,46 @@ async def test_invalid_payloads_are_rejected_counted_and_logged(router):
         "unknown name": good.model_dump_json().replace("hunger", "loneliness"),
         "nan": good.model_dump_json().replace("10.0", "NaN"),
     }
-    with capture_logs() as logs:
-        for payload in bad.values():
+    reasons = []
+    for payload in bad.values():  # one at a time, each followed by a good message
+        with capture_logs() as logs:
             sender.publish_raw(key, payload)
-        sender.publish(key, good)  # same link, so it arrives after the bad ones
-        await rec.wait_for(1)
-    assert rec.messages == [good]
+            sender.publish(key, good)  # same link, so it arrives after the bad one
+            await rec.wait_for(len(rec) + 1)
+        rejected = [e for e in logs if e["event"] == "payload_rejected"]
+        assert len(rejected) <= 1
+        reasons += [e["reason"] for e in rejected]
+        assert all(e["key"] == key and e["model"] == "HomeostasisState" and e["log_level"] == "warning"
+                   for e in rejected)
+    assert rec.messages == [good] * len(bad)
     assert receiver.stats.rejected == len(bad)
-    assert receiver.stats.msgs_in == 1
-    rejected = [e for e in logs if e["event"] == "payload_rejected"]
-    assert len(rejected) == len(bad)
-    assert all(e["key"] == key and e["model"] == "HomeostasisState" and e["log_level"] == "warning"
-               for e in rejected)
-    reasons = [e["reason"] for e in rejected]
+    assert receiver.stats.msgs_in == len(bad)
+    # the 1st, 2nd and 4th rejects on a key are logged (then the 8th, 16th, ...)
+    assert len(reasons) == 3
     assert "json" in reasons[0].lower()
     assert reasons[1].startswith("deficits: Field required")
-    assert reasons[2].startswith("deficits.hunger:") and "100" in reasons[2]
-    assert "unknown process 'loneliness'" in reasons[3]
-    assert reasons[4].startswith("deficits.hunger:") and "finite" in reasons[4]
+    assert "unknown process 'loneliness'" in reasons[2]
+
+
+async def test_out_of_range_and_nan_give_reasons_and_a_flood_is_logged_sparsely(router):
+    sender, receiver = await router.bus(), await router.bus(vocabulary=VOCAB)
+    good = HomeostasisState(step=1, t=1.0, deficits={"hunger": 10.0}, wellbeing=90.0)
+    k1, k2 = receiver.keys.homeostasis_state(), receiver.keys.motivation()
+    rec = await Recorder(receiver, k1, HomeostasisState).start()
+    receiver.subscribe(k2, HomeostasisState, lambda m: None)
+    with capture_logs() as logs:
+        sender.publish_raw(k1, good.model_dump_json().replace("10.0", "250.0"))
+        sender.publish_raw(k2, good.model_dump_json().replace("10.0", "NaN"))
+        for _ in range(98):
+            sender.publish_raw(k1, b"garbage")
+        sender.publish(k1, good)
+        await rec.wait_for(1)
+    rejected = [e for e in logs if e["event"] == "payload_rejected"]
+    assert receiver.stats.rejected == 100
+    first = {e["key"]: e["reason"] for e in rejected if e["count"] == 1}
+    assert first[k1].startswith("deficits.hunger:") and "100" in first[k1]
+    assert first[k2].startswith("deficits.hunger:") and "finite" in first[k2]
+    assert sorted(e["count"] for e in rejected if e["key"] == k1) == [1, 2, 4, 8, 16, 32, 64]
 
 
 async def test_a_failing_handler_is_counted_and_delivery_goes_on(router):

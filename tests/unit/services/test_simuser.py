@@ -135,3 +135,18 @@ def test_shipped_scenarios_and_invalid_ones(tmp_path):
         load_scenario(tmp_path / "nope.yaml")
     with pytest.raises(ConfigError, match="processes"):
         stimulus_actions(None)
+
+
+def test_unasked_visits_come_and_go_and_last_while_mini_plays():
+    u = user(visit_every=10.0, visit_stay=3.0, user_id="ben", touch_prob=0.0)
+    camera = lambda cmds: [c.reading.user_present for c in cmds if c.kind == "camera"]  # noqa: E731
+    seen = {t: camera(u.step(float(t))) for t in range(0, 30)}
+    assert seen[0] == [False] and seen[10] == [True] and seen[13] == [False]  # came, stayed 3 s, left
+    assert seen[20] == [True] and not any(seen[t] for t in (11, 12, 14, 19))
+    u2 = user(visit_every=10.0, visit_stay=3.0, touch_prob=0.0)
+    for t in range(0, 11):
+        u2.step(float(t))
+    u2.heard_status("play", "running")
+    assert not any(camera(u2.step(float(t))) for t in range(11, 18))  # still there at t = 17
+    u2.heard_status("play", "stopped")
+    assert camera(u2.step(18.0)) == [False]  # leaves when play ends
