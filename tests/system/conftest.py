@@ -31,6 +31,7 @@ class Cli:
     """Runs ``minibus`` commands against one robot config on one endpoint."""
 
     def __init__(self, tmp_path: Path, config: dict) -> None:
+        self.tmp_path = tmp_path
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         config = {**config, "bus": {**config.get("bus", {}), "mode": "embedded", "endpoint": self.endpoint}}
@@ -48,11 +49,22 @@ class Cli:
                               cwd=REPO, env=self.env)
 
     def start(self, *args: str) -> subprocess.Popen:
-        proc = subprocess.Popen(self.argv(*args, "--config", str(self.config_path)), cwd=REPO, env=self.env,
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                start_new_session=True)
+        """Start ``minibus ARGS`` in the background; its output goes to files, never to a
+        pipe nobody reads (a chatty supervisor would block on a full pipe)."""
+        n = len(self.procs)
+        out, err = self.tmp_path / f"proc{n}.out", self.tmp_path / f"proc{n}.err"
+        with open(out, "w") as fo, open(err, "w") as fe:
+            proc = subprocess.Popen(self.argv(*args, "--config", str(self.config_path)), cwd=REPO, env=self.env,
+                                    stdout=fo, stderr=fe, text=True, start_new_session=True)
+        proc.out_path, proc.err_path = out, err
         self.procs.append(proc)
         return proc
+
+    @staticmethod
+    def finish(proc: subprocess.Popen, timeout: float = 20) -> tuple[str, str]:
+        """Wait for ``proc`` (bounded) and return its stdout and stderr."""
+        proc.wait(timeout=timeout)
+        return proc.out_path.read_text(), proc.err_path.read_text()
 
     def up(self, *args: str) -> subprocess.Popen:
         proc = self.start("up", *args)
@@ -84,7 +96,7 @@ class Cli:
                 except ProcessLookupError:
                     pass
             try:
-                proc.communicate(timeout=10)
+                proc.wait(timeout=10)
             except Exception:  # noqa: BLE001
                 pass
 

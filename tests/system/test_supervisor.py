@@ -43,7 +43,7 @@ def test_up_lists_services_restarts_killed_child_and_stops_cleanly(cli_factory):
     pids = [p["pid"] for p in cli.services().values() if p.get("pid") and p["service"] != "clock"]
     assert len(pids) == 2
     sup.send_signal(signal.SIGINT)
-    out, err = sup.communicate(timeout=20)
+    out, err = cli.finish(sup, timeout=20)
     assert sup.returncode == 0, err
     deadline = time.monotonic() + 5
     while any(pid_alive(p) for p in pids) and time.monotonic() < deadline:
@@ -103,7 +103,7 @@ def test_pub_and_echo_round_trip(cli_factory):
     time.sleep(1.0)  # let echo subscribe
     pub = cli.run("pub", "sensor", "rfid", "broccoli", "--repeat", "3", "--interval", "0.2")
     assert pub.returncode == 0, pub.stderr
-    out, err = echo.communicate(timeout=20)
+    out, err = cli.finish(echo, timeout=20)
     assert echo.returncode == 0, err
     assert '"tag": "broccoli"' in out
     bad = cli.run("pub", "sensor", "photosensor", "7")
