@@ -37,6 +37,11 @@ dopamine:
   # reward: it ends on the step its action is over (MODEL.md §3 read literally). Only
   # `horizon` gives the paper's Fig. 5a dip after an early reward (benchmarks/README.md).
   trace_end: horizon
+  # With trace_end: horizon, whether the first reward of a trace closes its current
+  # microstate (the trace goes on from the next one). false keeps the onset's 20 s grid:
+  # a reward falling inside a microstate then stays a surprise however often it comes
+  # (see minibus/model/__init__.py for the measured trade-off).
+  reward_closes_microstate: false
 
 arbiter:
   margin: 0.5            # a challenger must beat the running action's motivation by this

@@ -96,6 +96,12 @@ class DopamineParams(_Strict):
         "not end it; a new onset or an unrewarded abandonment does); reward: it ends on the "
         "step its action is over (MODEL.md §3, literal reading)",
     )
+    reward_closes_microstate: bool = Field(
+        False,
+        description="with trace_end: horizon, the first reward of a trace ends its current "
+        "microstate: from the reward on the trace continues with the next microstate, so "
+        "a reward that falls inside a microstate can still be predicted",
+    )
 
     @model_validator(mode="after")
     def _steps(self) -> DopamineParams:

@@ -24,7 +24,8 @@ One step (time ``t``, ``dt`` seconds), per slot, in this order:
    delay in the channel's running mean. A trace whose age reached the horizon stops;
    with ``trace_end: reward`` a trace whose action ended (``ended``) stops too, with
    ``trace_end: horizon`` (default) only one abandoned before any reward does. From the
-   step a trace stops, ``x = 0``.
+   step a trace stops, ``x = 0``. With ``reward_closes_microstate`` the first reward
+   starts a new microstate (the one after that of the step before the reward).
 2. onsets: a rising edge of a stimulus binds its action's slot to channel (S(t), a),
    with ``φ`` from the reward memory (the stimulus of the last reward, for
    ``memory_window`` seconds: same stimulus → ``phi_congruent``, another →
@@ -32,6 +33,8 @@ One step (time ``t``, ``dt`` seconds), per slot, in this order:
 3. advance (:func:`advance`)::
 
        x(t)   one-hot at k = floor((t − ST)/micro_t) while the trace is live, else 0
+              (with reward_closes_microstate, k = k(RT−1) + 1 + floor((t − RT)/micro_t)
+              from the first reward RT on)
        V(t)   = w · x(t)
        v     += dt/τ (V − v)
        ε      = r + V(t) − V(t−1)           V(t−1) kept as state (pre-update readout)
@@ -91,6 +94,8 @@ class SlotState:
     p: np.ndarray  # (m,) pleasure (Eq. 8)
     phi: np.ndarray  # (m,) habituation of the current trace
     delta: np.ndarray  # (m,) Δ = min(t, RT) - ST
+    grid_origin: np.ndarray  # (m,) microstates count from here (ST, or RT if it closes one)
+    grid_base: np.ndarray  # (m,) int64, microstate index at grid_origin
     e: np.ndarray  # (m, K) eligibility traces (Eq. 7)
     ws: np.ndarray  # (m, K) working copy of the bound channel's w
 
@@ -108,6 +113,8 @@ class SlotState:
             p=np.zeros(m),
             phi=np.ones(m),
             delta=np.zeros(m),
+            grid_origin=np.zeros(m),
+            grid_base=np.zeros(m, dtype=np.int64),
             e=np.zeros((m, n_micro)),
             ws=np.zeros((m, n_micro)),
         )
@@ -127,12 +134,23 @@ def close_traces(
     st.delta = np.where(pending, t - st.start, st.delta)
     newly = pending & (r != 0)
     st.reward_time = np.where(newly, t, st.reward_time)
+    if p.reward_closes_microstate and p.trace_end == "horizon" and newly.any():
+        # the reward step opens the microstate after the one of the step before it
+        before = st.grid_base + np.floor((t - p.dt - st.grid_origin) / p.micro_t + 1e-9)
+        st.grid_base = np.where(newly, before.astype(np.int64) + 1, st.grid_base)
+        st.grid_origin = np.where(newly, t, st.grid_origin)
     if p.trace_end == "reward":
         st.live &= ~ended
     else:  # only an episode abandoned before any reward ends its trace early
         st.live &= ~(ended & np.isnan(st.reward_time))
     st.live &= (t - st.start) < p.horizon - 1e-9
+    st.live &= microstate(st, t, p) < st.e.shape[1]
     return newly
+
+
+def microstate(st: SlotState, t: float, p: DopamineParams) -> np.ndarray:
+    """Microstate index each slot's trace is in at time ``t`` (meaningful while live)."""
+    return st.grid_base + np.floor((t - st.grid_origin) / p.micro_t + 1e-9).astype(np.int64)
 
 
 def open_traces(
@@ -164,6 +182,8 @@ def open_traces(
     st.reward_time[slots] = np.nan
     st.delta[slots] = 0.0
     st.phi[slots] = phi
+    st.grid_origin[slots] = t
+    st.grid_base[slots] = 0
 
 
 _ROWS: dict[int, np.ndarray] = {}
@@ -189,8 +209,7 @@ def advance(
     """Step 3: the equations of one step for every slot. Returns ``(V, δreg)``."""
     m, n_micro = st.e.shape
     rows = _rows(m)
-    age = t - st.start
-    k = np.where(st.live, np.floor(age / p.micro_t + 1e-9).astype(np.int64), -1)
+    k = np.where(st.live, microstate(st, t, p), -1)
     k = np.minimum(k, n_micro - 1)
     V = np.where(k >= 0, st.ws[rows, np.maximum(k, 0)], 0.0)
     st.v += p.dt / p.tau * (V - st.v)
@@ -394,8 +413,7 @@ class DopamineEngine:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         st = self.state
         A = self._actions
-        age = t - st.start
-        k = np.where(st.live, np.floor(age / self.params.micro_t + 1e-9).astype(np.int64), 0)
+        k = np.where(st.live, microstate(st, t, self.params), 0)
         k = np.clip(k, 0, self.K - 1)
         V = self.w[S, A, k]
         p = np.where(st.ch == S * self.A + A, st.p, 0.0)

@@ -142,7 +142,15 @@ def run_trials(
     live = (age >= 0) & (age < horizon_steps)
     if params.trace_end == "reward":
         live &= ti[:, None] < rstep[None, :]
-    k = np.where(live, np.floor(age * dt / micro + 1e-9).astype(np.int64), 0)
+    kk = np.floor(age * dt / micro + 1e-9).astype(np.int64)
+    if params.reward_closes_microstate and params.trace_end == "horizon":
+        base = np.floor((rstep - onset - 1) * dt / micro + 1e-9).astype(np.int64) + 1
+        post = ti[:, None] - rstep[None, :]
+        shifted = (post >= 0) & (reward[None, :] != 0) & (rstep > onset)[None, :]
+        ks = base[None, :] + np.floor(np.maximum(post, 0) * dt / micro + 1e-9).astype(np.int64)
+        kk = np.where(shifted, ks, kk)
+        live &= kk < K
+    k = np.where(live, kk, 0)
     k = np.minimum(k, K - 1)
     livef = live.astype(float)
     R = np.where(ti[:, None] == rstep[None, :], reward[None, :], 0.0)

@@ -104,3 +104,17 @@ def test_protocol_modules_are_seed_driven(setup):
     assert one != two  # the random stimulus/reward times come from the generator
     assert anticipation.AnticipationParams().rounds == 150
     assert users.UsersParams().rounds == 100 and selection.SelectionParams().rounds == 1000
+
+
+def test_a_reward_inside_a_microstate_is_predicted_when_it_closes_it():
+    # ST=120, RT=330: the reward falls in the middle of microstate 10
+    base = ["anticipation.stimulus_time=120", "anticipation.reward_time=330",
+            "anticipation.rounds=100"]
+    closes = load_setup(overrides=base + ["dopamine.reward_closes_microstate=true"])
+    m = metrics("anticipation", closes)["rounds"]
+    assert m["100"]["reward_peak"] < m["1"]["reward_peak"] / 4
+    assert m["100"]["stimulus_peak"] > 5 * m["100"]["reward_peak"]
+    # on the onset's grid (the default) the reward stays a surprise: documented trade-off
+    grid = metrics("anticipation", load_setup(overrides=base))["rounds"]
+    assert grid["100"]["reward_peak"] == pytest.approx(grid["1"]["reward_peak"], rel=0.05)
+    assert grid["100"]["stimulus_peak"] > grid["100"]["reward_peak"]

@@ -177,15 +177,17 @@ def test_telemetry_dict():
     assert d["eat"]["live"] is True and isinstance(d["eat"]["dreg"], float)
 
 
-@pytest.mark.parametrize("trace_end", ["horizon", "reward"])
-def test_bulk_trials_match_the_engine(trace_end):
-    cfg = load_model_config(overrides=[f"dopamine.trace_end={trace_end}"])
+@pytest.mark.parametrize("mode", ["horizon", "reward", "closes"])
+def test_bulk_trials_match_the_engine(mode):
+    over = ["dopamine.reward_closes_microstate=true"] if mode == "closes" else [
+        f"dopamine.trace_end={mode}"]
+    cfg = load_model_config(overrides=over)
     eng = DopamineEngine(cfg)
     d = held_deficits(cfg, EAT, 50.0)
     ws = np.zeros((1, eng.K))
     for _ in range(3):
-        tr = run_trial(eng, EAT, 70, 290, 400, d)
-        out = run_trials(ws, [70], [290], [15.0], [15.0], 400, cfg.dopamine, record=True)
+        tr = run_trial(eng, EAT, 70, 300, 420, d)  # the reward falls inside microstate 11
+        out = run_trials(ws, [70], [300], [15.0], [15.0], 420, cfg.dopamine, record=True)
         ws = out.ws
         assert np.allclose(out.dreg[0], tr.dreg, atol=1e-12)
         assert np.allclose(out.v[0], tr.v, atol=1e-12)
@@ -220,3 +222,22 @@ def test_weights_stay_bounded_over_1000_rounds(trace_end):
         ws = run_trials(ws, onset, rt, r, [r[0], 0.0], 640, p, tail=20, closed_form=True).ws
         assert np.isfinite(ws).all() and np.abs(ws).max() < 40.0
     assert 5.0 < ws[0, 0] < 30.0 and -12.0 < ws[1, 0] < -1.0
+
+
+def test_a_reward_can_close_its_microstate():
+    eng = engine("dopamine.reward_closes_microstate=true")
+    eng.w[2, EAT, :4] = [1.0, 2.0, 3.0, 4.0]
+    eng.learning = False
+    V = []
+    for t in range(50):
+        red = np.array([0, 10.0 if t == 25 else 0.0, 0, 0])
+        V.append(eng.step(see(EAT), hungry(), reduction=red).V[EAT])
+    # onset grid until the reward at t=25 (microstate 1), then microstate 2 from t=25 on,
+    # 3 from t=45 on; without the option t=25..39 would still read microstate 1
+    assert V[24] == 2.0 and V[25] == 3.0 and V[44] == 3.0 and V[45] == 4.0
+    plain = engine()
+    plain.w[2, EAT, :4] = [1.0, 2.0, 3.0, 4.0]
+    plain.learning = False
+    V = [plain.step(see(EAT), hungry(), reduction=np.array([0, 10.0 * (t == 25), 0, 0])).V[EAT]
+         for t in range(50)]
+    assert V[25] == 2.0 and V[40] == 3.0
