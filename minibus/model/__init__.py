@@ -24,6 +24,17 @@ Readings fixed here beyond MODEL.md (each is configurable where it is a choice):
   seed 7, −0.13 to −0.73 over seeds 1-4), and the other measured numbers move closer to
   MODEL.md's prototypes (users onset +1.62/−1.76 against +1.8/−2.1; ``reward``:
   +1.05/−1.10). ``Δ`` is frozen at ``RT − ST`` from the reward on in both modes.
+* ``dopamine.reward_closes_microstate`` (default ``false``): on the onset's 20 s grid a
+  reward that falls inside a microstate shares it with the steps before it, so the value
+  cannot drop exactly at the reward and the reward response is never predicted away
+  (ST=120, RT=330: reward peak 3.14 in round 1 and still 3.14 in round 100, while the
+  stimulus peak grows to 6.1; the default protocols put RT − ST on the grid or draw it at
+  random, and every MODEL.md §8 property holds). With ``true`` the first reward opens the
+  next microstate: the same case falls to 0.52 by round 100, and all five experiments
+  still pass (seed 7: timing early dip −0.39, late dip −0.84; users +1.56/−1.69;
+  selection 15/15; well-being 88.8), but every selection trial then has its own
+  feature sequence, the closed-form batch does not apply and 1000 training rounds take
+  ~15 s instead of ~1 s; hence the default.
 * ``V(t−1)`` is the value read at the previous step (before that step's update) and kept
   as state; the trace is ``e(t) = λ e(t−1) + x(t−1)`` (MODEL.md §4). Weights stay bounded
   over 1000 rounds (tests), with some overshoot of the onset weight above the reward
