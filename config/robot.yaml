@@ -35,7 +35,7 @@ dopamine:
   # When a trace ends. horizon: it runs for `horizon` s after the onset whatever happens
   # (a new onset of the stimulus, or an episode abandoned before any reward, ends it);
   # reward: it ends on the step its action is over (MODEL.md §3 read literally). Only
-  # `horizon` gives the paper's Fig. 5a dip after an early reward (benchmarks/README.md).
+  # `horizon` gives the paper's Fig. 5a dip after an early reward (minibus/model/__init__.py).
   trace_end: horizon
   # With trace_end: horizon, whether the first reward of a trace closes its current
   # microstate (the trace goes on from the next one). false keeps the onset's 20 s grid:
