@@ -312,10 +312,16 @@ class Bus:
 
     # publish
     def publish(self, key: str, msg: Message) -> None:
-        """Publish ``msg`` (JSON) on ``key``."""
+        """Publish ``msg`` (JSON) on ``key``, reliably.
+
+        Publishers block rather than drop when Zenoh's transmit queue is full (Zenoh's own
+        default for ``put`` is to drop): a lost tick, acknowledgement or command would
+        stall a lock-stepped run or make it differ from the same run with the same seed.
+        """
         pub = self._publishers.get(key)
         if pub is None:
-            pub = self._publishers[key] = self.session.declare_publisher(key)
+            pub = self._publishers[key] = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK)
         pub.put(msg.model_dump_json())
         self.stats.msgs_out += 1
 

@@ -14,6 +14,9 @@ import asyncio
 import math
 
 import numpy as np
+import yaml
+
+from minibus.config import REPO_ROOT
 
 from minibus.schemas import (ActionStatus, ActuatorCommand, CameraReading, Decision, Expression,
                              HomeostasisState, RfidReading, Tick, TickAck, TouchReading, UserProfile,
@@ -175,6 +178,7 @@ async def test_unfriendly_user_hits_mini_while_it_plays(router):
             await tick(h, acks, step, Phase.WORLD)
         await touch.wait_until(lambda ms: len(ms) >= 3)  # touch_prob 0.5 over 20 steps
         assert {m.gesture for m in touch.messages} == {"hit"}
-        assert all(0.5 <= m.intensity <= 1.0 for m in touch.messages)
+        lo, hi = yaml.safe_load((REPO_ROOT / "config/scenarios/unfriendly.yaml").read_text())["touch_intensity"]
+        assert all(lo <= m.intensity <= hi for m in touch.messages)
         assert cam.messages[0] == CameraReading(user_present=False, t=0.0)
         assert np.all(np.diff([m.t for m in touch.messages]) > 0) and touch.messages[0].t >= 1.0

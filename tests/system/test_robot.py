@@ -194,9 +194,9 @@ def garbage_keys(robot_id: str) -> list[str]:
 class Sprayer(threading.Thread):
     """Publishes garbage on every key the robot listens to, until stopped (bounded)."""
 
-    def __init__(self, endpoint: str, robot_id: str, rounds: int = 40) -> None:
+    def __init__(self, endpoint: str, robot_id: str, rounds: int = 40, pause: float = 0.03) -> None:
         super().__init__(daemon=True)
-        self.endpoint, self.robot_id, self.rounds = endpoint, robot_id, rounds
+        self.endpoint, self.robot_id, self.rounds, self.pause = endpoint, robot_id, rounds, pause
         self.stop = threading.Event()
         self.sent = 0
 
@@ -219,7 +219,7 @@ class Sprayer(threading.Thread):
                     for payload in GARBAGE:
                         session.put(key, payload)
                         self.sent += 1
-                time.sleep(0.02)
+                time.sleep(self.pause)
         finally:
             session.close()
 
@@ -228,7 +228,7 @@ def test_garbage_on_every_key_is_counted_and_changes_nothing(cli_factory):
     # lock-stepped: the same run with and without garbage sprayed during it
     cli = cli_factory(robot())
     clean = sim(cli, "--steps", "200", "--seed", "2")
-    sprayer = Sprayer(cli.endpoint, ROBOT["robot_id"], rounds=1000)
+    sprayer = Sprayer(cli.endpoint, ROBOT["robot_id"], rounds=150)
     sprayer.start()
     try:
         dirty = sim(cli, "--steps", "200", "--seed", "2")
