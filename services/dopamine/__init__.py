@@ -10,7 +10,7 @@ Subscribes
     previews).
 Publishes
     ``dopamine/<action>`` for every action and ``motivation`` every step (phase VALUE);
-    in real time also a ``motivation`` preview as soon as a stimulus appears.
+    in real time also a ``motivation`` preview as soon as a stimulus appears or goes.
 State
     The engine (learned gain vectors and running traces). Learned knowledge is saved
     atomically to ``<state_dir>/dopamine.npz`` every ``checkpoint_every`` steps and on
@@ -69,6 +69,7 @@ class DopamineService(Service):
         self.checkpoint = Path(state_dir) / "dopamine.npz" if state_dir else None
         self.model_path = ctx.run.get("model") or self.params.model
         self.perceived = np.zeros(len(self.actions), dtype=bool)
+        self.preview_perceived: np.ndarray | None = None  # stimuli seen since the last frame
         self.homeostasis: HomeostasisState | None = None
         self.feedback = 0.0
         self.beta = np.full(len(self.actions), cfg.users.default_beta)
@@ -108,6 +109,7 @@ class DopamineService(Service):
     # -- inputs ----------------------------------------------------------------------------
     def on_perception(self, msg: Perception) -> None:
         self.perceived = np.array([msg.present.get(s, False) for s in self.stimuli])
+        self.preview_perceived = None  # the step's frame supersedes the previews
 
     def on_homeostasis(self, msg: HomeostasisState) -> None:
         self.homeostasis = msg
@@ -126,11 +128,17 @@ class DopamineService(Service):
             self.ended[self.actions.index(msg.action)] = True
 
     def on_stimulus(self, msg: Stimulus) -> None:
-        if not (self.realtime and msg.present and self.homeostasis is not None):
+        """Real time: a stimulus appeared or went: publish the motivations it makes now."""
+        if not self.realtime or self.homeostasis is None:
             return
-        perceived = self.perceived.copy()
-        perceived[self.stimuli.index(msg.name)] = True
-        self.publish(self.keys.motivation(), self._motivation(perceived, self.homeostasis, preview=True))
+        i = self.stimuli.index(msg.name)
+        if self.preview_perceived is None:
+            self.preview_perceived = self.perceived.copy()
+        if self.preview_perceived[i] == msg.present:
+            return
+        self.preview_perceived[i] = msg.present
+        self.publish(self.keys.motivation(), self._motivation(self.preview_perceived.copy(), self.homeostasis,
+                                                              preview=True))
 
     # -- one step ----------------------------------------------------------------------------
     def _deficits(self, msg: HomeostasisState, field: str) -> np.ndarray:

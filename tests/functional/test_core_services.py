@@ -182,3 +182,27 @@ async def test_action_runs_reports_effect_finishes_and_asks(router):
         assert [(m.step, m.state) for m in msgs] == [(0, "idle"), (4, "running"), (5, "finished")]
         assert msgs[1].effect == {"hunger": 10.0} and msgs[2].effect == {}
         assert any(m.name == "eat" and m.source == "eat" for m in expr.messages)
+
+
+async def test_dopamine_previews_motivation_on_stimulus_events_in_real_time(router):
+    async with harness(router) as h:
+        acks = await h.record(h.keys.clock_ack("*"), TickAck)
+        motiv = await h.record(h.keys.motivation(), Motivation)
+        await h.start(DopamineService(h.context("dopamine", config=RAW)))
+        h.publish(h.keys.homeostasis_state(), state(0, hunger=60.0))
+        await tick(h, acks, 0, Phase.VALUE, "dopamine", mode="realtime")
+        await motiv.wait_for(1)
+        h.publish(h.keys.stimulus("broccoli"), Stimulus(name="broccoli", present=True, source="test"))
+        h.publish(h.keys.stimulus("broccoli"), Stimulus(name="broccoli", present=True, source="perception"))
+        h.publish(h.keys.stimulus("broccoli"), Stimulus(name="broccoli", present=False, source="test"))
+        await motiv.wait_for(3)
+        step, on, off = motiv.messages[:3]
+        assert not step.preview and step.intensities == {}
+        assert on.preview and on.candidates == ["eat"] and "eat" in on.intensities  # no repeat for the echo
+        assert off.preview and off.candidates == [] and off.intensities == {}
+        # in simulation, stimuli wait for the step (determinism): no preview
+        await tick(h, acks, 1, Phase.VALUE, "dopamine", mode="sim")
+        h.publish(h.keys.stimulus("water"), Stimulus(name="water", present=True, source="test"))
+        await tick(h, acks, 2, Phase.VALUE, "dopamine", mode="sim")
+        await motiv.wait_for(5)
+        assert not any(m.preview for m in motiv.messages[3:])
