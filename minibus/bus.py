@@ -177,11 +177,15 @@ class Mailbox:
     """The one place where Zenoh threads hand work to the asyncio loop.
 
     Entries keep their arrival order across subscriptions; a ``latest`` subscription
-    replaces its pending entry (the old one is skipped, counted as dropped).
+    replaces its pending entry (the old one is skipped, counted as dropped). A message is
+    validated as it is accepted (``decode``), before it takes a place in the queue: a
+    flood of garbage is rejected and counted, and never pushes a valid message out.
     """
 
-    def __init__(self, loop: asyncio.AbstractEventLoop, stats: BusStats, log) -> None:
+    def __init__(self, loop: asyncio.AbstractEventLoop, stats: BusStats, log,
+                 decode: Callable[[str, bytes, type], Any] | None = None) -> None:
         self._loop, self._stats, self._log = loop, stats, log
+        self._decode = decode
         self._queue: collections.deque[list] = collections.deque()
         self._wake = asyncio.Event()
         self._closed = False
@@ -210,6 +214,10 @@ class Mailbox:
     def _accept(self, sub: Subscription | None, item: Any, key: str) -> None:
         if self._closed:
             return
+        if self._decode is not None and sub is not None and sub.kind == "message":
+            item = self._decode(key, item, sub.model)
+            if item is None:  # rejected (counted and logged by decode)
+                return
         entry = [sub, item, key]
         if sub is not None:
             if sub.policy is Policy.LATEST and sub.last_entry is not None and sub.last_entry[0] is not None:
@@ -279,7 +287,7 @@ class Bus:
         if self._mailbox is not None:
             return
         loop = asyncio.get_running_loop()
-        self._mailbox = Mailbox(loop, self.stats, self.log)
+        self._mailbox = Mailbox(loop, self.stats, self.log, self.decode)
         self._task = loop.create_task(self._mailbox.run(self._deliver), name="bus-mailbox")
 
     async def close(self) -> None:
@@ -422,12 +430,9 @@ class Bus:
                 return
             if sub.kind == "liveliness":
                 result = sub.handler(key, item)
-            else:
-                msg = self.decode(key, item, sub.model)
-                if msg is None:
-                    return
+            else:  # already validated when the mailbox accepted it
                 self.stats.msgs_in += 1
-                result = sub.handler(msg, key) if sub.with_key else sub.handler(msg)
+                result = sub.handler(item, key) if sub.with_key else sub.handler(item)
             if sub.is_async or (result is not None and inspect.isawaitable(result)):
                 await result
         except asyncio.CancelledError:

@@ -230,6 +230,7 @@ class Decision(Message):
     intensity: Finite = 0.0
     wants: ActionName | None = Field(None, description="the action Mini asks the user to enable")
     explored: bool = Field(False, description="chosen by exploration rather than greedily")
+    preview: bool = Field(False, description="made on a real-time preview, between steps")
 
 
 class ActionCommand(Message):

@@ -14,7 +14,9 @@ A subclass sets ``Params`` (a pydantic model of its ``params:`` config), overrid
 clock. A *stepped* service (``stepped = True``) acknowledges each tick once its step is
 done, so the lock-step clock can wait for it; by default the acknowledgement is sent
 right after ``on_tick`` returns, and a service whose step ends later (on another
-message) sets ``ack_after_tick = False`` and calls :meth:`ack` itself.
+message) sets ``ack_after_tick = False`` and calls :meth:`ack` itself: the arbiter and
+the actions end their step on the message that triggers it (the step's motivation, the
+step's decision), so one phase holds a whole chain: dopamine → arbiter → actions.
 
 Every service publishes a :class:`~minibus.schemas.Health` heartbeat on
 ``health/<name>`` every ``health_period`` seconds and answers queries there.
@@ -122,6 +124,12 @@ class Service:
 
     on_tick: Callable[[Tick], Any] | None = None  # defined by clock-driven subclasses
 
+    def on_repeat(self, tick: Tick) -> None:
+        """A tick of a step this service already started came again (the clock re-sends a
+        tick whose acknowledgements are missing, e.g. after a restart downstream). A
+        service whose step feeds a chain (it publishes what the next service's step
+        waits for) publishes that again here."""
+
     # -- lifecycle -------------------------------------------------------------------------
     async def start(self, bus: Bus) -> None:
         self.bus = bus
@@ -185,6 +193,7 @@ class Service:
         if tick.phase != self.phase:
             return
         if tick.step <= self.last_step:  # a re-sent tick: ack again if that step is done
+            self.on_repeat(tick)
             if self.stepped and tick.step <= self.acked_step:
                 self.ack(tick.step)
             return

@@ -32,7 +32,7 @@ class SummaryCollector:
         self.wellbeing: dict[int, float] = {}
         self.final: HomeostasisState | None = None
         self.actions: Counter[str] = Counter()
-        self.decisions: Counter[str] = Counter()
+        self.step_decisions: dict[int, str] = {}
         self.stimuli: Counter[str] = Counter()
         self.feedback: list[float] = []
         self.changed = asyncio.Event()
@@ -56,7 +56,8 @@ class SummaryCollector:
         self.changed.set()
 
     def _decision(self, msg: Decision) -> None:
-        self.decisions[msg.action or "idle"] += 1
+        if not msg.preview:  # one per step (a re-sent step's decision counts once)
+            self.step_decisions[msg.step] = msg.action or "idle"
 
     def _stimulus(self, msg: Stimulus) -> None:
         if msg.present and msg.source == "perception":
@@ -106,7 +107,7 @@ class SummaryCollector:
             "mean_wellbeing": round(sum(trace) / len(trace), 6) if trace else None,
             "final_deficits": {k: round(v, 6) for k, v in (self.final.deficits.items() if self.final else [])},
             "actions": dict(sorted(self.actions.items())),
-            "decisions": dict(sorted(self.decisions.items())),
+            "decisions": dict(sorted(Counter(self.step_decisions.values()).items())),
             "starts": [[step, action] for step, action in sorted(self.starts)],
             "stimuli": dict(sorted(self.stimuli.items())),
             "onsets": self._onsets(),

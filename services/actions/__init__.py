@@ -7,11 +7,13 @@ Purpose
 Subscribes
     ``action/<name>/command`` (FIFO), ``decision`` and ``homeostasis/state`` (latest).
 Publishes
-    ``action/<name>/status`` (phase ACT) when its state changes, and every step while it
-    runs, with ``effect`` {deficit: amount}; ``expression`` requests: the action's own expression when it starts,
+    ``action/<name>/status`` when its state changes, and every step while it runs, with
+    ``effect`` {deficit: amount}; ``expression`` requests: the action's own expression when it starts,
     ``ask_for_<stimulus>`` every ``ask_every`` seconds while it is wanted.
 State
-    The lifecycle (:mod:`services.actions.logic`).
+    The lifecycle (:mod:`services.actions.logic`). Works in phase VALUE: its step is the
+    step's decision (the arbiter's commands come just before it); it acknowledges once
+    it has reported.
 Failure
     Commands that do not fit the state (resume while idle) are ignored and counted in
     ``lifecycle.ignored``.
@@ -41,7 +43,8 @@ class ActionParams(BaseModel):
 class ActionService(Service):
     Params = ActionParams
     stepped = True
-    phase = Phase.ACT
+    phase = Phase.VALUE
+    ack_after_tick = False
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
@@ -80,22 +83,30 @@ class ActionService(Service):
 
     def on_decision(self, msg: Decision) -> None:
         self.wanted = msg.wants == self.action
+        if msg.preview:
+            return
+        if msg.step > self.acked_step:
+            self.run_step(msg.step, msg.t)
+        self.ack(msg.step)
 
     def on_homeostasis(self, msg: HomeostasisState) -> None:
         self.deficit_now = msg.deficits.get(self.deficit, self.deficit_now)
 
     def on_tick(self, tick: Tick) -> None:
+        """The step is the step's decision (on_decision)."""
+
+    def run_step(self, step: int, t: float) -> None:
         state = self.lifecycle.step(self.deficit_now)
         if state != self.reported or state == "running":
             effect = {self.deficit: self.effect} if state == "running" else {}
             self.publish(self.keys.action_status(self.action), ActionStatus(
-                action=self.action, state=state, step=tick.step, t=tick.t, effect=effect))
+                action=self.action, state=state, step=step, t=t, effect=effect))
             self.reported = state
         if self.wanted and state == "idle":
-            if self.last_ask is None or tick.t - self.last_ask >= self.params.ask_every:
-                self.last_ask = tick.t
+            if self.last_ask is None or t - self.last_ask >= self.params.ask_every:
+                self.last_ask = t
                 self.publish(self.keys.expression(), Expression(
                     name=f"ask_for_{self.stimulus}", source=self.name, priority=self.params.ask_priority,
-                    duration=5.0, t=tick.t, params={"deficit": self.deficit}))
+                    duration=5.0, t=t, params={"deficit": self.deficit}))
         elif not self.wanted:
             self.last_ask = None

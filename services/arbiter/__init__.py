@@ -6,8 +6,10 @@ Subscribes
     ``motivation`` (FIFO): every step's, and real-time previews between steps;
     ``action/*/status`` (FIFO): an action that finished on its own gives the floor back.
 Publishes
-    ``decision`` for every step's motivation (phase DECIDE; a preview only when the choice
-    changes), ``action/<name>/command`` on each lifecycle change.
+    ``decision`` for every step's motivation (a preview only when the choice changes),
+    ``action/<name>/command`` on each lifecycle change. Works in phase VALUE: its step
+    starts when the step's motivation arrives and ends when it has published the
+    decision (then it acknowledges), so dopamine, arbiter and actions share one phase.
 State
     The running and paused actions (:mod:`services.arbiter.logic`) and a seeded generator
     for exploration (the run's seed and this service's name).
@@ -26,12 +28,14 @@ from services.arbiter.logic import ArbiterLogic, ArbiterParams
 class ArbiterService(Service):
     Params = ArbiterParams
     stepped = True
-    phase = Phase.DECIDE
+    phase = Phase.VALUE
+    ack_after_tick = False
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         self.logic = ArbiterLogic(ModelConfig.from_mapping(ctx.config), self.params)
         self.decisions: dict[str, int] = {}
+        self.last_decision: Decision | None = None
 
     async def on_start(self) -> None:
         self.generator = self.rng("exploration")
@@ -45,6 +49,11 @@ class ArbiterService(Service):
             self.logic.running = None
 
     def on_motivation(self, msg: Motivation) -> None:
+        if not msg.preview and msg.step <= self.acked_step:  # the clock re-sent the step
+            if self.last_decision is not None and self.last_decision.step == msg.step:
+                self.publish(self.keys.decision(), self.last_decision)
+            self.ack(msg.step)
+            return
         out = self.logic.decide(msg.t, msg.intensities, msg.candidates, msg.untried, msg.anticipation,
                                 msg.deficits, self.generator)
         for action, command in out.commands:
@@ -53,9 +62,13 @@ class ArbiterService(Service):
             if command == "start":
                 self.decisions[action] = self.decisions.get(action, 0) + 1
         if not msg.preview or out.commands:
-            self.publish(self.keys.decision(), Decision(
-                step=msg.step, t=msg.t, action=out.action, previous=out.previous, reason=out.reason,
-                intensity=out.intensity, wants=out.wants, explored=out.explored))
+            decision = Decision(step=msg.step, t=msg.t, action=out.action, previous=out.previous,
+                                reason=out.reason, intensity=out.intensity, wants=out.wants,
+                                explored=out.explored, preview=msg.preview)
+            self.publish(self.keys.decision(), decision)
+            if not msg.preview:
+                self.last_decision = decision
+                self.ack(msg.step)
 
     def on_tick(self, tick: Tick) -> None:
-        """The step's motivation arrived before this tick; nothing left to do but ack."""
+        """The step is done when its motivation has been decided on (on_motivation)."""

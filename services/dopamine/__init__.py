@@ -9,7 +9,8 @@ Subscribes
     ``user/profile`` (latest), ``action/*/status`` (FIFO), ``stimulus/*`` (FIFO, real-time
     previews).
 Publishes
-    ``dopamine/<action>`` for every action and ``motivation`` every step (phase VALUE);
+    ``dopamine/<action>`` for every action and ``motivation`` every step (phase VALUE:
+    the arbiter's step starts when this motivation arrives);
     in real time also a ``motivation`` preview as soon as a stimulus appears or goes.
 State
     The engine (learned gain vectors and running traces). Learned knowledge is saved
@@ -77,6 +78,7 @@ class DopamineService(Service):
         self.ended = np.zeros(len(self.actions), dtype=bool)
         self.realtime = True
         self.resumed_from: str | None = None
+        self.last_motivation: Motivation | None = None
 
     def subscriptions(self) -> list[Sub]:
         k = self.keys
@@ -158,10 +160,17 @@ class DopamineService(Service):
             anticipation={a: float(x) for a, x in zip(self.actions, antic)},
             deficits=dict(state.deficits), preview=preview)
 
+    def on_repeat(self, tick: Tick) -> None:
+        """The clock re-sent this step's tick: the arbiter may not have had its motivation."""
+        if self.last_motivation is not None and self.last_motivation.step == tick.step:
+            self.publish(self.keys.motivation(), self.last_motivation)
+
     def on_tick(self, tick: Tick) -> None:
         self.realtime = tick.mode == "realtime"
         state = self.homeostasis
-        if state is None:  # homeostasis has not spoken yet (it runs in an earlier phase)
+        if state is None:  # homeostasis has not spoken yet: nothing to feel, but the arbiter waits
+            self.last_motivation = Motivation(step=tick.step, t=tick.t, intensities={})
+            self.publish(self.keys.motivation(), self.last_motivation)
             return
         before = self._deficits(state, "before")
         reduction = np.array([state.reductions.get(d, 0.0) for d in self.deficit_names])
@@ -183,6 +192,7 @@ class DopamineService(Service):
                 dopamine=float(tel.dreg[i]), expected_reward=float(tel.v[i]), value=float(tel.V[i]),
                 reward_dopamine=float(tel.dvr[i]), pleasure=float(tel.p[i]), phi=float(tel.phi[i]),
                 live=bool(tel.live[i])))
-        self.publish(self.keys.motivation(), self._motivation(self.perceived, state, False, tick.step, tick.t))
+        self.last_motivation = self._motivation(self.perceived, state, False, tick.step, tick.t)
+        self.publish(self.keys.motivation(), self.last_motivation)
         if tick.step % self.params.checkpoint_every == self.params.checkpoint_every - 1:
             self.save()

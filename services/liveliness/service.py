@@ -35,24 +35,25 @@ class LivelinessManager(Service):
     when well-being is high, faster when a deficit is high (:mod:`.policy`).
 
     Subscribes: ``homeostasis/state`` and ``decision`` (LATEST: only the current state
-    matters); clock ticks of its phase (ACT: it needs only the state and the decision of
-    the step, so it works beside the actions and the clock waits for one phase less).
+    matters); clock ticks of its phase (EXPRESS). It is not stepped: the clock does not
+    wait for it (what it expresses never feeds back into decisions), and its timing
+    comes from the ticks' robot time, so its blinks are reproducible all the same.
 
     Publishes: ``expression`` ``Expression(name=blink|breathe, source=<name>,
     priority=<priority>, duration, params={rate} for breathe, t=tick.t)``.
 
     State: the next blink time, the last breathing rate sent, the latest state and
     decision. Sleeping means the latest decision's action (or, before any decision,
-    the homeostasis state's action) is ``sleep_action``. Stepped in lock-step runs so
-    the blink times are reproducible: the jitter comes from ``rng("blink")``.
+    the homeostasis state's action) is ``sleep_action``. The jitter comes from
+    ``rng("blink")`` and times from the ticks' robot time, so blinks are reproducible.
 
     Failure behaviour: inconsistent params are a ``ConfigError``; before any state has
     arrived it breathes calmly and blinks (no deficits known).
     """
 
     Params = LivelinessParams
-    stepped = True
-    phase = Phase.ACT
+    stepped = False
+    phase = Phase.EXPRESS
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)

@@ -4,7 +4,7 @@ import asyncio
 
 from structlog.testing import capture_logs
 
-from minibus.schemas import Expression, HomeostasisState, Stimulus, Vocabulary
+from minibus.schemas import Decision, Expression, HomeostasisState, Stimulus, Vocabulary
 from minibus.testing import Recorder, alive_keys, sync
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli", "water"}), processes=frozenset({"hunger"}))
@@ -208,3 +208,32 @@ async def test_subscribe_before_start_is_an_error(router):
         assert "start()" in str(exc)
     else:
         raise AssertionError("subscribe before start() did not raise")
+
+
+async def test_a_garbage_flood_never_pushes_a_valid_message_out_of_a_full_queue(router):
+    sender, receiver = await router.bus(), await router.bus(vocabulary=VOCAB)
+    key = receiver.keys.decision()
+    got = []
+    gate = asyncio.Event()
+
+    async def slow(msg):  # the consumer is busy while the flood arrives
+        await gate.wait()
+        got.append(msg)
+
+    receiver.subscribe(key, Decision, slow, maxsize=4)
+    await sync(receiver)
+    valid = [Decision(step=i, t=float(i), action=None) for i in range(4)]
+    sender.publish(key, valid[0])
+    for _ in range(200):
+        sender.publish_raw(key, b"garbage")
+    for msg in valid[1:]:
+        sender.publish(key, msg)
+    await sync(sender)
+    deadline = asyncio.get_running_loop().time() + 3
+    while receiver.stats.rejected < 200 and asyncio.get_running_loop().time() < deadline:
+        await asyncio.sleep(0.01)
+    gate.set()
+    while len(got) < 4 and asyncio.get_running_loop().time() < deadline:
+        await asyncio.sleep(0.01)
+    assert got == valid  # a FIFO queue of 4 kept all four valid messages
+    assert receiver.stats.rejected == 200 and receiver.stats.dropped == 0

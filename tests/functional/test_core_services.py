@@ -169,17 +169,25 @@ async def test_action_runs_reports_effect_finishes_and_asks(router):
         expr = await h.record(h.keys.expression(), Expression)
         await h.start(ActionService(h.context("eat", {"action": "eat", "ask_every": 3}, config=RAW)))
         h.publish(h.keys.homeostasis_state(), state(0, hunger=60))
-        h.publish(h.keys.decision(), Decision(step=0, t=0, action=None, wants="eat"))
+
+        async def decide(step: int, **kw) -> None:  # the step of an action is the step's decision
+            h.publish(h.keys.decision(), Decision(step=step, t=float(step), **{"action": None, **kw}))
+            await acks.wait_until(lambda msgs: any(a.step == step and a.service == "eat" for a in msgs))
+
         for step in range(4):
-            await tick(h, acks, step, Phase.ACT, "eat")
+            await decide(step, wants="eat")
         asks = [m for m in expr.messages if m.name == "ask_for_broccoli"]
         assert [m.t for m in asks] == [0.0, 3.0]
+        h.publish(h.keys.decision(), Decision(step=4, t=4.0, action="eat", preview=True))  # not a step
         h.publish(h.keys.action_command("eat"), ActionCommand(action="eat", command="start"))
-        await tick(h, acks, 4, Phase.ACT, "eat")
+        await decide(4, action="eat")
         h.publish(h.keys.homeostasis_state(), state(5, hunger=0))
-        await tick(h, acks, 5, Phase.ACT, "eat")
+        await decide(5, action="eat")
+        await decide(5, action="eat")  # a decision re-sent for a step already done: acked, not redone
         msgs = [m for _, m in await status.wait_for(3)]  # a status on each change, every step while running
         assert [(m.step, m.state) for m in msgs] == [(0, "idle"), (4, "running"), (5, "finished")]
+        await acks.wait_for(7)
+        assert [a.step for a in acks.messages] == [0, 1, 2, 3, 4, 5, 5]
         assert msgs[1].effect == {"hunger": 10.0} and msgs[2].effect == {}
         assert any(m.name == "eat" and m.source == "eat" for m in expr.messages)
 

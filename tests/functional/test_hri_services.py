@@ -42,10 +42,8 @@ VOCAB = Vocabulary(stimuli=frozenset(p["stimulus"] for p in PROCESSES),
 async def delivered(predicate, timeout=2.0):
     """Wait until the service under test has handled an input (``predicate()`` true).
 
-    Zenoh runs each subscriber's callback on its own thread (zenoh-python's
-    ``Callback(indirect=True)`` default), so an input and a tick published one after the
-    other on two keys can reach the service in either order; the tests wait for the
-    input before ticking, as the lock-step clock's earlier phases guarantee in a run.
+    The bus keeps arrival order across keys (Zenoh callbacks run inline), but waiting
+    for the input before ticking makes each test's precondition explicit.
     """
     loop = asyncio.get_running_loop()
     deadline = loop.time() + timeout
@@ -60,6 +58,12 @@ async def tick(h, acks, step, phase, t=None):
     h.tick(Tick(step=step, phase=phase, t=float(step if t is None else t), dt=1.0, mode="sim"))
     await acks.wait_for(n + 1)
     assert acks.messages[-1].step == step
+
+
+async def tick_unstepped(h, svc, step, phase):
+    """Publish one phase tick to a service the clock does not wait for; wait until it took it."""
+    h.tick(Tick(step=step, phase=phase, t=float(step), dt=1.0, mode="sim"))
+    await delivered(lambda: svc.last_step == step)
 
 
 def state(step, deficits, action=None):
@@ -87,7 +91,6 @@ async def test_expression_manager_drives_actuators_by_priority_and_expires(route
 
 async def test_liveliness_blinks_breathes_by_state_and_not_while_sleeping(router):
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
-        acks = await h.record(h.keys.clock_ack("liveliness"), TickAck)
         exprs = await h.record(h.keys.expression(), Expression)
         svc = LivelinessManager(h.context("liveliness", {"blink_period": 3.0, "blink_jitter": 0.0,
                                                          "breathe_duration": 100.0}, seed=7))
@@ -96,17 +99,17 @@ async def test_liveliness_blinks_breathes_by_state_and_not_while_sleeping(router
         h.publish(h.keys.homeostasis_state(), state(0, calm))
         await delivered(lambda: svc.state is not None)
         for step in range(7):
-            await tick(h, acks, step, Phase.ACT)
+            await tick_unstepped(h, svc, step, Phase.EXPRESS)
         h.publish(h.keys.decision(), Decision(step=7, t=7.0, action="sleep"))
         h.publish(h.keys.homeostasis_state(), state(7, calm, "sleep"))
         await delivered(lambda: svc.state.step == 7 and svc.decision is not None)
         for step in range(7, 14):
-            await tick(h, acks, step, Phase.ACT)
+            await tick_unstepped(h, svc, step, Phase.EXPRESS)
         h.publish(h.keys.decision(), Decision(step=14, t=14.0, action=None))
         h.publish(h.keys.homeostasis_state(), state(14, {**calm, "hunger": 95.0}))
         await delivered(lambda: svc.state.step == 14 and svc.decision.step == 14)
         for step in range(14, 18):
-            await tick(h, acks, step, Phase.ACT)
+            await tick_unstepped(h, svc, step, Phase.EXPRESS)
         # outputs and acks travel on different keys: wait for the outputs themselves
         await exprs.wait_until(lambda ms: any(m.name == "blink" and m.t == 17.0 for m in ms)
                                and any(m.name == "breathe" and m.t == 14.0 for m in ms))
