@@ -10,7 +10,7 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 
 WORKDIR /app
 COPY . /app
-RUN pip install . && useradd --create-home --uid 1000 mini && chown -R mini /app
+RUN pip install . && useradd --create-home --uid 1000 mini && mkdir -p /app/state && chown -R mini /app
 USER mini
 
 # config/ is read from the working directory (minibus.config.default_config_path)

@@ -16,11 +16,14 @@ services:
       context: ..
       dockerfile: docker/Dockerfile
     image: minibus
-    # compose-bus.yaml: the demo robot with `bus: {mode: client, connect: [tcp/zenoh:7447]}`
-    command: ["up", "--config", "config/zenoh/compose-bus.yaml"]
+    # the robot of config/robot.yaml, its services joining the router as Zenoh clients
+    command: ["up", "--connect", "tcp/zenoh:7447", "--state", "/app/state"]
     volumes:
-      - ../config/zenoh/compose-bus.yaml:/app/config/zenoh/compose-bus.yaml:ro
+      - minibus-state:/app/state   # what the robot learns survives the container
     depends_on:
       - zenoh
     restart: unless-stopped
     stop_grace_period: 10s
+
+volumes:
+  minibus-state:

@@ -114,8 +114,8 @@ def open_session(settings: BusSettings, role: Literal["router", "service"] = "se
             raise UserError(f"cannot start the embedded Zenoh router on {settings.endpoint} ({text}); "
                             "is another `minibus up` running? choose another bus.endpoint") from None
         where = ", ".join(settings.connect_endpoints() or settings.listen) or "(no endpoint)"
-        raise UserError(f"no Zenoh router reachable at {where} ({text}); start `minibus up` "
-                        "or pass --connect ENDPOINT") from None
+        raise UserError(f"no Zenoh router reachable at {where} ({text}); is it running? "
+                        "(`minibus up` embeds one; --connect ENDPOINT picks another)") from None
 
 
 # -- the thread -> asyncio hand-over ----------------------------------------------------

@@ -18,16 +18,15 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from minibus.bus import BusSettings
 from minibus.errors import ConfigError
 from minibus.keys import check_segment
+from minibus.paths import REPO_ROOT, config_file, resolve  # noqa: F401 - re-exported
 from minibus.schemas import Vocabulary
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
 RUNTIME_SECTIONS = ("robot_id", "bus", "supervisor", "clock", "services")
 
 
 def default_config_path(name: str = "robot.yaml") -> Path:
     """``config/<name>`` of the working directory if present, else of the source tree."""
-    local = Path.cwd() / "config" / name
-    return local if local.exists() else REPO_ROOT / "config" / name
+    return config_file(name)
 
 
 class ServiceSpec(BaseModel):

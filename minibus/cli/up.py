@@ -9,6 +9,9 @@ import sys
 import tempfile
 from pathlib import Path
 
+from pydantic import ValidationError
+
+from minibus.bus import BusSettings
 from minibus.cli.common import load
 from minibus.errors import UserError
 from minibus.log import configure
@@ -32,6 +35,9 @@ def register(sub) -> None:
                         "real time; a temporary directory, removed at the end, with --sim)")
     p.add_argument("--summary-json", default=None, metavar="PATH", help="write the run's summary here")
     p.add_argument("--endpoint", default=None, help="embedded router endpoint (default: the config's bus.endpoint)")
+    p.add_argument("--connect", default=None, metavar="ENDPOINT",
+                   help="join an existing Zenoh router (zenohd) as clients instead of embedding one, "
+                        "e.g. tcp/192.168.1.10:7447 for a robot that spans machines")
     p.add_argument("--log-level", default=None, help="debug, info, warning, error (default: info; "
                                                       "warning with --sim)")
     p.set_defaults(func=run)
@@ -65,11 +71,17 @@ def print_summary(summary: dict, elapsed: float | None = None, out=sys.stderr) -
 
 def run(args) -> int:
     args.config = Path(args.config) if args.config else None
-    args.connect = args.robot = None
+    connect, args.connect, args.robot = args.connect, None, None
     config, raw, vocabulary = load(args)
     _check(args)
     if args.endpoint:
         config.bus.endpoint = args.endpoint
+    if connect:
+        config.bus = config.bus.model_copy(update={"mode": "client", "connect": [connect]})
+        try:
+            BusSettings.model_validate(config.bus.model_dump())
+        except ValidationError as exc:
+            raise UserError(f"--connect {connect!r}: {exc.errors(include_url=False)[0]['msg']}") from None
     configure(args.log_level or ("warning" if args.sim else None))
     if not config.services:
         raise UserError("the config lists no services")
@@ -87,8 +99,10 @@ def run(args) -> int:
                                                if isinstance(p, dict) and "stimulus" in p and "action" in p})
         collector.start()
         mode = f"simulation, {args.steps} steps, seed {args.seed}" if args.sim else "real time, Ctrl-C to stop"
-        print(f"minibus: robot {config.robot_id!r} up with {len(sup.children)} processes on "
-              f"{config.bus.endpoint} ({mode})", file=sys.stderr, flush=True)
+        where = (f"the embedded router on {config.bus.endpoint}" if config.bus.mode == "embedded"
+                 else f"{config.bus.mode} of {', '.join(config.bus.connect_endpoints() or config.bus.listen)}")
+        print(f"minibus: robot {config.robot_id!r} up with {len(sup.children)} processes, {where} "
+              f"({mode})", file=sys.stderr, flush=True)
 
     async def finished(sup: Supervisor) -> None:
         steps = sup.clock.step if sup.clock else 0

@@ -45,10 +45,11 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from minibus.errors import ConfigError
+from minibus.paths import REPO_ROOT, config_file  # noqa: F401 - REPO_ROOT re-exported
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_CONFIG_PATH = REPO_ROOT / "config" / "robot.yaml"
-DEFAULT_EXPERIMENTS_PATH = REPO_ROOT / "config" / "experiments.yaml"
+# config/ of the working directory if it has one, else of the source tree (minibus.paths)
+DEFAULT_CONFIG_PATH = config_file("robot.yaml")
+DEFAULT_EXPERIMENTS_PATH = config_file("experiments.yaml")
 
 MODEL_SECTIONS = ("processes", "homeostasis", "dopamine", "arbiter", "users")
 

@@ -7,7 +7,7 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.bus import Policy
-from minibus.config import REPO_ROOT
+from minibus.paths import resolve
 from minibus.schemas import ActionStatus, Expression, Tick
 from minibus.service import Phase, Service, Sub
 
@@ -54,7 +54,7 @@ class SimulatedUser(Service):
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         path = Path(self.params.scenario)
-        self.scenario_path = path if path.is_absolute() else REPO_ROOT / path
+        self.scenario_path = resolve(path)
         self.user: SimUser | None = None
 
     def subscriptions(self) -> list[Sub]:

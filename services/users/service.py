@@ -7,7 +7,7 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.bus import Policy
-from minibus.config import REPO_ROOT
+from minibus.paths import resolve  # config/users of the working directory, else of the source tree
 from minibus.schemas import CameraReading, Tick, UserProfile
 from minibus.service import Phase, Service, Sub
 
@@ -21,11 +21,6 @@ class UsersParams(BaseModel):
     default_beta: float = Field(1.0, ge=0, le=10, description="β of a stimulus a profile leaves out; of unknown users")
     anonymous_id: str = Field("guest", pattern=r"^[a-z][a-z0-9_]*$",
                               description="user id of a present but unrecognised user")
-
-
-def resolve(path: str) -> Path:
-    p = Path(path)
-    return p if p.is_absolute() else REPO_ROOT / p
 
 
 def stimuli_of(ctx) -> tuple[str, ...]:
