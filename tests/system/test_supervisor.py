@@ -108,3 +108,15 @@ def test_pub_and_echo_round_trip(cli_factory):
     assert '"tag": "broccoli"' in out
     bad = cli.run("pub", "sensor", "photosensor", "7")
     assert bad.returncode == 2 and "less than or equal to 1" in bad.stderr
+
+
+def test_up_joins_an_existing_router_with_connect(cli_factory):
+    from minibus.testing import Router
+
+    cli = cli_factory(DEMO)
+    with Router() as router:  # stands for a zenohd on another machine
+        res = cli.run("up", "--connect", router.endpoint, "--sim", "--steps", "20", "--log-level", "info",
+                      timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert f"client of {router.endpoint}" in res.stderr
+    assert sum(" heard " in line for line in res.stderr.splitlines()) == 20
