@@ -12,12 +12,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from minibus.bus import BusSettings
 from minibus.errors import ConfigError
 from minibus.keys import check_segment
+from minibus.model.config import load_yaml
 from minibus.paths import REPO_ROOT, config_file, resolve  # noqa: F401 - re-exported
 from minibus.schemas import Vocabulary
 
@@ -101,18 +101,8 @@ class RuntimeConfig(BaseModel):
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"config file {path} does not exist") from None
-    except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(f"cannot read config {path}: {exc}") from None
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"config {path} must be a mapping at the top level")
-    return data
+    """The robot config file as a mapping; a missing or malformed file is a ConfigError."""
+    return load_yaml(path)
 
 
 def parse_runtime(raw: dict[str, Any], source: str = "config") -> RuntimeConfig:

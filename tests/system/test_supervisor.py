@@ -93,7 +93,7 @@ def test_cli_user_errors_are_one_line(cli_factory):
     res = cli.run("up", "--sim")
     assert res.returncode == 2 and "--sim needs --steps" in res.stderr
     res = cli.run("up", "--config", "/nonexistent.yaml", config=False)
-    assert res.returncode == 2 and "does not exist" in res.stderr
+    assert res.returncode == 2 and "cannot read config /nonexistent.yaml: No such file" in res.stderr
 
 
 def test_pub_and_echo_round_trip(cli_factory):
