@@ -9,7 +9,9 @@ action), ``starts`` ([step, action] for each start), ``decisions`` (steps per ch
 action, ``idle`` included), ``stimuli`` (onsets per stimulus), ``onsets`` (for each
 stimulus onset: its step, stimulus, action and *onset dopamine*: the dopamine of that
 action's channel with the largest magnitude in the ``onset_window`` steps from the onset,
-the response to the stimulus itself) and ``feedback`` (count and total reward).
+the response to the stimulus itself), ``feedback`` (count and total reward), and per step
+``deficits`` (per deficit) and ``running`` (the action decided, or ``idle``).
+:func:`plot` draws a summary as a figure.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ class SummaryCollector:
         self.final: HomeostasisState | None = None
         self.actions: Counter[str] = Counter()
         self.step_decisions: dict[int, str] = {}
+        self.deficits: dict[int, dict[str, float]] = {}
         self.stimuli: Counter[str] = Counter()
         self.feedback: list[float] = []
         self.changed = asyncio.Event()
@@ -51,6 +54,7 @@ class SummaryCollector:
 
     def _state(self, msg: HomeostasisState) -> None:
         self.wellbeing[msg.step] = msg.wellbeing
+        self.deficits[msg.step] = msg.deficits
         if self.final is None or msg.step >= self.final.step:
             self.final = msg
         self.changed.set()
@@ -113,4 +117,45 @@ class SummaryCollector:
             "onsets": self._onsets(),
             "feedback": {"count": len(self.feedback), "total": round(sum(self.feedback), 6)},
             "wellbeing": trace,
+            "deficits": {name: [round(self.deficits[s][name], 6) for s in sorted(self.deficits)]
+                         for name in (self.final.deficits if self.final else {})},
+            "running": [self.step_decisions.get(s, "idle") for s in sorted(self.wellbeing)],
         }
+
+
+def plot(summary: dict, path, action_of: dict[str, str] | None = None) -> None:
+    """Well-being and deficits over the run, with the action decided at each step;
+    ``action_of`` (deficit -> action) draws each action in its deficit's colour."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = range(len(summary["wellbeing"]))
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True, height_ratios=[4, 1])
+    colour = {}
+    for i, (name, trace) in enumerate(summary["deficits"].items()):
+        colour[(action_of or {}).get(name, name)] = f"C{i}"
+        top.plot(steps[:len(trace)], trace, lw=1, alpha=0.8, color=f"C{i}", label=f"{name} deficit")
+    top.plot(steps, summary["wellbeing"], color="black", lw=2, label="well-being")
+    mean_key = f"mean_wellbeing_60_{summary['steps']}"
+    if summary.get(mean_key) is not None:
+        top.axhline(summary[mean_key], color="black", ls=":", lw=1,
+                    label=f"mean over steps 60-{summary['steps']}: {summary[mean_key]:.1f}")
+    top.set_ylim(0, 100)
+    top.set_ylabel("level (0-100)")
+    top.legend(loc="lower right", fontsize=8, ncol=2)
+    top.set_title(f"Mini over {summary['steps']} steps (seed {summary['seed']})")
+    ran = {a for a in summary["running"] if a != "idle"}
+    actions = [a for a in colour if a in ran] + sorted(ran - set(colour))
+    lanes = {a: i for i, a in enumerate(actions)}
+    for a in actions:
+        xs = [s for s, r in zip(steps, summary["running"]) if r == a]
+        bottom.scatter(xs, [lanes[a]] * len(xs), marker="|", s=80, color=colour.get(a, "grey"))
+    bottom.set_yticks(range(len(actions)), actions)
+    bottom.set_ylim(-0.5, max(len(actions), 1) - 0.5)
+    bottom.set_xlabel("time (s)")
+    bottom.set_ylabel("action")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

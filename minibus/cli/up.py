@@ -15,7 +15,7 @@ from minibus.bus import BusSettings
 from minibus.cli.common import load
 from minibus.errors import UserError
 from minibus.log import configure
-from minibus.summary import SummaryCollector
+from minibus.summary import SummaryCollector, plot
 from minibus.supervisor import Supervisor
 
 
@@ -34,6 +34,7 @@ def register(sub) -> None:
                    help="where the dopamine engine checkpoints what it learns (default: state/<robot> in "
                         "real time; a temporary directory, removed at the end, with --sim)")
     p.add_argument("--summary-json", default=None, metavar="PATH", help="write the run's summary here")
+    p.add_argument("--plot", default=None, metavar="PNG", help="draw well-being, deficits and actions here")
     p.add_argument("--endpoint", default=None, help="embedded router endpoint (default: the config's bus.endpoint)")
     p.add_argument("--connect", default=None, metavar="ENDPOINT",
                    help="join an existing Zenoh router (zenohd) as clients instead of embedding one, "
@@ -116,6 +117,11 @@ def run(args) -> int:
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(summary, indent=1) + "\n")
             print(f"minibus: summary written to {path}", file=sys.stderr)
+        if args.plot:
+            Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+            plot(summary, args.plot, {p["deficit"]: p["action"] for p in raw.get("processes") or []
+                                      if isinstance(p, dict) and "deficit" in p and "action" in p})
+            print(f"minibus: figure written to {args.plot}", file=sys.stderr)
 
     sup = Supervisor(config, raw, vocabulary, sim=args.sim, steps=args.steps, period=args.tick,
                      log_level=args.log_level or ("warning" if args.sim else None), seed=args.seed,

@@ -164,8 +164,11 @@ def test_trained_robot_keeps_its_wellbeing_high_and_runs_are_reproducible(cli_fa
     assert first["initial_wellbeing"] == pytest.approx(49.6, abs=0.5)
     assert first["mean_wellbeing_60_300"] >= 88.0  # the paper: "around 90"
     assert set(first["actions"]) == {"sleep", "eat", "drink", "play"}
-    other = sim(cli, "--steps", "300", "--seed", "5", "--model", str(model))
+    png = tmp_path / "run.png"
+    other = sim(cli, "--steps", "300", "--seed", "5", "--model", str(model), "--plot", str(png))
     assert other["wellbeing"] != first["wellbeing"]  # the seed matters
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(other["running"]) == 300 and set(other["deficits"]) == {"fatigue", "hunger", "thirst", "boredom"}
 
 
 # -- bad input ---------------------------------------------------------------------------
