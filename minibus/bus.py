@@ -423,10 +423,12 @@ class Bus:
     async def _deliver(self, sub: Subscription, item: Any, key: str) -> None:
         try:
             if sub.kind == "query":
-                msg = sub.handler()
-                if msg is not None:
-                    item.reply(key, msg.model_dump_json())  # the queryable's own key, not the query's wildcard
-                item.drop()
+                try:
+                    msg = sub.handler()
+                    if msg is not None:
+                        item.reply(key, msg.model_dump_json())  # the queryable's own key, not the query's wildcard
+                finally:
+                    item.drop()  # the querier is answered (or told there is nothing) at once
                 return
             if sub.kind == "liveliness":
                 result = sub.handler(key, item)

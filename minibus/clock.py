@@ -12,7 +12,9 @@ Simulation mode is lock-stepped: it first waits until every service in ``wait_fo
 alive, then steps as fast as the acknowledgements come. A tick whose acknowledgements do
 not all arrive within ``ack_timeout`` is published again (a restarted service picks it
 up; services that already did that step acknowledge again without redoing it), so a run
-never hangs on a lost message. Real-time mode starts a step every ``period`` wall seconds
+never hangs on a lost message; after ``max_resends`` the run fails with an error naming
+the services that never answered. Real-time mode waits up to ``startup_timeout`` for the stepped services too (then starts
+without the missing ones), then starts a step every ``period`` wall seconds
 (on the loop's monotonic clock, so it does not drift) and waits for each phase at most
 ``ack_timeout`` (and never past the step's period), then moves on: a dead service does
 not stop the robot. Tick ``n`` carries ``t = n * dt`` in both modes.
@@ -45,6 +47,7 @@ class ClockParams(BaseModel):
     wait_for: list[str] | dict[int, list[str]] = Field(
         default_factory=list, description="stepped services to wait for, per phase")
     ack_timeout: float = Field(2.0, gt=0)
+    max_resends: int = Field(30, ge=1, description="sim: resends of one tick before the run fails")
     startup_timeout: float = Field(30.0, gt=0)
 
 
@@ -118,6 +121,9 @@ class Clock(Service):
     async def _run_realtime(self) -> None:
         loop = asyncio.get_running_loop()
         period = self.params.period or self.params.dt
+        expected = self.expected
+        if not await self._wait(lambda: expected <= self._alive, self._alive_event, self.params.startup_timeout):
+            self.log.warning("clock_starting_without", missing=sorted(expected - self._alive))
         start = loop.time()
         while self.params.steps is None or self.step < self.params.steps:
             step_end = start + (self.step + 1) * period
@@ -147,12 +153,16 @@ class Clock(Service):
             for phase, names in self.phases.items():
                 tick = self.tick(phase)
                 phase_start = loop.time()
-                while True:
+                for attempt in range(self.params.max_resends + 1):
                     self.publish(self.keys.clock_tick(tick.phase), tick)
                     if await self._wait(lambda: self._acked(tick), self._ack_event, self.params.ack_timeout):
                         break
                     waiting = sorted(names - self._acks.get((tick.step, phase), set()))
                     self.log.warning("tick_resent", step=tick.step, phase=phase, waiting_for=waiting)
+                else:
+                    self.error = (f"step {tick.step} never completed: no acknowledgement from "
+                                  f"{', '.join(waiting)} after {self.params.max_resends} resends")
+                    return
                 self.phase_seconds[phase] = self.phase_seconds.get(phase, 0.0) + loop.time() - phase_start
                 self._acks.pop((tick.step, phase), None)
             self.step += 1

@@ -41,7 +41,11 @@ from minibus.schemas import Health, Message, Tick, TickAck, Vocabulary
 
 
 class Phase(IntEnum):
-    """The phases of one step, in the order the clock ticks them (see minibus.clock)."""
+    """The phases of one step, in the order the clock ticks them (see minibus.clock).
+
+    A phase is ticked only if some service works in it: with the default services FEEL,
+    DECIDE and ACT name their stage of the step (docs/runtime.md) but are not ticked —
+    homeostasis shares PERCEIVE, and the arbiter and the actions are chained in VALUE."""
 
     WORLD = 0  #: the simulated world and user act (mock side only)
     SENSE = 1  #: hardware adapters publish their readings
@@ -50,7 +54,7 @@ class Phase(IntEnum):
     VALUE = 4  #: the dopamine engine steps and publishes motivations
     DECIDE = 5  #: the arbiter decides and commands actions
     ACT = 6  #: actions run, report their effect, ask for what they need
-    EXPRESS = 7  #: the expression manager drives the actuators (liveliness runs in ACT)
+    EXPRESS = 7  #: expression and liveliness managers (not stepped) drive the actuators
 
 
 class NoParams(BaseModel):
@@ -198,9 +202,15 @@ class Service:
                 self.ack(tick.step)
             return
         self.last_step = tick.step
-        result = self.on_tick(tick)
-        if asyncio.iscoroutine(result):
-            await result
+        try:
+            result = self.on_tick(tick)
+            if asyncio.iscoroutine(result):
+                await result
+        except asyncio.CancelledError:
+            raise
+        except Exception:  # noqa: BLE001 - counted; the step still ends, so a run never hangs on it
+            self.bus.stats.errors += 1
+            self.log.exception("tick_failed", step=tick.step, phase=tick.phase)
         if self.stepped and self.ack_after_tick:
             self.ack(tick.step)
 

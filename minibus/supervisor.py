@@ -5,8 +5,9 @@ runs in its own child process, started with the ``spawn`` method so no Zenoh ses
 crosses a ``fork``. A child that dies is restarted after ``backoff_initial * 2**k``
 seconds (capped at ``backoff_max``); a child that dies more than ``max_restarts`` times
 within ``window`` seconds makes the supervisor stop everything and exit 1. A child that
-exits with status 2 (a configuration error) is not restarted: the supervisor stops and
-exits 2. On SIGINT/SIGTERM every child gets SIGTERM, then SIGKILL after ``stop_grace``
+exits with status 2 (a configuration or other user error) is not restarted: the
+supervisor stops and exits 2. Any other exit it was not asked for, status 0 included, is
+a crash: a robot's services are meant to run until they are stopped. On SIGINT/SIGTERM every child gets SIGTERM, then SIGKILL after ``stop_grace``
 seconds, and the supervisor exits 0.
 
 The supervisor hosts the embedded Zenoh router (bus mode ``embedded``) and runs the
@@ -173,7 +174,7 @@ class Supervisor:
                 now = time.monotonic()
                 for child in self.children:
                     self._check(child, now)
-                if self.clock is not None and self.clock.finished.is_set() and self.sim:
+                if self.clock is not None and self.clock.finished.is_set():
                     if self.clock.error:
                         self._fail(self.clock.error, 1)
                     break

@@ -3,11 +3,47 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
+from pydantic import ValidationError
+
 from minibus.bus import BusSettings
+from minibus.errors import UserError
+from minibus.keys import check_segment
 from minibus.config import RuntimeConfig, default_config_path, parse_runtime, read_yaml, vocabulary_of
 from minibus.schemas import Vocabulary
+
+
+def seed_arg(text: str) -> int:
+    """argparse type of ``--seed``: a whole number >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError("a seed is a whole number >= 0")
+    return value
+
+
+def _seconds(text: str, allow_zero: bool) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        raise argparse.ArgumentTypeError("must be >= 0" if allow_zero else "must be > 0")
+    return value
+
+
+def positive(text: str) -> float:
+    """argparse type of a duration that must be > 0 (seconds)."""
+    return _seconds(text, allow_zero=False)
+
+
+def non_negative(text: str) -> float:
+    """argparse type of a duration that must be >= 0 (seconds)."""
+    return _seconds(text, allow_zero=True)
 
 
 def add_connection_args(p: argparse.ArgumentParser) -> None:
@@ -28,6 +64,11 @@ def client_settings(args, config: RuntimeConfig) -> tuple[BusSettings, str]:
     """Bus settings of a CLI tool (always a client) and the robot id to use."""
     bus = config.bus
     connect = [args.connect] if args.connect else bus.connect_endpoints()
-    settings = BusSettings(mode="client", endpoint=bus.endpoint, connect=connect,
-                           multicast_scouting=bus.multicast_scouting, zenoh=bus.zenoh)
-    return settings, args.robot or config.robot_id
+    try:
+        settings = BusSettings(mode="client", endpoint=bus.endpoint, connect=connect,
+                               multicast_scouting=bus.multicast_scouting, zenoh=bus.zenoh)
+        robot = check_segment(args.robot, "robot id") if args.robot else config.robot_id
+    except (ValidationError, ValueError) as exc:
+        msg = exc.errors(include_url=False)[0]["msg"] if isinstance(exc, ValidationError) else str(exc)
+        raise UserError(f"--connect/--robot: {msg}") from None
+    return settings, robot

@@ -7,7 +7,7 @@ import json
 import sys
 
 from minibus.bus import Bus, open_session
-from minibus.cli.common import add_connection_args, client_settings, load
+from minibus.cli.common import add_connection_args, client_settings, load, positive
 from minibus.errors import UserError
 from minibus.keys import Keys
 from minibus.topics import TOPICS, resolve
@@ -21,7 +21,7 @@ def register(sub) -> None:
     p.add_argument("--count", type=int, default=None, help="stop after N messages")
     p.add_argument("--where", action="append", default=[], metavar="FIELD=VALUE",
                    help="only messages whose FIELD equals VALUE (repeatable), e.g. --where action=eat")
-    p.add_argument("--timeout", type=float, default=None, help="stop after S seconds")
+    p.add_argument("--timeout", type=positive, default=None, help="stop after S seconds")
     add_connection_args(p)
     p.set_defaults(func=run)
 
@@ -63,7 +63,10 @@ class Table:
         return "\n".join(out)
 
 
-def _text(value) -> str:
+def _text(value, typed: bool = True) -> str:
+    """How a field compares in ``--where``: booleans and None case-insensitively."""
+    if not typed:
+        return value.lower() if value.lower() in ("true", "false", "none") else value
     return "none" if value is None else str(value).lower() if isinstance(value, bool) else str(value)
 
 
@@ -92,7 +95,7 @@ async def _echo(args, settings, robot, vocab) -> int:
 
     def show(msg, k: str) -> None:
         nonlocal seen
-        if done.is_set() or not all(_text(getattr(msg, f)) == v for f, v in where):
+        if done.is_set() or not all(_text(getattr(msg, f)) == _text(v, typed=False) for f, v in where):
             return
         seen += 1
         if args.json:

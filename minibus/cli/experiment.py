@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 
+from minibus.cli.common import seed_arg
 from minibus.experiments.runner import NAMES, run_experiment
 
 
@@ -21,7 +22,7 @@ def register(sub) -> None:
     p.add_argument("name", metavar="NAME", help=f"{', '.join(NAMES)} or all")
     p.add_argument("--out", default="results", metavar="DIR",
                    help="output directory (default ./results)")
-    p.add_argument("--seed", type=int, default=None, metavar="N",
+    p.add_argument("--seed", type=seed_arg, default=None, metavar="N",
                    help="random seed (default: seed of config/experiments.yaml)")
     p.add_argument("--config", default=None, metavar="PATH",
                    help="robot config (default config/robot.yaml)")

@@ -6,14 +6,14 @@ import asyncio
 import json
 
 from minibus.bus import Bus, open_session
-from minibus.cli.common import add_connection_args, client_settings, load
+from minibus.cli.common import add_connection_args, client_settings, load, positive
 from minibus.schemas import Health
 
 
 def register(sub) -> None:
     p = sub.add_parser("list", help="list the services alive, with pid, host, uptime and counters")
     p.add_argument("--json", action="store_true", help="one JSON object per line")
-    p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for answers")
+    p.add_argument("--timeout", type=positive, default=1.0, help="seconds to wait for answers")
     add_connection_args(p)
     p.set_defaults(func=run)
 

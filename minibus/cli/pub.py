@@ -13,7 +13,7 @@ from pydantic import ValidationError
 
 from minibus import schemas as s
 from minibus.bus import Bus, open_session
-from minibus.cli.common import add_connection_args, client_settings, load
+from minibus.cli.common import add_connection_args, client_settings, load, non_negative
 from minibus.errors import UserError
 from minibus.topics import schema
 
@@ -50,7 +50,7 @@ def register(sub) -> None:
     for q in (st, fb, se, raw):
         add_connection_args(q)
         q.add_argument("--repeat", type=int, default=1, help="publish this many times")
-        q.add_argument("--interval", type=float, default=0.1, help="seconds between repeats")
+        q.add_argument("--interval", type=non_negative, default=0.1, help="seconds between repeats")
         q.set_defaults(func=run)
 
 

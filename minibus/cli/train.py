@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from minibus.cli.common import seed_arg
 from minibus.errors import UserError
 from minibus.experiments import selection
 from minibus.experiments.runner import load_setup
@@ -30,7 +31,7 @@ def register(sub) -> None:
     p.add_argument("--rounds", type=int, default=None, metavar="N",
                    help="training rounds (default: selection.rounds)")
     p.add_argument("--out", required=True, metavar="PATH", help="model file to write (.npz)")
-    p.add_argument("--seed", type=int, default=None, metavar="N")
+    p.add_argument("--seed", type=seed_arg, default=None, metavar="N")
     p.add_argument("--config", default=None, metavar="PATH")
     p.add_argument("--experiments-config", default=None, metavar="PATH")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -12,7 +13,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from minibus.bus import BusSettings
-from minibus.cli.common import load
+from minibus.cli.common import load, positive, seed_arg
 from minibus.errors import UserError
 from minibus.log import configure
 from minibus.summary import SummaryCollector, plot
@@ -25,9 +26,10 @@ def register(sub) -> None:
                                    "with the embedded Zenoh router and the clock in this process.")
     p.add_argument("--config", default=None, help="robot config (default: config/robot.yaml)")
     p.add_argument("--sim", action="store_true", help="lock-stepped simulation: run --steps steps as fast as possible")
-    p.add_argument("--steps", type=int, default=None, help="number of steps (required with --sim)")
-    p.add_argument("--seed", type=int, default=0, help="seed of every service's random generator (default 0)")
-    p.add_argument("--tick", type=float, default=None, metavar="S",
+    p.add_argument("--steps", type=int, default=None,
+                   help="number of steps (required with --sim; in real time: stop after them)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of every service's random generator (default 0)")
+    p.add_argument("--tick", type=positive, default=None, metavar="S",
                    help="wall seconds per tick in real time (default: the config's clock.dt)")
     p.add_argument("--model", default=None, help="trained model (.npz) for the dopamine engine to start from")
     p.add_argument("--state", default=None, metavar="DIR",
@@ -39,8 +41,8 @@ def register(sub) -> None:
     p.add_argument("--connect", default=None, metavar="ENDPOINT",
                    help="join an existing Zenoh router (zenohd) as clients instead of embedding one, "
                         "e.g. tcp/192.168.1.10:7447 for a robot that spans machines")
-    p.add_argument("--log-level", default=None, help="debug, info, warning, error (default: info; "
-                                                      "warning with --sim)")
+    p.add_argument("--log-level", default=None, choices=["debug", "info", "warning", "error"],
+                   help="default: info; warning with --sim")
     p.set_defaults(func=run)
 
 
@@ -49,10 +51,33 @@ def _check(args) -> None:
         raise UserError("--sim needs --steps N")
     if args.steps is not None and args.steps < 1:
         raise UserError("--steps must be at least 1")
-    if args.tick is not None and args.tick <= 0:
-        raise UserError("--tick must be positive")
     if args.model is not None and not Path(args.model).is_file():
         raise UserError(f"model file {args.model} does not exist (train one with `minibus train --out PATH`)")
+    for option, path in (("--summary-json", args.summary_json), ("--plot", args.plot)):
+        if path is not None:
+            _writable_dir(Path(path).resolve().parent, option)
+
+
+def _writable_dir(path: Path, option: str) -> None:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{option}: cannot create {path}: {exc.strerror or exc}") from None
+    if not os.access(path, os.W_OK):
+        raise UserError(f"{option}: {path} is not writable")
+
+
+def _state_dir(args, robot_id: str) -> tuple[Path, bool]:
+    """Where the dopamine engine checkpoints, and whether it is a temporary directory."""
+    if args.state is None and args.sim:
+        return Path(tempfile.mkdtemp(prefix="minibus-state-")), True
+    state = Path(args.state or Path("state") / robot_id).resolve()
+    _writable_dir(state, "--state")
+    checkpoint = state / "dopamine.npz"
+    if args.model is not None and checkpoint.exists():
+        raise UserError(f"{checkpoint} holds what the robot has learned since its model: to start from "
+                        f"{args.model} instead, move that file away or pass --state with another directory")
+    return state, False
 
 
 def print_summary(summary: dict, elapsed: float | None = None, out=sys.stderr) -> None:
@@ -86,9 +111,7 @@ def run(args) -> int:
     configure(args.log_level or ("warning" if args.sim else None))
     if not config.services:
         raise UserError("the config lists no services")
-    temp_state = args.state is None and args.sim
-    state = Path(tempfile.mkdtemp(prefix="minibus-state-")) if temp_state else \
-        Path(args.state or Path("state") / config.robot_id)
+    state, temp_state = _state_dir(args, config.robot_id)
     run_options = {"state_dir": str(state.resolve()),
                    "model": str(Path(args.model).resolve()) if args.model else None}
     collector: SummaryCollector | None = None
@@ -112,16 +135,17 @@ def run(args) -> int:
         await collector.wait_for_step(steps - 1)
         summary = collector.summary(steps, args.seed)
         print_summary(summary, sup.clock.elapsed if sup.clock else None)
-        if args.summary_json:
-            path = Path(args.summary_json)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(summary, indent=1) + "\n")
-            print(f"minibus: summary written to {path}", file=sys.stderr)
-        if args.plot:
-            Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
-            plot(summary, args.plot, {p["deficit"]: p["action"] for p in raw.get("processes") or []
+        try:
+            if args.summary_json:
+                Path(args.summary_json).write_text(json.dumps(summary, indent=1) + "\n")
+                print(f"minibus: summary written to {args.summary_json}", file=sys.stderr)
+            if args.plot:
+                plot(summary, args.plot, {p["deficit"]: p["action"] for p in raw.get("processes") or []
                                       if isinstance(p, dict) and "deficit" in p and "action" in p})
-            print(f"minibus: figure written to {args.plot}", file=sys.stderr)
+                print(f"minibus: figure written to {args.plot}", file=sys.stderr)
+        except OSError as exc:
+            sup.error = f"cannot write the run's summary: {exc}"
+            sup.exit_code = 1
 
     sup = Supervisor(config, raw, vocabulary, sim=args.sim, steps=args.steps, period=args.tick,
                      log_level=args.log_level or ("warning" if args.sim else None), seed=args.seed,

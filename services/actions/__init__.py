@@ -5,7 +5,7 @@ Purpose
     through homeostasis, express it, and ask the user for its stimulus when the arbiter
     wants it (Mini only asks for one thing at a time: the arbiter's ``wants``).
 Subscribes
-    ``action/<name>/command`` (FIFO), ``decision`` and ``homeostasis/state`` (latest).
+    ``action/<name>/command`` and ``decision`` (FIFO), ``homeostasis/state`` (latest).
 Publishes
     ``action/<name>/status`` when its state changes, and every step while it runs, with
     ``effect`` {deficit: amount}; ``expression`` requests: the action's own expression when it starts,
@@ -68,7 +68,7 @@ class ActionService(Service):
         k = self.keys
         return [
             Sub(k.action_command(self.action), ActionCommand, self.on_command),
-            Sub(k.decision(), Decision, self.on_decision, Policy.LATEST),
+            Sub(k.decision(), Decision, self.on_decision),  # FIFO: a preview must not replace the step's
             Sub(k.homeostasis_state(), HomeostasisState, self.on_homeostasis, Policy.LATEST),
         ]
 

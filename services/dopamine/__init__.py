@@ -31,7 +31,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.bus import Policy
-from minibus.errors import ConfigError
+from minibus.errors import ConfigError, ModelFileError
 from minibus.model import persistence
 from minibus.model.config import ModelConfig
 from minibus.model.dopamine import DopamineEngine
@@ -105,8 +105,12 @@ class DopamineService(Service):
 
     def save(self) -> None:
         if self.checkpoint is not None and self.engine.learning:
-            self.checkpoint.parent.mkdir(parents=True, exist_ok=True)
-            persistence.save(self.checkpoint, self.engine)
+            try:
+                self.checkpoint.parent.mkdir(parents=True, exist_ok=True)
+                persistence.save(self.checkpoint, self.engine)
+            except (OSError, ModelFileError) as exc:  # the previous checkpoint is intact (atomic save)
+                self.bus.stats.errors += 1
+                self.log.error("checkpoint_failed", path=str(self.checkpoint), reason=str(exc))
 
     # -- inputs ----------------------------------------------------------------------------
     def on_perception(self, msg: Perception) -> None:

@@ -4,8 +4,8 @@ Purpose
     Owns the internal processes of MODEL.md §1 (:class:`minibus.model.homeostasis.Homeostasis`)
     and advances them once per step.
 Subscribes
-    ``action/*/status`` (FIFO): the action running in the previous step, whose effect is
-    applied in this one (instead of its process's drift).
+    ``action/*/status`` (FIFO): the action running in the previous step, whose reported
+    effect (deficit -> amount) is applied in this one (instead of that process's drift).
 Publishes
     ``homeostasis/state`` every step: deficits before and after the step, well-being,
     active deficits, the reductions Δd applied and by which action. It works in phase
@@ -20,6 +20,7 @@ Failure
 
 from __future__ import annotations
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.errors import ConfigError
@@ -51,21 +52,27 @@ class HomeostasisService(Service):
                 raise ConfigError(f"homeostasis: unknown deficits {sorted(unknown)}; known: {self.deficit_names}")
             self.model.set_deficits({self.model_config.process_names[self.deficit_names.index(k)]: v
                                      for k, v in self.params.initial.items()})
-        self.status: dict[str, str] = {}
+        self.status: dict[str, ActionStatus] = {}
 
     def subscriptions(self) -> list[Sub]:
         return [Sub(self.keys.action_status("*"), ActionStatus, self.on_status)]
 
     def on_status(self, msg: ActionStatus) -> None:
-        self.status[msg.action] = msg.state
+        self.status[msg.action] = msg
 
     def running(self) -> str | None:
-        running = [a for a in self.model_config.action_names if self.status.get(a) == "running"]
+        running = [a for a in self.model_config.action_names
+                   if a in self.status and self.status[a].state == "running"]
         return running[0] if running else None
 
     def on_tick(self, tick: Tick) -> None:
         action = self.running()
-        r = self.model.step(running=action, dt=tick.dt)
+        effects = np.zeros(len(self.deficit_names))
+        if action is not None:  # the effect the action reports (by default its configured one)
+            for deficit, amount in self.status[action].effect.items():
+                if deficit in self.deficit_names:
+                    effects[self.deficit_names.index(deficit)] = max(0.0, amount)
+        r = self.model.step(dt=tick.dt, effects=effects)
         names = self.deficit_names
         self.publish(self.keys.homeostasis_state(), HomeostasisState(
             step=tick.step, t=tick.t,

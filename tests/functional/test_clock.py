@@ -208,3 +208,45 @@ async def test_a_resent_tick_is_not_acked_before_the_step_is_done(router):
         h.publish(h.keys.expression(), Expression(name="done", source="probe"))
         await asyncio.wait_for(clock.finished.wait(), 2.0)
         assert {m.step for m in ticks.messages} == {0}
+
+
+class Faulty(Service):
+    """A stepped service whose step raises on odd steps."""
+
+    stepped = True
+
+    def on_tick(self, tick: Tick) -> None:
+        if tick.step % 2:
+            raise RuntimeError("broken step")
+
+
+class Silent(Service):
+    """A stepped service that never acknowledges (it waits for a message that never comes)."""
+
+    stepped = True
+    ack_after_tick = False
+
+    def on_tick(self, tick: Tick) -> None:
+        pass
+
+
+async def test_a_step_that_raises_is_counted_and_the_run_goes_on(router):
+    async with ServiceHarness(router) as h:
+        faulty = Faulty(h.context("faulty"))
+        await h.start(faulty)
+        clock = sim_clock(h, 4, ["faulty"])
+        with capture_logs() as logs:
+            await h.start(clock)
+            await asyncio.wait_for(clock.finished.wait(), 5.0)
+        assert clock.error is None and clock.step == 4
+        assert faulty.bus.stats.errors == 2
+        assert [e["step"] for e in logs if e["event"] == "tick_failed"] == [1, 3]
+
+
+async def test_a_step_that_never_completes_fails_the_run_after_max_resends(router):
+    async with ServiceHarness(router) as h:
+        await h.start(Silent(h.context("silent")))
+        clock = sim_clock(h, 3, ["silent"], ack_timeout=0.05, max_resends=3)
+        await h.start(clock)
+        await asyncio.wait_for(clock.finished.wait(), 5.0)
+        assert clock.error == "step 0 never completed: no acknowledgement from silent after 3 resends"

@@ -81,7 +81,10 @@ async def test_homeostasis_drifts_and_applies_the_running_action(router):
         await tick(h, acks, 1, Phase.PERCEIVE, "homeostasis")
         h.publish(h.keys.action_status("eat"), ActionStatus(action="eat", state="stopped"))
         await tick(h, acks, 2, Phase.PERCEIVE, "homeostasis")
-        s0, s1, s2 = (m for _, m in await states.wait_for(3))
+        h.publish(h.keys.action_status("eat"), ActionStatus(action="eat", state="running", effect={"hunger": 4}))
+        await tick(h, acks, 3, Phase.PERCEIVE, "homeostasis")
+        s0, s1, s2, s3 = (m for _, m in await states.wait_for(4))
+        assert s3.reductions == {"hunger": pytest.approx(4.0)}  # the effect the action reports
         assert s0.deficits["hunger"] == pytest.approx(50.5) and s0.action is None
         assert s1.before["hunger"] == pytest.approx(50.5) and s1.deficits["hunger"] == pytest.approx(40.5)
         assert s1.reductions == {"hunger": pytest.approx(10.0)} and s1.action == "eat"

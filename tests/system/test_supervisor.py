@@ -92,6 +92,18 @@ def test_cli_user_errors_are_one_line(cli_factory):
     assert res.returncode == 2 and "unknown topic 'nope'" in res.stderr
     res = cli.run("up", "--sim")
     assert res.returncode == 2 and "--sim needs --steps" in res.stderr
+    res = cli.run("up", "--sim", "--steps", "5", "--seed", "-1")
+    assert res.returncode == 2 and "a seed is a whole number >= 0" in res.stderr
+    res = cli.run("up", "--sim", "--steps", "5", "--summary-json", "/proc/no/such/dir/s.json")
+    assert res.returncode == 2 and "--summary-json: cannot create" in res.stderr
+    state = cli.tmp_path / "state"
+    state.mkdir()
+    (state / "dopamine.npz").write_bytes(b"learned")
+    (cli.tmp_path / "model.npz").write_bytes(b"trained")
+    res = cli.run("up", "--state", str(state), "--model", str(cli.tmp_path / "model.npz"))
+    assert res.returncode == 2 and "holds what the robot has learned since its model" in res.stderr
+    res = cli.run("list", "--connect", "bogus")
+    assert res.returncode == 2 and "not of the form proto/address:port" in res.stderr
     res = cli.run("up", "--config", "/nonexistent.yaml", config=False)
     assert res.returncode == 2 and "cannot read config /nonexistent.yaml: No such file" in res.stderr
 
