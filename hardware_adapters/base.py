@@ -30,13 +30,13 @@ services await the result.
 
 from __future__ import annotations
 
-import importlib
 import inspect
 from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from minibus.errors import ConfigError
+from minibus.imports import load_class
 from minibus.log import get_logger
 from minibus.schemas import SENSOR_MODELS, ActuatorCommand, Message
 
@@ -131,16 +131,7 @@ class ActuatorAdapter(Adapter):
 
 def load_adapter(path: str, base: type[Adapter], params: dict[str, Any] | None = None, *, log=None) -> Adapter:
     """Import ``"package.module:Class"``, check it is a ``base`` and build it with ``params``."""
-    module_name, sep, attr = path.partition(":")
-    if not sep or not module_name or not attr:
-        raise ConfigError(f"adapter {path!r} is not of the form package.module:ClassName")
-    try:
-        cls = getattr(importlib.import_module(module_name), attr)
-    except (ImportError, AttributeError) as exc:
-        raise ConfigError(f"cannot load adapter {path!r}: {exc}") from None
-    if not (isinstance(cls, type) and issubclass(cls, base)):
-        raise ConfigError(f"adapter {path!r} is not a subclass of {base.__name__}")
-    return cls(params, log=log)
+    return load_class(path, base, "adapter")(params, log=log)
 
 
 async def call(fn, *args: Any) -> Any:

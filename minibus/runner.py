@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import asyncio
 import ctypes
-import importlib
 import os
 import signal
 import sys
 from typing import Any
 
+from minibus import imports
 from minibus.bus import Bus, BusSettings, open_session
 from minibus.errors import ConfigError, UserError
 from minibus.log import configure, get_logger
@@ -28,14 +28,8 @@ EXIT_CONFIG = 2
 
 
 def load_class(path: str) -> type[Service]:
-    module_name, _, attr = path.partition(":")
-    try:
-        cls = getattr(importlib.import_module(module_name), attr)
-    except (ImportError, AttributeError) as exc:
-        raise ConfigError(f"cannot load service class {path!r}: {exc}") from None
-    if not (isinstance(cls, type) and issubclass(cls, Service)):
-        raise ConfigError(f"{path!r} is not a minibus Service class")
-    return cls
+    """The :class:`Service` class a config names as ``"package.module:ClassName"``."""
+    return imports.load_class(path, Service, "service class")
 
 
 def build_service(spec: dict[str, Any]) -> Service:

@@ -118,7 +118,7 @@ def train(
 def evaluate(engine: DopamineEngine, params: SelectionParams) -> tuple[dict, dict]:
     cfg = engine.config
     prm = cfg.dopamine
-    n, A, K = engine.n, engine.A, engine.K
+    n, A = engine.n, engine.A
     dt = prm.dt
     thr = cfg.homeostasis.activation_threshold
     effect = np.array([p.effect for p in cfg.processes])

@@ -232,7 +232,7 @@ class Arbiter:
         self.now = max(self.now, now)
         out = []
         for res in sorted((r for r, a in self.active.items() if a.end <= self.now), key=RESOURCES.index):
-            a = self.active.pop(res)
+            del self.active[res]
             command, params = self.table.rest(res)
             out.append(Command(res, command, params, None))
         return out

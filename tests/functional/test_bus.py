@@ -73,6 +73,7 @@ async def test_out_of_range_and_nan_give_reasons_and_a_flood_is_logged_sparsely(
     k1, k2 = receiver.keys.homeostasis_state(), receiver.keys.motivation()
     rec = await Recorder(receiver, k1, HomeostasisState).start()
     receiver.subscribe(k2, HomeostasisState, lambda m: None)
+    await sync(receiver)  # the router knows the new subscription before anything is sent
     with capture_logs() as logs:
         sender.publish_raw(k1, good.model_dump_json().replace("10.0", "250.0"))
         sender.publish_raw(k2, good.model_dump_json().replace("10.0", "NaN"))

@@ -11,7 +11,6 @@ import pytest
 from minibus.config import default_config_path, read_yaml, vocabulary_of
 from minibus.errors import ModelFileError
 from minibus.model.config import ModelConfig
-from minibus.model.dopamine import DopamineEngine
 from minibus.model import persistence
 from minibus.schemas import (ActionCommand, ActionStatus, Decision, Dopamine, Expression, Feedback,
                              HomeostasisState, Motivation, Perception, RfidReading, Stimulus, Tick, TickAck,

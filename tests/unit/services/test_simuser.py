@@ -8,7 +8,6 @@ Trace of the cooperative run (seed 0; delay drawn at the step after the request)
     eat running, then eat stopped       -> rfid None
 """
 
-from pathlib import Path
 
 import numpy as np
 import pytest
