@@ -10,6 +10,7 @@ action, ``idle`` included), ``stimuli`` (onsets per stimulus), ``onsets`` (for e
 stimulus onset: its step, stimulus, action and *onset dopamine*: the dopamine of that
 action's channel with the largest magnitude in the ``onset_window`` steps from the onset,
 the response to the stimulus itself), ``feedback`` (count and total reward), and per step
+(of the last ``window`` steps when a window is set; ``first_step`` is the first kept)
 ``deficits`` (per deficit) and ``running`` (the action decided, or ``idle``).
 :func:`plot` draws a summary as a figure.
 """
@@ -17,27 +18,32 @@ the response to the stimulus itself), ``feedback`` (count and total reward), and
 from __future__ import annotations
 
 import asyncio
-from collections import Counter
+from collections import Counter, deque
 
 from minibus.bus import Bus
 from minibus.schemas import ActionCommand, Decision, Dopamine, Feedback, HomeostasisState, Stimulus
 
 
 class SummaryCollector:
-    def __init__(self, bus: Bus, stimulus_actions: dict[str, str] | None = None, onset_window: int = 10) -> None:
+    def __init__(self, bus: Bus, stimulus_actions: dict[str, str] | None = None, onset_window: int = 10,
+                 window: int | None = None) -> None:
+        """``window``: keep the per-step traces of the last ``window`` steps only (a robot
+        that runs for days must not grow without bound); ``None`` keeps every step."""
         self.bus = bus
+        self.window = window
         self.stimulus_actions = stimulus_actions or {}
         self.onset_window = onset_window
         self.dopamine: dict[tuple[int, str], float] = {}
-        self.onsets: list[tuple[int, str]] = []
-        self.starts: list[tuple[int, str]] = []
+        self.onsets: deque[tuple[int, str]] = deque()
+        self.starts: deque[tuple[int, str]] = deque()
         self.wellbeing: dict[int, float] = {}
         self.final: HomeostasisState | None = None
         self.actions: Counter[str] = Counter()
         self.step_decisions: dict[int, str] = {}
         self.deficits: dict[int, dict[str, float]] = {}
         self.stimuli: Counter[str] = Counter()
-        self.feedback: list[float] = []
+        self.feedback_count = 0
+        self.feedback_total = 0.0
         self.changed = asyncio.Event()
 
     def start(self) -> None:
@@ -46,8 +52,23 @@ class SummaryCollector:
         self.bus.subscribe(k.decision(), Decision, self._decision, maxsize=1_000_000)
         self.bus.subscribe(k.stimulus("*"), Stimulus, self._stimulus, maxsize=1_000_000)
         self.bus.subscribe(k.action_command("*"), ActionCommand, self._command, maxsize=1_000_000)
-        self.bus.subscribe(k.feedback(), Feedback, lambda m: self.feedback.append(m.reward), maxsize=1_000_000)
+        self.bus.subscribe(k.feedback(), Feedback, self._feedback, maxsize=1_000_000)
         self.bus.subscribe(k.dopamine("*"), Dopamine, self._dopamine, maxsize=1_000_000)
+
+    def _feedback(self, msg: Feedback) -> None:
+        self.feedback_count += 1
+        self.feedback_total += msg.reward
+
+    def _trim(self, step: int) -> None:
+        cutoff = step - self.window + 1
+        for trace in (self.wellbeing, self.deficits, self.step_decisions):
+            while trace and next(iter(trace)) < cutoff:
+                del trace[next(iter(trace))]
+        while self.dopamine and next(iter(self.dopamine))[0] < cutoff - self.onset_window:
+            del self.dopamine[next(iter(self.dopamine))]
+        for events in (self.onsets, self.starts):
+            while events and events[0][0] < cutoff:
+                events.popleft()
 
     def _dopamine(self, msg: Dopamine) -> None:
         self.dopamine[(msg.step, msg.action)] = msg.dopamine
@@ -57,6 +78,8 @@ class SummaryCollector:
         self.deficits[msg.step] = msg.deficits
         if self.final is None or msg.step >= self.final.step:
             self.final = msg
+        if self.window is not None:
+            self._trim(msg.step)
         self.changed.set()
 
     def _decision(self, msg: Decision) -> None:
@@ -106,6 +129,7 @@ class SummaryCollector:
             "steps": steps,
             "seed": seed,
             "steps_recorded": len(trace),
+            "first_step": min(self.wellbeing) if self.wellbeing else None,
             "initial_wellbeing": trace[0] if trace else None,
             f"mean_wellbeing_60_{steps}": round(sum(tail) / len(tail), 6) if tail else None,
             "mean_wellbeing": round(sum(trace) / len(trace), 6) if trace else None,
@@ -115,7 +139,7 @@ class SummaryCollector:
             "starts": [[step, action] for step, action in sorted(self.starts)],
             "stimuli": dict(sorted(self.stimuli.items())),
             "onsets": self._onsets(),
-            "feedback": {"count": len(self.feedback), "total": round(sum(self.feedback), 6)},
+            "feedback": {"count": self.feedback_count, "total": round(self.feedback_total, 6)},
             "wellbeing": trace,
             "deficits": {name: [round(self.deficits[s][name], 6) for s in sorted(self.deficits)]
                          for name in (self.final.deficits if self.final else {})},

@@ -46,6 +46,9 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+LIVE_WINDOW = 3600  # steps of per-step history kept by an open-ended real-time run (an hour at 1 s)
+
+
 def _check(args) -> None:
     if args.sim and not args.steps:
         raise UserError("--sim needs --steps N")
@@ -120,7 +123,8 @@ def run(args) -> int:
         nonlocal collector
         procs = raw.get("processes") or []
         collector = SummaryCollector(sup.bus, {p["stimulus"]: p["action"] for p in procs
-                                               if isinstance(p, dict) and "stimulus" in p and "action" in p})
+                                               if isinstance(p, dict) and "stimulus" in p and "action" in p},
+                                     window=args.steps or LIVE_WINDOW)
         collector.start()
         mode = f"simulation, {args.steps} steps, seed {args.seed}" if args.sim else "real time, Ctrl-C to stop"
         where = (f"the embedded router on {config.bus.endpoint}" if config.bus.mode == "embedded"

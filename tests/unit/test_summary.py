@@ -1,0 +1,42 @@
+"""The run summary: what it counts, the onset dopamine, and the bounded window of a live run."""
+
+from minibus.schemas import ActionCommand, Decision, Dopamine, Feedback, HomeostasisState, Stimulus
+from minibus.summary import SummaryCollector, plot
+
+
+def feed(c: SummaryCollector, steps: int) -> None:
+    for step in range(steps):
+        c._dopamine(Dopamine(action="eat", step=step, t=step, dopamine=float(step), expected_reward=0.0))
+        c._decision(Decision(step=step, t=step, action="eat" if step % 2 else None))
+        c._decision(Decision(step=step, t=step, action="eat", preview=True))  # previews do not count
+        if step % 4 == 0:
+            c._stimulus(Stimulus(name="broccoli", present=True, step=step, source="perception"))
+            c._stimulus(Stimulus(name="broccoli", present=True, step=step, source="cli"))  # injected: not an onset
+            c._command(ActionCommand(action="eat", command="start", step=step))
+        c._feedback(Feedback(gesture="hit", reward=-1.0, step=step))
+        c._state(HomeostasisState(step=step, t=step, deficits={"hunger": float(50 - step % 50)}, wellbeing=float(step % 100)))
+
+
+def test_summary_counts_steps_onsets_and_decisions(tmp_path):
+    c = SummaryCollector(bus=None, stimulus_actions={"broccoli": "eat"}, onset_window=3)
+    feed(c, 100)
+    s = c.summary(100, seed=4)
+    assert s["steps_recorded"] == 100 and s["first_step"] == 0 and s["seed"] == 4
+    assert s["mean_wellbeing_60_100"] == sum(range(60, 100)) / 40  # wellbeing = step here
+    assert s["decisions"] == {"eat": 50, "idle": 50}
+    assert s["stimuli"] == {"broccoli": 25} and s["actions"] == {"eat": 25}
+    assert s["onsets"][1] == {"step": 4, "stimulus": "broccoli", "action": "eat", "dopamine": 6.0}
+    assert s["feedback"] == {"count": 100, "total": -100.0}
+    assert s["deficits"]["hunger"][:2] == [50.0, 49.0] and s["running"][:2] == ["idle", "eat"]
+    plot(s, tmp_path / "run.png", {"hunger": "eat"})
+    assert (tmp_path / "run.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_live_run_keeps_a_bounded_window():
+    c = SummaryCollector(bus=None, stimulus_actions={"broccoli": "eat"}, onset_window=3, window=10)
+    feed(c, 1000)
+    s = c.summary(1000, seed=0)
+    assert s["steps_recorded"] == 10 and s["first_step"] == 990 and len(s["wellbeing"]) == 10
+    assert len(c.dopamine) <= 13 and len(c.onsets) <= 3 and len(c.starts) <= 3
+    assert s["actions"] == {"eat": 250}  # totals still count the whole run
+    assert s["feedback"]["count"] == 1000
