@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import sys
 
 from minibus.bus import Bus, open_session
@@ -98,10 +99,16 @@ async def _echo(args, settings, robot, vocab) -> int:
         if done.is_set() or not all(_text(getattr(msg, f)) == _text(v, typed=False) for f, v in where):
             return
         seen += 1
-        if args.json:
-            print(json.dumps({"key": k, **msg.model_dump(mode="json")}), flush=True)
-        else:
-            print(table.row(k, msg), flush=True)
+        try:
+            if args.json:
+                print(json.dumps({"key": k, **msg.model_dump(mode="json")}), flush=True)
+            else:
+                print(table.row(k, msg), flush=True)
+        except BrokenPipeError:  # the reader (`| head`) has gone: stop, quietly
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            args.count = seen
+            done.set()
+            return
         if args.count is not None and seen >= args.count:
             done.set()
 

@@ -132,3 +132,22 @@ def test_up_joins_an_existing_router_with_connect(cli_factory):
     assert res.returncode == 0, res.stderr
     assert f"client of {router.endpoint}" in res.stderr
     assert sum(" heard " in line for line in res.stderr.splitlines()) == 20
+
+
+def test_echo_and_list_stop_quietly_when_their_reader_goes(cli_factory):
+    import subprocess
+
+    cli = cli_factory(DEMO)
+    cli.up("--tick", "0.1")
+    for args in (["echo", "expression", "--json"], ["list"]):
+        proc = subprocess.Popen(cli.argv(*args, "--config", str(cli.config_path)), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, cwd=cli.tmp_path, env=cli.env)
+        try:
+            assert proc.stdout.readline()  # like `| head -1`: read a line, then go
+            proc.stdout.close()
+            assert proc.wait(timeout=15) == 0, args
+            assert "Traceback" not in proc.stderr.read()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(5)
