@@ -13,8 +13,9 @@ alive, then steps as fast as the acknowledgements come. A tick whose acknowledge
 not all arrive within ``ack_timeout`` is published again (a restarted service picks it
 up; services that already did that step acknowledge again without redoing it), so a run
 never hangs on a lost message; after ``max_resends`` the run fails with an error naming
-the services that never answered. Real-time mode waits up to ``startup_timeout`` for the stepped services too (then starts
-without the missing ones), then starts a step every ``period`` wall seconds
+the services that never answered. Real-time mode waits up to ``startup_timeout`` for the
+stepped services too (then starts without the missing ones), then starts a step every
+``period`` wall seconds
 (on the loop's monotonic clock, so it does not drift) and waits for each phase at most
 ``ack_timeout`` (and never past the step's period), then moves on: a dead service does
 not stop the robot. Tick ``n`` carries ``t = n * dt`` in both modes.
@@ -71,6 +72,7 @@ class Clock(Service):
         self._alive: set[str] = set()
         self._alive_event = asyncio.Event()
         self._task: asyncio.Task | None = None
+        self._stopping = False
         self.elapsed: float | None = None  # wall seconds the lock-stepped steps took
         self.phase_seconds: dict[int, float] = {}  # of which, per phase
 
@@ -83,12 +85,10 @@ class Clock(Service):
         self._task = asyncio.get_running_loop().create_task(self._guard(run()), name="clock")
 
     async def on_stop(self) -> None:
+        self._stopping = True  # the loops check it too: a stop never depends on one cancellation
         if self._task is not None:
             self._task.cancel()
-            try:
-                await self._task
-            except asyncio.CancelledError:
-                pass
+            await asyncio.wait({self._task}, timeout=5.0)
 
     def on_ack(self, ack: TickAck) -> None:
         if ack.step >= self.step:
@@ -125,7 +125,7 @@ class Clock(Service):
         if not await self._wait(lambda: expected <= self._alive, self._alive_event, self.params.startup_timeout):
             self.log.warning("clock_starting_without", missing=sorted(expected - self._alive))
         start = loop.time()
-        while self.params.steps is None or self.step < self.params.steps:
+        while not self._stopping and (self.params.steps is None or self.step < self.params.steps):
             step_end = start + (self.step + 1) * period
             for phase, names in self.phases.items():
                 tick = self.tick(phase)
@@ -149,7 +149,7 @@ class Clock(Service):
         steps = self.params.steps or 1
         loop = asyncio.get_running_loop()
         started = loop.time()
-        while self.step < steps:
+        while self.step < steps and not self._stopping:
             for phase, names in self.phases.items():
                 tick = self.tick(phase)
                 phase_start = loop.time()
@@ -180,7 +180,11 @@ class Clock(Service):
                 return False
             event.clear()
             try:
-                await asyncio.wait_for(event.wait(), remaining)
-            except asyncio.TimeoutError:
+                # asyncio.timeout, not wait_for: on Python 3.11 wait_for can swallow a
+                # cancellation that arrives as the wait ends, and the clock would tick on
+                # after stop() (seen: a supervisor that never finished stopping)
+                async with asyncio.timeout(remaining):
+                    await event.wait()
+            except TimeoutError:
                 return cond()
         return True

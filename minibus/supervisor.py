@@ -186,7 +186,11 @@ class Supervisor:
                 await self.on_finished(self)
         finally:
             if self.clock is not None:
-                await self.clock.stop()
+                try:  # bounded: the children are stopped whatever happens to the clock
+                    async with asyncio.timeout(10.0):
+                        await self.clock.stop()
+                except (TimeoutError, Exception):  # noqa: BLE001
+                    self.log.exception("clock_stop_failed")
             await asyncio.to_thread(self._stop_children)
             if self.bus is not None:
                 await self.bus.close()

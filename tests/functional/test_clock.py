@@ -250,3 +250,23 @@ async def test_a_step_that_never_completes_fails_the_run_after_max_resends(route
         await h.start(clock)
         await asyncio.wait_for(clock.finished.wait(), 5.0)
         assert clock.error == "step 0 never completed: no acknowledgement from silent after 3 resends"
+
+
+async def test_a_stopped_clock_ticks_no_more(router):
+    """Stopping lands at any point of a step (here: many stops at random moments of fast
+    real-time steps that wait for a stepped service); the clock never ticks on after it."""
+    async with ServiceHarness(router) as h:
+        await h.start(Stepper(h.context("a")))
+        ticks = await h.record(h.keys.clock_tick(), Tick)
+        loop = asyncio.get_running_loop()
+        for i in range(15):
+            clock = Clock(h.context(f"clock{i}", params={"mode": "realtime", "dt": 0.002, "wait_for": ["a"],
+                                                         "ack_timeout": 0.001}))
+            await h.start(clock)
+            await asyncio.sleep(0.01 + 0.003 * (i % 5))
+            start = loop.time()
+            await h.stop(clock)
+            assert loop.time() - start < 2.0 and clock.finished.is_set()
+            seen = len(ticks)
+            await asyncio.sleep(0.03)
+            assert len(ticks) <= seen + 2, f"clock {i} ticked on after stop()"  # a tick may be in flight
