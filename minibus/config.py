@@ -120,6 +120,5 @@ def vocabulary_of(raw: dict[str, Any]) -> Vocabulary:
     if not isinstance(procs, list):
         return Vocabulary()
     pick = lambda field: frozenset(p[field] for p in procs if isinstance(p, dict) and field in p)  # noqa: E731
-    extra = raw.get("stimuli_extra") or []
-    return Vocabulary(stimuli=pick("stimulus") | frozenset(extra), actions=pick("action"),
+    return Vocabulary(stimuli=pick("stimulus"), actions=pick("action"),
                       processes=pick("name") | pick("deficit"))
