@@ -1,9 +1,9 @@
 # Mini's configuration. The model sections (processes, homeostasis, dopamine, arbiter,
 # users) are read by minibus.model.config; the runtime adds robot_id, bus, services and
-# adapters, which the model loader ignores. Every parameter of /work/shared/MODEL.md
+# adapters, which the model loader ignores. Every parameter of the model (docs/model.md)
 # lives here; see minibus/model/config.py for the meaning and valid range of each key.
 
-# Internal processes (MODEL.md §1, paper Table 3). One stimulus enables one action, which
+# Internal processes (docs/model.md §1, paper Table 3). One stimulus enables one action, which
 # reduces this process's deficit by `effect` per step while it runs. Adding a process is
 # a new entry here: situations, channels and figures follow.
 processes:
@@ -34,16 +34,23 @@ dopamine:
   memory_window: 30.0    # s a reward's stimulus is remembered
   # When a trace ends. horizon: it runs for `horizon` s after the onset whatever happens
   # (a new onset of the stimulus, or an episode abandoned before any reward, ends it);
-  # reward: it ends on the step its action is over (MODEL.md §3 read literally). Only
-  # `horizon` gives the paper's Fig. 5a dip after an early reward (minibus/model/__init__.py).
+  # reward: it ends on the step its action is over (docs/model.md §3, the literal reading).
+  # Only `horizon` gives the paper's Fig. 5a dip after an early reward (docs/model.md §3).
   trace_end: horizon
   # With trace_end: horizon, whether the first reward of a trace closes its current
-  # microstate (the trace goes on from the next one). false keeps the onset's 20 s grid:
-  # a reward falling inside a microstate then stays a surprise however often it comes
-  # (see minibus/model/__init__.py for the measured trade-off).
-  reward_closes_microstate: false
+  # microstate (the trace goes on from the next one): a reward at any delay is then
+  # predicted away (docs/model.md §3). false keeps the onset's 20 s grid, on which a
+  # reward falling inside a microstate stays a surprise however often it comes.
+  reward_closes_microstate: true
+  # How the eligibility trace forgets (Eq. 7). microstate: lambda per microstate
+  # (lambda**(dt/micro_t) per step), so credit reaches back one microstate per trial and
+  # learning has the paper's pace; step: lambda per step (docs/model.md §4).
+  trace_decay: microstate
 
 arbiter:
+  # own_deficit: an action is a candidate when its stimulus is perceived and its own
+  # process's deficit is active (paper §2.3); any_deficit: any active deficit will do
+  candidates: own_deficit
   margin: 0.5            # a challenger must beat the running action's motivation by this
   exploration: epsilon   # epsilon (epsilon-greedy) or softmax
   epsilon: 0.1           # exploration probability online

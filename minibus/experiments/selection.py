@@ -1,4 +1,4 @@
-"""Autonomous action selection (paper §4.5, Fig. 7; MODEL.md §8 "selection").
+"""Autonomous action selection (paper §4.5, Fig. 7; docs/model.md §8 "selection").
 
 Training protocol, per round, for every non-empty situation side by side (situations share
 no weights, so they form one batch of :func:`minibus.model.trials.run_trials`): random
@@ -32,7 +32,7 @@ from minibus.model.arbiter import choose_batch
 from minibus.model.config import ModelConfig
 from minibus.model.dopamine import DopamineEngine, record_delays
 from minibus.model.homeostasis import situation_mask
-from minibus.model.trials import run_trials
+from minibus.model.trials import prepare_maps, run_trials
 
 PEAK_WINDOW = 40.0  # s, the window of a stimulus or reward peak (issue 3)
 
@@ -82,6 +82,9 @@ def train(
     steps = max(hi, int(np.ceil(prm.horizon / dt - 1e-9))) + tail + 1
     rows = np.arange(B)
     rounds = params.rounds if rounds is None else rounds
+    own = cfg.arbiter.candidates == "own_deficit"
+    # every trial of a round has its onset at 0: one affine map per delay, computed at once
+    prepare_maps(range(lo, hi + 1), steps, tail, K, prm)
     for r in range(rounds):
         d = np.where(masks, rng.uniform(thr, 100.0, (B, n)), rng.uniform(0.0, thr, (B, n)))
         d = np.where(masks, np.maximum(d, np.nextafter(thr, 101.0)), d)
@@ -92,8 +95,9 @@ def train(
         delay = rng.integers(lo, hi + 1, B)
         M = engine.w[S, :, 0] * prm.eta ** engine.delay_mean[S]
         untried = engine.delay_count[S] == 0
+        cand = avail & (d > thr) if own else avail
         choice = choose_batch(
-            M, avail, d, untried, rng, arb.exploration, params.epsilon, arb.temperature
+            M, cand, d, untried, rng, arb.exploration, params.epsilon, arb.temperature
         )
         lanes = np.flatnonzero(choice >= 0)
         if lanes.size:

@@ -5,14 +5,14 @@ its model sections and ignores every other top-level key (``robot_id``, ``bus``,
 ``services``, ``adapters``, ... belong to the runtime):
 
 ``processes``
-    list of :class:`ProcessSpec` (MODEL.md §1). Process ``i`` has one stimulus and one
+    list of :class:`ProcessSpec` (docs/model.md §1). Process ``i`` has one stimulus and one
     action; the action reduces that process's deficit. Adding a process is a list entry.
 ``homeostasis``
     :class:`HomeostasisParams` (dt, activation threshold, initial deficit).
 ``dopamine``
-    :class:`DopamineParams` (MODEL.md §3-6).
+    :class:`DopamineParams` (docs/model.md §3-6).
 ``arbiter``
-    :class:`ArbiterParams` (MODEL.md §7).
+    :class:`ArbiterParams` (docs/model.md §7).
 ``users``
     :class:`UsersParams` (default preference β).
 
@@ -59,7 +59,7 @@ class _Strict(BaseModel):
 
 
 class ProcessSpec(_Strict):
-    """One internal process (MODEL.md §1, paper Table 3)."""
+    """One internal process (docs/model.md §1, paper Table 3)."""
 
     name: str = Field(min_length=1)
     deficit: str = Field(min_length=1, description="name of the deficit, e.g. hunger")
@@ -95,13 +95,18 @@ class DopamineParams(_Strict):
         "horizon",
         description="horizon: a trace runs its whole horizon after the onset (a reward does "
         "not end it; a new onset or an unrewarded abandonment does); reward: it ends on the "
-        "step its action is over (MODEL.md §3, literal reading)",
+        "step its action is over (docs/model.md §3, the literal reading)",
     )
     reward_closes_microstate: bool = Field(
-        False,
+        True,
         description="with trace_end: horizon, the first reward of a trace ends its current "
         "microstate: from the reward on the trace continues with the next microstate, so "
-        "a reward that falls inside a microstate can still be predicted",
+        "a reward that falls inside a microstate is predicted like one on the grid",
+    )
+    trace_decay: Literal["microstate", "step"] = Field(
+        "microstate",
+        description="microstate: the eligibility trace keeps lambda per microstate, "
+        "lambda**(dt/micro_t) per step (docs/model.md §4); step: lambda per step of dt",
     )
 
     @model_validator(mode="after")
@@ -115,12 +120,25 @@ class DopamineParams(_Strict):
         return self
 
     @property
+    def lam_step(self) -> float:
+        """Eligibility retention per step of ``dt`` (``trace_decay``)."""
+        if self.trace_decay == "microstate":
+            return self.lam ** (self.dt / self.micro_t)
+        return self.lam
+
+    @property
     def n_micro(self) -> int:
         """K, the number of microstates of a trace."""
         return int(math.ceil(self.horizon / self.micro_t - 1e-9))
 
 
 class ArbiterParams(_Strict):
+    candidates: Literal["own_deficit", "any_deficit"] = Field(
+        "own_deficit",
+        description="own_deficit: an action is a candidate when its stimulus is perceived "
+        "and its own process's deficit is active (paper §2.3); any_deficit: when its "
+        "stimulus is perceived and any deficit is active",
+    )
     margin: float = Field(0.5, ge=0.0, allow_inf_nan=False)
     exploration: Literal["epsilon", "softmax"] = "epsilon"
     epsilon: float = Field(0.1, ge=0.0, le=1.0)

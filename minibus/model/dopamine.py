@@ -215,7 +215,7 @@ def advance(
     st.v += p.dt / p.tau * (V - st.v)
     eps = r + V - st.V_prev
     st.dvr += p.dt / p.tau_delta * (eps - st.dvr)
-    st.e *= p.lam
+    st.e *= p.lam_step
     had = st.k_prev >= 0
     st.e[rows[had], st.k_prev[had]] += 1.0
     if learn:
@@ -419,7 +419,10 @@ class DopamineEngine:
         p = np.where(st.ch == S * self.A + A, st.p, 0.0)
         phi = np.where(st.live, st.phi, self.phi_now(t))
         M = (V + p) * self.params.eta ** self.delay_mean[S] * phi
-        cand = np.asarray(perceived, bool) & (S != 0)
+        if self.config.arbiter.candidates == "own_deficit":
+            cand = np.asarray(perceived, bool) & ((S >> A) & 1).astype(bool)
+        else:
+            cand = np.asarray(perceived, bool) & (S != 0)
         untried = self.delay_count[S] == 0
         return M, cand, untried
 

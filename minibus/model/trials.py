@@ -42,58 +42,126 @@ class TrialsOutput:
     p: np.ndarray | None = None
 
 
-_CACHE: dict = {}
-_CACHE_SIZE = 4
+_MAPS: dict = {}
+_MAPS_SIZE = 4096  # affine maps kept (one per relative feature sequence; ~8 KB each)
 
 
-def _key(k: np.ndarray, live: np.ndarray, K: int, params: DopamineParams) -> tuple:
-    return (k.tobytes(), live.tobytes(), K, params.lam, params.alpha_v, params.dt,
-            params.tau_delta)
+def _params_key(K: int, params: DopamineParams) -> tuple:
+    return (K, params.lam_step, params.alpha_v, params.dt, params.tau_delta, params.micro_t,
+            params.horizon, params.trace_end, params.reward_closes_microstate)
 
 
-def _linear(k: np.ndarray, live: np.ndarray, wk: np.ndarray, R: np.ndarray,
-            params: DopamineParams) -> np.ndarray:
-    """Weight change of ``B`` lanes that share one feature sequence, in closed form.
+def features(ti: np.ndarray, onset: np.ndarray, rstep: np.ndarray, paid: np.ndarray, K: int,
+             params: DopamineParams) -> tuple[np.ndarray, np.ndarray]:
+    """Microstate ``k`` (0 where dead) and live mask of every step ``ti`` and trial, as
+    ``(len(ti), B)`` arrays. ``paid`` marks the trials whose reward is not 0: only those
+    shift their grid with ``reward_closes_microstate``."""
+    dt, micro = params.dt, params.micro_t
+    horizon_steps = int(np.ceil(params.horizon / dt - 1e-9))
+    age = ti[:, None] - onset[None, :]
+    live = (age >= 0) & (age < horizon_steps)
+    if params.trace_end == "reward":
+        live &= ti[:, None] < rstep[None, :]
+    kk = np.floor(age * dt / micro + 1e-9).astype(np.int64)
+    if params.reward_closes_microstate and params.trace_end == "horizon":
+        base = np.floor((rstep - onset - 1) * dt / micro + 1e-9).astype(np.int64) + 1
+        post = ti[:, None] - rstep[None, :]
+        shifted = (post >= 0) & paid[None, :] & (rstep > onset)[None, :]
+        ks = base[None, :] + np.floor(np.maximum(post, 0) * dt / micro + 1e-9).astype(np.int64)
+        kk = np.where(shifted, ks, kk)
+        live &= kk < K
+    k = np.where(live, kk, 0)
+    return np.minimum(k, K - 1), live
 
-    With the features ``x(i)`` common to all lanes, the eligibility traces ``e(i)`` are
-    common too (matrix ``E``), and ``V(i) = V0(i) + αv Σ_{τ<i} δvr(τ) E[τ, k(i)]`` is linear
-    in the past ``δvr``. The step equations then read ``(F − a D G) δvr = a (R + D V0)``
-    with ``a = dt/τδ``, ``F`` the filter ``δ(i) − (1−a) δ(i−1)``, ``D`` the difference
-    and ``G[i, τ] = αv E[τ, k(i)]`` for ``τ < i``: a unit lower-triangular system that
-    depends only on the features, so its inverse is computed once and reused by every
-    round. The result equals the step-by-step loop up to float rounding (~1e-13)."""
-    n = k.size
-    key = _key(k, live, wk.shape[1], params)
-    cached = _CACHE.get(key)
-    if cached is None:
-        K = wk.shape[1]
-        E = np.zeros((n, K))
-        e = np.zeros(K)
+
+def _compute_maps(keys: list[tuple[int, int, bool]], K: int, params: DopamineParams) -> None:
+    """Affine maps of the trials ``keys`` = ``(n, rt, paid)`` (onset at step 0, reward at
+    step ``rt``, ``n`` steps), stored in :data:`_MAPS`.
+
+    With the features fixed, one trial is linear in the initial weights and the reward:
+    the traces ``e`` do not depend on ``w``, ``V`` is linear in ``w``, ``δvr`` linear in
+    ``V`` and ``r``, and ``Δw = αv δvr e``. So ``w_after = T [w_before; r]`` with ``T`` of
+    shape ``(K, K+1)``. ``T`` is found by running the step equations on the coefficients
+    of every basis input at once: ``W`` holds those of ``w``, ``dvr`` and ``V`` those of
+    ``δvr`` and ``V``; the operations are the step loop's, in the same order.
+    """
+    by_n: dict[int, list[tuple[int, int, bool]]] = {}
+    for key in keys:
+        by_n.setdefault(key[0], []).append(key)
+    pk = _params_key(K, params)
+    a_d = params.dt / params.tau_delta
+    keep = 1.0 - a_d
+    lam = params.lam_step
+    alpha = params.alpha_v
+    for n, group in by_n.items():
+        G = len(group)
+        rt = np.array([g[1] for g in group], dtype=np.int64)
+        paid = np.array([g[2] for g in group], dtype=bool)
+        k, live = features(np.arange(n), np.zeros(G, dtype=np.int64), rt, paid, K, params)
+        lf = live.astype(float)
+        W = np.zeros((G, K, K + 1))
+        W[:, np.arange(K), np.arange(K)] = 1.0
+        e = np.zeros((G, K))
+        dvr = np.zeros((G, K + 1))
+        V_prev = np.zeros((G, K + 1))
+        rows = np.arange(G)
+        k_prev = np.zeros(G, dtype=np.int64)
+        live_prev = np.zeros(G)
+        rew = (rt[None, :] == np.arange(n)[:, None]) & paid[None, :]
         for i in range(n):
-            e *= params.lam
-            if i > 0 and live[i - 1]:
-                e[k[i - 1]] += 1.0
-            E[i] = e
-        a = params.dt / params.tau_delta
-        G = params.alpha_v * (E[:, k].T * live[:, None])  # G[i, τ] = αv E[τ, k(i)] l(i)
-        G = np.tril(G, -1)
-        DG = G.copy()
-        DG[1:] -= G[:-1]
-        F = np.eye(n)
-        F[np.arange(1, n), np.arange(n - 1)] = -(1.0 - a)
-        Minv = np.linalg.inv(F - a * DG)
-        cached = (Minv, E, a)
-        if len(_CACHE) >= _CACHE_SIZE:
-            _CACHE.pop(next(iter(_CACHE)))
-        _CACHE[key] = cached
-    Minv, E, a = cached
-    V0 = (wk[:, k] * live[None, :]).T  # (n, B)
-    rhs = R.copy()
-    rhs += V0
-    rhs[1:] -= V0[:-1]
-    rhs *= a
-    dvr = Minv @ rhs
-    return params.alpha_v * (E.T @ dvr)  # (K, B)
+            V = W[rows, k[i]] * lf[i][:, None]
+            x = V - V_prev
+            x[:, K] += rew[i]
+            x *= a_d
+            dvr *= keep
+            dvr += x
+            e *= lam
+            e[rows, k_prev] += live_prev
+            k_prev = k[i]
+            live_prev = lf[i]
+            W += alpha * e[:, :, None] * dvr[:, None, :]
+            V_prev = V
+        for j, key in enumerate(group):
+            if len(_MAPS) >= _MAPS_SIZE:
+                _MAPS.pop(next(iter(_MAPS)))
+            _MAPS[(key, pk)] = W[j].copy()
+
+
+def _keys(onset: np.ndarray, rstep: np.ndarray, reward: np.ndarray, steps: int,
+          tail: int | None, params: DopamineParams) -> list[tuple[int, int, bool]]:
+    """``(n, rt, paid)`` of each lane relative to its onset; ``n`` follows the step loop's
+    end rule for a single lane (``tail`` steps after its trace ends)."""
+    horizon_steps = int(np.ceil(params.horizon / params.dt - 1e-9))
+    last = rstep if params.trace_end == "reward" else onset + horizon_steps
+    end = np.full(onset.shape, steps) if tail is None else np.minimum(steps, last + 1 + tail)
+    return [(int(end[b] - onset[b]), int(rstep[b] - onset[b]), bool(reward[b] != 0))
+            for b in range(onset.size)]
+
+
+def _maps_for(keys: list[tuple[int, int, bool]], K: int, params: DopamineParams) -> list:
+    pk = _params_key(K, params)
+    missing = [key for key in dict.fromkeys(keys) if (key, pk) not in _MAPS]
+    if missing:
+        _compute_maps(missing, K, params)
+    return [_MAPS[(key, pk)] for key in keys]
+
+
+def prepare_maps(reward_steps, steps: int, tail: int | None, K: int,
+                 params: DopamineParams) -> None:
+    """Compute in one batch the affine maps of paid trials with the onset at step 0 and
+    the reward at each of ``reward_steps`` (a cache warm-up: results never depend on it)."""
+    rs = np.asarray(list(reward_steps), dtype=np.int64)
+    _maps_for(_keys(np.zeros_like(rs), rs, np.ones(rs.size), steps, tail, params), K, params)
+
+
+def _affine(ws: np.ndarray, onset: np.ndarray, rstep: np.ndarray, reward: np.ndarray,
+            steps: int, tail: int | None, params: DopamineParams) -> np.ndarray:
+    """Weights after one learning trial per lane, from the (cached) affine maps."""
+    K = ws.shape[1]
+    T = np.stack(_maps_for(_keys(onset, rstep, reward, steps, tail, params), K, params))
+    out = np.einsum("bij,bj->bi", T[:, :, :K], ws)
+    out += T[:, :, K] * reward[:, None]
+    return out
 
 
 def run_trials(
@@ -138,20 +206,7 @@ def run_trials(
 
     # features of every step, precomputed: k (clipped at 0) and a live mask
     ti = np.arange(start, end)
-    age = ti[:, None] - onset[None, :]
-    live = (age >= 0) & (age < horizon_steps)
-    if params.trace_end == "reward":
-        live &= ti[:, None] < rstep[None, :]
-    kk = np.floor(age * dt / micro + 1e-9).astype(np.int64)
-    if params.reward_closes_microstate and params.trace_end == "horizon":
-        base = np.floor((rstep - onset - 1) * dt / micro + 1e-9).astype(np.int64) + 1
-        post = ti[:, None] - rstep[None, :]
-        shifted = (post >= 0) & (reward[None, :] != 0) & (rstep > onset)[None, :]
-        ks = base[None, :] + np.floor(np.maximum(post, 0) * dt / micro + 1e-9).astype(np.int64)
-        kk = np.where(shifted, ks, kk)
-        live &= kk < K
-    k = np.where(live, kk, 0)
-    k = np.minimum(k, K - 1)
+    k, live = features(ti, onset, rstep, reward != 0, K, params)
     livef = live.astype(float)
     R = np.where(ti[:, None] == rstep[None, :], reward[None, :], 0.0)
     k_eff = int(k.max()) + 1 if live.any() else 1  # columns any trace can reach
@@ -162,17 +217,15 @@ def run_trials(
     dvr = np.zeros(B)
     V_prev = np.zeros(B)
     a_d = dt / params.tau_delta
-    lam = params.lam
+    lam = params.lam_step
     alpha = params.alpha_v
     n = end - start
     if record:
         V_rec = np.zeros((steps, B))
         dvr_rec = np.zeros((steps, B))
-    if (closed_form and learn and not record and bool((live == live[:, :1]).all())
-            and bool((k == k[:, :1]).all())):
-        # every lane sees the same features: the trial is one linear system (see _linear)
-        wk += _linear(k[:, 0], live[:, 0], wk, R, params).T
-        ws[:, :k_eff] = wk
+    if closed_form and learn and not record and bool((rstep >= onset).all()):
+        # each lane's trial is an affine map of its weights and reward (see _compute_maps)
+        ws = _affine(ws, onset, rstep, reward, steps, tail, params)
         return TrialsOutput(ws=ws, delays=(rstep - onset) * dt)
     k_prev = np.zeros(B, dtype=np.int64)
     live_prev = np.zeros(B)
