@@ -1,4 +1,4 @@
-# The paper's five experiments (MODEL.md §8). `minibus experiment NAME --set NAME.KEY=V`
+# The paper's experiments (docs/model.md §8). `minibus experiment NAME --set NAME.KEY=V`
 # overrides any key here; robot parameters come from config/robot.yaml.
 seed: 7
 
@@ -11,11 +11,11 @@ anticipation:            # paper §4.2, Fig. 4
   deficit: 50.0          # that deficit during every round; the others stay inactive
   shown_rounds: [1, 30, 70, 100]
 
-timing:                  # paper §4.3, Fig. 5
+timing:                  # paper §4.3, Fig. 5, with an on-time control
   rounds: 100
   process: feeding
   deficit: 50.0
-  duration: 450.0
+  duration: 500.0
   stimulus_mean: 100.0   # s, normal, clipped to [stimulus_min, stimulus_max]
   stimulus_std: 25.0
   stimulus_min: 50.0
@@ -24,10 +24,14 @@ timing:                  # paper §4.3, Fig. 5
   reward_std: 25.0
   reward_min: 250.0
   reward_max: 350.0
+  # test rounds: reward at ST + learned delay - early_advance / + 0 / + late_delay
   early_stimulus_time: 75.0
-  early_reward_time: 280.0
+  early_advance: 80.0    # s, at least 60
+  on_time_stimulus_time: 100.0
   late_stimulus_time: 60.0
-  late_reward_time: 350.0
+  late_delay: 80.0       # s, at least 60
+  dip_threshold: 0.05    # a dip is below -dip_threshold x the unexpected reward's burst
+  burst_ratio: 0.3       # a burst above burst_ratio x the unexpected one is a surprise
 
 users:                   # paper §4.4, Fig. 6
   rounds: 100

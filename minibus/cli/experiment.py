@@ -43,9 +43,9 @@ def _summary(name: str, m: dict) -> str:
                  for r, v in m["rounds"].items()]
         return "; ".join(parts) + f"; v rises: {m['expected_reward_rises']}"
     if name == "timing":
-        e, late = m["early"], m["late"]
-        return (f"early: burst {e['reward_peak']:.2f}, dip after {e['min_after_reward']:.2f}; "
-                f"late: dip before {late['min_before_reward']:.2f}, burst {late['reward_peak']:.2f}")
+        return "; ".join(f"{c}: dip {m[c]['dip']:.2f}, burst {m[c]['burst']:.2f}, "
+                         f"passes {m[c]['passes']}" for c in ("early", "on_time", "late")) \
+            + f"; unexpected burst {m['unexpected_burst']:.2f}"
     if name == "users":
         return "; ".join(f"{u}: onset {v['onset_dopamine']:+.2f}, engages {v['engages']}"
                          for u, v in m.items())

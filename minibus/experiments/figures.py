@@ -63,9 +63,20 @@ def _two(result, path: Path, names, titles, suptitle) -> None:
 
 
 def timing(result, path: Path) -> None:
-    _two(result, path, ("early", "late"),
-         ("(a) Reward earlier than expected", "(b) Reward later than expected"),
-         "Dynamic stimuli and rewards (test rounds, no learning)")
+    curves = result.series["curves"]
+    names = ("early", "late", "on_time")
+    titles = ("(a) Reward earlier than expected", "(b) Reward later than expected",
+              "(c) Control: reward on time")
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.2), sharey=True)
+    for ax, name, title in zip(axes, names, titles):
+        c = curves[name]
+        _trace_panel(ax, c["t"], c["dreg"], c["v"], c["st"], c["rt"], title)
+        ax.axvline(c["expected"], color="red", ls="-.", lw=0.8, label="expected reward time")
+    axes[0].legend(loc="upper right", fontsize=8)
+    fig.suptitle("Dynamic stimuli and rewards (test rounds, no learning)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def users(result, path: Path) -> None:

@@ -1,12 +1,29 @@
-"""Dynamic stimuli and rewards (paper §4.3, Fig. 5; MODEL.md §8 "timing").
+"""Dynamic stimuli and rewards (paper §4.3, Fig. 5; docs/model.md §8 "timing").
 
 Training: ``rounds`` rounds with the stimulus time normal around ``stimulus_mean`` and the
-reward time normal around ``reward_mean``, each clipped to its range. Then two test
-rounds without learning: an *early* reward and a *late* one.
+reward time normal around ``reward_mean``, each clipped to its range. The *learned delay*
+``D̂`` is the channel's running mean of onset-to-reward delays after training. Then three
+test rounds without learning, each with its stimulus at ``<case>_stimulus_time``:
 
-Metrics: ``early.reward_peak`` (max δreg in [RT, RT+40 s)) and ``early.min_after_reward``
-(min δreg in (RT, RT+40 s]); ``late.min_before_reward`` (min δreg in [ST+40 s, RT)) and
-``late.reward_peak``.
+* ``early``: the reward ``early_advance`` s (at least 60) before the expected time
+  ``E = ST + D̂``;
+* ``on_time``: the reward at ``E`` (the control);
+* ``late``: the reward ``late_delay`` s (at least 60) after ``E``;
+
+and an *unexpected* reward: the on-time round on untrained weights.
+
+Metrics per case: ``expected_time`` ``E``, ``reward_time``, ``dip`` (min δreg in
+``[E − 20 s, E + 40 s)`` outside ``[RT, RT + 40 s)``, the reward's own window; 0 when
+that leaves nothing) and ``burst`` (max δreg in ``[RT, RT + 40 s)``); ``unexpected_burst``;
+``passes`` per case (:func:`passes`, with ``dip_threshold`` and ``burst_ratio`` below).
+
+Pass conditions (:func:`passes`), with ``u`` the unexpected burst:
+
+* early and late (the paper's Fig. 5): ``dip < −dip_threshold·u`` and
+  ``burst > burst_ratio·u``;
+* on time: ``dip ≥ −dip_threshold·u`` and ``burst ≤ burst_ratio·u``.
+
+The two sets exclude each other, so the on-time round fails either label.
 """
 
 from __future__ import annotations
@@ -20,13 +37,15 @@ from minibus.model.config import ModelConfig
 from minibus.model.dopamine import DopamineEngine, record_delays
 from minibus.model.trials import run_trials
 
+CASES = ("early", "on_time", "late")
+
 
 class TimingParams(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
     rounds: int = Field(100, ge=1)
     process: str = "feeding"
     deficit: float = Field(50.0, ge=0.0, le=100.0)
-    duration: float = Field(450.0, gt=0.0)
+    duration: float = Field(500.0, gt=0.0)
     stimulus_mean: float = 100.0
     stimulus_std: float = Field(25.0, ge=0.0)
     stimulus_min: float = Field(50.0, ge=0.0)
@@ -35,14 +54,38 @@ class TimingParams(BaseModel):
     reward_std: float = Field(25.0, ge=0.0)
     reward_min: float = 250.0
     reward_max: float = 350.0
-    early_stimulus_time: float = 75.0
-    early_reward_time: float = 280.0
-    late_stimulus_time: float = 60.0
-    late_reward_time: float = 350.0
+    early_stimulus_time: float = Field(75.0, ge=0.0)
+    early_advance: float = Field(80.0, ge=60.0)
+    on_time_stimulus_time: float = Field(100.0, ge=0.0)
+    late_stimulus_time: float = Field(60.0, ge=0.0)
+    late_delay: float = Field(80.0, ge=60.0)
+    dip_threshold: float = Field(0.05, gt=0.0)  # of the unexpected burst
+    burst_ratio: float = Field(0.3, gt=0.0)     # of the unexpected burst
+
+
+def passes(case: str, m: dict, params: TimingParams) -> bool:
+    """Whether the measured ``m`` (``dip``, ``burst``, ``unexpected_burst``) shows the
+    pattern expected of ``case`` (see module docstring)."""
+    u = m["unexpected_burst"]
+    dipped = m["dip"] < -params.dip_threshold * u
+    surprised = m["burst"] > params.burst_ratio * u
+    if case == "on_time":
+        return (not dipped) and (not surprised)
+    if case in ("early", "late"):
+        return dipped and surprised
+    raise ValueError(f"unknown case {case!r}")
+
+
+def measure(t: np.ndarray, x: np.ndarray, expected: float, rt: float) -> dict[str, float]:
+    at = (t >= rt) & (t < rt + PEAK_WINDOW)
+    win = (t >= expected - 20.0) & (t < expected + PEAK_WINDOW) & ~at
+    return {"dip": float(x[win].min()) if win.any() else 0.0, "burst": float(x[at].max())}
 
 
 def run(config: ModelConfig, params: TimingParams, rng: np.random.Generator,
         progress=None) -> Result:
+    from minibus.errors import ConfigError
+
     engine = DopamineEngine(config)
     prm = config.dopamine
     dt = prm.dt
@@ -52,6 +95,8 @@ def run(config: ModelConfig, params: TimingParams, rng: np.random.Generator,
     thr = config.homeostasis.activation_threshold
     red = min(config.processes[a].effect, params.deficit) if params.deficit > thr else 0.0
     rew = red * (1.0 + params.deficit / prm.vmax)
+    if rew == 0:
+        raise ConfigError("timing: the held deficit must be active (above the threshold)")
     steps = int(round(params.duration / dt))
     w_flat = engine.w.reshape(-1, engine.K)
     for r in range(1, params.rounds + 1):
@@ -64,32 +109,38 @@ def run(config: ModelConfig, params: TimingParams, rng: np.random.Generator,
         out = run_trials(w_flat[[ch]], [st_i], [rt_i], [rew], [rew], steps, prm,
                          learn=True, tail=int(round(PEAK_WINDOW / dt)))
         w_flat[ch] = out.ws[0]
-        if rew != 0:
-            record_delays(engine.delay_mean.reshape(-1), engine.delay_count.reshape(-1),
-                          np.array([ch]), out.delays)
+        record_delays(engine.delay_mean.reshape(-1), engine.delay_count.reshape(-1),
+                      np.array([ch]), out.delays)
         if progress is not None:
             progress.update(r)
-    tests = {"early": (params.early_stimulus_time, params.early_reward_time),
-             "late": (params.late_stimulus_time, params.late_reward_time)}
-    st_i = np.array([int(round(v[0] / dt)) for v in tests.values()])
-    rt_i = np.array([int(round(v[1] / dt)) for v in tests.values()])
-    out = run_trials(np.repeat(w_flat[[ch]], 2, axis=0), st_i, rt_i, [rew, rew], [rew, rew],
-                     steps, prm, learn=False, record=True, beta=config.users.default_beta)
+    learned = float(engine.delay_mean.reshape(-1)[ch])
+    offset = {"early": -params.early_advance, "on_time": 0.0, "late": params.late_delay}
+    st_t = {"early": params.early_stimulus_time, "on_time": params.on_time_stimulus_time,
+            "late": params.late_stimulus_time}
+    st_i = np.array([int(round(st_t[c] / dt)) for c in CASES])
+    rt_i = np.array([int(round((st_t[c] + learned + offset[c]) / dt)) for c in CASES])
+    if (rt_i <= st_i).any() or (rt_i * dt + PEAK_WINDOW > steps * dt).any():
+        raise ConfigError("timing: a test reward falls before its stimulus or after the "
+                          "round's end (check the *_stimulus_time, offsets and duration)")
+    ws = np.vstack([np.repeat(w_flat[[ch]], len(CASES), axis=0), np.zeros((1, engine.K))])
+    st_all = np.append(st_i, st_i[1])
+    rt_all = np.append(rt_i, rt_i[1])
+    R = np.full(len(st_all), rew)
+    out = run_trials(ws, st_all, rt_all, R, R, steps, prm, learn=False, record=True,
+                     beta=config.users.default_beta)
     t = out.t
-    metrics: dict[str, dict] = {}
+    u_rt = rt_all[-1] * dt
+    unexpected = measure(t, out.dreg[-1], u_rt, u_rt)["burst"]
+    metrics: dict = {"learned_delay": learned, "unexpected_burst": unexpected}
     curves = {}
-    for j, name in enumerate(tests):
+    for j, name in enumerate(CASES):
         st, rt = st_i[j] * dt, rt_i[j] * dt
-        x = out.dreg[j]
-        at = (t >= rt) & (t < rt + PEAK_WINDOW)
-        after = (t > rt) & (t <= rt + PEAK_WINDOW)
-        before = (t >= st + PEAK_WINDOW) & (t < rt)
-        if name == "early":
-            metrics[name] = {"reward_peak": float(x[at].max()),
-                             "min_after_reward": float(x[after].min())}
-        else:
-            metrics[name] = {"min_before_reward": float(x[before].min()),
-                             "reward_peak": float(x[at].max())}
-        metrics[name].update({"stimulus_time": float(st), "reward_time": float(rt)})
-        curves[name] = {"t": t, "dreg": x, "v": out.v[j], "st": st, "rt": rt}
+        expected = st + learned
+        m = measure(t, out.dreg[j], expected, rt)
+        m.update({"stimulus_time": float(st), "reward_time": float(rt),
+                  "expected_time": float(expected)})
+        m["passes"] = passes(name, {**m, "unexpected_burst": unexpected}, params)
+        metrics[name] = m
+        curves[name] = {"t": t, "dreg": out.dreg[j], "v": out.v[j], "st": st, "rt": rt,
+                        "expected": expected}
     return Result("timing", metrics, {"curves": curves}, engine)

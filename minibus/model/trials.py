@@ -229,10 +229,10 @@ def run_trials(
         return TrialsOutput(ws=ws, delays=(rstep - onset) * dt)
     k_prev = np.zeros(B, dtype=np.int64)
     live_prev = np.zeros(B)
-    # All onsets at the same step (the usual case): one microstate column for every lane,
+    # Every lane in the same microstate at every step (the usual case): one column,
     # so plain slices replace fancy indexing. Columns above the highest microstate reached
     # so far have e = 0 exactly and are skipped (adding 0 changes nothing).
-    aligned = bool((onset == onset[0]).all())
+    aligned = bool((k == k[:, :1]).all())  # with the grid shifted by rewards, not always
     kcol = k.max(axis=1).tolist()
     all_live = live.all(axis=1).tolist()
     has_r = (R != 0).any(axis=1).tolist()

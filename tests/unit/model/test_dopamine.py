@@ -1,4 +1,4 @@
-"""The dopamine engine (MODEL.md §2-6): one step of each update, computed by hand."""
+"""The dopamine engine (docs/model.md §2-6): one step of each update, computed by hand."""
 
 import numpy as np
 import pytest
@@ -27,7 +27,7 @@ def see(*actions):
 
 
 def test_onset_step_and_the_step_after():
-    eng = engine()
+    eng = engine("dopamine.trace_decay=step")  # λ per step: the round numbers below
     eng.w[2, EAT, 0] = 2.0
     # t=0, onset: x = e_0, V = 2, v = 0 + 1/20 (2 - 0) = 0.1, eps = 0 + 2 - 0 = 2,
     # dvr = 0 + 1/2 (2 - 0) = 1, e = 0.75*0 + x(-1) = 0 -> w unchanged, p = 0, dreg = 1
@@ -51,6 +51,26 @@ def test_onset_step_and_the_step_after():
     assert eng.w[2, EAT, 0] == pytest.approx(2.015 + 0.03 * 0.2575 * 1.75)
 
 
+def test_the_trace_keeps_lambda_per_microstate_by_default():
+    eng = engine()
+    lam = 0.75 ** (1 / 20)  # λ per 20 s microstate, per 1 s step
+    assert eng.params.lam_step == pytest.approx(lam)
+    for _ in range(22):  # t = 0..21: x(0..19) = e_0, x(20), x(21) = e_1
+        eng.step(see(EAT), hungry())
+    # e(21) = λs e(20) + x(20): e_0 = λs Σ_{j<20} λs^j, e_1 = 1
+    e0 = sum(lam**j for j in range(20)) * lam
+    assert eng.state.e[EAT, 0] == pytest.approx(e0)
+    assert eng.state.e[EAT, 1] == pytest.approx(1.0)
+    # after a whole microstate e_0 has lost a factor λ = 0.75, not 0.75**20
+    for _ in range(19):
+        eng.step(see(EAT), hungry())
+    assert eng.state.e[EAT, 0] / e0 == pytest.approx(0.75 / lam)
+    step = engine("dopamine.trace_decay=step")
+    for _ in range(22):
+        step.step(see(EAT), hungry())
+    assert step.state.e[EAT, 0] == pytest.approx(sum(0.75**j for j in range(20)) * 0.75)
+
+
 def test_microstate_index_advances_every_micro_t():
     eng = engine()
     eng.w[2, EAT, :3] = [1.0, 2.0, 3.0]
@@ -69,7 +89,7 @@ def reward_round(eng, reward_at=3):
 
 
 def test_reward_step_literal_trace_end():
-    eng = engine("dopamine.trace_end=reward")
+    eng = engine("dopamine.trace_end=reward", "dopamine.trace_decay=step")
     tel = reward_round(eng)[-1]
     # r = 10 * gamma = 10 * (1 + 50/100) = 15; x(3) = 0 so V = 0; eps = 15; dvr = 7.5
     # e = 0.75 * 1.75 + 1 = 2.3125 -> w_0 += 0.03 * 7.5 * 2.3125; p = 10 * 0.1 * 1.5 * 1
@@ -82,7 +102,7 @@ def test_reward_step_literal_trace_end():
 
 
 def test_reward_step_default_trace_runs_on():
-    eng = engine()
+    eng = engine("dopamine.trace_decay=step", "dopamine.reward_closes_microstate=false")
     tel = reward_round(eng)[-1]
     assert tel.live[EAT] and tel.dvr[EAT] == pytest.approx(7.5)
     tel = eng.step(np.zeros(4, bool), hungry())
@@ -235,7 +255,7 @@ def test_a_reward_can_close_its_microstate():
     # onset grid until the reward at t=25 (microstate 1), then microstate 2 from t=25 on,
     # 3 from t=45 on; without the option t=25..39 would still read microstate 1
     assert V[24] == 2.0 and V[25] == 3.0 and V[44] == 3.0 and V[45] == 4.0
-    plain = engine()
+    plain = engine("dopamine.reward_closes_microstate=false")
     plain.w[2, EAT, :4] = [1.0, 2.0, 3.0, 4.0]
     plain.learning = False
     V = [plain.step(see(EAT), hungry(), reduction=np.array([0, 10.0 * (t == 25), 0, 0])).V[EAT]
