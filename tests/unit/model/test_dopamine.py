@@ -178,6 +178,20 @@ def test_motivation_intensity():
     assert eng.anticipation(hungry())[EAT] == pytest.approx(4.0 * ETA**100)
 
 
+def test_an_action_is_a_candidate_only_for_its_own_active_deficit():
+    # issue 7, seen 6 (paper §2.3): eat when broccoli is seen and hunger is active; water
+    # in sight does not make drink a candidate while thirst is not active
+    eng = engine()
+    _, cand, _ = eng.motivation(hungry(), see(EAT, DRINK, PLAY))
+    assert cand.tolist() == [False, True, False, False]
+    both = np.array([0.0, 50.0, 30.0, 10.0])  # hunger and thirst active, boredom not
+    _, cand, _ = eng.motivation(both, see(EAT, DRINK, PLAY))
+    assert cand.tolist() == [False, True, True, False]
+    old = engine("arbiter.candidates=any_deficit")  # the starting rule, kept as an option
+    _, cand, _ = old.motivation(hungry(), see(EAT, DRINK, PLAY))
+    assert cand.tolist() == [False, True, True, True]
+
+
 def test_a_step_touches_only_the_bound_channels():
     eng = engine()
     rng = np.random.default_rng(0)
