@@ -5,7 +5,9 @@ Measures, in one run:
 1. steps per second of :class:`minibus.model.dopamine.DopamineEngine` (4 processes,
    stimuli appearing and disappearing, rewards, learning on);
 2. wall time of ``minibus train --rounds 1000`` (a subprocess, start-up included) and of
-   the training alone;
+   the training alone; side by side, the same command of a baseline revision (default
+   1f067b1, the reading before issue 7), extracted with ``git archive`` into a temporary
+   directory, alternating runs (``--repeat`` each, median);
 3. how the cost of one engine step grows with the number of processes: 4, 6, 8 and 10
    processes, i.e. 16 to 1024 situations (the extra processes are copies of the paper's
    four with their own names).
@@ -65,14 +67,32 @@ def engine_steps(cfg: ModelConfig, steps: int, seed: int = 0) -> float:
     return (time.perf_counter() - t0) / steps
 
 
-def train_wall(rounds: int) -> tuple[float, float]:
+def _train_once(rounds: int, root: Path) -> float:
+    env = dict(os.environ, PYTHONPATH=str(root))
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "model.npz")
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "minibus.cli.main", "train", "--rounds",
-                        str(rounds), "--out", out], check=True, cwd=ROOT,
+                        str(rounds), "--out", out], check=True, cwd=root, env=env,
                        stdout=subprocess.DEVNULL)
-        wall = time.perf_counter() - t0
+        return time.perf_counter() - t0
+
+
+def train_side_by_side(rounds: int, baseline: str, repeat: int) -> tuple[float, float]:
+    """Median wall time of ``minibus train`` here and at ``baseline``, runs alternating."""
+    with tempfile.TemporaryDirectory() as tmp:
+        archive = subprocess.run(["git", "archive", baseline], cwd=ROOT, check=True,
+                                 capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+        now, base = [], []
+        for _ in range(repeat):
+            base.append(_train_once(rounds, Path(tmp)))
+            now.append(_train_once(rounds, ROOT))
+    return float(np.median(now)), float(np.median(base))
+
+
+def train_wall(rounds: int) -> tuple[float, float]:
+    wall = _train_once(rounds, ROOT)
     eng = DopamineEngine(config_with(4))
     t0 = time.perf_counter()
     selection.train(eng, selection.SelectionParams(), np.random.default_rng(7), rounds=rounds)
@@ -83,6 +103,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000, help="engine steps per measurement")
     ap.add_argument("--rounds", type=int, default=1000, help="training rounds")
+    ap.add_argument("--baseline", default="1f067b1", help="revision to compare training with")
+    ap.add_argument("--repeat", type=int, default=3, help="train runs of each, alternating")
     args = ap.parse_args()
 
     print(f"machine: {platform.processor() or platform.machine()}, "
@@ -94,6 +116,11 @@ def main() -> int:
     wall, inproc = train_wall(args.rounds)
     print(f"| `minibus train --rounds {args.rounds}` wall time | {wall:.2f} s |")
     print(f"| training alone ({args.rounds} selection rounds, in process) | {inproc:.2f} s |")
+    now, base = train_side_by_side(args.rounds, args.baseline, args.repeat)
+    print(f"| `minibus train --rounds {args.rounds}`, median of {args.repeat}, this tree | "
+          f"{now:.2f} s |")
+    print(f"| the same at {args.baseline} (side by side) | {base:.2f} s |")
+    print(f"| ratio this tree / {args.baseline} | {now / base:.2f} |")
 
     print("\n| processes | situations | channels | µs per step | µs per step / process |")
     print("|---|---|---|---|---|")

@@ -1,4 +1,4 @@
-"""Learning to avoid negative situations (paper §4.4, Fig. 6; MODEL.md §8 "users").
+"""Learning to avoid negative situations (paper §4.4, Fig. 6; docs/model.md §8 "users").
 
 Two robots, each trained ``rounds`` rounds with one user: the user appears (stimulus of the
 trained process, "user" by default) at a uniform time in [stimulus_min, stimulus_max] and

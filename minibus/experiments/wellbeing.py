@@ -1,4 +1,4 @@
-"""Well-being regulation (paper §4.6, Fig. 8; MODEL.md §8 "wellbeing").
+"""Well-being regulation (paper §4.6, Fig. 8; docs/model.md §8 "wellbeing").
 
 The whole robot loop, one step per second, with the step-at-a-time API the runtime uses:
 :class:`~minibus.model.homeostasis.Homeostasis` (all deficits start at

@@ -1,4 +1,4 @@
-"""Action selection (MODEL.md §7): candidates, motivation, hysteresis, seeded exploration.
+"""Action selection (docs/model.md §7): candidates, motivation, hysteresis, seeded exploration.
 
 Inputs per action (order of ``config.processes``): the motivation intensity ``M_a``
 (:meth:`minibus.model.dopamine.DopamineEngine.motivation`), the candidate mask (stimulus

@@ -109,6 +109,12 @@ class DopamineParams(_Strict):
         "lambda**(dt/micro_t) per step (docs/model.md §4); step: lambda per step of dt",
     )
 
+    trace_input: Literal["unit", "tau_delta"] = Field(
+        "unit",
+        description="weight of the features entering the trace each step: unit (1) or "
+        "tau_delta (dt/tau_delta, the 1/τδ of Eq. 7)",
+    )
+
     @model_validator(mode="after")
     def _steps(self) -> DopamineParams:
         if self.micro_t < self.dt:
@@ -125,6 +131,11 @@ class DopamineParams(_Strict):
         if self.trace_decay == "microstate":
             return self.lam ** (self.dt / self.micro_t)
         return self.lam
+
+    @property
+    def trace_gain(self) -> float:
+        """Weight of ``x(t−1)`` added to the trace each step (``trace_input``)."""
+        return self.dt / self.tau_delta if self.trace_input == "tau_delta" else 1.0
 
     @property
     def n_micro(self) -> int:

@@ -1,4 +1,4 @@
-"""The dopamine engine (MODEL.md §2-6; paper Eq. 4-11). Pure numpy, no bus, no global RNG.
+"""The dopamine engine (docs/model.md §2-6; paper Eq. 4-11). Pure numpy, no bus, no global RNG.
 
 Channels and slots
 ------------------
@@ -60,7 +60,7 @@ Public API::
                                 default none (trace_end: reward - the rewarded step)
     tel: Telemetry  arrays per action: dreg, v, V, dvr, p, phi, discount, live,
                     candidate, motivation, untried; tel.as_dict() -> {action: {...}}
-    eng.motivation(deficits, perceived) -> (M, candidates, untried)   # MODEL.md §7
+    eng.motivation(deficits, perceived) -> (M, candidates, untried)   # docs/model.md §7
     eng.anticipation(deficits) -> M per action if its stimulus appeared now
     eng.learning = False              # frozen inference / test rounds
     eng.reset_episode()               # clear running state and time, keep w and delays
@@ -217,7 +217,7 @@ def advance(
     st.dvr += p.dt / p.tau_delta * (eps - st.dvr)
     st.e *= p.lam_step
     had = st.k_prev >= 0
-    st.e[rows[had], st.k_prev[had]] += 1.0
+    st.e[rows[had], st.k_prev[had]] += p.trace_gain
     if learn:
         st.ws += (p.alpha_v * st.dvr)[:, None] * st.e
     st.V_prev = V
@@ -407,7 +407,7 @@ class DopamineEngine:
             untried=untried,
         )
 
-    # -- decision inputs (MODEL.md §7) -------------------------------------------------
+    # -- decision inputs (docs/model.md §7) -------------------------------------------------
     def _motivation(
         self, S: int, perceived: np.ndarray, t: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,4 +1,4 @@
-"""Internal processes, deficits and well-being (MODEL.md §1, paper Eq. 1-3).
+"""Internal processes, deficits and well-being (docs/model.md §1, paper Eq. 1-3).
 
 Pure numpy, no bus. One instance holds the current value ``cv`` of every process in the
 order of ``config.processes``; process ``i`` is reduced by action ``i``.

@@ -1,4 +1,4 @@
-"""Saving and loading learned knowledge as ``.npz`` (MODEL.md §9).
+"""Saving and loading learned knowledge as ``.npz`` (docs/model.md §9).
 
 The file holds every channel's gain vector ``w`` (``(2**n, A, K)``), the delay statistics,
 the process/deficit/stimulus/action names in model order, the dopamine parameters (JSON)

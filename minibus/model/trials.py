@@ -47,7 +47,7 @@ _MAPS_SIZE = 4096  # affine maps kept (one per relative feature sequence; ~8 KB 
 
 
 def _params_key(K: int, params: DopamineParams) -> tuple:
-    return (K, params.lam_step, params.alpha_v, params.dt, params.tau_delta, params.micro_t,
+    return (K, params.lam_step, params.trace_gain, params.alpha_v, params.dt, params.tau_delta, params.micro_t,
             params.horizon, params.trace_end, params.reward_closes_microstate)
 
 
@@ -92,6 +92,7 @@ def _compute_maps(keys: list[tuple[int, int, bool]], K: int, params: DopaminePar
     a_d = params.dt / params.tau_delta
     keep = 1.0 - a_d
     lam = params.lam_step
+    g_in = params.trace_gain
     alpha = params.alpha_v
     for n, group in by_n.items():
         G = len(group)
@@ -116,7 +117,7 @@ def _compute_maps(keys: list[tuple[int, int, bool]], K: int, params: DopaminePar
             dvr *= keep
             dvr += x
             e *= lam
-            e[rows, k_prev] += live_prev
+            e[rows, k_prev] += g_in * live_prev
             k_prev = k[i]
             live_prev = lf[i]
             W += alpha * e[:, :, None] * dvr[:, None, :]
@@ -218,6 +219,7 @@ def run_trials(
     V_prev = np.zeros(B)
     a_d = dt / params.tau_delta
     lam = params.lam_step
+    g_in = params.trace_gain
     alpha = params.alpha_v
     n = end - start
     if record:
@@ -259,16 +261,16 @@ def run_trials(
             ec = e[:, cols]
             ec *= lam
             if prev_all:
-                e[:, kc_prev] += 1.0
+                e[:, kc_prev] += g_in
             else:
-                e[:, kc_prev] += live_prev
+                e[:, kc_prev] += g_in * live_prev
             kc_prev = kc
             prev_all = all_live[i]
             if learn:
                 wk[:, cols] += (alpha * dvr)[:, None] * ec
         else:
             e *= lam
-            e[rows, k_prev] += live_prev
+            e[rows, k_prev] += g_in * live_prev
             k_prev = ki
             if learn:
                 wk += (alpha * dvr)[:, None] * e

@@ -1,4 +1,4 @@
-"""Arbiter service (decision-making, MODEL.md §7): chooses, starts, pauses, resumes, stops.
+"""Arbiter service (decision-making, docs/model.md §7): chooses, starts, pauses, resumes, stops.
 
 Purpose
     Turns the dopamine engine's motivations into one running action at a time.

@@ -1,4 +1,4 @@
-"""The arbiter's logic, bus-free: MODEL.md §7 choice plus the actions' lifecycle.
+"""The arbiter's logic, bus-free: docs/model.md §7 choice plus the actions' lifecycle.
 
 :class:`minibus.model.arbiter.Arbiter` picks the action (hysteresis, seeded exploration);
 this module turns successive choices into lifecycle commands and into what Mini asks for:
@@ -30,7 +30,7 @@ class ArbiterParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     resume_window: float = Field(10.0, ge=0, description="seconds a paused action may resume")
-    explore: bool = Field(True, description="seeded exploration (MODEL.md §7) on; off: always greedy")
+    explore: bool = Field(True, description="seeded exploration (docs/model.md §7) on; off: always greedy")
 
 
 @dataclass

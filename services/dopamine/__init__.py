@@ -1,4 +1,4 @@
-"""Dopamine engine service: the model of MODEL.md §2-6, learning online.
+"""Dopamine engine service: the model of docs/model.md §2-6, learning online.
 
 Purpose
     Steps :class:`minibus.model.dopamine.DopamineEngine` once per step with what the

@@ -1,7 +1,7 @@
 """Homeostasis clock service: the robot's internal processes, deficits and well-being.
 
 Purpose
-    Owns the internal processes of MODEL.md §1 (:class:`minibus.model.homeostasis.Homeostasis`)
+    Owns the internal processes of docs/model.md §1 (:class:`minibus.model.homeostasis.Homeostasis`)
     and advances them once per step.
 Subscribes
     ``action/*/status`` (FIFO): the action running in the previous step, whose reported

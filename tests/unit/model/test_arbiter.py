@@ -1,4 +1,4 @@
-"""Action selection (MODEL.md §7): greedy choice, ties, idling, hysteresis, exploration."""
+"""Action selection (docs/model.md §7): greedy choice, ties, idling, hysteresis, exploration."""
 
 import numpy as np
 import pytest

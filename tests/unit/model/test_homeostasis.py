@@ -1,4 +1,4 @@
-"""Internal processes (MODEL.md §1): one step of each rule, computed by hand."""
+"""Internal processes (docs/model.md §1): one step of each rule, computed by hand."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Model files (MODEL.md §9): round trips, atomic saves and clear refusals."""
+"""Model files (docs/model.md §9): round trips, atomic saves and clear refusals."""
 
 import json
 import os
