@@ -4,8 +4,9 @@ Training protocol, per round, for every non-empty situation side by side (situat
 no weights, so they form one batch of :func:`minibus.model.trials.run_trials`): random
 deficit levels inside the situation (active ones uniform in (threshold, 100], the others
 in [0, threshold)), each stimulus available with ``stimulus_probability`` (at least one),
-an arbiter choice among the available stimuli (:func:`minibus.model.arbiter.choose_batch`
-with the training ``epsilon``), and the reward ``delay_min``..``delay_max`` seconds after
+an arbiter choice among the candidates (:func:`minibus.model.arbiter.choose_batch` with
+the training ``epsilon``; with ``arbiter.candidates: own_deficit`` an available stimulus
+whose action's own deficit is active, with ``any_deficit`` any available stimulus), and the reward ``delay_min``..``delay_max`` seconds after
 the onset: one application of the chosen action's effect, ``Δd = min(effect, d)`` only
 for an active deficit, weighted by ``γ = 1 + d/vmax``.
 

@@ -39,7 +39,8 @@ One step (time ``t``, ``dt`` seconds), per slot, in this order:
        v     += dt/τ (V − v)
        ε      = r + V(t) − V(t−1)           V(t−1) kept as state (pre-update readout)
        δvr   += dt/τδ (ε − δvr)
-       e      = λ e + x(t−1)
+       e      = λs e + g x(t−1)       λs = λ^(dt/micro_t) (trace_decay: microstate) or λ;
+                                      g = 1 (trace_input: unit) or dt/τδ
        w     += αv δvr e                     (only when learning is on)
        p      = p + s·β·Σ Δd γ   if this step reduced a deficit, else max(0, p − k)
        δreg   = (δvr + p) · η^Δ · φ
@@ -61,6 +62,8 @@ Public API::
     tel: Telemetry  arrays per action: dreg, v, V, dvr, p, phi, discount, live,
                     candidate, motivation, untried; tel.as_dict() -> {action: {...}}
     eng.motivation(deficits, perceived) -> (M, candidates, untried)   # docs/model.md §7
+        candidates: stimulus perceived and the action's own deficit active
+        (arbiter.candidates: own_deficit) or any deficit active (any_deficit)
     eng.anticipation(deficits) -> M per action if its stimulus appeared now
     eng.learning = False              # frozen inference / test rounds
     eng.reset_episode()               # clear running state and time, keep w and delays
@@ -430,8 +433,9 @@ class DopamineEngine:
         self, deficits: np.ndarray, perceived: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Motivation intensity ``M_a = (V + p) η^D̂ φ`` of every action in the situation of
-        ``deficits`` (as of the last step), the candidate mask (stimulus perceived and at
-        least one active deficit) and the never-paid-out mask."""
+        ``deficits`` (as of the last step), the candidate mask (stimulus perceived and the
+        action's own deficit active, or with ``arbiter.candidates: any_deficit`` at least
+        one active deficit) and the never-paid-out mask."""
         return self._motivation(self.situation(deficits), perceived, self.t)
 
     def anticipation(self, deficits: np.ndarray) -> np.ndarray:

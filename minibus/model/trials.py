@@ -1,7 +1,7 @@
 """Bulk trials: many independent single-trace trials stepped side by side.
 
 The experiments' protocols are made of trials in which one channel sees one stimulus
-onset at ``ST`` and one reward at ``RT`` (the trace ends at ``RT``). Channels share no
+onset at ``ST`` and one reward at ``RT``. Channels share no
 weights, so ``B`` trials of ``B`` distinct channels advance together as one batch: every
 step is a handful of numpy operations on ``(B,)`` and ``(B, K)`` arrays. The equations
 and their order are exactly those of :class:`minibus.model.dopamine.DopamineEngine`
@@ -189,10 +189,11 @@ def run_trials(
     eligibility tail after that is dropped (with the defaults it is below 1e-6 of a
     weight after 20 steps). ``tail=None`` runs all ``steps``.
 
-    ``closed_form=True`` lets a batch whose lanes share one feature sequence (same onset,
-    same trace end) be solved as one linear system (:func:`_linear`); it pays off when the
-    same sequence recurs (its matrix is cached), as in selection training. The choice is
-    the caller's, never the cache's, so results never depend on what ran before."""
+    ``closed_form=True`` (learning, not recording) applies to each lane the affine map of
+    its trial (:func:`_compute_maps`), cached per feature sequence relative to the onset;
+    it pays off when the same sequences recur, as in selection training (one per delay).
+    The choice is the caller's, never the cache's, and a map equals the step loop up to
+    float rounding (~1e-14), so results never depend on what ran before."""
     ws = np.array(ws, dtype=float)
     B, K = ws.shape
     onset = np.asarray(onset, dtype=np.int64).reshape(B)
