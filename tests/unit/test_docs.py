@@ -1,0 +1,37 @@
+"""The project stands alone: its reading of the paper is in docs/model.md (issue 7, seen 7)."""
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+SKIP = {".venv", ".git", "results", "state", "node_modules", "__pycache__"}
+OUTSIDE = ["../" + "shared", "/work/" + "shared", "MODEL" + ".md"]
+
+
+def shipped_text_files():
+    for path in ROOT.rglob("*"):
+        parts = path.relative_to(ROOT).parts
+        if path.is_dir() or SKIP & set(parts) or any(p.endswith(".egg-info") for p in parts):
+            continue
+        if path.suffix in {".py", ".md", ".yaml", ".yml", ".json5", ".toml", ".txt", ""}:
+            try:
+                yield path, path.read_text(encoding="utf-8")
+            except (UnicodeDecodeError, OSError):
+                continue
+
+
+def test_nothing_refers_to_a_reading_outside_the_repository():
+    found = [f"{p.relative_to(ROOT)}: {needle}" for p, text in shipped_text_files()
+             for needle in OUTSIDE if needle in text]
+    assert found == []
+
+
+def test_docs_model_states_every_equation_and_departure():
+    text = (ROOT / "docs" / "model.md").read_text(encoding="utf-8")
+    for n in range(1, 12):
+        assert re.search(rf"Eq\. {n}\b", text), f"Eq. {n} missing"
+    for departure in ("Departure (Eq. 5", "Departure (Eq. 7", "Departure (Eq. 11",
+                      "Departure (the motivation formula)", "Candidate rule"):
+        assert departure in text
+    for experiment in ("anticipation", "timing", "users", "selection", "wellbeing"):
+        assert f"### {experiment}" in text
