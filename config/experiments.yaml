@@ -1,4 +1,4 @@
-# The paper's five experiments (MODEL.md §8). `minibus experiment NAME --set NAME.KEY=V`
+# The paper's five experiments, and habituation and adaptation (docs/model.md). `minibus experiment NAME --set NAME.KEY=V`
 # overrides any key here; robot parameters come from config/robot.yaml.
 seed: 7
 
@@ -64,3 +64,44 @@ wellbeing:               # paper §4.6, Fig. 8
   user_delay_max: 8.0
   learning: true         # keep learning online during the run
   mean_from: 60          # well-being mean over steps [mean_from, steps)
+  # Baselines (docs/model.md): trained, untrained, random positive weights and an oracle
+  # (largest active deficit) on the same run seeds, with the paper's user and with a user
+  # who shows several stimuli at once (the one asked for, and each other one with
+  # offer_probability), comes back visit_gap_min..max s after the robot asks, and takes
+  # everything back when the action is over. 0 seeds: no baselines.
+  seeds: 10
+  offer_probability: 0.5
+  visit_gap_min: 20.0    # s
+  visit_gap_max: 40.0
+  paper_min: 88.0        # pass: trained mean on the paper's protocol >= this
+  min_advantage: 3.0     # pass: trained - random, several-stimuli user, >= this
+
+habituation:             # φ, paper §3.3 (Eq. 11); not a figure of the paper
+  train_rounds: 150
+  process: feeding       # the tested stimulus/action (broccoli, eat)
+  other: moisturising    # the other pairing (water, drink) of the inconsistent case
+  deficit: 50.0          # both deficits held here; the others inactive
+  stimulus_time: 70.0    # s, training and first pairing
+  reward_time: 290.0
+  train_duration: 400.0
+  repeat_gap: 10.0       # s after a reward: the repeated onset, inside the memory
+  control_gap: 60.0      # s after a reward: outside the memory (control)
+  expected_congruent: 0.75   # the paper's factors the measured ratios must match
+  expected_inconsistent: 0.5
+  tolerance: 0.05
+  min_response: 0.5      # the unhabituated onset peak must be at least this
+
+adaptation:              # "adaptation, learning, and anticipation" (§4.6); not a figure
+  process: feeding       # the action that stops paying (eat: broccoli that no longer feeds)
+  others: [entertainment]    # alternatives shown with it (their deficits active too)
+  deficit: 50.0
+  train_rounds: 150
+  extinction_rounds: 150 # its effect is extinct_effect
+  recovery_rounds: 200   # its effect is back; its stimulus shown alone
+  stimulus_time: 70.0
+  reward_time: 290.0
+  duration: 400.0
+  extinct_effect: 0.0
+  learning: true         # false: the robot cannot adapt (the experiment fails)
+  streak: 3              # a choice has changed after this many rounds in a row
+  shown_rounds: [1, 10, 30, 100]   # extinction rounds drawn when the action was chosen

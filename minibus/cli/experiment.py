@@ -16,7 +16,8 @@ def register(sub) -> None:
     p = sub.add_parser(
         "experiment",
         help="reproduce the paper's experiments (figures and metrics)",
-        description="Reproduce the paper's experiments (Figures 4-8): "
+        description="Reproduce the paper's experiments (Figures 4-8) and the habituation and "
+        "adaptation it claims: "
         f"NAME is one of {', '.join(NAMES)} or all.",
     )
     p.add_argument("name", metavar="NAME", help=f"{', '.join(NAMES)} or all")
@@ -52,7 +53,22 @@ def _summary(name: str, m: dict) -> str:
     if name == "selection":
         return f"{m['correct']}/{m['total']} situations correct"
     if name == "wellbeing":
-        return f"initial {m['initial']:.1f}, mean over steps 60-300 {m['mean_60_300']:.2f}"
+        line = f"initial {m['initial']:.1f}, mean over steps 60-300 {m['mean_60_300']:.2f}"
+        if "baselines" in m:
+            for user, rows in m["baselines"]["users"].items():
+                line += f"; {user}: " + ", ".join(f"{p} {r['mean']:.1f}" for p, r in rows.items())
+        return line
+    if name == "habituation":
+        return "; ".join(f"{c}: ratio {m[c]['ratio']:.2f} (expected {m['expected'][c]:g})"
+                         for c in ("congruent", "inconsistent", "control")) + \
+            f"; pass: {m['pass']}"
+    if name == "adaptation":
+        e, r = m["extinction"], m["recovery"]
+        return (f"{m['action']} stops paying: motivation below the alternatives after "
+                f"{e['rounds_to_motivation']} rounds, choice changes after "
+                f"{e['rounds_to_choice']}; effect back: above again after "
+                f"{r['rounds_to_motivation']}, chosen again after {r['rounds_to_choice']}; "
+                f"pass: {m['pass']}")
     return ""
 
 

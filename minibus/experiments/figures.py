@@ -1,7 +1,8 @@
 """Figures laid out like the paper's Figures 4-8 (matplotlib, Agg backend).
 
 Dopamine (δreg) is green, expected reward (v) blue; time in seconds; dashed lines mark
-the stimulus onset (ST) and the reward (RT). ``draw(result, path)`` picks the layout.
+the stimulus onset (ST) and the reward (RT). ``draw(result, path)`` picks the layout;
+habituation and adaptation (not in the paper) follow the same conventions.
 """
 
 from __future__ import annotations
@@ -110,8 +111,14 @@ def selection(result, path: Path, config) -> None:
 
 def wellbeing(result, path: Path) -> None:
     wb = result.metrics["wellbeing"]
+    base = result.metrics.get("baselines")
     steps = np.arange(1, len(wb) + 1)
-    fig, ax = plt.subplots(figsize=(9, 4))
+    if base is None:
+        fig, ax = plt.subplots(figsize=(9, 4))
+        axes = [ax]
+    else:
+        fig, axes = plt.subplots(1, 2, figsize=(14, 4.2), gridspec_kw={"width_ratios": [3, 2]})
+    ax = axes[0]
     ax.plot(steps, wb, color=GREEN, lw=1.5, label="well-being")
     ax.axhline(result.metrics["mean_60_300"], color="grey", ls="--", lw=0.8,
                label=f"mean after step 60: {result.metrics['mean_60_300']:.1f}")
@@ -121,8 +128,126 @@ def wellbeing(result, path: Path) -> None:
     ax.set_title("Well-being regulation with the trained dopamine model")
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
+    if base is not None:
+        ax = axes[1]
+        users = list(base["users"])
+        policies = list(base["users"][users[0]])
+        width = 0.8 / len(policies)
+        colours = [GREEN, "#7f7f7f", "#ff7f0e", BLUE]
+        for j, pol in enumerate(policies):
+            means = [base["users"][u][pol]["mean"] for u in users]
+            stds = [base["users"][u][pol]["std"] for u in users]
+            x = np.arange(len(users)) + (j - (len(policies) - 1) / 2) * width
+            ax.bar(x, means, width, yerr=stds, capsize=3, label=pol,
+                   color=colours[j % len(colours)])
+        ax.set_xticks(np.arange(len(users)))
+        ax.set_xticklabels([f"{u} user" for u in users])
+        ax.set_ylim(0, 100)
+        ax.set_ylabel(f"mean well-being, steps {60}-{len(wb)}")
+        ax.set_title(f"Baselines, {len(base['seeds'])} seeds (mean ± sd)")
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def habituation(result, path: Path) -> None:
+    curves = result.series["curves"]
+    a_names = result.series["names"]
+    window = result.series["window"]
+    titles = {"congruent": "(a) Congruent: the same stimulus again",
+              "inconsistent": "(b) Inconsistent: another stimulus's reward first",
+              "control": "(c) Control: the repeat outside the memory"}
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.2), sharey=True)
+    for ax, (name, title) in zip(axes, titles.items()):
+        ep, ep0 = curves[name]["with"], curves[name]["without"]
+        a, first = ep["tested"], ep["first"]
+        t = ep["t"]
+        ax.plot(t, ep0["dreg"][:, a], color=GREEN, lw=1.0, ls="--", alpha=0.6,
+                label=f"δreg {a_names[a]}, no reward memory (φ = 1)")
+        ax.plot(t, ep["dreg"][:, a], color=GREEN, lw=1.5, label=f"δreg {a_names[a]}")
+        ax.plot(t, ep["v"][:, a], color=BLUE, lw=1.2, label=f"expected reward v {a_names[a]}")
+        if first != a:
+            ax.plot(t, ep["dreg"][:, first], color="#7f7f7f", lw=1.0,
+                    label=f"δreg {a_names[first]}")
+        ax.axvspan(ep["rt"], ep["rt"] + window, color="#ffdd99", alpha=0.4,
+                   label=f"reward memory ({window:g} s)")
+        for x, ls in ((ep["st"], "--"), (ep["rt"], ":"), (ep["onset"], "--"), (ep["rt2"], ":")):
+            ax.axvline(x, color="grey", ls=ls, lw=0.8)
+        ax.axhline(0, color="black", lw=0.5)
+        r = result.metrics[name]["ratio"]
+        ax.set_title(f"{title}\nrepeat/no-memory peak = {r:.2f}", fontsize=10)
+        ax.set_xlabel("time (s)")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("level (a.u.)")
+    axes[1].legend(loc="upper left", fontsize=7)
+    fig.suptitle("Habituation φ: dopamine at a repeated onset inside the 30 s memory of a reward")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def adaptation(result, path: Path) -> None:
+    s = result.series
+    m = result.metrics
+    M, choices, group, names = s["motivation"], s["choices"], s["group"], s["names"]
+    n_ext = s["extinction_rounds"]
+    rounds = np.arange(M.shape[0])
+    fig = plt.figure(figsize=(14, 7.5))
+    grid = fig.add_gridspec(2, 2, height_ratios=[1.4, 1])
+    ax = fig.add_subplot(grid[0, :])
+    for g in group:
+        ax.plot(rounds, M[:, g], lw=1.5, color=ACTION_COLOURS[g % len(ACTION_COLOURS)],
+                label=f"motivation {names[g]}")
+    ax.axvspan(0, n_ext, color="#f4cccc", alpha=0.4, label=f"{m['action']} pays nothing")
+    ax.axvspan(n_ext, rounds[-1], color="#d9ead3", alpha=0.4,
+               label=f"{m['action']} pays again (shown alone)")
+    for phase, off in (("extinction", 0), ("recovery", n_ext)):
+        for key, ls in (("rounds_to_motivation", "--"), ("rounds_to_choice", ":")):
+            r = m[phase][key]
+            if r is not None:
+                ax.axvline(off + r, color="black", ls=ls, lw=0.8)
+    chosen = choices >= 0
+    ys = np.array([M[i + 1, c] if c >= 0 else 0.0 for i, c in enumerate(choices)])
+    cols = [ACTION_COLOURS[c % len(ACTION_COLOURS)] for c in choices[chosen]]
+    ax.scatter(np.arange(1, len(choices) + 1)[chosen], ys[chosen], s=6, c=cols, alpha=0.6)
+    ax.set_xlabel("round")
+    ax.set_ylabel("motivation M (a.u.)")
+    ax.set_title(f"(a) Motivation and choice per round (dots: the action chosen); dashed: "
+                 f"motivation crosses, dotted: choice changes")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    ax2 = fig.add_subplot(grid[1, 0])
+    curves = s["curves"]
+    for i, r in enumerate(sorted(curves)):
+        c = curves[r]
+        shade = 0.35 + 0.65 * (i + 1) / max(1, len(curves))
+        ax2.plot(c["t"], c["dreg"], color=GREEN, alpha=shade, lw=1.2, label=f"δreg round {r}")
+        ax2.plot(c["t"], c["v"], color=BLUE, alpha=shade, lw=1.0)
+    ax2.axvline(s["st"], color="grey", ls="--", lw=0.8)
+    ax2.axvline(s["rt"], color="grey", ls=":", lw=0.8)
+    ax2.axhline(0, color="black", lw=0.5)
+    ax2.set_title(f"(b) {m['action']} while it pays nothing (green δreg, blue v)", fontsize=10)
+    ax2.set_xlabel("time (s)")
+    ax2.grid(alpha=0.3)
+    if curves:
+        ax2.legend(fontsize=7, loc="upper right")
+    ax3 = fig.add_subplot(grid[1, 1])
+    labels = list(m["extinction"]["choices"])
+    x = np.arange(len(labels))
+    for j, phase in enumerate(("extinction", "recovery")):
+        ax3.bar(x + (j - 0.5) * 0.4, [m[phase]["choices"][k] for k in labels], 0.4,
+                label=phase, color=["#cc4125", "#6aa84f"][j])
+    ax3.set_xticks(x)
+    ax3.set_xticklabels(labels)
+    ax3.set_ylabel("rounds")
+    ax3.set_title("(c) Choices per phase", fontsize=10)
+    ax3.legend(fontsize=8)
+    ax3.grid(alpha=0.3, axis="y")
+    fig.suptitle(f"Adaptation: {m['action']} stops paying, then pays again")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 

@@ -10,7 +10,7 @@ Same seed, same configuration: same metrics, bit for bit.
 
 Public API::
 
-    NAMES                                          # the five experiment names
+    NAMES                                          # the experiment names
     load_setup(config_path=None, experiments_path=None, overrides=()) -> Setup
     run_one(name, setup, seed, progress=True, engine=None) -> Result
     run_experiment(name, out_dir="results", seed=None, config_path=None,
@@ -30,7 +30,16 @@ import numpy as np
 from pydantic import BaseModel, ValidationError
 
 from minibus.errors import ConfigError, UserError
-from minibus.experiments import anticipation, figures, selection, timing, users, wellbeing
+from minibus.experiments import (
+    adaptation,
+    anticipation,
+    figures,
+    habituation,
+    selection,
+    timing,
+    users,
+    wellbeing,
+)
 from minibus.experiments.common import Result
 from minibus.model import persistence
 from minibus.model.config import (
@@ -53,6 +62,8 @@ MODULES = {
     "users": (users, users.UsersParams),
     "selection": (selection, selection.SelectionParams),
     "wellbeing": (wellbeing, wellbeing.WellbeingParams),
+    "habituation": (habituation, habituation.HabituationParams),
+    "adaptation": (adaptation, adaptation.AdaptationParams),
 }
 NAMES = tuple(MODULES)
 
@@ -112,7 +123,9 @@ def _total(name: str, setup: Setup, trained: bool) -> int:
         "timing": lambda: p.rounds,
         "users": lambda: 2 * p.rounds,
         "selection": lambda: p.rounds,
-        "wellbeing": lambda: 0 if trained else p.train_rounds,
+        "wellbeing": lambda: (0 if trained else p.train_rounds) + p.seeds,
+        "habituation": lambda: p.train_rounds,
+        "adaptation": lambda: p.train_rounds + p.extinction_rounds + p.recovery_rounds,
     }[name]()
 
 

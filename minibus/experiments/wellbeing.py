@@ -1,25 +1,47 @@
-"""Well-being regulation (paper §4.6, Fig. 8; MODEL.md §8 "wellbeing").
+"""Well-being regulation (paper §4.6, Fig. 8), with baselines (docs/model.md).
 
 The whole robot loop, one step per second, with the step-at-a-time API the runtime uses:
 :class:`~minibus.model.homeostasis.Homeostasis` (all deficits start at
-``initial_deficit``), a trained :class:`~minibus.model.dopamine.DopamineEngine` (the
-selection protocol's, or a ``.npz`` given with ``--model``) and the
-:class:`~minibus.model.arbiter.Arbiter`. A simulated, cooperative user plays the paper's
-experimenter: when the robot is idle it requests one stimulus (the action of highest
-anticipated motivation, :meth:`DopamineEngine.anticipation`; the action of the largest
-active deficit when none is positive), and the user brings it after a uniform delay in
-[user_delay_min, user_delay_max] seconds and takes it back when the action is over (or
-after ``user_patience`` seconds if the robot does not take it).
+``initial_deficit``), a :class:`~minibus.model.dopamine.DopamineEngine` and the
+:class:`~minibus.model.arbiter.Arbiter`. Each step the arbiter decides from the engine's
+motivations, the homeostasis steps with the running action, and the engine steps with the
+perception and the deficit reductions. An action ends on the step its deficit reaches 0.
 
-Each step: the arbiter decides from the engine's motivations, the homeostasis steps with
-the running action, and the engine steps with the perception and the deficit reductions.
-An action ends on the step its deficit reaches 0.
+Two simulated users:
 
-Metrics: ``wellbeing`` (one value per step, after the step), ``initial`` (before the first
-step), ``mean_60_300`` (mean over steps [mean_from, steps)).
+``paper``   the paper's experimenter (Fig. 8): when the robot is idle with an active
+            deficit it asks for one stimulus (the action of highest anticipated
+            motivation, :meth:`DopamineEngine.anticipation`; the action of the largest
+            active deficit when none is positive), and the user brings it after a uniform
+            delay in [user_delay_min, user_delay_max] s and takes it back when the action is
+            over (or after ``user_patience`` s if the robot does not take it).
+``several``  the variant where the decision matters: the user does not take requests; when
+            the robot is idle it shows, after the same delay, a random set of stimuli
+            (each with ``offer_probability``, at least one), and takes them all back when
+            the action is over or after ``user_patience`` s. The robot gets one action per
+            offer, so which one it picks is what it gets.
+
+Candidates follow the paper's rule (§2.3): an action is possible when its stimulus is
+perceived and its own deficit is active (:func:`candidates`, a helper of this module).
+
+Policies compared on the same run seeds (``seeds`` runs, seeds drawn from the
+experiment's generator) and the same protocol: ``trained`` (the selection protocol's
+model, or ``--model``), ``untrained`` (every gain 0), ``random`` (the trained model's
+delay statistics with every gain drawn uniform in [0, the trained model's largest
+gain]), and ``oracle`` (asks for, and takes, the largest active deficit; no model). All
+four keep learning online when ``learning`` is on (the oracle has nothing to learn).
+
+Metrics: ``wellbeing`` (the trained model on the paper protocol with the experiment's
+generator, one value per step, after the step), ``initial`` (before the first step),
+``mean_60_300`` (its mean over steps [mean_from, steps)), and ``baselines``:
+``{user: {policy: {"means": [...], "mean", "std"}}}`` with ``advantage`` (trained − random
+per user, mean over seeds) and ``pass``: the trained model's paper mean >= ``paper_min``
+and its ``several`` advantage over random >= ``min_advantage``.
 """
 
 from __future__ import annotations
+
+import copy
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -29,6 +51,9 @@ from minibus.model.arbiter import Arbiter
 from minibus.model.config import ModelConfig
 from minibus.model.dopamine import DopamineEngine
 from minibus.model.homeostasis import Homeostasis
+
+POLICIES = ("trained", "untrained", "random", "oracle")
+USERS = ("paper", "several")
 
 
 class WellbeingParams(BaseModel):
@@ -41,61 +66,102 @@ class WellbeingParams(BaseModel):
     user_patience: float = Field(20.0, gt=0.0)
     learning: bool = True
     mean_from: int = Field(60, ge=0)
+    seeds: int = Field(10, ge=0)
+    offer_probability: float = Field(0.5, gt=0.0, le=1.0)
+    visit_gap_min: float = Field(20.0, ge=0.0)
+    visit_gap_max: float = Field(40.0, ge=0.0)
+    paper_min: float = Field(88.0, ge=0.0, le=100.0)
+    min_advantage: float = Field(3.0)
+
+
+def candidates(config: ModelConfig, deficits: np.ndarray, perceived: np.ndarray) -> np.ndarray:
+    """The paper's rule (§2.3): stimulus perceived and the action's own deficit active."""
+    thr = config.homeostasis.activation_threshold
+    return np.asarray(perceived, bool) & (np.asarray(deficits, float) > thr)
 
 
 def simulate(
-    engine: DopamineEngine, params: WellbeingParams, rng: np.random.Generator
+    engine: DopamineEngine | None,
+    params: WellbeingParams,
+    rng: np.random.Generator,
+    user: str = "paper",
+    config: ModelConfig | None = None,
 ) -> dict:
-    cfg = engine.config
+    """One run. ``engine=None`` is the oracle (then ``config`` is required)."""
+    if user not in USERS:
+        raise ValueError(f"unknown user {user!r}")
+    cfg = engine.config if engine is not None else config
     dt = cfg.homeostasis.dt
     homeo = Homeostasis(cfg)
     homeo.set_deficits(np.full(cfg.n, params.initial_deficit))
     arbiter = Arbiter(cfg.arbiter)
-    engine.reset_episode()
-    engine.learning = params.learning
-    A = engine.A
+    if engine is not None:
+        engine.reset_episode()
+        engine.learning = params.learning
+    A = cfg.n
     thr = cfg.homeostasis.activation_threshold
     initial = homeo.wellbeing()
     wb, deficits_log, running_log, dreg_log = [], [], [], []
-    request: int | None = None
+    pending: np.ndarray | None = None  # stimuli the user is about to show
     bring_at = 0.0
     offered_at = 0.0
-    offered: int | None = None
+    offered = np.zeros(A, dtype=bool)
     running: int | None = None
+    zeros = np.zeros(A)
     for i in range(params.steps):
         t = i * dt
         d = homeo.deficits
-        if running is None and offered is None and request is None:
-            ant = engine.anticipation(d)
+        if running is None and not offered.any() and pending is None:
             active = d > thr
-            if active.any():
-                ok = active & (ant > 0)
-                if ok.any():
-                    request = int(np.argmax(np.where(ok, ant, -np.inf)))
-                else:
+            if active.any():  # the robot asks for one stimulus
+                if engine is None:
                     request = int(np.argmax(np.where(active, d, -np.inf)))
-                bring_at = t + rng.uniform(params.user_delay_min, params.user_delay_max)
-        if request is not None and offered is None and t >= bring_at:
-            offered, offered_at, request = request, t, None
-        perceived = np.zeros(A, dtype=bool)
-        if offered is not None:
-            perceived[offered] = True
-        M, cand, untried = engine.motivation(d, perceived)
-        running = arbiter.decide(M, cand, d, running, rng, untried, perceived)
+                else:
+                    ant = engine.anticipation(d)
+                    ok = active & (ant > 0)
+                    request = int(np.argmax(np.where(ok, ant, -np.inf))) if ok.any() else \
+                        int(np.argmax(np.where(active, d, -np.inf)))
+                if user == "paper":
+                    pending = np.zeros(A, dtype=bool)
+                    bring_at = t + rng.uniform(params.user_delay_min, params.user_delay_max)
+                else:  # several: what was asked for and, unasked, each other stimulus
+                    pending = rng.random(A) < params.offer_probability
+                    bring_at = t + rng.uniform(params.visit_gap_min, params.visit_gap_max)
+                pending[request] = True
+        if pending is not None and t >= bring_at:
+            offered, offered_at, pending = pending, t, None
+        perceived = offered.copy()
+        cand = candidates(cfg, d, perceived)
+        previous = running
+        if engine is None:  # the oracle: motivation = the deficit itself
+            running = arbiter.decide(d, cand, d, running, None, None, perceived, explore=False)
+        else:
+            M, _, untried = engine.motivation(d, perceived)
+            running = arbiter.decide(M, cand, d, running, rng, untried, perceived)
         step = homeo.step(running)
         ended = np.zeros(A, dtype=bool)
-        if running is not None and step.deficits[running] <= 0.0:
+        if previous is not None and previous != running:
+            ended[previous] = True  # the robot left it for another action
+        finished = running is not None and step.deficits[running] <= 0.0
+        if finished:
             ended[running] = True
-        if offered is not None and running is None and t - offered_at >= params.user_patience:
-            ended[offered] = True  # the robot ignored it: the user gives up
-        tel = engine.step(perceived, step.before, step.reduction, None, None, ended)
-        if ended.any():
+        # the user takes everything back when the action is over, or gives up
+        withdraw = finished or (offered.any() and running is None
+                                and t - offered_at >= params.user_patience)
+        if withdraw:
+            ended |= offered
+        if engine is not None:
+            tel = engine.step(perceived, step.before, step.reduction, None, None, ended)
+            dreg_log.append(tel.dreg.tolist())
+        else:
+            dreg_log.append(zeros.tolist())
+        if finished or (withdraw and running is not None):
             running = None
-            offered = None
+        if withdraw:
+            offered = np.zeros(A, dtype=bool)
         wb.append(homeo.wellbeing())
         deficits_log.append(step.deficits.tolist())
         running_log.append(-1 if running is None else running)
-        dreg_log.append(tel.dreg.tolist())
     lo = min(params.mean_from, params.steps - 1)
     return {
         "wellbeing": [float(x) for x in wb],
@@ -105,6 +171,48 @@ def simulate(
         "running": running_log,
         "dreg": dreg_log,
     }
+
+
+def random_positive(trained: DopamineEngine, rng: np.random.Generator) -> DopamineEngine:
+    """A copy of ``trained`` whose gains are uniform in [0, its largest gain]."""
+    eng = copy.deepcopy(trained)
+    top = float(max(trained.w.max(), 1e-9))
+    eng.set_knowledge(rng.uniform(0.0, top, trained.w.shape), trained.delay_mean,
+                      trained.delay_count)
+    return eng
+
+
+def baselines(trained: DopamineEngine, params: WellbeingParams,
+              rng: np.random.Generator, progress=None, done: int = 0) -> dict:
+    """Every policy on every user for ``params.seeds`` run seeds (see module docstring)."""
+    cfg = trained.config
+    seeds = [int(s) for s in rng.integers(0, 2**63 - 1, params.seeds)]
+    out: dict = {u: {p: {"means": []} for p in POLICIES} for u in USERS}
+    for seed in seeds:
+        for user in USERS:
+            for policy in POLICIES:
+                run_rng = np.random.default_rng([seed, USERS.index(user)])
+                if policy == "trained":
+                    eng = copy.deepcopy(trained)
+                elif policy == "untrained":
+                    eng = DopamineEngine(cfg)
+                elif policy == "random":
+                    eng = random_positive(trained, np.random.default_rng([seed, 99]))
+                else:
+                    eng = None
+                res = simulate(eng, params, run_rng, user, config=cfg)
+                out[user][policy]["means"].append(res["mean_60_300"])
+        done += 1
+        if progress is not None:
+            progress.update(done)
+    for user in USERS:
+        for policy in POLICIES:
+            row = out[user][policy]
+            m = np.array(row["means"])
+            row["mean"] = float(m.mean()) if m.size else float("nan")
+            row["std"] = float(m.std()) if m.size else float("nan")
+    advantage = {u: out[u]["trained"]["mean"] - out[u]["random"]["mean"] for u in USERS}
+    return {"seeds": seeds, "users": out, "advantage": advantage}
 
 
 def run(
@@ -121,6 +229,18 @@ def run(
         engine = DopamineEngine(config)
         sp = selection_params or selection.SelectionParams()
         selection.train(engine, sp, rng, rounds=params.train_rounds, progress=progress)
+        done = params.train_rounds
+    else:
+        done = 0
+    trained = copy.deepcopy(engine)
     out = simulate(engine, params, rng)
     metrics = {k: out[k] for k in ("wellbeing", "mean_60_300", "initial")}
+    if params.seeds:
+        base = baselines(trained, params, rng, progress, done)
+        metrics["baselines"] = base
+        metrics["pass"] = {
+            "paper": bool(base["users"]["paper"]["trained"]["mean"] >= params.paper_min),
+            "several": bool(base["advantage"]["several"] >= params.min_advantage),
+        }
+        out["baselines"] = base
     return Result("wellbeing", metrics, out, engine)

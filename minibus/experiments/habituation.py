@@ -1,0 +1,202 @@
+"""Habituation φ (paper §3.3, Eq. 11, after Seitz et al.; docs/model.md).
+
+The paper's second addition to DopAct: for ``memory_window`` (30 s) after a reward the
+robot remembers the stimulus that led to it; a new onset of the *same* stimulus inside
+that window is congruent and its dopamine is scaled by ``phi_congruent`` (0.75), an onset
+of *another* stimulus inside it is inconsistent (``phi_inconsistent``, 0.5).
+
+Protocol. Two processes (``process``, the tested one, and ``other``) have their deficits
+held at ``deficit`` (both active, the rest inactive, as in the paper's held-deficit
+protocols). Their two channels are first trained side by side for ``train_rounds`` rounds
+(stimulus at ``stimulus_time``, reward, one application of the action's effect weighted
+by γ, at ``reward_time``), so the tested stimulus has a learned onset response. Then,
+with learning off, three test episodes step the engine one second at a time:
+
+``congruent``     the tested stimulus–reward pairing, then the same stimulus again
+                  ``repeat_gap`` s after the reward (inside the memory window), paired
+                  with its reward ``reward_time − stimulus_time`` s later;
+``inconsistent``  the other process's pairing first, then the tested stimulus
+                  ``repeat_gap`` s after that reward;
+``control``       as congruent, the repeat ``control_gap`` s after the reward (outside).
+
+Each episode is run twice on the same trained knowledge and the same inputs: by the
+robot, and by a robot without the reward memory (``memory_window = 0``, so φ = 1). φ
+enters neither learning nor the running state, so the two runs differ only where φ acts.
+The measured *ratio* of a condition is the tested action's dopamine peak (max δreg in
+[onset, onset + 40 s)) at the repeated onset divided by the same peak without the
+memory; ``motivation_ratio`` is the same ratio for the arbiter's motivation at that
+onset, and ``raw_ratio`` divides by the peak at the first exposure of the congruent
+episode (it also carries what is left of the first reward's pleasure).
+
+Pass: every ratio within ``tolerance`` of the paper's factor (``expected_congruent``
+0.75, ``expected_inconsistent`` 0.5, and 1 for the control), with an unhabituated
+peak of at least ``min_response``. With ``--set dopamine.phi_congruent=1 --set
+dopamine.phi_inconsistent=1`` the ratios are 1 and the experiment fails.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from minibus.errors import ConfigError
+from minibus.experiments.common import Result, process_index
+from minibus.experiments.selection import PEAK_WINDOW
+from minibus.model.config import ModelConfig
+from minibus.model.dopamine import DopamineEngine, record_delays
+from minibus.model.trials import run_trials
+
+CONDITIONS = ("congruent", "inconsistent", "control")
+
+
+class HabituationParams(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    train_rounds: int = Field(150, ge=0)
+    process: str = "feeding"
+    other: str = "moisturising"
+    deficit: float = Field(50.0, ge=0.0, le=100.0)
+    stimulus_time: float = Field(70.0, ge=0.0)
+    reward_time: float = Field(290.0, gt=0.0)
+    train_duration: float = Field(400.0, gt=0.0)
+    repeat_gap: float = Field(10.0, ge=0.0)
+    control_gap: float = Field(60.0, ge=0.0)
+    expected_congruent: float = Field(0.75, gt=0.0)
+    expected_inconsistent: float = Field(0.5, gt=0.0)
+    tolerance: float = Field(0.05, ge=0.0)
+    min_response: float = Field(0.5, ge=0.0)
+
+
+def _episode(engine: DopamineEngine, first: int, tested: int, d: np.ndarray,
+             st: int, rt: int, gap: int) -> dict:
+    """Pairing of action ``first`` over [st, rt], then ``tested`` from rt + gap on."""
+    cfg = engine.config
+    A = engine.A
+    thr = cfg.homeostasis.activation_threshold
+    effect = np.array([p.effect for p in cfg.processes])
+    delay = rt - st
+    on2 = rt + gap
+    rt2 = on2 + delay
+    steps = rt2 + int(round(PEAK_WINDOW / cfg.dopamine.dt))
+    engine.reset_episode()
+    engine.learning = False
+    dreg = np.zeros((steps, A))
+    v = np.zeros((steps, A))
+    motivation = np.zeros((steps, A))
+    zeros = np.zeros(A)
+    for i in range(steps):
+        perceived = np.zeros(A, dtype=bool)
+        if st <= i <= rt:
+            perceived[first] = True
+        if on2 <= i <= rt2:
+            perceived[tested] = True
+        red = zeros
+        ended = np.zeros(A, dtype=bool)
+        for a, at in ((first, rt), (tested, rt2)):
+            if i == at:
+                red = red.copy()
+                red[a] = min(effect[a], d[a]) if d[a] > thr else 0.0
+                ended[a] = True
+        tel = engine.step(perceived, d, red, None, None, ended)
+        dreg[i] = tel.dreg
+        v[i] = tel.v
+        motivation[i] = tel.motivation
+    dt = cfg.dopamine.dt
+    return {"t": np.arange(steps) * dt, "dreg": dreg, "v": v, "motivation": motivation,
+            "st": st * dt, "rt": rt * dt, "onset": on2 * dt, "rt2": rt2 * dt,
+            "first": first, "tested": tested}
+
+
+def _peak(ep: dict, start: float, a: int) -> float:
+    t = ep["t"]
+    win = (t >= start) & (t < start + PEAK_WINDOW)
+    return float(ep["dreg"][win, a].max())
+
+
+def train(engine: DopamineEngine, actions: list[int], d: np.ndarray,
+          params: HabituationParams, progress=None) -> None:
+    """Train the channels of ``actions`` in the situation of ``d`` side by side."""
+    cfg = engine.config
+    prm = cfg.dopamine
+    dt = prm.dt
+    thr = cfg.homeostasis.activation_threshold
+    effect = np.array([p.effect for p in cfg.processes])
+    S = engine.situation(d)
+    ch = np.array([S * engine.A + a for a in actions])
+    red = np.array([min(effect[a], d[a]) if d[a] > thr else 0.0 for a in actions])
+    rew = red * (1.0 + d[actions] / prm.vmax)
+    st, rt = int(round(params.stimulus_time / dt)), int(round(params.reward_time / dt))
+    steps = int(round(params.train_duration / dt))
+    w_flat = engine.w.reshape(-1, engine.K)
+    B = len(actions)
+    for r in range(params.train_rounds):
+        out = run_trials(w_flat[ch], np.full(B, st), np.full(B, rt), rew, rew, steps, prm,
+                         learn=True, tail=int(round(PEAK_WINDOW / dt)), closed_form=True)
+        w_flat[ch] = out.ws
+        paid = rew != 0
+        if paid.any():
+            record_delays(engine.delay_mean.reshape(-1), engine.delay_count.reshape(-1),
+                          ch[paid], out.delays[paid])
+        if progress is not None:
+            progress.update(r + 1)
+
+
+def run(config: ModelConfig, params: HabituationParams, rng: np.random.Generator,
+        progress=None) -> Result:
+    if not params.stimulus_time < params.reward_time <= params.train_duration:
+        raise ConfigError("habituation: need stimulus_time < reward_time <= train_duration")
+    a = process_index(config, params.process)
+    b = process_index(config, params.other)
+    if a == b:
+        raise ConfigError("habituation: process and other must be different processes")
+    d = np.zeros(config.n)
+    d[[a, b]] = params.deficit
+    engine = DopamineEngine(config)
+    train(engine, [a, b], d, params, progress)
+    forgetful_cfg = config.model_copy(
+        update={"dopamine": config.dopamine.model_copy(update={"memory_window": 0.0})})
+    dt = config.dopamine.dt
+    st, rt = int(round(params.stimulus_time / dt)), int(round(params.reward_time / dt))
+    gaps = {"congruent": params.repeat_gap, "inconsistent": params.repeat_gap,
+            "control": params.control_gap}
+    firsts = {"congruent": a, "inconsistent": b, "control": a}
+    expected = {"congruent": params.expected_congruent,
+                "inconsistent": params.expected_inconsistent, "control": 1.0}
+    metrics: dict = {"expected": expected, "memory_window": config.dopamine.memory_window,
+                     "phi": {"congruent": config.dopamine.phi_congruent,
+                             "inconsistent": config.dopamine.phi_inconsistent}}
+    curves: dict = {}
+    first_peak = None
+    ok_all = True
+    for name in CONDITIONS:
+        gap = int(round(gaps[name] / dt))
+        robot = copy.deepcopy(engine)
+        forgetful = DopamineEngine(forgetful_cfg)
+        forgetful.set_knowledge(engine.w, engine.delay_mean, engine.delay_count)
+        ep = _episode(robot, firsts[name], a, d, st, rt, gap)
+        ep0 = _episode(forgetful, firsts[name], a, d, st, rt, gap)
+        if first_peak is None:
+            first_peak = _peak(ep0, ep0["st"], a)
+        peak = _peak(ep, ep["onset"], a)
+        peak0 = _peak(ep0, ep0["onset"], a)
+        i_on = int(round(ep["onset"] / dt))
+        m, m0 = float(ep["motivation"][i_on, a]), float(ep0["motivation"][i_on, a])
+        ratio = peak / peak0 if peak0 != 0 else float("nan")
+        ok = bool(peak0 >= params.min_response
+                  and abs(ratio - expected[name]) <= params.tolerance)
+        ok_all &= ok
+        metrics[name] = {
+            "onset": ep["onset"], "gap": gap * dt,
+            "peak": peak, "peak_without_memory": peak0, "ratio": ratio,
+            "motivation": m, "motivation_without_memory": m0,
+            "motivation_ratio": m / m0 if m0 != 0 else float("nan"),
+            "raw_ratio": peak / first_peak if first_peak else float("nan"),
+            "pass": ok,
+        }
+        curves[name] = {"with": ep, "without": ep0}
+    metrics["first_exposure_peak"] = first_peak
+    metrics["pass"] = ok_all
+    series = {"curves": curves, "names": config.action_names,
+              "window": config.dopamine.memory_window}
+    return Result("habituation", metrics, series, engine)
