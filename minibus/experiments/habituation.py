@@ -26,7 +26,10 @@ The measured *ratio* of a condition is the tested action's dopamine peak (max δ
 [onset, onset + 40 s)) at the repeated onset divided by the same peak without the
 memory; ``motivation_ratio`` is the same ratio for the arbiter's motivation at that
 onset, and ``raw_ratio`` divides by the peak at the first exposure of the congruent
-episode (it also carries what is left of the first reward's pleasure).
+episode (it also carries what is left of the first reward's pleasure, so that
+``repeat_without_memory_exceeds_first`` reports whether, without φ, the repeat would
+release more dopamine than the first exposure, and ``repeat_exceeds_first`` whether it
+does with φ).
 
 Pass: every ratio within ``tolerance`` of the paper's factor (``expected_congruent``
 0.75, ``expected_inconsistent`` 0.5, and 1 for the control), with an unhabituated
@@ -196,6 +199,11 @@ def run(config: ModelConfig, params: HabituationParams, rng: np.random.Generator
         }
         curves[name] = {"with": ep, "without": ep0}
     metrics["first_exposure_peak"] = first_peak
+    # what φ is for (Seitz): without the memory a repeat inside the window would release
+    # more dopamine than the first exposure (the first reward's pleasure is still there)
+    metrics["repeat_without_memory_exceeds_first"] = bool(
+        metrics["congruent"]["peak_without_memory"] > first_peak)
+    metrics["repeat_exceeds_first"] = bool(metrics["congruent"]["peak"] > first_peak)
     metrics["pass"] = ok_all
     series = {"curves": curves, "names": config.action_names,
               "window": config.dopamine.memory_window}

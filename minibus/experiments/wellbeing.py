@@ -183,14 +183,19 @@ def random_positive(trained: DopamineEngine, rng: np.random.Generator) -> Dopami
 
 
 def baselines(trained: DopamineEngine, params: WellbeingParams,
-              rng: np.random.Generator, progress=None, done: int = 0) -> dict:
-    """Every policy on every user for ``params.seeds`` run seeds (see module docstring)."""
+              rng: np.random.Generator, progress=None, done: int = 0,
+              policies=POLICIES, users=USERS) -> dict:
+    """Every policy on every user for ``params.seeds`` run seeds (see module docstring).
+
+    Run ``j`` of every policy uses the generator ``default_rng([seed_j, user])`` (the user's
+    delays and offers, the arbiter's exploration); the random weights of run ``j`` come
+    from ``default_rng([seed_j, 99])``."""
     cfg = trained.config
     seeds = [int(s) for s in rng.integers(0, 2**63 - 1, params.seeds)]
-    out: dict = {u: {p: {"means": []} for p in POLICIES} for u in USERS}
+    out: dict = {u: {p: {"means": []} for p in policies} for u in users}
     for seed in seeds:
-        for user in USERS:
-            for policy in POLICIES:
+        for user in users:
+            for policy in policies:
                 run_rng = np.random.default_rng([seed, USERS.index(user)])
                 if policy == "trained":
                     eng = copy.deepcopy(trained)
@@ -198,20 +203,24 @@ def baselines(trained: DopamineEngine, params: WellbeingParams,
                     eng = DopamineEngine(cfg)
                 elif policy == "random":
                     eng = random_positive(trained, np.random.default_rng([seed, 99]))
-                else:
+                elif policy == "oracle":
                     eng = None
+                else:
+                    raise ValueError(f"unknown policy {policy!r}")
                 res = simulate(eng, params, run_rng, user, config=cfg)
                 out[user][policy]["means"].append(res["mean_60_300"])
         done += 1
         if progress is not None:
             progress.update(done)
-    for user in USERS:
-        for policy in POLICIES:
+    for user in users:
+        for policy in policies:
             row = out[user][policy]
             m = np.array(row["means"])
             row["mean"] = float(m.mean()) if m.size else float("nan")
             row["std"] = float(m.std()) if m.size else float("nan")
-    advantage = {u: out[u]["trained"]["mean"] - out[u]["random"]["mean"] for u in USERS}
+    advantage = {}
+    if "trained" in policies and "random" in policies:
+        advantage = {u: out[u]["trained"]["mean"] - out[u]["random"]["mean"] for u in users}
     return {"seeds": seeds, "users": out, "advantage": advantage}
 
 

@@ -9,13 +9,16 @@ from minibus.cli.main import main
 FAST = ["--set", "anticipation.rounds=3", "--set", "anticipation.shown_rounds=[1,3]",
         "--set", "timing.rounds=3", "--set", "users.rounds=3",
         "--set", "selection.rounds=5", "--set", "wellbeing.train_rounds=5",
-        "--set", "wellbeing.steps=80"]
+        "--set", "wellbeing.steps=80", "--set", "wellbeing.seeds=1",
+        "--set", "habituation.train_rounds=3", "--set", "adaptation.train_rounds=3",
+        "--set", "adaptation.extinction_rounds=3", "--set", "adaptation.recovery_rounds=3"]
 
 
 def test_experiment_all_writes_figures_and_metrics(tmp_path, capsys):
     assert main(["experiment", "all", "--out", str(tmp_path), "--seed", "1", *FAST]) == 0
     out = capsys.readouterr().out
-    for name in ("anticipation", "timing", "users", "selection", "wellbeing"):
+    for name in ("anticipation", "timing", "users", "selection", "wellbeing", "habituation",
+                 "adaptation"):
         assert (tmp_path / name / f"{name}.png").stat().st_size > 10_000
         m = json.loads((tmp_path / name / "metrics.json").read_text())
         assert m and name in out
@@ -73,7 +76,7 @@ def test_train_then_wellbeing_with_the_model(tmp_path, capsys):
     assert main(["train", "--rounds", "200", "--out", str(model), "--seed", "2"]) == 0
     assert model.is_file() and "saved" in capsys.readouterr().out
     assert main(["experiment", "wellbeing", "--model", str(model), "--out", str(tmp_path),
-                 "--set", "wellbeing.steps=100"]) == 0
+                 "--set", "wellbeing.steps=100", "--set", "wellbeing.seeds=1"]) == 0
     m = json.loads((tmp_path / "wellbeing/metrics.json").read_text())
     assert len(m["wellbeing"]) == 100
 

@@ -70,7 +70,8 @@ def test_selection(selection_result):
 
 def test_wellbeing(setup, selection_result):
     # the model trained by the selection experiment (1000 rounds, same seed) drives the robot
-    res = wellbeing.run(setup.config, setup.params["wellbeing"], np.random.default_rng(SEED),
+    params = setup.params["wellbeing"].model_copy(update={"seeds": 0})  # no baselines here
+    res = wellbeing.run(setup.config, params, np.random.default_rng(SEED),
                         engine=copy.deepcopy(selection_result.engine))
     m = res.metrics
     assert m["initial"] == 50.0 and len(m["wellbeing"]) == 300
@@ -80,7 +81,7 @@ def test_wellbeing(setup, selection_result):
 
 
 def test_wellbeing_trains_its_own_model(setup):
-    m = metrics("wellbeing", setup)
+    m = metrics("wellbeing", load_setup(overrides=["wellbeing.seeds=0"]))
     assert m["mean_60_300"] >= 88.0
 
 

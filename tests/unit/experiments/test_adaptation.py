@@ -1,0 +1,83 @@
+"""Adaptation: after training, one action stops paying; the robot must abandon it, and
+take it up again once it pays again."""
+
+import pytest
+
+from minibus.experiments.runner import load_setup, run_one
+
+SEED = 7
+
+
+def metrics(overrides=(), seed=SEED):
+    return run_one("adaptation", load_setup(overrides=list(overrides)), seed,
+                   progress=False).metrics
+
+
+@pytest.fixture(scope="module")
+def default():
+    return metrics()
+
+
+def test_the_robot_abandons_broccoli_that_no_longer_feeds_and_comes_back(default):
+    m = default
+    assert m["action"] == "eat" and m["alternatives"] == ["play"]
+    assert m["preferred_before"] is True
+    mb = m["motivation_before"]
+    assert mb["eat"] > mb["play"] > 0
+    ext, rec = m["extinction"], m["recovery"]
+    # extinction: its motivation falls below play's, then the choice follows
+    assert ext["rounds_to_motivation"] is not None
+    assert ext["rounds_to_choice"] is not None
+    assert ext["rounds_to_motivation"] <= ext["rounds_to_choice"] <= ext["rounds"]
+    assert ext["motivation_end"]["eat"] < ext["motivation_end"]["play"]
+    assert ext["choices"]["play"] > 0
+    # recovery: paid again, it climbs back above play and would be chosen again
+    assert rec["rounds_to_motivation"] is not None and rec["rounds_to_choice"] is not None
+    assert rec["motivation_end"]["eat"] > rec["motivation_end"]["play"]
+    assert m["pass"] is True
+
+
+def test_without_learning_the_robot_cannot_adapt(default):
+    m = metrics(["adaptation.learning=false"])
+    assert m["extinction"]["rounds_to_motivation"] is None
+    assert m["extinction"]["rounds_to_choice"] is None
+    assert m["extinction"]["motivation_end"] == default["motivation_before"]
+    assert m["pass"] is False
+
+
+def test_an_action_that_keeps_paying_is_not_abandoned():
+    # control: the "extinction" phase with the full effect changes nothing
+    m = metrics(["adaptation.extinct_effect=10"])
+    assert m["extinction"]["rounds_to_motivation"] is None
+    assert m["pass"] is False
+
+
+def test_too_short_a_phase_fails():
+    m = metrics(["adaptation.extinction_rounds=20"])
+    assert m["extinction"]["rounds_to_motivation"] is None and m["pass"] is False
+
+
+def test_the_action_is_configurable():
+    m = metrics(["adaptation.process=moisturising",
+                 "adaptation.others=[sleep, entertainment]"])
+    assert m["action"] == "drink" and m["alternatives"] == ["sleep", "play"]
+    assert m["preferred_before"] is True and m["pass"] is True
+    # an alternative worth more than the tested action: there is no choice to change
+    m = metrics(["adaptation.process=entertainment", "adaptation.others=[feeding]"])
+    assert m["preferred_before"] is False and m["pass"] is False
+
+
+def test_same_seed_same_metrics(default):
+    assert metrics() == default
+
+
+@pytest.mark.parametrize("override, message", [
+    ("adaptation.others=[]", "at least one process"),
+    ("adaptation.others=[feeding]", "other than"),
+    ("adaptation.process=dancing", "unknown process"),
+])
+def test_bad_protocol_is_a_config_error(override, message):
+    from minibus.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=message):
+        metrics([override])
