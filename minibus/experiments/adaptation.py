@@ -24,9 +24,10 @@ action's motivation is below the best alternative's, in extinction, or above it 
 in recovery); ``rounds_to_choice``, in extinction the first round of ``streak``
 consecutive rounds in which the robot chose an alternative, in recovery the first round
 of ``streak`` consecutive rounds after which the robot, shown every stimulus, would
-choose the tested action again (a greedy probe that does not learn); the choice counts; ``preferred_before`` (the tested action had the highest motivation
-after training). ``null`` when it did not happen within the phase. Pass: preferred
-before, and both counts found in both phases. With ``learning: false`` (or
+choose the tested action again (a greedy probe that does not learn); the choice counts;
+``preferred_before`` (the tested action had the highest motivation after training).
+``null`` when it did not happen within the phase. Pass: preferred before, and both counts
+found in both phases. With ``learning: false`` (or
 ``extinct_effect`` equal to the effect) nothing changes and the experiment fails.
 """
 

@@ -214,8 +214,8 @@ def adaptation(result, path: Path) -> None:
     ax.scatter(np.arange(1, len(choices) + 1)[chosen], ys[chosen], s=6, c=cols, alpha=0.6)
     ax.set_xlabel("round")
     ax.set_ylabel("motivation M (a.u.)")
-    ax.set_title(f"(a) Motivation and choice per round (dots: the action chosen); dashed: "
-                 f"motivation crosses, dotted: choice changes")
+    ax.set_title("(a) Motivation and choice per round (dots: the action chosen); dashed: "
+                 "motivation crosses, dotted: choice changes")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
     ax2 = fig.add_subplot(grid[1, 0])
