@@ -44,7 +44,7 @@ from __future__ import annotations
 import copy
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from minibus.experiments.common import Result
 from minibus.model.arbiter import Arbiter
@@ -72,6 +72,14 @@ class WellbeingParams(BaseModel):
     visit_gap_max: float = Field(40.0, ge=0.0)
     paper_min: float = Field(88.0, ge=0.0, le=100.0)
     min_advantage: float = Field(3.0)
+
+    @model_validator(mode="after")
+    def _ranges(self) -> WellbeingParams:
+        if self.user_delay_min > self.user_delay_max:
+            raise ValueError("user_delay_min must not exceed user_delay_max")
+        if self.visit_gap_min > self.visit_gap_max:
+            raise ValueError("visit_gap_min must not exceed visit_gap_max")
+        return self
 
 
 def candidates(config: ModelConfig, deficits: np.ndarray, perceived: np.ndarray) -> np.ndarray:

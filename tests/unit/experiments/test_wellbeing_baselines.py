@@ -83,3 +83,16 @@ def test_candidates_follow_the_papers_rule(setup):
     perceived = np.array([True, True, False, True])
     d = np.array([50.0, 10.0, 60.0, 21.0])
     assert wellbeing.candidates(cfg, d, perceived).tolist() == [True, False, False, True]
+
+
+@pytest.mark.parametrize("override, message", [
+    ("wellbeing.visit_gap_min=50", "visit_gap_min must not exceed visit_gap_max"),
+    ("wellbeing.seeds=-1", "wellbeing.seeds"),
+    ("wellbeing.offer_probability=0", "wellbeing.offer_probability"),
+])
+def test_bad_values_are_one_line_errors(override, message, tmp_path, capsys):
+    from minibus.cli.main import main
+
+    assert main(["experiment", "wellbeing", "--out", str(tmp_path), "--set", override]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err
