@@ -5,7 +5,7 @@ The whole robot loop, one step per second, with the step-at-a-time API the runti
 ``initial_deficit``), a :class:`~minibus.model.dopamine.DopamineEngine` and the
 :class:`~minibus.model.arbiter.Arbiter`. Each step the arbiter decides from the engine's
 motivations, the homeostasis steps with the running action, and the engine steps with the
-perception and the deficit reductions. An action ends on the step its deficit reaches 0.
+perception and the deficit reductions.
 
 Two simulated users:
 
@@ -15,11 +15,17 @@ Two simulated users:
             active deficit when none is positive), and the user brings it after a uniform
             delay in [user_delay_min, user_delay_max] s and takes it back when the action is
             over (or after ``user_patience`` s if the robot does not take it).
-``several``  the variant where the decision matters: the user does not take requests; when
-            the robot is idle it shows, after the same delay, a random set of stimuli
-            (each with ``offer_probability``, at least one), and takes them all back when
-            the action is over or after ``user_patience`` s. The robot gets one action per
-            offer, so which one it picks is what it gets.
+``several`` the variant where the decision matters: the robot asks in the same way, and
+            the user brings what was asked for and also, unasked, each other stimulus
+            with ``offer_probability``; it comes only [visit_gap_min, visit_gap_max] s
+            after the request and, as the paper's user, takes everything back when the
+            action is over (or after ``user_patience`` s). How the robot uses a visit
+            (which action, and whether it hands over to another active need once the
+            running one is satisfied) decides how much it gets from it.
+
+An action ends on the step its deficit reaches 0; a robot that leaves an action for
+another one ends that action's episode (``ended``), and everything shown ends when the
+user takes it back.
 
 Candidates follow the paper's rule (§2.3): an action is possible when its stimulus is
 perceived and its own deficit is active (:func:`candidates`, a helper of this module).
@@ -28,8 +34,9 @@ Policies compared on the same run seeds (``seeds`` runs, seeds drawn from the
 experiment's generator) and the same protocol: ``trained`` (the selection protocol's
 model, or ``--model``), ``untrained`` (every gain 0), ``random`` (the trained model's
 delay statistics with every gain drawn uniform in [0, the trained model's largest
-gain]), and ``oracle`` (asks for, and takes, the largest active deficit; no model). All
-four keep learning online when ``learning`` is on (the oracle has nothing to learn).
+gain]), and ``oracle`` (asks for, and takes, the largest active deficit: the arbiter with
+the deficits as motivations; no model). The three models keep learning online when
+``learning`` is on.
 
 Metrics: ``wellbeing`` (the trained model on the paper protocol with the experiment's
 generator, one value per step, after the step), ``initial`` (before the first step),
