@@ -8,9 +8,9 @@ trained side by side for ``train_rounds`` rounds (stimulus at ``stimulus_time``,
 one application of the action's effect weighted by γ, at ``reward_time``). Then, every
 round, all their stimuli appear together at ``stimulus_time``; the arbiter chooses among
 the candidates (stimulus perceived and the action's own deficit active, the paper's rule,
-a helper of this module) from the engine's motivations, with the online exploration of
+``minibus.experiments.common.candidates``) from the engine's motivations, with the online exploration of
 ``config.arbiter``; only the chosen action's channel runs its trial and learns (as in
-the selection protocol). Three phases:
+the selection protocol). Two phases:
 
 ``extinction``  ``extinction_rounds`` rounds in which the tested action's effect is
                 ``extinct_effect`` (0: broccoli that no longer feeds), every stimulus shown;
@@ -37,7 +37,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.errors import ConfigError
-from minibus.experiments.common import Result, process_index
+from minibus.experiments.common import Result, candidates, process_index
 from minibus.experiments.selection import PEAK_WINDOW
 from minibus.model.arbiter import Arbiter
 from minibus.model.config import ModelConfig
@@ -60,12 +60,6 @@ class AdaptationParams(BaseModel):
     learning: bool = True
     streak: int = Field(3, ge=1)
     shown_rounds: list[int] = [1, 10, 30, 100]
-
-
-def candidates(config: ModelConfig, deficits: np.ndarray, perceived: np.ndarray) -> np.ndarray:
-    """The paper's rule (§2.3): stimulus perceived and the action's own deficit active."""
-    thr = config.homeostasis.activation_threshold
-    return np.asarray(perceived, bool) & (np.asarray(deficits, float) > thr)
 
 
 class _Trials:

@@ -28,7 +28,7 @@ another one ends that action's episode (``ended``), and everything shown ends wh
 user takes it back.
 
 Candidates follow the paper's rule (§2.3): an action is possible when its stimulus is
-perceived and its own deficit is active (:func:`candidates`, a helper of this module).
+perceived and its own deficit is active (:func:`minibus.experiments.common.candidates`).
 
 Policies compared on the same run seeds (``seeds`` runs, seeds drawn from the
 experiment's generator) and the same protocol: ``trained`` (the selection protocol's
@@ -53,7 +53,7 @@ import copy
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from minibus.experiments.common import Result
+from minibus.experiments.common import Result, candidates
 from minibus.model.arbiter import Arbiter
 from minibus.model.config import ModelConfig
 from minibus.model.dopamine import DopamineEngine
@@ -87,12 +87,6 @@ class WellbeingParams(BaseModel):
         if self.visit_gap_min > self.visit_gap_max:
             raise ValueError("visit_gap_min must not exceed visit_gap_max")
         return self
-
-
-def candidates(config: ModelConfig, deficits: np.ndarray, perceived: np.ndarray) -> np.ndarray:
-    """The paper's rule (§2.3): stimulus perceived and the action's own deficit active."""
-    thr = config.homeostasis.activation_threshold
-    return np.asarray(perceived, bool) & (np.asarray(deficits, float) > thr)
 
 
 def simulate(
