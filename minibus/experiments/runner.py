@@ -33,7 +33,6 @@ from minibus.errors import ConfigError, UserError
 from minibus.experiments import (
     adaptation,
     anticipation,
-    figures,
     habituation,
     selection,
     timing,
@@ -176,6 +175,8 @@ def run_experiment(
         except OSError as exc:
             raise UserError(f"cannot create {target}: {exc.strerror or exc}") from None
         (target / "metrics.json").write_text(metrics_json(res.metrics), encoding="utf-8")
+        from minibus.experiments import figures  # matplotlib: only when drawing
+
         figures.draw(res, target / f"{n}.png", setup.config)
         results[n] = res.metrics
     return results
