@@ -53,7 +53,7 @@ def test_an_action_that_keeps_paying_is_not_abandoned():
 
 
 def test_too_short_a_phase_fails():
-    m = metrics(["adaptation.extinction_rounds=20"])
+    m = metrics(["adaptation.extinction_rounds=3"])
     assert m["extinction"]["rounds_to_motivation"] is None and m["pass"] is False
 
 
