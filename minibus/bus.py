@@ -23,7 +23,11 @@ Validation
     of range, unknown name) is dropped with a ``payload_rejected`` warning naming the key
     and the reason, and counted in :attr:`BusStats.rejected`; it never raises. The
     warning is logged for the 1st, 2nd, 4th, 8th, ... reject on a key (with ``count``),
-    so a flood of garbage is visible but cannot drown the log.
+    so a flood of garbage is visible but cannot drown the log. A payload over
+    ``max_payload`` bytes is rejected before it is copied or decoded, and a valid message
+    is then checked for plausibility by ``guard`` (a service sets it from
+    :mod:`minibus.trust`: steps near its clock's, bounded finite values): an implausible
+    message is a reject like an invalid one.
 """
 
 from __future__ import annotations
@@ -151,6 +155,13 @@ class BusStats:
 
 
 Handler = Callable[..., Awaitable[None] | None]
+
+
+class _Oversize(int):
+    """The size of a payload over the bus's cap, posted instead of its bytes."""
+
+    def __len__(self) -> int:
+        return int(self)
 
 
 class Subscription:
@@ -281,6 +292,8 @@ class Bus:
         self._declared: list[Any] = []
         self._mailbox: Mailbox | None = None
         self._task: asyncio.Task | None = None
+        self.max_payload: int | None = None  #: bytes; larger payloads are rejected undecoded
+        self.guard: Callable[[Message], str | None] | None = None  #: plausibility of a valid message
 
     # lifecycle
     async def start(self) -> None:
@@ -349,8 +362,14 @@ class Bus:
         mailbox = self._require_started()
         sub = Subscription(self, key, model, handler, Policy(policy), maxsize or self.default_maxsize,
                            with_key=with_key)
-        sub.zenoh_sub = self.session.declare_subscriber(
-            key, _inline(lambda sample: mailbox.post(sub, sample.payload.to_bytes(), str(sample.key_expr))))
+        def on_sample(sample) -> None:
+            payload = sample.payload
+            cap = self.max_payload
+            # over the cap: not copied out of Zenoh, only its size crosses into the loop
+            mailbox.post(sub, payload.to_bytes() if cap is None or len(payload) <= cap else _Oversize(len(payload)),
+                         str(sample.key_expr))
+
+        sub.zenoh_sub = self.session.declare_subscriber(key, _inline(on_sample))
         self._subs.add(sub)
         return sub
 
@@ -405,20 +424,33 @@ class Bus:
 
     # decoding and delivery (loop thread)
     def decode(self, key: str, payload: bytes, model: type[M]) -> M | None:
-        """Validate ``payload`` as ``model``; on failure log, count and return ``None``."""
+        """Validate ``payload`` as ``model`` and check it is plausible (``max_payload``,
+        ``guard``); on failure log, count and return ``None``."""
         try:
-            return model.model_validate_json(payload, context=self._context)
+            if isinstance(payload, _Oversize) or (self.max_payload is not None and len(payload) > self.max_payload):
+                reason = f"payload of {len(payload)} bytes is over the {self.max_payload}-byte cap"
+            else:
+                msg = model.model_validate_json(payload, context=self._context)
+                reason = self.guard(msg) if self.guard is not None else None
+                if reason is None:
+                    return msg
         except ValidationError as exc:
             err = exc.errors(include_url=False)[0]
             where = ".".join(str(p) for p in err.get("loc", ())) or "payload"
             reason = f"{where}: {err.get('msg')}" + (f" (+{exc.error_count() - 1} more)" if exc.error_count() > 1 else "")
         except Exception as exc:  # noqa: BLE001 - any undecodable payload is a reject
             reason = f"undecodable payload: {exc}"
+        self.reject(key, model.__name__, reason)
+        return None
+
+    def reject(self, key: str, what: str, reason: str) -> None:
+        """Count and log (1st, 2nd, 4th, ... on a key) a message refused at the edge."""
         self.stats.rejected += 1
+        if key not in self._rejected_on and len(self._rejected_on) >= 1024:  # invented keys: stay bounded
+            self._rejected_on.clear()
         n = self._rejected_on[key] = self._rejected_on.get(key, 0) + 1
         if n & (n - 1) == 0:  # the 1st, 2nd, 4th, 8th... on a key: a flood cannot drown the log
-            self.log.warning("payload_rejected", key=key, model=model.__name__, reason=reason, count=n)
-        return None
+            self.log.warning("payload_rejected", key=key, model=what, reason=reason, count=n)
 
     async def _deliver(self, sub: Subscription, item: Any, key: str) -> None:
         try:

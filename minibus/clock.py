@@ -90,8 +90,13 @@ class Clock(Service):
             self._task.cancel()
             await asyncio.wait({self._task}, timeout=5.0)
 
+    def current_step(self) -> int | None:
+        return self.step
+
     def on_ack(self, ack: TickAck) -> None:
-        if ack.step >= self.step:
+        # only the step being ticked can be acknowledged (an ack of a later step is a lie,
+        # and keeping it would grow without bound), and only by a service it waits for
+        if ack.step == self.step and ack.service in self.phases.get(ack.phase, ()):
             self._acks.setdefault((ack.step, ack.phase), set()).add(ack.service)
             self._ack_event.set()
 

@@ -20,8 +20,9 @@ from minibus.keys import check_segment
 from minibus.model.config import load_yaml
 from minibus.paths import REPO_ROOT, config_file, resolve  # noqa: F401 - re-exported
 from minibus.schemas import Vocabulary
+from minibus.trust import TrustSettings
 
-RUNTIME_SECTIONS = ("robot_id", "bus", "supervisor", "clock", "services")
+RUNTIME_SECTIONS = ("robot_id", "bus", "supervisor", "clock", "services", "trust")
 
 
 def default_config_path(name: str = "robot.yaml") -> Path:
@@ -84,6 +85,7 @@ class RuntimeConfig(BaseModel):
     supervisor: SupervisorPolicy = Field(default_factory=SupervisorPolicy)
     clock: ClockSettings = Field(default_factory=ClockSettings)
     services: list[ServiceSpec] = Field(default_factory=list)
+    trust: TrustSettings = Field(default_factory=TrustSettings)
 
     @field_validator("robot_id")
     @classmethod

@@ -141,6 +141,8 @@ class Feedback(Message):
     user_id: Name | None = None
     t: Seconds = 0.0
     step: Step = 0
+    source: Name = Field("perception", description="perception, or who injected it (cli, a test); "
+                         "feedback is rate-limited per source")
 
 
 # -- homeostasis, clock -----------------------------------------------------------------

@@ -20,6 +20,11 @@ step's decision), so one phase holds a whole chain: dopamine → arbiter → act
 
 Every service publishes a :class:`~minibus.schemas.Health` heartbeat on
 ``health/<name>`` every ``health_period`` seconds and answers queries there.
+
+Trust: before a handler sees a message the bus has checked it against the robot's
+``trust:`` bounds (:mod:`minibus.trust`): payload size, finite bounded values, and a step
+within ``step_window`` of this service's current step (:meth:`current_step`, the last
+tick it took), ticks included, so one forged far-future step cannot stall a service.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from minibus.bus import Bus, BusSettings, Policy
 from minibus.errors import ConfigError
 from minibus.log import get_logger
 from minibus.schemas import Health, Message, Tick, TickAck, Vocabulary
+from minibus.trust import TrustSettings, check
 
 
 class Phase(IntEnum):
@@ -105,6 +111,10 @@ class Service:
             self.params = self.Params.model_validate(ctx.params)
         except ValidationError as exc:
             raise ConfigError(f"service {ctx.name!r}: invalid params: {_first_error(exc)}") from None
+        try:
+            self.trust = TrustSettings.of(ctx.config)
+        except ValidationError as exc:
+            raise ConfigError(f"trust: {_first_error(exc)}") from None
         self.log = get_logger(service=ctx.name, robot_id=ctx.robot_id)
         self.bus: Bus | None = None
         self.started_at = time.time()
@@ -139,6 +149,8 @@ class Service:
         self.bus = bus
         self.keys = bus.keys
         self.log = self.log.bind(pid=os.getpid())
+        bus.max_payload = self.trust.max_payload
+        bus.guard = lambda msg: check(msg, self.current_step(), self.trust)
         await bus.start()
         bus.declare_queryable(self.keys.health(self.name), self.health)
         for sub in self.subscriptions():
@@ -168,6 +180,19 @@ class Service:
             self.log.info("service_stopped")
 
     # -- helpers ---------------------------------------------------------------------------
+    def current_step(self) -> int | None:
+        """The clock step this service is at (``None`` before its first tick: anything goes)."""
+        return self.last_step if self.last_step >= 0 else None
+
+    def ahead_of_clock(self, step: int) -> bool:
+        """``step`` is past the step after this service's last tick: no clock said so yet
+        (the message that starts a step follows its tick), so it is a forgery."""
+        return self.last_step >= 0 and step > self.last_step + 1
+
+    def reject(self, key: str, msg: Message, reason: str) -> None:
+        """Refuse a valid message a handler found implausible (e.g. over its rate): counted."""
+        self.bus.reject(key, type(msg).__name__, reason)
+
     def publish(self, key: str, msg: Message) -> None:
         self.bus.publish(key, msg)
 

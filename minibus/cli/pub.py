@@ -63,7 +63,8 @@ def _build(args, keys, vocab) -> tuple[str, s.Message | str]:
     if args.kind == "feedback":
         sign = 1.0 if args.gesture == "caress" else -1.0
         return keys.feedback(), s.Feedback.model_validate(
-            {"gesture": args.gesture, "reward": sign * abs(args.intensity), "user_id": args.user}, context=ctx)
+            {"gesture": args.gesture, "reward": sign * abs(args.intensity), "user_id": args.user,
+             "source": "cli"}, context=ctx)
     if args.kind == "sensor":
         return keys.sensor(args.device), _sensor(args.device, args.value, args.user)
     model = schema(args.schema)

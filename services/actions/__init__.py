@@ -82,6 +82,9 @@ class ActionService(Service):
                     name=self.action, source=self.name, priority=self.params.priority, duration=60.0))
 
     def on_decision(self, msg: Decision) -> None:
+        if self.ahead_of_clock(msg.step):
+            self.reject(self.keys.decision(), msg, f"step {msg.step} not ticked yet (at {self.last_step})")
+            return
         self.wanted = msg.wants == self.action
         if msg.preview:
             return

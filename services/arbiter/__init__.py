@@ -14,14 +14,19 @@ State
     The running and paused actions (:mod:`services.arbiter.logic`) and a seeded generator
     for exploration (the run's seed and this service's name).
 Failure
-    Motivations naming unknown actions are rejected by the bus layer.
+    Motivations naming unknown actions, or with a step the clock has not ticked, are
+    rejected; previews beyond ``trust.preview_rate`` a second are rejected (the step's
+    motivation still decides), so a flickering stimulus cannot thrash the actuators.
 """
 
 from __future__ import annotations
 
+import time
+
 from minibus.model.config import ModelConfig
 from minibus.schemas import ActionCommand, ActionStatus, Decision, Motivation, Tick
 from minibus.service import Phase, Service, Sub
+from minibus.trust import RateLimiter
 from services.arbiter.logic import ArbiterLogic, ArbiterParams
 
 
@@ -36,6 +41,7 @@ class ArbiterService(Service):
         self.logic = ArbiterLogic(ModelConfig.from_mapping(ctx.config), self.params)
         self.decisions: dict[str, int] = {}
         self.last_decision: Decision | None = None
+        self.previews = RateLimiter(self.trust.preview_rate, self.trust.preview_burst, 1)
 
     async def on_start(self) -> None:
         self.generator = self.rng("exploration")
@@ -49,6 +55,13 @@ class ArbiterService(Service):
             self.logic.running = None
 
     def on_motivation(self, msg: Motivation) -> None:
+        if self.ahead_of_clock(msg.step):
+            self.reject(self.keys.motivation(), msg, f"step {msg.step} not ticked yet (at {self.last_step})")
+            return
+        if msg.preview and not self.previews.allow("preview", time.monotonic()):
+            # a flickering stimulus must not thrash the actions: the step's motivation decides
+            self.reject(self.keys.motivation(), msg, f"previews over {self.trust.preview_rate:g}/s")
+            return
         if not msg.preview and msg.step <= self.acked_step:  # the clock re-sent the step
             if self.last_decision is not None and self.last_decision.step == msg.step:
                 self.publish(self.keys.decision(), self.last_decision)

@@ -25,6 +25,7 @@ Failure
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,7 @@ from minibus.model.dopamine import DopamineEngine
 from minibus.schemas import (ActionStatus, Dopamine, Feedback, HomeostasisState, Motivation, Perception, Stimulus,
                              Tick, UserProfile)
 from minibus.service import Phase, Service, Sub
+from minibus.trust import RateLimiter
 
 
 class DopamineParams(BaseModel):
@@ -79,6 +81,11 @@ class DopamineService(Service):
         self.realtime = True
         self.resumed_from: str | None = None
         self.last_motivation: Motivation | None = None
+        self.t = 0.0
+        tr = self.trust
+        self.feedback_limit = RateLimiter(tr.feedback_rate, tr.feedback_burst, tr.max_sources)
+        self.stimulus_limit = RateLimiter(tr.stimulus_rate, tr.stimulus_burst, tr.max_sources)
+        self.checkpoint_error: str | None = None  # the last save's failure, None once one succeeds
 
     def subscriptions(self) -> list[Sub]:
         k = self.keys
@@ -120,8 +127,18 @@ class DopamineService(Service):
     def on_homeostasis(self, msg: HomeostasisState) -> None:
         self.homeostasis = msg
 
+    def _now(self) -> float:
+        """The time rate limits count in: wall time in real time, the step's time in a
+        simulation (so a seeded run stays the same run)."""
+        return time.monotonic() if self.realtime else self.t
+
     def on_feedback(self, msg: Feedback) -> None:
-        self.feedback += msg.reward
+        if not self.feedback_limit.allow(msg.source, self._now()):
+            self.reject(self.keys.feedback(), msg, f"source {msg.source!r} over {self.trust.feedback_rate:g} "
+                        "feedback messages/s")
+            return
+        bound = self.trust.max_reward  # a step's reward stays within the bound of one message
+        self.feedback = min(bound, max(-bound, self.feedback + msg.reward))
 
     def on_profile(self, msg: UserProfile) -> None:
         default = self.config.users.default_beta
@@ -136,6 +153,10 @@ class DopamineService(Service):
     def on_stimulus(self, msg: Stimulus) -> None:
         """Real time: a stimulus appeared or went: publish the motivations it makes now."""
         if not self.realtime or self.homeostasis is None:
+            return
+        if not self.stimulus_limit.allow(msg.source, self._now()):
+            self.reject(self.keys.stimulus(msg.name), msg, f"source {msg.source!r} over "
+                        f"{self.trust.stimulus_rate:g} stimuli/s")
             return
         i = self.stimuli.index(msg.name)
         if self.preview_perceived is None:
@@ -170,7 +191,7 @@ class DopamineService(Service):
             self.publish(self.keys.motivation(), self.last_motivation)
 
     def on_tick(self, tick: Tick) -> None:
-        self.realtime = tick.mode == "realtime"
+        self.realtime, self.t = tick.mode == "realtime", tick.t
         state = self.homeostasis
         if state is None:  # homeostasis has not spoken yet: nothing to feel, but the arbiter waits
             self.last_motivation = Motivation(step=tick.step, t=tick.t, intensities={})

@@ -4,7 +4,8 @@ Purpose
     The paper's perception manager (§3.2.1): one uniform view of what the robot perceives.
 Subscribes
     ``sensor/photosensor``, ``sensor/rfid``, ``sensor/camera`` (latest), ``sensor/touch``
-    (FIFO), ``stimulus/*`` (FIFO: injected stimuli, source other than perception).
+    (FIFO), ``stimulus/*`` (FIFO: injected stimuli, source other than perception; at most
+    ``trust.stimulus_rate`` a second per source, the rest rejected).
 Publishes
     ``stimulus/<name>`` on each onset/offset, ``perception`` every step (phase PERCEIVE),
     ``feedback`` for each touch (caress positive, hit negative). In real time an onset is
@@ -17,11 +18,14 @@ Failure
 
 from __future__ import annotations
 
+import time
+
 from minibus.bus import Policy
 from minibus.model.config import ModelConfig
 from minibus.schemas import (CameraReading, Feedback, LightReading, Perception, RfidReading, Stimulus, Tick,
                              TouchReading)
 from minibus.service import Phase, Service, Sub
+from minibus.trust import RateLimiter
 from services.perception.logic import Perception as PerceptionLogic
 from services.perception.logic import PerceptionParams
 
@@ -39,6 +43,8 @@ class PerceptionService(Service):
         self.step = 0
         self.realtime = True
         self.seen: dict[str, int] = {}
+        tr = self.trust
+        self.injected = RateLimiter(tr.stimulus_rate, tr.stimulus_burst, tr.max_sources)
 
     def subscriptions(self) -> list[Sub]:
         k = self.keys
@@ -62,6 +68,11 @@ class PerceptionService(Service):
 
     def on_stimulus(self, msg: Stimulus) -> None:
         if msg.source != "perception":
+            now = time.monotonic() if self.realtime else self.t
+            if not self.injected.allow(msg.source, now):
+                self.reject(self.keys.stimulus(msg.name), msg, f"source {msg.source!r} over "
+                            f"{self.trust.stimulus_rate:g} stimuli/s")
+                return
             self.logic.inject(msg.name, msg.present)
             if self.realtime:
                 self._events(publish=False)

@@ -1,0 +1,111 @@
+"""Bounded trust: what makes a valid message *plausible* (the ``trust:`` config section).
+
+A message that parses can still be a lie: a step number far in the future, a reward of
+1.7e308, ten megabytes of JSON, five thousand touches a second. This module holds the
+bounds and the pure checks; the bus layer applies them at the edge (:mod:`minibus.bus`)
+and the services apply the rate limits where they consume a stream. Every violation is a
+*reject*: counted in the service's ``rejected`` counter (``minibus list``) and logged,
+never a state change.
+
+- :class:`TrustSettings`: the bounds (``trust:`` in ``config/robot.yaml``).
+- :func:`check`: the plausibility of one decoded message against the service's current
+  clock step: ``None`` when plausible, else the reason.
+- :class:`RateLimiter`: token buckets per source, over a time the caller supplies (the
+  simulated time of the step in simulation, so a seeded run stays deterministic; wall
+  time in real time).
+
+No bus import: plain functions and small classes, tested with numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class TrustSettings(BaseModel):
+    """The bounds every service applies to what it hears."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    step_window: int = Field(
+        300, ge=1, description="a message's step must be within this many steps of the service's current step")
+    max_payload: int = Field(65536, ge=256, description="bytes; a larger payload is rejected before decoding")
+    max_reward: float = Field(100.0, gt=0, allow_inf_nan=False, description="|feedback reward| bound")
+    max_intensity: float = Field(1e6, gt=0, allow_inf_nan=False,
+                                 description="|motivation intensity| and |dopamine value| bound")
+    max_effect: float = Field(100.0, gt=0, allow_inf_nan=False, description="an action's deficit reduction bound")
+    stimulus_rate: float = Field(5.0, gt=0, description="injected stimulus events per second, per source")
+    stimulus_burst: int = Field(10, ge=1)
+    feedback_rate: float = Field(5.0, gt=0, description="feedback messages per second, per source")
+    feedback_burst: int = Field(10, ge=1)
+    preview_rate: float = Field(2.0, gt=0, description="real time: decisions on previews per second (the "
+                                "arbiter's pause/resume commands between steps)")
+    preview_burst: int = Field(4, ge=1)
+    max_sources: int = Field(32, ge=1, description="sources tracked per stream; the oldest is forgotten")
+
+    @classmethod
+    def of(cls, raw: dict[str, Any] | None) -> "TrustSettings":
+        """The ``trust:`` section of a robot config (defaults when absent)."""
+        section = (raw or {}).get("trust") or {}
+        return cls.model_validate(section)
+
+
+def _bad(x: float, bound: float) -> bool:
+    return not math.isfinite(x) or abs(x) > bound
+
+
+def check(msg: Any, current_step: int | None, s: TrustSettings) -> str | None:
+    """Why ``msg`` is implausible for a service at ``current_step`` (``None``: it is not)."""
+    step = getattr(msg, "step", None)
+    if step is not None and current_step is not None and abs(step - current_step) > s.step_window:
+        return f"step {step} is outside {current_step} ± {s.step_window}"
+    name = type(msg).__name__
+    if name == "Feedback" and _bad(msg.reward, s.max_reward):
+        return f"reward {msg.reward!r} is outside ±{s.max_reward:g}"
+    if name == "Motivation":
+        for field in ("intensities", "anticipation"):
+            for action, x in getattr(msg, field).items():
+                if _bad(x, s.max_intensity):
+                    return f"{field}.{action} {x!r} is outside ±{s.max_intensity:g}"
+    if name == "Decision" and _bad(msg.intensity, s.max_intensity):
+        return f"intensity {msg.intensity!r} is outside ±{s.max_intensity:g}"
+    if name == "Dopamine":
+        for field in ("dopamine", "expected_reward", "value", "reward_dopamine", "pleasure"):
+            if _bad(getattr(msg, field), s.max_intensity):
+                return f"{field} {getattr(msg, field)!r} is outside ±{s.max_intensity:g}"
+    if name == "ActionStatus":
+        for process, x in msg.effect.items():
+            if not math.isfinite(x) or x < 0 or x > s.max_effect:
+                return f"effect.{process} {x!r} is outside 0..{s.max_effect:g}"
+    return None
+
+
+class RateLimiter:
+    """A token bucket per source: ``rate`` tokens a second, at most ``burst`` saved up.
+
+    ``allow(source, now)`` takes a token if there is one. ``now`` is whatever time the
+    caller steps in (seconds); at most ``max_sources`` buckets are kept (the least
+    recently used is forgotten), so a stream of invented source names cannot grow memory.
+    """
+
+    def __init__(self, rate: float, burst: int, max_sources: int = 32) -> None:
+        self.rate, self.burst, self.max_sources = float(rate), float(burst), max_sources
+        self._buckets: OrderedDict[str, tuple[float, float]] = OrderedDict()  # source -> (tokens, at)
+
+    def allow(self, source: str, now: float) -> bool:
+        tokens, at = self._buckets.pop(source, (self.burst, now))
+        tokens = min(self.burst, tokens + max(0.0, now - at) * self.rate)
+        ok = tokens >= 1.0
+        if ok:
+            tokens -= 1.0
+        self._buckets[source] = (tokens, max(at, now))
+        while len(self._buckets) > self.max_sources:
+            self._buckets.popitem(last=False)
+        return ok
+
+    def __len__(self) -> int:
+        return len(self._buckets)
