@@ -2,7 +2,8 @@
 
 :func:`child_main` is the target of the supervisor's ``spawn`` processes. It opens the
 child's own Zenoh session (never inherited across ``fork``), runs the service until
-SIGTERM/SIGINT, stops it cleanly and exits 0. A configuration error exits 2 without a
+SIGTERM/SIGINT, stops it cleanly and exits 0 (3 if a service could not keep its work on
+the way out, e.g. its last checkpoint failed). A configuration error exits 2 without a
 restart (nor does any other user error, such as a missing device or a bad model file);
 the child also asks Linux to SIGTERM it if the supervisor dies, so no orphan is
 left behind.
@@ -25,6 +26,7 @@ from minibus.schemas import Vocabulary
 from minibus.service import Service, ServiceContext
 
 EXIT_CONFIG = 2
+EXIT_LOST = 3  #: the services stopped, but one could not keep its work (e.g. a failed checkpoint)
 
 
 def load_class(path: str) -> type[Service]:
@@ -114,6 +116,10 @@ def child_main(specs: list[dict[str, Any]]) -> None:
     try:
         services = [build_service(spec) for spec in specs]
         asyncio.run(serve_all(services))
+        lost = [f"{s.name}: {s.exit_error}" for s in services if s.exit_error]
+        if lost:
+            print("\n".join(f"minibus: error: {line}" for line in lost), file=sys.stderr, flush=True)
+            sys.exit(EXIT_LOST)
     except ConfigError as exc:
         print(f"minibus: error: {exc}", file=sys.stderr)
         sys.exit(EXIT_CONFIG)

@@ -124,6 +124,7 @@ class Service:
         if ctx.phase is not None:
             self.phase = ctx.phase
         self._heartbeat: asyncio.Task | None = None
+        self.exit_error: str | None = None  #: set by on_stop when the service's work was lost
 
     # -- hooks for subclasses ------------------------------------------------------------
     def subscriptions(self) -> list[Sub]:

@@ -30,7 +30,7 @@ from minibus.bus import Bus, open_session
 from minibus.clock import Clock
 from minibus.config import RuntimeConfig, ServiceSpec
 from minibus.log import get_logger
-from minibus.runner import EXIT_CONFIG, child_main, load_class
+from minibus.runner import EXIT_CONFIG, EXIT_LOST, child_main, load_class
 from minibus.schemas import Vocabulary
 from minibus.service import ServiceContext
 
@@ -149,6 +149,9 @@ class Supervisor:
                 self.log.warning("child_killed", pid=proc.pid, grace=grace)
                 proc.kill()
                 proc.join(2.0)
+        lost = [c.name for c in self.children if c.process is not None and c.process.exitcode == EXIT_LOST]
+        if lost:  # a child could not keep its work (a failed checkpoint): the run did not end well
+            self._fail(f"{', '.join(lost)} could not save its work on the way out (see the error above)", 1)
 
     # -- run -----------------------------------------------------------------------------
     def request_stop(self) -> None:

@@ -16,6 +16,7 @@ from minibus.bus import BusSettings
 from minibus.cli.common import load, positive, seed_arg
 from minibus.errors import UserError
 from minibus.log import configure
+from minibus.statedir import StateLock
 from minibus.summary import SummaryCollector, plot
 from minibus.supervisor import Supervisor
 
@@ -115,6 +116,7 @@ def run(args) -> int:
     if not config.services:
         raise UserError("the config lists no services")
     state, temp_state = _state_dir(args, config.robot_id)
+    lock = StateLock(state).acquire(f"robot {config.robot_id!r} on {config.bus.endpoint}")
     run_options = {"state_dir": str(state.resolve()),
                    "model": str(Path(args.model).resolve()) if args.model else None}
     collector: SummaryCollector | None = None
@@ -157,10 +159,11 @@ def run(args) -> int:
     try:
         code = asyncio.run(sup.run())
     finally:
+        lock.release()
         if temp_state:
             shutil.rmtree(state, ignore_errors=True)
     if sup.error:
         print(f"minibus: error: {sup.error}", file=sys.stderr)
-    elif not temp_state and (state / "dopamine.npz").exists():
+    elif code == 0 and not temp_state and (state / "dopamine.npz").exists():
         print(f"minibus: what the robot learned is in {state / 'dopamine.npz'}", file=sys.stderr)
     return code

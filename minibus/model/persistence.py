@@ -6,9 +6,19 @@ and a format version. Nothing is pickled. Saving is atomic: the data goes to a t
 file in the same directory, is fsync'ed, and replaces the target with ``os.replace`` (then
 the directory is fsync'ed), so a crash leaves either the old model or the new one.
 
+Rotation: ``save(path, engine, keep=N)`` keeps the previous ``N - 1`` checkpoints as
+``<stem>.1.npz`` (the one before), ``<stem>.2.npz``, ...; the newest is hard-linked into
+``.1`` before it is replaced, so at every moment a good file exists. Weights that are not
+all finite are never saved. :func:`load_latest` reads the newest file that is good and
+says which newer ones it had to skip; :func:`clean_stale` removes the temporary files a
+killed save left behind.
+
 Public API::
 
-    save(path, engine) -> Path
+    save(path, engine, keep=1) -> Path        # refuses non-finite weights
+    load_latest(path, engine, keep) -> (Path | None, [(Path, reason), ...])
+    clean_stale(path) -> [Path, ...]
+    rotated(path, keep) -> [Path, ...]
     load(path, config) -> Knowledge          # refuses other robots' files, corrupt files
     load_into(path, engine) -> Knowledge     # load and install into a DopamineEngine
     Knowledge(w, delay_mean, delay_count, names, params)
@@ -55,10 +65,33 @@ def _names(config: ModelConfig) -> dict[str, list[str]]:
     }
 
 
-def save(path: str | Path, engine: DopamineEngine) -> Path:
-    """Write the engine's knowledge to ``path`` atomically."""
+def rotated(path: str | Path, keep: int) -> list[Path]:
+    """``path`` and the names of its ``keep - 1`` older checkpoints, newest first."""
+    path = Path(path)
+    return [path] + [path.with_name(f"{path.stem}.{i}{path.suffix}") for i in range(1, keep)]
+
+
+def clean_stale(path: str | Path) -> list[Path]:
+    """Remove the temporary files of saves of ``path`` that never finished; return them."""
+    path = Path(path)
+    removed = []
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        try:
+            tmp.unlink()
+            removed.append(tmp)
+        except OSError:
+            pass
+    return removed
+
+
+def save(path: str | Path, engine: DopamineEngine, keep: int = 1) -> Path:
+    """Write the engine's knowledge to ``path`` atomically, keeping ``keep - 1`` older ones."""
     path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
+    bad = int((~np.isfinite(engine.w)).sum() + (~np.isfinite(engine.delay_mean)).sum())
+    if bad:
+        raise ModelFileError(f"refusing to save model {path}: {bad} non-finite values "
+                             "(the previous checkpoint is kept)")
     if not directory.is_dir():
         raise ModelFileError(f"cannot save model {path}: directory {directory} does not exist")
     arrays = {
@@ -77,6 +110,14 @@ def save(path: str | Path, engine: DopamineEngine) -> Path:
             np.savez(fh, **arrays)
             fh.flush()
             os.fsync(fh.fileno())
+        names = rotated(path, keep)
+        if keep > 1 and path.exists():
+            for older, newer in zip(reversed(names[1:]), reversed(names[:-1])):
+                if newer.exists() and newer != path:
+                    os.replace(newer, older)
+            if names[1].exists():
+                os.unlink(names[1])
+            os.link(path, names[1])  # the newest is also the one before until it is replaced
         os.replace(tmp, path)
     except BaseException as exc:
         try:
@@ -147,6 +188,29 @@ def load(path: str | Path, config: ModelConfig) -> Knowledge:
         names=names,
         params=params,
     )
+
+
+def load_latest(path: str | Path, engine: DopamineEngine, keep: int) -> tuple[Path | None, list[tuple[Path, str]]]:
+    """Install the newest good checkpoint of ``path`` (or its rotations) into ``engine``.
+
+    Returns the file loaded (``None`` when there is none at all) and the newer files it
+    skipped, each with why. If files exist but none is good, the newest one's error is
+    raised.
+    """
+    skipped: list[tuple[Path, str]] = []
+    first: ModelFileError | None = None
+    for candidate in rotated(path, keep):
+        if not candidate.exists():
+            continue
+        try:
+            load_into(candidate, engine)
+            return candidate, skipped
+        except ModelFileError as exc:
+            first = first or exc
+            skipped.append((candidate, str(exc)))
+    if first is not None:
+        raise first
+    return None, skipped
 
 
 def load_into(path: str | Path, engine: DopamineEngine) -> Knowledge:

@@ -15,16 +15,23 @@ Publishes
 State
     The engine (learned gain vectors and running traces). Learned knowledge is saved
     atomically to ``<state_dir>/dopamine.npz`` every ``checkpoint_every`` steps and on
-    stop; at start the service resumes from that checkpoint if it exists, else from the
-    run's ``--model`` file, else it starts fresh.
+    stop, never with non-finite weights, keeping the ``checkpoint_keep - 1`` previous
+    ones (``dopamine.1.npz``, ...); at start the service removes the temporary files of
+    killed saves and resumes from the newest good checkpoint (a corrupt or non-finite
+    newer one is skipped with a warning naming it), else from the run's ``--model``
+    file, else it starts fresh.
 Failure
     A missing, corrupt or mismatched model file stops the service with one clear line
-    (no restart: it would not help). Feedback arriving with no action to credit goes to
+    (no restart: it would not help). Feedback beyond ``trust.feedback_rate`` a second per
+    source is rejected, and a step's reward stays within ``±trust.max_reward``. If the
+    last checkpoint of a run fails, the process exits with status 3 and says why, so
+    the run does not end as if the robot's learning were saved. Feedback arriving with no action to credit goes to
     ``feedback_action`` (default: the action of the user stimulus).
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -47,6 +54,7 @@ class DopamineParams(BaseModel):
 
     learning: bool = True
     checkpoint_every: int = Field(30, ge=1, description="steps between checkpoints")
+    checkpoint_keep: int = Field(3, ge=1, description="good checkpoints kept (the newest and older ones)")
     model: str | None = Field(None, description="model file to start from (the run's --model wins)")
     feedback_action: str | None = Field(None, description="action credited with feedback when none runs")
 
@@ -99,24 +107,39 @@ class DopamineService(Service):
         ]
 
     async def on_start(self) -> None:
-        resume = self.checkpoint is not None and self.checkpoint.exists()
-        path = self.checkpoint if resume else self.model_path
+        path, resume = None, False
+        if self.checkpoint is not None:
+            for stale in persistence.clean_stale(self.checkpoint):
+                self.log.warning("stale_temp_removed", path=str(stale))
+            # ModelFileError if no checkpoint is good: one clear line, no restart
+            path, skipped = persistence.load_latest(self.checkpoint, self.engine, self.params.checkpoint_keep)
+            for bad, reason in skipped:
+                self.log.warning("checkpoint_skipped", path=str(bad), reason=reason, using=str(path))
+                print(f"minibus: warning: {bad} is unusable ({reason}); resuming from {path}",
+                      file=sys.stderr, flush=True)
+            resume = path is not None
+        if path is None and self.model_path is not None:
+            path = self.model_path
+            persistence.load_into(path, self.engine)
         if path is not None:
-            persistence.load_into(path, self.engine)  # ModelFileError: one clear line, no restart
             self.resumed_from = str(path)
             self.log.info("model_loaded", path=str(path), resumed=resume,
                           w_sum=round(float(np.abs(self.engine.w).sum()), 6))
 
     async def on_stop(self) -> None:
         self.save()
+        if self.checkpoint_error is not None:  # the run's end must not claim it was saved
+            self.exit_error = f"what the robot learned could not be saved: {self.checkpoint_error}"
 
     def save(self) -> None:
         if self.checkpoint is not None and self.engine.learning:
             try:
                 self.checkpoint.parent.mkdir(parents=True, exist_ok=True)
-                persistence.save(self.checkpoint, self.engine)
+                persistence.save(self.checkpoint, self.engine, keep=self.params.checkpoint_keep)
+                self.checkpoint_error = None
             except (OSError, ModelFileError) as exc:  # the previous checkpoint is intact (atomic save)
                 self.bus.stats.errors += 1
+                self.checkpoint_error = str(exc)
                 self.log.error("checkpoint_failed", path=str(self.checkpoint), reason=str(exc))
 
     # -- inputs ----------------------------------------------------------------------------

@@ -1,0 +1,68 @@
+"""Issue 10's attacks on a running robot, in subprocesses: learning that cannot be lost,
+a watchdog, a robot split in parts."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+
+from minibus.config import REPO_ROOT, read_yaml
+from minibus.model import persistence
+from minibus.model.config import ModelConfig
+from minibus.model.dopamine import DopamineEngine
+from tests.system.test_robot import robot
+from tests.system.test_supervisor import DEMO
+
+CONFIG = ModelConfig.from_mapping(read_yaml(REPO_ROOT / "config" / "robot.yaml"))
+
+
+def test_a_second_robot_on_the_same_state_directory_is_a_clear_error(cli_factory, tmp_path):
+    state = tmp_path / "state"
+    first = cli_factory(DEMO)
+    sup = first.up("--tick", "0.1", "--state", str(state))
+    first.wait_for(lambda: "talker" in first.services(), 20, "first robot up")
+    second = cli_factory(DEMO)  # another endpoint, the same state
+    res = second.run("up", "--tick", "0.1", "--state", str(state), timeout=30)
+    assert res.returncode == 2
+    assert f"state directory {state} is in use by another robot (pid {sup.pid}" in res.stderr
+    assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    sup.send_signal(signal.SIGINT)
+    first.finish(sup, timeout=20)
+    assert sup.returncode == 0
+
+
+def test_a_corrupt_newest_checkpoint_falls_back_to_the_previous_and_stale_temps_go(cli_factory, tmp_path):
+    state = tmp_path / "state"
+    state.mkdir()
+    ckpt = state / "dopamine.npz"
+    good = DopamineEngine(CONFIG)
+    good.w[:] = 0.25
+    persistence.save(ckpt, good, keep=3)
+    persistence.save(ckpt, good, keep=3)  # now dopamine.npz and dopamine.1.npz
+    ckpt.write_bytes(b"torn by a full disk")
+    stale = state / ".dopamine.npz.k1ll3d.tmp"
+    stale.write_bytes(b"half a save")
+    cli = cli_factory(robot())
+    res = cli.run("up", "--sim", "--steps", "5", "--state", str(state), timeout=120)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert f"{ckpt} is unusable" in res.stderr and f"resuming from {state / 'dopamine.1.npz'}" in res.stderr
+    assert not stale.exists()
+    assert np.isfinite(persistence.load(ckpt, CONFIG).w).all()  # the run saved a good newest one again
+
+
+def test_a_failed_last_checkpoint_makes_the_run_fail_and_say_so(cli_factory, tmp_path):
+    state = tmp_path / "state"
+    cli = cli_factory(robot())
+    sup = cli.up("--tick", "0.1", "--state", str(state))
+    cli.wait_for(lambda: cli.services().get("dopamine", {}).get("msgs_out", 0) > 3, 60, "dopamine stepping")
+    # the disk goes away under the robot (root can write a read-only directory, not this)
+    os.rename(state, tmp_path / "moved")
+    state.write_text("not a directory")
+    sup.send_signal(signal.SIGINT)
+    _, err = cli.finish(sup, timeout=30)
+    assert sup.returncode == 1, err[-2000:]
+    assert "what the robot learned could not be saved" in err
+    assert "what the robot learned is in" not in err
