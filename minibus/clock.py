@@ -90,6 +90,14 @@ class Clock(Service):
             self._task.cancel()
             await asyncio.wait({self._task}, timeout=5.0)
 
+    def drop(self, names: set[str]) -> None:
+        """Stop waiting for ``names`` (their group was given up): the robot runs on without them."""
+        for phase in self.phases:
+            self.phases[phase] -= names
+        self.expected -= names
+        self._ack_event.set()
+        self._alive_event.set()
+
     def current_step(self) -> int | None:
         return self.step
 

@@ -67,6 +67,10 @@ class SupervisorPolicy(BaseModel):
     backoff_max: float = Field(10.0, ge=0)
     stop_grace: float = Field(5.0, gt=0, description="seconds a child has to stop before SIGKILL")
     health_period: float = Field(1.0, gt=0, description="seconds between health heartbeats")
+    watchdog: float = Field(10.0, ge=0, description="seconds a running child may stay silent (no health "
+                            "heartbeat) before it is killed and restarted; 0: no watchdog")
+    isolate: list[str] = Field(default_factory=lambda: ["devices"], description="groups that, when they keep "
+                               "crashing, are given up alone: the robot runs on without them, degraded")
 
 
 class ClockSettings(BaseModel):

@@ -112,6 +112,10 @@ class Keys:
     def health(self, service: str) -> str:
         return self._k("health", check_segment(service, "service name"))
 
+    def supervisor(self, name: str) -> str:
+        """A supervisor's status (queryable): the state of every group it runs."""
+        return self._k("supervisor", check_segment(name, "supervisor name"))
+
     def alive(self, service: str) -> str:
         return self._k("alive", check_segment(service, "service name"))
 

@@ -305,3 +305,24 @@ class Health(Message):
     restarts: int = 0
     state: Literal["starting", "running", "stopping"] = "running"
 
+
+
+class GroupState(BaseModel):
+    """One child process of a supervisor, as the supervisor sees it."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    state: Literal["starting", "running", "restarting", "failed"]
+    services: list[Annotated[str, Field(max_length=64)]]
+    pid: int | None = None
+    restarts: int = 0
+    reason: str = Field("", max_length=300)
+
+
+class SupervisorStatus(Message):
+    """What one ``minibus up`` runs: ``degraded`` when a group was isolated (failed)."""
+
+    supervisor: Name
+    host: str = Field(max_length=255)
+    state: Literal["running", "degraded", "stopping"]
+    groups: dict[Annotated[str, Field(max_length=64)], GroupState] = Field(default_factory=dict)

@@ -4,11 +4,20 @@ Policy (one-for-one, from the ``supervisor:`` config section): every enabled ser
 runs in its own child process, started with the ``spawn`` method so no Zenoh session
 crosses a ``fork``. A child that dies is restarted after ``backoff_initial * 2**k``
 seconds (capped at ``backoff_max``); a child that dies more than ``max_restarts`` times
-within ``window`` seconds makes the supervisor stop everything and exit 1. A child that
+within ``window`` seconds makes the supervisor stop everything and exit 1, unless its
+group is listed in ``isolate`` (default: ``devices``): then that group alone is given up
+(state ``failed``), the clock stops waiting for its services, and the robot runs on
+*degraded*, saying so. A child that
 exits with status 2 (a configuration or other user error) is not restarted: the
 supervisor stops and exits 2. Any other exit it was not asked for, status 0 included, is
 a crash: a robot's services are meant to run until they are stopped. On SIGINT/SIGTERM every child gets SIGTERM, then SIGKILL after ``stop_grace``
 seconds, and the supervisor exits 0.
+
+Watchdog: the supervisor hears every service's health heartbeat (``health/<name>``,
+every ``health_period`` s). A running child none of whose services has been heard for
+``watchdog`` seconds (after a start: that plus ``clock.startup_timeout``) is hung (``kill -STOP``, a stuck loop):
+it is killed and restarted like a crashed one. Its state and every group's (starting,
+running, restarting, failed) are answered on ``supervisor/<id>`` for ``minibus list``.
 
 The supervisor hosts the embedded Zenoh router (bus mode ``embedded``) and runs the
 clock in its own process, on a client session of its own (the router's threads only
@@ -20,7 +29,10 @@ from __future__ import annotations
 
 import asyncio
 import multiprocessing as mp
+import os
 import signal
+import socket
+import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -31,8 +43,9 @@ from minibus.clock import Clock
 from minibus.config import RuntimeConfig, ServiceSpec
 from minibus.log import get_logger
 from minibus.runner import EXIT_CONFIG, EXIT_LOST, child_main, load_class
-from minibus.schemas import Vocabulary
+from minibus.schemas import GroupState, Health, SupervisorStatus, Vocabulary
 from minibus.service import ServiceContext
+from minibus.trust import check
 
 _SPAWN = mp.get_context("spawn")
 
@@ -48,6 +61,10 @@ class Child:
     failures: deque = field(default_factory=deque)
     restart_at: float | None = None
     stopping: bool = False
+    state: str = "starting"  #: starting, running, restarting, failed
+    started_at: float = 0.0
+    heard_at: float | None = None  #: the last heartbeat of one of its services since its start
+    reason: str = ""
 
 
 class Supervisor:
@@ -81,6 +98,7 @@ class Supervisor:
         self.bus: Bus | None = None
         self.clock: Clock | None = None
         self._stop = asyncio.Event()
+        self.name = f"supervisor_{os.getpid()}"
 
     # -- children ------------------------------------------------------------------------
     def _spec(self, child: Child, spec: ServiceSpec) -> dict[str, Any]:
@@ -101,6 +119,7 @@ class Supervisor:
                                        daemon=False)
         child.process.start()
         child.restart_at = None
+        child.state, child.started_at, child.heard_at = "starting", time.monotonic(), None
         self.log.info("child_started", child=child.name, pid=child.process.pid, restarts=child.restarts)
 
     def _check(self, child: Child, now: float) -> None:
@@ -110,7 +129,10 @@ class Supervisor:
             if now >= child.restart_at:
                 self._start(child)
             return
-        if proc is None or proc.exitcode is None:
+        if child.state == "failed" or proc is None:
+            return
+        if proc.exitcode is None:
+            self._watch(child, now)
             return
         code = proc.exitcode
         proc.join()
@@ -122,13 +144,62 @@ class Supervisor:
         while child.failures and now - child.failures[0] > policy.window:
             child.failures.popleft()
         if len(child.failures) > policy.max_restarts:
-            self._fail(f"service {child.name!r} keeps crashing ({len(child.failures)} exits in "
-                       f"{policy.window:g} s); giving up", 1)
+            why = f"{len(child.failures)} exits in {policy.window:g} s"
+            if child.name in policy.isolate:
+                self._isolate(child, why)
+            else:
+                self._fail(f"service {child.name!r} keeps crashing ({why}); giving up", 1)
             return
         delay = min(policy.backoff_initial * 2 ** (len(child.failures) - 1), policy.backoff_max)
         child.restarts += 1
         child.restart_at = now + delay
+        child.state = "restarting"
         self.log.warning("child_restart_scheduled", child=child.name, delay=delay, restarts=child.restarts)
+
+    def _watch(self, child: Child, now: float) -> None:
+        """Kill a running child whose services have all been silent for ``watchdog`` s."""
+        timeout = self.config.supervisor.watchdog
+        if timeout <= 0:
+            return
+        # a start (spawn, imports, loading a model) may take longer than a beat on a busy machine
+        grace = max(timeout, self.config.clock.startup_timeout)
+        since = child.heard_at if child.heard_at is not None else child.started_at + grace
+        if now - since > timeout:
+            child.reason = f"silent for {now - since:.1f} s (no health heartbeat)"
+            self.log.error("child_unresponsive", child=child.name, pid=child.process.pid, silent=round(now - since, 1))
+            print(f"minibus: warning: {child.name} (pid {child.process.pid}) is {child.reason}: killed, "
+                  "to be restarted", file=sys.stderr, flush=True)
+            child.process.kill()  # SIGKILL works on a stopped process too; _check restarts it
+
+    def _on_health(self, msg: Health) -> None:
+        for child in self.children:
+            if child.process is not None and msg.pid == child.process.pid:
+                child.heard_at = time.monotonic()
+                if child.state == "starting":
+                    child.state = "running"
+                return
+
+    def _isolate(self, child: Child, why: str) -> None:
+        child.state, child.reason = "failed", f"keeps crashing ({why})"
+        names = {spec.name for spec in child.specs}
+        if self.clock is not None:
+            self.clock.drop(names)
+        self.log.error("group_isolated", child=child.name, reason=why)
+        print(f"minibus: warning: {child.name} keeps crashing ({why}): given up; the robot runs on "
+              f"without {', '.join(sorted(names))} (degraded)", file=sys.stderr, flush=True)
+
+    @property
+    def degraded(self) -> bool:
+        return any(c.state == "failed" for c in self.children)
+
+    def status(self) -> SupervisorStatus:
+        return SupervisorStatus(
+            supervisor=self.name, host=socket.gethostname()[:255],
+            state="stopping" if self._stop.is_set() else "degraded" if self.degraded else "running",
+            groups={c.name: GroupState(state=c.state, services=[s.name for s in c.specs],
+                                       pid=c.process.pid if c.process is not None and c.state != "failed" else None,
+                                       restarts=c.restarts, reason=c.reason[:300])
+                    for c in self.children})
 
     def _fail(self, message: str, code: int) -> None:
         if self.error is None:
@@ -167,7 +238,12 @@ class Supervisor:
         try:
             self.session = open_session(bus_settings)
             self.bus = Bus(self.session, self.config.robot_id, self.vocabulary, log=self.log)
+            trust = self.config.trust
+            self.bus.max_payload = trust.max_payload  # the summary's traces: steps near the clock's
+            self.bus.guard = lambda msg: check(msg, self.clock.step if self.clock else None, trust)
             await self.bus.start()
+            self.bus.subscribe(self.bus.keys.health("*"), Health, self._on_health, maxsize=10_000)
+            self.bus.declare_queryable(self.bus.keys.supervisor(self.name), self.status)
             for child in self.children:
                 self._start(child)
             await self._start_clock()

@@ -1,4 +1,11 @@
-"""``minibus list``: the services alive now, from their liveliness tokens and health."""
+"""``minibus list``: the services alive now, from their liveliness tokens and health.
+
+Each row has the service's ``state`` as its supervisor sees it (``running``,
+``starting``, ``restarting``, ``failed``); services of a group that is restarting or was
+given up are listed too, without a pid. A first line says each supervisor's state
+(``running``, or ``degraded`` when a group was given up) in the table view; with
+``--json`` it is the ``robot_state`` of every row.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +14,7 @@ import json
 
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, positive
-from minibus.schemas import Health
+from minibus.schemas import Health, SupervisorStatus
 
 
 def register(sub) -> None:
@@ -20,31 +27,56 @@ def register(sub) -> None:
 
 async def survey(bus: Bus, timeout: float) -> list[dict]:
     """Every live service with its latest health (fields None when it did not answer)."""
-    names = sorted(bus.keys.service_of(k, "alive") for k in await bus.alive(bus.keys.alive("*"), timeout))
-    health = {h.service: h for _k, h in await bus.query(bus.keys.health("*"), Health, timeout)}
-    rows = []
-    for name in names:
-        h = health.get(name)
-        rows.append({"service": name, **(h.model_dump(exclude={"v", "service"}) if h else {})})
+    rows, _sups = await survey_all(bus, timeout)
     return rows
+
+
+async def survey_all(bus: Bus, timeout: float) -> tuple[list[dict], list[SupervisorStatus]]:
+    """The rows of :func:`survey` and the supervisors' statuses."""
+    names = {bus.keys.service_of(k, "alive") for k in await bus.alive(bus.keys.alive("*"), timeout)}
+    health = {h.service: h for _k, h in await bus.query(bus.keys.health("*"), Health, timeout)}
+    sups = [s for _k, s in await bus.query(bus.keys.supervisor("*"), SupervisorStatus, timeout)]
+    group_of = {}
+    for sup in sups:
+        for group in sup.groups.values():
+            for name in group.services:
+                group_of[name] = (sup, group)
+                if group.state in ("restarting", "failed"):
+                    names.add(name)  # not alive now, and the user must see why
+    rows = []
+    for name in sorted(names):
+        h = health.get(name)
+        row = {"service": name, **(h.model_dump(exclude={"v", "service"}) if h else {})}
+        if name in group_of:
+            sup, group = group_of[name]
+            row["state"] = group.state
+            row["robot_state"] = sup.state
+            if group.state in ("restarting", "failed"):
+                row["pid"] = None if group.state == "failed" or name not in health else row.get("pid")
+                row["restarts"] = group.restarts
+                if group.reason:
+                    row["reason"] = group.reason
+        rows.append(row)
+    return rows, sups
 
 
 async def _list(args, settings, robot) -> list[dict]:
     bus = Bus(open_session(settings), robot, owns_session=True)
     await bus.start()
     try:
-        return await survey(bus, args.timeout)
+        return await survey_all(bus, args.timeout)
     finally:
         await bus.close()
 
 
-COLUMNS = ("service", "pid", "host", "uptime", "msgs_in", "msgs_out", "rejected", "dropped", "errors", "restarts")
+COLUMNS = ("service", "state", "pid", "host", "uptime", "msgs_in", "msgs_out", "rejected", "dropped", "errors",
+           "restarts")
 
 
 def run(args) -> int:
     config, _raw, _vocab = load(args)
     settings, robot = client_settings(args, config)
-    rows = asyncio.run(_list(args, settings, robot))
+    rows, sups = asyncio.run(_list(args, settings, robot))
     if args.json:
         for row in rows:
             print(json.dumps(row))
@@ -52,6 +84,10 @@ def run(args) -> int:
     if not rows:
         print(f"no services alive for robot {robot!r} at {', '.join(settings.connect)}")
         return 0
+    for sup in sups:
+        failed = [f"{g} ({st.reason})" if st.reason else g for g, st in sup.groups.items() if st.state == "failed"]
+        print(f"robot {robot!r}, {sup.supervisor} on {sup.host}: {sup.state}"
+              + (f"; given up: {', '.join(failed)}" if failed else ""))
     table = [[("-" if r.get(c) is None else f"{r[c]:.1f}" if c == "uptime" else str(r[c])) for c in COLUMNS]
              for r in rows]
     widths = [max(len(c), *(len(t[i]) for t in table)) for i, c in enumerate(COLUMNS)]

@@ -66,3 +66,46 @@ def test_a_failed_last_checkpoint_makes_the_run_fail_and_say_so(cli_factory, tmp
     assert sup.returncode == 1, err[-2000:]
     assert "what the robot learned could not be saved" in err
     assert "what the robot learned is in" not in err
+
+
+# -- the watchdog -------------------------------------------------------------------------
+
+def test_a_stopped_arbiter_is_killed_and_restarted_by_the_watchdog(cli_factory, tmp_path):
+    """kill -STOP of the arbiter used to mean 0 decisions for as long as it stayed stopped."""
+    raw = robot()
+    raw["supervisor"]["watchdog"] = 2.0
+    cli = cli_factory(raw)
+    sup = cli.up("--tick", "0.1", "--state", str(tmp_path / "state"))
+    pid = cli.wait_for(lambda: cli.services().get("arbiter", {}).get("pid"), 60, "arbiter up")
+    cli.wait_for(lambda: cli.services().get("arbiter", {}).get("msgs_out", 0) > 3, 30, "arbiter deciding")
+    os.kill(pid, signal.SIGSTOP)
+    new = cli.wait_for(lambda: (a := cli.services().get("arbiter")) and a.get("pid") not in (None, pid) and a,
+                       30, "arbiter restarted with a new pid")
+    assert new["restarts"] == 1 and new["state"] in ("starting", "running")
+    res = cli.run("echo", "decision", "--json", "--count", "3", "--timeout", "20")
+    assert res.returncode == 0, res.stderr  # decisions again
+    sup.send_signal(signal.SIGINT)
+    _, err = cli.finish(sup, timeout=30)
+    assert sup.returncode == 0, err[-2000:]
+    assert f"arbiter (pid {pid}) is silent for" in err
+
+
+def test_a_crash_looping_device_group_is_isolated_and_the_robot_runs_on_degraded(cli_factory):
+    config = {**DEMO, "services": [*DEMO["services"],
+                                   {"name": "flaky", "class": "minibus.demo:Crasher", "group": "devices",
+                                    "params": {"after": 0.05}}]}
+    cli = cli_factory(config)
+    sup = cli.up("--tick", "0.1")
+    rows = cli.wait_for(lambda: (s := cli.services()) and s.get("flaky", {}).get("state") == "failed" and s,
+                        60, "the device group given up")
+    assert rows["flaky"]["robot_state"] == "degraded" and rows["flaky"]["pid"] is None
+    assert rows["talker"]["state"] == "running"
+    heard = rows["listener"].get("msgs_in", 0)
+    cli.wait_for(lambda: cli.services().get("listener", {}).get("msgs_in", 0) > heard + 5, 20, "robot running on")
+    table = cli.run("list", "--timeout", "0.5").stdout
+    assert "degraded; given up: devices (keeps crashing" in table
+    assert sup.poll() is None
+    sup.send_signal(signal.SIGINT)
+    _, err = cli.finish(sup, timeout=30)
+    assert sup.returncode == 0
+    assert "devices keeps crashing" in err and "(degraded)" in err
