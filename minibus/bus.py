@@ -17,6 +17,14 @@ Threads
     newer ones beyond that (commands). One consumer task per bus hands messages to their
     handlers in arrival order, one at a time, so a service's handlers never race.
 
+Publishing
+    :meth:`Bus.publish` never blocks the loop: it hands the encoded message to the bus's
+    sender thread (:class:`Sender`), which does the Zenoh ``put``s in order. Zenoh's
+    ``BLOCK`` congestion control (a lost tick or acknowledgement would stall a
+    lock-stepped run) then blocks that thread, not the service: a stalled router cannot
+    freeze a service's handlers, timers or heartbeat. At most ``max_pending`` messages
+    (and 16 MB) wait; beyond that a message is dropped and counted (``dropped``).
+
 Validation
     Payloads are decoded with the subscription's pydantic model and the robot's
     :class:`~minibus.schemas.Vocabulary`. An invalid payload (not JSON, wrong schema, out
@@ -37,6 +45,9 @@ import collections
 import enum
 import inspect
 import json
+import queue
+import threading
+import time
 from dataclasses import dataclass
 from typing import Any, Awaitable, Callable, Literal, TypeVar
 
@@ -174,6 +185,7 @@ class Subscription:
         self.policy, self.maxsize, self.kind, self.with_key = Policy(policy), maxsize, kind, with_key
         self.is_async = inspect.iscoroutinefunction(handler)
         self.pending = 0
+        self.overflows = 0
         self.last_entry: list | None = None
         self.zenoh_sub: Any = None
 
@@ -192,6 +204,8 @@ class Mailbox:
     validated as it is accepted (``decode``), before it takes a place in the queue: a
     flood of garbage is rejected and counted, and never pushes a valid message out.
     """
+
+    DRAIN_BATCH = 1024  #: samples accepted per turn of the loop at most
 
     def __init__(self, loop: asyncio.AbstractEventLoop, stats: BusStats, log,
                  decode: Callable[[str, bytes, type], Any] | None = None) -> None:
@@ -219,8 +233,14 @@ class Mailbox:
     def _drain(self) -> None:
         self._scheduled = False  # before popping: a post after this schedules a new drain
         inbox, accept = self._inbox, self._accept
-        while inbox:
+        # only what was posted before this drain began: under a flood the Zenoh threads
+        # refill the inbox faster than it empties, and a drain that ran until it was empty
+        # never gave the loop back (seen: `minibus echo` deaf to SIGINT for good)
+        for _ in range(min(len(inbox), self.DRAIN_BATCH)):
             accept(*inbox.popleft())
+        if inbox and not self._scheduled:
+            self._scheduled = True
+            self._loop.call_soon(self._drain)  # after whatever else is ready (the consumer, signals)
 
     def _accept(self, sub: Subscription | None, item: Any, key: str) -> None:
         if self._closed:
@@ -237,7 +257,9 @@ class Mailbox:
                 self._stats.dropped += 1
             elif sub.policy is Policy.FIFO and sub.pending >= sub.maxsize:
                 self._stats.dropped += 1
-                self._log.warning("queue_overflow", key=key, maxsize=sub.maxsize)
+                sub.overflows += 1
+                if sub.overflows & (sub.overflows - 1) == 0:  # 1st, 2nd, 4th...: a flood cannot drown the log
+                    self._log.warning("queue_overflow", key=key, maxsize=sub.maxsize, count=sub.overflows)
                 return
             sub.pending += 1
             sub.last_entry = entry
@@ -246,10 +268,16 @@ class Mailbox:
 
     async def run(self, deliver: Callable[[Subscription, Any, str], Awaitable[None]]) -> None:
         queue = self._queue
+        streak = 0
         while True:
             if not queue:
                 self._wake.clear()
                 await self._wake.wait()
+                streak = 0
+                continue
+            streak += 1
+            if streak % self.DRAIN_BATCH == 0:  # sync handlers never yield: give the loop a turn
+                await asyncio.sleep(0)
                 continue
             sub, item, key = queue.popleft()
             if sub is None:
@@ -263,6 +291,68 @@ class Mailbox:
         self._closed = True
         self._queue.clear()
         self._inbox.clear()
+
+
+# -- publishing off the loop -------------------------------------------------------------
+
+
+class Sender:
+    """A thread that runs a bus's ``put``s, in the order they were asked for.
+
+    ``send(publisher, payload)`` returns at once (``False``, and nothing is sent, when
+    ``max_pending`` messages already wait: the router has stalled). ``close(timeout)``
+    sends what is pending, then ends the thread (within ``timeout``, or abandons it: it
+    is a daemon, blocked in Zenoh on a dead router).
+    """
+
+    def __init__(self, name: str, max_pending: int = 10_000, max_bytes: int = 16 << 20) -> None:
+        self.max_pending, self.max_bytes = max_pending, max_bytes
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._pending = 0
+        self._bytes = 0
+        self._lock = threading.Lock()
+        self.failed = 0
+        self._thread = threading.Thread(target=self._run, name=f"{name}-sender", daemon=True)
+        self._thread.start()
+
+    def send(self, publisher, payload: str) -> bool:
+        with self._lock:
+            if self._pending >= self.max_pending or self._bytes + len(payload) > self.max_bytes:
+                return False
+            self._pending += 1
+            self._bytes += len(payload)
+        self._queue.put((publisher, payload))
+        return True
+
+    @property
+    def pending(self) -> int:
+        return self._pending
+
+    def _run(self) -> None:
+        get = self._queue.get
+        while True:
+            item = get()
+            if item is None:
+                return
+            publisher, payload = item
+            try:
+                publisher.put(payload)
+            except Exception:  # noqa: BLE001 - undeclared on close, session gone: nothing to send to
+                self.failed += 1
+            with self._lock:
+                self._pending -= 1
+                self._bytes -= len(payload)
+
+    def flush(self, timeout: float) -> bool:
+        """Wait (bounded) until every message asked for has been handed to Zenoh."""
+        deadline = time.monotonic() + timeout
+        while self._pending and time.monotonic() < deadline:
+            time.sleep(0.001)
+        return not self._pending
+
+    def close(self, timeout: float = 2.0) -> None:
+        self._queue.put(None)
+        self._thread.join(timeout)
 
 
 # -- the bus ----------------------------------------------------------------------------
@@ -288,6 +378,7 @@ class Bus:
         self.owns_session = owns_session
         self.default_maxsize = default_maxsize
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._sender: Sender | None = None
         self._subs: set[Subscription] = set()
         self._declared: list[Any] = []
         self._mailbox: Mailbox | None = None
@@ -312,6 +403,10 @@ class Bus:
             except Exception:  # already gone with the session
                 pass
         self._declared.clear()
+        if self._sender is not None:  # what was published before close still goes out (bounded)
+            await asyncio.to_thread(self._sender.flush, 2.0)
+            self._sender.close(0.5)
+            self._sender = None
         for pub in self._publishers.values():
             try:
                 pub.undeclare()
@@ -343,8 +438,15 @@ class Bus:
         if pub is None:
             pub = self._publishers[key] = self.session.declare_publisher(
                 key, congestion_control=zenoh.CongestionControl.BLOCK)
-        pub.put(msg.model_dump_json())
-        self.stats.msgs_out += 1
+        if self._sender is None:
+            self._sender = Sender(self.keys.robot_id)
+        if self._sender.send(pub, msg.model_dump_json()):
+            self.stats.msgs_out += 1
+        else:
+            self.stats.dropped += 1
+            n = self.stats.dropped
+            if n & (n - 1) == 0:
+                self.log.warning("publish_stalled", key=key, pending=self._sender.max_pending, dropped=n)
 
     def publish_raw(self, key: str, payload: bytes | str) -> None:
         """Publish bytes as they are (tools and tests that inject raw payloads)."""

@@ -160,5 +160,6 @@ async def test_stimulus_toggles_do_not_thrash_the_actions(router):
         assert {m.command for m in commands.messages} <= {"pause", "resume"}
         assert sent > 1000
         # preview_burst decisions at once, then preview_rate a second, one command each
-        assert 1 <= n <= 4 + 2.0 * elapsed + 1, f"{n} commands for {sent} toggles in {elapsed:.1f} s"
-        assert arbiter.health().rejected >= sent - n - 1
+        allowed = 4 + 2.0 * elapsed + 1  # previews decided on: the burst, then the rate
+        assert 1 <= n <= allowed, f"{n} commands for {sent} toggles in {elapsed:.1f} s"
+        assert arbiter.health().rejected >= sent - allowed

@@ -109,3 +109,48 @@ def test_a_crash_looping_device_group_is_isolated_and_the_robot_runs_on_degraded
     _, err = cli.finish(sup, timeout=30)
     assert sup.returncode == 0
     assert "devices keeps crashing" in err and "(degraded)" in err
+
+
+# -- echo and SIGINT ----------------------------------------------------------------------
+
+def test_echo_stops_on_sigint_while_its_topic_floods(cli_factory):
+    """`minibus echo` once did not exit within 10 s of SIGINT: the mailbox's drain ran until
+    the inbox was empty, and under a flood it never was, so the loop never ran the
+    signal's cancellation (reproduced 6/6 with this flood before the fix)."""
+    import threading
+
+    from minibus.keys import Keys
+    from minibus.schemas import HomeostasisState
+    from minibus.testing import Router
+
+    d = {"fatigue": 10.0, "hunger": 60.0, "thirst": 10.0, "boredom": 10.0}
+    payload = HomeostasisState(step=1, t=1.0, deficits=d, before=d, wellbeing=80.0).model_dump_json()
+    cli = cli_factory(DEMO)
+    with Router(robot_id="mini") as router:
+        session = router.session()
+        stop = threading.Event()
+
+        def flood() -> None:
+            pub = session.declare_publisher(Keys("mini").homeostasis_state())
+            deadline = time.monotonic() + 90  # bounded whatever happens
+            while not stop.is_set() and time.monotonic() < deadline:
+                for _ in range(200):
+                    pub.put(payload)
+                time.sleep(0.001)
+
+        thread = threading.Thread(target=flood, daemon=True)
+        thread.start()
+        try:
+            echo = cli.start("echo", "homeostasis", "--json", "--robot", "mini", "--connect", router.endpoint,
+                             "--timeout", "120")
+            cli.wait_for(lambda: echo.out_path.stat().st_size > 0, 60, "echo printing the flood")
+            echo.send_signal(signal.SIGINT)
+            start = time.monotonic()
+            try:
+                echo.wait(timeout=10)
+            except Exception:  # noqa: BLE001 - the failure this test is about; the fixture kills it
+                pass
+            assert echo.returncode == 0, f"echo still running {time.monotonic() - start:.0f} s after SIGINT"
+        finally:
+            stop.set()
+            thread.join(10)
