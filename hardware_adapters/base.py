@@ -117,12 +117,29 @@ class ChangeFilter:
         return True
 
 
+class Recent(list):
+    """A list that keeps only its last ``maxlen`` items (a robot runs for days: a record
+    of every command or reading would grow without bound)."""
+
+    def __init__(self, maxlen: int = 256) -> None:
+        super().__init__()
+        self.maxlen = maxlen
+        self.total = 0  #: items ever appended
+
+    def append(self, item: Any) -> None:
+        super().append(item)
+        self.total += 1
+        if len(self) > self.maxlen:
+            del self[: len(self) - self.maxlen]
+
+
 class ActuatorAdapter(Adapter):
-    """A device driven by :class:`ActuatorCommand`; ``history`` records every command applied."""
+    """A device driven by :class:`ActuatorCommand`; ``history`` records the last 256
+    commands applied (``history.total``: how many ever)."""
 
     def __init__(self, params: dict[str, Any] | None = None, *, log=None) -> None:
         super().__init__(params, log=log)
-        self.history: list[ActuatorCommand] = []
+        self.history: Recent = Recent()
 
     def apply(self, command: ActuatorCommand) -> None:
         """Drive the device; record ``command`` in ``history`` (also when the device failed)."""

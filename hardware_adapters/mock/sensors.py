@@ -12,7 +12,7 @@ from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from hardware_adapters.base import ChangeFilter, SensorAdapter
+from hardware_adapters.base import ChangeFilter, Recent, SensorAdapter
 from minibus.errors import ConfigError
 from minibus.schemas import Message
 
@@ -29,7 +29,8 @@ class MockSensor(SensorAdapter):
 
     Level-like devices (``every_reading = False``) report the newest injected reading if
     it differs from the last one reported; touch (``every_reading = True``) reports every
-    injected reading, one per poll, in order. ``injected`` keeps everything it was told.
+    injected reading, one per poll, in order (the last 1,024 not yet polled). ``injected``
+    keeps the last 256 readings it was told.
     """
 
     Params = MockParams
@@ -45,9 +46,9 @@ class MockSensor(SensorAdapter):
             raise ConfigError(f"{type(self).__name__}: invalid scenario reading: "
                               f"{'.'.join(map(str, err.get('loc', ())))}: {err['msg']}") from None
         self._next = 0  # index of the next scenario entry
-        self._pending: collections.deque[Message] = collections.deque()
+        self._pending: collections.deque[Message] = collections.deque(maxlen=1024)  # unpolled: the newest
         self._filter = ChangeFilter()
-        self.injected: list[Message] = []
+        self.injected: Recent = Recent()
 
     def inject(self, reading: Message) -> None:
         """Tell the sensor to produce ``reading`` (a ``model`` instance)."""

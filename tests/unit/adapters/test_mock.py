@@ -101,3 +101,18 @@ def test_load_adapter_builds_the_class_named_in_config():
 def test_load_adapter_rejects_what_is_not_an_adapter(path, base, message):
     with pytest.raises(ConfigError, match=message):
         load_adapter(path, base, {})
+
+
+def test_history_and_injected_readings_are_bounded():
+    """~0.85 KB a step forever: a robot running for days kept every command and reading."""
+    from hardware_adapters.mock.actuators import MockLeds
+    from hardware_adapters.mock.rfid import MockRfid
+    from minibus.schemas import ActuatorCommand, RfidReading
+
+    leds, rfid = MockLeds(), MockRfid()
+    for i in range(5000):
+        leds.apply(ActuatorCommand(kind="leds", command="set", params={"i": i}))
+        rfid.inject(RfidReading(tag="broccoli" if i % 2 else None))
+    assert len(leds.history) == 256 and leds.history.total == 5000
+    assert leds.history[-1].params == {"i": 4999}  # the newest are kept
+    assert len(rfid.injected) == 256 and rfid.injected[-1].tag == "broccoli"
