@@ -197,7 +197,8 @@ class Arbiter:
             d, _ = self.table.lookup(name)
         except UnknownExpression:
             self.dropped += 1
-            self.unknown.add(name)
+            if len(self.unknown) < 64:  # invented names must not grow memory
+                self.unknown.add(name)
             return []
         self.now = max(self.now, t)
         end = t + duration

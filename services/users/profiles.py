@@ -94,6 +94,7 @@ class ProfileBook:
         uid = user_id or self.anonymous_id
         profile = self.profiles.get(uid)
         if profile is None:
-            self.unknown.add(uid)
+            if len(self.unknown) < 64:  # invented user ids must not grow memory
+                self.unknown.add(uid)
             return uid, {s: self.default_beta for s in sorted(self.stimuli)}
         return uid, dict(profile.beta)
