@@ -154,3 +154,69 @@ def test_echo_stops_on_sigint_while_its_topic_floods(cli_factory):
         finally:
             stop.set()
             thread.join(10)
+
+
+# -- bounded memory -----------------------------------------------------------------------
+
+def rss_kb(pid: int) -> int:
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    return 0
+
+
+def test_forged_future_steps_do_not_grow_the_supervisor(cli_factory, tmp_path):
+    """Forged messages with fresh step numbers grew the supervisor (which hosts the router,
+    the clock and the run's summary) by 164 MB in 60 s. Stated bound: under a flood of
+    forged acknowledgements, dopamine telemetry and states with fresh far-future steps,
+    while the robot runs fast real-time steps, the supervisor grows less than 12 MB
+    between the 5th and the 17th second of the flood."""
+    import threading
+
+    import zenoh
+
+    from minibus.keys import Keys
+
+    cli = cli_factory(DEMO)
+    sup = cli.up("--tick", "0.01", "--state", str(tmp_path / "state"))
+    cli.wait_for(lambda: cli.services().get("listener", {}).get("msgs_in", 0) > 10, 60, "robot stepping")
+    keys = Keys(DEMO["robot_id"])
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", f'["{cli.endpoint}"]')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(conf)
+    stop = threading.Event()
+    sent = [0]
+
+    def flood() -> None:
+        pubs = [session.declare_publisher(k) for k in (keys.clock_ack("talker"), keys.dopamine("eat"),
+                                                        keys.homeostasis_state())]
+        step = 10**9
+        deadline = time.monotonic() + 60  # bounded whatever happens
+        while not stop.is_set() and time.monotonic() < deadline:
+            step += 1
+            pubs[0].put(f'{{"service":"talker","step":{step},"phase":0}}')
+            pubs[1].put(f'{{"action":"eat","step":{step},"t":1.0,"dopamine":1.0,"expected_reward":1.0}}')
+            pubs[2].put(f'{{"step":{step},"t":1.0,"wellbeing":50.0,"deficits":{{"hunger":10.0}}}}')
+            sent[0] += 3
+            if step % 50 == 0:
+                time.sleep(0.001)
+
+    thread = threading.Thread(target=flood, daemon=True)
+    thread.start()
+    try:
+        time.sleep(5)
+        before = rss_kb(sup.pid)
+        time.sleep(12)
+        after = rss_kb(sup.pid)
+    finally:
+        stop.set()
+        thread.join(10)
+        session.close()
+    assert sent[0] > 50_000
+    assert after - before < 12_000, f"supervisor grew {(after - before) / 1024:.1f} MB for {sent[0]} forged messages"
+    clock = cli.wait_for(lambda: cli.services().get("clock"), 20, "the clock listed")
+    assert clock["rejected"] > 10_000  # the forgeries were refused and counted
+    sup.send_signal(signal.SIGINT)
+    cli.finish(sup, timeout=30)
