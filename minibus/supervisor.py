@@ -19,6 +19,10 @@ every ``health_period`` s). A running child none of whose services has been hear
 it is killed and restarted like a crashed one. Its state and every group's (starting,
 running, restarting, failed) are answered on ``supervisor/<id>`` for ``minibus list``.
 
+Parts: a robot can be split across machines, one supervisor per part (``groups``: the
+groups it runs; ``clock``: whether the clock runs there), joined through one router. The
+clock of the part that has it waits for the stepped services of every part.
+
 The supervisor hosts the embedded Zenoh router (bus mode ``embedded``) and runs the
 clock in its own process, on a client session of its own (the router's threads only
 route, never wait for Python): in simulation mode the run ends when the clock has done
@@ -74,22 +78,27 @@ class Supervisor:
                  sim: bool = False, steps: int | None = None, period: float | None = None,
                  log_level: str | None = None, seed: int = 0, run: dict[str, Any] | None = None,
                  on_started: Callable[["Supervisor"], Awaitable[None]] | None = None,
-                 on_finished: Callable[["Supervisor"], Awaitable[None]] | None = None) -> None:
+                 on_finished: Callable[["Supervisor"], Awaitable[None]] | None = None,
+                 groups: set[str] | None = None, clock: bool = True) -> None:
+        """``groups``: run only these groups (``None``: all); ``clock``: run the clock here.
+        A robot split in parts runs one supervisor per part, one of them with the clock."""
         self.config, self.raw, self.vocabulary = config, raw, vocabulary
         self.sim, self.steps, self.period, self.log_level = sim, steps, period, log_level
         self.on_started, self.on_finished = on_started, on_finished
         self.seed = seed
         self.run_options = {"sim": sim, **(run or {})}
-        groups: dict[str, list[ServiceSpec]] = {}
+        all_groups: dict[str, list[ServiceSpec]] = {}
         self.phases: dict[str, int] = {}
         self.stepped: dict[str, bool] = {}
         for spec in config.services:
             if spec.enabled:
-                groups.setdefault(spec.group or spec.name, []).append(spec)
+                all_groups.setdefault(spec.group or spec.name, []).append(spec)
                 cls = load_class(spec.cls)  # a wrong class path fails here, before anything starts
                 self.phases[spec.name] = spec.phase if spec.phase is not None else cls.phase
                 self.stepped[spec.name] = spec.stepped if spec.stepped is not None else cls.stepped
-        self.children = [Child(name, specs) for name, specs in groups.items()]
+        self.all_children = [Child(name, specs) for name, specs in all_groups.items()]
+        self.children = [c for c in self.all_children if groups is None or c.name in groups]
+        self.run_clock = clock
         self.log = get_logger(service="supervisor", robot_id=config.robot_id)
         self.error: str | None = None
         self.exit_code = 0
@@ -99,6 +108,7 @@ class Supervisor:
         self.clock: Clock | None = None
         self._stop = asyncio.Event()
         self.name = f"supervisor_{os.getpid()}"
+        self.host = socket.gethostname()
 
     # -- children ------------------------------------------------------------------------
     def _spec(self, child: Child, spec: ServiceSpec) -> dict[str, Any]:
@@ -172,6 +182,8 @@ class Supervisor:
             child.process.kill()  # SIGKILL works on a stopped process too; _check restarts it
 
     def _on_health(self, msg: Health) -> None:
+        if msg.host != self.host:  # a service of another part, on another machine
+            return
         for child in self.children:
             if child.process is not None and msg.pid == child.process.pid:
                 child.heard_at = time.monotonic()
@@ -194,7 +206,7 @@ class Supervisor:
 
     def status(self) -> SupervisorStatus:
         return SupervisorStatus(
-            supervisor=self.name, host=socket.gethostname()[:255],
+            supervisor=self.name, host=self.host[:255],
             state="stopping" if self._stop.is_set() else "degraded" if self.degraded else "running",
             groups={c.name: GroupState(state=c.state, services=[s.name for s in c.specs],
                                        pid=c.process.pid if c.process is not None and c.state != "failed" else None,
@@ -246,7 +258,8 @@ class Supervisor:
             self.bus.declare_queryable(self.bus.keys.supervisor(self.name), self.status)
             for child in self.children:
                 self._start(child)
-            await self._start_clock()
+            if self.run_clock:
+                await self._start_clock()
             if self.on_started is not None:
                 await self.on_started(self)
             while not self._stop.is_set():
@@ -282,9 +295,9 @@ class Supervisor:
         return self.exit_code
 
     def wait_for(self) -> dict[int, list[str]]:
-        """The stepped services of each phase, for the clock."""
+        """The stepped services of each phase, for the clock (of every part of the robot)."""
         phases: dict[int, list[str]] = {}
-        for child in self.children:
+        for child in self.all_children:
             for spec in child.specs:
                 names = phases.setdefault(self.phases[spec.name], [])  # ticked even if no one waits
                 if self.stepped[spec.name]:

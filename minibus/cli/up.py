@@ -42,6 +42,11 @@ def register(sub) -> None:
     p.add_argument("--connect", default=None, metavar="ENDPOINT",
                    help="join an existing Zenoh router (zenohd) as clients instead of embedding one, "
                         "e.g. tcp/192.168.1.10:7447 for a robot that spans machines")
+    p.add_argument("--only", default=None, metavar="GROUPS",
+                   help="run only these groups (comma-separated; `clock` is the clock): a part of a robot "
+                        "split across machines, joined through a router (--connect)")
+    p.add_argument("--except", dest="except_", default=None, metavar="GROUPS",
+                   help="run every group but these (comma-separated; `clock` is the clock)")
     p.add_argument("--log-level", default=None, choices=["debug", "info", "warning", "error"],
                    help="default: info; warning with --sim")
     p.set_defaults(func=run)
@@ -84,6 +89,25 @@ def _state_dir(args, robot_id: str) -> tuple[Path, bool]:
     return state, False
 
 
+def _part(args, config) -> tuple[set[str] | None, bool]:
+    """The groups this supervisor runs (``None``: all) and whether it runs the clock."""
+    if args.only is None and args.except_ is None:
+        return None, True
+    if args.only is not None and args.except_ is not None:
+        raise UserError("--only and --except exclude each other: say which groups run here one way")
+    known = {s.group or s.name for s in config.services if s.enabled} | {"clock"}
+    option, text = ("--only", args.only) if args.only is not None else ("--except", args.except_)
+    named = {g.strip() for g in text.split(",") if g.strip()}
+    unknown = sorted(named - known)
+    if unknown or not named:
+        raise UserError(f"{option} {text!r}: unknown group {', '.join(unknown) or '(none)'}; "
+                        f"groups: {', '.join(sorted(known))}")
+    chosen = named if args.only is not None else known - named
+    if not chosen:
+        raise UserError(f"{option} {text!r} leaves nothing to run here")
+    return chosen - {"clock"}, "clock" in chosen
+
+
 def print_summary(summary: dict, elapsed: float | None = None, out=sys.stderr) -> None:
     steps = summary["steps"]
     mean_key = f"mean_wellbeing_60_{steps}"
@@ -115,6 +139,10 @@ def run(args) -> int:
     configure(args.log_level or ("warning" if args.sim else None))
     if not config.services:
         raise UserError("the config lists no services")
+    groups, run_clock = _part(args, config)
+    if args.sim and not run_clock:
+        raise UserError("--sim needs the clock in this part (a part without it runs in real time, "
+                        "stepped by the clock of another)")
     state, temp_state = _state_dir(args, config.robot_id)
     lock = StateLock(state).acquire(f"robot {config.robot_id!r} on {config.bus.endpoint}")
     run_options = {"state_dir": str(state.resolve()),
@@ -131,7 +159,9 @@ def run(args) -> int:
         mode = f"simulation, {args.steps} steps, seed {args.seed}" if args.sim else "real time, Ctrl-C to stop"
         where = (f"the embedded router on {config.bus.endpoint}" if config.bus.mode == "embedded"
                  else f"{config.bus.mode} of {', '.join(config.bus.connect_endpoints() or config.bus.listen)}")
-        print(f"minibus: robot {config.robot_id!r} up with {len(sup.children)} processes, {where} "
+        part = "" if groups is None else \
+            f" (part: {', '.join(sorted(groups)) or 'none'}{'' if run_clock else '; the clock runs elsewhere'})"
+        print(f"minibus: robot {config.robot_id!r} up with {len(sup.children)} processes{part}, {where} "
               f"({mode})", file=sys.stderr, flush=True)
 
     async def finished(sup: Supervisor) -> None:
@@ -155,7 +185,8 @@ def run(args) -> int:
 
     sup = Supervisor(config, raw, vocabulary, sim=args.sim, steps=args.steps, period=args.tick,
                      log_level=args.log_level or ("warning" if args.sim else None), seed=args.seed,
-                     run=run_options, on_started=started, on_finished=finished)
+                     run=run_options, on_started=started, on_finished=finished, groups=groups,
+                     clock=run_clock)
     try:
         code = asyncio.run(sup.run())
     finally:

@@ -90,7 +90,7 @@ async def test_huge_rewards_are_rejected_and_the_checkpoint_stays_finite(router,
             h.publish(h.keys.perception(), Perception(step=step, t=float(step), present=present))
             h.publish(h.keys.homeostasis_state(), state(step))
             if step in (1, 2, 3):
-                h.publish(h.keys.feedback(), Feedback(gesture="caress", reward=1.7e308, step=step, source="test"))
+                h.publish(h.keys.feedback(), Feedback(gesture="caress", reward=1.7e308, step=step))
             await tick(h, acks, step, Phase.VALUE, "dopamine")
         assert svc.health().rejected == 3
         assert np.isfinite(svc.engine.w).all() and np.abs(svc.engine.w).max() == 0.0

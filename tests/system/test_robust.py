@@ -220,3 +220,39 @@ def test_forged_future_steps_do_not_grow_the_supervisor(cli_factory, tmp_path):
     assert clock["rejected"] > 10_000  # the forgeries were refused and counted
     sup.send_signal(signal.SIGINT)
     cli.finish(sup, timeout=30)
+
+
+# -- split across machines ----------------------------------------------------------------
+
+def test_a_robot_split_in_two_parts_runs_through_an_external_router(cli_factory, tmp_path):
+    """Two supervisors on one host, joined through an external router on loopback: the
+    devices in one part, the rest (clock, dopamine, arbiter, ...) in the other."""
+    import json
+
+    from minibus.testing import Router
+
+    raw = robot()
+    cli = cli_factory(raw)
+    with Router(robot_id=raw["robot_id"]) as router:
+        ep = router.endpoint
+
+        def listed() -> dict[str, dict]:
+            res = cli.run("list", "--json", "--timeout", "0.5", "--connect", ep)
+            return {r["service"]: r for r in map(json.loads, res.stdout.splitlines())} if res.returncode == 0 else {}
+
+        devices = cli.start("up", "--connect", ep, "--only", "devices", "--state", str(tmp_path / "a"))
+        rest = cli.start("up", "--connect", ep, "--except", "devices", "--tick", "0.1", "--state",
+                         str(tmp_path / "b"))
+        every = {s["name"] for s in raw["services"] if s.get("enabled", True)} | {"clock"}
+        rows = cli.wait_for(lambda: (r := listed()) and every <= set(r) and r, 90, "both parts listed")
+        assert rows["photosensor"]["pid"] != rows["dopamine"]["pid"]
+        # the sensors are stepped by the clock of the other part, and their readings decide
+        cli.wait_for(lambda: listed().get("photosensor", {}).get("msgs_out", 0) > 5, 30, "devices stepped")
+        res = cli.run("echo", "decision", "--json", "--count", "3", "--timeout", "20", "--connect", ep)
+        assert res.returncode == 0, res.stderr
+        for proc in (devices, rest):
+            proc.send_signal(signal.SIGINT)
+        for proc in (devices, rest):
+            _, err = cli.finish(proc, timeout=30)
+            assert proc.returncode == 0, err[-2000:]
+        assert "(part: devices; the clock runs elsewhere)" in devices.err_path.read_text()
