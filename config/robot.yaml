@@ -69,6 +69,21 @@ supervisor:
   backoff_max: 10
   stop_grace: 5                # seconds a service has to stop before SIGKILL
   health_period: 1.0
+  watchdog: 10                 # a child silent (no heartbeat) this long is killed and restarted
+  isolate: [devices]           # groups given up alone when they keep crashing (the robot runs on degraded)
+
+# Bounded trust (minibus/trust.py): what every service refuses, counted in `minibus list`.
+trust:
+  step_window: 300             # a message's step within this many steps of the service's clock step
+  max_payload: 65536           # bytes, checked before decoding
+  max_reward: 100.0            # |feedback reward|, and a step's total
+  max_intensity: 1000000.0     # |motivation intensity|, |dopamine values|
+  stimulus_rate: 5.0           # injected stimuli a second per source (burst stimulus_burst)
+  stimulus_burst: 10
+  feedback_rate: 5.0           # feedback messages a second per source (burst feedback_burst)
+  feedback_burst: 10
+  preview_rate: 2.0            # real time: previews the arbiter acts on, a second (pause/resume)
+  preview_burst: 4
 
 clock:
   dt: 1.0                      # seconds of robot time per step (must equal dopamine.dt)

@@ -133,6 +133,23 @@ def run(args) -> int:
     settings, robot = client_settings(args, config)
     _filters(args.where, resolve(args.topic, Keys(robot))[1])  # bad topic or filter: fail before connecting
     try:
-        return asyncio.run(_echo(args, settings, robot, vocab))
+        code = asyncio.run(_echo(args, settings, robot, vocab))
     except KeyboardInterrupt:
-        return 0
+        code = 0
+    _exit_now(code)
+
+
+def _exit_now(code: int) -> None:
+    """End the process at once: the session is closed and the output flushed.
+
+    Left to the interpreter's normal exit, Zenoh's runtimes shut down after ``atexit``
+    with a timeout each; on a loaded machine that took 1-10 s after the last line of
+    Python had run (measured: SIGINT handled and the session closed within 10 ms, the
+    process gone 1.3-9.6 s later), and a test waiting 10 s for `echo` to end failed.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (BrokenPipeError, ValueError, OSError):
+            pass
+    os._exit(code)
