@@ -22,8 +22,9 @@ Publishing
     sender thread (:class:`Sender`), which does the Zenoh ``put``s in order. Zenoh's
     ``BLOCK`` congestion control (a lost tick or acknowledgement would stall a
     lock-stepped run) then blocks that thread, not the service: a stalled router cannot
-    freeze a service's handlers, timers or heartbeat. At most ``max_pending`` messages
-    (and 16 MB) wait; beyond that a message is dropped and counted (``dropped``).
+    freeze a service's handlers, timers or heartbeat. At most 10,000 messages (16 MB)
+    wait; a publish beyond that waits for room at most 0.5 s, and while the backlog stays
+    full (a stalled router) messages are dropped and counted (``dropped``).
 
 Validation
     Payloads are decoded with the subscription's pydantic model and the robot's
@@ -299,28 +300,42 @@ class Mailbox:
 class Sender:
     """A thread that runs a bus's ``put``s, in the order they were asked for.
 
-    ``send(publisher, payload)`` returns at once (``False``, and nothing is sent, when
-    ``max_pending`` messages already wait: the router has stalled). ``close(timeout)``
+    ``send(publisher, payload)`` returns at once while fewer than ``max_pending`` messages
+    (``max_bytes``) wait; when the backlog is full it waits for room, at most
+    ``block_timeout`` seconds (a burst is slowed down, not lost); a backlog still full
+    then means the router has stalled: ``send`` returns ``False`` (nothing sent) at once
+    until the backlog has halved. ``close(timeout)``
     sends what is pending, then ends the thread (within ``timeout``, or abandons it: it
     is a daemon, blocked in Zenoh on a dead router).
     """
 
-    def __init__(self, name: str, max_pending: int = 10_000, max_bytes: int = 16 << 20) -> None:
-        self.max_pending, self.max_bytes = max_pending, max_bytes
+    def __init__(self, name: str, max_pending: int = 10_000, max_bytes: int = 16 << 20,
+                 block_timeout: float = 0.5) -> None:
+        self.max_pending, self.max_bytes, self.block_timeout = max_pending, max_bytes, block_timeout
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._pending = 0
         self._bytes = 0
         self._lock = threading.Lock()
+        self._room = threading.Condition(self._lock)
+        self.stalled = False  #: the backlog stayed full for block_timeout: drop until it halves
         self.failed = 0
         self._thread = threading.Thread(target=self._run, name=f"{name}-sender", daemon=True)
         self._thread.start()
 
+    def _full(self, size: int) -> bool:
+        return self._pending >= self.max_pending or (self._pending and self._bytes + size > self.max_bytes)
+
     def send(self, publisher, payload: str) -> bool:
+        size = len(payload)
         with self._lock:
-            if self._pending >= self.max_pending or self._bytes + len(payload) > self.max_bytes:
-                return False
+            if self._full(size):
+                # a burst: wait for room (back-pressure, nothing lost) but only so long; a
+                # backlog that stays full means the router has stalled: drop, do not freeze
+                if self.stalled or not self._room.wait_for(lambda: not self._full(size), self.block_timeout):
+                    self.stalled = True
+                    return False
             self._pending += 1
-            self._bytes += len(payload)
+            self._bytes += size
         self._queue.put((publisher, payload))
         return True
 
@@ -342,6 +357,9 @@ class Sender:
             with self._lock:
                 self._pending -= 1
                 self._bytes -= len(payload)
+                if self.stalled and self._pending <= self.max_pending // 2 and self._bytes <= self.max_bytes // 2:
+                    self.stalled = False
+                self._room.notify()
 
     def flush(self, timeout: float) -> bool:
         """Wait (bounded) until every message asked for has been handed to Zenoh."""
