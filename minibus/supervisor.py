@@ -10,14 +10,16 @@ group is listed in ``isolate`` (default: ``devices``): then that group alone is 
 *degraded*, saying so. A child that
 exits with status 2 (a configuration or other user error) is not restarted: the
 supervisor stops and exits 2. Any other exit it was not asked for, status 0 included, is
-a crash: a robot's services are meant to run until they are stopped. On SIGINT/SIGTERM every child gets SIGTERM, then SIGKILL after ``stop_grace``
-seconds, and the supervisor exits 0.
+a crash: a robot's services are meant to run until they are stopped. On SIGINT/SIGTERM
+every child gets SIGTERM, then SIGKILL after ``stop_grace`` seconds, and the supervisor
+exits 0 (1 if a child could not keep its work, e.g. its last checkpoint failed).
 
 Watchdog: the supervisor hears every service's health heartbeat (``health/<name>``,
 every ``health_period`` s). A running child none of whose services has been heard for
-``watchdog`` seconds (after a start: that plus ``clock.startup_timeout``) is hung (``kill -STOP``, a stuck loop):
-it is killed and restarted like a crashed one. Its state and every group's (starting,
-running, restarting, failed) are answered on ``supervisor/<id>`` for ``minibus list``.
+``watchdog`` seconds (after a start: that plus ``clock.startup_timeout``) is hung
+(``kill -STOP``, a stuck loop): it is killed and restarted like a crashed one. Every
+group's state (starting, running, restarting, failed) and the robot's (running,
+degraded) are answered on ``supervisor/<id>`` for ``minibus list``.
 
 Parts: a robot can be split across machines, one supervisor per part (``groups``: the
 groups it runs; ``clock``: whether the clock runs there), joined through one router. The
