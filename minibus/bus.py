@@ -17,13 +17,26 @@ Threads
     newer ones beyond that (commands). One consumer task per bus hands messages to their
     handlers in arrival order, one at a time, so a service's handlers never race.
 
+Publishing
+    :meth:`Bus.publish` never blocks the loop: it hands the encoded message to the bus's
+    sender thread (:class:`Sender`), which does the Zenoh ``put``s in order. Zenoh's
+    ``BLOCK`` congestion control (a lost tick or acknowledgement would stall a
+    lock-stepped run) then blocks that thread, not the service: a stalled router cannot
+    freeze a service's handlers, timers or heartbeat. At most 10,000 messages (16 MB)
+    wait; a publish beyond that waits for room at most 0.5 s, and while the backlog stays
+    full (a stalled router) messages are dropped and counted (``dropped``).
+
 Validation
     Payloads are decoded with the subscription's pydantic model and the robot's
     :class:`~minibus.schemas.Vocabulary`. An invalid payload (not JSON, wrong schema, out
     of range, unknown name) is dropped with a ``payload_rejected`` warning naming the key
     and the reason, and counted in :attr:`BusStats.rejected`; it never raises. The
     warning is logged for the 1st, 2nd, 4th, 8th, ... reject on a key (with ``count``),
-    so a flood of garbage is visible but cannot drown the log.
+    so a flood of garbage is visible but cannot drown the log. A payload over
+    ``max_payload`` bytes is rejected before it is copied or decoded, and a valid message
+    is then checked for plausibility by ``guard`` (a service sets it from
+    :mod:`minibus.trust`: steps near its clock's, bounded finite values): an implausible
+    message is a reject like an invalid one.
 """
 
 from __future__ import annotations
@@ -33,6 +46,9 @@ import collections
 import enum
 import inspect
 import json
+import queue
+import threading
+import time
 from dataclasses import dataclass
 from typing import Any, Awaitable, Callable, Literal, TypeVar
 
@@ -153,6 +169,13 @@ class BusStats:
 Handler = Callable[..., Awaitable[None] | None]
 
 
+class _Oversize(int):
+    """The size of a payload over the bus's cap, posted instead of its bytes."""
+
+    def __len__(self) -> int:
+        return int(self)
+
+
 class Subscription:
     """One typed subscription: its key, model, handler and bounded queue."""
 
@@ -163,6 +186,7 @@ class Subscription:
         self.policy, self.maxsize, self.kind, self.with_key = Policy(policy), maxsize, kind, with_key
         self.is_async = inspect.iscoroutinefunction(handler)
         self.pending = 0
+        self.overflows = 0
         self.last_entry: list | None = None
         self.zenoh_sub: Any = None
 
@@ -181,6 +205,8 @@ class Mailbox:
     validated as it is accepted (``decode``), before it takes a place in the queue: a
     flood of garbage is rejected and counted, and never pushes a valid message out.
     """
+
+    DRAIN_BATCH = 1024  #: samples accepted per turn of the loop at most
 
     def __init__(self, loop: asyncio.AbstractEventLoop, stats: BusStats, log,
                  decode: Callable[[str, bytes, type], Any] | None = None) -> None:
@@ -208,8 +234,14 @@ class Mailbox:
     def _drain(self) -> None:
         self._scheduled = False  # before popping: a post after this schedules a new drain
         inbox, accept = self._inbox, self._accept
-        while inbox:
+        # only what was posted before this drain began: under a flood the Zenoh threads
+        # refill the inbox faster than it empties, and a drain that ran until it was empty
+        # never gave the loop back (seen: `minibus echo` deaf to SIGINT for good)
+        for _ in range(min(len(inbox), self.DRAIN_BATCH)):
             accept(*inbox.popleft())
+        if inbox and not self._scheduled:
+            self._scheduled = True
+            self._loop.call_soon(self._drain)  # after whatever else is ready (the consumer, signals)
 
     def _accept(self, sub: Subscription | None, item: Any, key: str) -> None:
         if self._closed:
@@ -226,7 +258,9 @@ class Mailbox:
                 self._stats.dropped += 1
             elif sub.policy is Policy.FIFO and sub.pending >= sub.maxsize:
                 self._stats.dropped += 1
-                self._log.warning("queue_overflow", key=key, maxsize=sub.maxsize)
+                sub.overflows += 1
+                if sub.overflows & (sub.overflows - 1) == 0:  # 1st, 2nd, 4th...: a flood cannot drown the log
+                    self._log.warning("queue_overflow", key=key, maxsize=sub.maxsize, count=sub.overflows)
                 return
             sub.pending += 1
             sub.last_entry = entry
@@ -235,10 +269,16 @@ class Mailbox:
 
     async def run(self, deliver: Callable[[Subscription, Any, str], Awaitable[None]]) -> None:
         queue = self._queue
+        streak = 0
         while True:
             if not queue:
                 self._wake.clear()
                 await self._wake.wait()
+                streak = 0
+                continue
+            streak += 1
+            if streak % self.DRAIN_BATCH == 0:  # sync handlers never yield: give the loop a turn
+                await asyncio.sleep(0)
                 continue
             sub, item, key = queue.popleft()
             if sub is None:
@@ -252,6 +292,85 @@ class Mailbox:
         self._closed = True
         self._queue.clear()
         self._inbox.clear()
+
+
+# -- publishing off the loop -------------------------------------------------------------
+
+
+class Sender:
+    """A thread that runs a bus's ``put``s, in the order they were asked for.
+
+    ``send(publisher, payload)`` returns at once while fewer than ``max_pending`` messages
+    (``max_bytes``) wait; when the backlog is full it waits for room, at most
+    ``block_timeout`` seconds (a burst is slowed down, not lost); a backlog still full
+    then means the router has stalled: ``send`` returns ``False`` (nothing sent) at once
+    until the backlog has halved. ``close(timeout)``
+    sends what is pending, then ends the thread (within ``timeout``, or abandons it: it
+    is a daemon, blocked in Zenoh on a dead router).
+    """
+
+    def __init__(self, name: str, max_pending: int = 10_000, max_bytes: int = 16 << 20,
+                 block_timeout: float = 0.5) -> None:
+        self.max_pending, self.max_bytes, self.block_timeout = max_pending, max_bytes, block_timeout
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._pending = 0
+        self._bytes = 0
+        self._lock = threading.Lock()
+        self._room = threading.Condition(self._lock)
+        self.stalled = False  #: the backlog stayed full for block_timeout: drop until it halves
+        self.failed = 0
+        self._thread = threading.Thread(target=self._run, name=f"{name}-sender", daemon=True)
+        self._thread.start()
+
+    def _full(self, size: int) -> bool:
+        return self._pending >= self.max_pending or (self._pending and self._bytes + size > self.max_bytes)
+
+    def send(self, publisher, payload: str) -> bool:
+        size = len(payload)
+        with self._lock:
+            if self._full(size):
+                # a burst: wait for room (back-pressure, nothing lost) but only so long; a
+                # backlog that stays full means the router has stalled: drop, do not freeze
+                if self.stalled or not self._room.wait_for(lambda: not self._full(size), self.block_timeout):
+                    self.stalled = True
+                    return False
+            self._pending += 1
+            self._bytes += size
+        self._queue.put((publisher, payload))
+        return True
+
+    @property
+    def pending(self) -> int:
+        return self._pending
+
+    def _run(self) -> None:
+        get = self._queue.get
+        while True:
+            item = get()
+            if item is None:
+                return
+            publisher, payload = item
+            try:
+                publisher.put(payload)
+            except Exception:  # noqa: BLE001 - undeclared on close, session gone: nothing to send to
+                self.failed += 1
+            with self._lock:
+                self._pending -= 1
+                self._bytes -= len(payload)
+                if self.stalled and self._pending <= self.max_pending // 2 and self._bytes <= self.max_bytes // 2:
+                    self.stalled = False
+                self._room.notify()
+
+    def flush(self, timeout: float) -> bool:
+        """Wait (bounded) until every message asked for has been handed to Zenoh."""
+        deadline = time.monotonic() + timeout
+        while self._pending and time.monotonic() < deadline:
+            time.sleep(0.001)
+        return not self._pending
+
+    def close(self, timeout: float = 2.0) -> None:
+        self._queue.put(None)
+        self._thread.join(timeout)
 
 
 # -- the bus ----------------------------------------------------------------------------
@@ -277,10 +396,13 @@ class Bus:
         self.owns_session = owns_session
         self.default_maxsize = default_maxsize
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._sender: Sender | None = None
         self._subs: set[Subscription] = set()
         self._declared: list[Any] = []
         self._mailbox: Mailbox | None = None
         self._task: asyncio.Task | None = None
+        self.max_payload: int | None = None  #: bytes; larger payloads are rejected undecoded
+        self.guard: Callable[[Message], str | None] | None = None  #: plausibility of a valid message
 
     # lifecycle
     async def start(self) -> None:
@@ -299,6 +421,10 @@ class Bus:
             except Exception:  # already gone with the session
                 pass
         self._declared.clear()
+        if self._sender is not None:  # what was published before close still goes out (bounded)
+            await asyncio.to_thread(self._sender.flush, 2.0)
+            self._sender.close(0.5)
+            self._sender = None
         for pub in self._publishers.values():
             try:
                 pub.undeclare()
@@ -330,8 +456,15 @@ class Bus:
         if pub is None:
             pub = self._publishers[key] = self.session.declare_publisher(
                 key, congestion_control=zenoh.CongestionControl.BLOCK)
-        pub.put(msg.model_dump_json())
-        self.stats.msgs_out += 1
+        if self._sender is None:
+            self._sender = Sender(self.keys.robot_id)
+        if self._sender.send(pub, msg.model_dump_json()):
+            self.stats.msgs_out += 1
+        else:
+            self.stats.dropped += 1
+            n = self.stats.dropped
+            if n & (n - 1) == 0:
+                self.log.warning("publish_stalled", key=key, pending=self._sender.max_pending, dropped=n)
 
     def publish_raw(self, key: str, payload: bytes | str) -> None:
         """Publish bytes as they are (tools and tests that inject raw payloads)."""
@@ -349,8 +482,14 @@ class Bus:
         mailbox = self._require_started()
         sub = Subscription(self, key, model, handler, Policy(policy), maxsize or self.default_maxsize,
                            with_key=with_key)
-        sub.zenoh_sub = self.session.declare_subscriber(
-            key, _inline(lambda sample: mailbox.post(sub, sample.payload.to_bytes(), str(sample.key_expr))))
+        def on_sample(sample) -> None:
+            payload = sample.payload
+            cap = self.max_payload
+            # over the cap: not copied out of Zenoh, only its size crosses into the loop
+            mailbox.post(sub, payload.to_bytes() if cap is None or len(payload) <= cap else _Oversize(len(payload)),
+                         str(sample.key_expr))
+
+        sub.zenoh_sub = self.session.declare_subscriber(key, _inline(on_sample))
         self._subs.add(sub)
         return sub
 
@@ -405,20 +544,33 @@ class Bus:
 
     # decoding and delivery (loop thread)
     def decode(self, key: str, payload: bytes, model: type[M]) -> M | None:
-        """Validate ``payload`` as ``model``; on failure log, count and return ``None``."""
+        """Validate ``payload`` as ``model`` and check it is plausible (``max_payload``,
+        ``guard``); on failure log, count and return ``None``."""
         try:
-            return model.model_validate_json(payload, context=self._context)
+            if isinstance(payload, _Oversize) or (self.max_payload is not None and len(payload) > self.max_payload):
+                reason = f"payload of {len(payload)} bytes is over the {self.max_payload}-byte cap"
+            else:
+                msg = model.model_validate_json(payload, context=self._context)
+                reason = self.guard(msg) if self.guard is not None else None
+                if reason is None:
+                    return msg
         except ValidationError as exc:
             err = exc.errors(include_url=False)[0]
             where = ".".join(str(p) for p in err.get("loc", ())) or "payload"
             reason = f"{where}: {err.get('msg')}" + (f" (+{exc.error_count() - 1} more)" if exc.error_count() > 1 else "")
         except Exception as exc:  # noqa: BLE001 - any undecodable payload is a reject
             reason = f"undecodable payload: {exc}"
+        self.reject(key, model.__name__, reason)
+        return None
+
+    def reject(self, key: str, what: str, reason: str) -> None:
+        """Count and log (1st, 2nd, 4th, ... on a key) a message refused at the edge."""
         self.stats.rejected += 1
+        if key not in self._rejected_on and len(self._rejected_on) >= 1024:  # invented keys: stay bounded
+            self._rejected_on.clear()
         n = self._rejected_on[key] = self._rejected_on.get(key, 0) + 1
         if n & (n - 1) == 0:  # the 1st, 2nd, 4th, 8th... on a key: a flood cannot drown the log
-            self.log.warning("payload_rejected", key=key, model=model.__name__, reason=reason, count=n)
-        return None
+            self.log.warning("payload_rejected", key=key, model=what, reason=reason, count=n)
 
     async def _deliver(self, sub: Subscription, item: Any, key: str) -> None:
         try:

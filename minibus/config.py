@@ -20,8 +20,9 @@ from minibus.keys import check_segment
 from minibus.model.config import load_yaml
 from minibus.paths import REPO_ROOT, config_file, resolve  # noqa: F401 - re-exported
 from minibus.schemas import Vocabulary
+from minibus.trust import TrustSettings
 
-RUNTIME_SECTIONS = ("robot_id", "bus", "supervisor", "clock", "services")
+RUNTIME_SECTIONS = ("robot_id", "bus", "supervisor", "clock", "services", "trust")
 
 
 def default_config_path(name: str = "robot.yaml") -> Path:
@@ -66,6 +67,10 @@ class SupervisorPolicy(BaseModel):
     backoff_max: float = Field(10.0, ge=0)
     stop_grace: float = Field(5.0, gt=0, description="seconds a child has to stop before SIGKILL")
     health_period: float = Field(1.0, gt=0, description="seconds between health heartbeats")
+    watchdog: float = Field(10.0, ge=0, description="seconds a running child may stay silent (no health "
+                            "heartbeat) before it is killed and restarted; 0: no watchdog")
+    isolate: list[str] = Field(default_factory=lambda: ["devices"], description="groups that, when they keep "
+                               "crashing, are given up alone: the robot runs on without them, degraded")
 
 
 class ClockSettings(BaseModel):
@@ -84,6 +89,7 @@ class RuntimeConfig(BaseModel):
     supervisor: SupervisorPolicy = Field(default_factory=SupervisorPolicy)
     clock: ClockSettings = Field(default_factory=ClockSettings)
     services: list[ServiceSpec] = Field(default_factory=list)
+    trust: TrustSettings = Field(default_factory=TrustSettings)
 
     @field_validator("robot_id")
     @classmethod

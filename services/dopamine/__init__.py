@@ -15,16 +15,24 @@ Publishes
 State
     The engine (learned gain vectors and running traces). Learned knowledge is saved
     atomically to ``<state_dir>/dopamine.npz`` every ``checkpoint_every`` steps and on
-    stop; at start the service resumes from that checkpoint if it exists, else from the
-    run's ``--model`` file, else it starts fresh.
+    stop, never with non-finite weights, keeping the ``checkpoint_keep - 1`` previous
+    ones (``dopamine.1.npz``, ...); at start the service removes the temporary files of
+    killed saves and resumes from the newest good checkpoint (a corrupt or non-finite
+    newer one is skipped with a warning naming it), else from the run's ``--model``
+    file, else it starts fresh.
 Failure
     A missing, corrupt or mismatched model file stops the service with one clear line
-    (no restart: it would not help). Feedback arriving with no action to credit goes to
+    (no restart: it would not help). Feedback beyond ``trust.feedback_rate`` a second per
+    source is rejected, and a step's reward stays within ``±trust.max_reward``. If the
+    last checkpoint of a run fails, the process exits with status 3 and says why, so
+    the run does not end as if the robot's learning were saved. Feedback arriving with no action to credit goes to
     ``feedback_action`` (default: the action of the user stimulus).
 """
 
 from __future__ import annotations
 
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +46,7 @@ from minibus.model.dopamine import DopamineEngine
 from minibus.schemas import (ActionStatus, Dopamine, Feedback, HomeostasisState, Motivation, Perception, Stimulus,
                              Tick, UserProfile)
 from minibus.service import Phase, Service, Sub
+from minibus.trust import RateLimiter
 
 
 class DopamineParams(BaseModel):
@@ -45,6 +54,7 @@ class DopamineParams(BaseModel):
 
     learning: bool = True
     checkpoint_every: int = Field(30, ge=1, description="steps between checkpoints")
+    checkpoint_keep: int = Field(3, ge=1, description="good checkpoints kept (the newest and older ones)")
     model: str | None = Field(None, description="model file to start from (the run's --model wins)")
     feedback_action: str | None = Field(None, description="action credited with feedback when none runs")
 
@@ -79,6 +89,11 @@ class DopamineService(Service):
         self.realtime = True
         self.resumed_from: str | None = None
         self.last_motivation: Motivation | None = None
+        self.t = 0.0
+        tr = self.trust
+        self.feedback_limit = RateLimiter(tr.feedback_rate, tr.feedback_burst, tr.max_sources)
+        self.stimulus_limit = RateLimiter(tr.stimulus_rate, tr.stimulus_burst, tr.max_sources)
+        self.checkpoint_error: str | None = None  # the last save's failure, None once one succeeds
 
     def subscriptions(self) -> list[Sub]:
         k = self.keys
@@ -92,24 +107,39 @@ class DopamineService(Service):
         ]
 
     async def on_start(self) -> None:
-        resume = self.checkpoint is not None and self.checkpoint.exists()
-        path = self.checkpoint if resume else self.model_path
+        path, resume = None, False
+        if self.checkpoint is not None:
+            for stale in persistence.clean_stale(self.checkpoint):
+                self.log.warning("stale_temp_removed", path=str(stale))
+            # ModelFileError if no checkpoint is good: one clear line, no restart
+            path, skipped = persistence.load_latest(self.checkpoint, self.engine, self.params.checkpoint_keep)
+            for bad, reason in skipped:
+                self.log.warning("checkpoint_skipped", path=str(bad), reason=reason, using=str(path))
+                print(f"minibus: warning: {bad} is unusable ({reason}); resuming from {path}",
+                      file=sys.stderr, flush=True)
+            resume = path is not None
+        if path is None and self.model_path is not None:
+            path = self.model_path
+            persistence.load_into(path, self.engine)
         if path is not None:
-            persistence.load_into(path, self.engine)  # ModelFileError: one clear line, no restart
             self.resumed_from = str(path)
             self.log.info("model_loaded", path=str(path), resumed=resume,
                           w_sum=round(float(np.abs(self.engine.w).sum()), 6))
 
     async def on_stop(self) -> None:
         self.save()
+        if self.checkpoint_error is not None:  # the run's end must not claim it was saved
+            self.exit_error = f"what the robot learned could not be saved: {self.checkpoint_error}"
 
     def save(self) -> None:
         if self.checkpoint is not None and self.engine.learning:
             try:
                 self.checkpoint.parent.mkdir(parents=True, exist_ok=True)
-                persistence.save(self.checkpoint, self.engine)
+                persistence.save(self.checkpoint, self.engine, keep=self.params.checkpoint_keep)
+                self.checkpoint_error = None
             except (OSError, ModelFileError) as exc:  # the previous checkpoint is intact (atomic save)
                 self.bus.stats.errors += 1
+                self.checkpoint_error = str(exc)
                 self.log.error("checkpoint_failed", path=str(self.checkpoint), reason=str(exc))
 
     # -- inputs ----------------------------------------------------------------------------
@@ -120,8 +150,18 @@ class DopamineService(Service):
     def on_homeostasis(self, msg: HomeostasisState) -> None:
         self.homeostasis = msg
 
+    def _now(self) -> float:
+        """The time rate limits count in: wall time in real time, the step's time in a
+        simulation (so a seeded run stays the same run)."""
+        return time.monotonic() if self.realtime else self.t
+
     def on_feedback(self, msg: Feedback) -> None:
-        self.feedback += msg.reward
+        if not self.feedback_limit.allow(msg.source, self._now()):
+            self.reject(self.keys.feedback(), msg, f"source {msg.source!r} over {self.trust.feedback_rate:g} "
+                        "feedback messages/s")
+            return
+        bound = self.trust.max_reward  # a step's reward stays within the bound of one message
+        self.feedback = min(bound, max(-bound, self.feedback + msg.reward))
 
     def on_profile(self, msg: UserProfile) -> None:
         default = self.config.users.default_beta
@@ -136,6 +176,10 @@ class DopamineService(Service):
     def on_stimulus(self, msg: Stimulus) -> None:
         """Real time: a stimulus appeared or went: publish the motivations it makes now."""
         if not self.realtime or self.homeostasis is None:
+            return
+        if not self.stimulus_limit.allow(msg.source, self._now()):
+            self.reject(self.keys.stimulus(msg.name), msg, f"source {msg.source!r} over "
+                        f"{self.trust.stimulus_rate:g} stimuli/s")
             return
         i = self.stimuli.index(msg.name)
         if self.preview_perceived is None:
@@ -170,7 +214,7 @@ class DopamineService(Service):
             self.publish(self.keys.motivation(), self.last_motivation)
 
     def on_tick(self, tick: Tick) -> None:
-        self.realtime = tick.mode == "realtime"
+        self.realtime, self.t = tick.mode == "realtime", tick.t
         state = self.homeostasis
         if state is None:  # homeostasis has not spoken yet: nothing to feel, but the arbiter waits
             self.last_motivation = Motivation(step=tick.step, t=tick.t, intensities={})
