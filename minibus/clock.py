@@ -76,6 +76,9 @@ class Clock(Service):
         self.elapsed: float | None = None  # wall seconds the lock-stepped steps took
         self.phase_seconds: dict[int, float] = {}  # of which, per phase
 
+    def publications(self) -> list[str]:
+        return [self.keys.clock_tick("*")]
+
     def subscriptions(self) -> list[Sub]:
         return [Sub(self.keys.clock_ack("*"), TickAck, self.on_ack, Policy.FIFO, maxsize=100_000)]
 

@@ -51,7 +51,7 @@ async def serve(service: Service, session=None, stop: asyncio.Event | None = Non
         _stop_on_signals(stop)
     owns = session is None
     if owns:
-        session = open_session(service.ctx.bus)
+        session = open_session(service.ctx.bus, identity=service.name)
     bus = Bus(session, service.ctx.robot_id, service.ctx.vocabulary, log=service.log, owns_session=owns)
     try:
         await service.start(bus)
@@ -78,11 +78,13 @@ async def serve_all(services: list[Service]) -> None:
 
     Each service keeps its own :class:`Bus` (its own mailbox, counters and token); they
     share the process's Zenoh session, so a message for several of them crosses the
-    network once.
+    network once. With ``bus.security`` each service opens a session of its own that
+    presents its own identity: the router grants a service its rights, never its group's.
     """
     stop = asyncio.Event()
     _stop_on_signals(stop)
-    session = open_session(services[0].ctx.bus)
+    secured = services[0].ctx.bus.security is not None
+    session = None if secured else open_session(services[0].ctx.bus)
     try:
         tasks = [asyncio.create_task(serve(s, session=session, stop=stop, signals=False), name=s.name)
                  for s in services]
@@ -90,7 +92,8 @@ async def serve_all(services: list[Service]) -> None:
         stop.set()
         results = await asyncio.gather(*tasks, return_exceptions=True)
     finally:
-        session.close()
+        if session is not None:
+            session.close()
     for r in results:
         if isinstance(r, BaseException):
             raise r

@@ -10,8 +10,11 @@
     await stop()       on_stop(), then the bus undeclares everything in reverse
 
 A subclass sets ``Params`` (a pydantic model of its ``params:`` config), overrides
-``subscriptions()`` to declare what it listens to, and ``on_tick`` if it is driven by the
-clock. A *stepped* service (``stepped = True``) acknowledges each tick once its step is
+``subscriptions()`` to declare what it listens to, ``publications()`` to declare the keys
+it publishes on, and ``on_tick`` if it is driven by the clock. :meth:`Service.topics`
+gathers both (plus the health, acknowledgement, tick and liveliness keys every service
+uses): ``minibus security init`` derives the router's access control from them, so a
+service may publish only where it declared it does. A *stepped* service (``stepped = True``) acknowledges each tick once its step is
 done, so the lock-step clock can wait for it; by default the acknowledgement is sent
 right after ``on_tick`` returns, and a service whose step ends later (on another
 message) sets ``ack_after_tick = False`` and calls :meth:`ack` itself: the arbiter and
@@ -36,6 +39,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from minibus.bus import Bus, BusSettings, Policy
 from minibus.errors import ConfigError
+from minibus.keys import Keys
 from minibus.log import get_logger
 from minibus.schemas import Health, Message, Tick, TickAck, Vocabulary
 
@@ -79,6 +83,16 @@ class ServiceContext:
 
 
 @dataclass(frozen=True)
+class Topics:
+    """The key expressions one service uses, by what it does on them (see :meth:`Service.topics`)."""
+
+    publishes: tuple[str, ...]
+    subscribes: tuple[str, ...]
+    queryables: tuple[str, ...]
+    tokens: tuple[str, ...]
+
+
+@dataclass(frozen=True)
 class Sub:
     """A subscription a service declares in :meth:`Service.subscriptions`."""
 
@@ -106,6 +120,7 @@ class Service:
         except ValidationError as exc:
             raise ConfigError(f"service {ctx.name!r}: invalid params: {_first_error(exc)}") from None
         self.log = get_logger(service=ctx.name, robot_id=ctx.robot_id)
+        self.keys = Keys(ctx.robot_id)
         self.bus: Bus | None = None
         self.started_at = time.time()
         self.run_state = "starting"
@@ -119,6 +134,20 @@ class Service:
     def subscriptions(self) -> list[Sub]:
         """The messages this service handles (besides clock ticks)."""
         return []
+
+    def publications(self) -> list[str]:
+        """The key expressions this service publishes on (besides its health and acks)."""
+        return []
+
+    def topics(self) -> Topics:
+        """Every key this service publishes, subscribes to, answers queries on or holds a
+        liveliness token on; no I/O (valid right after ``__init__``)."""
+        subscribes = [sub.key for sub in self.subscriptions()]
+        if self.on_tick is not None:
+            subscribes.append(self.keys.clock_tick(self.phase))
+        return Topics(publishes=(*self.publications(), self.keys.health(self.name), self.keys.clock_ack(self.name)),
+                      subscribes=tuple(subscribes), queryables=(self.keys.health(self.name),),
+                      tokens=(self.keys.alive(self.name),))
 
     async def on_start(self) -> None:
         """Called once subscriptions are open."""

@@ -32,6 +32,7 @@ from minibus.config import RuntimeConfig, ServiceSpec
 from minibus.log import get_logger
 from minibus.runner import EXIT_CONFIG, child_main, load_class
 from minibus.schemas import Vocabulary
+from minibus.security import SUPERVISOR
 from minibus.service import ServiceContext
 
 _SPAWN = mp.get_context("spawn")
@@ -162,7 +163,7 @@ class Supervisor:
         if bus_settings.mode == "embedded":
             self.router = open_session(bus_settings, "router")
         try:
-            self.session = open_session(bus_settings)
+            self.session = open_session(bus_settings, identity=SUPERVISOR)
             self.bus = Bus(self.session, self.config.robot_id, self.vocabulary, log=self.log)
             await self.bus.start()
             for child in self.children:

@@ -60,7 +60,10 @@ class Router:
     """
 
     def __init__(self, port: int | None = None, *, robot_id: str = "mini",
-                 vocabulary: Vocabulary | None = None) -> None:
+                 vocabulary: Vocabulary | None = None, security: str | None = None,
+                 probe_identity: str = "supervisor") -> None:
+        self.security = security  # a `minibus security init` directory: mutual TLS (or passwords) and ACL
+        self.probe_identity = probe_identity  # who the probe and sessions opened without an identity are
         self._fixed_port = port
         self.port = port
         self.robot_id = robot_id
@@ -71,14 +74,16 @@ class Router:
 
     @property
     def endpoint(self) -> str:
-        return f"tcp/127.0.0.1:{self.port}"
+        return self.client_settings().connect[0]
 
     def router_settings(self) -> BusSettings:
-        return BusSettings(mode="embedded", endpoint=self.endpoint, zenoh=dict(TEST_ZENOH))
+        return BusSettings(mode="embedded", endpoint=f"tcp/127.0.0.1:{self.port}", router_zenoh=dict(TEST_ZENOH),
+                           security=self.security)
 
     def client_settings(self) -> BusSettings:
         """Settings of a client session of this router (explicit endpoint, no multicast)."""
-        return BusSettings(mode="client", connect=[self.endpoint], zenoh=dict(TEST_ZENOH))
+        return BusSettings(mode="client", connect=[f"tcp/127.0.0.1:{self.port}"], zenoh=dict(TEST_ZENOH),
+                           security=self.security)
 
     def open(self) -> "Router":
         if self._router is not None:
@@ -95,11 +100,12 @@ class Router:
                     raise
         return self
 
-    def session(self) -> zenoh.Session:
-        """A new client session connected to this router; closed by :meth:`close`."""
+    def session(self, identity: str | None = None) -> zenoh.Session:
+        """A new client session connected to this router, presenting ``identity`` if the
+        router is secured (default ``probe_identity``); closed by :meth:`close`."""
         if self._router is None:
             raise RuntimeError("Router.open() first")
-        session = open_session(self.client_settings())
+        session = open_session(self.client_settings(), identity=identity or self.probe_identity)
         self._sessions.append(session)
         return session
 
@@ -325,7 +331,7 @@ class ServiceHarness:
         started = []
         for service in services:
             stop = asyncio.Event()
-            session = self.router.session()
+            session = self.router.session(identity=service.name)
             task = asyncio.get_running_loop().create_task(serve(service, session, stop, signals=False),
                                                           name=f"serve-{service.name}")
             run = _Running(service, session, stop, task)

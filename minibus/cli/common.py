@@ -51,6 +51,9 @@ def add_connection_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", metavar="ENDPOINT", default=None,
                    help="Zenoh router to connect to (default: the config's embedded router endpoint)")
     p.add_argument("--robot", metavar="ID", default=None, help="robot id (default: the config's)")
+    p.add_argument("--security", metavar="DIR", default=None,
+                   help="connect as the operator of this security directory (`minibus security init`; "
+                        "default: the config's bus.security)")
 
 
 def load(args) -> tuple[RuntimeConfig, dict, Vocabulary]:
@@ -66,7 +69,8 @@ def client_settings(args, config: RuntimeConfig) -> tuple[BusSettings, str]:
     connect = [args.connect] if args.connect else bus.connect_endpoints()
     try:
         settings = BusSettings(mode="client", endpoint=bus.endpoint, connect=connect,
-                               multicast_scouting=bus.multicast_scouting, zenoh=bus.zenoh)
+                               multicast_scouting=bus.multicast_scouting, zenoh=bus.zenoh,
+                               security=getattr(args, "security", None) or bus.security)
         robot = check_segment(args.robot, "robot id") if args.robot else config.robot_id
     except (ValidationError, ValueError) as exc:
         msg = exc.errors(include_url=False)[0]["msg"] if isinstance(exc, ValidationError) else str(exc)

@@ -10,6 +10,7 @@ import sys
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, positive
 from minibus.errors import UserError
+from minibus.security import OPERATOR
 from minibus.keys import Keys
 from minibus.topics import TOPICS, resolve
 
@@ -85,7 +86,7 @@ def _filters(items: list[str], model) -> list[tuple[str, str]]:
 async def _echo(args, settings, robot, vocab) -> int:
     keys = Keys(robot)
     key, model = resolve(args.topic, keys)
-    session = open_session(settings)
+    session = open_session(settings, identity=OPERATOR)
     bus = Bus(session, robot, vocab, owns_session=True)
     await bus.start()
     table = Table(model, keys.prefix + "/")

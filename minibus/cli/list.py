@@ -8,6 +8,7 @@ import json
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, positive
 from minibus.schemas import Health
+from minibus.security import OPERATOR
 
 
 def register(sub) -> None:
@@ -30,7 +31,7 @@ async def survey(bus: Bus, timeout: float) -> list[dict]:
 
 
 async def _list(args, settings, robot) -> list[dict]:
-    bus = Bus(open_session(settings), robot, owns_session=True)
+    bus = Bus(open_session(settings, identity=OPERATOR), robot, owns_session=True)
     await bus.start()
     try:
         return await survey(bus, args.timeout)

@@ -15,6 +15,7 @@ from minibus import schemas as s
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, non_negative
 from minibus.errors import UserError
+from minibus.security import OPERATOR
 from minibus.topics import schema
 
 
@@ -112,7 +113,7 @@ def run(args) -> int:
         raise UserError(str(exc)) from None
     if args.repeat < 1:
         raise UserError("--repeat must be at least 1")
-    session = open_session(settings)
+    session = open_session(settings, identity=OPERATOR)
     try:
         bus = Bus(session, robot, vocab)
         for i in range(args.repeat):

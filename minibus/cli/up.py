@@ -16,6 +16,7 @@ from minibus.bus import BusSettings
 from minibus.cli.common import load, positive, seed_arg
 from minibus.errors import UserError
 from minibus.log import configure
+from minibus.security import check as check_security
 from minibus.summary import SummaryCollector, plot
 from minibus.supervisor import Supervisor
 
@@ -41,6 +42,9 @@ def register(sub) -> None:
     p.add_argument("--connect", default=None, metavar="ENDPOINT",
                    help="join an existing Zenoh router (zenohd) as clients instead of embedding one, "
                         "e.g. tcp/192.168.1.10:7447 for a robot that spans machines")
+    p.add_argument("--security", default=None, metavar="DIR",
+                   help="authenticated services: the mutual TLS identities and access control of "
+                        "`minibus security init DIR` (default: the config's bus.security); tcp/ endpoints become tls/")
     p.add_argument("--log-level", default=None, choices=["debug", "info", "warning", "error"],
                    help="default: info; warning with --sim")
     p.set_defaults(func=run)
@@ -107,10 +111,15 @@ def run(args) -> int:
         config.bus.endpoint = args.endpoint
     if connect:
         config.bus = config.bus.model_copy(update={"mode": "client", "connect": [connect]})
+    if args.security:
+        config.bus.security = args.security
+    if connect or args.endpoint or args.security:
         try:
-            BusSettings.model_validate(config.bus.model_dump())
+            config.bus = BusSettings.model_validate(config.bus.model_dump())
         except ValidationError as exc:
-            raise UserError(f"--connect {connect!r}: {exc.errors(include_url=False)[0]['msg']}") from None
+            raise UserError(f"--connect/--endpoint/--security: {exc.errors(include_url=False)[0]['msg']}") from None
+    if config.bus.security:
+        check_security(config.bus.security, raw, config)
     configure(args.log_level or ("warning" if args.sim else None))
     if not config.services:
         raise UserError("the config lists no services")

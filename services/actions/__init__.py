@@ -64,6 +64,9 @@ class ActionService(Service):
         self.started = 0
         self.reported: str | None = None
 
+    def publications(self) -> list[str]:
+        return [self.keys.action_status(self.action), self.keys.expression()]
+
     def subscriptions(self) -> list[Sub]:
         k = self.keys
         return [

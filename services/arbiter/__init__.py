@@ -40,6 +40,9 @@ class ArbiterService(Service):
     async def on_start(self) -> None:
         self.generator = self.rng("exploration")
 
+    def publications(self) -> list[str]:
+        return [self.keys.action_command("*"), self.keys.decision()]
+
     def subscriptions(self) -> list[Sub]:
         return [Sub(self.keys.motivation(), Motivation, self.on_motivation),
                 Sub(self.keys.action_status("*"), ActionStatus, self.on_status)]

@@ -80,6 +80,9 @@ class DopamineService(Service):
         self.resumed_from: str | None = None
         self.last_motivation: Motivation | None = None
 
+    def publications(self) -> list[str]:
+        return [*(self.keys.dopamine(a) for a in self.actions), self.keys.motivation()]
+
     def subscriptions(self) -> list[Sub]:
         k = self.keys
         return [

@@ -62,6 +62,9 @@ class ExpressionManager(Service):
             raise ConfigError(f"service {ctx.name!r}: invalid expression definitions: {exc}") from None
         self.arbiter = Arbiter(table)
 
+    def publications(self) -> list[str]:
+        return [self.keys.actuator("*")]
+
     def subscriptions(self) -> list[Sub]:
         return [Sub(self.keys.expression(), Expression, self.on_expression)]
 

@@ -54,6 +54,9 @@ class HomeostasisService(Service):
                                      for k, v in self.params.initial.items()})
         self.status: dict[str, ActionStatus] = {}
 
+    def publications(self) -> list[str]:
+        return [self.keys.homeostasis_state()]
+
     def subscriptions(self) -> list[Sub]:
         return [Sub(self.keys.action_status("*"), ActionStatus, self.on_status)]
 

@@ -68,6 +68,9 @@ class LivelinessManager(Service):
         self.state: HomeostasisState | None = None
         self.decision: Decision | None = None
 
+    def publications(self) -> list[str]:
+        return [self.keys.expression()]
+
     def subscriptions(self) -> list[Sub]:
         return [Sub(self.keys.homeostasis_state(), HomeostasisState, self.on_state, Policy.LATEST),
                 Sub(self.keys.decision(), Decision, self.on_decision, Policy.LATEST)]

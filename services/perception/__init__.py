@@ -40,6 +40,10 @@ class PerceptionService(Service):
         self.realtime = True
         self.seen: dict[str, int] = {}
 
+    def publications(self) -> list[str]:
+        k = self.keys
+        return [k.stimulus("*"), k.perception(), k.feedback()]
+
     def subscriptions(self) -> list[Sub]:
         k = self.keys
         return [

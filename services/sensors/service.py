@@ -68,6 +68,9 @@ class SensorService(Service):
         self._tick_at = 0.0
         self.published = 0
 
+    def publications(self) -> list[str]:
+        return [self.keys.sensor(self.params.device)]
+
     def subscriptions(self) -> list[Sub]:
         if not self.is_mock:
             return []

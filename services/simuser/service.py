@@ -57,6 +57,9 @@ class SimulatedUser(Service):
         self.scenario_path = resolve(path)
         self.user: SimUser | None = None
 
+    def publications(self) -> list[str]:
+        return [self.keys.mock("*")]
+
     def subscriptions(self) -> list[Sub]:
         return [Sub(self.keys.expression(), Expression, self.on_expression),
                 Sub(self.keys.action_status("*"), ActionStatus, self.on_status, Policy.FIFO)]

@@ -64,6 +64,9 @@ class UserProfiles(Service):
         self.camera: CameraReading | None = None
         self.current: tuple[str | None, dict[str, float]] = (None, {})
 
+    def publications(self) -> list[str]:
+        return [self.keys.user_profile()]
+
     def subscriptions(self) -> list[Sub]:
         return [Sub(self.keys.sensor("camera"), CameraReading, self.on_camera, Policy.LATEST)]
 
