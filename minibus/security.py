@@ -99,7 +99,9 @@ class Rights:
         rule("subscribe", "ingress", ["declare_subscriber"], self.subscribe)
         rule("receive", "egress", ["put", "delete"], self.subscribe)
         rule("answer", "ingress", ["declare_queryable", "reply"], self.queryable)
-        rule("queried", "egress", ["query"], self.queryable)
+        # a query's key may be wider than the queryable's (health/* for health/x); the
+        # queryable answers on its own key only, which "answer" checks
+        rule("queried", "egress", ["query"], [robot] if self.queryable else [])
         rule("ask", "ingress", ["query"], self.query)
         rule("askable", "egress", ["declare_queryable"], [robot] if self.query else [])
         rule("answered", "egress", ["reply"], self.query)

@@ -51,3 +51,39 @@ def router():
     """An embedded Zenoh router on tcp/127.0.0.1:<free port>; closed after the test."""
     with Router() as r:
         yield r
+
+
+def _security_dir(tmp_path_factory, name: str, auth: str = "mtls", raw: dict | None = None) -> str:
+    """A `minibus security init` directory for config/robot.yaml (or ``raw``)."""
+    import shutil
+
+    import yaml
+
+    from minibus.paths import REPO_ROOT
+    from minibus.security import init
+
+    shipped = raw is None
+    raw = raw if raw is not None else yaml.safe_load((REPO_ROOT / "config" / "robot.yaml").read_text())
+    path = tmp_path_factory.mktemp(name) / "security"
+    init(path, raw, source="config/robot.yaml", auth=auth)
+    if shipped and auth == "mtls":  # the shipped example is the ACL under test
+        shutil.copyfile(REPO_ROOT / "config" / "zenoh" / "acl.json5", path / "acl.json5")
+    return str(path)
+
+
+@pytest.fixture(scope="session")
+def security_dir(tmp_path_factory) -> str:
+    """Mutual TLS identities of config/robot.yaml's services, made once per test session."""
+    return _security_dir(tmp_path_factory, "mtls")
+
+
+@pytest.fixture(scope="session")
+def other_ca_dir(tmp_path_factory) -> str:
+    """Valid-looking identities (operator, supervisor) signed by another CA."""
+    return _security_dir(tmp_path_factory, "otherca", raw={"robot_id": "mini", "services": []})
+
+
+@pytest.fixture(scope="session")
+def usrpwd_dir(tmp_path_factory) -> str:
+    """User/password identities of config/robot.yaml's services."""
+    return _security_dir(tmp_path_factory, "usrpwd", auth="usrpwd")

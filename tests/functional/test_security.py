@@ -1,0 +1,148 @@
+"""A secured robot's bus over real Zenoh sessions: who is refused, what is not delivered.
+
+The router is secured with a `minibus security init` directory of config/robot.yaml whose
+ACL is the shipped config/zenoh/acl.json5. Attackers on the same host try what issue 10
+saw succeed: forged feedback and stimuli (which changed the learned weights), ticks and
+decisions.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from minibus.bus import Bus, BusSettings, open_session
+from minibus.errors import UserError
+from minibus.keys import Keys
+from minibus.paths import REPO_ROOT
+from minibus.schemas import Decision, Feedback, Stimulus, Vocabulary
+from minibus.security import OPERATOR
+from minibus.testing import Recorder, Router, sync
+
+VOCAB = Vocabulary(stimuli=frozenset({"lights_off", "broccoli", "water", "user"}),
+                   actions=frozenset({"sleep", "eat", "drink", "play"}))
+K = Keys("mini")
+
+
+async def _bus(router: Router, identity: str) -> Bus:
+    bus = Bus(router.session(identity), "mini", VOCAB)
+    await bus.start()
+    router._buses.append(bus)  # closed with the router
+    return bus
+
+
+def _forge(bus: Bus, n: int = 10) -> None:
+    """What an attacker publishes: huge rewards, a stimulus, ticks and decisions."""
+    for i in range(n):
+        bus.publish(K.feedback(), Feedback(gesture="caress", reward=1000.0, step=i))
+        bus.publish_raw(K.feedback(), Feedback(gesture="caress", reward=999.0, step=i).model_dump_json())
+        bus.publish(K.stimulus("broccoli"), Stimulus(name="broccoli", present=True, step=i))
+        bus.publish(K.decision(), Decision(step=10**6 + i, t=0.0, action="eat", reason="forged", intensity=9.0))
+
+
+async def test_wrong_service_certificate_delivers_nothing_while_the_owners_get_through(security_dir):
+    async with Router(security=security_dir, vocabulary=VOCAB) as router:
+        assert router.endpoint.startswith("tls/")
+        dopamine = await _bus(router, "dopamine")  # reads feedback and stimuli
+        eat = await _bus(router, "eat")  # reads decisions
+        feedback = await Recorder(dopamine, K.feedback(), Feedback).start()
+        stimuli = await Recorder(dopamine, K.stimulus("*"), Stimulus).start()
+        decisions = await Recorder(eat, K.decision(), Decision).start()
+
+        for attacker in ("leds", "homeostasis", "users"):  # valid certificates of other services
+            bus = await _bus(router, attacker)
+            _forge(bus)
+            await sync(bus)
+        operator = await _bus(router, OPERATOR)  # may inject feedback and stimuli, never decisions
+        operator.publish(K.decision(), Decision(step=5, t=0.0, action="eat", reason="forged", intensity=9.0))
+        await sync(operator)
+
+        perception, arbiter = await _bus(router, "perception"), await _bus(router, "arbiter")
+        perception.publish(K.feedback(), Feedback(gesture="hit", reward=-2.0))
+        perception.publish(K.stimulus("water"), Stimulus(name="water", present=True))
+        operator.publish(K.feedback(), Feedback(gesture="caress", reward=3.0))
+        arbiter.publish(K.decision(), Decision(step=1, t=1.0, action="drink", reason="deficit", intensity=1.0))
+        await feedback.wait_for(2)
+        await stimuli.wait_for(1)
+        await decisions.wait_for(1)
+        await asyncio.sleep(0.3)  # anything forged still in flight arrives meanwhile
+        assert sorted(m.reward for m in feedback.messages) == [-2.0, 3.0]
+        assert [m.name for m in stimuli.messages] == ["water"]
+        assert [(m.action, m.step) for m in decisions.messages] == [("drink", 1)]
+
+
+async def test_no_certificate_or_another_ca_is_refused(security_dir, other_ca_dir):
+    async with Router(security=security_dir, vocabulary=VOCAB) as router:
+        dopamine = await _bus(router, "dopamine")
+        feedback = await Recorder(dopamine, K.feedback(), Feedback).start()
+        no_cert = BusSettings(mode="client", connect=[router.endpoint])
+        with pytest.raises(UserError, match="no Zenoh router reachable"):
+            open_session(no_cert)
+        plain_tcp = BusSettings(mode="client", connect=[router.endpoint.replace("tls/", "tcp/")])
+        with pytest.raises(UserError):
+            open_session(plain_tcp)
+        other = BusSettings(mode="client", connect=[router.endpoint], security=other_ca_dir)
+        for identity in (OPERATOR, "supervisor"):
+            with pytest.raises(UserError, match="accepts identity"):
+                open_session(other, identity=identity)
+        # the robot's own sessions are still served
+        (await _bus(router, "perception")).publish(K.feedback(), Feedback(gesture="hit", reward=-1.0))
+        await feedback.wait_for(1)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_shipped_tls_example_authenticates_every_session(security_dir, other_ca_dir):
+    """config/zenoh/tls.json5 only encrypted (any holder of the CA certificate got in); now
+    it demands a client certificate of the robot's CA."""
+    text = (REPO_ROOT / "config" / "zenoh" / "tls.json5").read_text().replace("/zenoh/security", security_dir)
+    conf = zenoh.Config.from_json5(text)
+    port = _free_port()
+    conf.insert_json5("mode", '"router"')
+    conf.insert_json5("listen/endpoints", json.dumps([f"tls/127.0.0.1:{port}"]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    router = zenoh.open(conf)
+    sessions = []
+    try:
+        ca_only = BusSettings(mode="client", connect=[f"tls/127.0.0.1:{port}"],
+                              zenoh={"transport/link/tls/root_ca_certificate": f"{security_dir}/ca.pem"})
+        with pytest.raises(UserError):
+            open_session(ca_only)
+        other = BusSettings(mode="client", connect=[f"tls/127.0.0.1:{port}"], security=other_ca_dir)
+        with pytest.raises(UserError):
+            open_session(other, identity=OPERATOR)
+        good = BusSettings(mode="client", connect=[f"tls/127.0.0.1:{port}"], security=security_dir)
+        sessions.append(open_session(good, identity=OPERATOR))
+    finally:
+        for s in sessions:
+            s.close()
+        router.close()
+
+
+async def test_user_password_auth_refuses_strangers_and_limits_each_user(usrpwd_dir):
+    async with Router(security=usrpwd_dir, vocabulary=VOCAB) as router:
+        assert router.endpoint.startswith("tcp/")
+        dopamine = await _bus(router, "dopamine")
+        feedback = await Recorder(dopamine, K.feedback(), Feedback).start()
+        with pytest.raises(UserError):
+            open_session(BusSettings(mode="client", connect=[router.endpoint]))
+        guess = {"transport/auth/usrpwd/user": "perception", "transport/auth/usrpwd/password": "guess"}
+        with pytest.raises(UserError):
+            open_session(BusSettings(mode="client", connect=[router.endpoint], zenoh=guess))
+        leds = await _bus(router, "leds")
+        _forge(leds)
+        await sync(leds)
+        (await _bus(router, "perception")).publish(K.feedback(), Feedback(gesture="hit", reward=-2.0))
+        await feedback.wait_for(1)
+        await asyncio.sleep(0.3)
+        assert [m.reward for m in feedback.messages] == [-2.0]
+        assert Path(usrpwd_dir, "router-passwords.txt").stat().st_mode & 0o077 == 0
