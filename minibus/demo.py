@@ -24,6 +24,9 @@ class Talker(Service):
     Params = TalkerParams
     stepped = True
 
+    def publications(self) -> list[str]:
+        return [self.keys.expression()]
+
     def on_tick(self, tick: Tick) -> None:
         self.publish(self.keys.expression(),
                      Expression(name=self.params.word, source=self.name, t=tick.t, params={"step": tick.step}))

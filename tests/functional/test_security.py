@@ -53,6 +53,7 @@ async def test_wrong_service_certificate_delivers_nothing_while_the_owners_get_t
         feedback = await Recorder(dopamine, K.feedback(), Feedback).start()
         stimuli = await Recorder(dopamine, K.stimulus("*"), Stimulus).start()
         decisions = await Recorder(eat, K.decision(), Decision).start()
+        eavesdropper = await Recorder(await _bus(router, "leds"), K.feedback(), Feedback).start()
 
         for attacker in ("leds", "homeostasis", "users"):  # valid certificates of other services
             bus = await _bus(router, attacker)
@@ -74,6 +75,7 @@ async def test_wrong_service_certificate_delivers_nothing_while_the_owners_get_t
         assert sorted(m.reward for m in feedback.messages) == [-2.0, 3.0]
         assert [m.name for m in stimuli.messages] == ["water"]
         assert [(m.action, m.step) for m in decisions.messages] == [("drink", 1)]
+        assert len(eavesdropper) == 0  # the router delivers feedback only to who reads it
 
 
 async def test_no_certificate_or_another_ca_is_refused(security_dir, other_ca_dir):
