@@ -94,6 +94,7 @@ class BusSettings(BaseModel):
             from minibus.security import SecurityDir
 
             sec = SecurityDir.load(self.security)
+            self.security = str(sec.path)  # absolute: children and tools resolve it alike
             self.endpoint = sec.secure_endpoint(self.endpoint)
             self.connect = [sec.secure_endpoint(e) for e in self.connect]
             self.listen = [sec.secure_endpoint(e) for e in self.listen]

@@ -121,6 +121,7 @@ class Service:
             raise ConfigError(f"service {ctx.name!r}: invalid params: {_first_error(exc)}") from None
         self.log = get_logger(service=ctx.name, robot_id=ctx.robot_id)
         self.keys = Keys(ctx.robot_id)
+        self._checked_keys: set[str] = set()  # keys published so far, checked against publications()
         self.bus: Bus | None = None
         self.started_at = time.time()
         self.run_state = "starting"
@@ -198,7 +199,19 @@ class Service:
 
     # -- helpers ---------------------------------------------------------------------------
     def publish(self, key: str, msg: Message) -> None:
+        if key not in self._checked_keys:
+            self._check_declared(key)
         self.bus.publish(key, msg)
+
+    def _check_declared(self, key: str) -> None:
+        """Warn once per key published without being declared in :meth:`publications`:
+        on a secured robot the router drops it (the ACL is derived from the declarations)."""
+        import zenoh
+
+        self._checked_keys.add(key)
+        if not any(zenoh.KeyExpr(declared).includes(zenoh.KeyExpr(key)) for declared in self.topics().publishes):
+            self.log.warning("publish_undeclared", key=key,
+                             hint="add it to publications(): a secured router drops it")
 
     def ack(self, step: int) -> None:
         """Tell the lock-step clock this service has finished its phase of ``step``."""

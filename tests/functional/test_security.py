@@ -148,3 +148,58 @@ async def test_user_password_auth_refuses_strangers_and_limits_each_user(usrpwd_
         await asyncio.sleep(0.3)
         assert [m.reward for m in feedback.messages] == [-2.0]
         assert Path(usrpwd_dir, "router-passwords.txt").stat().st_mode & 0o077 == 0
+
+
+def test_generated_zenohd_config_serves_the_robot_and_refuses_forgeries(security_dir):
+    """DIR/router.json5 is what docker/compose.yaml gives zenohd: run a router on it (listen
+    moved to a free loopback port) and check authentication and the ACL hold."""
+    conf = zenoh.Config.from_file(str(Path(security_dir) / "router.json5"))
+    port = _free_port()
+    conf.insert_json5("listen/endpoints", json.dumps([f"tls/127.0.0.1:{port}"]))
+    router = zenoh.open(conf)
+    settings = BusSettings(mode="client", connect=[f"tcp/127.0.0.1:{port}"], security=security_dir)
+    sessions = [open_session(settings, identity=name) for name in ("dopamine", "leds", "perception")]
+    try:
+        with pytest.raises(UserError):
+            open_session(BusSettings(mode="client", connect=[f"tls/127.0.0.1:{port}"]))
+        got: list[str] = []
+        sessions[0].declare_subscriber(K.feedback(), lambda sample: got.append(sample.payload.to_string()))
+        import time
+
+        time.sleep(0.2)
+        for i in range(10):
+            sessions[1].put(K.feedback(), f"forged {i}")
+        sessions[2].put(K.feedback(), "perceived")
+        deadline = time.monotonic() + 3
+        while "perceived" not in got and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.2)
+        assert got == ["perceived"]
+    finally:
+        for s in sessions:
+            s.close()
+        router.close()
+
+
+async def test_publishing_an_undeclared_key_is_warned_once(router):
+    """The ACL comes from the declarations: a key published without being declared would be
+    dropped by a secured router, so the service says so (once per key)."""
+    from structlog.testing import capture_logs
+
+    from minibus.demo import Talker
+    from minibus.schemas import Expression, Tick
+    from minibus.testing import ServiceHarness
+
+    class Forgetful(Talker):
+        def publications(self) -> list[str]:
+            return []
+
+    async with ServiceHarness(router) as h:
+        heard = await h.record(h.keys.expression(), Expression)
+        with capture_logs() as logs:
+            await h.start(Talker(h.context("talker")), Forgetful(h.context("forgetful")))
+            for step in range(3):
+                h.tick(Tick(step=step, t=float(step), dt=1.0, mode="sim", phase=0))
+            await heard.wait_for(6)
+        warned = [e for e in logs if e["event"] == "publish_undeclared"]
+        assert [(e["service"], e["key"]) for e in warned] == [("forgetful", "mini/mini/expression")]
