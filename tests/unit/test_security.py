@@ -105,3 +105,21 @@ def test_a_secured_service_session_needs_an_identity(tmp_path: Path):
     assert (sec.path / "passwords" / OPERATOR).stat().st_mode & 0o077 == 0
     dictionary = (sec.path / "router-passwords.txt").read_text().split()
     assert [line.split(":")[0] for line in dictionary] == [SUPERVISOR, OPERATOR]
+
+
+def test_docker_compose_runs_the_secured_router_and_the_open_example_stays_on_loopback():
+    """docker/compose.yaml published an unauthenticated router on 0.0.0.0:7447."""
+    import zenoh
+
+    compose = yaml.safe_load((REPO_ROOT / "docker" / "compose.yaml").read_text())
+    router, robot = compose["services"]["zenoh"], compose["services"]["minibus"]
+    assert router["command"] == ["-c", "/zenoh/security/router.json5"]
+    assert any(v.startswith("../security:/zenoh/security") for v in router["volumes"])
+    assert robot["command"][robot["command"].index("--security") + 1] == "/app/security"
+    assert robot["command"][robot["command"].index("--connect") + 1].startswith("tls/")
+    # the example without authentication listens on loopback only
+    conf = json.loads(str(zenoh.Config.from_file(str(REPO_ROOT / "config" / "zenoh" / "router.json5"))))
+    assert conf["listen"]["endpoints"] == ["tcp/127.0.0.1:7447"]
+    # tls.json5 demands client certificates
+    tls = json.loads(str(zenoh.Config.from_file(str(REPO_ROOT / "config" / "zenoh" / "tls.json5"))))
+    assert tls["transport"]["link"]["tls"]["enable_mtls"] is True
