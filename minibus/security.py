@@ -458,6 +458,13 @@ def check(directory: str | Path, raw: dict[str, Any], config=None) -> SecurityDi
     if missing:
         raise ConfigError(f"security directory {directory} has no identity for {', '.join(missing)}: "
                           "run `minibus security init DIR --config ...` again")
+    if sec.auth == "mtls" and config is not None:
+        hosts = json.loads((sec.path / MANIFEST).read_text()).get("hosts") or []
+        for endpoint in config.bus.connect_endpoints():
+            host = endpoint.split("/", 1)[1].split("#", 1)[0].split("?", 1)[0].rsplit(":", 1)[0].strip("[]")
+            if host not in hosts:
+                raise ConfigError(f"the router's certificate in {directory} names {', '.join(hosts)}, not {host} "
+                                  f"(of {endpoint}): run `minibus security init DIR --host {host}` again")
     if read_acl(sec.path / "acl.json5") != access_control(rights, Keys(robot_id).all(), sec.auth):
         raise ConfigError(f"{sec.path / 'acl.json5'} does not match the services of this config: "
                           "run `minibus security init DIR --config ...` again")

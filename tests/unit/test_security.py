@@ -123,3 +123,23 @@ def test_docker_compose_runs_the_secured_router_and_the_open_example_stays_on_lo
     # tls.json5 demands client certificates
     tls = json.loads(str(zenoh.Config.from_file(str(REPO_ROOT / "config" / "zenoh" / "tls.json5"))))
     assert tls["transport"]["link"]["tls"]["enable_mtls"] is True
+
+
+def test_a_security_directory_that_does_not_fit_the_config_is_refused_before_start(tmp_path: Path):
+    from minibus.security import check, init
+
+    raw = {"robot_id": "r1", "services": [{"name": "talker", "class": "minibus.demo:Talker"}],
+           "bus": {"endpoint": "tcp/127.0.0.1:7000"}}
+    directory = init(tmp_path / "sec", raw).path
+    config = parse_runtime({**raw, "bus": {**raw["bus"], "security": str(directory)}})
+    assert config.bus.endpoint == "tls/127.0.0.1:7000"
+    assert check(directory, raw, config).identities == ["router", "talker", SUPERVISOR, OPERATOR]
+    elsewhere = parse_runtime({**raw, "bus": {"endpoint": "tcp/10.0.0.5:7000", "security": str(directory)}})
+    with pytest.raises(ConfigError, match="names localhost, 127.0.0.1, not 10.0.0.5"):
+        check(directory, raw, elsewhere)
+    # a service that now publishes more than the ACL was made for: the ACL is outdated
+    listener = {**raw, "services": [{"name": "talker", "class": "minibus.demo:Listener"}]}
+    with pytest.raises(ConfigError, match="does not match the services"):
+        check(directory, listener, config)
+    with pytest.raises(ConfigError, match="no security.json"):
+        parse_runtime({"bus": {"security": str(tmp_path / "nothing")}})
