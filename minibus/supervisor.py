@@ -50,6 +50,7 @@ from minibus.config import RuntimeConfig, ServiceSpec
 from minibus.log import get_logger
 from minibus.runner import EXIT_CONFIG, EXIT_LOST, child_main, load_class
 from minibus.schemas import GroupState, Health, SupervisorStatus, Vocabulary
+from minibus.security import SUPERVISOR
 from minibus.service import ServiceContext
 from minibus.trust import check
 
@@ -250,7 +251,7 @@ class Supervisor:
         if bus_settings.mode == "embedded":
             self.router = open_session(bus_settings, "router")
         try:
-            self.session = open_session(bus_settings)
+            self.session = open_session(bus_settings, identity=SUPERVISOR)
             self.bus = Bus(self.session, self.config.robot_id, self.vocabulary, log=self.log)
             trust = self.config.trust
             self.bus.max_payload = trust.max_payload  # the summary's traces: steps near the clock's

@@ -15,6 +15,7 @@ import json
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, positive
 from minibus.schemas import Health, SupervisorStatus
+from minibus.security import OPERATOR
 
 
 def register(sub) -> None:
@@ -61,7 +62,7 @@ async def survey_all(bus: Bus, timeout: float) -> tuple[list[dict], list[Supervi
 
 
 async def _list(args, settings, robot) -> list[dict]:
-    bus = Bus(open_session(settings), robot, owns_session=True)
+    bus = Bus(open_session(settings, identity=OPERATOR), robot, owns_session=True)
     await bus.start()
     try:
         return await survey_all(bus, args.timeout)

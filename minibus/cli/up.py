@@ -17,6 +17,7 @@ from minibus.cli.common import load, positive, seed_arg
 from minibus.errors import UserError
 from minibus.log import configure
 from minibus.statedir import StateLock
+from minibus.security import check as check_security
 from minibus.summary import SummaryCollector, plot
 from minibus.supervisor import Supervisor
 
@@ -47,6 +48,9 @@ def register(sub) -> None:
                         "split across machines, joined through a router (--connect)")
     p.add_argument("--except", dest="except_", default=None, metavar="GROUPS",
                    help="run every group but these (comma-separated; `clock` is the clock)")
+    p.add_argument("--security", default=None, metavar="DIR",
+                   help="authenticated services: the mutual TLS identities and access control of "
+                        "`minibus security init DIR` (default: the config's bus.security); tcp/ endpoints become tls/")
     p.add_argument("--log-level", default=None, choices=["debug", "info", "warning", "error"],
                    help="default: info; warning with --sim")
     p.set_defaults(func=run)
@@ -132,10 +136,15 @@ def run(args) -> int:
         config.bus.endpoint = args.endpoint
     if connect:
         config.bus = config.bus.model_copy(update={"mode": "client", "connect": [connect]})
+    if args.security:
+        config.bus.security = args.security
+    if connect or args.endpoint or args.security:
         try:
-            BusSettings.model_validate(config.bus.model_dump())
+            config.bus = BusSettings.model_validate(config.bus.model_dump())
         except ValidationError as exc:
-            raise UserError(f"--connect {connect!r}: {exc.errors(include_url=False)[0]['msg']}") from None
+            raise UserError(f"--connect/--endpoint/--security: {exc.errors(include_url=False)[0]['msg']}") from None
+    if config.bus.security:
+        check_security(config.bus.security, raw, config)
     configure(args.log_level or ("warning" if args.sim else None))
     if not config.services:
         raise UserError("the config lists no services")

@@ -95,6 +95,9 @@ class DopamineService(Service):
         self.stimulus_limit = RateLimiter(tr.stimulus_rate, tr.stimulus_burst, tr.max_sources)
         self.checkpoint_error: str | None = None  # the last save's failure, None once one succeeds
 
+    def publications(self) -> list[str]:
+        return [*(self.keys.dopamine(a) for a in self.actions), self.keys.motivation()]
+
     def subscriptions(self) -> list[Sub]:
         k = self.keys
         return [

@@ -46,6 +46,10 @@ class PerceptionService(Service):
         tr = self.trust
         self.injected = RateLimiter(tr.stimulus_rate, tr.stimulus_burst, tr.max_sources)
 
+    def publications(self) -> list[str]:
+        k = self.keys
+        return [k.stimulus("*"), k.perception(), k.feedback()]
+
     def subscriptions(self) -> list[Sub]:
         k = self.keys
         return [
