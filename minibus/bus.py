@@ -248,6 +248,10 @@ class Mailbox:
                 sub.last_entry = None
             await deliver(sub, item, key)
 
+    def pending(self) -> int:
+        """Entries posted or queued and not yet delivered."""
+        return len(self._inbox) + len(self._queue)
+
     def close(self) -> None:
         self._closed = True
         self._queue.clear()
@@ -442,6 +446,10 @@ class Bus:
         except Exception:  # noqa: BLE001 - a failing handler must not kill the service
             self.stats.errors += 1
             self.log.exception("handler_failed", key=key)
+
+    def pending(self) -> int:
+        """Messages received and not yet handed to their handlers."""
+        return self._mailbox.pending() if self._mailbox is not None else 0
 
     def _require_started(self) -> Mailbox:
         if self._mailbox is None:

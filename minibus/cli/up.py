@@ -41,6 +41,11 @@ def register(sub) -> None:
     p.add_argument("--connect", default=None, metavar="ENDPOINT",
                    help="join an existing Zenoh router (zenohd) as clients instead of embedding one, "
                         "e.g. tcp/192.168.1.10:7447 for a robot that spans machines")
+    p.add_argument("--in-process", action="store_true",
+                   help="run every service in this process, on one Zenoh session (fast simulation)")
+    p.add_argument("--robots", type=int, default=1, metavar="N",
+                   help="run N robots (ids <robot_id>-1 ... -N, each its own keys, seed and state) in "
+                        "this process; implies --in-process")
     p.add_argument("--log-level", default=None, choices=["debug", "info", "warning", "error"],
                    help="default: info; warning with --sim")
     p.set_defaults(func=run)
@@ -54,6 +59,8 @@ def _check(args) -> None:
         raise UserError("--sim needs --steps N")
     if args.steps is not None and args.steps < 1:
         raise UserError("--steps must be at least 1")
+    if args.robots < 1:
+        raise UserError("--robots must be at least 1")
     if args.model is not None and not Path(args.model).is_file():
         raise UserError(f"model file {args.model} does not exist (train one with `minibus train --out PATH`)")
     for option, path in (("--summary-json", args.summary_json), ("--plot", args.plot)):
@@ -117,6 +124,12 @@ def run(args) -> int:
     state, temp_state = _state_dir(args, config.robot_id)
     run_options = {"state_dir": str(state.resolve()),
                    "model": str(Path(args.model).resolve()) if args.model else None}
+    if args.in_process or args.robots > 1:
+        try:
+            return _run_in_process(args, config, raw, vocabulary, run_options)
+        finally:
+            if temp_state:
+                shutil.rmtree(state, ignore_errors=True)
     collector: SummaryCollector | None = None
 
     async def started(sup: Supervisor) -> None:
@@ -163,4 +176,50 @@ def run(args) -> int:
         print(f"minibus: error: {sup.error}", file=sys.stderr)
     elif not temp_state and (state / "dopamine.npz").exists():
         print(f"minibus: what the robot learned is in {state / 'dopamine.npz'}", file=sys.stderr)
+    return code
+
+
+def _run_in_process(args, config, raw, vocabulary, run_options) -> int:
+    """``--in-process`` / ``--robots N``: every service in this process (minibus.inprocess)."""
+    from minibus.inprocess import InProcess
+
+    def started(run: InProcess) -> None:
+        n = len(run.robots)
+        mode = f"simulation, {args.steps} steps, seed {args.seed}" if args.sim else "real time, Ctrl-C to stop"
+        where = (f"the embedded router on {config.bus.endpoint}" if config.bus.mode == "embedded"
+                 else f"{config.bus.mode} of {', '.join(config.bus.connect_endpoints() or config.bus.listen)}")
+        who = f"robot {config.robot_id!r}" if n == 1 else f"{n} robots ({run.robots[0].robot_id} ... {run.robots[-1].robot_id})"
+        print(f"minibus: {who} up in one process, {where} ({mode})", file=sys.stderr, flush=True)
+
+    run = InProcess(config, raw, vocabulary, sim=args.sim, steps=args.steps, period=args.tick, seed=args.seed,
+                    robots=args.robots, run=run_options, summary_window=args.steps or LIVE_WINDOW,
+                    on_started=started)
+    code = asyncio.run(run.run())
+    if run.error:
+        print(f"minibus: error: {run.error}", file=sys.stderr)
+        return code
+    summaries = run.summaries()
+    if not summaries:
+        return code
+    if len(run.robots) == 1:
+        summary = next(iter(summaries.values()))
+        print_summary(summary, run.elapsed)
+    else:
+        steps = sum(s["steps_recorded"] for s in summaries.values())
+        means = [s["mean_wellbeing"] for s in summaries.values() if s["mean_wellbeing"] is not None]
+        took = f" in {run.elapsed:.2f} s" if run.elapsed is not None else ""
+        print(f"minibus: {len(summaries)} robots, {steps} robot-steps{took}; mean well-being "
+              f"{min(means):.1f} to {max(means):.1f}", file=sys.stderr, flush=True)
+        summary = {"robots": summaries}
+    try:
+        if args.summary_json:
+            Path(args.summary_json).write_text(json.dumps(summary, indent=1) + "\n")
+            print(f"minibus: summary written to {args.summary_json}", file=sys.stderr)
+        if args.plot and len(run.robots) == 1:
+            plot(summary, args.plot, {p["deficit"]: p["action"] for p in raw.get("processes") or []
+                                      if isinstance(p, dict) and "deficit" in p and "action" in p})
+            print(f"minibus: figure written to {args.plot}", file=sys.stderr)
+    except OSError as exc:
+        print(f"minibus: error: cannot write the run's summary: {exc}", file=sys.stderr)
+        return 1
     return code
