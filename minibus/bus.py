@@ -33,6 +33,7 @@ import collections
 import enum
 import inspect
 import json
+import threading
 from dataclasses import dataclass
 from typing import Any, Awaitable, Callable, Literal, TypeVar
 
@@ -173,6 +174,13 @@ class Subscription:
         self.bus._subs.discard(self)
 
 
+#: validated messages by (model, payload, vocabulary), shared by the buses of a process
+_DECODED: dict[tuple, Message] = {}
+_DECODED_MAX = 512
+
+_AWAIT: Any = object()  # a queue entry whose item is an awaitable the consumer must await in turn
+
+
 class Mailbox:
     """The one place where Zenoh threads hand work to the asyncio loop.
 
@@ -183,9 +191,15 @@ class Mailbox:
     """
 
     def __init__(self, loop: asyncio.AbstractEventLoop, stats: BusStats, log,
-                 decode: Callable[[str, bytes, type], Any] | None = None) -> None:
+                 decode: Callable[[str, bytes, type], Any] | None = None,
+                 direct: Callable[[Subscription, Any, str], Awaitable[None] | None] | None = None) -> None:
         self._loop, self._stats, self._log = loop, stats, log
         self._decode = decode
+        # hands an accepted entry of a sync handler to it at once when the consumer is idle
+        # (nothing queued, nothing running): one loop iteration less per message, same order
+        self._direct = direct
+        self._idle = False
+        self._thread = threading.get_ident()  # the loop's thread (the mailbox is made in the loop)
         self._queue: collections.deque[list] = collections.deque()
         self._wake = asyncio.Event()
         self._closed = False
@@ -201,7 +215,10 @@ class Mailbox:
             return
         self._scheduled = True
         try:
-            self._loop.call_soon_threadsafe(self._drain)
+            if threading.get_ident() == self._thread:  # a publisher of this process's loop
+                self._loop.call_soon(self._drain)  # no self-pipe write, no extra wake-up
+            else:
+                self._loop.call_soon_threadsafe(self._drain)
         except RuntimeError:  # the loop is closed: the service is stopping
             pass
 
@@ -218,6 +235,13 @@ class Mailbox:
             item = self._decode(key, item, sub.model)
             if item is None:  # rejected (counted and logged by decode)
                 return
+        if self._idle and self._direct is not None and sub is not None and not sub.is_async and not self._queue:
+            rest = self._direct(sub, item, key)
+            if rest is not None:  # the sync handler returned an awaitable: the consumer awaits it first
+                self._idle = False
+                self._queue.append([_AWAIT, rest, key])
+                self._wake.set()
+            return
         entry = [sub, item, key]
         if sub is not None:
             if sub.policy is Policy.LATEST and sub.last_entry is not None and sub.last_entry[0] is not None:
@@ -238,10 +262,17 @@ class Mailbox:
         while True:
             if not queue:
                 self._wake.clear()
-                await self._wake.wait()
+                self._idle = True
+                try:
+                    await self._wake.wait()
+                finally:
+                    self._idle = False
                 continue
             sub, item, key = queue.popleft()
             if sub is None:
+                continue
+            if sub is _AWAIT:
+                await item
                 continue
             sub.pending -= 1
             if sub.last_entry is not None and sub.last_entry[1] is item:
@@ -291,7 +322,7 @@ class Bus:
         if self._mailbox is not None:
             return
         loop = asyncio.get_running_loop()
-        self._mailbox = Mailbox(loop, self.stats, self.log, self.decode)
+        self._mailbox = Mailbox(loop, self.stats, self.log, self.decode, self._dispatch)
         self._task = loop.create_task(self._mailbox.run(self._deliver), name="bus-mailbox")
 
     async def close(self) -> None:
@@ -353,8 +384,14 @@ class Bus:
         mailbox = self._require_started()
         sub = Subscription(self, key, model, handler, Policy(policy), maxsize or self.default_maxsize,
                            with_key=with_key)
-        sub.zenoh_sub = self.session.declare_subscriber(
-            key, _inline(lambda sample: mailbox.post(sub, sample.payload.to_bytes(), str(sample.key_expr))))
+        post = mailbox.post
+        if "*" in key:  # a wildcard: the sample's own key is part of the message
+            def on_sample(sample: zenoh.Sample) -> None:
+                post(sub, sample.payload.to_bytes(), str(sample.key_expr))
+        else:  # one key: no key string to build per sample
+            def on_sample(sample: zenoh.Sample) -> None:
+                post(sub, sample.payload.to_bytes(), key)
+        sub.zenoh_sub = self.session.declare_subscriber(key, _inline(on_sample))
         self._subs.add(sub)
         return sub
 
@@ -409,9 +446,22 @@ class Bus:
 
     # decoding and delivery (loop thread)
     def decode(self, key: str, payload: bytes, model: type[M]) -> M | None:
-        """Validate ``payload`` as ``model``; on failure log, count and return ``None``."""
+        """Validate ``payload`` as ``model``; on failure log, count and return ``None``.
+
+        Messages are immutable, so the subscriptions of one process that receive the same
+        payload as the same model with the same vocabulary share one validated message
+        (:data:`_DECODED`, a small bounded cache): every payload is validated once per
+        process instead of once per subscriber. Rejects are never cached."""
+        ckey = (model, payload, self.vocabulary)
+        msg = _DECODED.get(ckey)
+        if msg is not None:
+            return msg
         try:
-            return model.model_validate_json(payload, context=self._context)
+            msg = model.model_validate_json(payload, context=self._context)
+            if len(_DECODED) >= _DECODED_MAX:
+                _DECODED.clear()
+            _DECODED[ckey] = msg
+            return msg
         except ValidationError as exc:
             err = exc.errors(include_url=False)[0]
             where = ".".join(str(p) for p in err.get("loc", ())) or "payload"
@@ -424,7 +474,9 @@ class Bus:
             self.log.warning("payload_rejected", key=key, model=model.__name__, reason=reason, count=n)
         return None
 
-    async def _deliver(self, sub: Subscription, item: Any, key: str) -> None:
+    def _dispatch(self, sub: Subscription, item: Any, key: str) -> Awaitable[None] | None:
+        """Call the handler of ``item``; an awaitable it returns is handed back, wrapped so
+        that it too is counted and logged if it fails."""
         try:
             if sub.kind == "query":
                 try:
@@ -433,19 +485,33 @@ class Bus:
                         item.reply(key, msg.model_dump_json())  # the queryable's own key, not the query's wildcard
                 finally:
                     item.drop()  # the querier is answered (or told there is nothing) at once
-                return
+                return None
             if sub.kind == "liveliness":
                 result = sub.handler(key, item)
             else:  # already validated when the mailbox accepted it
                 self.stats.msgs_in += 1
                 result = sub.handler(item, key) if sub.with_key else sub.handler(item)
-            if sub.is_async or (result is not None and inspect.isawaitable(result)):
-                await result
-        except asyncio.CancelledError:
-            raise
         except Exception:  # noqa: BLE001 - a failing handler must not kill the service
             self.stats.errors += 1
             self.log.exception("handler_failed", key=key)
+            return None
+        if result is not None and inspect.isawaitable(result):
+            return self._finish(result, key)
+        return None
+
+    async def _finish(self, result: Awaitable[None], key: str) -> None:
+        try:
+            await result
+        except asyncio.CancelledError:
+            raise
+        except Exception:  # noqa: BLE001
+            self.stats.errors += 1
+            self.log.exception("handler_failed", key=key)
+
+    async def _deliver(self, sub: Subscription, item: Any, key: str) -> None:
+        rest = self._dispatch(sub, item, key)
+        if rest is not None:
+            await rest
 
     def pending(self) -> int:
         """Messages received and not yet handed to their handlers."""

@@ -40,7 +40,7 @@ from minibus.bus import Bus, open_session
 from minibus.clock import Clock
 from minibus.config import RuntimeConfig, default_config_path, parse_runtime, read_yaml, vocabulary_of
 from minibus.errors import UserError
-from minibus.log import get_logger
+from minibus.log import configure, get_logger
 from minibus.runner import load_class
 from minibus.schemas import Vocabulary
 from minibus.service import Service, ServiceContext
@@ -227,15 +227,17 @@ class InProcess:
 
 def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = None, model: str | Path | None = None,
              robots: int = 1, endpoint: str | None = None, state_dir: str | Path | None = None,
-             overrides: Callable[[dict], None] | None = None) -> dict:
+             overrides: Callable[[dict], None] | None = None, log_level: str = "warning") -> dict:
     """Run a robot (or ``robots`` robots) lock-stepped for ``steps`` steps in this process;
     return its summary (a fleet: a dict of summaries by robot id).
 
     ``config``: a path or an already loaded mapping (default ``config/robot.yaml``);
     ``overrides(raw)`` may edit a copy of the mapping first. ``endpoint`` (default: a free
     loopback port) is where the session listens. ``state_dir`` (default: a temporary
-    directory, removed) is where the dopamine engine checkpoints.
+    directory, removed) is where the dopamine engine checkpoints. Logging is configured
+    once per process (``log_level`` unless it already was).
     """
+    configure(log_level)
     if isinstance(config, dict):
         raw = copy.deepcopy(config)
     else:

@@ -114,6 +114,7 @@ class Service:
         if ctx.phase is not None:
             self.phase = ctx.phase
         self._heartbeat: asyncio.Task | None = None
+        self._ack_key: str | None = None
 
     # -- hooks for subclasses ------------------------------------------------------------
     def subscriptions(self) -> list[Sub]:
@@ -173,7 +174,9 @@ class Service:
 
     def ack(self, step: int) -> None:
         """Tell the lock-step clock this service has finished its phase of ``step``."""
-        self.bus.publish(self.keys.clock_ack(self.name), TickAck(service=self.name, step=step, phase=self.phase))
+        if self._ack_key is None:
+            self._ack_key = self.keys.clock_ack(self.name)
+        self.bus.publish(self._ack_key, TickAck(service=self.name, step=step, phase=self.phase))
         self.acked_step = max(self.acked_step, step)
 
     def rng(self, salt: str = ""):
@@ -193,26 +196,41 @@ class Service:
             errors=s.errors if s else 0,
             restarts=self.ctx.restarts, state=self.run_state)
 
-    async def _tick(self, tick: Tick) -> None:
+    def _tick(self, tick: Tick):
+        """Handle a tick (a sync handler, so the bus hands a tick over at once; an async
+        ``on_tick`` is returned as an awaitable that the bus awaits in turn)."""
         if tick.phase != self.phase:
-            return
+            return None
         if tick.step <= self.last_step:  # a re-sent tick: ack again if that step is done
             self.on_repeat(tick)
             if self.stepped and tick.step <= self.acked_step:
                 self.ack(tick.step)
-            return
+            return None
         self.last_step = tick.step
         try:
             result = self.on_tick(tick)
-            if asyncio.iscoroutine(result):
-                await result
-        except asyncio.CancelledError:
-            raise
         except Exception:  # noqa: BLE001 - counted; the step still ends, so a run never hangs on it
-            self.bus.stats.errors += 1
-            self.log.exception("tick_failed", step=tick.step, phase=tick.phase)
+            self._tick_failed(tick)
+            result = None
+        if asyncio.iscoroutine(result):
+            return self._end_tick(tick, result)
         if self.stepped and self.ack_after_tick:
             self.ack(tick.step)
+        return None
+
+    async def _end_tick(self, tick: Tick, result) -> None:
+        try:
+            await result
+        except asyncio.CancelledError:
+            raise
+        except Exception:  # noqa: BLE001 - counted; the step still ends
+            self._tick_failed(tick)
+        if self.stepped and self.ack_after_tick:
+            self.ack(tick.step)
+
+    def _tick_failed(self, tick: Tick) -> None:
+        self.bus.stats.errors += 1
+        self.log.exception("tick_failed", step=tick.step, phase=tick.phase)
 
     async def _beat(self) -> None:
         while True:
