@@ -174,9 +174,19 @@ class Subscription:
         self.bus._subs.discard(self)
 
 
-#: validated messages by (model, payload, vocabulary), shared by the buses of a process
-_DECODED: dict[tuple, Message] = {}
+#: per vocabulary (by identity), validated messages by (model, payload), shared by the
+#: buses of a process that use that vocabulary
+_DECODED: dict[int, tuple[Vocabulary, dict[tuple, Message]]] = {}
 _DECODED_MAX = 512
+
+
+def _decoded_for(vocabulary: Vocabulary) -> dict[tuple, Message]:
+    entry = _DECODED.get(id(vocabulary))
+    if entry is None or entry[0] is not vocabulary:  # new, or an id reused by another object
+        if len(_DECODED) >= 64:  # bounded: a process rarely has more than one vocabulary
+            _DECODED.clear()
+        entry = _DECODED[id(vocabulary)] = (vocabulary, {})
+    return entry[1]
 
 _AWAIT: Any = object()  # a queue entry whose item is an awaitable the consumer must await in turn
 
@@ -306,6 +316,7 @@ class Bus:
         self.keys = Keys(robot_id)
         self.vocabulary = vocabulary or Vocabulary()
         self._context = self.vocabulary.context()
+        self._decoded = _decoded_for(self.vocabulary)
         self.log = log or get_logger(robot_id=robot_id)
         self.stats = BusStats()
         self._rejected_on: dict[str, int] = {}
@@ -452,15 +463,16 @@ class Bus:
         payload as the same model with the same vocabulary share one validated message
         (:data:`_DECODED`, a small bounded cache): every payload is validated once per
         process instead of once per subscriber. Rejects are never cached."""
-        ckey = (model, payload, self.vocabulary)
-        msg = _DECODED.get(ckey)
+        decoded = self._decoded
+        ckey = (model, payload)
+        msg = decoded.get(ckey)
         if msg is not None:
             return msg
         try:
             msg = model.model_validate_json(payload, context=self._context)
-            if len(_DECODED) >= _DECODED_MAX:
-                _DECODED.clear()
-            _DECODED[ckey] = msg
+            if len(decoded) >= _DECODED_MAX:
+                decoded.clear()
+            decoded[ckey] = msg
             return msg
         except ValidationError as exc:
             err = exc.errors(include_url=False)[0]

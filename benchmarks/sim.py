@@ -1,0 +1,158 @@
+"""Simulation speed, in one run: in-process vs multi-process `--sim`, fleets, and raw RTT.
+
+Measured side by side in one run, on this machine:
+
+- **raw routed ping-pong** p50 (``benchmarks/bus.py``'s raw case through a router-mode
+  session: pre-encoded bytes, plain zenoh callbacks, the ponger in a ``spawn``ed child);
+- **multi-process** ``minibus up --sim --steps S`` (``--mp-steps``, default 300): the
+  clock's ``clock_finished`` seconds (the lock-stepped steps only) and the command's wall
+  time; ms a step and step time / raw RTT;
+- **in-process** ``minibus up --sim --in-process --steps S`` (``--steps``, default 3000;
+  ``--day`` for 86,400): the same figures, plus steps/s, CPU seconds and the peak RSS of
+  the command (``wait4``), and the RSS of a run ten times shorter, to show memory does
+  not grow with the steps;
+- **fleets** ``minibus up --sim --robots N --steps F`` (``--fleet``, default 1,10,50;
+  ``--fleet-steps`` default 100): wall seconds of the slowest robot's steps divided by
+  N·F, the cost of one robot-step.
+
+Every command runs on a free loopback port with ``config/robot.yaml`` (simulated user on,
+no model), seed 0, in its own process group, killed at the end or on a timeout. Exit
+status 1 when a target is missed (in-process <= 1 ms a step; multi-process <= 10 raw
+round trips a step; fleet cost per robot-step within 2x from N=1 to the largest N).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bus as busbench  # noqa: E402  (benchmarks/bus.py)
+import model as modelbench  # noqa: E402  (benchmarks/model.py)
+import runtime as rtbench  # noqa: E402  (benchmarks/runtime.py)
+
+REPO = Path(__file__).resolve().parents[1]
+STEPS_LINE = re.compile(r"minibus: (\d+) (?:steps|robots, (\d+) robot-steps) in (\d+\.\d+) s")
+
+
+def run_up(tmp: Path, name: str, *args: str, timeout: float) -> dict[str, Any]:
+    """Run ``minibus up --sim ...`` on a free port; wall, CPU, peak RSS, clock seconds."""
+    cfg = rtbench.write_config(tmp, f"{name}.yaml", rtbench.robot_config(busbench.free_port(), latency=False))
+    err_path = tmp / f"{name}.err"
+    env = {**os.environ, "MINIBUS_LOG_FORMAT": "json", "OPENBLAS_NUM_THREADS": "1"}
+    t0 = time.perf_counter()
+    with open(err_path, "w") as fe:
+        proc = subprocess.Popen([sys.executable, "-m", "minibus.cli.main", "up", "--config", str(cfg), "--sim",
+                                 "--seed", "0", *args], cwd=REPO, env=env,
+                                stdout=subprocess.DEVNULL, stderr=fe, start_new_session=True)
+    deadline = time.monotonic() + timeout
+    try:
+        while True:
+            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+            if pid:
+                break
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"`minibus up {' '.join(args)}` did not finish in {timeout:g} s")
+            time.sleep(0.05)
+    finally:
+        try:
+            os.killpg(proc.pid, 9)
+        except (ProcessLookupError, PermissionError):
+            pass
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    wall = time.perf_counter() - t0
+    text = err_path.read_text()
+    if proc.returncode != 0:
+        raise RuntimeError(f"`minibus up {' '.join(args)}` exited with {proc.returncode}: {text[-1500:]}")
+    m = STEPS_LINE.search(text)
+    if m is None:
+        raise RuntimeError(f"no 'N steps in X s' line from `minibus up {' '.join(args)}`")
+    return {"steps": int(m.group(2) or m.group(1)), "seconds": float(m.group(3)), "wall_s": wall,
+            "cpu_s": usage.ru_utime + usage.ru_stime, "maxrss_mb": usage.ru_maxrss / 1024}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=3000, help="in-process steps (default 3000)")
+    p.add_argument("--day", action="store_true", help="in-process: a simulated day, 86,400 steps")
+    p.add_argument("--mp-steps", type=int, default=300, help="multi-process steps (default 300)")
+    p.add_argument("--fleet", default="1,10,50", help="fleet sizes (default 1,10,50)")
+    p.add_argument("--fleet-steps", type=int, default=100, help="steps of each fleet run (default 100)")
+    p.add_argument("--rounds", type=int, default=2000, help="raw ping-pong round trips (default 2000)")
+    p.add_argument("--json", metavar="PATH", default=None)
+    args = p.parse_args(argv)
+    steps = 86_400 if args.day else args.steps
+    fleet = [int(n) for n in args.fleet.split(",") if n.strip()]
+    started = time.monotonic()
+    out: dict[str, Any] = {"machine": busbench.machine(), "git": rtbench.git_state()}
+    with tempfile.TemporaryDirectory(prefix="minibus-simbench-") as tmpdir:
+        tmp = Path(tmpdir)
+        print("raw routed ping-pong ...", file=sys.stderr, flush=True)
+        out["raw"] = raw = rtbench.raw_pingpong(None, args.rounds, 200)
+        rtt_ms = raw["p50_ms"]
+        print("dopamine engine alone ...", file=sys.stderr, flush=True)
+        out["engine_us"] = engine_us = 1e6 * modelbench.engine_steps(modelbench.config_with(4), 3000)
+        print(f"multi-process --sim --steps {args.mp_steps} ...", file=sys.stderr, flush=True)
+        out["multi"] = multi = run_up(tmp, "multi", "--steps", str(args.mp_steps), timeout=600)
+        print(f"in-process --sim --steps {steps} ...", file=sys.stderr, flush=True)
+        out["single"] = single = run_up(tmp, "single", "--in-process", "--steps", str(steps),
+                                        timeout=max(600, steps * 0.02))
+        short = max(1, steps // 10)
+        out["single_short"] = run_up(tmp, "single-short", "--in-process", "--steps", str(short), timeout=600)
+        out["fleet"] = {}
+        for n in fleet:
+            print(f"fleet of {n} x {args.fleet_steps} steps ...", file=sys.stderr, flush=True)
+            out["fleet"][n] = run_up(tmp, f"fleet{n}", "--robots", str(n), "--steps", str(args.fleet_steps),
+                                     timeout=1200)
+        rtt2 = rtbench.raw_pingpong(None, args.rounds, 200)  # again at the end: the machine's load drifts
+        out["raw_end"] = rtt2
+    ms = lambda r: 1000 * r["seconds"] / r["steps"]  # noqa: E731
+    info = out["machine"]
+    print(f"\nmachine: {info['nproc']} cpus, {info['cpu']}, Python {info['python']}, zenoh {info['zenoh']}; "
+          f"load average at the end {os.getloadavg()[0]:.1f}; commit {out['git'].get('commit', '?')}")
+    print(f"raw routed ping-pong p50 {rtt_ms * 1000:.0f} us (at the end: {rtt2['p50_ms'] * 1000:.0f} us); "
+          f"the dopamine engine's step alone {engine_us:.0f} us")
+    short = out["single_short"]
+    cpu_step = 1000 * (single["cpu_s"] - short["cpu_s"]) / max(1, single["steps"] - short["steps"])
+    out["single_cpu_ms_per_step"] = cpu_step
+    print(f"in-process CPU a step (long run minus short run, start-up cancelled out): {cpu_step:.3f} ms "
+          f"= {1000 * cpu_step / engine_us:.1f} engine steps\n")
+    print(f"{'run':<34}{'steps':>7}{'steps s':>9}{'ms/step':>9}{'steps/s':>9}{'/ raw RTT':>10}"
+          f"{'cpu s':>7}{'wall s':>8}{'RSS MB':>8}")
+    rows = [("multi-process --sim", multi), ("in-process --sim", single),
+            ("in-process --sim (1/10 steps)", out["single_short"])]
+    for label, r in rows:
+        print(f"{label:<34}{r['steps']:>7}{r['seconds']:>9.2f}{ms(r):>9.3f}{r['steps'] / r['seconds']:>9.0f}"
+              f"{ms(r) / rtt_ms:>10.1f}{r['cpu_s']:>7.1f}{r['wall_s']:>8.1f}{r['maxrss_mb']:>8.0f}")
+    print(f"\n{'fleet':<10}{'robot-steps':>12}{'steps s':>9}{'us/robot-step':>15}{'RSS MB':>8}")
+    per = {}
+    for n, r in out["fleet"].items():
+        per[n] = 1e6 * r["seconds"] / r["steps"]
+        print(f"N = {n:<6}{r['steps']:>12}{r['seconds']:>9.2f}{per[n]:>15.0f}{r['maxrss_mb']:>8.0f}")
+    ok = True
+    checks = [(f"in-process {ms(single):.3f} ms a step (target <= 1)", ms(single) <= 1.0),
+              (f"multi-process step = {ms(multi) / rtt_ms:.1f} raw RTT (target <= 10)", ms(multi) / rtt_ms <= 10)]
+    if len(per) > 1:
+        spread = max(per.values()) / min(per.values())
+        checks.append((f"fleet cost per robot-step max/min x{spread:.2f} (target <= 2)", spread <= 2.0))
+    print()
+    for text, good in checks:
+        ok &= good
+        print(f"{text}: {'ok' if good else 'MISSED'}")
+    print(f"\ntotal {time.monotonic() - started:.0f} s")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1, default=str))
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
