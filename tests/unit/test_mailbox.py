@@ -195,3 +195,88 @@ def test_post_after_the_loop_closed_does_not_raise():
     mailbox = Mailbox(loop, BusStats(), get_logger())
     loop.close()
     mailbox.post(make_sub(Policy.FIFO), 1, "k/a")  # a Zenoh thread racing the shutdown
+
+
+async def test_an_idle_consumer_hands_a_sync_handler_its_message_in_the_drain():
+    # direct hand-over: delivered by the drain itself, the consumer task never wakes for it
+    loop = asyncio.get_running_loop()
+    delivered, woken = [], []
+    mailbox = Mailbox(loop, BusStats(), get_logger(),
+                      direct=lambda sub, item, key: delivered.append((key, item)))
+    sub = make_sub(Policy.FIFO)
+
+    async def deliver(s, item, key):  # the queued path: must not be taken here
+        woken.append(item)
+
+    task = asyncio.create_task(mailbox.run(deliver))
+    try:
+        await settle()  # the consumer is now waiting, idle
+        thread = threading.Thread(target=lambda: [mailbox.post(sub, i, "k/a") for i in range(3)])
+        thread.start()
+        await asyncio.to_thread(thread.join, 2.0)
+        for _ in range(50):
+            await asyncio.sleep(0.002)
+            if len(delivered) == 3:
+                break
+        assert delivered == [("k/a", 0), ("k/a", 1), ("k/a", 2)]
+        assert woken == []
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+
+
+async def test_an_awaitable_a_sync_handler_returns_is_awaited_before_the_next_message():
+    loop = asyncio.get_running_loop()
+    trace = []
+
+    async def slow(item):
+        await asyncio.sleep(0.02)
+        trace.append(f"{item} done")
+
+    def direct(sub, item, key):
+        trace.append(f"{item} start")
+        return slow(item) if item == "a" else None
+
+    async def deliver(s, item, key):
+        rest = direct(s, item, key)
+        if rest is not None:
+            await rest
+
+    mailbox = Mailbox(loop, BusStats(), get_logger(), direct=direct)
+    sub = make_sub(Policy.FIFO)
+    task = asyncio.create_task(mailbox.run(deliver))
+    try:
+        await settle()
+        mailbox.post(sub, "a", "k/a")
+        mailbox.post(sub, "b", "k/a")
+        for _ in range(100):
+            await asyncio.sleep(0.005)
+            if len(trace) == 3:
+                break
+        assert trace == ["a start", "a done", "b start"]
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+
+
+async def test_a_post_from_the_loops_own_thread_does_not_write_the_self_pipe(monkeypatch):
+    loop = asyncio.get_running_loop()
+    threadsafe = []
+    original = loop.call_soon_threadsafe
+    mailbox = Mailbox(loop, BusStats(), get_logger())
+
+    def spy(callback, *args):
+        if callback == mailbox._drain:
+            threadsafe.append(callback)
+        return original(callback, *args)
+
+    monkeypatch.setattr(loop, "call_soon_threadsafe", spy)
+    sub = make_sub(Policy.FIFO)
+    mailbox.post(sub, 1, "k/a")  # as a publisher in this process's loop (one session, local delivery)
+    await settle()
+    assert threadsafe == [] and mailbox.pending() == 1
+    thread = threading.Thread(target=lambda: mailbox.post(sub, 2, "k/a"))  # a Zenoh thread
+    thread.start()
+    await asyncio.to_thread(thread.join, 2.0)
+    await settle()
+    assert len(threadsafe) == 1 and mailbox.pending() == 2
