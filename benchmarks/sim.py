@@ -44,15 +44,19 @@ REPO = Path(__file__).resolve().parents[1]
 STEPS_LINE = re.compile(r"minibus: (\d+) (?:steps|robots, (\d+) robot-steps) in (\d+\.\d+) s")
 
 
-def run_up(tmp: Path, name: str, *args: str, timeout: float) -> dict[str, Any]:
-    """Run ``minibus up --sim ...`` on a free port; wall, CPU, peak RSS, clock seconds."""
+def run_up(tmp: Path, name: str, *args: str, timeout: float, tree: Path = REPO) -> dict[str, Any]:
+    """Run ``minibus up --sim ...`` on a free port; wall, CPU and peak RSS of the command,
+    and the seconds of the lock-stepped steps it reports. ``tree``: the source tree to run
+    (another commit's, for a before/after in the same run)."""
     cfg = rtbench.write_config(tmp, f"{name}.yaml", rtbench.robot_config(busbench.free_port(), latency=False))
     err_path = tmp / f"{name}.err"
     env = {**os.environ, "MINIBUS_LOG_FORMAT": "json", "OPENBLAS_NUM_THREADS": "1"}
+    if tree != REPO:
+        env["PYTHONPATH"] = str(tree)
     t0 = time.perf_counter()
     with open(err_path, "w") as fe:
         proc = subprocess.Popen([sys.executable, "-m", "minibus.cli.main", "up", "--config", str(cfg), "--sim",
-                                 "--seed", "0", *args], cwd=REPO, env=env,
+                                 "--seed", "0", *args], cwd=tree, env=env,
                                 stdout=subprocess.DEVNULL, stderr=fe, start_new_session=True)
     deadline = time.monotonic() + timeout
     try:
@@ -88,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fleet", default="1,10,50", help="fleet sizes (default 1,10,50)")
     p.add_argument("--fleet-steps", type=int, default=100, help="steps of each fleet run (default 100)")
     p.add_argument("--rounds", type=int, default=2000, help="raw ping-pong round trips (default 2000)")
+    p.add_argument("--baseline", metavar="DIR", default=None, type=Path,
+                   help="also run the multi-process --sim of this source tree (e.g. `git archive 1f067b1 | "
+                        "tar -x -C DIR`): before and after in one run")
     p.add_argument("--json", metavar="PATH", default=None)
     args = p.parse_args(argv)
     steps = 86_400 if args.day else args.steps
@@ -103,6 +110,11 @@ def main(argv: list[str] | None = None) -> int:
         out["engine_us"] = engine_us = 1e6 * modelbench.engine_steps(modelbench.config_with(4), 3000)
         print(f"multi-process --sim --steps {args.mp_steps} ...", file=sys.stderr, flush=True)
         out["multi"] = multi = run_up(tmp, "multi", "--steps", str(args.mp_steps), timeout=600)
+        if args.baseline is not None:
+            print(f"baseline multi-process --sim --steps {args.mp_steps} ({args.baseline}) ...", file=sys.stderr,
+                  flush=True)
+            out["baseline"] = run_up(tmp, "baseline", "--steps", str(args.mp_steps), timeout=600,
+                                     tree=args.baseline.resolve())
         print(f"in-process --sim --steps {steps} ...", file=sys.stderr, flush=True)
         out["single"] = single = run_up(tmp, "single", "--in-process", "--steps", str(steps),
                                         timeout=max(600, steps * 0.02))
@@ -128,7 +140,8 @@ def main(argv: list[str] | None = None) -> int:
           f"= {1000 * cpu_step / engine_us:.1f} engine steps\n")
     print(f"{'run':<34}{'steps':>7}{'steps s':>9}{'ms/step':>9}{'steps/s':>9}{'/ raw RTT':>10}"
           f"{'cpu s':>7}{'wall s':>8}{'RSS MB':>8}")
-    rows = [("multi-process --sim", multi), ("in-process --sim", single),
+    rows = [("baseline multi-process --sim", out["baseline"])] if "baseline" in out else []
+    rows += [("multi-process --sim", multi), ("in-process --sim", single),
             ("in-process --sim (1/10 steps)", out["single_short"])]
     for label, r in rows:
         print(f"{label:<34}{r['steps']:>7}{r['seconds']:>9.2f}{ms(r):>9.3f}{r['steps'] / r['seconds']:>9.0f}"
