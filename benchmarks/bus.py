@@ -49,6 +49,8 @@ SETUP_TIMEOUT = 15.0  # s: child start, session open, route establishment
 RUN_TIMEOUT = 30.0  # s: one measurement
 IDLE_TIMEOUT = 2.0  # s without a message after the first: the rest was lost
 _SPAWN = mp.get_context("spawn")
+P50_TARGET = 1.5  # minibus/raw ping-pong p50 (issue 11)
+THROUGHPUT_TARGET = 0.25  # minibus/raw one-way throughput (issue 11)
 
 
 def free_port() -> int:
@@ -415,11 +417,11 @@ def main(argv: list[str] | None = None) -> int:
         raw, mb = results[("raw", topology)], results[("minibus", topology)]
         lat, thr = mb["p50_us"] / raw["p50_us"], mb["msgs_per_s"] / raw["msgs_per_s"]
         ratios[topology] = {"p50_ratio": lat, "throughput_ratio": thr}
-        verdict_lat = "ok" if lat <= 2.0 else "MISSED"
-        verdict_thr = "ok" if thr >= 0.5 else "MISSED"
-        ok &= lat <= 2.0 and thr >= 0.5
-        print(f"minibus/raw {topology:<7} p50 x{lat:.2f} (target <= 2: {verdict_lat})   "
-              f"throughput x{thr:.2f} (target >= 0.5: {verdict_thr})")
+        verdict_lat = "ok" if lat <= P50_TARGET else "MISSED"
+        verdict_thr = "ok" if thr >= THROUGHPUT_TARGET else "MISSED"
+        ok &= lat <= P50_TARGET and thr >= THROUGHPUT_TARGET
+        print(f"minibus/raw {topology:<7} p50 x{lat:.2f} (target <= {P50_TARGET:g}: {verdict_lat})   "
+              f"throughput x{thr:.2f} (target >= {THROUGHPUT_TARGET:g}: {verdict_thr})")
     print(f"\ntotal {time.monotonic() - started:.1f} s")
     if args.json:
         with open(args.json, "w") as fh:
