@@ -41,7 +41,8 @@ import model as modelbench  # noqa: E402  (benchmarks/model.py)
 import runtime as rtbench  # noqa: E402  (benchmarks/runtime.py)
 
 REPO = Path(__file__).resolve().parents[1]
-STEPS_LINE = re.compile(r"minibus: (\d+) (?:steps|robots, (\d+) robot-steps) in (\d+\.\d+) s")
+STEPS_LINE = re.compile(r"minibus: (\d+) (?:steps|robots, (\d+) robot-steps) in (\d+\.\d+) s"
+                        r"(?: \((\d+) us a robot-step after step (\d+)\))?")
 
 
 def run_up(tmp: Path, name: str, *args: str, timeout: float, tree: Path = REPO) -> dict[str, Any]:
@@ -81,6 +82,7 @@ def run_up(tmp: Path, name: str, *args: str, timeout: float, tree: Path = REPO) 
     if m is None:
         raise RuntimeError(f"no 'N steps in X s' line from `minibus up {' '.join(args)}`")
     return {"steps": int(m.group(2) or m.group(1)), "seconds": float(m.group(3)), "wall_s": wall,
+            "steady_us": float(m.group(4)) if m.group(4) else None, "warm_step": int(m.group(5) or 0),
             "cpu_s": usage.ru_utime + usage.ru_stime, "maxrss_mb": usage.ru_maxrss / 1024}
 
 
@@ -146,11 +148,14 @@ def main(argv: list[str] | None = None) -> int:
     for label, r in rows:
         print(f"{label:<34}{r['steps']:>7}{r['seconds']:>9.2f}{ms(r):>9.3f}{r['steps'] / r['seconds']:>9.0f}"
               f"{ms(r) / rtt_ms:>10.1f}{r['cpu_s']:>7.1f}{r['wall_s']:>8.1f}{r['maxrss_mb']:>8.0f}")
-    print(f"\n{'fleet':<10}{'robot-steps':>12}{'steps s':>9}{'us/robot-step':>15}{'RSS MB':>8}")
+    print(f"\n{'fleet':<10}{'robot-steps':>12}{'steps s':>9}{'us/robot-step':>15}{'steady us':>11}"
+          f"{'cpu s':>7}{'RSS MB':>8}")
     per = {}
     for n, r in out["fleet"].items():
-        per[n] = 1e6 * r["seconds"] / r["steps"]
-        print(f"N = {n:<6}{r['steps']:>12}{r['seconds']:>9.2f}{per[n]:>15.0f}{r['maxrss_mb']:>8.0f}")
+        whole = 1e6 * r["seconds"] / r["steps"]
+        per[n] = r["steady_us"] or whole  # after the first steps (publisher declarations)
+        print(f"N = {n:<6}{r['steps']:>12}{r['seconds']:>9.2f}{whole:>15.0f}{per[n]:>11.0f}"
+              f"{r['cpu_s']:>7.1f}{r['maxrss_mb']:>8.0f}")
     ok = True
     checks = [(f"in-process {ms(single):.3f} ms a step (target <= 1)", ms(single) <= 1.0),
               (f"multi-process step = {ms(multi) / rtt_ms:.1f} raw RTT (target <= 10)", ms(multi) / rtt_ms <= 10)]

@@ -177,7 +177,7 @@ class Subscription:
 #: per vocabulary (by identity), validated messages by (model, payload), shared by the
 #: buses of a process that use that vocabulary
 _DECODED: dict[int, tuple[Vocabulary, dict[tuple, Message]]] = {}
-_DECODED_MAX = 512
+_DECODED_MAX = 2048
 
 
 def _decoded_for(vocabulary: Vocabulary) -> dict[tuple, Message]:

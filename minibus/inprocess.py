@@ -97,6 +97,9 @@ class InProcess:
         self.log = get_logger(service="inprocess", robot_id=config.robot_id)
         self.error: str | None = None
         self.session = None
+        #: robot-steps and wall seconds after every robot's first ``warm_step`` steps
+        self.steady: tuple[int, float] | None = None
+        self.warm_step = min(20, max(1, (steps or 0) // 5))
         self._stop = asyncio.Event()
         options = run or {}
         self.robots: list[RobotRun] = []
@@ -125,8 +128,12 @@ class InProcess:
                 if stepped[name]:
                     names.append(name)
             c = config.clock
+            # the robots share one loop: a phase may wait behind every other robot's work, so
+            # the wait before a tick is re-sent grows with the fleet (in one process nothing
+            # is lost on the way; a re-sent tick would only add work)
             params = {"dt": c.dt, "mode": "sim" if sim else "realtime", "steps": steps, "period": period,
-                      "ack_timeout": c.ack_timeout, "startup_timeout": c.startup_timeout, "wait_for": wait}
+                      "ack_timeout": c.ack_timeout * robots, "startup_timeout": c.startup_timeout * robots,
+                      "wait_for": wait}
             clock = Clock(ServiceContext(name="clock", robot_id=rid, params=params, bus=config.bus,
                                          vocabulary=vocabulary, config=raw,
                                          health_period=config.supervisor.health_period))
@@ -165,6 +172,7 @@ class InProcess:
                 result = self.on_started(self)
                 if asyncio.iscoroutine(result):
                     await result
+            steady = asyncio.ensure_future(self._watch_steady())
             finished = [asyncio.ensure_future(r.clock.finished.wait()) for r in self.robots]
             stop = asyncio.ensure_future(self._stop.wait())
             try:
@@ -173,7 +181,7 @@ class InProcess:
                     _, pending = await asyncio.wait(pending | {stop}, return_when=asyncio.FIRST_COMPLETED)
                     pending.discard(stop)
             finally:
-                for task in (*finished, stop):
+                for task in (*finished, stop, steady):
                     task.cancel()
             errors = [f"{r.robot_id}: {r.clock.error}" if len(self.robots) > 1 else r.clock.error
                       for r in self.robots if r.clock.error]
@@ -196,6 +204,17 @@ class InProcess:
             for sig in signals:
                 loop.remove_signal_handler(sig)
         return 1 if self.error else 0
+
+    async def _watch_steady(self) -> None:
+        """Time the steps after the first ``warm_step`` of every robot (the first steps
+        declare every publisher, which costs more the more robots share the session)."""
+        loop = asyncio.get_running_loop()
+        while not all(r.clock.step >= self.warm_step for r in self.robots):
+            await asyncio.sleep(0.005)
+        t0, done0 = loop.time(), sum(r.clock.step for r in self.robots)
+        while not all(r.clock.finished.is_set() for r in self.robots):
+            await asyncio.sleep(0.005)
+        self.steady = (sum(r.clock.step for r in self.robots) - done0, loop.time() - t0)
 
     async def _drain_collectors(self, timeout: float = 5.0) -> None:
         """Wait until each collector has taken in its robot's last step."""

@@ -115,6 +115,8 @@ class Service:
             self.phase = ctx.phase
         self._heartbeat: asyncio.Task | None = None
         self._ack_key: str | None = None
+        self._pid: int | None = None
+        self._host: str | None = None
 
     # -- hooks for subclasses ------------------------------------------------------------
     def subscriptions(self) -> list[Sub]:
@@ -139,7 +141,8 @@ class Service:
     async def start(self, bus: Bus) -> None:
         self.bus = bus
         self.keys = bus.keys
-        self.log = self.log.bind(pid=os.getpid())
+        self._pid, self._host = os.getpid(), socket.gethostname()  # for every heartbeat
+        self.log = self.log.bind(pid=self._pid)
         await bus.start()
         bus.declare_queryable(self.keys.health(self.name), self.health)
         for sub in self.subscriptions():
@@ -176,7 +179,10 @@ class Service:
         """Tell the lock-step clock this service has finished its phase of ``step``."""
         if self._ack_key is None:
             self._ack_key = self.keys.clock_ack(self.name)
-        self.bus.publish(self._ack_key, TickAck(service=self.name, step=step, phase=self.phase))
+        # built without re-validating what is already valid (a checked service name, the
+        # step of a validated tick, a config-checked phase); the clock validates it on receipt
+        self.bus.publish(self._ack_key, TickAck.model_construct(service=self.name, step=int(step),
+                                                                phase=int(self.phase)))
         self.acked_step = max(self.acked_step, step)
 
     def rng(self, salt: str = ""):
@@ -190,7 +196,8 @@ class Service:
     def health(self) -> Health:
         s = self.bus.stats if self.bus else None
         return Health(
-            service=self.name, pid=os.getpid(), host=socket.gethostname(), started_at=self.started_at,
+            service=self.name, pid=self._pid or os.getpid(), host=self._host or socket.gethostname(),
+            started_at=self.started_at,
             uptime=max(0.0, time.time() - self.started_at), msgs_in=s.msgs_in if s else 0,
             msgs_out=s.msgs_out if s else 0, rejected=s.rejected if s else 0, dropped=s.dropped if s else 0,
             errors=s.errors if s else 0,

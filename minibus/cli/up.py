@@ -208,7 +208,11 @@ def _run_in_process(args, config, raw, vocabulary, run_options) -> int:
         steps = sum(s["steps_recorded"] for s in summaries.values())
         means = [s["mean_wellbeing"] for s in summaries.values() if s["mean_wellbeing"] is not None]
         took = f" in {run.elapsed:.2f} s" if run.elapsed is not None else ""
-        print(f"minibus: {len(summaries)} robots, {steps} robot-steps{took}; mean well-being "
+        steady = ""
+        if run.steady is not None and run.steady[0] > 0:
+            steady = (f" ({1e6 * run.steady[1] / run.steady[0]:.0f} us a robot-step after step "
+                      f"{run.warm_step})")
+        print(f"minibus: {len(summaries)} robots, {steps} robot-steps{took}{steady}; mean well-being "
               f"{min(means):.1f} to {max(means):.1f}", file=sys.stderr, flush=True)
         summary = {"robots": summaries}
     try:
