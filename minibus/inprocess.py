@@ -246,7 +246,7 @@ class InProcess:
 
 def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = None, model: str | Path | None = None,
              robots: int = 1, endpoint: str | None = None, state_dir: str | Path | None = None,
-             overrides: Callable[[dict], None] | None = None, log_level: str = "warning") -> dict:
+             overrides: Callable[[dict], None] | None = None, log_level: str | None = "warning") -> dict:
     """Run a robot (or ``robots`` robots) lock-stepped for ``steps`` steps in this process;
     return its summary (a fleet: a dict of summaries by robot id).
 
@@ -254,9 +254,10 @@ def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = No
     ``overrides(raw)`` may edit a copy of the mapping first. ``endpoint`` (default: a free
     loopback port) is where the session listens. ``state_dir`` (default: a temporary
     directory, removed) is where the dopamine engine checkpoints. Logging is configured
-    once per process (``log_level`` unless it already was).
+    once per process (``log_level`` unless it already was; ``None`` leaves it alone).
     """
-    configure(log_level)
+    if log_level is not None:
+        configure(log_level)
     if isinstance(config, dict):
         raw = copy.deepcopy(config)
     else:

@@ -17,6 +17,7 @@ from minibus.testing import TEST_ZENOH, Recorder, free_port
 
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
 STEPS = 60
+QUIET = {"log_level": None}  # logging is global: the tests after these must still see info events
 
 
 def test_fleet_ids_and_seeds():
@@ -29,9 +30,9 @@ def test_fleet_ids_and_seeds():
 
 
 def test_simulate_is_deterministic_and_seeded():
-    a = simulate(STEPS, seed=3)
-    b = simulate(STEPS, seed=3)
-    c = simulate(STEPS, seed=4)
+    a = simulate(STEPS, seed=3, **QUIET)
+    b = simulate(STEPS, seed=3, **QUIET)
+    c = simulate(STEPS, seed=4, **QUIET)
     assert a == b
     assert a["steps"] == a["steps_recorded"] == STEPS and len(a["wellbeing"]) == STEPS
     assert a["wellbeing"] != c["wellbeing"] or a["starts"] != c["starts"]
@@ -40,11 +41,11 @@ def test_simulate_is_deterministic_and_seeded():
 def test_fleet_robots_never_see_each_other():
     """Each robot of a fleet does exactly what it does alone with its id and seed: a
     message of one reaching another (a perception, a tick, an ack) would change its run."""
-    fleet = simulate(STEPS, seed=2, robots=2)
+    fleet = simulate(STEPS, seed=2, robots=2, **QUIET)
     assert sorted(fleet) == ["mini-1", "mini-2"]
     for index, rid in enumerate(sorted(fleet)):
         alone = simulate(STEPS, seed=robot_seed(2, index, 2),
-                         overrides=lambda raw, rid=rid: raw.update(robot_id=rid))
+                         overrides=lambda raw, rid=rid: raw.update(robot_id=rid), **QUIET)
         assert fleet[rid] == alone, rid
     runs = [fleet[r]["wellbeing"] + [s for _, s in fleet[r]["starts"]] for r in sorted(fleet)]
     assert runs[0] != runs[1]  # own seed streams: two different lives
