@@ -15,7 +15,12 @@ Threads
     subscription has a bounded queue and a policy: ``latest`` keeps only the newest
     pending sample (sensor streams), ``fifo`` keeps them all up to ``maxsize`` and drops
     newer ones beyond that (commands). One consumer task per bus hands messages to their
-    handlers in arrival order, one at a time, so a service's handlers never race.
+    handlers in arrival order, one at a time, so a service's handlers never race. When
+    that consumer is idle (nothing queued, no handler running), a message for a sync
+    handler is handed to it by the drain itself, without waking the task: same order,
+    one loop iteration less. A sample published by this process's own loop (services
+    sharing one session: ``minibus.inprocess``) is posted with ``call_soon``, without the
+    self-pipe of ``call_soon_threadsafe``.
 
 Validation
     Payloads are decoded with the subscription's pydantic model and the robot's
@@ -23,7 +28,10 @@ Validation
     of range, unknown name) is dropped with a ``payload_rejected`` warning naming the key
     and the reason, and counted in :attr:`BusStats.rejected`; it never raises. The
     warning is logged for the 1st, 2nd, 4th, 8th, ... reject on a key (with ``count``),
-    so a flood of garbage is visible but cannot drown the log.
+    so a flood of garbage is visible but cannot drown the log. Messages are immutable:
+    the buses of one process that receive the same payload as the same model with the
+    same vocabulary share one validated message (every payload is validated once per
+    process, not once per subscriber; rejects are never shared).
 """
 
 from __future__ import annotations
@@ -187,6 +195,7 @@ def _decoded_for(vocabulary: Vocabulary) -> dict[tuple, Message]:
             _DECODED.clear()
         entry = _DECODED[id(vocabulary)] = (vocabulary, {})
     return entry[1]
+
 
 _AWAIT: Any = object()  # a queue entry whose item is an awaitable the consumer must await in turn
 
