@@ -223,6 +223,8 @@ def _run_in_process(args, config, raw, vocabulary, run_options) -> int:
             plot(summary, args.plot, {p["deficit"]: p["action"] for p in raw.get("processes") or []
                                       if isinstance(p, dict) and "deficit" in p and "action" in p})
             print(f"minibus: figure written to {args.plot}", file=sys.stderr)
+        elif args.plot:
+            print("minibus: --plot draws one robot's run: no figure for a fleet", file=sys.stderr)
     except OSError as exc:
         print(f"minibus: error: cannot write the run's summary: {exc}", file=sys.stderr)
         return 1
