@@ -15,7 +15,12 @@ Threads
     subscription has a bounded queue and a policy: ``latest`` keeps only the newest
     pending sample (sensor streams), ``fifo`` keeps them all up to ``maxsize`` and drops
     newer ones beyond that (commands). One consumer task per bus hands messages to their
-    handlers in arrival order, one at a time, so a service's handlers never race.
+    handlers in arrival order, one at a time, so a service's handlers never race. When
+    that consumer is idle (nothing queued, no handler running), a message for a sync
+    handler is handed to it by the drain itself, without waking the task: same order,
+    one loop iteration less. A sample published by this process's own loop (services
+    sharing one session: ``minibus.inprocess``) is posted with ``call_soon``, without the
+    self-pipe of ``call_soon_threadsafe``.
 
 Publishing
     :meth:`Bus.publish` never blocks the loop: it hands the encoded message to the bus's
@@ -36,7 +41,10 @@ Validation
     ``max_payload`` bytes is rejected before it is copied or decoded, and a valid message
     is then checked for plausibility by ``guard`` (a service sets it from
     :mod:`minibus.trust`: steps near its clock's, bounded finite values): an implausible
-    message is a reject like an invalid one.
+    message is a reject like an invalid one. Messages are immutable: the buses of one
+    process that receive the same payload as the same model with the same vocabulary
+    share one validated message (every payload is validated once per process, not once
+    per subscriber; rejects are never shared); ``guard`` still runs on every bus.
 """
 
 from __future__ import annotations
@@ -261,6 +269,24 @@ class Subscription:
         self.bus._subs.discard(self)
 
 
+#: per vocabulary (by identity), validated messages by (model, payload), shared by the
+#: buses of a process that use that vocabulary
+_DECODED: dict[int, tuple[Vocabulary, dict[tuple, Message]]] = {}
+_DECODED_MAX = 2048
+
+
+def _decoded_for(vocabulary: Vocabulary) -> dict[tuple, Message]:
+    entry = _DECODED.get(id(vocabulary))
+    if entry is None or entry[0] is not vocabulary:  # new, or an id reused by another object
+        if len(_DECODED) >= 64:  # bounded: a process rarely has more than one vocabulary
+            _DECODED.clear()
+        entry = _DECODED[id(vocabulary)] = (vocabulary, {})
+    return entry[1]
+
+
+_AWAIT: Any = object()  # a queue entry whose item is an awaitable the consumer must await in turn
+
+
 class Mailbox:
     """The one place where Zenoh threads hand work to the asyncio loop.
 
@@ -273,9 +299,15 @@ class Mailbox:
     DRAIN_BATCH = 1024  #: samples accepted per turn of the loop at most
 
     def __init__(self, loop: asyncio.AbstractEventLoop, stats: BusStats, log,
-                 decode: Callable[[str, bytes, type], Any] | None = None) -> None:
+                 decode: Callable[[str, bytes, type], Any] | None = None,
+                 direct: Callable[[Subscription, Any, str], Awaitable[None] | None] | None = None) -> None:
         self._loop, self._stats, self._log = loop, stats, log
         self._decode = decode
+        # hands an accepted entry of a sync handler to it at once when the consumer is idle
+        # (nothing queued, nothing running): one loop iteration less per message, same order
+        self._direct = direct
+        self._idle = False
+        self._thread = threading.get_ident()  # the loop's thread (the mailbox is made in the loop)
         self._queue: collections.deque[list] = collections.deque()
         self._wake = asyncio.Event()
         self._closed = False
@@ -291,7 +323,10 @@ class Mailbox:
             return
         self._scheduled = True
         try:
-            self._loop.call_soon_threadsafe(self._drain)
+            if threading.get_ident() == self._thread:  # a publisher of this process's loop
+                self._loop.call_soon(self._drain)  # no self-pipe write, no extra wake-up
+            else:
+                self._loop.call_soon_threadsafe(self._drain)
         except RuntimeError:  # the loop is closed: the service is stopping
             pass
 
@@ -314,6 +349,13 @@ class Mailbox:
             item = self._decode(key, item, sub.model)
             if item is None:  # rejected (counted and logged by decode)
                 return
+        if self._idle and self._direct is not None and sub is not None and not sub.is_async and not self._queue:
+            rest = self._direct(sub, item, key)
+            if rest is not None:  # the sync handler returned an awaitable: the consumer awaits it first
+                self._idle = False
+                self._queue.append([_AWAIT, rest, key])
+                self._wake.set()
+            return
         entry = [sub, item, key]
         if sub is not None:
             if sub.policy is Policy.LATEST and sub.last_entry is not None and sub.last_entry[0] is not None:
@@ -337,7 +379,11 @@ class Mailbox:
         while True:
             if not queue:
                 self._wake.clear()
-                await self._wake.wait()
+                self._idle = True
+                try:
+                    await self._wake.wait()
+                finally:
+                    self._idle = False
                 streak = 0
                 continue
             streak += 1
@@ -347,10 +393,17 @@ class Mailbox:
             sub, item, key = queue.popleft()
             if sub is None:
                 continue
+            if sub is _AWAIT:
+                await item
+                continue
             sub.pending -= 1
             if sub.last_entry is not None and sub.last_entry[1] is item:
                 sub.last_entry = None
             await deliver(sub, item, key)
+
+    def pending(self) -> int:
+        """Entries posted or queued and not yet delivered."""
+        return len(self._inbox) + len(self._queue)
 
     def close(self) -> None:
         self._closed = True
@@ -454,6 +507,7 @@ class Bus:
         self.keys = Keys(robot_id)
         self.vocabulary = vocabulary or Vocabulary()
         self._context = self.vocabulary.context()
+        self._decoded = _decoded_for(self.vocabulary)
         self.log = log or get_logger(robot_id=robot_id)
         self.stats = BusStats()
         self._rejected_on: dict[str, int] = {}
@@ -467,13 +521,17 @@ class Bus:
         self._task: asyncio.Task | None = None
         self.max_payload: int | None = None  #: bytes; larger payloads are rejected undecoded
         self.guard: Callable[[Message], str | None] | None = None  #: plausibility of a valid message
+        #: puts go through the sender thread (a stalled router cannot freeze the loop); off
+        #: for buses on the process's own router session (minibus.inprocess): local puts
+        #: cannot stall, and a put from the loop's thread skips the self-pipe on delivery
+        self.publish_thread = True
 
     # lifecycle
     async def start(self) -> None:
         if self._mailbox is not None:
             return
         loop = asyncio.get_running_loop()
-        self._mailbox = Mailbox(loop, self.stats, self.log, self.decode)
+        self._mailbox = Mailbox(loop, self.stats, self.log, self.decode, self._dispatch)
         self._task = loop.create_task(self._mailbox.run(self._deliver), name="bus-mailbox")
 
     async def close(self) -> None:
@@ -520,6 +578,10 @@ class Bus:
         if pub is None:
             pub = self._publishers[key] = self.session.declare_publisher(
                 key, congestion_control=zenoh.CongestionControl.BLOCK)
+        if not self.publish_thread:  # the session is this process's own router: nothing to stall on
+            pub.put(msg.model_dump_json())
+            self.stats.msgs_out += 1
+            return
         if self._sender is None:
             self._sender = Sender(self.keys.robot_id)
         if self._sender.send(pub, msg.model_dump_json()):
@@ -546,12 +608,15 @@ class Bus:
         mailbox = self._require_started()
         sub = Subscription(self, key, model, handler, Policy(policy), maxsize or self.default_maxsize,
                            with_key=with_key)
-        def on_sample(sample) -> None:
+        post = mailbox.post
+        wildcard = "*" in key  # a wildcard: the sample's own key is part of the message
+
+        def on_sample(sample: zenoh.Sample) -> None:
             payload = sample.payload
             cap = self.max_payload
             # over the cap: not copied out of Zenoh, only its size crosses into the loop
-            mailbox.post(sub, payload.to_bytes() if cap is None or len(payload) <= cap else _Oversize(len(payload)),
-                         str(sample.key_expr))
+            item = payload.to_bytes() if cap is None or len(payload) <= cap else _Oversize(len(payload))
+            post(sub, item, str(sample.key_expr) if wildcard else key)
 
         sub.zenoh_sub = self.session.declare_subscriber(key, _inline(on_sample))
         self._subs.add(sub)
@@ -609,12 +674,25 @@ class Bus:
     # decoding and delivery (loop thread)
     def decode(self, key: str, payload: bytes, model: type[M]) -> M | None:
         """Validate ``payload`` as ``model`` and check it is plausible (``max_payload``,
-        ``guard``); on failure log, count and return ``None``."""
+        ``guard``); on failure log, count and return ``None``.
+
+        Messages are immutable, so the subscriptions of one process that receive the same
+        payload as the same model with the same vocabulary share one validated message
+        (:data:`_DECODED`, a small bounded cache): every payload is validated once per
+        process instead of once per subscriber. Rejects are never cached, and ``guard``
+        (which depends on this bus's service) runs on every call."""
         try:
             if isinstance(payload, _Oversize) or (self.max_payload is not None and len(payload) > self.max_payload):
                 reason = f"payload of {len(payload)} bytes is over the {self.max_payload}-byte cap"
             else:
-                msg = model.model_validate_json(payload, context=self._context)
+                decoded = self._decoded
+                ckey = (model, payload)
+                msg = decoded.get(ckey)
+                if msg is None:
+                    msg = model.model_validate_json(payload, context=self._context)
+                    if len(decoded) >= _DECODED_MAX:
+                        decoded.clear()
+                    decoded[ckey] = msg
                 reason = self.guard(msg) if self.guard is not None else None
                 if reason is None:
                     return msg
@@ -636,7 +714,9 @@ class Bus:
         if n & (n - 1) == 0:  # the 1st, 2nd, 4th, 8th... on a key: a flood cannot drown the log
             self.log.warning("payload_rejected", key=key, model=what, reason=reason, count=n)
 
-    async def _deliver(self, sub: Subscription, item: Any, key: str) -> None:
+    def _dispatch(self, sub: Subscription, item: Any, key: str) -> Awaitable[None] | None:
+        """Call the handler of ``item``; an awaitable it returns is handed back, wrapped so
+        that it too is counted and logged if it fails."""
         try:
             if sub.kind == "query":
                 try:
@@ -645,19 +725,37 @@ class Bus:
                         item.reply(key, msg.model_dump_json())  # the queryable's own key, not the query's wildcard
                 finally:
                     item.drop()  # the querier is answered (or told there is nothing) at once
-                return
+                return None
             if sub.kind == "liveliness":
                 result = sub.handler(key, item)
             else:  # already validated when the mailbox accepted it
                 self.stats.msgs_in += 1
                 result = sub.handler(item, key) if sub.with_key else sub.handler(item)
-            if sub.is_async or (result is not None and inspect.isawaitable(result)):
-                await result
-        except asyncio.CancelledError:
-            raise
         except Exception:  # noqa: BLE001 - a failing handler must not kill the service
             self.stats.errors += 1
             self.log.exception("handler_failed", key=key)
+            return None
+        if result is not None and inspect.isawaitable(result):
+            return self._finish(result, key)
+        return None
+
+    async def _finish(self, result: Awaitable[None], key: str) -> None:
+        try:
+            await result
+        except asyncio.CancelledError:
+            raise
+        except Exception:  # noqa: BLE001
+            self.stats.errors += 1
+            self.log.exception("handler_failed", key=key)
+
+    async def _deliver(self, sub: Subscription, item: Any, key: str) -> None:
+        rest = self._dispatch(sub, item, key)
+        if rest is not None:
+            await rest
+
+    def pending(self) -> int:
+        """Messages received and not yet handed to their handlers."""
+        return self._mailbox.pending() if self._mailbox is not None else 0
 
     def _require_started(self) -> Mailbox:
         if self._mailbox is None:

@@ -141,6 +141,9 @@ class Service:
             self.phase = ctx.phase
         self._heartbeat: asyncio.Task | None = None
         self.exit_error: str | None = None  #: set by on_stop when the service's work was lost
+        self._ack_key: str | None = None
+        self._pid: int | None = None
+        self._host: str | None = None
 
     # -- hooks for subclasses ------------------------------------------------------------
     def subscriptions(self) -> list[Sub]:
@@ -179,7 +182,8 @@ class Service:
     async def start(self, bus: Bus) -> None:
         self.bus = bus
         self.keys = bus.keys
-        self.log = self.log.bind(pid=os.getpid())
+        self._pid, self._host = os.getpid(), socket.gethostname()  # for every heartbeat
+        self.log = self.log.bind(pid=self._pid)
         bus.max_payload = self.trust.max_payload
         bus.guard = lambda msg: check(msg, self.current_step(), self.trust)
         await bus.start()
@@ -241,7 +245,12 @@ class Service:
 
     def ack(self, step: int) -> None:
         """Tell the lock-step clock this service has finished its phase of ``step``."""
-        self.bus.publish(self.keys.clock_ack(self.name), TickAck(service=self.name, step=step, phase=self.phase))
+        if self._ack_key is None:
+            self._ack_key = self.keys.clock_ack(self.name)
+        # built without re-validating what is already valid (a checked service name, the
+        # step of a validated tick, a config-checked phase); the clock validates it on receipt
+        self.bus.publish(self._ack_key, TickAck.model_construct(service=self.name, step=int(step),
+                                                                phase=int(self.phase)))
         self.acked_step = max(self.acked_step, step)
 
     def rng(self, salt: str = ""):
@@ -255,32 +264,48 @@ class Service:
     def health(self) -> Health:
         s = self.bus.stats if self.bus else None
         return Health(
-            service=self.name, pid=os.getpid(), host=socket.gethostname(), started_at=self.started_at,
+            service=self.name, pid=self._pid or os.getpid(), host=self._host or socket.gethostname(),
+            started_at=self.started_at,
             uptime=max(0.0, time.time() - self.started_at), msgs_in=s.msgs_in if s else 0,
             msgs_out=s.msgs_out if s else 0, rejected=s.rejected if s else 0, dropped=s.dropped if s else 0,
             errors=s.errors if s else 0,
             restarts=self.ctx.restarts, state=self.run_state)
 
-    async def _tick(self, tick: Tick) -> None:
+    def _tick(self, tick: Tick):
+        """Handle a tick (a sync handler, so the bus hands a tick over at once; an async
+        ``on_tick`` is returned as an awaitable that the bus awaits in turn)."""
         if tick.phase != self.phase:
-            return
+            return None
         if tick.step <= self.last_step:  # a re-sent tick: ack again if that step is done
             self.on_repeat(tick)
             if self.stepped and tick.step <= self.acked_step:
                 self.ack(tick.step)
-            return
+            return None
         self.last_step = tick.step
         try:
             result = self.on_tick(tick)
-            if asyncio.iscoroutine(result):
-                await result
-        except asyncio.CancelledError:
-            raise
         except Exception:  # noqa: BLE001 - counted; the step still ends, so a run never hangs on it
-            self.bus.stats.errors += 1
-            self.log.exception("tick_failed", step=tick.step, phase=tick.phase)
+            self._tick_failed(tick)
+            result = None
+        if asyncio.iscoroutine(result):
+            return self._end_tick(tick, result)
         if self.stepped and self.ack_after_tick:
             self.ack(tick.step)
+        return None
+
+    async def _end_tick(self, tick: Tick, result) -> None:
+        try:
+            await result
+        except asyncio.CancelledError:
+            raise
+        except Exception:  # noqa: BLE001 - counted; the step still ends
+            self._tick_failed(tick)
+        if self.stepped and self.ack_after_tick:
+            self.ack(tick.step)
+
+    def _tick_failed(self, tick: Tick) -> None:
+        self.bus.stats.errors += 1
+        self.log.exception("tick_failed", step=tick.step, phase=tick.phase)
 
     async def _beat(self) -> None:
         while True:
