@@ -57,10 +57,12 @@ class Supervisor:
                  sim: bool = False, steps: int | None = None, period: float | None = None,
                  log_level: str | None = None, seed: int = 0, run: dict[str, Any] | None = None,
                  on_started: Callable[["Supervisor"], Awaitable[None]] | None = None,
+                 before_clock: Callable[["Supervisor"], Awaitable[None]] | None = None,
                  on_finished: Callable[["Supervisor"], Awaitable[None]] | None = None) -> None:
         self.config, self.raw, self.vocabulary = config, raw, vocabulary
         self.sim, self.steps, self.period, self.log_level = sim, steps, period, log_level
         self.on_started, self.on_finished = on_started, on_finished
+        self.before_clock = before_clock  # e.g. a recorder that must hear the first tick
         self.seed = seed
         self.run_options = {"sim": sim, **(run or {})}
         groups: dict[str, list[ServiceSpec]] = {}
@@ -167,6 +169,8 @@ class Supervisor:
             await self.bus.start()
             for child in self.children:
                 self._start(child)
+            if self.before_clock is not None:
+                await self.before_clock(self)
             await self._start_clock()
             if self.on_started is not None:
                 await self.on_started(self)

@@ -37,6 +37,9 @@ def register(sub) -> None:
                         "real time; a temporary directory, removed at the end, with --sim)")
     p.add_argument("--summary-json", default=None, metavar="PATH", help="write the run's summary here")
     p.add_argument("--plot", default=None, metavar="PNG", help="draw well-being, deficits and actions here")
+    p.add_argument("--record", default=None, metavar="OUT.mcap",
+                   help="record the run's bus into an MCAP file (see `minibus record`; replay it with "
+                        "`minibus replay OUT.mcap --verify`)")
     p.add_argument("--endpoint", default=None, help="embedded router endpoint (default: the config's bus.endpoint)")
     p.add_argument("--connect", default=None, metavar="ENDPOINT",
                    help="join an existing Zenoh router (zenohd) as clients instead of embedding one, "
@@ -56,6 +59,10 @@ def _check(args) -> None:
         raise UserError("--steps must be at least 1")
     if args.model is not None and not Path(args.model).is_file():
         raise UserError(f"model file {args.model} does not exist (train one with `minibus train --out PATH`)")
+    if args.record is not None:
+        from minibus.cli.record import check_out
+
+        check_out(args.record, "--record")
     for option, path in (("--summary-json", args.summary_json), ("--plot", args.plot)):
         if path is not None:
             _writable_dir(Path(path).resolve().parent, option)
@@ -81,6 +88,23 @@ def _state_dir(args, robot_id: str) -> tuple[Path, bool]:
         raise UserError(f"{checkpoint} holds what the robot has learned since its model: to start from "
                         f"{args.model} instead, move that file away or pass --state with another directory")
     return state, False
+
+
+def _start_model(args, raw: dict, state: Path) -> Path | None:
+    """The file the dopamine engine will start from: its checkpoint, else --model, else
+    the dopamine service's ``model`` param (see services.dopamine)."""
+    checkpoint = state / "dopamine.npz"
+    if checkpoint.exists():
+        return checkpoint
+    if args.model:
+        return Path(args.model).resolve()
+    from minibus.paths import resolve
+
+    for spec in raw.get("services") or []:
+        if isinstance(spec, dict) and spec.get("enabled", True) and str(spec.get("class", "")).startswith(
+                "services.dopamine:") and (spec.get("params") or {}).get("model"):
+            return resolve(spec["params"]["model"])
+    return None
 
 
 def print_summary(summary: dict, elapsed: float | None = None, out=sys.stderr) -> None:
@@ -151,12 +175,22 @@ def run(args) -> int:
             sup.error = f"cannot write the run's summary: {exc}"
             sup.exit_code = 1
 
+    recording = None
+    if args.record is not None:
+        from minibus.recorder import RecorderProcess
+
+        recording = RecorderProcess(args.record, config, raw, sim=args.sim, steps=args.steps, seed=args.seed,
+                                model=_start_model(args, raw, state))
+
     sup = Supervisor(config, raw, vocabulary, sim=args.sim, steps=args.steps, period=args.tick,
                      log_level=args.log_level or ("warning" if args.sim else None), seed=args.seed,
-                     run=run_options, on_started=started, on_finished=finished)
+                     run=run_options, on_started=started, on_finished=finished,
+                     before_clock=recording.start if recording else None)
     try:
         code = asyncio.run(sup.run())
     finally:
+        if recording is not None:
+            recording.stop()
         if temp_state:
             shutil.rmtree(state, ignore_errors=True)
     if sup.error:

@@ -1,0 +1,265 @@
+"""The recorder: every message of a robot's bus into an MCAP file, never slowing the robot.
+
+It runs in its own process (``minibus record``, or the child ``minibus up --record``
+starts), on a client session of its own. The Zenoh callback only appends the sample to
+a queue (inline on the receiving thread, so arrival order is kept); a writer thread
+encodes the file (:class:`minibus.recording.RecordingWriter`). The recorder never
+validates nor decodes a payload, apart from the clock's ticks (to know the step), so
+the robot's publishers are never held back by it. If the writer ever fell
+``max_pending`` samples behind, newer samples would be dropped and counted (shown in the
+progress line and in the file's end metadata) rather than memory growing.
+
+Stop: SIGINT/SIGTERM (or ``stop``) undeclares the subscriber, writes what is queued and
+closes the file with its index. Progress (messages, step, size) goes to stderr when it
+is a terminal or ``progress=True``.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import signal
+import sys
+import threading
+import time
+from typing import Any, Callable, TextIO
+
+import zenoh
+
+from minibus.recording import RecordingWriter
+
+_TICK = "/clock/tick/"
+
+
+def ntp64_ns(ts: Any) -> int | None:
+    """A Zenoh timestamp as nanoseconds since the epoch (``None`` without one)."""
+    if ts is None:
+        return None
+    try:
+        return int(ts.get_time_as_ntp64().as_nanos())
+    except Exception:  # noqa: BLE001 - an odd timestamp: the receive time stands in
+        return None
+
+
+class BusRecorder:
+    """Subscribes to ``mini/<robot>/**`` on ``session`` and feeds ``writer``."""
+
+    def __init__(self, session: zenoh.Session, writer: RecordingWriter, robot_id: str,
+                 keep: Callable[[str], bool], *, progress: bool = False, stream: TextIO | None = None,
+                 max_pending: int = 1_000_000) -> None:
+        self.session, self.writer, self.robot_id, self.keep = session, writer, robot_id, keep
+        self.progress, self.stream = progress, stream or sys.stderr
+        self.max_pending = max_pending
+        self.dropped = 0
+        self.step: int | None = None
+        self._queue: collections.deque = collections.deque()
+        self._wake = threading.Event()
+        self._stopping = False
+        self._sub = None
+        self._thread: threading.Thread | None = None
+        self._shown = 0.0
+        self.error: BaseException | None = None
+
+    def _on_sample(self, sample) -> None:  # a Zenoh thread: quick, never blocks
+        if len(self._queue) >= self.max_pending:
+            self.dropped += 1
+            return
+        self._queue.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(),
+                            sample.timestamp))
+        self._wake.set()
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
+        self._thread.start()
+        self._sub = self.session.declare_subscriber(
+            f"mini/{self.robot_id}/**", zenoh.handlers.Callback(self._on_sample, indirect=False))
+        # a round trip to the router: the subscription is in place when start returns
+        list(self.session.liveliness().get(f"mini/{self.robot_id}/alive/__recorder_sync__", timeout=1.0))
+
+    def _write(self, key: str, data: bytes, log_ns: int, ts) -> None:
+        tick = key.find(_TICK)
+        if tick >= 0:
+            try:
+                tick = json.loads(data)
+                self.step = int(tick["step"])
+                self.writer.observed_mode = str(tick.get("mode", ""))
+            except (ValueError, KeyError, TypeError):
+                pass
+        if self.keep(key):
+            self.writer.write(key, data, log_ns, ntp64_ns(ts), self.step)
+
+    def _run(self) -> None:
+        queue = self._queue
+        try:
+            while True:
+                while queue:
+                    self._write(*queue.popleft())
+                if self.progress:
+                    self.show()
+                if self._stopping and not queue:
+                    return
+                self._wake.wait(0.25)
+                self._wake.clear()
+                self.writer.maybe_flush()
+        except BaseException as exc:  # noqa: BLE001 - reported by stop()
+            self.error = exc
+
+    def show(self, final: bool = False) -> None:
+        now = time.monotonic()
+        if not final and now - self._shown < 0.5:
+            return
+        self._shown = now
+        w = self.writer
+        step = "-" if w.last_step is None else w.last_step
+        drop = f", {self.dropped} dropped" if self.dropped else ""
+        self.stream.write(f"\rminibus: recording {w.path}: {w.messages} messages, step {step}, "
+                          f"{w.size() / 2**20:.1f} MiB{drop}" + ("\n" if final else ""))
+        self.stream.flush()
+
+    def stop(self) -> None:
+        if self._sub is not None:
+            try:
+                self._sub.undeclare()
+            except Exception:  # noqa: BLE001 - the session is already gone
+                pass
+            self._sub = None
+        self._stopping = True
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join()
+        self.writer.close()
+        if self.progress:
+            self.show(final=True)
+        if self.error is not None:
+            raise self.error
+
+
+def run_recorder(open_session: Callable[[], zenoh.Session], make_writer: Callable[[], RecordingWriter],
+                 robot_id: str, keep: Callable[[str], bool], *, progress: bool,
+                 ready: Callable[[], None] | None = None, stop: threading.Event | None = None,
+                 duration: float | None = None) -> RecordingWriter:
+    """Record until SIGINT/SIGTERM, ``stop`` or ``duration`` seconds; returns the closed writer."""
+    stop = stop or threading.Event()
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, lambda *_: stop.set())
+    session = open_session()
+    writer = None
+    try:
+        writer = make_writer()
+        recorder = BusRecorder(session, writer, robot_id, keep, progress=progress)
+        recorder.start()
+        if ready is not None:
+            ready()
+        stop.wait(duration)
+        recorder.stop()
+    finally:
+        if writer is not None and not writer.closed:
+            writer.close()
+        session.close()
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    return writer
+
+
+# -- the recorder's own process (``minibus record``, ``minibus up --record``) --------------
+
+
+def record(spec: dict[str, Any], ready: Callable[[], None] | None = None,
+           stop: threading.Event | None = None) -> RecordingWriter:
+    """Record with the settings of ``spec`` (JSON-ready, so a spawned child can take it):
+    ``bus`` (:class:`~minibus.bus.BusSettings` fields), ``robot_id``, ``out``, ``info``
+    (:class:`~minibus.recording.RunInfo` fields), ``config`` (raw), ``model`` (path or
+    None), ``topics``, ``exclude``, ``health``, ``progress``, ``duration``, ``chunk_size``,
+    ``flush_every``."""
+    from pathlib import Path
+
+    from minibus.bus import BusSettings, open_session
+    from minibus.recording import RunInfo, selector
+
+    settings = BusSettings.model_validate(spec["bus"])
+    info = RunInfo(**spec["info"])
+    model = Path(spec["model"]).read_bytes() if spec.get("model") else None
+    keep = selector(spec["robot_id"], spec.get("topics"), spec.get("exclude"), spec.get("health", False))
+    writer = run_recorder(
+        lambda: open_session(settings),
+        lambda: RecordingWriter(spec["out"], info, config=spec.get("config"), model=model,
+                                chunk_size=spec.get("chunk_size", 1 << 20),
+                                flush_every=spec.get("flush_every", 1.0)),
+        spec["robot_id"], keep, progress=spec.get("progress", False), ready=ready, stop=stop,
+        duration=spec.get("duration"))
+    steps = f", steps {writer.first_step}-{writer.last_step}" if writer.last_step is not None else ""
+    print(f"minibus: recorded {writer.messages} messages{steps} to {writer.path} "
+          f"({writer.path.stat().st_size / 2**20:.2f} MiB)", file=sys.stderr, flush=True)
+    return writer
+
+
+def child_main(spec: dict[str, Any], ready) -> None:
+    """Target of the recorder process ``minibus up --record`` spawns (``ready``: an
+    ``multiprocessing.Event`` set once the subscription is in place)."""
+    from minibus.errors import UserError
+    from minibus.runner import _die_with_parent
+
+    _die_with_parent()
+    try:
+        record(spec, ready=ready.set)
+    except UserError as exc:
+        print(f"minibus: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+class RecorderProcess:
+    """The recorder of ``minibus up --record``: a child process of its own (so it never
+    takes the clock's CPU), started once the embedded router is up and in place before
+    the clock's first tick (:meth:`start` is the supervisor's ``before_clock`` hook),
+    stopped (SIGTERM: the file is closed with its index) after the robot has stopped."""
+
+    def __init__(self, out: str, config, raw: dict[str, Any], *, sim: bool, steps: int | None,
+                 seed: int, model=None, ready_timeout: float = 60.0) -> None:
+        from dataclasses import asdict
+
+        from minibus.recording import RunInfo, config_bytes, sha256
+
+        model_bytes = model.read_bytes() if model is not None else None
+        info = RunInfo(robot_id=config.robot_id, mode="sim" if sim else "realtime", seed=seed, steps=steps,
+                       dt=config.clock.dt, config_sha256=sha256(config_bytes(raw)),
+                       model_sha256=sha256(model_bytes) if model_bytes is not None else "",
+                       model_path=str(model or ""), recorder="up")
+        bus = config.bus
+        connect = bus.connect_endpoints()
+        self.spec = {"bus": {"mode": "client" if bus.mode != "peer" else "peer", "connect": connect,
+                             "listen": [], "multicast_scouting": bus.multicast_scouting, "zenoh": bus.zenoh},
+                     "robot_id": config.robot_id, "out": str(out), "info": asdict(info), "config": raw,
+                     "model": str(model) if model is not None else None, "progress": sys.stderr.isatty()}
+        if bus.mode == "peer":
+            self.spec["bus"]["mode"] = "client"
+            self.spec["bus"]["connect"] = list(bus.connect) or list(bus.listen)
+        self.ready_timeout = ready_timeout
+        self.process = None
+
+    async def start(self, _supervisor=None) -> None:
+        import asyncio
+        import multiprocessing as mp
+
+        from minibus.errors import UserError
+
+        ctx = mp.get_context("spawn")
+        ready = ctx.Event()
+        self.process = ctx.Process(target=child_main, args=(self.spec, ready), name="minibus-recorder")
+        self.process.start()
+        deadline = time.monotonic() + self.ready_timeout
+        while not await asyncio.to_thread(ready.wait, 0.1):
+            if self.process.exitcode is not None or time.monotonic() > deadline:
+                raise UserError(f"the recorder of {self.spec['out']} did not start (see the error above)")
+
+    def stop(self, timeout: float = 60.0) -> None:
+        proc = self.process
+        if proc is None:
+            return
+        if proc.exitcode is None:
+            proc.terminate()
+            proc.join(timeout)
+        if proc.exitcode is None:
+            proc.kill()
+            proc.join(5)
