@@ -190,8 +190,9 @@ def record(spec: dict[str, Any], ready: Callable[[], None] | None = None,
         spec["robot_id"], keep, progress=spec.get("progress", False), ready=ready, stop=stop,
         duration=spec.get("duration"))
     steps = f", steps {writer.first_step}-{writer.last_step}" if writer.last_step is not None else ""
-    print(f"minibus: recorded {writer.messages} messages{steps} to {writer.path} "
-          f"({writer.path.stat().st_size / 2**20:.2f} MiB)", file=sys.stderr, flush=True)
+    if not spec.get("quiet"):
+            print(f"minibus: recorded {writer.messages} messages{steps} to {writer.path} "
+              f"({writer.path.stat().st_size / 2**20:.2f} MiB)", file=sys.stderr, flush=True)
     return writer
 
 

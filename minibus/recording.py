@@ -320,7 +320,7 @@ class Recording:
         self.complete = size > 2 * len(MAGIC) and tail == MAGIC
         if not self.complete and not recover:
             raise UserError(f"{self.path} is incomplete (no index: the recorder was killed, or the file was cut); "
-                            "--recover reads its complete chunks")
+                            "`minibus info --recover` reads its complete chunks")
         self.recover = recover
         self.metadata: dict[str, dict[str, str]] = {}
         self.attachments: dict[str, bytes] = {}
