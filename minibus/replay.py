@@ -117,6 +117,7 @@ class Outputs:
 
     by_step: dict[int, dict[str, list[dict]]] = field(default_factory=dict)
     previews: int = 0
+    preview_decisions: list[tuple[int, str | None]] = field(default_factory=list)  #: (step, action)
     count: int = 0
 
     @classmethod
@@ -132,6 +133,8 @@ class Outputs:
                 continue
             if data.get("preview"):
                 out.previews += 1
+                if "action" in data:
+                    out.preview_decisions.append((step, data.get("action")))
                 continue
             if last_step is not None and step > last_step:
                 continue

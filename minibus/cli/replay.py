@@ -119,15 +119,19 @@ def run(args) -> int:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     if mode == "realtime":
-        print(f"minibus: {args.file} is a real-time recording: replayed step by step; its {recorded.previews} "
-              "preview decision(s) and motivation(s) made between steps are real-time only and not compared",
+        print(f"minibus: {args.file} is a real-time recording, replayed step by step: its "
+              f"{len(recorded.preview_decisions)} preview decision(s) made between steps (on a stimulus, before "
+              "the next step) are real-time only: a lock-stepped replay cannot make them, and they are not compared",
               file=sys.stderr)
     diff = compare(recorded, replayed)
     if diff is None:
         print(f"minibus: replay of {args.file} verified: {steps} steps, {recorded.count} decision, dopamine "
               f"and homeostasis messages identical")
         return 0
-    print(f"minibus: replay of {args.file} differs at {diff}")
+    before = [(st, a) for st, a in recorded.preview_decisions if st <= diff.step]
+    why = (f" (after the real-time preview decision of step {before[-1][0]}: {before[-1][1] or 'idle'}, "
+           "which a lock-stepped replay cannot make)") if before else ""
+    print(f"minibus: replay of {args.file} differs at {diff}{why}")
     return 1
 
 
