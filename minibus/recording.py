@@ -197,6 +197,10 @@ class RecordingWriter:
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
+        if config is not None:  # the hashes are those of what is attached
+            info.config_sha256 = sha256(config_bytes(config))
+        if model is not None:
+            info.model_sha256 = sha256(model)
         self.info = info
         try:
             self._file: BinaryIO = open(self.path, "wb")
