@@ -94,7 +94,7 @@ def measure_latency(procs: rt.Procs, tmp: Path, model: Path, args) -> dict[str, 
                         if rec.poll() is not None or time.monotonic() - t0 > 30:
                             raise RuntimeError(f"minibus record did not start (see {rec.err_path})")
                         time.sleep(0.05)
-                    time.sleep(0.5)
+                    time.sleep(2.0)  # its start-up (imports, session) is not what is measured
                     on += trials_raw(session, keys, w, args.trials, args)
                     rec.send_signal(signal.SIGINT)
                     rec.wait(timeout=30)

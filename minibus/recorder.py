@@ -3,7 +3,7 @@
 It runs in its own process (``minibus record``, or the child ``minibus up --record``
 starts), on a client session of its own. The Zenoh callback only appends the sample to
 a queue (inline on the receiving thread, so arrival order is kept); a writer thread
-encodes the file (:class:`minibus.recording.RecordingWriter`). The recorder never
+takes them in batches (every 50 ms) and encodes the file (:class:`minibus.recording.RecordingWriter`). The recorder never
 validates nor decodes a payload, apart from the clock's ticks (to know the step), so
 the robot's publishers are never held back by it. If the writer ever fell
 ``max_pending`` samples behind, newer samples would be dropped and counted (shown in the
@@ -46,10 +46,11 @@ class BusRecorder:
 
     def __init__(self, session: zenoh.Session, writer: RecordingWriter, robot_id: str,
                  keep: Callable[[str], bool], *, progress: bool = False, stream: TextIO | None = None,
-                 max_pending: int = 1_000_000) -> None:
+                 max_pending: int = 200_000) -> None:
         self.session, self.writer, self.robot_id, self.keep = session, writer, robot_id, keep
         self.progress, self.stream = progress, stream or sys.stderr
         self.max_pending = max_pending
+        self.batch_every = 0.05  # s between the writer's rounds
         self.dropped = 0
         self.step: int | None = None
         self._queue: collections.deque = collections.deque()
@@ -66,7 +67,6 @@ class BusRecorder:
             return
         self._queue.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(),
                             sample.timestamp))
-        self._wake.set()
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
@@ -98,8 +98,9 @@ class BusRecorder:
                     self.show()
                 if self._stopping and not queue:
                     return
-                self._wake.wait(0.25)
-                self._wake.clear()
+                # batches, not a wake-up per sample: the writer takes the CPU 20 times a
+                # second at most, and never contends with the receiving thread per message
+                self._wake.wait(self.batch_every)
                 self.writer.maybe_flush()
         except BaseException as exc:  # noqa: BLE001 - reported by stop()
             self.error = exc
