@@ -98,6 +98,12 @@ async def test_play_republishes_a_window_of_steps_in_order_without_the_clock(rou
     await decisions.wait_for(4)
     assert [m.step for m in decisions.messages] == [3, 4, 5, 6]
     assert len(ticks) == 0
+    decisions.clear()
+    code = await asyncio.to_thread(main, ["play", str(path), "--start", "0.025s", "--end", "0.045s",
+                                          "--connect", router.endpoint])  # by time into the recording
+    assert code == 0
+    await decisions.wait_for(2)
+    assert [m.step for m in decisions.messages] == [3, 4]
     code = await asyncio.to_thread(main, ["play", str(path), "--rate", "0", "--clock", "--connect", router.endpoint])
     await ticks.wait_for(10)
     assert [m.step for m in ticks.messages] == list(range(10))

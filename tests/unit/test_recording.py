@@ -204,3 +204,22 @@ def test_compare_finds_the_first_step_and_key_that_differ():
     with_preview = _outputs([0.0, 0.5, 1.0, 2.0], preview_at=1)
     assert compare(with_preview, a) is None  # previews are not compared...
     assert with_preview.preview_decisions == [(1, "eat")]  # ...but counted
+
+
+def test_info_counts_steps_and_rates_per_topic(tmp_path):
+    path = tmp_path / "rates.mcap"
+    w = RecordingWriter(path, RunInfo(robot_id="mini"))
+    for step in range(11):  # a step every 100 ms, two dopamine messages per step
+        t = step * 100_000_000
+        w.write(K.clock_tick(0), _tick(step, 0), t, None, step)
+        for i, action in enumerate(("eat", "eat")):
+            w.write(K.dopamine(action), s.Dopamine(action=action, step=step, t=step, dopamine=0.0,
+                                                   expected_reward=0.0).model_dump_json().encode(),
+                    t + 1000 + i, None, step)
+    w.close()
+    info = summarize(open_recording(path))
+    topics = {t["key"]: t for t in info["topics"]}
+    assert info["steps"] == 11 and (info["first_step"], info["last_step"]) == (0, 10)
+    assert abs(info["duration"] - 1.0) < 1e-3 and info["messages"] == 33
+    assert topics[K.clock_tick(0)]["rate_hz"] == 10.0 and topics[K.clock_tick(0)]["schema"] == "Tick"
+    assert topics[K.dopamine("eat")]["count"] == 22 and 20.0 < topics[K.dopamine("eat")]["rate_hz"] < 21.1
