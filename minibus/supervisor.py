@@ -81,13 +81,17 @@ class Supervisor:
                  sim: bool = False, steps: int | None = None, period: float | None = None,
                  log_level: str | None = None, seed: int = 0, run: dict[str, Any] | None = None,
                  on_started: Callable[["Supervisor"], Awaitable[None]] | None = None,
+                 before_clock: Callable[["Supervisor"], Awaitable[None]] | None = None,
                  on_finished: Callable[["Supervisor"], Awaitable[None]] | None = None,
                  groups: set[str] | None = None, clock: bool = True) -> None:
         """``groups``: run only these groups (``None``: all); ``clock``: run the clock here.
-        A robot split in parts runs one supervisor per part, one of them with the clock."""
+        A robot split in parts runs one supervisor per part, one of them with the clock.
+        ``before_clock`` runs once the children are started, before the clock (a recorder
+        that must hear the first tick)."""
         self.config, self.raw, self.vocabulary = config, raw, vocabulary
         self.sim, self.steps, self.period, self.log_level = sim, steps, period, log_level
         self.on_started, self.on_finished = on_started, on_finished
+        self.before_clock = before_clock  # e.g. a recorder that must hear the first tick
         self.seed = seed
         self.run_options = {"sim": sim, **(run or {})}
         all_groups: dict[str, list[ServiceSpec]] = {}
@@ -261,6 +265,8 @@ class Supervisor:
             self.bus.declare_queryable(self.bus.keys.supervisor(self.name), self.status)
             for child in self.children:
                 self._start(child)
+            if self.before_clock is not None:
+                await self.before_clock(self)
             if self.run_clock:
                 await self._start_clock()
             if self.on_started is not None:

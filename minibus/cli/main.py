@@ -14,7 +14,8 @@ import sys
 
 from minibus.errors import UserError
 
-SUBCOMMANDS = ("up", "pub", "echo", "list", "experiment", "train", "security")
+SUBCOMMANDS = ("up", "pub", "echo", "list", "experiment", "train", "security", "record", "info", "play",
+               "replay")
 
 
 def build_parser() -> argparse.ArgumentParser:
