@@ -131,3 +131,8 @@ services:
   # expression and liveliness
   - {name: expression, class: services.expression:ExpressionManager, group: hri}
   - {name: liveliness, class: services.liveliness:LivelinessManager, group: hri}
+
+  # the live view in Foxglove (what `minibus view` runs): uncomment to serve the bus on
+  # ws://127.0.0.1:8765 while the robot runs; layout: config/foxglove/minibus-layout.json
+  # - {name: foxglove, class: minibus.view:FoxgloveView,
+  #    params: {host: 127.0.0.1, port: 8765}}

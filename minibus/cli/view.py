@@ -1,0 +1,91 @@
+"""``minibus view``: serve the robot's bus on a Foxglove WebSocket until Ctrl-C."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import signal
+import sys
+
+from pydantic import ValidationError
+
+from minibus.bus import Bus, open_session
+from minibus.cli.common import add_connection_args, client_settings, load, positive
+from minibus.errors import UserError
+from minibus.keys import check_segment
+from minibus.service import ServiceContext, _first_error
+from minibus.topics import TOPICS
+from minibus.view import DEFAULT_PORT, DEFAULT_TOPICS, FoxgloveView
+
+LAYOUT = "config/foxglove/minibus-layout.json"
+
+
+def port_arg(text: str) -> int:
+    """argparse type of a TCP port: 0 (any free port) .. 65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError("a port is 0..65535 (0: any free port)")
+    return value
+
+
+def register(sub) -> None:
+    p = sub.add_parser("view", help="serve the bus on a Foxglove WebSocket (live view in Foxglove)",
+                       description="Serve the robot's telemetry on a Foxglove WebSocket "
+                                   f"(open ws://HOST:PORT in Foxglove; ready layout: {LAYOUT}). "
+                                   "Topics: " + ", ".join(TOPICS))
+    p.add_argument("--host", default="127.0.0.1", help="interface to serve on (default 127.0.0.1)")
+    p.add_argument("--port", type=port_arg, default=DEFAULT_PORT, help=f"WebSocket port (default {DEFAULT_PORT}; 0: any)")
+    p.add_argument("--topic", action="append", default=None, metavar="NAME",
+                   help=f"serve this topic (repeatable; default: {', '.join(DEFAULT_TOPICS)})")
+    p.add_argument("--duration", type=positive, default=None, metavar="S", help="stop after S seconds")
+    p.add_argument("--name", default="view", help="service name on the bus (default: view)")
+    add_connection_args(p)
+    p.set_defaults(func=run)
+
+
+async def _serve(view: FoxgloveView, settings, duration: float | None) -> None:
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    bus = Bus(open_session(settings), view.ctx.robot_id, view.ctx.vocabulary, log=view.log, owns_session=True)
+    try:
+        await view.start(bus)
+    except BaseException:
+        await bus.close()
+        raise
+    try:
+        print(f"minibus: Foxglove WebSocket on {view.url} for robot {view.ctx.robot_id!r} "
+              f"({len(view.params.topics)} topics); in Foxglove: Open connection → Foxglove WebSocket, "
+              f"layout {LAYOUT}; Ctrl-C stops", file=sys.stderr, flush=True)
+        try:
+            await asyncio.wait_for(stop.wait(), duration)
+        except asyncio.TimeoutError:
+            pass
+    finally:
+        await view.stop()
+
+
+def run(args) -> int:
+    config, _raw, vocab = load(args)
+    settings, robot = client_settings(args, config)
+    params = {"host": args.host, "port": args.port, "topics": args.topic or list(DEFAULT_TOPICS)}
+    try:
+        FoxgloveView.Params.model_validate(params)
+    except ValidationError as exc:
+        raise UserError(f"--topic: {_first_error(exc).split(': ', 1)[-1]}") from None
+    ctx = ServiceContext(name=args.name, robot_id=robot, params=params, bus=settings, vocabulary=vocab,
+                         health_period=config.supervisor.health_period)
+    try:
+        check_segment(args.name, "--name")
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    view = FoxgloveView(ctx)
+    try:
+        asyncio.run(_serve(view, settings, args.duration))
+    except KeyboardInterrupt:
+        pass
+    return 0
