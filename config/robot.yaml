@@ -70,6 +70,10 @@ supervisor:
   stop_grace: 5                # seconds a service has to stop before SIGKILL
   health_period: 1.0
 
+# Prometheus metrics of every service, the well-being and deficits, the step's phases
+# (minibus/metrics.py): enabled: true, or `minibus up --metrics PORT`, serves /metrics.
+metrics: {enabled: false, host: 127.0.0.1, port: 9464}
+
 clock:
   dt: 1.0                      # seconds of robot time per step (must equal dopamine.dt)
   ack_timeout: 2.0

@@ -29,7 +29,7 @@ State: the step counter. Failure: a service that never comes up is reported afte
 from __future__ import annotations
 
 import asyncio
-from typing import Literal
+from typing import Callable, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -75,6 +75,7 @@ class Clock(Service):
         self._stopping = False
         self.elapsed: float | None = None  # wall seconds the lock-stepped steps took
         self.phase_seconds: dict[int, float] = {}  # of which, per phase
+        self.on_phase: Callable[[int, float], None] | None = None  # (phase, wall seconds) per phase of a step
 
     def subscriptions(self) -> list[Sub]:
         return [Sub(self.keys.clock_ack("*"), TickAck, self.on_ack, Policy.FIFO, maxsize=100_000)]
@@ -129,12 +130,15 @@ class Clock(Service):
             step_end = start + (self.step + 1) * period
             for phase, names in self.phases.items():
                 tick = self.tick(phase)
+                phase_start = loop.time()
                 self.publish(self.keys.clock_tick(tick.phase), tick)
                 if names:
                     budget = min(self.params.ack_timeout, max(0.0, step_end - loop.time()))
                     if not await self._wait(lambda: self._acked(tick), self._ack_event, budget):
                         missing = sorted(names - self._acks.get((tick.step, phase), set()))
                         self.log.warning("phase_not_acked", step=tick.step, phase=phase, missing=missing)
+                if self.on_phase is not None:
+                    self.on_phase(phase, loop.time() - phase_start)
                 self._acks.pop((tick.step, phase), None)
             self.step += 1
             await asyncio.sleep(max(0.0, step_end - loop.time()))
@@ -164,6 +168,8 @@ class Clock(Service):
                                   f"{', '.join(waiting)} after {self.params.max_resends} resends")
                     return
                 self.phase_seconds[phase] = self.phase_seconds.get(phase, 0.0) + loop.time() - phase_start
+                if self.on_phase is not None:
+                    self.on_phase(phase, loop.time() - phase_start)
                 self._acks.pop((tick.step, phase), None)
             self.step += 1
         self.elapsed = loop.time() - started

@@ -1,7 +1,8 @@
 """The runtime part of a robot config: robot id, bus, supervisor policy, clock, services.
 
 ``config/robot.yaml`` holds the whole robot. This module validates the sections the
-runtime owns (``robot_id``, ``bus``, ``supervisor``, ``clock``, ``services``); the model
+runtime owns (``robot_id``, ``bus``, ``supervisor``, ``clock``, ``services``,
+``metrics``); the model
 sections (processes, dopamine, arbiter, ...) are validated by :mod:`minibus.model`.
 Every service entry names an importable class and its ``params``; swapping a mock adapter
 for a real one is an edit of that entry.
@@ -17,11 +18,12 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from minibus.bus import BusSettings
 from minibus.errors import ConfigError
 from minibus.keys import check_segment
+from minibus.metrics import MetricsSettings
 from minibus.model.config import load_yaml
 from minibus.paths import REPO_ROOT, config_file, resolve  # noqa: F401 - re-exported
 from minibus.schemas import Vocabulary
 
-RUNTIME_SECTIONS = ("robot_id", "bus", "supervisor", "clock", "services")
+RUNTIME_SECTIONS = ("robot_id", "bus", "supervisor", "clock", "services", "metrics")
 
 
 def default_config_path(name: str = "robot.yaml") -> Path:
@@ -84,6 +86,7 @@ class RuntimeConfig(BaseModel):
     supervisor: SupervisorPolicy = Field(default_factory=SupervisorPolicy)
     clock: ClockSettings = Field(default_factory=ClockSettings)
     services: list[ServiceSpec] = Field(default_factory=list)
+    metrics: MetricsSettings = Field(default_factory=MetricsSettings)
 
     @field_validator("robot_id")
     @classmethod

@@ -46,6 +46,17 @@ def non_negative(text: str) -> float:
     return _seconds(text, allow_zero=True)
 
 
+def port_arg(text: str) -> int:
+    """argparse type of a TCP port: 0 (any free port) .. 65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError("a port is 0..65535 (0: any free port)")
+    return value
+
+
 def add_connection_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, default=None, help="robot config (default: config/robot.yaml)")
     p.add_argument("--connect", metavar="ENDPOINT", default=None,

@@ -13,9 +13,10 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from minibus.bus import BusSettings
-from minibus.cli.common import load, positive, seed_arg
+from minibus.cli.common import load, port_arg, positive, seed_arg
 from minibus.errors import UserError
 from minibus.log import configure
+from minibus.metrics import MetricsServer
 from minibus.summary import SummaryCollector, plot
 from minibus.supervisor import Supervisor
 
@@ -41,6 +42,8 @@ def register(sub) -> None:
     p.add_argument("--connect", default=None, metavar="ENDPOINT",
                    help="join an existing Zenoh router (zenohd) as clients instead of embedding one, "
                         "e.g. tcp/192.168.1.10:7447 for a robot that spans machines")
+    p.add_argument("--metrics", type=port_arg, default=None, metavar="PORT",
+                   help="serve Prometheus metrics on http://127.0.0.1:PORT/metrics (config: metrics: {enabled, host, port})")
     p.add_argument("--log-level", default=None, choices=["debug", "info", "warning", "error"],
                    help="default: info; warning with --sim")
     p.set_defaults(func=run)
@@ -118,6 +121,10 @@ def run(args) -> int:
     run_options = {"state_dir": str(state.resolve()),
                    "model": str(Path(args.model).resolve()) if args.model else None}
     collector: SummaryCollector | None = None
+    metrics_settings = config.metrics
+    if args.metrics is not None:
+        metrics_settings = metrics_settings.model_copy(update={"enabled": True, "port": args.metrics})
+    metrics: MetricsServer | None = None
 
     async def started(sup: Supervisor) -> None:
         nonlocal collector
@@ -131,6 +138,10 @@ def run(args) -> int:
                  else f"{config.bus.mode} of {', '.join(config.bus.connect_endpoints() or config.bus.listen)}")
         print(f"minibus: robot {config.robot_id!r} up with {len(sup.children)} processes, {where} "
               f"({mode})", file=sys.stderr, flush=True)
+        if metrics is not None:
+            metrics.attach(sup.bus)
+            sup.clock.on_phase = metrics.observe_phase
+            print(f"minibus: Prometheus metrics on {metrics.url}", file=sys.stderr, flush=True)
 
     async def finished(sup: Supervisor) -> None:
         steps = sup.clock.step if sup.clock else 0
@@ -155,8 +166,12 @@ def run(args) -> int:
                      log_level=args.log_level or ("warning" if args.sim else None), seed=args.seed,
                      run=run_options, on_started=started, on_finished=finished)
     try:
+        if metrics_settings.enabled:
+            metrics = MetricsServer(metrics_settings)
         code = asyncio.run(sup.run())
     finally:
+        if metrics is not None:
+            metrics.close()
         if temp_state:
             shutil.rmtree(state, ignore_errors=True)
     if sup.error:

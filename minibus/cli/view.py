@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import signal
 import sys
@@ -10,7 +9,7 @@ import sys
 from pydantic import ValidationError
 
 from minibus.bus import Bus, open_session
-from minibus.cli.common import add_connection_args, client_settings, load, positive
+from minibus.cli.common import add_connection_args, client_settings, load, port_arg, positive
 from minibus.errors import UserError
 from minibus.keys import check_segment
 from minibus.service import ServiceContext, _first_error
@@ -18,17 +17,6 @@ from minibus.topics import TOPICS
 from minibus.view import DEFAULT_PORT, DEFAULT_TOPICS, FoxgloveView
 
 LAYOUT = "config/foxglove/minibus-layout.json"
-
-
-def port_arg(text: str) -> int:
-    """argparse type of a TCP port: 0 (any free port) .. 65535."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError("a port is 0..65535 (0: any free port)")
-    return value
 
 
 def register(sub) -> None:
