@@ -26,6 +26,7 @@ expression                ``Expression`` request                           actio
 actuator/<kind>           ``ActuatorCommand``                              expression manager
 health/<service>          ``Health`` (heartbeat and queryable)             every service
 alive/<service>           liveliness token                                 every service
+topics/<service>          ``ServiceTopics`` (queryable, for minibus graph) every service
 ========================  ==============================================  =============
 """
 
@@ -114,6 +115,13 @@ class Keys:
 
     def alive(self, service: str) -> str:
         return self._k("alive", check_segment(service, "service name"))
+
+    def topics(self, service: str) -> str:
+        return self._k("topics", check_segment(service, "service name"))
+
+    def relative(self, key: str) -> str:
+        """``key`` without this robot's ``mini/<robot_id>/`` prefix (unchanged if not under it)."""
+        return key[len(self.prefix) + 1:] if key.startswith(self.prefix + "/") else key
 
     def all(self) -> str:
         """Every key of this robot (``mini/<robot_id>/**``)."""

@@ -303,3 +303,13 @@ class Health(Message):
     restarts: int = 0
     state: Literal["starting", "running", "stopping"] = "running"
 
+
+class ServiceTopics(Message):
+    """What one service subscribes to and publishes (its ``topics/<service>`` queryable), for
+    ``minibus graph``. Keys are relative to ``mini/<robot_id>/``."""
+
+    service: Name
+    cls: str = Field(max_length=200, description="the service's class, module:Class")
+    subscribes: list[str] = Field(default_factory=list, description="key expressions it subscribes to")
+    declared: list[str] = Field(default_factory=list, description="key expressions its class declares it publishes")
+    published: list[str] = Field(default_factory=list, description="keys it has published on so far")

@@ -19,7 +19,8 @@ the actions end their step on the message that triggers it (the step's motivatio
 step's decision), so one phase holds a whole chain: dopamine → arbiter → actions.
 
 Every service publishes a :class:`~minibus.schemas.Health` heartbeat on
-``health/<name>`` every ``health_period`` seconds and answers queries there.
+``health/<name>`` every ``health_period`` seconds and answers queries there, and answers
+queries on ``topics/<name>`` with what it subscribes to and publishes (minibus.graph).
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from minibus.bus import Bus, BusSettings, Policy
 from minibus.errors import ConfigError
 from minibus.log import get_logger
-from minibus.schemas import Health, Message, Tick, TickAck, Vocabulary
+from minibus.schemas import Health, Message, ServiceTopics, Tick, TickAck, Vocabulary
 
 
 class Phase(IntEnum):
@@ -141,6 +142,7 @@ class Service:
         self.log = self.log.bind(pid=os.getpid())
         await bus.start()
         bus.declare_queryable(self.keys.health(self.name), self.health)
+        bus.declare_queryable(self.keys.topics(self.name), self.topics)
         for sub in self.subscriptions():
             bus.subscribe(sub.key, sub.model, sub.handler, policy=sub.policy, maxsize=sub.maxsize,
                           with_key=sub.with_key)
@@ -192,6 +194,12 @@ class Service:
             msgs_out=s.msgs_out if s else 0, rejected=s.rejected if s else 0, dropped=s.dropped if s else 0,
             errors=s.errors if s else 0,
             restarts=self.ctx.restarts, state=self.run_state)
+
+    def topics(self) -> ServiceTopics:
+        """What this service subscribes to and publishes (``topics/<name>``, for ``minibus graph``)."""
+        from minibus.graph import describe
+
+        return describe(self)
 
     async def _tick(self, tick: Tick) -> None:
         if tick.phase != self.phase:

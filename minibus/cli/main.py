@@ -14,7 +14,7 @@ import sys
 
 from minibus.errors import UserError
 
-SUBCOMMANDS = ("up", "pub", "echo", "list", "experiment", "train", "view")
+SUBCOMMANDS = ("up", "pub", "echo", "list", "experiment", "train", "view", "hz", "graph")
 
 
 def build_parser() -> argparse.ArgumentParser:

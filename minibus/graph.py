@@ -1,0 +1,127 @@
+"""Who publishes and subscribes what: the data behind ``minibus graph``.
+
+Every service answers a query on ``topics/<service>`` with a
+:class:`~minibus.schemas.ServiceTopics`: the key expressions it subscribes to (read from
+its bus, so always exact), the keys it has published on so far (idem), and the keys its
+class *declares* it publishes, from :data:`PUBLISHES` below (a key it publishes only
+now and then, such as a stimulus onset, shows before it first happens). ``minibus
+graph`` joins those answers with the liveliness tokens and matches publications to
+subscriptions by key-expression intersection (:func:`intersects`).
+
+Pure logic apart from :func:`describe`, which reads a running service's bus.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from minibus.schemas import ServiceTopics
+
+#: What each service class publishes, relative to ``mini/<robot_id>/``; ``{param}`` is
+#: filled from the service's params. Keyed by the class's defining ``module:Class``.
+#: Every service also publishes ``health/<name>``, and a stepped one ``clock/ack/<name>``.
+PUBLISHES: dict[str, tuple[str, ...]] = {
+    "minibus.clock:Clock": ("clock/tick/*",),
+    "minibus.view:FoxgloveView": (),
+    "services.sensors.service:SensorService": ("sensor/{device}",),
+    "services.actuators.service:ActuatorService": (),
+    "services.simuser.service:SimulatedUser": ("mock/*",),
+    "services.perception:PerceptionService": ("stimulus/*", "perception", "feedback"),
+    "services.users.service:UserProfiles": ("user/profile",),
+    "services.homeostasis:HomeostasisService": ("homeostasis/state",),
+    "services.dopamine:DopamineService": ("dopamine/*", "motivation"),
+    "services.arbiter:ArbiterService": ("action/*/command", "decision"),
+    "services.actions:ActionService": ("action/{action}/status", "expression"),
+    "services.expression.service:ExpressionManager": ("actuator/*",),
+    "services.liveliness.service:LivelinessManager": ("expression",),
+}
+
+
+def class_path(cls: type) -> str:
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def declared(cls: type, params: dict[str, Any], name: str, stepped: bool) -> list[str]:
+    """The keys (relative) a service of class ``cls`` declares it publishes."""
+    out = []
+    for pattern in PUBLISHES.get(class_path(cls), ()):
+        try:
+            out.append(pattern.format(**params))
+        except (KeyError, IndexError):  # a param not given: any value
+            out.append("/".join("*" if "{" in part else part for part in pattern.split("/")))
+    out.append(f"health/{name}")
+    if stepped:
+        out.append(f"clock/ack/{name}")
+    return out
+
+
+def describe(service) -> ServiceTopics:
+    """The :class:`ServiceTopics` of a started service, from its bus and its class."""
+    bus, keys = service.bus, service.keys
+    subs = sorted({keys.relative(s.key) for s in list(bus._subs) if s.kind == "message"})
+    published = sorted({keys.relative(k) for k in list(bus._publishers)})
+    params = service.params.model_dump() if hasattr(service.params, "model_dump") else {}
+    return ServiceTopics(service=service.name, cls=class_path(type(service)), subscribes=subs,
+                         declared=declared(type(service), params, service.name, service.stepped),
+                         published=published)
+
+
+# -- matching ---------------------------------------------------------------------------
+
+
+def intersects(a: str, b: str) -> bool:
+    """Whether two key expressions (chunks, ``*`` = one chunk, ``**`` = any number) share a key."""
+    return _match(tuple(a.split("/")), tuple(b.split("/")))
+
+
+def _match(a: tuple[str, ...], b: tuple[str, ...]) -> bool:
+    if not a or not b:
+        return all(x == "**" for x in a + b)
+    if a[0] == "**":
+        return _match(a[1:], b) or _match(a, b[1:])
+    if b[0] == "**":
+        return _match(a, b[1:]) or _match(a[1:], b)
+    if a[0] == "*" or b[0] == "*" or a[0] == b[0]:
+        return _match(a[1:], b[1:])
+    return False
+
+
+def covered(key: str, patterns: list[str]) -> bool:
+    """Whether the concrete ``key`` is one of the keys some pattern names."""
+    return any(_match(tuple(key.split("/")), tuple(p.split("/"))) for p in patterns)
+
+
+def publications(t: ServiceTopics) -> list[str]:
+    """What ``t``'s service publishes: its declared keys, and every key it was seen
+    publishing on that no declared pattern covers."""
+    return sorted(set(t.declared) | {k for k in t.published if not covered(k, t.declared)})
+
+
+HIDDEN = ("health/*", "clock/ack/*")  # every service's heartbeat, every stepped one's acks: shown with --all
+
+
+def build(alive: list[str], topics: list[ServiceTopics], show_all: bool = False) -> dict[str, Any]:
+    """The graph as JSON-ready data: ``services`` (one row each, alive or answering; its
+    ``undeclared`` keys are those it was seen publishing that :data:`PUBLISHES` does not
+    name) and ``topics`` (each published key with its publishers and the subscribers whose key
+    expressions intersect it)."""
+    by_name = {t.service: t for t in topics}
+    visible = (lambda k: True) if show_all else (lambda k: not any(intersects(k, h) for h in HIDDEN))
+    services = []
+    for name in sorted(set(alive) | set(by_name)):
+        t = by_name.get(name)
+        services.append({
+            "service": name, "alive": name in alive, "class": t.cls if t else None,
+            "publishes": [k for k in publications(t) if visible(k)] if t else None,
+            "subscribes": [k for k in t.subscribes if visible(k)] if t else None,
+            "undeclared": [k for k in t.published if not covered(k, t.declared)] if t else None})
+    rows: dict[str, dict[str, list[str]]] = {}
+    for t in topics:
+        for key in publications(t):
+            if visible(key):
+                rows.setdefault(key, {"publishers": [], "subscribers": []})["publishers"].append(t.service)
+    for key, row in rows.items():
+        row["subscribers"] = sorted(t.service for t in topics if any(intersects(key, s) for s in t.subscribes))
+        row["publishers"].sort()
+    return {"services": services,
+            "topics": [{"key": k, **rows[k]} for k in sorted(rows)]}

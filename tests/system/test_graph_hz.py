@@ -1,0 +1,49 @@
+"""``minibus graph`` and ``minibus hz`` against a running ``--sim`` robot."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+from minibus.config import REPO_ROOT, read_yaml
+
+ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
+SERVICES = {s["name"] for s in ROBOT["services"] if s.get("enabled", True)}
+
+
+def test_graph_and_hz_of_a_running_robot(cli_factory):
+    raw = copy.deepcopy(ROBOT)
+    raw["supervisor"].update(health_period=0.2)
+    cli = cli_factory(raw)
+    cli.up("--sim", "--steps", "200000")  # still running while watched; killed at the end
+
+    def graph():
+        res = cli.run("graph", "--json", "--all")
+        assert res.returncode == 0, res.stderr
+        g = json.loads(res.stdout)
+        answered = {s["service"] for s in g["services"] if s["class"]}
+        return g if SERVICES <= answered and "motivation" in {t["key"] for t in g["topics"]} else None
+
+    g = cli.wait_for(graph, 40, "every service's topics")
+    services = {s["service"]: s for s in g["services"]}
+    assert SERVICES | {"clock"} <= set(services) and all(s["alive"] for s in services.values())
+    topics = {t["key"]: t for t in g["topics"]}
+    assert topics["motivation"]["publishers"] == ["dopamine"] and topics["motivation"]["subscribers"] == ["arbiter"]
+    assert topics["decision"]["subscribers"] == ["drink", "eat", "liveliness", "play", "sleep"]
+    assert set(topics["clock/tick/*"]["subscribers"]) >= {"dopamine", "perception", "homeostasis", "simuser"}
+    assert topics["sensor/rfid"] == {"key": "sensor/rfid", "publishers": ["rfid"], "subscribers": ["perception"]}
+    # every key a service was seen publishing is one its class declares (minibus.graph.PUBLISHES)
+    assert all(s["class"] and s["undeclared"] == [] for s in services.values()), \
+        {n: s["undeclared"] for n, s in services.items() if s["undeclared"]}
+    assert services["perception"]["publishes"] == ["clock/ack/perception", "feedback", "health/perception",
+                                                   "perception", "stimulus/*"]
+    res = cli.run("graph")
+    assert res.returncode == 0 and "health/" not in res.stdout and "motivation" in res.stdout
+
+    res = cli.run("hz", "dopamine/eat", "--count", "20", "--json", timeout=30)
+    assert res.returncode == 0, res.stderr
+    final = json.loads(res.stdout.splitlines()[-1])
+    assert final["count"] >= 20 and final["keys"] == 1 and final["rate"] > 1
+    assert 100 < final["size_min"] <= final["size_max"] < 1000  # a Dopamine message's JSON
+    res = cli.run("hz", "dopamine//eat")
+    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0 and "not a valid key expression" in res.stderr
