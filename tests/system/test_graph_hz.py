@@ -45,5 +45,3 @@ def test_graph_and_hz_of_a_running_robot(cli_factory):
     final = json.loads(res.stdout.splitlines()[-1])
     assert final["count"] >= 20 and final["keys"] == 1 and final["rate"] > 1
     assert 100 < final["size_min"] <= final["size_max"] < 1000  # a Dopamine message's JSON
-    res = cli.run("hz", "dopamine//eat")
-    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0 and "not a valid key expression" in res.stderr

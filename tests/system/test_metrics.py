@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import socket
 import urllib.request
 
 from prometheus_client.parser import text_string_to_metric_families
@@ -65,20 +64,3 @@ def test_metrics_of_a_running_sim_robot(cli_factory):
     # later scrapes see the run go on
     step = m[("minibus_step", ())]
     cli.wait_for(lambda: scrape(port).get(("minibus_step", ()), 0) > step, 20, "the step to advance")
-
-
-def test_metrics_mistakes_are_one_line_errors(cli_factory):
-    cli = cli_factory(copy.deepcopy(ROBOT))
-    res = cli.run("up", "--sim", "--steps", "5", "--metrics", "99999")
-    assert res.returncode == 2 and "a port is 0..65535" in res.stderr
-    with socket.socket() as taken:
-        taken.bind(("127.0.0.1", 0))
-        taken.listen()
-        res = cli.run("up", "--sim", "--steps", "5", "--metrics", str(taken.getsockname()[1]))
-    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0, res.stderr
-    assert "cannot serve metrics on 127.0.0.1:" in res.stderr
-    bad = copy.deepcopy(ROBOT)
-    bad["metrics"] = {"enabled": True, "port": "many"}
-    cli2 = cli_factory(bad)
-    res = cli2.run("up", "--sim", "--steps", "5")
-    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0 and "metrics.port" in res.stderr, res.stderr

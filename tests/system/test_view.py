@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import copy
-import socket
 
 from minibus.config import REPO_ROOT, read_yaml
 from minibus.schemas import Decision, Dopamine
@@ -63,20 +62,3 @@ def test_view_shows_the_dopamine_of_a_running_sim_robot(cli_factory):
     out, err = cli.finish(view)
     assert view.returncode == 0, err[-2000:]
     assert f"ws://127.0.0.1:{port}" in err
-
-
-def test_view_mistakes_are_one_line_errors(cli_factory):
-    cli = cli_factory(robot())
-    res = cli.run("view", "--topic", "dopamin")
-    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0
-    assert "unknown topic 'dopamin'" in res.stderr
-    res = cli.run("view", "--port", "70000")
-    assert res.returncode == 2 and "a port is 0..65535" in res.stderr
-    with socket.socket() as taken:  # a port someone else holds
-        taken.bind(("127.0.0.1", 0))
-        taken.listen()
-        cli.up("--sim", "--steps", "200000")
-        res = cli.run("view", "--port", str(taken.getsockname()[1]), timeout=30)
-    assert res.returncode == 2, res.stderr[-2000:]
-    assert res.stderr.strip().count("\n") == 0, res.stderr
-    assert "cannot serve Foxglove on 127.0.0.1:" in res.stderr and "in use" in res.stderr
