@@ -9,9 +9,10 @@ from __future__ import annotations
 import json
 
 import pytest
+from pydantic import ValidationError
 
 from minibus.config import default_config_path, read_yaml, vocabulary_of
-from minibus.schemas import Decision, Dopamine, Health, HomeostasisState
+from minibus.schemas import Dopamine, Health, HomeostasisState
 from minibus.testing import ServiceHarness, free_port
 from minibus.view import DEFAULT_TOPICS, FoxgloveView
 from minibus.wsclient import SUBPROTOCOL, FoxgloveClient
@@ -76,6 +77,6 @@ async def test_view_port_in_use_is_a_one_line_error(router):
 
 
 def test_view_params_reject_unknown_topics():
-    with pytest.raises(Exception, match="unknown topic 'dopamin'"):
+    with pytest.raises(ValidationError, match="unknown topic 'dopamin'"):
         FoxgloveView.Params.model_validate({"topics": ["dopamin"]})
     assert set(DEFAULT_TOPICS) == {"dopamine", "motivation", "homeostasis", "decision", "expression", "health"}
