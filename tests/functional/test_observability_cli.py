@@ -1,12 +1,14 @@
 """Mistakes with ``minibus view``, ``hz``, ``graph`` and ``up --metrics``: one line, exit 2.
 
-Run in process (``minibus.cli.main.main``): each fails before anything starts, so no
-robot is needed; a router is there where the mistake is only seen once connected.
+Run in process (``minibus.cli.main.main``) where the mistake is found before anything
+starts (a router is there where it is only seen once connected); no robot is needed.
 """
 
 from __future__ import annotations
 
 import socket
+import subprocess
+import sys
 
 import pytest
 import yaml
@@ -58,8 +60,11 @@ def test_metrics_mistakes(capsys, tmp_path, taken_port):
     cfg = tmp_path / "robot.yaml"
     cfg.write_text(yaml.safe_dump(raw))
     assert "a port is 0..65535" in argparse_error(capsys, ["up", "--sim", "--steps", "5", "--metrics", "99999"])
-    err = one_line_error(capsys, ["up", "--config", str(cfg), "--sim", "--steps", "5", "--metrics", str(taken_port)])
-    assert f"cannot serve metrics on 127.0.0.1:{taken_port}" in err
+    # in a subprocess: `up` configures this process's logging once it has parsed its config
+    res = subprocess.run([sys.executable, "-m", "minibus.cli.main", "up", "--config", str(cfg), "--sim", "--steps",
+                          "5", "--metrics", str(taken_port)], capture_output=True, text=True, timeout=60, cwd=REPO_ROOT)
+    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0, res.stderr
+    assert f"cannot serve metrics on 127.0.0.1:{taken_port}" in res.stderr
     raw["metrics"] = {"enabled": True, "port": "many"}
     cfg.write_text(yaml.safe_dump(raw))
     assert "metrics.port" in one_line_error(capsys, ["up", "--config", str(cfg), "--sim", "--steps", "5"])
