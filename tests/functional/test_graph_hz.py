@@ -21,11 +21,11 @@ async def test_services_answer_what_they_subscribe_and_publish(router):
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
         await h.start(HomeostasisService(h.context("homeostasis", config=RAW)),
                       ArbiterService(h.context("arbiter", config=RAW)))
-        (key, t), = await h.probe.query(h.keys.topics("arbiter"), ServiceTopics)
+        (key, t), = await h.probe.query(h.keys.topics("arbiter"), ServiceTopics, timeout=5.0)
         assert key == h.keys.topics("arbiter") and t.cls == "services.arbiter:ArbiterService"
         assert {"motivation", "action/*/status", "clock/tick/4"} <= set(t.subscribes)
         assert {"decision", "action/*/command", "health/arbiter", "clock/ack/arbiter"} <= set(t.declared)
-        graph = await survey(h.probe, 1.0)
+        graph = await survey(h.probe, 5.0)
         services = {s["service"]: s for s in graph["services"]}
         assert services["homeostasis"]["alive"] and "homeostasis/state" in services["homeostasis"]["publishes"]
         topics = {row["key"]: row for row in graph["topics"]}

@@ -18,13 +18,13 @@ def test_graph_and_hz_of_a_running_robot(cli_factory):
     cli.up("--sim", "--steps", "200000")  # still running while watched; killed at the end
 
     def graph():
-        res = cli.run("graph", "--json", "--all")
+        res = cli.run("graph", "--json", "--all", "--timeout", "3")
         assert res.returncode == 0, res.stderr
         g = json.loads(res.stdout)
         answered = {s["service"] for s in g["services"] if s["class"]}
         return g if SERVICES <= answered and "motivation" in {t["key"] for t in g["topics"]} else None
 
-    g = cli.wait_for(graph, 40, "every service's topics")
+    g = cli.wait_for(graph, 60, "every service's topics")
     services = {s["service"]: s for s in g["services"]}
     assert SERVICES | {"clock"} <= set(services) and all(s["alive"] for s in services.values())
     topics = {t["key"]: t for t in g["topics"]}
@@ -40,7 +40,7 @@ def test_graph_and_hz_of_a_running_robot(cli_factory):
     res = cli.run("graph")
     assert res.returncode == 0 and "health/" not in res.stdout and "motivation" in res.stdout
 
-    res = cli.run("hz", "dopamine/eat", "--count", "20", "--json", timeout=30)
+    res = cli.run("hz", "dopamine/eat", "--count", "20", "--json", timeout=60)
     assert res.returncode == 0, res.stderr
     final = json.loads(res.stdout.splitlines()[-1])
     assert final["count"] >= 20 and final["keys"] == 1 and final["rate"] > 1

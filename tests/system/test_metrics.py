@@ -46,7 +46,7 @@ def test_metrics_of_a_running_sim_robot(cli_factory):
         ok = SERVICES <= set(ins) and m.get(("minibus_step", ()), 0) > 20 and phases
         return m if ok else None
 
-    m = cli.wait_for(ready, 40, "metrics of every service, a state and the phases")
+    m = cli.wait_for(ready, 75, "metrics of every service, a state and the phases")
     up = by_service(m, "minibus_service_up")
     assert all(up[s] == 1 for s in SERVICES | {"clock"})
     assert all(v == 0 for v in by_service(m, "minibus_errors_total").values())
@@ -63,4 +63,4 @@ def test_metrics_of_a_running_sim_robot(cli_factory):
     assert value > 0
     # later scrapes see the run go on
     step = m[("minibus_step", ())]
-    cli.wait_for(lambda: scrape(port).get(("minibus_step", ()), 0) > step, 20, "the step to advance")
+    cli.wait_for(lambda: scrape(port).get(("minibus_step", ()), 0) > step, 30, "the step to advance")

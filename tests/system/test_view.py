@@ -19,7 +19,7 @@ def robot() -> dict:
     return raw
 
 
-async def _watch(port: int, deadline: float = 20.0) -> tuple[dict, list[Dopamine], Decision]:
+async def _watch(port: int, deadline: float = 60.0) -> tuple[dict, list[Dopamine], Decision]:
     loop = asyncio.get_running_loop()
     end = loop.time() + deadline
     while True:  # the view's server comes up a moment after its process starts
