@@ -18,7 +18,7 @@ def test_graph_and_hz_of_a_running_robot(cli_factory):
     cli.up("--sim", "--steps", "200000")  # still running while watched; killed at the end
 
     def graph():
-        res = cli.run("graph", "--json", "--all", "--timeout", "3")
+        res = cli.run("graph", "--json", "--all", "--timeout", "3", timeout=60)
         assert res.returncode == 0, res.stderr
         g = json.loads(res.stdout)
         answered = {s["service"] for s in g["services"] if s["class"]}
@@ -37,7 +37,7 @@ def test_graph_and_hz_of_a_running_robot(cli_factory):
         {n: s["undeclared"] for n, s in services.items() if s["undeclared"]}
     assert services["perception"]["publishes"] == ["clock/ack/perception", "feedback", "health/perception",
                                                    "perception", "stimulus/*"]
-    res = cli.run("graph")
+    res = cli.run("graph", timeout=60)
     assert res.returncode == 0 and "health/" not in res.stdout and "motivation" in res.stdout
 
     res = cli.run("hz", "dopamine/eat", "--count", "20", "--json", timeout=60)
