@@ -26,7 +26,7 @@ expression                ``Expression`` request                           actio
 actuator/<kind>           ``ActuatorCommand``                              expression manager
 health/<service>          ``Health`` (heartbeat and queryable)             every service
 alive/<service>           liveliness token                                 every service
-topics/<service>          ``ServiceTopics`` (queryable, for minibus graph) every service
+topics/<service>          ``ServiceTopics`` (queryable: minibus graph)     every service
 ========================  ==============================================  =============
 """
 
