@@ -96,6 +96,10 @@ trust:
   preview_rate: 2.0            # real time: previews the arbiter acts on, a second (pause/resume)
   preview_burst: 4
 
+# Prometheus metrics of every service, the well-being and deficits, the step's phases
+# (minibus/metrics.py): enabled: true, or `minibus up --metrics PORT`, serves /metrics.
+metrics: {enabled: false, host: 127.0.0.1, port: 9464}
+
 clock:
   dt: 1.0                      # seconds of robot time per step (must equal dopamine.dt)
   ack_timeout: 2.0
@@ -157,3 +161,8 @@ services:
   # expression and liveliness
   - {name: expression, class: services.expression:ExpressionManager, group: hri}
   - {name: liveliness, class: services.liveliness:LivelinessManager, group: hri}
+
+  # the live view in Foxglove (what `minibus view` runs): uncomment to serve the bus on
+  # ws://127.0.0.1:8765 while the robot runs; layout: config/foxglove/minibus-layout.json
+  # - {name: foxglove, class: minibus.view:FoxgloveView,
+  #    params: {host: 127.0.0.1, port: 8765}}

@@ -1,7 +1,8 @@
 """The runtime part of a robot config: robot id, bus, supervisor policy, clock, services.
 
 ``config/robot.yaml`` holds the whole robot. This module validates the sections the
-runtime owns (``robot_id``, ``bus``, ``supervisor``, ``clock``, ``services``); the model
+runtime owns (``robot_id``, ``bus``, ``supervisor``, ``clock``, ``services``,
+``metrics``); the model
 sections (processes, dopamine, arbiter, ...) are validated by :mod:`minibus.model`.
 Every service entry names an importable class and its ``params``; swapping a mock adapter
 for a real one is an edit of that entry.
@@ -17,12 +18,13 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from minibus.bus import BusSettings
 from minibus.errors import ConfigError
 from minibus.keys import check_segment
+from minibus.metrics import MetricsSettings
 from minibus.model.config import load_yaml
 from minibus.paths import REPO_ROOT, config_file, resolve  # noqa: F401 - re-exported
 from minibus.schemas import Vocabulary
 from minibus.trust import TrustSettings
 
-RUNTIME_SECTIONS = ("robot_id", "bus", "supervisor", "clock", "services", "trust")
+RUNTIME_SECTIONS = ("robot_id", "bus", "supervisor", "clock", "services", "trust", "metrics")
 
 
 def default_config_path(name: str = "robot.yaml") -> Path:
@@ -90,6 +92,7 @@ class RuntimeConfig(BaseModel):
     clock: ClockSettings = Field(default_factory=ClockSettings)
     services: list[ServiceSpec] = Field(default_factory=list)
     trust: TrustSettings = Field(default_factory=TrustSettings)
+    metrics: MetricsSettings = Field(default_factory=MetricsSettings)
 
     @field_validator("robot_id")
     @classmethod

@@ -326,3 +326,14 @@ class SupervisorStatus(Message):
     host: str = Field(max_length=255)
     state: Literal["running", "degraded", "stopping"]
     groups: dict[Annotated[str, Field(max_length=64)], GroupState] = Field(default_factory=dict)
+
+
+class ServiceTopics(Message):
+    """What one service subscribes to and publishes (its ``topics/<service>`` queryable), for
+    ``minibus graph``. Keys are relative to ``mini/<robot_id>/``."""
+
+    service: Name
+    cls: str = Field(max_length=200, description="the service's class, module:Class")
+    subscribes: list[str] = Field(default_factory=list, description="key expressions it subscribes to")
+    declared: list[str] = Field(default_factory=list, description="key expressions its class declares it publishes")
+    published: list[str] = Field(default_factory=list, description="keys it has published on so far")

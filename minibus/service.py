@@ -28,6 +28,8 @@ Trust: before a handler sees a message the bus has checked it against the robot'
 ``trust:`` bounds (:mod:`minibus.trust`): payload size, finite bounded values, and a step
 within ``step_window`` of this service's current step (:meth:`current_step`, the last
 tick it took), ticks included, so one forged far-future step cannot stall a service.
+It also answers queries on ``topics/<name>`` with what it subscribes to and publishes
+(:mod:`minibus.graph`).
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ from minibus.bus import Bus, BusSettings, Policy
 from minibus.errors import ConfigError
 from minibus.keys import Keys
 from minibus.log import get_logger
-from minibus.schemas import Health, Message, Tick, TickAck, Vocabulary
+from minibus.schemas import Health, Message, ServiceTopics, Tick, TickAck, Vocabulary
 from minibus.trust import TrustSettings, check
 
 
@@ -161,7 +163,7 @@ class Service:
         if self.on_tick is not None:
             subscribes.append(self.keys.clock_tick(self.phase))
         return Topics(publishes=(*self.publications(), self.keys.health(self.name), self.keys.clock_ack(self.name)),
-                      subscribes=tuple(subscribes), queryables=(self.keys.health(self.name),),
+                      subscribes=tuple(subscribes), queryables=(self.keys.health(self.name), self.keys.topics(self.name)),
                       tokens=(self.keys.alive(self.name),))
 
     async def on_start(self) -> None:
@@ -188,6 +190,7 @@ class Service:
         bus.guard = lambda msg: check(msg, self.current_step(), self.trust)
         await bus.start()
         bus.declare_queryable(self.keys.health(self.name), self.health)
+        bus.declare_queryable(self.keys.topics(self.name), self.topics_report)
         for sub in self.subscriptions():
             bus.subscribe(sub.key, sub.model, sub.handler, policy=sub.policy, maxsize=sub.maxsize,
                           with_key=sub.with_key)
@@ -270,6 +273,12 @@ class Service:
             msgs_out=s.msgs_out if s else 0, rejected=s.rejected if s else 0, dropped=s.dropped if s else 0,
             errors=s.errors if s else 0,
             restarts=self.ctx.restarts, state=self.run_state)
+
+    def topics_report(self) -> ServiceTopics:
+        """What this service subscribes to and publishes (``topics/<name>``, for ``minibus graph``)."""
+        from minibus.graph import describe
+
+        return describe(self)
 
     def _tick(self, tick: Tick):
         """Handle a tick (a sync handler, so the bus hands a tick over at once; an async

@@ -15,7 +15,7 @@ import sys
 from minibus.errors import UserError
 
 SUBCOMMANDS = ("up", "pub", "echo", "list", "experiment", "train", "security", "record", "info", "play",
-               "replay")
+               "replay", "view", "hz", "graph")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -13,11 +13,12 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from minibus.bus import BusSettings
-from minibus.cli.common import load, positive, seed_arg
+from minibus.cli.common import load, port_arg, positive, seed_arg
 from minibus.errors import UserError
 from minibus.log import configure
 from minibus.statedir import StateLock
 from minibus.security import check as check_security
+from minibus.metrics import MetricsServer
 from minibus.summary import SummaryCollector, plot
 from minibus.supervisor import Supervisor
 
@@ -59,6 +60,8 @@ def register(sub) -> None:
     p.add_argument("--robots", type=int, default=1, metavar="N",
                    help="run N robots (ids <robot_id>-1 ... -N, each its own keys, seed and state) in "
                         "this process; implies --in-process")
+    p.add_argument("--metrics", type=port_arg, default=None, metavar="PORT",
+                   help="serve Prometheus metrics on http://127.0.0.1:PORT/metrics (config: metrics: {enabled, host, port})")
     p.add_argument("--log-level", default=None, choices=["debug", "info", "warning", "error"],
                    help="default: info; warning with --sim")
     p.set_defaults(func=run)
@@ -204,6 +207,10 @@ def run(args) -> int:
             if temp_state:
                 shutil.rmtree(state, ignore_errors=True)
     collector: SummaryCollector | None = None
+    metrics_settings = config.metrics
+    if args.metrics is not None:
+        metrics_settings = metrics_settings.model_copy(update={"enabled": True, "port": args.metrics})
+    metrics: MetricsServer | None = None
 
     async def started(sup: Supervisor) -> None:
         nonlocal collector
@@ -219,6 +226,10 @@ def run(args) -> int:
             f" (part: {', '.join(sorted(groups)) or 'none'}{'' if run_clock else '; the clock runs elsewhere'})"
         print(f"minibus: robot {config.robot_id!r} up with {len(sup.children)} processes{part}, {where} "
               f"({mode})", file=sys.stderr, flush=True)
+        if metrics is not None:
+            metrics.attach(sup.bus)
+            sup.clock.on_phase = metrics.observe_phase
+            print(f"minibus: Prometheus metrics on {metrics.url}", file=sys.stderr, flush=True)
 
     async def finished(sup: Supervisor) -> None:
         steps = sup.clock.step if sup.clock else 0
@@ -251,11 +262,15 @@ def run(args) -> int:
                      run=run_options, on_started=started, on_finished=finished, groups=groups,
                      clock=run_clock, before_clock=recording.start if recording else None)
     try:
+        if metrics_settings.enabled:
+            metrics = MetricsServer(metrics_settings)
         code = asyncio.run(sup.run())
     finally:
         lock.release()
         if recording is not None:
             recording.stop()
+        if metrics is not None:
+            metrics.close()
         if temp_state:
             shutil.rmtree(state, ignore_errors=True)
     if sup.error:
