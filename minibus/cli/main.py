@@ -14,7 +14,7 @@ import sys
 
 from minibus.errors import UserError
 
-SUBCOMMANDS = ("up", "pub", "echo", "list", "experiment", "train")
+SUBCOMMANDS = ("up", "pub", "echo", "list", "experiment", "train", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,611 @@
+"""Parameter sweeps: one experiment over a grid of overrides and a range of seeds.
+
+A sweep is a plan of runs, one per (grid point, seed). A grid point is a set of
+``SECTION.KEY=VALUE`` overrides, the same that ``minibus experiment --set`` accepts; every
+point is validated with :func:`minibus.experiments.runner.load_setup` before anything
+runs, and every run is :func:`minibus.experiments.runner.run_one` with the point's
+:class:`~minibus.experiments.runner.Setup`, so a run of a sweep gives the metrics that
+``minibus experiment NAME --seed S --set ...`` writes, bit for bit.
+
+Runs go to an executor with the :class:`concurrent.futures.Executor` interface: loky
+worker processes on the local cores (``joblib.externals.loky``), or a Dask distributed
+cluster (``Client(address).get_executor()``). Each finished run is appended to
+``OUT/runs.jsonl`` at once, as one line: its ``run_id`` (a hash of the experiment, the
+whole validated configuration and the seed), the experiment, the grid values, the seed and
+every metric of its ``metrics.json`` flattened (``a.b`` for nested keys, ``a.0`` for list
+items). A sweep skips the runs whose ``run_id`` is already in the file, so a killed sweep
+resumes where it stopped, and a changed configuration reruns. ``OUT/runs.csv`` is the same
+table, rewritten whenever a sweep ends (or is interrupted). A pass condition is a boolean
+metric (every one, by default) or a comparison given by the user (``mean_60_300>=88``);
+``OUT/pass-<condition>.png`` shows, for each, the fraction of the sweep's runs passing
+over the first two grid axes (seeds, and any further axis, pooled).
+
+Public API::
+
+    parse_grid(["dopamine.alpha_v=0.01,0.1", ...]) -> list[Axis]
+    parse_seeds("1-20") -> list[int]
+    parse_condition("mean_60_300>=88") -> Condition
+    plan(name, axes, seeds, config_path=None, experiments_path=None, overrides=()) -> list[Run]
+    flatten(metrics) -> dict[str, scalar]
+    run_point(name, setup, seed) -> dict          # what a worker runs
+    Table(out_dir)                                # runs.jsonl / runs.csv, locked while open
+    sweep(name, axes, seeds, out_dir, ..., executor=None, jobs=None, scheduler=None) -> Report
+    pass_fractions(rows, axes, condition) -> (xs, ys, fraction, count)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import fcntl
+import hashlib
+import itertools
+import json
+import math
+import os
+import re
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from minibus.errors import ConfigError, UserError
+from minibus.experiments import runner
+from minibus.model.config import parse_override
+from minibus.progress import Progress
+
+RESERVED = ("run_id", "experiment", "seed")
+
+
+# -- the plan ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One ``--grid KEY=V1,V2,...``: the key and its parsed values (YAML scalars)."""
+
+    key: str
+    values: tuple[Any, ...]
+    texts: tuple[str, ...]
+
+    def override(self, i: int) -> str:
+        return f"{self.key}={self.texts[i]}"
+
+
+def _split_values(text: str) -> list[str]:
+    """Split on commas outside brackets, so a list value (``[1,3]``) stays one value."""
+    parts, depth, cur = [], 0, []
+    for ch in text:
+        if ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        if ch == "," and depth == 0:
+            parts.append("".join(cur))
+            cur = []
+        else:
+            cur.append(ch)
+    parts.append("".join(cur))
+    return [p.strip() for p in parts]
+
+
+def parse_grid(specs: Iterable[str]) -> list[Axis]:
+    """``["SECTION.KEY=V1,V2", ...]`` to axes; a malformed spec is a :class:`UserError`."""
+    axes: list[Axis] = []
+    for spec in specs:
+        key, sep, rest = spec.partition("=")
+        key = key.strip()
+        if not sep or not rest.strip():
+            raise UserError(f"bad --grid {spec!r}: expected SECTION.KEY=V1,V2,...")
+        texts = _split_values(rest)
+        if any(not t for t in texts):
+            raise UserError(f"bad --grid {spec!r}: an empty value")
+        try:
+            values = tuple(parse_override(f"{key}={t}").value for t in texts)
+        except ConfigError as exc:
+            raise UserError(f"bad --grid {spec!r}: {str(exc).partition(': ')[2] or exc}") from None
+        if any(a.key == key for a in axes):
+            raise UserError(f"bad --grid {spec!r}: {key} is already a grid axis")
+        canon = [json.dumps(v, sort_keys=True) for v in values]
+        dup = sorted({t for t, c in zip(texts, canon) if canon.count(c) > 1})
+        if dup:
+            raise UserError(f"bad --grid {spec!r}: repeated value {dup[0]}")
+        axes.append(Axis(key, values, tuple(texts)))
+    return axes
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"1-20"``, ``"1,2,5"``, ``"1-5,10"`` to a list of distinct seeds >= 0, in order."""
+    seeds: list[int] = []
+    for part in str(text).split(","):
+        part = part.strip()
+        m = re.fullmatch(r"(\d+)(?:\s*-\s*(\d+))?", part)
+        if not m:
+            raise UserError(f"bad --seeds {text!r}: expected seeds >= 0 such as 1-20 or 1,2,5")
+        lo, hi = int(m.group(1)), int(m.group(2) or m.group(1))
+        if hi < lo:
+            raise UserError(f"bad --seeds {text!r}: the range {part} is empty")
+        seeds.extend(s for s in range(lo, hi + 1) if s not in seeds)
+    return seeds
+
+
+@dataclass(frozen=True)
+class Run:
+    experiment: str
+    point: tuple[Any, ...]          # the grid values, in axis order
+    seed: int
+    setup: runner.Setup
+    run_id: str
+
+    def label(self, axes: Sequence[Axis]) -> str:
+        parts = [f"{a.key}={v}" for a, v in zip(axes, self.point)] + [f"seed {self.seed}"]
+        return " ".join(parts)
+
+
+def _run_id(name: str, setup: runner.Setup, seed: int) -> str:
+    ident = {
+        "experiment": name,
+        "seed": seed,
+        "config": setup.config.model_dump(mode="json", by_alias=True),
+        "params": {n: p.model_dump(mode="json") for n, p in sorted(setup.params.items())},
+    }
+    text = json.dumps(ident, sort_keys=True, allow_nan=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def plan(
+    name: str,
+    axes: Sequence[Axis],
+    seeds: Sequence[int],
+    config_path: str | Path | None = None,
+    experiments_path: str | Path | None = None,
+    overrides: Sequence[str] = (),
+) -> list[Run]:
+    """Every run of the sweep, grid point by grid point (first axis slowest), seed by seed.
+
+    Every point is validated here; a bad key or value names the ``--grid`` it came from.
+    """
+    if name not in runner.NAMES:
+        raise UserError(f"unknown experiment {name!r} (choose from {', '.join(runner.NAMES)})")
+    if not seeds:
+        raise UserError("no seeds to run")
+    fixed = list(overrides)
+    runner.load_setup(config_path, experiments_path, fixed)  # a bad --set fails alone
+    set_keys = {parse_override(o).text.partition("=")[0].strip() for o in fixed}
+    for axis in axes:
+        if axis.key in set_keys:
+            raise UserError(f"{axis.key} is both a --set and a --grid key")
+        for i in range(len(axis.values)):
+            try:
+                runner.load_setup(config_path, experiments_path, fixed + [axis.override(i)])
+            except UserError as exc:
+                raise UserError(f"--grid {axis.override(i)}: {exc}") from None
+    runs: list[Run] = []
+    seen: dict[str, str] = {}
+    for idx in itertools.product(*(range(len(a.values)) for a in axes)):
+        point_over = [a.override(i) for a, i in zip(axes, idx)]
+        try:
+            setup = runner.load_setup(config_path, experiments_path, fixed + point_over)
+        except UserError as exc:
+            raise UserError(f"--grid point {' '.join(point_over)}: {exc}") from None
+        point = tuple(a.values[i] for a, i in zip(axes, idx))
+        first = _run_id(name, setup, seeds[0])
+        if first in seen:
+            raise UserError(f"--grid points {seen[first]} and {' '.join(point_over)} are the "
+                            "same configuration")
+        seen[first] = " ".join(point_over)
+        for seed in seeds:
+            runs.append(Run(name, point, seed, setup, _run_id(name, setup, seed)))
+    return runs
+
+
+# -- one run -------------------------------------------------------------------------------
+
+
+def flatten(obj: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested metrics to one level: ``{"a": {"b": 1}, "c": [2]}`` -> ``{"a.b": 1, "c.0": 2}``.
+
+    numpy scalars become Python scalars; an empty dict or list stays as a value.
+    """
+    out: dict[str, Any] = {}
+    if isinstance(obj, dict) and obj:
+        for k, v in obj.items():
+            out.update(flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+    elif isinstance(obj, (list, tuple)) and obj:
+        for i, v in enumerate(obj):
+            out.update(flatten(v, f"{prefix}.{i}" if prefix else str(i)))
+    else:
+        if isinstance(obj, np.generic):
+            obj = obj.item()
+        elif isinstance(obj, tuple):
+            obj = list(obj)
+        out[prefix or "value"] = obj
+    return out
+
+
+def run_point(name: str, setup: runner.Setup, seed: int) -> dict[str, Any]:
+    """Run one experiment for one seed and return its flattened metrics (in a worker)."""
+    return flatten(runner.run_one(name, setup, seed, progress=False).metrics)
+
+
+def make_row(run: Run, axes: Sequence[Axis], metrics: dict[str, Any]) -> dict[str, Any]:
+    row: dict[str, Any] = {"run_id": run.run_id, "experiment": run.experiment}
+    row.update({a.key: v for a, v in zip(axes, run.point)})
+    row["seed"] = run.seed
+    for k, v in metrics.items():
+        row[f"metrics.{k}" if k in row else k] = v
+    return row
+
+
+# -- the table -----------------------------------------------------------------------------
+
+
+class Table:
+    """``OUT/runs.jsonl`` (one line per finished run, appended and flushed at once) and its
+    CSV view ``OUT/runs.csv``. While open, the JSON lines file is locked: a second sweep
+    into the same directory is refused. A last line cut short by a kill is dropped."""
+
+    def __init__(self, out_dir: str | Path):
+        self.dir = Path(out_dir)
+        self.jsonl = self.dir / "runs.jsonl"
+        self.csv = self.dir / "runs.csv"
+        self.rows: list[dict[str, Any]] = []
+        self._fh = None
+
+    def __enter__(self) -> Table:
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            fh = open(self.jsonl, "a+", encoding="utf-8")
+        except OSError as exc:
+            raise UserError(f"cannot write {self.jsonl}: {exc.strerror or exc}") from None
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            raise UserError(f"another sweep is writing {self.jsonl}") from None
+        self._fh = fh
+        self._load()
+        return self
+
+    def _load(self) -> None:
+        fh = self._fh
+        fh.seek(0)
+        text = fh.read()
+        keep = text[: text.rfind("\n") + 1]  # a line without its newline was cut short
+        for line in keep.splitlines():
+            if not line.strip():
+                continue
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                raise UserError(f"{self.jsonl}: a line is not JSON; move the file away "
+                                "to start a new table") from None
+            if not isinstance(row, dict) or "run_id" not in row:
+                raise UserError(f"{self.jsonl}: a line is not a run of a sweep")
+            self.rows.append(row)
+        if len(keep) != len(text):
+            fh.truncate(len(keep.encode("utf-8")))
+
+    @property
+    def done(self) -> set[str]:
+        return {r["run_id"] for r in self.rows}
+
+    def append(self, row: dict[str, Any]) -> None:
+        self._fh.write(json.dumps(row, allow_nan=True) + "\n")
+        self._fh.flush()
+        self.rows.append(row)
+
+    def write_csv(self, order: Sequence[str] = ()) -> None:
+        """Rewrite ``runs.csv`` (atomically): rows of ``order`` (run ids) first, in that
+        order, then the others as they are in the JSON lines; columns in order of first
+        appearance."""
+        rank = {rid: i for i, rid in enumerate(order)}
+        rows = sorted(enumerate(self.rows),
+                      key=lambda ir: (rank.get(ir[1]["run_id"], len(rank)), ir[0]))
+        columns: dict[str, None] = {}
+        for _, row in rows:
+            columns.update(dict.fromkeys(row))
+        tmp = self.csv.with_suffix(".csv.tmp")
+        with open(tmp, "w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(columns)
+            for _, row in rows:
+                w.writerow([_cell(row.get(c)) for c in columns])
+        os.replace(tmp, self.csv)
+
+    def __exit__(self, *exc) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+def _cell(v: Any) -> Any:
+    if v is None:
+        return ""
+    if isinstance(v, (list, dict)):
+        return json.dumps(v)
+    return v
+
+
+# -- pass conditions and heatmaps ----------------------------------------------------------
+
+OPS = {">=": "ge", "<=": "le", "==": "eq", "!=": "ne", ">": "gt", "<": "lt"}
+
+
+@dataclass(frozen=True)
+class Condition:
+    """``metric`` is true (a boolean metric), or ``metric OP value``."""
+
+    metric: str
+    op: str | None = None
+    value: Any = None
+
+    @property
+    def text(self) -> str:
+        return self.metric if self.op is None else f"{self.metric}{self.op}{self.value}"
+
+    @property
+    def slug(self) -> str:
+        s = self.metric if self.op is None else f"{self.metric}_{OPS[self.op]}_{self.value}"
+        return re.sub(r"[^A-Za-z0-9._-]+", "_", str(s))
+
+    def holds(self, v: Any) -> bool | None:
+        """Whether a run passes; None when the run has no such metric or it is not
+        comparable (NaN, a string against a number)."""
+        if v is None:
+            return None
+        if self.op is None:
+            return v if isinstance(v, bool) else None
+        if self.op in ("==", "!="):
+            return (v == self.value) == (self.op == "==")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
+            return None
+        return {">=": v >= self.value, "<=": v <= self.value,
+                ">": v > self.value, "<": v < self.value}[self.op]
+
+
+def parse_condition(text: str) -> Condition:
+    m = re.fullmatch(r"\s*([^<>=!\s]+)\s*(>=|<=|==|!=|>|<)\s*(\S.*?)\s*", text)
+    if not m:
+        raise UserError(f"bad --pass {text!r}: expected METRIC OP VALUE, OP one of "
+                        f"{' '.join(OPS)} (e.g. mean_60_300>=88)")
+    metric, op, raw = m.groups()
+    value = parse_override(f"x.y={raw}").value
+    if op not in ("==", "!=") and (isinstance(value, bool) or not isinstance(value, (int, float))):
+        raise UserError(f"bad --pass {text!r}: {op} needs a number")
+    return Condition(metric, op, value)
+
+
+def default_conditions(rows: Iterable[dict[str, Any]], columns: Iterable[str]) -> list[Condition]:
+    """Every boolean metric of the rows (grid and bookkeeping columns excluded)."""
+    skip = set(columns)
+    names: dict[str, None] = {}
+    for row in rows:
+        names.update(dict.fromkeys(k for k, v in row.items()
+                                   if isinstance(v, bool) and k not in skip))
+    return [Condition(n) for n in names]
+
+
+def _canon(v: Any) -> str:
+    return json.dumps(v, sort_keys=True)
+
+
+def pass_fractions(rows: Sequence[dict[str, Any]], axes: Sequence[Axis], cond: Condition):
+    """Fraction of runs passing per cell of the first two axes (missing axes: one cell).
+
+    Returns ``(xs, ys, fraction, count)``: the x values (first axis), the y values (second
+    axis), and arrays of shape (len(ys), len(xs)): the fraction of the cell's runs that
+    pass and the number of runs counted (runs without the metric are not counted; an
+    empty cell is NaN).
+    """
+    xs = list(axes[0].values) if len(axes) > 0 else [""]
+    ys = list(axes[1].values) if len(axes) > 1 else [""]
+    xi = {_canon(v): i for i, v in enumerate(xs)}
+    yi = {_canon(v): i for i, v in enumerate(ys)}
+    passed = np.zeros((len(ys), len(xs)))
+    count = np.zeros((len(ys), len(xs)), dtype=int)
+    for row in rows:
+        x = xi.get(_canon(row.get(axes[0].key))) if len(axes) > 0 else 0
+        y = yi.get(_canon(row.get(axes[1].key))) if len(axes) > 1 else 0
+        ok = cond.holds(row.get(cond.metric))
+        if x is None or y is None or ok is None:
+            continue
+        count[y, x] += 1
+        passed[y, x] += ok
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(count > 0, passed / np.maximum(count, 1), np.nan)
+    return xs, ys, frac, count
+
+
+def draw_heatmap(path: Path, name: str, axes: Sequence[Axis], cond: Condition,
+                 rows: Sequence[dict[str, Any]], n_seeds: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    xs, ys, frac, count = pass_fractions(rows, axes, cond)
+    fig, ax = plt.subplots(figsize=(1.6 + 1.2 * len(xs), 1.6 + 0.9 * len(ys)))
+    im = ax.imshow(np.ma.masked_invalid(frac), cmap="viridis", vmin=0.0, vmax=1.0,
+                   origin="lower", aspect="auto")
+    for (r, c), f in np.ndenumerate(frac):
+        text = "–" if np.isnan(f) else f"{f:.2f}\n({count[r, c]})"
+        ax.text(c, r, text, ha="center", va="center", fontsize=8,
+                color="black" if (not np.isnan(f) and f > 0.6) else "white")
+    ax.set_xticks(range(len(xs)), [str(v) for v in xs])
+    ax.set_yticks(range(len(ys)), [str(v) for v in ys])
+    ax.set_xlabel(axes[0].key if axes else "")
+    ax.set_ylabel(axes[1].key if len(axes) > 1 else "")
+    pooled = f", pooled over {', '.join(a.key for a in axes[2:])}" if len(axes) > 2 else ""
+    ax.set_title(f"{name}: fraction of runs with {cond.text}\n"
+                 f"({n_seeds} seeds a cell{pooled}; runs counted in brackets)", fontsize=9)
+    fig.colorbar(im, ax=ax, fraction=0.05)
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+# -- executors and the sweep ---------------------------------------------------------------
+
+
+def local_jobs() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+@contextlib.contextmanager
+def local_executor(jobs: int) -> Iterator[Executor]:
+    """loky worker processes (joblib's executor), shut down and reaped on the way out."""
+    from joblib.externals.loky import ProcessPoolExecutor
+
+    ex = ProcessPoolExecutor(max_workers=jobs)
+    ok = False
+    try:
+        yield ex
+        ok = True
+    finally:
+        ex.shutdown(wait=True, kill_workers=not ok)
+
+
+_ADDRESS = re.compile(r"(tcp|tls|ws|wss|ucx)://(\[[0-9A-Fa-f:.]+\]|[^\s/:\[\]]+):\d{1,5}")
+
+
+def check_scheduler(address: str) -> str:
+    if not _ADDRESS.fullmatch(address):
+        raise UserError(f"bad --scheduler {address!r}: expected tcp://HOST:PORT")
+    return address
+
+
+@contextlib.contextmanager
+def dask_executor(address: str, timeout: float = 10.0) -> Iterator[Executor]:
+    """An executor on the Dask scheduler at ``address``; unreachable: a :class:`UserError`."""
+    import logging
+
+    check_scheduler(address)
+
+    from distributed import Client
+
+    quiet = [logging.getLogger(n) for n in ("distributed", "distributed.client",
+                                            "distributed.core", "distributed.comm")]
+    levels = [lg.level for lg in quiet]
+    for lg in quiet:
+        lg.setLevel(logging.CRITICAL)
+    try:
+        client = Client(address, timeout=timeout, set_as_default=False)
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise UserError(f"cannot reach the Dask scheduler at {address}: {msg}") from None
+    finally:
+        for lg, lev in zip(quiet, levels):
+            lg.setLevel(lev)
+    try:
+        yield client.get_executor(pure=False)
+    finally:
+        client.close()
+
+
+@dataclass
+class Report:
+    out_dir: Path
+    total: int
+    skipped: int
+    ran: int
+    seconds: float
+    heatmaps: list[Path] = field(default_factory=list)
+    conditions: list[Condition] = field(default_factory=list)
+
+    @property
+    def runs_per_second(self) -> float:
+        return self.ran / self.seconds if self.seconds > 0 else float("nan")
+
+
+def sweep(
+    name: str,
+    axes: Sequence[Axis],
+    seeds: Sequence[int],
+    out_dir: str | Path,
+    config_path: str | Path | None = None,
+    experiments_path: str | Path | None = None,
+    overrides: Sequence[str] = (),
+    conditions: Sequence[Condition] | None = None,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    scheduler_timeout: float = 10.0,
+    progress: bool = True,
+    heatmaps: bool = True,
+) -> Report:
+    """Run every run of the plan not yet in ``OUT/runs.jsonl``; write the CSV and heatmaps.
+
+    Locally on ``jobs`` loky workers (default: every core this process may use), or on the
+    Dask scheduler at ``scheduler``. A run that fails stops the sweep (the runs already
+    finished stay in the table); a :class:`UserError` of a run names the run.
+    """
+    if scheduler is not None:
+        check_scheduler(scheduler)
+    runs = plan(name, axes, seeds, config_path, experiments_path, overrides)
+    with Table(out_dir) as table:
+        done = table.done
+        todo = [r for r in runs if r.run_id not in done]
+        t0 = time.perf_counter()
+        try:
+            if todo:
+                if scheduler is not None:
+                    ctx = dask_executor(scheduler, scheduler_timeout)
+                else:
+                    ctx = local_executor(min(jobs or local_jobs(), len(todo)))
+                with ctx as ex, Progress(len(todo), label="sweep",
+                                         enabled=None if progress else False) as bar:
+                    _drive(ex, todo, axes, table, bar)
+        finally:
+            seconds = time.perf_counter() - t0
+            table.write_csv([r.run_id for r in runs])
+        report = Report(Path(out_dir), len(runs), len(runs) - len(todo), len(todo), seconds)
+        ids = {r.run_id for r in runs}
+        mine = [row for row in table.rows if row["run_id"] in ids]
+    columns = [*RESERVED, *(a.key for a in axes)]
+    if conditions is None:
+        conditions = default_conditions(mine, columns)
+    else:
+        metrics = set().union(*(row.keys() for row in mine)) if mine else set()
+        for cond in conditions:
+            if cond.metric not in metrics:
+                known = ", ".join(sorted(metrics - set(columns))[:12])
+                raise UserError(f"--pass {cond.text}: {name} has no metric {cond.metric!r} "
+                                f"(metrics: {known}, ...)")
+    report.conditions = list(conditions)
+    if heatmaps:
+        for cond in conditions:
+            path = Path(out_dir) / f"pass-{cond.slug}.png"
+            draw_heatmap(path, name, axes, cond, mine, len(seeds))
+            report.heatmaps.append(path)
+    return report
+
+
+def _drive(ex: Executor, todo: Sequence[Run], axes: Sequence[Axis], table: Table,
+           bar: Progress) -> None:
+    pending: dict[Future, Run] = {ex.submit(run_point, r.experiment, r.setup, r.seed): r
+                                  for r in todo}
+    finished = 0
+    try:
+        while pending:
+            ready, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+            for fut in ready:
+                run = pending.pop(fut)
+                try:
+                    metrics = fut.result()
+                except UserError as exc:
+                    raise UserError(f"run {run.label(axes)}: {exc}") from None
+                table.append(make_row(run, axes, metrics))
+                finished += 1
+                bar.update(finished)
+    finally:
+        for fut in pending:
+            fut.cancel()
