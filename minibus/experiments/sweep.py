@@ -544,8 +544,8 @@ def sweep(
 ) -> Report:
     """Run every run of the plan not yet in ``OUT/runs.jsonl``; write the CSV and heatmaps.
 
-    Locally on ``jobs`` loky workers (default: every core this process may use), or on the
-    Dask scheduler at ``scheduler``. A run that fails stops the sweep (the runs already
+    Locally on ``jobs`` loky workers (default: every core this process may use; with one,
+    the runs run in this process), or on the Dask scheduler at ``scheduler``. A run that fails stops the sweep (the runs already
     finished stay in the table); a :class:`UserError` of a run names the run.
     """
     if scheduler is not None:
@@ -556,11 +556,14 @@ def sweep(
         todo = [r for r in runs if r.run_id not in done]
         t0 = time.perf_counter()
         try:
+            workers = min(jobs or local_jobs(), len(todo))
             if todo:
                 if scheduler is not None:
                     ctx = dask_executor(scheduler, scheduler_timeout)
-                else:
-                    ctx = local_executor(min(jobs or local_jobs(), len(todo)))
+                elif workers > 1:
+                    ctx = local_executor(workers)
+                else:  # one worker: in this process, no pool to start
+                    ctx = contextlib.nullcontext(None)
                 with ctx as ex, Progress(len(todo), label="sweep",
                                          enabled=None if progress else False) as bar:
                     _drive(ex, todo, axes, table, bar)
@@ -589,8 +592,17 @@ def sweep(
     return report
 
 
-def _drive(ex: Executor, todo: Sequence[Run], axes: Sequence[Axis], table: Table,
+def _drive(ex: Executor | None, todo: Sequence[Run], axes: Sequence[Axis], table: Table,
            bar: Progress) -> None:
+    if ex is None:
+        for i, run in enumerate(todo):
+            try:
+                metrics = run_point(run.experiment, run.setup, run.seed)
+            except UserError as exc:
+                raise UserError(f"run {run.label(axes)}: {exc}") from None
+            table.append(make_row(run, axes, metrics))
+            bar.update(i + 1)
+        return
     pending: dict[Future, Run] = {ex.submit(run_point, r.experiment, r.setup, r.seed): r
                                   for r in todo}
     finished = 0
