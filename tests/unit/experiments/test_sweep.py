@@ -22,6 +22,12 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def children(psutil):
+    """Child processes, but the resource trackers (one per interpreter, they end with it)."""
+    return {p.pid for p in psutil.Process().children(recursive=True)
+            if "resource_tracker" not in " ".join(p.cmdline())}
+
+
 def read_rows(out):
     return [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
 
@@ -37,10 +43,10 @@ def sweep_cli(out, *extra):
 def test_local_grid_runs_every_point_and_seed_like_minibus_experiment(tmp_path, capsys):
     psutil = pytest.importorskip("psutil")
     out = tmp_path / "sweep"
-    before = {p.pid for p in psutil.Process().children(recursive=True)}
+    before = children(psutil)
     assert sweep_cli(out, "--jobs", "2", "--pass", "late.min_before_reward<-0.01") == 0
     # the two loky workers are gone once the sweep returns
-    assert {p.pid for p in psutil.Process().children(recursive=True)} <= before
+    assert children(psutil) <= before
     assert "4 runs" in capsys.readouterr().out
     rows = by_point(read_rows(out))
     assert set(rows) == {(a, 0.5, s) for a in (0.01, 0.1) for s in (1, 2)}
