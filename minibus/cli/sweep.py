@@ -103,10 +103,11 @@ def run(args: argparse.Namespace) -> int:
         scheduler=args.scheduler, scheduler_timeout=timeout,
     )
     rate = f", {report.runs_per_second:.2f} runs/s" if report.ran else ""
-    print(f"{args.name}: {report.ran} runs in {report.seconds:.1f} s{rate} "
+    print(f"{args.name}: {report.ran} run{'s' if report.ran != 1 else ''} in {report.seconds:.1f} s{rate} "
           f"({report.skipped} of {report.total} already in the table) -> {out}/runs.csv")
     if report.heatmaps:
-        print(f"{len(report.heatmaps)} heatmaps ({', '.join(c.text for c in report.conditions)})"
+        n = len(report.heatmaps)
+        print(f"{n} heatmap{'s' if n != 1 else ''} ({', '.join(c.text for c in report.conditions)})"
               f" -> {out}/pass-*.png")
     else:
         print("no pass condition: no boolean metric (give --pass METRIC>=VALUE)")

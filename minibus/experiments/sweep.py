@@ -45,7 +45,7 @@ import math
 import os
 import re
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -541,48 +541,57 @@ def sweep(
     scheduler_timeout: float = 10.0,
     progress: bool = True,
     heatmaps: bool = True,
+    inline: bool = True,
 ) -> Report:
     """Run every run of the plan not yet in ``OUT/runs.jsonl``; write the CSV and heatmaps.
 
-    Locally on ``jobs`` loky workers (default: every core this process may use; with one,
-    the runs run in this process), or on the Dask scheduler at ``scheduler``. A run that fails stops the sweep (the runs already
+    Locally on ``jobs`` loky workers (default: every core this process may use; with one
+    and ``inline``, the runs run in this process), or on the Dask scheduler at
+    ``scheduler``. A run that fails stops the sweep (the runs already
     finished stay in the table); a :class:`UserError` of a run names the run.
     """
     if scheduler is not None:
         check_scheduler(scheduler)
     runs = plan(name, axes, seeds, config_path, experiments_path, overrides)
+    ids = {r.run_id for r in runs}
+    columns = [*RESERVED, *(a.key for a in axes)]
+
+    def check(row: dict[str, Any]) -> None:
+        """A --pass naming no metric of the experiment fails on the first row, not after
+        the whole sweep."""
+        for cond in conditions or ():
+            if cond.metric not in row:
+                known = ", ".join(k for k in row if k not in columns)
+                raise UserError(f"--pass {cond.text}: {name} has no metric {cond.metric!r} "
+                                f"(metrics: {known[:300]})")
+
     with Table(out_dir) as table:
         done = table.done
         todo = [r for r in runs if r.run_id not in done]
+        for row in table.rows:
+            if row["run_id"] in ids:
+                check(row)
+                break
         t0 = time.perf_counter()
         try:
             workers = min(jobs or local_jobs(), len(todo))
             if todo:
                 if scheduler is not None:
                     ctx = dask_executor(scheduler, scheduler_timeout)
-                elif workers > 1:
+                elif workers > 1 or not inline:
                     ctx = local_executor(workers)
                 else:  # one worker: in this process, no pool to start
                     ctx = contextlib.nullcontext(None)
                 with ctx as ex, Progress(len(todo), label="sweep",
                                          enabled=None if progress else False) as bar:
-                    _drive(ex, todo, axes, table, bar)
+                    _drive(ex, todo, axes, table, bar, check)
         finally:
             seconds = time.perf_counter() - t0
             table.write_csv([r.run_id for r in runs])
         report = Report(Path(out_dir), len(runs), len(runs) - len(todo), len(todo), seconds)
-        ids = {r.run_id for r in runs}
         mine = [row for row in table.rows if row["run_id"] in ids]
-    columns = [*RESERVED, *(a.key for a in axes)]
     if conditions is None:
         conditions = default_conditions(mine, columns)
-    else:
-        metrics = set().union(*(row.keys() for row in mine)) if mine else set()
-        for cond in conditions:
-            if cond.metric not in metrics:
-                known = ", ".join(sorted(metrics - set(columns))[:12])
-                raise UserError(f"--pass {cond.text}: {name} has no metric {cond.metric!r} "
-                                f"(metrics: {known}, ...)")
     report.conditions = list(conditions)
     if heatmaps:
         for cond in conditions:
@@ -593,15 +602,24 @@ def sweep(
 
 
 def _drive(ex: Executor | None, todo: Sequence[Run], axes: Sequence[Axis], table: Table,
-           bar: Progress) -> None:
+           bar: Progress, check: Callable[[dict[str, Any]], None]) -> None:
+    """Run ``todo`` (on ``ex``, or here when it is None), appending each row as it comes;
+    ``check`` sees the first row before it is kept."""
+
+    def keep(run: Run, get: Callable[[], dict[str, Any]], finished: int) -> None:
+        try:
+            metrics = get()
+        except UserError as exc:
+            raise UserError(f"run {run.label(axes)}: {exc}") from None
+        row = make_row(run, axes, metrics)
+        if finished == 1:
+            check(row)
+        table.append(row)
+        bar.update(finished)
+
     if ex is None:
         for i, run in enumerate(todo):
-            try:
-                metrics = run_point(run.experiment, run.setup, run.seed)
-            except UserError as exc:
-                raise UserError(f"run {run.label(axes)}: {exc}") from None
-            table.append(make_row(run, axes, metrics))
-            bar.update(i + 1)
+            keep(run, lambda run=run: run_point(run.experiment, run.setup, run.seed), i + 1)
         return
     pending: dict[Future, Run] = {ex.submit(run_point, r.experiment, r.setup, r.seed): r
                                   for r in todo}
@@ -610,14 +628,8 @@ def _drive(ex: Executor | None, todo: Sequence[Run], axes: Sequence[Axis], table
         while pending:
             ready, _ = wait(list(pending), return_when=FIRST_COMPLETED)
             for fut in ready:
-                run = pending.pop(fut)
-                try:
-                    metrics = fut.result()
-                except UserError as exc:
-                    raise UserError(f"run {run.label(axes)}: {exc}") from None
-                table.append(make_row(run, axes, metrics))
                 finished += 1
-                bar.update(finished)
+                keep(pending.pop(fut), fut.result, finished)
     finally:
         for fut in pending:
             fut.cancel()

@@ -81,7 +81,7 @@ def test_dask_local_cluster_gives_the_same_table(tmp_path, capsys):
     assert sweep_cli(local, "--jobs", "1") == 0
     with distributed.LocalCluster(processes=False, n_workers=1, threads_per_worker=2,
                                   host="127.0.0.1", protocol="tcp", dashboard_address=None,
-                                  scheduler_port=free_port()) as cluster:
+                                  scheduler_port=0) as cluster:
         address = cluster.scheduler_address
         assert address.startswith("tcp://127.0.0.1:")
         assert sweep_cli(remote, "--scheduler", address, "--scheduler-timeout", "10") == 0
@@ -105,7 +105,7 @@ def test_resume_runs_nothing_new_then_only_what_is_missing(tmp_path, capsys):
     (out / "runs.jsonl").write_text("".join(lines[:3]) + lines[3][:25])
     assert sweep_cli(out, "--jobs", "1") == 0
     text = capsys.readouterr().out
-    assert "1 runs" in text and "3 of 4 already" in text
+    assert "1 run in" in text and "3 of 4 already" in text
     again = read_rows(out)
     assert len(again) == 4 and by_point(again) == by_point([json.loads(x) for x in lines])
     # a wider grid runs only the new points
