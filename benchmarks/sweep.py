@@ -10,7 +10,9 @@ by side in one process, each into a fresh output directory:
    loopback (no dashboard), through ``--scheduler``.
 
 For each: runs, wall seconds of :func:`minibus.experiments.sweep.sweep` (pool start-up
-and the table included, heatmaps excluded), runs/s, and the speed-up over case 1. Checks
+and the table included, heatmaps excluded), seconds until the first run is in the table
+(start-up, imports in the workers, one run), runs/s, the speed-up over case 1, and runs/s
+after the first run (start-up left out). Checks
 that every case wrote the same rows (same metrics, bit for bit). Prints a Markdown table;
 the load average before and after tells how busy the machine was.
 """
@@ -48,12 +50,17 @@ def rows_of(out: Path) -> dict:
     return {r["run_id"]: r for r in rows}
 
 
+def steady(rep) -> float:
+    """runs/s once the first run is in: without the pool's start-up and first imports."""
+    return (rep.ran - 1) / (rep.seconds - rep.first_seconds)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--experiment", default="timing")
     ap.add_argument("--grid", action="append", default=None,
                     help="default: dopamine.alpha_v=0.01,0.03,0.1 and dopamine.lambda=0.5,0.9")
-    ap.add_argument("--seeds", default="1-4")
+    ap.add_argument("--seeds", default="1-8")
     ap.add_argument("--set", action="append", default=None, dest="overrides",
                     help="default: timing.rounds=30")
     ap.add_argument("--dask", action="store_true", help="also on a Dask LocalCluster")
@@ -92,16 +99,18 @@ def main() -> int:
     print(f"CPU: {cpu_model()}, {len(os.sched_getaffinity(0))} CPUs; Python "
           f"{platform.python_version()}; load average {load0[0]:.1f} before, "
           f"{load1[0]:.1f} after\n")
-    print("| case | runs | s | runs/s | vs 1 worker |")
-    print("|---|---:|---:|---:|---:|")
+    print("| case | runs | s | first run s | runs/s | vs 1 worker | runs/s after the first |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
     for label, rep, _ in results:
-        print(f"| {label} | {rep.ran} | {rep.seconds:.2f} | {rep.runs_per_second:.2f} | "
-              f"{rep.runs_per_second / base:.2f}x |")
+        print(f"| {label} | {rep.ran} | {rep.seconds:.2f} | {rep.first_seconds:.2f} | "
+              f"{rep.runs_per_second:.2f} | {rep.runs_per_second / base:.2f}x | "
+              f"{steady(rep):.2f} |")
     print(f"\nsame rows in every case: {same}")
     if args.json:
         Path(args.json).write_text(json.dumps({
             "runs": n, "load": [load0[0], load1[0]], "same_rows": same,
-            "cases": {label: {"seconds": rep.seconds, "runs_per_s": rep.runs_per_second}
+            "cases": {label: {"seconds": rep.seconds, "runs_per_s": rep.runs_per_second,
+                              "first_s": rep.first_seconds, "steady_runs_per_s": steady(rep)}
                       for label, rep, _ in results}}, indent=2))
     return 0 if same else 1
 

@@ -519,6 +519,7 @@ class Report:
     skipped: int
     ran: int
     seconds: float
+    first_seconds: float = float("nan")   # until the first run of this call was in the table
     heatmaps: list[Path] = field(default_factory=list)
     conditions: list[Condition] = field(default_factory=list)
 
@@ -584,11 +585,12 @@ def sweep(
                     ctx = contextlib.nullcontext(None)
                 with ctx as ex, Progress(len(todo), label="sweep",
                                          enabled=None if progress else False) as bar:
-                    _drive(ex, todo, axes, table, bar, check)
+                    first = _drive(ex, todo, axes, table, bar, check) - t0
         finally:
             seconds = time.perf_counter() - t0
             table.write_csv([r.run_id for r in runs])
-        report = Report(Path(out_dir), len(runs), len(runs) - len(todo), len(todo), seconds)
+        report = Report(Path(out_dir), len(runs), len(runs) - len(todo), len(todo), seconds,
+                        first if todo else float("nan"))
         mine = [row for row in table.rows if row["run_id"] in ids]
     if conditions is None:
         conditions = default_conditions(mine, columns)
@@ -602,9 +604,11 @@ def sweep(
 
 
 def _drive(ex: Executor | None, todo: Sequence[Run], axes: Sequence[Axis], table: Table,
-           bar: Progress, check: Callable[[dict[str, Any]], None]) -> None:
+           bar: Progress, check: Callable[[dict[str, Any]], None]) -> float:
     """Run ``todo`` (on ``ex``, or here when it is None), appending each row as it comes;
-    ``check`` sees the first row before it is kept."""
+    ``check`` sees the first row before it is kept. Returns when (``perf_counter``) the
+    first row was kept."""
+    first = [math.nan]
 
     def keep(run: Run, get: Callable[[], dict[str, Any]], finished: int) -> None:
         try:
@@ -615,12 +619,14 @@ def _drive(ex: Executor | None, todo: Sequence[Run], axes: Sequence[Axis], table
         if finished == 1:
             check(row)
         table.append(row)
+        if finished == 1:
+            first[0] = time.perf_counter()
         bar.update(finished)
 
     if ex is None:
         for i, run in enumerate(todo):
             keep(run, lambda run=run: run_point(run.experiment, run.setup, run.seed), i + 1)
-        return
+        return first[0]
     pending: dict[Future, Run] = {ex.submit(run_point, r.experiment, r.setup, r.seed): r
                                   for r in todo}
     finished = 0
@@ -633,3 +639,4 @@ def _drive(ex: Executor | None, todo: Sequence[Run], axes: Sequence[Axis], table
     finally:
         for fut in pending:
             fut.cancel()
+    return first[0]

@@ -2,9 +2,11 @@
 its table, resuming, heatmaps, and user errors (exit 2, one line)."""
 
 import csv
+import io
 import json
 import math
 import socket
+import sys
 
 import pytest
 
@@ -216,7 +218,7 @@ def test_boolean_metrics_are_the_default_pass_conditions(tmp_path, capsys):
         (["timing", "--set", "timing.rounds=2", "--grid", "timing.rounds=2,3"],
          "both a --set and a --grid key"),
         (["timing", "--set", "timing.process=flying", "--grid", "timing.rounds=1,2",
-          "--jobs", "2"], "seed 7: unknown process 'flying'"),
+          "--jobs", "1"], "seed 7: unknown process 'flying'"),
     ],
 )
 def test_user_errors_exit_2_with_one_line(args, message, capsys, tmp_path):
@@ -241,3 +243,39 @@ def test_a_second_sweep_into_the_same_table_is_refused(tmp_path):
         with pytest.raises(sw.UserError, match="another sweep is writing"):
             with sw.Table(tmp_path):
                 pass
+
+
+class _Tty(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_bar_on_a_terminal(tmp_path, monkeypatch):
+    monkeypatch.setattr(sys, "stderr", _Tty())
+    rep = sw.sweep("timing", sw.parse_grid(["dopamine.tau=10,20"]), [1, 2], tmp_path,
+                   overrides=["timing.rounds=2"], jobs=1, heatmaps=False)
+    assert rep.ran == 4
+    drawn = sys.stderr.getvalue()
+    assert "sweep [" in drawn and "4/4" in drawn
+
+
+def test_an_interrupted_sweep_keeps_its_finished_runs(tmp_path, monkeypatch):
+    real, calls = sw.run_point, []
+
+    def interrupted(*args):
+        calls.append(args)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*args)
+
+    monkeypatch.setattr(sw, "run_point", interrupted)
+    axes = sw.parse_grid(["dopamine.tau=10,20"])
+    with pytest.raises(KeyboardInterrupt):
+        sw.sweep("timing", axes, [1, 2], tmp_path, overrides=["timing.rounds=2"], jobs=1)
+    assert len(read_rows(tmp_path)) == 2
+    with open(tmp_path / "runs.csv", newline="") as f:
+        assert [(r["dopamine.tau"], r["seed"]) for r in csv.DictReader(f)] == \
+            [("10", "1"), ("10", "2")]
+    monkeypatch.setattr(sw, "run_point", real)
+    rep = sw.sweep("timing", axes, [1, 2], tmp_path, overrides=["timing.rounds=2"], jobs=1)
+    assert (rep.ran, rep.skipped) == (2, 2)
