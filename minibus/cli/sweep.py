@@ -71,15 +71,7 @@ def _seconds(text: str, flag: str) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        from minibus.experiments import sweep
-    except ModuleNotFoundError as exc:  # the sweep extra is not installed
-        raise UserError(f"minibus sweep needs {exc.name}: pip install 'minibus[sweep]'") from None
-    for mod in ("joblib", "distributed"):
-        try:
-            __import__(mod)
-        except ModuleNotFoundError:
-            raise UserError(f"minibus sweep needs {mod}: pip install 'minibus[sweep]'") from None
+    from minibus.experiments import sweep
     from minibus.experiments.runner import load_setup
 
     if args.name not in NAMES:
@@ -103,12 +95,13 @@ def run(args: argparse.Namespace) -> int:
         scheduler=args.scheduler, scheduler_timeout=timeout,
     )
     rate = f", {report.runs_per_second:.2f} runs/s" if report.ran else ""
-    print(f"{args.name}: {report.ran} run{'s' if report.ran != 1 else ''} in {report.seconds:.1f} s{rate} "
+    runs = "run" if report.ran == 1 else "runs"
+    print(f"{args.name}: {report.ran} {runs} in {report.seconds:.1f} s{rate} "
           f"({report.skipped} of {report.total} already in the table) -> {out}/runs.csv")
     if report.heatmaps:
         n = len(report.heatmaps)
-        print(f"{n} heatmap{'s' if n != 1 else ''} ({', '.join(c.text for c in report.conditions)})"
-              f" -> {out}/pass-*.png")
+        names = ", ".join(c.text for c in report.conditions)
+        print(f"{n} heatmap{'s' if n != 1 else ''} ({names}) -> {out}/pass-*.png")
     else:
         print("no pass condition: no boolean metric (give --pass METRIC>=VALUE)")
     return 0

@@ -105,9 +105,11 @@ def parse_grid(specs: Iterable[str]) -> list[Axis]:
         if any(not t for t in texts):
             raise UserError(f"bad --grid {spec!r}: an empty value")
         try:
-            values = tuple(parse_override(f"{key}={t}").value for t in texts)
+            parsed = [parse_override(f"{key}={t}") for t in texts]
         except ConfigError as exc:
             raise UserError(f"bad --grid {spec!r}: {str(exc).partition(': ')[2] or exc}") from None
+        key = ".".join((parsed[0].section, *parsed[0].keys))
+        values = tuple(ov.value for ov in parsed)
         if any(a.key == key for a in axes):
             raise UserError(f"bad --grid {spec!r}: {key} is already a grid axis")
         canon = [json.dumps(v, sort_keys=True) for v in values]
@@ -175,7 +177,7 @@ def plan(
         raise UserError("no seeds to run")
     fixed = list(overrides)
     runner.load_setup(config_path, experiments_path, fixed)  # a bad --set fails alone
-    set_keys = {parse_override(o).text.partition("=")[0].strip() for o in fixed}
+    set_keys = {".".join((ov.section, *ov.keys)) for ov in map(parse_override, fixed)}
     for axis in axes:
         if axis.key in set_keys:
             raise UserError(f"{axis.key} is both a --set and a --grid key")
@@ -454,6 +456,15 @@ def draw_heatmap(path: Path, name: str, axes: Sequence[Axis], cond: Condition,
 # -- executors and the sweep ---------------------------------------------------------------
 
 
+def _need(module: str, package: str):
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError:
+        raise UserError(f"minibus sweep needs {package} here: pip install 'minibus[sweep]'") from None
+
+
 def local_jobs() -> int:
     try:
         return len(os.sched_getaffinity(0))
@@ -464,8 +475,7 @@ def local_jobs() -> int:
 @contextlib.contextmanager
 def local_executor(jobs: int) -> Iterator[Executor]:
     """loky worker processes (joblib's executor), shut down and reaped on the way out."""
-    from joblib.externals.loky import ProcessPoolExecutor
-
+    ProcessPoolExecutor = _need("joblib.externals.loky", "joblib").ProcessPoolExecutor
     ex = ProcessPoolExecutor(max_workers=jobs)
     ok = False
     try:
@@ -491,8 +501,7 @@ def dask_executor(address: str, timeout: float = 10.0) -> Iterator[Executor]:
 
     check_scheduler(address)
 
-    from distributed import Client
-
+    Client = _need("distributed", "dask[distributed]").Client
     quiet = [logging.getLogger(n) for n in ("distributed", "distributed.client",
                                             "distributed.core", "distributed.comm")]
     levels = [lg.level for lg in quiet]
