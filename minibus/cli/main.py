@@ -14,8 +14,8 @@ import sys
 
 from minibus.errors import UserError
 
-SUBCOMMANDS = ("up", "pub", "echo", "list", "experiment", "train", "security", "record", "info", "play",
-               "replay", "view", "hz", "graph")
+SUBCOMMANDS = ("up", "pub", "echo", "list", "experiment", "train", "sweep", "security", "record", "info",
+               "play", "replay", "view", "hz", "graph")
 
 
 def build_parser() -> argparse.ArgumentParser:
