@@ -43,7 +43,7 @@ def sweep_cli(out, *extra):
 
 
 def test_local_grid_runs_every_point_and_seed_like_minibus_experiment(tmp_path, capsys):
-    psutil = pytest.importorskip("psutil")
+    import psutil  # a dependency of distributed (dev extra)
     out = tmp_path / "sweep"
     before = children(psutil)
     assert sweep_cli(out, "--jobs", "2", "--pass", "late.min_before_reward<-0.01") == 0
@@ -78,7 +78,7 @@ def test_local_grid_runs_every_point_and_seed_like_minibus_experiment(tmp_path, 
 
 
 def test_dask_local_cluster_gives_the_same_table(tmp_path, capsys):
-    distributed = pytest.importorskip("distributed")
+    import distributed
     local, remote = tmp_path / "local", tmp_path / "dask"
     assert sweep_cli(local, "--jobs", "1") == 0
     with distributed.LocalCluster(processes=False, n_workers=1, threads_per_worker=2,
