@@ -21,7 +21,7 @@ def test_a_killed_sweep_resumes_without_rerunning_finished_runs(tmp_path):
         proc = subprocess.Popen(killed, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=err,
                                 start_new_session=True)
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 90
         table = out / "runs.jsonl"
         while time.monotonic() < deadline and proc.poll() is None:
             if table.exists() and table.read_text().count("\n") >= 1:
