@@ -37,9 +37,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.errors import ConfigError
-from minibus.experiments.common import Result, candidates, process_index
+from minibus.experiments.common import Result, process_index
 from minibus.experiments.selection import PEAK_WINDOW
-from minibus.model.arbiter import Arbiter
+from minibus.model.arbiter import Arbiter, candidates
 from minibus.model.config import ModelConfig
 from minibus.model.dopamine import DopamineEngine, record_delays
 from minibus.model.trials import run_trials

@@ -108,12 +108,3 @@ def held_deficits(config, index: int, level: float) -> np.ndarray:
     d = np.zeros(config.n)
     d[index] = level
     return d
-
-
-def candidates(config, deficits: np.ndarray, perceived: np.ndarray) -> np.ndarray:
-    """The paper's candidate rule (§2.3): an action is possible when its stimulus is
-    perceived and its own deficit is active. The experiments in which the robot decides
-    (adaptation, well-being) use this helper, so that they do not depend on the rule the
-    engine's ``motivation`` reports."""
-    thr = config.homeostasis.activation_threshold
-    return np.asarray(perceived, bool) & (np.asarray(deficits, float) > thr)

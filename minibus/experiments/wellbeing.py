@@ -53,8 +53,8 @@ import copy
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from minibus.experiments.common import Result, candidates
-from minibus.model.arbiter import Arbiter
+from minibus.experiments.common import Result
+from minibus.model.arbiter import Arbiter, candidates
 from minibus.model.config import ModelConfig
 from minibus.model.dopamine import DopamineEngine
 from minibus.model.homeostasis import Homeostasis

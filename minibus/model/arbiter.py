@@ -1,9 +1,10 @@
 """Action selection (docs/model.md §7): candidates, motivation, hysteresis, seeded exploration.
 
 Inputs per action (order of ``config.processes``): the motivation intensity ``M_a``
-(:meth:`minibus.model.dopamine.DopamineEngine.motivation`), the candidate mask (stimulus
-perceived and at least one active deficit), the deficit the action reduces, and the
-channels that never paid out (``untried``).
+(:meth:`minibus.model.dopamine.DopamineEngine.motivation`), the candidate mask
+(:func:`candidates`: stimulus perceived and the action's own deficit active, or with
+``arbiter.candidates: any_deficit`` at least one active deficit), the deficit the action
+reduces, and the channels that never paid out (``untried``).
 
 Rules, in order:
 
@@ -18,6 +19,7 @@ Rules, in order:
 
 Public API::
 
+    candidates(config, deficits, perceived) -> (A,) bool   # the configured candidate rule
     arb = Arbiter(config.arbiter)
     arb.decide(motivation, candidates, deficits, running=None, rng=None,
                untried=None, perceived=None, explore=True) -> action index | None
@@ -31,7 +33,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from minibus.model.config import ArbiterParams
+from minibus.model.config import ArbiterParams, ModelConfig
+
+
+def candidates(config: ModelConfig, deficits: np.ndarray, perceived: np.ndarray) -> np.ndarray:
+    """The actions that may run now (docs/model.md §7): stimulus perceived and, by default
+    (``arbiter.candidates: own_deficit``, the paper's §2.3), the action's own deficit
+    active; with ``any_deficit``, any deficit active. The same rule as
+    :meth:`~minibus.model.dopamine.DopamineEngine.motivation`, for callers without an
+    engine (an oracle policy)."""
+    active = np.asarray(deficits, float) > config.homeostasis.activation_threshold
+    perceived = np.asarray(perceived, bool)
+    if config.arbiter.candidates == "any_deficit":
+        return perceived & bool(active.any())
+    return perceived & active
 
 
 def choose_batch(

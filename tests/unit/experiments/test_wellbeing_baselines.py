@@ -10,6 +10,7 @@ import pytest
 from minibus.experiments import selection, wellbeing
 from minibus.experiments.runner import load_setup
 from minibus.model.dopamine import DopamineEngine
+from minibus.model.arbiter import candidates
 
 SEED = 7
 
@@ -82,7 +83,7 @@ def test_candidates_follow_the_papers_rule(setup):
     cfg = setup.config
     perceived = np.array([True, True, False, True])
     d = np.array([50.0, 10.0, 60.0, 21.0])
-    assert wellbeing.candidates(cfg, d, perceived).tolist() == [True, False, False, True]
+    assert candidates(cfg, d, perceived).tolist() == [True, False, False, True]
 
 
 @pytest.mark.parametrize("override, message", [

@@ -98,3 +98,20 @@ def test_batch_choice_only_picks_candidates(kind):
     out = choose_batch(M, cand, np.ones((500, 4)), np.ones((500, 4), bool), rng, kind, 0.5)
     chosen = out >= 0
     assert cand[np.flatnonzero(chosen), out[chosen]].all()
+
+
+@pytest.mark.parametrize("rule", ["own_deficit", "any_deficit"])
+def test_candidate_rule_without_an_engine_is_the_engines(rule):
+    from minibus.model.arbiter import candidates
+    from minibus.model.dopamine import DopamineEngine
+
+    cfg = load_model_config(overrides=[f"arbiter.candidates={rule}"])
+    engine = DopamineEngine(cfg)
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        d = rng.uniform(0, 60, cfg.n)
+        seen = rng.random(cfg.n) < 0.5
+        assert candidates(cfg, d, seen).tolist() == engine.motivation(d, seen)[1].tolist()
+    # the paper's rule: broccoli seen while only thirsty is no candidate
+    d, seen = np.array([0.0, 0.0, 50.0, 0.0]), np.array([False, True, False, False])
+    assert candidates(cfg, d, seen)[1] == (rule == "any_deficit")
