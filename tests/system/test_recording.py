@@ -81,6 +81,25 @@ def test_a_tampered_recording_fails_at_its_step_and_key(cli_factory, tmp_path):
     assert "differs at step 17, dopamine/drink: dopamine recorded" in res.stdout
 
 
+def test_a_real_time_recording_says_which_preview_decisions_it_cannot_reproduce(cli_factory, tmp_path):
+    """The golden run, marked real time, with a decision made on a stimulus between steps 10
+    and 11 (a preview): the replay says it cannot make it, and compares everything else."""
+    rec = open_recording(GOLDEN)
+    rec.info.mode = "realtime"
+    path = tmp_path / "realtime.mcap"
+    w = RecordingWriter(path, rec.info, config=rec.config(), model=rec.model())
+    for m in rec.messages():
+        w.write(m.key, m.data, m.log_ns, m.publish_ns, m.step)
+        if m.key == "mini/mini/decision" and json.loads(m.data)["step"] == 10:
+            preview = Decision(step=10, t=10.0, action="eat", preview=True, reason="preview")
+            w.write(m.key, preview.model_dump_json().encode(), m.log_ns + 1, None, m.step)
+    w.close()
+    res = cli_factory(ROBOT).run("replay", str(path), "--verify", timeout=180, config=False)
+    assert res.returncode == 0, (res.stdout, res.stderr)
+    assert "real-time recording, replayed step by step: its 1 preview decision(s)" in res.stderr
+    assert "verified: 30 steps" in res.stdout
+
+
 def test_bad_recordings_are_one_line_errors(cli_factory, tmp_path):
     cli = cli_factory(ROBOT)
     data = GOLDEN.read_bytes()
