@@ -46,10 +46,10 @@ dopamine:
   # (lambda**(dt/micro_t) per step), so credit reaches back one microstate per trial and
   # learning has the paper's pace; step: lambda per step (docs/model.md §4).
   trace_decay: microstate
-  # Weight of the features entering the trace each step (Eq. 7). unit: 1; tau_delta:
-  # dt/tau_delta, the 1/τδ of Eq. 7: selection 15/15 on 15 seeds, but a reward 1 s into
-  # a microstate is still 37 % of a surprise at round 100 (docs/model.md §4, §10).
-  trace_input: unit
+  # Weight of the features entering the trace each step (Eq. 7). tau_delta: dt/tau_delta,
+  # the 1/τδ of Eq. 7; unit: 1, learns twice as fast, noisier in selection (14/15 at
+  # seeds 7 and 11) and forgets an unfriendly user quickly (docs/model.md §4, §10).
+  trace_input: tau_delta
 
 arbiter:
   # own_deficit: an action is a candidate when its stimulus is perceived and its own

@@ -17,9 +17,9 @@ Metrics:
   ``overshoot`` (largest learned weight over the reward, minus 1);
 * ``sweep``: ``sweep_pairs`` (ST, RT) pairs drawn from the seed (ST in [sweep_stimulus_min,
   sweep_stimulus_max], RT − ST in [sweep_delay_min, sweep_delay_max], whole seconds), each
-  trained alone for ``sweep_rounds`` rounds; per η (the configured one and 1) the worst
-  round-``sweep_rounds`` reward peak over round 1's and the smallest stimulus − reward
-  peak difference, and how many pairs pass both conditions.
+  trained alone for ``sweep_rounds`` rounds; per η (the configured one and 1) each pair's
+  round-``sweep_rounds`` reward peak over round 1's (``reward_ratio``), the worst of them,
+  the smallest stimulus − reward peak difference, and how many pairs pass both conditions.
 """
 
 from __future__ import annotations
@@ -108,7 +108,8 @@ def sweep(config: ModelConfig, params: AnticipationParams, rng: np.random.Genera
         ratio = end[:, 1] / np.maximum(first[:, 1], 1e-12)
         margin = end[:, 0] - end[:, 1]
         ok = (ratio <= params.reward_ratio_max) & (margin > 0)
-        res["eta"][name] = {"worst_reward_ratio": float(ratio.max()),
+        res["eta"][name] = {"reward_ratio": [float(x) for x in ratio],
+                            "worst_reward_ratio": float(ratio.max()),
                             "min_stimulus_minus_reward": float(margin.min()),
                             "passing": int(ok.sum()), "total": B}
     return res

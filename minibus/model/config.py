@@ -109,8 +109,8 @@ class DopamineParams(_Strict):
         "lambda**(dt/micro_t) per step (docs/model.md §4); step: lambda per step of dt",
     )
 
-    trace_input: Literal["unit", "tau_delta"] = Field(
-        "unit",
+    trace_input: Literal["tau_delta", "unit"] = Field(
+        "tau_delta",
         description="weight of the features entering the trace each step: unit (1) or "
         "tau_delta (dt/tau_delta, the 1/τδ of Eq. 7)",
     )

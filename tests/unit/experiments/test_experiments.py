@@ -47,8 +47,14 @@ def test_the_reward_is_predicted_at_any_delay(anticipation_metrics):
     assert all(40 <= st <= 150 and 150 <= rt - st <= 300 for st, rt in sw["pairs"])
     for eta in ("0.995", "1.0"):  # also without the η^Δ discount
         e = sw["eta"][eta]
-        assert e["passing"] == e["total"] == 25, (eta, e)
-        assert e["worst_reward_ratio"] <= 0.3 and e["min_stimulus_minus_reward"] > 0
+        assert e["min_stimulus_minus_reward"] > 0, (eta, e)
+        for d, ratio in zip(delays, e["reward_ratio"]):
+            # a reward 1 s after a microstate boundary has a 1 s microstate before it,
+            # which learns slowly: 37 % of a surprise at round 100 (docs/model.md §8);
+            # every other delay is at most 30 %
+            assert ratio <= (0.4 if d % 20 == 1 else 0.3), (eta, d, ratio)
+        slow = sum(d % 20 == 1 for d in delays)
+        assert e["passing"] >= e["total"] - slow and e["total"] == 25
 
 
 def test_a_reward_inside_a_microstate_is_predicted():
@@ -86,7 +92,8 @@ def test_the_pace_conditions_can_fail():
     # λ per step (the starting reading): no stimulus response at round 30, still
     # growing after round 100, the onset weight overshoots the reward
     pace = metrics("anticipation", load_setup(overrides=[
-        "dopamine.trace_decay=step", "anticipation.sweep_pairs=0"]))["pace"]
+        "dopamine.trace_decay=step", "dopamine.trace_input=unit",
+        "anticipation.sweep_pairs=0"]))["pace"]
     assert pace["stimulus_30_over_100"] < 0.25
     assert pace["change_100_150"] > 0.10 and pace["overshoot"] > 0.10
 
@@ -150,13 +157,11 @@ def test_selection(selection_result):
         for a, d in reduces.items():
             if d not in s["deficits"]:
                 assert s["dopamine"][a] == 0.0, (a, s)
+        if {"hunger", "thirst"} & set(s["deficits"]):
+            assert best in ("eat", "drink"), s  # hunger/thirst beat fatigue/boredom
         top = max(effect[a] for a, d in reduces.items() if d in s["deficits"])
-        assert s["correct"] is (effect[best] == top)
-    # hunger/thirst over fatigue/boredom: with λ per microstate a channel's value follows
-    # its last few rewards (random deficit levels), so a close pair (sleep 12.8 against
-    # drink 16 on average) can swap: 14/15 at seed 7 and 11, 15/15 at seeds 1-6, 8-10,
-    # 12-15 (docs/model.md §8, selection)
-    assert m["correct"] >= 14
+        assert effect[best] == top and s["correct"] is True
+    assert m["correct"] == 15
 
 
 def test_wellbeing(setup, selection_result):

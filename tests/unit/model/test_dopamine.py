@@ -27,7 +27,7 @@ def see(*actions):
 
 
 def test_onset_step_and_the_step_after():
-    eng = engine("dopamine.trace_decay=step")  # λ per step: the round numbers below
+    eng = engine("dopamine.trace_decay=step", "dopamine.trace_input=unit")  # the numbers below
     eng.w[2, EAT, 0] = 2.0
     # t=0, onset: x = e_0, V = 2, v = 0 + 1/20 (2 - 0) = 0.1, eps = 0 + 2 - 0 = 2,
     # dvr = 0 + 1/2 (2 - 0) = 1, e = 0.75*0 + x(-1) = 0 -> w unchanged, p = 0, dreg = 1
@@ -54,18 +54,19 @@ def test_onset_step_and_the_step_after():
 def test_the_trace_keeps_lambda_per_microstate_by_default():
     eng = engine()
     lam = 0.75 ** (1 / 20)  # λ per 20 s microstate, per 1 s step
-    assert eng.params.lam_step == pytest.approx(lam)
+    g = 0.5  # x(t-1) enters with dt/τδ (Eq. 7)
+    assert eng.params.lam_step == pytest.approx(lam) and eng.params.trace_gain == g
     for _ in range(22):  # t = 0..21: x(0..19) = e_0, x(20), x(21) = e_1
         eng.step(see(EAT), hungry())
-    # e(21) = λs e(20) + x(20): e_0 = λs Σ_{j<20} λs^j, e_1 = 1
-    e0 = sum(lam**j for j in range(20)) * lam
+    # e(21) = λs e(20) + g x(20): e_0 = g λs Σ_{j<20} λs^j, e_1 = g
+    e0 = g * sum(lam**j for j in range(20)) * lam
     assert eng.state.e[EAT, 0] == pytest.approx(e0)
-    assert eng.state.e[EAT, 1] == pytest.approx(1.0)
+    assert eng.state.e[EAT, 1] == pytest.approx(g)
     # after a whole microstate e_0 has lost a factor λ = 0.75, not 0.75**20
     for _ in range(19):
         eng.step(see(EAT), hungry())
     assert eng.state.e[EAT, 0] / e0 == pytest.approx(0.75 / lam)
-    step = engine("dopamine.trace_decay=step")
+    step = engine("dopamine.trace_decay=step", "dopamine.trace_input=unit")
     for _ in range(22):
         step.step(see(EAT), hungry())
     assert step.state.e[EAT, 0] == pytest.approx(sum(0.75**j for j in range(20)) * 0.75)
@@ -89,7 +90,8 @@ def reward_round(eng, reward_at=3):
 
 
 def test_reward_step_literal_trace_end():
-    eng = engine("dopamine.trace_end=reward", "dopamine.trace_decay=step")
+    eng = engine("dopamine.trace_end=reward", "dopamine.trace_decay=step",
+                 "dopamine.trace_input=unit")
     tel = reward_round(eng)[-1]
     # r = 10 * gamma = 10 * (1 + 50/100) = 15; x(3) = 0 so V = 0; eps = 15; dvr = 7.5
     # e = 0.75 * 1.75 + 1 = 2.3125 -> w_0 += 0.03 * 7.5 * 2.3125; p = 10 * 0.1 * 1.5 * 1
@@ -102,7 +104,8 @@ def test_reward_step_literal_trace_end():
 
 
 def test_reward_step_default_trace_runs_on():
-    eng = engine("dopamine.trace_decay=step", "dopamine.reward_closes_microstate=false")
+    eng = engine("dopamine.trace_decay=step", "dopamine.trace_input=unit",
+                 "dopamine.reward_closes_microstate=false")
     tel = reward_round(eng)[-1]
     assert tel.live[EAT] and tel.dvr[EAT] == pytest.approx(7.5)
     tel = eng.step(np.zeros(4, bool), hungry())
