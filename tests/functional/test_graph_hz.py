@@ -9,7 +9,7 @@ from minibus.cli.graph import survey
 from minibus.cli.main import main
 from minibus.config import default_config_path, read_yaml, vocabulary_of
 from minibus.schemas import ServiceTopics
-from minibus.testing import ServiceHarness
+from minibus.testing import ServiceHarness, alive_keys
 from services.arbiter import ArbiterService
 from services.homeostasis import HomeostasisService
 
@@ -25,6 +25,8 @@ async def test_services_answer_what_they_subscribe_and_publish(router):
         assert key == h.keys.topics("arbiter") and t.cls == "services.arbiter:ArbiterService"
         assert {"motivation", "action/*/status", "clock/tick/4"} <= set(t.subscribes)
         assert {"decision", "action/*/command", "health/arbiter", "clock/ack/arbiter"} <= set(t.declared)
+        # a liveliness get right after a token appeared can still miss it: ask until both show
+        await alive_keys(h.probe, [h.keys.alive("arbiter"), h.keys.alive("homeostasis")], timeout=5.0)
         graph = await survey(h.probe, 5.0)
         services = {s["service"]: s for s in graph["services"]}
         assert services["homeostasis"]["alive"] and "homeostasis/state" in services["homeostasis"]["publishes"]

@@ -27,6 +27,9 @@ EXPECTED = [
     (K.health("arbiter"), "mini/mini/health/arbiter"),
     (K.alive("arbiter"), "mini/mini/alive/arbiter"),
     (K.all(), "mini/mini/**"),
+    (K.topics("arbiter"), "mini/mini/topics/arbiter"),
+    (K.relative(K.action_status("eat")), "action/eat/status"),
+    (K.relative("mini/other/decision"), "mini/other/decision"),
 ]
 
 
@@ -38,7 +41,8 @@ def test_every_key_function(key, expected):
 def test_every_key_function_is_covered_here():
     tested = {"sensor", "mock", "user_profile", "stimulus", "perception", "feedback", "homeostasis_state",
               "clock_tick", "clock_ack", "dopamine", "motivation", "decision", "action_command",
-              "action_status", "expression", "actuator", "health", "alive", "all", "service_of"}
+              "action_status", "expression", "actuator", "health", "alive", "all", "service_of", "topics",
+              "relative"}
     public = {n for n in dir(Keys) if not n.startswith("_") and callable(getattr(Keys, n))}
     assert public == tested, "add the new key function to EXPECTED"
 

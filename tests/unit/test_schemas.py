@@ -37,6 +37,8 @@ VALID = {
     s.ActuatorCommand: {"kind": "leds", "command": "color", "params": {"rgb": "ff0000"}},
     s.UserProfile: {"user_id": "ana", "beta": {"broccoli": 1.5}},
     s.Health: {"service": "clock", "pid": 12, "host": "mini", "started_at": 1.0, "uptime": 0.5},
+    s.ServiceTopics: {"service": "arbiter", "cls": "services.arbiter:ArbiterService", "subscribes": ["motivation"],
+                      "declared": ["decision", "action/*/command"], "published": ["decision"]},
 }
 
 # (model, field, bad value): a wrong type or an out-of-range value per family.
@@ -74,6 +76,9 @@ INVALID = [
     (s.UserProfile, "user_id", "Ana Maria"),
     (s.Health, "state", "zombie"),
     (s.Health, "pid", "one"),
+    (s.ServiceTopics, "service", "Arbiter 2"),
+    (s.ServiceTopics, "subscribes", "motivation"),
+    (s.ServiceTopics, "cls", "c" * 201),
 ]
 
 # Float fields to poison with NaN / inf, one per family that has floats.
