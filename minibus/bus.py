@@ -318,6 +318,8 @@ class Sender:
         self._lock = threading.Lock()
         self._room = threading.Condition(self._lock)
         self.stalled = False  #: the backlog stayed full for block_timeout: drop until it halves
+        self._seq = 0  # messages asked for
+        self._discard_upto = 0  # messages asked for before discard(): not sent
         self.failed = 0
         self._thread = threading.Thread(target=self._run, name=f"{name}-sender", daemon=True)
         self._thread.start()
@@ -336,8 +338,15 @@ class Sender:
                     return False
             self._pending += 1
             self._bytes += size
-        self._queue.put((publisher, payload))
+            self._seq += 1
+            self._queue.put((self._seq, publisher, payload))
         return True
+
+    def discard(self) -> int:
+        """Never send what waits now (a stopped clock's ticks); return how many."""
+        with self._lock:
+            self._discard_upto = self._seq
+            return self._pending
 
     @property
     def pending(self) -> int:
@@ -349,9 +358,10 @@ class Sender:
             item = get()
             if item is None:
                 return
-            publisher, payload = item
+            seq, publisher, payload = item
             try:
-                publisher.put(payload)
+                if seq > self._discard_upto:
+                    publisher.put(payload)
             except Exception:  # noqa: BLE001 - undeclared on close, session gone: nothing to send to
                 self.failed += 1
             with self._lock:
@@ -465,6 +475,11 @@ class Bus:
             n = self.stats.dropped
             if n & (n - 1) == 0:
                 self.log.warning("publish_stalled", key=key, pending=self._sender.max_pending, dropped=n)
+
+    def discard_pending(self) -> int:
+        """Drop what :meth:`publish` was asked for but has not sent yet (e.g. the ticks of a
+        clock that stops: none may go out after its stop); return how many."""
+        return self._sender.discard() if self._sender is not None else 0
 
     def publish_raw(self, key: str, payload: bytes | str) -> None:
         """Publish bytes as they are (tools and tests that inject raw payloads)."""

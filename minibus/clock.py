@@ -89,6 +89,7 @@ class Clock(Service):
         if self._task is not None:
             self._task.cancel()
             await asyncio.wait({self._task}, timeout=5.0)
+        self.bus.discard_pending()  # ticks published but not yet sent must not go out after the stop
 
     def drop(self, names: set[str]) -> None:
         """Stop waiting for ``names`` (their group was given up): the robot runs on without them."""

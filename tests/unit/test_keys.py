@@ -26,6 +26,7 @@ EXPECTED = [
     (K.actuator("leds"), "mini/mini/actuator/leds"),
     (K.health("arbiter"), "mini/mini/health/arbiter"),
     (K.alive("arbiter"), "mini/mini/alive/arbiter"),
+    (K.supervisor("supervisor_12"), "mini/mini/supervisor/supervisor_12"),
     (K.all(), "mini/mini/**"),
 ]
 
@@ -38,7 +39,8 @@ def test_every_key_function(key, expected):
 def test_every_key_function_is_covered_here():
     tested = {"sensor", "mock", "user_profile", "stimulus", "perception", "feedback", "homeostasis_state",
               "clock_tick", "clock_ack", "dopamine", "motivation", "decision", "action_command",
-              "action_status", "expression", "actuator", "health", "alive", "all", "service_of"}
+              "action_status", "expression", "actuator", "health", "alive", "all", "service_of",
+              "supervisor"}
     public = {n for n in dir(Keys) if not n.startswith("_") and callable(getattr(Keys, n))}
     assert public == tested, "add the new key function to EXPECTED"
 

@@ -37,6 +37,8 @@ VALID = {
     s.ActuatorCommand: {"kind": "leds", "command": "color", "params": {"rgb": "ff0000"}},
     s.UserProfile: {"user_id": "ana", "beta": {"broccoli": 1.5}},
     s.Health: {"service": "clock", "pid": 12, "host": "mini", "started_at": 1.0, "uptime": 0.5},
+    s.SupervisorStatus: {"supervisor": "supervisor_12", "host": "mini", "state": "degraded",
+                         "groups": {"devices": {"state": "failed", "services": ["rfid"], "restarts": 5}}},
 }
 
 # (model, field, bad value): a wrong type or an out-of-range value per family.
@@ -74,6 +76,8 @@ INVALID = [
     (s.UserProfile, "user_id", "Ana Maria"),
     (s.Health, "state", "zombie"),
     (s.Health, "pid", "one"),
+    (s.SupervisorStatus, "state", "sleepy"),
+    (s.SupervisorStatus, "groups", {"devices": {"state": "gone", "services": []}}),
 ]
 
 # Float fields to poison with NaN / inf, one per family that has floats.
