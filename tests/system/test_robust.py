@@ -91,9 +91,9 @@ def test_a_stopped_arbiter_is_killed_and_restarted_by_the_watchdog(cli_factory, 
 
 
 def test_a_crash_looping_device_group_is_isolated_and_the_robot_runs_on_degraded(cli_factory):
-    config = {**DEMO, "services": [*DEMO["services"],
-                                   {"name": "flaky", "class": "minibus.demo:Crasher", "group": "devices",
-                                    "params": {"after": 0.05}}]}
+    config = {**DEMO, "supervisor": {**DEMO["supervisor"], "max_restarts": 1},  # given up at the 2nd exit
+              "services": [*DEMO["services"], {"name": "flaky", "class": "minibus.demo:Crasher",
+                                               "group": "devices", "params": {"after": 0.05}}]}
     cli = cli_factory(config)
     sup = cli.up("--tick", "0.1")
     rows = cli.wait_for(lambda: (s := cli.services()) and s.get("flaky", {}).get("state") == "failed" and s,
