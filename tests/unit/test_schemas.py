@@ -39,6 +39,8 @@ VALID = {
     s.Health: {"service": "clock", "pid": 12, "host": "mini", "started_at": 1.0, "uptime": 0.5},
     s.ServiceTopics: {"service": "arbiter", "cls": "services.arbiter:ArbiterService", "subscribes": ["motivation"],
                       "declared": ["decision", "action/*/command"], "published": ["decision"]},
+    s.SupervisorStatus: {"supervisor": "supervisor_12", "host": "mini", "state": "degraded",
+                         "groups": {"devices": {"state": "failed", "services": ["rfid"], "restarts": 5}}},
 }
 
 # (model, field, bad value): a wrong type or an out-of-range value per family.
@@ -79,6 +81,8 @@ INVALID = [
     (s.ServiceTopics, "service", "Arbiter 2"),
     (s.ServiceTopics, "subscribes", "motivation"),
     (s.ServiceTopics, "cls", "c" * 201),
+    (s.SupervisorStatus, "state", "sleepy"),
+    (s.SupervisorStatus, "groups", {"devices": {"state": "gone", "services": []}}),
 ]
 
 # Float fields to poison with NaN / inf, one per family that has floats.
