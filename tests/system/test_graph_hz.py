@@ -1,4 +1,4 @@
-"""``minibus graph`` and ``minibus hz`` against a running ``--sim`` robot."""
+"""``minibus graph`` and ``minibus hz`` against a running robot (fast real-time steps)."""
 
 from __future__ import annotations
 
@@ -11,11 +11,12 @@ ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
 SERVICES = {s["name"] for s in ROBOT["services"] if s.get("enabled", True)}
 
 
-def test_graph_and_hz_of_a_running_robot(cli_factory):
+def test_graph_and_hz_of_a_running_robot(cli_factory, tmp_path):
     raw = copy.deepcopy(ROBOT)
     raw["supervisor"].update(health_period=0.2)
     cli = cli_factory(raw)
-    cli.up("--sim", "--steps", "200000")  # still running while watched; killed at the end
+    # fast real-time steps: a full-speed --sim run would take the CPUs from the tools watching it
+    cli.up("--tick", "0.05", "--state", str(tmp_path / "state"))
 
     def graph():
         res = cli.run("graph", "--json", "--all", "--timeout", "3", timeout=60)
