@@ -43,7 +43,7 @@ def register(sub) -> None:
                         "e.g. tcp/192.168.1.10:7447 for a robot that spans machines")
     p.add_argument("--in-process", action="store_true",
                    help="run every service in this process, on one Zenoh session (fast simulation)")
-    p.add_argument("--robots", type=int, default=1, metavar="N",
+    p.add_argument("--robots", type=int, default=None, metavar="N",
                    help="run N robots (ids <robot_id>-1 ... -N, each its own keys, seed and state) in "
                         "this process; implies --in-process")
     p.add_argument("--log-level", default=None, choices=["debug", "info", "warning", "error"],
@@ -59,7 +59,7 @@ def _check(args) -> None:
         raise UserError("--sim needs --steps N")
     if args.steps is not None and args.steps < 1:
         raise UserError("--steps must be at least 1")
-    if args.robots < 1:
+    if args.robots is not None and args.robots < 1:
         raise UserError("--robots must be at least 1")
     if args.model is not None and not Path(args.model).is_file():
         raise UserError(f"model file {args.model} does not exist (train one with `minibus train --out PATH`)")
@@ -124,7 +124,7 @@ def run(args) -> int:
     state, temp_state = _state_dir(args, config.robot_id)
     run_options = {"state_dir": str(state.resolve()),
                    "model": str(Path(args.model).resolve()) if args.model else None}
-    if args.in_process or args.robots > 1:
+    if args.in_process or args.robots is not None:
         try:
             return _run_in_process(args, config, raw, vocabulary, run_options)
         finally:
@@ -192,7 +192,7 @@ def _run_in_process(args, config, raw, vocabulary, run_options) -> int:
         print(f"minibus: {who} up in one process, {where} ({mode})", file=sys.stderr, flush=True)
 
     run = InProcess(config, raw, vocabulary, sim=args.sim, steps=args.steps, period=args.tick, seed=args.seed,
-                    robots=args.robots, run=run_options, summary_window=args.steps or LIVE_WINDOW,
+                    robots=args.robots or 1, run=run_options, summary_window=args.steps or LIVE_WINDOW,
                     on_started=started)
     code = asyncio.run(run.run())
     if run.error:
