@@ -182,7 +182,7 @@ def run(args) -> int:
     configure(args.log_level or ("warning" if args.sim else None))
     if not config.services:
         raise UserError("the config lists no services")
-    if args.in_process or args.robots > 1:
+    if args.in_process or args.robots is not None:
         if args.only or args.except_:
             raise UserError("--in-process runs the whole robot in this process: it does not take --only/--except")
         if config.bus.security:

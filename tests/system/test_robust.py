@@ -256,3 +256,40 @@ def test_a_robot_split_in_two_parts_runs_through_an_external_router(cli_factory,
             _, err = cli.finish(proc, timeout=30)
             assert proc.returncode == 0, err[-2000:]
         assert "(part: devices; the clock runs elsewhere)" in devices.err_path.read_text()
+
+
+def test_a_secured_robot_split_in_two_parts(cli_factory, tmp_path):
+    """The split robot with security on: the part with the clock embeds the secured router
+    (mutual TLS, the derived ACL), the devices join it with their own certificates, and
+    the operator's tools see both parts; a part without certificates is refused."""
+    import json
+
+    raw = robot()
+    cli = cli_factory(raw)
+    directory = str(tmp_path / "security")
+    res = cli.run("security", "init", directory)
+    assert res.returncode == 0, res.stderr
+    ep = f"tls/127.0.0.1:{cli.port}"
+
+    def listed() -> dict[str, dict]:
+        res = cli.run("list", "--json", "--timeout", "0.5", "--connect", ep, "--security", directory)
+        return {r["service"]: r for r in map(json.loads, res.stdout.splitlines())} if res.returncode == 0 else {}
+
+    rest = cli.start("up", "--endpoint", ep, "--except", "devices", "--tick", "0.1", "--security", directory,
+                     "--state", str(tmp_path / "b"))
+    cli.wait_for(lambda: "dopamine" in listed(), 90, "the secured part with the router")
+    stranger = cli.run("up", "--connect", ep, "--only", "devices", "--state", str(tmp_path / "c"), timeout=60)
+    assert stranger.returncode == 2 and "Traceback" not in stranger.stderr, stranger.stderr[-2000:]
+    devices = cli.start("up", "--connect", ep, "--only", "devices", "--security", directory,
+                        "--state", str(tmp_path / "a"))
+    every = {s["name"] for s in raw["services"] if s.get("enabled", True)} | {"clock"}
+    cli.wait_for(lambda: every <= set(listed()), 90, "both parts listed")
+    cli.wait_for(lambda: listed().get("photosensor", {}).get("msgs_out", 0) > 5, 30, "devices stepped")
+    res = cli.run("echo", "decision", "--json", "--count", "3", "--timeout", "20", "--connect", ep,
+                  "--security", directory)
+    assert res.returncode == 0, res.stderr
+    for proc in (devices, rest):
+        proc.send_signal(signal.SIGINT)
+    for proc in (devices, rest):
+        _, err = cli.finish(proc, timeout=30)
+        assert proc.returncode == 0, err[-2000:]
