@@ -120,7 +120,8 @@ class Stimulus(Message):
     name: StimulusName
     present: bool
     t: Seconds = 0.0
-    step: Step = 0
+    step: Step | None = Field(None, description="the step perception saw it in; None when injected from "
+                              "outside (no step window applies: rate limits do)")
     source: Name = Field("cli", description="perception, or who injected it (cli, a test)")
 
 
@@ -140,7 +141,8 @@ class Feedback(Message):
     reward: Finite = Field(description="signed reward (caress > 0, hit < 0)")
     user_id: Name | None = None
     t: Seconds = 0.0
-    step: Step = 0
+    step: Step | None = Field(None, description="the step perception felt it in; None when injected from "
+                              "outside (no step window applies: rate limits do)")
     source: Name = Field("perception", description="perception, or who injected it (cli, a test); "
                          "feedback is rate-limited per source")
 

@@ -50,3 +50,21 @@ def test_rate_limiter_memory_is_bounded_by_max_sources():
     for i in range(1000):
         lim.allow(f"invented{i}", 0.0)
     assert len(lim) == 8
+
+
+def test_injected_stimuli_and_feedback_carry_no_step_and_pass_the_window_at_any_step():
+    """`minibus pub feedback/stimulus` stamped step 0: after step 300 the robot refused them
+    all (payload_rejected 'step 0 is outside 1052 ± 300') while pub said they were sent."""
+    from argparse import Namespace
+
+    from minibus.cli.pub import _build
+    from minibus.keys import Keys
+    from minibus.schemas import Vocabulary
+
+    vocab = Vocabulary(stimuli=frozenset({"water"}), actions=frozenset({"drink"}))
+    for args in (Namespace(kind="feedback", gesture="caress", intensity=5.0, user=None),
+                 Namespace(kind="stimulus", name="water", present=True)):
+        _, msg = _build(args, Keys("mini"), vocab)
+        assert msg.step is None
+        assert check(msg, 1052, S) is None
+    assert check(Feedback(gesture="hit", reward=-1.0, step=0), 1052, S) is not None  # a stamped one still is
