@@ -1,19 +1,21 @@
 """The project stands alone: its reading of the paper is in docs/model.md (issue 7, seen 7)."""
 
 import re
+import subprocess
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-SKIP = {".venv", ".git", "results", "state", "node_modules", "__pycache__"}
-OUTSIDE = ["../" + "shared", "/work/" + "shared", "MODEL" + ".md"]
+OUTSIDE = ["../" + "shared", "/wo" + "rk/" + "shared", "MODEL" + ".md"]
+SUFFIXES = {".py", ".md", ".yaml", ".yml", ".json5", ".json", ".toml", ".txt", ".cfg", ""}
 
 
 def shipped_text_files():
-    for path in ROOT.rglob("*"):
-        parts = path.relative_to(ROOT).parts
-        if path.is_dir() or SKIP & set(parts) or any(p.endswith(".egg-info") for p in parts):
-            continue
-        if path.suffix in {".py", ".md", ".yaml", ".yml", ".json5", ".toml", ".txt", ""}:
+    """Every file the repository ships (tracked by git: not a venv, results or state that
+    happen to lie in the work tree, such as CI's .ci-venv)."""
+    names = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
+    for name in filter(None, names.decode().split("\0")):
+        path = ROOT / name
+        if path.suffix in SUFFIXES and path.is_file():
             try:
                 yield path, path.read_text(encoding="utf-8")
             except (UnicodeDecodeError, OSError):
