@@ -27,6 +27,7 @@ actuator/<kind>           ``ActuatorCommand``                              expre
 health/<service>          ``Health`` (heartbeat and queryable)             every service
 alive/<service>           liveliness token                                 every service
 topics/<service>          ``ServiceTopics`` (queryable: minibus graph)     every service
+supervisor/<id>           ``SupervisorStatus`` (queryable: its groups)     every supervisor
 ========================  ==============================================  =============
 """
 

@@ -216,7 +216,9 @@ def test_forged_future_steps_do_not_grow_the_supervisor(cli_factory, tmp_path):
         session.close()
     assert sent[0] > 50_000
     assert after - before < 12_000, f"supervisor grew {(after - before) / 1024:.1f} MB for {sent[0]} forged messages"
-    clock = cli.wait_for(lambda: cli.services().get("clock"), 20, "the clock listed")
+    # the clock's row with its health (under the flood a 0.5 s health query can go unanswered)
+    clock = cli.wait_for(lambda: (c := cli.services().get("clock")) and "rejected" in c and c, 20,
+                         "the clock listed with its counters")
     assert clock["rejected"] > 10_000  # the forgeries were refused and counted
     sup.send_signal(signal.SIGINT)
     cli.finish(sup, timeout=30)

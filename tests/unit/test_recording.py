@@ -21,7 +21,7 @@ from minibus.replay import Outputs, compare, plan_inputs, replay_config
 from minibus.topics import TOPICS
 
 K = Keys("mini")
-NOT_MESSAGES = {"all", "service_of", "alive"}  # a wildcard, a helper, liveliness tokens
+NOT_MESSAGES = {"all", "service_of", "relative", "alive"}  # a wildcard, two helpers, liveliness tokens
 
 
 def test_every_key_of_the_keys_module_has_its_model():

@@ -46,7 +46,7 @@ def test_local_grid_runs_every_point_and_seed_like_minibus_experiment(tmp_path, 
     import psutil  # a dependency of distributed (dev extra)
     out = tmp_path / "sweep"
     before = children(psutil)
-    assert sweep_cli(out, "--jobs", "2", "--pass", "late.min_before_reward<-0.01") == 0
+    assert sweep_cli(out, "--jobs", "2", "--pass", "late.dip<-0.01") == 0
     # the two loky workers are gone once the sweep returns
     assert children(psutil) <= before
     assert "4 runs" in capsys.readouterr().out
@@ -63,7 +63,7 @@ def test_local_grid_runs_every_point_and_seed_like_minibus_experiment(tmp_path, 
         assert row["experiment"] == "timing"
         assert {k: row[k] for k in sw.flatten(metrics)} == sw.flatten(metrics)
     # the grid changes the runs: another learning rate, another reward peak
-    assert rows[(0.01, 0.5, 1)]["early.reward_peak"] != rows[(0.1, 0.5, 1)]["early.reward_peak"]
+    assert rows[(0.01, 0.5, 1)]["early.burst"] != rows[(0.1, 0.5, 1)]["early.burst"]
     # the CSV is the same table, in plan order (first axis slowest, then seed)
     with open(out / "runs.csv", newline="") as f:
         table = list(csv.DictReader(f))
@@ -72,9 +72,9 @@ def test_local_grid_runs_every_point_and_seed_like_minibus_experiment(tmp_path, 
     assert list(table[0])[:5] == ["run_id", "experiment", "dopamine.alpha_v",
                                   "dopamine.lambda", "seed"]
     for r in table:
-        assert float(r["late.min_before_reward"]) == \
-            rows[(float(r["dopamine.alpha_v"]), 0.5, int(r["seed"]))]["late.min_before_reward"]
-    assert (out / "pass-late.min_before_reward_lt_-0.01.png").stat().st_size > 5_000
+        assert float(r["late.dip"]) == \
+            rows[(float(r["dopamine.alpha_v"]), 0.5, int(r["seed"]))]["late.dip"]
+    assert (out / "pass-late.dip_lt_-0.01.png").stat().st_size > 5_000
 
 
 def test_dask_local_cluster_gives_the_same_table(tmp_path, capsys):
@@ -212,7 +212,7 @@ def test_boolean_metrics_are_the_default_pass_conditions(tmp_path, capsys):
         (["timing", "--jobs", "2", "--scheduler", "tcp://127.0.0.1:1"], "--jobs is for local"),
         (["timing", "--scheduler", "nowhere"], "bad --scheduler 'nowhere'"),
         (["timing", "--pass", "correct"], "bad --pass 'correct'"),
-        (["timing", "--pass", "late.reward_peak>=high"], "needs a number"),
+        (["timing", "--pass", "late.burst>=high"], "needs a number"),
         (["timing", "--set", "timing.rounds=2", "--pass", "nope>=1", "--jobs", "1"],
          "no metric 'nope'"),
         (["timing", "--set", "timing.rounds=2", "--grid", "timing.rounds=2,3"],
