@@ -414,6 +414,18 @@ class Mailbox:
 # -- publishing off the loop -------------------------------------------------------------
 
 
+class _RawPut:
+    """A key and a session, put like a publisher (``Bus.publish_raw`` through the sender)."""
+
+    __slots__ = ("session", "key")
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self.session, self.key = session, key
+
+    def put(self, payload: bytes | str) -> None:
+        self.session.put(self.key, payload)
+
+
 class Sender:
     """A thread that runs a bus's ``put``s, in the order they were asked for.
 
@@ -588,13 +600,19 @@ class Bus:
         if pub is None:
             pub = self._publishers[key] = self.session.declare_publisher(
                 key, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._put(pub, msg.model_dump_json(), key)
+
+    def _put(self, pub, payload: bytes | str, key: str) -> None:
+        """Put ``payload`` with ``pub`` (anything with a ``put``), through the sender thread
+        unless the bus puts directly: every publication of a bus, raw ones included, keeps
+        the order it was asked for."""
         if not self.publish_thread:  # the session is this process's own router: nothing to stall on
-            pub.put(msg.model_dump_json())
+            pub.put(payload)
             self.stats.msgs_out += 1
             return
         if self._sender is None:
             self._sender = Sender(self.keys.robot_id)
-        if self._sender.send(pub, msg.model_dump_json()):
+        if self._sender.send(pub, payload):
             self.stats.msgs_out += 1
         else:
             self.stats.dropped += 1
@@ -608,9 +626,9 @@ class Bus:
         return self._sender.discard() if self._sender is not None else 0
 
     def publish_raw(self, key: str, payload: bytes | str) -> None:
-        """Publish bytes as they are (tools and tests that inject raw payloads)."""
-        self.session.put(key, payload)
-        self.stats.msgs_out += 1
+        """Publish bytes as they are (tools and tests that inject raw payloads), in order
+        with :meth:`publish`."""
+        self._put(_RawPut(self.session, key), payload, key)
 
     # subscribe
     def subscribe(self, key: str, model: type[M], handler: Callable[[M], Any], *,
