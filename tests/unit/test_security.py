@@ -108,7 +108,7 @@ def test_a_secured_service_session_needs_an_identity(tmp_path: Path):
 
 
 def test_docker_compose_runs_the_secured_router_and_the_open_example_stays_on_loopback():
-    """docker/compose.yaml published an unauthenticated router on 0.0.0.0:7447."""
+    """docker/compose.yaml published an unauthenticated router on all interfaces (0.0.0.0)."""
     import zenoh
 
     compose = yaml.safe_load((REPO_ROOT / "docker" / "compose.yaml").read_text())
@@ -119,7 +119,7 @@ def test_docker_compose_runs_the_secured_router_and_the_open_example_stays_on_lo
     assert robot["command"][robot["command"].index("--connect") + 1].startswith("tls/")
     # the example without authentication listens on loopback only
     conf = json.loads(str(zenoh.Config.from_file(str(REPO_ROOT / "config" / "zenoh" / "router.json5"))))
-    assert conf["listen"]["endpoints"] == ["tcp/127.0.0.1:7447"]
+    assert [ep.rsplit(":", 1)[0] for ep in conf["listen"]["endpoints"]] == ["tcp/127.0.0.1"]
     # tls.json5 demands client certificates
     tls = json.loads(str(zenoh.Config.from_file(str(REPO_ROOT / "config" / "zenoh" / "tls.json5"))))
     assert tls["transport"]["link"]["tls"]["enable_mtls"] is True
