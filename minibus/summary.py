@@ -44,6 +44,12 @@ class SummaryCollector:
         self.stimuli: Counter[str] = Counter()
         self.feedback_count = 0
         self.feedback_total = 0.0
+        # the well-being figures of the whole run, whatever the window keeps of its traces
+        self.initial: float | None = None
+        self.first: int | None = None
+        self._counted = -1  # the last step added to the sums (a re-sent step counts once)
+        self._sum = self._sum60 = 0.0
+        self._n = self._n60 = 0
         self.changed = asyncio.Event()
 
     def start(self) -> None:
@@ -75,6 +81,16 @@ class SummaryCollector:
 
     def _state(self, msg: HomeostasisState) -> None:
         self.wellbeing[msg.step] = msg.wellbeing
+        if msg.step > self._counted:
+            wb = round(msg.wellbeing, 6)
+            if self.initial is None:
+                self.initial, self.first = wb, msg.step
+            self._counted = msg.step
+            self._sum += wb
+            self._n += 1
+            if msg.step >= 60:
+                self._sum60 += wb
+                self._n60 += 1
         self.deficits[msg.step] = msg.deficits
         if self.final is None or msg.step >= self.final.step:
             self.final = msg
@@ -124,15 +140,15 @@ class SummaryCollector:
 
     def summary(self, steps: int, seed: int) -> dict:
         trace = [round(self.wellbeing[s], 6) for s in sorted(self.wellbeing)]
-        tail = trace[60:steps]
         return {
             "steps": steps,
             "seed": seed,
             "steps_recorded": len(trace),
             "first_step": min(self.wellbeing) if self.wellbeing else None,
-            "initial_wellbeing": trace[0] if trace else None,
-            f"mean_wellbeing_60_{steps}": round(sum(tail) / len(tail), 6) if tail else None,
-            "mean_wellbeing": round(sum(trace) / len(trace), 6) if trace else None,
+            # of the whole run (the first step heard, steps 60 on, every step), not of the window
+            "initial_wellbeing": self.initial,
+            f"mean_wellbeing_60_{steps}": round(self._sum60 / self._n60, 6) if self._n60 else None,
+            "mean_wellbeing": round(self._sum / self._n, 6) if self._n else None,
             "final_deficits": {k: round(v, 6) for k, v in (self.final.deficits.items() if self.final else [])},
             "actions": dict(sorted(self.actions.items())),
             "decisions": dict(sorted(Counter(self.step_decisions.values()).items())),
@@ -155,7 +171,8 @@ def plot(summary: dict, path, action_of: dict[str, str] | None = None) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    steps = range(len(summary["wellbeing"]))
+    first = summary.get("first_step") or 0
+    steps = range(first, first + len(summary["wellbeing"]))
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True, height_ratios=[4, 1])
     colour = {}
     for i, (name, trace) in enumerate(summary["deficits"].items()):
@@ -178,7 +195,7 @@ def plot(summary: dict, path, action_of: dict[str, str] | None = None) -> None:
         bottom.scatter(xs, [lanes[a]] * len(xs), marker="|", s=80, color=colour.get(a, "grey"))
     bottom.set_yticks(range(len(actions)), actions)
     bottom.set_ylim(-0.5, max(len(actions), 1) - 0.5)
-    bottom.set_xlabel("time (s)")
+    bottom.set_xlabel("step")
     bottom.set_ylabel("action")
     fig.tight_layout()
     fig.savefig(path, dpi=100)

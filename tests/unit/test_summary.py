@@ -40,3 +40,20 @@ def test_a_live_run_keeps_a_bounded_window():
     assert len(c.dopamine) <= 13 and len(c.onsets) <= 3 and len(c.starts) <= 3
     assert s["actions"] == {"eat": 250}  # totals still count the whole run
     assert s["feedback"]["count"] == 1000
+
+
+def test_a_window_keeps_the_run_figures_of_the_whole_run():
+    """With a window of 100 over 300 steps the summary said initial well-being 66.7 (the
+    window's first, true 0) and mean 93.2 (the window's, true 59.4)."""
+    c = SummaryCollector(bus=None, window=100)
+    every = SummaryCollector(bus=None)
+    for step in range(300):
+        for col in (c, every):
+            col._state(HomeostasisState(step=step, t=step, deficits={"hunger": 1.0}, wellbeing=step / 3))
+    c._state(HomeostasisState(step=299, t=299, deficits={"hunger": 1.0}, wellbeing=299 / 3))  # re-sent: once
+    s, whole = c.summary(300, seed=0), every.summary(300, seed=0)
+    assert s["steps_recorded"] == 100 and s["first_step"] == 200
+    assert s["initial_wellbeing"] == whole["initial_wellbeing"] == 0.0
+    assert s["mean_wellbeing"] == whole["mean_wellbeing"] == round(sum(round(i / 3, 6) for i in range(300)) / 300, 6)
+    assert s["mean_wellbeing_60_300"] == whole["mean_wellbeing_60_300"] == \
+        round(sum(round(i / 3, 6) for i in range(60, 300)) / 240, 6)
