@@ -226,11 +226,26 @@ def test_forged_future_steps_do_not_grow_the_supervisor(cli_factory, tmp_path):
 
 # -- split across machines ----------------------------------------------------------------
 
+def _listed(cli, ep: str, *extra: str) -> dict[str, dict]:
+    """``minibus list --json`` through the router at ``ep``, by service ({} when it fails)."""
+    import json
+
+    res = cli.run("list", "--json", "--timeout", "0.5", "--connect", ep, *extra)
+    return {r["service"]: r for r in map(json.loads, res.stdout.splitlines())} if res.returncode == 0 else {}
+
+
+def _stop_parts(cli, *procs) -> None:
+    """Ctrl-C every part of a split robot; each must stop cleanly."""
+    for proc in procs:
+        proc.send_signal(signal.SIGINT)
+    for proc in procs:
+        _, err = cli.finish(proc, timeout=30)
+        assert proc.returncode == 0, err[-2000:]
+
+
 def test_a_robot_split_in_two_parts_runs_through_an_external_router(cli_factory, tmp_path):
     """Two supervisors on one host, joined through an external router on loopback: the
     devices in one part, the rest (clock, dopamine, arbiter, ...) in the other."""
-    import json
-
     from minibus.testing import Router
 
     raw = robot()
@@ -239,8 +254,7 @@ def test_a_robot_split_in_two_parts_runs_through_an_external_router(cli_factory,
         ep = router.endpoint
 
         def listed() -> dict[str, dict]:
-            res = cli.run("list", "--json", "--timeout", "0.5", "--connect", ep)
-            return {r["service"]: r for r in map(json.loads, res.stdout.splitlines())} if res.returncode == 0 else {}
+            return _listed(cli, ep)
 
         devices = cli.start("up", "--connect", ep, "--only", "devices", "--state", str(tmp_path / "a"))
         rest = cli.start("up", "--connect", ep, "--except", "devices", "--tick", "0.1", "--state",
@@ -252,11 +266,7 @@ def test_a_robot_split_in_two_parts_runs_through_an_external_router(cli_factory,
         cli.wait_for(lambda: listed().get("photosensor", {}).get("msgs_out", 0) > 5, 30, "devices stepped")
         res = cli.run("echo", "decision", "--json", "--count", "3", "--timeout", "20", "--connect", ep)
         assert res.returncode == 0, res.stderr
-        for proc in (devices, rest):
-            proc.send_signal(signal.SIGINT)
-        for proc in (devices, rest):
-            _, err = cli.finish(proc, timeout=30)
-            assert proc.returncode == 0, err[-2000:]
+        _stop_parts(cli, devices, rest)
         assert "(part: devices; the clock runs elsewhere)" in devices.err_path.read_text()
 
 
@@ -264,8 +274,6 @@ def test_a_secured_robot_split_in_two_parts(cli_factory, tmp_path):
     """The split robot with security on: the part with the clock embeds the secured router
     (mutual TLS, the derived ACL), the devices join it with their own certificates, and
     the operator's tools see both parts; a part without certificates is refused."""
-    import json
-
     raw = robot()
     cli = cli_factory(raw)
     directory = str(tmp_path / "security")
@@ -274,8 +282,7 @@ def test_a_secured_robot_split_in_two_parts(cli_factory, tmp_path):
     ep = f"tls/127.0.0.1:{cli.port}"
 
     def listed() -> dict[str, dict]:
-        res = cli.run("list", "--json", "--timeout", "0.5", "--connect", ep, "--security", directory)
-        return {r["service"]: r for r in map(json.loads, res.stdout.splitlines())} if res.returncode == 0 else {}
+        return _listed(cli, ep, "--security", directory)
 
     rest = cli.start("up", "--endpoint", ep, "--except", "devices", "--tick", "0.1", "--security", directory,
                      "--state", str(tmp_path / "b"))
@@ -290,8 +297,4 @@ def test_a_secured_robot_split_in_two_parts(cli_factory, tmp_path):
     res = cli.run("echo", "decision", "--json", "--count", "3", "--timeout", "20", "--connect", ep,
                   "--security", directory)
     assert res.returncode == 0, res.stderr
-    for proc in (devices, rest):
-        proc.send_signal(signal.SIGINT)
-    for proc in (devices, rest):
-        _, err = cli.finish(proc, timeout=30)
-        assert proc.returncode == 0, err[-2000:]
+    _stop_parts(cli, devices, rest)

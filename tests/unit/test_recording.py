@@ -170,7 +170,7 @@ def test_inputs_belong_to_the_step_whose_phase_consumes_them():
 
 
 def test_replay_config_replaces_the_input_services_and_embeds_a_router():
-    raw = {"robot_id": "mini", "bus": {"mode": "client", "connect": ["tcp/10.0.0.1:17447"]}, "services": [
+    raw = {"robot_id": "mini", "bus": {"mode": "client", "connect": ["tcp/10.0.0.1:27500"]}, "services": [
         {"name": "simuser", "class": "services.simuser:SimulatedUser"},
         {"name": "rfid", "class": "services.sensors:SensorService", "params": {"device": "rfid"}},
         {"name": "users", "class": "services.users:UserProfiles"},
