@@ -24,6 +24,9 @@ timing:                  # paper §4.3, Fig. 5, with an on-time control
   reward_std: 25.0
   reward_min: 250.0
   reward_max: 350.0
+  draw: coupled          # coupled: one deviate places ST and RT (a fixed delay at random
+                         # moments); independent: separate draws (delays spread by 35 s)
+  delay_jitter: 0.0      # s, std of a normal added to a coupled reward time
   # test rounds: reward at ST + learned delay - early_advance / + 0 / + late_delay
   early_stimulus_time: 75.0
   early_advance: 80.0    # s, at least 60

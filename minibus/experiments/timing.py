@@ -1,8 +1,19 @@
 """Dynamic stimuli and rewards (paper §4.3, Fig. 5; docs/model.md §8 "timing").
 
 Training: ``rounds`` rounds with the stimulus time normal around ``stimulus_mean`` and the
-reward time normal around ``reward_mean``, each clipped to its range. The *learned delay*
-``D̂`` is the channel's running mean of onset-to-reward delays after training. Then three
+reward time normal around ``reward_mean``, each clipped to its range. How the two are
+drawn is ``draw``:
+
+* ``coupled`` (default): one normal deviate ``z`` per round places both,
+  ``ST = stimulus_mean + stimulus_std·z`` and ``RT = reward_mean + reward_std·z`` (plus a
+  normal ``delay_jitter``, 0 by default): the stimulus produces its reward a fixed delay
+  later, at a random moment ("a stimulus produces a delayed reward at random moments",
+  paper §4.3), and the robot learns when to expect it;
+* ``independent``: ``ST`` and ``RT`` drawn separately, so the delay spreads by
+  ``sqrt(stimulus_std² + reward_std²)`` (35 s with the defaults).
+
+The *learned delay* ``D̂`` is the channel's running mean of onset-to-reward delays after
+training. Then three
 test rounds without learning, each with its stimulus at ``<case>_stimulus_time``:
 
 * ``early``: the reward ``early_advance`` s (at least 60) before the expected time
@@ -29,6 +40,8 @@ The two sets exclude each other, so the on-time round fails either label.
 from __future__ import annotations
 
 import numpy as np
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.experiments.common import Result, held_deficits, process_index
@@ -54,6 +67,8 @@ class TimingParams(BaseModel):
     reward_std: float = Field(25.0, ge=0.0)
     reward_min: float = 250.0
     reward_max: float = 350.0
+    draw: Literal["coupled", "independent"] = "coupled"
+    delay_jitter: float = Field(0.0, ge=0.0)  # s, std of a normal added to a coupled RT
     early_stimulus_time: float = Field(75.0, ge=0.0)
     early_advance: float = Field(80.0, ge=60.0)
     on_time_stimulus_time: float = Field(100.0, ge=0.0)
@@ -74,6 +89,19 @@ def passes(case: str, m: dict, params: TimingParams) -> bool:
     if case in ("early", "late"):
         return dipped and surprised
     raise ValueError(f"unknown case {case!r}")
+
+
+def draw_times(params: TimingParams, rng: np.random.Generator) -> tuple[float, float]:
+    """One training round's stimulus and reward times (``draw``, module docstring)."""
+    z = rng.normal()
+    st = np.clip(params.stimulus_mean + params.stimulus_std * z,
+                 params.stimulus_min, params.stimulus_max)
+    if params.draw == "independent":
+        z = rng.normal()
+    rt = params.reward_mean + params.reward_std * z
+    if params.draw == "coupled" and params.delay_jitter > 0:
+        rt += params.delay_jitter * rng.normal()
+    return float(st), float(np.clip(rt, params.reward_min, params.reward_max))
 
 
 def measure(t: np.ndarray, x: np.ndarray, expected: float, rt: float) -> dict[str, float]:
@@ -99,13 +127,13 @@ def run(config: ModelConfig, params: TimingParams, rng: np.random.Generator,
         raise ConfigError("timing: the held deficit must be active (above the threshold)")
     steps = int(round(params.duration / dt))
     w_flat = engine.w.reshape(-1, engine.K)
+    train_st, train_delay = [], []
     for r in range(1, params.rounds + 1):
-        st = np.clip(rng.normal(params.stimulus_mean, params.stimulus_std),
-                     params.stimulus_min, params.stimulus_max)
-        rt = np.clip(rng.normal(params.reward_mean, params.reward_std),
-                     params.reward_min, params.reward_max)
+        st, rt = draw_times(params, rng)
         st_i, rt_i = int(round(st / dt)), int(round(rt / dt))
         rt_i = min(max(rt_i, st_i + 1), steps - 1)
+        train_st.append(st_i * dt)
+        train_delay.append((rt_i - st_i) * dt)
         out = run_trials(w_flat[[ch]], [st_i], [rt_i], [rew], [rew], steps, prm,
                          learn=True, tail=int(round(PEAK_WINDOW / dt)))
         w_flat[ch] = out.ws[0]
@@ -131,7 +159,14 @@ def run(config: ModelConfig, params: TimingParams, rng: np.random.Generator,
     t = out.t
     u_rt = rt_all[-1] * dt
     unexpected = measure(t, out.dreg[-1], u_rt, u_rt)["burst"]
-    metrics: dict = {"learned_delay": learned, "unexpected_burst": unexpected}
+    metrics: dict = {
+        "learned_delay": learned, "unexpected_burst": unexpected,
+        "training": {"draw": params.draw, "stimulus_mean": float(np.mean(train_st)),
+                     "stimulus_std": float(np.std(train_st)),
+                     "delay_std": float(np.std(train_delay)),
+                     "delay_min": float(min(train_delay)),
+                     "delay_max": float(max(train_delay))},
+    }
     curves = {}
     for j, name in enumerate(CASES):
         st, rt = st_i[j] * dt, rt_i[j] * dt

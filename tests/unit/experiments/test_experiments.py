@@ -115,6 +115,35 @@ def test_timing_early_and_late(timing_metrics):
     assert abs(m["on_time"]["reward_time"] - m["on_time"]["expected_time"]) <= 1
 
 
+def test_timing_on_time_control(setup, timing_metrics):
+    # issue 7, seen 3: a reward at the learned delay is predicted: no dip below
+    # -dip_threshold x u and a burst of at most burst_ratio x u (u: the unexpected reward)
+    p = setup.params["timing"]
+    m = timing_metrics
+    u = m["unexpected_burst"]
+    on = m["on_time"]
+    assert on["passes"] is True, on
+    assert on["dip"] >= -p.dip_threshold * u and on["burst"] <= p.burst_ratio * u
+    # and the same round labelled early or late fails
+    on = {**on, "unexpected_burst": u}
+    assert not timing.passes("early", on, p) and not timing.passes("late", on, p)
+    assert m["training"]["draw"] == "coupled" and m["training"]["delay_std"] == 0
+    assert m["training"]["stimulus_std"] > 15  # at random moments
+
+
+def test_timing_on_time_control_fails_with_spread_delays():
+    # drawn independently, the training delays spread by 35 s: the value around the
+    # expected time falls over several microstates and an on-time reward is still 83 %
+    # of a surprise (docs/model.md §8); early and late keep the paper's pattern
+    m = metrics("timing", load_setup(overrides=["timing.draw=independent"]))
+    u = m["unexpected_burst"]
+    assert m["early"]["passes"] and m["late"]["passes"]
+    assert m["on_time"]["passes"] is False and m["on_time"]["burst"] > 0.3 * u
+    # a few seconds of jitter on a coupled delay are enough to lose the control too
+    m = metrics("timing", load_setup(overrides=["timing.delay_jitter=10"]))
+    assert m["on_time"]["passes"] is False and m["early"]["passes"] and m["late"]["passes"]
+
+
 def test_timing_conditions_reject_the_wrong_label(setup, timing_metrics):
     # issue 7, seen 3: whatever the on-time round measures, it cannot pass as both
     # itself and early or late, and each early/late round fails the on-time label
@@ -195,9 +224,13 @@ def test_same_seed_same_metrics_bit_for_bit(setup):
 
 def test_protocol_modules_are_seed_driven(setup):
     cfg = setup.config
-    p = timing.TimingParams()
+    p = timing.TimingParams(draw="independent")
     one = timing.run(cfg, p, np.random.default_rng(1)).metrics
     two = timing.run(cfg, p, np.random.default_rng(2)).metrics
     assert one != two  # the random stimulus/reward times come from the generator
+    p = timing.TimingParams()  # coupled: the same delay, at moments the generator draws
+    one = timing.run(cfg, p, np.random.default_rng(1)).metrics
+    two = timing.run(cfg, p, np.random.default_rng(2)).metrics
+    assert one["training"] != two["training"]
     assert anticipation.AnticipationParams().rounds == 150
     assert users.UsersParams().rounds == 100 and selection.SelectionParams().rounds == 1000
