@@ -42,6 +42,10 @@ dopamine:
   # predicted away (docs/model.md §3). false keeps the onset's 20 s grid, on which a
   # reward falling inside a microstate stays a surprise however often it comes.
   reward_closes_microstate: true
+  # whole: the microstate a reward closes enters the eligibility trace as a whole one,
+  # however little of it had elapsed; elapsed: only its steps (a reward 1 s after a
+  # microstate boundary then stays 37 % of a surprise after 100 rounds; docs/model.md §4)
+  closed_microstate_trace: whole
   # How the eligibility trace forgets (Eq. 7). microstate: lambda per microstate
   # (lambda**(dt/micro_t) per step), so credit reaches back one microstate per trial and
   # learning has the paper's pace; step: lambda per step (docs/model.md §4).

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -103,6 +104,13 @@ class DopamineParams(_Strict):
         "microstate: from the reward on the trace continues with the next microstate, so "
         "a reward that falls inside a microstate is predicted like one on the grid",
     )
+    closed_microstate_trace: Literal["whole", "elapsed"] = Field(
+        "whole",
+        description="with reward_closes_microstate, how the microstate a reward closes "
+        "enters the eligibility trace: whole (as a whole microstate, the input it would "
+        "have gathered over micro_t) or elapsed (only the steps it lasted: a microstate "
+        "closed 1 s after it began learns about 17 times slower, docs/model.md §4)",
+    )
     trace_decay: Literal["microstate", "step"] = Field(
         "microstate",
         description="microstate: the eligibility trace keeps lambda per microstate, "
@@ -136,6 +144,27 @@ class DopamineParams(_Strict):
     def trace_gain(self) -> float:
         """Weight of ``x(t−1)`` added to the trace each step (``trace_input``)."""
         return self.dt / self.tau_delta if self.trace_input == "tau_delta" else 1.0
+
+    def closing_topup(self, rel_reward: np.ndarray) -> np.ndarray:
+        """Trace input added, at the first reward ``rel_reward`` steps after the onset, to
+        the microstate that reward closes (``closed_microstate_trace: whole``): the input
+        of the steps that microstate did not last, ``g·Σ_{d≤i<M} λs^i`` with ``d`` the
+        steps it lasted and ``M`` those of a whole one. 0 where nothing is closed early."""
+        rel = np.asarray(rel_reward, dtype=np.int64)
+        if not (self.reward_closes_microstate and self.trace_end == "horizon"
+                and self.closed_microstate_trace == "whole"):
+            return np.zeros(rel.shape)
+        k_before = np.floor((rel - 1) * self.dt / self.micro_t + 1e-9)
+        first = np.ceil(k_before * self.micro_t / self.dt - 1e-9).astype(np.int64)
+        d = rel - first
+        M = int(round(self.micro_t / self.dt))
+        lam = self.lam_step
+        missing = np.maximum(M - d, 0)
+        if lam < 1.0:
+            top = self.trace_gain * lam ** d * (1.0 - lam ** missing) / (1.0 - lam)
+        else:
+            top = self.trace_gain * missing.astype(float)
+        return np.where((rel >= 1) & (d >= 1), top, 0.0)
 
     @property
     def n_micro(self) -> int:

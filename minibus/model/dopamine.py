@@ -25,7 +25,8 @@ One step (time ``t``, ``dt`` seconds), per slot, in this order:
    with ``trace_end: reward`` a trace whose action ended (``ended``) stops too, with
    ``trace_end: horizon`` (default) only one abandoned before any reward does. From the
    step a trace stops, ``x = 0``. With ``reward_closes_microstate`` the first reward
-   starts a new microstate (the one after that of the step before the reward).
+   starts a new microstate (the one after that of the step before the reward), and the
+   microstate it closes enters the trace as a whole one (``closed_microstate_trace``).
 2. onsets: a rising edge of a stimulus binds its action's slot to channel (S(t), a),
    with ``φ`` from the reward memory (the stimulus of the last reward, for
    ``memory_window`` seconds: same stimulus → ``phi_congruent``, another →
@@ -99,6 +100,7 @@ class SlotState:
     delta: np.ndarray  # (m,) Δ = min(t, RT) - ST
     grid_origin: np.ndarray  # (m,) microstates count from here (ST, or RT if it closes one)
     grid_base: np.ndarray  # (m,) int64, microstate index at grid_origin
+    closing: np.ndarray  # (m,) trace input owed to the microstate a reward just closed
     e: np.ndarray  # (m, K) eligibility traces (Eq. 7)
     ws: np.ndarray  # (m, K) working copy of the bound channel's w
 
@@ -118,6 +120,7 @@ class SlotState:
             delta=np.zeros(m),
             grid_origin=np.zeros(m),
             grid_base=np.zeros(m, dtype=np.int64),
+            closing=np.zeros(m),
             e=np.zeros((m, n_micro)),
             ws=np.zeros((m, n_micro)),
         )
@@ -142,6 +145,8 @@ def close_traces(
         before = st.grid_base + np.floor((t - p.dt - st.grid_origin) / p.micro_t + 1e-9)
         st.grid_base = np.where(newly, before.astype(np.int64) + 1, st.grid_base)
         st.grid_origin = np.where(newly, t, st.grid_origin)
+        rel = np.round((t - st.start) / p.dt).astype(np.int64)
+        st.closing = np.where(newly, p.closing_topup(rel), 0.0)
     if p.trace_end == "reward":
         st.live &= ~ended
     else:  # only an episode abandoned before any reward ends its trace early
@@ -177,6 +182,7 @@ def open_traces(
         for name in ("V_prev", "v", "dvr", "p"):
             getattr(st, name)[j] = 0.0
         st.k_prev[j] = -1
+        st.closing[j] = 0.0
         st.e[j] = 0.0
         st.ws[j] = w_flat[channels[rebind]]
         st.ch[j] = channels[rebind]
@@ -221,6 +227,9 @@ def advance(
     st.e *= p.lam_step
     had = st.k_prev >= 0
     st.e[rows[had], st.k_prev[had]] += p.trace_gain
+    if st.closing.any():  # the microstate a reward closed counts as a whole one
+        st.e[rows[had], st.k_prev[had]] += st.closing[had]
+        st.closing[:] = 0.0
     if learn:
         st.ws += (p.alpha_v * st.dvr)[:, None] * st.e
     st.V_prev = V

@@ -48,7 +48,8 @@ _MAPS_SIZE = 4096  # affine maps kept (one per relative feature sequence; ~8 KB 
 
 def _params_key(K: int, params: DopamineParams) -> tuple:
     return (K, params.lam_step, params.trace_gain, params.alpha_v, params.dt, params.tau_delta, params.micro_t,
-            params.horizon, params.trace_end, params.reward_closes_microstate)
+            params.horizon, params.trace_end, params.reward_closes_microstate,
+            params.closed_microstate_trace)
 
 
 def features(ti: np.ndarray, onset: np.ndarray, rstep: np.ndarray, paid: np.ndarray, K: int,
@@ -109,6 +110,7 @@ def _compute_maps(keys: list[tuple[int, int, bool]], K: int, params: DopaminePar
         k_prev = np.zeros(G, dtype=np.int64)
         live_prev = np.zeros(G)
         rew = (rt[None, :] == np.arange(n)[:, None]) & paid[None, :]
+        top = np.where(paid & (rt >= 1) & (rt < n), params.closing_topup(rt), 0.0)
         for i in range(n):
             V = W[rows, k[i]] * lf[i][:, None]
             x = V - V_prev
@@ -118,6 +120,8 @@ def _compute_maps(keys: list[tuple[int, int, bool]], K: int, params: DopaminePar
             dvr += x
             e *= lam
             e[rows, k_prev] += g_in * live_prev
+            if rew[i].any():
+                e[rows, k_prev] += top * rew[i] * live_prev
             k_prev = k[i]
             live_prev = lf[i]
             W += alpha * e[:, :, None] * dvr[:, None, :]
@@ -211,6 +215,10 @@ def run_trials(
     k, live = features(ti, onset, rstep, reward != 0, K, params)
     livef = live.astype(float)
     R = np.where(ti[:, None] == rstep[None, :], reward[None, :], 0.0)
+    # the microstate a first reward closes enters the trace as a whole one (closing_topup)
+    top = np.where((reward != 0) & (rstep > onset), params.closing_topup(rstep - onset), 0.0)
+    closes = (R != 0) & (top[None, :] != 0)
+    has_top = closes.any(axis=1).tolist()
     k_eff = int(k.max()) + 1 if live.any() else 1  # columns any trace can reach
 
     rows = np.arange(B)
@@ -265,6 +273,8 @@ def run_trials(
                 e[:, kc_prev] += g_in
             else:
                 e[:, kc_prev] += g_in * live_prev
+            if has_top[i]:
+                e[:, kc_prev] += top * closes[i] * live_prev
             kc_prev = kc
             prev_all = all_live[i]
             if learn:
@@ -272,6 +282,8 @@ def run_trials(
         else:
             e *= lam
             e[rows, k_prev] += g_in * live_prev
+            if has_top[i]:
+                e[rows, k_prev] += top * closes[i] * live_prev
             k_prev = ki
             if learn:
                 wk += (alpha * dvr)[:, None] * e

@@ -49,12 +49,24 @@ def test_the_reward_is_predicted_at_any_delay(anticipation_metrics):
         e = sw["eta"][eta]
         assert e["min_stimulus_minus_reward"] > 0, (eta, e)
         for d, ratio in zip(delays, e["reward_ratio"]):
-            # a reward 1 s after a microstate boundary has a 1 s microstate before it,
-            # which learns slowly: 37 % of a surprise at round 100 (docs/model.md §8);
-            # every other delay is at most 30 %
-            assert ratio <= (0.4 if d % 20 == 1 else 0.3), (eta, d, ratio)
-        slow = sum(d % 20 == 1 for d in delays)
-        assert e["passing"] >= e["total"] - slow and e["total"] == 25
+            assert ratio <= 0.3, (eta, d, ratio)  # the issue's condition, every pair
+        assert e["passing"] == e["total"] == 25
+
+
+def test_a_reward_1_s_after_a_microstate_boundary_is_predicted():
+    # issue 7, seen 1 (the pair the sweep left at 37 %): ST 40 / RT 241 has a 1 s
+    # microstate before the reward; it enters the trace as a whole one when the reward
+    # closes it, and the reward is predicted like any other (also with η = 1)
+    base = ["anticipation.stimulus_time=40", "anticipation.reward_time=241",
+            "anticipation.rounds=100", "anticipation.sweep_pairs=0"]
+    for extra in ([], ["dopamine.eta=1.0"]):
+        m = metrics("anticipation", load_setup(overrides=base + extra))["rounds"]
+        assert m["100"]["reward_peak"] <= 0.3 * m["1"]["reward_peak"], extra
+        assert m["100"]["stimulus_peak"] > m["100"]["reward_peak"], extra
+    # only the elapsed second in the trace: it learns slowly and the condition fails
+    m = metrics("anticipation", load_setup(overrides=base + [
+        "dopamine.closed_microstate_trace=elapsed"]))["rounds"]
+    assert m["100"]["reward_peak"] > 0.3 * m["1"]["reward_peak"]
 
 
 def test_a_reward_inside_a_microstate_is_predicted():

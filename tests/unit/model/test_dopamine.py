@@ -231,6 +231,42 @@ def test_bulk_trials_match_the_engine(mode):
         assert np.allclose(ws[0], eng.w[2, EAT], atol=1e-12)
 
 
+@pytest.mark.parametrize("closed", ["whole", "elapsed"])
+def test_a_microstate_closed_after_1_s_matches_the_engine(closed):
+    # a reward 201 s after the onset closes microstate 10 one step after it began: the
+    # engine, the bulk step loop and the closed form agree on what it learns
+    cfg = load_model_config(overrides=[f"dopamine.closed_microstate_trace={closed}"])
+    eng = DopamineEngine(cfg)
+    d = held_deficits(cfg, EAT, 50.0)
+    ws = np.zeros((2, eng.K))
+    for _ in range(3):
+        tr = run_trial(eng, EAT, 70, 271, 420, d)  # microstate 10 began at 270
+        out = run_trials(ws, [70, 0], [271, 201], [15.0, 15.0], [15.0, 15.0], 420,
+                         cfg.dopamine, record=True)
+        fast = run_trials(ws, [70, 0], [271, 201], [15.0, 15.0], [15.0, 15.0], 420,
+                          cfg.dopamine, tail=20, closed_form=True).ws
+        ws = out.ws
+        assert np.allclose(out.dreg[0], tr.dreg, atol=1e-12)
+        assert np.allclose(ws[0], eng.w[2, EAT], atol=1e-12)
+        assert np.allclose(fast, ws, atol=1e-10)
+    # whole: the 1 s microstate learns like a 20 s one; elapsed: from one step's input
+    assert (ws[0, 10] > 0.4 * ws[0, 9]) == (closed == "whole"), ws[0, 8:12]
+
+
+def test_the_closing_topup_is_the_input_a_whole_microstate_gathers():
+    p = load_model_config().dopamine
+    lam, g = p.lam_step, p.trace_gain
+    whole = g * sum(lam**i for i in range(20))
+    # 1 step of microstate 10 (delay 201) is owed the other 19; a reward on the grid
+    # (delay 200) or 20 steps in closes nothing early
+    top = p.closing_topup(np.array([201, 210, 200, 220]))
+    assert np.isclose(g + top[0], whole)
+    assert np.isclose(top[1], g * sum(lam**i for i in range(10, 20)))
+    assert top[2] == 0 and top[3] == 0
+    assert (load_model_config(overrides=["dopamine.closed_microstate_trace=elapsed"])
+            .dopamine.closing_topup(np.array([201])) == 0).all()
+
+
 @pytest.mark.parametrize("trace_end", ["horizon", "reward"])
 def test_closed_form_batch_matches_the_step_loop(trace_end):
     p = load_model_config(overrides=[f"dopamine.trace_end={trace_end}"]).dopamine
