@@ -87,11 +87,12 @@ habituation:             # φ, paper §3.3 (Eq. 11); not a figure of the paper
   train_rounds: 150
   process: feeding       # the tested stimulus/action (broccoli, eat)
   other: moisturising    # the other pairing (water, drink) of the inconsistent case
-  deficit: 50.0          # both deficits held here; the others inactive
+  deficit: 40.0          # both deficits held here; the others inactive (the pleasure
+                         # of a reward, 1.4, has decayed 28 s after it)
   stimulus_time: 70.0    # s, training and first pairing
   reward_time: 290.0
   train_duration: 400.0
-  repeat_gap: 10.0       # s after a reward: the repeated onset, inside the memory
+  repeat_gap: 29.0       # s after a reward: the repeated onset, inside the memory
   control_gap: 60.0      # s after a reward: outside the memory (control)
   expected_congruent: 0.75   # the paper's factors the measured ratios must match
   expected_inconsistent: 0.5

@@ -188,7 +188,7 @@ def habituation(result, path: Path) -> None:
             ax.axvline(x, color="grey", ls=ls, lw=0.8)
         ax.axhline(0, color="black", lw=0.5)
         r = result.metrics[name]["ratio"]
-        ax.set_title(f"{title}\nrepeat/no-memory peak = {r:.2f}", fontsize=10)
+        ax.set_title(f"{title}\nrepeat/first-exposure peak = {r:.2f}", fontsize=10)
         ax.set_xlabel("time (s)")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("level (a.u.)")

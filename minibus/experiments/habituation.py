@@ -19,22 +19,29 @@ with learning off, three test episodes step the engine one second at a time:
                   ``repeat_gap`` s after that reward;
 ``control``       as congruent, the repeat ``control_gap`` s after the reward (outside).
 
-Each episode is run twice on the same trained knowledge and the same inputs: by the
-robot, and by a robot without the reward memory (``memory_window = 0``, so φ = 1). φ
-enters neither learning nor the running state, so the two runs differ only where φ acts.
 The measured *ratio* of a condition is the tested action's dopamine peak (max δreg in
-[onset, onset + 40 s)) at the repeated onset divided by the same peak without the
-memory; ``motivation_ratio`` is the same ratio for the arbiter's motivation at that
-onset, and ``raw_ratio`` divides by the peak at the first exposure of the congruent
-episode (it also carries what is left of the first reward's pleasure, so that
-``repeat_without_memory_exceeds_first`` reports whether, without φ, the repeat would
-release more dopamine than the first exposure, and ``repeat_exceeds_first`` whether it
-does with φ).
+[onset, onset + 40 s)) at the repeated onset divided by its peak at the *first exposure*
+(the tested stimulus's onset at ``stimulus_time`` in the congruent episode, when nothing
+is in the memory). That reference contains no φ, so the ratio is a measurement: it equals
+φ only if nothing but φ makes the repeated onset differ from the first. The default
+protocol is chosen so that this holds for a robot without φ: the first reward's pleasure
+(Eq. 8, ``Δd·s·γ`` = 1.4 at deficit 40, falling by ``k`` = 0.05 a second) has decayed 28 s
+after the reward, and the repeat comes at 29 s, inside the 30 s memory.
+``pleasure_at_onset`` reports what is left of it at the repeated onset. With a shorter
+``repeat_gap`` (10 s) the pleasure is still there and the congruent ratio is 0.85, not
+0.75. ``motivation_ratio`` is the same ratio for the arbiter's motivation at the onset.
 
-Pass: every ratio within ``tolerance`` of the paper's factor (``expected_congruent``
-0.75, ``expected_inconsistent`` 0.5, and 1 for the control), with an unhabituated
-peak of at least ``min_response``. With ``--set dopamine.phi_congruent=1 --set
-dopamine.phi_inconsistent=1`` the ratios are 1 and the experiment fails.
+Each episode is also run by a robot without the reward memory (``memory_window = 0``,
+so φ = 1) on the same knowledge and inputs: ``peak_without_memory``, and
+``ratio_without_memory`` (that peak over the first exposure's) says how far the protocol
+isolates φ: 1.00 with the default protocol, 1.12 with ``repeat_gap`` 10 (the pleasure),
+where a repeated stimulus would release more dopamine than the first one without φ.
+
+Pass: every ratio within ``tolerance`` (0.05) of the paper's factor
+(``expected_congruent`` 0.75, ``expected_inconsistent`` 0.5, and 1 for the control), with
+a first-exposure peak of at least ``min_response``. With ``--set
+dopamine.phi_congruent=1 --set dopamine.phi_inconsistent=1`` the ratios are about 1 and
+the experiment fails.
 """
 
 from __future__ import annotations
@@ -59,11 +66,11 @@ class HabituationParams(BaseModel):
     train_rounds: int = Field(150, ge=0)
     process: str = "feeding"
     other: str = "moisturising"
-    deficit: float = Field(50.0, ge=0.0, le=100.0)
+    deficit: float = Field(40.0, ge=0.0, le=100.0)
     stimulus_time: float = Field(70.0, ge=0.0)
     reward_time: float = Field(290.0, gt=0.0)
     train_duration: float = Field(400.0, gt=0.0)
-    repeat_gap: float = Field(10.0, ge=0.0)
+    repeat_gap: float = Field(29.0, ge=0.0)
     control_gap: float = Field(60.0, ge=0.0)
     expected_congruent: float = Field(0.75, gt=0.0)
     expected_inconsistent: float = Field(0.5, gt=0.0)
@@ -87,6 +94,7 @@ def _episode(engine: DopamineEngine, first: int, tested: int, d: np.ndarray,
     dreg = np.zeros((steps, A))
     v = np.zeros((steps, A))
     motivation = np.zeros((steps, A))
+    pleasure = np.zeros((steps, A))
     zeros = np.zeros(A)
     for i in range(steps):
         perceived = np.zeros(A, dtype=bool)
@@ -105,8 +113,10 @@ def _episode(engine: DopamineEngine, first: int, tested: int, d: np.ndarray,
         dreg[i] = tel.dreg
         v[i] = tel.v
         motivation[i] = tel.motivation
+        pleasure[i] = tel.p
     dt = cfg.dopamine.dt
     return {"t": np.arange(steps) * dt, "dreg": dreg, "v": v, "motivation": motivation,
+            "pleasure": pleasure,
             "st": st * dt, "rt": rt * dt, "onset": on2 * dt, "rt2": rt2 * dt,
             "first": first, "tested": tested}
 
@@ -170,7 +180,7 @@ def run(config: ModelConfig, params: HabituationParams, rng: np.random.Generator
                      "phi": {"congruent": config.dopamine.phi_congruent,
                              "inconsistent": config.dopamine.phi_inconsistent}}
     curves: dict = {}
-    first_peak = None
+    first_peak = first_motivation = None
     ok_all = True
     for name in CONDITIONS:
         gap = int(round(gaps[name] / dt))
@@ -179,31 +189,29 @@ def run(config: ModelConfig, params: HabituationParams, rng: np.random.Generator
         forgetful.set_knowledge(engine.w, engine.delay_mean, engine.delay_count)
         ep = _episode(robot, firsts[name], a, d, st, rt, gap)
         ep0 = _episode(forgetful, firsts[name], a, d, st, rt, gap)
-        if first_peak is None:
-            first_peak = _peak(ep0, ep0["st"], a)
+        if first_peak is None:  # the congruent episode's first exposure (memory empty)
+            first_peak = _peak(ep, ep["st"], a)
+            first_motivation = float(ep["motivation"][st, a])
         peak = _peak(ep, ep["onset"], a)
         peak0 = _peak(ep0, ep0["onset"], a)
         i_on = int(round(ep["onset"] / dt))
         m, m0 = float(ep["motivation"][i_on, a]), float(ep0["motivation"][i_on, a])
-        ratio = peak / peak0 if peak0 != 0 else float("nan")
-        ok = bool(peak0 >= params.min_response
+        ratio = peak / first_peak if first_peak != 0 else float("nan")
+        ok = bool(first_peak >= params.min_response
                   and abs(ratio - expected[name]) <= params.tolerance)
         ok_all &= ok
         metrics[name] = {
             "onset": ep["onset"], "gap": gap * dt,
-            "peak": peak, "peak_without_memory": peak0, "ratio": ratio,
+            "peak": peak, "ratio": ratio, "peak_without_memory": peak0,
+            "ratio_without_memory": peak0 / first_peak if first_peak != 0 else float("nan"),
+            "pleasure_at_onset": float(ep0["pleasure"][i_on, a]),
             "motivation": m, "motivation_without_memory": m0,
-            "motivation_ratio": m / m0 if m0 != 0 else float("nan"),
-            "raw_ratio": peak / first_peak if first_peak else float("nan"),
+            "motivation_ratio": m / first_motivation if first_motivation else float("nan"),
             "pass": ok,
         }
         curves[name] = {"with": ep, "without": ep0}
     metrics["first_exposure_peak"] = first_peak
-    # what φ is for (Seitz): without the memory a repeat inside the window would release
-    # more dopamine than the first exposure (the first reward's pleasure is still there)
-    metrics["repeat_without_memory_exceeds_first"] = bool(
-        metrics["congruent"]["peak_without_memory"] > first_peak)
-    metrics["repeat_exceeds_first"] = bool(metrics["congruent"]["peak"] > first_peak)
+    metrics["first_exposure_motivation"] = first_motivation
     metrics["pass"] = ok_all
     series = {"curves": curves, "names": config.action_names,
               "window": config.dopamine.memory_window}

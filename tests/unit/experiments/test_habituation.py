@@ -1,5 +1,6 @@
-"""Habituation φ: a repeated onset inside the reward memory, measured against a robot
-without the memory (issue 7, "what was seen" 4: φ had no observable effect anywhere)."""
+"""Habituation φ: a repeated onset inside the reward memory, measured against the first
+exposure to the stimulus (issue 7, "what was seen" 4: φ had no observable effect
+anywhere)."""
 
 import numpy as np
 import pytest
@@ -26,8 +27,11 @@ def test_measured_ratios_match_the_papers_phi(default):
     assert m["congruent"]["ratio"] == pytest.approx(0.75, abs=0.05)
     assert m["inconsistent"]["ratio"] == pytest.approx(0.5, abs=0.05)
     assert m["control"]["ratio"] == pytest.approx(1.0, abs=0.05)  # outside the 30 s memory
+    assert m["first_exposure_peak"] > 0.5  # a learned onset response to scale
     for c in ("congruent", "inconsistent", "control"):
-        assert m[c]["peak_without_memory"] > 0.5  # a learned onset response to scale
+        assert m[c]["ratio"] == m[c]["peak"] / m["first_exposure_peak"]
+        assert m[c]["pleasure_at_onset"] == 0.0  # the first reward's pleasure has decayed
+        assert m[c]["gap"] < m["memory_window"] or c == "control"
         assert m[c]["pass"] is True
     # the arbiter sees the same factor in the motivation at the repeated onset
     assert m["congruent"]["motivation_ratio"] == pytest.approx(0.75, abs=0.05)
@@ -35,22 +39,30 @@ def test_measured_ratios_match_the_papers_phi(default):
     assert m["pass"] is True
 
 
-def test_without_phi_the_repeat_would_exceed_the_first_exposure(default):
-    # the first reward's pleasure is still there 10 s later: φ is what keeps the repeated
-    # stimulus from releasing more dopamine than the first one (Seitz et al.)
-    assert default["repeat_without_memory_exceeds_first"] is True
-    assert default["repeat_exceeds_first"] is False
+def test_the_ratio_is_measured_not_built_in(default):
+    # the reference (the first exposure) contains no φ: without the memory the repeat
+    # releases what the first exposure did, so the protocol isolates φ
+    for c in ("congruent", "inconsistent", "control"):
+        assert default[c]["ratio_without_memory"] == pytest.approx(1.0, abs=1e-3)
+    # 10 s after the reward the pleasure (Eq. 8) is still there: the same measurement
+    # gives 0.84, not φ, and the experiment fails; without φ the repeated stimulus would
+    # release more dopamine than the first one (what φ prevents, after Seitz et al.)
+    m = metrics(["habituation.repeat_gap=10"])
+    assert m["congruent"]["pleasure_at_onset"] > 0.5
+    assert 0.8 < m["congruent"]["ratio"] < 0.9 and m["congruent"]["pass"] is False
+    assert m["congruent"]["ratio_without_memory"] > 1.1
+    assert m["inconsistent"]["pass"] is True  # the other slot's pleasure is not eat's
+    assert m["pass"] is False
 
 
 def test_phi_one_is_observable_and_fails_the_experiment(default):
     # issue 7, what was seen 4: these overrides gave bit-identical metrics everywhere
     m = metrics(NO_PHI)
     assert m != default
-    assert m["congruent"]["ratio"] == pytest.approx(1.0)
-    assert m["inconsistent"]["ratio"] == pytest.approx(1.0)
+    assert m["congruent"]["ratio"] == pytest.approx(1.0, abs=1e-3)
+    assert m["inconsistent"]["ratio"] == pytest.approx(1.0, abs=1e-3)
     assert m["congruent"]["pass"] is False and m["inconsistent"]["pass"] is False
     assert m["pass"] is False
-    assert m["repeat_exceeds_first"] is True
 
 
 def test_one_factor_at_a_time_fails_only_its_condition():
@@ -61,11 +73,11 @@ def test_one_factor_at_a_time_fails_only_its_condition():
 
 def test_a_repeat_outside_the_memory_is_not_habituated():
     m = metrics(["habituation.repeat_gap=45"])  # > memory_window (30 s)
-    assert m["congruent"]["ratio"] == pytest.approx(1.0)
+    assert m["congruent"]["ratio"] == pytest.approx(1.0, abs=1e-3)
     assert m["pass"] is False
     # a longer memory reaches the control too
     m = metrics(["dopamine.memory_window=90"])
-    assert m["control"]["ratio"] == pytest.approx(0.75)
+    assert m["control"]["ratio"] == pytest.approx(0.75, abs=1e-3)
     assert m["control"]["pass"] is False
 
 
