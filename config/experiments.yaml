@@ -100,12 +100,14 @@ habituation:             # φ, paper §3.3 (Eq. 11); not a figure of the paper
   min_response: 0.5      # the unhabituated onset peak must be at least this
 
 adaptation:              # "adaptation, learning, and anticipation" (§4.6); not a figure
-  process: feeding       # the action that stops paying (eat: broccoli that no longer feeds)
+  process: feeding       # the action that stops paying (eat: broccoli that no longer feeds);
+                         # a process or an action name
   others: [entertainment]    # alternatives shown with it (their deficits active too)
   deficit: 50.0
   train_rounds: 150
   extinction_rounds: 150 # its effect is extinct_effect
-  recovery_rounds: 200   # its effect is back; its stimulus shown alone
+  recovery_rounds: 200   # its effect is back
+  recovery_stimuli: alone  # alone: its stimulus shown alone; all: with the alternatives
   stimulus_time: 70.0
   reward_time: 290.0
   duration: 400.0

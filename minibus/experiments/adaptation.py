@@ -2,8 +2,8 @@
 
 The paper claims "adaptation, learning, and anticipation"; this measures adaptation.
 
-Protocol. The deficits of ``process`` (the tested action's) and of every process in
-``others`` are held at ``deficit`` (active), the rest inactive. Their channels are first
+Protocol. The deficits of ``process`` (the tested action's; a process or an action name,
+``feeding`` or ``eat``) and of every process (or action) in ``others`` are held at ``deficit`` (active), the rest inactive. Their channels are first
 trained side by side for ``train_rounds`` rounds (stimulus at ``stimulus_time``, reward,
 one application of the action's effect weighted by γ, at ``reward_time``). Then, every
 round, all their stimuli appear together at ``stimulus_time``; the arbiter chooses among
@@ -15,9 +15,9 @@ the selection protocol). Two phases:
 ``extinction``  ``extinction_rounds`` rounds in which the tested action's effect is
                 ``extinct_effect`` (0: broccoli that no longer feeds), every stimulus shown;
 ``recovery``    ``recovery_rounds`` rounds with its effect back and its stimulus shown
-                alone (with the alternatives shown too, a robot that has learned to
-                avoid the action tries it only when it explores: too rarely, at the
-                model's pace, to relearn within a few hundred rounds; docs/model.md).
+                alone (``recovery_stimuli: alone``, the default). With ``all`` the
+                alternatives are shown too, and a robot that has learned to avoid the
+                action takes it only when it explores (docs/model.md).
 
 Metrics per phase: ``rounds_to_motivation`` (the first round at whose end the tested
 action's motivation is below the best alternative's, in extinction, or above it again,
@@ -34,6 +34,8 @@ found in both phases. With ``learning: false`` (or
 from __future__ import annotations
 
 import numpy as np
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.errors import ConfigError
@@ -58,6 +60,7 @@ class AdaptationParams(BaseModel):
     duration: float = Field(400.0, gt=0.0)
     extinct_effect: float = Field(0.0, ge=0.0)
     learning: bool = True
+    recovery_stimuli: Literal["alone", "all"] = "alone"
     streak: int = Field(3, ge=1)
     shown_rounds: list[int] = [1, 10, 30, 100]
 
@@ -103,6 +106,17 @@ class _Trials:
         return out
 
 
+def resolve(config: ModelConfig, name: str) -> int:
+    """Index of the process named ``name``, or of the process whose action it is."""
+    if name in config.action_names and name not in config.process_names:
+        return config.action_names.index(name)
+    if name in config.process_names:
+        return process_index(config, name)
+    raise ConfigError(f"unknown process or action {name!r} (processes: "
+                      f"{', '.join(config.process_names)}; actions: "
+                      f"{', '.join(config.action_names)})")
+
+
 def _first_streak(flags: list[bool], streak: int) -> int | None:
     run = 0
     for i, f in enumerate(flags):
@@ -116,8 +130,8 @@ def run(config: ModelConfig, params: AdaptationParams, rng: np.random.Generator,
         progress=None) -> Result:
     if not params.stimulus_time < params.reward_time < params.duration:
         raise ConfigError("adaptation: need stimulus_time < reward_time < duration")
-    a = process_index(config, params.process)
-    others = [process_index(config, o) for o in params.others]
+    a = resolve(config, params.process)
+    others = [resolve(config, o) for o in params.others]
     if not others or a in others:
         raise ConfigError("adaptation: others must name at least one process other than "
                           "process")
@@ -161,8 +175,9 @@ def run(config: ModelConfig, params: AdaptationParams, rng: np.random.Generator,
         counts = {config.action_names[g]: 0 for g in group}
         counts["idle"] = 0
         for r in range(1, rounds + 1):
-            # extinction: every stimulus shown; recovery: the tested one alone
-            seen = perceived if phase == "extinction" else solo
+            # extinction: every stimulus shown; recovery: the tested one alone (or all)
+            seen = perceived if (phase == "extinction" or params.recovery_stimuli == "all") \
+                else solo
             M, _, untried = engine.motivation(d, seen)
             choice = arbiter.decide(M, candidates(config, d, seen), d, None, rng, untried, seen)
             record = phase == "extinction" and r in shown
