@@ -15,6 +15,7 @@ Modules (each docstring lists its public API):
 docs/model.md states each of the paper's equations, the reading implemented here, every
 departure from the printed text and the measured reason for it. The choices that are
 readings rather than the paper's text are configurable (``dopamine.trace_end``,
-``dopamine.reward_closes_microstate``, ``dopamine.trace_decay``, ``arbiter.candidates``);
+``dopamine.reward_closes_microstate``, ``dopamine.closed_microstate_trace``,
+``dopamine.trace_decay``, ``dopamine.trace_input``, ``arbiter.candidates``);
 docs/model.md §10 gives the numbers measured with each.
 """
