@@ -3,8 +3,9 @@
 ::
 
     __init__(ctx)      configure only: validate params, no I/O
-    await start(bus)   declare liveliness token and health queryable, subscribe, on_start()
-        ... handlers run one at a time, in arrival order (see minibus.bus) ...
+    await start(bus)   health queryable, subscribe, on_start(), then liveliness token
+        ... handlers run one at a time, in arrival order (see minibus.bus), never
+            before on_start has returned: what arrives meanwhile waits (bounded, in order) ...
         on_<message>(msg)   a handler a subclass registered in subscriptions()
         on_tick(tick)       every clock tick, if the subclass defines it
     await stop()       on_stop(), then the bus undeclares everything in reverse
@@ -35,9 +36,11 @@ It also answers queries on ``topics/<name>`` with what it subscribes to and publ
 from __future__ import annotations
 
 import asyncio
+import inspect
 import os
 import socket
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any, Callable, ClassVar
@@ -167,7 +170,8 @@ class Service:
                       tokens=(self.keys.alive(self.name),))
 
     async def on_start(self) -> None:
-        """Called once subscriptions are open."""
+        """Called once subscriptions are open; no handler runs until it returns (messages
+        that arrive meanwhile are held, in order, and handled right after)."""
 
     async def on_stop(self) -> None:
         """Called before the bus is closed: flush, checkpoint, release devices."""
@@ -191,12 +195,14 @@ class Service:
         await bus.start()
         bus.declare_queryable(self.keys.health(self.name), self.health)
         bus.declare_queryable(self.keys.topics(self.name), self.topics_report)
+        gate = _StartGate(bus, self.log)  # what arrives during on_start waits for it, in order
         for sub in self.subscriptions():
-            bus.subscribe(sub.key, sub.model, sub.handler, policy=sub.policy, maxsize=sub.maxsize,
-                          with_key=sub.with_key)
+            gate.subscribe(sub.key, sub.model, sub.handler, policy=sub.policy, maxsize=sub.maxsize,
+                           with_key=sub.with_key)
         if self.on_tick is not None:
-            bus.subscribe(self.keys.clock_tick(self.phase), Tick, self._tick, policy=Policy.FIFO)
+            gate.subscribe(self.keys.clock_tick(self.phase), Tick, self._tick, policy=Policy.FIFO)
         await self.on_start()
+        await gate.open()
         bus.declare_token(self.keys.alive(self.name))
         self.run_state = "running"
         self._heartbeat = asyncio.get_running_loop().create_task(self._beat(), name=f"{self.name}-health")
@@ -320,6 +326,94 @@ class Service:
         while True:
             await asyncio.sleep(self.ctx.health_period)
             self.bus.publish(self.keys.health(self.name), self.health())
+
+
+class _StartGate:
+    """Holds the messages a service receives while its ``on_start`` runs, then hands them
+    to their handlers in arrival order, before any later message.
+
+    The subscriptions are declared before ``on_start`` (nothing published meanwhile is
+    lost, a tick included: its acknowledgement only comes later, and the lock-step clock
+    waits for it), but each is declared with a stand-in handler that only queues. Queues
+    are bounded like the bus's own: per subscription, ``latest`` keeps the newest message
+    and ``fifo`` keeps ``maxsize`` and drops newer ones (counted in ``dropped``).
+    :meth:`open` runs the held messages, then puts the real handlers in place: from then
+    on the bus calls them directly, at no cost per message."""
+
+    def __init__(self, bus: Bus, log) -> None:
+        self.bus, self.log = bus, log
+        self.held: deque[list] = deque()  # [slot, args]; a superseded entry's slot is None
+        self.slots: list[_Slot] = []
+
+    def subscribe(self, key: str, model: type[Message], handler: Callable[..., Any], *, policy: Policy,
+                  maxsize: int | None = None, with_key: bool = False) -> None:
+        slot = _Slot(key, handler)
+        if inspect.iscoroutinefunction(handler):  # the same kind of callable: the bus treats it alike
+            async def held(*args: Any) -> None:
+                if slot.open:  # a bus that kept this stand-in after open()
+                    return await handler(*args)
+                self.hold(slot, args)
+        else:
+            def held(*args: Any) -> Any:
+                if slot.open:
+                    return handler(*args)
+                self.hold(slot, args)
+        slot.sub = self.bus.subscribe(key, model, held, policy=policy, maxsize=maxsize, with_key=with_key)
+        self.slots.append(slot)
+
+    def hold(self, slot: "_Slot", args: tuple) -> None:
+        sub = slot.sub
+        if sub.policy is Policy.LATEST and slot.last is not None:
+            slot.last[0] = None  # superseded: only the newest waits
+            slot.count -= 1
+            self.bus.stats.dropped += 1
+        elif sub.policy is Policy.FIFO and slot.count >= sub.maxsize:
+            self.bus.stats.dropped += 1
+            if not slot.overflowed:
+                slot.overflowed = True
+                self.log.warning("queue_overflow", key=slot.key, maxsize=sub.maxsize, during="on_start")
+            return
+        entry = slot.last = [slot, args]
+        slot.count += 1
+        self.held.append(entry)
+
+    async def open(self) -> None:
+        """Run every held message (and those arriving meanwhile), then hand over."""
+        held = self.held
+        while held:
+            slot, args = held.popleft()
+            if slot is None:
+                continue
+            slot.count -= 1
+            if slot.last is not None and slot.last[1] is args:
+                slot.last = None
+            try:
+                result = slot.handler(*args)
+                if result is not None and inspect.isawaitable(result):
+                    await result
+            except asyncio.CancelledError:
+                raise
+            except Exception:  # noqa: BLE001 - as on the bus: a failing handler must not kill the service
+                self.bus.stats.errors += 1
+                self.log.exception("handler_failed", key=slot.key)
+        for slot in self.slots:  # nothing is held and nothing runs: the bus calls the handlers now
+            slot.open = True
+            slot.sub.handler = slot.handler
+            slot.sub.is_async = inspect.iscoroutinefunction(slot.handler)
+
+
+class _Slot:
+    """One gated subscription: its real handler and what it holds."""
+
+    __slots__ = ("key", "handler", "sub", "last", "count", "overflowed", "open")
+
+    def __init__(self, key: str, handler: Callable[..., Any]) -> None:
+        self.key, self.handler = key, handler
+        self.sub: Any = None
+        self.last: list | None = None
+        self.count = 0
+        self.overflowed = False
+        self.open = False
 
 
 def _first_error(exc: ValidationError) -> str:

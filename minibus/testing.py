@@ -29,6 +29,7 @@ from typing import Any, Callable, Generic, TypeVar
 
 import zenoh
 
+from minibus import waiting
 from minibus.bus import Bus, BusSettings, open_session
 from minibus.errors import UserError
 from minibus.keys import Keys
@@ -237,6 +238,27 @@ async def alive_keys(bus: Bus, expected: list[str], key: str | None = None, time
         if got == sorted(expected) or loop.time() >= deadline:
             return got
         await asyncio.sleep(0.02)
+
+
+def _timed_out(timeout: float, what: str, seen: Callable[[], Any] | None) -> AssertionError:
+    return AssertionError(f"timed out after {timeout} s waiting for {what}"
+                          + (f"; seen: {seen()!r}" if seen is not None else ""))
+
+
+async def wait_until(cond: Callable[[], Any], timeout: float, what: str, *, event: asyncio.Event | None = None,
+                     seen: Callable[[], Any] | None = None, interval: float = 0.01) -> None:
+    """Wait in the loop until ``cond()`` is true; after ``timeout`` seconds fail with an
+    ``AssertionError`` that says ``what`` was waited for and, with ``seen``, what there was
+    instead. ``event``: wake when it is set rather than every ``interval`` seconds."""
+    if not await waiting.until(cond, timeout, event, interval=interval):
+        raise _timed_out(timeout, what, seen)
+
+
+def poll_until(cond: Callable[[], Any], timeout: float, what: str, *, seen: Callable[[], Any] | None = None,
+               interval: float = 0.05) -> None:
+    """:func:`wait_until` outside the loop (subprocesses, threads): checks every ``interval``."""
+    if not waiting.poll(cond, timeout, interval):
+        raise _timed_out(timeout, what, seen)
 
 
 class _Running:
