@@ -97,7 +97,7 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="minibus-memory-"))
     (tmp / "robot.yaml").write_text(yaml.safe_dump(raw))
     proc = subprocess.Popen([sys.executable, "-m", "minibus.cli.main", "up", "--sim", "--steps", str(args.steps),
-                             "--config", str(tmp / "robot.yaml"), "--state", str(tmp / "state"),
+                             "--config", str(tmp / "robot.yaml"), "--endpoint", endpoint, "--state", str(tmp / "state"),
                              "--log-level", "error"], cwd=REPO, stdout=subprocess.DEVNULL,
                             stderr=open(tmp / "up.err", "w"), start_new_session=True)
     keys = Keys(raw.get("robot_id", "mini"))

@@ -78,6 +78,12 @@ def client_settings(args, config: RuntimeConfig) -> tuple[BusSettings, str]:
     """Bus settings of a CLI tool (always a client) and the robot id to use."""
     bus = config.bus
     connect = [args.connect] if args.connect else bus.connect_endpoints()
+    if not args.connect and bus.mode == "embedded" and not bus.connect:
+        from minibus.endpoints import running_endpoint
+
+        # a `minibus up` of this config runs: where it listens (a --sim robot's port is free)
+        running = running_endpoint(getattr(args, "config", None) or default_config_path())
+        connect = [running] if running else connect
     try:
         settings = BusSettings(mode="client", endpoint=bus.endpoint, connect=connect,
                                multicast_scouting=bus.multicast_scouting, zenoh=bus.zenoh,

@@ -14,6 +14,8 @@ from pydantic import ValidationError
 
 from minibus.bus import BusSettings
 from minibus.cli.common import load, port_arg, positive, seed_arg
+from minibus.config import default_config_path
+from minibus.endpoints import RunFile, free_endpoint
 from minibus.errors import UserError
 from minibus.log import configure
 from minibus.statedir import StateLock
@@ -43,7 +45,9 @@ def register(sub) -> None:
     p.add_argument("--record", default=None, metavar="OUT.mcap",
                    help="record the run's bus into an MCAP file (see `minibus record`; replay it with "
                         "`minibus replay OUT.mcap --verify`)")
-    p.add_argument("--endpoint", default=None, help="embedded router endpoint (default: the config's bus.endpoint)")
+    p.add_argument("--endpoint", default=None,
+                   help="embedded router endpoint (default: the config's bus.endpoint; with --sim a free "
+                        "port on 127.0.0.1, shown in the first line and found by the tools given this --config)")
     p.add_argument("--connect", default=None, metavar="ENDPOINT",
                    help="join an existing Zenoh router (zenohd) as clients instead of embedding one, "
                         "e.g. tcp/192.168.1.10:7447 for a robot that spans machines")
@@ -179,6 +183,11 @@ def run(args) -> int:
             raise UserError(f"--connect/--endpoint/--security: {exc.errors(include_url=False)[0]['msg']}") from None
     if config.bus.security:
         check_security(config.bus.security, raw, config)
+    # a simulation needs no fixed port: one the OS picks, unless --endpoint names one (minibus.endpoints)
+    free = args.sim and not args.endpoint and not connect and config.bus.mode == "embedded" and not config.bus.connect
+    if free:
+        config.bus.endpoint = free_endpoint(config.bus.endpoint)
+    hint = f"; tools: --connect {config.bus.endpoint}" if free else ""
     configure(args.log_level or ("warning" if args.sim else None))
     if not config.services:
         raise UserError("the config lists no services")
@@ -197,12 +206,16 @@ def run(args) -> int:
                         "stepped by the clock of another)")
     state, temp_state = _state_dir(args, config.robot_id)
     lock = StateLock(state).acquire(f"robot {config.robot_id!r} on {config.bus.endpoint}")
+    runfile = RunFile(args.config or default_config_path()).write(config.bus.endpoint, config.robot_id) \
+        if config.bus.mode == "embedded" else None  # `minibus echo --config` of this file finds the robot
     run_options = {"state_dir": str(state.resolve()),
                    "model": str(Path(args.model).resolve()) if args.model else None}
     if args.in_process or args.robots is not None:
         try:
-            return _run_in_process(args, config, raw, vocabulary, run_options)
+            return _run_in_process(args, config, raw, vocabulary, run_options, hint)
         finally:
+            if runfile is not None:
+                runfile.remove()
             lock.release()
             if temp_state:
                 shutil.rmtree(state, ignore_errors=True)
@@ -225,7 +238,7 @@ def run(args) -> int:
         part = "" if groups is None else \
             f" (part: {', '.join(sorted(groups)) or 'none'}{'' if run_clock else '; the clock runs elsewhere'})"
         print(f"minibus: robot {config.robot_id!r} up with {len(sup.children)} processes{part}, {where} "
-              f"({mode})", file=sys.stderr, flush=True)
+              f"({mode}{hint})", file=sys.stderr, flush=True)
         if metrics is not None:
             metrics.attach(sup.bus)
             sup.clock.on_phase = metrics.observe_phase
@@ -266,6 +279,8 @@ def run(args) -> int:
             metrics = MetricsServer(metrics_settings)
         code = asyncio.run(sup.run())
     finally:
+        if runfile is not None:
+            runfile.remove()
         lock.release()
         if recording is not None:
             recording.stop()
@@ -280,7 +295,7 @@ def run(args) -> int:
     return code
 
 
-def _run_in_process(args, config, raw, vocabulary, run_options) -> int:
+def _run_in_process(args, config, raw, vocabulary, run_options, hint: str = "") -> int:
     """``--in-process`` / ``--robots N``: every service in this process (minibus.inprocess)."""
     from minibus.inprocess import InProcess
 
@@ -290,7 +305,7 @@ def _run_in_process(args, config, raw, vocabulary, run_options) -> int:
         where = (f"the embedded router on {config.bus.endpoint}" if config.bus.mode == "embedded"
                  else f"{config.bus.mode} of {', '.join(config.bus.connect_endpoints() or config.bus.listen)}")
         who = f"robot {config.robot_id!r}" if n == 1 else f"{n} robots ({run.robots[0].robot_id} ... {run.robots[-1].robot_id})"
-        print(f"minibus: {who} up in one process, {where} ({mode})", file=sys.stderr, flush=True)
+        print(f"minibus: {who} up in one process, {where} ({mode}{hint})", file=sys.stderr, flush=True)
 
     run = InProcess(config, raw, vocabulary, sim=args.sim, steps=args.steps, period=args.tick, seed=args.seed,
                     robots=args.robots or 1, run=run_options, summary_window=args.steps or LIVE_WINDOW,

@@ -4,6 +4,7 @@ as the operator, and what an attacker on the same host gets (refused, one line, 
 from __future__ import annotations
 
 import json
+import re
 import signal
 
 import pytest
@@ -29,7 +30,8 @@ def test_secured_robot_runs_its_sim_and_says_where(cli_factory):
     directory = _init(cli)
     res = cli.run("up", "--sim", "--steps", "20", "--security", directory, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert f"embedded router on tls/127.0.0.1:{cli.port}" in res.stderr
+    # a sim listens on a free port, with the protocol of its secured bus
+    assert re.search(r"embedded router on (tls/127\.0\.0\.1:\d+) .*; tools: --connect \1\)", res.stderr), res.stderr[-2000:]
     assert "minibus: 20 steps" in res.stderr
     assert "tick_resent" not in res.stderr and "phase_not_acked" not in res.stderr
 
