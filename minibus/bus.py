@@ -63,6 +63,7 @@ from typing import Any, Awaitable, Callable, Literal, TypeVar
 import zenoh
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from minibus import waiting
 from minibus.errors import UserError
 from minibus.keys import Keys
 from minibus.log import get_logger
@@ -502,10 +503,7 @@ class Sender:
 
     def flush(self, timeout: float) -> bool:
         """Wait (bounded) until every message asked for has been handed to Zenoh."""
-        deadline = time.monotonic() + timeout
-        while self._pending and time.monotonic() < deadline:
-            time.sleep(0.001)
-        return not self._pending
+        return waiting.poll(lambda: not self._pending, timeout, 0.001)
 
     def close(self, timeout: float = 2.0) -> None:
         self._queue.put(None)

@@ -33,6 +33,7 @@ from typing import Callable, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from minibus import waiting
 from minibus.bus import Policy
 from minibus.schemas import Tick, TickAck
 from minibus.service import Service, Sub
@@ -195,19 +196,4 @@ class Clock(Service):
 
     @staticmethod
     async def _wait(cond, event: asyncio.Event, timeout: float) -> bool:
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + timeout
-        while not cond():
-            remaining = deadline - loop.time()
-            if remaining <= 0:
-                return False
-            event.clear()
-            try:
-                # asyncio.timeout, not wait_for: on Python 3.11 wait_for can swallow a
-                # cancellation that arrives as the wait ends, and the clock would tick on
-                # after stop() (seen: a supervisor that never finished stopping)
-                async with asyncio.timeout(remaining):
-                    await event.wait()
-            except TimeoutError:
-                return cond()
-        return True
+        return await waiting.until(cond, timeout, event)  # cancellation-safe (see minibus.waiting)

@@ -241,8 +241,9 @@ class RecorderProcess:
         self.process = None
 
     async def start(self, _supervisor=None) -> None:
-        import asyncio
         import multiprocessing as mp
+
+        from minibus import waiting
 
         from minibus.errors import UserError
 
@@ -250,10 +251,10 @@ class RecorderProcess:
         ready = ctx.Event()
         self.process = ctx.Process(target=child_main, args=(self.spec, ready), name="minibus-recorder")
         self.process.start()
-        deadline = time.monotonic() + self.ready_timeout
-        while not await asyncio.to_thread(ready.wait, 0.1):
-            if self.process.exitcode is not None or time.monotonic() > deadline:
-                raise UserError(f"the recorder of {self.spec['out']} did not start (see the error above)")
+        started = await waiting.until(lambda: ready.is_set() or self.process.exitcode is not None,
+                                      self.ready_timeout, interval=0.05)
+        if not (started and ready.is_set()):
+            raise UserError(f"the recorder of {self.spec['out']} did not start (see the error above)")
 
     def stop(self, timeout: float = 60.0) -> None:
         proc = self.process

@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 from collections import Counter, deque
 
+from minibus import waiting
 from minibus.bus import Bus
 from minibus.schemas import ActionCommand, Decision, Dopamine, Feedback, HomeostasisState, Stimulus
 
@@ -114,18 +115,7 @@ class SummaryCollector:
 
     async def wait_for_step(self, step: int, timeout: float = 2.0) -> bool:
         """Wait until the homeostasis state of ``step`` has arrived."""
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + timeout
-        while step not in self.wellbeing:
-            remaining = deadline - loop.time()
-            if remaining <= 0:
-                return False
-            self.changed.clear()
-            try:
-                await asyncio.wait_for(self.changed.wait(), remaining)
-            except asyncio.TimeoutError:
-                pass
-        return True
+        return await waiting.until(lambda: step in self.wellbeing, timeout, self.changed)
 
     def _onsets(self) -> list[dict]:
         out = []

@@ -44,6 +44,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Awaitable, Callable
 
+from minibus import waiting
 from minibus.bus import Bus, open_session
 from minibus.clock import Clock
 from minibus.config import RuntimeConfig, ServiceSpec
@@ -231,9 +232,7 @@ class Supervisor:
         running = [c.process for c in self.children if c.process is not None and c.process.exitcode is None]
         for proc in running:
             proc.terminate()
-        deadline = time.monotonic() + grace
-        for proc in running:
-            proc.join(max(0.0, deadline - time.monotonic()))
+        waiting.poll(lambda: all(proc.exitcode is not None for proc in running), grace, 0.02)
         for proc in running:
             if proc.exitcode is None:
                 self.log.warning("child_killed", pid=proc.pid, grace=grace)

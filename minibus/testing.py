@@ -194,20 +194,11 @@ class Recorder(Generic[M]):
         Raises ``AssertionError`` naming the key, the expectation and the last messages
         seen if it is still false after ``timeout`` seconds.
         """
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + timeout
-        while not predicate(self.messages):
-            remaining = deadline - loop.time()
-            if remaining <= 0:
-                seen = [m.model_dump() for m in self.messages[-5:]]
-                raise AssertionError(
-                    f"{self.key}: expected {what or getattr(predicate, '__name__', 'predicate')} "
-                    f"within {timeout}s; got {len(self.items)} message(s), last: {seen}")
-            self._changed.clear()
-            try:
-                await asyncio.wait_for(self._changed.wait(), remaining)
-            except asyncio.TimeoutError:
-                pass
+        if not await waiting.until(lambda: predicate(self.messages), timeout, self._changed):
+            seen = [m.model_dump() for m in self.messages[-5:]]
+            raise AssertionError(
+                f"{self.key}: expected {what or getattr(predicate, '__name__', 'predicate')} "
+                f"within {timeout}s; got {len(self.items)} message(s), last: {seen}")
         return list(self.items)
 
     def close(self) -> None:
@@ -231,13 +222,14 @@ async def alive_keys(bus: Bus, expected: list[str], key: str | None = None, time
     """:meth:`Bus.alive` (``alive/*`` by default), asked again until it answers ``expected``
     (sorted) or ``timeout`` passes; returns the last answer. A liveliness get issued right
     after a token appeared or vanished can still answer with the previous state."""
-    loop = asyncio.get_running_loop()
-    deadline = loop.time() + timeout
-    while True:
-        got = sorted(await bus.alive(key or bus.keys.alive("*"), timeout=min(timeout, 0.5)))
-        if got == sorted(expected) or loop.time() >= deadline:
-            return got
-        await asyncio.sleep(0.02)
+    got: list[str] = []
+
+    async def answered() -> bool:
+        got[:] = sorted(await bus.alive(key or bus.keys.alive("*"), timeout=min(timeout, 0.5)))
+        return got == sorted(expected)
+
+    await waiting.until(answered, timeout, interval=0.02)
+    return got
 
 
 def _timed_out(timeout: float, what: str, seen: Callable[[], Any] | None) -> AssertionError:
@@ -246,19 +238,24 @@ def _timed_out(timeout: float, what: str, seen: Callable[[], Any] | None) -> Ass
 
 
 async def wait_until(cond: Callable[[], Any], timeout: float, what: str, *, event: asyncio.Event | None = None,
-                     seen: Callable[[], Any] | None = None, interval: float = 0.01) -> None:
-    """Wait in the loop until ``cond()`` is true; after ``timeout`` seconds fail with an
-    ``AssertionError`` that says ``what`` was waited for and, with ``seen``, what there was
-    instead. ``event``: wake when it is set rather than every ``interval`` seconds."""
-    if not await waiting.until(cond, timeout, event, interval=interval):
+                     seen: Callable[[], Any] | None = None, interval: float | None = None) -> Any:
+    """Wait in the loop until ``cond()`` is true and return its value; after ``timeout``
+    seconds fail with an ``AssertionError`` that says ``what`` was waited for and, with
+    ``seen``, what there was instead. ``event``: wake when it is set (see
+    :func:`minibus.waiting.until`); ``cond`` may be a coroutine function."""
+    value = await waiting.until(cond, timeout, event, interval=interval)
+    if not value:
         raise _timed_out(timeout, what, seen)
+    return value
 
 
 def poll_until(cond: Callable[[], Any], timeout: float, what: str, *, seen: Callable[[], Any] | None = None,
-               interval: float = 0.05) -> None:
+               interval: float = 0.05) -> Any:
     """:func:`wait_until` outside the loop (subprocesses, threads): checks every ``interval``."""
-    if not waiting.poll(cond, timeout, interval):
+    value = waiting.poll(cond, timeout, interval)
+    if not value:
         raise _timed_out(timeout, what, seen)
+    return value
 
 
 class _Running:
@@ -362,40 +359,24 @@ class ServiceHarness:
         await self._wait_alive(started, timeout)
 
     async def _wait_alive(self, runs: list[_Running], timeout: float) -> None:
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + timeout
         names = {run.service.name for run in runs}
-        while not names <= self.alive:
-            for run in runs:
-                if run.task.done():
-                    for other in runs:  # stopped here, so that leaving the harness does not report them again
-                        self._running.remove(other)
-                        await self._stop(other)
-                    exc = None if run.task.cancelled() else run.task.exception()
-                    raise AssertionError(f"service {run.service.name!r} exited while starting: {exc!r}") from exc
-            remaining = deadline - loop.time()
-            if remaining <= 0:
-                raise AssertionError(f"services {sorted(names - self.alive)} not alive within {timeout}s "
-                                     f"(alive: {sorted(self.alive)})")
-            self._alive_changed.clear()
-            try:
-                await asyncio.wait_for(self._alive_changed.wait(), min(remaining, 0.05))
-            except asyncio.TimeoutError:
-                pass
+        up = await waiting.until(lambda: names <= self.alive or any(run.task.done() for run in runs), timeout,
+                                 self._alive_changed, interval=0.05)  # a task that ends sets no event
+        for run in runs:
+            if run.task.done() and not names <= self.alive:
+                for other in runs:  # stopped here, so that leaving the harness does not report them again
+                    self._running.remove(other)
+                    await self._stop(other)
+                exc = None if run.task.cancelled() else run.task.exception()
+                raise AssertionError(f"service {run.service.name!r} exited while starting: {exc!r}") from exc
+        if not up:
+            raise AssertionError(f"services {sorted(names - self.alive)} not alive within {timeout}s "
+                                 f"(alive: {sorted(self.alive)})")
 
     async def wait_gone(self, name: str, timeout: float = 2.0) -> None:
         """Wait until the token of service ``name`` has disappeared."""
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + timeout
-        while name in self.alive:
-            remaining = deadline - loop.time()
-            if remaining <= 0:
-                raise AssertionError(f"service {name!r} still alive after {timeout}s")
-            self._alive_changed.clear()
-            try:
-                await asyncio.wait_for(self._alive_changed.wait(), remaining)
-            except asyncio.TimeoutError:
-                pass
+        if not await waiting.until(lambda: name not in self.alive, timeout, self._alive_changed):
+            raise AssertionError(f"service {name!r} still alive after {timeout}s")
 
     async def stop(self, service: Service) -> None:
         """Stop one running service and close its session."""

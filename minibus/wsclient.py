@@ -21,6 +21,8 @@ import json
 import struct
 from typing import Any
 
+from minibus import waiting
+
 SUBPROTOCOL = "foxglove.sdk.v1"
 MESSAGE_DATA = 0x01
 
@@ -85,18 +87,10 @@ class FoxgloveClient:
 
     async def wait_for_topics(self, topics: list[str], timeout: float | None = None) -> dict[str, dict]:
         """The advertised channels, once every topic of ``topics`` is among them."""
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + (timeout or self.timeout)
-        while not set(topics) <= set(self.channels):
-            remaining = deadline - loop.time()
-            if remaining <= 0:
-                raise AssertionError(f"topics {sorted(set(topics) - set(self.channels))} not advertised "
-                                     f"within {timeout or self.timeout} s (advertised: {sorted(self.channels)})")
-            self._advertised.clear()
-            try:
-                await asyncio.wait_for(self._advertised.wait(), remaining)
-            except asyncio.TimeoutError:
-                pass
+        if not await waiting.until(lambda: set(topics) <= set(self.channels), timeout or self.timeout,
+                                   self._advertised):
+            raise AssertionError(f"topics {sorted(set(topics) - set(self.channels))} not advertised "
+                                 f"within {timeout or self.timeout} s (advertised: {sorted(self.channels)})")
         return self.channels
 
     async def subscribe(self, *topics: str) -> None:

@@ -5,7 +5,7 @@ import asyncio
 from structlog.testing import capture_logs
 
 from minibus.schemas import Decision, Expression, HomeostasisState, Stimulus, Vocabulary
-from minibus.testing import Recorder, alive_keys, sync
+from minibus.testing import Recorder, alive_keys, sync, wait_until
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli", "water"}), processes=frozenset({"hunger"}))
 
@@ -230,11 +230,9 @@ async def test_a_garbage_flood_never_pushes_a_valid_message_out_of_a_full_queue(
     for msg in valid[1:]:
         sender.publish(key, msg)
     await sync(sender)
-    deadline = asyncio.get_running_loop().time() + 3
-    while receiver.stats.rejected < 200 and asyncio.get_running_loop().time() < deadline:
-        await asyncio.sleep(0.01)
+    await wait_until(lambda: receiver.stats.rejected >= 200, 3, "200 rejects",
+                     seen=lambda: receiver.stats.rejected)
     gate.set()
-    while len(got) < 4 and asyncio.get_running_loop().time() < deadline:
-        await asyncio.sleep(0.01)
+    await wait_until(lambda: len(got) >= 4, 3, "the 4 valid messages", seen=lambda: got)
     assert got == valid  # a FIFO queue of 4 kept all four valid messages
     assert receiver.stats.rejected == 200 and receiver.stats.dropped == 0

@@ -12,7 +12,7 @@ import pytest
 from minibus.errors import ConfigError
 from minibus.schemas import ActuatorCommand, Health, LightReading, RfidReading, Tick, TickAck, TouchReading
 from minibus.service import Phase
-from minibus.testing import ServiceHarness
+from minibus.testing import ServiceHarness, wait_until
 from services.actuators import ActuatorService
 from services.sensors import SensorService
 
@@ -32,12 +32,7 @@ def sensor(h, device, adapter=None, **adapter_params):
 
 async def eventually(predicate, timeout=2.0, what="condition"):
     """Wait (bounded) until ``predicate()`` holds: for state inside an in-process service."""
-    loop = asyncio.get_running_loop()
-    deadline = loop.time() + timeout
-    while not predicate():
-        if loop.time() > deadline:
-            raise AssertionError(f"expected {what} within {timeout}s")
-        await asyncio.sleep(0.005)
+    await wait_until(predicate, timeout, what, interval=0.005)
 
 
 async def test_mock_rfid_reading_is_published_on_the_sense_tick_then_acknowledged(router):

@@ -22,7 +22,7 @@ from minibus.schemas import (ActionStatus, ActuatorCommand, CameraReading, Decis
                              HomeostasisState, RfidReading, Tick, TickAck, TouchReading, UserProfile,
                              Vocabulary)
 from minibus.service import Phase
-from minibus.testing import ServiceHarness
+from minibus.testing import ServiceHarness, wait_until
 from services.expression import ExpressionManager
 from services.liveliness import LivelinessManager
 from services.simuser import SimulatedUser
@@ -45,11 +45,7 @@ async def delivered(predicate, timeout=2.0):
     The bus keeps arrival order across keys (Zenoh callbacks run inline), but waiting
     for the input before ticking makes each test's precondition explicit.
     """
-    loop = asyncio.get_running_loop()
-    deadline = loop.time() + timeout
-    while not predicate():
-        assert loop.time() < deadline, "input not delivered to the service in time"
-        await asyncio.sleep(0.002)
+    await wait_until(predicate, timeout, "the input delivered to the service under test", interval=0.002)
 
 
 async def tick(h, acks, step, phase, t=None):

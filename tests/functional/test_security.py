@@ -22,7 +22,7 @@ from minibus.keys import Keys
 from minibus.paths import REPO_ROOT
 from minibus.schemas import Decision, Feedback, Stimulus, Vocabulary
 from minibus.security import OPERATOR
-from minibus.testing import Recorder, Router, sync
+from minibus.testing import Recorder, Router, poll_until, sync
 
 VOCAB = Vocabulary(stimuli=frozenset({"lights_off", "broccoli", "water", "user"}),
                    actions=frozenset({"sleep", "eat", "drink", "play"}))
@@ -170,9 +170,7 @@ def test_generated_zenohd_config_serves_the_robot_and_refuses_forgeries(security
         for i in range(10):
             sessions[1].put(K.feedback(), f"forged {i}")
         sessions[2].put(K.feedback(), "perceived")
-        deadline = time.monotonic() + 3
-        while "perceived" not in got and time.monotonic() < deadline:
-            time.sleep(0.02)
+        poll_until(lambda: "perceived" in got, 3, "the authorised feedback", seen=lambda: got, interval=0.02)
         time.sleep(0.2)
         assert got == ["perceived"]
     finally:

@@ -12,11 +12,12 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 import yaml
+
+from minibus.testing import poll_until
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -80,13 +81,7 @@ class Cli:
 
     @staticmethod
     def wait_for(pred, timeout: float, what: str, interval: float = 0.2):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            value = pred()
-            if value:
-                return value
-            time.sleep(interval)
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        return poll_until(pred, timeout, what, interval=interval)
 
     def close(self) -> None:
         for proc in self.procs:

@@ -19,7 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+import zenoh
 
+from minibus import waiting
 from minibus.bus import BusSettings, open_session
 from minibus.config import REPO_ROOT, read_yaml
 from minibus.keys import Keys
@@ -205,14 +207,14 @@ class Sprayer(threading.Thread):
 
     def run(self) -> None:
         settings = BusSettings(mode="client", connect=[self.endpoint])
-        deadline = time.monotonic() + 30
-        session = None
-        while session is None and time.monotonic() < deadline and not self.stop.is_set():
+        def opened():
             try:
-                session = open_session(settings)
+                return open_session(settings)
             except Exception:  # noqa: BLE001 - the router is not up yet
-                time.sleep(0.05)
-        if session is None:
+                return self.stop.is_set()  # stopped: give up
+
+        session = waiting.poll(opened, 30, 0.05)
+        if not isinstance(session, zenoh.Session):
             return
         try:
             for _ in range(self.rounds):
@@ -233,8 +235,8 @@ def test_garbage_on_every_key_is_counted_and_changes_nothing(cli_factory):
     clean = sim(cli, "--steps", "200", "--seed", "2")
     sprayer = Sprayer(cli.endpoint, ROBOT["robot_id"], rounds=150)
     sprayer.start()
-    try:
-        dirty = sim(cli, "--steps", "200", "--seed", "2")
+    try:  # on the endpoint the sprayer targets (a sim otherwise listens on a free port)
+        dirty = sim(cli, "--steps", "200", "--seed", "2", "--endpoint", cli.endpoint)
     finally:
         sprayer.stop.set()
         sprayer.join(10)

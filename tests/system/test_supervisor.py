@@ -7,6 +7,7 @@ import time
 
 import pytest
 
+from minibus.testing import poll_until
 from tests.system.conftest import pid_alive
 
 DEMO = {
@@ -45,10 +46,8 @@ def test_up_lists_services_restarts_killed_child_and_stops_cleanly(cli_factory):
     sup.send_signal(signal.SIGINT)
     out, err = cli.finish(sup, timeout=20)
     assert sup.returncode == 0, err
-    deadline = time.monotonic() + 5
-    while any(pid_alive(p) for p in pids) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not any(pid_alive(p) for p in pids)
+    poll_until(lambda: not any(pid_alive(p) for p in pids), 5, "every child gone",
+               seen=lambda: [p for p in pids if pid_alive(p)], interval=0.1)
     assert "service_stopped" in err
 
 

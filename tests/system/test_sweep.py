@@ -7,7 +7,8 @@ import os
 import signal
 import subprocess
 import sys
-import time
+
+from minibus.testing import poll_until
 
 ARGS = ["sweep", "timing", "--grid", "dopamine.alpha_v=0.01,0.03,0.1,0.3", "--seeds", "1-3",
         "--set", "timing.rounds=8"]
@@ -21,12 +22,9 @@ def test_a_killed_sweep_resumes_without_rerunning_finished_runs(tmp_path):
         proc = subprocess.Popen(killed, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=err,
                                 start_new_session=True)
     try:
-        deadline = time.monotonic() + 90
         table = out / "runs.jsonl"
-        while time.monotonic() < deadline and proc.poll() is None:
-            if table.exists() and table.read_text().count("\n") >= 1:
-                break
-            time.sleep(0.02)
+        poll_until(lambda: proc.poll() is not None or (table.exists() and table.read_text().count("\n") >= 1),
+                   90, "the first run of the sweep in its table", interval=0.02)
         assert proc.poll() is None, (tmp_path / "err").read_text()
         os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its loky workers
         proc.wait(timeout=10)

@@ -14,6 +14,7 @@ from hardware_adapters.real.lines import SerialEyes, SerialMotors
 from hardware_adapters.real.speaker import CommandSpeaker
 from minibus.errors import ConfigError
 from minibus.schemas import ActuatorCommand
+from minibus.testing import poll_until
 
 
 def cmd(kind, command, **params):
@@ -107,9 +108,7 @@ def test_speaker_runs_the_command_template_without_a_shell(tmp_path):
     speaker = CommandSpeaker({"command": [sys.executable, "-c", script, str(out), "{command}", "{text}"]})
     speaker.open()
     speaker.apply(cmd("speaker", "say", text="hola; rm -rf /"))  # one argument, never a shell
-    deadline = time.monotonic() + 5
-    while speaker.running[0][1].poll() is None and time.monotonic() < deadline:
-        time.sleep(0.01)
+    poll_until(lambda: speaker.running[0][1].poll() is not None, 5, "the speaker command to end", interval=0.01)
     speaker.close()
     assert out.read_text() == "say|hola; rm -rf /\n"
 
