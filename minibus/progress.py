@@ -1,7 +1,9 @@
-"""A minimal progress bar for long CLI runs (no dependency).
+"""The progress bar of long CLI runs (``minibus train``, ``experiment``, ``sweep``, ``play``).
 
-It draws on a terminal only (``stream.isatty()``), at most ~10 times a second, and is
-silent otherwise, so piped output and tests stay clean::
+A thin front of :mod:`rich.progress`: label, bar, ``done/total``, elapsed and remaining
+time. It draws on a terminal only (``stream.isatty()``), redrawn at most ~10 times a
+second, and is silent otherwise, so piped output and tests stay clean; rich is imported
+only when there is a terminal to draw on::
 
     with Progress(total=1000, label="selection") as bar:
         for i in range(1000):
@@ -26,29 +28,40 @@ class Progress:
         isatty = getattr(self.stream, "isatty", None)
         self.enabled = bool(isatty and isatty()) if enabled is None else enabled
         self._last = 0.0
-        self._start = time.monotonic()
         self.done = 0
+        self._bar = None
+        self._task = None
+        if self.enabled:
+            self._start()
+
+    def _start(self) -> None:
+        from rich.console import Console
+        from rich.progress import (BarColumn, MofNCompleteColumn, Progress as Bar, TextColumn,
+                                   TimeElapsedColumn, TimeRemainingColumn)
+
+        console = Console(file=self.stream, force_terminal=True, highlight=False)
+        self._bar = Bar(TextColumn("{task.description:>12}"), BarColumn(bar_width=self.width), MofNCompleteColumn(),
+                        TimeElapsedColumn(), TimeRemainingColumn(), console=console, auto_refresh=False)
+        self._task = self._bar.add_task(self.label, total=self.total)
+        self._bar.start()
 
     def update(self, done: int) -> None:
         self.done = done
-        if not self.enabled:
+        if self._bar is None:
             return
         now = time.monotonic()
+        self._bar.update(self._task, completed=min(done, self.total))
         if done < self.total and now - self._last < 0.1:
             return
         self._last = now
-        frac = min(1.0, done / self.total)
-        filled = int(round(frac * self.width))
-        bar = "#" * filled + "-" * (self.width - filled)
-        elapsed = now - self._start
-        self.stream.write(f"\r{self.label:>12} [{bar}] {done}/{self.total} {elapsed:5.1f}s")
-        self.stream.flush()
+        self._bar.refresh()
 
     def close(self) -> None:
-        if self.enabled:
-            self.update(self.total) if self.done < self.total else None
-            self.stream.write("\n")
-            self.stream.flush()
+        if self._bar is not None:
+            if self.done < self.total:
+                self.update(self.total)
+            self._bar.stop()  # the last drawing stays, followed by a newline
+            self._bar = None
 
     def __enter__(self) -> Progress:
         return self

@@ -1,4 +1,5 @@
-"""Eyes and motors as line-oriented sinks: a serial tty to a microcontroller, a FIFO, a file.
+"""Eyes and motors as line-oriented sinks: a serial tty to a microcontroller (opened by
+pyserial at ``baudrate``), a FIFO, a file.
 
 Each command becomes one line: ``format: json`` (default) writes
 ``{"command": ..., "params": {...}, "expression": ..., "t": ...}``; ``format: text``
@@ -12,13 +13,12 @@ from __future__ import annotations
 import json
 import os
 import stat
-import tty
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from hardware_adapters.base import ActuatorAdapter
-from hardware_adapters.real._io import require
+from hardware_adapters.real._io import open_fd, require
 from minibus.schemas import ActuatorCommand
 
 
@@ -26,6 +26,7 @@ class LineSinkParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     path: str = Field(description="tty, FIFO or file to write lines to (must exist)")
+    baudrate: int = Field(9600, gt=0, description="speed of a serial tty (8N1)")
     format: Literal["json", "text"] = "json"
     template: str = Field("{command}", description="format: text; fields: command and the params")
 
@@ -38,20 +39,22 @@ class LineSink(ActuatorAdapter):
     def __init__(self, params=None, *, log=None) -> None:
         super().__init__(params, log=log)
         self.fd: int | None = None
+        self.port: Any = None  # the pyserial port of a tty
 
     def open(self) -> None:
-        path = require(self.params.path, f"{self.kind or 'line'} sink")
+        what = f"{self.kind or 'line'} sink"
+        path = require(self.params.path, what)
         fifo = stat.S_ISFIFO(path.stat().st_mode)
         # a FIFO opened read-write never fails for want of a reader (Linux)
-        flags = (os.O_RDWR if fifo else os.O_WRONLY | os.O_APPEND) | os.O_NONBLOCK | os.O_NOCTTY
-        self.fd = os.open(path, flags)
-        if os.isatty(self.fd):
-            tty.setraw(self.fd)
+        self.fd, self.port = open_fd(path, os.O_RDWR if fifo else os.O_WRONLY | os.O_APPEND,
+                                     self.params.baudrate, what)
 
     def close(self) -> None:
-        if self.fd is not None:
+        if self.port is not None:
+            self.port.close()  # closes its descriptor too
+        elif self.fd is not None:
             os.close(self.fd)
-            self.fd = None
+        self.port, self.fd = None, None
 
     def line(self, command: ActuatorCommand) -> str:
         if self.params.format == "json":

@@ -1,4 +1,5 @@
-"""RFID reader on a serial line: a tty (``/dev/ttyUSB0``), or a FIFO or file in tests.
+"""RFID reader on a serial line: a tty (``/dev/ttyUSB0``, opened by pyserial at
+``baudrate``), or a FIFO or file in tests.
 
 The reader writes one tag id per line (the STX/ETX framing bytes of common 125 kHz
 readers are stripped); ``tags`` maps raw ids (case-insensitive) to tag names, e.g.
@@ -27,6 +28,7 @@ class SerialRfidParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     path: str = Field(description="tty, FIFO or file the reader writes lines to")
+    baudrate: int = Field(9600, gt=0, description="speed of a serial tty (8N1)")
     tags: dict[str, str] = Field(default_factory=dict, description="raw tag id -> tag name")
     removed: str = Field("-", description="a line meaning: the tag was taken away")
     absent_after: float | None = Field(None, gt=0, description="seconds without the id before it counts as gone")
@@ -42,7 +44,7 @@ class SerialRfid(SensorAdapter):
     def __init__(self, params=None, *, log=None) -> None:
         super().__init__(params, log=log)
         self.tags = {raw.upper(): name for raw, name in self.params.tags.items()}
-        self.reader = LineReader(self.params.path, "rfid reader")
+        self.reader = LineReader(self.params.path, "rfid reader", self.params.baudrate)
         self.current: str | None = None
         self.reported: str | None = None
         self.seen_at = 0.0

@@ -89,10 +89,33 @@ def run(args) -> int:
         failed = [f"{g} ({st.reason})" if st.reason else g for g, st in sup.groups.items() if st.state == "failed"]
         print(f"robot {robot!r}, {sup.supervisor} on {sup.host}: {sup.state}"
               + (f"; given up: {', '.join(failed)}" if failed else ""))
-    table = [[("-" if r.get(c) is None else f"{r[c]:.1f}" if c == "uptime" else str(r[c])) for c in COLUMNS]
-             for r in rows]
-    widths = [max(len(c), *(len(t[i]) for t in table)) for i, c in enumerate(COLUMNS)]
-    print("  ".join(c.ljust(w) for c, w in zip(COLUMNS, widths)))
-    for t in table:
-        print("  ".join(v.ljust(w) for v, w in zip(t, widths)))
+    print(render(rows), end="", flush=True)
     return 0
+
+
+NUMERIC = {"pid", "uptime", "msgs_in", "msgs_out", "rejected", "dropped", "errors", "restarts"}
+
+
+def render(rows: list[dict], width: int | None = None) -> str:
+    """The services as a table (rich): a header, one row each, numbers right-aligned,
+    ``-`` where a service did not answer. ``width``: the terminal's (default: stdout's
+    when it is one; unbounded in a pipe, so rows are never folded for ``grep``)."""
+    import io
+    import sys
+
+    from rich import box
+    from rich.console import Console
+    from rich.table import Table
+
+    tty = sys.stdout.isatty()
+    utf8 = (getattr(sys.stdout, "encoding", None) or "").lower().replace("-", "") == "utf8"
+    table = Table(box=box.SIMPLE_HEAD if utf8 else box.ASCII2, pad_edge=False, show_edge=False,
+                  collapse_padding=True, header_style="bold" if tty else "")
+    for c in COLUMNS:
+        table.add_column(c, justify="right" if c in NUMERIC else "left", no_wrap=True)
+    for r in rows:
+        table.add_row(*("-" if r.get(c) is None else f"{r[c]:.1f}" if c == "uptime" else str(r[c]) for c in COLUMNS))
+    out = io.StringIO()
+    Console(file=out, width=width or (None if tty else 10_000), force_terminal=tty, highlight=False,
+            color_system="auto" if tty else None).print(table)
+    return "\n".join(line.rstrip() for line in out.getvalue().rstrip().splitlines()) + "\n"

@@ -108,5 +108,7 @@ def test_progress_bar_draws_on_a_terminal_only():
         with Progress(10, label="train", stream=stream) as bar:
             for i in range(10):
                 bar.update(i + 1)
-    assert "10/10" in tty.getvalue() and tty.getvalue().endswith("\n")
+    drawn = tty.getvalue()
+    assert "train" in drawn and "10/10" in drawn
+    assert "\n" in drawn[drawn.rindex("10/10"):]  # the finished bar stays on its own line
     assert pipe.getvalue() == ""

@@ -256,7 +256,7 @@ def test_progress_bar_on_a_terminal(tmp_path, monkeypatch):
                    overrides=["timing.rounds=2"], jobs=1, heatmaps=False)
     assert rep.ran == 4
     drawn = sys.stderr.getvalue()
-    assert "sweep [" in drawn and "4/4" in drawn
+    assert "sweep" in drawn and "4/4" in drawn
 
 
 def test_an_interrupted_sweep_keeps_its_finished_runs(tmp_path, monkeypatch):
