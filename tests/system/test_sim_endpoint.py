@@ -29,30 +29,29 @@ def test_sim_runs_while_the_configured_port_is_taken_and_tools_find_it(cli_facto
     cli = cli_factory(DEMO)
     cli.env["MINIBUS_RUN_DIR"] = str(tmp_path / "run")
     with _hold(cli.port):
-        res = cli.run("up", "--sim", "--steps", "20", "--log-level", "info", timeout=60)
-        assert res.returncode == 0, res.stderr[-2000:]
-        first = [line for line in res.stderr.splitlines() if line.startswith("minibus:")][0]
+        # a long run: `minibus list` of the same config finds it without --connect (its run
+        # file), and the --connect of its first line reaches it from anywhere
+        sup = cli.start("up", "--sim", "--steps", "200000")
+        services = cli.wait_for(lambda: (s := cli.services()) and {"talker", "listener", "clock"} <= set(s)
+                                and s["listener"].get("msgs_in", 0) > 5 and s, 30,
+                                "the sim robot stepping, listed through its run file")
+        assert services["listener"]["state"] == "running"
+        first = [ln for ln in sup.err_path.read_text().splitlines() if ln.startswith("minibus:")][0]
         match = ROUTER_LINE.match(first)
         assert match, first
         assert int(match.group(1)) != cli.port and match.group(2) == f"tcp/127.0.0.1:{match.group(1)}"
-        assert len([line for line in res.stderr.splitlines() if " heard " in line]) == 20  # it really ran
-
-        # a long run: `minibus list` of the same config finds it without --connect, and the
-        # printed --connect reaches it from anywhere
-        sup = cli.start("up", "--sim", "--steps", "200000")
-        services = cli.wait_for(lambda: {"talker", "listener", "clock"} <= set(s := cli.services()) and s,
-                                30, "the sim robot listed through its run file")
-        assert services["listener"]["state"] == "running"
-        first = cli.wait_for(lambda: [ln for ln in sup.err_path.read_text().splitlines()
-                                      if ln.startswith("minibus:")], 10, "the first line")[0]
-        connect = ROUTER_LINE.match(first).group(2)
-        listed = cli.run("list", "--json", "--timeout", "0.5", "--connect", connect)
+        listed = cli.run("list", "--json", "--timeout", "0.5", "--connect", match.group(2))
         assert listed.returncode == 0, listed.stderr
         assert "talker" in {json.loads(line)["service"] for line in listed.stdout.splitlines() if line.strip()}
         sup.send_signal(signal.SIGINT)
         cli.finish(sup, timeout=20)
         assert sup.returncode == 0
         assert not list((tmp_path / "run").glob("*.json"))  # the run file goes with the robot
+
+        inproc = cli.run("up", "--sim", "--steps", "5", "--in-process", timeout=60)  # the same in one process
+        assert inproc.returncode == 0, inproc.stderr[-2000:]
+        assert re.search(r"up in one process, the embedded router on (tcp/127\.0\.0\.1:\d+) .*; "
+                         r"tools: --connect \1\)", inproc.stderr), inproc.stderr[-2000:]
 
 
 def test_real_time_keeps_the_configured_endpoint(cli_factory):
