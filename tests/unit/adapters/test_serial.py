@@ -83,6 +83,8 @@ def test_a_tty_held_by_one_adapter_cannot_be_opened_by_another(pty):
     again.close()
 
 
-def test_baudrate_must_be_positive():
-    with pytest.raises(Exception, match="baudrate"):
+def test_baudrate_is_a_param_of_every_serial_adapter_and_must_be_positive():
+    assert SerialRfid({"path": "/dev/ttyUSB0", "baudrate": 115200}).params.baudrate == 115200
+    assert SerialEyes({"path": "/dev/ttyACM0"}).params.baudrate == 9600  # the common default
+    with pytest.raises(Exception, match="greater than 0"):
         SerialRfid({"path": "/dev/ttyUSB0", "baudrate": 0})
