@@ -7,6 +7,7 @@ import copy
 
 from minibus.config import REPO_ROOT, read_yaml
 from minibus.schemas import Decision, Dopamine
+from minibus.testing import wait_until
 from minibus.wsclient import SUBPROTOCOL, FoxgloveClient
 from tests.system.conftest import free_port
 
@@ -22,15 +23,17 @@ def robot() -> dict:
 async def _watch(port: int, deadline: float = 60.0) -> tuple[dict, list[Dopamine], Decision]:
     loop = asyncio.get_running_loop()
     end = loop.time() + deadline
-    while True:  # the view's server comes up a moment after its process starts
+
+    async def connected() -> FoxgloveClient | None:
         try:
             client = FoxgloveClient(f"ws://127.0.0.1:{port}")
             await client.__aenter__()
-            break
+            return client
         except OSError:
-            if loop.time() > end:
-                raise
-            await asyncio.sleep(0.2)
+            return None
+
+    # the view's server comes up a moment after its process starts
+    client = await wait_until(connected, deadline, f"the view's WebSocket on port {port}", interval=0.2)
     try:
         assert client.subprotocol == SUBPROTOCOL
         channels = await client.wait_for_topics(["/dopamine/eat", "/decision", "/homeostasis/state"])

@@ -8,13 +8,13 @@ Seen before: a tty was only put in raw mode; its speed had to be set beforehand 
 
 import os
 import termios
-import time
 
 import pytest
 
 from hardware_adapters.real.lines import SerialEyes
 from hardware_adapters.real.rfid import SerialRfid
 from minibus.schemas import ActuatorCommand
+from minibus.testing import poll_until
 
 
 @pytest.fixture
@@ -25,15 +25,20 @@ def pty():
     os.close(slave)
 
 
-def _read(master: int, n: int = 4096, timeout: float = 2.0) -> bytes:
-    deadline = time.monotonic() + timeout
+def _read(master: int) -> bytes:
+    """What the adapter wrote to the tty, once something has come (bounded)."""
     os.set_blocking(master, False)
-    while time.monotonic() < deadline:
+    got = []
+
+    def some() -> bool:
         try:
-            return os.read(master, n)
+            got.append(os.read(master, 4096))
         except BlockingIOError:
-            time.sleep(0.01)
-    return b""
+            return False
+        return True
+
+    poll_until(some, 2.0, "a line on the tty", interval=0.01)
+    return got[0]
 
 
 def test_rfid_on_a_tty_is_opened_raw_at_its_baudrate_and_reads_framed_tags(pty):
@@ -46,13 +51,8 @@ def test_rfid_on_a_tty_is_opened_raw_at_its_baudrate_and_reads_framed_tags(pty):
         assert not attrs[3] & (termios.ICANON | termios.ECHO)  # raw: no line editing, no echo
         assert rfid.poll(0.0) is None  # nothing yet, and it did not block
         os.write(master, b"\x020a1b2c\x03\r\n")
-        reading = None
-        for i in range(100):
-            reading = rfid.poll(float(i))
-            if reading is not None:
-                break
-            time.sleep(0.01)
-        assert reading is not None and reading.tag == "broccoli"
+        reading = poll_until(lambda: rfid.poll(1.0), 2.0, "the tag read from the tty", interval=0.01)
+        assert reading.tag == "broccoli"
     finally:
         rfid.close()
 
