@@ -10,6 +10,12 @@ this module turns successive choices into lifecycle commands and into what Mini 
   motivation among those whose stimulus is missing (never one with a learned negative
   value), ties going to the larger deficit.
 
+``policy`` (a params option) says what the choice is made on: ``motivation`` (the
+default, the model's) or ``largest_deficit``, an oracle that needs no learning: a
+candidate's motivation is its own deficit (the same hysteresis margin, never exploring)
+and, idle, Mini wants the action of the largest active deficit whose stimulus is missing.
+It is the well-being experiment's oracle baseline (docs/model.md §8).
+
     arb = ArbiterLogic(model_config, params)
     out = arb.decide(t, intensities, candidates, untried, anticipation, deficits, rng)
     out.action, out.commands [(action, "start"|"pause"|"resume"|"stop")], out.wants, out.explored
@@ -18,6 +24,7 @@ this module turns successive choices into lifecycle commands and into what Mini 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -31,6 +38,8 @@ class ArbiterParams(BaseModel):
 
     resume_window: float = Field(10.0, ge=0, description="seconds a paused action may resume")
     explore: bool = Field(True, description="seeded exploration (docs/model.md §7) on; off: always greedy")
+    policy: Literal["motivation", "largest_deficit"] = Field(
+        "motivation", description="choose on the model's motivations, or on the deficits (an oracle baseline)")
 
 
 @dataclass
@@ -65,7 +74,10 @@ class ArbiterLogic:
         d = np.array([deficits.get(x, 0.0) for x in self.deficits])
         tried = np.array([a in untried for a in A])
         running = A.index(self.running) if self.running else None
-        explore = self.params.explore and rng is not None
+        oracle = self.params.policy == "largest_deficit"
+        if oracle:  # a candidate's motivation is its own deficit
+            M = np.where(cand, d, 0.0)
+        explore = self.params.explore and rng is not None and not oracle
         choice = self.model.decide(M, cand, d, running=running, rng=rng if explore else None, untried=tried,
                                    perceived=perceived, explore=explore)
         greedy = choice if not explore else self.model.decide(M, cand, d, running=running, untried=tried,
@@ -96,7 +108,7 @@ class ArbiterLogic:
             self.running = new
         out.reason = self._reason(out, M, cand)
         if new is None:
-            out.wants = self._wants(perceived, anticipation, d)
+            out.wants = self._wants(perceived, dict(zip(A, d)) if oracle else anticipation, d)
         return out
 
     def _wants(self, perceived: np.ndarray, anticipation: dict[str, float], d: np.ndarray) -> str | None:

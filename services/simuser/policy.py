@@ -11,10 +11,15 @@ Per step (``t``):
 
 1. new requests (heard since the last step) for a stimulus the scenario brings, that
    is neither pending nor in place, get a delay ``U(delay_min, delay_max)``; due at
-   ``request.t + delay``;
+   ``request.t + delay``. With ``offer_probability`` > 0 (a user who shows several
+   things at once) each other stimulus it brings, on a device the visit does not use
+   yet, comes along unasked with that probability (drawn in stimulus order), due at
+   the same time;
 2. a stimulus in place is taken away (device back to its default) when the action it
    enables stopped, finished or went idle after it ran, or ``hold_max`` seconds after
-   it was brought;
+   it was brought (``patience`` seconds if its action never ran, when set). With
+   ``take_back: all`` the user takes everything away once an action it brought for has
+   finished (its deficit reached 0): the visit is over;
 3. a due request is brought. The RFID reader holds one object: bringing water while
    broccoli is on it replaces the broccoli;
 4. with ``visit_every`` set, the user also comes by unasked every ``visit_every``
@@ -65,6 +70,12 @@ class Scenario(BaseModel):
     visit_every: float | None = Field(None, gt=0, description="the user also comes by on their own every this "
                                       "many seconds (first visit at visit_every), asked or not")
     visit_stay: float = Field(20.0, gt=0, description="seconds an unasked visit lasts if Mini does not play")
+    offer_probability: float = Field(0.0, ge=0, le=1, description="with each request, the probability that each "
+                                     "other stimulus comes along unasked (one per device)")
+    patience: float | None = Field(None, gt=0, description="seconds a brought stimulus stays if its action "
+                                   "never runs (default hold_max)")
+    take_back: Literal["each", "all"] = Field("each", description="each: a stimulus goes when its own action "
+                                              "ends; all: everything goes once an action has finished")
 
     @model_validator(mode="after")
     def _ranges(self) -> "Scenario":
@@ -181,6 +192,17 @@ class SimUser:
             return WorldCommand(device, CameraReading(user_present=True, user_id=self.scenario.user_id, t=t))
         return WorldCommand(device, RfidReading(tag=stimulus, t=t))
 
+    def _offer(self, asked: str, due: float) -> None:
+        """The user of a visit for ``asked`` also brings, unasked, each other stimulus with
+        ``offer_probability``, one per device (an RFID reader holds one object)."""
+        used = {self.device(asked)} | {self.device(o) for o, when in self.pending.items() if when == due}
+        for other in sorted(self.actions):
+            if other == asked or not self.brings(other) or other in self.pending or other in self.in_place:
+                continue
+            if self.rng.random() < self.scenario.offer_probability and self.device(other) not in used:
+                self.pending[other] = due
+                used.add(self.device(other))
+
     def step(self, t: float) -> list[WorldCommand]:
         s = self.scenario
         out: list[WorldCommand] = []
@@ -190,13 +212,19 @@ class SimUser:
         for stimulus in sorted(self.requests):
             asked_at = self.requests[stimulus]
             if self.brings(stimulus) and stimulus not in self.pending and stimulus not in self.in_place:
-                self.pending[stimulus] = asked_at + float(self.rng.uniform(s.delay_min, s.delay_max))
+                due = asked_at + float(self.rng.uniform(s.delay_min, s.delay_max))
+                self.pending[stimulus] = due
+                if s.offer_probability > 0:
+                    self._offer(stimulus, due)
         self.requests.clear()
+        visit_over = s.take_back == "all" and any(
+            place.ran and self.status.get(self.actions[place.stimulus]) == "finished"
+            for place in self.in_place.values())
         for stimulus in sorted(self.in_place):
             place = self.in_place[stimulus]
             ended = place.ran and self.status.get(self.actions[stimulus]) in ENDED
             hold = s.hold_max if place.ran or place.hold is None else place.hold
-            if ended or t - place.since >= hold:
+            if visit_over or ended or t - place.since >= hold:
                 del self.in_place[stimulus]
                 out.append(self.default(self.device(stimulus), t))
         for stimulus in sorted(st for st, due in self.pending.items() if due <= t):
@@ -204,7 +232,7 @@ class SimUser:
             device = self.device(stimulus)
             for other in [o for o in self.in_place if self.device(o) == device]:  # one object per reader
                 del self.in_place[other]
-            self.in_place[stimulus] = InPlace(stimulus, t)
+            self.in_place[stimulus] = InPlace(stimulus, t, hold=s.patience)
             out.append(self.bring(stimulus, t))
         if s.visit_every is not None:
             if self.next_visit is None:

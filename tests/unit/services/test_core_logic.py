@@ -130,6 +130,43 @@ def test_arbiter_exploration_is_seeded(model):
     assert [run(s)[:40].count(None) for s in range(5)] != [40] * 5
 
 
+def test_the_oracle_policy_takes_and_asks_for_the_largest_active_deficit(model):
+    """The well-being experiment's oracle baseline (arbiter ``policy: largest_deficit``):
+    the motivations are ignored, a candidate's deficit decides (with the same hysteresis
+    margin), it never explores, and idle it asks for the largest active deficit missing."""
+    d = {"fatigue": 30.0, "hunger": 40.0, "thirst": 70.0, "boredom": 90.0}
+
+    def run(seed):
+        arb = ArbiterLogic(model, ArbiterParams(policy="largest_deficit"))
+        rng = np.random.default_rng(seed)
+        # the model prefers eat by far, and drink/play are untried (explorable): no matter
+        outs = [decide(arb, t, {"eat": 9.0, "drink": -1.0}, d, untried=["drink", "play"], rng=rng)
+                for t in range(50)]
+        return arb, outs
+    arb, outs = run(0)
+    assert {o.action for o in outs} == {"drink"} and not any(o.explored for o in outs)
+    assert outs[0].commands == [("drink", "start")]
+    assert [o.action for o in run(1)[1]] == [o.action for o in outs]  # whatever the seed
+    # hysteresis: eat's deficit must beat drink's by the margin to take the floor
+    close = dict(d, hunger=70.0 + model.arbiter.margin / 2)
+    assert decide(arb, 50, {"eat": 0.0, "drink": 0.0}, close).action == "drink"
+    far = dict(d, hunger=70.0 + 2 * model.arbiter.margin)
+    assert decide(arb, 51, {"eat": 0.0, "drink": 0.0}, far).action == "eat"
+    # idle: it wants the largest active deficit whose stimulus is missing, whatever the
+    # anticipation says (the model's policy asks for eat here)
+    idle = ArbiterLogic(model, ArbiterParams(policy="largest_deficit"))
+    antic = {"sleep": 0.0, "eat": 5.0, "drink": 1.0, "play": -2.0}
+    out = decide(idle, 0, {"sleep": 3.0}, {"fatigue": 10.0, "hunger": 40.0, "thirst": 70.0, "boredom": 90.0},
+                 candidates=[], anticipation=antic)
+    assert out.action is None and out.wants == "play"
+    model_policy = ArbiterLogic(model, ArbiterParams(explore=False))
+    out = decide(model_policy, 0, {"sleep": 3.0}, {"fatigue": 10.0, "hunger": 40.0, "thirst": 70.0,
+                                                  "boredom": 90.0}, candidates=[], anticipation=antic)
+    assert out.wants == "eat"
+    with pytest.raises(ValueError):
+        ArbiterParams(policy="random")
+
+
 # -- action lifecycle -------------------------------------------------------------------
 
 def test_action_lifecycle():

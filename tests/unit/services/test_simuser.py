@@ -122,7 +122,8 @@ def test_same_seed_same_world():
 
 
 def test_shipped_scenarios_and_invalid_ones(tmp_path):
-    for name, attitude in (("cooperative", "friendly"), ("unfriendly", "unfriendly"), ("absent", "friendly")):
+    for name, attitude in (("cooperative", "friendly"), ("unfriendly", "unfriendly"), ("absent", "friendly"),
+                           ("several", "friendly")):
         assert load_scenario(REPO_ROOT / f"config/scenarios/{name}.yaml", set(ACTIONS)).attitude == attitude
     bad = {"a.yaml": "delay_min: 5\ndelay_max: 2\n", "b.yaml": "attitude: grumpy\n",
            "c.yaml": "brings: [cake]\n", "d.yaml": "colour: red\n", "e.yaml": "[unclosed\n"}
@@ -149,3 +150,56 @@ def test_unasked_visits_come_and_go_and_last_while_mini_plays():
     assert not any(camera(u2.step(float(t))) for t in range(11, 18))  # still there at t = 17
     u2.heard_status("play", "stopped")
     assert camera(u2.step(18.0)) == [False]  # leaves when play ends
+
+
+def test_a_user_who_shows_several_stimuli_brings_unasked_ones_one_per_device():
+    """The well-being experiment's "several" user (scenario ``offer_probability``)."""
+    def visit(seed, p):
+        u = user(seed=seed, delay_min=20.0, delay_max=40.0, offer_probability=p)
+        u.step(0.0)
+        u.heard_expression("ask_for_water", 0.0)
+        brought = [c for t in range(1, 41) for c in u.step(float(t))]
+        return u, brought
+    kinds = []
+    for seed in range(40):
+        u, brought = visit(seed, 0.5)
+        # all at once, 20..40 s after the request, the water among them
+        assert set(u.in_place) >= {"water"} and len({p.since for p in u.in_place.values()}) == 1
+        assert 20.0 <= u.in_place["water"].since <= 40.0
+        # one object on the RFID reader: broccoli never comes with water
+        assert "broccoli" not in u.in_place
+        assert len([c for c in brought if c.kind == "rfid"]) == 1
+        kinds.append(tuple(sorted(u.in_place)))
+    assert len(set(kinds)) == 4  # water alone, with the lights off, the user, or both
+    assert visit(3, 0.5)[0].in_place.keys() == visit(3, 0.5)[0].in_place.keys()  # seeded
+    assert all(set(visit(s, 0.0)[0].in_place) == {"water"} for s in range(10))  # the paper's user
+    assert all(set(visit(s, 1.0)[0].in_place) == {"water", "lights_off", "user"} for s in range(10))
+
+
+def test_take_back_all_ends_the_visit_when_an_action_finishes_and_patience_bounds_an_unused_one():
+    def shown(take_back):
+        u = user(delay_min=0.0, delay_max=0.0, offer_probability=1.0, take_back=take_back, patience=5.0)
+        u.step(0.0)
+        u.heard_expression("ask_for_broccoli", 0.0)
+        u.step(1.0)
+        assert set(u.in_place) == {"broccoli", "lights_off", "user"}
+        u.heard_status("eat", "running")
+        u.step(2.0)
+        u.heard_status("eat", "stopped")  # Mini left eat for play: the others stay
+        u.heard_status("play", "running")
+        u.step(3.0)
+        assert set(u.in_place) == {"lights_off", "user"}
+        u.heard_status("play", "finished")  # play's deficit reached 0
+        u.step(4.0)
+        return set(u.in_place)
+    assert shown("all") == set()  # the visit is over
+    assert shown("each") == {"lights_off"}
+    u = user(delay_min=0.0, delay_max=0.0, patience=5.0)
+    u.step(0.0)
+    u.heard_expression("ask_for_water", 0.0)
+    u.step(1.0)
+    assert [t for t in range(2, 10) if u.step(float(t))] == [6]  # never used: gone after 5 s
+    u.heard_expression("ask_for_water", 10.0)
+    u.step(10.0)
+    u.heard_status("drink", "running")
+    assert not any(u.step(float(t)) for t in range(11, 30))  # used: stays until drink ends
