@@ -35,7 +35,29 @@ def register(sub) -> None:
                    "users.default_beta is the robot's, any other users.KEY the experiment's")
     p.add_argument("--model", default=None, metavar="PATH",
                    help="trained .npz for wellbeing (default: train first)")
+    p.add_argument("--jobs", type=_jobs, default=None, metavar="N",
+                   help="worker processes for the experiments that run the whole robot "
+                   "(wellbeing; default: every local core)")
     p.set_defaults(func=run)
+
+
+def _jobs(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"--jobs must be a positive integer, got {text!r}")
+    return n
+
+
+def _cores() -> int:
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
 
 
 def _summary(name: str, m: dict) -> str:
@@ -57,7 +79,7 @@ def _summary(name: str, m: dict) -> str:
         if "baselines" in m:
             for user, rows in m["baselines"]["users"].items():
                 line += f"; {user}: " + ", ".join(f"{p} {r['mean']:.1f}" for p, r in rows.items())
-        return line
+        return line + f"; pass: {m['pass']}"
     if name == "habituation":
         return "; ".join(f"{c}: ratio {m[c]['ratio']:.2f} (expected {m['expected'][c]:g})"
                          for c in ("congruent", "inconsistent", "control")) + \
@@ -81,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
         experiments_path=args.experiments_config,
         overrides=args.overrides,
         model_path=args.model,
+        jobs=args.jobs or _cores(),
     )
     for name, metrics in results.items():
         print(f"{name}: {_summary(name, metrics)} -> {args.out}/{name}/")

@@ -12,17 +12,17 @@ Public API::
 
     NAMES                                          # the experiment names
     load_setup(config_path=None, experiments_path=None, overrides=()) -> Setup
-    run_one(name, setup, seed, progress=True, engine=None) -> Result
+    run_one(name, setup, seed, progress=True, engine=None, jobs=1) -> Result
     run_experiment(name, out_dir="results", seed=None, config_path=None,
                    experiments_path=None, overrides=(), model_path=None,
-                   progress=True) -> dict[name, metrics]
+                   progress=True, jobs=1) -> dict[name, metrics]
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +72,9 @@ class Setup:
     config: ModelConfig
     params: dict[str, BaseModel]
     seed: int
+    #: the robot config file's mapping with the model overrides applied (the experiments
+    #: that run the whole robot start from it: its services, bus and clock)
+    robot: dict | None = field(default=None, compare=False, repr=False)
 
 
 def load_setup(
@@ -112,7 +115,7 @@ def load_setup(
     seed = raw_exp.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         raise ConfigError(f"{experiments_path}: seed must be a non-negative integer")
-    return Setup(config, params, seed)
+    return Setup(config, params, seed, raw)
 
 
 def _total(name: str, setup: Setup, trained: bool) -> int:
@@ -122,21 +125,22 @@ def _total(name: str, setup: Setup, trained: bool) -> int:
         "timing": lambda: p.rounds,
         "users": lambda: 2 * p.rounds,
         "selection": lambda: p.rounds,
-        "wellbeing": lambda: (0 if trained else p.train_rounds) + p.seeds,
+        "wellbeing": lambda: (0 if trained else p.train_rounds) + wellbeing.total_runs(p),
         "habituation": lambda: p.train_rounds,
         "adaptation": lambda: p.train_rounds + p.extinction_rounds + p.recovery_rounds,
     }[name]()
 
 
 def run_one(name: str, setup: Setup, seed: int, progress: bool = True,
-            engine: DopamineEngine | None = None) -> Result:
+            engine: DopamineEngine | None = None, jobs: int = 1) -> Result:
+    """One experiment; ``jobs`` worker processes for the ones that run whole robots."""
     module, _ = MODULES[name]
     rng = np.random.default_rng(seed)
     total = _total(name, setup, engine is not None)
     with Progress(total, label=name, enabled=None if (progress and total) else False) as bar:
         if name == "wellbeing":
             return module.run(setup.config, setup.params[name], rng, bar, engine=engine,
-                              selection_params=setup.params["selection"])
+                              selection_params=setup.params["selection"], robot=setup.robot, jobs=jobs)
         return module.run(setup.config, setup.params[name], rng, bar)
 
 
@@ -153,6 +157,7 @@ def run_experiment(
     overrides: Iterable[str] = (),
     model_path: str | Path | None = None,
     progress: bool = True,
+    jobs: int = 1,
 ) -> dict[str, dict]:
     names = NAMES if name == "all" else (name,)
     if name != "all" and name not in MODULES:
@@ -168,7 +173,7 @@ def run_experiment(
     out_dir = Path(out_dir)
     results: dict[str, dict] = {}
     for n in names:
-        res = run_one(n, setup, seed, progress, engine if n == "wellbeing" else None)
+        res = run_one(n, setup, seed, progress, engine if n == "wellbeing" else None, jobs=jobs)
         target = out_dir / n
         try:
             target.mkdir(parents=True, exist_ok=True)

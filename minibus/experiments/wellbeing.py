@@ -1,66 +1,71 @@
 """Well-being regulation (paper §4.6, Fig. 8), with baselines (docs/model.md §8 "wellbeing").
 
-The whole robot loop, one step per second, with the step-at-a-time API the runtime uses:
-:class:`~minibus.model.homeostasis.Homeostasis` (all deficits start at
-``initial_deficit``), a :class:`~minibus.model.dopamine.DopamineEngine` and the
-:class:`~minibus.model.arbiter.Arbiter`. Each step the arbiter decides from the engine's
-motivations, the homeostasis steps with the running action, and the engine steps with the
-perception and the deficit reductions.
+Every run is the runtime's: the real services of ``config/robot.yaml`` (sensors,
+perception, homeostasis, dopamine, arbiter, actions, the simulated user, ...) lock-stepped
+in one process on one Zenoh session (:func:`minibus.inprocess.simulate`, what
+``minibus up --sim --in-process`` runs), for ``steps`` steps from every deficit at
+``initial_deficit``. The experiment only chooses, per run, the robot's model file, the
+arbiter's policy, the simulated user's scenario and the seed, and reads the run's
+summary: its numbers and figure are those of the runtime.
 
-Two simulated users:
+Two simulated users (:mod:`services.simuser`), both the runtime's default scenario
+(``config/scenarios/cooperative.yaml``: friendly, caresses Mini while it plays) with:
 
-``paper``   the paper's experimenter (Fig. 8): when the robot is idle with an active
-            deficit it asks for one stimulus (the action of highest anticipated
-            motivation, :meth:`DopamineEngine.anticipation`; the action of the largest
-            active deficit when none is positive), and the user brings it after a uniform
-            delay in [user_delay_min, user_delay_max] s and takes it back when the action is
-            over (or after ``user_patience`` s if the robot does not take it).
-``several`` the variant where the decision matters: the robot asks in the same way, and
-            the user brings what was asked for and also, unasked, each other stimulus
-            with ``offer_probability``; it comes only [visit_gap_min, visit_gap_max] s
-            after the request and, as the paper's user, takes everything back when the
-            action is over (or after ``user_patience`` s). How the robot uses a visit
-            (which action, and whether it hands over to another active need once the
-            running one is satisfied) decides how much it gets from it.
-
-An action ends on the step its deficit reaches 0; a robot that leaves an action for
-another one ends that action's episode (``ended``), and everything shown ends when the
-user takes it back.
-
-Candidates follow the paper's rule (§2.3): an action is possible when its stimulus is
-perceived and its own deficit is active (:func:`minibus.experiments.common.candidates`).
+``paper``   the paper's experimenter (Fig. 8): brings the stimulus Mini asks for
+            (``ask_for_<stimulus>``) after U(user_delay_min, user_delay_max) s, takes it
+            away when its action is over, or after ``user_patience`` s if Mini never takes it.
+``several`` the variant where the decision matters: comes U(visit_gap_min,
+            visit_gap_max) s after Mini asks, bringing what was asked for and, unasked,
+            each other stimulus with ``offer_probability`` (one object on the RFID reader:
+            broccoli and water never together), and takes everything away once an action
+            has finished (scenario ``take_back: all``; ``config/scenarios/several.yaml``).
 
 Policies compared on the same run seeds (``seeds`` runs, seeds drawn from the
-experiment's generator) and the same protocol: ``trained`` (the selection protocol's
-model, or ``--model``), ``untrained`` (every gain 0), ``random`` (the trained model's
-delay statistics with every gain drawn uniform in [0, the trained model's largest
-gain]), and ``oracle`` (asks for, and takes, the largest active deficit: the arbiter with
-the deficits as motivations; no model). The three models keep learning online when
-``learning`` is on.
+experiment's generator) and the same protocol, each a model file and an arbiter policy:
+``trained`` (the selection protocol's model, or ``--model``), ``untrained`` (every gain
+0), ``random`` (the trained model's delay statistics with every gain drawn uniform in
+[0, the trained model's largest gain], seeded per run seed), and ``oracle`` (arbiter
+``policy: largest_deficit``: asks for, and takes, the largest active deficit; no model).
+The dopamine service keeps learning online when ``learning`` is on.
 
-Metrics: ``wellbeing`` (the trained model on the paper protocol with the experiment's
-generator, one value per step, after the step), ``initial`` (before the first step),
-``mean_60_300`` (its mean over steps [mean_from, steps)), and ``baselines``:
-``{user: {policy: {"means": [...], "mean", "std"}}}`` with ``advantage`` (trained − random
-per user, mean over seeds) and ``pass``: the trained model's paper mean >= ``paper_min``
-and its ``several`` advantage over random >= ``min_advantage``.
+Metrics: ``wellbeing`` (the Fig. 8 run: the trained model with the paper's user and the
+seed ``run_seed``, one value per step as the homeostasis service published it),
+``initial`` (its first step's), ``mean_60_300`` (its mean over steps [mean_from, steps)),
+``baselines``: ``{"seeds": [...], "users": {user: {policy: {"means": [...], "mean",
+"std"}}}, "advantage": {user: trained - random}}``, and ``pass``: ``rises`` (the run's
+mean is above its initial well-being), ``fig8`` (the run's mean >= ``paper_min``) and,
+with baselines, ``paper`` (the trained mean over the seeds with the paper's user >=
+``paper_min``) and ``several`` (trained - random with the several user >= ``min_advantage``).
+
+Runs are independent: ``jobs`` > 1 runs them on that many local worker processes
+(joblib/loky), with the same numbers as one by one.
 """
 
 from __future__ import annotations
 
 import copy
+import shutil
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from minibus.errors import ConfigError
 from minibus.experiments.common import Result
-from minibus.model.arbiter import Arbiter, candidates
-from minibus.model.config import ModelConfig
+from minibus.model import persistence
+from minibus.model.config import DEFAULT_CONFIG_PATH, ModelConfig, load_yaml
 from minibus.model.dopamine import DopamineEngine
-from minibus.model.homeostasis import Homeostasis
+from minibus.paths import resolve
 
 POLICIES = ("trained", "untrained", "random", "oracle")
 USERS = ("paper", "several")
+SIMUSER = "services.simuser:SimulatedUser"
+DOPAMINE = "services.dopamine:DopamineService"
+ARBITER = "services.arbiter:ArbiterService"
 
 
 class WellbeingParams(BaseModel):
@@ -79,6 +84,8 @@ class WellbeingParams(BaseModel):
     visit_gap_max: float = Field(40.0, ge=0.0)
     paper_min: float = Field(88.0, ge=0.0, le=100.0)
     min_advantage: float = Field(3.0)
+    scenario: str = Field("config/scenarios/cooperative.yaml",
+                          description="the simulated user both users start from (relative to the repo root)")
 
     @model_validator(mode="after")
     def _ranges(self) -> WellbeingParams:
@@ -89,97 +96,47 @@ class WellbeingParams(BaseModel):
         return self
 
 
-def simulate(
-    engine: DopamineEngine | None,
-    params: WellbeingParams,
-    rng: np.random.Generator,
-    user: str = "paper",
-    config: ModelConfig | None = None,
-) -> dict:
-    """One run. ``engine=None`` is the oracle (then ``config`` is required)."""
+# -- what a run is made of ------------------------------------------------------------------
+
+def scenario(params: WellbeingParams, user: str) -> dict[str, Any]:
+    """The simulated user's scenario for ``user`` (``paper`` or ``several``)."""
     if user not in USERS:
         raise ValueError(f"unknown user {user!r}")
-    cfg = engine.config if engine is not None else config
-    dt = cfg.homeostasis.dt
-    homeo = Homeostasis(cfg)
-    homeo.set_deficits(np.full(cfg.n, params.initial_deficit))
-    arbiter = Arbiter(cfg.arbiter)
-    if engine is not None:
-        engine.reset_episode()
-        engine.learning = params.learning
-    A = cfg.n
-    thr = cfg.homeostasis.activation_threshold
-    initial = homeo.wellbeing()
-    wb, deficits_log, running_log, dreg_log = [], [], [], []
-    pending: np.ndarray | None = None  # stimuli the user is about to show
-    bring_at = 0.0
-    offered_at = 0.0
-    offered = np.zeros(A, dtype=bool)
-    running: int | None = None
-    zeros = np.zeros(A)
-    for i in range(params.steps):
-        t = i * dt
-        d = homeo.deficits
-        if running is None and not offered.any() and pending is None:
-            active = d > thr
-            if active.any():  # the robot asks for one stimulus
-                if engine is None:
-                    request = int(np.argmax(np.where(active, d, -np.inf)))
-                else:
-                    ant = engine.anticipation(d)
-                    ok = active & (ant > 0)
-                    request = int(np.argmax(np.where(ok, ant, -np.inf))) if ok.any() else \
-                        int(np.argmax(np.where(active, d, -np.inf)))
-                if user == "paper":
-                    pending = np.zeros(A, dtype=bool)
-                    bring_at = t + rng.uniform(params.user_delay_min, params.user_delay_max)
-                else:  # several: what was asked for and, unasked, each other stimulus
-                    pending = rng.random(A) < params.offer_probability
-                    bring_at = t + rng.uniform(params.visit_gap_min, params.visit_gap_max)
-                pending[request] = True
-        if pending is not None and t >= bring_at:
-            offered, offered_at, pending = pending, t, None
-        perceived = offered.copy()
-        cand = candidates(cfg, d, perceived)
-        previous = running
-        if engine is None:  # the oracle: motivation = the deficit itself
-            running = arbiter.decide(d, cand, d, running, None, None, perceived, explore=False)
-        else:
-            M, _, untried = engine.motivation(d, perceived)
-            running = arbiter.decide(M, cand, d, running, rng, untried, perceived)
-        step = homeo.step(running)
-        ended = np.zeros(A, dtype=bool)
-        if previous is not None and previous != running:
-            ended[previous] = True  # the robot left it for another action
-        finished = running is not None and step.deficits[running] <= 0.0
-        if finished:
-            ended[running] = True
-        # the user takes everything back when the action is over, or gives up
-        withdraw = finished or (offered.any() and running is None
-                                and t - offered_at >= params.user_patience)
-        if withdraw:
-            ended |= offered
-        if engine is not None:
-            tel = engine.step(perceived, step.before, step.reduction, None, None, ended)
-            dreg_log.append(tel.dreg.tolist())
-        else:
-            dreg_log.append(zeros.tolist())
-        if finished or (withdraw and running is not None):
-            running = None
-        if withdraw:
-            offered = np.zeros(A, dtype=bool)
-        wb.append(homeo.wellbeing())
-        deficits_log.append(step.deficits.tolist())
-        running_log.append(-1 if running is None else running)
-    lo = min(params.mean_from, params.steps - 1)
-    return {
-        "wellbeing": [float(x) for x in wb],
-        "mean_60_300": float(np.mean(wb[lo:])),
-        "initial": float(initial),
-        "deficits": deficits_log,
-        "running": running_log,
-        "dreg": dreg_log,
-    }
+    base = load_yaml(resolve(params.scenario))
+    out = dict(base or {}, name=f"wellbeing-{user}", patience=params.user_patience)
+    if user == "paper":
+        out.update(delay_min=params.user_delay_min, delay_max=params.user_delay_max,
+                   offer_probability=0.0, take_back="each")
+    else:
+        out.update(delay_min=params.visit_gap_min, delay_max=params.visit_gap_max,
+                   offer_probability=params.offer_probability, take_back="all")
+    return out
+
+
+def _service(raw: dict, cls: str) -> dict:
+    for spec in raw.get("services") or []:
+        if isinstance(spec, dict) and spec.get("class") == cls and spec.get("enabled", True):
+            return spec
+    raise ConfigError(f"wellbeing: the robot config runs no {cls} service")
+
+
+def robot_config(config: ModelConfig, params: WellbeingParams, scenario_path: str | Path,
+                 policy: str = "trained", robot: Mapping | None = None) -> dict:
+    """The robot config of one run: ``robot`` (default ``config/robot.yaml``) with the
+    model sections of ``config``, every deficit at ``initial_deficit``, the simulated user
+    of ``scenario_path``, online learning as ``learning`` says and, for the oracle, the
+    arbiter's ``largest_deficit`` policy."""
+    if policy not in POLICIES:
+        raise ValueError(f"unknown policy {policy!r}")
+    raw = copy.deepcopy(dict(robot) if robot is not None else load_yaml(DEFAULT_CONFIG_PATH))
+    raw.update(config.model_dump(mode="json", by_alias=True))
+    raw["homeostasis"]["initial_deficit"] = params.initial_deficit
+    for cls, update in ((SIMUSER, {"scenario": str(scenario_path)}),
+                        (DOPAMINE, {"learning": params.learning}),
+                        (ARBITER, {"policy": "largest_deficit" if policy == "oracle" else "motivation"})):
+        spec = _service(raw, cls)
+        spec["params"] = {**(spec.get("params") or {}), **update}
+    return raw
 
 
 def random_positive(trained: DopamineEngine, rng: np.random.Generator) -> DopamineEngine:
@@ -191,36 +148,99 @@ def random_positive(trained: DopamineEngine, rng: np.random.Generator) -> Dopami
     return eng
 
 
-def baselines(trained: DopamineEngine, params: WellbeingParams,
-              rng: np.random.Generator, progress=None, done: int = 0,
-              policies=POLICIES, users=USERS) -> dict:
-    """Every policy on every user for ``params.seeds`` run seeds (see module docstring).
+def run_robot(raw: dict, model: str | None, seed: int, steps: int) -> dict:
+    """One run of the whole robot in this process: its summary (:mod:`minibus.summary`)."""
+    from minibus.inprocess import simulate
 
-    Run ``j`` of every policy uses the generator ``default_rng([seed_j, user])`` (the user's
-    delays and offers, the arbiter's exploration); the random weights of run ``j`` come
-    from ``default_rng([seed_j, 99])``."""
-    cfg = trained.config
-    seeds = [int(s) for s in rng.integers(0, 2**63 - 1, params.seeds)]
-    out: dict = {u: {p: {"means": []} for p in policies} for u in users}
-    for seed in seeds:
-        for user in users:
-            for policy in policies:
-                run_rng = np.random.default_rng([seed, USERS.index(user)])
-                if policy == "trained":
-                    eng = copy.deepcopy(trained)
-                elif policy == "untrained":
-                    eng = DopamineEngine(cfg)
-                elif policy == "random":
-                    eng = random_positive(trained, np.random.default_rng([seed, 99]))
-                elif policy == "oracle":
-                    eng = None
-                else:
-                    raise ValueError(f"unknown policy {policy!r}")
-                res = simulate(eng, params, run_rng, user, config=cfg)
-                out[user][policy]["means"].append(res["mean_60_300"])
+    return simulate(steps, seed=seed, config=raw, model=model)
+
+
+def _mean(summary: dict, params: WellbeingParams) -> float:
+    wb = summary["wellbeing"]
+    return float(np.mean(wb[min(params.mean_from, len(wb) - 1):]))
+
+
+def _run_all(jobs: list[tuple[dict, str | None, int, int]], n_jobs: int, progress, done: int) -> list[dict]:
+    """Every run of ``jobs``, in order, one by one or on ``n_jobs`` worker processes."""
+    if n_jobs <= 1 or len(jobs) <= 1:
+        out = []
+        for job in jobs:
+            out.append(run_robot(*job))
+            done += 1
+            if progress is not None:
+                progress.update(done)
+        return out
+    from joblib import Parallel, delayed
+
+    out = []
+    par = Parallel(n_jobs=min(n_jobs, len(jobs)), return_as="generator")
+    for summary in par(delayed(run_robot)(*job) for job in jobs):
+        out.append(summary)
         done += 1
         if progress is not None:
             progress.update(done)
+    return out
+
+
+class _Workspace:
+    """Model and scenario files of an experiment run, in a temporary directory."""
+
+    def __init__(self, config: ModelConfig, params: WellbeingParams, robot: Mapping | None) -> None:
+        self.dir = Path(tempfile.mkdtemp(prefix="minibus-wellbeing-"))
+        self.config, self.params, self.robot = config, params, robot
+        self.raws: dict[tuple[str, str], dict] = {}
+        for user in USERS:
+            path = self.dir / f"{user}.yaml"
+            path.write_text(yaml.safe_dump(scenario(params, user), sort_keys=False))
+            for policy in POLICIES:
+                self.raws[(user, policy)] = robot_config(config, params, path, policy, robot)
+
+    def model(self, name: str, engine: DopamineEngine) -> str:
+        path = self.dir / f"{name}.npz"
+        persistence.save(path, engine)
+        return str(path)
+
+    def close(self) -> None:
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def _seeds(rng: np.random.Generator, n: int) -> list[int]:
+    return [int(s) for s in rng.integers(0, 2**31, n)]
+
+
+def baselines(trained: DopamineEngine, params: WellbeingParams, rng: np.random.Generator,
+              progress=None, done: int = 0, policies=POLICIES, users=USERS,
+              robot: Mapping | None = None, jobs: int = 1, workspace: _Workspace | None = None) -> dict:
+    """Every policy with every user for ``params.seeds`` run seeds (module docstring).
+
+    Run ``j`` of every policy and user is the robot run with the seed ``seeds[j]``; the
+    random weights of run ``j`` come from ``default_rng([seeds[j], 99])``."""
+    cfg = trained.config
+    seeds = _seeds(rng, params.seeds)
+    ws = workspace or _Workspace(cfg, params, robot)
+    try:
+        trained_path = ws.model("trained", trained)
+        untrained_path = ws.model("untrained", DopamineEngine(cfg))
+        jobs_list, keys = [], []
+        for j, seed in enumerate(seeds):
+            random_path = None
+            if "random" in policies:
+                random_path = ws.model(f"random-{j}", random_positive(trained, np.random.default_rng([seed, 99])))
+            models = {"trained": trained_path, "untrained": untrained_path, "random": random_path,
+                      "oracle": None}
+            for user in users:
+                for policy in policies:
+                    if policy not in models:
+                        raise ValueError(f"unknown policy {policy!r}")
+                    jobs_list.append((ws.raws[(user, policy)], models[policy], seed, params.steps))
+                    keys.append((user, policy))
+        summaries = _run_all(jobs_list, jobs, progress, done)
+    finally:
+        if workspace is None:
+            ws.close()
+    out: dict = {u: {p: {"means": []} for p in policies} for u in users}
+    for (user, policy), summary in zip(keys, summaries):
+        out[user][policy]["means"].append(_mean(summary, params))
     for user in users:
         for policy in policies:
             row = out[user][policy]
@@ -233,6 +253,25 @@ def baselines(trained: DopamineEngine, params: WellbeingParams,
     return {"seeds": seeds, "users": out, "advantage": advantage}
 
 
+def conditions(metrics: dict, params: WellbeingParams) -> dict[str, bool]:
+    """The pass conditions of ``metrics`` (module docstring)."""
+    out = {"rises": bool(metrics["mean_60_300"] > metrics["initial"]),
+           "fig8": bool(metrics["mean_60_300"] >= params.paper_min)}
+    base = metrics.get("baselines")
+    if base is not None:
+        users = base["users"]
+        if "paper" in users and "trained" in users["paper"]:
+            out["paper"] = bool(users["paper"]["trained"]["mean"] >= params.paper_min)
+        if "several" in base["advantage"]:
+            out["several"] = bool(base["advantage"]["several"] >= params.min_advantage)
+    return out
+
+
+def total_runs(params: WellbeingParams) -> int:
+    """Robot runs of an experiment run: the Fig. 8 run and every baseline run."""
+    return 1 + params.seeds * len(USERS) * len(POLICIES)
+
+
 def run(
     config: ModelConfig,
     params: WellbeingParams,
@@ -240,7 +279,13 @@ def run(
     progress=None,
     engine: DopamineEngine | None = None,
     selection_params=None,
+    robot: Mapping | None = None,
+    jobs: int = 1,
 ) -> Result:
+    """Train (unless ``engine`` is given), run Fig. 8 and the baselines through the runtime.
+
+    ``robot``: the robot config the runs start from (default ``config/robot.yaml``); its
+    model sections are replaced by ``config``'s. ``jobs``: worker processes for the runs."""
     if engine is None:
         from minibus.experiments import selection
 
@@ -251,14 +296,22 @@ def run(
     else:
         done = 0
     trained = copy.deepcopy(engine)
-    out = simulate(engine, params, rng)
-    metrics = {k: out[k] for k in ("wellbeing", "mean_60_300", "initial")}
-    if params.seeds:
-        base = baselines(trained, params, rng, progress, done)
-        metrics["baselines"] = base
-        metrics["pass"] = {
-            "paper": bool(base["users"]["paper"]["trained"]["mean"] >= params.paper_min),
-            "several": bool(base["advantage"]["several"] >= params.min_advantage),
+    run_seed = _seeds(rng, 1)[0]
+    ws = _Workspace(config, params, robot)
+    try:
+        main = _run_all([(ws.raws[("paper", "trained")], ws.model("fig8", trained), run_seed, params.steps)],
+                        1, progress, done)[0]
+        metrics: dict[str, Any] = {
+            "run_seed": run_seed,
+            "wellbeing": [float(x) for x in main["wellbeing"]],
+            "initial": float(main["wellbeing"][0]),
+            "mean_60_300": _mean(main, params),
         }
-        out["baselines"] = base
-    return Result("wellbeing", metrics, out, engine)
+        if params.seeds:
+            metrics["baselines"] = baselines(trained, params, rng, progress, done + 1, robot=robot, jobs=jobs,
+                                             workspace=ws)
+    finally:
+        ws.close()
+    metrics["pass"] = conditions(metrics, params)
+    series = {"deficits": main["deficits"], "running": main["running"], "actions": main["actions"]}
+    return Result("wellbeing", metrics, series, engine)

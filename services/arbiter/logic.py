@@ -5,7 +5,8 @@ this module turns successive choices into lifecycle commands and into what Mini 
 
 * another action wins: the running one is *stopped*; if it lost the floor because its
   stimulus disappeared it is *paused* instead, and *resumed* if it wins again within
-  ``resume_window`` seconds (stopped after that);
+  ``resume_window`` seconds (stopped after that); once its deficit has reached 0 it is
+  not stopped: the action finishes on its own (status ``finished``);
 * idle with an active deficit: Mini *wants* the action with the highest anticipated
   motivation among those whose stimulus is missing (never one with a learned negative
   value), ties going to the larger deficit.
@@ -94,8 +95,10 @@ class ArbiterLogic:
                 if lost_stimulus and new is None:
                     out.commands.append((self.running, "pause"))
                     self.paused, self.paused_at = self.running, t
-                else:
+                elif d[running] > 0:
                     out.commands.append((self.running, "stop"))
+                # else its deficit reached 0: the action is over and reports ``finished``
+                # itself (a stop would hide that it was done)
             if new is not None:
                 if new == self.paused:
                     out.commands.append((new, "resume"))

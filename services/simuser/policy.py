@@ -18,8 +18,9 @@ Per step (``t``):
 2. a stimulus in place is taken away (device back to its default) when the action it
    enables stopped, finished or went idle after it ran, or ``hold_max`` seconds after
    it was brought (``patience`` seconds if its action never ran, when set). With
-   ``take_back: all`` the user takes everything away once an action it brought for has
-   finished (its deficit reached 0): the visit is over;
+   ``take_back: all`` a stimulus stays when Mini leaves its action for another one, and
+   the user takes everything away once an action it brought for has finished (its
+   deficit reached 0): the visit is over;
 3. a due request is brought. The RFID reader holds one object: bringing water while
    broccoli is on it replaces the broccoli;
 4. with ``visit_every`` set, the user also comes by unasked every ``visit_every``
@@ -75,7 +76,7 @@ class Scenario(BaseModel):
     patience: float | None = Field(None, gt=0, description="seconds a brought stimulus stays if its action "
                                    "never runs (default hold_max)")
     take_back: Literal["each", "all"] = Field("each", description="each: a stimulus goes when its own action "
-                                              "ends; all: everything goes once an action has finished")
+                                              "ends; all: everything stays until an action has finished")
 
     @model_validator(mode="after")
     def _ranges(self) -> "Scenario":
@@ -222,7 +223,8 @@ class SimUser:
             for place in self.in_place.values())
         for stimulus in sorted(self.in_place):
             place = self.in_place[stimulus]
-            ended = place.ran and self.status.get(self.actions[stimulus]) in ENDED
+            # take_back all: what was brought stays while Mini moves between actions
+            ended = place.ran and s.take_back == "each" and self.status.get(self.actions[stimulus]) in ENDED
             hold = s.hold_max if place.ran or place.hold is None else place.hold
             if visit_over or ended or t - place.since >= hold:
                 del self.in_place[stimulus]

@@ -130,6 +130,27 @@ def test_arbiter_exploration_is_seeded(model):
     assert [run(s)[:40].count(None) for s in range(5)] != [40] * 5
 
 
+def test_an_action_whose_deficit_reached_0_finishes_instead_of_being_stopped(model):
+    """The arbiter used to stop an action on the step its deficit reached 0, so no action
+    ever reported ``finished`` (its lifecycle's "deficit reached 0") in a run."""
+    arb = ArbiterLogic(model, ArbiterParams(explore=False))
+    decide(arb, 0, {"eat": 2.0, "play": 1.0}, D)
+    done = dict(D, hunger=0.0, boredom=60.0)
+    out = decide(arb, 1, {"eat": 2.0, "play": 1.0}, done, candidates=["play"])
+    assert out.action == "play" and out.commands == [("play", "start")]  # no ("eat", "stop")
+    lc = Lifecycle()
+    lc.command("start")
+    assert [lc.step(d) for d in (30.0, 0.0)] == ["running", "finished"]  # what eat then reports
+    arb = ArbiterLogic(model, ArbiterParams(explore=False))
+    decide(arb, 0, {"eat": 2.0}, D)
+    out = decide(arb, 1, {"eat": 2.0}, dict(D, hunger=0.0), candidates=[])
+    assert out.action is None and out.commands == []
+    arb = ArbiterLogic(model, ArbiterParams(explore=False))
+    decide(arb, 0, {"eat": 2.0}, D)
+    out = decide(arb, 1, {"eat": 2.0, "play": 9.0}, dict(D, hunger=30.0, boredom=60.0))
+    assert out.commands == [("eat", "stop"), ("play", "start")]  # not done yet: stopped
+
+
 def test_the_oracle_policy_takes_and_asks_for_the_largest_active_deficit(model):
     """The well-being experiment's oracle baseline (arbiter ``policy: largest_deficit``):
     the motivations are ignored, a candidate's deficit decides (with the same hysteresis

@@ -185,15 +185,15 @@ def test_take_back_all_ends_the_visit_when_an_action_finishes_and_patience_bound
         assert set(u.in_place) == {"broccoli", "lights_off", "user"}
         u.heard_status("eat", "running")
         u.step(2.0)
-        u.heard_status("eat", "stopped")  # Mini left eat for play: the others stay
+        u.heard_status("eat", "stopped")  # Mini left eat for play
         u.heard_status("play", "running")
         u.step(3.0)
-        assert set(u.in_place) == {"lights_off", "user"}
+        during = set(u.in_place)
         u.heard_status("play", "finished")  # play's deficit reached 0
         u.step(4.0)
-        return set(u.in_place)
-    assert shown("all") == set()  # the visit is over
-    assert shown("each") == {"lights_off"}
+        return during, set(u.in_place)
+    assert shown("all") == ({"broccoli", "lights_off", "user"}, set())  # all stay; then the visit is over
+    assert shown("each") == ({"lights_off", "user"}, {"lights_off"})  # each goes with its action
     u = user(delay_min=0.0, delay_max=0.0, patience=5.0)
     u.step(0.0)
     u.heard_expression("ask_for_water", 0.0)
