@@ -121,26 +121,39 @@ def selection(result, path: Path, config) -> None:
 
 
 def wellbeing(result, path: Path) -> None:
+    """Fig. 8: the well-being of the robot run over its steps (with the action it ran
+    below); beside it, with baselines, the mean well-being of every policy and user."""
     wb = result.metrics["wellbeing"]
     base = result.metrics.get("baselines")
-    steps = np.arange(1, len(wb) + 1)
+    steps = np.arange(len(wb))
+    running = result.series.get("running") or []
     if base is None:
-        fig, ax = plt.subplots(figsize=(9, 4))
-        axes = [ax]
+        fig, axes = plt.subplots(2, 1, figsize=(9, 4.6), height_ratios=[4, 1], sharex=True)
+        ax, lane = axes
     else:
-        fig, axes = plt.subplots(1, 2, figsize=(14, 4.2), gridspec_kw={"width_ratios": [3, 2]})
-    ax = axes[0]
+        fig = plt.figure(figsize=(14, 4.6))
+        grid = fig.add_gridspec(2, 2, width_ratios=[3, 2], height_ratios=[4, 1])
+        ax = fig.add_subplot(grid[0, 0])
+        lane = fig.add_subplot(grid[1, 0], sharex=ax)
+        bars = fig.add_subplot(grid[:, 1])
     ax.plot(steps, wb, color=GREEN, lw=1.5, label="well-being")
     ax.axhline(result.metrics["mean_60_300"], color="grey", ls="--", lw=0.8,
                label=f"mean after step 60: {result.metrics['mean_60_300']:.1f}")
     ax.set_ylim(0, 100)
-    ax.set_xlabel("time step (s)")
     ax.set_ylabel("well-being (0-100)")
-    ax.set_title("Well-being regulation with the trained dopamine model")
+    ax.set_title(f"Well-being regulation with the trained dopamine model (the runtime, seed "
+                 f"{result.metrics.get('run_seed', '?')})", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
+    plt.setp(ax.get_xticklabels(), visible=False)
+    actions = sorted({a for a in running if a != "idle"})
+    for i, a in enumerate(actions):
+        xs = [s for s, r in zip(steps, running) if r == a]
+        lane.scatter(xs, [i] * len(xs), marker="|", s=60, color=ACTION_COLOURS[i % len(ACTION_COLOURS)])
+    lane.set_yticks(range(len(actions)), actions, fontsize=8)
+    lane.set_ylim(-0.5, max(len(actions), 1) - 0.5)
+    lane.set_xlabel("time step (s)")
     if base is not None:
-        ax = axes[1]
         users = list(base["users"])
         policies = list(base["users"][users[0]])
         width = 0.8 / len(policies)
@@ -149,15 +162,15 @@ def wellbeing(result, path: Path) -> None:
             means = [base["users"][u][pol]["mean"] for u in users]
             stds = [base["users"][u][pol]["std"] for u in users]
             x = np.arange(len(users)) + (j - (len(policies) - 1) / 2) * width
-            ax.bar(x, means, width, yerr=stds, capsize=3, label=pol,
-                   color=colours[j % len(colours)])
-        ax.set_xticks(np.arange(len(users)))
-        ax.set_xticklabels([f"{u} user" for u in users])
-        ax.set_ylim(0, 100)
-        ax.set_ylabel(f"mean well-being, steps {60}-{len(wb)}")
-        ax.set_title(f"Baselines, {len(base['seeds'])} seeds (mean ± sd)")
-        ax.grid(alpha=0.3, axis="y")
-        ax.legend(loc="lower right", fontsize=8)
+            bars.bar(x, means, width, yerr=stds, capsize=3, label=pol,
+                     color=colours[j % len(colours)])
+        bars.set_xticks(np.arange(len(users)))
+        bars.set_xticklabels([f"{u} user" for u in users])
+        bars.set_ylim(0, 100)
+        bars.set_ylabel(f"mean well-being, steps {60}-{len(wb)}")
+        bars.set_title(f"Baselines, {len(base['seeds'])} seeds (mean ± sd)", fontsize=10)
+        bars.grid(alpha=0.3, axis="y")
+        bars.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -170,7 +170,8 @@ def test_wellbeing(setup, selection_result):
     res = wellbeing.run(setup.config, params, np.random.default_rng(SEED),
                         engine=copy.deepcopy(selection_result.engine))
     m = res.metrics
-    assert m["initial"] == 50.0 and len(m["wellbeing"]) == 300
+    # the runtime's first published state is after step 0's drift (50 before it)
+    assert 49.0 < m["initial"] < 50.0 and len(m["wellbeing"]) == 300
     assert m["mean_60_300"] >= 88.0
     assert np.mean(m["wellbeing"][:10]) < np.mean(m["wellbeing"][50:60])  # rises from 50
     assert min(m["wellbeing"][60:]) > 70.0
