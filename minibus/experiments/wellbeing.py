@@ -189,11 +189,22 @@ class _Workspace:
         self.dir = Path(tempfile.mkdtemp(prefix="minibus-wellbeing-"))
         self.config, self.params, self.robot = config, params, robot
         self.raws: dict[tuple[str, str], dict] = {}
-        for user in USERS:
-            path = self.dir / f"{user}.yaml"
-            path.write_text(yaml.safe_dump(scenario(params, user), sort_keys=False))
-            for policy in POLICIES:
-                self.raws[(user, policy)] = robot_config(config, params, path, policy, robot)
+        from services.simuser.policy import load_scenario
+
+        try:
+            for user in USERS:
+                path = self.dir / f"{user}.yaml"
+                path.write_text(yaml.safe_dump(scenario(params, user), sort_keys=False))
+                try:  # a bad one fails here, in one line
+                    load_scenario(path, set(config.stimulus_names))
+                except ConfigError as exc:
+                    raise ConfigError(f"wellbeing.scenario {params.scenario} ({user} user): "
+                                      f"{str(exc).split(': ', 1)[-1]}") from None
+                for policy in POLICIES:
+                    self.raws[(user, policy)] = robot_config(config, params, path, policy, robot)
+        except Exception:
+            self.close()
+            raise
 
     def model(self, name: str, engine: DopamineEngine) -> str:
         path = self.dir / f"{name}.npz"
@@ -286,19 +297,19 @@ def run(
 
     ``robot``: the robot config the runs start from (default ``config/robot.yaml``); its
     model sections are replaced by ``config``'s. ``jobs``: worker processes for the runs."""
-    if engine is None:
-        from minibus.experiments import selection
-
-        engine = DopamineEngine(config)
-        sp = selection_params or selection.SelectionParams()
-        selection.train(engine, sp, rng, rounds=params.train_rounds, progress=progress)
-        done = params.train_rounds
-    else:
-        done = 0
-    trained = copy.deepcopy(engine)
-    run_seed = _seeds(rng, 1)[0]
-    ws = _Workspace(config, params, robot)
+    ws = _Workspace(config, params, robot)  # the users' scenarios are checked before training
     try:
+        if engine is None:
+            from minibus.experiments import selection
+
+            engine = DopamineEngine(config)
+            sp = selection_params or selection.SelectionParams()
+            selection.train(engine, sp, rng, rounds=params.train_rounds, progress=progress)
+            done = params.train_rounds
+        else:
+            done = 0
+        trained = copy.deepcopy(engine)
+        run_seed = _seeds(rng, 1)[0]
         main = _run_all([(ws.raws[("paper", "trained")], ws.model("fig8", trained), run_seed, params.steps)],
                         1, progress, done)[0]
         metrics: dict[str, Any] = {

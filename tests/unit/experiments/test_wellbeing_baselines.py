@@ -114,7 +114,8 @@ def test_the_rises_condition_fails_from_no_deficit(setup, trained):
 
 
 def test_same_seed_same_numbers_one_by_one_or_on_workers(setup, trained):
-    p = setup.params["wellbeing"].model_copy(update={"seeds": 1, "steps": 120})
+    p = setup.params["wellbeing"].model_copy(update={"seeds": 1, "steps": 80, "mean_from": 20,
+                                                     "visit_gap_min": 5.0, "visit_gap_max": 10.0})
     runs = [wellbeing.baselines(trained, p, np.random.default_rng(3), policies=("random", "oracle"),
                                 users=("several",), robot=setup.robot, jobs=jobs) for jobs in (1, 2)]
     assert runs[0] == runs[1]
@@ -147,6 +148,8 @@ def test_each_run_is_a_robot_config(setup, tmp_path):
     ("wellbeing.visit_gap_min=50", "visit_gap_min must not exceed visit_gap_max"),
     ("wellbeing.seeds=-1", "wellbeing.seeds"),
     ("wellbeing.offer_probability=0", "wellbeing.offer_probability"),
+    ("wellbeing.scenario=config/nope.yaml", "nope.yaml"),
+    ("wellbeing.scenario=config/robot.yaml", "wellbeing.scenario config/robot.yaml (paper user): processes"),
 ])
 def test_bad_values_are_one_line_errors(override, message, tmp_path, capsys):
     from minibus.cli.main import main
