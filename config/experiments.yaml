@@ -60,19 +60,22 @@ selection:               # paper §4.5, Fig. 7
   test_delay: 240.0
   test_duration: 400.0
 
-wellbeing:               # paper §4.6, Fig. 8
+wellbeing:               # paper §4.6, Fig. 8; every run is the whole robot (config/robot.yaml) in one process
   steps: 300
   train_rounds: 1000     # selection rounds to train a model when --model is not given
   initial_deficit: 50.0
+  scenario: config/scenarios/cooperative.yaml   # the simulated user both users start from
   user_delay_min: 2.0    # s before the user brings the requested stimulus
   user_delay_max: 8.0
+  user_patience: 20.0    # s a stimulus stays if Mini never takes it
   learning: true         # keep learning online during the run
   mean_from: 60          # well-being mean over steps [mean_from, steps)
   # Baselines (docs/model.md): trained, untrained, random positive weights and an oracle
-  # (largest active deficit) on the same run seeds, with the paper's user and with a user
-  # who shows several stimuli at once (the one asked for, and each other one with
-  # offer_probability), comes back visit_gap_min..max s after the robot asks, and takes
-  # everything back when the action is over. 0 seeds: no baselines.
+  # (the arbiter's largest_deficit policy) on the same run seeds, with the paper's user and
+  # with a user who shows several stimuli at once (the one asked for, and each other one
+  # with offer_probability, one object on the RFID reader), comes visit_gap_min..max s
+  # after the robot asks, and takes everything back once an action has finished.
+  # 0 seeds: no baselines (the Fig. 8 run alone).
   seeds: 10
   offer_probability: 0.5
   visit_gap_min: 20.0    # s
