@@ -267,6 +267,8 @@ class Subscription:
             self.zenoh_sub.undeclare()
             self.zenoh_sub = None
         self.bus._subs.discard(self)
+        if self.bus.hub is not None:
+            self.bus.hub.remove(self)
 
 
 #: per vocabulary (by identity), validated messages by (model, payload), shared by the
@@ -300,9 +302,11 @@ class Mailbox:
 
     def __init__(self, loop: asyncio.AbstractEventLoop, stats: BusStats, log,
                  decode: Callable[[str, bytes, type], Any] | None = None,
-                 direct: Callable[[Subscription, Any, str], Awaitable[None] | None] | None = None) -> None:
+                 direct: Callable[[Subscription, Any, str], Awaitable[None] | None] | None = None,
+                 check: Callable[[str, Any], Any] | None = None) -> None:
         self._loop, self._stats, self._log = loop, stats, log
         self._decode = decode
+        self._check = check  # a message validated by its local publisher (minibus.localbus): guard only
         # hands an accepted entry of a sync handler to it at once when the consumer is idle
         # (nothing queued, nothing running): one loop iteration less per message, same order
         self._direct = direct
@@ -316,9 +320,10 @@ class Mailbox:
         self._inbox: collections.deque[tuple] = collections.deque()
         self._scheduled = False
 
-    def post(self, sub: Subscription | None, item: Any, key: str) -> None:
-        """Called on a Zenoh thread; never blocks, never raises."""
-        self._inbox.append((sub, item, key))
+    def post(self, sub: Subscription | None, item: Any, key: str, local: bool = False) -> None:
+        """Called on a Zenoh thread; never blocks, never raises. ``local``: ``item`` is a
+        message already validated by a publisher of this process (:mod:`minibus.localbus`)."""
+        self._inbox.append((sub, item, key, local))
         if self._scheduled:  # a drain is pending: it will take this entry too
             return
         self._scheduled = True
@@ -342,11 +347,15 @@ class Mailbox:
             self._scheduled = True
             self._loop.call_soon(self._drain)  # after whatever else is ready (the consumer, signals)
 
-    def _accept(self, sub: Subscription | None, item: Any, key: str) -> None:
+    def post_local(self, sub: Subscription, msg: Any, key: str) -> None:
+        """Hand over a message validated on publish by this process (the loop's thread)."""
+        self.post(sub, msg, key, True)
+
+    def _accept(self, sub: Subscription | None, item: Any, key: str, local: bool = False) -> None:
         if self._closed:
             return
         if self._decode is not None and sub is not None and sub.kind == "message":
-            item = self._decode(key, item, sub.model)
+            item = self._check(key, item) if local and self._check is not None else self._decode(key, item, sub.model)
             if item is None:  # rejected (counted and logged by decode)
                 return
         if self._idle and self._direct is not None and sub is not None and not sub.is_async and not self._queue:
@@ -547,13 +556,17 @@ class Bus:
         #: for buses on the process's own router session (minibus.inprocess): local puts
         #: cannot stall, and a put from the loop's thread skips the self-pipe on delivery
         self.publish_thread = True
+        #: the process's :class:`~minibus.localbus.LocalHub` when buses share one session
+        #: (minibus.inprocess): local subscribers are served without Zenoh, remote ones over it
+        self.hub: Any = None
+        self.last_reason: str | None = None  #: why the last :meth:`validate` refused a payload
 
     # lifecycle
     async def start(self) -> None:
         if self._mailbox is not None:
             return
         loop = asyncio.get_running_loop()
-        self._mailbox = Mailbox(loop, self.stats, self.log, self.decode, self._dispatch)
+        self._mailbox = Mailbox(loop, self.stats, self.log, self.decode, self._dispatch, self._check_local)
         self._task = loop.create_task(self._mailbox.run(self._deliver), name="bus-mailbox")
 
     async def close(self) -> None:
@@ -571,7 +584,8 @@ class Bus:
             self._sender = None
         for pub in self._publishers.values():
             try:
-                pub.undeclare()
+                if pub is not None:
+                    pub.undeclare()
             except Exception:
                 pass
         self._publishers.clear()
@@ -596,11 +610,22 @@ class Bus:
         default for ``put`` is to drop): a lost tick, acknowledgement or command would
         stall a lock-stepped run or make it differ from the same run with the same seed.
         """
+        if self.hub is not None:  # buses sharing a session: local subscribers served directly
+            self.hub.publish(self, key, msg)
+            return
         pub = self._publishers.get(key)
         if pub is None:
             pub = self._publishers[key] = self.session.declare_publisher(
                 key, congestion_control=zenoh.CongestionControl.BLOCK)
-        self._put(pub, msg.model_dump_json(), key)
+        self._put(pub, type(msg).__pydantic_serializer__.to_json(msg), key)
+
+    def _remote_publisher(self, key: str):
+        """The publisher of ``key`` for other sessions only (a bus of a :class:`LocalHub`)."""
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self._publishers[key] = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK, allowed_destination=zenoh.Locality.REMOTE)
+        return pub
 
     def _put(self, pub, payload: bytes | str, key: str) -> None:
         """Put ``payload`` with ``pub`` (anything with a ``put``), through the sender thread
@@ -620,6 +645,12 @@ class Bus:
             if n & (n - 1) == 0:
                 self.log.warning("publish_stalled", key=key, pending=self._sender.max_pending, dropped=n)
 
+    def wants(self, key: str) -> bool:
+        """Whether a message on ``key`` may reach a subscriber (always, but for a bus of a
+        :class:`~minibus.localbus.LocalHub` that knows no one listens): a heartbeat nobody
+        can hear need not be built."""
+        return self.hub is None or self.hub.wants(key)
+
     def discard_pending(self) -> int:
         """Drop what :meth:`publish` was asked for but has not sent yet (e.g. the ticks of a
         clock that stops: none may go out after its stop); return how many."""
@@ -628,6 +659,9 @@ class Bus:
     def publish_raw(self, key: str, payload: bytes | str) -> None:
         """Publish bytes as they are (tools and tests that inject raw payloads), in order
         with :meth:`publish`."""
+        if self.hub is not None:
+            self.hub.publish_raw(self, key, payload.encode() if isinstance(payload, str) else bytes(payload))
+            return
         self._put(_RawPut(self.session, key), payload, key)
 
     # subscribe
@@ -651,7 +685,12 @@ class Bus:
             item = payload.to_bytes() if cap is None or len(payload) <= cap else _Oversize(len(payload))
             post(sub, item, str(sample.key_expr) if wildcard else key)
 
-        sub.zenoh_sub = self.session.declare_subscriber(key, _inline(on_sample))
+        if self.hub is not None:  # local publishers deliver themselves: Zenoh brings only remote samples
+            sub.zenoh_sub = self.session.declare_subscriber(key, _inline(on_sample),
+                                                            allowed_origin=zenoh.Locality.REMOTE)
+            self.hub.add(sub)
+        else:
+            sub.zenoh_sub = self.session.declare_subscriber(key, _inline(on_sample))
         self._subs.add(sub)
         return sub
 
@@ -722,7 +761,7 @@ class Bus:
                 ckey = (model, payload)
                 msg = decoded.get(ckey)
                 if msg is None:
-                    msg = model.model_validate_json(payload, context=self._context)
+                    msg = model.__pydantic_validator__.validate_json(payload, context=self._context)
                     if len(decoded) >= _DECODED_MAX:
                         decoded.clear()
                     decoded[ckey] = msg
@@ -730,12 +769,30 @@ class Bus:
                 if reason is None:
                     return msg
         except ValidationError as exc:
-            err = exc.errors(include_url=False)[0]
-            where = ".".join(str(p) for p in err.get("loc", ())) or "payload"
-            reason = f"{where}: {err.get('msg')}" + (f" (+{exc.error_count() - 1} more)" if exc.error_count() > 1 else "")
+            reason = _reason(exc)
         except Exception as exc:  # noqa: BLE001 - any undecodable payload is a reject
             reason = f"undecodable payload: {exc}"
         self.reject(key, model.__name__, reason)
+        return None
+
+    def validate(self, key: str, payload: bytes, model: type[M]) -> M | None:
+        """``payload`` validated as ``model`` with this bus's vocabulary, or ``None`` (the
+        reason in :attr:`last_reason`; nothing counted or logged): the validation a
+        :class:`~minibus.localbus.LocalHub` runs once on publish."""
+        try:
+            return model.__pydantic_validator__.validate_json(payload, context=self._context)
+        except ValidationError as exc:
+            self.last_reason = _reason(exc)
+        except Exception as exc:  # noqa: BLE001
+            self.last_reason = f"undecodable payload: {exc}"
+        return None
+
+    def _check_local(self, key: str, msg: Message) -> Message | None:
+        """A message validated on publish in this process: only this bus's ``guard``."""
+        reason = self.guard(msg) if self.guard is not None else None
+        if reason is None:
+            return msg
+        self.reject(key, type(msg).__name__, reason)
         return None
 
     def reject(self, key: str, what: str, reason: str) -> None:
@@ -788,9 +845,16 @@ class Bus:
 
     def pending(self) -> int:
         """Messages received and not yet handed to their handlers."""
-        return self._mailbox.pending() if self._mailbox is not None else 0
+        local = self.hub.pending() if self.hub is not None else 0  # the process's local deliveries (an upper bound)
+        return local + (self._mailbox.pending() if self._mailbox is not None else 0)
 
     def _require_started(self) -> Mailbox:
         if self._mailbox is None:
             raise RuntimeError("Bus.start() must be awaited before subscribing")
         return self._mailbox
+
+
+def _reason(exc: ValidationError) -> str:
+    err = exc.errors(include_url=False)[0]
+    where = ".".join(str(p) for p in err.get("loc", ())) or "payload"
+    return f"{where}: {err.get('msg')}" + (f" (+{exc.error_count() - 1} more)" if exc.error_count() > 1 else "")

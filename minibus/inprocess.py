@@ -38,6 +38,7 @@ import numpy as np
 
 from minibus.bus import Bus, open_session
 from minibus.clock import Clock
+from minibus.localbus import LocalHub
 from minibus.config import RuntimeConfig, default_config_path, parse_runtime, read_yaml, vocabulary_of
 from minibus.errors import UserError
 from minibus.log import configure, get_logger
@@ -97,6 +98,7 @@ class InProcess:
         self.log = get_logger(service="inprocess", robot_id=config.robot_id)
         self.error: str | None = None
         self.session = None
+        self.hub: LocalHub | None = None
         #: robot-steps and wall seconds after every robot's first ``warm_step`` steps
         self.steady: tuple[int, float] | None = None
         self.warm_step = min(20, max(1, (steps or 0) // 5))
@@ -154,6 +156,7 @@ class InProcess:
                 pass
         settings = self.config.bus
         self.session = open_session(settings, "router" if settings.mode == "embedded" else "service")
+        self.hub = LocalHub(self.session)  # the services' messages to each other never go through Zenoh
         started: list[tuple[RobotRun, Service]] = []
         try:
             for robot in self.robots:
@@ -199,6 +202,8 @@ class InProcess:
             for robot in self.robots:
                 for bus in robot.buses:
                     await bus.close()
+            if self.hub is not None:
+                self.hub.close()
             if self.session is not None and not self.session.is_closed():
                 self.session.close()
             for sig in signals:
@@ -233,6 +238,7 @@ class InProcess:
         # on the process's own router a put cannot stall on a network link: put from the
         # loop's thread (no sender thread; delivery then skips the self-pipe)
         bus.publish_thread = self.config.bus.mode != "embedded"
+        bus.hub = self.hub
         return bus
 
     def summaries(self) -> dict[str, dict]:

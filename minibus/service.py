@@ -250,10 +250,8 @@ class Service:
         """Tell the lock-step clock this service has finished its phase of ``step``."""
         if self._ack_key is None:
             self._ack_key = self.keys.clock_ack(self.name)
-        # built without re-validating what is already valid (a checked service name, the
-        # step of a validated tick, a config-checked phase); the clock validates it on receipt
-        self.bus.publish(self._ack_key, TickAck.model_construct(service=self.name, step=int(step),
-                                                                phase=int(self.phase)))
+        # validated as it is built (pydantic-core: quicker than model_construct's Python)
+        self.bus.publish(self._ack_key, TickAck(service=self.name, step=int(step), phase=int(self.phase)))
         self.acked_step = max(self.acked_step, step)
 
     def rng(self, salt: str = ""):
@@ -319,7 +317,9 @@ class Service:
     async def _beat(self) -> None:
         while True:
             await asyncio.sleep(self.ctx.health_period)
-            self.bus.publish(self.keys.health(self.name), self.health())
+            key = self.keys.health(self.name)
+            if self.bus.wants(key):  # in one process with no one listening: nothing to build
+                self.bus.publish(key, self.health())
 
 
 def _first_error(exc: ValidationError) -> str:

@@ -58,30 +58,56 @@ def _bad(x: float, bound: float) -> bool:
     return not math.isfinite(x) or abs(x) > bound
 
 
+def _feedback(msg: Any, s: TrustSettings) -> str | None:
+    if _bad(msg.reward, s.max_reward):
+        return f"reward {msg.reward!r} is outside ±{s.max_reward:g}"
+    return None
+
+
+def _motivation(msg: Any, s: TrustSettings) -> str | None:
+    for field in ("intensities", "anticipation"):
+        for action, x in getattr(msg, field).items():
+            if _bad(x, s.max_intensity):
+                return f"{field}.{action} {x!r} is outside ±{s.max_intensity:g}"
+    return None
+
+
+def _decision(msg: Any, s: TrustSettings) -> str | None:
+    if _bad(msg.intensity, s.max_intensity):
+        return f"intensity {msg.intensity!r} is outside ±{s.max_intensity:g}"
+    return None
+
+
+def _dopamine(msg: Any, s: TrustSettings) -> str | None:
+    for field in ("dopamine", "expected_reward", "value", "reward_dopamine", "pleasure"):
+        if _bad(getattr(msg, field), s.max_intensity):
+            return f"{field} {getattr(msg, field)!r} is outside ±{s.max_intensity:g}"
+    return None
+
+
+def _action_status(msg: Any, s: TrustSettings) -> str | None:
+    for process, x in msg.effect.items():
+        if not math.isfinite(x) or x < 0 or x > s.max_effect:
+            return f"effect.{process} {x!r} is outside 0..{s.max_effect:g}"
+    return None
+
+
+#: the value bounds of each message type, by class name (the others have none but the step)
+_VALUES = {"Feedback": _feedback, "Motivation": _motivation, "Decision": _decision, "Dopamine": _dopamine,
+           "ActionStatus": _action_status}
+_BY_CLASS: dict[type, Any] = {}
+
+
 def check(msg: Any, current_step: int | None, s: TrustSettings) -> str | None:
     """Why ``msg`` is implausible for a service at ``current_step`` (``None``: it is not)."""
     step = getattr(msg, "step", None)
     if step is not None and current_step is not None and abs(step - current_step) > s.step_window:
         return f"step {step} is outside {current_step} ± {s.step_window}"
-    name = type(msg).__name__
-    if name == "Feedback" and _bad(msg.reward, s.max_reward):
-        return f"reward {msg.reward!r} is outside ±{s.max_reward:g}"
-    if name == "Motivation":
-        for field in ("intensities", "anticipation"):
-            for action, x in getattr(msg, field).items():
-                if _bad(x, s.max_intensity):
-                    return f"{field}.{action} {x!r} is outside ±{s.max_intensity:g}"
-    if name == "Decision" and _bad(msg.intensity, s.max_intensity):
-        return f"intensity {msg.intensity!r} is outside ±{s.max_intensity:g}"
-    if name == "Dopamine":
-        for field in ("dopamine", "expected_reward", "value", "reward_dopamine", "pleasure"):
-            if _bad(getattr(msg, field), s.max_intensity):
-                return f"{field} {getattr(msg, field)!r} is outside ±{s.max_intensity:g}"
-    if name == "ActionStatus":
-        for process, x in msg.effect.items():
-            if not math.isfinite(x) or x < 0 or x > s.max_effect:
-                return f"effect.{process} {x!r} is outside 0..{s.max_effect:g}"
-    return None
+    cls = type(msg)
+    values = _BY_CLASS.get(cls, _VALUES)
+    if values is _VALUES:  # first message of this class: look its checks up once
+        values = _BY_CLASS[cls] = _VALUES.get(cls.__name__)
+    return values(msg, s) if values is not None else None
 
 
 class RateLimiter:

@@ -1,0 +1,174 @@
+"""Delivery between the buses of one process without a round trip through Zenoh.
+
+In a one-process robot (:mod:`minibus.inprocess`) every service has its own
+:class:`~minibus.bus.Bus` on one shared Zenoh session. Put through Zenoh, each message
+would be serialised, put, handed back by Zenoh's local routing to each subscriber of the
+process as a sample, copied out and looked up (or validated) per subscriber. A
+:class:`LocalHub` shared by those buses delivers instead:
+
+- **Local subscribers** get the message from :meth:`LocalHub.publish` directly, in
+  publication order, through each bus's mailbox (the same hand-over, queue, policies and
+  handler order as a sample from Zenoh). The message is validated **once, on publish**:
+  its JSON goes through the subscriber model's validator with the robot's vocabulary,
+  exactly as a sample from the network would, and every local subscriber that expects
+  that model shares the validated object (messages are immutable). An invalid message
+  is a reject of each receiving bus, as over the network. Each bus still runs its own
+  plausibility ``guard`` (:mod:`minibus.trust`).
+- **Remote subscribers** (``minibus echo``, ``record``, ``view`` on another session) get
+  the same bytes over Zenoh: the buses' publishers are declared with
+  ``allowed_destination=REMOTE`` and their subscribers with ``allowed_origin=REMOTE``, so
+  nothing is delivered twice; a sample from another session is validated like every
+  message from the network. Whether any remote subscriber matches the robots' keys is
+  kept by one matching listener on ``mini/**``: while none does, nothing is put (and
+  publishers are declared only when first needed), so an unobserved run declares no
+  per-key publisher at all.
+
+Key matching is Zenoh's (``KeyExpr.intersects``), computed once per published key and
+cached until a subscription of the hub is added or removed.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import asyncio
+import collections
+
+import zenoh
+
+from minibus.keys import ROOT
+
+if TYPE_CHECKING:  # pragma: no cover
+    from minibus.bus import Bus, Subscription
+
+REMOTE = zenoh.Locality.REMOTE
+
+
+class LocalHub:
+    """The local subscriptions of the buses sharing one session, and remote interest."""
+
+    DRAIN_BATCH = 4096  #: entries handed over per turn of the loop at most
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.session = session
+        # local deliveries not yet accepted by their mailboxes, in publication order: one
+        # loop callback hands over all of them (instead of one per receiving mailbox)
+        self._inbox: collections.deque[tuple] = collections.deque()
+        self._scheduled = False
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._subs: dict[int, "Subscription"] = {}  # by id, in the order they were made
+        self._routes: dict[str, list["Subscription"]] = {}
+        self._exprs: dict[int, zenoh.KeyExpr] = {}
+        self.remote = False  #: some subscriber of another session matches ``mini/**``
+        self._watch = session.declare_publisher(f"{ROOT}/**", allowed_destination=REMOTE)
+        self._listener = self._watch.declare_matching_listener(self._on_matching)
+        self.remote = bool(self._watch.matching_status.matching)
+
+    def _on_matching(self, status) -> None:  # on a Zenoh thread: one attribute write
+        self.remote = bool(status.matching)
+
+    # subscriptions
+    def add(self, sub: "Subscription") -> None:
+        self._subs[id(sub)] = sub
+        self._exprs[id(sub)] = zenoh.KeyExpr(sub.key)
+        self._routes.clear()
+
+    def remove(self, sub: "Subscription") -> None:
+        if self._subs.pop(id(sub), None) is not None:
+            self._exprs.pop(id(sub), None)
+            self._routes.clear()
+
+    def route(self, key: str) -> list["Subscription"]:
+        """The local subscriptions a message on ``key`` reaches, in subscription order."""
+        subs = self._routes.get(key)
+        if subs is None:
+            expr = zenoh.KeyExpr(key)
+            subs = self._routes[key] = [s for i, s in self._subs.items() if self._exprs[i].intersects(expr)]
+        return subs
+
+    def wants(self, key: str) -> bool:
+        """Whether a message on ``key`` would reach anyone (here or on another session)."""
+        return self.remote or bool(self.route(key))
+
+    # publishing
+    def publish(self, bus: "Bus", key: str, msg: Any) -> None:
+        """Deliver ``msg`` to the local subscribers of ``key`` and, if anyone outside
+        listens, put it on Zenoh; in publication order for each subscriber."""
+        subs = self.route(key)
+        if not subs and not self.remote:
+            bus._publishers.setdefault(key, None)  # published here (minibus graph), nothing to send
+            bus.stats.msgs_out += 1
+            return
+        payload = type(msg).__pydantic_serializer__.to_json(msg)
+        if self.remote:
+            bus._put(bus._remote_publisher(key), payload, key)
+        else:
+            bus._publishers.setdefault(key, None)
+            bus.stats.msgs_out += 1
+        self._deliver(subs, key, payload, type(msg))
+
+    def publish_raw(self, bus: "Bus", key: str, payload: bytes) -> None:
+        """Raw bytes (tools and tests): put for remote subscribers, and validated by each
+        local subscriber's bus like a sample from the network."""
+        if self.remote:
+            bus._put(_RemotePut(self.session, key), payload, key)
+        else:
+            bus.stats.msgs_out += 1
+        for sub in self.route(key):
+            mailbox = sub.bus._mailbox
+            if mailbox is not None:
+                mailbox.post(sub, payload, key)
+
+    def _deliver(self, subs: list["Subscription"], key: str, payload: bytes, cls: type) -> None:
+        shared: dict[type, Any] = {}  # model -> the message validated once (None: rejected)
+        for sub in subs:
+            bus, mailbox = sub.bus, sub.bus._mailbox
+            if mailbox is None:
+                continue
+            model = sub.model
+            if model not in shared:
+                shared[model] = bus.validate(key, payload, model)
+            msg = shared[model]
+            if msg is None:
+                bus.reject(key, model.__name__, bus.last_reason)
+                continue
+            self._inbox.append((mailbox, sub, msg, key))
+        if not self._scheduled and self._inbox:
+            self._scheduled = True
+            if self._loop is None:
+                self._loop = asyncio.get_running_loop()
+            self._loop.call_soon(self._drain)
+
+    def _drain(self) -> None:
+        self._scheduled = False
+        inbox = self._inbox
+        for _ in range(min(len(inbox), self.DRAIN_BATCH)):  # what was there when the drain began
+            mailbox, sub, msg, key = inbox.popleft()
+            mailbox._accept(sub, msg, key, True)
+        if inbox and not self._scheduled:
+            self._scheduled = True
+            self._loop.call_soon(self._drain)
+
+    def pending(self) -> int:
+        """Local deliveries not yet handed to their mailboxes."""
+        return len(self._inbox)
+
+    def close(self) -> None:
+        for entity in (self._listener, self._watch):
+            try:
+                entity.undeclare()
+            except Exception:  # noqa: BLE001 - gone with the session
+                pass
+        self._subs.clear()
+        self._routes.clear()
+        self._inbox.clear()
+
+
+class _RemotePut:
+    __slots__ = ("session", "key")
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self.session, self.key = session, key
+
+    def put(self, payload: bytes | str) -> None:
+        self.session.put(self.key, payload, allowed_destination=REMOTE)
