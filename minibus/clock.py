@@ -76,6 +76,8 @@ class Clock(Service):
         self.elapsed: float | None = None  # wall seconds the lock-stepped steps took
         self.phase_seconds: dict[int, float] = {}  # of which, per phase
         self.on_phase: Callable[[int, float], None] | None = None  # (phase, wall seconds) per phase of a step
+        self._done: asyncio.Future | None = None  # sim: set when the lock-stepped run is over
+        self._tick_out: Tick | None = None  # sim: the tick in flight
 
     def publications(self) -> list[str]:
         return [self.keys.clock_tick("*")]
@@ -101,6 +103,8 @@ class Clock(Service):
             self.phases[phase] -= names
         self.expected -= names
         self._ack_event.set()
+        if self._done is not None:
+            self._advance()
         self._alive_event.set()
 
     def current_step(self) -> int | None:
@@ -112,6 +116,8 @@ class Clock(Service):
         if ack.step == self.step and ack.service in self.phases.get(ack.phase, ()):
             self._acks.setdefault((ack.step, ack.phase), set()).add(ack.service)
             self._ack_event.set()
+            if self._done is not None:  # sim: the last ack of a phase sends the next tick
+                self._advance()
 
     def on_alive(self, key: str, alive: bool) -> None:
         name = self.keys.service_of(key, "alive")
@@ -167,31 +173,77 @@ class Clock(Service):
             self.error = f"stepped services never came up: {', '.join(missing)}"
             self.log.error("clock_startup_timeout", missing=missing)
             return
-        steps = self.params.steps or 1
+        # Lock-stepped: the acknowledgement that completes a phase publishes the next tick
+        # at once, in the handler that received it (:meth:`_advance`), so a phase costs no
+        # wake-up of this task; the task only watches the deadline of the tick in flight,
+        # re-sends it when its acknowledgements are late, and fails the run after
+        # ``max_resends``.
         loop = asyncio.get_running_loop()
+        self._steps = self.params.steps or 1
+        self._order = list(self.phases)
+        self._done = loop.create_future()
         started = loop.time()
-        while self.step < steps and not self._stopping:
-            for phase, names in self.phases.items():
-                tick = self.tick(phase)
-                phase_start = loop.time()
-                for attempt in range(self.params.max_resends + 1):
-                    self.publish(self.keys.clock_tick(tick.phase), tick)
-                    if await self._wait(lambda: self._acked(tick), self._ack_event, self.params.ack_timeout):
-                        break
-                    waiting = sorted(names - self._acks.get((tick.step, phase), set()))
-                    self.log.warning("tick_resent", step=tick.step, phase=phase, waiting_for=waiting)
-                else:
-                    self.error = (f"step {tick.step} never completed: no acknowledgement from "
-                                  f"{', '.join(waiting)} after {self.params.max_resends} resends")
-                    return
-                self.phase_seconds[phase] = self.phase_seconds.get(phase, 0.0) + loop.time() - phase_start
-                if self.on_phase is not None:
-                    self.on_phase(phase, loop.time() - phase_start)
-                self._acks.pop((tick.step, phase), None)
-            self.step += 1
+        if self.step < self._steps and not self._stopping:
+            self._pi = 0
+            self._begin_phase(loop.time())
+            self._advance()
+        else:
+            self._done.set_result(None)
+        timeout = self.params.ack_timeout
+        while not self._done.done():
+            delay = self._sent_at + timeout - loop.time()
+            if delay > 0:
+                try:
+                    async with asyncio.timeout(delay):  # see _wait: not wait_for
+                        await asyncio.shield(self._done)
+                except TimeoutError:
+                    pass
+                continue
+            tick = self._tick_out
+            waiting = sorted(self.phases[tick.phase] - self._acks.get((tick.step, tick.phase), set()))
+            self.log.warning("tick_resent", step=tick.step, phase=tick.phase, waiting_for=waiting)
+            self._attempt += 1
+            if self._attempt > self.params.max_resends:
+                self.error = (f"step {tick.step} never completed: no acknowledgement from "
+                              f"{', '.join(waiting)} after {self.params.max_resends} resends")
+                self._done.cancel()
+                return
+            self._sent_at = loop.time()
+            self.publish(self.keys.clock_tick(tick.phase), tick)
+        self._done = None
         self.elapsed = loop.time() - started
         self.log.info("clock_finished", steps=self.step, seconds=round(self.elapsed, 3),
                       phases={p: round(x, 3) for p, x in self.phase_seconds.items()})
+
+    def _begin_phase(self, now: float) -> None:
+        """Publish the tick of the current phase (sim)."""
+        tick = self._tick_out = self.tick(self._order[self._pi])
+        self._phase_start = self._sent_at = now
+        self._attempt = 0
+        self.publish(self.keys.clock_tick(tick.phase), tick)
+
+    def _advance(self) -> None:
+        """Move on while the phase in flight is acknowledged (sim): the next phase's tick,
+        or the next step's, or the end of the run."""
+        done = self._done
+        if done is None or done.done() or self._stopping:  # a stopped clock ticks no more
+            return
+        loop = asyncio.get_running_loop()
+        while self._acked(self._tick_out):
+            phase = self._tick_out.phase
+            now = loop.time()
+            self.phase_seconds[phase] = self.phase_seconds.get(phase, 0.0) + now - self._phase_start
+            if self.on_phase is not None:
+                self.on_phase(phase, now - self._phase_start)
+            self._acks.pop((self.step, phase), None)
+            self._pi += 1
+            if self._pi == len(self._order):
+                self._pi = 0
+                self.step += 1
+                if self.step >= self._steps or self._stopping:
+                    done.set_result(None)
+                    return
+            self._begin_phase(now)
 
     @staticmethod
     async def _wait(cond, event: asyncio.Event, timeout: float) -> bool:

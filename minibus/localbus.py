@@ -29,6 +29,7 @@ cached until a subscription of the hub is added or removed.
 
 from __future__ import annotations
 
+import typing
 from typing import TYPE_CHECKING, Any
 
 import asyncio
@@ -42,6 +43,32 @@ if TYPE_CHECKING:  # pragma: no cover
     from minibus.bus import Bus, Subscription
 
 REMOTE = zenoh.Locality.REMOTE
+
+
+def _checks_vocabulary(annotation: Any) -> bool:
+    """Whether a field's type carries a vocabulary check anywhere inside it."""
+    for meta in getattr(annotation, "__metadata__", ()):
+        if hasattr(getattr(meta, "func", None), "vocabulary_kind"):
+            return True
+    return any(_checks_vocabulary(arg) for arg in typing.get_args(annotation))
+
+
+_SELF_VALID: dict[type, bool] = {}
+
+
+def self_valid(cls: type) -> bool:
+    """Whether an instance of ``cls`` built by its constructor is exactly what validating
+    its JSON would give: no field's check depends on the robot's vocabulary (the
+    constructor cannot see it). Such a message published in this process is not validated
+    again for its local subscribers (this process builds messages through their
+    constructors; ``model_construct`` would bypass the checks)."""
+    known = _SELF_VALID.get(cls)
+    if known is None:
+        known = _SELF_VALID[cls] = not any(
+            _checks_vocabulary(f.annotation) or any(hasattr(getattr(m, "func", None), "vocabulary_kind")
+                                                    for m in f.metadata)
+            for f in cls.model_fields.values())
+    return known
 
 
 class LocalHub:
@@ -95,17 +122,27 @@ class LocalHub:
         """Deliver ``msg`` to the local subscribers of ``key`` and, if anyone outside
         listens, put it on Zenoh; in publication order for each subscriber."""
         subs = self.route(key)
-        if not subs and not self.remote:
-            bus._publishers.setdefault(key, None)  # published here (minibus graph), nothing to send
-            bus.stats.msgs_out += 1
-            return
-        payload = type(msg).__pydantic_serializer__.to_json(msg)
-        if self.remote:
+        cls = type(msg)
+        remote = self.remote
+        if remote:
+            payload = cls.__pydantic_serializer__.to_json(msg)
             bus._put(bus._remote_publisher(key), payload, key)
         else:
-            bus._publishers.setdefault(key, None)
+            bus._publishers.setdefault(key, None)  # published here (minibus graph); nothing to send
             bus.stats.msgs_out += 1
-        self._deliver(subs, key, payload, type(msg))
+            if not subs:
+                return
+            payload = None
+        if self_valid(cls):  # validated when it was built; no vocabulary to check
+            for sub in subs:
+                if sub.model is not cls:
+                    break
+            else:
+                self._hand_over(subs, key, msg)
+                return
+        if payload is None:
+            payload = cls.__pydantic_serializer__.to_json(msg)
+        self._deliver(subs, key, payload)
 
     def publish_raw(self, bus: "Bus", key: str, payload: bytes) -> None:
         """Raw bytes (tools and tests): put for remote subscribers, and validated by each
@@ -119,7 +156,21 @@ class LocalHub:
             if mailbox is not None:
                 mailbox.post(sub, payload, key)
 
-    def _deliver(self, subs: list["Subscription"], key: str, payload: bytes, cls: type) -> None:
+    def _hand_over(self, subs: list["Subscription"], key: str, msg: Any) -> None:
+        for sub in subs:
+            mailbox = sub.bus._mailbox
+            if mailbox is not None:
+                self._inbox.append((mailbox, sub, msg, key))
+        self._schedule()
+
+    def _schedule(self) -> None:
+        if not self._scheduled and self._inbox:
+            self._scheduled = True
+            if self._loop is None:
+                self._loop = asyncio.get_running_loop()
+            self._loop.call_soon(self._drain)
+
+    def _deliver(self, subs: list["Subscription"], key: str, payload: bytes) -> None:
         shared: dict[type, Any] = {}  # model -> the message validated once (None: rejected)
         for sub in subs:
             bus, mailbox = sub.bus, sub.bus._mailbox
@@ -133,11 +184,7 @@ class LocalHub:
                 bus.reject(key, model.__name__, bus.last_reason)
                 continue
             self._inbox.append((mailbox, sub, msg, key))
-        if not self._scheduled and self._inbox:
-            self._scheduled = True
-            if self._loop is None:
-                self._loop = asyncio.get_running_loop()
-            self._loop.call_soon(self._drain)
+        self._schedule()
 
     def _drain(self) -> None:
         self._scheduled = False

@@ -50,6 +50,7 @@ def _known(kind: str):
                 raise ValueError(f"unknown {_SINGULAR[kind]} {name!r}; known: {sorted(known)}")
         return value
 
+    check.vocabulary_kind = kind  # marks a field the vocabulary checks (minibus.localbus looks for it)
     return AfterValidator(check)
 
 

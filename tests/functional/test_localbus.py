@@ -104,3 +104,15 @@ async def test_a_hub_knows_when_nothing_can_hear_a_key(router):
         for bus in (pub, ticks):
             await bus.close()
         hub.close()
+
+
+def test_only_messages_without_vocabulary_checks_skip_validation_on_publish():
+    """A message whose fields the vocabulary checks must be validated with it even when
+    this process built it (its constructor cannot see the vocabulary); the others need not."""
+    from minibus import schemas
+    from minibus.localbus import self_valid
+
+    assert self_valid(schemas.Tick) and self_valid(schemas.TickAck) and self_valid(schemas.Health)
+    for cls in (schemas.Stimulus, schemas.Motivation, schemas.Decision, schemas.Dopamine,
+                schemas.HomeostasisState, schemas.ActionCommand, schemas.ActionStatus, schemas.Perception):
+        assert not self_valid(cls), cls.__name__
