@@ -23,8 +23,8 @@ process as a sample, copied out and looked up (or validated) per subscriber. A
   publishers are declared only when first needed), so an unobserved run declares no
   per-key publisher at all.
 
-Key matching is Zenoh's (``KeyExpr.intersects``), computed once per published key and
-cached until a subscription of the hub is added or removed.
+Key matching is Zenoh's (``KeyExpr.intersects``), computed once per published key; a
+subscription added or removed later updates the cached routes it matches.
 """
 
 from __future__ import annotations
@@ -86,6 +86,8 @@ class LocalHub:
         self._subs: dict[int, "Subscription"] = {}  # by id, in the order they were made
         self._routes: dict[str, list["Subscription"]] = {}
         self._exprs: dict[int, zenoh.KeyExpr] = {}
+        self._member: dict[int, list[str]] = {}  # by subscription: the cached routes it is in
+        self._spaces: dict[str, dict[int, "Subscription"]] = {}  # by robot segment (see _space)
         self.remote = False  #: some subscriber of another session matches ``mini/**``
         self._watch = session.declare_publisher(f"{ROOT}/**", allowed_destination=REMOTE)
         self._listener = self._watch.declare_matching_listener(self._on_matching)
@@ -95,22 +97,50 @@ class LocalHub:
         self.remote = bool(status.matching)
 
     # subscriptions
+    @staticmethod
+    def _space(key: str) -> str:
+        """The robot segment of a key (``mini/<robot>/...``), or ``*`` when it has a wildcard
+        there (it may match any robot's keys)."""
+        parts = key.split("/", 2)
+        space = parts[1] if len(parts) > 1 else ""
+        return "*" if "*" in space or "$" in space or parts[0] != ROOT else space
+
     def add(self, sub: "Subscription") -> None:
+        expr = zenoh.KeyExpr(sub.key)
         self._subs[id(sub)] = sub
-        self._exprs[id(sub)] = zenoh.KeyExpr(sub.key)
-        self._routes.clear()
+        self._exprs[id(sub)] = expr
+        self._spaces.setdefault(self._space(sub.key), {})[id(sub)] = sub
+        self._member[id(sub)] = member = []
+        for key, subs in self._routes.items():  # the newest subscription comes last, as in route()
+            if expr.intersects(zenoh.KeyExpr(key)):
+                subs.append(sub)
+                member.append(key)
 
     def remove(self, sub: "Subscription") -> None:
         if self._subs.pop(id(sub), None) is not None:
             self._exprs.pop(id(sub), None)
-            self._routes.clear()
+            self._spaces.get(self._space(sub.key), {}).pop(id(sub), None)
+            for key in self._member.pop(id(sub), ()):
+                subs = self._routes.get(key)
+                if subs is not None and sub in subs:
+                    subs.remove(sub)
 
     def route(self, key: str) -> list["Subscription"]:
         """The local subscriptions a message on ``key`` reaches, in subscription order."""
         subs = self._routes.get(key)
         if subs is None:
             expr = zenoh.KeyExpr(key)
-            subs = self._routes[key] = [s for i, s in self._subs.items() if self._exprs[i].intersects(expr)]
+            space = self._space(key)
+            # only the subscriptions of the key's robot, and those with a wildcard for the
+            # robot, can match: a fleet's first publication on a key does not scan every robot
+            if space == "*":
+                candidates = self._subs
+            else:
+                own, wild = self._spaces.get(space, {}), self._spaces.get("*", {})
+                candidates = own if not wild else {i: self._subs[i] for i in self._subs if i in own or i in wild}
+            subs = self._routes[key] = [s for i, s in candidates.items() if self._exprs[i].intersects(expr)]
+            for sub in subs:
+                self._member[id(sub)].append(key)
         return subs
 
     def wants(self, key: str) -> bool:
@@ -208,6 +238,8 @@ class LocalHub:
                 pass
         self._subs.clear()
         self._routes.clear()
+        self._member.clear()
+        self._spaces.clear()
         self._inbox.clear()
 
 

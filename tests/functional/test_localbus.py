@@ -116,3 +116,22 @@ def test_only_messages_without_vocabulary_checks_skip_validation_on_publish():
     for cls in (schemas.Stimulus, schemas.Motivation, schemas.Decision, schemas.Dopamine,
                 schemas.HomeostasisState, schemas.ActionCommand, schemas.ActionStatus, schemas.Perception):
         assert not self_valid(cls), cls.__name__
+
+
+async def test_subscriptions_made_or_closed_after_a_key_was_routed_are_seen(router):
+    hub, (pub, a, b) = await _hub_buses(router, 3)
+    try:
+        first, later = [], []
+        a.subscribe("mini/clock/tick/0", Tick, first.append)
+        pub.publish("mini/clock/tick/0", Tick(step=0, t=0.0, dt=1.0, mode="sim"))  # routes the key
+        sub = b.subscribe("mini/clock/tick/*", Tick, later.append)
+        pub.publish("mini/clock/tick/0", Tick(step=1, t=1.0, dt=1.0, mode="sim"))
+        await asyncio.sleep(0.05)
+        sub.close()
+        pub.publish("mini/clock/tick/0", Tick(step=2, t=2.0, dt=1.0, mode="sim"))
+        await asyncio.sleep(0.05)
+        assert [t.step for t in first] == [0, 1, 2] and [t.step for t in later] == [1]
+    finally:
+        for bus in (pub, a, b):
+            await bus.close()
+        hub.close()
