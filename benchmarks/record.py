@@ -39,7 +39,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bus as busbench  # noqa: E402  benchmarks/bus.py: free ports, machine info
 import runtime as rt  # noqa: E402  benchmarks/runtime.py: the robot, the trials, the sim runs
 
-from minibus.keys import Keys  # noqa: E402
 from minibus.log import configure  # noqa: E402
 
 TARGET = 0.10
@@ -63,50 +62,29 @@ def trials_raw(session, keys, w, n: int, args) -> list[int]:
 
 
 def measure_latency(procs: rt.Procs, tmp: Path, model: Path, args) -> dict[str, Any]:
-    port = busbench.free_port()
-    raw = rt.robot_config(port, latency=True)
-    endpoint = raw["bus"]["endpoint"]
-    cfg = rt.write_config(tmp, "latency.yaml", raw)
-    keys = Keys(raw["robot_id"])
-    names = {s["name"] for s in raw["services"] if s.get("enabled", True)}
-    sup = procs.start("latency-up", "up", "--config", str(cfg), "--model", str(model), "--tick", str(args.tick),
-                      "--state", str(tmp / "state"))
     off: list[int] = []
     on: list[int] = []
     recorded = []
-    try:
-        session = rt.connect(endpoint, sup, rt.STARTUP_TIMEOUT)
-        try:
-            rt.wait_alive(session, keys, names, sup, rt.STARTUP_TIMEOUT)
-            w = rt.Watcher(session, keys)
-            try:
-                deadline = time.monotonic() + rt.STARTUP_TIMEOUT
-                while time.monotonic() < deadline and len(w.hunger) < 2:
-                    time.sleep(0.05)
-                trials_raw(session, keys, w, args.warmup, args)  # warm-up, not measured
-                for block in range(args.blocks):
-                    off += trials_raw(session, keys, w, args.trials, args)
-                    out = tmp / f"latency-{block}.mcap"
-                    rec = procs.start(f"record-{block}", "record", str(out), "--config", str(cfg),
-                                      "--connect", endpoint)
-                    t0 = time.monotonic()
-                    while not out.exists() or out.stat().st_size < 1000:
-                        if rec.poll() is not None or time.monotonic() - t0 > 30:
-                            raise RuntimeError(f"minibus record did not start (see {rec.err_path})")
-                        time.sleep(0.05)
-                    time.sleep(2.0)  # its start-up (imports, session) is not what is measured
-                    on += trials_raw(session, keys, w, args.trials, args)
-                    rec.send_signal(signal.SIGINT)
-                    rec.wait(timeout=30)
-                    recorded.append(out.stat().st_size)
-                    print(f"  block {block + 1}/{args.blocks}: {len(off)} trials without, {len(on)} with a "
-                          f"recorder", file=sys.stderr, flush=True)
-            finally:
-                w.close()
-        finally:
-            session.close()
-    finally:
-        procs.stop(sup)
+    with rt.latency_robot(procs, tmp, model, tick=args.tick) as robot:
+        session, keys, w, cfg, endpoint = robot.session, robot.keys, robot.watcher, robot.cfg, robot.endpoint
+        trials_raw(session, keys, w, args.warmup, args)  # warm-up, not measured
+        for block in range(args.blocks):
+            off += trials_raw(session, keys, w, args.trials, args)
+            out = tmp / f"latency-{block}.mcap"
+            rec = procs.start(f"record-{block}", "record", str(out), "--config", str(cfg),
+                              "--connect", endpoint)
+            t0 = time.monotonic()
+            while not out.exists() or out.stat().st_size < 1000:
+                if rec.poll() is not None or time.monotonic() - t0 > 30:
+                    raise RuntimeError(f"minibus record did not start (see {rec.err_path})")
+                time.sleep(0.05)
+            time.sleep(2.0)  # its start-up (imports, session) is not what is measured
+            on += trials_raw(session, keys, w, args.trials, args)
+            rec.send_signal(signal.SIGINT)
+            rec.wait(timeout=30)
+            recorded.append(out.stat().st_size)
+            print(f"  block {block + 1}/{args.blocks}: {len(off)} trials without, {len(on)} with a "
+                  f"recorder", file=sys.stderr, flush=True)
     return {"without": rt.summary_ms(off), "with": rt.summary_ms(on), "recorded_bytes": recorded}
 
 

@@ -45,6 +45,7 @@ an error or Ctrl-C; every session is closed.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import json
 import os
@@ -56,6 +57,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -385,15 +387,35 @@ def raw_pingpong(endpoint: str | None, rounds: int, warmup: int) -> dict[str, An
     return summary_ms(rtts)
 
 
-def measure_latency(procs: Procs, tmp: Path, model: Path, args) -> dict[str, Any]:
-    port = busbench.free_port()
-    raw = robot_config(port, latency=True)
-    endpoint = raw["bus"]["endpoint"]
-    cfg = write_config(tmp, "latency.yaml", raw)
+@dataclass
+class LatencyRobot:
+    """A running latency robot (see :func:`latency_robot`)."""
+
+    sup: subprocess.Popen  #: the `minibus up` process
+    cfg: Path  #: its config file
+    endpoint: str  #: where its router listens (or the router it joined)
+    keys: Keys
+    session: zenoh.Session  #: the benchmark's client session on it
+    watcher: "Watcher"
+    startup_s: float  #: from the start of `minibus up` to its first whole step
+
+
+@contextlib.contextmanager
+def latency_robot(procs: Procs, tmp: Path, model: Path, *, tick: float = 1.0, tag: str = "latency",
+                  raw: dict | None = None, endpoint: str | None = None):
+    """Start the trained, hungry real-time robot of the latency trials, wait until every
+    service is alive and a whole step was seen, yield a :class:`LatencyRobot`; on the way
+    out (also on an error) close the watcher and the session and stop the robot.
+
+    ``raw``: the robot's config (default :func:`robot_config` on a free port, embedded
+    router); ``endpoint``: where to connect (default the config's own router)."""
+    raw = raw if raw is not None else robot_config(busbench.free_port(), latency=True)
+    endpoint = endpoint or raw["bus"]["endpoint"]
+    cfg = write_config(tmp, f"{tag}.yaml", raw)
     keys = Keys(raw["robot_id"])
     names = {s["name"] for s in raw["services"] if s.get("enabled", True)}
-    sup = procs.start("latency-up", "up", "--config", str(cfg), "--model", str(model), "--tick", str(args.tick),
-                      "--state", str(tmp / "state"))
+    sup = procs.start(f"{tag}-up", "up", "--config", str(cfg), "--model", str(model), "--tick", str(tick),
+                      "--state", str(tmp / f"{tag}-state"))
     try:
         t_up = time.monotonic()
         session = connect(endpoint, sup, STARTUP_TIMEOUT)
@@ -407,22 +429,27 @@ def measure_latency(procs: Procs, tmp: Path, model: Path, args) -> dict[str, Any
                     time.sleep(0.05)
                 if len(w.hunger) < 2:
                     raise TimeoutError("the robot's clock does not step")
-                startup = time.monotonic() - t_up
-                print(f"  robot up ({len(names)} services); {args.trials} trials ...", file=sys.stderr, flush=True)
-                result = latency_trials(session, keys, w, args.trials, args.warmup, args.tick, args.trial_timeout,
-                                        args.gap, args.budget)
-                result["startup_s"] = startup
+                print(f"  robot up ({len(names)} services)", file=sys.stderr, flush=True)
+                yield LatencyRobot(sup, cfg, endpoint, keys, session, w, time.monotonic() - t_up)
             finally:
                 w.close()
         finally:
             session.close()
-        print("  raw ping-pong through the robot's router and through a raw router ...", file=sys.stderr,
-              flush=True)
-        result["raw_robot_router"] = raw_pingpong(endpoint, args.rounds, 200)
-        result["raw_own_router"] = raw_pingpong(None, args.rounds, 200)
     finally:
         procs.stop(sup)
-    errors = [e for e in json_events(sup.err_path.read_text()) if e.get("level") in ("error", "critical")]
+
+
+def measure_latency(procs: Procs, tmp: Path, model: Path, args) -> dict[str, Any]:
+    with latency_robot(procs, tmp, model, tick=args.tick) as robot:
+        print(f"  {args.trials} trials ...", file=sys.stderr, flush=True)
+        result = latency_trials(robot.session, robot.keys, robot.watcher, args.trials, args.warmup, args.tick,
+                                args.trial_timeout, args.gap, args.budget)
+        result["startup_s"] = robot.startup_s
+        print("  raw ping-pong through the robot's router and through a raw router ...", file=sys.stderr,
+              flush=True)
+        result["raw_robot_router"] = raw_pingpong(robot.endpoint, args.rounds, 200)
+        result["raw_own_router"] = raw_pingpong(None, args.rounds, 200)
+    errors = [e for e in json_events(robot.sup.err_path.read_text()) if e.get("level") in ("error", "critical")]
     result["robot_errors"] = [f"{e.get('service', '?')}: {e.get('event')}" for e in errors][:10]
     return result
 

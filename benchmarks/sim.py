@@ -95,8 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fleet-steps", type=int, default=100, help="steps of each fleet run (default 100)")
     p.add_argument("--rounds", type=int, default=2000, help="raw ping-pong round trips (default 2000)")
     p.add_argument("--baseline", metavar="DIR", default=None, type=Path,
-                   help="also run the multi-process --sim of this source tree (e.g. `git archive 1f067b1 | "
-                        "tar -x -C DIR`): before and after in one run")
+                   help="also run every case with this source tree (e.g. `git archive a7b92ce | "
+                        "tar -x -C DIR`), each right after this tree's: before and after in one run")
     p.add_argument("--json", metavar="PATH", default=None)
     args = p.parse_args(argv)
     steps = 86_400 if args.day else args.steps
@@ -117,16 +117,26 @@ def main(argv: list[str] | None = None) -> int:
                   flush=True)
             out["baseline"] = run_up(tmp, "baseline", "--steps", str(args.mp_steps), timeout=600,
                                      tree=args.baseline.resolve())
+        base = args.baseline.resolve() if args.baseline is not None else None
         print(f"in-process --sim --steps {steps} ...", file=sys.stderr, flush=True)
         out["single"] = single = run_up(tmp, "single", "--in-process", "--steps", str(steps),
                                         timeout=max(600, steps * 0.02))
+        if base is not None:
+            out["baseline_single"] = run_up(tmp, "b-single", "--in-process", "--steps", str(steps),
+                                            timeout=max(600, steps * 0.05), tree=base)
         short = max(1, steps // 10)
         out["single_short"] = run_up(tmp, "single-short", "--in-process", "--steps", str(short), timeout=600)
-        out["fleet"] = {}
+        if base is not None:
+            out["baseline_single_short"] = run_up(tmp, "b-single-short", "--in-process", "--steps", str(short),
+                                                  timeout=600, tree=base)
+        out["fleet"], out["baseline_fleet"] = {}, {}
         for n in fleet:
             print(f"fleet of {n} x {args.fleet_steps} steps ...", file=sys.stderr, flush=True)
             out["fleet"][n] = run_up(tmp, f"fleet{n}", "--robots", str(n), "--steps", str(args.fleet_steps),
                                      timeout=1200)
+            if base is not None:
+                out["baseline_fleet"][n] = run_up(tmp, f"b-fleet{n}", "--robots", str(n), "--steps",
+                                                  str(args.fleet_steps), timeout=1200, tree=base)
         rtt2 = rtbench.raw_pingpong(None, args.rounds, 200)  # again at the end: the machine's load drifts
         out["raw_end"] = rtt2
     ms = lambda r: 1000 * r["seconds"] / r["steps"]  # noqa: E731
@@ -139,12 +149,23 @@ def main(argv: list[str] | None = None) -> int:
     cpu_step = 1000 * (single["cpu_s"] - short["cpu_s"]) / max(1, single["steps"] - short["steps"])
     out["single_cpu_ms_per_step"] = cpu_step
     print(f"in-process CPU a step (long run minus short run, start-up cancelled out): {cpu_step:.3f} ms "
-          f"= {1000 * cpu_step / engine_us:.1f} engine steps\n")
+          f"= {1000 * cpu_step / engine_us:.1f} engine steps")
+    if "baseline_single" in out:
+        b, bs = out["baseline_single"], out["baseline_single_short"]
+        bcpu = 1000 * (b["cpu_s"] - bs["cpu_s"]) / max(1, b["steps"] - bs["steps"])
+        out["baseline_single_cpu_ms_per_step"] = bcpu
+        print(f"the same, baseline tree: {bcpu:.3f} ms; after/before x{cpu_step / bcpu:.2f}")
+    print()
     print(f"{'run':<34}{'steps':>7}{'steps s':>9}{'ms/step':>9}{'steps/s':>9}{'/ raw RTT':>10}"
           f"{'cpu s':>7}{'wall s':>8}{'RSS MB':>8}")
-    rows = [("baseline multi-process --sim", out["baseline"])] if "baseline" in out else []
-    rows += [("multi-process --sim", multi), ("in-process --sim", single),
-            ("in-process --sim (1/10 steps)", out["single_short"])]
+    rows = [("before: multi-process --sim", out["baseline"])] if "baseline" in out else []
+    rows += [("multi-process --sim", multi)]
+    if "baseline_single" in out:
+        rows += [("before: in-process --sim", out["baseline_single"])]
+    rows += [("in-process --sim", single)]
+    if "baseline_single_short" in out:
+        rows += [("before: in-process (1/10 steps)", out["baseline_single_short"])]
+    rows += [("in-process --sim (1/10 steps)", out["single_short"])]
     for label, r in rows:
         print(f"{label:<34}{r['steps']:>7}{r['seconds']:>9.2f}{ms(r):>9.3f}{r['steps'] / r['seconds']:>9.0f}"
               f"{ms(r) / rtt_ms:>10.1f}{r['cpu_s']:>7.1f}{r['wall_s']:>8.1f}{r['maxrss_mb']:>8.0f}")
@@ -156,6 +177,11 @@ def main(argv: list[str] | None = None) -> int:
         per[n] = r["steady_us"] or whole  # after the first steps (publisher declarations)
         print(f"N = {n:<6}{r['steps']:>12}{r['seconds']:>9.2f}{whole:>15.0f}{per[n]:>11.0f}"
               f"{r['cpu_s']:>7.1f}{r['maxrss_mb']:>8.0f}")
+        b = out["baseline_fleet"].get(n)
+        if b is not None:
+            bwhole = 1e6 * b["seconds"] / b["steps"]
+            print(f"  before  {b['steps']:>12}{b['seconds']:>9.2f}{bwhole:>15.0f}{(b['steady_us'] or bwhole):>11.0f}"
+                  f"{b['cpu_s']:>7.1f}{b['maxrss_mb']:>8.0f}   after/before x{whole / bwhole:.2f}")
     ok = True
     checks = [(f"in-process {ms(single):.3f} ms a step (target <= 1)", ms(single) <= 1.0),
               (f"multi-process step = {ms(multi) / rtt_ms:.1f} raw RTT (target <= 10)", ms(multi) / rtt_ms <= 10)]

@@ -46,7 +46,6 @@ import bus as busbench  # noqa: E402
 import runtime as rt  # noqa: E402  benchmarks/runtime.py: trials, subprocesses, configs
 
 from minibus.bus import BusSettings, open_session  # noqa: E402
-from minibus.keys import Keys  # noqa: E402
 from minibus.log import configure  # noqa: E402
 from minibus.wsclient import FoxgloveClient  # noqa: E402
 
@@ -143,31 +142,10 @@ def config_for(endpoint: str, latency: bool) -> dict:
 
 
 def latency_run(procs: rt.Procs, tmp: Path, model: Path, endpoint: str, tag: str, args) -> dict[str, Any]:
-    raw = config_for(endpoint, latency=True)
-    cfg = rt.write_config(tmp, f"{tag}-latency.yaml", raw)
-    keys = Keys(raw["robot_id"])
-    names = {s["name"] for s in raw["services"] if s.get("enabled", True)}
-    sup = procs.start(f"{tag}-latency-up", "up", "--config", str(cfg), "--model", str(model), "--tick", "1.0",
-                      "--state", str(tmp / f"{tag}-state"))
-    try:
-        session = rt.connect(endpoint, sup, rt.STARTUP_TIMEOUT)
-        try:
-            rt.wait_alive(session, keys, names, sup, rt.STARTUP_TIMEOUT)
-            w = rt.Watcher(session, keys)
-            try:
-                deadline = time.monotonic() + rt.STARTUP_TIMEOUT
-                while time.monotonic() < deadline and len(w.hunger) < 2:
-                    time.sleep(0.05)
-                if len(w.hunger) < 2:
-                    raise TimeoutError("the robot's clock does not step")
-                return rt.latency_trials(session, keys, w, args.trials, args.warmup, 1.0, args.trial_timeout,
-                                         args.gap, args.budget)
-            finally:
-                w.close()
-        finally:
-            session.close()
-    finally:
-        procs.stop(sup)
+    with rt.latency_robot(procs, tmp, model, tick=1.0, tag=f"{tag}-latency", raw=config_for(endpoint, latency=True),
+                          endpoint=endpoint) as robot:
+        return rt.latency_trials(robot.session, robot.keys, robot.watcher, args.trials, args.warmup, 1.0,
+                                 args.trial_timeout, args.gap, args.budget)
 
 
 def sim_run(procs: rt.Procs, tmp: Path, endpoint: str, tag: str, args) -> dict[str, Any]:
