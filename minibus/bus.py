@@ -761,7 +761,7 @@ class Bus:
                 ckey = (model, payload)
                 msg = decoded.get(ckey)
                 if msg is None:
-                    msg = model.__pydantic_validator__.validate_json(payload, context=self._context)
+                    msg = model.model_validate_json(payload, context=self._context)
                     if len(decoded) >= _DECODED_MAX:
                         decoded.clear()
                     decoded[ckey] = msg
@@ -780,7 +780,7 @@ class Bus:
         reason in :attr:`last_reason`; nothing counted or logged): the validation a
         :class:`~minibus.localbus.LocalHub` runs once on publish."""
         try:
-            return model.__pydantic_validator__.validate_json(payload, context=self._context)
+            return model.model_validate_json(payload, context=self._context)
         except ValidationError as exc:
             self.last_reason = _reason(exc)
         except Exception as exc:  # noqa: BLE001
