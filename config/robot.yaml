@@ -4,13 +4,21 @@
 # lives here; see minibus/model/config.py for the meaning and valid range of each key.
 
 # Internal processes (docs/model.md §1, paper Table 3). One stimulus enables one action, which
-# reduces this process's deficit by `effect` per step while it runs. Adding a process is
-# a new entry here: situations, channels and figures follow.
+# reduces this process's deficit by `effect` per step while it runs. `sensor` says which
+# device perceives the stimulus and how (minibus/spec.py): a level below `below` (light),
+# a `tag` on a tag reader (default: the stimulus's name), someone in front of a presence
+# device (camera), a `gesture` on a touch device. `ask` is what Mini says asking for it.
+# Adding a process is a new entry here: its action's service, situations, channels and
+# figures follow (README, "Adding a process").
 processes:
-  - {name: sleep,         deficit: fatigue, ideal: 0,   rate: 0.2,  stimulus: lights_off, action: sleep, effect: 8}
-  - {name: feeding,       deficit: hunger,  ideal: 100, rate: -0.5, stimulus: broccoli,   action: eat,   effect: 10}
-  - {name: moisturising,  deficit: thirst,  ideal: 100, rate: -0.5, stimulus: water,      action: drink, effect: 10}
-  - {name: entertainment, deficit: boredom, ideal: 100, rate: -0.3, stimulus: user,       action: play,  effect: 6}
+  - {name: sleep,         deficit: fatigue, ideal: 0,   rate: 0.2,  stimulus: lights_off, action: sleep, effect: 8,
+     sensor: {device: photosensor, below: 0.2, above: 0.3}, ask: "I'm sleepy, can you turn the lights off?"}
+  - {name: feeding,       deficit: hunger,  ideal: 100, rate: -0.5, stimulus: broccoli,   action: eat,   effect: 10,
+     sensor: {device: rfid}, ask: "I'm hungry, can I have some broccoli?"}
+  - {name: moisturising,  deficit: thirst,  ideal: 100, rate: -0.5, stimulus: water,      action: drink, effect: 10,
+     sensor: {device: rfid}, ask: "I'm thirsty, can I have some water?"}
+  - {name: entertainment, deficit: boredom, ideal: 100, rate: -0.3, stimulus: user,       action: play,  effect: 6,
+     sensor: {device: camera}, ask: "I'm bored, will you play with me?"}
 
 homeostasis:
   dt: 1.0                      # s per step
@@ -100,10 +108,10 @@ trust:
 # (minibus/metrics.py): enabled: true, or `minibus up --metrics PORT`, serves /metrics.
 metrics: {enabled: false, host: 127.0.0.1, port: 9464}
 
-clock:
-  dt: 1.0                      # seconds of robot time per step (must equal dopamine.dt)
+clock:                         # dt: the model's (homeostasis.dt = dopamine.dt); a clock.dt must agree
   ack_timeout: 2.0
   startup_timeout: 60.0
+  max_resends: 30              # sim: resends of one tick before the run fails
 
 # Every service: an importable class, its params, and the group (child process) it runs
 # in. The phase of each step a service works in and whether the clock waits for it come
@@ -152,11 +160,9 @@ services:
   - {name: dopamine, class: services.dopamine:DopamineService, params: {checkpoint_every: 30}}
   - {name: arbiter, class: services.arbiter:ArbiterService, params: {resume_window: 10}}
 
-  # actions
-  - {name: sleep, class: services.actions:ActionService, group: actions, params: {action: sleep}}
-  - {name: eat, class: services.actions:ActionService, group: actions, params: {action: eat}}
-  - {name: drink, class: services.actions:ActionService, group: actions, params: {action: drink}}
-  - {name: play, class: services.actions:ActionService, group: actions, params: {action: play}}
+  # actions: one services.actions:ActionService per process's action (named after it, group
+  # actions) is derived from `processes`; list one here only to change its params, e.g.
+  # - {name: eat, class: services.actions:ActionService, group: actions, params: {action: eat, ask_every: 5}}
 
   # expression and liveliness
   - {name: expression, class: services.expression:ExpressionManager, group: hri}

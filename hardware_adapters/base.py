@@ -40,10 +40,6 @@ from minibus.imports import load_class
 from minibus.log import get_logger
 from minibus.schemas import SENSOR_MODELS, ActuatorCommand, Message
 
-#: kinds of actuators an ActuatorService can drive
-ACTUATOR_KINDS = ("leds", "eyes", "speaker", "motors")
-
-
 class NoParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -52,7 +48,7 @@ class Adapter:
     """Shared configuration, logging and failure reporting of every adapter."""
 
     Params: ClassVar[type[BaseModel]] = NoParams
-    kind: ClassVar[str] = ""  #: the device kind: a key of SENSOR_MODELS or one of ACTUATOR_KINDS
+    kind: ClassVar[str] = ""  #: the device kind (minibus.devices); "": a generic adapter, told its kind
 
     def __init__(self, params: dict[str, Any] | None = None, *, log=None) -> None:
         try:
@@ -146,9 +142,18 @@ class ActuatorAdapter(Adapter):
         raise NotImplementedError
 
 
-def load_adapter(path: str, base: type[Adapter], params: dict[str, Any] | None = None, *, log=None) -> Adapter:
-    """Import ``"package.module:Class"``, check it is a ``base`` and build it with ``params``."""
-    return load_class(path, base, "adapter")(params, log=log)
+def load_adapter(path: str, base: type[Adapter], params: dict[str, Any] | None = None, *, log=None,
+                 kind=None) -> Adapter:
+    """Import ``"package.module:Class"``, check it is a ``base`` and build it with ``params``.
+
+    A generic sensor adapter (no ``kind`` of its own, e.g. the mock sensor a config's
+    ``devices:`` kind uses) is specialised to ``kind`` (a :class:`minibus.devices.DeviceKind`)
+    and its reading model first."""
+    cls = load_class(path, base, "adapter")
+    if kind is not None and not cls.kind and issubclass(cls, SensorAdapter):
+        cls = type(cls.__name__, (cls,), {"kind": kind.name, "model": kind.reading,
+                                           "every_reading": kind.every_reading, "__module__": cls.__module__})
+    return cls(params, log=log)
 
 
 async def call(fn, *args: Any) -> Any:

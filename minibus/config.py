@@ -75,12 +75,17 @@ class SupervisorPolicy(BaseModel):
                                "crashing, are given up alone: the robot runs on without them, degraded")
 
 
+DEFAULT_DT = 1.0
+
+
 class ClockSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    dt: float = Field(1.0, gt=0, description="seconds of robot time per step")
+    dt: float | None = Field(None, gt=0, description="seconds of robot time per step (default: the model's "
+                             "homeostasis.dt and dopamine.dt, which it must equal; minibus.spec)")
     ack_timeout: float = Field(2.0, gt=0)
     startup_timeout: float = Field(30.0, gt=0)
+    max_resends: int = Field(30, ge=1, description="sim: resends of one tick before the run fails")
 
 
 class RuntimeConfig(BaseModel):
@@ -115,19 +120,15 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
 
 
 def parse_runtime(raw: dict[str, Any], source: str = "config") -> RuntimeConfig:
-    try:
-        return RuntimeConfig.model_validate({k: raw[k] for k in RUNTIME_SECTIONS if k in raw})
-    except ValidationError as exc:
-        err = exc.errors(include_url=False)[0]
-        where = ".".join(str(p) for p in err.get("loc", ()))
-        raise ConfigError(f"{source}: {where}: {err['msg']}") from None
+    """The runtime part of the whole robot spec (:mod:`minibus.spec`), validated with every
+    cross-reference; its services include the action services derived from the processes."""
+    from minibus.spec import spec_of
+
+    return spec_of(raw, source).runtime
 
 
 def vocabulary_of(raw: dict[str, Any]) -> Vocabulary:
     """The stimuli, actions and processes named by the config's ``processes`` list."""
-    procs = raw.get("processes") or []
-    if not isinstance(procs, list):
-        return Vocabulary()
-    pick = lambda field: frozenset(p[field] for p in procs if isinstance(p, dict) and field in p)  # noqa: E731
-    return Vocabulary(stimuli=pick("stimulus"), actions=pick("action"),
-                      processes=pick("name") | pick("deficit"))
+    from minibus.spec import spec_of
+
+    return spec_of(raw).vocabulary

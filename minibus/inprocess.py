@@ -61,8 +61,11 @@ def robot_seed(seed: int, index: int, robots: int) -> int:
 
 
 def stimulus_actions(raw: dict) -> dict[str, str]:
-    procs = raw.get("processes") or []
-    return {p["stimulus"]: p["action"] for p in procs if isinstance(p, dict) and "stimulus" in p and "action" in p}
+    """stimulus -> action of the robot spec's processes (empty without processes)."""
+    from minibus.spec import spec_of
+
+    model = spec_of(raw).model
+    return dict(zip(model.stimulus_names, model.action_names)) if model is not None else {}
 
 
 @dataclass
@@ -133,6 +136,7 @@ class InProcess:
             # is lost on the way; a re-sent tick would only add work)
             params = {"dt": c.dt, "mode": "sim" if sim else "realtime", "steps": steps, "period": period,
                       "ack_timeout": c.ack_timeout * robots, "startup_timeout": c.startup_timeout * robots,
+                      "max_resends": c.max_resends,
                       "wait_for": wait}
             clock = Clock(ServiceContext(name="clock", robot_id=rid, params=params, bus=config.bus,
                                          vocabulary=vocabulary, config=raw,

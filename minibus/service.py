@@ -88,6 +88,16 @@ class ServiceContext:
     phase: int | None = None  # the phase of each step this service works in (default: class's)
     seed: int = 0  # the run's seed; a service derives its own generator with rng()
     run: dict[str, Any] = field(default_factory=dict)  # run options: model, state_dir, sim
+    robot: Any = None  # the validated robot spec (minibus.spec.RobotSpec); None: built from ``config``
+
+    @property
+    def spec(self):
+        """The robot spec: typed settings, bindings and vocabulary (validated once per config)."""
+        if self.robot is None:
+            from minibus.spec import spec_of
+
+            self.robot = spec_of(self.config)
+        return self.robot
 
 
 @dataclass(frozen=True)
@@ -116,6 +126,9 @@ class Service:
     """Base of every Minibus service. See the module docstring for the lifecycle."""
 
     Params: ClassVar[type[BaseModel]] = NoParams
+    #: what the robot spec checks this service's params against: "sensor" (params.device),
+    #: "actuator" (params.kind), "action" (params.action); None: nothing
+    spec_role: ClassVar[str | None] = None
     stepped: ClassVar[bool] = False
     ack_after_tick: ClassVar[bool] = True
     phase: int = 0  #: the phase of each step this service works in (config may override)

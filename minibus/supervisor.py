@@ -316,7 +316,7 @@ class Supervisor:
     async def _start_clock(self) -> None:
         c = self.config.clock
         params = {"dt": c.dt, "mode": "sim" if self.sim else "realtime", "steps": self.steps,
-                  "period": self.period, "ack_timeout": c.ack_timeout, "startup_timeout": c.startup_timeout,
+                  "period": self.period, "ack_timeout": c.ack_timeout, "startup_timeout": c.startup_timeout, "max_resends": c.max_resends,
                   "wait_for": self.wait_for()}
         ctx = ServiceContext(name="clock", robot_id=self.config.robot_id, params=params,
                              bus=self.config.bus, vocabulary=self.vocabulary, config=self.raw,

@@ -67,6 +67,20 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def stimulus_actions(raw: dict) -> dict[str, str]:
+    from minibus.inprocess import stimulus_actions as of
+
+    return of(raw)
+
+
+def deficit_actions(raw: dict) -> dict[str, str]:
+    """deficit -> action of the robot spec's processes (the figure's legend)."""
+    from minibus.spec import spec_of
+
+    model = spec_of(raw).model
+    return dict(zip(model.deficit_names, model.action_names)) if model is not None else {}
+
+
 LIVE_WINDOW = 3600  # steps of per-step history kept by an open-ended real-time run (an hour at 1 s)
 
 
@@ -138,11 +152,11 @@ def _start_model(args, raw: dict, state: Path) -> Path | None:
     if args.model:
         return Path(args.model).resolve()
     from minibus.paths import resolve
+    from minibus.spec import spec_of
 
-    for spec in raw.get("services") or []:
-        if isinstance(spec, dict) and spec.get("enabled", True) and str(spec.get("class", "")).startswith(
-                "services.dopamine:") and (spec.get("params") or {}).get("model"):
-            return resolve(spec["params"]["model"])
+    for spec in spec_of(raw).runtime.services:
+        if spec.enabled and spec.cls.startswith("services.dopamine:") and spec.params.get("model"):
+            return resolve(spec.params["model"])
     return None
 
 
@@ -214,10 +228,7 @@ def run(args) -> int:
 
     async def started(sup: Supervisor) -> None:
         nonlocal collector
-        procs = raw.get("processes") or []
-        collector = SummaryCollector(sup.bus, {p["stimulus"]: p["action"] for p in procs
-                                               if isinstance(p, dict) and "stimulus" in p and "action" in p},
-                                     window=args.steps or LIVE_WINDOW)
+        collector = SummaryCollector(sup.bus, stimulus_actions(raw), window=args.steps or LIVE_WINDOW)
         collector.start()
         mode = f"simulation, {args.steps} steps, seed {args.seed}" if args.sim else "real time, Ctrl-C to stop"
         where = (f"the embedded router on {config.bus.endpoint}" if config.bus.mode == "embedded"
@@ -243,8 +254,7 @@ def run(args) -> int:
                 Path(args.summary_json).write_text(json.dumps(summary, indent=1) + "\n")
                 print(f"minibus: summary written to {args.summary_json}", file=sys.stderr)
             if args.plot:
-                plot(summary, args.plot, {p["deficit"]: p["action"] for p in raw.get("processes") or []
-                                      if isinstance(p, dict) and "deficit" in p and "action" in p})
+                plot(summary, args.plot, deficit_actions(raw))
                 print(f"minibus: figure written to {args.plot}", file=sys.stderr)
         except OSError as exc:
             sup.error = f"cannot write the run's summary: {exc}"
@@ -321,8 +331,7 @@ def _run_in_process(args, config, raw, vocabulary, run_options) -> int:
             Path(args.summary_json).write_text(json.dumps(summary, indent=1) + "\n")
             print(f"minibus: summary written to {args.summary_json}", file=sys.stderr)
         if args.plot and len(run.robots) == 1:
-            plot(summary, args.plot, {p["deficit"]: p["action"] for p in raw.get("processes") or []
-                                      if isinstance(p, dict) and "deficit" in p and "action" in p})
+            plot(summary, args.plot, deficit_actions(raw))
             print(f"minibus: figure written to {args.plot}", file=sys.stderr)
         elif args.plot:
             print("minibus: --plot draws one robot's run: no figure for a fleet", file=sys.stderr)

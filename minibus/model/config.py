@@ -52,6 +52,9 @@ DEFAULT_CONFIG_PATH = config_file("robot.yaml")
 DEFAULT_EXPERIMENTS_PATH = config_file("experiments.yaml")
 
 MODEL_SECTIONS = ("processes", "homeostasis", "dopamine", "arbiter", "users")
+#: keys of a process entry the runtime owns (how its stimulus is perceived, what Mini says
+#: asking for it: minibus.spec); the model ignores them
+RUNTIME_PROCESS_KEYS = ("sensor", "ask")
 
 
 class _Strict(BaseModel):
@@ -216,6 +219,9 @@ class ModelConfig(_Strict):
         mine = {k: raw[k] for k in MODEL_SECTIONS if k in raw}
         if "processes" not in mine:
             raise ConfigError(f"{source}: missing section 'processes'")
+        if isinstance(mine["processes"], list):
+            mine["processes"] = [{k: v for k, v in p.items() if k not in RUNTIME_PROCESS_KEYS}
+                                 if isinstance(p, dict) else p for p in mine["processes"]]
         try:
             return cls.model_validate(mine)
         except ValidationError as exc:

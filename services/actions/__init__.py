@@ -1,4 +1,7 @@
-"""Action services: sleep, eat, drink, play — one service per action.
+"""Action services: one service per action of the processes (sleep, eat, drink, play, ...).
+
+A process's action gets its service from the robot spec when the config declares none
+(:mod:`minibus.spec`).
 
 Purpose
     Execute one action (params ``action``) when the arbiter says so, apply its effect
@@ -24,7 +27,6 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.errors import ConfigError
-from minibus.model.config import ModelConfig
 from minibus.schemas import ActionCommand, ActionStatus, Decision, Expression, HomeostasisState, Tick
 from minibus.bus import Policy
 from minibus.service import Phase, Service, Sub
@@ -42,13 +44,14 @@ class ActionParams(BaseModel):
 
 class ActionService(Service):
     Params = ActionParams
+    spec_role = "action"
     stepped = True
     phase = Phase.VALUE
     ack_after_tick = False
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        cfg = ModelConfig.from_mapping(ctx.config)
+        cfg = ctx.spec.require_model()
         if self.params.action not in cfg.action_names:
             raise ConfigError(f"action service {self.name!r}: unknown action {self.params.action!r}; "
                               f"known: {', '.join(cfg.action_names)}")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -16,7 +16,7 @@ from minibus.service import Service, Sub
 class ActuatorParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    kind: Literal["leds", "eyes", "speaker", "motors"]
+    kind: str = Field(description="the actuator kind (minibus.devices.ACTUATOR_KINDS)")
     adapter: str = Field(description="package.module:Class of an ActuatorAdapter, e.g. hardware_adapters.mock.actuators:MockLeds")
     adapter_params: dict[str, Any] = Field(default_factory=dict)
 
@@ -40,10 +40,14 @@ class ActuatorService(Service):
     """
 
     Params = ActuatorParams
+    spec_role = "actuator"
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         p = self.params
+        if p.kind not in ctx.spec.registry.actuators():
+            raise ConfigError(f"service {self.name!r}: unknown actuator kind {p.kind!r}; known: "
+                              f"{', '.join(ctx.spec.registry.actuators())}")
         self.adapter: ActuatorAdapter = load_adapter(p.adapter, ActuatorAdapter, p.adapter_params,
                                                      log=self.log.bind(device=p.kind))
         if self.adapter.kind and self.adapter.kind != p.kind:

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import time
 
-from minibus.model.config import ModelConfig
 from minibus.schemas import ActionCommand, ActionStatus, Decision, Motivation, Tick
 from minibus.service import Phase, Service, Sub
 from minibus.trust import RateLimiter
@@ -38,7 +37,7 @@ class ArbiterService(Service):
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.logic = ArbiterLogic(ModelConfig.from_mapping(ctx.config), self.params)
+        self.logic = ArbiterLogic(ctx.spec.require_model(), self.params)
         self.decisions: dict[str, int] = {}
         self.last_decision: Decision | None = None
         self.previews = RateLimiter(self.trust.preview_rate, self.trust.preview_burst, 1)

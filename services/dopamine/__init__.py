@@ -41,7 +41,6 @@ from pydantic import BaseModel, ConfigDict, Field
 from minibus.bus import Policy
 from minibus.errors import ConfigError, ModelFileError
 from minibus.model import persistence
-from minibus.model.config import ModelConfig
 from minibus.model.dopamine import DopamineEngine
 from minibus.schemas import (ActionStatus, Dopamine, Feedback, HomeostasisState, Motivation, Perception, Stimulus,
                              Tick, UserProfile)
@@ -66,13 +65,14 @@ class DopamineService(Service):
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.config = ModelConfig.from_mapping(ctx.config)
+        self.config = ctx.spec.require_model()
         self.engine = DopamineEngine(self.config, learning=self.params.learning)
         cfg = self.config
         self.actions, self.stimuli, self.deficit_names = cfg.action_names, cfg.stimulus_names, cfg.deficit_names
         fb = self.params.feedback_action
-        if fb is None and "user" in self.stimuli:
-            fb = self.actions[self.stimuli.index("user")]
+        user = ctx.spec.user_stimulus  # the stimulus a presence device (camera) perceives
+        if fb is None and user in self.stimuli:
+            fb = self.actions[self.stimuli.index(user)]
         if fb is not None and fb not in self.actions:
             raise ConfigError(f"dopamine: feedback_action {fb!r} is not an action ({', '.join(self.actions)})")
         self.feedback_action = fb

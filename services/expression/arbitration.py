@@ -31,10 +31,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Mapping, NamedTuple
 
+from minibus.devices import ACTUATOR_KINDS
+
 Params = dict[str, str | float | int | bool]
 
 #: the actuators of Mini (paper §3.1): mouth/cheek/ear/heart LEDs, eye screens, speaker, motors
-RESOURCES = ("leds", "eyes", "speaker", "motors")
+RESOURCES = ACTUATOR_KINDS
 
 #: what Mini says when it asks for a stimulus (``ask_for_<stimulus>``)
 DEFAULT_PHRASES: dict[str, str] = {

@@ -56,8 +56,9 @@ class ExpressionManager(Service):
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         try:
+            # what Mini says asking for a stimulus: the process's `ask`, else these params'
             table = ExpressionTable({**self.params.definitions, **self.params.extra_definitions},
-                                    self.params.phrases)
+                                    {**self.params.phrases, **ctx.spec.asks})
         except (ValueError, TypeError, AttributeError) as exc:
             raise ConfigError(f"service {ctx.name!r}: invalid expression definitions: {exc}") from None
         self.arbiter = Arbiter(table)

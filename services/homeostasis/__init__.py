@@ -24,7 +24,6 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.errors import ConfigError
-from minibus.model.config import ModelConfig
 from minibus.model.homeostasis import Homeostasis
 from minibus.schemas import ActionStatus, HomeostasisState, Tick
 from minibus.service import Phase, Service, Sub
@@ -43,7 +42,7 @@ class HomeostasisService(Service):
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.model_config = ModelConfig.from_mapping(ctx.config)
+        self.model_config = ctx.spec.require_model()
         self.model = Homeostasis(self.model_config)
         self.deficit_names = self.model_config.deficit_names
         if self.params.initial:

@@ -3,8 +3,9 @@
 Purpose
     The paper's perception manager (§3.2.1): one uniform view of what the robot perceives.
 Subscribes
-    ``sensor/photosensor``, ``sensor/rfid``, ``sensor/camera`` (latest), ``sensor/touch``
-    (FIFO), ``stimulus/*`` (FIFO: injected stimuli, source other than perception; at most
+    ``sensor/<device>`` of every device a process's stimulus is bound to (:mod:`minibus.spec`;
+    latest, FIFO for gesture devices such as touch), ``sensor/touch`` (FIFO) for feedback,
+    ``stimulus/*`` (FIFO: injected stimuli, source other than perception; at most
     ``trust.stimulus_rate`` a second per source, the rest rejected).
 Publishes
     ``stimulus/<name>`` on each onset/offset, ``perception`` every step (phase PERCEIVE),
@@ -20,10 +21,10 @@ from __future__ import annotations
 
 import time
 
+from functools import partial
+
 from minibus.bus import Policy
-from minibus.model.config import ModelConfig
-from minibus.schemas import (CameraReading, Feedback, LightReading, Perception, RfidReading, Stimulus, Tick,
-                             TouchReading)
+from minibus.schemas import Feedback, Perception, Stimulus, Tick, TouchReading
 from minibus.service import Phase, Service, Sub
 from minibus.trust import RateLimiter
 from services.perception.logic import Perception as PerceptionLogic
@@ -37,8 +38,8 @@ class PerceptionService(Service):
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        model = ModelConfig.from_mapping(ctx.config)
-        self.logic = PerceptionLogic(self.params, model.stimulus_names)
+        self.spec = ctx.spec
+        self.logic = PerceptionLogic(self.params, self.spec.perceived.values())
         self.t = 0.0
         self.step = 0
         self.realtime = True
@@ -52,23 +53,27 @@ class PerceptionService(Service):
 
     def subscriptions(self) -> list[Sub]:
         k = self.keys
-        return [
-            Sub(k.sensor("photosensor"), LightReading, self.on_reading, Policy.LATEST),
-            Sub(k.sensor("rfid"), RfidReading, self.on_reading, Policy.LATEST),
-            Sub(k.sensor("camera"), CameraReading, self.on_reading, Policy.LATEST),
-            Sub(k.sensor("touch"), TouchReading, self.on_touch, Policy.FIFO),
-            Sub(k.stimulus("*"), Stimulus, self.on_stimulus, Policy.FIFO),
-        ]
+        subs = []
+        devices = list(dict.fromkeys([*self.spec.sensed_devices, *self.spec.feedback_devices]))  # + the user's touches
+        for device in devices:
+            kind = self.spec.registry.sensor(device)
+            if kind.sense == "gesture":
+                subs.append(Sub(k.sensor(device), kind.reading, partial(self.on_touch, device), Policy.FIFO))
+            else:
+                subs.append(Sub(k.sensor(device), kind.reading, partial(self.on_reading, device), Policy.LATEST))
+        return [*subs, Sub(k.stimulus("*"), Stimulus, self.on_stimulus, Policy.FIFO)]
 
-    def on_reading(self, msg) -> None:
-        self.logic.reading("", msg)
+    def on_reading(self, device: str, msg) -> None:
+        self.logic.reading(device, msg)
         if self.realtime:
             self._events()
 
-    def on_touch(self, msg: TouchReading) -> None:
-        reward = self.logic.touch(msg)
+    def on_touch(self, device: str, msg: TouchReading) -> None:
+        reward = self.logic.touch(device, msg)
         self.publish(self.keys.feedback(), Feedback(gesture=msg.gesture, reward=reward, user_id=msg.user_id,
                                                     t=self.t, step=self.step))
+        if self.realtime and self.spec.perceived_by(device):
+            self._events()
 
     def on_stimulus(self, msg: Stimulus) -> None:
         if msg.source != "perception":

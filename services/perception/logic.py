@@ -1,35 +1,37 @@
 """Perception logic, bus-free: raw readings to stimulus states, onsets/offsets, feedback.
 
-State per stimulus: the raw condition (from the latest reading), how long it has held,
-and the debounced state. A stimulus flips only when its raw condition has differed from
-its state for at least ``debounce`` seconds (0: at once). An injected stimulus (from
-``minibus pub stimulus`` or a test) overrides the sensors until it is turned off.
+State per stimulus: the raw condition (from the latest reading of the device that
+perceives it, see :mod:`minibus.spec`), how long it has held, and the debounced state. A
+stimulus flips only when its raw condition has differed from its state for at least
+``debounce`` seconds (0: at once). An injected stimulus (from ``minibus pub stimulus`` or
+a test) overrides the sensors until it is turned off. How a reading makes a stimulus
+present follows from its device's sense (:mod:`minibus.devices`): a level below the
+binding's ``below`` (hysteresis up to ``above``), the binding's tag on a tag reader,
+someone in front of a presence device, a touch of the binding's gesture within its
+``hold`` seconds.
 
-    p = Perception(params, stimuli=["lights_off", "broccoli", "water", "user"])
+    p = Perception(params, spec.perceived.values())
     p.reading("rfid", RfidReading(tag="broccoli"))
     events, present = p.step(t)        # [(name, present)], {name: bool}
-    p.touch(TouchReading(...)) -> reward (signed float)
+    p.touch("touch", TouchReading(...)) -> reward (signed float)
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Iterable
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from minibus.errors import ConfigError
 from minibus.schemas import CameraReading, LightReading, Message, RfidReading, TouchReading
+
+if TYPE_CHECKING:  # the spec's bindings; no bus import here
+    from minibus.spec import Perceived
 
 
 class PerceptionParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    dark_below: float = Field(0.2, ge=0, le=1, description="lights_off starts below this light level")
-    light_above: float = Field(0.3, ge=0, le=1, description="lights_off ends above this level (hysteresis)")
-    dark_stimulus: str = "lights_off"
-    user_stimulus: str = "user"
-    rfid_tags: dict[str, str] = Field(default_factory=lambda: {"broccoli": "broccoli", "water": "water"},
-                                      description="RFID tag -> stimulus")
     debounce: float = Field(0.0, ge=0, description="seconds a change must hold before it counts")
     caress_reward: float = Field(1.0, ge=0, description="reward per unit of caress intensity")
     hit_reward: float = Field(1.0, ge=0, description="punishment per unit of hit intensity")
@@ -41,51 +43,60 @@ class _Channel:
     raw: bool = False
     since: float | None = None  # when raw started to differ from state
     injected: bool | None = None
+    touched: float | None = None  # gesture: when the last touch of its gesture came
 
 
 @dataclass
 class Perception:
     params: PerceptionParams
-    stimuli: list[str]
+    perceived: Iterable["Perceived"]
     channels: dict[str, _Channel] = field(default_factory=dict)
     user_id: str | None = None
 
     def __post_init__(self) -> None:
-        p = self.params
-        if p.light_above < p.dark_below:
-            raise ConfigError("perception: light_above must be >= dark_below")
-        for name in [p.dark_stimulus, p.user_stimulus, *p.rfid_tags.values()]:
-            if name not in self.stimuli:
-                raise ConfigError(f"perception: stimulus {name!r} is not in the config's processes "
-                                  f"({', '.join(self.stimuli)})")
-        self.channels = {name: _Channel() for name in self.stimuli}
+        self.perceived = list(self.perceived)
+        self.by_device: dict[str, list["Perceived"]] = {}
+        for p in self.perceived:
+            self.by_device.setdefault(p.device.name, []).append(p)
+        self.channels = {p.stimulus: _Channel() for p in self.perceived}
+
+    @property
+    def stimuli(self) -> list[str]:
+        return [p.stimulus for p in self.perceived]
 
     def reading(self, device: str, msg: Message) -> None:
-        """Update the raw conditions from one sensor reading."""
-        p = self.params
-        if isinstance(msg, LightReading):
-            ch = self.channels[p.dark_stimulus]
-            ch.raw = msg.level < p.dark_below if not ch.raw else msg.level <= p.light_above
-        elif isinstance(msg, RfidReading):
-            for tag, name in p.rfid_tags.items():
-                self.channels[name].raw = msg.tag == tag
-        elif isinstance(msg, CameraReading):
-            self.channels[p.user_stimulus].raw = msg.user_present
-            self.user_id = msg.user_id if msg.user_present else None
+        """Update the raw conditions of the stimuli ``device`` perceives from one of its readings."""
+        for p in self.by_device.get(device, ()):
+            ch = self.channels[p.stimulus]
+            b = p.binding
+            if isinstance(msg, LightReading):
+                ch.raw = msg.level < b.below if not ch.raw else msg.level <= b.above
+            elif isinstance(msg, RfidReading):
+                ch.raw = msg.tag == p.tag
+            elif isinstance(msg, CameraReading):
+                ch.raw = msg.user_present
+                self.user_id = msg.user_id if msg.user_present else None
+            elif isinstance(msg, TouchReading) and msg.gesture == b.gesture:
+                ch.touched = msg.t if ch.touched is None else max(ch.touched, msg.t)
 
     def inject(self, name: str, present: bool) -> None:
         """An external stimulus event: overrides the sensors while present."""
         if name in self.channels:
             self.channels[name].injected = True if present else None
 
-    def touch(self, msg: TouchReading) -> float:
+    def touch(self, device: str, msg: TouchReading) -> float:
+        """The signed feedback of one touch (a stimulus bound to its gesture is perceived too)."""
+        self.reading(device, msg)
         p = self.params
         return msg.intensity * p.caress_reward if msg.gesture == "caress" else -msg.intensity * p.hit_reward
 
     def step(self, t: float) -> tuple[list[tuple[str, bool]], dict[str, bool]]:
         """Debounce every channel at time ``t``: the events and the current states."""
         events = []
-        for name, ch in self.channels.items():
+        for p in self.perceived:
+            name, ch = p.stimulus, self.channels[p.stimulus]
+            if ch.touched is not None:
+                ch.raw = t - ch.touched < p.binding.hold
             raw = True if ch.injected else ch.raw
             if raw == ch.state:
                 ch.since = None

@@ -3,21 +3,21 @@
 from __future__ import annotations
 
 import asyncio
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from hardware_adapters.base import SensorAdapter, call, load_adapter
 from minibus.bus import Policy
 from minibus.errors import ConfigError
-from minibus.schemas import SENSOR_MODELS, Message, Tick
+from minibus.schemas import Message, Tick
 from minibus.service import Phase, Service, Sub
 
 
 class SensorParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    device: Literal["photosensor", "rfid", "camera", "touch"]
+    device: str = Field(description="the device kind (minibus.devices; the robot spec checks it is known)")
     adapter: str = Field(description="package.module:Class of a SensorAdapter, e.g. hardware_adapters.mock.rfid:MockRfid")
     adapter_params: dict[str, Any] = Field(default_factory=dict)
     max_per_poll: int = Field(64, ge=1, description="readings taken from the adapter per poll (touch bursts)")
@@ -50,15 +50,20 @@ class SensorService(Service):
     """
 
     Params = SensorParams
+    spec_role = "sensor"
     stepped = True
     phase = Phase.SENSE
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         p = self.params
-        self.model: type[Message] = SENSOR_MODELS[p.device]
+        try:
+            self.kind = ctx.spec.registry.sensor(p.device)
+        except KeyError as exc:
+            raise ConfigError(f"service {self.name!r}: {exc.args[0]}") from None
+        self.model: type[Message] = self.kind.reading
         self.adapter: SensorAdapter = load_adapter(p.adapter, SensorAdapter, p.adapter_params,
-                                                   log=self.log.bind(device=p.device))
+                                                   log=self.log.bind(device=p.device), kind=self.kind)
         if getattr(self.adapter, "model", None) is not self.model:
             raise ConfigError(f"service {self.name!r}: adapter {p.adapter!r} does not read a {p.device} "
                               f"({self.model.__name__})")
@@ -74,7 +79,7 @@ class SensorService(Service):
     def subscriptions(self) -> list[Sub]:
         if not self.is_mock:
             return []
-        policy = Policy.FIFO if self.params.device == "touch" else Policy.LATEST
+        policy = Policy.FIFO if self.kind.every_reading else Policy.LATEST
         return [Sub(self.keys.mock(self.params.device), self.model, self.on_mock, policy=policy)]
 
     async def on_start(self) -> None:

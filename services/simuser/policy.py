@@ -19,12 +19,15 @@ Per step (``t``):
    broccoli is on it replaces the broccoli;
 4. with ``visit_every`` set, the user also comes by unasked every ``visit_every``
    seconds and stays ``visit_stay`` seconds (longer if Mini plays: until play ends);
-5. while the interaction action (the one the ``user`` stimulus enables: play) runs,
-   with probability ``touch_prob`` the user touches Mini: a friendly one caresses,
-   an unfriendly one hits, intensity ``U(lo, hi)``.
+5. while the interaction action (the one the interaction stimulus enables: the user
+   being there, play) runs, with probability ``touch_prob`` the user touches Mini: a
+   friendly one caresses, an unfriendly one hits, intensity ``U(lo, hi)``.
 
-Devices: ``lights_off`` is the photosensor (``dark_level`` / ``light_level``), ``user``
-the camera (present with ``user_id``), any other stimulus an RFID tag of that name.
+Devices: each stimulus is brought on the device the robot perceives it with (its
+:class:`Sense`, from the robot spec's bindings): a level device goes dark
+(``dark_level``; back to ``light_level``), a tag reader gets the binding's tag, a
+presence device sees the user (``user_id``), and a gesture device is touched with the
+binding's gesture every step while the stimulus is in place (intensity ``U(lo, hi)``).
 """
 
 from __future__ import annotations
@@ -61,7 +64,8 @@ class Scenario(BaseModel):
     present: bool = Field(False, description="the user is in front of Mini by default")
     dark_level: float = Field(0.05, ge=0, le=1, description="light level with the lights off")
     light_level: float = Field(0.8, ge=0, le=1, description="light level with the lights on")
-    interaction_stimulus: str = Field("user", description="the stimulus whose action the user touches Mini during")
+    interaction_stimulus: str | None = Field(None, description="the stimulus whose action the user touches Mini "
+                                             "during (default: the robot's user stimulus, seen by a presence device)")
     visit_every: float | None = Field(None, gt=0, description="the user also comes by on their own every this "
                                       "many seconds (first visit at visit_every), asked or not")
     visit_stay: float = Field(20.0, gt=0, description="seconds an unasked visit lasts if Mini does not play")
@@ -99,15 +103,21 @@ def load_scenario(path: Path, stimuli: set[str] | None = None) -> Scenario:
     return sc
 
 
-def stimulus_actions(processes: object) -> dict[str, str]:
-    """stimulus -> action, from the robot config's ``processes`` list."""
-    if not isinstance(processes, list) or not processes:
-        raise ConfigError("simulated user: the robot config has no `processes` list (stimulus -> action)")
+class Sense(NamedTuple):
+    """How the world brings one stimulus: on ``device``, read as ``sense`` (minibus.devices);
+    ``what``: the tag (tag readers) or gesture (gesture devices)."""
+
+    device: str
+    sense: str
+    what: str | None = None
+
+
+def senses_of(perceived) -> dict[str, Sense]:
+    """stimulus -> :class:`Sense`, from the robot spec's ``perceived`` bindings."""
     out = {}
-    for p in processes:
-        if not isinstance(p, dict) or "stimulus" not in p or "action" not in p:
-            raise ConfigError(f"simulated user: process entry {p!r} needs `stimulus` and `action`")
-        out[str(p["stimulus"])] = str(p["action"])
+    for p in perceived:
+        what = p.tag if p.device.sense == "tag" else p.binding.gesture
+        out[p.stimulus] = Sense(p.device.name, p.device.sense, what)
     return out
 
 
@@ -133,6 +143,8 @@ class SimUser:
     scenario: Scenario
     actions: dict[str, str]  # stimulus -> action
     rng: np.random.Generator
+    senses: dict[str, Sense]  # stimulus -> the device it is brought on
+    feedback_device: str | None = None  # where the user's touches during play go
     requests: dict[str, float] = field(default_factory=dict)  # heard, not yet scheduled: stimulus -> t
     pending: dict[str, float] = field(default_factory=dict)  # stimulus -> due time
     in_place: dict[str, InPlace] = field(default_factory=dict)
@@ -141,8 +153,16 @@ class SimUser:
     next_visit: float | None = None
     ignored: set[str] = field(default_factory=set)  # requested stimuli it does not know
 
+    def __post_init__(self) -> None:
+        missing = sorted(set(self.actions) - set(self.senses))
+        if missing:
+            raise ConfigError(f"simulated user: no device brings stimulus {missing[0]!r}")
+        self.interaction = self.scenario.interaction_stimulus or next(
+            (st for st, se in self.senses.items() if se.sense == "presence"), None)
+        self.sense_of = {se.device: se.sense for se in self.senses.values()}
+
     def device(self, stimulus: str) -> str:
-        return {"lights_off": "photosensor", self.scenario.interaction_stimulus: "camera"}.get(stimulus, "rfid")
+        return self.senses[stimulus].device
 
     def brings(self, stimulus: str) -> bool:
         return self.scenario.brings == "all" or stimulus in self.scenario.brings
@@ -165,28 +185,38 @@ class SimUser:
                     place.ran = True
 
     # -- one step -----------------------------------------------------------------------
-    def default(self, device: str, t: float) -> WorldCommand:
+    def default(self, device: str, t: float) -> WorldCommand | None:
+        """The device's reading with nothing brought (``None``: a gesture device, untouched)."""
         s = self.scenario
-        if device == "photosensor":
+        sense = self.sense_of[device]
+        if sense == "level":
             return WorldCommand(device, LightReading(level=s.light_level, t=t))
-        if device == "camera":
+        if sense == "presence":
             return WorldCommand(device, CameraReading(user_present=s.present, user_id=s.user_id if s.present else None, t=t))
-        return WorldCommand(device, RfidReading(tag=None, t=t))
+        if sense == "tag":
+            return WorldCommand(device, RfidReading(tag=None, t=t))
+        return None
 
     def bring(self, stimulus: str, t: float) -> WorldCommand:
-        device = self.device(stimulus)
-        if device == "photosensor":
-            return WorldCommand(device, LightReading(level=self.scenario.dark_level, t=t))
-        if device == "camera":
-            return WorldCommand(device, CameraReading(user_present=True, user_id=self.scenario.user_id, t=t))
-        return WorldCommand(device, RfidReading(tag=stimulus, t=t))
+        device, sense, what = self.senses[stimulus]
+        s = self.scenario
+        if sense == "level":
+            return WorldCommand(device, LightReading(level=s.dark_level, t=t))
+        if sense == "presence":
+            return WorldCommand(device, CameraReading(user_present=True, user_id=s.user_id, t=t))
+        if sense == "tag":
+            return WorldCommand(device, RfidReading(tag=what, t=t))
+        lo, hi = s.touch_intensity
+        return WorldCommand(device, TouchReading(gesture=what, intensity=float(self.rng.uniform(lo, hi)),
+                                                 user_id=s.user_id, t=t))
 
     def step(self, t: float) -> list[WorldCommand]:
         s = self.scenario
         out: list[WorldCommand] = []
         if not self.started:
             self.started = True
-            out += [self.default(d, t) for d in ("photosensor", "rfid", "camera")]
+            devices = dict.fromkeys(se.device for se in self.senses.values())
+            out += [c for c in (self.default(d, t) for d in devices) if c is not None]
         for stimulus in sorted(self.requests):
             asked_at = self.requests[stimulus]
             if self.brings(stimulus) and stimulus not in self.pending and stimulus not in self.in_place:
@@ -198,7 +228,11 @@ class SimUser:
             hold = s.hold_max if place.ran or place.hold is None else place.hold
             if ended or t - place.since >= hold:
                 del self.in_place[stimulus]
-                out.append(self.default(self.device(stimulus), t))
+                back = self.default(self.device(stimulus), t)
+                if back is not None:
+                    out.append(back)
+            elif self.senses[stimulus].sense == "gesture" and place.since < t:
+                out.append(self.bring(stimulus, t))  # touched again every step while it stays
         for stimulus in sorted(st for st, due in self.pending.items() if due <= t):
             del self.pending[stimulus]
             device = self.device(stimulus)
@@ -209,17 +243,17 @@ class SimUser:
         if s.visit_every is not None:
             if self.next_visit is None:
                 self.next_visit = s.visit_every
-            visitor = s.interaction_stimulus
-            if t >= self.next_visit:
+            visitor = self.interaction
+            if visitor is not None and t >= self.next_visit:
                 self.next_visit += s.visit_every
                 if visitor not in self.in_place and visitor not in self.pending:
                     self.in_place[visitor] = InPlace(visitor, t, hold=s.visit_stay)
                     out.append(self.bring(visitor, t))
-        play = self.actions.get(s.interaction_stimulus)
-        if play is not None and self.status.get(play) == "running" and s.touch_prob > 0:
+        play = self.actions.get(self.interaction) if self.interaction else None
+        if play is not None and self.feedback_device and self.status.get(play) == "running" and s.touch_prob > 0:
             if self.rng.random() < s.touch_prob:
                 lo, hi = s.touch_intensity
-                out.append(WorldCommand("touch", TouchReading(
+                out.append(WorldCommand(self.feedback_device, TouchReading(
                     gesture="caress" if s.attitude == "friendly" else "hit",
                     intensity=float(self.rng.uniform(lo, hi)), user_id=s.user_id, t=t)))
         return out

@@ -11,7 +11,7 @@ from minibus.paths import resolve
 from minibus.schemas import ActionStatus, Expression, Tick
 from minibus.service import Phase, Service, Sub
 
-from .policy import SimUser, load_scenario, stimulus_actions
+from .policy import SimUser, load_scenario, senses_of
 
 
 class SimUserParams(BaseModel):
@@ -34,10 +34,11 @@ class SimulatedUser(Service):
     Subscribes: ``expression`` (FIFO: every request), ``action/*/status`` (FIFO: every
     lifecycle change, in order); clock ticks of its phase (WORLD, stepped).
 
-    Publishes: on its phase tick only, from what it heard before the tick:
-    ``mock/rfid`` ``RfidReading`` (tag, or ``None`` when taken away), ``mock/camera``
-    ``CameraReading``, ``mock/photosensor`` ``LightReading`` (dark / light level),
-    ``mock/touch`` ``TouchReading``; the whole default world on its first tick.
+    Publishes: on its phase tick only, from what it heard before the tick, on
+    ``mock/<device>`` of the device each stimulus is perceived by (the robot spec's
+    bindings): ``RfidReading`` (tag, or ``None`` when taken away), ``CameraReading``,
+    ``LightReading`` (dark / light level), ``TouchReading`` (a gesture stimulus, and
+    the touches while Mini plays); the whole default world on its first tick.
 
     State: requests heard, pending deliveries (due times), stimuli in place, the latest
     state of each action; the generator ``rng("world")``.
@@ -65,9 +66,12 @@ class SimulatedUser(Service):
                 Sub(self.keys.action_status("*"), ActionStatus, self.on_status, Policy.FIFO)]
 
     async def on_start(self) -> None:
-        actions = stimulus_actions(self.ctx.config.get("processes"))
+        spec = self.ctx.spec
+        model = spec.require_model()
+        actions = dict(zip(model.stimulus_names, model.action_names))
         scenario = load_scenario(self.scenario_path, set(actions))
-        self.user = SimUser(scenario, actions, self.rng("world"))
+        self.user = SimUser(scenario, actions, self.rng("world"), senses_of(spec.perceived.values()),
+                            feedback_device=next(iter(spec.feedback_devices), None))
         self.log.info("scenario_loaded", scenario=str(self.scenario_path), attitude=scenario.attitude,
                       brings=scenario.brings)
 

@@ -21,10 +21,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from minibus.errors import ConfigError
 
-#: the stimuli of docs/runtime.md, used when the robot config names none
-DEFAULT_STIMULI = ("lights_off", "broccoli", "water", "user")
-
-
 class ProfileFile(BaseModel):
     model_config = ConfigDict(extra="forbid")
 

@@ -10,25 +10,15 @@ from minibus.paths import resolve  # config/users of the working directory, else
 from minibus.schemas import CameraReading, Tick, UserProfile
 from minibus.service import Phase, Service, Sub
 
-from .profiles import DEFAULT_STIMULI, ProfileBook, load_profiles
+from .profiles import ProfileBook, load_profiles
 
 
 class UsersParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     directory: str = Field("config/users", description="profiles directory (relative to the repo root, or absolute)")
-    default_beta: float = Field(1.0, ge=0, le=10, description="β of a stimulus a profile leaves out; of unknown users")
     anonymous_id: str = Field("guest", pattern=r"^[a-z][a-z0-9_]*$",
                               description="user id of a present but unrecognised user")
-
-
-def stimuli_of(ctx) -> tuple[str, ...]:
-    """The robot's stimuli: the vocabulary, else the config's processes, else the defaults."""
-    if ctx.vocabulary.stimuli:
-        return tuple(sorted(ctx.vocabulary.stimuli))
-    procs = ctx.config.get("processes") or []
-    names = sorted({p["stimulus"] for p in procs if isinstance(p, dict) and "stimulus" in p})
-    return tuple(names) or DEFAULT_STIMULI
 
 
 class UserProfiles(Service):
@@ -37,8 +27,10 @@ class UserProfiles(Service):
     Purpose: knows every user's preferences ``β`` per stimulus (one YAML file per user
     in ``directory``) and tells the dopamine engine whose they are right now.
 
-    Subscribes: ``sensor/camera`` (LATEST: who is in front of Mini now); clock ticks of
-    its phase (PERCEIVE, stepped).
+    Subscribes: ``sensor/<device>`` of the robot's presence devices (the camera; LATEST:
+    who is in front of Mini now); clock ticks of its phase (PERCEIVE, stepped). The
+    stimuli and ``default_beta`` (the β of a stimulus a profile leaves out, and of unknown
+    users) come from the robot spec (``users.default_beta``).
 
     Publishes: ``user/profile`` ``UserProfile`` once on start (nobody: ``user_id=None``,
     empty β) and then on its phase tick whenever the user changed; not every step.
@@ -59,7 +51,10 @@ class UserProfiles(Service):
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         self.directory = resolve(self.params.directory)
-        self.stimuli = stimuli_of(ctx)
+        model = ctx.spec.require_model()
+        self.stimuli = tuple(sorted(model.stimulus_names))
+        self.default_beta = model.users.default_beta
+        self.cameras = ctx.spec.presence_devices
         self.book: ProfileBook | None = None
         self.camera: CameraReading | None = None
         self.current: tuple[str | None, dict[str, float]] = (None, {})
@@ -68,11 +63,11 @@ class UserProfiles(Service):
         return [self.keys.user_profile()]
 
     def subscriptions(self) -> list[Sub]:
-        return [Sub(self.keys.sensor("camera"), CameraReading, self.on_camera, Policy.LATEST)]
+        return [Sub(self.keys.sensor(device), CameraReading, self.on_camera, Policy.LATEST) for device in self.cameras]
 
     async def on_start(self) -> None:
-        profiles = load_profiles(self.directory, self.stimuli, self.params.default_beta)
-        self.book = ProfileBook(profiles, self.stimuli, self.params.default_beta, self.params.anonymous_id)
+        profiles = load_profiles(self.directory, self.stimuli, self.default_beta)
+        self.book = ProfileBook(profiles, self.stimuli, self.default_beta, self.params.anonymous_id)
         self.log.info("profiles_loaded", directory=str(self.directory), users=sorted(profiles))
         self._publish(0.0)
 
@@ -84,7 +79,7 @@ class UserProfiles(Service):
         known = set(self.book.unknown)
         now = self.book.current(cam.user_present, cam.user_id) if cam else (None, {})
         for uid in sorted(self.book.unknown - known):
-            self.log.warning("unknown_user", user_id=uid, default_beta=self.params.default_beta)
+            self.log.warning("unknown_user", user_id=uid, default_beta=self.default_beta)
         if now != self.current:
             self.current = now
             self._publish(tick.t)

@@ -177,5 +177,7 @@ def test_an_adapter_for_another_device_or_kind_is_a_config_error():
     with pytest.raises(ConfigError, match="drives leds, not speaker"):
         ActuatorService(ServiceContext("speaker", params={"kind": "speaker",
                                                           "adapter": "hardware_adapters.mock.actuators:MockLeds"}))
-    with pytest.raises(ConfigError, match="invalid params: device"):
+    with pytest.raises(ConfigError, match="unknown sensor kind 'sonar'; known: camera, photosensor, rfid, touch"):
         SensorService(ServiceContext("x", params={"device": "sonar", "adapter": MOCK["rfid"]}))
+    with pytest.raises(ConfigError, match="unknown actuator kind 'arm'"):
+        ActuatorService(ServiceContext("x", params={"kind": "arm", "adapter": "hardware_adapters.mock.actuators:MockLeds"}))

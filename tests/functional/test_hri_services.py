@@ -21,6 +21,7 @@ from minibus.config import REPO_ROOT
 from minibus.schemas import (ActionStatus, ActuatorCommand, CameraReading, Decision, Expression,
                              HomeostasisState, RfidReading, Tick, TickAck, TouchReading, UserProfile,
                              Vocabulary)
+from minibus.config import default_config_path, read_yaml
 from minibus.service import Phase
 from minibus.testing import ServiceHarness
 from services.expression import ExpressionManager
@@ -28,12 +29,8 @@ from services.liveliness import LivelinessManager
 from services.simuser import SimulatedUser
 from services.users import UserProfiles
 
-PROCESSES = [
-    {"name": "sleep", "deficit": "fatigue", "stimulus": "lights_off", "action": "sleep"},
-    {"name": "feeding", "deficit": "hunger", "stimulus": "broccoli", "action": "eat"},
-    {"name": "moisturising", "deficit": "thirst", "stimulus": "water", "action": "drink"},
-    {"name": "entertainment", "deficit": "boredom", "stimulus": "user", "action": "play"},
-]
+ROBOT = read_yaml(default_config_path())  # the shipped robot: lights_off, broccoli, water, user
+PROCESSES = ROBOT["processes"]
 VOCAB = Vocabulary(stimuli=frozenset(p["stimulus"] for p in PROCESSES),
                    actions=frozenset(p["action"] for p in PROCESSES),
                    processes=frozenset(p[k] for p in PROCESSES for k in ("name", "deficit")))
@@ -124,7 +121,7 @@ async def test_user_profiles_published_on_start_and_on_a_user_change_only(router
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
         acks = await h.record(h.keys.clock_ack("users"), TickAck)
         profiles = await h.record(h.keys.user_profile(), UserProfile)
-        svc = UserProfiles(h.context("users", {"default_beta": 0.9}))
+        svc = UserProfiles(h.context("users", config={**ROBOT, "users": {"default_beta": 0.9}}))
         await h.start(svc)
         await profiles.wait_for(1)
         readings = {1: CameraReading(user_present=True, user_id="ana"), 3: CameraReading(user_present=True, user_id="zoe"),
@@ -145,7 +142,7 @@ async def test_simulated_user_brings_broccoli_after_the_delay_and_takes_it_away(
         acks = await h.record(h.keys.clock_ack("simuser"), TickAck)
         rfid = await h.record(h.keys.mock("rfid"), RfidReading)
         svc = SimulatedUser(h.context("simuser", {"scenario": "config/scenarios/cooperative.yaml"},
-                                      config={"processes": PROCESSES}, seed=11))
+                                      config=ROBOT, seed=11))
         expected = math.ceil(svc.rng("world").uniform(2.0, 8.0))  # the service's first draw
         await h.start(svc)
         await tick(h, acks, 0, Phase.WORLD)
@@ -171,7 +168,7 @@ async def test_unfriendly_user_hits_mini_while_it_plays(router):
         touch = await h.record(h.keys.mock("touch"), TouchReading)
         cam = await h.record(h.keys.mock("camera"), CameraReading)
         svc = SimulatedUser(h.context("simuser", {"scenario": "config/scenarios/unfriendly.yaml"},
-                                      config={"processes": PROCESSES}, seed=3))
+                                      config=ROBOT, seed=3))
         await h.start(svc)
         await tick(h, acks, 0, Phase.WORLD)
         assert touch.messages == []

@@ -11,9 +11,10 @@ from minibus.model.config import ModelConfig
 from minibus.schemas import CameraReading, LightReading, RfidReading, TouchReading
 from services.actions.logic import Lifecycle
 from services.arbiter.logic import ArbiterLogic, ArbiterParams
+from minibus.spec import RobotSpec
 from services.perception.logic import Perception, PerceptionParams
 
-STIMULI = ["lights_off", "broccoli", "water", "user"]
+STIMULI = RobotSpec.load(default_config_path()).perceived.values()  # lights_off, broccoli, water, user
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +36,7 @@ def test_rfid_tag_is_an_onset_then_an_offset():
 
 
 def test_light_has_hysteresis():
-    p = Perception(PerceptionParams(dark_below=0.2, light_above=0.3), STIMULI)
+    p = Perception(PerceptionParams(), STIMULI)  # the shipped binding: below 0.2, above 0.3
     levels_and_dark = [(0.5, False), (0.1, True), (0.25, True), (0.29, True), (0.35, False), (0.25, False)]
     for t, (level, dark) in enumerate(levels_and_dark):
         p.reading("photosensor", LightReading(level=level))
@@ -65,13 +66,8 @@ def test_injected_stimulus_overrides_sensors_until_off():
 
 def test_touch_is_signed_feedback():
     p = Perception(PerceptionParams(caress_reward=0.5, hit_reward=2.0), STIMULI)
-    assert p.touch(TouchReading(gesture="caress", intensity=4)) == 2.0
-    assert p.touch(TouchReading(gesture="hit", intensity=4)) == -8.0
-
-
-def test_perception_refuses_stimuli_the_config_does_not_know():
-    with pytest.raises(ConfigError, match="pizza"):
-        Perception(PerceptionParams(rfid_tags={"p1": "pizza"}), STIMULI)
+    assert p.touch("touch", TouchReading(gesture="caress", intensity=4)) == 2.0
+    assert p.touch("touch", TouchReading(gesture="hit", intensity=4)) == -8.0
 
 
 # -- arbiter lifecycle ------------------------------------------------------------------

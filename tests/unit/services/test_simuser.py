@@ -12,21 +12,18 @@ Trace of the cooperative run (seed 0; delay drawn at the step after the request)
 import numpy as np
 import pytest
 
-from minibus.config import REPO_ROOT
+from minibus.config import REPO_ROOT, default_config_path
 from minibus.errors import ConfigError
-from services.simuser import Scenario, SimUser, load_scenario, stimulus_actions
+from minibus.spec import RobotSpec
+from services.simuser import Scenario, SimUser, load_scenario, senses_of
 
-PROCESSES = [
-    {"name": "sleep", "stimulus": "lights_off", "action": "sleep"},
-    {"name": "feeding", "stimulus": "broccoli", "action": "eat"},
-    {"name": "moisturising", "stimulus": "water", "action": "drink"},
-    {"name": "entertainment", "stimulus": "user", "action": "play"},
-]
-ACTIONS = stimulus_actions(PROCESSES)
+SPEC = RobotSpec.load(default_config_path())  # the shipped robot: lights_off, broccoli, water, user
+ACTIONS = dict(zip(SPEC.model.stimulus_names, SPEC.model.action_names))
+SENSES = senses_of(SPEC.perceived.values())
 
 
 def user(seed=0, **scenario):
-    return SimUser(Scenario(**scenario), ACTIONS, np.random.default_rng(seed))
+    return SimUser(Scenario(**scenario), ACTIONS, np.random.default_rng(seed), SENSES, feedback_device="touch")
 
 
 def world(cmds):
@@ -98,7 +95,7 @@ def test_friendly_caresses_and_unfriendly_hits_only_while_playing():
 
 def test_absent_user_never_answers_and_unknown_requests_are_ignored():
     u = SimUser(load_scenario(REPO_ROOT / "config/scenarios/absent.yaml", set(ACTIONS)), ACTIONS,
-                np.random.default_rng(0))
+                np.random.default_rng(0), SENSES)
     u.step(0.0)
     u.heard_expression("ask_for_broccoli", 0.0)
     u.heard_expression("ask_for_cake", 0.0)
@@ -132,8 +129,8 @@ def test_shipped_scenarios_and_invalid_ones(tmp_path):
             load_scenario(tmp_path / fname, set(ACTIONS))
     with pytest.raises(ConfigError, match="does not exist"):
         load_scenario(tmp_path / "nope.yaml")
-    with pytest.raises(ConfigError, match="processes"):
-        stimulus_actions(None)
+    with pytest.raises(ConfigError, match="no device brings stimulus 'water'"):
+        SimUser(Scenario(), ACTIONS, np.random.default_rng(0), {k: v for k, v in SENSES.items() if k != "water"})
 
 
 def test_unasked_visits_come_and_go_and_last_while_mini_plays():
