@@ -127,7 +127,8 @@ class Service:
 
     Params: ClassVar[type[BaseModel]] = NoParams
     #: what the robot spec checks this service's params against: "sensor" (params.device),
-    #: "actuator" (params.kind), "action" (params.action); None: nothing
+    #: "actuator" (params.kind), "action" (params.action), "inputs" (publishes every
+    #: device's readings: a replay); None: nothing
     spec_role: ClassVar[str | None] = None
     stepped: ClassVar[bool] = False
     ack_after_tick: ClassVar[bool] = True

@@ -36,7 +36,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from minibus.config import DEFAULT_DT, RuntimeConfig, ServiceSpec
 from minibus.devices import DeviceKind, DeviceKindSpec, DeviceRegistry
@@ -170,8 +170,10 @@ class RobotSpec(BaseModel):
     @cached_property
     def read_devices(self) -> list[str]:
         """The device kinds an enabled sensor service reads, in service order."""
-        return list(dict.fromkeys(s.params.get("device") for s in self.runtime.services
-                                  if s.enabled and _loads(s.cls) and _role(s.cls) == "sensor"))
+        roles = [(s, _role(s.cls)) for s in self.runtime.services if s.enabled and _loads(s.cls)]
+        if any(role == "inputs" for _, role in roles):  # a replay brings every device's readings
+            return self.registry.sensors()
+        return list(dict.fromkeys(s.params.get("device") for s, role in roles if role == "sensor"))
 
     @property
     def feedback_devices(self) -> list[str]:
@@ -266,7 +268,7 @@ class RobotSpec(BaseModel):
                     continue
                 if kind.sense == "gesture" and b.gesture is None:
                     out.append((f"{where}.gesture", f"a {b.device} binding names its gesture (caress or hit)"))
-                if self.runtime.services and b.device not in read:
+                if self.runtime.services and b.device not in self.read_devices:
                     out.append((where, f"no sensor service reads a {b.device!r} device, so stimulus "
                                 f"{p.stimulus!r} can never be perceived (add a services.sensors:SensorService "
                                 f"with params.device: {b.device})"))
@@ -293,16 +295,17 @@ class _Devices(BaseModel):
 
     devices: dict[str, DeviceKindSpec] = Field(default_factory=dict)
 
-    @model_validator(mode="after")
-    def _new(self) -> "_Devices":
+    @field_validator("devices")
+    @classmethod
+    def _new(cls, devices: dict[str, DeviceKindSpec]) -> dict[str, DeviceKindSpec]:
         from minibus.devices import BUILTIN_KINDS
         from minibus.keys import check_segment
 
-        for name in self.devices:
+        for name in devices:
             check_segment(name, "device kind")
             if name in BUILTIN_KINDS:
                 raise ValueError(f"device kind {name!r} is built in")
-        return self
+        return devices
 
 
 def _role(cls_path: str) -> str | None:

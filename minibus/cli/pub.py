@@ -36,9 +36,11 @@ def register(sub) -> None:
     fb.add_argument("--user", default=None)
 
     se = kinds.add_parser("sensor", help="a raw sensor reading, as a hardware adapter would send it",
-                          description="photosensor LEVEL (0..1) | rfid TAG|none | camera present|absent "
-                                      "[--user ID] | touch caress|hit INTENSITY [--user ID]")
-    se.add_argument("device", choices=sorted(s.SENSOR_MODELS))
+                          description="DEVICE VALUE, by how the config's device kind is read: a level "
+                                      "device (photosensor) LEVEL (0..1) | a tag reader (rfid) TAG|none | a "
+                                      "presence device (camera) present|absent [--user ID] | a gesture device "
+                                      "(touch) caress|hit INTENSITY [--user ID]")
+    se.add_argument("device", help="a sensor kind of the config (built in or under `devices:`)")
     se.add_argument("value", nargs="+")
     se.add_argument("--user", default=None)
 
@@ -55,7 +57,7 @@ def register(sub) -> None:
         q.set_defaults(func=run)
 
 
-def _build(args, keys, vocab) -> tuple[str, s.Message | str]:
+def _build(args, keys, vocab, sense: str | None = None) -> tuple[str, s.Message | str]:
     ctx = vocab.context()
     now = 0.0
     if args.kind == "stimulus":
@@ -67,7 +69,7 @@ def _build(args, keys, vocab) -> tuple[str, s.Message | str]:
             {"gesture": args.gesture, "reward": sign * abs(args.intensity), "user_id": args.user,
              "source": "cli"}, context=ctx)
     if args.kind == "sensor":
-        return keys.sensor(args.device), _sensor(args.device, args.value, args.user)
+        return keys.sensor(args.device), _sensor(args.device, args.value, args.user, sense)
     model = schema(args.schema)
     key = args.key if args.key.startswith("mini/") else f"{keys.prefix}/{args.key.lstrip('/')}"
     if args.unchecked:
@@ -79,33 +81,42 @@ def _build(args, keys, vocab) -> tuple[str, s.Message | str]:
     return key, model.model_validate(data, context=ctx)
 
 
-def _sensor(device: str, value: list[str], user: str | None) -> s.Message:
+def _sensor(device: str, value: list[str], user: str | None, sense: str | None) -> s.Message:
     def number(text: str) -> float:
         try:
             return float(text)
         except ValueError:
             raise UserError(f"{device}: {text!r} is not a number") from None
 
-    if device == "photosensor":
+    if sense == "level":
         return s.LightReading(level=number(value[0]))
-    if device == "rfid":
+    if sense == "tag":
         return s.RfidReading(tag=None if value[0].lower() in ("none", "-") else value[0])
-    if device == "camera":
+    if sense == "presence":
         if value[0] not in ("present", "absent"):
-            raise UserError("camera: say present or absent")
+            raise UserError(f"{device}: say present or absent")
         return s.CameraReading(user_present=value[0] == "present", user_id=user)
     if len(value) < 2 or value[0] not in ("caress", "hit"):
-        raise UserError("touch: say caress|hit INTENSITY")
+        raise UserError(f"{device}: say caress|hit INTENSITY")
     return s.TouchReading(gesture=value[0], intensity=number(value[1]), user_id=user)
 
 
 def run(args) -> int:
-    config, _raw, vocab = load(args)
+    config, raw, vocab = load(args)
     settings, robot = client_settings(args, config)
     from minibus.keys import Keys
+    from minibus.spec import spec_of
 
+    sense = None
+    if args.kind == "sensor":
+        try:
+            sense = spec_of(raw).registry.sensor(args.device).sense
+        except KeyError as exc:
+            raise UserError(exc.args[0]) from None
+    if args.kind == "stimulus" and vocab.stimuli and args.name not in vocab.stimuli:
+        raise UserError(f"unknown stimulus {args.name!r}; the config's: {', '.join(sorted(vocab.stimuli))}")
     try:
-        key, msg = _build(args, Keys(robot), vocab)
+        key, msg = _build(args, Keys(robot), vocab, sense)
     except ValidationError as exc:
         err = exc.errors(include_url=False)[0]
         where = ".".join(str(p) for p in err.get("loc", ())) or "value"

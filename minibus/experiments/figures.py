@@ -86,7 +86,7 @@ def users(result, path: Path) -> None:
          "Learning to avoid negative situations (last training round)")
 
 
-def selection(result, path: Path, config) -> None:
+def selection(result, path: Path, config):
     s = result.series
     sits = result.metrics["situations"]
     t, curves = s["t"], s["curves"]
@@ -95,14 +95,13 @@ def selection(result, path: Path, config) -> None:
     rows = int(np.ceil(n / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), sharex=True,
                              sharey=True, squeeze=False)
-    letters = "abcdefghijklmnopqrstuvwxyz"
     for i, (ax, sit) in enumerate(zip(axes.flat, sits)):
         for a, name in enumerate(config.action_names):
             ax.plot(t, curves[i, a], lw=1.1, color=ACTION_COLOURS[a % len(ACTION_COLOURS)],
                     label=f"{name}")
         ax.axvline(s["stimulus_time"], color="grey", ls="--", lw=0.7)
         ax.axvline(s["reward_time"], color="grey", ls=":", lw=0.7)
-        label = letters[i] if i < len(letters) else str(i + 1)
+        label = panel_label(i)
         mark = "" if sit["correct"] else " ✗"
         ax.set_title(f"({label}) {' + '.join(sit['deficits'])}{mark}", fontsize=8)
         ax.grid(alpha=0.3)
@@ -113,11 +112,29 @@ def selection(result, path: Path, config) -> None:
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=7, loc="upper right")
-    fig.suptitle(f"Dopamine per motivation in each situation "
-                 f"({result.metrics['correct']}/{result.metrics['total']} correct)")
-    fig.tight_layout()
+    title = fig.suptitle(f"Dopamine per motivation in each situation "
+                         f"({result.metrics['correct']}/{result.metrics['total']} correct)")
+    fig.tight_layout(rect=(0, 0, 1, title_room(fig, rows)))
     fig.savefig(path, dpi=100)
     plt.close(fig)
+    return fig
+
+
+def panel_label(i: int) -> str:
+    """The label of panel ``i`` (0-based): a .. z, then aa, ab, ... (never a number)."""
+    letters = "abcdefghijklmnopqrstuvwxyz"
+    label = ""
+    i += 1
+    while i > 0:
+        i, r = divmod(i - 1, 26)
+        label = letters[r] + label
+    return label
+
+
+def title_room(fig, rows: int) -> float:
+    """The top of the panels' area, in figure fractions, leaving the suptitle its own line."""
+    height = fig.get_figheight()  # inches; the title needs about 0.45 in whatever the rows
+    return max(0.5, 1.0 - 0.45 / height)
 
 
 def wellbeing(result, path: Path) -> None:

@@ -239,7 +239,7 @@ def format_validation_error(exc: ValidationError, raw: Any = None) -> str:
             except (KeyError, IndexError, TypeError, AttributeError):
                 pass
         key = ".".join(str(x) for x in loc) or "(top level)"
-        msg = err["msg"]
+        msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             msg = "unknown key"
         parts.append(f"{key}: {msg}")

@@ -13,6 +13,10 @@ from minibus.service import Phase, Service, Sub
 from .arbitration import DEFAULT_DEFINITIONS, DEFAULT_PHRASES, Arbiter, Command, ExpressionTable
 
 
+#: the expression of an action of the processes the definitions do not name
+ACTION_DEFAULT: dict[str, Any] = {"priority": 50, "commands": {"eyes": {"command": "show", "params": {"emotion": "happy"}}}}
+
+
 class ExpressionParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -56,8 +60,11 @@ class ExpressionManager(Service):
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         try:
-            # what Mini says asking for a stimulus: the process's `ask`, else these params'
-            table = ExpressionTable({**self.params.definitions, **self.params.extra_definitions},
+            # an action of the processes with no definition shows it is happy doing it; what
+            # Mini says asking for a stimulus: the process's `ask`, else these params'
+            model = ctx.spec.model
+            actions = {a: ACTION_DEFAULT for a in (model.action_names if model is not None else [])}
+            table = ExpressionTable({**actions, **self.params.definitions, **self.params.extra_definitions},
                                     {**self.params.phrases, **ctx.spec.asks})
         except (ValueError, TypeError, AttributeError) as exc:
             raise ConfigError(f"service {ctx.name!r}: invalid expression definitions: {exc}") from None

@@ -37,6 +37,7 @@ class ReplayParams(BaseModel):
 
 class ReplayInputs(Service):
     Params = ReplayParams
+    spec_role = "inputs"  # publishes every device's recorded readings (the robot spec's check)
     stepped = True
     phase = REPLAY_PHASE
 
