@@ -35,7 +35,7 @@ from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from minibus.errors import ConfigError
+from minibus.errors import ConfigError, format_validation_error
 from minibus.imports import load_class
 from minibus.log import get_logger
 from minibus.schemas import SENSOR_MODELS, ActuatorCommand, Message
@@ -54,10 +54,8 @@ class Adapter:
         try:
             self.params = self.Params.model_validate(params or {})
         except ValidationError as exc:
-            err = exc.errors(include_url=False)[0]
-            where = ".".join(str(p) for p in err.get("loc", ()))
             raise ConfigError(f"{type(self).__name__}: invalid adapter_params: "
-                              f"{where + ': ' if where else ''}{err['msg']}") from None
+                              f"{format_validation_error(exc, first=True)}") from None
         self.log = (log or get_logger()).bind(adapter=type(self).__name__, device=self.kind)
         self.failures = 0  #: readings or writes that failed since the adapter was created
         self._failing: str | None = None

@@ -1,4 +1,13 @@
-"""Errors a user can cause. The CLI prints them as one line and exits non-zero."""
+"""Errors a user can cause. The CLI prints them as one line and exits non-zero.
+
+:func:`format_validation_error` is the one formatter of a pydantic ``ValidationError``
+for a user: every problem as ``dotted.key: message`` on one line (``; `` between them),
+a process of the robot config named by its ``name`` rather than its index.
+"""
+
+from __future__ import annotations
+
+from typing import Any
 
 
 class UserError(Exception):
@@ -15,3 +24,25 @@ class ConfigError(UserError):
 
 class ModelFileError(UserError):
     """A model (.npz) file that is missing, corrupt, or made for another robot."""
+
+
+def format_validation_error(exc, raw: Any = None, first: bool = False) -> str:
+    """One line for a pydantic ``ValidationError``: ``key: message`` per problem (only the
+    first with ``first``); with the config mapping ``raw``, ``processes.<i>`` becomes
+    ``processes.<name>``."""
+    parts = []
+    for err in exc.errors(include_url=False):
+        loc = list(err["loc"])
+        if len(loc) >= 2 and loc[0] == "processes" and isinstance(loc[1], int) and raw:
+            try:
+                loc[1] = raw["processes"][loc[1]].get("name", loc[1])
+            except (KeyError, IndexError, TypeError, AttributeError):
+                pass
+        key = ".".join(str(x) for x in loc) or "(top level)"
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        parts.append(f"{key}: {msg}")
+        if first:
+            break
+    return "; ".join(parts)

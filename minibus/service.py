@@ -45,7 +45,7 @@ from typing import Any, Callable, ClassVar
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from minibus.bus import Bus, BusSettings, Policy
-from minibus.errors import ConfigError
+from minibus.errors import ConfigError, format_validation_error
 from minibus.keys import Keys
 from minibus.log import get_logger
 from minibus.schemas import Health, Message, ServiceTopics, Tick, TickAck, Vocabulary
@@ -337,6 +337,4 @@ class Service:
 
 
 def _first_error(exc: ValidationError) -> str:
-    err = exc.errors(include_url=False)[0]
-    where = ".".join(str(p) for p in err.get("loc", ()))
-    return f"{where}: {err['msg']}" if where else err["msg"]
+    return format_validation_error(exc, first=True)

@@ -13,7 +13,7 @@ from typing import Any, ClassVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from hardware_adapters.base import ChangeFilter, Recent, SensorAdapter
-from minibus.errors import ConfigError
+from minibus.errors import ConfigError, format_validation_error
 from minibus.schemas import Message
 
 
@@ -42,9 +42,8 @@ class MockSensor(SensorAdapter):
             self.scenario = sorted(((float(t), self.model.model_validate(r)) for t, r in self.params.scenario),
                                    key=lambda row: row[0])
         except ValidationError as exc:
-            err = exc.errors(include_url=False)[0]
             raise ConfigError(f"{type(self).__name__}: invalid scenario reading: "
-                              f"{'.'.join(map(str, err.get('loc', ())))}: {err['msg']}") from None
+                              f"{format_validation_error(exc, first=True)}") from None
         self._next = 0  # index of the next scenario entry
         self._pending: collections.deque[Message] = collections.deque(maxlen=1024)  # unpolled: the newest
         self._filter = ChangeFilter()

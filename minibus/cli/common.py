@@ -9,7 +9,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from minibus.bus import BusSettings
-from minibus.errors import UserError
+from minibus.errors import UserError, format_validation_error
 from minibus.keys import check_segment
 from minibus.config import RuntimeConfig, default_config_path, parse_runtime, read_yaml, vocabulary_of
 from minibus.schemas import Vocabulary
@@ -84,6 +84,6 @@ def client_settings(args, config: RuntimeConfig) -> tuple[BusSettings, str]:
                                security=getattr(args, "security", None) or bus.security)
         robot = check_segment(args.robot, "robot id") if args.robot else config.robot_id
     except (ValidationError, ValueError) as exc:
-        msg = exc.errors(include_url=False)[0]["msg"] if isinstance(exc, ValidationError) else str(exc)
+        msg = format_validation_error(exc, first=True) if isinstance(exc, ValidationError) else str(exc)
         raise UserError(f"--connect/--robot: {msg}") from None
     return settings, robot

@@ -14,7 +14,7 @@ from pydantic import ValidationError
 from minibus import schemas as s
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, non_negative
-from minibus.errors import UserError
+from minibus.errors import UserError, format_validation_error
 from minibus.security import OPERATOR
 from minibus.topics import schema
 
@@ -118,9 +118,7 @@ def run(args) -> int:
     try:
         key, msg = _build(args, Keys(robot), vocab, sense)
     except ValidationError as exc:
-        err = exc.errors(include_url=False)[0]
-        where = ".".join(str(p) for p in err.get("loc", ())) or "value"
-        raise UserError(f"invalid {args.kind}: {where}: {err['msg']}") from None
+        raise UserError(f"invalid {args.kind}: {format_validation_error(exc, first=True)}") from None
     except ValueError as exc:
         raise UserError(str(exc)) from None
     if args.repeat < 1:

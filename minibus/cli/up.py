@@ -14,7 +14,7 @@ from pydantic import ValidationError
 
 from minibus.bus import BusSettings
 from minibus.cli.common import load, port_arg, positive, seed_arg
-from minibus.errors import UserError
+from minibus.errors import UserError, format_validation_error
 from minibus.log import configure
 from minibus.statedir import StateLock
 from minibus.security import check as check_security
@@ -190,7 +190,7 @@ def run(args) -> int:
         try:
             config.bus = BusSettings.model_validate(config.bus.model_dump())
         except ValidationError as exc:
-            raise UserError(f"--connect/--endpoint/--security: {exc.errors(include_url=False)[0]['msg']}") from None
+            raise UserError(f"--connect/--endpoint/--security: {format_validation_error(exc, first=True)}") from None
     if config.bus.security:
         check_security(config.bus.security, raw, config)
     configure(args.log_level or ("warning" if args.sim else None))

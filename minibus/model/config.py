@@ -44,7 +44,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from minibus.errors import ConfigError
+from minibus.errors import ConfigError, format_validation_error  # noqa: F401 - re-exported
 from minibus.paths import REPO_ROOT, config_file  # noqa: F401 - REPO_ROOT re-exported
 
 # config/ of the working directory if it has one, else of the source tree (minibus.paths)
@@ -226,24 +226,6 @@ class ModelConfig(_Strict):
             return cls.model_validate(mine)
         except ValidationError as exc:
             raise ConfigError(f"{source}: {format_validation_error(exc, mine)}") from None
-
-
-def format_validation_error(exc: ValidationError, raw: Any = None) -> str:
-    """One line per problem, each naming the dotted key (processes use their names)."""
-    parts = []
-    for err in exc.errors():
-        loc = list(err["loc"])
-        if len(loc) >= 2 and loc[0] == "processes" and isinstance(loc[1], int) and raw:
-            try:
-                loc[1] = raw["processes"][loc[1]].get("name", loc[1])
-            except (KeyError, IndexError, TypeError, AttributeError):
-                pass
-        key = ".".join(str(x) for x in loc) or "(top level)"
-        msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        parts.append(f"{key}: {msg}")
-    return "; ".join(parts)
 
 
 # -- YAML and overrides --------------------------------------------------------------------

@@ -40,7 +40,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from minibus.errors import ConfigError
+from minibus.errors import ConfigError, format_validation_error
 from minibus.schemas import CameraReading, LightReading, Message, RfidReading, TouchReading
 
 ENDED = ("stopped", "finished", "idle")
@@ -93,9 +93,7 @@ def load_scenario(path: Path, stimuli: set[str] | None = None) -> Scenario:
     try:
         sc = Scenario.model_validate(raw if raw is not None else {})
     except ValidationError as exc:
-        err = exc.errors(include_url=False)[0]
-        where = ".".join(str(p) for p in err.get("loc", ()))
-        raise ConfigError(f"scenario {path}: {where + ': ' if where else ''}{err['msg']}") from None
+        raise ConfigError(f"scenario {path}: {format_validation_error(exc, first=True)}") from None
     if stimuli and sc.brings != "all":
         unknown = sorted(set(sc.brings) - stimuli)
         if unknown:

@@ -19,7 +19,7 @@ from typing import Iterable
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from minibus.errors import ConfigError
+from minibus.errors import ConfigError, format_validation_error
 
 class ProfileFile(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -51,9 +51,7 @@ def load_profiles(directory: Path, stimuli: Iterable[str], default_beta: float =
         try:
             pf = ProfileFile.model_validate(raw)
         except ValidationError as exc:
-            err = exc.errors(include_url=False)[0]
-            where = ".".join(str(p) for p in err.get("loc", ()))
-            raise ConfigError(f"user profile {path}: {where}: {err['msg']}") from None
+            raise ConfigError(f"user profile {path}: {format_validation_error(exc, first=True)}") from None
         unknown = sorted(set(pf.beta) - set(stimuli))
         if unknown:
             raise ConfigError(f"user profile {path}: unknown stimulus {unknown[0]!r}; known: {stimuli}")
