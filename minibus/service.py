@@ -141,10 +141,7 @@ class Service:
             self.params = self.Params.model_validate(ctx.params)
         except ValidationError as exc:
             raise ConfigError(f"service {ctx.name!r}: invalid params: {_first_error(exc)}") from None
-        try:
-            self.trust = TrustSettings.of(ctx.config)
-        except ValidationError as exc:
-            raise ConfigError(f"trust: {_first_error(exc)}") from None
+        self.trust: TrustSettings = ctx.spec.runtime.trust  # the spec validated it (a ConfigError if not)
         self.log = get_logger(service=ctx.name, robot_id=ctx.robot_id)
         self.keys = Keys(ctx.robot_id)
         self._checked_keys: set[str] = set()  # keys published so far, checked against publications()

@@ -167,3 +167,22 @@ def test_the_sensor_service_specialises_the_generic_mock_to_a_configured_kind():
     assert svc.adapter.kind == "thermal" and svc.adapter.model is LightReading
     svc.adapter.inject(LightReading(level=0.1))
     assert svc.adapter.poll(1.0) == LightReading(level=0.1, t=1.0)
+
+
+def test_expressions_and_user_profiles_know_the_fifth_process(tmp_path):
+    """a7b92ce: ask_for_caress said a made-up phrase, cuddle was an unknown expression."""
+    from minibus.service import ServiceContext
+    from services.expression import ExpressionManager
+    from services.users.profiles import load_profiles
+
+    svc = ExpressionManager(ServiceContext("expression", config=five()))
+    asked = svc.arbiter.request("ask_for_caress", "cuddle", 60, 5.0, 0.0, {})
+    said = [c for c in asked if c.kind == "speaker"]
+    assert said and said[0].params["text"] == "I'm lonely, will you cuddle me?"
+    svc.arbiter.expire(10.0)  # the request (5 s) is over
+    shown = svc.arbiter.request("cuddle", "cuddle", 50, 60.0, 10.0, {})
+    assert [(c.kind, c.command) for c in shown] == [("eyes", "show")] and "cuddle" not in svc.arbiter.unknown
+    (tmp_path / "ana.yaml").write_text("{user_id: ana, beta: {caress: 2.0}}\n")
+    spec = RobotSpec.from_mapping(five())
+    profiles = load_profiles(tmp_path, spec.model.stimulus_names, spec.model.users.default_beta)
+    assert profiles["ana"].beta == {"broccoli": 1.0, "caress": 2.0, "lights_off": 1.0, "user": 1.0, "water": 1.0}
