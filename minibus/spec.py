@@ -333,6 +333,18 @@ def _validated(model: type[BaseModel], data: Any, raw: Any, source: str, prefix:
                           f"{msg.replace('(top level): ', prefix + ': ') if prefix else msg}") from None
 
 
+def check_robot_file(path: str | Path | None) -> RobotSpec | None:
+    """Validate a robot config file as a whole when it is one (it lists ``services``):
+    what ``minibus train`` and ``minibus experiment`` read is the robot ``up`` would run."""
+    from minibus.config import default_config_path
+
+    path = Path(path) if path is not None else default_config_path()
+    if not path.exists():
+        return None  # the model loader says so, in its words
+    raw = load_yaml(path)
+    return RobotSpec.from_mapping(raw, str(path)) if raw.get("services") else None
+
+
 # -- one spec per config dict (the services of one child process share it) ----------------
 _CACHE: dict[int, tuple[dict, RobotSpec]] = {}
 

@@ -73,6 +73,9 @@ def _summary(name: str, m: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from minibus.spec import check_robot_file
+
+    check_robot_file(args.config)  # the whole robot, cross-references included
     results = run_experiment(
         args.name,
         out_dir=args.out,

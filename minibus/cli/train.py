@@ -40,6 +40,9 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from minibus.spec import check_robot_file
+
+    check_robot_file(args.config)  # the whole robot, cross-references included
     setup = load_setup(args.config, args.experiments_config, args.overrides)
     params = setup.params["selection"]
     rounds = params.rounds if args.rounds is None else args.rounds

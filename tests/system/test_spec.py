@@ -74,10 +74,13 @@ def test_a_sixth_process_on_a_sensor_kind_added_by_config(cli_factory, tmp_path)
 
 
 @pytest.mark.parametrize("verb", [("up", "--sim", "--steps", "3"), ("list", "--timeout", "0.1"),
-                                  ("pub", "stimulus", "caress", "--on")])
-def test_a_stimulus_no_sensor_perceives_is_one_line_and_exit_2_for_every_verb(cli_factory, verb):
+                                  ("pub", "stimulus", "caress", "--on"), ("train", "--rounds", "1", "--out"),
+                                  ("experiment", "selection", "--out")])
+def test_a_stimulus_no_sensor_perceives_is_one_line_and_exit_2_for_every_verb(cli_factory, tmp_path, verb):
     raw = five()
     raw["services"] = [s for s in raw["services"] if s["name"] != "touch"]
+    if verb[-1] == "--out":
+        verb = (*verb, str(tmp_path / "out"))
     res = cli_factory(raw).run(*verb, timeout=30)
     assert res.returncode == 2, (res.stdout, res.stderr)
     lines = res.stderr.strip().splitlines()
