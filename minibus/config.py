@@ -1,9 +1,9 @@
 """The runtime part of a robot config: robot id, bus, supervisor policy, clock, services.
 
-``config/robot.yaml`` holds the whole robot. This module validates the sections the
-runtime owns (``robot_id``, ``bus``, ``supervisor``, ``clock``, ``services``,
-``metrics``); the model
-sections (processes, dopamine, arbiter, ...) are validated by :mod:`minibus.model`.
+``config/robot.yaml`` holds the whole robot, validated as one by :mod:`minibus.spec`
+(every cross-reference included). This module models the sections the runtime owns
+(``robot_id``, ``bus``, ``supervisor``, ``clock``, ``services``, ``trust``, ``metrics``);
+the model sections (processes, dopamine, arbiter, ...) are :mod:`minibus.model`'s.
 Every service entry names an importable class and its ``params``; swapping a mock adapter
 for a real one is an edit of that entry.
 """
@@ -13,10 +13,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from minibus.bus import BusSettings
-from minibus.errors import ConfigError
 from minibus.keys import check_segment
 from minibus.metrics import MetricsSettings
 from minibus.model.config import load_yaml
