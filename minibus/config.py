@@ -123,7 +123,7 @@ def parse_runtime(raw: dict[str, Any], source: str = "config") -> RuntimeConfig:
     cross-reference; its services include the action services derived from the processes."""
     from minibus.spec import spec_of
 
-    return spec_of(raw, source).runtime
+    return spec_of(raw, source).runtime.model_copy(deep=True)  # the caller's to change (--endpoint, ...)
 
 
 def vocabulary_of(raw: dict[str, Any]) -> Vocabulary:
