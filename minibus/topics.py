@@ -29,15 +29,17 @@ TOPICS: dict[str, tuple[Callable[[Keys], str], type[s.Message], str]] = {
 }
 
 
-def resolve(name: str, keys: Keys) -> tuple[str, type[s.Message]]:
-    """Key expression and model of topic ``name`` (``sensor/rfid``, ``dopamine``, ...)."""
+def resolve(name: str, keys: Keys, sensors: dict[str, type[s.Message]] | None = None) -> tuple[str, type[s.Message]]:
+    """Key expression and model of topic ``name`` (``sensor/rfid``, ``dopamine``, ...);
+    ``sensors``: the config's sensor kinds and their readings (default: the built-in ones)."""
     family, _, device = name.partition("/")
     if family == "sensor":
+        sensors = sensors or s.SENSOR_MODELS
         if not device:
-            raise UserError("say which sensor: " + ", ".join(f"sensor/{k}" for k in s.SENSOR_MODELS))
-        if device not in s.SENSOR_MODELS:
-            raise UserError(f"unknown sensor {device!r}; known: {', '.join(s.SENSOR_MODELS)}")
-        return keys.sensor(device), s.SENSOR_MODELS[device]
+            raise UserError("say which sensor: " + ", ".join(f"sensor/{k}" for k in sensors))
+        if device not in sensors:
+            raise UserError(f"unknown sensor {device!r}; known: {', '.join(sensors)}")
+        return keys.sensor(device), sensors[device]
     if family == "actuator" and device:
         return keys.actuator(device), s.ActuatorCommand
     if name not in TOPICS:
@@ -45,6 +47,14 @@ def resolve(name: str, keys: Keys) -> tuple[str, type[s.Message]]:
         raise UserError(f"unknown topic {name!r}; known: {known}")
     key, model, _ = TOPICS[name]
     return key(keys), model
+
+
+def sensor_models(raw: dict) -> dict[str, type[s.Message]]:
+    """The sensor kinds of a robot config (built-in and added under ``devices:``) and their readings."""
+    from minibus.spec import spec_of
+
+    reg = spec_of(raw).registry
+    return {k: reg.kinds[k].reading for k in reg.sensors()}
 
 
 def schema(name: str) -> type[s.Message]:

@@ -12,7 +12,7 @@ from minibus.cli.common import add_connection_args, client_settings, load, posit
 from minibus.errors import UserError
 from minibus.security import OPERATOR
 from minibus.keys import Keys
-from minibus.topics import TOPICS, resolve
+from minibus.topics import TOPICS, resolve, sensor_models
 
 
 def register(sub) -> None:
@@ -85,7 +85,7 @@ def _filters(items: list[str], model) -> list[tuple[str, str]]:
 
 async def _echo(args, settings, robot, vocab) -> int:
     keys = Keys(robot)
-    key, model = resolve(args.topic, keys)
+    key, model = resolve(args.topic, keys, args.sensor_models)
     session = open_session(settings, identity=OPERATOR)
     bus = Bus(session, robot, vocab, owns_session=True)
     await bus.start()
@@ -130,9 +130,10 @@ async def _echo(args, settings, robot, vocab) -> int:
 def run(args) -> int:
     if args.count is not None and args.count < 1:
         raise UserError("--count must be at least 1")
-    config, _raw, vocab = load(args)
+    config, raw, vocab = load(args)
     settings, robot = client_settings(args, config)
-    _filters(args.where, resolve(args.topic, Keys(robot))[1])  # bad topic or filter: fail before connecting
+    args.sensor_models = sensor_models(raw)
+    _filters(args.where, resolve(args.topic, Keys(robot), args.sensor_models)[1])  # bad topic or filter: fail before connecting
     try:
         code = asyncio.run(_echo(args, settings, robot, vocab))
     except KeyboardInterrupt:

@@ -14,7 +14,7 @@ from minibus.cli.common import add_connection_args, client_settings, load, posit
 from minibus.errors import UserError
 from minibus.keys import Keys
 from minibus.rates import RateStats, line
-from minibus.topics import TOPICS, resolve
+from minibus.topics import TOPICS, resolve, sensor_models
 
 
 def register(sub) -> None:
@@ -32,11 +32,11 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def key_expr(text: str, keys: Keys) -> tuple[str, str]:
+def key_expr(text: str, keys: Keys, sensors=None) -> tuple[str, str]:
     """``(full key expression, label)`` of a topic name or a key expression under the robot."""
     family = text.partition("/")[0]
     if text in TOPICS or family == "sensor" or (family == "actuator" and "/" in text):
-        key = resolve(text, keys)[0]
+        key = resolve(text, keys, sensors)[0]
     else:
         key = f"{keys.prefix}/{text.strip('/')}"
     try:
@@ -47,7 +47,7 @@ def key_expr(text: str, keys: Keys) -> tuple[str, str]:
 
 
 async def _hz(args, settings, keys: Keys) -> int:
-    key, label = key_expr(args.key, keys)
+    key, label = key_expr(args.key, keys, getattr(args, "sensor_models", None))
     stats = RateStats(args.window)
     done = asyncio.Event()
     loop = asyncio.get_running_loop()
@@ -99,9 +99,10 @@ def run(args) -> int:
         raise UserError("--window must be at least 2")
     if args.count is not None and args.count < 1:
         raise UserError("--count must be at least 1")
-    config, _raw, _vocab = load(args)
+    config, raw, _vocab = load(args)
     settings, robot = client_settings(args, config)
-    key_expr(args.key, Keys(robot))  # a bad key fails before connecting
+    args.sensor_models = sensor_models(raw)
+    key_expr(args.key, Keys(robot), args.sensor_models)  # a bad key fails before connecting
     try:
         return asyncio.run(_hz(args, settings, Keys(robot)))
     except KeyboardInterrupt:

@@ -104,3 +104,14 @@ def test_pub_knows_the_configs_stimuli_and_device_kinds(cli_factory):
         in res.stderr, res.stderr
     res = cli.run("pub", "stimulus", "pizza", "--on", timeout=30)
     assert res.returncode == 2 and "unknown stimulus 'pizza'" in res.stderr and "blanket" in res.stderr, res.stderr
+
+
+def test_echo_and_hz_know_a_sensor_kind_added_by_config(cli_factory):
+    cli = cli_factory(six())
+    for verb in (("echo", "sensor/thermal", "--count", "1", "--timeout", "0.2"),
+                 ("hz", "sensor/thermal", "--count", "1")):
+        res = cli.run(*verb, "--connect", "tcp/127.0.0.1:1", timeout=30)  # nobody there: it gives up
+        assert "unknown sensor" not in res.stderr and "no Zenoh router reachable" in res.stderr, (verb, res.stderr)
+    res = cli.run("echo", "sensor/sonar", timeout=30)
+    assert res.returncode == 2 and "unknown sensor 'sonar'; known: camera, photosensor, rfid, thermal, touch" \
+        in res.stderr, res.stderr
