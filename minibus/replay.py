@@ -49,9 +49,12 @@ def _rel(key: str) -> list[str]:
     return key.split("/")[2:]
 
 
-def plan_inputs(messages: Iterable[Recorded]) -> dict[int, list[tuple[str, bytes]]]:
+def plan_inputs(messages: Iterable[Recorded], gestures: Iterable[str] = ("touch",)
+                ) -> dict[int, list[tuple[str, bytes]]]:
     """step -> the inputs to publish in its SENSE phase, as (key relative to the robot,
-    payload), in recorded order."""
+    payload), in recorded order. ``gestures``: the devices whose readings perception answers
+    with feedback (the robot spec's ``feedback_devices``)."""
+    gestures = set(gestures)
     plan: dict[int, list[tuple[str, bytes]]] = {}
     step, phase = 0, -1  # before the first tick: step 0, before every phase
     touches = 0
@@ -71,7 +74,7 @@ def plan_inputs(messages: Iterable[Recorded]) -> dict[int, list[tuple[str, bytes
             continue
         if family == "user" and parts[1:] != ["profile"]:
             continue
-        if family == "sensor" and parts[1:] == ["touch"]:
+        if family == "sensor" and len(parts) == 2 and parts[1] in gestures:
             touches += 1
         if family == "stimulus" and _field(m, "source") == "perception":
             continue

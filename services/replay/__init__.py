@@ -49,7 +49,7 @@ class ReplayInputs(Service):
 
     async def on_start(self) -> None:
         try:
-            self.plan = plan_inputs(open_recording(self.params.file).messages())
+            self.plan = plan_inputs(open_recording(self.params.file).messages(), self.ctx.spec.feedback_devices)
         except UserError as exc:
             raise ConfigError(f"replay: {exc}") from None
         self.log.info("replay_plan", steps=len(self.plan), inputs=sum(map(len, self.plan.values())))
