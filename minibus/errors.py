@@ -28,7 +28,7 @@ class ModelFileError(UserError):
 
 def format_validation_error(exc, raw: Any = None, first: bool = False) -> str:
     """One line for a pydantic ``ValidationError``: ``key: message`` per problem (only the
-    first with ``first``); with the config mapping ``raw``, ``processes.<i>`` becomes
+    message when it is about the whole model; only the first problem with ``first``); with the config mapping ``raw``, ``processes.<i>`` becomes
     ``processes.<name>``."""
     parts = []
     for err in exc.errors(include_url=False):
@@ -38,11 +38,11 @@ def format_validation_error(exc, raw: Any = None, first: bool = False) -> str:
                 loc[1] = raw["processes"][loc[1]].get("name", loc[1])
             except (KeyError, IndexError, TypeError, AttributeError):
                 pass
-        key = ".".join(str(x) for x in loc) or "(top level)"
+        key = ".".join(str(x) for x in loc)
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             msg = "unknown key"
-        parts.append(f"{key}: {msg}")
+        parts.append(f"{key}: {msg}" if key else msg)
         if first:
             break
     return "; ".join(parts)

@@ -325,12 +325,16 @@ def _loads(cls_path: str) -> bool:
 
 
 def _validated(model: type[BaseModel], data: Any, raw: Any, source: str, prefix: str = ""):
+    """``model`` validated from ``data``; a ConfigError naming the place (under ``prefix``)."""
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        msg = format_validation_error(exc, raw if not prefix else None)
-        raise ConfigError(f"{source}: {prefix + '.' if prefix and not msg.startswith('(top') else ''}"
-                          f"{msg.replace('(top level): ', prefix + ': ') if prefix else msg}") from None
+        if not prefix:
+            raise ConfigError(f"{source}: {format_validation_error(exc, raw)}") from None
+        loc = exc.errors(include_url=False)[0]["loc"]
+        msg = format_validation_error(exc, first=True)  # "key: message", or the message alone
+        what = msg.split(": ", 1)[-1] if loc else msg
+        raise ConfigError(f"{source}: {'.'.join([prefix, *map(str, loc)])}: {what}") from None
 
 
 def check_robot_file(path: str | Path | None) -> RobotSpec | None:
