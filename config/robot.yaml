@@ -164,9 +164,9 @@ services:
   # actions) is derived from `processes`; list one here only to change its params, e.g.
   # - {name: eat, class: services.actions:ActionService, group: actions, params: {action: eat, ask_every: 5}}
 
-  # expression and liveliness
+  # expression and idle motion (blinking, breathing)
   - {name: expression, class: services.expression:ExpressionManager, group: hri}
-  - {name: liveliness, class: services.liveliness:LivelinessManager, group: hri}
+  - {name: idle_motion, class: services.idle_motion:IdleMotionManager, group: hri}
 
   # the live view in Foxglove (what `minibus view` runs): uncomment to serve the bus on
   # ws://127.0.0.1:8765 while the robot runs; layout: config/foxglove/minibus-layout.json

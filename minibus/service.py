@@ -66,7 +66,7 @@ class Phase(IntEnum):
     VALUE = 4  #: the dopamine engine steps and publishes motivations
     DECIDE = 5  #: the arbiter decides and commands actions
     ACT = 6  #: actions run, report their effect, ask for what they need
-    EXPRESS = 7  #: expression and liveliness managers (not stepped) drive the actuators
+    EXPRESS = 7  #: expression and idle-motion managers (not stepped) drive the actuators
 
 
 class NoParams(BaseModel):

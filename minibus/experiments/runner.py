@@ -58,7 +58,7 @@ from minibus.progress import Progress
 MODULES = {
     "anticipation": (anticipation, anticipation.AnticipationParams),
     "timing": (timing, timing.TimingParams),
-    "users": (users, users.UsersParams),
+    "users": (users, users.UserAdaptationParams),
     "selection": (selection, selection.SelectionParams),
     "wellbeing": (wellbeing, wellbeing.WellbeingParams),
     "habituation": (habituation, habituation.HabituationParams),

@@ -24,7 +24,7 @@ from minibus.model.dopamine import DopamineEngine, record_delays
 from minibus.model.trials import run_trials
 
 
-class UsersParams(BaseModel):
+class UserAdaptationParams(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
     rounds: int = Field(100, ge=1)
     process: str = "entertainment"
@@ -40,7 +40,7 @@ class UsersParams(BaseModel):
     hit_max: float = Field(6.0, ge=0.0)
 
 
-def run(config: ModelConfig, params: UsersParams, rng: np.random.Generator,
+def run(config: ModelConfig, params: UserAdaptationParams, rng: np.random.Generator,
         progress=None) -> Result:
     prm = config.dopamine
     dt = prm.dt

@@ -26,11 +26,11 @@ import time
 from minibus.schemas import ActionCommand, ActionStatus, Decision, Motivation, Tick
 from minibus.service import Phase, Service, Sub
 from minibus.trust import RateLimiter
-from services.arbiter.logic import ArbiterLogic, ArbiterParams
+from services.arbiter.logic import ArbiterLogic, ArbiterServiceParams
 
 
 class ArbiterService(Service):
-    Params = ArbiterParams
+    Params = ArbiterServiceParams
     stepped = True
     phase = Phase.VALUE
     ack_after_tick = False

@@ -26,7 +26,7 @@ from minibus.model.arbiter import Arbiter
 from minibus.model.config import ModelConfig
 
 
-class ArbiterParams(BaseModel):
+class ArbiterServiceParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     resume_window: float = Field(10.0, ge=0, description="seconds a paused action may resume")
@@ -45,7 +45,7 @@ class Outcome:
 
 
 class ArbiterLogic:
-    def __init__(self, config: ModelConfig, params: ArbiterParams) -> None:
+    def __init__(self, config: ModelConfig, params: ArbiterServiceParams) -> None:
         self.config, self.params = config, params
         self.model = Arbiter(config.arbiter)
         self.actions = config.action_names

@@ -48,7 +48,7 @@ from minibus.service import Phase, Service, Sub
 from minibus.trust import RateLimiter
 
 
-class DopamineParams(BaseModel):
+class DopamineServiceParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     learning: bool = True
@@ -59,7 +59,7 @@ class DopamineParams(BaseModel):
 
 
 class DopamineService(Service):
-    Params = DopamineParams
+    Params = DopamineServiceParams
     stepped = True
     phase = Phase.VALUE
 

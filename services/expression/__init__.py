@@ -1,6 +1,6 @@
 """Expression manager: expression definitions, priority arbitration, actuator commands."""
 
-from .arbitration import Arbiter, Command, ExpressionTable
+from .arbitration import Command, ExpressionTable, ResourceArbiter
 from .service import ExpressionManager
 
-__all__ = ["Arbiter", "Command", "ExpressionManager", "ExpressionTable"]
+__all__ = ["Command", "ExpressionManager", "ExpressionTable", "ResourceArbiter"]

@@ -1,7 +1,7 @@
 """The expression manager's pure logic: expression definitions and resource arbitration.
 
 No bus here. :class:`ExpressionTable` turns an expression request (a name and its
-params) into one actuator command per resource; :class:`Arbiter` decides which request
+params) into one actuator command per resource; :class:`ResourceArbiter` decides which request
 drives each resource, expires requests whose ``duration`` is over and returns the
 actuator commands to publish, as plain :class:`Command` tuples.
 
@@ -174,7 +174,7 @@ class Active:
     resources: set[str] = field(default_factory=set)
 
 
-class Arbiter:
+class ResourceArbiter:
     """Which expression drives each resource; see the module docstring for the rules.
 
     ``request(...)`` and ``expire(now)`` return the commands to publish, in resource

@@ -10,7 +10,7 @@ from minibus.errors import ConfigError
 from minibus.schemas import ActuatorCommand, Expression, Tick
 from minibus.service import Phase, Service, Sub
 
-from .arbitration import DEFAULT_DEFINITIONS, DEFAULT_PHRASES, Arbiter, Command, ExpressionTable
+from .arbitration import DEFAULT_DEFINITIONS, DEFAULT_PHRASES, Command, ResourceArbiter, ExpressionTable
 
 
 #: the expression of an action of the processes the definitions do not name
@@ -50,7 +50,7 @@ class ExpressionManager(Service):
 
     Failure behaviour: an invalid ``definitions`` param is a ``ConfigError`` at
     construction; a request for an unknown expression is dropped, logged once per name
-    (``unknown_expression``) and counted in ``Arbiter.dropped``.
+    (``unknown_expression``) and counted in ``ResourceArbiter.dropped``.
     """
 
     Params = ExpressionParams
@@ -68,7 +68,7 @@ class ExpressionManager(Service):
                                     {**self.params.phrases, **ctx.spec.asks})
         except (ValueError, TypeError, AttributeError) as exc:
             raise ConfigError(f"service {ctx.name!r}: invalid expression definitions: {exc}") from None
-        self.arbiter = Arbiter(table)
+        self.arbiter = ResourceArbiter(table)
 
     def publications(self) -> list[str]:
         return [self.keys.actuator("*")]

@@ -29,14 +29,14 @@ from minibus.schemas import ActionStatus, HomeostasisState, Tick
 from minibus.service import Phase, Service, Sub
 
 
-class HomeostasisParams(BaseModel):
+class HomeostasisServiceParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     initial: dict[str, float] = Field(default_factory=dict, description="deficit name -> initial deficit")
 
 
 class HomeostasisService(Service):
-    Params = HomeostasisParams
+    Params = HomeostasisServiceParams
     stepped = True
     phase = Phase.PERCEIVE
 

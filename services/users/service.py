@@ -13,7 +13,7 @@ from minibus.service import Phase, Service, Sub
 from .profiles import ProfileBook, load_profiles
 
 
-class UsersParams(BaseModel):
+class ProfilesParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     directory: str = Field("config/users", description="profiles directory (relative to the repo root, or absolute)")
@@ -44,7 +44,7 @@ class UserProfiles(Service):
     (``unknown_user``).
     """
 
-    Params = UsersParams
+    Params = ProfilesParams
     stepped = True
     phase = Phase.PERCEIVE
 

@@ -1,4 +1,4 @@
-"""The HRI services over real in-process Zenoh sessions: expression manager, liveliness,
+"""The HRI services over real in-process Zenoh sessions: expression manager, idle motion,
 user profiles and the simulated user, each run with the harness and driven by ticks.
 
 Simulated user, cooperative scenario (delays 2..8 s, dt = 1 s)::
@@ -25,7 +25,7 @@ from minibus.config import default_config_path, read_yaml
 from minibus.service import Phase
 from minibus.testing import ServiceHarness
 from services.expression import ExpressionManager
-from services.liveliness import LivelinessManager
+from services.idle_motion import IdleMotionManager
 from services.simuser import SimulatedUser
 from services.users import UserProfiles
 
@@ -73,7 +73,7 @@ async def test_expression_manager_drives_actuators_by_priority_and_expires(route
         cmds = await h.record(h.keys.actuator("*"), ActuatorCommand)
         await h.start(ExpressionManager(h.context("expression")))
         h.publish(h.keys.expression(), Expression(name="ask_for_broccoli", source="eat", duration=3.0, t=0.0))
-        h.publish(h.keys.expression(), Expression(name="blink", source="liveliness", priority=1, t=1.0))  # dropped
+        h.publish(h.keys.expression(), Expression(name="blink", source="idle_motion", priority=1, t=1.0))  # dropped
         h.publish(h.keys.expression(), Expression(name="eat", source="eat", duration=2.0, t=1.0))
         await cmds.wait_for(4)
         h.tick(Tick(step=3, phase=Phase.EXPRESS, t=3.0, dt=1.0, mode="sim"))
@@ -86,10 +86,10 @@ async def test_expression_manager_drives_actuators_by_priority_and_expires(route
         assert cmds.messages[2].params["sound"] == "chewing" and cmds.messages[-1].t == 3.0
 
 
-async def test_liveliness_blinks_breathes_by_state_and_not_while_sleeping(router):
+async def test_idle_motion_blinks_breathes_by_state_and_not_while_sleeping(router):
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
         exprs = await h.record(h.keys.expression(), Expression)
-        svc = LivelinessManager(h.context("liveliness", {"blink_period": 3.0, "blink_jitter": 0.0,
+        svc = IdleMotionManager(h.context("idle_motion", {"blink_period": 3.0, "blink_jitter": 0.0,
                                                          "breathe_duration": 100.0}, seed=7))
         await h.start(svc)
         calm = {"fatigue": 5.0, "hunger": 5.0, "thirst": 5.0, "boredom": 5.0}
@@ -114,7 +114,7 @@ async def test_liveliness_blinks_breathes_by_state_and_not_while_sleeping(router
         assert [t for t, name, _ in seen if name == "blink"] == [3.0, 6.0, 17.0]
         assert [(t, rate) for t, name, rate in seen if name == "breathe"] == [
             (0.0, 0.22), (7.0, 0.12), (14.0, 0.48)]
-        assert {(m.source, m.priority) for m in exprs.messages} == {("liveliness", 1)}
+        assert {(m.source, m.priority) for m in exprs.messages} == {("idle_motion", 1)}
 
 
 async def test_user_profiles_published_on_start_and_on_a_user_change_only(router):

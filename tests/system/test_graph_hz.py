@@ -30,7 +30,7 @@ def test_graph_and_hz_of_a_running_robot(cli_factory, tmp_path):
     assert SERVICES | {"clock"} <= set(services) and all(s["alive"] for s in services.values())
     topics = {t["key"]: t for t in g["topics"]}
     assert topics["motivation"]["publishers"] == ["dopamine"] and topics["motivation"]["subscribers"] == ["arbiter"]
-    assert topics["decision"]["subscribers"] == ["drink", "eat", "liveliness", "play", "sleep"]
+    assert topics["decision"]["subscribers"] == ["drink", "eat", "idle_motion", "play", "sleep"]
     assert set(topics["clock/tick/*"]["subscribers"]) >= {"dopamine", "perception", "homeostasis", "simuser"}
     assert topics["sensor/rfid"] == {"key": "sensor/rfid", "publishers": ["rfid"], "subscribers": ["perception"]}
     # every key a service was seen publishing is one its class declares (Service.topics, as the ACL)

@@ -33,7 +33,7 @@ VALID = {
     s.Decision: {"step": 3, "t": 3.0, "action": "eat", "previous": None, "reason": "hungry"},
     s.ActionCommand: {"action": "eat", "command": "start"},
     s.ActionStatus: {"action": "eat", "state": "running", "effect": {"hunger": 2.5}},
-    s.Expression: {"name": "blink", "source": "liveliness", "priority": 10, "params": {"n": 2}},
+    s.Expression: {"name": "blink", "source": "idle_motion", "priority": 10, "params": {"n": 2}},
     s.ActuatorCommand: {"kind": "leds", "command": "color", "params": {"rgb": "ff0000"}},
     s.UserProfile: {"user_id": "ana", "beta": {"broccoli": 1.5}},
     s.Health: {"service": "clock", "pid": 12, "host": "mini", "started_at": 1.0, "uptime": 0.5},

@@ -200,4 +200,4 @@ def test_protocol_modules_are_seed_driven(setup):
     two = timing.run(cfg, p, np.random.default_rng(2)).metrics
     assert one != two  # the random stimulus/reward times come from the generator
     assert anticipation.AnticipationParams().rounds == 150
-    assert users.UsersParams().rounds == 100 and selection.SelectionParams().rounds == 1000
+    assert users.UserAdaptationParams().rounds == 100 and selection.SelectionParams().rounds == 1000

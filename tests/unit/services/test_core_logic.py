@@ -10,7 +10,7 @@ from minibus.errors import ConfigError
 from minibus.model.config import ModelConfig
 from minibus.schemas import CameraReading, LightReading, RfidReading, TouchReading
 from services.actions.logic import Lifecycle
-from services.arbiter.logic import ArbiterLogic, ArbiterParams
+from services.arbiter.logic import ArbiterLogic, ArbiterServiceParams
 from minibus.spec import RobotSpec
 from services.perception.logic import Perception, PerceptionParams
 
@@ -81,7 +81,7 @@ D = {"fatigue": 10.0, "hunger": 80.0, "thirst": 10.0, "boredom": 10.0}
 
 
 def test_arbiter_starts_keeps_and_stops(model):
-    arb = ArbiterLogic(model, ArbiterParams(explore=False))
+    arb = ArbiterLogic(model, ArbiterServiceParams(explore=False))
     out = decide(arb, 0, {"eat": 2.0}, D)
     assert out.action == "eat" and out.commands == [("eat", "start")] and out.reason == "highest motivation"
     out = decide(arb, 1, {"eat": 2.0, "play": 2.2}, D)  # within the margin: eat keeps the floor
@@ -91,7 +91,7 @@ def test_arbiter_starts_keeps_and_stops(model):
 
 
 def test_arbiter_pauses_on_lost_stimulus_and_resumes_in_window(model):
-    arb = ArbiterLogic(model, ArbiterParams(explore=False, resume_window=10))
+    arb = ArbiterLogic(model, ArbiterServiceParams(explore=False, resume_window=10))
     decide(arb, 0, {"eat": 2.0}, D)
     out = decide(arb, 1, {}, D)  # broccoli gone
     assert out.action is None and out.commands == [("eat", "pause")]
@@ -103,7 +103,7 @@ def test_arbiter_pauses_on_lost_stimulus_and_resumes_in_window(model):
 
 
 def test_arbiter_idles_on_negative_motivation_and_wants_the_best_missing(model):
-    arb = ArbiterLogic(model, ArbiterParams(explore=False))
+    arb = ArbiterLogic(model, ArbiterServiceParams(explore=False))
     d = {"fatigue": 10.0, "hunger": 60.0, "thirst": 70.0, "boredom": 90.0}
     out = decide(arb, 0, {"play": -3.0}, d, anticipation={"eat": 2.0, "drink": 1.0, "play": -3.0})
     assert out.action is None and out.reason == "no motivation above 0"
@@ -114,7 +114,7 @@ def test_arbiter_idles_on_negative_motivation_and_wants_the_best_missing(model):
 
 def test_arbiter_exploration_is_seeded(model):
     def run(seed):
-        arb = ArbiterLogic(model, ArbiterParams(explore=True))
+        arb = ArbiterLogic(model, ArbiterServiceParams(explore=True))
         rng = np.random.default_rng(seed)
         return [decide(arb, t, {"eat": 0.0, "drink": 0.0}, D, untried=["eat", "drink"], rng=rng).action
                 for t in range(200)]

@@ -12,12 +12,12 @@ Trace of the first test (priority floor: ask_for 40, eat 50, blink/breathe 0)::
 
 import pytest
 
-from services.expression import Arbiter, ExpressionTable
+from services.expression import ExpressionTable, ResourceArbiter
 from services.expression.arbitration import DEFAULT_DEFINITIONS
 
 
 def arbiter():
-    return Arbiter(ExpressionTable())
+    return ResourceArbiter(ExpressionTable())
 
 
 def short(cmds):
@@ -26,11 +26,11 @@ def short(cmds):
 
 def test_priority_preempts_and_lower_is_dropped_and_expiry_rests_the_resource():
     a = arbiter()
-    assert short(a.request("breathe", "liveliness", 1, 10.0, 0.0, {"rate": 0.3})) == [("leds", "pulse", "breathe")]
+    assert short(a.request("breathe", "idle_motion", 1, 10.0, 0.0, {"rate": 0.3})) == [("leds", "pulse", "breathe")]
     out = a.request("ask_for_broccoli", "eat", 0, 3.0, 0.0)
     assert short(out) == [("speaker", "say", "ask_for_broccoli"), ("eyes", "look", "ask_for_broccoli")]
     assert out[0].params == {"text": "I'm hungry, can I have some broccoli?"}
-    assert a.request("blink", "liveliness", 1, 0.5, 1.0) == []
+    assert a.request("blink", "idle_motion", 1, 0.5, 1.0) == []
     assert a.dropped == 1
     assert short(a.request("eat", "eat", 0, 3.0, 2.0)) == [("speaker", "play_sound", "eat"), ("eyes", "show", "eat")]
     assert a.holders() == {"eyes": "eat", "leds": "breathe", "speaker": "eat"}
@@ -38,15 +38,15 @@ def test_priority_preempts_and_lower_is_dropped_and_expiry_rests_the_resource():
     assert short(a.expire(5.0)) == [("eyes", "open", None), ("speaker", "silence", None)]
     assert a.holders() == {"leds": "breathe"}
     # eyes free again: a blink goes through
-    assert short(a.request("blink", "liveliness", 1, 0.5, 5.0)) == [("eyes", "blink", "blink")]
+    assert short(a.request("blink", "idle_motion", 1, 0.5, 5.0)) == [("eyes", "blink", "blink")]
 
 
 def test_equal_priority_the_newer_wins_and_a_repeat_only_extends_the_hold():
     a = arbiter()
-    a.request("breathe", "liveliness", 1, 2.0, 0.0, {"rate": 0.2})
-    assert a.request("breathe", "liveliness", 1, 2.0, 1.0, {"rate": 0.2}) == []  # repeat: extends to t=3
+    a.request("breathe", "idle_motion", 1, 2.0, 0.0, {"rate": 0.2})
+    assert a.request("breathe", "idle_motion", 1, 2.0, 1.0, {"rate": 0.2}) == []  # repeat: extends to t=3
     assert a.expire(2.5) == []
-    out = a.request("breathe", "liveliness", 1, 2.0, 2.6, {"rate": 0.4})  # changed rate: re-sent
+    out = a.request("breathe", "idle_motion", 1, 2.0, 2.6, {"rate": 0.4})  # changed rate: re-sent
     assert short(out) == [("leds", "pulse", "breathe")] and out[0].params["rate"] == 0.4
     assert short(a.request("sleep", "sleep", 0, 10.0, 3.0)) == [("eyes", "close", "sleep"),
                                                                  ("speaker", "play_sound", "sleep")]
@@ -65,7 +65,7 @@ def test_a_preempted_expression_keeps_its_other_resources_until_it_expires():
 
 def test_all_or_nothing_when_one_resource_is_held_higher():
     a = arbiter()
-    a.request("blink", "liveliness", 0, 5.0, 0.0)  # eyes
+    a.request("blink", "idle_motion", 0, 5.0, 0.0)  # eyes
     a.request("eat", "eat", 80, 5.0, 0.0)  # speaker + eyes, pre-empts blink
     assert a.request("ask_for_user", "play", 40, 2.0, 1.0) == []  # needs eyes/speaker held at 80
     assert a.holders() == {"eyes": "eat", "speaker": "eat"}
@@ -76,7 +76,7 @@ def test_unknown_and_stale_requests_are_dropped():
     assert a.request("dance_wildly", "x", 0, 1.0, 0.0) == []
     assert a.unknown == {"dance_wildly"} and a.dropped == 1
     a.expire(10.0)
-    assert a.request("blink", "liveliness", 0, 1.0, 5.0) == []  # over before it arrived
+    assert a.request("blink", "idle_motion", 0, 1.0, 5.0) == []  # over before it arrived
     assert a.dropped == 2
 
 

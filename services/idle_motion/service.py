@@ -1,34 +1,17 @@
-"""The liveliness manager service: the bus shell around :mod:`.policy`."""
+"""The idle-motion manager service: the bus shell around :mod:`.policy`."""
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field
-
 from minibus.bus import Policy
-from minibus.errors import ConfigError
 from minibus.schemas import Decision, Expression, HomeostasisState, Tick
 from minibus.service import Phase, Service, Sub
 
-from .policy import Liveliness, LivelinessSettings
+from .policy import IdleMotion, IdleMotionSettings
 
 
-class LivelinessParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    blink_period: float = Field(4.0, gt=0, description="seconds between blinks, on average")
-    blink_jitter: float = Field(1.5, ge=0, description="blink interval jitter, ± seconds (uniform)")
-    blink_duration: float = Field(0.5, gt=0, description="seconds a blink holds the eyes")
-    rate_calm: float = Field(0.2, gt=0, description="breaths per second with no deficit")
-    rate_stressed: float = Field(0.5, gt=0, description="breaths per second with a deficit at 100")
-    sleep_factor: float = Field(0.6, gt=0, le=1, description="breathing rate factor while sleeping")
-    rate_step: float = Field(0.02, ge=0, description="rate resolution; a smaller change is not re-sent")
-    breathe_duration: float = Field(10.0, gt=0, description="seconds a breathe request holds the LEDs")
-    priority: int = Field(1, ge=0, le=100, description="priority of the spontaneous expressions (low)")
-    sleep_action: str = Field("sleep", description="the action during which Mini's eyes are closed")
-
-
-class LivelinessManager(Service):
-    """Liveliness manager (paper §3.2): spontaneous expressions that make Mini look alive.
+class IdleMotionManager(Service):
+    """Idle-motion manager (the paper's liveliness manager, §3.2): spontaneous expressions
+    that make Mini look alive (not Zenoh liveliness tokens, which every service declares).
 
     Purpose: blinks every ``blink_period`` s with seeded jitter (never while sleeping)
     and breathes (heart LEDs) at a rate that follows the state: slower when sleeping or
@@ -51,20 +34,14 @@ class LivelinessManager(Service):
     arrived it breathes calmly and blinks (no deficits known).
     """
 
-    Params = LivelinessParams
+    Params = IdleMotionSettings
     stepped = False
     phase = Phase.EXPRESS
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        p = self.params
-        try:
-            self.settings = LivelinessSettings(
-                p.blink_period, p.blink_jitter, p.blink_duration, p.rate_calm, p.rate_stressed,
-                p.sleep_factor, p.rate_step, p.breathe_duration)
-        except ValueError as exc:
-            raise ConfigError(f"service {ctx.name!r}: invalid params: {exc}") from None
-        self.policy = Liveliness(self.settings, self.rng("blink"))
+        self.settings = self.params  # validated once, used as it is
+        self.policy = IdleMotion(self.settings, self.rng("blink"))
         self.state: HomeostasisState | None = None
         self.decision: Decision | None = None
 

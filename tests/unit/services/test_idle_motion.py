@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from services.liveliness import Liveliness, LivelinessSettings, breathing_rate
+from services.idle_motion import IdleMotion, IdleMotionSettings, breathing_rate
 
 
 def run(settings, steps, sleeping=lambda t: False, deficits=lambda t: {}, seed=3):
-    live = Liveliness(settings, np.random.default_rng(seed))
+    live = IdleMotion(settings, np.random.default_rng(seed))
     return [(t, r) for t in range(steps) for r in live.step(float(t), deficits(t), sleeping(t))]
 
 
@@ -16,7 +16,7 @@ def blinks(trace):
 
 
 def test_blinks_are_periodic_with_jitter_and_reproducible():
-    s = LivelinessSettings(blink_period=4.0, blink_jitter=1.5)
+    s = IdleMotionSettings(blink_period=4.0, blink_jitter=1.5)
     times = blinks(run(s, 200))
     assert times == blinks(run(s, 200))
     assert times != blinks(run(s, 200, seed=4))
@@ -27,7 +27,7 @@ def test_blinks_are_periodic_with_jitter_and_reproducible():
 
 
 def test_never_blinks_while_sleeping():
-    s = LivelinessSettings(blink_period=3.0, blink_jitter=0.0)
+    s = IdleMotionSettings(blink_period=3.0, blink_jitter=0.0)
     trace = run(s, 40, sleeping=lambda t: 10 <= t < 30)
     times = blinks(trace)
     assert not [t for t in times if 10 <= t < 30]
@@ -35,7 +35,7 @@ def test_never_blinks_while_sleeping():
 
 
 def test_breathing_is_slower_asleep_and_faster_with_deficits():
-    s = LivelinessSettings(rate_calm=0.2, rate_stressed=0.5, sleep_factor=0.6, rate_step=0.02)
+    s = IdleMotionSettings(rate_calm=0.2, rate_stressed=0.5, sleep_factor=0.6, rate_step=0.02)
     calm = breathing_rate(s, {"hunger": 0.0}, False)
     stressed = breathing_rate(s, {"hunger": 90.0, "thirst": 10.0}, False)
     asleep = breathing_rate(s, {"fatigue": 0.0}, True)
@@ -44,7 +44,7 @@ def test_breathing_is_slower_asleep_and_faster_with_deficits():
 
 
 def test_breathe_is_resent_on_a_rate_change_or_before_it_runs_out():
-    s = LivelinessSettings(breathe_duration=5.0, blink_period=100.0, blink_jitter=0.0)
+    s = IdleMotionSettings(breathe_duration=5.0, blink_period=100.0, blink_jitter=0.0)
     trace = run(s, 12, deficits=lambda t: {"hunger": 0.0 if t < 8 else 80.0})
     breathes = [(t, r.params["rate"], r.duration) for t, r in trace if r.name == "breathe"]
     # t=0 first, t=4 renewal (one step before t=5), t=8 the rate jumps
@@ -53,6 +53,6 @@ def test_breathe_is_resent_on_a_rate_change_or_before_it_runs_out():
 
 def test_invalid_settings_are_refused():
     with pytest.raises(ValueError):
-        LivelinessSettings(blink_period=2.0, blink_jitter=3.0)
+        IdleMotionSettings(blink_period=2.0, blink_jitter=3.0)
     with pytest.raises(ValueError):
-        LivelinessSettings(rate_calm=0.6, rate_stressed=0.5)
+        IdleMotionSettings(rate_calm=0.6, rate_stressed=0.5)

@@ -1,6 +1,6 @@
-"""The liveliness manager's pure logic: when to blink and how fast to breathe.
+"""The idle-motion manager's pure logic: when to blink and how fast to breathe.
 
-No bus here. :class:`Liveliness` is stepped with the robot time and the robot's state
+No bus here. :class:`IdleMotion` is stepped with the robot time and the robot's state
 and returns the spontaneous expressions to request, as :class:`Request` tuples. Its
 only randomness is the blink jitter, drawn from the generator it is given.
 
@@ -17,10 +17,10 @@ only randomness is the blink jitter, drawn from the generator it is given.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Mapping, NamedTuple
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
 class Request(NamedTuple):
@@ -31,27 +31,32 @@ class Request(NamedTuple):
     params: dict[str, float]
 
 
-@dataclass(frozen=True)
-class LivelinessSettings:
-    blink_period: float = 4.0
-    blink_jitter: float = 1.5
-    blink_duration: float = 0.5
-    rate_calm: float = 0.2
-    rate_stressed: float = 0.5
-    sleep_factor: float = 0.6
-    rate_step: float = 0.02
-    breathe_duration: float = 10.0
+class IdleMotionSettings(BaseModel):
+    """How Mini blinks and breathes: the idle-motion manager's params, used as they are."""
 
-    def __post_init__(self) -> None:
-        if self.blink_period <= 0 or not 0 <= self.blink_jitter < self.blink_period:
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    blink_period: float = Field(4.0, gt=0, description="seconds between blinks, on average")
+    blink_jitter: float = Field(1.5, ge=0, description="blink interval jitter, ± seconds (uniform)")
+    blink_duration: float = Field(0.5, gt=0, description="seconds a blink holds the eyes")
+    rate_calm: float = Field(0.2, gt=0, description="breaths per second with no deficit")
+    rate_stressed: float = Field(0.5, gt=0, description="breaths per second with a deficit at 100")
+    sleep_factor: float = Field(0.6, gt=0, le=1, description="breathing rate factor while sleeping")
+    rate_step: float = Field(0.02, ge=0, description="rate resolution; a smaller change is not re-sent")
+    breathe_duration: float = Field(10.0, gt=0, description="seconds a breathe request holds the LEDs")
+    priority: int = Field(1, ge=0, le=100, description="priority of the spontaneous expressions (low)")
+    sleep_action: str = Field("sleep", description="the action during which Mini's eyes are closed")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "IdleMotionSettings":
+        if not 0 <= self.blink_jitter < self.blink_period:
             raise ValueError("need blink_period > 0 and 0 <= blink_jitter < blink_period")
         if not 0 < self.rate_calm <= self.rate_stressed:
             raise ValueError("need 0 < rate_calm <= rate_stressed")
-        if not 0 < self.sleep_factor <= 1:
-            raise ValueError("need 0 < sleep_factor <= 1")
+        return self
 
 
-def breathing_rate(settings: LivelinessSettings, deficits: Mapping[str, float], sleeping: bool) -> float:
+def breathing_rate(settings: IdleMotionSettings, deficits: Mapping[str, float], sleeping: bool) -> float:
     """Breaths per second for this state, rounded to ``rate_step``."""
     arousal = min(1.0, max(deficits.values(), default=0.0) / 100.0)
     rate = settings.rate_calm + (settings.rate_stressed - settings.rate_calm) * arousal
@@ -61,10 +66,10 @@ def breathing_rate(settings: LivelinessSettings, deficits: Mapping[str, float], 
     return round(round(rate / step) * step, 6) if step > 0 else rate
 
 
-class Liveliness:
+class IdleMotion:
     """Blink and breathe scheduling; call :meth:`step` once per clock step."""
 
-    def __init__(self, settings: LivelinessSettings, rng: np.random.Generator) -> None:
+    def __init__(self, settings: IdleMotionSettings, rng: np.random.Generator) -> None:
         self.s = settings
         self.rng = rng
         self.next_blink: float | None = None
