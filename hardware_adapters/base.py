@@ -35,14 +35,10 @@ from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from minibus.errors import ConfigError
+from minibus.errors import ConfigError, format_validation_error
 from minibus.imports import load_class
 from minibus.log import get_logger
 from minibus.schemas import SENSOR_MODELS, ActuatorCommand, Message
-
-#: kinds of actuators an ActuatorService can drive
-ACTUATOR_KINDS = ("leds", "eyes", "speaker", "motors")
-
 
 class NoParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -52,16 +48,14 @@ class Adapter:
     """Shared configuration, logging and failure reporting of every adapter."""
 
     Params: ClassVar[type[BaseModel]] = NoParams
-    kind: ClassVar[str] = ""  #: the device kind: a key of SENSOR_MODELS or one of ACTUATOR_KINDS
+    kind: ClassVar[str] = ""  #: the device kind (minibus.devices); "": a generic adapter, told its kind
 
     def __init__(self, params: dict[str, Any] | None = None, *, log=None) -> None:
         try:
             self.params = self.Params.model_validate(params or {})
         except ValidationError as exc:
-            err = exc.errors(include_url=False)[0]
-            where = ".".join(str(p) for p in err.get("loc", ()))
             raise ConfigError(f"{type(self).__name__}: invalid adapter_params: "
-                              f"{where + ': ' if where else ''}{err['msg']}") from None
+                              f"{format_validation_error(exc, first=True)}") from None
         self.log = (log or get_logger()).bind(adapter=type(self).__name__, device=self.kind)
         self.failures = 0  #: readings or writes that failed since the adapter was created
         self._failing: str | None = None
@@ -146,9 +140,18 @@ class ActuatorAdapter(Adapter):
         raise NotImplementedError
 
 
-def load_adapter(path: str, base: type[Adapter], params: dict[str, Any] | None = None, *, log=None) -> Adapter:
-    """Import ``"package.module:Class"``, check it is a ``base`` and build it with ``params``."""
-    return load_class(path, base, "adapter")(params, log=log)
+def load_adapter(path: str, base: type[Adapter], params: dict[str, Any] | None = None, *, log=None,
+                 kind=None) -> Adapter:
+    """Import ``"package.module:Class"``, check it is a ``base`` and build it with ``params``.
+
+    A generic sensor adapter (no ``kind`` of its own, e.g. the mock sensor a config's
+    ``devices:`` kind uses) is specialised to ``kind`` (a :class:`minibus.devices.DeviceKind`)
+    and its reading model first."""
+    cls = load_class(path, base, "adapter")
+    if kind is not None and not cls.kind and issubclass(cls, SensorAdapter):
+        cls = type(cls.__name__, (cls,), {"kind": kind.name, "model": kind.reading,
+                                           "every_reading": kind.every_reading, "__module__": cls.__module__})
+    return cls(params, log=log)
 
 
 async def call(fn, *args: Any) -> Any:

@@ -1,9 +1,9 @@
 """The runtime part of a robot config: robot id, bus, supervisor policy, clock, services.
 
-``config/robot.yaml`` holds the whole robot. This module validates the sections the
-runtime owns (``robot_id``, ``bus``, ``supervisor``, ``clock``, ``services``,
-``metrics``); the model
-sections (processes, dopamine, arbiter, ...) are validated by :mod:`minibus.model`.
+``config/robot.yaml`` holds the whole robot, validated as one by :mod:`minibus.spec`
+(every cross-reference included). This module models the sections the runtime owns
+(``robot_id``, ``bus``, ``supervisor``, ``clock``, ``services``, ``trust``, ``metrics``);
+the model sections (processes, dopamine, arbiter, ...) are :mod:`minibus.model`'s.
 Every service entry names an importable class and its ``params``; swapping a mock adapter
 for a real one is an edit of that entry.
 """
@@ -13,10 +13,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from minibus.bus import BusSettings
-from minibus.errors import ConfigError
 from minibus.keys import check_segment
 from minibus.metrics import MetricsSettings
 from minibus.model.config import load_yaml
@@ -75,12 +74,17 @@ class SupervisorPolicy(BaseModel):
                                "crashing, are given up alone: the robot runs on without them, degraded")
 
 
+DEFAULT_DT = 1.0
+
+
 class ClockSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    dt: float = Field(1.0, gt=0, description="seconds of robot time per step")
+    dt: float | None = Field(None, gt=0, description="seconds of robot time per step (default: the model's "
+                             "homeostasis.dt and dopamine.dt, which it must equal; minibus.spec)")
     ack_timeout: float = Field(2.0, gt=0)
     startup_timeout: float = Field(30.0, gt=0)
+    max_resends: int = Field(30, ge=1, description="sim: resends of one tick before the run fails")
 
 
 class RuntimeConfig(BaseModel):
@@ -115,19 +119,15 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
 
 
 def parse_runtime(raw: dict[str, Any], source: str = "config") -> RuntimeConfig:
-    try:
-        return RuntimeConfig.model_validate({k: raw[k] for k in RUNTIME_SECTIONS if k in raw})
-    except ValidationError as exc:
-        err = exc.errors(include_url=False)[0]
-        where = ".".join(str(p) for p in err.get("loc", ()))
-        raise ConfigError(f"{source}: {where}: {err['msg']}") from None
+    """The runtime part of the whole robot spec (:mod:`minibus.spec`), validated with every
+    cross-reference; its services include the action services derived from the processes."""
+    from minibus.spec import spec_of
+
+    return spec_of(raw, source).runtime.model_copy(deep=True)  # the caller's to change (--endpoint, ...)
 
 
 def vocabulary_of(raw: dict[str, Any]) -> Vocabulary:
     """The stimuli, actions and processes named by the config's ``processes`` list."""
-    procs = raw.get("processes") or []
-    if not isinstance(procs, list):
-        return Vocabulary()
-    pick = lambda field: frozenset(p[field] for p in procs if isinstance(p, dict) and field in p)  # noqa: E731
-    return Vocabulary(stimuli=pick("stimulus"), actions=pick("action"),
-                      processes=pick("name") | pick("deficit"))
+    from minibus.spec import spec_of
+
+    return spec_of(raw).vocabulary

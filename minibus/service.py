@@ -48,7 +48,7 @@ from typing import Any, Callable, ClassVar
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from minibus.bus import Bus, BusSettings, Policy
-from minibus.errors import ConfigError
+from minibus.errors import ConfigError, format_validation_error
 from minibus.keys import Keys
 from minibus.log import get_logger
 from minibus.schemas import Health, Message, ServiceTopics, Tick, TickAck, Vocabulary
@@ -69,7 +69,7 @@ class Phase(IntEnum):
     VALUE = 4  #: the dopamine engine steps and publishes motivations
     DECIDE = 5  #: the arbiter decides and commands actions
     ACT = 6  #: actions run, report their effect, ask for what they need
-    EXPRESS = 7  #: expression and liveliness managers (not stepped) drive the actuators
+    EXPRESS = 7  #: expression and idle-motion managers (not stepped) drive the actuators
 
 
 class NoParams(BaseModel):
@@ -91,6 +91,16 @@ class ServiceContext:
     phase: int | None = None  # the phase of each step this service works in (default: class's)
     seed: int = 0  # the run's seed; a service derives its own generator with rng()
     run: dict[str, Any] = field(default_factory=dict)  # run options: model, state_dir, sim
+    robot: Any = None  # the validated robot spec (minibus.spec.RobotSpec); None: built from ``config``
+
+    @property
+    def spec(self):
+        """The robot spec: typed settings, bindings and vocabulary (validated once per config)."""
+        if self.robot is None:
+            from minibus.spec import spec_of
+
+            self.robot = spec_of(self.config)
+        return self.robot
 
 
 @dataclass(frozen=True)
@@ -119,6 +129,10 @@ class Service:
     """Base of every Minibus service. See the module docstring for the lifecycle."""
 
     Params: ClassVar[type[BaseModel]] = NoParams
+    #: what the robot spec checks this service's params against: "sensor" (params.device),
+    #: "actuator" (params.kind), "action" (params.action), "inputs" (publishes every
+    #: device's readings: a replay); None: nothing
+    spec_role: ClassVar[str | None] = None
     stepped: ClassVar[bool] = False
     ack_after_tick: ClassVar[bool] = True
     phase: int = 0  #: the phase of each step this service works in (config may override)
@@ -130,10 +144,7 @@ class Service:
             self.params = self.Params.model_validate(ctx.params)
         except ValidationError as exc:
             raise ConfigError(f"service {ctx.name!r}: invalid params: {_first_error(exc)}") from None
-        try:
-            self.trust = TrustSettings.of(ctx.config)
-        except ValidationError as exc:
-            raise ConfigError(f"trust: {_first_error(exc)}") from None
+        self.trust: TrustSettings = ctx.spec.runtime.trust  # the spec validated it (a ConfigError if not)
         self.log = get_logger(service=ctx.name, robot_id=ctx.robot_id)
         self.keys = Keys(ctx.robot_id)
         self._checked_keys: set[str] = set()  # keys published so far, checked against publications()
@@ -417,6 +428,4 @@ class _Slot:
 
 
 def _first_error(exc: ValidationError) -> str:
-    err = exc.errors(include_url=False)[0]
-    where = ".".join(str(p) for p in err.get("loc", ()))
-    return f"{where}: {err['msg']}" if where else err["msg"]
+    return format_validation_error(exc, first=True)

@@ -16,7 +16,7 @@ from minibus.bus import BusSettings
 from minibus.cli.common import load, port_arg, positive, seed_arg
 from minibus.config import default_config_path
 from minibus.endpoints import RunFile, free_endpoint
-from minibus.errors import UserError
+from minibus.errors import UserError, format_validation_error
 from minibus.log import configure
 from minibus.statedir import StateLock
 from minibus.security import check as check_security
@@ -69,6 +69,20 @@ def register(sub) -> None:
     p.add_argument("--log-level", default=None, choices=["debug", "info", "warning", "error"],
                    help="default: info; warning with --sim")
     p.set_defaults(func=run)
+
+
+def stimulus_actions(raw: dict) -> dict[str, str]:
+    from minibus.inprocess import stimulus_actions as of
+
+    return of(raw)
+
+
+def deficit_actions(raw: dict) -> dict[str, str]:
+    """deficit -> action of the robot spec's processes (the figure's legend)."""
+    from minibus.spec import spec_of
+
+    model = spec_of(raw).model
+    return dict(zip(model.deficit_names, model.action_names)) if model is not None else {}
 
 
 LIVE_WINDOW = 3600  # steps of per-step history kept by an open-ended real-time run (an hour at 1 s)
@@ -142,11 +156,11 @@ def _start_model(args, raw: dict, state: Path) -> Path | None:
     if args.model:
         return Path(args.model).resolve()
     from minibus.paths import resolve
+    from minibus.spec import spec_of
 
-    for spec in raw.get("services") or []:
-        if isinstance(spec, dict) and spec.get("enabled", True) and str(spec.get("class", "")).startswith(
-                "services.dopamine:") and (spec.get("params") or {}).get("model"):
-            return resolve(spec["params"]["model"])
+    for spec in spec_of(raw).runtime.services:
+        if spec.enabled and spec.cls.startswith("services.dopamine:") and spec.params.get("model"):
+            return resolve(spec.params["model"])
     return None
 
 
@@ -180,7 +194,7 @@ def run(args) -> int:
         try:
             config.bus = BusSettings.model_validate(config.bus.model_dump())
         except ValidationError as exc:
-            raise UserError(f"--connect/--endpoint/--security: {exc.errors(include_url=False)[0]['msg']}") from None
+            raise UserError(f"--connect/--endpoint/--security: {format_validation_error(exc, first=True)}") from None
     if config.bus.security:
         check_security(config.bus.security, raw, config)
     # a simulation needs no fixed port: one the OS picks, unless --endpoint names one (minibus.endpoints)
@@ -227,10 +241,7 @@ def run(args) -> int:
 
     async def started(sup: Supervisor) -> None:
         nonlocal collector
-        procs = raw.get("processes") or []
-        collector = SummaryCollector(sup.bus, {p["stimulus"]: p["action"] for p in procs
-                                               if isinstance(p, dict) and "stimulus" in p and "action" in p},
-                                     window=args.steps or LIVE_WINDOW)
+        collector = SummaryCollector(sup.bus, stimulus_actions(raw), window=args.steps or LIVE_WINDOW)
         collector.start()
         mode = f"simulation, {args.steps} steps, seed {args.seed}" if args.sim else "real time, Ctrl-C to stop"
         where = (f"the embedded router on {config.bus.endpoint}" if config.bus.mode == "embedded"
@@ -256,8 +267,7 @@ def run(args) -> int:
                 Path(args.summary_json).write_text(json.dumps(summary, indent=1) + "\n")
                 print(f"minibus: summary written to {args.summary_json}", file=sys.stderr)
             if args.plot:
-                plot(summary, args.plot, {p["deficit"]: p["action"] for p in raw.get("processes") or []
-                                      if isinstance(p, dict) and "deficit" in p and "action" in p})
+                plot(summary, args.plot, deficit_actions(raw))
                 print(f"minibus: figure written to {args.plot}", file=sys.stderr)
         except OSError as exc:
             sup.error = f"cannot write the run's summary: {exc}"
@@ -336,8 +346,7 @@ def _run_in_process(args, config, raw, vocabulary, run_options, hint: str = "") 
             Path(args.summary_json).write_text(json.dumps(summary, indent=1) + "\n")
             print(f"minibus: summary written to {args.summary_json}", file=sys.stderr)
         if args.plot and len(run.robots) == 1:
-            plot(summary, args.plot, {p["deficit"]: p["action"] for p in raw.get("processes") or []
-                                      if isinstance(p, dict) and "deficit" in p and "action" in p})
+            plot(summary, args.plot, deficit_actions(raw))
             print(f"minibus: figure written to {args.plot}", file=sys.stderr)
         elif args.plot:
             print("minibus: --plot draws one robot's run: no figure for a fleet", file=sys.stderr)

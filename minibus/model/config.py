@@ -45,7 +45,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from minibus.errors import ConfigError
+from minibus.errors import ConfigError, format_validation_error  # noqa: F401 - re-exported
 from minibus.paths import REPO_ROOT, config_file  # noqa: F401 - REPO_ROOT re-exported
 
 # config/ of the working directory if it has one, else of the source tree (minibus.paths)
@@ -53,6 +53,9 @@ DEFAULT_CONFIG_PATH = config_file("robot.yaml")
 DEFAULT_EXPERIMENTS_PATH = config_file("experiments.yaml")
 
 MODEL_SECTIONS = ("processes", "homeostasis", "dopamine", "arbiter", "users")
+#: keys of a process entry the runtime owns (how its stimulus is perceived, what Mini says
+#: asking for it: minibus.spec); the model ignores them
+RUNTIME_PROCESS_KEYS = ("sensor", "ask")
 
 
 class _Strict(BaseModel):
@@ -245,28 +248,13 @@ class ModelConfig(_Strict):
         mine = {k: raw[k] for k in MODEL_SECTIONS if k in raw}
         if "processes" not in mine:
             raise ConfigError(f"{source}: missing section 'processes'")
+        if isinstance(mine["processes"], list):
+            mine["processes"] = [{k: v for k, v in p.items() if k not in RUNTIME_PROCESS_KEYS}
+                                 if isinstance(p, dict) else p for p in mine["processes"]]
         try:
             return cls.model_validate(mine)
         except ValidationError as exc:
             raise ConfigError(f"{source}: {format_validation_error(exc, mine)}") from None
-
-
-def format_validation_error(exc: ValidationError, raw: Any = None) -> str:
-    """One line per problem, each naming the dotted key (processes use their names)."""
-    parts = []
-    for err in exc.errors():
-        loc = list(err["loc"])
-        if len(loc) >= 2 and loc[0] == "processes" and isinstance(loc[1], int) and raw:
-            try:
-                loc[1] = raw["processes"][loc[1]].get("name", loc[1])
-            except (KeyError, IndexError, TypeError, AttributeError):
-                pass
-        key = ".".join(str(x) for x in loc) or "(top level)"
-        msg = err["msg"]
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        parts.append(f"{key}: {msg}")
-    return "; ".join(parts)
 
 
 # -- YAML and overrides --------------------------------------------------------------------

@@ -23,22 +23,21 @@ from __future__ import annotations
 
 import time
 
-from minibus.model.config import ModelConfig
 from minibus.schemas import ActionCommand, ActionStatus, Decision, Motivation, Tick
 from minibus.service import Phase, Service, Sub
 from minibus.trust import RateLimiter
-from services.arbiter.logic import ArbiterLogic, ArbiterParams
+from services.arbiter.logic import ArbiterLogic, ArbiterServiceParams
 
 
 class ArbiterService(Service):
-    Params = ArbiterParams
+    Params = ArbiterServiceParams
     stepped = True
     phase = Phase.VALUE
     ack_after_tick = False
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.logic = ArbiterLogic(ModelConfig.from_mapping(ctx.config), self.params)
+        self.logic = ArbiterLogic(ctx.spec.require_model(), self.params)
         self.decisions: dict[str, int] = {}
         self.last_decision: Decision | None = None
         self.previews = RateLimiter(self.trust.preview_rate, self.trust.preview_burst, 1)

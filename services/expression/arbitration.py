@@ -1,7 +1,7 @@
 """The expression manager's pure logic: expression definitions and resource arbitration.
 
 No bus here. :class:`ExpressionTable` turns an expression request (a name and its
-params) into one actuator command per resource; :class:`Arbiter` decides which request
+params) into one actuator command per resource; :class:`ResourceArbiter` decides which request
 drives each resource, expires requests whose ``duration`` is over and returns the
 actuator commands to publish, as plain :class:`Command` tuples.
 
@@ -31,10 +31,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Mapping, NamedTuple
 
+from minibus.devices import ACTUATOR_KINDS
+
 Params = dict[str, str | float | int | bool]
 
 #: the actuators of Mini (paper §3.1): mouth/cheek/ear/heart LEDs, eye screens, speaker, motors
-RESOURCES = ("leds", "eyes", "speaker", "motors")
+RESOURCES = ACTUATOR_KINDS
 
 #: what Mini says when it asks for a stimulus (``ask_for_<stimulus>``)
 DEFAULT_PHRASES: dict[str, str] = {
@@ -172,7 +174,7 @@ class Active:
     resources: set[str] = field(default_factory=set)
 
 
-class Arbiter:
+class ResourceArbiter:
     """Which expression drives each resource; see the module docstring for the rules.
 
     ``request(...)`` and ``expire(now)`` return the commands to publish, in resource

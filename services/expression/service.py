@@ -10,7 +10,11 @@ from minibus.errors import ConfigError
 from minibus.schemas import ActuatorCommand, Expression, Tick
 from minibus.service import Phase, Service, Sub
 
-from .arbitration import DEFAULT_DEFINITIONS, DEFAULT_PHRASES, Arbiter, Command, ExpressionTable
+from .arbitration import DEFAULT_DEFINITIONS, DEFAULT_PHRASES, Command, ResourceArbiter, ExpressionTable
+
+
+#: the expression of an action of the processes the definitions do not name
+ACTION_DEFAULT: dict[str, Any] = {"priority": 50, "commands": {"eyes": {"command": "show", "params": {"emotion": "happy"}}}}
 
 
 class ExpressionParams(BaseModel):
@@ -46,7 +50,7 @@ class ExpressionManager(Service):
 
     Failure behaviour: an invalid ``definitions`` param is a ``ConfigError`` at
     construction; a request for an unknown expression is dropped, logged once per name
-    (``unknown_expression``) and counted in ``Arbiter.dropped``.
+    (``unknown_expression``) and counted in ``ResourceArbiter.dropped``.
     """
 
     Params = ExpressionParams
@@ -56,11 +60,15 @@ class ExpressionManager(Service):
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         try:
-            table = ExpressionTable({**self.params.definitions, **self.params.extra_definitions},
-                                    self.params.phrases)
+            # an action of the processes with no definition shows it is happy doing it; what
+            # Mini says asking for a stimulus: the process's `ask`, else these params'
+            model = ctx.spec.model
+            actions = {a: ACTION_DEFAULT for a in (model.action_names if model is not None else [])}
+            table = ExpressionTable({**actions, **self.params.definitions, **self.params.extra_definitions},
+                                    {**self.params.phrases, **ctx.spec.asks})
         except (ValueError, TypeError, AttributeError) as exc:
             raise ConfigError(f"service {ctx.name!r}: invalid expression definitions: {exc}") from None
-        self.arbiter = Arbiter(table)
+        self.arbiter = ResourceArbiter(table)
 
     def publications(self) -> list[str]:
         return [self.keys.actuator("*")]

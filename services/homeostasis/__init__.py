@@ -24,26 +24,25 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.errors import ConfigError
-from minibus.model.config import ModelConfig
 from minibus.model.homeostasis import Homeostasis
 from minibus.schemas import ActionStatus, HomeostasisState, Tick
 from minibus.service import Phase, Service, Sub
 
 
-class HomeostasisParams(BaseModel):
+class HomeostasisServiceParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     initial: dict[str, float] = Field(default_factory=dict, description="deficit name -> initial deficit")
 
 
 class HomeostasisService(Service):
-    Params = HomeostasisParams
+    Params = HomeostasisServiceParams
     stepped = True
     phase = Phase.PERCEIVE
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.model_config = ModelConfig.from_mapping(ctx.config)
+        self.model_config = ctx.spec.require_model()
         self.model = Homeostasis(self.model_config)
         self.deficit_names = self.model_config.deficit_names
         if self.params.initial:

@@ -1,4 +1,4 @@
-"""The HRI services over real in-process Zenoh sessions: expression manager, liveliness,
+"""The HRI services over real in-process Zenoh sessions: expression manager, idle motion,
 user profiles and the simulated user, each run with the harness and driven by ticks.
 
 Simulated user, cooperative scenario (delays 2..8 s, dt = 1 s)::
@@ -21,19 +21,16 @@ from minibus.config import REPO_ROOT
 from minibus.schemas import (ActionStatus, ActuatorCommand, CameraReading, Decision, Expression,
                              HomeostasisState, RfidReading, Tick, TickAck, TouchReading, UserProfile,
                              Vocabulary)
+from minibus.config import default_config_path, read_yaml
 from minibus.service import Phase
 from minibus.testing import ServiceHarness, wait_until
 from services.expression import ExpressionManager
-from services.liveliness import LivelinessManager
+from services.idle_motion import IdleMotionManager
 from services.simuser import SimulatedUser
 from services.users import UserProfiles
 
-PROCESSES = [
-    {"name": "sleep", "deficit": "fatigue", "stimulus": "lights_off", "action": "sleep"},
-    {"name": "feeding", "deficit": "hunger", "stimulus": "broccoli", "action": "eat"},
-    {"name": "moisturising", "deficit": "thirst", "stimulus": "water", "action": "drink"},
-    {"name": "entertainment", "deficit": "boredom", "stimulus": "user", "action": "play"},
-]
+ROBOT = read_yaml(default_config_path())  # the shipped robot: lights_off, broccoli, water, user
+PROCESSES = ROBOT["processes"]
 VOCAB = Vocabulary(stimuli=frozenset(p["stimulus"] for p in PROCESSES),
                    actions=frozenset(p["action"] for p in PROCESSES),
                    processes=frozenset(p[k] for p in PROCESSES for k in ("name", "deficit")))
@@ -72,7 +69,7 @@ async def test_expression_manager_drives_actuators_by_priority_and_expires(route
         cmds = await h.record(h.keys.actuator("*"), ActuatorCommand)
         await h.start(ExpressionManager(h.context("expression")))
         h.publish(h.keys.expression(), Expression(name="ask_for_broccoli", source="eat", duration=3.0, t=0.0))
-        h.publish(h.keys.expression(), Expression(name="blink", source="liveliness", priority=1, t=1.0))  # dropped
+        h.publish(h.keys.expression(), Expression(name="blink", source="idle_motion", priority=1, t=1.0))  # dropped
         h.publish(h.keys.expression(), Expression(name="eat", source="eat", duration=2.0, t=1.0))
         await cmds.wait_for(4)
         h.tick(Tick(step=3, phase=Phase.EXPRESS, t=3.0, dt=1.0, mode="sim"))
@@ -85,10 +82,10 @@ async def test_expression_manager_drives_actuators_by_priority_and_expires(route
         assert cmds.messages[2].params["sound"] == "chewing" and cmds.messages[-1].t == 3.0
 
 
-async def test_liveliness_blinks_breathes_by_state_and_not_while_sleeping(router):
+async def test_idle_motion_blinks_breathes_by_state_and_not_while_sleeping(router):
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
         exprs = await h.record(h.keys.expression(), Expression)
-        svc = LivelinessManager(h.context("liveliness", {"blink_period": 3.0, "blink_jitter": 0.0,
+        svc = IdleMotionManager(h.context("idle_motion", {"blink_period": 3.0, "blink_jitter": 0.0,
                                                          "breathe_duration": 100.0}, seed=7))
         await h.start(svc)
         calm = {"fatigue": 5.0, "hunger": 5.0, "thirst": 5.0, "boredom": 5.0}
@@ -113,14 +110,14 @@ async def test_liveliness_blinks_breathes_by_state_and_not_while_sleeping(router
         assert [t for t, name, _ in seen if name == "blink"] == [3.0, 6.0, 17.0]
         assert [(t, rate) for t, name, rate in seen if name == "breathe"] == [
             (0.0, 0.22), (7.0, 0.12), (14.0, 0.48)]
-        assert {(m.source, m.priority) for m in exprs.messages} == {("liveliness", 1)}
+        assert {(m.source, m.priority) for m in exprs.messages} == {("idle_motion", 1)}
 
 
 async def test_user_profiles_published_on_start_and_on_a_user_change_only(router):
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
         acks = await h.record(h.keys.clock_ack("users"), TickAck)
         profiles = await h.record(h.keys.user_profile(), UserProfile)
-        svc = UserProfiles(h.context("users", {"default_beta": 0.9}))
+        svc = UserProfiles(h.context("users", config={**ROBOT, "users": {"default_beta": 0.9}}))
         await h.start(svc)
         await profiles.wait_for(1)
         readings = {1: CameraReading(user_present=True, user_id="ana"), 3: CameraReading(user_present=True, user_id="zoe"),
@@ -141,7 +138,7 @@ async def test_simulated_user_brings_broccoli_after_the_delay_and_takes_it_away(
         acks = await h.record(h.keys.clock_ack("simuser"), TickAck)
         rfid = await h.record(h.keys.mock("rfid"), RfidReading)
         svc = SimulatedUser(h.context("simuser", {"scenario": "config/scenarios/cooperative.yaml"},
-                                      config={"processes": PROCESSES}, seed=11))
+                                      config=ROBOT, seed=11))
         expected = math.ceil(svc.rng("world").uniform(2.0, 8.0))  # the service's first draw
         await h.start(svc)
         await tick(h, acks, 0, Phase.WORLD)
@@ -167,7 +164,7 @@ async def test_unfriendly_user_hits_mini_while_it_plays(router):
         touch = await h.record(h.keys.mock("touch"), TouchReading)
         cam = await h.record(h.keys.mock("camera"), CameraReading)
         svc = SimulatedUser(h.context("simuser", {"scenario": "config/scenarios/unfriendly.yaml"},
-                                      config={"processes": PROCESSES}, seed=3))
+                                      config=ROBOT, seed=3))
         await h.start(svc)
         await tick(h, acks, 0, Phase.WORLD)
         assert touch.messages == []

@@ -246,4 +246,4 @@ def test_protocol_modules_are_seed_driven(setup):
     two = timing.run(cfg, p, np.random.default_rng(2)).metrics
     assert one["training"] != two["training"]
     assert anticipation.AnticipationParams().rounds == 150
-    assert users.UsersParams().rounds == 100 and selection.SelectionParams().rounds == 1000
+    assert users.UserAdaptationParams().rounds == 100 and selection.SelectionParams().rounds == 1000

@@ -10,10 +10,11 @@ from minibus.errors import ConfigError
 from minibus.model.config import ModelConfig
 from minibus.schemas import CameraReading, LightReading, RfidReading, TouchReading
 from services.actions.logic import Lifecycle
-from services.arbiter.logic import ArbiterLogic, ArbiterParams
+from services.arbiter.logic import ArbiterLogic, ArbiterServiceParams
+from minibus.spec import RobotSpec
 from services.perception.logic import Perception, PerceptionParams
 
-STIMULI = ["lights_off", "broccoli", "water", "user"]
+STIMULI = RobotSpec.load(default_config_path()).perceived.values()  # lights_off, broccoli, water, user
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +36,7 @@ def test_rfid_tag_is_an_onset_then_an_offset():
 
 
 def test_light_has_hysteresis():
-    p = Perception(PerceptionParams(dark_below=0.2, light_above=0.3), STIMULI)
+    p = Perception(PerceptionParams(), STIMULI)  # the shipped binding: below 0.2, above 0.3
     levels_and_dark = [(0.5, False), (0.1, True), (0.25, True), (0.29, True), (0.35, False), (0.25, False)]
     for t, (level, dark) in enumerate(levels_and_dark):
         p.reading("photosensor", LightReading(level=level))
@@ -65,13 +66,8 @@ def test_injected_stimulus_overrides_sensors_until_off():
 
 def test_touch_is_signed_feedback():
     p = Perception(PerceptionParams(caress_reward=0.5, hit_reward=2.0), STIMULI)
-    assert p.touch(TouchReading(gesture="caress", intensity=4)) == 2.0
-    assert p.touch(TouchReading(gesture="hit", intensity=4)) == -8.0
-
-
-def test_perception_refuses_stimuli_the_config_does_not_know():
-    with pytest.raises(ConfigError, match="pizza"):
-        Perception(PerceptionParams(rfid_tags={"p1": "pizza"}), STIMULI)
+    assert p.touch("touch", TouchReading(gesture="caress", intensity=4)) == 2.0
+    assert p.touch("touch", TouchReading(gesture="hit", intensity=4)) == -8.0
 
 
 # -- arbiter lifecycle ------------------------------------------------------------------
@@ -85,7 +81,7 @@ D = {"fatigue": 10.0, "hunger": 80.0, "thirst": 10.0, "boredom": 10.0}
 
 
 def test_arbiter_starts_keeps_and_stops(model):
-    arb = ArbiterLogic(model, ArbiterParams(explore=False))
+    arb = ArbiterLogic(model, ArbiterServiceParams(explore=False))
     out = decide(arb, 0, {"eat": 2.0}, D)
     assert out.action == "eat" and out.commands == [("eat", "start")] and out.reason == "highest motivation"
     out = decide(arb, 1, {"eat": 2.0, "play": 2.2}, D)  # within the margin: eat keeps the floor
@@ -95,7 +91,7 @@ def test_arbiter_starts_keeps_and_stops(model):
 
 
 def test_arbiter_pauses_on_lost_stimulus_and_resumes_in_window(model):
-    arb = ArbiterLogic(model, ArbiterParams(explore=False, resume_window=10))
+    arb = ArbiterLogic(model, ArbiterServiceParams(explore=False, resume_window=10))
     decide(arb, 0, {"eat": 2.0}, D)
     out = decide(arb, 1, {}, D)  # broccoli gone
     assert out.action is None and out.commands == [("eat", "pause")]
@@ -107,7 +103,7 @@ def test_arbiter_pauses_on_lost_stimulus_and_resumes_in_window(model):
 
 
 def test_arbiter_idles_on_negative_motivation_and_wants_the_best_missing(model):
-    arb = ArbiterLogic(model, ArbiterParams(explore=False))
+    arb = ArbiterLogic(model, ArbiterServiceParams(explore=False))
     d = {"fatigue": 10.0, "hunger": 60.0, "thirst": 70.0, "boredom": 90.0}
     out = decide(arb, 0, {"play": -3.0}, d, anticipation={"eat": 2.0, "drink": 1.0, "play": -3.0})
     assert out.action is None and out.reason == "no motivation above 0"
@@ -118,7 +114,7 @@ def test_arbiter_idles_on_negative_motivation_and_wants_the_best_missing(model):
 
 def test_arbiter_exploration_is_seeded(model):
     def run(seed):
-        arb = ArbiterLogic(model, ArbiterParams(explore=True))
+        arb = ArbiterLogic(model, ArbiterServiceParams(explore=True))
         rng = np.random.default_rng(seed)
         return [decide(arb, t, {"eat": 0.0, "drink": 0.0}, D, untried=["eat", "drink"], rng=rng).action
                 for t in range(200)]
