@@ -129,7 +129,11 @@ def robot_config(config: ModelConfig, params: WellbeingParams, scenario_path: st
     if policy not in POLICIES:
         raise ValueError(f"unknown policy {policy!r}")
     raw = copy.deepcopy(dict(robot) if robot is not None else load_yaml(DEFAULT_CONFIG_PATH))
+    robot_processes = {p.get("name"): p for p in raw.get("processes") or [] if isinstance(p, dict)}
     raw.update(config.model_dump(mode="json", by_alias=True))
+    # the model's processes keep the robot's runtime keys (the sensor binding, the ask)
+    raw["processes"] = [{**{k: v for k, v in robot_processes.get(p["name"], {}).items() if k not in p}, **p}
+                        for p in raw["processes"]]
     raw["homeostasis"]["initial_deficit"] = params.initial_deficit
     for cls, update in ((SIMUSER, {"scenario": str(scenario_path)}),
                         (DOPAMINE, {"learning": params.learning}),
