@@ -35,19 +35,12 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+import bus as busbench  # noqa: E402  benchmarks/bus.py: machine info
 
 from minibus.experiments import sweep as sw  # noqa: E402
 
 
-def cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=5).stdout
-    except (OSError, subprocess.SubprocessError):
-        return platform.processor() or "?"
-    for line in out.splitlines():
-        if line.startswith("Model name:"):
-            return line.split(":", 1)[1].strip()
-    return "?"
 
 
 def cpu_seconds() -> float:
@@ -115,7 +108,7 @@ def main() -> int:
     print(f"\nSweep of `{args.experiment}`: {' x '.join(str(len(a.values)) for a in axes)} "
           f"grid x {len(seeds)} seeds = {n:.0f} runs; --set {' '.join(overrides)}; "
           f"median of {args.repeat} interleaved rounds")
-    print(f"CPU: {cpu_model()}, {len(os.sched_getaffinity(0))} CPUs; Python "
+    print(f"CPU: {busbench.machine()['cpu']}, {len(os.sched_getaffinity(0))} CPUs; Python "
           f"{platform.python_version()}; load average {load0[0]:.1f} before, "
           f"{load1[0]:.1f} after\n")
     print("| case | s | first run s | runs/s | vs 1 worker | runs/s after the first "

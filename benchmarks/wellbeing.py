@@ -28,17 +28,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+import bus as busbench  # noqa: E402  benchmarks/bus.py: machine info
 
 
-def cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=5).stdout
-    except (OSError, subprocess.SubprocessError):
-        return platform.processor() or "?"
-    for line in out.splitlines():
-        if line.startswith("Model name:"):
-            return line.split(":", 1)[1].strip()
-    return "?"
 
 
 def case(model: str, seeds: int, jobs: int) -> dict:
@@ -107,7 +100,7 @@ def main() -> int:
     load1 = os.getloadavg()
     metrics = {res["metrics"] for rows in results.values() for res in rows}
     same = len(metrics) == 1
-    print(f"CPU: {cpu_model()} ({os.cpu_count()} CPUs), Python {platform.python_version()}; "
+    print(f"CPU: {busbench.machine()['cpu']} ({os.cpu_count()} CPUs), Python {platform.python_version()}; "
           f"load average {load0[0]:.1f} before, {load1[0]:.1f} after")
     print(f"{results[1][0]['runs']} robot runs of {results[1][0]['steps'] // results[1][0]['runs']} steps; "
           f"medians of {args.repeat} round(s); same metrics in every case: {same}\n")
