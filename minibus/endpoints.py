@@ -18,10 +18,12 @@ is ignored.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import socket
+import stat
 import tempfile
 from pathlib import Path
 
@@ -40,6 +42,10 @@ def free_endpoint(like: str) -> str:
     return f"{proto}/127.0.0.1:{free_port()}"
 
 
+MAX_RUN_FILE = 4096  # bytes: a run file is one short JSON line
+_PID_MAX = 2 ** 22  # Linux's largest pid (pid_max is at most 4194304)
+
+
 def run_dir() -> Path:
     if os.environ.get("MINIBUS_RUN_DIR"):
         return Path(os.environ["MINIBUS_RUN_DIR"])
@@ -48,12 +54,25 @@ def run_dir() -> Path:
     return Path(tempfile.gettempdir()) / f"minibus-{os.getuid()}"
 
 
+def _private(directory: Path) -> bool:
+    """Whether ``directory`` is a real directory (not a link) of this user that nobody else
+    may write to: a shared temporary directory can be made beforehand by someone else, to
+    point the tools at their router or to make ``minibus up`` write through a link."""
+    try:
+        st = os.lstat(directory)
+    except OSError:
+        return False
+    return stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid() and not st.st_mode & 0o022
+
+
 def _path(config: str | Path) -> Path:
     digest = hashlib.sha256(str(Path(config).resolve()).encode()).hexdigest()[:16]
     return run_dir() / f"{digest}.json"
 
 
 def _alive(pid: int) -> bool:
+    if not 0 < pid <= _PID_MAX:  # 0 and -1 would signal a process group, not a process
+        return False
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -61,6 +80,25 @@ def _alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+def _read(path: Path) -> dict | None:
+    """The run file at ``path``, or None: only a regular file of this user, not a link, a
+    FIFO or a device, and at most MAX_RUN_FILE bytes, is read."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError:
+        return None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_uid != os.getuid() or st.st_size > MAX_RUN_FILE:
+            return None
+        entry = json.loads(os.read(fd, MAX_RUN_FILE + 1))
+    except (OSError, ValueError):
+        return None
+    finally:
+        os.close(fd)
+    return entry if isinstance(entry, dict) else None
 
 
 class RunFile:
@@ -75,27 +113,43 @@ class RunFile:
     def write(self, endpoint: str, robot_id: str) -> "RunFile":
         try:
             self.path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+            if not _private(self.path.parent):  # someone else's directory: write nothing there
+                return self
             tmp = self.path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text(json.dumps({"pid": os.getpid(), "endpoint": endpoint, "robot_id": robot_id,
-                                       "config": str(self.config)}) + "\n")
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
+            with os.fdopen(fd, "w") as out:
+                out.write(json.dumps({"pid": os.getpid(), "endpoint": endpoint, "robot_id": robot_id,
+                                      "config": str(self.config)}) + "\n")
             os.replace(tmp, self.path)
         except OSError:  # no writable run directory: the tools need --connect, as the first line says
             pass
         return self
 
     def remove(self) -> None:
-        try:
-            if json.loads(self.path.read_text()).get("pid") == os.getpid():
+        entry = _read(self.path)
+        if entry is not None and entry.get("pid") == os.getpid():
+            with contextlib.suppress(OSError):
                 self.path.unlink()
-        except (OSError, ValueError):
-            pass
 
 
 def running_endpoint(config: str | Path) -> str | None:
-    """The endpoint a running ``minibus up`` of ``config`` listens on, if one runs."""
+    """The endpoint a running ``minibus up`` of ``config`` listens on, if one runs (its run
+    file is ignored unless it is this user's, in a directory only this user may write to)."""
+    path = _path(config)
+    if not _private(path.parent):
+        return None
+    entry = _read(path)
     try:
-        entry = json.loads(_path(config).read_text())
-        pid, endpoint = int(entry["pid"]), str(entry["endpoint"])
-    except (OSError, ValueError, KeyError, TypeError):
+        pid, endpoint = int(entry["pid"]), entry["endpoint"]
+    except (ValueError, KeyError, TypeError, OverflowError):
+        return None
+    if not isinstance(endpoint, str) or len(endpoint) > 256:
         return None
     return endpoint if _alive(pid) else None
+
+
+def run_file_of(config: str | Path) -> Path:
+    """Where the run file of ``config`` is (for messages)."""
+    return _path(config)

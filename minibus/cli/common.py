@@ -84,12 +84,23 @@ def client_settings(args, config: RuntimeConfig) -> tuple[BusSettings, str]:
         # a `minibus up` of this config runs: where it listens (a --sim robot's port is free)
         running = running_endpoint(getattr(args, "config", None) or default_config_path())
         connect = [running] if running else connect
+    else:
+        running = None
     try:
         settings = BusSettings(mode="client", endpoint=bus.endpoint, connect=connect,
                                multicast_scouting=bus.multicast_scouting, zenoh=bus.zenoh,
                                security=getattr(args, "security", None) or bus.security)
-        robot = check_segment(args.robot, "robot id") if args.robot else config.robot_id
     except (ValidationError, ValueError) as exc:
         msg = format_validation_error(exc, first=True) if isinstance(exc, ValidationError) else str(exc)
-        raise UserError(f"--connect/--robot: {msg}") from None
+        if running:
+            from minibus.endpoints import run_file_of
+
+            where = run_file_of(getattr(args, "config", None) or default_config_path())
+            raise UserError(f"the run file {where} of a running `minibus up` names a bad endpoint: {msg} "
+                            "(remove it, or give --connect)") from None
+        raise UserError(f"--connect: {msg}") from None
+    try:
+        robot = check_segment(args.robot, "robot id") if args.robot else config.robot_id
+    except ValueError as exc:
+        raise UserError(f"--robot: {exc}") from None
     return settings, robot
