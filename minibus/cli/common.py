@@ -104,3 +104,14 @@ def client_settings(args, config: RuntimeConfig) -> tuple[BusSettings, str]:
     except ValueError as exc:
         raise UserError(f"--robot: {exc}") from None
     return settings, robot
+
+
+def printable(text: object) -> str:
+    """``text`` safe to print on a terminal: control and format characters (escape
+    sequences, carriage returns, newlines, bidi overrides) shown as ``\\x1b``-style escapes,
+    so a message from the bus cannot clear the screen, retitle the terminal or forge a row."""
+    s = str(text)
+    if s.isprintable():
+        return s
+    return "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in s)
+

@@ -8,7 +8,7 @@ import os
 import sys
 
 from minibus.bus import Bus, open_session
-from minibus.cli.common import add_connection_args, client_settings, load, positive
+from minibus.cli.common import add_connection_args, client_settings, load, positive, printable
 from minibus.errors import UserError
 from minibus.security import OPERATOR
 from minibus.keys import Keys
@@ -32,10 +32,10 @@ def _cell(value) -> str:
     if isinstance(value, float):
         return f"{value:.3f}"
     if isinstance(value, dict):
-        return " ".join(f"{k}={_cell(v)}" for k, v in value.items()) or "-"
+        return " ".join(f"{printable(k)}={_cell(v)}" for k, v in value.items()) or "-"
     if isinstance(value, list):
-        return ",".join(map(str, value)) or "-"
-    return "-" if value is None else str(value)
+        return ",".join(map(printable, value)) or "-"
+    return "-" if value is None else printable(value)
 
 
 class Table:

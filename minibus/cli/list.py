@@ -13,7 +13,7 @@ import asyncio
 import json
 
 from minibus.bus import Bus, open_session
-from minibus.cli.common import add_connection_args, client_settings, load, positive
+from minibus.cli.common import add_connection_args, client_settings, load, positive, printable
 from minibus.schemas import Health, SupervisorStatus
 from minibus.security import OPERATOR
 
@@ -86,8 +86,9 @@ def run(args) -> int:
         print(f"no services alive for robot {robot!r} at {', '.join(settings.connect)}")
         return 0
     for sup in sups:
-        failed = [f"{g} ({st.reason})" if st.reason else g for g, st in sup.groups.items() if st.state == "failed"]
-        print(f"robot {robot!r}, {sup.supervisor} on {sup.host}: {sup.state}"
+        failed = [printable(f"{g} ({st.reason})" if st.reason else g)
+                  for g, st in sup.groups.items() if st.state == "failed"]
+        print(f"robot {robot!r}, {printable(sup.supervisor)} on {printable(sup.host)}: {printable(sup.state)}"
               + (f"; given up: {', '.join(failed)}" if failed else ""))
     print(render(rows), end="", flush=True)
     return 0
@@ -106,6 +107,7 @@ def render(rows: list[dict], width: int | None = None) -> str:
     from rich import box
     from rich.console import Console
     from rich.table import Table
+    from rich.text import Text
 
     tty = sys.stdout.isatty()
     utf8 = (getattr(sys.stdout, "encoding", None) or "").lower().replace("-", "") == "utf8"
@@ -114,7 +116,8 @@ def render(rows: list[dict], width: int | None = None) -> str:
     for c in COLUMNS:
         table.add_column(c, justify="right" if c in NUMERIC else "left", no_wrap=True)
     for r in rows:
-        table.add_row(*("-" if r.get(c) is None else f"{r[c]:.1f}" if c == "uptime" else str(r[c]) for c in COLUMNS))
+        table.add_row(*(Text("-" if r.get(c) is None else f"{r[c]:.1f}" if c == "uptime" else printable(r[c]))
+                        for c in COLUMNS))  # Text: a forged name is shown, never read as rich markup
     out = io.StringIO()
     Console(file=out, width=width or (None if tty else 10_000), force_terminal=tty, highlight=False,
             color_system="auto" if tty else None).print(table)

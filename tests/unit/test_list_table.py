@@ -30,3 +30,18 @@ def test_in_a_pipe_rows_are_not_folded_nor_coloured():
     text = render(wide)
     assert "\x1b[" not in text
     assert len(text.splitlines()) == 3 and "h" * 150 in text
+
+
+def test_a_forged_name_can_neither_drive_the_terminal_nor_be_read_as_markup():
+    forged = [{**ROWS[0], "host": "\x1b[2J\x1b]0;owned\x07h\nfake row", "service": "[bold red]x[/]"}]
+    text = render(forged)
+    assert "\x1b" not in text and "\x07" not in text and len(text.splitlines()) == 3
+    assert "\\x1b[2J" in text and "[bold red]x[/]" in text
+
+
+def test_echo_cells_show_control_characters_as_escapes():
+    from minibus.cli.echo import _cell
+
+    assert _cell("\x1b]0;owned\x07 forged\nfake row") == "\\x1b]0;owned\\x07 forged\\nfake row"
+    assert _cell({"a\r": ["\u202e", "ok"]}) == "a\\r=\\u202e,ok"
+    assert _cell("dopamine") == "dopamine" and _cell("café") == "café"
