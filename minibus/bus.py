@@ -71,6 +71,7 @@ from minibus.schemas import Message, Vocabulary
 
 M = TypeVar("M", bound=Message)
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+MAX_REPLY = 1 << 20  #: bytes of a query reply a bus without ``max_payload`` (a tool's) still decodes
 #: Zenoh config paths that only a router may carry: on a service's session they would make
 #: it deny, or demand, what its router does not (a silent deadlock of the whole robot).
 ROUTER_ONLY = ("access_control", "transport/auth/usrpwd/dictionary_file",
@@ -557,7 +558,7 @@ class Bus:
         #: the process's :class:`~minibus.localbus.LocalHub` when buses share one session
         #: (minibus.inprocess): local subscribers are served without Zenoh, remote ones over it
         self.hub: Any = None
-        self.last_reason: str | None = None  #: why the last :meth:`validate` refused a payload
+        self.last_reason: str | None = None  #: why the last :meth:`validate` or reject refused a payload
 
     # lifecycle
     async def start(self) -> None:
@@ -717,13 +718,17 @@ class Bus:
 
     async def query(self, key: str, model: type[M], timeout: float = 1.0) -> list[tuple[str, M]]:
         """Ask every queryable matching ``key``; return the valid replies."""
+        cap = self.max_payload or MAX_REPLY
+
         def get() -> list[tuple[str, bytes]]:
             out = []
             replies = self.session.get(key, target=zenoh.QueryTarget.ALL,
                                        consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout)
             for reply in replies:
                 if reply.ok is not None:
-                    out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+                    payload = reply.ok.payload  # over the cap: refused uncopied, as a sample is
+                    out.append((str(reply.ok.key_expr),
+                                payload.to_bytes() if len(payload) <= cap else _Oversize(len(payload))))
             return out
 
         replies = []
@@ -753,7 +758,7 @@ class Bus:
         (which depends on this bus's service) runs on every call."""
         try:
             if isinstance(payload, _Oversize) or (self.max_payload is not None and len(payload) > self.max_payload):
-                reason = f"payload of {len(payload)} bytes is over the {self.max_payload}-byte cap"
+                reason = f"payload of {len(payload)} bytes is over the {self.max_payload or MAX_REPLY}-byte cap"
             else:
                 decoded = self._decoded
                 ckey = (model, payload)
@@ -796,6 +801,7 @@ class Bus:
     def reject(self, key: str, what: str, reason: str) -> None:
         """Count and log (1st, 2nd, 4th, ... on a key) a message refused at the edge."""
         self.stats.rejected += 1
+        self.last_reason = reason
         if key not in self._rejected_on and len(self._rejected_on) >= 1024:  # invented keys: stay bounded
             self._rejected_on.clear()
         n = self._rejected_on[key] = self._rejected_on.get(key, 0) + 1

@@ -200,6 +200,22 @@ async def test_invalid_query_replies_are_rejected(router):
     assert replies == [] and client.stats.rejected == 1
 
 
+async def test_an_oversized_query_reply_is_refused_undecoded_by_a_tool(router):
+    from minibus.bus import MAX_REPLY
+
+    raw, client = router.session(), await router.bus()
+    assert client.max_payload is None  # a tool's bus: no trust settings
+    big = b'{"name": "pong", "source": "server", "pad": "' + b"x" * MAX_REPLY + b'"}'
+    queryable = raw.declare_queryable("mini/mini/health/big", lambda q: q.reply("mini/mini/health/big", big))
+    try:
+        await asyncio.sleep(0.3)
+        replies = await client.query(client.keys.health("*"), Expression, timeout=2.0)
+        assert replies == [] and client.stats.rejected == 1
+        assert "cap" in client.last_reason  # refused for its size, before any decoding
+    finally:
+        queryable.undeclare()
+
+
 async def test_subscribe_before_start_is_an_error(router):
     from minibus.bus import Bus
     bus = Bus(router.session(), "mini")
