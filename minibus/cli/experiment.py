@@ -7,6 +7,7 @@ Writes ``OUT/NAME/NAME.png`` and ``OUT/NAME/metrics.json``; see
 from __future__ import annotations
 
 import argparse
+import sys
 
 from minibus.cli.common import seed_arg
 from minibus.experiments.runner import NAMES, run_experiment
@@ -64,16 +65,16 @@ def _summary(name: str, m: dict) -> str:
     if name == "anticipation":
         parts = [f"round {r}: stimulus {v['stimulus_peak']:.2f} reward {v['reward_peak']:.2f}"
                  for r, v in m["rounds"].items()]
-        return "; ".join(parts) + f"; v rises: {m['expected_reward_rises']}"
+        return "; ".join(parts) + f"; v rises: {m['expected_reward_rises']}; pass: {m['pass']}"
     if name == "timing":
         return "; ".join(f"{c}: dip {m[c]['dip']:.2f}, burst {m[c]['burst']:.2f}, "
                          f"passes {m[c]['passes']}" for c in ("early", "on_time", "late")) \
-            + f"; unexpected burst {m['unexpected_burst']:.2f}"
+            + f"; unexpected burst {m['unexpected_burst']:.2f}; pass: {m['pass']}"
     if name == "users":
-        return "; ".join(f"{u}: onset {v['onset_dopamine']:+.2f}, engages {v['engages']}"
-                         for u, v in m.items())
+        return "; ".join(f"{u}: onset {m[u]['onset_dopamine']:+.2f}, engages {m[u]['engages']}"
+                         for u in ("friendly", "unfriendly")) + f"; pass: {m['pass']}"
     if name == "selection":
-        return f"{m['correct']}/{m['total']} situations correct"
+        return f"{m['correct']}/{m['total']} situations correct; pass: {m['pass']}"
     if name == "wellbeing":
         line = f"initial {m['initial']:.1f}, mean over steps 60-300 {m['mean_60_300']:.2f}"
         if "baselines" in m:
@@ -108,6 +109,13 @@ def run(args: argparse.Namespace) -> int:
         model_path=args.model,
         jobs=args.jobs or _cores(),
     )
+    failed = []
     for name, metrics in results.items():
         print(f"{name}: {_summary(name, metrics)} -> {args.out}/{name}/")
+        if metrics.get("pass") is False:
+            failed.append(name)
+    if failed:  # like a test: a reproduction that does not hold is not a success
+        print(f"minibus: {', '.join(failed)}: the pass conditions do not hold (metrics.json says which)",
+              file=sys.stderr)
+        return 1
     return 0

@@ -115,6 +115,27 @@ def sweep(config: ModelConfig, params: AnticipationParams, rng: np.random.Genera
     return res
 
 
+def conditions(m: dict) -> dict[str, bool]:
+    """The pass conditions (docs/model.md §8) of the metrics ``m``, by name; a condition
+    whose rounds were not run is not listed."""
+    r = m["rounds"]
+    out: dict[str, bool] = {}
+    if "1" in r:
+        out["round_1_reward_first"] = bool(r["1"]["reward_peak"] > 1.0
+                                          and r["1"]["reward_peak"] > 10 * max(r["1"]["stimulus_peak"], 0.01))
+    if "100" in r:
+        out["round_100_stimulus_first"] = bool(r["100"]["stimulus_peak"] > r["100"]["reward_peak"] > 0
+                                               and r["100"]["stimulus_peak"] > 2.0)
+    out["expected_reward_rises"] = bool(m["expected_reward_rises"])
+    pace = m.get("pace") or {}
+    if pace:
+        out["pace"] = bool(pace["stimulus_30_over_100"] >= 0.25 and pace["reward_30_over_1"] < 1.0
+                           and pace["change_100_150"] <= 0.10 and pace["overshoot"] <= 0.10)
+    for eta, e in (m.get("sweep") or {}).get("eta", {}).items():
+        out[f"sweep_eta_{eta}"] = bool(e["passing"] == e["total"])
+    return out
+
+
 def run(config: ModelConfig, params: AnticipationParams, rng: np.random.Generator,
         progress=None) -> Result:
     from minibus.errors import ConfigError
@@ -173,5 +194,7 @@ def run(config: ModelConfig, params: AnticipationParams, rng: np.random.Generato
                "expected_reward_rises": rises, "pace": pace,
                "sweep": sweep(config, params, rng),
                "stimulus_time": st * dt, "reward_time": rt * dt}
+    metrics["conditions"] = conditions(metrics)
+    metrics["pass"] = all(metrics["conditions"].values())
     return Result("anticipation", metrics, {"curves": curves, "st": st * dt, "rt": rt * dt},
                   engine)

@@ -164,6 +164,7 @@ def evaluate(engine: DopamineEngine, params: SelectionParams) -> tuple[dict, dic
         "correct": sum(s["correct"] for s in situations),
         "total": len(situations),
     }
+    metrics["pass"] = bool(situations) and metrics["correct"] == metrics["total"]
     series = {"t": out.t, "curves": curves, "stimulus_time": st * dt, "reward_time": rt * dt}
     return metrics, series
 

@@ -178,4 +178,5 @@ def run(config: ModelConfig, params: TimingParams, rng: np.random.Generator,
         metrics[name] = m
         curves[name] = {"t": t, "dreg": out.dreg[j], "v": out.v[j], "st": st, "rt": rt,
                         "expected": expected}
+    metrics["pass"] = all(metrics[name]["passes"] for name in CASES)
     return Result("timing", metrics, {"curves": curves}, engine)

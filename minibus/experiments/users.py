@@ -40,6 +40,14 @@ class UserAdaptationParams(BaseModel):
     hit_max: float = Field(6.0, ge=0.0)
 
 
+def conditions(m: dict) -> dict[str, bool]:
+    """The pass conditions (docs/model.md §8): a friendly user's onset dopamine is
+    positive and the arbiter engages, an unfriendly one's negative and it declines."""
+    f, u = m["friendly"], m["unfriendly"]
+    return {"friendly_played": bool(f["onset_dopamine"] > 0 and f["engages"]),
+            "unfriendly_declined": bool(u["onset_dopamine"] < 0 and not u["engages"])}
+
+
 def run(config: ModelConfig, params: UserAdaptationParams, rng: np.random.Generator,
         progress=None) -> Result:
     prm = config.dopamine
@@ -47,7 +55,7 @@ def run(config: ModelConfig, params: UserAdaptationParams, rng: np.random.Genera
     a = process_index(config, params.process)
     d = held_deficits(config, a, params.deficit)
     steps = int(round(params.duration / dt))
-    metrics: dict[str, dict] = {}
+    metrics: dict = {}
     curves: dict[str, dict] = {}
     engines = {}
     done = 0
@@ -84,4 +92,6 @@ def run(config: ModelConfig, params: UserAdaptationParams, rng: np.random.Genera
                          "motivation": float(M[a])}
         curves[name] = {"t": t, "dreg": x, "v": out.v[0], "st": st_i * dt, "rt": rt_i * dt}
         engines[name] = engine
+    metrics["conditions"] = conditions(metrics)
+    metrics["pass"] = all(metrics["conditions"].values())
     return Result("users", metrics, {"curves": curves, "engines": engines})

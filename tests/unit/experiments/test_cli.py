@@ -14,8 +14,19 @@ FAST = ["--set", "anticipation.rounds=3", "--set", "anticipation.shown_rounds=[1
         "--set", "adaptation.extinction_rounds=3", "--set", "adaptation.recovery_rounds=3"]
 
 
+def _code(out_dir, *names) -> int:
+    """The exit status the metrics written call for: 1 when any experiment failed its pass
+    conditions, else 0."""
+    passes = [json.loads((out_dir / n / "metrics.json").read_text()).get("pass") for n in names]
+    return 1 if False in passes else 0
+
+
+ALL = ("anticipation", "timing", "users", "selection", "wellbeing", "habituation", "adaptation")
+
+
 def test_experiment_all_writes_figures_and_metrics(tmp_path, capsys):
-    assert main(["experiment", "all", "--out", str(tmp_path), "--seed", "1", *FAST]) == 0
+    code = main(["experiment", "all", "--out", str(tmp_path), "--seed", "1", *FAST])
+    assert code == _code(tmp_path, *ALL) == 1  # 3 rounds of training cannot pass
     out = capsys.readouterr().out
     for name in ("anticipation", "timing", "users", "selection", "wellbeing", "habituation",
                  "adaptation"):
@@ -29,10 +40,24 @@ def test_experiment_all_writes_figures_and_metrics(tmp_path, capsys):
     assert len(json.loads((tmp_path / "wellbeing" / "metrics.json").read_text())["wellbeing"]) == 80
 
 
+def test_an_experiment_exits_1_when_its_pass_conditions_fail_and_0_when_they_hold(tmp_path, capsys):
+    assert main(["experiment", "timing", "--out", str(tmp_path / "ok")]) == 0
+    assert json.loads((tmp_path / "ok/timing/metrics.json").read_text())["pass"] is True
+    capsys.readouterr()
+    # drawn independently, the delays spread and the on-time control fails (docs/model.md §8)
+    assert main(["experiment", "timing", "--out", str(tmp_path / "bad"), "--set", "timing.draw=independent"]) == 1
+    out, err = capsys.readouterr()
+    assert "pass: False" in out and "timing: the pass conditions do not hold" in err
+    for name, extra in (("users", ["users.rounds=5", "users.caress_min=0", "users.caress_max=0"]),  # no caress
+                        ("selection", ["selection.rounds=2"])):
+        sets = [a for x in extra for a in ("--set", x)]
+        assert main(["experiment", name, "--out", str(tmp_path / name), *sets]) == 1, name
+        assert json.loads((tmp_path / name / name / "metrics.json").read_text())["pass"] is False
+
+
 def test_same_seed_same_file(tmp_path):
     for d in ("a", "b"):
-        assert main(["experiment", "timing", "--out", str(tmp_path / d), "--seed", "5",
-                     "--set", "timing.rounds=10"]) == 0
+        main(["experiment", "timing", "--out", str(tmp_path / d), "--seed", "5", "--set", "timing.rounds=10"])
     assert (tmp_path / "a/timing/metrics.json").read_bytes() == \
         (tmp_path / "b/timing/metrics.json").read_bytes()
 
@@ -40,9 +65,9 @@ def test_same_seed_same_file(tmp_path):
 def test_model_overrides_reach_the_experiment(tmp_path):
     args = ["experiment", "anticipation", "--out", str(tmp_path), "--set",
             "anticipation.rounds=1", "--set", "anticipation.shown_rounds=[1]"]
-    assert main(args) == 0
+    assert main(args) == 1  # one round of training: the pass conditions do not hold
     base = json.loads((tmp_path / "anticipation/metrics.json").read_text())
-    assert main(args + ["--set", "dopamine.eta=1.0"]) == 0
+    assert main(args + ["--set", "dopamine.eta=1.0"]) == 1
     undiscounted = json.loads((tmp_path / "anticipation/metrics.json").read_text())
     assert undiscounted["rounds"]["1"]["reward_peak"] > base["rounds"]["1"]["reward_peak"]
 
@@ -75,8 +100,9 @@ def test_train_then_wellbeing_with_the_model(tmp_path, capsys):
     model = tmp_path / "mini.npz"
     assert main(["train", "--rounds", "200", "--out", str(model), "--seed", "2"]) == 0
     assert model.is_file() and "saved" in capsys.readouterr().out
-    assert main(["experiment", "wellbeing", "--model", str(model), "--out", str(tmp_path),
-                 "--set", "wellbeing.steps=100", "--set", "wellbeing.seeds=1"]) == 0
+    code = main(["experiment", "wellbeing", "--model", str(model), "--out", str(tmp_path),
+                 "--set", "wellbeing.steps=100", "--set", "wellbeing.seeds=1"])
+    assert code == _code(tmp_path, "wellbeing")
     m = json.loads((tmp_path / "wellbeing/metrics.json").read_text())
     assert len(m["wellbeing"]) == 100
 

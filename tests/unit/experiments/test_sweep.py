@@ -56,9 +56,10 @@ def test_local_grid_runs_every_point_and_seed_like_minibus_experiment(tmp_path, 
     # each row holds what `minibus experiment` writes for that point and seed
     for alpha, seed in ((0.01, 1), (0.1, 2)):
         exp = tmp_path / f"exp-{alpha}-{seed}"
-        assert main(["experiment", "timing", "--out", str(exp), "--seed", str(seed), *FAST,
-                     "--set", f"dopamine.alpha_v={alpha}", "--set", "dopamine.lambda=0.5"]) == 0
+        code = main(["experiment", "timing", "--out", str(exp), "--seed", str(seed), *FAST,
+                     "--set", f"dopamine.alpha_v={alpha}", "--set", "dopamine.lambda=0.5"])
         metrics = json.loads((exp / "timing" / "metrics.json").read_text())
+        assert code == (0 if metrics["pass"] else 1)
         row = rows[(alpha, 0.5, seed)]
         assert row["experiment"] == "timing"
         assert {k: row[k] for k in sw.flatten(metrics)} == sw.flatten(metrics)
@@ -186,7 +187,8 @@ def test_boolean_metrics_are_the_default_pass_conditions(tmp_path, capsys):
     out = tmp_path / "users"
     assert main(["sweep", "users", "--grid", "dopamine.alpha_v=0.03,0.3", "--seeds", "1",
                  "--set", "users.rounds=2", "--out", str(out), "--jobs", "1"]) == 0
-    assert "2 heatmaps" in capsys.readouterr().out
+    assert "5 heatmaps" in capsys.readouterr().out  # engages twice, the two conditions, and pass
+    assert (out / "pass-pass.png").is_file() and (out / "pass-conditions.friendly_played.png").is_file()
     assert (out / "pass-friendly.engages.png").is_file()
     assert (out / "pass-unfriendly.engages.png").is_file()
 
