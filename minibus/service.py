@@ -162,6 +162,14 @@ class Service:
         self._host: str | None = None
 
     # -- hooks for subclasses ------------------------------------------------------------
+    @classmethod
+    def config_problems(cls, params: BaseModel, spec) -> list[tuple[str, str]]:
+        """What the robot spec must refuse at load in this service's validated ``params``
+        beyond their model (files they name and the names in them), as ``(path under
+        params, message)``: the same checks the service would fail on at start, made once,
+        before any child process runs."""
+        return []
+
     def subscriptions(self) -> list[Sub]:
         """The messages this service handles (besides clock ticks)."""
         return []

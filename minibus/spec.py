@@ -239,6 +239,7 @@ class RobotSpec(BaseModel):
             except ConfigError as exc:
                 out.append((f"services.{s.name}.class", str(exc)))
                 continue
+            out.extend(_params_problems(s, self))
             if role == "sensor":
                 device = s.params.get("device")
                 if device not in reg.sensors():
@@ -314,6 +315,28 @@ def _role(cls_path: str) -> str | None:
     from minibus.service import Service
 
     return getattr(load_class(cls_path, Service, "service class"), "spec_role", None)
+
+
+def _params_problems(s: ServiceSpec, spec: "RobotSpec") -> list[tuple[str, str]]:
+    """A service's ``params`` against its class's ``Params`` model, and the adapter class
+    it names (when it names one): checked at load, where a child process would die on
+    them later."""
+    from minibus.service import Service
+
+    cls = load_class(s.cls, Service, "service class")
+    try:
+        params = cls.Params.model_validate(s.params)
+    except ValidationError as exc:
+        return [(f"services.{s.name}.params", format_validation_error(exc, first=True))]
+    adapter = getattr(params, "adapter", None)
+    if isinstance(adapter, str):
+        from hardware_adapters.base import Adapter
+
+        try:
+            load_class(adapter, Adapter, "adapter")
+        except ConfigError as exc:
+            return [(f"services.{s.name}.params.adapter", str(exc))]
+    return [(f"services.{s.name}.params.{where}", what) for where, what in cls.config_problems(params, spec)]
 
 
 def _loads(cls_path: str) -> bool:

@@ -184,6 +184,12 @@ def run(args) -> int:
     connect, args.connect, args.robot = args.connect, None, None
     config, raw, vocabulary = load(args)
     _check(args)
+    if args.model is not None:  # a corrupt model, or one made for other processes: one line, before any start
+        from minibus.model.persistence import load as load_model
+        from minibus.spec import spec_of
+
+        if (model_config := spec_of(raw).model) is not None:
+            load_model(args.model, model_config)
     if args.endpoint:
         config.bus.endpoint = args.endpoint
     if connect:

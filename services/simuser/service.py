@@ -7,6 +7,7 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.bus import Policy
+from minibus.errors import ConfigError
 from minibus.paths import resolve
 from minibus.schemas import ActionStatus, Expression, Tick
 from minibus.service import Phase, Service, Sub
@@ -64,6 +65,17 @@ class SimulatedUser(Service):
     def subscriptions(self) -> list[Sub]:
         return [Sub(self.keys.expression(), Expression, self.on_expression),
                 Sub(self.keys.action_status("*"), ActionStatus, self.on_status, Policy.FIFO)]
+
+    @classmethod
+    def config_problems(cls, params: "SimUserParams", spec) -> list[tuple[str, str]]:
+        model = spec.model
+        if model is None:
+            return []
+        try:
+            load_scenario(resolve(Path(params.scenario)), set(model.stimulus_names))
+        except ConfigError as exc:
+            return [("scenario", str(exc))]
+        return []
 
     async def on_start(self) -> None:
         spec = self.ctx.spec

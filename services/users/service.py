@@ -6,6 +6,7 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.bus import Policy
+from minibus.errors import ConfigError
 from minibus.paths import resolve  # config/users of the working directory, else of the source tree
 from minibus.schemas import CameraReading, Tick, UserProfile
 from minibus.service import Phase, Service, Sub
@@ -58,6 +59,17 @@ class UserProfiles(Service):
         self.book: ProfileBook | None = None
         self.camera: CameraReading | None = None
         self.current: tuple[str | None, dict[str, float]] = (None, {})
+
+    @classmethod
+    def config_problems(cls, params: ProfilesParams, spec) -> list[tuple[str, str]]:
+        model = spec.model
+        if model is None:
+            return []
+        try:
+            load_profiles(resolve(params.directory), model.stimulus_names, model.users.default_beta)
+        except ConfigError as exc:
+            return [("directory", str(exc))]
+        return []
 
     def publications(self) -> list[str]:
         return [self.keys.user_profile()]

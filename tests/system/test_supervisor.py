@@ -105,6 +105,10 @@ def test_cli_user_errors_are_one_line(cli_factory):
     assert res.returncode == 2 and "not of the form proto/address:port" in res.stderr
     res = cli.run("up", "--config", "/nonexistent.yaml", config=False)
     assert res.returncode == 2 and "cannot read config /nonexistent.yaml: No such file" in res.stderr
+    # a model that is not one: one line before any service starts (a child died on it, 4 lines, 13 s later)
+    res = cli.run("up", "--sim", "--steps", "3", "--model", str(cli.tmp_path / "model.npz"), config=False)
+    assert res.returncode == 2 and "is corrupt or not a model" in res.stderr
+    assert res.stderr.count("\n") == 1 and "robot 'mini' up" not in res.stderr
 
 
 def test_pub_and_echo_round_trip(cli_factory):

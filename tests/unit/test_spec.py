@@ -69,6 +69,17 @@ def test_the_vocabulary_and_bindings_come_from_the_processes():
     assert spec.asks["caress"] == "I'm lonely, will you cuddle me?"
 
 
+def _service(raw: dict, name: str) -> dict:
+    return next(s for s in raw["services"] if s["name"] == name)
+
+
+def _rename_stimulus(raw: dict, old: str, new: str) -> None:
+    """A process's stimulus renamed in robot.yaml, the user profiles left as they are."""
+    for p in raw["processes"]:
+        if p["stimulus"] == old:
+            p["stimulus"] = new
+
+
 @pytest.mark.parametrize("change, where, what", [
     # a stimulus no sensor can perceive: the process's device is read by no service
     (lambda r: r.update(services=[s for s in r["services"] if s["name"] != "touch"]),
@@ -94,6 +105,18 @@ def test_the_vocabulary_and_bindings_come_from_the_processes():
     (lambda r: r.update(devices={"touch": {"sense": "level"}}), "devices", "device kind 'touch' is built in"),
     (lambda r: r.update(sensors={}), "sensors", "unknown section"),
     (lambda r: r["homeostasis"].update(dt=0), "homeostasis.dt", "greater than 0"),
+    # what a child process died on 13-18 s after a "valid" start (review): its params, its
+    # adapter, the files it names
+    (lambda r: _service(r, "arbiter").setdefault("params", {}).update(resume_windw=10),
+     "services.arbiter.params", "resume_windw: unknown key"),
+    (lambda r: _service(r, "rfid")["params"].update(adapter="hardware_adapters.mock.rfid:MockRfdi"),
+     "services.rfid.params.adapter", "has no attribute 'MockRfdi'"),
+    (lambda r: _service(r, "users").setdefault("params", {}).update(directory="/nonexistent-profiles"),
+     "services.users.params.directory", "/nonexistent-profiles"),
+    (lambda r: _rename_stimulus(r, "water", "juice"), "services.users.params.directory",
+     "unknown stimulus 'water'"),
+    (lambda r: _service(r, "simuser").setdefault("params", {}).update(scenario="/nonexistent.yaml"),
+     "services.simuser.params.scenario", "/nonexistent.yaml does not exist"),
 ])
 def test_every_cross_reference_is_checked_at_load_with_its_path(change, where, what):
     raw = five()
