@@ -129,7 +129,10 @@ def robot_config(config: ModelConfig, params: WellbeingParams, scenario_path: st
     if policy not in POLICIES:
         raise ValueError(f"unknown policy {policy!r}")
     raw = copy.deepcopy(dict(robot) if robot is not None else load_yaml(DEFAULT_CONFIG_PATH))
+    own = {p.get("name"): p for p in raw.get("processes") or []}  # the robot's sensor bindings and asks
     raw.update(config.model_dump(mode="json", by_alias=True))
+    for p in raw["processes"]:
+        p.update({k: v for k, v in own.get(p["name"], {}).items() if k in ("sensor", "ask")})
     raw["homeostasis"]["initial_deficit"] = params.initial_deficit
     for cls, update in ((SIMUSER, {"scenario": str(scenario_path)}),
                         (DOPAMINE, {"learning": params.learning}),

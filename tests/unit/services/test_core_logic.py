@@ -129,7 +129,7 @@ def test_arbiter_exploration_is_seeded(model):
 def test_an_action_whose_deficit_reached_0_finishes_instead_of_being_stopped(model):
     """The arbiter used to stop an action on the step its deficit reached 0, so no action
     ever reported ``finished`` (its lifecycle's "deficit reached 0") in a run."""
-    arb = ArbiterLogic(model, ArbiterParams(explore=False))
+    arb = ArbiterLogic(model, ArbiterServiceParams(explore=False))
     decide(arb, 0, {"eat": 2.0, "play": 1.0}, D)
     done = dict(D, hunger=0.0, boredom=60.0)
     out = decide(arb, 1, {"eat": 2.0, "play": 1.0}, done, candidates=["play"])
@@ -137,11 +137,11 @@ def test_an_action_whose_deficit_reached_0_finishes_instead_of_being_stopped(mod
     lc = Lifecycle()
     lc.command("start")
     assert [lc.step(d) for d in (30.0, 0.0)] == ["running", "finished"]  # what eat then reports
-    arb = ArbiterLogic(model, ArbiterParams(explore=False))
+    arb = ArbiterLogic(model, ArbiterServiceParams(explore=False))
     decide(arb, 0, {"eat": 2.0}, D)
     out = decide(arb, 1, {"eat": 2.0}, dict(D, hunger=0.0), candidates=[])
     assert out.action is None and out.commands == []
-    arb = ArbiterLogic(model, ArbiterParams(explore=False))
+    arb = ArbiterLogic(model, ArbiterServiceParams(explore=False))
     decide(arb, 0, {"eat": 2.0}, D)
     out = decide(arb, 1, {"eat": 2.0, "play": 9.0}, dict(D, hunger=30.0, boredom=60.0))
     assert out.commands == [("eat", "stop"), ("play", "start")]  # not done yet: stopped
@@ -154,7 +154,7 @@ def test_the_oracle_policy_takes_and_asks_for_the_largest_active_deficit(model):
     d = {"fatigue": 30.0, "hunger": 40.0, "thirst": 70.0, "boredom": 90.0}
 
     def run(seed):
-        arb = ArbiterLogic(model, ArbiterParams(policy="largest_deficit"))
+        arb = ArbiterLogic(model, ArbiterServiceParams(policy="largest_deficit"))
         rng = np.random.default_rng(seed)
         # the model prefers eat by far, and drink/play are untried (explorable): no matter
         outs = [decide(arb, t, {"eat": 9.0, "drink": -1.0}, d, untried=["drink", "play"], rng=rng)
@@ -171,12 +171,12 @@ def test_the_oracle_policy_takes_and_asks_for_the_largest_active_deficit(model):
     assert decide(arb, 51, {"eat": 0.0, "drink": 0.0}, far).action == "eat"
     # idle: it wants the largest active deficit whose stimulus is missing, whatever the
     # anticipation says (the model's policy asks for eat here)
-    idle = ArbiterLogic(model, ArbiterParams(policy="largest_deficit"))
+    idle = ArbiterLogic(model, ArbiterServiceParams(policy="largest_deficit"))
     antic = {"sleep": 0.0, "eat": 5.0, "drink": 1.0, "play": -2.0}
     out = decide(idle, 0, {"sleep": 3.0}, {"fatigue": 10.0, "hunger": 40.0, "thirst": 70.0, "boredom": 90.0},
                  candidates=[], anticipation=antic)
     assert out.action is None and out.wants == "play"
-    model_policy = ArbiterLogic(model, ArbiterParams(explore=False))
+    model_policy = ArbiterLogic(model, ArbiterServiceParams(explore=False))
     out = decide(model_policy, 0, {"sleep": 3.0}, {"fatigue": 10.0, "hunger": 40.0, "thirst": 70.0,
                                                   "boredom": 90.0}, candidates=[], anticipation=antic)
     assert out.wants == "eat"
