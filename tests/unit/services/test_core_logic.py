@@ -181,7 +181,7 @@ def test_the_oracle_policy_takes_and_asks_for_the_largest_active_deficit(model):
                                                   "boredom": 90.0}, candidates=[], anticipation=antic)
     assert out.wants == "eat"
     with pytest.raises(ValueError):
-        ArbiterParams(policy="random")
+        ArbiterServiceParams(policy="random")
 
 
 # -- action lifecycle -------------------------------------------------------------------
