@@ -45,6 +45,7 @@ from minibus.log import configure, get_logger
 from minibus.runner import load_class
 from minibus.schemas import Vocabulary
 from minibus.service import Service, ServiceContext
+from minibus.spec import spec_of
 from minibus.summary import SummaryCollector
 
 
@@ -108,6 +109,7 @@ class InProcess:
         self._stop = asyncio.Event()
         options = run or {}
         self.robots: list[RobotRun] = []
+        robot = spec_of(raw)  # validated once; each service is given its own part of it
         ids = robot_ids(config.robot_id, robots)
         for index, rid in enumerate(ids):
             rseed = robot_seed(seed, index, robots)
@@ -123,9 +125,11 @@ class InProcess:
                 phase = spec.phase if spec.phase is not None else cls.phase
                 phases[spec.name] = phase
                 stepped[spec.name] = spec.stepped if spec.stepped is not None else cls.stepped
-                ctx = ServiceContext(name=spec.name, robot_id=rid, params=copy.deepcopy(spec.params),
-                                     bus=config.bus, vocabulary=vocabulary, config=raw, phase=phase,
-                                     seed=rseed, run=opts, health_period=config.supervisor.health_period)
+                params = copy.deepcopy(spec.params)
+                ctx = ServiceContext(name=spec.name, robot_id=rid, params=params, bus=config.bus,
+                                     vocabulary=vocabulary, settings=cls.settings_of(robot, spec.name, params),
+                                     trust=config.trust, phase=phase, seed=rseed, run=opts,
+                                     health_period=config.supervisor.health_period)
                 services.append(cls(ctx))
             wait: dict[int, list[str]] = {}
             for name, phase in phases.items():
@@ -141,7 +145,8 @@ class InProcess:
                       "max_resends": c.max_resends,
                       "wait_for": wait}
             clock = Clock(ServiceContext(name="clock", robot_id=rid, params=params, bus=config.bus,
-                                         vocabulary=vocabulary, config=raw,
+                                         vocabulary=vocabulary, trust=config.trust,
+                                         settings=Clock.settings_of(robot, "clock", params),
                                          health_period=config.supervisor.health_period))
             self.robots.append(RobotRun(rid, rseed, services, clock))
 

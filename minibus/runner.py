@@ -35,14 +35,22 @@ def load_class(path: str) -> type[Service]:
 
 
 def build_service(spec: dict[str, Any]) -> Service:
+    """The service a child's spec names, given only its class's narrowed settings of the
+    robot spec (validated once per process: the services of one group share it)."""
+    from minibus.spec import spec_of
+
+    robot = spec_of(spec.get("config", {}))
+    cls = load_class(spec["cls"])
+    params = spec.get("params", {})
     ctx = ServiceContext(
-        name=spec["name"], robot_id=spec["robot_id"], params=spec.get("params", {}),
+        name=spec["name"], robot_id=spec["robot_id"], params=params,
         bus=BusSettings.model_validate(spec["bus"]),
         vocabulary=Vocabulary(**{k: frozenset(v) for k, v in spec.get("vocabulary", {}).items()}),
-        config=spec.get("config", {}), restarts=spec.get("restarts", 0),
+        settings=cls.settings_of(robot, spec["name"], params), trust=robot.runtime.trust,
+        restarts=spec.get("restarts", 0),
         health_period=spec.get("health_period", 1.0), phase=spec.get("phase"), seed=spec.get("seed", 0),
         run=spec.get("run", {}))
-    return load_class(spec["cls"])(ctx)
+    return cls(ctx)
 
 
 async def serve(service: Service, session=None, stop: asyncio.Event | None = None,

@@ -153,12 +153,14 @@ def robot_rights(raw: dict[str, Any]) -> tuple[str, dict[str, Rights]]:
     """The robot id and the rights of every identity of a robot config (services built,
     not started: ``__init__`` does no I/O)."""
     from minibus.clock import Clock
-    from minibus.config import parse_runtime, vocabulary_of
+    from minibus.config import parse_runtime
     from minibus.runner import load_class
     from minibus.service import ServiceContext
 
+    from minibus.spec import spec_of
+
     config = parse_runtime(raw)
-    vocabulary = vocabulary_of(raw)
+    robot = spec_of(raw)
     keys = Keys(config.robot_id)
     rights: dict[str, Rights] = {}
     for spec in config.services:
@@ -166,11 +168,11 @@ def robot_rights(raw: dict[str, Any]) -> tuple[str, dict[str, Rights]]:
             continue
         if spec.name in RESERVED:
             raise ConfigError(f"service name {spec.name!r} is reserved for the {spec.name}'s identity; rename it")
-        ctx = ServiceContext(name=spec.name, robot_id=config.robot_id, params=spec.params,
-                             vocabulary=vocabulary, config=raw, phase=spec.phase)
-        service = load_class(spec.cls)(ctx)
+        cls = load_class(spec.cls)
+        service = cls(ServiceContext.of(cls, robot, spec.name, spec.params, robot_id=config.robot_id,
+                                        phase=spec.phase))
         rights[spec.name] = service_rights(service.topics())
-    clock = Clock(ServiceContext(name="clock", robot_id=config.robot_id, vocabulary=vocabulary, config=raw))
+    clock = Clock(ServiceContext.of(Clock, robot, "clock", robot_id=config.robot_id))
     rights[SUPERVISOR] = supervisor_rights(keys, clock.topics())
     rights[OPERATOR] = operator_rights(keys)
     return config.robot_id, rights

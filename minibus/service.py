@@ -2,7 +2,8 @@
 
 ::
 
-    __init__(ctx)      configure only: validate params, no I/O
+    narrow(spec, params)   classmethod: this class's own settings from the robot spec
+    __init__(ctx)      configure only: validate params, take ctx.settings, no I/O
     await start(bus)   health queryable, subscribe, on_start(), then liveliness token
         ... handlers run one at a time, in arrival order (see minibus.bus), never
             before on_start has returned: what arrives meanwhile waits (bounded, in order) ...
@@ -10,7 +11,10 @@
         on_tick(tick)       every clock tick, if the subclass defines it
     await stop()       on_stop(), then the bus undeclares everything in reverse
 
-A subclass sets ``Params`` (a pydantic model of its ``params:`` config), overrides
+A subclass sets ``Params`` (a pydantic model of its ``params:`` config) and, when it
+needs anything of the robot spec, ``Settings`` (a frozen dataclass) with the classmethod
+:meth:`Service.narrow` that takes it from the validated spec: a service is given those
+settings and the vocabulary, never the spec or the raw config. It overrides
 ``subscriptions()`` to declare what it listens to, ``publications()`` to declare the keys
 it publishes on, and ``on_tick`` if it is driven by the clock. :meth:`Service.topics`
 gathers both (plus the health, acknowledgement, tick and liveliness keys every service
@@ -41,7 +45,7 @@ import os
 import socket
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import IntEnum
 from typing import Any, Callable, ClassVar
 
@@ -76,31 +80,44 @@ class NoParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+@dataclass(frozen=True)
+class NoSettings:
+    """The settings of a service that needs nothing of the robot spec."""
+
+
 @dataclass
 class ServiceContext:
-    """What a service is given: its name, the robot, its params and the whole config."""
+    """What a service is given: its name, the robot, its params, the vocabulary, the bus's
+    trust bounds and ``settings``: its own typed settings, narrowed from the robot spec by
+    its class (:meth:`Service.narrow`). Never the spec or the raw config.
+
+    Build one for a class with :meth:`of`. A tool or test may hand ``settings`` the whole
+    validated :class:`~minibus.spec.RobotSpec` instead (or leave it ``None``: an empty
+    config's spec): the base class narrows it before the service's own ``__init__`` reads
+    anything, and keeps only the narrowed settings."""
 
     name: str
     robot_id: str = "mini"
     params: dict[str, Any] = field(default_factory=dict)
     bus: BusSettings = field(default_factory=BusSettings)
     vocabulary: Vocabulary = field(default_factory=Vocabulary)
-    config: dict[str, Any] = field(default_factory=dict)  # the robot's whole config, as loaded
+    settings: Any = None  # the class's narrowed settings (see above)
+    trust: TrustSettings = field(default_factory=TrustSettings)  # the robot's ``trust:`` bounds
     restarts: int = 0
     health_period: float = 1.0
     phase: int | None = None  # the phase of each step this service works in (default: class's)
     seed: int = 0  # the run's seed; a service derives its own generator with rng()
     run: dict[str, Any] = field(default_factory=dict)  # run options: model, state_dir, sim
-    robot: Any = None  # the validated robot spec (minibus.spec.RobotSpec); None: built from ``config``
 
-    @property
-    def spec(self):
-        """The robot spec: typed settings, bindings and vocabulary (validated once per config)."""
-        if self.robot is None:
-            from minibus.spec import spec_of
-
-            self.robot = spec_of(self.config)
-        return self.robot
+    @classmethod
+    def of(cls, service: type["Service"], spec, name: str, params: dict[str, Any] | None = None,
+           **kw: Any) -> "ServiceContext":
+        """A context for ``service`` on the validated robot ``spec``: the class's narrowed
+        settings, the spec's vocabulary and trust bounds (``kw`` may set the others)."""
+        params = params if params is not None else {}
+        kw.setdefault("vocabulary", spec.vocabulary)
+        kw.setdefault("trust", spec.runtime.trust)
+        return cls(name=name, params=params, settings=service.settings_of(spec, name, params), **kw)
 
 
 @dataclass(frozen=True)
@@ -129,6 +146,8 @@ class Service:
     """Base of every Minibus service. See the module docstring for the lifecycle."""
 
     Params: ClassVar[type[BaseModel]] = NoParams
+    #: the type of what :meth:`narrow` returns: this class's settings from the robot spec
+    Settings: ClassVar[type] = NoSettings
     #: what the robot spec checks this service's params against: "sensor" (params.device),
     #: "actuator" (params.kind), "action" (params.action), "inputs" (publishes every
     #: device's readings: a replay); None: nothing
@@ -138,13 +157,19 @@ class Service:
     phase: int = 0  #: the phase of each step this service works in (config may override)
 
     def __init__(self, ctx: ServiceContext) -> None:
+        self.params = self.validate_params(ctx.name, ctx.params)
+        if ctx.settings is None or _is_spec(ctx.settings):  # a tool's or test's context: narrow it here
+            from minibus.spec import spec_of
+
+            spec = ctx.settings if ctx.settings is not None else spec_of({})
+            ctx = replace(ctx, settings=self._narrowed(spec, ctx.name, self.params), trust=spec.runtime.trust)
+        if not isinstance(ctx.settings, self.Settings):
+            raise ConfigError(f"service {ctx.name!r}: given {type(ctx.settings).__name__}, not its own "
+                              f"{self.Settings.__name__}")
         self.ctx = ctx
         self.name = ctx.name
-        try:
-            self.params = self.Params.model_validate(ctx.params)
-        except ValidationError as exc:
-            raise ConfigError(f"service {ctx.name!r}: invalid params: {_first_error(exc)}") from None
-        self.trust: TrustSettings = ctx.spec.runtime.trust  # the spec validated it (a ConfigError if not)
+        self.settings = ctx.settings  #: what this class took from the robot spec (narrow), no more
+        self.trust: TrustSettings = ctx.trust
         self.log = get_logger(service=ctx.name, robot_id=ctx.robot_id)
         self.keys = Keys(ctx.robot_id)
         self._checked_keys: set[str] = set()  # keys published so far, checked against publications()
@@ -160,6 +185,35 @@ class Service:
         self._ack_key: str | None = None
         self._pid: int | None = None
         self._host: str | None = None
+
+    # -- what a service takes from the robot spec -----------------------------------------
+    @classmethod
+    def narrow(cls, spec, params: BaseModel) -> Any:
+        """This class's own settings (an instance of ``Settings``, frozen), taken from the
+        validated robot ``spec`` (:class:`~minibus.spec.RobotSpec`) and this service's
+        validated ``params``; a ValueError (the service's ConfigError, named) when the spec
+        cannot serve them. The service is given these and the vocabulary, never the spec."""
+        return NoSettings()
+
+    @classmethod
+    def validate_params(cls, name: str, params: dict[str, Any]) -> BaseModel:
+        """``params`` as this class's ``Params``; a one-line ConfigError if invalid."""
+        try:
+            return cls.Params.model_validate(params)
+        except ValidationError as exc:
+            raise ConfigError(f"service {name!r}: invalid params: {_first_error(exc)}") from None
+
+    @classmethod
+    def settings_of(cls, spec, name: str, params: dict[str, Any]) -> Any:
+        """The settings a service ``name`` of this class with raw ``params`` is given."""
+        return cls._narrowed(spec, name, cls.validate_params(name, params))
+
+    @classmethod
+    def _narrowed(cls, spec, name: str, params: BaseModel) -> Any:
+        try:
+            return cls.narrow(spec, params)
+        except ValueError as exc:
+            raise ConfigError(f"service {name!r}: {exc}") from None
 
     # -- hooks for subclasses ------------------------------------------------------------
     def subscriptions(self) -> list[Sub]:
@@ -425,6 +479,12 @@ class _Slot:
         self.count = 0
         self.overflowed = False
         self.open = False
+
+
+def _is_spec(obj: Any) -> bool:
+    from minibus.spec import RobotSpec
+
+    return isinstance(obj, RobotSpec)
 
 
 def _first_error(exc: ValidationError) -> str:

@@ -53,6 +53,7 @@ from minibus.runner import EXIT_CONFIG, EXIT_LOST, child_main, load_class
 from minibus.schemas import GroupState, Health, SupervisorStatus, Vocabulary
 from minibus.security import SUPERVISOR
 from minibus.service import ServiceContext
+from minibus.spec import spec_of
 from minibus.trust import check
 
 _SPAWN = mp.get_context("spawn")
@@ -318,7 +319,8 @@ class Supervisor:
                   "period": self.period, "ack_timeout": c.ack_timeout, "startup_timeout": c.startup_timeout, "max_resends": c.max_resends,
                   "wait_for": self.wait_for()}
         ctx = ServiceContext(name="clock", robot_id=self.config.robot_id, params=params,
-                             bus=self.config.bus, vocabulary=self.vocabulary, config=self.raw,
+                             bus=self.config.bus, vocabulary=self.vocabulary, trust=self.config.trust,
+                             settings=Clock.settings_of(spec_of(self.raw), "clock", params),
                              health_period=self.config.supervisor.health_period)
         self.clock = Clock(ctx)
         await self.clock.start(Bus(self.session, self.config.robot_id, self.vocabulary, log=self.clock.log))

@@ -295,9 +295,16 @@ class ServiceHarness:
         self._recorders: list[Recorder] = []
 
     # -- setup -------------------------------------------------------------------------
-    def context(self, name: str, params: dict[str, Any] | None = None, **kw: Any) -> ServiceContext:
-        """A :class:`ServiceContext` for this harness's robot, vocabulary and router."""
+    def context(self, name: str, params: dict[str, Any] | None = None, config: dict[str, Any] | None = None,
+                **kw: Any) -> ServiceContext:
+        """A :class:`ServiceContext` for this harness's robot, vocabulary and router; with
+        ``config`` (a robot config mapping) it carries that config's validated spec, which
+        the service's class narrows to its own settings as it is built."""
+        from minibus.spec import spec_of
+
         kw.setdefault("health_period", 0.1)
+        if config is not None:
+            kw.setdefault("settings", spec_of(config))
         return ServiceContext(name=name, robot_id=self.robot_id, params=params or {},
                               bus=self.router.client_settings(), vocabulary=self.vocabulary, **kw)
 

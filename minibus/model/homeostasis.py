@@ -54,7 +54,11 @@ def situation_mask(index: int, n: int) -> np.ndarray:
 
 
 class Homeostasis:
-    """The robot's internal processes; state is ``values`` (cv, one per process)."""
+    """The robot's internal processes; state is ``values`` (cv, one per process).
+
+    ``config`` is the model config, or any narrowing of it that has its ``processes``,
+    ``homeostasis`` params and ``process_names``/``deficit_names``/``action_names``
+    (the homeostasis service's settings)."""
 
     def __init__(self, config: ModelConfig):
         self.config = config

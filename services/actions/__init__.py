@@ -24,13 +24,24 @@ Failure
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from pydantic import BaseModel, ConfigDict, Field
 
-from minibus.errors import ConfigError
 from minibus.schemas import ActionCommand, ActionStatus, Decision, Expression, HomeostasisState, Tick
 from minibus.bus import Policy
 from minibus.service import Phase, Service, Sub
 from services.actions.logic import Lifecycle
+
+
+@dataclass(frozen=True)
+class ActionSettings:
+    """What an action service takes from the robot spec: its process's names and effect."""
+
+    action: str
+    deficit: str
+    stimulus: str
+    effect: float
 
 
 class ActionParams(BaseModel):
@@ -44,22 +55,24 @@ class ActionParams(BaseModel):
 
 class ActionService(Service):
     Params = ActionParams
+    Settings = ActionSettings
     spec_role = "action"
     stepped = True
     phase = Phase.VALUE
     ack_after_tick = False
 
+    @classmethod
+    def narrow(cls, spec, params: ActionParams) -> ActionSettings:
+        cfg = spec.require_model()
+        if params.action not in cfg.action_names:
+            raise ValueError(f"unknown action {params.action!r}; known: {', '.join(cfg.action_names)}")
+        p = cfg.processes[cfg.action_names.index(params.action)]
+        return ActionSettings(action=p.action, deficit=p.deficit, stimulus=p.stimulus, effect=p.effect)
+
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        cfg = ctx.spec.require_model()
-        if self.params.action not in cfg.action_names:
-            raise ConfigError(f"action service {self.name!r}: unknown action {self.params.action!r}; "
-                              f"known: {', '.join(cfg.action_names)}")
-        i = cfg.action_names.index(self.params.action)
-        self.action = self.params.action
-        self.deficit = cfg.deficit_names[i]
-        self.stimulus = cfg.stimulus_names[i]
-        self.effect = cfg.processes[i].effect
+        s = self.settings
+        self.action, self.deficit, self.stimulus, self.effect = s.action, s.deficit, s.stimulus, s.effect
         self.lifecycle = Lifecycle()
         self.deficit_now = 100.0
         self.wanted = False

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -11,6 +12,13 @@ from minibus.bus import Policy
 from minibus.errors import ConfigError
 from minibus.schemas import ActuatorCommand
 from minibus.service import Service, Sub
+
+
+@dataclass(frozen=True)
+class ActuatorSettings:
+    """What an actuator service takes from the robot spec: its kind, checked to be known."""
+
+    kind: str
 
 
 class ActuatorParams(BaseModel):
@@ -40,14 +48,18 @@ class ActuatorService(Service):
     """
 
     Params = ActuatorParams
+    Settings = ActuatorSettings
     spec_role = "actuator"
+
+    @classmethod
+    def narrow(cls, spec, params: ActuatorParams) -> ActuatorSettings:
+        if params.kind not in spec.registry.actuators():
+            raise ValueError(f"unknown actuator kind {params.kind!r}; known: {', '.join(spec.registry.actuators())}")
+        return ActuatorSettings(params.kind)
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         p = self.params
-        if p.kind not in ctx.spec.registry.actuators():
-            raise ConfigError(f"service {self.name!r}: unknown actuator kind {p.kind!r}; known: "
-                              f"{', '.join(ctx.spec.registry.actuators())}")
         self.adapter: ActuatorAdapter = load_adapter(p.adapter, ActuatorAdapter, p.adapter_params,
                                                      log=self.log.bind(device=p.kind))
         if self.adapter.kind and self.adapter.kind != p.kind:

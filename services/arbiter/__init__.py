@@ -26,18 +26,23 @@ import time
 from minibus.schemas import ActionCommand, ActionStatus, Decision, Motivation, Tick
 from minibus.service import Phase, Service, Sub
 from minibus.trust import RateLimiter
-from services.arbiter.logic import ArbiterLogic, ArbiterServiceParams
+from services.arbiter.logic import ArbiterLogic, ArbiterServiceParams, ArbiterSettings
 
 
 class ArbiterService(Service):
     Params = ArbiterServiceParams
+    Settings = ArbiterSettings
     stepped = True
     phase = Phase.VALUE
     ack_after_tick = False
 
+    @classmethod
+    def narrow(cls, spec, params: ArbiterServiceParams) -> ArbiterSettings:
+        return ArbiterSettings.of(spec.require_model())
+
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.logic = ArbiterLogic(ctx.spec.require_model(), self.params)
+        self.logic = ArbiterLogic(self.settings, self.params)
         self.decisions: dict[str, int] = {}
         self.last_decision: Decision | None = None
         self.previews = RateLimiter(self.trust.preview_rate, self.trust.preview_burst, 1)

@@ -17,7 +17,7 @@ candidate's motivation is its own deficit (the same hysteresis margin, never exp
 and, idle, Mini wants the action of the largest active deficit whose stimulus is missing.
 It is the well-being experiment's oracle baseline (docs/model.md §8).
 
-    arb = ArbiterLogic(model_config, params)
+    arb = ArbiterLogic(settings, params)   # ArbiterSettings (or the ModelConfig they are taken from)
     out = arb.decide(t, intensities, candidates, untried, anticipation, deficits, rng)
     out.action, out.commands [(action, "start"|"pause"|"resume"|"stop")], out.wants, out.explored
 """
@@ -31,7 +31,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.model.arbiter import Arbiter
-from minibus.model.config import ModelConfig
+from minibus.model.config import ArbiterParams, ModelConfig
 
 
 class ArbiterServiceParams(BaseModel):
@@ -41,6 +41,23 @@ class ArbiterServiceParams(BaseModel):
     explore: bool = Field(True, description="seeded exploration (docs/model.md §7) on; off: always greedy")
     policy: Literal["motivation", "largest_deficit"] = Field(
         "motivation", description="choose on the model's motivations, or on the deficits (an oracle baseline)")
+
+
+@dataclass(frozen=True)
+class ArbiterSettings:
+    """What the arbiter takes from the robot spec: the ``arbiter`` params, the processes'
+    action, stimulus and deficit names (in process order) and the activation threshold."""
+
+    arbiter: ArbiterParams
+    actions: tuple[str, ...]
+    stimuli: tuple[str, ...]
+    deficits: tuple[str, ...]
+    threshold: float
+
+    @classmethod
+    def of(cls, model: ModelConfig) -> "ArbiterSettings":
+        return cls(arbiter=model.arbiter, actions=tuple(model.action_names), stimuli=tuple(model.stimulus_names),
+                   deficits=tuple(model.deficit_names), threshold=model.homeostasis.activation_threshold)
 
 
 @dataclass
@@ -55,12 +72,14 @@ class Outcome:
 
 
 class ArbiterLogic:
-    def __init__(self, config: ModelConfig, params: ArbiterServiceParams) -> None:
-        self.config, self.params = config, params
-        self.model = Arbiter(config.arbiter)
-        self.actions = config.action_names
-        self.deficits = config.deficit_names
-        self.threshold = config.homeostasis.activation_threshold
+    def __init__(self, settings: ArbiterSettings | ModelConfig, params: ArbiterServiceParams) -> None:
+        if isinstance(settings, ModelConfig):
+            settings = ArbiterSettings.of(settings)
+        self.settings, self.params = settings, params
+        self.model = Arbiter(settings.arbiter)
+        self.actions = list(settings.actions)
+        self.deficits = list(settings.deficits)
+        self.threshold = settings.threshold
         self.running: str | None = None
         self.paused: str | None = None
         self.paused_at = 0.0

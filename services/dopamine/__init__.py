@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,11 +42,23 @@ from pydantic import BaseModel, ConfigDict, Field
 from minibus.bus import Policy
 from minibus.errors import ConfigError, ModelFileError
 from minibus.model import persistence
+from minibus.model.config import ModelConfig
 from minibus.model.dopamine import DopamineEngine
 from minibus.schemas import (ActionStatus, Dopamine, Feedback, HomeostasisState, Motivation, Perception, Stimulus,
                              Tick, UserProfile)
 from minibus.service import Phase, Service, Sub
 from minibus.trust import RateLimiter
+
+
+@dataclass(frozen=True)
+class DopamineSettings:
+    """What the dopamine engine takes from the robot spec: the model sections (processes,
+    ``homeostasis``, ``dopamine``, ``arbiter``, ``users``: the engine, its ``.npz`` and its
+    users' ``β`` are all of them) and the stimulus that is the user being there (the
+    one a presence device perceives; its action is credited with feedback by default)."""
+
+    model: ModelConfig
+    user_stimulus: str | None
 
 
 class DopamineServiceParams(BaseModel):
@@ -60,17 +73,22 @@ class DopamineServiceParams(BaseModel):
 
 class DopamineService(Service):
     Params = DopamineServiceParams
+    Settings = DopamineSettings
     stepped = True
     phase = Phase.VALUE
 
+    @classmethod
+    def narrow(cls, spec, params: DopamineServiceParams) -> DopamineSettings:
+        return DopamineSettings(model=spec.require_model(), user_stimulus=spec.user_stimulus)
+
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.config = ctx.spec.require_model()
+        self.config = self.settings.model
         self.engine = DopamineEngine(self.config, learning=self.params.learning)
         cfg = self.config
         self.actions, self.stimuli, self.deficit_names = cfg.action_names, cfg.stimulus_names, cfg.deficit_names
         fb = self.params.feedback_action
-        user = ctx.spec.user_stimulus  # the stimulus a presence device (camera) perceives
+        user = self.settings.user_stimulus  # the stimulus a presence device (camera) perceives
         if fb is None and user in self.stimuli:
             fb = self.actions[self.stimuli.index(user)]
         if fb is not None and fb not in self.actions:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any, Mapping
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -27,6 +29,16 @@ class ExpressionParams(BaseModel):
         default_factory=dict, description="definitions added to (or replacing entries of) `definitions`")
     phrases: dict[str, str] = Field(default_factory=lambda: dict(DEFAULT_PHRASES),
                                     description="what Mini says in ask_for_<stimulus>, per stimulus")
+
+
+@dataclass(frozen=True)
+class ExpressionSettings:
+    """What the expression manager takes from the robot spec: the processes' actions (an
+    action with no definition gets the default one) and each process's ``ask`` (what Mini
+    says asking for its stimulus: stimulus -> phrase)."""
+
+    actions: tuple[str, ...]
+    asks: Mapping[str, str]
 
 
 class ExpressionManager(Service):
@@ -54,18 +66,23 @@ class ExpressionManager(Service):
     """
 
     Params = ExpressionParams
+    Settings = ExpressionSettings
     stepped = False
     phase = Phase.EXPRESS
+
+    @classmethod
+    def narrow(cls, spec, params: ExpressionParams) -> ExpressionSettings:
+        actions = tuple(spec.model.action_names) if spec.model is not None else ()
+        return ExpressionSettings(actions=actions, asks=MappingProxyType(dict(spec.asks)))
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         try:
             # an action of the processes with no definition shows it is happy doing it; what
             # Mini says asking for a stimulus: the process's `ask`, else these params'
-            model = ctx.spec.model
-            actions = {a: ACTION_DEFAULT for a in (model.action_names if model is not None else [])}
+            actions = {a: ACTION_DEFAULT for a in self.settings.actions}
             table = ExpressionTable({**actions, **self.params.definitions, **self.params.extra_definitions},
-                                    {**self.params.phrases, **ctx.spec.asks})
+                                    {**self.params.phrases, **self.settings.asks})
         except (ValueError, TypeError, AttributeError) as exc:
             raise ConfigError(f"service {ctx.name!r}: invalid expression definitions: {exc}") from None
         self.arbiter = ResourceArbiter(table)

@@ -20,13 +20,38 @@ Failure
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.errors import ConfigError
+from minibus.model.config import HomeostasisParams, ProcessSpec
 from minibus.model.homeostasis import Homeostasis
 from minibus.schemas import ActionStatus, HomeostasisState, Tick
 from minibus.service import Phase, Service, Sub
+
+
+@dataclass(frozen=True)
+class HomeostasisSettings:
+    """What the homeostasis service takes from the robot spec: the processes (deficit,
+    ideal, rate, effect, action) and the ``homeostasis`` params; all
+    :class:`~minibus.model.homeostasis.Homeostasis` reads."""
+
+    processes: tuple[ProcessSpec, ...]
+    homeostasis: HomeostasisParams
+
+    @property
+    def process_names(self) -> list[str]:
+        return [p.name for p in self.processes]
+
+    @property
+    def deficit_names(self) -> list[str]:
+        return [p.deficit for p in self.processes]
+
+    @property
+    def action_names(self) -> list[str]:
+        return [p.action for p in self.processes]
 
 
 class HomeostasisServiceParams(BaseModel):
@@ -37,19 +62,24 @@ class HomeostasisServiceParams(BaseModel):
 
 class HomeostasisService(Service):
     Params = HomeostasisServiceParams
+    Settings = HomeostasisSettings
     stepped = True
     phase = Phase.PERCEIVE
 
+    @classmethod
+    def narrow(cls, spec, params: HomeostasisServiceParams) -> HomeostasisSettings:
+        m = spec.require_model()
+        return HomeostasisSettings(processes=tuple(m.processes), homeostasis=m.homeostasis)
+
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.model_config = ctx.spec.require_model()
-        self.model = Homeostasis(self.model_config)
-        self.deficit_names = self.model_config.deficit_names
+        self.model = Homeostasis(self.settings)
+        self.deficit_names = self.settings.deficit_names
         if self.params.initial:
             unknown = set(self.params.initial) - set(self.deficit_names)
             if unknown:
                 raise ConfigError(f"homeostasis: unknown deficits {sorted(unknown)}; known: {self.deficit_names}")
-            self.model.set_deficits({self.model_config.process_names[self.deficit_names.index(k)]: v
+            self.model.set_deficits({self.settings.process_names[self.deficit_names.index(k)]: v
                                      for k, v in self.params.initial.items()})
         self.status: dict[str, ActionStatus] = {}
 
@@ -63,7 +93,7 @@ class HomeostasisService(Service):
         self.status[msg.action] = msg
 
     def running(self) -> str | None:
-        running = [a for a in self.model_config.action_names
+        running = [a for a in self.settings.action_names
                    if a in self.status and self.status[a].state == "running"]
         return running[0] if running else None
 

@@ -40,8 +40,7 @@ class IdleMotionManager(Service):
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.settings = self.params  # validated once, used as it is
-        self.policy = IdleMotion(self.settings, self.rng("blink"))
+        self.policy = IdleMotion(self.params, self.rng("blink"))  # its params are the policy's settings
         self.state: HomeostasisState | None = None
         self.decision: Decision | None = None
 

@@ -20,10 +20,11 @@ Failure
 from __future__ import annotations
 
 import time
-
+from dataclasses import dataclass
 from functools import partial
 
 from minibus.bus import Policy
+from minibus.devices import DeviceKind
 from minibus.schemas import Feedback, Perception, Stimulus, Tick, TouchReading
 from minibus.service import Phase, Service, Sub
 from minibus.trust import RateLimiter
@@ -31,15 +32,35 @@ from services.perception.logic import Perception as PerceptionLogic
 from services.perception.logic import PerceptionParams
 
 
+@dataclass(frozen=True)
+class PerceptionSettings:
+    """What perception takes from the robot spec: each process's stimulus binding (in
+    process order) and the devices it listens to (those its stimuli are bound to, then the
+    gesture devices whose touches are the user's feedback)."""
+
+    perceived: tuple  # of minibus.spec.Perceived
+    devices: tuple[DeviceKind, ...]
+
+    def perceives(self, device: str) -> bool:
+        """Some stimulus is perceived by ``device``."""
+        return any(p.device.name == device for p in self.perceived)
+
+
 class PerceptionService(Service):
     Params = PerceptionParams
+    Settings = PerceptionSettings
     stepped = True
     phase = Phase.PERCEIVE
 
+    @classmethod
+    def narrow(cls, spec, params: PerceptionParams) -> PerceptionSettings:
+        devices = dict.fromkeys([*spec.sensed_devices, *spec.feedback_devices])  # + the user's touches
+        return PerceptionSettings(perceived=tuple(spec.perceived.values()),
+                                  devices=tuple(spec.registry.sensor(d) for d in devices))
+
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.spec = ctx.spec
-        self.logic = PerceptionLogic(self.params, self.spec.perceived.values())
+        self.logic = PerceptionLogic(self.params, self.settings.perceived)
         self.t = 0.0
         self.step = 0
         self.realtime = True
@@ -54,9 +75,8 @@ class PerceptionService(Service):
     def subscriptions(self) -> list[Sub]:
         k = self.keys
         subs = []
-        devices = list(dict.fromkeys([*self.spec.sensed_devices, *self.spec.feedback_devices]))  # + the user's touches
-        for device in devices:
-            kind = self.spec.registry.sensor(device)
+        for kind in self.settings.devices:
+            device = kind.name
             if kind.sense == "gesture":
                 subs.append(Sub(k.sensor(device), kind.reading, partial(self.on_touch, device), Policy.FIFO))
             else:
@@ -72,7 +92,7 @@ class PerceptionService(Service):
         reward = self.logic.touch(device, msg)
         self.publish(self.keys.feedback(), Feedback(gesture=msg.gesture, reward=reward, user_id=msg.user_id,
                                                     t=self.t, step=self.step))
-        if self.realtime and self.spec.perceived_by(device):
+        if self.realtime and self.settings.perceives(device):
             self._events()
 
     def on_stimulus(self, msg: Stimulus) -> None:

@@ -19,6 +19,8 @@ Failure
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import zenoh
 from pydantic import BaseModel, ConfigDict
 
@@ -29,6 +31,13 @@ from minibus.schemas import Tick
 from minibus.service import Service
 
 
+@dataclass(frozen=True)
+class ReplaySettings:
+    """What the replay takes from the robot spec: the devices whose touches are feedback."""
+
+    feedback_devices: tuple[str, ...]
+
+
 class ReplayParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -37,9 +46,14 @@ class ReplayParams(BaseModel):
 
 class ReplayInputs(Service):
     Params = ReplayParams
+    Settings = ReplaySettings
     spec_role = "inputs"  # publishes every device's recorded readings (the robot spec's check)
     stepped = True
     phase = REPLAY_PHASE
+
+    @classmethod
+    def narrow(cls, spec, params) -> "ReplaySettings":
+        return ReplaySettings(feedback_devices=tuple(spec.feedback_devices))
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
@@ -49,7 +63,7 @@ class ReplayInputs(Service):
 
     async def on_start(self) -> None:
         try:
-            self.plan = plan_inputs(open_recording(self.params.file).messages(), self.ctx.spec.feedback_devices)
+            self.plan = plan_inputs(open_recording(self.params.file).messages(), list(self.settings.feedback_devices))
         except UserError as exc:
             raise ConfigError(f"replay: {exc}") from None
         self.log.info("replay_plan", steps=len(self.plan), inputs=sum(map(len, self.plan.values())))

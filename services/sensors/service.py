@@ -3,15 +3,24 @@
 from __future__ import annotations
 
 import asyncio
+from dataclasses import dataclass
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from hardware_adapters.base import SensorAdapter, call, load_adapter
 from minibus.bus import Policy
+from minibus.devices import DeviceKind
 from minibus.errors import ConfigError
 from minibus.schemas import Message, Tick
 from minibus.service import Phase, Service, Sub
+
+
+@dataclass(frozen=True)
+class SensorSettings:
+    """What a sensor service takes from the robot spec: its device kind (reading model, sense)."""
+
+    kind: DeviceKind
 
 
 class SensorParams(BaseModel):
@@ -50,17 +59,22 @@ class SensorService(Service):
     """
 
     Params = SensorParams
+    Settings = SensorSettings
     spec_role = "sensor"
     stepped = True
     phase = Phase.SENSE
 
+    @classmethod
+    def narrow(cls, spec, params: SensorParams) -> SensorSettings:
+        try:
+            return SensorSettings(spec.registry.sensor(params.device))
+        except KeyError as exc:
+            raise ValueError(exc.args[0]) from None
+
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         p = self.params
-        try:
-            self.kind = ctx.spec.registry.sensor(p.device)
-        except KeyError as exc:
-            raise ConfigError(f"service {self.name!r}: {exc.args[0]}") from None
+        self.kind = self.settings.kind
         self.model: type[Message] = self.kind.reading
         self.adapter: SensorAdapter = load_adapter(p.adapter, SensorAdapter, p.adapter_params,
                                                    log=self.log.bind(device=p.device), kind=self.kind)

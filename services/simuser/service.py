@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
+from typing import Mapping
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -11,7 +14,18 @@ from minibus.paths import resolve
 from minibus.schemas import ActionStatus, Expression, Tick
 from minibus.service import Phase, Service, Sub
 
-from .policy import SimUser, load_scenario, senses_of
+from .policy import Sense, SimUser, load_scenario, senses_of
+
+
+@dataclass(frozen=True)
+class SimUserSettings:
+    """What the simulated user takes from the robot spec: which action each stimulus
+    enables (stimulus -> action, in process order), how each stimulus is made present
+    (its device and tag/gesture) and the device its touches are felt on (feedback)."""
+
+    actions: Mapping[str, str]
+    senses: Mapping[str, Sense]
+    feedback_device: str | None
 
 
 class SimUserParams(BaseModel):
@@ -43,14 +57,22 @@ class SimulatedUser(Service):
     State: requests heard, pending deliveries (due times), stimuli in place, the latest
     state of each action; the generator ``rng("world")``.
 
-    Failure behaviour: a missing or invalid scenario, or a config without ``processes``,
-    is a ``ConfigError`` on start. A request for a stimulus the robot does not know is
+    Failure behaviour: a config without ``processes`` is a ``ConfigError`` at
+    construction, a missing or invalid scenario on start. A request for a stimulus the robot does not know is
     ignored, logged once (``unknown_request``).
     """
 
     Params = SimUserParams
+    Settings = SimUserSettings
     stepped = True
     phase = Phase.WORLD
+
+    @classmethod
+    def narrow(cls, spec, params: SimUserParams) -> SimUserSettings:
+        model = spec.require_model()
+        return SimUserSettings(actions=MappingProxyType(dict(zip(model.stimulus_names, model.action_names))),
+                               senses=MappingProxyType(senses_of(spec.perceived.values())),
+                               feedback_device=next(iter(spec.feedback_devices), None))
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
@@ -66,12 +88,10 @@ class SimulatedUser(Service):
                 Sub(self.keys.action_status("*"), ActionStatus, self.on_status, Policy.FIFO)]
 
     async def on_start(self) -> None:
-        spec = self.ctx.spec
-        model = spec.require_model()
-        actions = dict(zip(model.stimulus_names, model.action_names))
-        scenario = load_scenario(self.scenario_path, set(actions))
-        self.user = SimUser(scenario, actions, self.rng("world"), senses_of(spec.perceived.values()),
-                            feedback_device=next(iter(spec.feedback_devices), None))
+        s = self.settings
+        scenario = load_scenario(self.scenario_path, set(s.actions))
+        self.user = SimUser(scenario, dict(s.actions), self.rng("world"), dict(s.senses),
+                            feedback_device=s.feedback_device)
         self.log.info("scenario_loaded", scenario=str(self.scenario_path), attitude=scenario.attitude,
                       brings=scenario.brings)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -11,6 +12,17 @@ from minibus.schemas import CameraReading, Tick, UserProfile
 from minibus.service import Phase, Service, Sub
 
 from .profiles import ProfileBook, load_profiles
+
+
+@dataclass(frozen=True)
+class ProfilesSettings:
+    """What the user profiles take from the robot spec: the stimuli (sorted: a profile's
+    ``β`` keys), ``users.default_beta``, and the presence devices (cameras) whose
+    readings name the user."""
+
+    stimuli: tuple[str, ...]
+    default_beta: float
+    cameras: tuple[str, ...]
 
 
 class ProfilesParams(BaseModel):
@@ -45,16 +57,21 @@ class UserProfiles(Service):
     """
 
     Params = ProfilesParams
+    Settings = ProfilesSettings
     stepped = True
     phase = Phase.PERCEIVE
+
+    @classmethod
+    def narrow(cls, spec, params: ProfilesParams) -> ProfilesSettings:
+        model = spec.require_model()
+        return ProfilesSettings(stimuli=tuple(sorted(model.stimulus_names)), default_beta=model.users.default_beta,
+                                cameras=tuple(spec.presence_devices))
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         self.directory = resolve(self.params.directory)
-        model = ctx.spec.require_model()
-        self.stimuli = tuple(sorted(model.stimulus_names))
-        self.default_beta = model.users.default_beta
-        self.cameras = ctx.spec.presence_devices
+        s = self.settings
+        self.stimuli, self.default_beta, self.cameras = s.stimuli, s.default_beta, list(s.cameras)
         self.book: ProfileBook | None = None
         self.camera: CameraReading | None = None
         self.current: tuple[str | None, dict[str, float]] = (None, {})

@@ -161,9 +161,8 @@ def test_the_sensor_service_specialises_the_generic_mock_to_a_configured_kind():
     from services.sensors import SensorService
 
     raw = robot(devices={"thermal": {"sense": "level"}})
-    svc = SensorService(ServiceContext("thermal", params={"device": "thermal",
-                                                          "adapter": "hardware_adapters.mock.sensors:MockSensor"},
-                                       config=raw))
+    svc = SensorService(ServiceContext.of(SensorService, RobotSpec.from_mapping(raw), "thermal",
+                                          {"device": "thermal", "adapter": "hardware_adapters.mock.sensors:MockSensor"}))
     assert svc.adapter.kind == "thermal" and svc.adapter.model is LightReading
     svc.adapter.inject(LightReading(level=0.1))
     assert svc.adapter.poll(1.0) == LightReading(level=0.1, t=1.0)
@@ -175,7 +174,7 @@ def test_expressions_and_user_profiles_know_the_fifth_process(tmp_path):
     from services.expression import ExpressionManager
     from services.users.profiles import load_profiles
 
-    svc = ExpressionManager(ServiceContext("expression", config=five()))
+    svc = ExpressionManager(ServiceContext.of(ExpressionManager, RobotSpec.from_mapping(five()), "expression"))
     asked = svc.arbiter.request("ask_for_caress", "cuddle", 60, 5.0, 0.0, {})
     said = [c for c in asked if c.kind == "speaker"]
     assert said and said[0].params["text"] == "I'm lonely, will you cuddle me?"
