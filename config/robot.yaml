@@ -170,7 +170,8 @@ services:
 
   # expression and idle motion (blinking, breathing)
   - {name: expression, class: services.expression:ExpressionManager, group: hri}
-  - {name: idle_motion, class: services.idle_motion:IdleMotionManager, group: hri}
+  - {name: idle_motion, class: services.idle_motion:IdleMotionManager, group: hri,
+     params: {sleep_action: sleep}}  # the action during which Mini's eyes stay closed
 
   # the live view in Foxglove (what `minibus view` runs): uncomment to serve the bus on
   # ws://127.0.0.1:8765 while the robot runs; layout: config/foxglove/minibus-layout.json

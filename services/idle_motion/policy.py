@@ -45,7 +45,8 @@ class IdleMotionSettings(BaseModel):
     rate_step: float = Field(0.02, ge=0, description="rate resolution; a smaller change is not re-sent")
     breathe_duration: float = Field(10.0, gt=0, description="seconds a breathe request holds the LEDs")
     priority: int = Field(1, ge=0, le=100, description="priority of the spontaneous expressions (low)")
-    sleep_action: str = Field("sleep", description="the action during which Mini's eyes are closed")
+    sleep_action: str | None = Field(None, description="the action of the processes during which Mini's eyes "
+                                     "are closed (None: Mini never sleeps; shipped config: sleep)")
 
     @model_validator(mode="after")
     def _consistent(self) -> "IdleMotionSettings":

@@ -2,11 +2,21 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from minibus.bus import Policy
 from minibus.schemas import Decision, Expression, HomeostasisState, Tick
 from minibus.service import Phase, Service, Sub
 
 from .policy import IdleMotion, IdleMotionSettings
+
+
+@dataclass(frozen=True)
+class IdleMotionSpecSettings:
+    """What the idle-motion manager takes from the robot spec: its ``sleep_action``,
+    checked to be one of the processes' actions (None: Mini never sleeps)."""
+
+    sleep_action: str | None
 
 
 class IdleMotionManager(Service):
@@ -27,16 +37,27 @@ class IdleMotionManager(Service):
 
     State: the next blink time, the last breathing rate sent, the latest state and
     decision. Sleeping means the latest decision's action (or, before any decision,
-    the homeostasis state's action) is ``sleep_action``. The jitter comes from
+    the homeostasis state's action) is ``sleep_action`` (a process's action, config: the
+    shipped robot's is ``sleep``; none, Mini never sleeps). The jitter comes from
     ``rng("blink")`` and times from the ticks' robot time, so blinks are reproducible.
 
-    Failure behaviour: inconsistent params are a ``ConfigError``; before any state has
+    Failure behaviour: inconsistent params, or a ``sleep_action`` that is no process's
+    action, are a ``ConfigError``; before any state has
     arrived it breathes calmly and blinks (no deficits known).
     """
 
     Params = IdleMotionSettings
+    Settings = IdleMotionSpecSettings
     stepped = False
     phase = Phase.EXPRESS
+
+    @classmethod
+    def narrow(cls, spec, params: IdleMotionSettings) -> IdleMotionSpecSettings:
+        actions = spec.model.action_names if spec.model is not None else []
+        if params.sleep_action is not None and params.sleep_action not in actions:
+            raise ValueError(f"sleep_action {params.sleep_action!r} is not an action of the processes "
+                             f"({', '.join(actions) or 'none'})")
+        return IdleMotionSpecSettings(params.sleep_action)
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
@@ -59,9 +80,12 @@ class IdleMotionManager(Service):
 
     @property
     def sleeping(self) -> bool:
+        action = self.settings.sleep_action
+        if action is None:
+            return False
         if self.decision is not None:
-            return self.decision.action == self.params.sleep_action
-        return self.state is not None and self.state.action == self.params.sleep_action
+            return self.decision.action == action
+        return self.state is not None and self.state.action == action
 
     def on_tick(self, tick: Tick) -> None:
         deficits = self.state.deficits if self.state is not None else {}

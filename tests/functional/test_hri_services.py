@@ -86,7 +86,8 @@ async def test_idle_motion_blinks_breathes_by_state_and_not_while_sleeping(route
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
         exprs = await h.record(h.keys.expression(), Expression)
         svc = IdleMotionManager(h.context("idle_motion", {"blink_period": 3.0, "blink_jitter": 0.0,
-                                                         "breathe_duration": 100.0}, seed=7))
+                                                         "breathe_duration": 100.0, "sleep_action": "sleep"},
+                                          config=ROBOT, seed=7))
         await h.start(svc)
         calm = {"fatigue": 5.0, "hunger": 5.0, "thirst": 5.0, "boredom": 5.0}
         h.publish(h.keys.homeostasis_state(), state(0, calm))

@@ -205,3 +205,19 @@ def test_the_runners_hand_each_service_its_settings_only():
                            "params": {"action": "cuddle"}, "bus": {}, "config": raw})
     assert child.settings.deficit == "loneliness" and child.deficit == "loneliness"
     assert not any(isinstance(o, RobotSpec) for o in reachable(child))
+
+
+def test_which_action_is_sleep_is_config_checked_against_the_processes():
+    """Before: ``sleep_action`` defaulted to the name ``sleep``, whatever the processes were."""
+    from services.idle_motion import IdleMotionManager
+
+    spec = RobotSpec.from_mapping(copy.deepcopy(ROBOT))
+    assert IdleMotionManager.settings_of(spec, "idle", {}).sleep_action is None  # no name in code
+    shipped = next(s for s in spec.runtime.services if s.name == "idle_motion")
+    assert IdleMotionManager.settings_of(spec, "idle_motion", shipped.params).sleep_action == "sleep"
+    with pytest.raises(ConfigError, match=r"^service 'idle': sleep_action 'nap' is not an action of the "
+                                          r"processes \(sleep, eat, drink, play\)$"):
+        IdleMotionManager.settings_of(spec, "idle", {"sleep_action": "nap"})
+    svc = IdleMotionManager(ServiceContext.of(IdleMotionManager, spec, "idle"))
+    svc.state = type("State", (), {"action": "sleep"})()
+    assert not svc.sleeping  # with no sleep_action, Mini never sleeps
