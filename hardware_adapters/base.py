@@ -1,7 +1,7 @@
 """The hardware adapter interface: one per device kind, mock or real behind it.
 
 A *sensor adapter* turns a device into readings (the models of
-:data:`minibus.schemas.SENSOR_MODELS`); an *actuator adapter* drives a device with
+:data:`minibus.devices.BUILTIN_KINDS`' readings); an *actuator adapter* drives a device with
 :class:`~minibus.schemas.ActuatorCommand` messages. Services own the bus, adapters own
 the device: an adapter never imports the bus, so it is tested with plain files.
 
@@ -38,7 +38,8 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from minibus.errors import ConfigError, format_validation_error
 from minibus.imports import load_class
 from minibus.log import get_logger
-from minibus.schemas import SENSOR_MODELS, ActuatorCommand, Message
+from minibus.devices import BUILTIN_KINDS
+from minibus.schemas import ActuatorCommand, Message
 
 class NoParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -89,8 +90,9 @@ class SensorAdapter(Adapter):
 
     def __init_subclass__(cls, **kw: Any) -> None:
         super().__init_subclass__(**kw)
-        if cls.kind and "model" not in cls.__dict__ and cls.kind in SENSOR_MODELS:
-            cls.model = SENSOR_MODELS[cls.kind]
+        kind = BUILTIN_KINDS.get(cls.kind) if cls.kind else None
+        if kind is not None and kind.role == "sensor" and "model" not in cls.__dict__:
+            cls.model = kind.reading
 
     def poll(self, t: float) -> Message | None:
         """The reading if it changed since the last poll (touch: the next new touch), else ``None``."""

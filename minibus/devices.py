@@ -30,14 +30,16 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from minibus.schemas import SENSOR_MODELS, CameraReading, LightReading, Message, RfidReading, TouchReading
+from minibus.schemas import CameraReading, LightReading, Message, RfidReading, TouchReading
 
 Sense = Literal["level", "tag", "presence", "gesture"]
 
 #: the reading model of each sense
 READINGS: dict[str, type[Message]] = {"level": LightReading, "tag": RfidReading, "presence": CameraReading,
                                       "gesture": TouchReading}
-_SENSE_OF = {model: sense for sense, model in READINGS.items()}
+
+#: the built-in sensor kinds and their senses (a kind's reading follows from its sense)
+BUILTIN_SENSORS: dict[str, str] = {"photosensor": "level", "rfid": "tag", "camera": "presence", "touch": "gesture"}
 
 #: the actuator kinds an ActuatorService can drive (the expression manager's resources)
 ACTUATOR_KINDS: tuple[str, ...] = ("leds", "eyes", "speaker", "motors")
@@ -66,15 +68,19 @@ class DeviceKind:
 
 
 def _builtin() -> dict[str, DeviceKind]:
-    kinds = {name: DeviceKind(name, "sensor", _SENSE_OF[model],
-                              f"hardware_adapters.mock.{name}:Mock{name.capitalize()}")
-             for name, model in SENSOR_MODELS.items()}
+    kinds = {name: DeviceKind(name, "sensor", sense, f"hardware_adapters.mock.{name}:Mock{name.capitalize()}")
+             for name, sense in BUILTIN_SENSORS.items()}
     kinds.update({name: DeviceKind(name, "actuator") for name in ACTUATOR_KINDS})
     return kinds
 
 
 #: the kinds every robot knows
 BUILTIN_KINDS: dict[str, DeviceKind] = _builtin()
+
+
+def sensor_models(kinds: dict[str, DeviceKind] | None = None) -> dict[str, type[Message]]:
+    """sensor kind -> its reading model, of ``kinds`` (default: the built-in ones)."""
+    return {name: k.reading for name, k in (kinds or BUILTIN_KINDS).items() if k.role == "sensor"}
 
 
 class DeviceKindSpec(BaseModel):

@@ -35,6 +35,7 @@ from typing import Any, BinaryIO, Iterator
 
 from minibus import keys as keys_module
 from minibus import schemas
+from minibus.devices import sensor_models
 from minibus.errors import UserError
 
 FORMAT = "minibus-recording"
@@ -52,7 +53,7 @@ def key_models() -> tuple[tuple[tuple[str, ...], tuple[type[schemas.Message], ..
 
     A pattern is a tuple of segments, ``<name>`` matching any one segment. A row naming
     several models (``sensor/<kind>``) picks one by that segment through
-    :data:`minibus.schemas.SENSOR_MODELS`; "same models as K" refers to row K; a row
+    :func:`minibus.devices.sensor_models` (the registry's built-in kinds); "same models as K" refers to row K; a row
     naming none (``alive/<service>``: liveliness tokens) carries no message.
     """
     doc = keys_module.__doc__ or ""
@@ -99,7 +100,7 @@ def model_for(key: str) -> type[schemas.Message] | None:
         if all(pat.startswith("<") or pat == p for pat, p in zip(pattern, parts)):
             if len(models) <= 1:
                 return models[0] if models else None
-            by_kind = schemas.SENSOR_MODELS.get(slots[0]) if slots else None
+            by_kind = sensor_models().get(slots[0]) if slots else None
             return by_kind if by_kind in models else None
     return None
 

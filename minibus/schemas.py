@@ -105,13 +105,6 @@ class TouchReading(Message):
     t: Seconds = 0.0
 
 
-SENSOR_MODELS: dict[str, type[Message]] = {
-    "photosensor": LightReading,
-    "rfid": RfidReading,
-    "camera": CameraReading,
-    "touch": TouchReading,
-}
-
 # -- perception -------------------------------------------------------------------------
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Callable
 
 from minibus import schemas as s
+from minibus.devices import sensor_models
 from minibus.errors import UserError
 from minibus.keys import Keys
 
@@ -34,7 +35,7 @@ def resolve(name: str, keys: Keys, sensors: dict[str, type[s.Message]] | None = 
     ``sensors``: the config's sensor kinds and their readings (default: the built-in ones)."""
     family, _, device = name.partition("/")
     if family == "sensor":
-        sensors = sensors or s.SENSOR_MODELS
+        sensors = sensors or sensor_models()
         if not device:
             raise UserError("say which sensor: " + ", ".join(f"sensor/{k}" for k in sensors))
         if device not in sensors:

@@ -13,6 +13,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from minibus import schemas as s
+from minibus.devices import sensor_models
 from minibus.errors import UserError
 from minibus.keys import Keys
 from minibus.recording import (Recorded, RecordingWriter, RunInfo, key_models, model_for, open_recording,
@@ -30,7 +31,7 @@ def test_every_key_of_the_keys_module_has_its_model():
             continue
         args = ["x"] * (len(inspect.signature(method).parameters) - 1)
         if name in ("sensor", "mock"):
-            for kind, model in s.SENSOR_MODELS.items():
+            for kind, model in sensor_models().items():
                 assert model_for(getattr(K, name)(kind)) is model
             continue
         key = getattr(K, name)(*args) if name != "clock_tick" else K.clock_tick(3)

@@ -224,5 +224,10 @@ def test_every_message_family_is_covered_here():
 
 
 def test_sensor_models_cover_every_sensor_kind():
-    assert set(s.SENSOR_MODELS) == {"photosensor", "rfid", "camera", "touch"}
+    """The registry is the one list of sensor kinds (schemas kept a second, SENSOR_MODELS)."""
+    from minibus.devices import sensor_models
+
+    assert not hasattr(s, "SENSOR_MODELS")
+    assert sensor_models() == {"photosensor": s.LightReading, "rfid": s.RfidReading, "camera": s.CameraReading,
+                               "touch": s.TouchReading}
     assert s.RfidReading(tag=None).tag is None
