@@ -7,18 +7,29 @@
 # reduces this process's deficit by `effect` per step while it runs. `sensor` says which
 # device perceives the stimulus and how (minibus/spec.py): a level below `below` (light),
 # a `tag` on a tag reader (default: the stimulus's name), someone in front of a presence
-# device (camera), a `gesture` on a touch device. `ask` is what Mini says asking for it.
+# device (camera), a `gesture` on a touch device. `ask` is what Mini says asking for it;
+# `expression` how Mini shows its action while it runs ({priority, commands: {resource:
+# {command, params}}}, resources leds/eyes/speaker/motors; none: a happy face).
 # Adding a process is a new entry here: its action's service, situations, channels and
 # figures follow (README, "Adding a process").
 processes:
   - {name: sleep,         deficit: fatigue, ideal: 0,   rate: 0.2,  stimulus: lights_off, action: sleep, effect: 8,
-     sensor: {device: photosensor, below: 0.2, above: 0.3}, ask: "I'm sleepy, can you turn the lights off?"}
+     sensor: {device: photosensor, below: 0.2, above: 0.3}, ask: "I'm sleepy, can you turn the lights off?",
+     expression: {priority: 50, commands: {eyes: {command: close},
+                                           speaker: {command: play_sound, params: {sound: snore, loop: true}}}}}
   - {name: feeding,       deficit: hunger,  ideal: 100, rate: -0.5, stimulus: broccoli,   action: eat,   effect: 10,
-     sensor: {device: rfid}, ask: "I'm hungry, can I have some broccoli?"}
+     sensor: {device: rfid}, ask: "I'm hungry, can I have some broccoli?",
+     expression: {priority: 50, commands: {speaker: {command: play_sound, params: {sound: chewing, loop: true}},
+                                           eyes: {command: show, params: {emotion: happy}}}}}
   - {name: moisturising,  deficit: thirst,  ideal: 100, rate: -0.5, stimulus: water,      action: drink, effect: 10,
-     sensor: {device: rfid}, ask: "I'm thirsty, can I have some water?"}
+     sensor: {device: rfid}, ask: "I'm thirsty, can I have some water?",
+     expression: {priority: 50, commands: {speaker: {command: play_sound, params: {sound: drinking, loop: true}},
+                                           eyes: {command: show, params: {emotion: happy}}}}}
   - {name: entertainment, deficit: boredom, ideal: 100, rate: -0.3, stimulus: user,       action: play,  effect: 6,
-     sensor: {device: camera}, ask: "I'm bored, will you play with me?"}
+     sensor: {device: camera}, ask: "I'm bored, will you play with me?",
+     expression: {priority: 50, commands: {speaker: {command: play_music, params: {track: play, loop: true}},
+                                           motors: {command: dance, params: {speed: 0.5}},
+                                           eyes: {command: show, params: {emotion: excited}}}}}
 
 homeostasis:
   dt: 1.0                      # s per step

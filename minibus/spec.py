@@ -27,6 +27,10 @@ Each process's ``sensor`` binding::
     {device: rfid, tag: broccoli}                   # tag: present while that tag is on the reader
     {device: camera}                                # presence: present while someone is there
     {device: touch, gesture: caress, hold: 3}       # gesture: present `hold` s after each such touch
+
+A process may also say ``ask`` (what Mini says asking for its stimulus) and
+``expression`` (how its action is expressed while it runs, an expression definition
+``{priority, commands: {resource: {command, params}}}``; none: a happy face).
 """
 
 from __future__ import annotations
@@ -96,6 +100,9 @@ class RobotSpec(BaseModel):
     model: ModelConfig | None = None  #: None: the config has no processes (a fragment; see require_model)
     bindings: dict[str, SensorBinding] = Field(default_factory=dict)  #: stimulus -> binding
     asks: dict[str, str] = Field(default_factory=dict)  #: stimulus -> what Mini says asking for it
+    #: action -> how Mini expresses it while it runs (an expression definition; the
+    #: expression manager checks its resources)
+    expressions: dict[str, dict[str, Any]] = Field(default_factory=dict)
     devices: dict[str, DeviceKindSpec] = Field(default_factory=dict)
     source: str = "config"
 
@@ -116,6 +123,7 @@ class RobotSpec(BaseModel):
         model = ModelConfig.from_mapping(raw, source) if raw.get("processes") is not None else None
         bindings: dict[str, SensorBinding] = {}
         asks: dict[str, str] = {}
+        expressions: dict[str, dict[str, Any]] = {}
         for i, p in enumerate(raw.get("processes") or []):
             name = p.get("name", i)
             if p.get("sensor") is None:
@@ -125,7 +133,13 @@ class RobotSpec(BaseModel):
             bindings[p["stimulus"]] = b
             if p.get("ask") is not None:
                 asks[p["stimulus"]] = str(p["ask"])
-        spec = cls(runtime=runtime, model=model, bindings=bindings, asks=asks, devices=devices, source=source)
+            if p.get("expression") is not None:
+                if not isinstance(p["expression"], dict):
+                    raise ConfigError(f"{source}: processes.{name}.expression: an expression definition "
+                                      "({priority, commands: {resource: {command, params}}})")
+                expressions[p["action"]] = p["expression"]
+        spec = cls(runtime=runtime, model=model, bindings=bindings, asks=asks, expressions=expressions,
+                   devices=devices, source=source)
         spec._derive_actions()
         spec._cross_check()
         if runtime.clock.dt is None:  # one dt: the model's, unless the clock says (and agrees)

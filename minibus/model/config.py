@@ -54,8 +54,8 @@ DEFAULT_EXPERIMENTS_PATH = config_file("experiments.yaml")
 
 MODEL_SECTIONS = ("processes", "homeostasis", "dopamine", "arbiter", "users")
 #: keys of a process entry the runtime owns (how its stimulus is perceived, what Mini says
-#: asking for it: minibus.spec); the model ignores them
-RUNTIME_PROCESS_KEYS = ("sensor", "ask")
+#: asking for it, how its action is expressed: minibus.spec); the model ignores them
+RUNTIME_PROCESS_KEYS = ("sensor", "ask", "expression")
 
 
 class _Strict(BaseModel):

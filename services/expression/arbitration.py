@@ -38,33 +38,17 @@ Params = dict[str, str | float | int | bool]
 #: the actuators of Mini (paper §3.1): mouth/cheek/ear/heart LEDs, eye screens, speaker, motors
 RESOURCES = ACTUATOR_KINDS
 
-#: what Mini says when it asks for a stimulus (``ask_for_<stimulus>``)
-DEFAULT_PHRASES: dict[str, str] = {
-    "broccoli": "I'm hungry, can I have some broccoli?",
-    "water": "I'm thirsty, can I have some water?",
-    "user": "I'm bored, will you play with me?",
-    "lights_off": "I'm sleepy, can you turn the lights off?",
-}
+#: what Mini says when it asks for a stimulus (``ask_for_<stimulus>``) the robot spec gives
+#: no ``ask`` for: ``Can I have some <stimulus>?`` (the processes' ``ask`` say the rest)
+DEFAULT_PHRASES: dict[str, str] = {}
 
-#: the default definition table; ``<stimulus>`` in a name is a pattern, and
+#: the default definition table, the expressions of no process (an action's own comes from
+#: its process's ``expression``); ``<stimulus>`` in a name is a pattern, and
 #: ``{stimulus}`` / ``{phrase}`` in a string parameter are filled in from the request
 DEFAULT_DEFINITIONS: dict[str, dict[str, Any]] = {
     "ask_for_<stimulus>": {"priority": 40, "commands": {
         "speaker": {"command": "say", "params": {"text": "{phrase}"}},
         "eyes": {"command": "look", "params": {"target": "user"}}}},
-    "sleep": {"priority": 50, "commands": {
-        "eyes": {"command": "close"},
-        "speaker": {"command": "play_sound", "params": {"sound": "snore", "loop": True}}}},
-    "eat": {"priority": 50, "commands": {
-        "speaker": {"command": "play_sound", "params": {"sound": "chewing", "loop": True}},
-        "eyes": {"command": "show", "params": {"emotion": "happy"}}}},
-    "drink": {"priority": 50, "commands": {
-        "speaker": {"command": "play_sound", "params": {"sound": "drinking", "loop": True}},
-        "eyes": {"command": "show", "params": {"emotion": "happy"}}}},
-    "play": {"priority": 50, "commands": {
-        "speaker": {"command": "play_music", "params": {"track": "play", "loop": True}},
-        "motors": {"command": "dance", "params": {"speed": 0.5}},
-        "eyes": {"command": "show", "params": {"emotion": "excited"}}}},
     "blink": {"priority": 0, "commands": {"eyes": {"command": "blink", "params": {"speed": 1.0}}}},
     "breathe": {"priority": 0, "commands": {
         "leds": {"command": "pulse", "params": {"part": "heart", "rate": 0.25, "low": 0.2, "high": 1.0}}}},

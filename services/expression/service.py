@@ -34,10 +34,12 @@ class ExpressionParams(BaseModel):
 @dataclass(frozen=True)
 class ExpressionSettings:
     """What the expression manager takes from the robot spec: the processes' actions (an
-    action with no definition gets the default one) and each process's ``ask`` (what Mini
-    says asking for its stimulus: stimulus -> phrase)."""
+    action with no definition gets the default one), each process's ``expression`` (how
+    its action is expressed: action -> definition) and ``ask`` (what Mini says asking for
+    its stimulus: stimulus -> phrase)."""
 
     actions: tuple[str, ...]
+    expressions: Mapping[str, Mapping[str, Any]]
     asks: Mapping[str, str]
 
 
@@ -73,14 +75,15 @@ class ExpressionManager(Service):
     @classmethod
     def narrow(cls, spec, params: ExpressionParams) -> ExpressionSettings:
         actions = tuple(spec.model.action_names) if spec.model is not None else ()
-        return ExpressionSettings(actions=actions, asks=MappingProxyType(dict(spec.asks)))
+        return ExpressionSettings(actions=actions, expressions=MappingProxyType(dict(spec.expressions)),
+                                  asks=MappingProxyType(dict(spec.asks)))
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         try:
             # an action of the processes with no definition shows it is happy doing it; what
             # Mini says asking for a stimulus: the process's `ask`, else these params'
-            actions = {a: ACTION_DEFAULT for a in self.settings.actions}
+            actions = {a: self.settings.expressions.get(a, ACTION_DEFAULT) for a in self.settings.actions}
             table = ExpressionTable({**actions, **self.params.definitions, **self.params.extra_definitions},
                                     {**self.params.phrases, **self.settings.asks})
         except (ValueError, TypeError, AttributeError) as exc:

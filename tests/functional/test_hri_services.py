@@ -67,7 +67,7 @@ def state(step, deficits, action=None):
 async def test_expression_manager_drives_actuators_by_priority_and_expires(router):
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
         cmds = await h.record(h.keys.actuator("*"), ActuatorCommand)
-        await h.start(ExpressionManager(h.context("expression")))
+        await h.start(ExpressionManager(h.context("expression", config=ROBOT)))
         h.publish(h.keys.expression(), Expression(name="ask_for_broccoli", source="eat", duration=3.0, t=0.0))
         h.publish(h.keys.expression(), Expression(name="blink", source="idle_motion", priority=1, t=1.0))  # dropped
         h.publish(h.keys.expression(), Expression(name="eat", source="eat", duration=2.0, t=1.0))

@@ -221,3 +221,26 @@ def test_which_action_is_sleep_is_config_checked_against_the_processes():
     svc = IdleMotionManager(ServiceContext.of(IdleMotionManager, spec, "idle"))
     svc.state = type("State", (), {"action": "sleep"})()
     assert not svc.sleeping  # with no sleep_action, Mini never sleeps
+
+
+def test_the_actions_expressions_and_the_phrases_come_from_the_processes():
+    """Before: the expression manager's code named sleep/eat/drink/play and the four stimuli."""
+    from services.expression import ExpressionManager
+    from services.expression.arbitration import DEFAULT_DEFINITIONS, DEFAULT_PHRASES
+
+    spec = RobotSpec.from_mapping(copy.deepcopy(ROBOT))
+    assert not set(DEFAULT_DEFINITIONS) & set(spec.model.action_names)
+    assert not set(DEFAULT_PHRASES) & set(spec.model.stimulus_names)
+    raw = five()
+    raw["processes"][-1]["expression"] = {"priority": 55, "commands": {"motors": {"command": "hug"}}}
+    spec = RobotSpec.from_mapping(raw)
+    svc = ExpressionManager(ServiceContext.of(ExpressionManager, spec, "expression"))
+    out = svc.arbiter.request("cuddle", "cuddle", 0, 5.0, 0.0, {})
+    assert [(c.kind, c.command) for c in out] == [("motors", "hug")]
+    out = svc.arbiter.request("sleep", "sleep", 0, 5.0, 10.0, {})  # the shipped process's expression
+    assert [(c.kind, c.command, c.params) for c in out if c.expression == "sleep"] == [("eyes", "close", {}),
+                                                                                ("speaker", "play_sound",
+                                                                                 {"sound": "snore", "loop": True})]
+    raw["processes"][-1]["expression"] = "hug"
+    with pytest.raises(ConfigError, match=r"^config: processes\.social\.expression: an expression definition"):
+        RobotSpec.from_mapping(raw)

@@ -12,12 +12,19 @@ Trace of the first test (priority floor: ask_for 40, eat 50, blink/breathe 0)::
 
 import pytest
 
-from services.expression import ExpressionTable, ResourceArbiter
+from services.expression import ExpressionTable
 from services.expression.arbitration import DEFAULT_DEFINITIONS
 
 
 def arbiter():
-    return ResourceArbiter(ExpressionTable())
+    """The shipped robot's expression manager's arbiter (actions' expressions and asks from its processes)."""
+    from minibus.config import default_config_path, read_yaml
+    from minibus.service import ServiceContext
+    from minibus.spec import RobotSpec
+    from services.expression import ExpressionManager
+
+    spec = RobotSpec.from_mapping(read_yaml(default_config_path()))
+    return ExpressionManager(ServiceContext.of(ExpressionManager, spec, "expression")).arbiter
 
 
 def short(cmds):
