@@ -156,7 +156,6 @@ def robot_rights(raw: dict[str, Any]) -> tuple[str, dict[str, Rights]]:
     from minibus.config import parse_runtime
     from minibus.runner import load_class
     from minibus.service import ServiceContext
-
     from minibus.spec import spec_of
 
     config = parse_runtime(raw)
