@@ -171,6 +171,10 @@ def print_summary(summary: dict, elapsed: float | None = None, out=sys.stderr) -
     def fmt(x):
         return "-" if x is None else f"{x:.1f}"
     took = f" in {elapsed:.2f} s" if elapsed is not None else ""
+    if not summary["steps_recorded"]:  # nothing to summarise: say why instead of "0 steps, -"
+        print(f"minibus: {summary['steps']} steps{took}; no well-being recorded (no homeostasis state was "
+              "published: does the config run the homeostasis service?)", file=out, flush=True)
+        return
     lines = [f"minibus: {summary['steps_recorded']} steps{took}; well-being initial {fmt(summary['initial_wellbeing'])}, "
              f"mean {fmt(summary['mean_wellbeing'])}" + (f", mean over steps 60-{steps} {fmt(mean)}" if mean else ""),
              "  final deficits: " + ", ".join(f"{k} {v:.1f}" for k, v in summary["final_deficits"].items()),

@@ -97,7 +97,15 @@ def load_setup(
             f"(model: {', '.join(MODEL_SECTIONS)}; experiments: {', '.join(NAMES)})"
         )
     raw = apply_overrides(load_yaml(config_path), mine)
-    config = ModelConfig.from_mapping(raw, source=str(config_path))
+    try:
+        config = ModelConfig.from_mapping(raw, source=str(config_path))
+    except ConfigError as exc:
+        text = str(exc)
+        for o in reversed(mine):  # a bad value given on the command line is the command line's
+            path = f"{config_path}: {o.section}.{'.'.join(o.keys)}:"
+            if text.startswith(path):
+                raise ConfigError(f"--set {o.text!r}: {text[len(str(config_path)) + 2:]}") from None
+        raise
     raw_exp = apply_overrides(load_yaml(experiments_path), exp_over)
     extra = sorted(set(raw_exp) - set(NAMES) - {"seed"})
     if extra:
@@ -111,7 +119,10 @@ def load_setup(
             params[name] = cls.model_validate(section)
         except ValidationError as exc:
             msg = format_validation_error(exc)
-            raise ConfigError(f"{experiments_path}: {name}.{msg}") from None
+            # a bad value given on the command line is the command line's, not the file's
+            given = [o for o in exp_over if o.section == name and msg.startswith(".".join(o.keys) + ":")]
+            where = f"--set {given[-1].text!r}" if given else str(experiments_path)
+            raise ConfigError(f"{where}: {name}.{msg}") from None
     seed = raw_exp.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         raise ConfigError(f"{experiments_path}: seed must be a non-negative integer")

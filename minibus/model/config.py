@@ -208,7 +208,7 @@ class ModelConfig(_Strict):
             names = [getattr(p, field) for p in procs]
             dup = sorted({n for n in names if names.count(n) > 1})
             if dup:
-                raise ValueError(f"process {field}s must be unique, repeated: {', '.join(dup)}")
+                raise ValueError(f"each process's {field} must be unique, repeated: {', '.join(dup)}")
         if len(procs) > 16:
             raise ValueError("at most 16 processes (65536 situations)")
         return procs
@@ -272,7 +272,10 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: invalid YAML: {str(exc).splitlines()[0]}") from None
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{path}: invalid YAML{where}: {problem}") from None
     if data is None:
         data = {}
     if not isinstance(data, dict):

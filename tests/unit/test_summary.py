@@ -57,3 +57,16 @@ def test_a_window_keeps_the_run_figures_of_the_whole_run():
     assert s["mean_wellbeing"] == whole["mean_wellbeing"] == round(sum(round(i / 3, 6) for i in range(300)) / 300, 6)
     assert s["mean_wellbeing_60_300"] == whole["mean_wellbeing_60_300"] == \
         round(sum(round(i / 3, 6) for i in range(60, 300)) / 240, 6)
+
+
+def test_a_run_without_homeostasis_says_why_it_has_no_wellbeing():
+    import io
+
+    from minibus.cli.up import print_summary
+
+    out = io.StringIO()
+    print_summary({"steps": 5, "steps_recorded": 0, "initial_wellbeing": None, "mean_wellbeing": None,
+                   "final_deficits": {}, "actions": {}, "stimuli": {}}, 0.08, out=out)
+    text = out.getvalue()
+    assert text.startswith("minibus: 5 steps in 0.08 s; no well-being recorded") and "homeostasis" in text
+    assert "0 steps" not in text and "initial -" not in text  # what it said before

@@ -77,10 +77,10 @@ def test_model_overrides_reach_the_experiment(tmp_path):
     [
         (["experiment", "dance"], "unknown experiment 'dance'"),
         (["experiment", "timing", "--set", "timing.rounds"], "SECTION.KEY=VALUE"),
-        (["experiment", "timing", "--set", "timing.round=3"], "timing.round: unknown key"),
+        (["experiment", "timing", "--set", "timing.round=3"], "--set 'timing.round=3': timing.round: unknown key"),
         (["experiment", "timing", "--set", "timing.rounds=many"], "timing.rounds"),
         (["experiment", "timing", "--set", "bus.mode=peer"], "unknown section 'bus'"),
-        (["experiment", "timing", "--set", "dopamine.tau=-1"], "dopamine.tau"),
+        (["experiment", "timing", "--set", "dopamine.tau=-1"], "--set 'dopamine.tau=-1': dopamine.tau"),
         (["experiment", "timing", "--config", "/nonexistent.yaml"], "cannot read config"),
         (["experiment", "wellbeing", "--model", "/nonexistent.npz"], "does not exist"),
         (["experiment", "timing", "--model", "/nonexistent.npz"], "only used by"),

@@ -88,7 +88,7 @@ def test_apply_overrides_does_not_touch_the_input():
 def test_duplicate_names_and_dt_mismatch_are_refused():
     data = raw()
     data["processes"][1]["action"] = "sleep"
-    with pytest.raises(ConfigError, match="actions must be unique"):
+    with pytest.raises(ConfigError, match="each process's action must be unique"):
         ModelConfig.from_mapping(data)
     with pytest.raises(ConfigError, match="dt must be equal"):
         load_model_config(overrides=["dopamine.dt=0.5"])
@@ -98,9 +98,9 @@ def test_missing_or_malformed_file(tmp_path):
     with pytest.raises(ConfigError, match="cannot read config"):
         load_model_config(tmp_path / "nope.yaml")
     p = tmp_path / "bad.yaml"
-    p.write_text("processes: [unclosed\n")
-    with pytest.raises(ConfigError, match="invalid YAML"):
-        load_model_config(p)
+    p.write_text("robot_id: mini\nprocesses: [unclosed\n")
+    with pytest.raises(ConfigError, match=r"invalid YAML at line 3, column 1: expected ',' or ']'"):
+        load_model_config(p)  # where the parser gave up, so the user can find it
 
 
 def five_process_config(tmp_path):
