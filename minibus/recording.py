@@ -310,7 +310,8 @@ class Recording:
     def __init__(self, path: str | Path, recover: bool = False) -> None:
         self.path = Path(path)
         if not self.path.is_file():
-            raise UserError(f"{self.path}: no such file")
+            raise UserError(f"{self.path}: " + ("not a regular file (a recording is an .mcap file)"
+                                                if self.path.exists() else "no such file"))
         try:
             with open(self.path, "rb") as f:
                 head = f.read(len(MAGIC))
