@@ -71,13 +71,14 @@ def test_crashing_service_makes_supervisor_give_up(cli_factory):
 
 @pytest.mark.parametrize("services, message", [
     ([{"name": "x", "class": "minibus.demo:Nope"}], "cannot load service class"),
-    ([{"name": "x", "class": "minibus.demo:Talker", "params": {"wrod": "hi"}}], "invalid params"),
+    # checked at load, with its path in the file (was: the child's "invalid params" once started)
+    ([{"name": "x", "class": "minibus.demo:Talker", "params": {"wrod": "hi"}}], "services.x.params: wrod: unknown key"),
 ])
 def test_bad_service_config_is_one_clear_error(cli_factory, services, message):
     cli = cli_factory({**DEMO, "services": services})
     res = cli.run("up", "--tick", "0.1", timeout=60)
     assert res.returncode == 2
-    assert message in res.stderr
+    assert message in res.stderr and res.stderr.count("\n") == 1
     assert "Traceback" not in res.stderr
 
 
