@@ -293,7 +293,7 @@ def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = No
     state = Path(tempfile.mkdtemp(prefix="minibus-state-")) if temp else Path(state_dir)
     try:
         run = InProcess(runtime, raw, vocabulary_of(raw), sim=True, steps=steps, seed=seed, robots=robots,
-                        run={"state_dir": str(state.resolve()),
+                        run={"state_dir": str(state.resolve()), "temporary_state": temp,
                              "model": str(Path(model).resolve()) if model else None})
         code = asyncio.run(run.run())
         if code != 0:

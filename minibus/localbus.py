@@ -217,14 +217,22 @@ class LocalHub:
         self._schedule()
 
     def _drain(self) -> None:
-        self._scheduled = False
+        # What the handlers publish while the drain runs is handed over in the same turn of
+        # the loop, after what was already there (publication order), up to DRAIN_BATCH
+        # entries: a phase's chain (tick, handler, its publications, the acknowledgement
+        # that sends the next tick) costs one loop iteration, not one per hop. Every entry
+        # comes from this loop's own thread, so nothing can flood it from outside.
         inbox = self._inbox
-        for _ in range(min(len(inbox), self.DRAIN_BATCH)):  # what was there when the drain began
-            mailbox, sub, msg, key = inbox.popleft()
-            mailbox._accept(sub, msg, key, True)
-        if inbox and not self._scheduled:
-            self._scheduled = True
-            self._loop.call_soon(self._drain)
+        try:
+            for _ in range(self.DRAIN_BATCH):
+                if not inbox:
+                    break
+                mailbox, sub, msg, key = inbox.popleft()
+                mailbox._accept(sub, msg, key, True)
+        finally:
+            self._scheduled = False
+            if inbox:  # the batch is used up: the rest after whatever else is ready
+                self._schedule()
 
     def pending(self) -> int:
         """Local deliveries not yet handed to their mailboxes."""

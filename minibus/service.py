@@ -52,7 +52,7 @@ from minibus.errors import ConfigError, format_validation_error
 from minibus.keys import Keys
 from minibus.log import get_logger
 from minibus.schemas import Health, Message, ServiceTopics, Tick, TickAck, Vocabulary
-from minibus.trust import TrustSettings, check
+from minibus.trust import TrustSettings, guard
 
 
 class Phase(IntEnum):
@@ -202,7 +202,7 @@ class Service:
         self._pid, self._host = os.getpid(), socket.gethostname()  # for every heartbeat
         self.log = self.log.bind(pid=self._pid)
         bus.max_payload = self.trust.max_payload
-        bus.guard = lambda msg: check(msg, self.current_step(), self.trust)
+        bus.guard = guard(self.trust, self.current_step)  # trust.check, its lookups done once per class
         await bus.start()
         bus.declare_queryable(self.keys.health(self.name), self.health)
         bus.declare_queryable(self.keys.topics(self.name), self.topics_report)

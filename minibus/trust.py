@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from typing import Any
+from typing import Any, Callable
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -108,6 +108,32 @@ def check(msg: Any, current_step: int | None, s: TrustSettings) -> str | None:
     if values is _VALUES:  # first message of this class: look its checks up once
         values = _BY_CLASS[cls] = _VALUES.get(cls.__name__)
     return values(msg, s) if values is not None else None
+
+
+def guard(s: TrustSettings, current_step: Callable[[], int | None]) -> Callable[[Any], str | None]:
+    """:func:`check` bound to one service's settings and clock (``current_step()``): the
+    same answers, with each message class's checks (has it a step, which value bounds)
+    looked up once, so a message that has neither costs a dictionary lookup."""
+    window = s.step_window
+    plans: dict[type, tuple[bool, Any]] = {}
+
+    def guard_(msg: Any) -> str | None:
+        plan = plans.get(type(msg))
+        if plan is None:
+            cls = type(msg)
+            fields = getattr(cls, "model_fields", None)
+            has_step = "step" in fields if fields is not None else hasattr(msg, "step")
+            plan = plans[cls] = (has_step, _VALUES.get(cls.__name__))
+        has_step, values = plan
+        if has_step:
+            step = getattr(msg, "step", None)
+            if step is not None:
+                current = current_step()
+                if current is not None and abs(step - current) > window:
+                    return f"step {step} is outside {current} ± {window}"
+        return values(msg, s) if values is not None else None
+
+    return guard_
 
 
 class RateLimiter:

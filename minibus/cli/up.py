@@ -222,7 +222,7 @@ def run(args) -> int:
     lock = StateLock(state).acquire(f"robot {config.robot_id!r} on {config.bus.endpoint}")
     runfile = RunFile(args.config or default_config_path()).write(config.bus.endpoint, config.robot_id) \
         if config.bus.mode == "embedded" else None  # `minibus echo --config` of this file finds the robot
-    run_options = {"state_dir": str(state.resolve()),
+    run_options = {"state_dir": str(state.resolve()), "temporary_state": temp_state,
                    "model": str(Path(args.model).resolve()) if args.model else None}
     if args.in_process or args.robots is not None:
         try:

@@ -84,8 +84,12 @@ def clean_stale(path: str | Path) -> list[Path]:
     return removed
 
 
-def save(path: str | Path, engine: DopamineEngine, keep: int = 1) -> Path:
-    """Write the engine's knowledge to ``path`` atomically, keeping ``keep - 1`` older ones."""
+def save(path: str | Path, engine: DopamineEngine, keep: int = 1, durable: bool = True) -> Path:
+    """Write the engine's knowledge to ``path`` atomically, keeping ``keep - 1`` older ones.
+
+    ``durable=False`` skips the ``fsync``s (still atomic against a crash of the process,
+    not of the machine): for a temporary state directory that is deleted when its run
+    ends (``minibus up --sim`` without ``--state``), where nothing is meant to outlive it."""
     path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
     bad = int((~np.isfinite(engine.w)).sum() + (~np.isfinite(engine.delay_mean)).sum())
@@ -109,7 +113,8 @@ def save(path: str | Path, engine: DopamineEngine, keep: int = 1) -> Path:
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, **arrays)
             fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                os.fsync(fh.fileno())
         names = rotated(path, keep)
         if keep > 1 and path.exists():
             for older, newer in zip(reversed(names[1:]), reversed(names[:-1])):
@@ -127,6 +132,8 @@ def save(path: str | Path, engine: DopamineEngine, keep: int = 1) -> Path:
         if isinstance(exc, OSError):
             raise ModelFileError(f"cannot save model {path}: {exc.strerror or exc}") from None
         raise
+    if not durable:
+        return path
     try:
         dfd = os.open(directory, os.O_RDONLY)
         try:

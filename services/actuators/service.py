@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -64,15 +65,31 @@ class ActuatorService(Service):
     async def on_stop(self) -> None:
         await call(self.adapter.close)
 
-    async def on_command(self, command: ActuatorCommand) -> None:
+    def on_command(self, command: ActuatorCommand):
+        """Apply ``command``: in the handler for a sync adapter (every mock: no wake-up of
+        the service's task), or returning what is left to await for an async one."""
         if command.kind != self.params.kind:
             self.log.warning("actuator_kind_mismatch", kind=command.kind, expected=self.params.kind,
                              command=command.command)
-            return
+            return None
         try:
-            await call(self.adapter.apply, command)
+            result = self.adapter.apply(command)
         except Exception:  # noqa: BLE001 - a broken adapter must not stop the service
-            self.bus.stats.errors += 1
-            self.log.exception("actuator_failed", command=command.command)
+            self._apply_failed(command)
+            return None
+        if inspect.isawaitable(result):
+            return self._applied_later(command, result)
+        self.applied += 1
+        return None
+
+    async def _applied_later(self, command: ActuatorCommand, result) -> None:
+        try:
+            await result
+        except Exception:  # noqa: BLE001 - a broken adapter must not stop the service
+            self._apply_failed(command)
             return
         self.applied += 1
+
+    def _apply_failed(self, command: ActuatorCommand) -> None:
+        self.bus.stats.errors += 1
+        self.log.exception("actuator_failed", command=command.command)

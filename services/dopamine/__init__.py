@@ -138,7 +138,9 @@ class DopamineService(Service):
         if self.checkpoint is not None and self.engine.learning:
             try:
                 self.checkpoint.parent.mkdir(parents=True, exist_ok=True)
-                persistence.save(self.checkpoint, self.engine, keep=self.params.checkpoint_keep)
+                # a temporary state directory (deleted when the run ends) needs no fsync
+                persistence.save(self.checkpoint, self.engine, keep=self.params.checkpoint_keep,
+                                 durable=not self.ctx.run.get("temporary_state", False))
                 self.checkpoint_error = None
             except (OSError, ModelFileError) as exc:  # the previous checkpoint is intact (atomic save)
                 self.bus.stats.errors += 1

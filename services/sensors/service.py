@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import inspect
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -89,13 +90,24 @@ class SensorService(Service):
     async def on_stop(self) -> None:
         await call(self.adapter.close)
 
-    async def on_tick(self, tick: Tick) -> None:
+    def on_tick(self, tick: Tick):
         self.mode, self._tick_t = tick.mode, tick.t
         self._tick_at = asyncio.get_running_loop().time()
-        await self.poll(tick.t)
+        # a sync adapter (every mock) is polled in the tick's handler: the step costs no
+        # wake-up of the service's task; an async one returns what is left to await
+        return self._poll(tick.t)
 
-    async def on_mock(self, reading: Message) -> None:
-        await call(self.adapter.inject, reading)
+    def on_mock(self, reading: Message):
+        """Hand ``reading`` to the mock (in the handler when its ``inject`` is sync); in real
+        time poll it at once."""
+        result = self.adapter.inject(reading)
+        if inspect.isawaitable(result) or self.mode in (None, "realtime"):
+            return self._mocked(reading, result)
+        return None
+
+    async def _mocked(self, reading: Message, result) -> None:
+        if inspect.isawaitable(result):
+            await result
         if self.mode in (None, "realtime"):
             if self._tick_t is None:
                 t = reading.t
@@ -105,15 +117,42 @@ class SensorService(Service):
 
     async def poll(self, t: float) -> None:
         """Publish every reading the adapter has at ``t`` (at most ``max_per_poll``)."""
+        rest = self._poll(t)
+        if rest is not None:
+            await rest
+
+    def _poll(self, t: float):
+        """:meth:`poll` without a coroutine while the adapter answers synchronously: ``None``
+        when done, else an awaitable of the rest (the adapter's ``poll`` is ``async``)."""
         key = self.keys.sensor(self.params.device)
-        for _ in range(self.params.max_per_poll):
+        for n in range(self.params.max_per_poll):
             try:
-                reading = await call(self.adapter.poll, t)
+                reading = self.adapter.poll(t)
             except Exception:  # noqa: BLE001 - a broken adapter must not stop the step
-                self.bus.stats.errors += 1
-                self.log.exception("sensor_poll_failed", device=self.params.device)
+                self._poll_failed()
+                return None
+            if inspect.isawaitable(reading):
+                return self._poll_async(t, reading, self.params.max_per_poll - n)
+            if reading is None:
+                return None
+            self.publish(key, reading)
+            self.published += 1
+        return None
+
+    async def _poll_async(self, t: float, pending, left: int) -> None:
+        key = self.keys.sensor(self.params.device)
+        for _ in range(left):
+            try:
+                reading = await pending if pending is not None else await call(self.adapter.poll, t)
+            except Exception:  # noqa: BLE001 - a broken adapter must not stop the step
+                self._poll_failed()
                 return
+            pending = None
             if reading is None:
                 return
             self.publish(key, reading)
             self.published += 1
+
+    def _poll_failed(self) -> None:
+        self.bus.stats.errors += 1
+        self.log.exception("sensor_poll_failed", device=self.params.device)
