@@ -34,8 +34,10 @@ from typing import TYPE_CHECKING, Any
 
 import asyncio
 import collections
+import types
 
 import zenoh
+from pydantic import BaseModel
 
 from minibus.keys import ROOT
 
@@ -69,6 +71,103 @@ def self_valid(cls: type) -> bool:
                                                     for m in f.metadata)
             for f in cls.model_fields.values())
     return known
+
+
+def _kinds(metadata: Any) -> list[str]:
+    return [m.func.vocabulary_kind for m in metadata if hasattr(getattr(m, "func", None), "vocabulary_kind")]
+
+
+def _has_model(annotation: Any) -> bool:
+    """Whether a nested pydantic model hides in ``annotation`` (its fields are not looked into)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return True
+    return any(_has_model(arg) for arg in typing.get_args(annotation))
+
+
+def _name_kind(annotation: Any) -> str | None:
+    """The vocabulary kind of a name type (``Annotated[str, ..., _known(kind)]``) that has no
+    other vocabulary check inside, else ``None``."""
+    if typing.get_origin(annotation) is not typing.Annotated:
+        return None
+    kinds = _kinds(annotation.__metadata__)
+    if len(kinds) != 1 or _checks_vocabulary(typing.get_args(annotation)[0]):
+        return None
+    return kinds[0]
+
+
+_UNSUPPORTED = object()
+
+
+def _field_kind(info: Any) -> Any:
+    """The vocabulary kind that checks a field's names (the field itself, an optional name,
+    the items of a list/tuple/set or the keys of a dict), ``None`` when the vocabulary does
+    not check it, ``_UNSUPPORTED`` for any other shape."""
+    ann = info.annotation
+    if _has_model(ann):
+        return _UNSUPPORTED
+    kinds = _kinds(info.metadata)
+    if kinds:  # the whole value: a name, or names (a dict's keys, a list's items)
+        return kinds[0] if len(kinds) == 1 and not _checks_vocabulary(ann) else _UNSUPPORTED
+    if not _checks_vocabulary(ann):
+        return None
+    origin, args = typing.get_origin(ann), typing.get_args(ann)
+    if origin in (typing.Union, types.UnionType):
+        inner = [a for a in args if a is not type(None)]
+        kind = _name_kind(inner[0]) if len(inner) == 1 else None
+    elif origin in (list, tuple, set, frozenset) and args and (len(args) == 1 or args[1:] == (Ellipsis,)):
+        kind = _name_kind(args[0])
+    elif origin is dict and len(args) == 2 and not _checks_vocabulary(args[1]):
+        kind = _name_kind(args[0])
+    else:
+        kind = None
+    return _UNSUPPORTED if kind is None else kind
+
+
+_NAMES: dict[type, tuple[tuple[str, str], ...] | None] = {}
+
+
+def vocabulary_fields(cls: type) -> tuple[tuple[str, str], ...] | None:
+    """``(field, vocabulary kind)`` of every field of ``cls`` whose names the vocabulary
+    checks, when each is a name, an optional name, or names (list/tuple/set items, dict
+    keys) and nothing else of the message depends on the vocabulary; ``()`` for a
+    :func:`self_valid` class; ``None`` when some check has another shape (the message's
+    JSON is then validated on publish). A message built by its constructor whose names
+    are all known is what validating its JSON would give: only the names are left to check."""
+    if cls in _NAMES:
+        return _NAMES[cls]
+    plan: tuple[tuple[str, str], ...] | None = ()
+    if not self_valid(cls):
+        fields = []
+        for name, info in cls.model_fields.items():
+            kind = _field_kind(info)
+            if kind is _UNSUPPORTED:
+                fields = None
+                break
+            if kind is not None:
+                fields.append((name, kind))
+        plan = tuple(fields) if fields is not None else None
+    _NAMES[cls] = plan
+    return plan
+
+
+def names_known(fields: tuple[tuple[str, str], ...], msg: Any, vocabulary: Any) -> bool:
+    """Whether every name of ``msg`` in ``fields`` (:func:`vocabulary_fields`) is one the
+    vocabulary knows (the same test as the schemas' ``_known``: an empty set checks nothing)."""
+    for name, kind in fields:
+        known = getattr(vocabulary, kind, None)
+        if not known:
+            continue
+        value = getattr(msg, name)
+        if value is None:
+            continue
+        if isinstance(value, str):
+            if value not in known:
+                return False
+        else:
+            for item in value:  # a dict's keys, a list's items
+                if item not in known:
+                    return False
+    return True
 
 
 class LocalHub:
@@ -163,10 +262,16 @@ class LocalHub:
             if not subs:
                 return
             payload = None
-        if self_valid(cls):  # validated when it was built; no vocabulary to check
+        fields = _NAMES[cls] if cls in _NAMES else vocabulary_fields(cls)
+        if fields is not None:  # validated when it was built, but for its names
+            vocabulary = None
             for sub in subs:
                 if sub.model is not cls:
                     break
+                if fields and sub.bus.vocabulary is not vocabulary:
+                    vocabulary = sub.bus.vocabulary
+                    if not names_known(fields, msg, vocabulary):
+                        break  # validated as JSON below: the same reject, the same reason
             else:
                 self._hand_over(subs, key, msg)
                 return

@@ -93,3 +93,65 @@ async def test_a_sensor_with_an_async_adapter_still_publishes_then_acknowledges(
         await acks.wait_for(2)
         assert readings.messages == [RfidReading(tag="broccoli", t=1.0)]
         assert [a.step for a in acks.messages] == [0, 1]
+
+
+async def test_a_local_message_with_known_names_is_shared_as_built_and_an_unknown_name_still_rejected(router):
+    """Validation on publish checks only what the constructor could not (the names, against
+    the vocabulary): a message whose names are known reaches every local subscriber as the
+    object built; one with an unknown name is the reject it was, with the same reason."""
+    from minibus.bus import Bus
+    from minibus.localbus import LocalHub
+    from minibus.schemas import Motivation, Vocabulary
+
+    vocab = Vocabulary(actions=frozenset({"eat", "drink"}), processes=frozenset({"hunger"}))
+    hub = LocalHub(router._router)
+    buses = []
+    try:
+        for _ in range(3):
+            bus = Bus(router._router, "mini", vocab)
+            bus.hub, bus.publish_thread = hub, False
+            await bus.start()
+            buses.append(bus)
+        pub, a, b = buses
+        got_a, got_b = [], []
+        a.subscribe("mini/mini/motivation", Motivation, got_a.append)
+        b.subscribe("mini/mini/motivation", Motivation, got_b.append)
+        good = Motivation(step=1, t=1.0, intensities={"eat": 2.5}, anticipation={"drink": 0.5},
+                          deficits={"hunger": 40.0})
+        pub.publish("mini/mini/motivation", good)
+        bad = Motivation(step=2, t=2.0, intensities={"cake": 1.0})
+        pub.publish("mini/mini/motivation", bad)
+        for _ in range(100):
+            await asyncio.sleep(0.01)
+            if got_a and got_b and a.stats.rejected and b.stats.rejected:
+                break
+        assert got_a == [good] and got_a[0] is good and got_b[0] is good
+        assert a.stats.rejected == 1 and b.stats.rejected == 1
+        expected = a.validate("k", bad.model_dump_json().encode(), Motivation)
+        assert expected is None and "unknown action 'cake'" in a.last_reason
+    finally:
+        for bus in buses:
+            await bus.close()
+        hub.close()
+
+
+def test_names_checked_on_publish_are_those_the_vocabulary_checks_and_other_shapes_fall_back():
+    from minibus import schemas
+    from minibus.localbus import names_known, vocabulary_fields
+
+    assert vocabulary_fields(schemas.Tick) == ()
+    assert vocabulary_fields(schemas.Decision) == (("action", "actions"), ("previous", "actions"),
+                                                   ("wants", "actions"))
+    assert ("deficits", "processes") in vocabulary_fields(schemas.HomeostasisState)
+
+    class Nested(schemas.Message):  # names inside a list inside a dict: validated as JSON instead
+        plans: dict[str, list[schemas.ActionName]]
+
+    assert vocabulary_fields(Nested) is None
+    vocab = schemas.Vocabulary(actions=frozenset({"eat"}))
+    fields = vocabulary_fields(schemas.Decision)
+    assert names_known(fields, schemas.Decision(step=0, t=0.0, action="eat", reason="r", intensity=1.0), vocab)
+    assert not names_known(fields, schemas.Decision(step=0, t=0.0, action=None, previous="nap", reason="r",
+                                                    intensity=1.0), vocab)
+    assert names_known(fields, schemas.Decision(step=0, t=0.0, action="nap", reason="r", intensity=1.0),
+                       schemas.Vocabulary())  # an empty set checks nothing
