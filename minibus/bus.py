@@ -806,7 +806,11 @@ class Bus:
         """Call the handler of ``item``; an awaitable it returns is handed back, wrapped so
         that it too is counted and logged if it fails."""
         try:
-            if sub.kind == "query":
+            kind = sub.kind
+            if kind == "message":  # already validated when the mailbox accepted it
+                self.stats.msgs_in += 1
+                result = sub.handler(item, key) if sub.with_key else sub.handler(item)
+            elif kind == "query":
                 try:
                     msg = sub.handler()
                     if msg is not None:
@@ -814,11 +818,8 @@ class Bus:
                 finally:
                     item.drop()  # the querier is answered (or told there is nothing) at once
                 return None
-            if sub.kind == "liveliness":
+            else:  # liveliness
                 result = sub.handler(key, item)
-            else:  # already validated when the mailbox accepted it
-                self.stats.msgs_in += 1
-                result = sub.handler(item, key) if sub.with_key else sub.handler(item)
         except Exception:  # noqa: BLE001 - a failing handler must not kill the service
             self.stats.errors += 1
             self.log.exception("handler_failed", key=key)

@@ -114,11 +114,20 @@ class Clock(Service):
     def on_ack(self, ack: TickAck) -> None:
         # only the step being ticked can be acknowledged (an ack of a later step is a lie,
         # and keeping it would grow without bound), and only by a service it waits for
-        if ack.step == self.step and ack.service in self.phases.get(ack.phase, ()):
-            self._acks.setdefault((ack.step, ack.phase), set()).add(ack.service)
-            self._ack_event.set()
-            if self._done is not None:  # sim: the last ack of a phase sends the next tick
-                self._advance()
+        if ack.step != self.step:
+            return
+        names = self.phases.get(ack.phase)
+        if names is None or ack.service not in names:
+            return
+        got = self._acks.get((ack.step, ack.phase))
+        if got is None:
+            got = self._acks[(ack.step, ack.phase)] = set()
+        got.add(ack.service)
+        self._ack_event.set()
+        # sim: the last ack of a phase sends the next tick (only then can the phase be
+        # complete: got holds acks of its names only, so it has at least as many)
+        if self._done is not None and len(got) >= len(names):
+            self._advance()
 
     def on_alive(self, key: str, alive: bool) -> None:
         name = self.keys.service_of(key, "alive")

@@ -250,7 +250,9 @@ class LocalHub:
     def publish(self, bus: "Bus", key: str, msg: Any) -> None:
         """Deliver ``msg`` to the local subscribers of ``key`` and, if anyone outside
         listens, put it on Zenoh; in publication order for each subscriber."""
-        subs = self.route(key)
+        subs = self._routes.get(key)
+        if subs is None:
+            subs = self.route(key)
         cls = type(msg)
         remote = self.remote
         if remote:

@@ -269,7 +269,8 @@ class Service:
             self._ack_key = self.keys.clock_ack(self.name)
         # validated as it is built (pydantic-core: quicker than model_construct's Python)
         self.bus.publish(self._ack_key, TickAck(service=self.name, step=int(step), phase=int(self.phase)))
-        self.acked_step = max(self.acked_step, step)
+        if step > self.acked_step:
+            self.acked_step = step
 
     def rng(self, salt: str = ""):
         """A numpy generator seeded by the run's seed, this service's name and ``salt``."""
