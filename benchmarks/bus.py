@@ -117,9 +117,11 @@ def far_main(kind: str, test: str, settings: dict, messages: int, conn) -> None:
 
 
 def far_raw(session: zenoh.Session, test: str, messages: int, conn) -> dict:
-    if test == "pingpong":
-        pong = session.declare_publisher(PONG)
-        sub = session.declare_subscriber(PING, lambda s: pong.put(s.payload.to_bytes()))
+    if test == "pingpong" or test.startswith("relay:"):
+        # pingpong: echo PING on PONG; "relay:SRC>DST": pass SRC on to DST (a hop of a chain)
+        src, dst = (PING, PONG) if test == "pingpong" else test.split(":", 1)[1].split(">", 1)
+        pong = session.declare_publisher(dst)
+        sub = session.declare_subscriber(src, lambda s: pong.put(s.payload.to_bytes()))
         conn.send(("ready",))
         conn.poll(RUN_TIMEOUT + SETUP_TIMEOUT) and conn.recv()  # "stop"
         sub.undeclare()

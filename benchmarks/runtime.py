@@ -9,7 +9,9 @@ Measures, in one run, on loopback only (free ports, no scouting):
    (``minibus train --rounds 300 --seed 1``) so that a hungry robot's motivation to eat
    broccoli is positive and the arbiter decides ``eat`` every time (a fresh robot would
    only explore it with probability 0.1). The robot starts with hunger 90 (the other
-   deficits at 5, so eat is the only candidate), the simulated user is disabled and the
+   deficits at 5, so eat is the only candidate), a step of eating takes only
+   ``EAT_EFFECT`` (0.1) of hunger away (so hunger stays active: eat is possible only
+   while its own deficit is active), the simulated user is disabled and the
    clock ticks every ``--tick`` s (default 1.0). A client session in this process then,
    per trial, publishes ``Stimulus(broccoli, present=True)`` on ``stimulus/broccoli`` and
    waits for the ``Decision`` whose action is ``eat`` on ``decision`` (the dopamine
@@ -21,7 +23,10 @@ Measures, in one run, on loopback only (free ports, no scouting):
 2. **raw zenoh ping-pong** in the same run, while the robot is up: pre-encoded bytes
    echoed by a raw ponger in a child process (``benchmarks/bus.py``'s raw case), once
    through the robot's own embedded router and once through a router-mode session of
-   this process on another free port; two hops per round trip.
+   this process on another free port; two hops per round trip. And a **raw chain of
+   equal hops** (``CHAIN_HOPS`` = 3, the stimulus's bench → dopamine → arbiter → bench):
+   two raw relay processes passing the bytes on, through the robot's router; the target
+   is the onset's p99 within 3x the chain's.
 3. **wall time of ``minibus up --sim --steps 300 --seed 0``** with the default robot
    config (simulated user on) on a free port, ``--sim-runs`` times: the clock's own
    ``clock_finished`` figures (wall seconds of the lock-stepped steps and per phase) and
@@ -30,10 +35,11 @@ Measures, in one run, on loopback only (free ports, no scouting):
 How trials are kept clean of the clock's steps (every ``--tick`` s the clock ticks the
 phases, which publishes a regular ``Decision`` too, and an action that is running at the
 ACT tick applies its effect to hunger): this process subscribes to ``clock/tick/*`` and
-runs trials only in the quiet part of each step, from ``QUIET_AFTER`` after the step's
-last tick until ``GUARD_BEFORE`` before the next step is due. Every trial ends with the
-offset, so broccoli is absent and eat is paused (no effect) whenever a step runs: hunger
-only drifts up and the robot stays hungry (checked: the lowest hunger seen is reported).
+runs trials only in the quiet part of each step, from ``QUIET_AFTER`` after the tick of
+the step's last phase until ``GUARD_BEFORE`` before the next step is due. Every trial ends with the
+offset, but the step after a trial still perceives the broccoli seen since the step
+before, so the robot eats a bite then (``EAT_EFFECT``): hunger stays far above the
+activation threshold (checked: the lowest hunger seen is reported).
 A trial during which any tick arrived is discarded (counted as ``overlapped``); a
 decision is matched on content (onset: action eat, previous not eat; offset: action
 None, previous eat) and any other decision received inside a trial is counted. Every
@@ -80,6 +86,9 @@ QUIET_AFTER = 0.03  # s after the last tick of a step before trials may start
 GUARD_BEFORE = 0.15  # s before the next step is due when trials stop
 STARTUP_TIMEOUT = 60.0  # s for the robot to come up
 TARGET_P99_MS = 5.0
+TARGET_CHAIN_RATIO = 3.0  # onset -> decision p99 within 3x a raw chain of equal hops (issue 11)
+CHAIN_HOPS = 3  # the stimulus's path: bench -> dopamine -> arbiter -> bench, each hop through the router
+EAT_EFFECT = 0.1  # hunger a step of eating takes away in the latency robot (default 10): it stays hungry
 TARGET_SIM_S = 3.0
 
 
@@ -164,6 +173,20 @@ def robot_config(port: int, *, latency: bool) -> dict:
                 s["enabled"] = False
             if s["name"] == "homeostasis":
                 s["params"] = {"initial": {"hunger": 90, "thirst": 5, "fatigue": 5, "boredom": 5}}
+        # hunger must stay active for every trial: with the paper's candidate rule eat is
+        # possible only while its own deficit is active, and the robot eats on the step
+        # after a trial (that step's perception holds the broccoli seen since the step
+        # before), which took hunger from 90 to below the activation threshold in a few
+        # seconds (10 a step), after which no trial led to a decision. A bite now takes
+        # EAT_EFFECT of hunger away: ~90 steps of trials leave it above 80.
+        for proc in raw["processes"]:
+            if proc["deficit"] == "hunger":
+                proc["effect"] = EAT_EFFECT
+        # the trials come faster than a person would show things (the trust defaults: 5
+        # stimuli and 2 previews acted on a second): the rate limits are lifted, so every
+        # trial is a stimulus -> decision, not a refusal
+        raw["trust"] = {**raw.get("trust", {}), "stimulus_rate": 1000.0, "stimulus_burst": 1000,
+                        "preview_rate": 1000.0, "preview_burst": 1000}
     return raw
 
 
@@ -233,13 +256,20 @@ class Watcher:
             return sum(1 for t, _s, _p in reversed(self.ticks[-64:]) if t0 <= t <= t1)
 
     def step_times(self) -> tuple[int | None, int | None, int | None]:
-        """(latest step, arrival of its first tick, arrival of its last tick so far)."""
+        """(latest step, arrival of its first tick, arrival of its last tick) once the latest
+        step has ticked its last phase (the highest seen), else (None, None, None): a step
+        whose later phases are still to come is not quiet, however long its earlier ones
+        took (seen: under load a phase outlasted ``QUIET_AFTER`` and most trials overlapped
+        the step's next tick)."""
         with self.lock:
             if not self.ticks:
                 return None, None, None
+            last_phase = max(p for _t, _s, p in self.ticks[-64:])
             step = self.ticks[-1][1]
-            times = [t for t, s, _p in self.ticks[-64:] if s == step]
-            return step, min(times), max(times)
+            mine = [(t, p) for t, s, p in self.ticks[-64:] if s == step]
+            if not any(p == last_phase for _t, p in mine):
+                return None, None, None
+            return step, min(t for t, _p in mine), max(t for t, _p in mine)
 
     def drain(self) -> list[tuple[int, Decision]]:
         out = []
@@ -387,6 +417,28 @@ def raw_pingpong(endpoint: str | None, rounds: int, warmup: int) -> dict[str, An
     return summary_ms(rtts)
 
 
+def raw_chain(endpoint: str, hops: int, rounds: int, warmup: int) -> dict[str, Any]:
+    """Round trips through a raw chain of ``hops`` hops through ``endpoint``'s router:
+    this process puts, ``hops - 1`` raw relays (a child process each, passing the bytes on
+    to the next key) and back to this process: the raw counterpart of a stimulus that
+    crosses ``hops - 1`` services before its decision comes back."""
+    settings = BusSettings(mode="client", connect=[endpoint])
+    keys = [busbench.PING, *(f"mini/bench/stimulus/relay{i}" for i in range(1, hops - 1)), busbench.PONG]
+    relays = []
+    try:
+        for src, dst in zip(keys, keys[1:]):
+            relays.append(busbench.Far("raw", f"relay:{src}>{dst}", settings, 0))
+        session = open_session(settings)
+        try:
+            rtts = busbench.near_raw_pingpong(session, rounds, warmup)
+        finally:
+            session.close()
+    finally:
+        for far in relays:
+            far.finish()
+    return summary_ms(rtts)
+
+
 @dataclass
 class LatencyRobot:
     """A running latency robot (see :func:`latency_robot`)."""
@@ -448,6 +500,8 @@ def measure_latency(procs: Procs, tmp: Path, model: Path, args) -> dict[str, Any
         print("  raw ping-pong through the robot's router and through a raw router ...", file=sys.stderr,
               flush=True)
         result["raw_robot_router"] = raw_pingpong(robot.endpoint, args.rounds, 200)
+        print(f"  a raw chain of {CHAIN_HOPS} hops through the robot's router ...", file=sys.stderr, flush=True)
+        result["raw_chain"] = raw_chain(robot.endpoint, CHAIN_HOPS, args.rounds, 200)
         result["raw_own_router"] = raw_pingpong(None, args.rounds, 200)
     errors = [e for e in json_events(robot.sup.err_path.read_text()) if e.get("level") in ("error", "critical")]
     result["robot_errors"] = [f"{e.get('service', '?')}: {e.get('event')}" for e in errors][:10]
@@ -513,6 +567,7 @@ def report(info: dict, args, train_s: float, lat: dict, sims: list[dict], total:
     rows = [("stimulus onset -> decision eat", lat["onset"], "3 hops"),
             ("stimulus offset -> decision pause", lat["offset"], "3 hops"),
             ("raw ping-pong, robot's router", lat["raw_robot_router"], "2 hops"),
+            ("raw chain, robot's router", lat["raw_chain"], f"{CHAIN_HOPS} hops"),
             ("raw ping-pong, own raw router", lat["raw_own_router"], "2 hops")]
     head = f"{'latency':<36}{'n':>6}{'p50 ms':>9}{'p90 ms':>9}{'p99 ms':>9}{'max ms':>9}  path"
     print(head)
@@ -526,8 +581,14 @@ def report(info: dict, args, train_s: float, lat: dict, sims: list[dict], total:
     for q in ("p50", "p99"):
         a, b = lat["onset"][f"{q}_ms"], raw[f"{q}_ms"]
         ratios[f"onset_{q}_over_raw"] = a / b if a and b else None
-    print(f"\nruntime / raw (robot's router): p50 x{fmt(ratios['onset_p50_over_raw'])}, "
+    chain = lat["raw_chain"]
+    for q in ("p50", "p99"):
+        a, b = lat["onset"][f"{q}_ms"], chain[f"{q}_ms"]
+        ratios[f"onset_{q}_over_chain"] = a / b if a and b else None
+    print(f"\nruntime / raw ping-pong (robot's router): p50 x{fmt(ratios['onset_p50_over_raw'])}, "
           f"p99 x{fmt(ratios['onset_p99_over_raw'])}")
+    print(f"runtime / raw chain of {CHAIN_HOPS} hops (robot's router): p50 x{fmt(ratios['onset_p50_over_chain'])}, "
+          f"p99 x{fmt(ratios['onset_p99_over_chain'])}")
 
     phase_names = {int(p): p.name for p in Phase}
     print(f"\n{'sim run':<10}{'steps s':>9}{'command s':>11}  per phase s (clock_finished)")
@@ -541,6 +602,11 @@ def report(info: dict, args, train_s: float, lat: dict, sims: list[dict], total:
     p99 = lat["onset"]["p99_ms"]
     lat_ok = p99 is not None and p99 < TARGET_P99_MS and c["measured"] >= args.trials
     sim_ok = med_steps is not None and med_steps < TARGET_SIM_S
+    chain_ratio = ratios["onset_p99_over_chain"]
+    chain_ok = chain_ratio is not None and chain_ratio <= TARGET_CHAIN_RATIO and c["measured"] >= args.trials
+    print(f"\ntarget p99 onset -> decision <= {TARGET_CHAIN_RATIO:g}x a raw chain of {CHAIN_HOPS} hops: "
+          f"x{fmt(chain_ratio)} ({'ok' if chain_ok else 'MISSED'}"
+          f"{'' if c['measured'] >= args.trials else ', too few trials'})")
     print(f"\ntarget p99 onset -> decision < {TARGET_P99_MS:g} ms: {fmt(p99, '.3f')} ms "
           f"({'ok' if lat_ok else 'MISSED'}{'' if c['measured'] >= args.trials else ', too few trials'})")
     print(f"target {args.steps} simulated steps < {TARGET_SIM_S:g} s: median {fmt(med_steps)} s of steps "
@@ -549,6 +615,7 @@ def report(info: dict, args, train_s: float, lat: dict, sims: list[dict], total:
     return {"machine": info, "args": vars(args), "train_s": train_s, "latency": lat, "ratios": ratios,
             "sim": {"runs": sims, "median_steps_s": med_steps, "median_command_s": med_wall},
             "targets": {"p99_ms": {"target": TARGET_P99_MS, "value": p99, "ok": lat_ok},
+                        "p99_over_chain": {"target": TARGET_CHAIN_RATIO, "value": chain_ratio, "ok": chain_ok},
                         "sim_s": {"target": TARGET_SIM_S, "value": med_steps, "ok": sim_ok}},
             "total_s": total}
 
