@@ -16,7 +16,9 @@ State
     The engine (learned gain vectors and running traces). Learned knowledge is saved
     atomically to ``<state_dir>/dopamine.npz`` every ``checkpoint_every`` steps and on
     stop, never with non-finite weights, keeping the ``checkpoint_keep - 1`` previous
-    ones (``dopamine.1.npz``, ...); at start the service removes the temporary files of
+    ones (``dopamine.1.npz``, ...), and fsync'ed, but for a temporary state directory
+    (``minibus up --sim`` without ``--state``, run option ``temporary_state``: it is
+    deleted when the run ends); at start the service removes the temporary files of
     killed saves and resumes from the newest good checkpoint (a corrupt or non-finite
     newer one is skipped with a warning naming it), else from the run's ``--model``
     file, else it starts fresh.
