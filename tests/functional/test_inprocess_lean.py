@@ -28,7 +28,7 @@ def _loop_turns(monkeypatch, steps: int) -> int:
 
     monkeypatch.setattr(asyncio.BaseEventLoop, "_run_once", counted)
     try:
-        simulate(steps, seed=0)
+        simulate(steps, seed=0, log_level=None)  # logging is global: leave it to the other tests
     finally:
         monkeypatch.setattr(asyncio.BaseEventLoop, "_run_once", original)
     return turns[0]
@@ -52,7 +52,7 @@ def _fsyncs(monkeypatch, **kw) -> int:
 
     monkeypatch.setattr(os, "fsync", counted)
     try:
-        simulate(65, seed=0, **kw)  # checkpoints at steps 29 and 59, and on stop
+        simulate(65, seed=0, log_level=None, **kw)  # checkpoints at steps 29 and 59, and on stop
     finally:
         monkeypatch.setattr(os, "fsync", real)
     return calls[0]
