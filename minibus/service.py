@@ -56,7 +56,7 @@ from minibus.errors import ConfigError, format_validation_error
 from minibus.keys import Keys
 from minibus.log import get_logger
 from minibus.schemas import Health, Message, ServiceTopics, Tick, TickAck, Vocabulary
-from minibus.trust import TrustSettings, check
+from minibus.trust import TrustSettings, guard
 
 
 class Phase(IntEnum):
@@ -264,7 +264,7 @@ class Service:
         self._pid, self._host = os.getpid(), socket.gethostname()  # for every heartbeat
         self.log = self.log.bind(pid=self._pid)
         bus.max_payload = self.trust.max_payload
-        bus.guard = lambda msg: check(msg, self.current_step(), self.trust)
+        bus.guard = guard(self.trust, self.current_step)  # trust.check, its lookups done once per class
         await bus.start()
         bus.declare_queryable(self.keys.health(self.name), self.health)
         bus.declare_queryable(self.keys.topics(self.name), self.topics_report)
@@ -331,7 +331,8 @@ class Service:
             self._ack_key = self.keys.clock_ack(self.name)
         # validated as it is built (pydantic-core: quicker than model_construct's Python)
         self.bus.publish(self._ack_key, TickAck(service=self.name, step=int(step), phase=int(self.phase)))
-        self.acked_step = max(self.acked_step, step)
+        if step > self.acked_step:
+            self.acked_step = step
 
     def rng(self, salt: str = ""):
         """A numpy generator seeded by the run's seed, this service's name and ``salt``."""
