@@ -192,7 +192,34 @@ class UsersParams(_Strict):
     default_beta: float = Field(1.0, ge=0.0, allow_inf_nan=False)
 
 
-class ModelConfig(_Strict):
+class ProcessNames:
+    """The names of ``self.processes`` in model order (for the model config and for any
+    settings that carry the processes)."""
+
+    processes: tuple[ProcessSpec, ...]
+
+    @property
+    def n(self) -> int:
+        return len(self.processes)
+
+    @property
+    def process_names(self) -> list[str]:
+        return [p.name for p in self.processes]
+
+    @property
+    def deficit_names(self) -> list[str]:
+        return [p.deficit for p in self.processes]
+
+    @property
+    def stimulus_names(self) -> list[str]:
+        return [p.stimulus for p in self.processes]
+
+    @property
+    def action_names(self) -> list[str]:
+        return [p.action for p in self.processes]
+
+
+class ModelConfig(ProcessNames, _Strict):
     """The validated model part of the robot's configuration."""
 
     processes: tuple[ProcessSpec, ...] = Field(min_length=1)
@@ -219,26 +246,6 @@ class ModelConfig(_Strict):
             raise ValueError("homeostasis.dt and dopamine.dt must be equal")
         return self
 
-    # -- names in model order ------------------------------------------------------------
-    @property
-    def n(self) -> int:
-        return len(self.processes)
-
-    @property
-    def process_names(self) -> list[str]:
-        return [p.name for p in self.processes]
-
-    @property
-    def deficit_names(self) -> list[str]:
-        return [p.deficit for p in self.processes]
-
-    @property
-    def stimulus_names(self) -> list[str]:
-        return [p.stimulus for p in self.processes]
-
-    @property
-    def action_names(self) -> list[str]:
-        return [p.action for p in self.processes]
 
     @classmethod
     def from_mapping(cls, raw: Mapping[str, Any], source: str = "config") -> ModelConfig:

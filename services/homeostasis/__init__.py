@@ -26,32 +26,20 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.errors import ConfigError
-from minibus.model.config import HomeostasisParams, ProcessSpec
+from minibus.model.config import HomeostasisParams, ProcessNames, ProcessSpec
 from minibus.model.homeostasis import Homeostasis
 from minibus.schemas import ActionStatus, HomeostasisState, Tick
 from minibus.service import Phase, Service, Sub
 
 
 @dataclass(frozen=True)
-class HomeostasisSettings:
+class HomeostasisSettings(ProcessNames):
     """What the homeostasis service takes from the robot spec: the processes (deficit,
     ideal, rate, effect, action) and the ``homeostasis`` params; all
     :class:`~minibus.model.homeostasis.Homeostasis` reads."""
 
     processes: tuple[ProcessSpec, ...]
     homeostasis: HomeostasisParams
-
-    @property
-    def process_names(self) -> list[str]:
-        return [p.name for p in self.processes]
-
-    @property
-    def deficit_names(self) -> list[str]:
-        return [p.deficit for p in self.processes]
-
-    @property
-    def action_names(self) -> list[str]:
-        return [p.action for p in self.processes]
 
 
 class HomeostasisServiceParams(BaseModel):
