@@ -163,8 +163,10 @@ class Procs:
             self.kill(proc)
 
 
-def robot_config(port: int, *, latency: bool) -> dict:
-    raw = yaml.safe_load(ROBOT.read_text())
+def robot_config(port: int, *, latency: bool, robot: Path | None = None) -> dict:
+    """``robot`` (default this tree's ``config/robot.yaml``; another tree's for a baseline
+    run, whose config may lack keys this tree added) on ``port``."""
+    raw = yaml.safe_load((robot or ROBOT).read_text())
     raw = copy.deepcopy(raw)
     raw["bus"] = {**raw.get("bus", {}), "mode": "embedded", "endpoint": f"tcp/127.0.0.1:{port}"}
     if latency:

@@ -49,7 +49,8 @@ def run_up(tmp: Path, name: str, *args: str, timeout: float, tree: Path = REPO) 
     """Run ``minibus up --sim ...`` on a free port; wall, CPU and peak RSS of the command,
     and the seconds of the lock-stepped steps it reports. ``tree``: the source tree to run
     (another commit's, for a before/after in the same run)."""
-    cfg = rtbench.write_config(tmp, f"{name}.yaml", rtbench.robot_config(busbench.free_port(), latency=False))
+    cfg = rtbench.write_config(tmp, f"{name}.yaml", rtbench.robot_config(busbench.free_port(), latency=False,
+                                                                          robot=tree / "config" / "robot.yaml"))
     err_path = tmp / f"{name}.err"
     env = {**os.environ, "MINIBUS_LOG_FORMAT": "json", "OPENBLAS_NUM_THREADS": "1"}
     if tree != REPO:
