@@ -145,7 +145,7 @@ def running_endpoint(config: str | Path) -> str | None:
         pid, endpoint = int(entry["pid"]), entry["endpoint"]
     except (ValueError, KeyError, TypeError, OverflowError):
         return None
-    if not isinstance(endpoint, str) or len(endpoint) > 256:
+    if not isinstance(endpoint, str) or len(endpoint) > 256 or not endpoint.isprintable():
         return None
     return endpoint if _alive(pid) else None
 

@@ -245,6 +245,7 @@ class RobotSpec(BaseModel):
         reg = self.registry
         m = self.model
         read: dict[str, str] = {}  # device kind -> the service reading it
+        deferred: list[ServiceSpec] = []  # services whose params, files and settings are checked last
         for s in self.runtime.services:
             if not s.enabled:
                 continue
@@ -253,7 +254,7 @@ class RobotSpec(BaseModel):
             except ConfigError as exc:
                 out.append((f"services.{s.name}.class", str(exc)))
                 continue
-            out.extend(_params_problems(s, self))
+            before = len(out)
             if role == "sensor":
                 device = s.params.get("device")
                 if device not in reg.sensors():
@@ -272,6 +273,8 @@ class RobotSpec(BaseModel):
                 if action not in m.action_names:
                     out.append((f"services.{s.name}.params.action",
                                 f"unknown action {action!r}; the processes' actions: {', '.join(m.action_names)}"))
+            if len(out) == before:
+                deferred.append(s)
         if m is not None:
             for p in m.processes:
                 b = self.bindings[p.stimulus]
@@ -302,6 +305,9 @@ class RobotSpec(BaseModel):
                 out.append(("clock.dt", f"{clock_dt:g} disagrees with homeostasis.dt and dopamine.dt "
                             f"({m.homeostasis.dt:g}): one step is one dt for every service (leave clock.dt out "
                             "to use the model's)"))
+        if not out:  # each service's params, adapter, files and settings, once the rest holds
+            for s in deferred:
+                out.extend(_params_problems(s, self))
         return out
 
 
@@ -350,7 +356,13 @@ def _params_problems(s: ServiceSpec, spec: "RobotSpec") -> list[tuple[str, str]]
             load_class(adapter, Adapter, "adapter")
         except ConfigError as exc:
             return [(f"services.{s.name}.params.adapter", str(exc))]
-    return [(f"services.{s.name}.params.{where}", what) for where, what in cls.config_problems(params, spec)]
+    problems = [(f"services.{s.name}.params.{where}", what) for where, what in cls.config_problems(params, spec)]
+    if not problems:  # what the service is given must be servable too (e.g. idle motion's sleep_action)
+        try:
+            cls.narrow(spec, params)
+        except (ValueError, KeyError, ConfigError) as exc:
+            problems.append((f"services.{s.name}.params", str(exc.args[0]) if isinstance(exc, KeyError) else str(exc)))
+    return problems
 
 
 def _loads(cls_path: str) -> bool:

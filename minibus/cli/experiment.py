@@ -80,7 +80,7 @@ def _summary(name: str, m: dict) -> str:
         if "baselines" in m:
             for user, rows in m["baselines"]["users"].items():
                 line += f"; {user}: " + ", ".join(f"{p} {r['mean']:.1f}" for p, r in rows.items())
-        return line + f"; pass: {m['pass']}"
+        return line + f"; conditions: {m['conditions']}; pass: {m['pass']}"
     if name == "habituation":
         return "; ".join(f"{c}: ratio {m[c]['ratio']:.2f} (expected {m['expected'][c]:g})"
                          for c in ("congruent", "inconsistent", "control")) + \

@@ -327,6 +327,7 @@ def run(
                                              workspace=ws)
     finally:
         ws.close()
-    metrics["pass"] = conditions(metrics, params)
+    metrics["conditions"] = conditions(metrics, params)
+    metrics["pass"] = all(metrics["conditions"].values())
     series = {"deficits": main["deficits"], "running": main["running"], "actions": main["actions"]}
     return Result("wellbeing", metrics, series, engine)

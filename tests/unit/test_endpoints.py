@@ -50,7 +50,7 @@ def test_a_forged_or_odd_run_file_is_ignored_not_a_crash_or_a_hang(tmp_path, mon
     for pid in (10 ** 20, 0, -1, "x", None):  # 10**20 overflowed os.kill; 0 and -1 are process groups
         _forge(run, pid=pid)
         assert running_endpoint(config) is None, pid
-    for endpoint in (7, ["tcp/127.0.0.1:1"], "tcp/" + "x" * 300):
+    for endpoint in (7, ["tcp/127.0.0.1:1"], "tcp/" + "x" * 300, "tcp/127.0.0.1:1\x1b[2J\x1b]0;pwn\x07"):
         _forge(run, endpoint=endpoint)
         assert running_endpoint(config) is None, endpoint
     run.path.write_text("[1, 2]")

@@ -117,6 +117,9 @@ def _rename_stimulus(raw: dict, old: str, new: str) -> None:
      "unknown stimulus 'water'"),
     (lambda r: _service(r, "simuser").setdefault("params", {}).update(scenario="/nonexistent.yaml"),
      "services.simuser.params.scenario", "/nonexistent.yaml does not exist"),
+    # what a service is narrowed to, too (review: the robot started, then idle motion died)
+    (lambda r: _service(r, "idle_motion")["params"].update(sleep_action="nap"),
+     "services.idle_motion.params", "sleep_action 'nap' is not an action"),
 ])
 def test_every_cross_reference_is_checked_at_load_with_its_path(change, where, what):
     raw = five()

@@ -49,7 +49,10 @@ def test_an_experiment_exits_1_when_its_pass_conditions_fail_and_0_when_they_hol
     out, err = capsys.readouterr()
     assert "pass: False" in out and "timing: the pass conditions do not hold" in err
     for name, extra in (("users", ["users.rounds=5", "users.caress_min=0", "users.caress_max=0"]),  # no caress
-                        ("selection", ["selection.rounds=2"])):
+                        ("selection", ["selection.rounds=2"]),
+                        # its pass was a dict of conditions, which never read as False (review)
+                        ("wellbeing", ["wellbeing.train_rounds=5", "wellbeing.seeds=0", "wellbeing.steps=80",
+                                       "wellbeing.paper_min=99"])):
         sets = [a for x in extra for a in ("--set", x)]
         assert main(["experiment", name, "--out", str(tmp_path / name), *sets]) == 1, name
         assert json.loads((tmp_path / name / name / "metrics.json").read_text())["pass"] is False

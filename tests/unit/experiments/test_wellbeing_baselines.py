@@ -80,7 +80,7 @@ def test_every_policy_on_both_users_and_the_pass_conditions(two_seeds):
         assert user["untrained"]["mean"] < user["trained"]["mean"] - 2.0
     # the several user separates the trained model from random weights
     assert base["advantage"]["several"] >= 3.0
-    assert m["pass"] == {"rises": True, "fig8": True, "paper": True, "several": True}
+    assert m["conditions"] == {"rises": True, "fig8": True, "paper": True, "several": True} and m["pass"] is True
 
 
 def test_the_several_condition_fails_for_random_weights_labelled_trained(setup, trained):
@@ -110,7 +110,7 @@ def test_the_rises_condition_fails_from_no_deficit(setup, trained):
     p = setup.params["wellbeing"].model_copy(update={"seeds": 0, "steps": 150, "initial_deficit": 0.0})
     m = wellbeing.run(setup.config, p, np.random.default_rng(SEED), engine=copy.deepcopy(trained),
                       robot=setup.robot).metrics
-    assert m["initial"] > 99.0 and m["pass"]["rises"] is False
+    assert m["initial"] > 99.0 and m["conditions"]["rises"] is False and m["pass"] is False
 
 
 def test_same_seed_same_numbers_one_by_one_or_on_workers(setup, trained):
