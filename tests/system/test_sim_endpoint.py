@@ -1,6 +1,6 @@
 """``minibus up --sim`` listens on a free port; real time keeps the configured endpoint.
 
-Seen before: ``--sim`` bound the config's ``bus.endpoint`` (Zenoh's 7447 by default), so
+Seen before: ``--sim`` bound the config's ``bus.endpoint`` (Zenoh's default port unless set), so
 it failed whenever anything else held that port (a second robot, a ROS 2 rmw_zenohd).
 Here the config's port is held by a plain socket of the test for the whole test.
 """

@@ -33,9 +33,9 @@ def test_a_dead_robots_run_file_is_ignored_and_not_removed_by_another(tmp_path, 
 
 
 def test_a_free_endpoint_keeps_the_protocol_and_listens_on_loopback():
-    assert free_endpoint("tls/127.0.0.1:7447").startswith("tls/127.0.0.1:")
-    ep = free_endpoint("tcp/0.0.0.0:7447")
-    assert ep.startswith("tcp/127.0.0.1:") and ep != "tcp/127.0.0.1:7447"
+    assert free_endpoint("tls/127.0.0.1:40999").startswith("tls/127.0.0.1:")
+    ep = free_endpoint("tcp/0.0.0.0:40999")
+    assert ep.startswith("tcp/127.0.0.1:") and ep != "tcp/127.0.0.1:40999"
 
 
 def _forge(run, **entry) -> None:
