@@ -26,11 +26,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import signal
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -124,25 +122,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", default=None, metavar="PATH")
     args = p.parse_args(argv)
     configure("error")
-    info = busbench.machine()
-    info["git"] = rt.git_state()
-    info["loadavg_start"] = " ".join(f"{x:.1f}" for x in os.getloadavg())
+    info = rt.machine_info()
     started = time.monotonic()
-    tmp = Path(tempfile.mkdtemp(prefix="minibus-bench-record-"))
-    procs = rt.Procs(tmp)
-    try:
-        model = tmp / "model.npz"
-        proc, _ = procs.run("train", "train", "--rounds", str(args.train_rounds), "--out", str(model), "--seed", "1",
-                            timeout=120)
-        if proc.returncode != 0:
-            raise RuntimeError(f"minibus train exited with {proc.returncode}")
+    with rt.workspace("minibus-bench-record-", train_rounds=args.train_rounds) as (tmp, procs, model, _):
         print("latency: one robot, blocks without and with a recorder ...", file=sys.stderr, flush=True)
         lat = measure_latency(procs, tmp, model, args)
         print(f"sim: {args.sim_runs} x 2 runs of {args.steps} steps ...", file=sys.stderr, flush=True)
         sim = measure_sim(procs, tmp, args)
-    finally:
-        procs.close()
-        shutil.rmtree(tmp, ignore_errors=True)
     info["loadavg_end"] = " ".join(f"{x:.1f}" for x in os.getloadavg())
     med = {case: statistics.median(r["steps_per_s"] for r in runs) for case, runs in sim.items()}
     p99 = {case: lat[case]["p99_ms"] for case in ("without", "with")}

@@ -55,6 +55,7 @@ import contextlib
 import copy
 import json
 import os
+import shutil
 import queue
 import signal
 import statistics
@@ -536,6 +537,42 @@ def measure_sim(procs: Procs, tmp: Path, args) -> list[dict[str, Any]]:
 # -- report -----------------------------------------------------------------------------
 
 
+def machine_info() -> dict[str, Any]:
+    """The machine, the code and the load average at the start, for a benchmark's report."""
+    info = busbench.machine()
+    info["git"] = git_state()
+    info["loadavg_start"] = " ".join(f"{x:.1f}" for x in os.getloadavg())
+    return info
+
+
+@contextlib.contextmanager
+def workspace(prefix: str, keep: bool = False, train_rounds: int = 300):
+    """A temporary directory, the processes started in it and a model trained there:
+    yields ``(tmp, procs, model, train_seconds)``. On leaving, every process is stopped and
+    the directory removed, unless ``keep`` or an error (whose logs it points to) keeps it."""
+    tmp = Path(tempfile.mkdtemp(prefix=prefix))
+    procs = Procs(tmp)
+    try:
+        print("training the model ...", file=sys.stderr, flush=True)
+        model = tmp / "model.npz"
+        proc, train_s = procs.run("train", "train", "--rounds", str(train_rounds), "--out", str(model),
+                                  "--seed", "1", timeout=120)
+        if proc.returncode != 0:
+            raise RuntimeError(f"minibus train exited with {proc.returncode} (see {proc.err_path})")
+        yield tmp, procs, model, train_s
+    except KeyboardInterrupt:
+        raise
+    except BaseException:
+        keep = True  # the logs the error message points to
+        raise
+    finally:
+        procs.close()
+        if keep:
+            print(f"logs and configs kept in {tmp}", file=sys.stderr)
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
 def git_state() -> dict[str, Any]:
     """The commit measured, and the files that differ from it (the working tree is what runs)."""
     def git(*a: str) -> str:
@@ -644,36 +681,16 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--tick must be at least {4 * (QUIET_AFTER + GUARD_BEFORE):g} s")
     configure("error")
     started = time.monotonic()
-    info = busbench.machine()
-    info["git"] = git_state()
-    info["loadavg_start"] = " ".join(f"{x:.1f}" for x in os.getloadavg())
-    tmp = Path(tempfile.mkdtemp(prefix="minibus-bench-"))
-    procs = Procs(tmp)
-    keep = args.keep
+    info = machine_info()
     try:
-        print("training the model ...", file=sys.stderr, flush=True)
-        model = tmp / "model.npz"
-        proc, train_s = procs.run("train", "train", "--rounds", str(args.train_rounds), "--out", str(model),
-                                  "--seed", "1", timeout=120)
-        if proc.returncode != 0:
-            raise RuntimeError(f"minibus train exited with {proc.returncode} (see {proc.err_path})")
-        print("latency: starting the robot ...", file=sys.stderr, flush=True)
-        lat = measure_latency(procs, tmp, model, args)
-        print(f"sim: {args.sim_runs} x minibus up --sim --steps {args.steps} ...", file=sys.stderr, flush=True)
-        sims = measure_sim(procs, tmp, args)
+        with workspace("minibus-bench-", args.keep, args.train_rounds) as (tmp, procs, model, train_s):
+            print("latency: starting the robot ...", file=sys.stderr, flush=True)
+            lat = measure_latency(procs, tmp, model, args)
+            print(f"sim: {args.sim_runs} x minibus up --sim --steps {args.steps} ...", file=sys.stderr, flush=True)
+            sims = measure_sim(procs, tmp, args)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except BaseException:
-        keep = True  # the logs the error message points to
-        raise
-    finally:
-        procs.close()
-        if keep:
-            print(f"logs and configs kept in {tmp}", file=sys.stderr)
-        else:
-            import shutil
-            shutil.rmtree(tmp, ignore_errors=True)
     info["loadavg_end"] = " ".join(f"{x:.1f}" for x in os.getloadavg())
     results = report(info, args, train_s, lat, sims, time.monotonic() - started)
     if lat["robot_errors"]:

@@ -35,7 +35,6 @@ import json
 import os
 import statistics
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -237,32 +236,13 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--rounds, --trials, --sim-runs and --steps must be positive")
     configure("error")
     started = time.monotonic()
-    info = busbench.machine()
-    info["git"] = rt.git_state()
-    info["loadavg_start"] = " ".join(f"{x:.1f}" for x in os.getloadavg())
-    tmp = Path(tempfile.mkdtemp(prefix="minibus-viewbench-"))
-    procs = rt.Procs(tmp)
-    keep = args.keep
+    info = rt.machine_info()
     try:
-        print("training the model ...", file=sys.stderr, flush=True)
-        model = tmp / "model.npz"
-        proc, _ = procs.run("train", "train", "--rounds", "300", "--out", str(model), "--seed", "1", timeout=120)
-        if proc.returncode != 0:
-            raise RuntimeError(f"minibus train exited with {proc.returncode} (see {proc.err_path})")
-        results = measure(procs, tmp, model, args)
+        with rt.workspace("minibus-viewbench-", args.keep) as (tmp, procs, model, _):
+            results = measure(procs, tmp, model, args)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except BaseException:
-        keep = True
-        raise
-    finally:
-        procs.close()
-        if keep:
-            print(f"logs and configs kept in {tmp}", file=sys.stderr)
-        else:
-            import shutil
-            shutil.rmtree(tmp, ignore_errors=True)
     info["loadavg_end"] = " ".join(f"{x:.1f}" for x in os.getloadavg())
     out = report(info, args, results, time.monotonic() - started)
     if args.json:
