@@ -87,10 +87,13 @@ def _summary(name: str, m: dict) -> str:
             f"; pass: {m['pass']}"
     if name == "adaptation":
         e, r = m["extinction"], m["recovery"]
-        return (f"{m['action']} stops paying: motivation below the alternatives after "
-                f"{e['rounds_to_motivation']} rounds, choice changes after "
-                f"{e['rounds_to_choice']}; effect back: above again after "
-                f"{r['rounds_to_motivation']}, chosen again after {r['rounds_to_choice']}; "
+
+        def after(n, unit=""):
+            return "never" if n is None else f"after {n}{unit}"
+        return (f"{m['action']} stops paying: motivation below the alternatives "
+                f"{after(e['rounds_to_motivation'], ' rounds')}, choice changes "
+                f"{after(e['rounds_to_choice'])}; effect back: above again "
+                f"{after(r['rounds_to_motivation'])}, chosen again {after(r['rounds_to_choice'])}; "
                 f"pass: {m['pass']}")
     return ""
 

@@ -26,7 +26,8 @@ consecutive rounds in which the robot chose an alternative, in recovery the firs
 of ``streak`` consecutive rounds after which the robot, shown every stimulus, would
 choose the tested action again (a greedy probe that does not learn); the choice counts;
 ``preferred_before`` (the tested action had the highest motivation after training).
-``null`` when it did not happen within the phase. Pass: preferred before, and both counts
+``null`` when it did not happen within the phase; a recovery count is ``null`` too when
+extinction never took that away (a motivation that never fell is not "above again"). Pass: preferred before, and both counts
 found in both phases. With ``learning: false`` (or
 ``extinct_effect`` equal to the effect) nothing changes and the experiment fails.
 """
@@ -202,11 +203,17 @@ def run(config: ModelConfig, params: AdaptationParams, rng: np.random.Generator,
             done += 1
             if progress is not None:
                 progress.update(done)
+        to_motivation = next((i + 1 for i, b in enumerate(below) if b), None)
+        to_choice = _first_streak(left, params.streak)
+        if phase == "recovery":  # "above again", "chosen again": only what extinction took away
+            lost = metrics["extinction"]
+            to_motivation = to_motivation if lost["rounds_to_motivation"] is not None else None
+            to_choice = to_choice if lost["rounds_to_choice"] is not None else None
         metrics[phase] = {
             "rounds": rounds,
             "effect": eff,
-            "rounds_to_motivation": next((i + 1 for i, b in enumerate(below) if b), None),
-            "rounds_to_choice": _first_streak(left, params.streak),
+            "rounds_to_motivation": to_motivation,
+            "rounds_to_choice": to_choice,
             "choices": counts,
             "motivation_end": {config.action_names[g]: float(motivation_log[-1][g])
                                for g in group},

@@ -90,6 +90,8 @@ def test_without_learning_the_robot_cannot_adapt(default):
     assert m["extinction"]["rounds_to_motivation"] is None
     assert m["extinction"]["rounds_to_choice"] is None
     assert m["extinction"]["motivation_end"] == default["motivation_before"]
+    # nothing was lost, so nothing "comes back": no recovery count either
+    assert m["recovery"]["rounds_to_motivation"] is None and m["recovery"]["rounds_to_choice"] is None
     assert m["pass"] is False
 
 
@@ -97,6 +99,7 @@ def test_an_action_that_keeps_paying_is_not_abandoned():
     # control: the "extinction" phase with the full effect changes nothing
     m = metrics(["adaptation.extinct_effect=10"])
     assert m["extinction"]["rounds_to_motivation"] is None
+    assert m["recovery"]["rounds_to_motivation"] is None
     assert m["pass"] is False
 
 
