@@ -22,7 +22,8 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true", help="JSON lines instead of a table")
     p.add_argument("--count", type=int, default=None, help="stop after N messages")
     p.add_argument("--where", action="append", default=[], metavar="FIELD=VALUE",
-                   help="only messages whose FIELD equals VALUE (repeatable), e.g. --where action=eat")
+                   help="only messages whose FIELD equals VALUE (repeatable), e.g. --where action=eat; "
+                        "null (or None) for no value")
     p.add_argument("--timeout", type=positive, default=None, help="stop after S seconds")
     add_connection_args(p)
     p.set_defaults(func=run)
@@ -66,9 +67,11 @@ class Table:
 
 
 def _text(value, typed: bool = True) -> str:
-    """How a field compares in ``--where``: booleans and None case-insensitively."""
+    """How a field compares in ``--where``: booleans and None (also spelled null, as in
+    the JSON) case-insensitively."""
     if not typed:
-        return value.lower() if value.lower() in ("true", "false", "none") else value
+        low = value.lower()
+        return "none" if low == "null" else low if low in ("true", "false", "none") else value
     return "none" if value is None else str(value).lower() if isinstance(value, bool) else str(value)
 
 

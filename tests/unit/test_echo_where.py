@@ -1,0 +1,25 @@
+"""``minibus echo --where``: how a typed field compares with the text of the command line."""
+
+import pytest
+
+from minibus.cli.echo import _filters, _text
+from minibus.errors import UserError
+from minibus.schemas import Decision
+
+
+def matches(msg, *items: str) -> bool:
+    return all(_text(getattr(msg, f)) == _text(v, typed=False) for f, v in _filters(list(items), type(msg)))
+
+
+def test_an_idle_decision_matches_null_as_the_json_spells_it_and_none():
+    idle = Decision(step=3, t=3.0, action=None)
+    for spelling in ("null", "NULL", "None", "none"):
+        assert matches(idle, f"action={spelling}")
+    assert not matches(idle, "action=eat")
+    eat = Decision(step=3, t=3.0, action="eat")
+    assert matches(eat, "action=eat") and not matches(eat, "action=null")
+
+
+def test_an_unknown_field_is_one_line_naming_the_fields():
+    with pytest.raises(UserError, match="FIELD one of"):
+        _filters(["colour=red"], Decision)
