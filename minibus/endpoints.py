@@ -82,6 +82,18 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def _started(pid: int) -> int | None:
+    """When process ``pid`` started (clock ticks after boot, ``/proc/PID/stat`` field 22),
+    or None where ``/proc`` cannot say: with the pid it names one process for good, so a
+    pid reused by another process is not taken for the ``minibus up`` that wrote the file."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            text = f.read(4096)
+        return int(text[text.rindex(b")") + 2:].split()[19])  # after "pid (comm) ": field 3 on
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def _read(path: Path) -> dict | None:
     """The run file at ``path``, or None: only a regular file of this user, not a link, a
     FIFO or a device, and at most MAX_RUN_FILE bytes, is read."""
@@ -120,8 +132,8 @@ class RunFile:
                 tmp.unlink()
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
             with os.fdopen(fd, "w") as out:
-                out.write(json.dumps({"pid": os.getpid(), "endpoint": endpoint, "robot_id": robot_id,
-                                      "config": str(self.config)}) + "\n")
+                out.write(json.dumps({"pid": os.getpid(), "started": _started(os.getpid()), "endpoint": endpoint,
+                                      "robot_id": robot_id, "config": str(self.config)}) + "\n")
             os.replace(tmp, self.path)
         except OSError:  # no writable run directory: the tools need --connect, as the first line says
             pass
@@ -147,7 +159,12 @@ def running_endpoint(config: str | Path) -> str | None:
         return None
     if not isinstance(endpoint, str) or len(endpoint) > 256 or not endpoint.isprintable():
         return None
-    return endpoint if _alive(pid) else None
+    if not _alive(pid):
+        return None
+    started = entry.get("started")  # the pid may since have been given to another process
+    if isinstance(started, int) and _started(pid) not in (None, started):
+        return None
+    return endpoint
 
 
 def run_file_of(config: str | Path) -> Path:

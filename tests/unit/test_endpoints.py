@@ -5,7 +5,7 @@ import os
 import subprocess
 import sys
 
-from minibus.endpoints import RunFile, free_endpoint, running_endpoint
+from minibus.endpoints import RunFile, _started, free_endpoint, running_endpoint
 
 
 def test_a_run_file_names_the_endpoint_of_its_config_while_its_process_lives(tmp_path, monkeypatch):
@@ -30,6 +30,21 @@ def test_a_dead_robots_run_file_is_ignored_and_not_removed_by_another(tmp_path, 
     assert running_endpoint(config) is None
     run.remove()  # not this process's file: left alone (a later run of the config may own it)
     assert run.path.exists()
+
+
+def test_a_run_file_whose_pid_now_belongs_to_another_process_is_ignored(tmp_path, monkeypatch):
+    """A robot killed without removing its file, and its pid given to another process (here:
+    this test's, alive, but started at another moment): the tools must not connect there."""
+    monkeypatch.setenv("MINIBUS_RUN_DIR", str(tmp_path / "run"))
+    config = tmp_path / "robot.yaml"
+    run = RunFile(config).write("tcp/127.0.0.1:40003", "mini")
+    entry = json.loads(run.path.read_text())
+    assert isinstance(entry["started"], int)
+    assert running_endpoint(config) == "tcp/127.0.0.1:40003"  # the writer itself: its start time matches
+    run.path.write_text(json.dumps({**entry, "started": entry["started"] - 1}))
+    assert running_endpoint(config) is None
+    run.path.write_text(json.dumps({k: v for k, v in entry.items() if k != "started"}))  # an older file
+    assert running_endpoint(config) == "tcp/127.0.0.1:40003"
 
 
 def test_a_free_endpoint_keeps_the_protocol_and_listens_on_loopback():
@@ -93,7 +108,7 @@ def test_a_bad_endpoint_in_a_run_file_is_one_line_naming_the_file(tmp_path):
             "from minibus.endpoints import RunFile; RunFile(sys.argv[2]).write('garbage', 'mini')")
     subprocess.run([sys.executable, "-c", code, env["MINIBUS_RUN_DIR"], str(config)], check=True, timeout=30)
     path = json.loads(next((tmp_path / "run").glob("*.json")).read_text())
-    path["pid"] = os.getpid()  # the file's robot is alive (this test)
+    path["pid"], path["started"] = os.getpid(), _started(os.getpid())  # the file's robot is alive (this test)
     next((tmp_path / "run").glob("*.json")).write_text(json.dumps(path))
     out = subprocess.run([sys.executable, "-m", "minibus.cli.main", "list", "--config", str(config),
                           "--timeout", "1"], capture_output=True, text=True, timeout=60, env=env)
