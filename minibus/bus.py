@@ -263,8 +263,18 @@ class Subscription:
         self.overflows = 0
         self.last_entry: list | None = None
         self.zenoh_sub: Any = None
+        #: a stream subscription's reader thread and hand-over (:mod:`minibus.stream`)
+        self.reader: Any = None
+        self.handover: Any = None
 
     def close(self) -> None:
+        if self.handover is not None:
+            self.handover.close()  # nothing more reaches the mailbox
+            if self.bus._mailbox is not None:
+                self.bus._mailbox.streams.discard(self)
+        if self.reader is not None:
+            self.reader.close()  # undeclares; the thread drains and ends (bounded join)
+            self.reader = None
         if self.zenoh_sub is not None:
             self.zenoh_sub.undeclare()
             self.zenoh_sub = None
@@ -321,6 +331,7 @@ class Mailbox:
         # drains every sample posted while it was pending (deque appends/pops are atomic)
         self._inbox: collections.deque[tuple] = collections.deque()
         self._scheduled = False
+        self.streams: set[Subscription] = set()  # stream subscriptions (their hand-overs count as pending)
 
     def post(self, sub: Subscription | None, item: Any, key: str, local: bool = False) -> None:
         """Called on a Zenoh thread; never blocks, never raises. ``local``: ``item`` is a
@@ -348,6 +359,21 @@ class Mailbox:
         if inbox and not self._scheduled:
             self._scheduled = True
             self._loop.call_soon(self._drain)  # after whatever else is ready (the consumer, signals)
+
+    def accept_stream(self, sub: Subscription, items: list, dropped: int) -> None:
+        """A batch of a stream subscription (the loop's thread, :class:`minibus.stream.HandOver`):
+        each ``(payload, key)`` accepted as if posted; ``dropped`` samples its policy already
+        dropped on the reader thread are counted here."""
+        if dropped:
+            self._stats.dropped += dropped
+            if sub.policy is Policy.FIFO:
+                before = sub.overflows
+                sub.overflows += dropped
+                if sub.overflows.bit_length() > before.bit_length():  # past the 1st, 2nd, 4th, ... drop
+                    self._log.warning("queue_overflow", key=sub.key, maxsize=sub.maxsize, count=sub.overflows)
+        accept = self._accept
+        for item, key in items:
+            accept(sub, item, key)
 
     def post_local(self, sub: Subscription, msg: Any, key: str) -> None:
         """Hand over a message validated on publish by this process (the loop's thread)."""
@@ -414,10 +440,11 @@ class Mailbox:
 
     def pending(self) -> int:
         """Entries posted or queued and not yet delivered."""
-        return len(self._inbox) + len(self._queue)
+        return len(self._inbox) + len(self._queue) + sum(s.handover.pending() for s in self.streams)
 
     def close(self) -> None:
         self._closed = True
+        self.streams.clear()
         self._queue.clear()
         self._inbox.clear()
 
@@ -666,16 +693,22 @@ class Bus:
     # subscribe
     def subscribe(self, key: str, model: type[M], handler: Callable[[M], Any], *,
                   policy: Policy | str = Policy.FIFO, maxsize: int | None = None,
-                  with_key: bool = False) -> Subscription:
+                  with_key: bool = False, stream: bool = False) -> Subscription:
         """Deliver every valid ``model`` published on ``key`` to ``handler`` (sync or async).
 
         ``with_key=True`` calls ``handler(msg, key)``. Requires :meth:`start` first.
+        ``stream=True``: a stream subscription (:mod:`minibus.stream`): its own messages
+        in their order, not ordered against this bus's other subscriptions, read from a
+        Zenoh channel by a thread of its own (several times the throughput under a flood);
+        the same validation, policy and counters.
         """
         mailbox = self._require_started()
         sub = Subscription(self, key, model, handler, Policy(policy), maxsize or self.default_maxsize,
                            with_key=with_key)
         post = mailbox.post
         wildcard = "*" in key  # a wildcard: the sample's own key is part of the message
+        if stream:
+            return self._subscribe_stream(sub, mailbox, wildcard)
 
         def on_sample(sample: zenoh.Sample) -> None:
             payload = sample.payload
@@ -691,6 +724,29 @@ class Bus:
         else:
             sub.zenoh_sub = self.session.declare_subscriber(key, _inline(on_sample))
         self._subs.add(sub)
+        return sub
+
+    def _subscribe_stream(self, sub: Subscription, mailbox: Mailbox, wildcard: bool) -> Subscription:
+        from minibus.stream import ChannelReader, HandOver
+
+        key = sub.key
+
+        def convert(sample: zenoh.Sample) -> tuple:  # the reader thread
+            payload = sample.payload
+            cap = self.max_payload
+            # over the cap: not copied out of Zenoh, only its size crosses into the loop
+            item = payload.to_bytes() if cap is None or len(payload) <= cap else _Oversize(len(payload))
+            return item, str(sample.key_expr) if wildcard else key
+
+        sub.handover = HandOver(mailbox._loop, lambda items, dropped: mailbox.accept_stream(sub, items, dropped),
+                                latest=sub.policy is Policy.LATEST, room=lambda: sub.maxsize - sub.pending)
+        origin = zenoh.Locality.REMOTE if self.hub is not None else None
+        sub.reader = ChannelReader(self.session, key, convert, sub.handover.put, log=self.log,
+                                   name=f"{self.keys.robot_id}-stream", allowed_origin=origin)
+        if self.hub is not None:  # local publishers deliver themselves: Zenoh brings only remote samples
+            self.hub.add(sub)
+        self._subs.add(sub)
+        mailbox.streams.add(sub)
         return sub
 
     def subscribe_liveliness(self, key: str, handler: Callable[[str, bool], Any], *,
