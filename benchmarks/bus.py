@@ -1,12 +1,18 @@
 """Bus benchmark: raw zenoh-python against the typed minibus layer, peer-to-peer and routed.
 
-    python benchmarks/bus.py [--rounds 2000] [--messages 20000] [--json results.json]
+    python benchmarks/bus.py [--rounds 2000] [--blocks 10] [--messages 20000] [--runs 3] [--json results.json]
 
 Measures, in one run, for small messages (a ``Stimulus``, about 70 bytes of JSON):
 
-* ping-pong round-trip latency (p50, p99) over ``--rounds`` round trips after a warm-up;
+* ping-pong round-trip latency (p50, p99) over ``--rounds`` round trips of each kind after
+  a warm-up, raw and minibus on the same sessions and the same far child, alternating in
+  ``--blocks`` blocks (raw, minibus, raw, minibus, ...): the p50 ratio is the median of
+  the blocks' ratios, so both kinds are measured under the same load; the pooled p50s
+  are printed too;
 * one-way throughput: ``--messages`` messages sent as fast as possible, messages/s =
-  delivered / (last arrival - first send);
+  delivered / (last arrival - first send), for raw, ``minibus`` (an ordered subscription,
+  the default) and ``minibus stream`` (``subscribe(stream=True)``), ``--runs`` times in
+  turn; the median of the runs and of the per-run ratios to raw;
 
 through (a) raw zenoh-python (plain callbacks, ``threading.Event``, pre-encoded bytes) and
 (b) minibus ``Bus`` objects in asyncio loops (``Bus.publish`` serialises with pydantic,
@@ -44,6 +50,7 @@ from minibus.log import configure
 from minibus.schemas import Stimulus, Vocabulary
 
 PING, PONG, DATA = "mini/bench/stimulus/ping", "mini/bench/stimulus/pong", "mini/bench/stimulus/data"
+MPING, MPONG = "mini/bench/stimulus/mping", "mini/bench/stimulus/mpong"  # the minibus ping-pong beside the raw one
 VOCAB = Vocabulary(stimuli=frozenset({"lights_off", "broccoli", "water", "user"}))
 SETUP_TIMEOUT = 15.0  # s: child start, session open, route establishment
 RUN_TIMEOUT = 30.0  # s: one measurement
@@ -107,7 +114,7 @@ def far_main(kind: str, test: str, settings: dict, messages: int, conn) -> None:
         if kind == "raw":
             result = far_raw(session, test, messages, conn)
         else:
-            result = asyncio.run(far_minibus(session, test, messages, conn))
+            result = asyncio.run(far_minibus(session, kind, test, messages, conn))
         conn.send(("result", result))
     except Exception as exc:  # noqa: BLE001 - report, never hang the parent
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
@@ -146,14 +153,20 @@ def far_raw(session: zenoh.Session, test: str, messages: int, conn) -> dict:
     return {"received": state["n"], "last_ns": last, "dropped": 0, "rejected": 0}
 
 
-async def far_minibus(session: zenoh.Session, test: str, messages: int, conn) -> dict:
+async def far_minibus(session: zenoh.Session, kind: str, test: str, messages: int, conn) -> dict:
+    """``kind``: ``minibus`` (an ordered subscription), ``stream`` (``stream=True``) or
+    ``both`` (ping-pong only: the minibus ponger and, on the same session, the raw one)."""
     bus = Bus(session, "bench", VOCAB)
     await bus.start()
+    raw = []
     try:
         if test == "pingpong":
-            bus.subscribe(PING, Stimulus, lambda msg: bus.publish(PONG, msg), policy=Policy.FIFO)
+            if kind == "both":  # raw: as far_raw's ponger (zenoh-python's default callback)
+                pong = session.declare_publisher(PONG)
+                raw = [session.declare_subscriber(PING, lambda s: pong.put(s.payload.to_bytes())), pong]
+            bus.subscribe(MPING, Stimulus, lambda msg: bus.publish(MPONG, msg), policy=Policy.FIFO)
             conn.send(("ready",))
-            await asyncio.to_thread(conn.poll, RUN_TIMEOUT + SETUP_TIMEOUT)
+            await asyncio.to_thread(conn.poll, RUN_TIMEOUT * 4 + SETUP_TIMEOUT)
             return {"rejected": bus.stats.rejected, "dropped": bus.stats.dropped}
         state = {"n": 0, "last": 0, "order_ok": True, "prev": -1}
         done = asyncio.Event()
@@ -167,7 +180,7 @@ async def far_minibus(session: zenoh.Session, test: str, messages: int, conn) ->
             if state["n"] >= messages:
                 done.set()
 
-        bus.subscribe(DATA, Stimulus, on_data, policy=Policy.FIFO, maxsize=messages + 16)
+        bus.subscribe(DATA, Stimulus, on_data, policy=Policy.FIFO, maxsize=messages + 16, stream=kind == "stream")
         conn.send(("ready",))
         deadline = time.monotonic() + RUN_TIMEOUT
         while time.monotonic() < deadline and not idle(state["last"]):
@@ -180,6 +193,8 @@ async def far_minibus(session: zenoh.Session, test: str, messages: int, conn) ->
         return {"received": state["n"], "last_ns": last, "order_ok": state["order_ok"],
                 "dropped": bus.stats.dropped, "rejected": bus.stats.rejected}
     finally:
+        for entity in raw:
+            entity.undeclare()
         await bus.close()
 
 
@@ -227,77 +242,125 @@ def percentile(values: list[int], q: float) -> float:
     return ordered[min(len(ordered) - 1, int(q * len(ordered)))] / 1000.0  # ns -> us
 
 
-def near_raw_pingpong(session: zenoh.Session, rounds: int, warmup: int) -> list[int]:
-    payloads = [message(i).model_dump_json().encode() for i in range(warmup + rounds + 1)]
-    expected = [b""]
-    got = threading.Event()
+class RawPinger:
+    """The raw side of a ping-pong: pre-encoded bytes, a plain callback, ``threading.Event``."""
 
-    def on_pong(sample: zenoh.Sample) -> None:
-        if sample.payload.to_bytes() == expected[0]:
-            got.set()
+    def __init__(self, session: zenoh.Session, rounds: int, ping: str = PING, pong: str = PONG) -> None:
+        self.payloads = [message(i).model_dump_json().encode() for i in range(rounds + 1)]
+        self.expected = [b""]
+        self.got = threading.Event()
+        self.next = 1
 
-    sub = session.declare_subscriber(PONG, on_pong)
-    ping = session.declare_publisher(PING)
-    try:
-        # first contact: both routes (ping -> far, pong -> here) exist once one pong is back
-        expected[0] = payloads[0]
+        def on_pong(sample: zenoh.Sample) -> None:
+            if sample.payload.to_bytes() == self.expected[0]:
+                self.got.set()
+
+        self.sub = session.declare_subscriber(pong, on_pong)
+        self.ping = session.declare_publisher(ping)
+
+    def contact(self) -> None:
+        """First contact: both routes (ping -> far, pong -> here) exist once one pong is back."""
+        self.expected[0] = self.payloads[0]
         deadline = time.monotonic() + SETUP_TIMEOUT
         while True:
-            ping.put(payloads[0])
-            if got.wait(0.05):
-                break
+            self.ping.put(self.payloads[0])
+            if self.got.wait(0.05):
+                return
             if time.monotonic() > deadline:
                 raise TimeoutError("raw ping-pong: no first pong")
+
+    def block(self, rounds: int) -> list[int]:
         rtts = []
-        for i in range(1, warmup + rounds + 1):
-            got.clear()
-            expected[0] = payloads[i]
+        for _ in range(rounds):
+            i, self.next = self.next, self.next + 1
+            self.got.clear()
+            self.expected[0] = self.payloads[i]
             t0 = time.perf_counter_ns()
-            ping.put(payloads[i])
-            if not got.wait(5.0):
+            self.ping.put(self.payloads[i])
+            if not self.got.wait(5.0):
                 raise TimeoutError(f"raw ping-pong: round {i} lost")
-            if i > warmup:
-                rtts.append(time.perf_counter_ns() - t0)
+            rtts.append(time.perf_counter_ns() - t0)
         return rtts
-    finally:
-        ping.undeclare()
-        sub.undeclare()
+
+    def close(self) -> None:
+        self.ping.undeclare()
+        self.sub.undeclare()
 
 
-async def near_minibus_pingpong(session: zenoh.Session, rounds: int, warmup: int) -> list[int]:
-    bus = Bus(session, "bench", VOCAB)
-    await bus.start()
-    loop = asyncio.get_running_loop()
-    state: dict[str, Any] = {"step": -1, "fut": None}
-
-    def on_pong(msg: Stimulus) -> None:
-        fut = state["fut"]
-        if msg.step == state["step"] and fut is not None and not fut.done():
-            fut.set_result(None)
-
-    bus.subscribe(PONG, Stimulus, on_pong, policy=Policy.FIFO)
+def near_raw_pingpong(session: zenoh.Session, rounds: int, warmup: int) -> list[int]:
+    """``rounds`` raw round trips after ``warmup`` (the far side: ``Far("raw", "pingpong")``)."""
+    pinger = RawPinger(session, warmup + rounds)
     try:
-        msgs = [message(i) for i in range(warmup + rounds + 1)]
+        pinger.contact()
+        pinger.block(warmup)
+        return pinger.block(rounds)
+    finally:
+        pinger.close()
+
+
+class MinibusPinger:
+    """The minibus side of a ping-pong: a ``Bus`` publishes, a FIFO subscription validates."""
+
+    def __init__(self, bus: Bus, rounds: int, ping: str = MPING, pong: str = MPONG) -> None:
+        self.bus, self.ping = bus, ping
+        self.msgs = [message(i) for i in range(rounds + 1)]
+        self.loop = asyncio.get_running_loop()
+        self.step, self.fut = -1, None
+        self.next = 1
+
+        def on_pong(msg: Stimulus) -> None:
+            fut = self.fut
+            if msg.step == self.step and fut is not None and not fut.done():
+                fut.set_result(None)
+
+        bus.subscribe(pong, Stimulus, on_pong, policy=Policy.FIFO)
+
+    async def contact(self) -> None:
         async with asyncio.timeout(SETUP_TIMEOUT):
-            state["step"] = 0
+            self.step = 0
             while True:
-                state["fut"] = loop.create_future()
-                bus.publish(PING, msgs[0])
-                done, _ = await asyncio.wait([state["fut"]], timeout=0.05)
+                self.fut = self.loop.create_future()
+                self.bus.publish(self.ping, self.msgs[0])
+                done, _ = await asyncio.wait([self.fut], timeout=0.05)
                 if done:
-                    break
+                    return
+
+    async def block(self, rounds: int) -> list[int]:
         rtts = []
         async with asyncio.timeout(RUN_TIMEOUT):
-            for i in range(1, warmup + rounds + 1):
-                state["step"] = i
-                fut = state["fut"] = loop.create_future()
+            for _ in range(rounds):
+                i, self.next = self.next, self.next + 1
+                self.step = i
+                fut = self.fut = self.loop.create_future()
                 t0 = time.perf_counter_ns()
-                bus.publish(PING, msgs[i])
+                self.bus.publish(self.ping, self.msgs[i])
                 await fut
-                if i > warmup:
-                    rtts.append(time.perf_counter_ns() - t0)
+                rtts.append(time.perf_counter_ns() - t0)
         return rtts
+
+
+async def near_interleaved_pingpong(session: zenoh.Session, blocks: int, block_rounds: int,
+                                    warmup: int) -> tuple[list[list[int]], list[list[int]]]:
+    """Raw and minibus ping-pong on the same session and the same far child, interleaved
+    (warm-up of both, then ``blocks`` times: a raw block, a minibus block, each of
+    ``block_rounds`` round trips): both see the same load. Returns the blocks' RTTs."""
+    raw = RawPinger(session, warmup + blocks * block_rounds)
+    bus = Bus(session, "bench", VOCAB)
+    await bus.start()
+    raw_blocks: list[list[int]] = []
+    mb_blocks: list[list[int]] = []
+    try:
+        mb = MinibusPinger(bus, warmup + blocks * block_rounds)
+        raw.contact()
+        await mb.contact()
+        raw.block(warmup)
+        await mb.block(warmup)
+        for _ in range(blocks):
+            raw_blocks.append(raw.block(block_rounds))  # the loop waits meanwhile: nothing else runs
+            mb_blocks.append(await mb.block(block_rounds))
+        return raw_blocks, mb_blocks
     finally:
+        raw.close()
         await bus.close()
 
 
@@ -326,48 +389,76 @@ async def near_minibus_blast(session: zenoh.Session, messages: int) -> int:
         await bus.close()
 
 
-def run_case(kind: str, topology: str, rounds: int, warmup: int, messages: int) -> dict:
+#: the throughput cases: who receives (the far child's kind), who publishes
+THROUGHPUT = {"raw": "raw", "minibus": "minibus", "minibus stream": "stream"}
+
+
+def throughput_once(case: str, topology: str, port: int, messages: int) -> dict:
+    far = Far(THROUGHPUT[case], "throughput", settings_for(topology, "far", port), messages)
+    session = open_session(settings_for(topology, "near", port))
+    try:
+        wait_matched(session, DATA)
+        if case == "raw":
+            t0 = near_raw_blast(session, messages)
+        else:
+            t0 = asyncio.run(near_minibus_blast(session, messages))
+        got = far.finish()
+    finally:
+        session.close()
+    elapsed = (got["last_ns"] - t0) / 1e9
+    return {"received": got["received"], "elapsed_s": elapsed,
+            "msgs_per_s": got["received"] / elapsed if elapsed > 0 else 0.0,
+            "lost": messages - got["received"], "dropped": got.get("dropped", 0),
+            "rejected": got.get("rejected", 0), "order_ok": got.get("order_ok", True)}
+
+
+def run_topology(topology: str, rounds: int, blocks: int, warmup: int, messages: int, runs: int) -> dict:
+    """Every case of one topology on one router (or one listening child): the interleaved
+    ping-pong, then ``runs`` rounds of the three throughput cases, one after the other."""
     port = free_port()
     router = None
     if topology == "router":
         router = open_session(BusSettings(mode="embedded", endpoint=f"tcp/127.0.0.1:{port}"), "router")
-    result: dict[str, Any] = {"kind": kind, "topology": topology}
+    out: dict[str, Any] = {}
     try:
-        # ping-pong
-        far = Far(kind, "pingpong", settings_for(topology, "far", port), messages)
+        block_rounds = max(1, rounds // blocks)
+        far = Far("both", "pingpong", settings_for(topology, "far", port), messages)
         session = open_session(settings_for(topology, "near", port))
         try:
-            if kind == "raw":
-                rtts = near_raw_pingpong(session, rounds, warmup)
-            else:
-                rtts = asyncio.run(near_minibus_pingpong(session, rounds, warmup))
+            raw_blocks, mb_blocks = asyncio.run(near_interleaved_pingpong(session, blocks, block_rounds, warmup))
         finally:
             session.close()
             far_stats = far.finish()
-        result.update(rounds=len(rtts), p50_us=percentile(rtts, 0.50), p99_us=percentile(rtts, 0.99),
-                      mean_us=statistics.fmean(rtts) / 1000.0,
-                      pingpong_rejected=far_stats.get("rejected", 0), pingpong_dropped=far_stats.get("dropped", 0))
-        # throughput
-        far = Far(kind, "throughput", settings_for(topology, "far", port), messages)
-        session = open_session(settings_for(topology, "near", port))
-        try:
-            wait_matched(session, DATA)
-            if kind == "raw":
-                t0 = near_raw_blast(session, messages)
-            else:
-                t0 = asyncio.run(near_minibus_blast(session, messages))
-            got = far.finish()
-        finally:
-            session.close()
-        elapsed = (got["last_ns"] - t0) / 1e9
-        result.update(messages=messages, received=got["received"], elapsed_s=elapsed,
-                      msgs_per_s=got["received"] / elapsed if elapsed > 0 else 0.0,
-                      lost=messages - got["received"], dropped=got.get("dropped", 0),
-                      rejected=got.get("rejected", 0), order_ok=got.get("order_ok", True))
+        block_ratios = [percentile(m, 0.5) / percentile(r, 0.5) for r, m in zip(raw_blocks, mb_blocks)]
+        for kind, rtt_blocks in (("raw", raw_blocks), ("minibus", mb_blocks)):
+            rtts = [x for b in rtt_blocks for x in b]
+            out[kind] = {"kind": kind, "topology": topology, "rounds": len(rtts), "blocks": blocks,
+                         "p50_us": percentile(rtts, 0.50), "p99_us": percentile(rtts, 0.99),
+                         "mean_us": statistics.fmean(rtts) / 1000.0,
+                         "block_p50_us": [percentile(b, 0.5) for b in rtt_blocks]}
+        out["minibus"].update(block_ratios=block_ratios, p50_ratio=statistics.median(block_ratios),
+                              pingpong_rejected=far_stats.get("rejected", 0),
+                              pingpong_dropped=far_stats.get("dropped", 0))
+        out["minibus stream"] = {"kind": "minibus stream", "topology": topology}
+        per_run: dict[str, list[dict]] = {case: [] for case in THROUGHPUT}
+        for _ in range(runs):
+            for case in THROUGHPUT:  # raw, ordered, stream, raw, ordered, stream, ...
+                per_run[case].append(throughput_once(case, topology, port, messages))
+        for case, results in per_run.items():
+            rates = [r["msgs_per_s"] for r in results]
+            out[case].update(messages=messages, runs=runs, msgs_per_s=statistics.median(rates), run_msgs_per_s=rates,
+                             received=sum(r["received"] for r in results), lost=sum(r["lost"] for r in results),
+                             dropped=sum(r["dropped"] for r in results), rejected=sum(r["rejected"] for r in results),
+                             order_ok=all(r["order_ok"] for r in results))
+        for case in ("minibus", "minibus stream"):
+            ratios = [m["msgs_per_s"] / r["msgs_per_s"] if r["msgs_per_s"] else 0.0
+                      for r, m in zip(per_run["raw"], per_run[case])]
+            out[case]["throughput_ratio"] = statistics.median(ratios)
+            out[case]["run_throughput_ratios"] = ratios
     finally:
         if router is not None:
             router.close()
-    return result
+    return out
 
 
 def machine() -> dict:
@@ -385,45 +476,69 @@ def machine() -> dict:
             "platform": platform.platform()}
 
 
+def load_average() -> str:
+    try:
+        return " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        return "unknown"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--rounds", type=int, default=2000, help="measured ping-pong round trips (default 2000)")
+    p.add_argument("--rounds", type=int, default=2000, help="measured ping-pong round trips of each kind (default 2000)")
+    p.add_argument("--blocks", type=int, default=10,
+                   help="raw and minibus ping-pong alternate in this many blocks (default 10)")
     p.add_argument("--warmup", type=int, default=200, help="ping-pong warm-up round trips (default 200)")
-    p.add_argument("--messages", type=int, default=20000, help="messages of the throughput test (default 20000)")
+    p.add_argument("--messages", type=int, default=20000, help="messages of each throughput run (default 20000)")
+    p.add_argument("--runs", type=int, default=3, help="throughput runs of each case, interleaved (default 3)")
     p.add_argument("--json", metavar="PATH", default=None, help="also write the results as JSON")
     args = p.parse_args(argv)
-    if args.rounds < 1 or args.messages < 1 or args.warmup < 0:
-        p.error("--rounds and --messages must be positive, --warmup non-negative")
+    if args.rounds < 1 or args.messages < 1 or args.warmup < 0 or args.blocks < 1 or args.runs < 1:
+        p.error("--rounds, --blocks, --runs and --messages must be positive, --warmup non-negative")
     configure("error")
     started = time.monotonic()
-    results = {}
+    load_before = load_average()
+    results: dict[tuple[str, str], dict] = {}
     for topology in ("peer", "router"):
-        for kind in ("raw", "minibus"):
-            print(f"running {kind} / {topology} ...", file=sys.stderr, flush=True)
-            results[(kind, topology)] = run_case(kind, topology, args.rounds, args.warmup, args.messages)
+        print(f"running {topology}: ping-pong raw/minibus interleaved, then throughput "
+              f"raw / minibus / minibus stream x{args.runs} ...", file=sys.stderr, flush=True)
+        for case, r in run_topology(topology, args.rounds, args.blocks, args.warmup, args.messages,
+                                    args.runs).items():
+            results[(case, topology)] = r
 
     info = machine()
+    info["load_average"] = {"start": load_before, "end": load_average()}
     print(f"\nmachine: {info['nproc']} cpus, {info['cpu']}, Python {info['python']}, "
-          f"zenoh {info['zenoh']}, pydantic {info['pydantic']}")
-    print(f"ping-pong: {args.rounds} rounds after {args.warmup} warm-up; throughput: {args.messages} messages\n")
-    head = f"{'case':<18}{'p50 us':>9}{'p99 us':>9}{'msgs/s':>11}{'lost':>6}{'dropped':>8}{'rejected':>9}"
+          f"zenoh {info['zenoh']}, pydantic {info['pydantic']}; load average {load_before} (start), "
+          f"{info['load_average']['end']} (end)")
+    rounds = results[("raw", "router")]["rounds"]
+    print(f"ping-pong: {rounds} rounds of each kind after {args.warmup} warm-up, raw and minibus alternating "
+          f"in {args.blocks} blocks on the same sessions (p50/p99 pooled); throughput: {args.messages} messages, "
+          f"median of {args.runs} interleaved runs")
+    print("minibus = ordered subscription (the default: order kept across a bus's subscriptions); "
+          "minibus stream = subscribe(stream=True) (own order only); both validate every message\n")
+    head = f"{'case':<24}{'p50 us':>9}{'p99 us':>9}{'msgs/s':>11}{'lost':>6}{'dropped':>8}{'rejected':>9}{'order':>7}"
     print(head)
     print("-" * len(head))
     for (kind, topology), r in results.items():
-        print(f"{kind + ' / ' + topology:<18}{r['p50_us']:>9.1f}{r['p99_us']:>9.1f}{r['msgs_per_s']:>11,.0f}"
-              f"{r['lost']:>6}{r['dropped']:>8}{r['rejected']:>9}")
+        p50 = f"{r['p50_us']:>9.1f}{r['p99_us']:>9.1f}" if "p50_us" in r else f"{'-':>9}{'-':>9}"
+        print(f"{kind + ' / ' + topology:<24}{p50}{r['msgs_per_s']:>11,.0f}"
+              f"{r['lost']:>6}{r['dropped']:>8}{r['rejected']:>9}{'ok' if r['order_ok'] else 'LOST':>7}")
     print()
     ratios = {}
     ok = True
     for topology in ("peer", "router"):
-        raw, mb = results[("raw", topology)], results[("minibus", topology)]
-        lat, thr = mb["p50_us"] / raw["p50_us"], mb["msgs_per_s"] / raw["msgs_per_s"]
-        ratios[topology] = {"p50_ratio": lat, "throughput_ratio": thr}
-        verdict_lat = "ok" if lat <= P50_TARGET else "MISSED"
-        verdict_thr = "ok" if thr >= THROUGHPUT_TARGET else "MISSED"
+        mb, st = results[("minibus", topology)], results[("minibus stream", topology)]
+        lat, thr, sthr = mb["p50_ratio"], mb["throughput_ratio"], st["throughput_ratio"]
+        ratios[topology] = {"p50_ratio": lat, "p50_block_ratios": mb["block_ratios"],
+                            "p50_pooled_ratio": mb["p50_us"] / results[("raw", topology)]["p50_us"],
+                            "throughput_ratio": thr, "stream_throughput_ratio": sthr}
+        verdict = lambda good: "ok" if good else "MISSED"  # noqa: E731
         ok &= lat <= P50_TARGET and thr >= THROUGHPUT_TARGET
-        print(f"minibus/raw {topology:<7} p50 x{lat:.2f} (target <= {P50_TARGET:g}: {verdict_lat})   "
-              f"throughput x{thr:.2f} (target >= {THROUGHPUT_TARGET:g}: {verdict_thr})")
+        print(f"minibus/raw {topology:<7} p50 x{lat:.2f} (median of {len(mb['block_ratios'])} block ratios, "
+              f"pooled x{ratios[topology]['p50_pooled_ratio']:.2f}; target <= {P50_TARGET:g}: "
+              f"{verdict(lat <= P50_TARGET)})   throughput ordered x{thr:.2f} (target >= {THROUGHPUT_TARGET:g}: "
+              f"{verdict(thr >= THROUGHPUT_TARGET)}), stream x{sthr:.2f} ({verdict(sthr >= THROUGHPUT_TARGET)})")
     print(f"\ntotal {time.monotonic() - started:.1f} s")
     if args.json:
         with open(args.json, "w") as fh:
