@@ -22,6 +22,17 @@ Threads
     sharing one session: ``minibus.inprocess``) is posted with ``call_soon``, without the
     self-pipe of ``call_soon_threadsafe``.
 
+    A *stream* subscription (``subscribe(..., stream=True)``, :mod:`minibus.stream`) is the
+    exception: its Zenoh subscriber is a bounded ``FifoChannel`` that a reader thread of
+    its own drains (blocked in ``recv()`` without the GIL), handing each batch to the loop
+    with one ``call_soon_threadsafe``; the loop validates every message as for any
+    subscription, and the policy applies already on the reader thread (a slow loop never
+    blocks Zenoh's receiving thread: newer samples beyond ``maxsize`` are dropped and
+    counted, ``latest`` keeps the newest). Its messages keep their own order, not their
+    order against the bus's other subscriptions: for a bus with one subscription
+    (``minibus echo``) or a high-rate stream, never for a stepped service. ``close()``
+    undeclares it and joins its thread (bounded).
+
 Publishing
     :meth:`Bus.publish` never blocks the loop: it hands the encoded message to the bus's
     sender thread (:class:`Sender`), which does the Zenoh ``put``s in order. Zenoh's
@@ -339,6 +350,10 @@ class Mailbox:
         self._inbox.append((sub, item, key, local))
         if self._scheduled:  # a drain is pending: it will take this entry too
             return
+        self._schedule()
+
+    def _schedule(self) -> None:
+        """Make sure a drain runs (the inbox got an entry and none was pending)."""
         self._scheduled = True
         try:
             if threading.get_ident() == self._thread:  # a publisher of this process's loop
@@ -705,17 +720,20 @@ class Bus:
         mailbox = self._require_started()
         sub = Subscription(self, key, model, handler, Policy(policy), maxsize or self.default_maxsize,
                            with_key=with_key)
-        post = mailbox.post
         wildcard = "*" in key  # a wildcard: the sample's own key is part of the message
         if stream:
             return self._subscribe_stream(sub, mailbox, wildcard)
 
-        def on_sample(sample: zenoh.Sample) -> None:
+        append = mailbox._inbox.append
+
+        def on_sample(sample: zenoh.Sample) -> None:  # Zenoh's thread: Mailbox.post, inlined
             payload = sample.payload
             cap = self.max_payload
             # over the cap: not copied out of Zenoh, only its size crosses into the loop
             item = payload.to_bytes() if cap is None or len(payload) <= cap else _Oversize(len(payload))
-            post(sub, item, str(sample.key_expr) if wildcard else key)
+            append((sub, item, str(sample.key_expr) if wildcard else key, False))
+            if not mailbox._scheduled:  # else the pending drain takes this entry too
+                mailbox._schedule()
 
         if self.hub is not None:  # local publishers deliver themselves: Zenoh brings only remote samples
             sub.zenoh_sub = self.session.declare_subscriber(key, _inline(on_sample),

@@ -1,9 +1,12 @@
 """The recorder: every message of a robot's bus into an MCAP file, never slowing the robot.
 
 It runs in its own process (``minibus record``, or the child ``minibus up --record``
-starts), on a client session of its own. The Zenoh callback only appends the sample to
-a queue (inline on the receiving thread, so arrival order is kept); a writer thread
-takes them in batches (every 50 ms) and encodes the file (:class:`minibus.recording.RecordingWriter`). The recorder never
+starts), on a client session of its own. Its one subscriber (``mini/<robot>/**``) is a
+Zenoh channel drained by a reader thread (:class:`minibus.stream.ChannelReader`: Zenoh's
+receiving thread never takes the GIL, the reader takes it once per batch), which appends
+the samples to a queue in arrival order (one subscriber, one channel: the order across
+keys that the step of every message rests on is Zenoh's arrival order, as before); a
+writer thread takes them in batches (every 50 ms) and encodes the file (:class:`minibus.recording.RecordingWriter`). The recorder never
 validates nor decodes a payload, apart from the clock's ticks (to know the step), so
 the robot's publishers are never held back by it. If the writer ever fell
 ``max_pending`` samples behind, newer samples would be dropped and counted (shown in the
@@ -56,23 +59,30 @@ class BusRecorder:
         self._queue: collections.deque = collections.deque()
         self._wake = threading.Event()
         self._stopping = False
-        self._sub = None
+        self._reader = None
         self._thread: threading.Thread | None = None
         self._shown = 0.0
         self.error: BaseException | None = None
 
-    def _on_sample(self, sample) -> None:  # a Zenoh thread: quick, never blocks
-        if len(self._queue) >= self.max_pending:
-            self.dropped += 1
-            return
-        self._queue.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(),
-                            sample.timestamp))
+    @staticmethod
+    def _convert(sample) -> tuple:  # the reader thread, as the sample is taken from Zenoh's channel
+        return str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(), sample.timestamp
+
+    def _take(self, batch: list) -> None:  # the reader thread: quick, never blocks
+        room = self.max_pending - len(self._queue)
+        if room < len(batch):
+            self.dropped += len(batch) - max(room, 0)
+            del batch[max(room, 0):]
+        self._queue.extend(batch)
 
     def start(self) -> None:
+        from minibus.log import get_logger
+        from minibus.stream import ChannelReader
+
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._thread.start()
-        self._sub = self.session.declare_subscriber(
-            f"mini/{self.robot_id}/**", zenoh.handlers.Callback(self._on_sample, indirect=False))
+        self._reader = ChannelReader(self.session, f"mini/{self.robot_id}/**", self._convert, self._take,
+                                     log=get_logger(robot_id=self.robot_id), name="recorder")
         # a round trip to the router: the subscription is in place when start returns
         list(self.session.liveliness().get(f"mini/{self.robot_id}/alive/__recorder_sync__", timeout=1.0))
 
@@ -118,12 +128,9 @@ class BusRecorder:
         self.stream.flush()
 
     def stop(self) -> None:
-        if self._sub is not None:
-            try:
-                self._sub.undeclare()
-            except Exception:  # noqa: BLE001 - the session is already gone
-                pass
-            self._sub = None
+        if self._reader is not None:  # undeclares; what Zenoh had delivered is queued first
+            self._reader.close(2.0)
+            self._reader = None
         self._stopping = True
         self._wake.set()
         if self._thread is not None:

@@ -113,7 +113,8 @@ async def _echo(args, settings, robot, vocab) -> int:
         if args.count is not None and seen >= args.count:
             done.set()
 
-    bus.subscribe(key, model, show, with_key=True)
+    # its only subscription: a stream (minibus.stream), in the order of its one Zenoh subscriber
+    bus.subscribe(key, model, show, with_key=True, stream=True)
     try:
         await asyncio.wait_for(done.wait(), args.timeout)
     except asyncio.TimeoutError:

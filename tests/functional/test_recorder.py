@@ -45,6 +45,37 @@ async def test_the_recorder_writes_every_key_of_its_robot_with_step_and_times(ro
     assert [m.log_ns for m in got] == sorted(m.log_ns for m in got)
 
 
+
+async def test_the_recorder_keeps_the_order_of_a_burst_across_keys_and_stop_ends_its_reader(router, tmp_path):
+    """The recorder's subscriber is a stream (a Zenoh channel and a reader thread): one
+    subscriber, so a burst across keys keeps its order (every message's step is right);
+    stop() undeclares it, records what had arrived and ends the reader thread."""
+    import threading
+
+    bus = await router.bus()
+    k = bus.keys
+    path = tmp_path / "burst.mcap"
+    writer = RecordingWriter(path, RunInfo(robot_id="mini"), config={"robot_id": "mini"})
+    rec = BusRecorder(router.session(), writer, "mini", selector("mini"))
+    await asyncio.to_thread(rec.start)
+    assert [t.name for t in threading.enumerate()].count("recorder-reader") == 1
+    steps = 300
+    for step in range(steps):  # 2,400 messages as fast as the bus sends them
+        bus.publish(k.clock_tick(0), _tick(step))
+        for action in ("eat", "drink", "play", "sleep", "walk", "rest", "look"):
+            bus.publish(k.dopamine(action), Dopamine(action=action, step=step, t=step, dopamine=0.0,
+                                                     expected_reward=0.0))
+    probe = await Recorder(bus, k.decision(), Decision).start()
+    bus.publish(k.decision(), Decision(step=steps, t=steps, action=None))
+    await probe.wait_for(1, timeout=10)
+    await asyncio.sleep(0.3)
+    await asyncio.to_thread(rec.stop)
+    assert "recorder-reader" not in [t.name for t in threading.enumerate()]
+    got = [m for m in open_recording(path).messages() if "/dopamine/" in m.key]
+    assert len(got) == steps * 7 and rec.dropped == 0
+    assert [json.loads(m.data)["step"] for m in got] == [m.step for m in got]  # each after its own tick
+    assert [m.step for m in got] == sorted(m.step for m in got)
+
 async def test_the_replay_service_publishes_a_steps_inputs_on_its_tick(router, tmp_path):
     from services.replay import ReplayInputs
 
