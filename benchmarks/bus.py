@@ -180,7 +180,8 @@ async def far_minibus(session: zenoh.Session, kind: str, test: str, messages: in
             if state["n"] >= messages:
                 done.set()
 
-        bus.subscribe(DATA, Stimulus, on_data, policy=Policy.FIFO, maxsize=messages + 16, stream=kind == "stream")
+        bus.subscribe(DATA, Stimulus, on_data, policy=Policy.FIFO, maxsize=messages + 16,
+                      **({"stream": True} if kind == "stream" else {}))  # a tree without streams runs the rest
         conn.send(("ready",))
         deadline = time.monotonic() + RUN_TIMEOUT
         while time.monotonic() < deadline and not idle(state["last"]):
@@ -412,7 +413,8 @@ def throughput_once(case: str, topology: str, port: int, messages: int) -> dict:
             "rejected": got.get("rejected", 0), "order_ok": got.get("order_ok", True)}
 
 
-def run_topology(topology: str, rounds: int, blocks: int, warmup: int, messages: int, runs: int) -> dict:
+def run_topology(topology: str, rounds: int, blocks: int, warmup: int, messages: int, runs: int,
+                 cases: tuple[str, ...] = tuple(THROUGHPUT)) -> dict:
     """Every case of one topology on one router (or one listening child): the interleaved
     ping-pong, then ``runs`` rounds of the three throughput cases, one after the other."""
     port = free_port()
@@ -439,10 +441,11 @@ def run_topology(topology: str, rounds: int, blocks: int, warmup: int, messages:
         out["minibus"].update(block_ratios=block_ratios, p50_ratio=statistics.median(block_ratios),
                               pingpong_rejected=far_stats.get("rejected", 0),
                               pingpong_dropped=far_stats.get("dropped", 0))
-        out["minibus stream"] = {"kind": "minibus stream", "topology": topology}
-        per_run: dict[str, list[dict]] = {case: [] for case in THROUGHPUT}
+        if "minibus stream" in cases:
+            out["minibus stream"] = {"kind": "minibus stream", "topology": topology}
+        per_run: dict[str, list[dict]] = {case: [] for case in cases}
         for _ in range(runs):
-            for case in THROUGHPUT:  # raw, ordered, stream, raw, ordered, stream, ...
+            for case in cases:  # raw, ordered, stream, raw, ordered, stream, ...
                 per_run[case].append(throughput_once(case, topology, port, messages))
         for case, results in per_run.items():
             rates = [r["msgs_per_s"] for r in results]
@@ -450,7 +453,7 @@ def run_topology(topology: str, rounds: int, blocks: int, warmup: int, messages:
                              received=sum(r["received"] for r in results), lost=sum(r["lost"] for r in results),
                              dropped=sum(r["dropped"] for r in results), rejected=sum(r["rejected"] for r in results),
                              order_ok=all(r["order_ok"] for r in results))
-        for case in ("minibus", "minibus stream"):
+        for case in cases[1:]:
             ratios = [m["msgs_per_s"] / r["msgs_per_s"] if r["msgs_per_s"] else 0.0
                       for r, m in zip(per_run["raw"], per_run[case])]
             out[case]["throughput_ratio"] = statistics.median(ratios)
@@ -492,7 +495,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--messages", type=int, default=20000, help="messages of each throughput run (default 20000)")
     p.add_argument("--runs", type=int, default=3, help="throughput runs of each case, interleaved (default 3)")
     p.add_argument("--json", metavar="PATH", default=None, help="also write the results as JSON")
+    p.add_argument("--no-stream", action="store_true",
+                   help="leave out the minibus stream case (a source tree without stream subscriptions)")
     args = p.parse_args(argv)
+    cases = tuple(c for c in THROUGHPUT if not (args.no_stream and c == "minibus stream"))
     if args.rounds < 1 or args.messages < 1 or args.warmup < 0 or args.blocks < 1 or args.runs < 1:
         p.error("--rounds, --blocks, --runs and --messages must be positive, --warmup non-negative")
     configure("error")
@@ -503,7 +509,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"running {topology}: ping-pong raw/minibus interleaved, then throughput "
               f"raw / minibus / minibus stream x{args.runs} ...", file=sys.stderr, flush=True)
         for case, r in run_topology(topology, args.rounds, args.blocks, args.warmup, args.messages,
-                                    args.runs).items():
+                                    args.runs, cases).items():
             results[(case, topology)] = r
 
     info = machine()
@@ -528,8 +534,9 @@ def main(argv: list[str] | None = None) -> int:
     ratios = {}
     ok = True
     for topology in ("peer", "router"):
-        mb, st = results[("minibus", topology)], results[("minibus stream", topology)]
-        lat, thr, sthr = mb["p50_ratio"], mb["throughput_ratio"], st["throughput_ratio"]
+        mb, st = results[("minibus", topology)], results.get(("minibus stream", topology))
+        lat, thr = mb["p50_ratio"], mb["throughput_ratio"]
+        sthr = st["throughput_ratio"] if st else float("nan")
         ratios[topology] = {"p50_ratio": lat, "p50_block_ratios": mb["block_ratios"],
                             "p50_pooled_ratio": mb["p50_us"] / results[("raw", topology)]["p50_us"],
                             "throughput_ratio": thr, "stream_throughput_ratio": sthr}
@@ -538,7 +545,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"minibus/raw {topology:<7} p50 x{lat:.2f} (median of {len(mb['block_ratios'])} block ratios, "
               f"pooled x{ratios[topology]['p50_pooled_ratio']:.2f}; target <= {P50_TARGET:g}: "
               f"{verdict(lat <= P50_TARGET)})   throughput ordered x{thr:.2f} (target >= {THROUGHPUT_TARGET:g}: "
-              f"{verdict(thr >= THROUGHPUT_TARGET)}), stream x{sthr:.2f} ({verdict(sthr >= THROUGHPUT_TARGET)})")
+              f"{verdict(thr >= THROUGHPUT_TARGET)})" +
+              (f", stream x{sthr:.2f} ({verdict(sthr >= THROUGHPUT_TARGET)})" if st else ", stream not run"))
     print(f"\ntotal {time.monotonic() - started:.1f} s")
     if args.json:
         with open(args.json, "w") as fh:
