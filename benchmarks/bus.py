@@ -377,17 +377,19 @@ def near_raw_blast(session: zenoh.Session, messages: int) -> int:
         pub.undeclare()
 
 
-async def near_minibus_blast(session: zenoh.Session, messages: int) -> int:
+async def near_minibus_blast(session: zenoh.Session, messages: int) -> tuple[int, int]:
+    """``(t0, t_sent)``: before the first publish, and once the bus's sender thread has put
+    the last one (``close`` flushes it): the publisher's own rate, a ceiling of the case."""
     bus = Bus(session, "bench", VOCAB)
     await bus.start()
+    msgs = [message(i) for i in range(messages)]
+    t0 = time.perf_counter_ns()
     try:
-        msgs = [message(i) for i in range(messages)]
-        t0 = time.perf_counter_ns()
         for m in msgs:
             bus.publish(DATA, m)
-        return t0
     finally:
         await bus.close()
+    return t0, time.perf_counter_ns()
 
 
 #: the throughput cases: who receives (the far child's kind), who publishes
@@ -401,14 +403,16 @@ def throughput_once(case: str, topology: str, port: int, messages: int) -> dict:
         wait_matched(session, DATA)
         if case == "raw":
             t0 = near_raw_blast(session, messages)
+            t_sent = time.perf_counter_ns()
         else:
-            t0 = asyncio.run(near_minibus_blast(session, messages))
+            t0, t_sent = asyncio.run(near_minibus_blast(session, messages))
         got = far.finish()
     finally:
         session.close()
     elapsed = (got["last_ns"] - t0) / 1e9
     return {"received": got["received"], "elapsed_s": elapsed,
             "msgs_per_s": got["received"] / elapsed if elapsed > 0 else 0.0,
+            "sent_per_s": messages / ((t_sent - t0) / 1e9),
             "lost": messages - got["received"], "dropped": got.get("dropped", 0),
             "rejected": got.get("rejected", 0), "order_ok": got.get("order_ok", True)}
 
@@ -450,6 +454,7 @@ def run_topology(topology: str, rounds: int, blocks: int, warmup: int, messages:
         for case, results in per_run.items():
             rates = [r["msgs_per_s"] for r in results]
             out[case].update(messages=messages, runs=runs, msgs_per_s=statistics.median(rates), run_msgs_per_s=rates,
+                             sent_per_s=statistics.median(r["sent_per_s"] for r in results),
                              received=sum(r["received"] for r in results), lost=sum(r["lost"] for r in results),
                              dropped=sum(r["dropped"] for r in results), rejected=sum(r["rejected"] for r in results),
                              order_ok=all(r["order_ok"] for r in results))
@@ -523,14 +528,17 @@ def main(argv: list[str] | None = None) -> int:
           f"median of {args.runs} interleaved runs")
     print("minibus = ordered subscription (the default: order kept across a bus's subscriptions); "
           "minibus stream = subscribe(stream=True) (own order only); both validate every message\n")
-    head = f"{'case':<24}{'p50 us':>9}{'p99 us':>9}{'msgs/s':>11}{'lost':>6}{'dropped':>8}{'rejected':>9}{'order':>7}"
+    head = (f"{'case':<24}{'p50 us':>9}{'p99 us':>9}{'msgs/s':>11}{'lost':>6}{'dropped':>8}{'rejected':>9}"
+            f"{'order':>7}{'sent/s':>11}")
     print(head)
     print("-" * len(head))
     for (kind, topology), r in results.items():
         p50 = f"{r['p50_us']:>9.1f}{r['p99_us']:>9.1f}" if "p50_us" in r else f"{'-':>9}{'-':>9}"
         print(f"{kind + ' / ' + topology:<24}{p50}{r['msgs_per_s']:>11,.0f}"
-              f"{r['lost']:>6}{r['dropped']:>8}{r['rejected']:>9}{'ok' if r['order_ok'] else 'LOST':>7}")
-    print()
+              f"{r['lost']:>6}{r['dropped']:>8}{r['rejected']:>9}{'ok' if r['order_ok'] else 'LOST':>7}"
+              f"{r['sent_per_s']:>11,.0f}")
+    print("(sent/s: the publisher alone, first put to last put handed to Zenoh: Bus.publish and its sender "
+          "thread for both minibus cases, a ceiling of their msgs/s)\n")
     ratios = {}
     ok = True
     for topology in ("peer", "router"):
