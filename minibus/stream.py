@@ -117,7 +117,7 @@ class ChannelReader:
     gets, a list of at most :data:`CHANNEL` of them in arrival order. ``close(timeout)``
     undeclares the subscriber and joins the thread (bounded). The thread never raises: an
     unexpected error is logged (``stream_reader_failed``), kept in :attr:`error`, and
-    ends it.
+    ends it, undeclaring the subscriber (a channel left undrained would block Zenoh).
     """
 
     def __init__(self, session: zenoh.Session, key: str, convert: Callable[[Any], Any],
@@ -125,6 +125,7 @@ class ChannelReader:
                  allowed_origin: Any = None, capacity: int = CHANNEL) -> None:
         self.key, self._convert, self._deliver, self._log = key, convert, deliver, log
         self.error: BaseException | None = None
+        self._lock = threading.Lock()
         kwargs = {} if allowed_origin is None else {"allowed_origin": allowed_origin}
         self._sub = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity), **kwargs)
         self._handler = self._sub.handler  # read this, not the subscriber (see the module docstring)
@@ -157,9 +158,19 @@ class ChannelReader:
                     return
         except BaseException as exc:  # noqa: BLE001 - a thread must not raise into nowhere
             self.error = exc
+            self._undeclare()  # a channel nobody drains would fill and block the session's receiving thread
             try:
                 self._log.error("stream_reader_failed", key=self.key, error=f"{type(exc).__name__}: {exc}")
             except Exception:  # noqa: BLE001 - the log itself is gone (interpreter exit)
+                pass
+
+    def _undeclare(self) -> None:
+        with self._lock:
+            sub, self._sub = self._sub, None
+        if sub is not None:
+            try:
+                sub.undeclare()
+            except Exception:  # noqa: BLE001 - already gone with the session
                 pass
 
     @property
@@ -168,12 +179,7 @@ class ChannelReader:
 
     def close(self, timeout: float = 1.0) -> bool:
         """Undeclare and join; ``False`` if the thread did not end within ``timeout``."""
-        sub, self._sub = self._sub, None
-        if sub is not None:
-            try:
-                sub.undeclare()
-            except Exception:  # noqa: BLE001 - already gone with the session
-                pass
+        self._undeclare()
         if self._thread is not threading.current_thread():
             self._thread.join(timeout)
         ended = not self._thread.is_alive()

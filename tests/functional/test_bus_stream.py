@@ -193,12 +193,22 @@ async def test_a_failing_reader_is_logged_and_ends_without_raising(router):
             def warning(self, event, **kw):
                 logs.append((event, kw))
 
-        reader = stream_mod.ChannelReader(receiver.session, f"{receiver.keys.prefix}/r", broken, lambda b: None,
-                                          log=Log(), name="test")
+        key, marker_key = f"{receiver.keys.prefix}/r", f"{receiver.keys.prefix}/marker"
+        reader = stream_mod.ChannelReader(receiver.session, key, broken, lambda b: None, log=Log(), name="test")
+        marker = threading.Event()
+        msub = receiver.session.declare_subscriber(marker_key, zenoh.handlers.Callback(lambda s: marker.set(),
+                                                                                         indirect=False))
+        session, pub = raw_publisher(router, key)
         await sync(receiver)
-        time.sleep(0.1)
-        router.session().put(f"{receiver.keys.prefix}/r", b"1")
+        time.sleep(0.2)
+        pub.put(b"1")
         await wait_until(lambda: not reader.alive, 5, "the reader to end")
+        # its subscriber is gone with it: more than the channel holds cannot block Zenoh's thread
+        for _ in range(3 * stream_mod.CHANNEL):
+            pub.put(b"2")
+        session.put(marker_key, b"after")
+        assert marker.wait(10), "Zenoh's receiving thread blocked by a dead reader's channel"
+        msub.undeclare()
         assert reader.close() is True
     finally:
         threading.excepthook = old
