@@ -79,6 +79,7 @@ from minibus.errors import UserError
 from minibus.keys import Keys
 from minibus.log import get_logger
 from minibus.schemas import Message, Vocabulary
+from minibus.stream import ChannelReader, HandOver
 
 M = TypeVar("M", bound=Message)
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -745,8 +746,6 @@ class Bus:
         return sub
 
     def _subscribe_stream(self, sub: Subscription, mailbox: Mailbox, wildcard: bool) -> Subscription:
-        from minibus.stream import ChannelReader, HandOver
-
         key = sub.key
 
         def convert(sample: zenoh.Sample) -> tuple:  # the reader thread
