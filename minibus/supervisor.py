@@ -26,9 +26,12 @@ groups it runs; ``clock``: whether the clock runs there), joined through one rou
 clock of the part that has it waits for the stepped services of every part.
 
 The supervisor hosts the embedded Zenoh router (bus mode ``embedded``) and runs the
-clock in its own process, on a client session of its own (the router's threads only
-route, never wait for Python): in simulation mode the run ends when the clock has done
-its steps.
+clock in its own process, on the router's own session (every tick and acknowledgement
+one TCP hop shorter than through a client session; its subscribers' callbacks only hand
+samples over, and its puts go through the bus's sender thread, so a stalled child never
+freezes the supervisor). With ``bus.security`` it keeps a client session of its own,
+the identity the router's access control is written for. In simulation mode the run
+ends when the clock has done its steps.
 """
 
 from __future__ import annotations
@@ -111,8 +114,8 @@ class Supervisor:
         self.log = get_logger(service="supervisor", robot_id=config.robot_id)
         self.error: str | None = None
         self.exit_code = 0
-        self.router = None  # the embedded router's session: routing only, no Python callbacks
-        self.session = None  # the supervisor's own client session (clock, summary)
+        self.router = None  # the embedded router's session
+        self.session = None  # the clock's and summary's: the router's, or (bus.security) a client one
         self.bus: Bus | None = None
         self.clock: Clock | None = None
         self._stop = asyncio.Event()
@@ -255,7 +258,14 @@ class Supervisor:
         if bus_settings.mode == "embedded":
             self.router = open_session(bus_settings, "router")
         try:
-            self.session = open_session(bus_settings, identity=SUPERVISOR)
+            if self.router is not None and bus_settings.security is None:
+                # the router's own session: every tick and acknowledgement one TCP hop
+                # shorter; the puts still go through the bus's sender thread, so a stalled
+                # child never freezes this loop. With bus.security the supervisor keeps a
+                # client session of its own: the router's ACL is written for its identity.
+                self.session = self.router
+            else:
+                self.session = open_session(bus_settings, identity=SUPERVISOR)
             self.bus = Bus(self.session, self.config.robot_id, self.vocabulary, log=self.log)
             trust = self.config.trust
             self.bus.max_payload = trust.max_payload  # the summary's traces: steps near the clock's
@@ -295,7 +305,7 @@ class Supervisor:
             await asyncio.to_thread(self._stop_children)
             if self.bus is not None:
                 await self.bus.close()
-            if self.session is not None:
+            if self.session is not None and self.session is not self.router:
                 self.session.close()
             if self.router is not None:
                 self.router.close()

@@ -1,0 +1,71 @@
+"""The supervisor's bus and clock on the embedded router's own session (no client
+session of its own, one TCP hop less for every tick and acknowledgement): it still hears
+its children's health, answers ``minibus list`` and stops its children."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+
+from minibus.bus import Bus, BusSettings, open_session
+from minibus.cli.list import survey_all
+from minibus.config import parse_runtime, vocabulary_of
+from minibus.supervisor import Supervisor
+from minibus.testing import free_port, wait_until
+
+
+def demo(port: int) -> dict:
+    return {
+        "robot_id": "suptest",
+        "bus": {"mode": "embedded", "endpoint": f"tcp/127.0.0.1:{port}"},
+        "supervisor": {"health_period": 0.2, "stop_grace": 3, "watchdog": 0},
+        "clock": {"dt": 1.0},
+        "services": [
+            {"name": "talker", "class": "minibus.demo:Talker", "stepped": True},
+            {"name": "listener", "class": "minibus.demo:Listener", "stepped": True},
+        ],
+    }
+
+
+@pytest.mark.async_timeout(60)
+async def test_supervisor_on_the_router_session_hears_health_serves_list_and_stops_children():
+    port = free_port()
+    raw = demo(port)
+    config, vocabulary = parse_runtime(raw), vocabulary_of(raw)
+    seen: dict = {}
+
+    async def started(sup: Supervisor) -> None:
+        try:
+            seen["on_router"] = sup.session is sup.router and sup.router is not None
+            # the children's heartbeats reach the supervisor's subscriber on the router session
+            await wait_until(lambda: all(c.state == "running" for c in sup.children), 30, "children running")
+            # `minibus list` from another session: the supervisor's queryable answers
+            bus = Bus(open_session(BusSettings(mode="client", connect=[f"tcp/127.0.0.1:{port}"])), "suptest",
+                      vocabulary, owns_session=True)
+            await bus.start()
+            try:
+                async def listed() -> bool:
+                    rows, sups = await survey_all(bus, 1.0)
+                    seen["rows"], seen["sups"] = rows, sups
+                    return bool(sups) and {"talker", "listener", "clock"} <= {r["service"] for r in rows}
+                deadline = asyncio.get_running_loop().time() + 20
+                while not await listed():
+                    assert asyncio.get_running_loop().time() < deadline, seen
+                    await asyncio.sleep(0.2)
+            finally:
+                await bus.close()
+            seen["procs"] = [c.process for c in sup.children]
+        finally:
+            sup.request_stop()
+
+    sup = Supervisor(config, raw, vocabulary, period=0.2, on_started=started)
+    code = await sup.run()
+    assert code == 0, sup.error
+    assert seen["on_router"]
+    (status,) = seen["sups"]
+    assert {g: s.state for g, s in status.groups.items()} == {"talker": "running", "listener": "running"}
+    assert all(r.get("pid") for r in seen["rows"] if r["service"] in ("talker", "listener"))
+    assert all(p.exitcode is not None for p in seen["procs"])  # every child stopped
+    assert sup.router is not None and sup.router.is_closed()
+
