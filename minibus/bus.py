@@ -532,7 +532,12 @@ class Bus:
     """
 
     def __init__(self, session: zenoh.Session, robot_id: str, vocabulary: Vocabulary | None = None,
-                 *, log=None, owns_session: bool = False, default_maxsize: int = 1024) -> None:
+                 *, log=None, owns_session: bool = False, default_maxsize: int = 1024,
+                 sender: "Sender | None" = None) -> None:
+        """``sender``: a :class:`Sender` shared with the other buses of one process's
+        session (``minibus.runner.serve_all``): their puts keep one order across the buses
+        (a group's one acknowledgement goes out after what each of them published), on one
+        thread instead of one each; the owner of a shared sender closes it."""
         self.session = session
         self.keys = Keys(robot_id)
         self.vocabulary = vocabulary or Vocabulary()
@@ -544,7 +549,8 @@ class Bus:
         self.owns_session = owns_session
         self.default_maxsize = default_maxsize
         self._publishers: dict[str, zenoh.Publisher] = {}
-        self._sender: Sender | None = None
+        self._sender: Sender | None = sender
+        self._owns_sender = sender is None
         self._subs: set[Subscription] = set()
         self._declared: list[Any] = []
         self._mailbox: Mailbox | None = None
@@ -579,7 +585,8 @@ class Bus:
         self._declared.clear()
         if self._sender is not None:  # what was published before close still goes out (bounded)
             await asyncio.to_thread(self._sender.flush, 2.0)
-            self._sender.close(0.5)
+            if self._owns_sender:
+                self._sender.close(0.5)
             self._sender = None
         for pub in self._publishers.values():
             try:

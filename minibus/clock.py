@@ -20,7 +20,9 @@ stepped services too (then starts without the missing ones), then starts a step 
 ``ack_timeout`` (and never past the step's period), then moves on: a dead service does
 not stop the robot. Tick ``n`` carries ``t = n * dt`` in both modes.
 
-Subscribes: ``clock/ack/*`` (``TickAck``), ``alive/*`` (liveliness).
+Subscribes: ``clock/ack/*`` (``TickAck``: one service's, or one for the services of a
+group process that finished the same phase together, ``service`` and ``also``; the clock
+still counts, and names when they are missing, services), ``alive/*`` (liveliness).
 Publishes: ``clock/tick/<phase>`` (``Tick``): a service hears only its own phase.
 State: the step counter. Failure: a service that never comes up is reported after
 ``startup_timeout`` and the clock stops (``finished`` is set with ``error``).
@@ -117,12 +119,16 @@ class Clock(Service):
         if ack.step != self.step:
             return
         names = self.phases.get(ack.phase)
-        if names is None or ack.service not in names:
+        if names is None:
             return
         got = self._acks.get((ack.step, ack.phase))
         if got is None:
             got = self._acks[(ack.step, ack.phase)] = set()
-        got.add(ack.service)
+        if ack.service in names:
+            got.add(ack.service)
+        for name in ack.also:  # a group's one acknowledgement for several of its services
+            if name in names:
+                got.add(name)
         self._ack_event.set()
         # sim: the last ack of a phase sends the next tick (only then can the phase be
         # complete: got holds acks of its names only, so it has at least as many)

@@ -19,7 +19,7 @@ import sys
 from typing import Any
 
 from minibus import imports
-from minibus.bus import Bus, BusSettings, open_session
+from minibus.bus import Bus, BusSettings, Sender, open_session
 from minibus.errors import ConfigError, UserError
 from minibus.log import configure, get_logger
 from minibus.schemas import Vocabulary
@@ -54,15 +54,17 @@ def build_service(spec: dict[str, Any]) -> Service:
 
 
 async def serve(service: Service, session=None, stop: asyncio.Event | None = None,
-                signals: bool = True) -> None:
-    """Run ``service`` on ``session`` (opened from its context if ``None``) until ``stop``."""
+                signals: bool = True, sender: Sender | None = None) -> None:
+    """Run ``service`` on ``session`` (opened from its context if ``None``) until ``stop``;
+    ``sender``: the publishing thread it shares with the other services of its process."""
     stop = stop or asyncio.Event()
     if signals:
         _stop_on_signals(stop)
     owns = session is None
     if owns:
         session = open_session(service.ctx.bus, identity=service.name)
-    bus = Bus(session, service.ctx.robot_id, service.ctx.vocabulary, log=service.log, owns_session=owns)
+    bus = Bus(session, service.ctx.robot_id, service.ctx.vocabulary, log=service.log, owns_session=owns,
+              sender=sender)
     try:
         await service.start(bus)
     except BaseException:  # a failed start must not leave subscriptions, tasks or a session behind
@@ -90,23 +92,102 @@ async def serve_all(services: list[Service]) -> None:
     share the process's Zenoh session, so a message for several of them crosses the
     network once. With ``bus.security`` each service opens a session of its own that
     presents its own identity: the router grants a service its rights, never its group's.
+
+    On the shared session the services also share one :class:`~minibus.bus.Sender` (one
+    publishing thread, one order for all their puts) and acknowledge the clock together
+    (:class:`GroupAcks`): the services of the group that finish the same phase of a step
+    in the same turn of the loop send one ``TickAck`` naming them all, after everything
+    each of them published; the clock still counts each service.
     """
     stop = asyncio.Event()
     _stop_on_signals(stop)
     secured = services[0].ctx.bus.security is not None
     session = None if secured else open_session(services[0].ctx.bus)
     try:
-        tasks = [asyncio.create_task(serve(s, session=session, stop=stop, signals=False), name=s.name)
-                 for s in services]
+        await serve_group(services, session, stop)
+    finally:
+        if session is not None:
+            session.close()
+
+
+async def serve_group(services: list[Service], session, stop: asyncio.Event) -> None:
+    """Run ``services`` until ``stop`` (or until one fails), on ``session`` shared by them
+    all (then with one sender and one acknowledgement per phase, see :func:`serve_all`),
+    or, when it is ``None``, each on a session of its own."""
+    sender = None
+    if session is not None and len(services) > 1:
+        sender = Sender(services[0].ctx.robot_id)
+        acks = GroupAcks(services)
+        for s in services:
+            s.group_acks = acks
+    try:
+        tasks = [asyncio.create_task(serve(s, session=session, stop=stop, signals=False, sender=sender),
+                                     name=s.name) for s in services]
         await asyncio.wait(tasks, return_when=asyncio.FIRST_EXCEPTION)
         stop.set()
         results = await asyncio.gather(*tasks, return_exceptions=True)
     finally:
-        if session is not None:
-            session.close()
+        if sender is not None:  # every bus has flushed it on its close (bounded)
+            sender.close(0.5)
     for r in results:
         if isinstance(r, BaseException):
             raise r
+
+
+class GroupAcks:
+    """The acknowledgements of the services of one process, sent as one per phase and step.
+
+    :meth:`add` (a service's :meth:`~minibus.service.Service.ack`) notes the service and
+    schedules one flush for the next turn of the loop; the flush publishes, per (step,
+    phase), a single ``TickAck`` from the first service that acknowledged, naming the
+    others in ``also`` (it waits :attr:`DEFER` s, at most :attr:`MAX_DEFER` times, while another
+    service of that phase has not had its tick yet or has messages queued: its sample is
+    taken from Zenoh a moment after its neighbours'). The services share one sender, so that acknowledgement goes out
+    after everything each of them published before acknowledging. A phase whose
+    services finish in different turns gets one acknowledgement per turn: the clock counts
+    services, never messages, so nothing is lost and a missing service is still named."""
+
+    MAX_DEFER = 4  #: times a flush waits at most for a member whose tick or message is still coming
+    DEFER = 0.0001  #: seconds of each wait
+
+    def __init__(self, services: list[Service]) -> None:
+        self.services = services
+        self._pending: dict[tuple[int, int], dict[str, Service]] = {}
+        self._scheduled = False
+        self._deferred = 0
+        self.sent = 0  #: acknowledgements published (tests, profiling)
+
+    def add(self, service: Service, step: int) -> None:
+        self._pending.setdefault((step, int(service.phase)), {}).setdefault(service.name, service)
+        if not self._scheduled:
+            self._scheduled = True
+            asyncio.get_running_loop().call_soon(self.flush)
+
+    def _coming(self, step: int, phase: int, done: dict[str, Service]) -> bool:
+        """Another stepped service of this phase has not acknowledged ``step`` yet and has
+        not had its tick yet, or has messages waiting: what starts or ends its step was
+        taken from Zenoh a moment after its neighbours' (each bus has its own subscriber)."""
+        return any(s.stepped and int(s.phase) == phase and s.name not in done and s.acked_step < step
+                   and s.bus is not None and (s.last_step < step or s.bus.pending()) for s in self.services)
+
+    def flush(self) -> None:
+        self._scheduled = False
+        if self._deferred < self.MAX_DEFER and any(self._coming(step, phase, done)
+                                                   for (step, phase), done in self._pending.items()):
+            # a little later (the loop waits in select, so the Zenoh thread gets the GIL and
+            # posts the neighbour's sample): its acknowledgement then goes with the others
+            self._deferred += 1
+            self._scheduled = True
+            asyncio.get_running_loop().call_later(self.DEFER, self.flush)
+            return
+        self._deferred = 0
+        pending, self._pending = self._pending, {}
+        for (step, _phase), group in pending.items():
+            first, *rest = group.values()
+            if first.bus is None or first.run_state == "stopping":  # its bus closes: nothing to publish on
+                continue
+            first.publish_ack(step, tuple(s.name for s in rest))
+            self.sent += 1
 
 
 def _die_with_parent() -> None:

@@ -180,6 +180,9 @@ class TickAck(Message):
     service: Name
     step: Step
     phase: int = Field(0, ge=0, le=99)
+    #: the other services of the same process that finished the same phase of the same
+    #: step: one acknowledgement for a group (minibus.runner.GroupAcks)
+    also: tuple[Name, ...] = Field((), max_length=64)
 
 
 # -- dopamine and decision --------------------------------------------------------------

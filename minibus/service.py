@@ -183,6 +183,9 @@ class Service:
         self._heartbeat: asyncio.Task | None = None
         self.exit_error: str | None = None  #: set by on_stop when the service's work was lost
         self._ack_key: str | None = None
+        #: set by the runner of a group process: this service's acknowledgements go out as
+        #: one with those of the group's other services that finish the same phase together
+        self.group_acks: Any = None
         self._pid: int | None = None
         self._host: str | None = None
 
@@ -327,12 +330,20 @@ class Service:
 
     def ack(self, step: int) -> None:
         """Tell the lock-step clock this service has finished its phase of ``step``."""
+        if self.group_acks is not None:  # one acknowledgement for the group's services (runner.GroupAcks)
+            self.group_acks.add(self, int(step))
+        else:
+            self.publish_ack(int(step))
+        if step > self.acked_step:
+            self.acked_step = step
+
+    def publish_ack(self, step: int, also: tuple[str, ...] = ()) -> None:
+        """Publish the acknowledgement of ``step`` for this service (and ``also`` those
+        services of its process that finished the same phase of it)."""
         if self._ack_key is None:
             self._ack_key = self.keys.clock_ack(self.name)
         # validated as it is built (pydantic-core: quicker than model_construct's Python)
-        self.bus.publish(self._ack_key, TickAck(service=self.name, step=int(step), phase=int(self.phase)))
-        if step > self.acked_step:
-            self.acked_step = step
+        self.bus.publish(self._ack_key, TickAck(service=self.name, step=step, phase=int(self.phase), also=also))
 
     def rng(self, salt: str = ""):
         """A numpy generator seeded by the run's seed, this service's name and ``salt``."""

@@ -9,8 +9,8 @@ Subscribes
     ``user/profile`` (latest), ``action/*/status`` (FIFO), ``stimulus/*`` (FIFO, real-time
     previews).
 Publishes
-    ``dopamine/<action>`` for every action and ``motivation`` every step (phase VALUE:
-    the arbiter's step starts when this motivation arrives);
+    ``motivation`` every step (phase VALUE: the arbiter's step starts when it arrives),
+    then ``dopamine/<action>`` for every action (telemetry for observers);
     in real time also a ``motivation`` preview as soon as a stimulus appears or goes.
 State
     The engine (learned gain vectors and running traces). Learned knowledge is saved
@@ -258,6 +258,10 @@ class DopamineService(Service):
         self.ended = np.zeros_like(self.ended)
         tel = self.engine.step(self.perceived, before, reduction=reduction, external=external,
                                beta=self.beta, ended=ended)
+        # the motivation first: the arbiter's step (and the phase's chain) waits for it,
+        # while the per-action telemetry only goes to observers (the run's summary, recorders)
+        self.last_motivation = self._motivation(self.perceived, state, False, tick.step, tick.t)
+        self.publish(self.keys.motivation(), self.last_motivation)
         situation = [d for d in self.deficit_names if d in state.active]
         for i, action in enumerate(self.actions):
             self.publish(self.keys.dopamine(action), Dopamine(
@@ -265,7 +269,5 @@ class DopamineService(Service):
                 dopamine=float(tel.dreg[i]), expected_reward=float(tel.v[i]), value=float(tel.V[i]),
                 reward_dopamine=float(tel.dvr[i]), pleasure=float(tel.p[i]), phi=float(tel.phi[i]),
                 live=bool(tel.live[i])))
-        self.last_motivation = self._motivation(self.perceived, state, False, tick.step, tick.t)
-        self.publish(self.keys.motivation(), self.last_motivation)
         if tick.step % self.params.checkpoint_every == self.params.checkpoint_every - 1:
             self.save()

@@ -1,0 +1,105 @@
+"""One acknowledgement per group process and phase (minibus.runner.serve_group): the
+services of a group on one session send one ``TickAck`` naming them all, after what each
+published; the lock-step clock still counts services, and names the one that never
+answered."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+from pydantic import BaseModel, ConfigDict
+
+from minibus.clock import Clock
+from minibus.runner import serve_group
+from minibus.schemas import Expression, Tick, TickAck
+from minibus.service import Service
+from minibus.testing import ServiceHarness, merged, wait_until
+
+
+class Params(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    mute_at: int | None = None  # never acknowledge this step
+
+
+class Member(Service):
+    """A stepped service that publishes an expression, then acknowledges (unless muted)."""
+
+    Params = Params
+    stepped = True
+    ack_after_tick = False
+
+    def publications(self) -> list[str]:
+        return [self.keys.expression()]
+
+    def on_tick(self, tick: Tick) -> None:
+        self.publish(self.keys.expression(), Expression(name=f"{self.name}_{tick.step}", source=self.name))
+        if tick.step != self.params.mute_at:
+            self.ack(tick.step)
+
+
+async def run_group(h: ServiceHarness, services: list[Service], stop: asyncio.Event) -> asyncio.Task:
+    session = h.router.session()
+    task = asyncio.create_task(serve_group(services, session, stop))
+    await wait_until(lambda: {s.name for s in services} <= h.alive, 5.0, "group alive", event=h._alive_changed)
+    return task
+
+
+def clock_of(h: ServiceHarness, steps: int, names: list[str], **params) -> Clock:
+    return Clock(h.context("clock", params={"mode": "sim", "dt": 1.0, "steps": steps, "wait_for": names, **params}))
+
+
+@pytest.mark.async_timeout(20)
+async def test_a_group_sends_one_acknowledgement_per_step_after_what_its_services_published(router):
+    steps = 6
+    async with ServiceHarness(router) as h:
+        acks = await h.record(h.keys.clock_ack("*"), TickAck)
+        exprs = await h.record(h.keys.expression(), Expression)
+        stop = asyncio.Event()
+        group = [Member(h.context(n)) for n in ("a", "b", "c")]
+        task = await run_group(h, group, stop)
+        try:
+            clock = clock_of(h, steps, ["a", "b", "c"])
+            await h.start(clock)
+            await asyncio.wait_for(clock.finished.wait(), 10.0)
+            assert clock.error is None
+            await acks.wait_for(steps)
+            await asyncio.sleep(0.1)  # nothing more comes
+            got = acks.messages
+            # one per step, not one per service (under load a neighbour's tick can come
+            # later than the flush waits for: then that step has two)
+            assert len(got) < 2 * steps, got
+            assert sum(len(m.also) == 2 for m in got) >= steps // 2, got
+            per_step: dict[int, list[str]] = {}
+            for m in got:
+                per_step.setdefault(m.step, []).extend([m.service, *m.also])
+            assert {s: sorted(n) for s, n in per_step.items()} == {s: ["a", "b", "c"] for s in range(steps)}
+            # each acknowledgement came after the three expressions of its step (one sender,
+            # one order; the probe hears both over the same link)
+            await exprs.wait_for(3 * steps)
+            seen: set[str] = set()
+            for _key, m in merged(acks, exprs):
+                if isinstance(m, Expression):
+                    seen.add(m.name)
+                else:
+                    assert {f"{n}_{m.step}" for n in ("a", "b", "c")} <= seen, (m, seen)
+        finally:
+            stop.set()
+            await asyncio.wait_for(task, 10.0)
+
+
+@pytest.mark.async_timeout(20)
+async def test_one_acknowledgement_per_group_still_names_the_service_that_never_answered(router):
+    async with ServiceHarness(router) as h:
+        stop = asyncio.Event()
+        group = [Member(h.context("steady")), Member(h.context("mute", params={"mute_at": 2})),
+                 Member(h.context("other"))]
+        task = await run_group(h, group, stop)
+        try:
+            clock = clock_of(h, 5, {0: ["steady", "mute", "other"]}, ack_timeout=0.1, max_resends=2)
+            await h.start(clock)
+            await asyncio.wait_for(clock.finished.wait(), 10.0)
+            assert clock.error == "step 2 never completed: no acknowledgement from mute after 2 resends"
+        finally:
+            stop.set()
+            await asyncio.wait_for(task, 10.0)
