@@ -117,10 +117,12 @@ class Procs:
         self.procs: list[subprocess.Popen] = []
         self.env = {**os.environ, "MINIBUS_LOG_FORMAT": "json", "OPENBLAS_NUM_THREADS": "1"}
 
-    def start(self, name: str, *args: str) -> subprocess.Popen:
+    def start(self, name: str, *args: str, tree: Path = REPO) -> subprocess.Popen:
+        """``tree``: the source tree to run (another commit's, for a before/after in one run)."""
         out, err = self.tmp / f"{name}.out", self.tmp / f"{name}.err"
+        env = self.env if tree == REPO else {**self.env, "PYTHONPATH": str(tree)}
         with open(out, "w") as fo, open(err, "w") as fe:
-            proc = subprocess.Popen([sys.executable, "-m", "minibus.cli.main", *args], cwd=REPO, env=self.env,
+            proc = subprocess.Popen([sys.executable, "-m", "minibus.cli.main", *args], cwd=tree, env=env,
                                     stdout=fo, stderr=fe, text=True, start_new_session=True)
         proc.out_path, proc.err_path = out, err  # type: ignore[attr-defined]
         self.procs.append(proc)
@@ -457,20 +459,22 @@ class LatencyRobot:
 
 @contextlib.contextmanager
 def latency_robot(procs: Procs, tmp: Path, model: Path, *, tick: float = 1.0, tag: str = "latency",
-                  raw: dict | None = None, endpoint: str | None = None):
+                  raw: dict | None = None, endpoint: str | None = None, tree: Path = REPO):
     """Start the trained, hungry real-time robot of the latency trials, wait until every
     service is alive and a whole step was seen, yield a :class:`LatencyRobot`; on the way
     out (also on an error) close the watcher and the session and stop the robot.
 
     ``raw``: the robot's config (default :func:`robot_config` on a free port, embedded
-    router); ``endpoint``: where to connect (default the config's own router)."""
-    raw = raw if raw is not None else robot_config(busbench.free_port(), latency=True)
+    router); ``endpoint``: where to connect (default the config's own router); ``tree``: the
+    source tree that runs the robot (a baseline's)."""
+    raw = raw if raw is not None else robot_config(busbench.free_port(), latency=True,
+                                                   robot=tree / "config" / "robot.yaml")
     endpoint = endpoint or raw["bus"]["endpoint"]
     cfg = write_config(tmp, f"{tag}.yaml", raw)
     keys = Keys(raw["robot_id"])
     names = {s["name"] for s in raw["services"] if s.get("enabled", True)}
     sup = procs.start(f"{tag}-up", "up", "--config", str(cfg), "--model", str(model), "--tick", str(tick),
-                      "--state", str(tmp / f"{tag}-state"))
+                      "--state", str(tmp / f"{tag}-state"), tree=tree)
     try:
         t_up = time.monotonic()
         session = connect(endpoint, sup, STARTUP_TIMEOUT)
@@ -494,8 +498,9 @@ def latency_robot(procs: Procs, tmp: Path, model: Path, *, tick: float = 1.0, ta
         procs.stop(sup)
 
 
-def measure_latency(procs: Procs, tmp: Path, model: Path, args) -> dict[str, Any]:
-    with latency_robot(procs, tmp, model, tick=args.tick) as robot:
+def measure_latency(procs: Procs, tmp: Path, model: Path, args, tree: Path = REPO,
+                    tag: str = "latency") -> dict[str, Any]:
+    with latency_robot(procs, tmp, model, tick=args.tick, tree=tree, tag=tag) as robot:
         print(f"  {args.trials} trials ...", file=sys.stderr, flush=True)
         result = latency_trials(robot.session, robot.keys, robot.watcher, args.trials, args.warmup, args.tick,
                                 args.trial_timeout, args.gap, args.budget)
@@ -659,6 +664,21 @@ def report(info: dict, args, train_s: float, lat: dict, sims: list[dict], total:
             "total_s": total}
 
 
+def report_pairs(pairs: list[dict], baseline: Path) -> None:
+    """Before (``baseline``) and after, each pair measured back to back."""
+    def row(name: str, r: dict) -> str:
+        on, ch = r["onset"], r["raw_chain"]
+        ratio = on["p99_ms"] / ch["p99_ms"] if on["p99_ms"] and ch["p99_ms"] else None
+        return (f"{name:<22}{on['n']:>6}{fmt(on['p50_ms'], '.3f'):>10}{fmt(on['p99_ms'], '.3f'):>10}"
+                f"{fmt(ch['p50_ms'], '.3f'):>10}{fmt(ch['p99_ms'], '.3f'):>10}{'x' + fmt(ratio):>10}")
+    print(f"\nbefore ({baseline}) and after, back to back:")
+    print(f"{'run':<22}{'n':>6}{'onset p50':>10}{'onset p99':>10}{'chain p50':>10}{'chain p99':>10}"
+          f"{'p99/chain':>10}")
+    for i, pair in enumerate(pairs):
+        print(row(f"after {i + 1}", pair["after"]))
+        print(row(f"before {i + 1}", pair["before"]))
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--trials", type=int, default=1000, help="measured onset trials (default 1000)")
@@ -674,6 +694,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=300, help="steps of each --sim run (default 300)")
     p.add_argument("--json", metavar="PATH", default=None, help="also write the results as JSON")
     p.add_argument("--keep", action="store_true", help="keep the temporary directory (configs, logs)")
+    p.add_argument("--baseline", metavar="DIR", type=Path, default=None,
+                   help="also measure the latency robot of this source tree (e.g. `git archive 0f95fec | "
+                        "tar -x -C DIR`), interleaved with this tree's: before and after in one run")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="with --baseline: latency runs of each tree, interleaved A B A B ... (default 1)")
     args = p.parse_args(argv)
     if args.trials < 1 or args.rounds < 1 or args.sim_runs < 1 or args.steps < 1 or args.warmup < 0:
         p.error("--trials, --rounds, --sim-runs and --steps must be positive, --warmup non-negative")
@@ -686,6 +711,14 @@ def main(argv: list[str] | None = None) -> int:
         with workspace("minibus-bench-", args.keep, args.train_rounds) as (tmp, procs, model, train_s):
             print("latency: starting the robot ...", file=sys.stderr, flush=True)
             lat = measure_latency(procs, tmp, model, args)
+            pairs = []
+            if args.baseline is not None:
+                for i in range(args.repeat):
+                    after = lat if i == 0 else measure_latency(procs, tmp, model, args, tag=f"latency-a{i}")
+                    print(f"latency: the baseline {args.baseline} ...", file=sys.stderr, flush=True)
+                    before = measure_latency(procs, tmp, model, args, tree=args.baseline.resolve(),
+                                             tag=f"latency-b{i}")
+                    pairs.append({"after": after, "before": before})
             print(f"sim: {args.sim_runs} x minibus up --sim --steps {args.steps} ...", file=sys.stderr, flush=True)
             sims = measure_sim(procs, tmp, args)
     except KeyboardInterrupt:
@@ -693,11 +726,14 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     info["loadavg_end"] = " ".join(f"{x:.1f}" for x in os.getloadavg())
     results = report(info, args, train_s, lat, sims, time.monotonic() - started)
+    if pairs:
+        results["baseline"] = {"dir": str(args.baseline), "pairs": pairs}
+        report_pairs(pairs, args.baseline)
     if lat["robot_errors"]:
         print("robot errors: " + "; ".join(lat["robot_errors"]))
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=2)
+            json.dump(results, fh, indent=2, default=str)
     return 0 if results["targets"]["p99_ms"]["ok"] and results["targets"]["sim_s"]["ok"] else 1
 
 
