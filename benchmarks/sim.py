@@ -92,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=3000, help="in-process steps (default 3000)")
     p.add_argument("--day", action="store_true", help="in-process: a simulated day, 86,400 steps")
     p.add_argument("--mp-steps", type=int, default=300, help="multi-process steps (default 300)")
+    p.add_argument("--mp-runs", type=int, default=1,
+                   help="multi-process runs of each tree, interleaved A B A B ... with --baseline, each pair "
+                        "after a raw ping-pong of its own (default 1); the median run is the one reported")
     p.add_argument("--fleet", default="1,10,50", help="fleet sizes (default 1,10,50)")
     p.add_argument("--fleet-steps", type=int, default=100, help="steps of each fleet run (default 100)")
     p.add_argument("--rounds", type=int, default=2000, help="raw ping-pong round trips (default 2000)")
@@ -111,13 +114,22 @@ def main(argv: list[str] | None = None) -> int:
         rtt_ms = raw["p50_ms"]
         print("dopamine engine alone ...", file=sys.stderr, flush=True)
         out["engine_us"] = engine_us = 1e6 * modelbench.engine_steps(modelbench.config_with(4), 3000)
-        print(f"multi-process --sim --steps {args.mp_steps} ...", file=sys.stderr, flush=True)
-        out["multi"] = multi = run_up(tmp, "multi", "--steps", str(args.mp_steps), timeout=600)
-        if args.baseline is not None:
-            print(f"baseline multi-process --sim --steps {args.mp_steps} ({args.baseline}) ...", file=sys.stderr,
+        out["mp_pairs"] = pairs = []
+        for i in range(max(1, args.mp_runs)):
+            pair: dict[str, Any] = {"raw": raw if i == 0 else rtbench.raw_pingpong(None, args.rounds, 200)}
+            print(f"multi-process --sim --steps {args.mp_steps} ({i + 1}/{args.mp_runs}) ...", file=sys.stderr,
                   flush=True)
-            out["baseline"] = run_up(tmp, "baseline", "--steps", str(args.mp_steps), timeout=600,
-                                     tree=args.baseline.resolve())
+            pair["after"] = run_up(tmp, f"multi{i}", "--steps", str(args.mp_steps), timeout=600)
+            if args.baseline is not None:
+                print(f"baseline multi-process --sim --steps {args.mp_steps} ({args.baseline}) ...",
+                      file=sys.stderr, flush=True)
+                pair["before"] = run_up(tmp, f"baseline{i}", "--steps", str(args.mp_steps), timeout=600,
+                                        tree=args.baseline.resolve())
+            pairs.append(pair)
+        by_time = sorted(pairs, key=lambda pr: pr["after"]["seconds"])
+        out["multi"] = multi = by_time[len(by_time) // 2]["after"]
+        if args.baseline is not None:
+            out["baseline"] = sorted((pr["before"] for pr in pairs), key=lambda r: r["seconds"])[len(pairs) // 2]
         base = args.baseline.resolve() if args.baseline is not None else None
         print(f"in-process --sim --steps {steps} ...", file=sys.stderr, flush=True)
         out["single"] = single = run_up(tmp, "single", "--in-process", "--steps", str(steps),
@@ -170,6 +182,26 @@ def main(argv: list[str] | None = None) -> int:
     for label, r in rows:
         print(f"{label:<34}{r['steps']:>7}{r['seconds']:>9.2f}{ms(r):>9.3f}{r['steps'] / r['seconds']:>9.0f}"
               f"{ms(r) / rtt_ms:>10.1f}{r['cpu_s']:>7.1f}{r['wall_s']:>8.1f}{r['maxrss_mb']:>8.0f}")
+    if len(pairs) > 1 or "before" in pairs[0]:
+        print(f"\n{'multi-process pair':<20}{'raw RTT us':>11}{'after ms':>10}{'/ RTT':>7}{'before ms':>11}"
+              f"{'/ RTT':>7}{'after/before':>14}")
+        ratios = []
+        for i, pr in enumerate(pairs):
+            rtt = pr["raw"]["p50_ms"]
+            a = ms(pr["after"])
+            line = f"{i + 1:<20}{1000 * rtt:>11.0f}{a:>10.2f}{a / rtt:>7.1f}"
+            if "before" in pr:
+                b = ms(pr["before"])
+                ratios.append(a / b)
+                line += f"{b:>11.2f}{b / rtt:>7.1f}{a / b:>14.2f}"
+            print(line)
+        if ratios:
+            import statistics
+
+            out["mp_ratio_median"] = statistics.median(ratios)
+            print(f"median after/before x{out['mp_ratio_median']:.2f}; median step / raw RTT after "
+                  f"{statistics.median(ms(pr['after']) / pr['raw']['p50_ms'] for pr in pairs):.1f}, before "
+                  f"{statistics.median(ms(pr['before']) / pr['raw']['p50_ms'] for pr in pairs):.1f}")
     print(f"\n{'fleet':<10}{'robot-steps':>12}{'steps s':>9}{'us/robot-step':>15}{'steady us':>11}"
           f"{'cpu s':>7}{'RSS MB':>8}")
     per = {}

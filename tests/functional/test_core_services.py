@@ -216,3 +216,25 @@ async def test_dopamine_previews_motivation_on_stimulus_events_in_real_time(rout
         await tick(h, acks, 2, Phase.VALUE, "dopamine", mode="sim")
         await motiv.wait_for(5)
         assert not any(m.preview for m in motiv.messages[3:])
+
+
+async def test_dopamine_publishes_the_steps_motivation_before_its_telemetry(router):
+    """The arbiter's step (and the VALUE chain) waits for the motivation; the per-action
+    dopamine telemetry is for observers, so it goes out after it."""
+    from minibus.testing import merged
+
+    async with harness(router) as h:
+        acks = await h.record(h.keys.clock_ack("*"), TickAck)
+        tele = await h.record(h.keys.dopamine("*"), Dopamine)
+        motiv = await h.record(h.keys.motivation(), Motivation)
+        await h.start(DopamineService(h.context("dopamine", config=RAW)))
+        present = {"lights_off": False, "broccoli": True, "water": False, "user": False}
+        for step in range(3):
+            h.publish(h.keys.perception(), Perception(step=step, t=float(step), present=present))
+            h.publish(h.keys.homeostasis_state(), state(step, hunger=60.0))
+            await tick(h, acks, step, Phase.VALUE, "dopamine")
+        await tele.wait_for(12)
+        order = [(m.step, "motivation" if isinstance(m, Motivation) else "dopamine") for _k, m in merged(motiv, tele)]
+        for step in range(3):
+            mine = [kind for s, kind in order if s == step]
+            assert mine == ["motivation"] + ["dopamine"] * 4, order
