@@ -32,6 +32,10 @@ Measures, in one run, on loopback only (free ports, no scouting):
    ``clock_finished`` figures (wall seconds of the lock-stepped steps and per phase) and
    the wall time of the whole command (Python start-up, spawning the services, shutdown).
 
+``--baseline DIR`` (``--repeat N``) also measures 1. with the robot of another source tree
+(its own ``config/robot.yaml``, the same trained model), interleaved with this tree's
+(A B A B ...), and prints onset p50/p99 and the raw chain's p50/p99 of each run.
+
 How trials are kept clean of the clock's steps (every ``--tick`` s the clock ticks the
 phases, which publishes a regular ``Decision`` too, and an action that is running at the
 ACT tick applies its effect to hunger): this process subscribes to ``clock/tick/*`` and

@@ -15,6 +15,10 @@ Measured side by side in one run, on this machine:
   ``--fleet-steps`` default 100): wall seconds of the slowest robot's steps divided by
   N·F, the cost of one robot-step.
 
+With ``--baseline DIR`` every case also runs with another source tree right after this
+tree's; ``--mp-runs N`` repeats the multi-process pair N times (A B A B ..., each pair
+after a raw ping-pong of its own) and reports the median of the after/before ratios.
+
 Every command runs on a free loopback port with ``config/robot.yaml`` (simulated user on,
 no model), seed 0, in its own process group, killed at the end or on a timeout. Exit
 status 1 when a target is missed (in-process <= 1 ms a step; multi-process <= 10 raw
