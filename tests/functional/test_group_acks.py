@@ -103,3 +103,27 @@ async def test_one_acknowledgement_per_group_still_names_the_service_that_never_
         finally:
             stop.set()
             await asyncio.wait_for(task, 10.0)
+
+
+async def test_buses_sharing_a_sender_keep_one_order_and_one_closing_leaves_it_to_the_others(router):
+    from minibus.bus import Bus, Sender
+
+    async with ServiceHarness(router) as h:
+        exprs = await h.record(h.keys.expression(), Expression)
+        session = h.router.session()
+        sender = Sender("test")
+        a, b = (Bus(session, h.robot_id, h.vocabulary, sender=sender) for _ in range(2))
+        await a.start()
+        await b.start()
+        try:
+            for i in range(20):  # alternately from the two buses: one thread, one order
+                (a if i % 2 else b).publish(h.keys.expression(), Expression(name=f"e_{i}", source="t"))
+            await exprs.wait_for(20)
+            assert [m.name for m in exprs.messages] == [f"e_{i}" for i in range(20)]
+            await a.close()  # flushes the shared sender, does not end it
+            b.publish(h.keys.expression(), Expression(name="after", source="t"))
+            await exprs.wait_for(21)
+            assert exprs.messages[-1].name == "after"
+        finally:
+            await b.close()
+            sender.close(0.5)
