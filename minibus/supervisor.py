@@ -26,12 +26,15 @@ groups it runs; ``clock``: whether the clock runs there), joined through one rou
 clock of the part that has it waits for the stepped services of every part.
 
 The supervisor hosts the embedded Zenoh router (bus mode ``embedded``) and runs the
-clock in its own process, on the router's own session (every tick and acknowledgement
-one TCP hop shorter than through a client session; its subscribers' callbacks only hand
-samples over, and its puts go through the bus's sender thread, so a stalled child never
-freezes the supervisor). With ``bus.security`` it keeps a client session of its own,
-the identity the router's access control is written for. In simulation mode the run
-ends when the clock has done its steps.
+clock in its own process, on the router's own session: every tick and acknowledgement
+crosses one TCP link instead of two (its subscriber's callback only hands samples over;
+its puts go through its bus's sender thread, so a stalled child never freezes the
+supervisor). Its own bus (health, ``minibus list``, the run's summary) is on a client
+session: a callback on the router's session runs on the thread that routes, and the
+summary's would sit on the stimulus -> decision path (measured: the command -> decision
+hop 0.21 ms instead of 0.13). With ``bus.security`` the clock is on that client session
+too, the identity the router's access control is written for. In simulation mode the
+run ends when the clock has done its steps.
 """
 
 from __future__ import annotations
@@ -115,7 +118,8 @@ class Supervisor:
         self.error: str | None = None
         self.exit_code = 0
         self.router = None  # the embedded router's session
-        self.session = None  # the clock's and summary's: the router's, or (bus.security) a client one
+        self.session = None  # the supervisor's own client session (health, `minibus list`, summary)
+        self.clock_session = None  # the clock's: the router's (embedded, no bus.security), else session
         self.bus: Bus | None = None
         self.clock: Clock | None = None
         self._stop = asyncio.Event()
@@ -258,14 +262,13 @@ class Supervisor:
         if bus_settings.mode == "embedded":
             self.router = open_session(bus_settings, "router")
         try:
-            if self.router is not None and bus_settings.security is None:
-                # the router's own session: every tick and acknowledgement one TCP hop
-                # shorter; the puts still go through the bus's sender thread, so a stalled
-                # child never freezes this loop. With bus.security the supervisor keeps a
-                # client session of its own: the router's ACL is written for its identity.
-                self.session = self.router
-            else:
-                self.session = open_session(bus_settings, identity=SUPERVISOR)
+            self.session = open_session(bus_settings, identity=SUPERVISOR)
+            # the clock on the router's own session: every tick and acknowledgement one TCP
+            # hop shorter; its puts still go through its bus's sender thread, so a stalled
+            # child never freezes this loop. With bus.security it keeps the client session:
+            # the router's ACL is written for the supervisor's identity.
+            self.clock_session = self.router if self.router is not None and bus_settings.security is None \
+                else self.session
             self.bus = Bus(self.session, self.config.robot_id, self.vocabulary, log=self.log)
             trust = self.config.trust
             self.bus.max_payload = trust.max_payload  # the summary's traces: steps near the clock's
@@ -305,7 +308,7 @@ class Supervisor:
             await asyncio.to_thread(self._stop_children)
             if self.bus is not None:
                 await self.bus.close()
-            if self.session is not None and self.session is not self.router:
+            if self.session is not None:
                 self.session.close()
             if self.router is not None:
                 self.router.close()
@@ -333,4 +336,5 @@ class Supervisor:
                              settings=Clock.settings_of(spec_of(self.raw), "clock", params),
                              health_period=self.config.supervisor.health_period)
         self.clock = Clock(ctx)
-        await self.clock.start(Bus(self.session, self.config.robot_id, self.vocabulary, log=self.clock.log))
+        await self.clock.start(Bus(self.clock_session or self.session, self.config.robot_id, self.vocabulary,
+                                   log=self.clock.log))

@@ -1,6 +1,6 @@
-"""The supervisor's bus and clock on the embedded router's own session (no client
-session of its own, one TCP hop less for every tick and acknowledgement): it still hears
-its children's health, answers ``minibus list`` and stops its children."""
+"""The supervisor's clock on the embedded router's own session (one TCP hop less for
+every tick and acknowledgement): the lock-stepped run still completes, and the supervisor
+still hears its children's health, answers ``minibus list`` and stops its children."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ def demo(port: int) -> dict:
 
 
 @pytest.mark.async_timeout(60)
-async def test_supervisor_on_the_router_session_hears_health_serves_list_and_stops_children():
+async def test_clock_on_the_router_session_supervisor_hears_health_serves_list_and_stops_children():
     port = free_port()
     raw = demo(port)
     config, vocabulary = parse_runtime(raw), vocabulary_of(raw)
@@ -37,7 +37,8 @@ async def test_supervisor_on_the_router_session_hears_health_serves_list_and_sto
 
     async def started(sup: Supervisor) -> None:
         try:
-            seen["on_router"] = sup.session is sup.router and sup.router is not None
+            seen["on_router"] = sup.router is not None and sup.clock.bus.session is sup.router
+            seen["own_bus"] = sup.bus.session is sup.session and sup.session is not sup.router
             # the children's heartbeats reach the supervisor's subscriber on the router session
             await wait_until(lambda: all(c.state == "running" for c in sup.children), 30, "children running")
             # `minibus list` from another session: the supervisor's queryable answers
@@ -62,7 +63,7 @@ async def test_supervisor_on_the_router_session_hears_health_serves_list_and_sto
     sup = Supervisor(config, raw, vocabulary, period=0.2, on_started=started)
     code = await sup.run()
     assert code == 0, sup.error
-    assert seen["on_router"]
+    assert seen["on_router"] and seen["own_bus"]
     (status,) = seen["sups"]
     assert {g: s.state for g, s in status.groups.items()} == {"talker": "running", "listener": "running"}
     assert all(r.get("pid") for r in seen["rows"] if r["service"] in ("talker", "listener"))
