@@ -75,10 +75,9 @@ def sample(pids: list[int]) -> dict[tuple[int, str], tuple[int, int]]:
 
 
 def thread_kind(name: str) -> str:
-    """Zenoh names its runtime threads e.g. ``rx-0``, ``tx-1``, ``net-2``; a bus's sender
-    thread is ``<robot>-sender`` (truncated to 15 characters by Linux)."""
-    if name.endswith("-sender") or "sender" in name:
-        return "sender"
+    """The thread's Linux name: Zenoh names its runtime threads (``rx-0``, ``tx-0``,
+    ``app-0``, ``acc-0``, ...); every Python thread (the loop, a bus's sender thread) is
+    ``python``."""
     return name
 
 

@@ -167,8 +167,9 @@ class GroupAcks:
         """Another stepped service of this phase has not acknowledged ``step`` yet and has
         not had its tick yet, or has messages waiting: what starts or ends its step was
         taken from Zenoh a moment after its neighbours' (each bus has its own subscriber)."""
-        return any(s.stepped and int(s.phase) == phase and s.name not in done and s.acked_step < step
-                   and s.bus is not None and (s.last_step < step or s.bus.pending()) for s in self.services)
+        return any(s.stepped and s.on_tick is not None and int(s.phase) == phase and s.name not in done
+                   and s.acked_step < step and s.bus is not None and (s.last_step < step or s.bus.pending())
+                   for s in self.services)
 
     def flush(self) -> None:
         self._scheduled = False
