@@ -82,12 +82,8 @@ def thread_kind(name: str) -> str:
 
 
 def run_one(tmp: Path, name: str, steps: int, window: float, tree: Path) -> dict[str, Any]:
-    cfg = rtbench.write_config(tmp, f"{name}.yaml", rtbench.robot_config(busbench.free_port(), latency=False,
-                                                                          robot=tree / "config" / "robot.yaml"))
+    cfg, env = rtbench.sim_run_setup(tmp, name, tree)
     err = tmp / f"{name}.err"
-    env = {**os.environ, "MINIBUS_LOG_FORMAT": "json", "OPENBLAS_NUM_THREADS": "1"}
-    if tree != REPO:
-        env["PYTHONPATH"] = str(tree)
     with open(err, "w") as fe:
         proc = subprocess.Popen([sys.executable, "-m", "minibus.cli.main", "up", "--config", str(cfg), "--sim",
                                  "--seed", "0", "--steps", str(steps), "--log-level", "info"], cwd=tree, env=env,

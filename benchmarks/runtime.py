@@ -205,6 +205,17 @@ def write_config(tmp: Path, name: str, raw: dict) -> Path:
     return path
 
 
+def sim_run_setup(tmp: Path, name: str, tree: Path = REPO) -> tuple[Path, dict[str, str]]:
+    """The config (the default robot of ``tree`` on a free port, no latency robot) and
+    the environment of a ``minibus up --sim`` of the source tree ``tree``."""
+    cfg = write_config(tmp, f"{name}.yaml", robot_config(busbench.free_port(), latency=False,
+                                                         robot=tree / "config" / "robot.yaml"))
+    env = {**os.environ, "MINIBUS_LOG_FORMAT": "json", "OPENBLAS_NUM_THREADS": "1"}
+    if tree != REPO:
+        env["PYTHONPATH"] = str(tree)
+    return cfg, env
+
+
 def json_events(text: str) -> list[dict]:
     out = []
     for line in text.splitlines():

@@ -53,12 +53,8 @@ def run_up(tmp: Path, name: str, *args: str, timeout: float, tree: Path = REPO) 
     """Run ``minibus up --sim ...`` on a free port; wall, CPU and peak RSS of the command,
     and the seconds of the lock-stepped steps it reports. ``tree``: the source tree to run
     (another commit's, for a before/after in the same run)."""
-    cfg = rtbench.write_config(tmp, f"{name}.yaml", rtbench.robot_config(busbench.free_port(), latency=False,
-                                                                          robot=tree / "config" / "robot.yaml"))
+    cfg, env = rtbench.sim_run_setup(tmp, name, tree)
     err_path = tmp / f"{name}.err"
-    env = {**os.environ, "MINIBUS_LOG_FORMAT": "json", "OPENBLAS_NUM_THREADS": "1"}
-    if tree != REPO:
-        env["PYTHONPATH"] = str(tree)
     t0 = time.perf_counter()
     with open(err_path, "w") as fe:
         proc = subprocess.Popen([sys.executable, "-m", "minibus.cli.main", "up", "--config", str(cfg), "--sim",
