@@ -53,6 +53,9 @@ class ClockParams(BaseModel):
     ack_timeout: float = Field(2.0, gt=0)
     max_resends: int = Field(30, ge=1, description="sim: resends of one tick before the run fails")
     startup_timeout: float = Field(30.0, gt=0)
+    groups: list[list[str]] = Field(
+        default_factory=list, description="services that share a process (and its session) and may "
+                                          "acknowledge together: TickAck.also names only the sender's group")
 
 
 class Clock(Service):
@@ -71,6 +74,10 @@ class Clock(Service):
             {int(p): set(names) for p, names in wait.items()} if isinstance(wait, dict) else {0: set(wait)})
         self.phases = {p: self.phases[p] for p in sorted(self.phases)} or {0: set()}
         self.expected = set().union(*self.phases.values())
+        #: service -> the other services of its group process (whom its TickAck.also may name)
+        self._peers: dict[str, frozenset[str]] = {
+            name: frozenset(group) - {name} for group in self.params.groups for name in group}
+        self.refused_acks = 0  #: acknowledgements not counted (another's key, also outside the group)
         self._ack_event = asyncio.Event()
         self._alive: set[str] = set()
         self._alive_event = asyncio.Event()
@@ -86,7 +93,7 @@ class Clock(Service):
         return [self.keys.clock_tick("*")]
 
     def subscriptions(self) -> list[Sub]:
-        return [Sub(self.keys.clock_ack("*"), TickAck, self.on_ack, Policy.FIFO, maxsize=100_000)]
+        return [Sub(self.keys.clock_ack("*"), TickAck, self.on_ack, Policy.FIFO, maxsize=100_000, with_key=True)]
 
     async def on_start(self) -> None:
         self.bus.subscribe_liveliness(self.keys.alive("*"), self.on_alive)
@@ -113,10 +120,14 @@ class Clock(Service):
     def current_step(self) -> int | None:
         return self.step
 
-    def on_ack(self, ack: TickAck) -> None:
+    def on_ack(self, ack: TickAck, key: str | None = None) -> None:
         # only the step being ticked can be acknowledged (an ack of a later step is a lie,
-        # and keeping it would grow without bound), and only by a service it waits for
+        # and keeping it would grow without bound), and only by a service it waits for,
+        # on that service's own key (on a secured robot only it may publish there)
         if ack.step != self.step:
+            return
+        if key is not None and key != self._ack_key_of(ack.service):
+            self._refused("key", key, ack)
             return
         names = self.phases.get(ack.phase)
         if names is None:
@@ -126,14 +137,32 @@ class Clock(Service):
             got = self._acks[(ack.step, ack.phase)] = set()
         if ack.service in names:
             got.add(ack.service)
-        for name in ack.also:  # a group's one acknowledgement for several of its services
-            if name in names:
-                got.add(name)
+        if ack.also:  # a group's one acknowledgement for several of its services: its own group only
+            peers = self._peers.get(ack.service, frozenset())
+            if not peers.issuperset(ack.also):
+                self._refused("also", key, ack)
+            for name in ack.also:
+                if name in names and name in peers:
+                    got.add(name)
         self._ack_event.set()
         # sim: the last ack of a phase sends the next tick (only then can the phase be
         # complete: got holds acks of its names only, so it has at least as many)
         if self._done is not None and len(got) >= len(names):
             self._advance()
+
+    def _ack_key_of(self, service: str) -> str | None:
+        try:
+            return self.keys.clock_ack(service)
+        except ValueError:  # not a service name a key can carry
+            return None
+
+    def _refused(self, why: str, key: str | None, ack: TickAck) -> None:
+        """An acknowledgement on another service's key, or naming services outside the
+        sender's group: not counted (logged 1st, 2nd, 4th...: a flood cannot drown the log)."""
+        self.refused_acks += 1
+        n = self.refused_acks
+        if n & (n - 1) == 0:
+            self.log.warning("ack_refused", why=why, key=key, service=ack.service, also=list(ack.also), count=n)
 
     def on_alive(self, key: str, alive: bool) -> None:
         name = self.keys.service_of(key, "alive")

@@ -184,9 +184,12 @@ class GroupAcks:
         self._deferred = 0
         pending, self._pending = self._pending, {}
         for (step, _phase), group in pending.items():
-            first, *rest = group.values()
-            if first.bus is None or first.run_state == "stopping":  # its bus closes: nothing to publish on
+            # sent by the first member whose bus is still open (a stopping one's closes):
+            # the others' acknowledgement must not wait for the clock's resend
+            able = [s for s in group.values() if s.bus is not None and s.run_state != "stopping"]
+            if not able:
                 continue
+            first, *rest = able
             first.publish_ack(step, tuple(s.name for s in rest))
             self.sent += 1
 

@@ -330,7 +330,11 @@ class Supervisor:
         c = self.config.clock
         params = {"dt": c.dt, "mode": "sim" if self.sim else "realtime", "steps": self.steps,
                   "period": self.period, "ack_timeout": c.ack_timeout, "startup_timeout": c.startup_timeout, "max_resends": c.max_resends,
-                  "wait_for": self.wait_for()}
+                  "wait_for": self.wait_for(),
+                  # who may acknowledge together (runner.GroupAcks: a group on one shared
+                  # session; a secured robot gives each service a session of its own)
+                  "groups": [] if self.config.bus.security is not None else
+                  [[s.name for s in child.specs] for child in self.all_children if len(child.specs) > 1]}
         ctx = ServiceContext(name="clock", robot_id=self.config.robot_id, params=params,
                              bus=self.config.bus, vocabulary=self.vocabulary, trust=self.config.trust,
                              settings=Clock.settings_of(spec_of(self.raw), "clock", params),

@@ -59,7 +59,7 @@ async def test_a_group_sends_one_acknowledgement_per_step_after_what_its_service
         group = [Member(h.context(n)) for n in ("a", "b", "c")]
         task = await run_group(h, group, stop)
         try:
-            clock = clock_of(h, steps, ["a", "b", "c"])
+            clock = clock_of(h, steps, ["a", "b", "c"], groups=[["a", "b", "c"]])
             await h.start(clock)
             await asyncio.wait_for(clock.finished.wait(), 10.0)
             assert clock.error is None
@@ -96,7 +96,8 @@ async def test_one_acknowledgement_per_group_still_names_the_service_that_never_
                  Member(h.context("other"))]
         task = await run_group(h, group, stop)
         try:
-            clock = clock_of(h, 5, {0: ["steady", "mute", "other"]}, ack_timeout=0.1, max_resends=2)
+            clock = clock_of(h, 5, {0: ["steady", "mute", "other"]}, ack_timeout=0.1, max_resends=2,
+                             groups=[["steady", "mute", "other"]])
             await h.start(clock)
             await asyncio.wait_for(clock.finished.wait(), 10.0)
             assert clock.error == "step 2 never completed: no acknowledgement from mute after 2 resends"
