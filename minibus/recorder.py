@@ -10,7 +10,11 @@ writer thread takes them in batches (every 50 ms) and encodes the file (:class:`
 validates nor decodes a payload, apart from the clock's ticks (to know the step), so
 the robot's publishers are never held back by it. If the writer ever fell
 ``max_pending`` samples behind, newer samples would be dropped and counted (shown in the
-progress line and in the file's end metadata) rather than memory growing.
+progress line and in the file's end metadata) rather than memory growing; so would
+samples beyond ``max_bytes`` of queued payload, and a payload over ``max_payload`` (the
+robot's ``trust.max_payload``: every service refuses it too) is counted and never copied
+out of Zenoh. Samples the ``--topics``/``--exclude`` selection leaves out are dropped as
+they are taken (ticks excepted: they carry the step), so they take no room either.
 
 Stop: SIGINT/SIGTERM (or ``stop``) undeclares the subscriber, writes what is queued and
 closes the file with its index. Progress (messages, step, size) goes to stderr when it
@@ -32,6 +36,7 @@ import zenoh
 from minibus.recording import RecordingWriter
 
 _TICK = "/clock/tick/"
+_OVERSIZE = ("oversize",)  # what the reader makes of a payload over max_payload
 
 
 def ntp64_ns(ts: Any) -> int | None:
@@ -49,10 +54,14 @@ class BusRecorder:
 
     def __init__(self, session: zenoh.Session, writer: RecordingWriter, robot_id: str,
                  keep: Callable[[str], bool], *, progress: bool = False, stream: TextIO | None = None,
-                 max_pending: int = 200_000) -> None:
+                 max_pending: int = 200_000, max_bytes: int = 256 << 20,
+                 max_payload: int | None = None) -> None:
         self.session, self.writer, self.robot_id, self.keep = session, writer, robot_id, keep
         self.progress, self.stream = progress, stream or sys.stderr
-        self.max_pending = max_pending
+        self.max_pending, self.max_bytes, self.max_payload = max_pending, max_bytes, max_payload
+        self.oversize = 0  #: payloads over max_payload, not recorded (also counted in dropped)
+        self._bytes = 0  # payload bytes queued (the reader adds, the writer takes away)
+        self._bytes_lock = threading.Lock()
         self.batch_every = 0.05  # s between the writer's rounds
         self.dropped = 0
         self.step: int | None = None
@@ -64,16 +73,31 @@ class BusRecorder:
         self._shown = 0.0
         self.error: BaseException | None = None
 
-    @staticmethod
-    def _convert(sample) -> tuple:  # the reader thread, as the sample is taken from Zenoh's channel
-        return str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(), sample.timestamp
+    def _convert(self, sample) -> tuple | None:  # the reader thread, as the sample is taken from Zenoh's channel
+        key, payload = str(sample.key_expr), sample.payload
+        if self.max_payload is not None and len(payload) > self.max_payload:
+            return _OVERSIZE  # over the robot's cap: not copied out of Zenoh
+        if _TICK not in key and not self.keep(key):
+            return None  # not selected: dropped here, not after it took room in the queue
+        return key, payload.to_bytes(), time.time_ns(), sample.timestamp
 
     def _take(self, batch: list) -> None:  # the reader thread: quick, never blocks
+        kept = [entry for entry in batch if entry is not None and entry is not _OVERSIZE]
+        over = sum(1 for entry in batch if entry is _OVERSIZE)
+        if over:
+            self.oversize += over
+            self.dropped += over
         room = self.max_pending - len(self._queue)
-        if room < len(batch):
-            self.dropped += len(batch) - max(room, 0)
-            del batch[max(room, 0):]
-        self._queue.extend(batch)
+        size = 0
+        for i, entry in enumerate(kept):
+            if i >= room or self._bytes + size + len(entry[1]) > self.max_bytes:
+                self.dropped += len(kept) - i
+                del kept[i:]
+                break
+            size += len(entry[1])
+        with self._bytes_lock:
+            self._bytes += size
+        self._queue.extend(kept)
 
     def start(self) -> None:
         from minibus.log import get_logger
@@ -102,8 +126,14 @@ class BusRecorder:
         queue = self._queue
         try:
             while True:
+                taken = 0
                 while queue:
-                    self._write(*queue.popleft())
+                    entry = queue.popleft()
+                    taken += len(entry[1])
+                    self._write(*entry)
+                if taken:
+                    with self._bytes_lock:
+                        self._bytes -= taken
                 if self.progress:
                     self.show()
                 if self._stopping and not queue:
@@ -145,8 +175,9 @@ class BusRecorder:
 def run_recorder(open_session: Callable[[], zenoh.Session], make_writer: Callable[[], RecordingWriter],
                  robot_id: str, keep: Callable[[str], bool], *, progress: bool,
                  ready: Callable[[], None] | None = None, stop: threading.Event | None = None,
-                 duration: float | None = None) -> RecordingWriter:
-    """Record until SIGINT/SIGTERM, ``stop`` or ``duration`` seconds; returns the closed writer."""
+                 duration: float | None = None, max_payload: int | None = None) -> RecordingWriter:
+    """Record until SIGINT/SIGTERM, ``stop`` or ``duration`` seconds; returns the closed writer
+    (payloads over ``max_payload`` bytes are counted, not recorded)."""
     stop = stop or threading.Event()
     old = {}
     if threading.current_thread() is threading.main_thread():
@@ -156,7 +187,7 @@ def run_recorder(open_session: Callable[[], zenoh.Session], make_writer: Callabl
     writer = None
     try:
         writer = make_writer()
-        recorder = BusRecorder(session, writer, robot_id, keep, progress=progress)
+        recorder = BusRecorder(session, writer, robot_id, keep, progress=progress, max_payload=max_payload)
         recorder.start()
         if ready is not None:
             ready()
@@ -196,12 +227,23 @@ def record(spec: dict[str, Any], ready: Callable[[], None] | None = None,
                                 chunk_size=spec.get("chunk_size", 1 << 20),
                                 flush_every=spec.get("flush_every", 1.0)),
         spec["robot_id"], keep, progress=spec.get("progress", False), ready=ready, stop=stop,
-        duration=spec.get("duration"))
+        duration=spec.get("duration"), max_payload=_max_payload(spec.get("config")))
     steps = f", steps {writer.first_step}-{writer.last_step}" if writer.last_step is not None else ""
     if not spec.get("quiet"):
             print(f"minibus: recorded {writer.messages} messages{steps} to {writer.path} "
               f"({writer.path.stat().st_size / 2**20:.2f} MiB)", file=sys.stderr, flush=True)
     return writer
+
+
+def _max_payload(raw: dict[str, Any] | None) -> int:
+    """The robot's ``trust.max_payload`` (what every service refuses undecoded)."""
+    from minibus.trust import TrustSettings
+
+    trust = (raw or {}).get("trust") or {}
+    try:
+        return TrustSettings.model_validate(trust).max_payload
+    except ValueError:  # checked where the config was loaded; the default then
+        return TrustSettings().max_payload
 
 
 def child_main(spec: dict[str, Any], ready) -> None:

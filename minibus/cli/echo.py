@@ -75,6 +75,17 @@ def _text(value, typed: bool = True) -> str:
     return "none" if value is None else str(value).lower() if isinstance(value, bool) else str(value)
 
 
+def _matches(value, text: str) -> bool:
+    """Whether a field's ``value`` is what ``--where`` says: numbers as numbers (``t=5``
+    matches 5.0), everything else as text (:func:`_text`)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        try:
+            return float(text) == value
+        except ValueError:
+            return False
+    return _text(value) == _text(text, typed=False)
+
+
 def _filters(items: list[str], model) -> list[tuple[str, str]]:
     out = []
     for item in items:
@@ -91,6 +102,7 @@ async def _echo(args, settings, robot, vocab) -> int:
     key, model = resolve(args.topic, keys, args.sensor_models)
     session = open_session(settings, identity=OPERATOR)
     bus = Bus(session, robot, vocab, owns_session=True)
+    bus.max_payload = args.max_payload  # what every service refuses undecoded is not copied here either
     await bus.start()
     table = Table(model, keys.prefix + "/")
     done = asyncio.Event()
@@ -100,7 +112,7 @@ async def _echo(args, settings, robot, vocab) -> int:
 
     def show(msg, k: str) -> None:
         nonlocal seen
-        if done.is_set() or not all(_text(getattr(msg, f)) == _text(v, typed=False) for f, v in where):
+        if done.is_set() or not all(_matches(getattr(msg, f), v) for f, v in where):
             return
         seen += 1
         try:
@@ -137,6 +149,7 @@ def run(args) -> int:
     config, raw, vocab = load(args)
     settings, robot = client_settings(args, config)
     args.sensor_models = sensor_models(raw)
+    args.max_payload = config.trust.max_payload
     _filters(args.where, resolve(args.topic, Keys(robot), args.sensor_models)[1])  # bad topic or filter: fail before connecting
     try:
         code = asyncio.run(_echo(args, settings, robot, vocab))

@@ -32,9 +32,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+SELF_LOGGING = ("up", "replay")  #: verbs that configure their own logging (level flags)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command not in SELF_LOGGING:
+        # a tool's own log lines (a refused payload, a stalled publisher) go to stderr,
+        # never into its output (`minibus echo --json | jq`); warnings and worse unless
+        # MINIBUS_LOG_LEVEL says otherwise
+        from minibus.log import configure
+
+        configure(None if os.environ.get("MINIBUS_LOG_LEVEL") else "warning")
     try:
         return int(args.func(args) or 0)
     except UserError as exc:

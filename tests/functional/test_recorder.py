@@ -76,6 +76,32 @@ async def test_the_recorder_keeps_the_order_of_a_burst_across_keys_and_stop_ends
     assert [json.loads(m.data)["step"] for m in got] == [m.step for m in got]  # each after its own tick
     assert [m.step for m in got] == sorted(m.step for m in got)
 
+async def test_the_recorder_is_bounded_in_bytes_and_refuses_payloads_over_the_robots_cap(router, tmp_path):
+    """A flood of big payloads cannot grow the recorder's memory: a payload over the
+    robot's ``trust.max_payload`` is counted and never copied, what waits for the writer
+    is bounded in bytes too, and samples outside the selection take no room at all."""
+    bus = await router.bus()
+    k = bus.keys
+    path = tmp_path / "bounded.mcap"
+    writer = RecordingWriter(path, RunInfo(robot_id="mini"), config={"robot_id": "mini"})
+    rec = BusRecorder(router.session(), writer, "mini", selector("mini"), max_payload=1000, max_bytes=3200)
+    rec.batch_every = 30.0  # the writer waits: everything stays queued until stop()
+    await asyncio.to_thread(rec.start)
+    bus.publish_raw(k.decision(), b"x" * 2000)  # over the cap
+    for _ in range(50):  # not selected (health is left out by default): no room taken, not dropped
+        bus.publish_raw(k.health("arbiter"), b"h" * 900)
+    for i in range(10):  # 10 x 500 bytes against 3200: 6 wait, 4 are dropped (the small tick still fits)
+        bus.publish_raw(k.decision(), bytes([65 + i]) * 500)
+    probe = await Recorder(bus, k.clock_tick(0), Tick).start()
+    bus.publish(k.clock_tick(0), _tick(1))  # a tick: recorded (it carries the step), after the rest
+    await probe.wait_for(1)
+    await asyncio.sleep(0.2)
+    assert rec.oversize == 1 and rec.dropped == 1 + 4, (rec.oversize, rec.dropped)
+    await asyncio.to_thread(rec.stop)
+    got = [m.data for m in open_recording(path).messages()]
+    assert got[:6] == [bytes([65 + i]) * 500 for i in range(6)] and len(got) == 7  # and the tick
+
+
 async def test_the_replay_service_publishes_a_steps_inputs_on_its_tick(router, tmp_path):
     from services.replay import ReplayInputs
 

@@ -156,6 +156,37 @@ def test_echo_stops_on_sigint_while_its_topic_floods(cli_factory):
             thread.join(10)
 
 
+def test_echo_refuses_a_payload_over_the_robots_cap_as_every_service_does(cli_factory):
+    """`minibus echo` copied and decoded payloads of any size (a flood of 1 MB messages
+    took it to 1.6 GB): it now applies the robot's ``trust.max_payload`` as the services do.
+    A valid decision padded past the cap is refused; the next one is shown."""
+    import json as _json
+    import time
+
+    from minibus.keys import Keys
+    from minibus.schemas import Decision
+    from minibus.testing import Router
+
+    cli = cli_factory(DEMO)
+    with Router(robot_id="mini") as router:
+        session = router.session()
+        key = Keys("mini").decision()
+        big = Decision(step=1, t=1.0, action=None).model_dump_json().replace("{", "{" + " " * 70_000, 1)
+        small = Decision(step=2, t=2.0, action=None).model_dump_json()
+        echo = cli.start("echo", "decision", "--json", "--count", "1", "--robot", "mini", "--connect", router.endpoint,
+                         "--timeout", "30")
+        deadline = time.monotonic() + 30
+        while echo.poll() is None and time.monotonic() < deadline:
+            session.put(key, big)
+            session.put(key, small)
+            time.sleep(0.1)
+        echo.wait(timeout=10)
+        assert echo.returncode == 0, echo.err_path.read_text() if hasattr(echo, "err_path") else ""
+        lines = echo.out_path.read_text().splitlines()
+        assert len(lines) == 1 and _json.loads(lines[0])["step"] == 2, lines  # JSON only: the log is on stderr
+        assert "over the 65536-byte cap" in echo.err_path.read_text()
+
+
 # -- bounded memory -----------------------------------------------------------------------
 
 def rss_kb(pid: int) -> int:

@@ -2,13 +2,13 @@
 
 import pytest
 
-from minibus.cli.echo import _filters, _text
+from minibus.cli.echo import _filters, _matches
 from minibus.errors import UserError
 from minibus.schemas import Decision
 
 
 def matches(msg, *items: str) -> bool:
-    return all(_text(getattr(msg, f)) == _text(v, typed=False) for f, v in _filters(list(items), type(msg)))
+    return all(_matches(getattr(msg, f), v) for f, v in _filters(list(items), type(msg)))
 
 
 def test_an_idle_decision_matches_null_as_the_json_spells_it_and_none():
@@ -18,6 +18,13 @@ def test_an_idle_decision_matches_null_as_the_json_spells_it_and_none():
     assert not matches(idle, "action=eat")
     eat = Decision(step=3, t=3.0, action="eat")
     assert matches(eat, "action=eat") and not matches(eat, "action=null")
+
+
+def test_numbers_compare_as_numbers():
+    d = Decision(step=5, t=5.0, action="eat", intensity=0.25)
+    assert matches(d, "t=5") and matches(d, "t=5.0") and matches(d, "step=5") and matches(d, "intensity=.25")
+    assert not matches(d, "t=5.5") and not matches(d, "step=five")
+    assert matches(Decision(step=1, t=1.0, action=None, explored=True), "explored=true")  # booleans stay words
 
 
 def test_an_unknown_field_is_one_line_naming_the_fields():
