@@ -27,8 +27,9 @@ Threads
     its own drains (blocked in ``recv()`` without the GIL), handing each batch to the loop
     with one ``call_soon_threadsafe``; the loop validates every message as for any
     subscription, and the policy applies already on the reader thread (a slow loop never
-    blocks Zenoh's receiving thread: newer samples beyond ``maxsize`` are dropped and
-    counted, ``latest`` keeps the newest). Its messages keep their own order, not their
+    blocks Zenoh's receiving thread: newer samples beyond ``maxsize``, or beyond
+    ``minibus.stream.MAX_BYTES`` of payload waiting, are dropped and counted, ``latest``
+    keeps the newest; a payload over ``max_payload`` is not copied). Its messages keep their own order, not their
     order against the bus's other subscriptions: for a bus with one subscription
     (``minibus echo``) or a high-rate stream, never for a stepped service. ``close()``
     undeclares it and joins its thread (bounded).
@@ -763,7 +764,8 @@ class Bus:
             return item, str(sample.key_expr) if wildcard else key
 
         sub.handover = HandOver(mailbox._loop, lambda items, dropped: mailbox.accept_stream(sub, items, dropped),
-                                latest=sub.policy is Policy.LATEST, room=lambda: sub.maxsize - sub.pending)
+                                latest=sub.policy is Policy.LATEST, room=lambda: sub.maxsize - sub.pending,
+                                size=lambda item: 0 if isinstance(item[0], int) else len(item[0]))
         origin = zenoh.Locality.REMOTE if self.hub is not None else None
         sub.reader = ChannelReader(self.session, key, convert, sub.handover.put, log=self.log,
                                    name=f"{self.keys.robot_id}-stream", allowed_origin=origin)

@@ -22,7 +22,8 @@ would block the session's receiving thread (every subscription of the session), 
 reader never waits for the loop: it keeps the channel drained into the hand-over, where
 the subscription's policy applies at once (``fifo``: what the subscription already holds
 plus what waits here never exceeds ``maxsize``, newer samples beyond are dropped and
-counted; ``latest``: only the newest waits). The loop takes at most :data:`TURN` samples
+counted, and so are those beyond :data:`MAX_BYTES` of payload waiting; ``latest``: only
+the newest waits). The loop takes at most :data:`TURN` samples
 a turn, then lets the loop run (signals, timers, other subscriptions).
 
 What zenoh-python does on undeclare (``src/handlers.rs``, ``src/pubsub.rs``, 1.10):
@@ -46,6 +47,7 @@ import zenoh
 
 CHANNEL = 1024  #: samples Zenoh's channel of one stream subscription holds
 TURN = 1024  #: samples the loop accepts per turn at most
+MAX_BYTES = 32 << 20  #: payload bytes that may wait in one hand-over (fifo); newer samples beyond are dropped
 
 
 class HandOver:
@@ -59,10 +61,13 @@ class HandOver:
     """
 
     def __init__(self, loop: asyncio.AbstractEventLoop, accept: Callable[[list, int], None], *,
-                 latest: bool, room: Callable[[], int]) -> None:
+                 latest: bool, room: Callable[[], int], size: Callable[[Any], int] | None = None,
+                 max_bytes: int = MAX_BYTES) -> None:
         self._loop, self._accept, self._latest, self._room = loop, accept, latest, room
+        self._size, self.max_bytes = size or (lambda item: 0), max_bytes
         self._lock = threading.Lock()
         self._staged: collections.deque = collections.deque()
+        self._bytes = 0  # of what is staged (``size`` of each item)
         self._dropped = 0
         self._scheduled = False
         self.closed = False
@@ -74,11 +79,21 @@ class HandOver:
                 self._dropped += len(staged) + len(batch) - 1  # superseded before the loop saw them
                 staged.clear()
                 staged.append(batch[-1])
+                self._bytes = self._size(batch[-1])
             else:
                 room = self._room() - len(staged)
-                if room < len(batch):
-                    self._dropped += len(batch) - max(room, 0)
-                    del batch[max(room, 0):]
+                size, budget = self._size, self.max_bytes - self._bytes
+                kept = 0
+                for item in batch:  # in order, while there is room in count and in bytes
+                    n = size(item)
+                    if kept >= room or n > budget:
+                        break
+                    budget -= n
+                    kept += 1
+                if kept < len(batch):
+                    self._dropped += len(batch) - kept
+                    del batch[kept:]
+                self._bytes = self.max_bytes - budget
                 staged.extend(batch)
             if self._scheduled or self.closed:
                 return
@@ -92,6 +107,7 @@ class HandOver:
         with self._lock:
             staged = self._staged
             items = [staged.popleft() for _ in range(min(len(staged), TURN))]
+            self._bytes -= sum(map(self._size, items)) if not self._latest else self._bytes
             dropped, self._dropped = self._dropped, 0
             more = bool(staged)
             self._scheduled = more
@@ -108,6 +124,7 @@ class HandOver:
         self.closed = True
         with self._lock:
             self._staged.clear()
+            self._bytes = 0
 
 
 class ChannelReader:
