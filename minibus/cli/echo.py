@@ -130,6 +130,10 @@ async def _echo(args, settings, robot, vocab) -> int:
 
     # its only subscription: a stream (minibus.stream), in the order of its one Zenoh subscriber
     bus.subscribe(key, model, show, with_key=True, stream=True)
+    # a round trip to the router: the subscription is in place when "listening" is said
+    # (what is published after that line is shown; a script may wait for it)
+    await bus.alive(keys.alive("__echo_sync__"), timeout=1.0)
+    print(f"minibus: echo {key}: listening", file=sys.stderr, flush=True)
     try:
         await asyncio.wait_for(done.wait(), args.timeout)
     except asyncio.TimeoutError:

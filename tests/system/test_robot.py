@@ -80,7 +80,8 @@ def test_hungry_robot_eats_the_broccoli_it_is_shown(cli_factory, tmp_path):
     cli.wait_for(lambda: set(SERVICES) - {"simuser"} <= set(cli.services()), 30, "every service alive")
     states = cli.start("echo", "homeostasis", "--json", "--timeout", "60")
     eat = cli.start("echo", "decision", "--where", "action=eat", "--json", "--count", "1", "--timeout", "40")
-    time.sleep(1.0)  # let both echoes subscribe
+    for echo in (states, eat):  # both subscribed (the line comes after a round trip to the router)
+        cli.wait_for(lambda: "listening" in echo.err_path.read_text(), 30, "echo listening")
     pub = cli.run("pub", "sensor", "rfid", "broccoli")
     assert pub.returncode == 0, pub.stderr
     out, err = cli.finish(eat, timeout=50)
