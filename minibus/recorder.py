@@ -88,16 +88,18 @@ class BusRecorder:
             self.oversize += over
             self.dropped += over
         room = self.max_pending - len(self._queue)
-        size = 0
-        for i, entry in enumerate(kept):
-            if i >= room or self._bytes + size + len(entry[1]) > self.max_bytes:
-                self.dropped += len(kept) - i
-                del kept[i:]
-                break
-            size += len(entry[1])
-        with self._bytes_lock:
-            self._bytes += size
-        self._queue.extend(kept)
+        budget = self.max_bytes - self._bytes
+        fits = []
+        for entry in kept:  # each sample that fits, in order; one that does not is dropped and counted
+            n = len(entry[1])
+            if len(fits) < room and n <= budget:
+                fits.append(entry)
+                budget -= n
+            else:
+                self.dropped += 1
+        with self._bytes_lock:  # the writer may have taken some meanwhile: add, do not overwrite
+            self._bytes += sum(len(e[1]) for e in fits)
+        self._queue.extend(fits)
 
     def start(self) -> None:
         from minibus.log import get_logger

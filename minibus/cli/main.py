@@ -40,11 +40,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command not in SELF_LOGGING:
         # a tool's own log lines (a refused payload, a stalled publisher) go to stderr,
-        # never into its output (`minibus echo --json | jq`); warnings and worse unless
-        # MINIBUS_LOG_LEVEL says otherwise
+        # never into its output (`minibus echo --json | jq`); MINIBUS_LOG_LEVEL sets the level
         from minibus.log import configure
 
-        configure(None if os.environ.get("MINIBUS_LOG_LEVEL") else "warning")
+        configure()
     try:
         return int(args.func(args) or 0)
     except UserError as exc:
