@@ -167,6 +167,13 @@ class BusRecorder:
         self._wake.set()
         if self._thread is not None:
             self._thread.join()
+        self.writer.dropped = self.dropped
+        if self.dropped:
+            from minibus.log import get_logger
+
+            get_logger(robot_id=self.robot_id).warning(
+                "recording_dropped", dropped=self.dropped, oversize=self.oversize, path=str(self.writer.path),
+                hint="over trust.max_payload, or the writer fell behind its bounds")
         self.writer.close()
         if self.progress:
             self.show(final=True)
@@ -231,6 +238,8 @@ def record(spec: dict[str, Any], ready: Callable[[], None] | None = None,
         spec["robot_id"], keep, progress=spec.get("progress", False), ready=ready, stop=stop,
         duration=spec.get("duration"), max_payload=_max_payload(spec.get("config")))
     steps = f", steps {writer.first_step}-{writer.last_step}" if writer.last_step is not None else ""
+    steps += (f"; {writer.dropped} dropped (over trust.max_payload, or beyond the queue's bounds; "
+              "the file's minibus.end metadata says so too)") if writer.dropped else ""
     if not spec.get("quiet"):
             print(f"minibus: recorded {writer.messages} messages{steps} to {writer.path} "
               f"({writer.path.stat().st_size / 2**20:.2f} MiB)", file=sys.stderr, flush=True)

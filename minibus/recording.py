@@ -227,6 +227,7 @@ class RecordingWriter:
         self.last_step: int | None = None
         self.closed = False
         self.observed_mode = ""  #: the mode of the clock's ticks, as the recorder saw them
+        self.dropped = 0  #: samples the recorder dropped (set by it before close; in minibus.end)
 
     def _channel(self, key: str) -> int:
         cid = self._channels.get(key)
@@ -275,7 +276,10 @@ class RecordingWriter:
         self._writer.add_metadata("minibus.end", {"messages": str(self.messages),
                                                   "first_step": json.dumps(self.first_step),
                                                   "last_step": json.dumps(self.last_step),
-                                                  "mode": self.observed_mode})
+                                                  "mode": self.observed_mode,
+                                                  # samples the recorder could not keep (over the
+                                                  # payload cap, or beyond its queue's bounds)
+                                                  "dropped": str(self.dropped)})
         self._writer.finish()
         self._file.close()
 

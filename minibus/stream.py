@@ -22,7 +22,8 @@ would block the session's receiving thread (every subscription of the session), 
 reader never waits for the loop: it keeps the channel drained into the hand-over, where
 the subscription's policy applies at once (``fifo``: what the subscription already holds
 plus what waits here never exceeds ``maxsize``, newer samples beyond are dropped and
-counted, and so are those beyond :data:`MAX_BYTES` of payload waiting; ``latest``: only
+counted, and so is each one beyond :data:`MAX_BYTES` of payload waiting (one always fits an
+empty hand-over); ``latest``: only
 the newest waits). The loop takes at most :data:`TURN` samples
 a turn, then lets the loop run (signals, timers, other subscriptions).
 
@@ -83,18 +84,16 @@ class HandOver:
             else:
                 room = self._room() - len(staged)
                 size, budget = self._size, self.max_bytes - self._bytes
-                kept = 0
-                for item in batch:  # in order, while there is room in count and in bytes
-                    n = size(item)
-                    if kept >= room or n > budget:
-                        break
-                    budget -= n
-                    kept += 1
-                if kept < len(batch):
-                    self._dropped += len(batch) - kept
-                    del batch[kept:]
+                fits = []
+                for item in batch:  # in order, each that has room in count and in bytes
+                    n = size(item)  # (one item always fits an empty hand-over, whatever its size)
+                    if len(fits) < room and (n <= budget or (not staged and not fits)):
+                        fits.append(item)
+                        budget -= n
+                    else:
+                        self._dropped += 1
                 self._bytes = self.max_bytes - budget
-                staged.extend(batch)
+                staged.extend(fits)
             if self._scheduled or self.closed:
                 return
             self._scheduled = True

@@ -44,8 +44,10 @@ async def test_also_names_only_the_senders_own_group(router):
 
 @pytest.mark.async_timeout(20)
 async def test_a_forged_acknowledgement_over_the_bus_does_not_complete_a_step(router):
-    """A client on the bus acknowledges, for a service that never answers, on its own key
-    and with ``also`` from a service it pretends to be: the step still fails, naming it."""
+    """A client on the bus acknowledges for a service that never answers, on the client's
+    own key, and with ``also`` as a service outside that service's group: the step still
+    fails, naming it. (Acknowledging on the victim's own key is not refused: without
+    ``bus.security`` anyone may publish there; the router's ACL is what closes it.)"""
     async with ServiceHarness(router) as h:
         stop = asyncio.Event()
         group = [Member(h.context("steady")), Member(h.context("mute", params={"mute_at": 1}))]

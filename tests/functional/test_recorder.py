@@ -100,6 +100,7 @@ async def test_the_recorder_is_bounded_in_bytes_and_refuses_payloads_over_the_ro
     await asyncio.to_thread(rec.stop)
     got = [m.data for m in open_recording(path).messages()]
     assert got[:6] == [bytes([65 + i]) * 500 for i in range(6)] and len(got) == 7  # and the tick
+    assert open_recording(path).metadata["minibus.end"]["dropped"] == "5"  # said in the file too
 
 
 async def test_the_replay_service_publishes_a_steps_inputs_on_its_tick(router, tmp_path):
