@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import os
 import sys
+import types
+import typing
 
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, positive, printable
@@ -86,6 +89,17 @@ def _matches(value, text: str) -> bool:
     return _text(value) == _text(text, typed=False)
 
 
+def _numeric(annotation) -> bool:
+    """Whether a field's type is a number (int or float, maybe constrained or optional)."""
+    if annotation in (int, float):
+        return True
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    origin = typing.get_origin(annotation)
+    if origin is typing.Annotated:
+        return _numeric(args[0])
+    return origin in (typing.Union, types.UnionType) and len(args) == 1 and _numeric(args[0])
+
+
 def _filters(items: list[str], model) -> list[tuple[str, str]]:
     out = []
     for item in items:
@@ -93,6 +107,13 @@ def _filters(items: list[str], model) -> list[tuple[str, str]]:
         if not sep or field not in model.model_fields:
             fields = ", ".join(f for f in model.model_fields if f != "v")
             raise UserError(f"--where {item!r}: say FIELD=VALUE with FIELD one of {fields}")
+        if _numeric(model.model_fields[field].annotation) and value.lower() not in ("none", "null"):
+            try:
+                number = float(value)
+            except ValueError:
+                number = None
+            if number is None or not math.isfinite(number) or "_" in value:
+                raise UserError(f"--where {item!r}: {field} is a number, {value!r} is not one")
         out.append((field, value))
     return out
 

@@ -23,10 +23,17 @@ def test_an_idle_decision_matches_null_as_the_json_spells_it_and_none():
 def test_numbers_compare_as_numbers():
     d = Decision(step=5, t=5.0, action="eat", intensity=0.25)
     assert matches(d, "t=5") and matches(d, "t=5.0") and matches(d, "step=5") and matches(d, "intensity=.25")
-    assert not matches(d, "t=5.5") and not matches(d, "step=five")
+    assert not matches(d, "t=5.5") and not matches(d, "step=6")
     assert matches(Decision(step=1, t=1.0, action=None, explored=True), "explored=true")  # booleans stay words
 
 
 def test_an_unknown_field_is_one_line_naming_the_fields():
     with pytest.raises(UserError, match="FIELD one of"):
         _filters(["colour=red"], Decision)
+
+
+def test_a_number_field_wants_a_number():
+    for bad in ("t=abc", "step=nan", "intensity=inf", "step=1_0"):
+        with pytest.raises(UserError, match="is a number"):
+            _filters([bad], Decision)
+    assert _filters(["t=5", "step=3", "action=eat", "wants=null"], Decision)
