@@ -126,7 +126,7 @@ class Clock(Service):
         # on that service's own key (on a secured robot only it may publish there)
         if ack.step != self.step:
             return
-        if key is not None and key != self._ack_key_of(ack.service):
+        if key is not None and key.rpartition("/")[2] != ack.service:  # clock/ack/* : one segment
             self._refused("key", key, ack)
             return
         names = self.phases.get(ack.phase)
@@ -149,12 +149,6 @@ class Clock(Service):
         # complete: got holds acks of its names only, so it has at least as many)
         if self._done is not None and len(got) >= len(names):
             self._advance()
-
-    def _ack_key_of(self, service: str) -> str | None:
-        try:
-            return self.keys.clock_ack(service)
-        except ValueError:  # not a service name a key can carry
-            return None
 
     def _refused(self, why: str, key: str | None, ack: TickAck) -> None:
         """An acknowledgement on another service's key, or naming services outside the
