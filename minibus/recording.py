@@ -432,7 +432,8 @@ def summarize(rec: Recording) -> dict[str, Any]:
     """What ``minibus info`` shows, as a JSON-ready dict."""
     topics: dict[str, TopicStats] = {}
     first = last = None
-    steps: set[int] = set()
+    steps: set[int] = set()  # of every message (the recorder's step when it wrote it)
+    ticks: set[int] = set()  # of the clock's ticks
     for m in rec.messages():
         st = topics.get(m.key)
         if st is None:
@@ -443,10 +444,26 @@ def summarize(rec: Recording) -> dict[str, Any]:
         first = m.log_ns if first is None else first
         last = m.log_ns
         if m.key.split("/")[2:4] == ["clock", "tick"]:
-            steps.add(m.step)
+            ticks.add(m.step)
+        steps.add(m.step)
+    end = rec.metadata.get("minibus.end", {})
+    if ticks:
+        steps = ticks
+    else:  # ticks not recorded (``record --topics``): the steps the recorder wrote messages in
+        try:
+            first_step = json.loads(end.get("first_step", "null"))
+        except ValueError:
+            first_step = None
+        if isinstance(first_step, int):  # a message written before any tick has step 0: not a step
+            steps = {n for n in steps if n >= first_step}
+        elif end:  # no message was written in a step
+            steps = set()
+    mode = rec.info.mode
+    if mode == "unknown" and end.get("mode"):  # a recorder not started by ``up``: the ticks it saw
+        mode = end["mode"]
     return {
         "file": str(rec.path), "complete": rec.complete and not rec.truncated,
-        "robot_id": rec.info.robot_id, "mode": rec.info.mode, "seed": rec.info.seed,
+        "robot_id": rec.info.robot_id, "mode": mode, "seed": rec.info.seed,
         "config_sha256": rec.info.config_sha256, "model_sha256": rec.info.model_sha256,
         "duration": ((last - first) / 1e9) if first is not None else 0.0,
         "start_ns": first, "steps": len(steps), "first_step": min(steps) if steps else None,

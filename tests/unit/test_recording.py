@@ -224,3 +224,25 @@ def test_info_counts_steps_and_rates_per_topic(tmp_path):
     assert abs(info["duration"] - 1.0) < 1e-3 and info["messages"] == 33
     assert topics[K.clock_tick(0)]["rate_hz"] == 10.0 and topics[K.clock_tick(0)]["schema"] == "Tick"
     assert topics[K.dopamine("eat")]["count"] == 22 and 20.0 < topics[K.dopamine("eat")]["rate_hz"] < 21.1
+
+
+def test_info_of_a_recording_without_ticks_counts_its_steps_and_the_mode_the_recorder_saw(tmp_path):
+    # `minibus record --topics decision` of a running robot: no RunInfo mode (not started by
+    # `up`), no tick recorded; the recorder still followed the ticks (step, mode)
+    path = tmp_path / "decisions.mcap"
+    w = RecordingWriter(path, RunInfo(robot_id="mini"))
+    w.write(K.decision(), s.Decision(step=2, t=2.0, action=None).model_dump_json().encode(), 10, None, None)
+    for step in range(3, 8):  # written before its first tick: step None (sequence 0), not a step
+        w.write(K.decision(), s.Decision(step=step, t=float(step), action="eat").model_dump_json().encode(),
+                100 + step, None, step)
+    w.observed_mode = "realtime"
+    w.close()
+    info = summarize(open_recording(path))
+    assert info["mode"] == "realtime"
+    assert info["steps"] == 5 and (info["first_step"], info["last_step"]) == (3, 7)
+    empty = tmp_path / "nothing-in-a-step.mcap"
+    w = RecordingWriter(empty, RunInfo(robot_id="mini"))
+    w.write(K.decision(), s.Decision(step=2, t=2.0, action=None).model_dump_json().encode(), 10, None, None)
+    w.close()
+    info = summarize(open_recording(empty))
+    assert info["mode"] == "unknown" and info["steps"] == 0  # no tick seen: nothing to say
