@@ -75,7 +75,7 @@ from typing import Any, Awaitable, Callable, Literal, TypeVar
 import zenoh
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from minibus import waiting
+from minibus import threadstate, waiting
 from minibus.errors import UserError
 from minibus.keys import Keys
 from minibus.log import get_logger
@@ -230,9 +230,12 @@ def _inline(callback: Callable[[Any], None]) -> zenoh.handlers.Callback:
     zenoh-python's default runs each subscriber's Python callback on a thread of its own,
     which loses the order of samples across subscriptions (measured: ~25 % of
     consecutive samples on six keys arrived out of order). :meth:`Mailbox.post` is quick
-    and never blocks, so it can run inline, and arrival order is kept end to end.
+    and never blocks, so it can run inline, and arrival order is kept end to end. The
+    Zenoh thread keeps its Python thread state from its first callback on
+    (:mod:`minibus.threadstate`): else one is made and destroyed for every sample, which
+    cost an ordered subscription three quarters of its throughput.
     """
-    return zenoh.handlers.Callback(callback, indirect=False)
+    return zenoh.handlers.Callback(threadstate.kept(callback), indirect=False)
 
 
 class Policy(str, enum.Enum):

@@ -1,0 +1,224 @@
+"""What ordered delivery into asyncio can reach with zenoh-python: the throughput ceiling.
+
+    python benchmarks/ordered.py [--messages 20000] [--runs 3] [--json results.json]
+
+Issue 11 asks an ordered minibus subscription for >= 0.25x raw zenoh-python's one-way
+throughput through a router. This benchmark separates what the runtime costs from what
+the API allows: a raw publisher floods one key (``--messages`` small ``Stimulus``
+payloads, as ``benchmarks/bus.py``) through a router-mode session in this process, and a
+child process receives them in one of these ways, each on raw zenoh-python but the last:
+
+``callback``
+    zenoh-python's default callback (``indirect=True``: a thread of its own per
+    subscriber) that only counts: the raw reference of ``benchmarks/bus.py``.
+``inline``
+    ``Callback(indirect=False)``, counting on Zenoh's receiving thread: the only handler
+    whose samples keep their order across subscriptions (each other handler has a thread
+    or a channel per subscriber), one GIL acquisition per sample.
+``inline+loop``
+    the same, handing each sample to an asyncio loop the way ``minibus.bus.Mailbox`` does
+    (a deque, one ``call_soon_threadsafe`` per drain), the loop only counting: the
+    least an ordered hand-over into asyncio costs, without validation.
+``inline+loop+validate``
+    and the loop validates each payload with pydantic (``Stimulus.model_validate_json``).
+``channel+loop``
+    a ``FifoChannel`` drained by a thread of its own, a batch per ``call_soon_threadsafe``
+    (what ``minibus.stream`` does): its own order only.
+``minibus``
+    a ``minibus.bus.Bus`` ordered subscription (validation, vocabulary, guard, policy).
+
+Messages/s = received / (last arrival - first put). Cases run in turn (``--runs`` rounds
+of every case); each case's ratio is the median of its per-round ratios to ``callback``.
+Loopback only, a free port, no scouting; every session is closed, every wait bounded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import collections
+import json
+import statistics
+import sys
+import threading
+import time
+from pathlib import Path
+
+import zenoh
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bus as busbench  # noqa: E402  (benchmarks/bus.py: settings, blast, machine)
+from minibus.bus import Bus, BusSettings, Policy, open_session  # noqa: E402
+from minibus.log import configure  # noqa: E402
+from minibus.schemas import Stimulus  # noqa: E402
+
+CASES = ("callback", "inline", "inline+loop", "inline+loop+validate", "channel+loop", "minibus")
+KEY = busbench.DATA
+
+
+class _Count:
+    def __init__(self, messages: int) -> None:
+        self.n, self.last, self.messages = 0, 0, messages
+        self.done = threading.Event()
+
+    def hit(self, k: int = 1) -> None:
+        self.n += k
+        self.last = time.perf_counter_ns()
+        if self.n >= self.messages:
+            self.done.set()
+
+
+async def _loop_case(session: zenoh.Session, kind: str, count: _Count, conn) -> list:
+    """The cases with an asyncio consumer; returns what must be undeclared."""
+    loop = asyncio.get_running_loop()
+    if kind == "minibus":
+        bus = Bus(session, "bench", busbench.VOCAB)
+        await bus.start()
+        bus.subscribe(KEY, Stimulus, lambda msg: count.hit(), policy=Policy.FIFO, maxsize=count.messages + 16)
+        conn.send(("ready",))
+        await _wait(count)
+        await bus.close()
+        return []
+    validate = kind.endswith("+validate")
+    inbox: collections.deque = collections.deque()
+    state = {"scheduled": False}
+
+    def drain() -> None:
+        state["scheduled"] = False
+        n = 0
+        while inbox:
+            payload = inbox.popleft()
+            if validate:
+                Stimulus.model_validate_json(payload)
+            n += 1
+        count.hit(n)
+
+    if kind == "channel+loop":
+        sub = session.declare_subscriber(KEY, zenoh.handlers.FifoChannel(100_000))
+
+        def reader() -> None:  # blocks in recv() without the GIL, then takes what is there
+            while True:
+                try:
+                    sample = sub.handler.recv()
+                except Exception:  # noqa: BLE001 - undeclared: the channel is closed
+                    return
+                batch = [sample.payload.to_bytes()]
+                while (more := sub.handler.try_recv()) is not None:
+                    batch.append(more.payload.to_bytes())
+                inbox.extend(batch)
+                if not state["scheduled"]:
+                    state["scheduled"] = True
+                    loop.call_soon_threadsafe(drain)
+
+        threading.Thread(target=reader, daemon=True).start()
+    else:
+        def on_sample(sample: zenoh.Sample) -> None:
+            inbox.append(sample.payload.to_bytes())
+            if not state["scheduled"]:
+                state["scheduled"] = True
+                loop.call_soon_threadsafe(drain)
+
+        sub = session.declare_subscriber(KEY, zenoh.handlers.Callback(on_sample, indirect=False))
+    conn.send(("ready",))
+    await _wait(count)
+    return [sub]
+
+
+async def _wait(count: _Count) -> None:
+    deadline = time.monotonic() + busbench.RUN_TIMEOUT
+    while not count.done.is_set() and time.monotonic() < deadline and not busbench.idle(count.last):
+        await asyncio.sleep(0.05)
+
+
+def far_main(kind: str, settings: dict, messages: int, conn) -> None:
+    configure("error")
+    session = open_session(BusSettings(**settings))
+    count = _Count(messages)
+    try:
+        if kind in ("callback", "inline"):
+            handler = ((lambda s: count.hit()) if kind == "callback"
+                       else zenoh.handlers.Callback(lambda s: count.hit(), indirect=False))
+            subs = [session.declare_subscriber(KEY, handler)]
+            conn.send(("ready",))
+            deadline = time.monotonic() + busbench.RUN_TIMEOUT
+            while not count.done.wait(0.05) and time.monotonic() < deadline and not busbench.idle(count.last):
+                pass
+        else:
+            subs = asyncio.run(_loop_case(session, kind, count, conn))
+        for sub in subs:
+            sub.undeclare()
+        conn.send(("result", {"received": count.n, "last_ns": count.last or time.perf_counter_ns()}))
+    except Exception as exc:  # noqa: BLE001 - report, never hang the parent
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+    finally:
+        session.close()
+        conn.close()
+
+
+def once(kind: str, port: int, messages: int) -> float:
+    conn, child = busbench._SPAWN.Pipe()
+    proc = busbench._SPAWN.Process(target=far_main, daemon=True,
+                                   args=(kind, busbench.settings_for("router", "far", port).model_dump(),
+                                         messages, child))
+    proc.start()
+    child.close()
+    session = open_session(busbench.settings_for("router", "near", port))
+    try:
+        if not conn.poll(busbench.SETUP_TIMEOUT):
+            raise TimeoutError(f"{kind}: the receiver never got ready")
+        reply = conn.recv()
+        if reply[0] != "ready":
+            raise RuntimeError(f"{kind}: {reply}")
+        busbench.wait_matched(session, KEY)
+        t0 = busbench.near_raw_blast(session, messages)
+        if not conn.poll(busbench.RUN_TIMEOUT + 10):
+            raise TimeoutError(f"{kind}: no result")
+        reply = conn.recv()
+        if reply[0] != "result":
+            raise RuntimeError(f"{kind}: {reply}")
+        got = reply[1]
+    finally:
+        session.close()
+        proc.join(5)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(2)
+        conn.close()
+    elapsed = (got["last_ns"] - t0) / 1e9
+    return got["received"] / elapsed if elapsed > 0 else 0.0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--messages", type=int, default=20000)
+    p.add_argument("--runs", type=int, default=3)
+    p.add_argument("--json", metavar="PATH", help="write the results here")
+    args = p.parse_args(argv)
+    m = busbench.machine()
+    print(f"machine: {m.get('cpus')} cpus, {m.get('cpu')}; load average {busbench.load_average()}", flush=True)
+    port = busbench.free_port()
+    router = open_session(BusSettings(mode="embedded", endpoint=f"tcp/127.0.0.1:{port}"), "router")
+    rates: dict[str, list[float]] = {k: [] for k in CASES}
+    try:
+        for r in range(args.runs):
+            for kind in CASES:
+                rates[kind].append(once(kind, port, args.messages))
+            print(f"round {r + 1}/{args.runs}: " + ", ".join(f"{k} {rates[k][-1]:,.0f}/s" for k in CASES), flush=True)
+    finally:
+        router.close()
+    out = {"machine": m, "messages": args.messages, "runs": args.runs, "cases": {}}
+    print(f"\n{'case':<22} {'msgs/s (median)':>16} {'/ callback':>11}")
+    for kind in CASES:
+        ratios = [x / c if c else 0.0 for x, c in zip(rates[kind], rates["callback"])]
+        out["cases"][kind] = {"msgs_per_s": statistics.median(rates[kind]), "runs": rates[kind],
+                              "ratio": statistics.median(ratios), "run_ratios": ratios}
+        print(f"{kind:<22} {statistics.median(rates[kind]):>16,.0f} {statistics.median(ratios):>10.3f}x")
+    print(f"load average at the end {busbench.load_average()}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
