@@ -481,38 +481,110 @@ class _RawPut:
         self.session.put(self.key, payload)
 
 
+#: bytes (payload + key + PUT_OVERHEAD each) a session may put directly since the router last
+#: proved it read its link: a quarter of what Zenoh's own transmit queue holds by default
+#: (``transport/link/tx/queue/size/data`` 2 batches of ``batch_size`` 65,535 bytes), not
+#: counting the kernel's socket buffers (measured: about 4 MB on loopback)
+DIRECT_BUDGET = 32 << 10
+DIRECT_MAX = 8 << 10  #: bytes of a put counted at most for a direct put (larger: the thread)
+PUT_OVERHEAD = 64  #: bytes counted per put beyond its payload and key (Zenoh's framing, generously)
+PROBE_COST = 128  #: bytes counted for a probe query
+PROBE_KEY = "@minibus/probe"  #: no queryable: the router answers the probe itself, at once
+PROBE_TIMEOUT = 10.0  #: s; a probe unanswered by then proves nothing
+
+
+def _ignore(_reply) -> None:
+    pass
+
+
 class Sender:
-    """A thread that runs a bus's ``put``s, in the order they were asked for.
+    """The puts of one Zenoh session, in the order they were asked for: made at once on the
+    caller's (the loop's) thread while that cannot block, else by a thread of its own.
+
+    :meth:`put` puts *directly* when nothing waits for or is in the thread (so nothing
+    asked for earlier can be overtaken), the payload is at most :data:`DIRECT_MAX` bytes,
+    and the bytes put since the router last proved it had read this session's link stay
+    within ``budget`` (:data:`DIRECT_BUDGET`; see "Publishing" in this module's docstring
+    for the proof, a *probe*, and what the rule guarantees). Anything else goes through
+    :meth:`send`: the thread's backlog.
 
     ``send(publisher, payload)`` returns at once while fewer than ``max_pending`` messages
     (``max_bytes``) wait; when the backlog is full it waits for room, at most
     ``block_timeout`` seconds (a burst is slowed down, not lost); a backlog still full
     then means the router has stalled: ``send`` returns ``False`` (nothing sent) at once
-    until the backlog has halved. ``close(timeout)``
-    sends what is pending, then ends the thread (within ``timeout``, or abandons it: it
-    is a daemon, blocked in Zenoh on a dead router).
+    until the backlog has halved. The thread starts with the first message it is handed.
+    ``close(timeout)`` sends what is pending, then ends the thread (within ``timeout``,
+    or abandons it: it is a daemon, blocked in Zenoh on a dead router).
+
+    ``session``: the session the puts go to, asked for probes; without one every put
+    goes through the thread. One sender per session: the buses sharing a session share
+    its sender (``Bus(sender=...)``), hence its order and its budget.
     """
 
     def __init__(self, name: str, max_pending: int = 10_000, max_bytes: int = 16 << 20,
-                 block_timeout: float = 0.5) -> None:
+                 block_timeout: float = 0.5, *, session: zenoh.Session | None = None,
+                 budget: int = DIRECT_BUDGET) -> None:
+        self.name = name
         self.max_pending, self.max_bytes, self.block_timeout = max_pending, max_bytes, block_timeout
+        self.session, self.budget = session, budget
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._pending = 0
         self._bytes = 0
         self._lock = threading.Lock()
         self._room = threading.Condition(self._lock)
         self.stalled = False  #: the backlog stayed full for block_timeout: drop until it halves
-        self._seq = 0  # messages asked for
-        self._discard_upto = 0  # messages asked for before discard(): not sent
+        self._seq = 0  # messages handed to the thread
+        self._discard_upto = 0  # messages handed to the thread before discard(): not sent
         self.failed = 0
-        self._thread = threading.Thread(target=self._run, name=f"{name}-sender", daemon=True)
-        self._thread.start()
+        self.direct = 0  #: puts made on the caller's thread
+        self.queued = 0  #: puts handed to the thread
+        self.probes = 0  #: probes sent
+        # bytes (payload + key + PUT_OVERHEAD a put) handed to Zenoh, directly or by the
+        # thread; written only by whoever may put now (the caller while nothing is pending,
+        # else the thread): never by both at once
+        self._written = 0
+        self._read = 0  # _written up to the last probe the router answered: bytes it has read
+        self._probe: int | None = None  # _written when the outstanding probe was sent
+        self._owner: int | None = None  # the thread that may put directly (the first to put: the loop's)
+        self._thread: threading.Thread | None = None
 
-    def _full(self, size: int) -> bool:
-        return self._pending >= self.max_pending or (self._pending and self._bytes + size > self.max_bytes)
+    @property
+    def started(self) -> bool:
+        """Whether the thread was ever needed (and started)."""
+        return self._thread is not None
 
-    def send(self, publisher, payload: str) -> bool:
+    @property
+    def unread(self) -> int:
+        """Bytes put since the last proof that the router read this session's link."""
+        return self._written - self._read
+
+    def put(self, publisher, payload: bytes | str, key_len: int = 0) -> bool:
+        """Put ``payload`` with ``publisher`` (anything with a ``put``) directly if that
+        cannot block and cannot overtake what was asked for before, else hand it to the
+        thread (:meth:`send`); ``False``: dropped, the backlog is stalled."""
+        cost = len(payload) + key_len + PUT_OVERHEAD
+        if (not self._pending and self.session is not None and cost <= DIRECT_MAX
+                and self._written + cost + PROBE_COST - self._read <= self.budget):
+            ident = threading.get_ident()
+            if self._owner is None:
+                self._owner = ident
+            if ident == self._owner:
+                try:
+                    publisher.put(payload)
+                except Exception:  # noqa: BLE001 - undeclared on close, session gone: as on the thread
+                    self.failed += 1
+                self._written += cost
+                self.direct += 1
+                if self._probe is None and self._written - self._read >= self.budget // 2:
+                    self._send_probe()  # within budget: it cannot block either
+                return True
+        return self.send(publisher, payload, cost)
+
+    def send(self, publisher, payload: bytes | str, cost: int | None = None) -> bool:
+        """Hand ``payload`` to the thread (see the class docstring)."""
         size = len(payload)
+        if cost is None:
+            cost = size + PUT_OVERHEAD
         with self._lock:
             if self._full(size):
                 # a burst: wait for room (back-pressure, nothing lost) but only so long; a
@@ -523,11 +595,43 @@ class Sender:
             self._pending += 1
             self._bytes += size
             self._seq += 1
-            self._queue.put((self._seq, publisher, payload))
+            self.queued += 1
+            self._queue.put((self._seq, publisher, payload, cost))
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name=f"{self.name}-sender", daemon=True)
+                self._thread.start()
         return True
 
+    def _full(self, size: int) -> bool:
+        return self._pending >= self.max_pending or (self._pending and self._bytes + size > self.max_bytes)
+
+    def _send_probe(self) -> None:
+        """Ask the router a query that it answers only after reading everything put before
+        it (same link, same priority queue, answered by the router itself): its answer
+        moves ``_read`` up to ``_written`` now. One probe at a time."""
+        mark = self._written
+        sent = time.monotonic()
+        self._probe = mark
+
+        def answered() -> None:  # a Zenoh thread: the router's final reply, or the timeout
+            if time.monotonic() - sent < PROBE_TIMEOUT * 0.9:  # the router's answer, not the timeout
+                if mark > self._read:
+                    self._read = mark
+            self._probe = None
+
+        try:
+            self.session.get(PROBE_KEY, zenoh.handlers.Callback(_ignore, answered, indirect=False),
+                             timeout=PROBE_TIMEOUT, priority=zenoh.Priority.DATA,
+                             congestion_control=zenoh.CongestionControl.BLOCK)
+        except Exception:  # noqa: BLE001 - a closed session: no proof, puts go through the thread
+            self._probe = None
+            return
+        self._written += PROBE_COST
+        self.probes += 1
+
     def discard(self) -> int:
-        """Never send what waits now (a stopped clock's ticks); return how many."""
+        """Never send what waits now (a stopped clock's ticks); return how many. A direct
+        put was sent when it was asked for: nothing of it waits."""
         with self._lock:
             self._discard_upto = self._seq
             return self._pending
@@ -542,12 +646,18 @@ class Sender:
             item = get()
             if item is None:
                 return
-            seq, publisher, payload = item
+            seq, publisher, payload, cost = item
             try:
                 if seq > self._discard_upto:
                     publisher.put(payload)
             except Exception:  # noqa: BLE001 - undeclared on close, session gone: nothing to send to
                 self.failed += 1
+            self._written += cost  # only this thread writes it while something is pending
+            if (self.session is not None and self._queue.empty() and self._probe is None
+                    and self._written > self._read):
+                # the backlog is empty: prove the router reads, so that the caller's next
+                # puts may be direct again (sent before this one stops counting as pending)
+                self._send_probe()
             with self._lock:
                 self._pending -= 1
                 self._bytes -= len(payload)
@@ -560,8 +670,9 @@ class Sender:
         return waiting.poll(lambda: not self._pending, timeout, 0.001)
 
     def close(self, timeout: float = 2.0) -> None:
-        self._queue.put(None)
-        self._thread.join(timeout)
+        if self._thread is not None:
+            self._queue.put(None)
+            self._thread.join(timeout)
 
 
 # -- the bus ----------------------------------------------------------------------------
@@ -628,7 +739,8 @@ class Bus:
                 pass
         self._declared.clear()
         if self._sender is not None:  # what was published before close still goes out (bounded)
-            await asyncio.to_thread(self._sender.flush, 2.0)
+            if self._sender.pending:
+                await asyncio.to_thread(self._sender.flush, 2.0)
             if self._owns_sender:
                 self._sender.close(0.5)
             self._sender = None
@@ -678,16 +790,17 @@ class Bus:
         return pub
 
     def _put(self, pub, payload: bytes | str, key: str) -> None:
-        """Put ``payload`` with ``pub`` (anything with a ``put``), through the sender thread
-        unless the bus puts directly: every publication of a bus, raw ones included, keeps
-        the order it was asked for."""
+        """Put ``payload`` with ``pub`` (anything with a ``put``) through the session's
+        :class:`Sender`: directly while that cannot block, else by its thread; every
+        publication of a bus, raw ones included, keeps the order it was asked for."""
         if not self.publish_thread:  # the session is this process's own router: nothing to stall on
             pub.put(payload)
             self.stats.msgs_out += 1
             return
-        if self._sender is None:
-            self._sender = Sender(self.keys.robot_id)
-        if self._sender.send(pub, payload):
+        sender = self._sender
+        if sender is None:
+            sender = self._sender = Sender(self.keys.robot_id, session=self.session)
+        if sender.put(pub, payload, len(key)):
             self.stats.msgs_out += 1
         else:
             self.stats.dropped += 1

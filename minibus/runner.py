@@ -116,7 +116,7 @@ async def serve_group(services: list[Service], session, stop: asyncio.Event) -> 
     or, when it is ``None``, each on a session of its own."""
     sender = None
     if session is not None and len(services) > 1:
-        sender = Sender(services[0].ctx.robot_id)
+        sender = Sender(services[0].ctx.robot_id, session=session)
         acks = GroupAcks(services)
         for s in services:
             s.group_acks = acks
