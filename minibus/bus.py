@@ -35,13 +35,49 @@ Threads
     undeclares it and joins its thread (bounded).
 
 Publishing
-    :meth:`Bus.publish` never blocks the loop: it hands the encoded message to the bus's
-    sender thread (:class:`Sender`), which does the Zenoh ``put``s in order. Zenoh's
-    ``BLOCK`` congestion control (a lost tick or acknowledgement would stall a
-    lock-stepped run) then blocks that thread, not the service: a stalled router cannot
-    freeze a service's handlers, timers or heartbeat. At most 10,000 messages (16 MB)
-    wait; a publish beyond that waits for room at most 0.5 s, and while the backlog stays
-    full (a stalled router) messages are dropped and counted (``dropped``).
+    :meth:`Bus.publish` never blocks the loop. Zenoh's ``BLOCK`` congestion control (a
+    lost tick or acknowledgement would stall a lock-stepped run) blocks a ``put`` once the
+    session's transmit queue is full, i.e. once the router has left unread what the
+    kernel's socket buffers and Zenoh's batches hold; a blocked loop would freeze the
+    service's handlers, timers and heartbeat. So every put goes through the session's
+    :class:`Sender`, which makes it in one of two ways, keeping the order the bus asked
+    for (one sender per session: the buses of a group process share it, its order and its
+    budget):
+
+    * *directly*, on the loop's thread (no hand-over, no thread wake-up), when nothing waits
+      for or is in the sender's thread (so it cannot overtake an earlier publication: the
+      loop is the only producer, so what it sees pending cannot empty behind its back into
+      a put still running), the payload is small (:data:`DIRECT_MAX`), and the bytes put
+      since the last *proof that the router reads this session's link* stay within
+      :data:`DIRECT_BUDGET` (32 KiB, a quarter of Zenoh's default transmit queue alone:
+      2 batches of 64 KiB per priority; the loopback socket buffers add megabytes);
+    * else by the sender's thread (started only when first needed), as before: at most
+      10,000 messages (16 MB) wait; a publish beyond that waits for room at most 0.5 s,
+      and while the backlog stays full (a stalled router) messages are dropped and counted
+      (``dropped``).
+
+    The proof is a *probe*: a query on :data:`PROBE_KEY`, which no queryable serves, so
+    the router answers it itself. It is sent on the same link and at the same priority
+    (``DATA``, ``BLOCK``, not express) as the puts, so it sits behind them in Zenoh's
+    queue and in the socket, and the router's one reader of the link handles it after
+    them: its answer means the router has read and routed everything put before it.
+    A probe goes out when half the budget is used, from the loop (within budget it cannot
+    block either), or from the thread when its backlog has just emptied; one at a time;
+    an answer later than 0.9 x :data:`PROBE_TIMEOUT` is taken for the timeout and proves
+    nothing.
+
+    What this guarantees: a direct put cannot block, as long as Zenoh's transmit queue
+    for the data priority holds at least the budget (the defaults: 4x), whatever the
+    router does after the last answered probe: stopped (SIGSTOP), or its reader of this
+    link blocked on a full egress to a slow subscriber (a router in that state may still
+    forward other sessions' samples to us: those are no proof, and are not taken for one).
+    What it does not: that the put is *delivered* (a subscriber's queue may still drop a
+    ``DROP`` sample, as before), nor anything with a ``bus.zenoh`` that shrinks
+    ``transport/link/tx/batch_size`` or the data queue below the budget, nor for a router
+    that does not answer the probe (e.g. an access control list that denies the query):
+    then, past the first budget, every put goes through the thread as before the direct
+    path existed. Puts from a thread other than the first one to publish (the loop's) go
+    through the thread too.
 
 Validation
     Payloads are decoded with the subscription's pydantic model and the robot's
