@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 
 from minibus.bus import DIRECT_MAX, PUT_OVERHEAD, Bus, BusSettings, Sender, open_session
 from minibus.schemas import Expression, Stimulus, Vocabulary
@@ -162,6 +163,124 @@ async def test_a_router_stalled_in_a_burst_of_direct_puts_never_freezes_the_loop
         if bus is not None:
             await bus.close()
         for each in (session, listener):
+            if each is not None:
+                await asyncio.to_thread(each.close)
+        router.kill()
+        router.wait(10)
+
+
+SLOW_SUBSCRIBER = """
+import sys, time
+from minibus.bus import BusSettings, open_session
+s = open_session(BusSettings(mode="client", connect=[sys.argv[1]], zenoh={"scouting/delay": 0}))
+seen = []
+def on_sample(sample):
+    if not seen:
+        print("got", flush=True)
+    seen.append(1)
+s.declare_subscriber(sys.argv[2], on_sample)
+print("up", flush=True)
+time.sleep(120)
+"""
+
+
+async def test_samples_from_others_are_no_proof_the_router_reads_our_link():
+    """A router whose reader of our link is blocked on a full egress (a stopped subscriber
+    of our key) still forwards another session's samples to us: the loop must not take
+    them for a proof that its direct puts are read, and stays live."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = subprocess.Popen([sys.executable, "-c", ROUTER, endpoint], stdout=subprocess.PIPE, text=True)
+    slow = None
+    stalled = threading.Event()
+    session = bus = chatter = None
+    chatting = threading.Event()
+    window: list[float] = []  # when the subscriber was stopped, and resumed
+    resume = threading.Timer(4.5, lambda: (window.append(time.monotonic()), stalled.clear(),
+                                           os.kill(slow.pid, signal.SIGCONT)))
+    try:
+        assert (await asyncio.to_thread(router.stdout.readline)).strip() == "up"
+        session = open_session(BusSettings(mode="client", connect=[endpoint], zenoh=dict(TEST_ZENOH)))
+        bus = Bus(session, "mini", VOCAB)
+        await bus.start()
+        key = bus.keys.expression()
+        slow = subprocess.Popen([sys.executable, "-c", SLOW_SUBSCRIBER, endpoint, key], stdout=subprocess.PIPE,
+                                text=True)
+        assert (await asyncio.to_thread(slow.stdout.readline)).strip() == "up"
+        # another session publishes to the bus all along: the router forwards it whatever our link does
+        chatter = open_session(BusSettings(mode="client", connect=[endpoint], zenoh=dict(TEST_ZENOH)))
+        chat_key = f"{bus.keys.prefix}/chat"
+        heard: list[bool] = []
+        fresh = asyncio.Event()
+        bus.subscribe(chat_key, Stimulus, lambda m: (heard.append(stalled.is_set()), fresh.set()))
+        chat = Stimulus(name="broccoli", present=True, step=0).model_dump_json()
+
+        def chat_on() -> None:
+            while not chatting.wait(0.001):
+                chatter.put(chat_key, chat)
+
+        talker = threading.Thread(target=chat_on, daemon=True)
+        talker.start()
+        msg = Expression(name="x", source="test", params={"blob": "y" * 1000})
+
+        async def until_heard() -> None:
+            while True:
+                bus.publish(key, msg)
+                await asyncio.sleep(0.01)
+
+        pinger = asyncio.create_task(until_heard())  # direct puts, until the slow subscriber hears them
+        line = await asyncio.wait_for(asyncio.to_thread(slow.stdout.readline), 10.0)
+        pinger.cancel()
+        assert line.strip() == "got"  # the route exists
+        sender = bus._sender
+        assert sender.direct > 0
+        beats: list[float] = []
+
+        async def beat() -> None:
+            while True:
+                beats.append(time.monotonic())
+                await asyncio.sleep(0.05)
+
+        beater = asyncio.create_task(beat())
+        os.kill(slow.pid, signal.SIGSTOP)
+        window.append(time.monotonic())
+        stalled.set()
+        resume.start()  # bounded: the subscriber goes on after 4.5 s whatever happens here
+        # up to 100 MB, each put small enough to go direct, in chunks within the budget, each
+        # chunk after a new sample of the chatter: the slow egress fills, then our link
+        near_max = Expression(name="x", source="test", params={"blob": "y" * (DIRECT_MAX - 1000)})
+        for i in range(14_000):
+            bus.publish(key, near_max)
+            if i % 4 == 3:
+                fresh.clear()
+                try:
+                    await asyncio.wait_for(fresh.wait(), 0.05)
+                except asyncio.TimeoutError:
+                    pass
+            if bus.stats.dropped > 100 or not stalled.is_set():
+                break
+        while stalled.is_set():
+            await asyncio.sleep(0.05)
+        beater.cancel()
+        start, end = window
+        points = [start, *(t for t in beats if start < t < end), end]
+        gap = max(b - a for a, b in zip(points, points[1:]))
+        # the loop may wait 0.5 s for room in the thread's full backlog, never for the router
+        assert len(points) >= 7 and gap < 2.0, \
+            f"the loop ran {len(points) - 2} times, once not for {gap:.1f} s, while our link was not read"
+        assert sum(heard) > 0  # other samples kept coming meanwhile
+        assert bus.stats.dropped > 0  # our link really stopped being read: the thread's backlog filled up
+    finally:
+        resume.cancel()
+        chatting.set()
+        stalled.clear()
+        if slow is not None:
+            if slow.poll() is None:
+                os.kill(slow.pid, signal.SIGCONT)
+            slow.kill()
+            slow.wait(10)
+        if bus is not None:
+            await bus.close()
+        for each in (session, chatter):
             if each is not None:
                 await asyncio.to_thread(each.close)
         router.kill()
