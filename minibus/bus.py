@@ -775,8 +775,7 @@ class Bus:
                 pass
         self._declared.clear()
         if self._sender is not None:  # what was published before close still goes out (bounded)
-            if self._sender.pending:
-                await asyncio.to_thread(self._sender.flush, 2.0)
+            await asyncio.to_thread(self._sender.flush, 2.0)
             if self._owns_sender:
                 self._sender.close(0.5)
             self._sender = None

@@ -56,7 +56,8 @@ def build_service(spec: dict[str, Any]) -> Service:
 async def serve(service: Service, session=None, stop: asyncio.Event | None = None,
                 signals: bool = True, sender: Sender | None = None) -> None:
     """Run ``service`` on ``session`` (opened from its context if ``None``) until ``stop``;
-    ``sender``: the publishing thread it shares with the other services of its process."""
+    ``sender``: the session's :class:`~minibus.bus.Sender`, shared with the other services
+    of its process."""
     stop = stop or asyncio.Event()
     if signals:
         _stop_on_signals(stop)
@@ -94,7 +95,7 @@ async def serve_all(services: list[Service]) -> None:
     presents its own identity: the router grants a service its rights, never its group's.
 
     On the shared session the services also share one :class:`~minibus.bus.Sender` (one
-    publishing thread, one order for all their puts) and acknowledge the clock together
+    order for all their puts, one budget of direct puts, one thread) and acknowledge the clock together
     (:class:`GroupAcks`): the services of the group that finish the same phase of a step
     in the same turn of the loop send one ``TickAck`` naming them all, after everything
     each of them published; the clock still counts each service.
