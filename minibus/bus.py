@@ -64,7 +64,8 @@ Publishing
     A probe goes out when half the budget is used, from the loop (within budget it cannot
     block either), or from the thread when its backlog has just emptied; one at a time;
     an answer later than 0.9 x :data:`PROBE_TIMEOUT` is taken for the timeout and proves
-    nothing.
+    nothing (a probe that Zenoh ends early because its link closed is taken for an
+    answer: harmless, a new link starts with empty queues).
 
     What this guarantees: a direct put cannot block, as long as Zenoh's transmit queue
     for the data priority holds at least the budget (the defaults: 4x), whatever the
