@@ -41,8 +41,9 @@ Publishing
     kernel's socket buffers and Zenoh's batches hold; a blocked loop would freeze the
     service's handlers, timers and heartbeat. So every put goes through the session's
     :class:`Sender`, which makes it in one of two ways, keeping the order the bus asked
-    for (one sender per session: the buses of a group process share it, its order and its
-    budget):
+    for (one sender per session: the buses on a session share it, its order and its
+    budget, whether a group process hands it to them or the first bus to publish makes
+    it; a bus's :meth:`~Bus.discard_pending` drops only its own waiting puts):
 
     * *directly*, on the loop's thread (no hand-over, no thread wake-up), when nothing waits
       for or is in the sender's thread (so it cannot overtake an earlier publication: the
@@ -555,7 +556,8 @@ class Sender:
 
     ``session``: the session the puts go to, asked for probes; without one every put
     goes through the thread. One sender per session: the buses sharing a session share
-    its sender (``Bus(sender=...)``), hence its order and its budget.
+    its sender (``Bus(sender=...)``, or the session's own, made by the first bus on it
+    that publishes), hence its order and its budget.
     """
 
     def __init__(self, name: str, max_pending: int = 10_000, max_bytes: int = 16 << 20,
@@ -572,6 +574,8 @@ class Sender:
         self.stalled = False  #: the backlog stayed full for block_timeout: drop until it halves
         self._seq = 0  # messages handed to the thread
         self._discard_upto = 0  # messages handed to the thread before discard(): not sent
+        self._discarded: dict[int, int] = {}  # the same, per owner (id) that discarded its own
+        self._by_owner: dict[int, int] = {}  # messages waiting, per owner (id)
         self.failed = 0
         self.direct = 0  #: puts made on the caller's thread
         self.queued = 0  #: puts handed to the thread
@@ -595,10 +599,11 @@ class Sender:
         """Bytes put since the last proof that the router read this session's link."""
         return self._written - self._read
 
-    def put(self, publisher, payload: bytes | str, key_len: int = 0) -> bool:
+    def put(self, publisher, payload: bytes | str, key_len: int = 0, owner: Any = None) -> bool:
         """Put ``payload`` with ``publisher`` (anything with a ``put``) directly if that
         cannot block and cannot overtake what was asked for before, else hand it to the
-        thread (:meth:`send`); ``False``: dropped, the backlog is stalled."""
+        thread (:meth:`send`); ``False``: dropped, the backlog is stalled. ``owner``: who
+        asked (a bus), for :meth:`discard`."""
         cost = len(payload) + key_len + PUT_OVERHEAD
         if (not self._pending and self.session is not None and cost <= DIRECT_MAX
                 and self._written + cost + PROBE_COST - self._read <= self.budget):
@@ -615,9 +620,9 @@ class Sender:
                 if self._probe is None and self._written - self._read >= self.budget // 2:
                     self._send_probe()  # within budget: it cannot block either
                 return True
-        return self.send(publisher, payload, cost)
+        return self.send(publisher, payload, cost, owner)
 
-    def send(self, publisher, payload: bytes | str, cost: int | None = None) -> bool:
+    def send(self, publisher, payload: bytes | str, cost: int | None = None, owner: Any = None) -> bool:
         """Hand ``payload`` to the thread (see the class docstring)."""
         size = len(payload)
         if cost is None:
@@ -633,7 +638,8 @@ class Sender:
             self._bytes += size
             self._seq += 1
             self.queued += 1
-            self._queue.put((self._seq, publisher, payload, cost))
+            self._by_owner[id(owner)] = self._by_owner.get(id(owner), 0) + 1
+            self._queue.put((self._seq, publisher, payload, cost, id(owner)))
             if self._thread is None:
                 self._thread = threading.Thread(target=self._run, name=f"{self.name}-sender", daemon=True)
                 self._thread.start()
@@ -666,12 +672,16 @@ class Sender:
         self._written += PROBE_COST
         self.probes += 1
 
-    def discard(self) -> int:
-        """Never send what waits now (a stopped clock's ticks); return how many. A direct
-        put was sent when it was asked for: nothing of it waits."""
+    def discard(self, owner: Any = None) -> int:
+        """Never send what waits now (a stopped clock's ticks): everything, or only what
+        ``owner`` asked for (the other buses of a shared session keep theirs); return how
+        many. A direct put was sent when it was asked for: nothing of it waits."""
         with self._lock:
-            self._discard_upto = self._seq
-            return self._pending
+            if owner is None:
+                self._discard_upto = self._seq
+                return self._pending
+            self._discarded[id(owner)] = self._seq
+            return self._by_owner.get(id(owner), 0)
 
     @property
     def pending(self) -> int:
@@ -683,9 +693,9 @@ class Sender:
             item = get()
             if item is None:
                 return
-            seq, publisher, payload, cost = item
+            seq, publisher, payload, cost, owner = item
             try:
-                if seq > self._discard_upto:
+                if seq > self._discard_upto and seq > self._discarded.get(owner, 0):
                     publisher.put(payload)
             except Exception:  # noqa: BLE001 - undeclared on close, session gone: nothing to send to
                 self.failed += 1
@@ -698,6 +708,11 @@ class Sender:
             with self._lock:
                 self._pending -= 1
                 self._bytes -= len(payload)
+                left = self._by_owner[owner] - 1
+                if left:
+                    self._by_owner[owner] = left
+                else:
+                    del self._by_owner[owner]
                 if self.stalled and self._pending <= self.max_pending // 2 and self._bytes <= self.max_bytes // 2:
                     self.stalled = False
                 self._room.notify()
@@ -710,6 +725,33 @@ class Sender:
         if self._thread is not None:
             self._queue.put(None)
             self._thread.join(timeout)
+
+
+#: the :class:`Sender` of each session that buses share without being handed one:
+#: id(session) -> [session, sender, buses using it]
+_SESSION_SENDERS: dict[int, list] = {}
+
+
+def _session_sender(session: zenoh.Session, name: str) -> Sender:
+    """The sender of ``session``, shared by every bus on it that was not handed one (one
+    order and one budget of direct puts per session); released by :func:`_release_sender`."""
+    entry = _SESSION_SENDERS.get(id(session))
+    if entry is None or entry[0] is not session:  # none yet, or an id reused by another session
+        entry = _SESSION_SENDERS[id(session)] = [session, Sender(name, session=session), 0]
+    entry[2] += 1
+    return entry[1]
+
+
+def _release_sender(session: zenoh.Session, sender: Sender) -> None:
+    """A bus is done with its session's sender: the last one ends its thread (bounded)."""
+    entry = _SESSION_SENDERS.get(id(session))
+    if entry is None or entry[1] is not sender:
+        sender.close(0.5)
+        return
+    entry[2] -= 1
+    if entry[2] <= 0:
+        del _SESSION_SENDERS[id(session)]
+        sender.close(0.5)
 
 
 # -- the bus ----------------------------------------------------------------------------
@@ -729,7 +771,9 @@ class Bus:
         """``sender``: a :class:`Sender` shared with the other buses of one process's
         session (``minibus.runner.serve_all``): their puts keep one order across the buses
         (a group's one acknowledgement goes out after what each of them published), on one
-        thread instead of one each; the owner of a shared sender closes it."""
+        thread instead of one each; the owner of a shared sender closes it. Without one,
+        the bus uses its session's (made with the first bus on it that publishes, closed
+        with the last one): one order and one budget of direct puts per session."""
         self.session = session
         self.keys = Keys(robot_id)
         self.vocabulary = vocabulary or Vocabulary()
@@ -777,8 +821,8 @@ class Bus:
         self._declared.clear()
         if self._sender is not None:  # what was published before close still goes out (bounded)
             await asyncio.to_thread(self._sender.flush, 2.0)
-            if self._owns_sender:
-                self._sender.close(0.5)
+            if self._owns_sender:  # the session's, shared by its buses: the last one closes it
+                _release_sender(self.session, self._sender)
             self._sender = None
         for pub in self._publishers.values():
             try:
@@ -835,8 +879,8 @@ class Bus:
             return
         sender = self._sender
         if sender is None:
-            sender = self._sender = Sender(self.keys.robot_id, session=self.session)
-        if sender.put(pub, payload, len(key)):
+            sender = self._sender = _session_sender(self.session, self.keys.robot_id)
+        if sender.put(pub, payload, len(key), self):
             self.stats.msgs_out += 1
         else:
             self.stats.dropped += 1
@@ -853,7 +897,7 @@ class Bus:
     def discard_pending(self) -> int:
         """Drop what :meth:`publish` was asked for but has not sent yet (e.g. the ticks of a
         clock that stops: none may go out after its stop); return how many."""
-        return self._sender.discard() if self._sender is not None else 0
+        return self._sender.discard(self) if self._sender is not None else 0
 
     def publish_raw(self, key: str, payload: bytes | str) -> None:
         """Publish bytes as they are (tools and tests that inject raw payloads), in order

@@ -285,3 +285,38 @@ async def test_samples_from_others_are_no_proof_the_router_reads_our_link():
                 await asyncio.to_thread(each.close)
         router.kill()
         router.wait(10)
+
+
+async def test_buses_on_one_session_share_its_sender_and_each_discards_only_its_own(router):
+    """One budget of direct puts per session (one transmit queue), one order across its
+    buses; a bus's discard (a stopping clock's) leaves the other buses' puts alone."""
+    session = router.session()
+    a, b = Bus(session, "mini", VOCAB), Bus(session, "mini", VOCAB)
+    await a.start()
+    await b.start()
+    receiver = await router.bus(vocabulary=VOCAB)
+    key = f"{receiver.keys.prefix}/shared"
+    rec = await Recorder(receiver, key, Expression).start()
+    pub = _HeldPublisher()
+    try:
+        for i in range(10):
+            (a if i % 2 else b).publish(key, Expression(name=f"e_{i}", source="t"))
+        assert a._sender is b._sender and a._sender.direct == 10
+        await rec.wait_for(10, timeout=5.0)
+        assert [m.name for m in rec.messages] == [f"e_{i}" for i in range(10)]
+        sender = a._sender
+        assert sender.put(pub, b"x" * (DIRECT_MAX + 1), owner=b)  # the thread holds it: the rest waits
+        assert pub.entered.wait(5.0)
+        assert sender.put(pub, b"a-1", owner=a) and sender.put(pub, b"b-1", owner=b)
+        assert a.discard_pending() == 1  # a's own only
+        pub.release.set()
+        assert sender.flush(5.0)
+        assert pub.sent == [b"x" * (DIRECT_MAX + 1), b"b-1"]
+        await a.close()  # b still publishes through the session's sender
+        b.publish(key, Expression(name="after", source="t"))
+        await rec.wait_for(11, timeout=5.0)
+        assert rec.messages[-1].name == "after"
+    finally:
+        pub.release.set()
+        await a.close()
+        await b.close()
