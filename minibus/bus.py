@@ -47,8 +47,8 @@ Publishing
 
     * *directly*, on the loop's thread (no hand-over, no thread wake-up), when nothing waits
       for or is in the sender's thread (so it cannot overtake an earlier publication: the
-      loop is the only producer, so what it sees pending cannot empty behind its back into
-      a put still running), the payload is small (:data:`DIRECT_MAX`), and the bytes put
+      thread counts a message pending until its put has returned, and the loop, the only
+      producer, adds nothing meanwhile), the payload is small (:data:`DIRECT_MAX`), and the bytes put
       since the last *proof that the router reads this session's link* stay within
       :data:`DIRECT_BUDGET` (32 KiB, a quarter of Zenoh's default transmit queue alone:
       2 batches of 64 KiB per priority; the loopback socket buffers add megabytes);
@@ -76,8 +76,8 @@ Publishing
     What it does not: that the put is *delivered* (a subscriber's queue may still drop a
     ``DROP`` sample, as before), nor anything with a ``bus.zenoh`` that shrinks
     ``transport/link/tx/batch_size`` or the data queue below the budget, nor for a router
-    that does not answer the probe (e.g. an access control list that denies the query):
-    then, past the first budget, every put goes through the thread as before the direct
+    that does not answer the probe (if, say, an access control list makes it drop the
+    query: not tested with ``bus.security``): then, past the first budget, every put goes through the thread as before the direct
     path existed. Puts from a thread other than the first one to publish (the loop's) go
     through the thread too.
 
