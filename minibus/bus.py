@@ -35,13 +35,51 @@ Threads
     undeclares it and joins its thread (bounded).
 
 Publishing
-    :meth:`Bus.publish` never blocks the loop: it hands the encoded message to the bus's
-    sender thread (:class:`Sender`), which does the Zenoh ``put``s in order. Zenoh's
-    ``BLOCK`` congestion control (a lost tick or acknowledgement would stall a
-    lock-stepped run) then blocks that thread, not the service: a stalled router cannot
-    freeze a service's handlers, timers or heartbeat. At most 10,000 messages (16 MB)
-    wait; a publish beyond that waits for room at most 0.5 s, and while the backlog stays
-    full (a stalled router) messages are dropped and counted (``dropped``).
+    :meth:`Bus.publish` never blocks the loop. Zenoh's ``BLOCK`` congestion control (a
+    lost tick or acknowledgement would stall a lock-stepped run) blocks a ``put`` once the
+    session's transmit queue is full, i.e. once the router has left unread what the
+    kernel's socket buffers and Zenoh's batches hold; a blocked loop would freeze the
+    service's handlers, timers and heartbeat. So every put goes through the session's
+    :class:`Sender`, which makes it in one of two ways, keeping the order the bus asked
+    for (one sender per session: the buses on a session share it, its order and its
+    budget, whether a group process hands it to them or the first bus to publish makes
+    it; a bus's :meth:`~Bus.discard_pending` drops only its own waiting puts):
+
+    * *directly*, on the loop's thread (no hand-over, no thread wake-up), when nothing waits
+      for or is in the sender's thread (so it cannot overtake an earlier publication: the
+      thread counts a message pending until its put has returned, and the loop, the only
+      producer, adds nothing meanwhile), the payload is small (:data:`DIRECT_MAX`), and the bytes put
+      since the last *proof that the router reads this session's link* stay within
+      :data:`DIRECT_BUDGET` (32 KiB, a quarter of Zenoh's default transmit queue alone:
+      2 batches of 64 KiB per priority; the loopback socket buffers add megabytes);
+    * else by the sender's thread (started only when first needed), as before: at most
+      10,000 messages (16 MB) wait; a publish beyond that waits for room at most 0.5 s,
+      and while the backlog stays full (a stalled router) messages are dropped and counted
+      (``dropped``).
+
+    The proof is a *probe*: a query on :data:`PROBE_KEY`, which no queryable serves, so
+    the router answers it itself. It is sent on the same link and at the same priority
+    (``DATA``, ``BLOCK``, not express) as the puts, so it sits behind them in Zenoh's
+    queue and in the socket, and the router's one reader of the link handles it after
+    them: its answer means the router has read and routed everything put before it.
+    A probe goes out when half the budget is used, from the loop (within budget it cannot
+    block either), or from the thread when its backlog has just emptied; one at a time;
+    an answer later than 0.9 x :data:`PROBE_TIMEOUT` is taken for the timeout and proves
+    nothing (a probe that Zenoh ends early because its link closed is taken for an
+    answer: harmless, a new link starts with empty queues).
+
+    What this guarantees: a direct put cannot block, as long as Zenoh's transmit queue
+    for the data priority holds at least the budget (the defaults: 4x), whatever the
+    router does after the last answered probe: stopped (SIGSTOP), or its reader of this
+    link blocked on a full egress to a slow subscriber (a router in that state may still
+    forward other sessions' samples to us: those are no proof, and are not taken for one).
+    What it does not: that the put is *delivered* (a subscriber's queue may still drop a
+    ``DROP`` sample, as before), nor anything with a ``bus.zenoh`` that shrinks
+    ``transport/link/tx/batch_size`` or the data queue below the budget, nor for a router
+    that does not answer the probe (if, say, an access control list makes it drop the
+    query: not tested with ``bus.security``): then, past the first budget, every put goes through the thread as before the direct
+    path existed. Puts from a thread other than the first one to publish (the loop's) go
+    through the thread too.
 
 Validation
     Payloads are decoded with the subscription's pydantic model and the robot's
@@ -484,38 +522,114 @@ class _RawPut:
         self.session.put(self.key, payload)
 
 
+#: bytes (payload + key + PUT_OVERHEAD each) a session may put directly since the router last
+#: proved it read its link: a quarter of what Zenoh's own transmit queue holds by default
+#: (``transport/link/tx/queue/size/data`` 2 batches of ``batch_size`` 65,535 bytes), not
+#: counting the kernel's socket buffers (measured: about 4 MB on loopback)
+DIRECT_BUDGET = 32 << 10
+DIRECT_MAX = 8 << 10  #: bytes of a put counted at most for a direct put (larger: the thread)
+PUT_OVERHEAD = 64  #: bytes counted per put beyond its payload and key (Zenoh's framing, generously)
+PROBE_COST = 128  #: bytes counted for a probe query
+PROBE_KEY = "@minibus/probe"  #: no queryable: the router answers the probe itself, at once
+PROBE_TIMEOUT = 10.0  #: s; a probe unanswered by then proves nothing
+
+
+def _ignore(_reply) -> None:
+    pass
+
+
 class Sender:
-    """A thread that runs a bus's ``put``s, in the order they were asked for.
+    """The puts of one Zenoh session, in the order they were asked for: made at once on the
+    caller's (the loop's) thread while that cannot block, else by a thread of its own.
+
+    :meth:`put` puts *directly* when nothing waits for or is in the thread (so nothing
+    asked for earlier can be overtaken), the payload is at most :data:`DIRECT_MAX` bytes,
+    and the bytes put since the router last proved it had read this session's link stay
+    within ``budget`` (:data:`DIRECT_BUDGET`; see "Publishing" in this module's docstring
+    for the proof, a *probe*, and what the rule guarantees). Anything else goes through
+    :meth:`send`: the thread's backlog.
 
     ``send(publisher, payload)`` returns at once while fewer than ``max_pending`` messages
     (``max_bytes``) wait; when the backlog is full it waits for room, at most
     ``block_timeout`` seconds (a burst is slowed down, not lost); a backlog still full
     then means the router has stalled: ``send`` returns ``False`` (nothing sent) at once
-    until the backlog has halved. ``close(timeout)``
-    sends what is pending, then ends the thread (within ``timeout``, or abandons it: it
-    is a daemon, blocked in Zenoh on a dead router).
+    until the backlog has halved. The thread starts with the first message it is handed.
+    ``close(timeout)`` sends what is pending, then ends the thread (within ``timeout``,
+    or abandons it: it is a daemon, blocked in Zenoh on a dead router).
+
+    ``session``: the session the puts go to, asked for probes; without one every put
+    goes through the thread. One sender per session: the buses sharing a session share
+    its sender (``Bus(sender=...)``, or the session's own, made by the first bus on it
+    that publishes), hence its order and its budget.
     """
 
     def __init__(self, name: str, max_pending: int = 10_000, max_bytes: int = 16 << 20,
-                 block_timeout: float = 0.5) -> None:
+                 block_timeout: float = 0.5, *, session: zenoh.Session | None = None,
+                 budget: int = DIRECT_BUDGET) -> None:
+        self.name = name
         self.max_pending, self.max_bytes, self.block_timeout = max_pending, max_bytes, block_timeout
+        self.session, self.budget = session, budget
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._pending = 0
         self._bytes = 0
         self._lock = threading.Lock()
         self._room = threading.Condition(self._lock)
         self.stalled = False  #: the backlog stayed full for block_timeout: drop until it halves
-        self._seq = 0  # messages asked for
-        self._discard_upto = 0  # messages asked for before discard(): not sent
+        self._seq = 0  # messages handed to the thread
+        self._discard_upto = 0  # messages handed to the thread before discard(): not sent
+        self._discarded: dict[int, int] = {}  # the same, per owner (id) that discarded its own
+        self._by_owner: dict[int, int] = {}  # messages waiting, per owner (id)
         self.failed = 0
-        self._thread = threading.Thread(target=self._run, name=f"{name}-sender", daemon=True)
-        self._thread.start()
+        self.direct = 0  #: puts made on the caller's thread
+        self.queued = 0  #: puts handed to the thread
+        self.probes = 0  #: probes sent
+        # bytes (payload + key + PUT_OVERHEAD a put) handed to Zenoh, directly or by the
+        # thread; written only by whoever may put now (the caller while nothing is pending,
+        # else the thread): never by both at once
+        self._written = 0
+        self._read = 0  # _written up to the last probe the router answered: bytes it has read
+        self._probe: int | None = None  # _written when the outstanding probe was sent
+        self._owner: int | None = None  # the thread that may put directly (the first to put: the loop's)
+        self._thread: threading.Thread | None = None
 
-    def _full(self, size: int) -> bool:
-        return self._pending >= self.max_pending or (self._pending and self._bytes + size > self.max_bytes)
+    @property
+    def started(self) -> bool:
+        """Whether the thread was ever needed (and started)."""
+        return self._thread is not None
 
-    def send(self, publisher, payload: str) -> bool:
+    @property
+    def unread(self) -> int:
+        """Bytes put since the last proof that the router read this session's link."""
+        return self._written - self._read
+
+    def put(self, publisher, payload: bytes | str, key_len: int = 0, owner: Any = None) -> bool:
+        """Put ``payload`` with ``publisher`` (anything with a ``put``) directly if that
+        cannot block and cannot overtake what was asked for before, else hand it to the
+        thread (:meth:`send`); ``False``: dropped, the backlog is stalled. ``owner``: who
+        asked (a bus), for :meth:`discard`."""
+        cost = len(payload) + key_len + PUT_OVERHEAD
+        if (not self._pending and self.session is not None and cost <= DIRECT_MAX
+                and self._written + cost + PROBE_COST - self._read <= self.budget):
+            ident = threading.get_ident()
+            if self._owner is None:
+                self._owner = ident
+            if ident == self._owner:
+                try:
+                    publisher.put(payload)
+                except Exception:  # noqa: BLE001 - undeclared on close, session gone: as on the thread
+                    self.failed += 1
+                self._written += cost
+                self.direct += 1
+                if self._probe is None and self._written - self._read >= self.budget // 2:
+                    self._send_probe()  # within budget: it cannot block either
+                return True
+        return self.send(publisher, payload, cost, owner)
+
+    def send(self, publisher, payload: bytes | str, cost: int | None = None, owner: Any = None) -> bool:
+        """Hand ``payload`` to the thread (see the class docstring)."""
         size = len(payload)
+        if cost is None:
+            cost = size + PUT_OVERHEAD
         with self._lock:
             if self._full(size):
                 # a burst: wait for room (back-pressure, nothing lost) but only so long; a
@@ -526,14 +640,51 @@ class Sender:
             self._pending += 1
             self._bytes += size
             self._seq += 1
-            self._queue.put((self._seq, publisher, payload))
+            self.queued += 1
+            self._by_owner[id(owner)] = self._by_owner.get(id(owner), 0) + 1
+            self._queue.put((self._seq, publisher, payload, cost, id(owner)))
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name=f"{self.name}-sender", daemon=True)
+                self._thread.start()
         return True
 
-    def discard(self) -> int:
-        """Never send what waits now (a stopped clock's ticks); return how many."""
+    def _full(self, size: int) -> bool:
+        return self._pending >= self.max_pending or (self._pending and self._bytes + size > self.max_bytes)
+
+    def _send_probe(self) -> None:
+        """Ask the router a query that it answers only after reading everything put before
+        it (same link, same priority queue, answered by the router itself): its answer
+        moves ``_read`` up to ``_written`` now. One probe at a time."""
+        mark = self._written
+        sent = time.monotonic()
+        self._probe = mark
+
+        def answered() -> None:  # a Zenoh thread: the router's final reply, or the timeout
+            if time.monotonic() - sent < PROBE_TIMEOUT * 0.9:  # the router's answer, not the timeout
+                if mark > self._read:
+                    self._read = mark
+            self._probe = None
+
+        try:
+            self.session.get(PROBE_KEY, zenoh.handlers.Callback(_ignore, answered, indirect=False),
+                             timeout=PROBE_TIMEOUT, priority=zenoh.Priority.DATA,
+                             congestion_control=zenoh.CongestionControl.BLOCK)
+        except Exception:  # noqa: BLE001 - a closed session: no proof, puts go through the thread
+            self._probe = None
+            return
+        self._written += PROBE_COST
+        self.probes += 1
+
+    def discard(self, owner: Any = None) -> int:
+        """Never send what waits now (a stopped clock's ticks): everything, or only what
+        ``owner`` asked for (the other buses of a shared session keep theirs); return how
+        many. A direct put was sent when it was asked for: nothing of it waits."""
         with self._lock:
-            self._discard_upto = self._seq
-            return self._pending
+            if owner is None:
+                self._discard_upto = self._seq
+                return self._pending
+            self._discarded[id(owner)] = self._seq
+            return self._by_owner.get(id(owner), 0)
 
     @property
     def pending(self) -> int:
@@ -545,15 +696,26 @@ class Sender:
             item = get()
             if item is None:
                 return
-            seq, publisher, payload = item
+            seq, publisher, payload, cost, owner = item
             try:
-                if seq > self._discard_upto:
+                if seq > self._discard_upto and seq > self._discarded.get(owner, 0):
                     publisher.put(payload)
             except Exception:  # noqa: BLE001 - undeclared on close, session gone: nothing to send to
                 self.failed += 1
+            self._written += cost  # only this thread writes it while something is pending
+            if (self.session is not None and self._queue.empty() and self._probe is None
+                    and self._written > self._read):
+                # the backlog is empty: prove the router reads, so that the caller's next
+                # puts may be direct again (sent before this one stops counting as pending)
+                self._send_probe()
             with self._lock:
                 self._pending -= 1
                 self._bytes -= len(payload)
+                left = self._by_owner[owner] - 1
+                if left:
+                    self._by_owner[owner] = left
+                else:
+                    del self._by_owner[owner]
                 if self.stalled and self._pending <= self.max_pending // 2 and self._bytes <= self.max_bytes // 2:
                     self.stalled = False
                 self._room.notify()
@@ -563,8 +725,36 @@ class Sender:
         return waiting.poll(lambda: not self._pending, timeout, 0.001)
 
     def close(self, timeout: float = 2.0) -> None:
-        self._queue.put(None)
-        self._thread.join(timeout)
+        if self._thread is not None:
+            self._queue.put(None)
+            self._thread.join(timeout)
+
+
+#: the :class:`Sender` of each session that buses share without being handed one:
+#: id(session) -> [session, sender, buses using it]
+_SESSION_SENDERS: dict[int, list] = {}
+
+
+def _session_sender(session: zenoh.Session, name: str) -> Sender:
+    """The sender of ``session``, shared by every bus on it that was not handed one (one
+    order and one budget of direct puts per session); released by :func:`_release_sender`."""
+    entry = _SESSION_SENDERS.get(id(session))
+    if entry is None or entry[0] is not session:  # none yet, or an id reused by another session
+        entry = _SESSION_SENDERS[id(session)] = [session, Sender(name, session=session), 0]
+    entry[2] += 1
+    return entry[1]
+
+
+def _release_sender(session: zenoh.Session, sender: Sender) -> None:
+    """A bus is done with its session's sender: the last one ends its thread (bounded)."""
+    entry = _SESSION_SENDERS.get(id(session))
+    if entry is None or entry[1] is not sender:
+        sender.close(0.5)
+        return
+    entry[2] -= 1
+    if entry[2] <= 0:
+        del _SESSION_SENDERS[id(session)]
+        sender.close(0.5)
 
 
 # -- the bus ----------------------------------------------------------------------------
@@ -584,7 +774,9 @@ class Bus:
         """``sender``: a :class:`Sender` shared with the other buses of one process's
         session (``minibus.runner.serve_all``): their puts keep one order across the buses
         (a group's one acknowledgement goes out after what each of them published), on one
-        thread instead of one each; the owner of a shared sender closes it."""
+        thread instead of one each; the owner of a shared sender closes it. Without one,
+        the bus uses its session's (made with the first bus on it that publishes, closed
+        with the last one): one order and one budget of direct puts per session."""
         self.session = session
         self.keys = Keys(robot_id)
         self.vocabulary = vocabulary or Vocabulary()
@@ -632,8 +824,8 @@ class Bus:
         self._declared.clear()
         if self._sender is not None:  # what was published before close still goes out (bounded)
             await asyncio.to_thread(self._sender.flush, 2.0)
-            if self._owns_sender:
-                self._sender.close(0.5)
+            if self._owns_sender:  # the session's, shared by its buses: the last one closes it
+                _release_sender(self.session, self._sender)
             self._sender = None
         for pub in self._publishers.values():
             try:
@@ -681,16 +873,17 @@ class Bus:
         return pub
 
     def _put(self, pub, payload: bytes | str, key: str) -> None:
-        """Put ``payload`` with ``pub`` (anything with a ``put``), through the sender thread
-        unless the bus puts directly: every publication of a bus, raw ones included, keeps
-        the order it was asked for."""
+        """Put ``payload`` with ``pub`` (anything with a ``put``) through the session's
+        :class:`Sender`: directly while that cannot block, else by its thread; every
+        publication of a bus, raw ones included, keeps the order it was asked for."""
         if not self.publish_thread:  # the session is this process's own router: nothing to stall on
             pub.put(payload)
             self.stats.msgs_out += 1
             return
-        if self._sender is None:
-            self._sender = Sender(self.keys.robot_id)
-        if self._sender.send(pub, payload):
+        sender = self._sender
+        if sender is None:
+            sender = self._sender = _session_sender(self.session, self.keys.robot_id)
+        if sender.put(pub, payload, len(key), self):
             self.stats.msgs_out += 1
         else:
             self.stats.dropped += 1
@@ -707,7 +900,7 @@ class Bus:
     def discard_pending(self) -> int:
         """Drop what :meth:`publish` was asked for but has not sent yet (e.g. the ticks of a
         clock that stops: none may go out after its stop); return how many."""
-        return self._sender.discard() if self._sender is not None else 0
+        return self._sender.discard(self) if self._sender is not None else 0
 
     def publish_raw(self, key: str, payload: bytes | str) -> None:
         """Publish bytes as they are (tools and tests that inject raw payloads), in order
