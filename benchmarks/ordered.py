@@ -15,11 +15,14 @@ child process receives them in one of these ways, each on raw zenoh-python but t
     ``Callback(indirect=False)``, counting on Zenoh's receiving thread: the only handler
     whose samples keep their order across subscriptions (each other handler has a thread
     or a channel per subscriber), one GIL acquisition per sample.
-``inline+loop``
+``inline+kept``
+    the same, the Zenoh thread keeping its Python thread state between calls
+    (:mod:`minibus.threadstate`, as every inline callback of minibus does).
+``inline+loop``, ``inline+kept+loop``
     the same, handing each sample to an asyncio loop the way ``minibus.bus.Mailbox`` does
     (a deque, one ``call_soon_threadsafe`` per drain), the loop only counting: the
     least an ordered hand-over into asyncio costs, without validation.
-``inline+loop+validate``
+``inline+kept+loop+validate``
     and the loop validates each payload with pydantic (``Stimulus.model_validate_json``).
 ``channel+loop``
     a ``FifoChannel`` drained by a thread of its own, a batch per ``call_soon_threadsafe``
@@ -49,11 +52,13 @@ import zenoh
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bus as busbench  # noqa: E402  (benchmarks/bus.py: settings, blast, machine)
+from minibus import threadstate  # noqa: E402
 from minibus.bus import Bus, BusSettings, Policy, open_session  # noqa: E402
 from minibus.log import configure  # noqa: E402
 from minibus.schemas import Stimulus  # noqa: E402
 
-CASES = ("callback", "inline", "inline+loop", "inline+loop+validate", "channel+loop", "minibus")
+CASES = ("callback", "inline", "inline+kept", "inline+loop", "inline+kept+loop", "inline+kept+loop+validate",
+         "channel+loop", "minibus")
 KEY = busbench.DATA
 
 
@@ -119,7 +124,8 @@ async def _loop_case(session: zenoh.Session, kind: str, count: _Count, conn) -> 
                 state["scheduled"] = True
                 loop.call_soon_threadsafe(drain)
 
-        sub = session.declare_subscriber(KEY, zenoh.handlers.Callback(on_sample, indirect=False))
+        cb = threadstate.kept(on_sample) if "+kept" in kind else on_sample
+        sub = session.declare_subscriber(KEY, zenoh.handlers.Callback(cb, indirect=False))
     conn.send(("ready",))
     await _wait(count)
     return [sub]
@@ -136,9 +142,11 @@ def far_main(kind: str, settings: dict, messages: int, conn) -> None:
     session = open_session(BusSettings(**settings))
     count = _Count(messages)
     try:
-        if kind in ("callback", "inline"):
-            handler = ((lambda s: count.hit()) if kind == "callback"
-                       else zenoh.handlers.Callback(lambda s: count.hit(), indirect=False))
+        if kind in ("callback", "inline", "inline+kept"):
+            hit = lambda s: count.hit()  # noqa: E731
+            handler = (hit if kind == "callback" else
+                       zenoh.handlers.Callback(threadstate.kept(hit) if kind == "inline+kept" else hit,
+                                               indirect=False))
             subs = [session.declare_subscriber(KEY, handler)]
             conn.send(("ready",))
             deadline = time.monotonic() + busbench.RUN_TIMEOUT

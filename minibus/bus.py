@@ -919,8 +919,8 @@ class Bus:
         ``with_key=True`` calls ``handler(msg, key)``. Requires :meth:`start` first.
         ``stream=True``: a stream subscription (:mod:`minibus.stream`): its own messages
         in their order, not ordered against this bus's other subscriptions, read from a
-        Zenoh channel by a thread of its own (1.1-3.6x the throughput of an ordered one
-        under a flood, ``benchmarks/README.md``); the same validation, policy and counters.
+        Zenoh channel by a thread of its own (about the throughput of an ordered one under a
+        flood, ``benchmarks/README.md``); the same validation, policy and counters.
         """
         mailbox = self._require_started()
         sub = Subscription(self, key, model, handler, Policy(policy), maxsize or self.default_maxsize,

@@ -4,7 +4,8 @@ A subscription of :class:`minibus.bus.Bus` normally runs its Zenoh callback inli
 Zenoh's receiving thread (``Callback(indirect=False)``): that keeps the order of samples
 *across* the bus's subscriptions, which the lock-stepped clock relies on, but the
 receiving thread takes the GIL once per sample and, under a flood, ping-pongs it with
-the loop's thread (measured: 26-31 k samples/s through a router on 2 cores).
+the loop's thread (measured: 26-31 k samples/s through a router on 2 cores; 95-147 k
+since that thread keeps its Python thread state, :mod:`minibus.threadstate`).
 
 A *stream* subscription (``Bus.subscribe(..., stream=True)``) instead declares its Zenoh
 subscriber with a bounded ``zenoh.handlers.FifoChannel``, which Zenoh's thread fills
