@@ -14,7 +14,10 @@ Threads
     hand-over into asyncio is :meth:`Mailbox.post` (``loop.call_soon_threadsafe``). Each
     subscription has a bounded queue and a policy: ``latest`` keeps only the newest
     pending sample (sensor streams), ``fifo`` keeps them all up to ``maxsize`` and drops
-    newer ones beyond that (commands). One consumer task per bus hands messages to their
+    newer ones beyond that (commands). Before the loop accepts them, the samples Zenoh's
+    threads leave are bounded too (``Mailbox.INBOX_MAX`` samples, ``INBOX_BYTES`` of
+    payload): a flood faster than the loop validates drops new samples on Zenoh's thread,
+    counted in ``dropped`` and logged (``inbox_overflow``). One consumer task per bus hands messages to their
     handlers in arrival order, one at a time, so a service's handlers never race. When
     that consumer is idle (nothing queued, no handler running), a message for a sync
     handler is handed to it by the drain itself, without waking the task: same order,
@@ -365,6 +368,11 @@ class Mailbox:
     """
 
     DRAIN_BATCH = 1024  #: samples accepted per turn of the loop at most
+    #: samples (and payload bytes) Zenoh's threads may leave for the loop at most; beyond,
+    #: a new sample is dropped on Zenoh's thread and counted (a flood faster than the loop
+    #: validates must not grow the process: the policies apply only once it is accepted)
+    INBOX_MAX = 65_536
+    INBOX_BYTES = 32 << 20
 
     def __init__(self, loop: asyncio.AbstractEventLoop, stats: BusStats, log,
                  decode: Callable[[str, bytes, type], Any] | None = None,
@@ -385,11 +393,19 @@ class Mailbox:
         # drains every sample posted while it was pending (deque appends/pops are atomic)
         self._inbox: collections.deque[tuple] = collections.deque()
         self._scheduled = False
+        # payload bytes posted to / taken from the inbox: the loop writes only the second,
+        # and every write is one statement under the GIL (no lost update in CPython)
+        self._posted_bytes = 0
+        self._taken_bytes = 0
+        self.overrun = 0  #: samples dropped because the inbox was full (written by Zenoh's threads)
+        self._overrun_seen = 0  # of which the loop has counted and logged
         self.streams: set[Subscription] = set()  # stream subscriptions (their hand-overs count as pending)
 
     def post(self, sub: Subscription | None, item: Any, key: str, local: bool = False) -> None:
         """Called on a Zenoh thread; never blocks, never raises. ``local``: ``item`` is a
         message already validated by a publisher of this process (:mod:`minibus.localbus`)."""
+        if type(item) is bytes:  # raw bytes of a local publisher: counted as the drain uncounts them
+            self._posted_bytes += len(item)
         self._inbox.append((sub, item, key, local))
         if self._scheduled:  # a drain is pending: it will take this entry too
             return
@@ -412,11 +428,32 @@ class Mailbox:
         # only what was posted before this drain began: under a flood the Zenoh threads
         # refill the inbox faster than it empties, and a drain that ran until it was empty
         # never gave the loop back (seen: `minibus echo` deaf to SIGINT for good)
+        taken = 0
         for _ in range(min(len(inbox), self.DRAIN_BATCH)):
-            accept(*inbox.popleft())
+            entry = inbox.popleft()
+            item = entry[1]
+            if type(item) is bytes:
+                taken += len(item)
+            accept(*entry)
+        self._taken_bytes += taken
+        if self.overrun != self._overrun_seen:
+            self._count_overrun()
         if inbox and not self._scheduled:
             self._scheduled = True
             self._loop.call_soon(self._drain)  # after whatever else is ready (the consumer, signals)
+
+    def full(self) -> bool:
+        """Whether the inbox holds its bound of samples or bytes (Zenoh's thread, for a sample)."""
+        return (len(self._inbox) >= self.INBOX_MAX
+                or self._posted_bytes - self._taken_bytes >= self.INBOX_BYTES)
+
+    def _count_overrun(self) -> None:
+        """Count (in ``dropped``) and log (1st, 2nd, 4th, ...) the samples dropped at a full inbox."""
+        now = self.overrun
+        new, self._overrun_seen = now - self._overrun_seen, now
+        self._stats.dropped += new
+        if now.bit_length() > (now - new).bit_length():
+            self._log.warning("inbox_overflow", dropped=now, max_samples=self.INBOX_MAX, max_bytes=self.INBOX_BYTES)
 
     def accept_stream(self, sub: Subscription, items: list, dropped: int) -> None:
         """A batch of a stream subscription (the loop's thread, :class:`minibus.stream.HandOver`):
@@ -932,10 +969,20 @@ class Bus:
         append = mailbox._inbox.append
 
         def on_sample(sample: zenoh.Sample) -> None:  # Zenoh's thread: Mailbox.post, inlined
+            if mailbox.full():  # the loop is far behind (a flood): drop, count; the loop logs it
+                mailbox.overrun += 1
+                if not mailbox._scheduled:
+                    mailbox._schedule()
+                return
             payload = sample.payload
             cap = self.max_payload
+            n = len(payload)
             # over the cap: not copied out of Zenoh, only its size crosses into the loop
-            item = payload.to_bytes() if cap is None or len(payload) <= cap else _Oversize(len(payload))
+            if cap is None or n <= cap:
+                item = payload.to_bytes()
+                mailbox._posted_bytes += n
+            else:
+                item = _Oversize(n)
             append((sub, item, str(sample.key_expr) if wildcard else key, False))
             if not mailbox._scheduled:  # else the pending drain takes this entry too
                 mailbox._schedule()

@@ -1,0 +1,63 @@
+"""Samples Zenoh's threads leave for a busy loop are bounded (``Mailbox.INBOX_MAX``,
+``INBOX_BYTES``): a flood faster than the loop validates is dropped and counted on Zenoh's
+thread, not queued without end (the policies apply only once a sample is accepted)."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+from minibus.bus import Mailbox
+from minibus.schemas import Stimulus, Vocabulary
+from minibus.testing import wait_until
+
+VOCAB = Vocabulary(stimuli=frozenset({"broccoli"}))
+
+
+async def _flood_a_frozen_loop(router, monkeypatch, n: int, **bounds) -> tuple:
+    for name, value in bounds.items():
+        monkeypatch.setattr(Mailbox, name, value)
+    sender, receiver = await router.bus(vocabulary=VOCAB), await router.bus(vocabulary=VOCAB)
+    key = f"{receiver.keys.prefix}/stimulus/flood"
+    got = []
+    receiver.subscribe(key, Stimulus, lambda msg: got.append(msg.step), maxsize=10 * n)
+    pub = sender.session.declare_publisher(key)
+    payloads = [Stimulus(name="broccoli", present=True, step=i).model_dump_json().encode() for i in range(n)]
+    pub.put(payloads[0])
+    await wait_until(lambda: got, 5, "the route")
+    mailbox = receiver._mailbox
+    peak = peak_bytes = 0
+    for p in payloads[1:]:  # the loop does nothing meanwhile: only Zenoh's threads post
+        pub.put(p)
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:  # still frozen: let everything arrive
+        peak = max(peak, len(mailbox._inbox))
+        peak_bytes = max(peak_bytes, mailbox._posted_bytes - mailbox._taken_bytes)
+        if len(mailbox._inbox) + mailbox.overrun >= n - 1:
+            break
+        time.sleep(0.01)
+    peak = max(peak, len(mailbox._inbox))
+    peak_bytes = max(peak_bytes, mailbox._posted_bytes - mailbox._taken_bytes)
+    await wait_until(lambda: not mailbox._inbox, 5, "the drain")
+    await asyncio.sleep(0.05)
+    pub.undeclare()
+    return receiver, got, peak, peak_bytes
+
+
+async def test_a_flood_into_a_frozen_loop_is_bounded_in_samples_dropped_and_counted(router, monkeypatch):
+    n = 3000
+    receiver, got, peak, _ = await _flood_a_frozen_loop(router, monkeypatch, n, INBOX_MAX=500)
+    assert peak <= 500, f"{peak} samples waited for the loop"
+    assert len(got) <= 501 and got == sorted(got)  # what was kept, in order
+    assert receiver.stats.dropped >= n - 1 - 500 - 5  # the rest dropped and counted
+    assert receiver.stats.dropped + len(got) == n
+
+
+async def test_the_inbox_is_bounded_in_bytes_too(router, monkeypatch):
+    n = 2000
+    size = len(Stimulus(name="broccoli", present=True, step=1999).model_dump_json())
+    receiver, got, peak, peak_bytes = await _flood_a_frozen_loop(router, monkeypatch, n, INBOX_BYTES=100 * size)
+    assert peak_bytes < 101 * size, f"{peak_bytes} bytes ({peak} samples) waited for the loop"
+    assert receiver.stats.dropped + len(got) == n and len(got) <= 120
+    mailbox = receiver._mailbox
+    assert mailbox._posted_bytes == mailbox._taken_bytes  # all taken: the count is exact
