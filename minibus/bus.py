@@ -15,9 +15,10 @@ Threads
     subscription has a bounded queue and a policy: ``latest`` keeps only the newest
     pending sample (sensor streams), ``fifo`` keeps them all up to ``maxsize`` and drops
     newer ones beyond that (commands). Before the loop accepts them, the samples Zenoh's
-    threads leave are bounded too (``Mailbox.INBOX_MAX`` samples, ``INBOX_BYTES`` of
-    payload): a flood faster than the loop validates drops new samples on Zenoh's thread,
-    counted in ``dropped`` and logged (``inbox_overflow``). One consumer task per bus hands messages to their
+    threads leave are bounded too (a subscription's own at ``max(maxsize, 1024)``, so a
+    flood on one key cannot crowd out another's; all of them at ``Mailbox.INBOX_MAX``
+    samples and ``INBOX_BYTES`` of payload): a flood faster than the loop validates drops
+    new samples on Zenoh's thread, counted in ``dropped`` and logged (``inbox_overflow``). One consumer task per bus hands messages to their
     handlers in arrival order, one at a time, so a service's handlers never race. When
     that consumer is idle (nothing queued, no handler running), a message for a sync
     handler is handed to it by the drain itself, without waking the task: same order,
@@ -320,6 +321,12 @@ class Subscription:
         self.overflows = 0
         self.last_entry: list | None = None
         self.zenoh_sub: Any = None
+        # samples of this subscription posted by Zenoh's threads / taken by the loop's drain
+        # (each side writes one of them): at most ``inbox_max`` wait, so a flood on one key
+        # cannot crowd another's samples (a tick, a command) out of the inbox
+        self.inboxed = 0
+        self.drained = 0
+        self.inbox_max = max(maxsize, Mailbox.DRAIN_BATCH)
         #: a stream subscription's reader thread and hand-over (:mod:`minibus.stream`)
         self.reader: Any = None
         self.handover: Any = None
@@ -406,6 +413,8 @@ class Mailbox:
         message already validated by a publisher of this process (:mod:`minibus.localbus`)."""
         if type(item) is bytes:  # raw bytes of a local publisher: counted as the drain uncounts them
             self._posted_bytes += len(item)
+            if sub is not None:
+                sub.inboxed += 1
         self._inbox.append((sub, item, key, local))
         if self._scheduled:  # a drain is pending: it will take this entry too
             return
@@ -434,6 +443,8 @@ class Mailbox:
             item = entry[1]
             if type(item) is bytes:
                 taken += len(item)
+                if entry[0] is not None:
+                    entry[0].drained += 1
             accept(*entry)
         self._taken_bytes += taken
         if self.overrun != self._overrun_seen:
@@ -969,7 +980,8 @@ class Bus:
         append = mailbox._inbox.append
 
         def on_sample(sample: zenoh.Sample) -> None:  # Zenoh's thread: Mailbox.post, inlined
-            if mailbox.full():  # the loop is far behind (a flood): drop, count; the loop logs it
+            if sub.inboxed - sub.drained >= sub.inbox_max or mailbox.full():
+                # the loop is far behind this key (a flood) or all of them: drop, count; the loop logs it
                 mailbox.overrun += 1
                 if not mailbox._scheduled:
                     mailbox._schedule()
@@ -981,6 +993,7 @@ class Bus:
             if cap is None or n <= cap:
                 item = payload.to_bytes()
                 mailbox._posted_bytes += n
+                sub.inboxed += 1
             else:
                 item = _Oversize(n)
             append((sub, item, str(sample.key_expr) if wildcard else key, False))

@@ -195,7 +195,7 @@ async def test_samples_from_others_are_no_proof_the_router_reads_our_link():
     session = bus = chatter = None
     chatting = threading.Event()
     window: list[float] = []  # when the subscriber was stopped, and resumed
-    resume = threading.Timer(4.5, lambda: (window.append(time.monotonic()), stalled.clear(),
+    resume = threading.Timer(8.0, lambda: (window.append(time.monotonic()), stalled.clear(),
                                            os.kill(slow.pid, signal.SIGCONT)))
     try:
         assert (await asyncio.to_thread(router.stdout.readline)).strip() == "up"
@@ -244,7 +244,7 @@ async def test_samples_from_others_are_no_proof_the_router_reads_our_link():
         os.kill(slow.pid, signal.SIGSTOP)
         window.append(time.monotonic())
         stalled.set()
-        resume.start()  # bounded: the subscriber goes on after 4.5 s whatever happens here
+        resume.start()  # bounded: the subscriber goes on after 8 s whatever (time for a loaded machine to fill our link) happens here
         # up to 100 MB, each put small enough to go direct, in chunks within the budget, each
         # chunk after a new sample of the chatter: the slow egress fills, then our link
         near_max = Expression(name="x", source="test", params={"blob": "y" * (DIRECT_MAX - 1000)})

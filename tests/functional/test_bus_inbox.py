@@ -61,3 +61,29 @@ async def test_the_inbox_is_bounded_in_bytes_too(router, monkeypatch):
     assert receiver.stats.dropped + len(got) == n and len(got) <= 120
     mailbox = receiver._mailbox
     assert mailbox._posted_bytes == mailbox._taken_bytes  # all taken: the count is exact
+
+
+async def test_a_flood_on_one_key_does_not_crowd_another_keys_samples_out(router, monkeypatch):
+    monkeypatch.setattr(Mailbox, "INBOX_MAX", 10_000)
+    sender, receiver = await router.bus(vocabulary=VOCAB), await router.bus(vocabulary=VOCAB)
+    flood_key, tick_key = f"{receiver.keys.prefix}/stimulus/flood", f"{receiver.keys.prefix}/stimulus/tick"
+    flood, ticks = [], []
+    sub = receiver.subscribe(flood_key, Stimulus, lambda msg: flood.append(msg.step))  # maxsize 1024
+    receiver.subscribe(tick_key, Stimulus, lambda msg: ticks.append(msg.step))
+    fpub, tpub = sender.session.declare_publisher(flood_key), sender.session.declare_publisher(tick_key)
+    one = Stimulus(name="broccoli", present=True, step=0).model_dump_json().encode()
+    fpub.put(one)
+    tpub.put(one)
+    await wait_until(lambda: flood and ticks, 5, "the routes")
+    mailbox = receiver._mailbox
+    for i in range(1, 5000):  # the loop frozen: 5,000 on the flooded key, then one on the other
+        fpub.put(Stimulus(name="broccoli", present=True, step=i).model_dump_json().encode())
+    tpub.put(Stimulus(name="broccoli", present=True, step=1).model_dump_json().encode())
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and mailbox.overrun + sub.inboxed - sub.drained < 4999:
+        time.sleep(0.01)
+    time.sleep(0.1)  # the other key's sample too
+    assert sub.inboxed - sub.drained <= sub.inbox_max == 1024
+    await wait_until(lambda: 1 in ticks, 5, "the other key's sample")
+    fpub.undeclare()
+    tpub.undeclare()

@@ -259,14 +259,24 @@ async def test_a_stopped_clock_ticks_no_more(router):
         await h.start(Stepper(h.context("a")))
         ticks = await h.record(h.keys.clock_tick(), Tick)
         loop = asyncio.get_running_loop()
+        published = 0  # ticks the clocks asked their bus to publish
         for i in range(15):
             clock = Clock(h.context(f"clock{i}", params={"mode": "realtime", "dt": 0.002, "wait_for": ["a"],
                                                          "ack_timeout": 0.001}))
+            sent: list[Tick] = []
+            publish = clock.publish
+            clock.publish = lambda key, msg, publish=publish, sent=sent: (
+                sent.append(msg) if isinstance(msg, Tick) else None, publish(key, msg))
             await h.start(clock)
             await asyncio.sleep(0.01 + 0.003 * (i % 5))
             start = loop.time()
             await h.stop(clock)
             assert loop.time() - start < 2.0 and clock.finished.is_set()
-            seen = len(ticks)
+            at_stop = len(sent)
             await asyncio.sleep(0.03)
-            assert len(ticks) <= seen + 2, f"clock {i} ticked on after stop()"  # a tick may be in flight
+            assert len(sent) == at_stop, f"clock {i} ticked on after stop()"
+            published += at_stop
+        # and nothing went out but what was published before the stops (a tick put before its
+        # clock's stop may still be on its way then; none comes from after it)
+        await asyncio.sleep(0.3)
+        assert len(ticks) <= published
