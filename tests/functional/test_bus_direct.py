@@ -14,16 +14,10 @@ import time
 from minibus.bus import DIRECT_MAX, PUT_OVERHEAD, Bus, BusSettings, Sender, open_session
 from minibus.schemas import Expression, Stimulus, Vocabulary
 from minibus.testing import TEST_ZENOH, Recorder, free_port
+from tests.functional.test_bus_stall import ROUTER  # a router in a process of its own, to SIGSTOP
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli"}))
 
-ROUTER = """
-import sys, time
-from minibus.bus import BusSettings, open_session
-s = open_session(BusSettings(endpoint=sys.argv[1], zenoh={"scouting/delay": 0}), "router")
-print("up", flush=True)
-time.sleep(120)
-"""
 
 
 async def test_an_idle_bus_puts_on_the_loops_thread_and_never_starts_the_sender_thread(router):
