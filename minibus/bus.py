@@ -80,9 +80,10 @@ Publishing
     What it does not: that the put is *delivered* (a subscriber's queue may still drop a
     ``DROP`` sample, as before), nor anything with a ``bus.zenoh`` that shrinks
     ``transport/link/tx/batch_size`` or the data queue below the budget, nor for a router
-    that does not answer the probe (if, say, an access control list makes it drop the
-    query: not tested with ``bus.security``): then, past the first budget, every put goes through the thread as before the direct
-    path existed. Puts from a thread other than the first one to publish (the loop's) go
+    that does not answer the probe (a router whose access control drops the query; the
+    ACL ``minibus security init`` writes lets it through:
+    ``tests/functional/test_security_probe.py``): then, past the first budget, every put
+    goes through the thread as before the direct path existed. Puts from a thread other than the first one to publish (the loop's) go
     through the thread too.
 
 Validation
