@@ -61,8 +61,9 @@ Publishing
       and while the backlog stays full (a stalled router) messages are dropped and counted
       (``dropped``).
 
-    The proof is a *probe*: a query on :data:`PROBE_KEY`, which no queryable serves, so
-    the router answers it itself. It is sent on the same link and at the same priority
+    The proof is a *probe*: a query on :data:`PROBE_KEY` (a random chunk per sender, which
+    no wildcard matches and no one can guess), which no queryable serves, so the router
+    answers it itself. It is sent on the same link and at the same priority
     (``DATA``, ``BLOCK``, not express) as the puts, so it sits behind them in Zenoh's
     queue and in the socket, and the router's one reader of the link handles it after
     them: its answer means the router has read and routed everything put before it.
@@ -110,6 +111,7 @@ import enum
 import inspect
 import json
 import queue
+import secrets
 import threading
 import time
 from dataclasses import dataclass
@@ -323,8 +325,9 @@ class Subscription:
         self.last_entry: list | None = None
         self.zenoh_sub: Any = None
         # samples of this subscription posted by Zenoh's threads / taken by the loop's drain
-        # (each side writes one of them): at most ``inbox_max`` wait, so a flood on one key
-        # cannot crowd another's samples (a tick, a command) out of the inbox
+        # (each side writes one of them; a lost update of two Zenoh threads at once only
+        # loosens the bound): at most ``inbox_max`` wait, so a flood on one key cannot crowd
+        # another's samples (a tick, a command) out of the inbox
         self.inboxed = 0
         self.drained = 0
         self.inbox_max = max(maxsize, Mailbox.DRAIN_BATCH)
@@ -401,11 +404,12 @@ class Mailbox:
         # drains every sample posted while it was pending (deque appends/pops are atomic)
         self._inbox: collections.deque[tuple] = collections.deque()
         self._scheduled = False
-        # payload bytes posted to / taken from the inbox: the loop writes only the second,
-        # and every write is one statement under the GIL (no lost update in CPython)
+        # payload bytes posted to / taken from the inbox (the loop writes only the second). A
+        # `+=` from two threads at once may lose an update: that only loosens the bound a little
         self._posted_bytes = 0
         self._taken_bytes = 0
         self.overrun = 0  #: samples dropped because the inbox was full (written by Zenoh's threads)
+        self.overrun_key = ""  #: the key of the last of them
         self._overrun_seen = 0  # of which the loop has counted and logged
         self.streams: set[Subscription] = set()  # stream subscriptions (their hand-overs count as pending)
 
@@ -465,7 +469,8 @@ class Mailbox:
         new, self._overrun_seen = now - self._overrun_seen, now
         self._stats.dropped += new
         if now.bit_length() > (now - new).bit_length():
-            self._log.warning("inbox_overflow", dropped=now, max_samples=self.INBOX_MAX, max_bytes=self.INBOX_BYTES)
+            self._log.warning("inbox_overflow", key=self.overrun_key, dropped=now,
+                              max_samples=self.INBOX_MAX, max_bytes=self.INBOX_BYTES)
 
     def accept_stream(self, sub: Subscription, items: list, dropped: int) -> None:
         """A batch of a stream subscription (the loop's thread, :class:`minibus.stream.HandOver`):
@@ -579,7 +584,10 @@ DIRECT_BUDGET = 32 << 10
 DIRECT_MAX = 8 << 10  #: bytes of a put counted at most for a direct put (larger: the thread)
 PUT_OVERHEAD = 64  #: bytes counted per put beyond its payload and key (Zenoh's framing, generously)
 PROBE_COST = 128  #: bytes counted for a probe query
-PROBE_KEY = "@minibus/probe"  #: no queryable: the router answers the probe itself, at once
+#: the probe's key, with a random chunk per sender: no queryable serves it (no wildcard matches
+#: a chunk that starts with "@", and nobody can guess it), so the router answers it itself, at
+#: once, and no one else can answer it (with replies that would cross the link for nothing)
+PROBE_KEY = "@minibus-{token}/probe"
 PROBE_TIMEOUT = 10.0  #: s; a probe unanswered by then proves nothing
 
 
@@ -640,6 +648,7 @@ class Sender:
         self._probe: int | None = None  # _written when the outstanding probe was sent
         self._owner: int | None = None  # the thread that may put directly (the first to put: the loop's)
         self._thread: threading.Thread | None = None
+        self._probe_key = PROBE_KEY.format(token=secrets.token_hex(8))
 
     @property
     def started(self) -> bool:
@@ -715,7 +724,7 @@ class Sender:
             self._probe = None
 
         try:
-            self.session.get(PROBE_KEY, zenoh.handlers.Callback(_ignore, answered, indirect=False),
+            self.session.get(self._probe_key, zenoh.handlers.Callback(_ignore, answered, indirect=False),
                              timeout=PROBE_TIMEOUT, priority=zenoh.Priority.DATA,
                              congestion_control=zenoh.CongestionControl.BLOCK)
         except Exception:  # noqa: BLE001 - a closed session: no proof, puts go through the thread
@@ -834,6 +843,7 @@ class Bus:
         self.log = log or get_logger(robot_id=robot_id)
         self.stats = BusStats()
         self._rejected_on: dict[str, int] = {}
+        self._failed_on: dict[str, int] = {}  # handler failures per key (their log is thinned out)
         self.owns_session = owns_session
         self.default_maxsize = default_maxsize
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -984,6 +994,7 @@ class Bus:
             if sub.inboxed - sub.drained >= sub.inbox_max or mailbox.full():
                 # the loop is far behind this key (a flood) or all of them: drop, count; the loop logs it
                 mailbox.overrun += 1
+                mailbox.overrun_key = key
                 if not mailbox._scheduled:
                     mailbox._schedule()
                 return
@@ -1166,8 +1177,7 @@ class Bus:
             else:  # liveliness
                 result = sub.handler(key, item)
         except Exception:  # noqa: BLE001 - a failing handler must not kill the service
-            self.stats.errors += 1
-            self.log.exception("handler_failed", key=key)
+            self.handler_failed(key)
             return None
         if result is not None and inspect.isawaitable(result):
             return self._finish(result, key)
@@ -1179,8 +1189,19 @@ class Bus:
         except asyncio.CancelledError:
             raise
         except Exception:  # noqa: BLE001
-            self.stats.errors += 1
-            self.log.exception("handler_failed", key=key)
+            self.handler_failed(key)
+
+    def handler_failed(self, key: str) -> None:
+        """Count a handler's failure (in ``errors``) and log it with its traceback on the 1st,
+        2nd, 4th, 8th, ... failure on ``key`` (with ``count``): a message that makes a handler
+        fail, sent in a flood, must not make the service spend its time writing tracebacks
+        (seen: 0.3 s each, the loop deaf for good). Call it in an ``except`` block."""
+        self.stats.errors += 1
+        if key not in self._failed_on and len(self._failed_on) >= 1024:  # invented keys: stay bounded
+            self._failed_on.clear()
+        n = self._failed_on[key] = self._failed_on.get(key, 0) + 1
+        if n & (n - 1) == 0:
+            self.log.exception("handler_failed", key=key, count=n)
 
     async def _deliver(self, sub: Subscription, item: Any, key: str) -> None:
         rest = self._dispatch(sub, item, key)

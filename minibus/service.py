@@ -479,8 +479,7 @@ class _StartGate:
             except asyncio.CancelledError:
                 raise
             except Exception:  # noqa: BLE001 - as on the bus: a failing handler must not kill the service
-                self.bus.stats.errors += 1
-                self.log.exception("handler_failed", key=slot.key)
+                self.bus.handler_failed(slot.key)
         for slot in self.slots:  # nothing is held and nothing runs: the bus calls the handlers now
             slot.open = True
             slot.sub.handler = slot.handler

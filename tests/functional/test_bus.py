@@ -252,3 +252,24 @@ async def test_a_garbage_flood_never_pushes_a_valid_message_out_of_a_full_queue(
     await wait_until(lambda: len(got) >= 4, 3, "the 4 valid messages", seen=lambda: got)
     assert got == valid  # a FIFO queue of 4 kept all four valid messages
     assert receiver.stats.rejected == 200 and receiver.stats.dropped == 0
+
+
+async def test_a_flood_of_failing_messages_is_counted_but_its_tracebacks_are_thinned_out(router):
+    """A handler failing on every message of a flood logged a traceback each (0.3 s apiece
+    with the console renderer: the loop never caught up). Every failure is counted; the
+    traceback is logged on the 1st, 2nd, 4th, ... failure on a key."""
+    sender, receiver = await router.bus(), await router.bus()
+    key = receiver.keys.expression()
+
+    def broken(msg):
+        raise ValueError("handler bug")
+
+    receiver.subscribe(key, Expression, broken)
+    rec = await Recorder(receiver, key, Expression).start()
+    with capture_logs() as logs:
+        for i in range(100):
+            sender.publish(key, Expression(name=f"x{i}", source="test"))
+        await rec.wait_for(100)
+        await wait_until(lambda: receiver.stats.errors == 100, 5, "every failure counted")
+    failed = [e for e in logs if e["event"] == "handler_failed"]
+    assert [e["count"] for e in failed] == [1, 2, 4, 8, 16, 32, 64]
