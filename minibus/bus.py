@@ -325,9 +325,9 @@ class Subscription:
         self.last_entry: list | None = None
         self.zenoh_sub: Any = None
         # samples of this subscription posted by Zenoh's threads / taken by the loop's drain
-        # (each side writes one of them; a lost update of two Zenoh threads at once only
-        # loosens the bound): at most ``inbox_max`` wait, so a flood on one key cannot crowd
-        # another's samples (a tick, a command) out of the inbox
+        # (each side writes one of them; a lost update of two threads at once loosens the
+        # bound by one for good, never tightens it): at most ``inbox_max`` wait, so a flood
+        # on one key cannot crowd another's samples (a tick, a command) out of the inbox
         self.inboxed = 0
         self.drained = 0
         self.inbox_max = max(maxsize, Mailbox.DRAIN_BATCH)
@@ -410,16 +410,22 @@ class Mailbox:
         self._taken_bytes = 0
         self.overrun = 0  #: samples dropped because the inbox was full (written by Zenoh's threads)
         self.overrun_key = ""  #: the key of the last of them
+        self.overrun_why = ""  #: and why: its subscription's bound ("key"), the inbox's, or a query
         self._overrun_seen = 0  # of which the loop has counted and logged
         self.streams: set[Subscription] = set()  # stream subscriptions (their hand-overs count as pending)
 
     def post(self, sub: Subscription | None, item: Any, key: str, local: bool = False) -> None:
         """Called on a Zenoh thread; never blocks, never raises. ``local``: ``item`` is a
         message already validated by a publisher of this process (:mod:`minibus.localbus`)."""
+        if sub is not None:
+            if sub.kind == "query" and (sub.inboxed - sub.drained >= sub.inbox_max or self.full()):
+                self.overrun += 1  # a flood of queries: answered at once with nothing, not queued
+                self.overrun_key, self.overrun_why = key, "query"
+                item.drop()
+                return
+            sub.inboxed += 1  # every entry of a subscription, as the drain counts them
         if type(item) is bytes:  # raw bytes of a local publisher: counted as the drain uncounts them
             self._posted_bytes += len(item)
-            if sub is not None:
-                sub.inboxed += 1
         self._inbox.append((sub, item, key, local))
         if self._scheduled:  # a drain is pending: it will take this entry too
             return
@@ -448,8 +454,8 @@ class Mailbox:
             item = entry[1]
             if type(item) is bytes:
                 taken += len(item)
-                if entry[0] is not None:
-                    entry[0].drained += 1
+            if entry[0] is not None:
+                entry[0].drained += 1
             accept(*entry)
         self._taken_bytes += taken
         if self.overrun != self._overrun_seen:
@@ -469,7 +475,7 @@ class Mailbox:
         new, self._overrun_seen = now - self._overrun_seen, now
         self._stats.dropped += new
         if now.bit_length() > (now - new).bit_length():
-            self._log.warning("inbox_overflow", key=self.overrun_key, dropped=now,
+            self._log.warning("inbox_overflow", key=self.overrun_key, bound=self.overrun_why, dropped=now,
                               max_samples=self.INBOX_MAX, max_bytes=self.INBOX_BYTES)
 
     def accept_stream(self, sub: Subscription, items: list, dropped: int) -> None:
@@ -995,6 +1001,7 @@ class Bus:
                 # the loop is far behind this key (a flood) or all of them: drop, count; the loop logs it
                 mailbox.overrun += 1
                 mailbox.overrun_key = key
+                mailbox.overrun_why = "key" if sub.inboxed - sub.drained >= sub.inbox_max else "inbox"
                 if not mailbox._scheduled:
                     mailbox._schedule()
                 return
@@ -1005,9 +1012,9 @@ class Bus:
             if cap is None or n <= cap:
                 item = payload.to_bytes()
                 mailbox._posted_bytes += n
-                sub.inboxed += 1
             else:
                 item = _Oversize(n)
+            sub.inboxed += 1
             append((sub, item, str(sample.key_expr) if wildcard else key, False))
             if not mailbox._scheduled:  # else the pending drain takes this entry too
                 mailbox._schedule()
@@ -1177,29 +1184,29 @@ class Bus:
             else:  # liveliness
                 result = sub.handler(key, item)
         except Exception:  # noqa: BLE001 - a failing handler must not kill the service
-            self.handler_failed(key)
+            self.handler_failed(key, sub.key)
             return None
         if result is not None and inspect.isawaitable(result):
-            return self._finish(result, key)
+            return self._finish(result, key, sub.key)
         return None
 
-    async def _finish(self, result: Awaitable[None], key: str) -> None:
+    async def _finish(self, result: Awaitable[None], key: str, pattern: str) -> None:
         try:
             await result
         except asyncio.CancelledError:
             raise
         except Exception:  # noqa: BLE001
-            self.handler_failed(key)
+            self.handler_failed(key, pattern)
 
-    def handler_failed(self, key: str) -> None:
+    def handler_failed(self, key: str, pattern: str) -> None:
         """Count a handler's failure (in ``errors``) and log it with its traceback on the 1st,
-        2nd, 4th, 8th, ... failure on ``key`` (with ``count``): a message that makes a handler
-        fail, sent in a flood, must not make the service spend its time writing tracebacks
-        (seen: 0.3 s each, the loop deaf for good). Call it in an ``except`` block."""
+        2nd, 4th, 8th, ... failure of the subscription ``pattern`` (with ``count``; ``key``:
+        the message's own): a message that makes a handler fail, sent in a flood (on keys
+        of the sender's choosing under a wildcard), must not make the service spend its time
+        writing tracebacks (seen: 0.3 s each, the loop deaf for good). Call it in an
+        ``except`` block."""
         self.stats.errors += 1
-        if key not in self._failed_on and len(self._failed_on) >= 1024:  # invented keys: stay bounded
-            self._failed_on.clear()
-        n = self._failed_on[key] = self._failed_on.get(key, 0) + 1
+        n = self._failed_on[pattern] = self._failed_on.get(pattern, 0) + 1  # the service's own keys: bounded
         if n & (n - 1) == 0:
             self.log.exception("handler_failed", key=key, count=n)
 

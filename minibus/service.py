@@ -479,7 +479,7 @@ class _StartGate:
             except asyncio.CancelledError:
                 raise
             except Exception:  # noqa: BLE001 - as on the bus: a failing handler must not kill the service
-                self.bus.handler_failed(slot.key)
+                self.bus.handler_failed(slot.key, slot.sub.key)
         for slot in self.slots:  # nothing is held and nothing runs: the bus calls the handlers now
             slot.open = True
             slot.sub.handler = slot.handler

@@ -273,3 +273,20 @@ async def test_a_flood_of_failing_messages_is_counted_but_its_tracebacks_are_thi
         await wait_until(lambda: receiver.stats.errors == 100, 5, "every failure counted")
     failed = [e for e in logs if e["event"] == "handler_failed"]
     assert [e["count"] for e in failed] == [1, 2, 4, 8, 16, 32, 64]
+
+
+async def test_failing_messages_on_invented_keys_are_thinned_out_by_subscription(router):
+    """Under a wildcard the sender picks the keys: the thinning counts per subscription."""
+    sender, receiver = await router.bus(), await router.bus()
+
+    def broken(msg, key):
+        raise ValueError("handler bug")
+
+    pattern = f"{receiver.keys.prefix}/expression/*"
+    receiver.subscribe(pattern, Expression, broken, with_key=True)
+    with capture_logs() as logs:
+        for i in range(100):
+            sender.publish(f"{receiver.keys.prefix}/expression/k{i}", Expression(name="x", source="test"))
+        await wait_until(lambda: receiver.stats.errors == 100, 5, "every failure counted")
+    failed = [e for e in logs if e["event"] == "handler_failed"]
+    assert [e["count"] for e in failed] == [1, 2, 4, 8, 16, 32, 64]

@@ -14,6 +14,15 @@ from minibus.testing import wait_until
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli"}))
 
 
+async def _route(pub, payload: bytes, seen: list, timeout: float = 5.0) -> None:
+    """Put ``payload`` until the subscriber got it (a put before the route exists is lost)."""
+    deadline = time.monotonic() + timeout
+    while not seen:
+        assert time.monotonic() < deadline, "no route to the subscriber"
+        pub.put(payload)
+        await asyncio.sleep(0.02)
+
+
 async def _flood_a_frozen_loop(router, monkeypatch, n: int, **bounds) -> tuple:
     for name, value in bounds.items():
         monkeypatch.setattr(Mailbox, name, value)
@@ -23,8 +32,8 @@ async def _flood_a_frozen_loop(router, monkeypatch, n: int, **bounds) -> tuple:
     receiver.subscribe(key, Stimulus, lambda msg: got.append(msg.step), maxsize=10 * n)
     pub = sender.session.declare_publisher(key)
     payloads = [Stimulus(name="broccoli", present=True, step=i).model_dump_json().encode() for i in range(n)]
-    pub.put(payloads[0])
-    await wait_until(lambda: got, 5, "the route")
+    await _route(pub, payloads[0], got)
+    del got[:]  # the route's (one or a few step 0): only the flood's below
     mailbox = receiver._mailbox
     peak = peak_bytes = 0
     for p in payloads[1:]:  # the loop does nothing meanwhile: only Zenoh's threads post
@@ -48,9 +57,9 @@ async def test_a_flood_into_a_frozen_loop_is_bounded_in_samples_dropped_and_coun
     n = 3000
     receiver, got, peak, _ = await _flood_a_frozen_loop(router, monkeypatch, n, INBOX_MAX=500)
     assert peak <= 500, f"{peak} samples waited for the loop"
-    assert len(got) <= 501 and got == sorted(got)  # what was kept, in order
+    assert len(got) <= 500 and got == sorted(got)  # what was kept, in order
     assert receiver.stats.dropped >= n - 1 - 500 - 5  # the rest dropped and counted
-    assert receiver.stats.dropped + len(got) == n
+    assert receiver.stats.dropped + len(got) == n - 1
 
 
 async def test_the_inbox_is_bounded_in_bytes_too(router, monkeypatch):
@@ -58,7 +67,7 @@ async def test_the_inbox_is_bounded_in_bytes_too(router, monkeypatch):
     size = len(Stimulus(name="broccoli", present=True, step=1999).model_dump_json())
     receiver, got, peak, peak_bytes = await _flood_a_frozen_loop(router, monkeypatch, n, INBOX_BYTES=100 * size)
     assert peak_bytes < 101 * size, f"{peak_bytes} bytes ({peak} samples) waited for the loop"
-    assert receiver.stats.dropped + len(got) == n and len(got) <= 120
+    assert receiver.stats.dropped + len(got) == n - 1 and len(got) <= 120
     mailbox = receiver._mailbox
     assert mailbox._posted_bytes == mailbox._taken_bytes  # all taken: the count is exact
 
@@ -72,9 +81,8 @@ async def test_a_flood_on_one_key_does_not_crowd_another_keys_samples_out(router
     receiver.subscribe(tick_key, Stimulus, lambda msg: ticks.append(msg.step))
     fpub, tpub = sender.session.declare_publisher(flood_key), sender.session.declare_publisher(tick_key)
     one = Stimulus(name="broccoli", present=True, step=0).model_dump_json().encode()
-    fpub.put(one)
-    tpub.put(one)
-    await wait_until(lambda: flood and ticks, 5, "the routes")
+    await _route(fpub, one, flood)
+    await _route(tpub, one, ticks)
     mailbox = receiver._mailbox
     for i in range(1, 5000):  # the loop frozen: 5,000 on the flooded key, then one on the other
         fpub.put(Stimulus(name="broccoli", present=True, step=i).model_dump_json().encode())
@@ -87,3 +95,57 @@ async def test_a_flood_on_one_key_does_not_crowd_another_keys_samples_out(router
     await wait_until(lambda: 1 in ticks, 5, "the other key's sample")
     fpub.undeclare()
     tpub.undeclare()
+
+
+async def test_oversize_payloads_count_against_their_keys_bound(router, monkeypatch):
+    """Payloads over the cap cross into the loop as their size only: they still take their
+    key's room (they filled the whole inbox and crowded out another key's tick)."""
+    monkeypatch.setattr(Mailbox, "INBOX_MAX", 3000)
+    sender, receiver = await router.bus(vocabulary=VOCAB), await router.bus(vocabulary=VOCAB)
+    receiver.max_payload = 200
+    big_key, tick_key = f"{receiver.keys.prefix}/stimulus/big", f"{receiver.keys.prefix}/stimulus/tick"
+    ticks = []
+    sub = receiver.subscribe(big_key, Stimulus, lambda msg: None)  # maxsize 1024
+    receiver.subscribe(tick_key, Stimulus, lambda msg: ticks.append(msg.step))
+    bpub, tpub = sender.session.declare_publisher(big_key), sender.session.declare_publisher(tick_key)
+    await _route(tpub, Stimulus(name="broccoli", present=True, step=0).model_dump_json().encode(), ticks)
+    for _ in range(5000):  # the loop frozen meanwhile
+        bpub.put(b"x" * 1000)
+    tpub.put(Stimulus(name="broccoli", present=True, step=1).model_dump_json().encode())
+    mailbox = receiver._mailbox
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and mailbox.overrun + sub.inboxed - sub.drained < 5000:
+        time.sleep(0.01)
+    time.sleep(0.1)
+    assert sub.inboxed - sub.drained <= 1024
+    await wait_until(lambda: 1 in ticks, 5, "the other key's tick")
+    bpub.undeclare()
+    tpub.undeclare()
+
+
+async def test_a_flood_of_queries_is_bounded_and_each_one_answered(router):
+    """Queries waiting for a frozen loop took no bound (3,000 queued); beyond their
+    subscription's bound they are answered at once, with nothing."""
+    import zenoh
+
+    from minibus.schemas import Health
+
+    asker, service = router.session(), await router.bus(vocabulary=VOCAB)
+    key = f"{service.keys.prefix}/health/victim"
+    service.declare_queryable(key, lambda: Health(service="victim", pid=1, host="h", started_at=0.0, uptime=0.0))
+    assert await service.query(key, Health)  # the route exists (the loop answers it)
+    mailbox = service._mailbox
+    finals = []
+    for _ in range(3000):  # the loop frozen meanwhile
+        asker.get(key, zenoh.handlers.Callback(lambda reply: None, lambda: finals.append(1), indirect=False),
+                  timeout=10.0)
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and len(mailbox._inbox) + mailbox.overrun < 3000:
+        time.sleep(0.01)
+    assert len(mailbox._inbox) <= 1024
+    dropped = mailbox.overrun
+    assert dropped >= 3000 - 1024
+    while time.monotonic() < deadline and len(finals) < dropped:
+        time.sleep(0.01)
+    assert len(finals) >= dropped  # the dropped ones were ended at once, not left to time out
+    await wait_until(lambda: len(finals) == 3000, 10, "every query answered once the loop ran")
