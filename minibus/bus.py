@@ -15,9 +15,9 @@ Threads
     subscription has a bounded queue and a policy: ``latest`` keeps only the newest
     pending sample (sensor streams), ``fifo`` keeps them all up to ``maxsize`` and drops
     newer ones beyond that (commands). Before the loop accepts them, the samples Zenoh's
-    threads leave are bounded too (a subscription's own at ``max(maxsize, 1024)``, so a
-    flood on one key cannot crowd out another's; all of them at ``Mailbox.INBOX_MAX``
-    samples and ``INBOX_BYTES`` of payload): a flood faster than the loop validates drops
+    threads leave are bounded too (a subscription's own at ``max(maxsize, 1024)`` and at
+    most a quarter of the inbox, so a flood on one key cannot crowd out another's; all of
+    them at ``Mailbox.INBOX_MAX`` samples (8,192) and ``INBOX_BYTES`` (8 MiB) of payload): a flood faster than the loop validates drops
     new samples on Zenoh's thread, counted in ``dropped`` and logged (``inbox_overflow``). One consumer task per bus hands messages to their
     handlers in arrival order, one at a time, so a service's handlers never race. When
     that consumer is idle (nothing queued, no handler running), a message for a sync
@@ -330,7 +330,7 @@ class Subscription:
         # on one key cannot crowd another's samples (a tick, a command) out of the inbox
         self.inboxed = 0
         self.drained = 0
-        self.inbox_max = max(maxsize, Mailbox.DRAIN_BATCH)
+        self.inbox_max = min(max(maxsize, Mailbox.DRAIN_BATCH), Mailbox.INBOX_MAX // 4)  # a quarter at most
         #: a stream subscription's reader thread and hand-over (:mod:`minibus.stream`)
         self.reader: Any = None
         self.handover: Any = None
@@ -382,8 +382,8 @@ class Mailbox:
     #: samples (and payload bytes) Zenoh's threads may leave for the loop at most; beyond,
     #: a new sample is dropped on Zenoh's thread and counted (a flood faster than the loop
     #: validates must not grow the process: the policies apply only once it is accepted)
-    INBOX_MAX = 65_536
-    INBOX_BYTES = 32 << 20
+    INBOX_MAX = 8192
+    INBOX_BYTES = 8 << 20
 
     def __init__(self, loop: asyncio.AbstractEventLoop, stats: BusStats, log,
                  decode: Callable[[str, bytes, type], Any] | None = None,
