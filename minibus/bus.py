@@ -15,9 +15,9 @@ Threads
     subscription has a bounded queue and a policy: ``latest`` keeps only the newest
     pending sample (sensor streams), ``fifo`` keeps them all up to ``maxsize`` and drops
     newer ones beyond that (commands). Before the loop accepts them, the samples Zenoh's
-    threads leave are bounded too (a subscription's own at ``max(maxsize, 1024)`` and at
-    most a quarter of the inbox, so a flood on one key cannot crowd out another's; all of
-    them at ``Mailbox.INBOX_MAX`` samples (8,192) and ``INBOX_BYTES`` (8 MiB) of payload): a flood faster than the loop validates drops
+    threads leave are bounded too (a subscription's own at ``max(maxsize, 1024)``, its
+    policy's bound, so a flood on one key cannot crowd out another's; all of them at
+    ``Mailbox.INBOX_BYTES``, 8 MiB counting 200 bytes an entry beside its payload): a flood faster than the loop validates drops
     new samples on Zenoh's thread, counted in ``dropped`` and logged (``inbox_overflow``). One consumer task per bus hands messages to their
     handlers in arrival order, one at a time, so a service's handlers never race. When
     that consumer is idle (nothing queued, no handler running), a message for a sync
@@ -330,7 +330,7 @@ class Subscription:
         # on one key cannot crowd another's samples (a tick, a command) out of the inbox
         self.inboxed = 0
         self.drained = 0
-        self.inbox_max = min(max(maxsize, Mailbox.DRAIN_BATCH), Mailbox.INBOX_MAX // 4)  # a quarter at most
+        self.inbox_max = max(maxsize, Mailbox.DRAIN_BATCH)  # its policy's own bound, at least a drain's worth
         #: a stream subscription's reader thread and hand-over (:mod:`minibus.stream`)
         self.reader: Any = None
         self.handover: Any = None
@@ -382,8 +382,9 @@ class Mailbox:
     #: samples (and payload bytes) Zenoh's threads may leave for the loop at most; beyond,
     #: a new sample is dropped on Zenoh's thread and counted (a flood faster than the loop
     #: validates must not grow the process: the policies apply only once it is accepted)
-    INBOX_MAX = 8192
-    INBOX_BYTES = 8 << 20
+    INBOX_MAX = 65_536
+    INBOX_BYTES = 8 << 20  #: counting ENTRY_COST for each entry beside its payload
+    ENTRY_COST = 200  #: bytes an entry takes beside its payload (the tuple, the bytes object's header)
 
     def __init__(self, loop: asyncio.AbstractEventLoop, stats: BusStats, log,
                  decode: Callable[[str, bytes, type], Any] | None = None,
@@ -424,8 +425,7 @@ class Mailbox:
                 item.drop()
                 return
             sub.inboxed += 1  # every entry of a subscription, as the drain counts them
-        if type(item) is bytes:  # raw bytes of a local publisher: counted as the drain uncounts them
-            self._posted_bytes += len(item)
+            self._posted_bytes += self.ENTRY_COST + (len(item) if type(item) is bytes else 0)
         self._inbox.append((sub, item, key, local))
         if self._scheduled:  # a drain is pending: it will take this entry too
             return
@@ -448,14 +448,14 @@ class Mailbox:
         # only what was posted before this drain began: under a flood the Zenoh threads
         # refill the inbox faster than it empties, and a drain that ran until it was empty
         # never gave the loop back (seen: `minibus echo` deaf to SIGINT for good)
-        taken = 0
+        taken, cost = 0, self.ENTRY_COST
         for _ in range(min(len(inbox), self.DRAIN_BATCH)):
             entry = inbox.popleft()
-            item = entry[1]
-            if type(item) is bytes:
-                taken += len(item)
-            if entry[0] is not None:
-                entry[0].drained += 1
+            sub = entry[0]
+            if sub is not None:
+                item = entry[1]
+                taken += cost + len(item) if type(item) is bytes else cost
+                sub.drained += 1
             accept(*entry)
         self._taken_bytes += taken
         if self.overrun != self._overrun_seen:
@@ -995,6 +995,7 @@ class Bus:
             return self._subscribe_stream(sub, mailbox, wildcard)
 
         append = mailbox._inbox.append
+        cost = Mailbox.ENTRY_COST
 
         def on_sample(sample: zenoh.Sample) -> None:  # Zenoh's thread: Mailbox.post, inlined
             if sub.inboxed - sub.drained >= sub.inbox_max or mailbox.full():
@@ -1011,9 +1012,10 @@ class Bus:
             # over the cap: not copied out of Zenoh, only its size crosses into the loop
             if cap is None or n <= cap:
                 item = payload.to_bytes()
-                mailbox._posted_bytes += n
+                mailbox._posted_bytes += n + cost
             else:
                 item = _Oversize(n)
+                mailbox._posted_bytes += cost
             sub.inboxed += 1
             append((sub, item, str(sample.key_expr) if wildcard else key, False))
             if not mailbox._scheduled:  # else the pending drain takes this entry too

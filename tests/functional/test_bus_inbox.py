@@ -66,7 +66,7 @@ async def test_the_inbox_is_bounded_in_bytes_too(router, monkeypatch):
     n = 2000
     size = len(Stimulus(name="broccoli", present=True, step=1999).model_dump_json())
     receiver, got, peak, peak_bytes = await _flood_a_frozen_loop(router, monkeypatch, n, INBOX_BYTES=100 * size)
-    assert peak_bytes < 101 * size, f"{peak_bytes} bytes ({peak} samples) waited for the loop"
+    assert peak_bytes <= 100 * size + size + Mailbox.ENTRY_COST, f"{peak_bytes} bytes ({peak} samples) waited"
     assert receiver.stats.dropped + len(got) == n - 1 and len(got) <= 120
     mailbox = receiver._mailbox
     assert mailbox._posted_bytes == mailbox._taken_bytes  # all taken: the count is exact
