@@ -16,8 +16,9 @@ Threads
     pending sample (sensor streams), ``fifo`` keeps them all up to ``maxsize`` and drops
     newer ones beyond that (commands). Before the loop accepts them, the samples Zenoh's
     threads leave are bounded too (a subscription's own at ``max(maxsize, 1024)``, its
-    policy's bound, so a flood on one key cannot crowd out another's; all of them at
-    ``Mailbox.INBOX_BYTES``, 8 MiB counting 200 bytes an entry beside its payload): a flood faster than the loop validates drops
+    policy's bound, so a flood on one key cannot crowd out another's as long as that many
+    entries fit in the byte bound; all of them at ``Mailbox.INBOX_BYTES``, 8 MiB counting
+    200 bytes an entry beside its payload): a flood faster than the loop validates drops
     new samples on Zenoh's thread, counted in ``dropped`` and logged (``inbox_overflow``). One consumer task per bus hands messages to their
     handlers in arrival order, one at a time, so a service's handlers never race. When
     that consumer is idle (nothing queued, no handler running), a message for a sync
