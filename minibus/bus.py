@@ -321,6 +321,8 @@ class Subscription:
         self.bus, self.key, self.model, self.handler = bus, key, model, handler
         self.policy, self.maxsize, self.kind, self.with_key = Policy(policy), maxsize, kind, with_key
         self.is_async = inspect.iscoroutinefunction(handler)
+        #: a message for a sync handler: the drain may validate it and hand it over itself
+        self.fast = kind == "message" and not self.is_async
         self.pending = 0
         self.overflows = 0
         self.last_entry: list | None = None
@@ -445,19 +447,31 @@ class Mailbox:
 
     def _drain(self) -> None:
         self._scheduled = False  # before popping: a post after this schedules a new drain
-        inbox, accept = self._inbox, self._accept
+        inbox, accept, queue = self._inbox, self._accept, self._queue
+        decode, direct = self._decode, self._direct
+        fast = decode is not None and direct is not None  # a bus's mailbox (not a bare one, in tests)
         # only what was posted before this drain began: under a flood the Zenoh threads
         # refill the inbox faster than it empties, and a drain that ran until it was empty
         # never gave the loop back (seen: `minibus echo` deaf to SIGINT for good)
         taken, cost = 0, self.ENTRY_COST
         for _ in range(min(len(inbox), self.DRAIN_BATCH)):
-            entry = inbox.popleft()
-            sub = entry[0]
+            sub, item, key, local = inbox.popleft()
             if sub is not None:
-                item = entry[1]
                 taken += cost + len(item) if type(item) is bytes else cost
                 sub.drained += 1
-            accept(*entry)
+                # the common case, fused (what _accept does for it, without its checks and
+                # call): a remote message for a sync handler while the consumer is idle is
+                # validated and handed to its handler here, in arrival order
+                if fast and sub.fast and not local and self._idle and not queue and not self._closed:
+                    msg = decode(key, item, sub.model)
+                    if msg is not None:
+                        rest = direct(sub, msg, key)
+                        if rest is not None:  # the handler returned an awaitable: the consumer awaits it first
+                            self._idle = False
+                            queue.append([_AWAIT, rest, key])
+                            self._wake.set()
+                    continue
+            accept(sub, item, key, local)
         self._taken_bytes += taken
         if self.overrun != self._overrun_seen:
             self._count_overrun()
@@ -1123,8 +1137,8 @@ class Bus:
                 decoded = self._decoded
                 ckey = (model, payload)
                 msg = decoded.get(ckey)
-                if msg is None:
-                    msg = model.model_validate_json(payload, context=self._context)
+                if msg is None:  # model_validate_json without its Python frame (0.5 us of 1.8 here)
+                    msg = model.__pydantic_validator__.validate_json(payload, context=self._context)
                     if len(decoded) >= _DECODED_MAX:
                         decoded.clear()
                     decoded[ckey] = msg

@@ -21,13 +21,17 @@ async def test_one_payload_is_validated_once_for_every_bus_of_the_process(router
         key = buses[0].keys.stimulus("broccoli")
         recs = [await Recorder(bus, key, Stimulus).start() for bus in (*buses, other)]
         calls = []
-        original = Stimulus.model_validate_json.__func__
+        original = Stimulus.__pydantic_validator__
 
-        def counting(cls, data, **kw):
-            calls.append(data)
-            return original(cls, data, **kw)
+        class Counting:  # the bus calls the model's validator itself (model_validate_json's core)
+            def validate_json(self, data, **kw):
+                calls.append(data)
+                return original.validate_json(data, **kw)
 
-        monkeypatch.setattr(Stimulus, "model_validate_json", classmethod(counting))
+            def __getattr__(self, name):  # building a model validates in Python: not counted
+                return getattr(original, name)
+
+        monkeypatch.setattr(Stimulus, "__pydantic_validator__", Counting())
         sender = await router.bus(vocabulary=VOCAB)
         sender.publish(key, Stimulus(name="broccoli", present=True, step=1))
         sender.publish_raw(key, b'{"v": 1, "name": "broccoli", "present": "maybe"}')
