@@ -12,7 +12,10 @@ Measures, in one run, for small messages (a ``Stimulus``, about 70 bytes of JSON
 * one-way throughput: ``--messages`` messages sent as fast as possible, messages/s =
   delivered / (last arrival - first send), for raw, ``minibus`` (an ordered subscription,
   the default) and ``minibus stream`` (``subscribe(stream=True)``), ``--runs`` times in
-  turn; the median of the runs and of the per-run ratios to raw;
+  turn; the median of the runs and of the per-run ratios to raw; with the CPU a delivered
+  message costs both processes (``time.process_time``: the publisher's, which holds the
+  router in router mode, and the receiver's) and the rate that cost allows on this
+  machine's cores (the ceiling: cores / CPU a message);
 
 through (a) raw zenoh-python (plain callbacks, ``threading.Event``, pre-encoded bytes) and
 (b) minibus ``Bus`` objects in asyncio loops (``Bus.publish`` serialises with pydantic,
@@ -144,13 +147,15 @@ def far_raw(session: zenoh.Session, test: str, messages: int, conn) -> dict:
             done.set()
 
     sub = session.declare_subscriber(DATA, on_data)
+    cpu0 = time.process_time()
     conn.send(("ready",))
     deadline = time.monotonic() + RUN_TIMEOUT
     while not done.wait(0.1) and time.monotonic() < deadline and not idle(state["last"]):
         pass
+    cpu = time.process_time() - cpu0
     last = state["last"] or time.perf_counter_ns()
     sub.undeclare()
-    return {"received": state["n"], "last_ns": last, "dropped": 0, "rejected": 0}
+    return {"received": state["n"], "last_ns": last, "dropped": 0, "rejected": 0, "cpu_s": cpu}
 
 
 async def far_minibus(session: zenoh.Session, kind: str, test: str, messages: int, conn) -> dict:
@@ -182,6 +187,7 @@ async def far_minibus(session: zenoh.Session, kind: str, test: str, messages: in
 
         bus.subscribe(DATA, Stimulus, on_data, policy=Policy.FIFO, maxsize=messages + 16,
                       **({"stream": True} if kind == "stream" else {}))  # a tree without streams runs the rest
+        cpu0 = time.process_time()
         conn.send(("ready",))
         deadline = time.monotonic() + RUN_TIMEOUT
         while time.monotonic() < deadline and not idle(state["last"]):
@@ -190,9 +196,10 @@ async def far_minibus(session: zenoh.Session, kind: str, test: str, messages: in
                 break
             except asyncio.TimeoutError:
                 pass
+        cpu = time.process_time() - cpu0
         last = state["last"] or time.perf_counter_ns()
         return {"received": state["n"], "last_ns": last, "order_ok": state["order_ok"],
-                "dropped": bus.stats.dropped, "rejected": bus.stats.rejected}
+                "dropped": bus.stats.dropped, "rejected": bus.stats.rejected, "cpu_s": cpu}
     finally:
         for entity in raw:
             entity.undeclare()
@@ -365,10 +372,14 @@ async def near_interleaved_pingpong(session: zenoh.Session, blocks: int, block_r
         await bus.close()
 
 
-def near_raw_blast(session: zenoh.Session, messages: int) -> int:
+def near_raw_blast(session: zenoh.Session, messages: int, cpu0: list | None = None) -> int:
+    """The time of the first put; ``cpu0`` gets this process's CPU time then (the
+    messages are built before)."""
     payloads = [message(i).model_dump_json().encode() for i in range(messages)]
     pub = session.declare_publisher(DATA)
     try:
+        if cpu0 is not None:
+            cpu0.append(time.process_time())
         t0 = time.perf_counter_ns()
         for p in payloads:
             pub.put(p)
@@ -377,12 +388,15 @@ def near_raw_blast(session: zenoh.Session, messages: int) -> int:
         pub.undeclare()
 
 
-async def near_minibus_blast(session: zenoh.Session, messages: int) -> tuple[int, int]:
+async def near_minibus_blast(session: zenoh.Session, messages: int, cpu0: list | None = None) -> tuple[int, int]:
     """``(t0, t_sent)``: before the first publish, and once the bus's sender thread has put
-    the last one (``close`` flushes it): the publisher's own rate, a ceiling of the case."""
+    the last one (``close`` flushes it): the publisher's own rate, a ceiling of the case.
+    ``cpu0`` gets this process's CPU time at ``t0`` (the messages are built before)."""
     bus = Bus(session, "bench", VOCAB)
     await bus.start()
     msgs = [message(i) for i in range(messages)]
+    if cpu0 is not None:
+        cpu0.append(time.process_time())
     t0 = time.perf_counter_ns()
     try:
         for m in msgs:
@@ -401,20 +415,25 @@ def throughput_once(case: str, topology: str, port: int, messages: int) -> dict:
     session = open_session(settings_for(topology, "near", port))
     try:
         wait_matched(session, DATA)
+        cpu0: list = []  # this process's CPU time at the first put: the publisher's and, in router mode, the router's
         if case == "raw":
-            t0 = near_raw_blast(session, messages)
+            t0 = near_raw_blast(session, messages, cpu0)
             t_sent = time.perf_counter_ns()
         else:
-            t0, t_sent = asyncio.run(near_minibus_blast(session, messages))
+            t0, t_sent = asyncio.run(near_minibus_blast(session, messages, cpu0))
         got = far.finish()
+        near_cpu = time.process_time() - cpu0[0]
     finally:
         session.close()
     elapsed = (got["last_ns"] - t0) / 1e9
+    received = max(1, got["received"])
     return {"received": got["received"], "elapsed_s": elapsed,
             "msgs_per_s": got["received"] / elapsed if elapsed > 0 else 0.0,
             "sent_per_s": messages / ((t_sent - t0) / 1e9),
             "lost": messages - got["received"], "dropped": got.get("dropped", 0),
-            "rejected": got.get("rejected", 0), "order_ok": got.get("order_ok", True)}
+            "rejected": got.get("rejected", 0), "order_ok": got.get("order_ok", True),
+            # CPU µs a delivered message: this process's (publisher + router) and the receiver's
+            "near_cpu_us": 1e6 * near_cpu / received, "far_cpu_us": 1e6 * got.get("cpu_s", 0.0) / received}
 
 
 def run_topology(topology: str, rounds: int, blocks: int, warmup: int, messages: int, runs: int,
@@ -457,7 +476,9 @@ def run_topology(topology: str, rounds: int, blocks: int, warmup: int, messages:
                              sent_per_s=statistics.median(r["sent_per_s"] for r in results),
                              received=sum(r["received"] for r in results), lost=sum(r["lost"] for r in results),
                              dropped=sum(r["dropped"] for r in results), rejected=sum(r["rejected"] for r in results),
-                             order_ok=all(r["order_ok"] for r in results))
+                             order_ok=all(r["order_ok"] for r in results),
+                             near_cpu_us=statistics.median(r["near_cpu_us"] for r in results),
+                             far_cpu_us=statistics.median(r["far_cpu_us"] for r in results))
         for case in cases[1:]:
             ratios = [m["msgs_per_s"] / r["msgs_per_s"] if r["msgs_per_s"] else 0.0
                       for r, m in zip(per_run["raw"], per_run[case])]
@@ -529,16 +550,20 @@ def main(argv: list[str] | None = None) -> int:
     print("minibus = ordered subscription (the default: order kept across a bus's subscriptions); "
           "minibus stream = subscribe(stream=True) (own order only); both validate every message\n")
     head = (f"{'case':<24}{'p50 us':>9}{'p99 us':>9}{'msgs/s':>11}{'lost':>6}{'dropped':>8}{'rejected':>9}"
-            f"{'order':>7}{'sent/s':>11}")
+            f"{'order':>7}{'sent/s':>11}{'cpu us':>8}{'ceiling':>10}")
     print(head)
     print("-" * len(head))
     for (kind, topology), r in results.items():
         p50 = f"{r['p50_us']:>9.1f}{r['p99_us']:>9.1f}" if "p50_us" in r else f"{'-':>9}{'-':>9}"
         print(f"{kind + ' / ' + topology:<24}{p50}{r['msgs_per_s']:>11,.0f}"
               f"{r['lost']:>6}{r['dropped']:>8}{r['rejected']:>9}{'ok' if r['order_ok'] else 'LOST':>7}"
-              f"{r['sent_per_s']:>11,.0f}")
+              f"{r['sent_per_s']:>11,.0f}" +
+              (f"{r['near_cpu_us'] + r['far_cpu_us']:>8.1f}{info['nproc'] * 1e6 / (r['near_cpu_us'] + r['far_cpu_us']):>10,.0f}"
+               if r.get("far_cpu_us") else ""))
     print("(sent/s: the publisher alone, first put to last put handed to Zenoh: Bus.publish and its sender "
-          "thread for both minibus cases, a ceiling of their msgs/s)\n")
+          "thread for both minibus cases, a ceiling of their msgs/s; cpu us: CPU a delivered message of both "
+          "processes (publisher and router, receiver), median of the runs; ceiling: the cores / cpu us, the "
+          "msgs/s this machine could reach at that cost if nothing else ran)\n")
     ratios = {}
     ok = True
     for topology in ("peer", "router"):

@@ -6,7 +6,10 @@ Measured side by side in one run, on this machine:
   session: pre-encoded bytes, plain zenoh callbacks, the ponger in a ``spawn``ed child);
 - **multi-process** ``minibus up --sim --steps S`` (``--mp-steps``, default 300): the
   clock's ``clock_finished`` seconds (the lock-stepped steps only) and the command's wall
-  time; ms a step and step time / raw RTT;
+  time; ms a step and step time / raw RTT; the CPU seconds of every process of the run
+  (``wait4`` of the command: the supervisor and the children it reaped) for the median
+  run and for a run of a fifth of the steps: their difference a step is the CPU a step
+  costs, and that divided by the cores the shortest step this machine can run;
 - **in-process** ``minibus up --sim --in-process --steps S`` (``--steps``, default 3000;
   ``--day`` for 86,400): the same figures, plus steps/s, CPU seconds and the peak RSS of
   the command (``wait4``), and the RSS of a run ten times shorter, to show memory does
@@ -131,6 +134,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.baseline is not None:
             out["baseline"] = sorted((pr["before"] for pr in pairs), key=lambda r: r["seconds"])[len(pairs) // 2]
         base = args.baseline.resolve() if args.baseline is not None else None
+        mp_short = max(1, args.mp_steps // 5)  # the CPU a step: the long runs minus this one (start-up)
+        print(f"multi-process --sim --steps {mp_short} (the CPU a step) ...", file=sys.stderr, flush=True)
+        out["multi_short"] = run_up(tmp, "multi-short", "--steps", str(mp_short), timeout=600)
         print(f"in-process --sim --steps {steps} ...", file=sys.stderr, flush=True)
         out["single"] = single = run_up(tmp, "single", "--in-process", "--steps", str(steps),
                                         timeout=max(600, steps * 0.02))
@@ -168,11 +174,18 @@ def main(argv: list[str] | None = None) -> int:
         bcpu = 1000 * (b["cpu_s"] - bs["cpu_s"]) / max(1, b["steps"] - bs["steps"])
         out["baseline_single_cpu_ms_per_step"] = bcpu
         print(f"the same, baseline tree: {bcpu:.3f} ms; after/before x{cpu_step / bcpu:.2f}")
+    mshort = out["multi_short"]
+    mp_cpu = 1000 * (multi["cpu_s"] - mshort["cpu_s"]) / max(1, multi["steps"] - mshort["steps"])
+    cores = info["nproc"] or 1
+    out["multi_cpu_ms_per_step"], out["multi_cpu_floor_rtt"] = mp_cpu, mp_cpu / cores / rtt_ms
+    print(f"multi-process CPU a step, every process (the median run minus a {mshort['steps']}-step run): "
+          f"{mp_cpu:.2f} ms; on {cores} cores no step is shorter than {mp_cpu / cores:.2f} ms "
+          f"= {mp_cpu / cores / rtt_ms:.1f} raw RTT (the target: 10)")
     print()
     print(f"{'run':<34}{'steps':>7}{'steps s':>9}{'ms/step':>9}{'steps/s':>9}{'/ raw RTT':>10}"
           f"{'cpu s':>7}{'wall s':>8}{'RSS MB':>8}")
     rows = [("before: multi-process --sim", out["baseline"])] if "baseline" in out else []
-    rows += [("multi-process --sim", multi)]
+    rows += [("multi-process --sim", multi), (f"multi-process --sim ({mshort['steps']} steps)", mshort)]
     if "baseline_single" in out:
         rows += [("before: in-process --sim", out["baseline_single"])]
     rows += [("in-process --sim", single)]
