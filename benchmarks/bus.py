@@ -52,6 +52,11 @@ from minibus.bus import Bus, BusSettings, Policy, open_session
 from minibus.log import configure
 from minibus.schemas import Stimulus, Vocabulary
 
+try:
+    from minibus.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
+except ImportError:  # a tree from before minibus.loop (a baseline)
+    run_loop = asyncio.run
+
 PING, PONG, DATA = "mini/bench/stimulus/ping", "mini/bench/stimulus/pong", "mini/bench/stimulus/data"
 MPING, MPONG = "mini/bench/stimulus/mping", "mini/bench/stimulus/mpong"  # the minibus ping-pong beside the raw one
 VOCAB = Vocabulary(stimuli=frozenset({"lights_off", "broccoli", "water", "user"}))
@@ -117,7 +122,7 @@ def far_main(kind: str, test: str, settings: dict, messages: int, conn) -> None:
         if kind == "raw":
             result = far_raw(session, test, messages, conn)
         else:
-            result = asyncio.run(far_minibus(session, kind, test, messages, conn))
+            result = run_loop(far_minibus(session, kind, test, messages, conn))
         conn.send(("result", result))
     except Exception as exc:  # noqa: BLE001 - report, never hang the parent
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
@@ -420,7 +425,7 @@ def throughput_once(case: str, topology: str, port: int, messages: int) -> dict:
             t0 = near_raw_blast(session, messages, cpu0)
             t_sent = time.perf_counter_ns()
         else:
-            t0, t_sent = asyncio.run(near_minibus_blast(session, messages, cpu0))
+            t0, t_sent = run_loop(near_minibus_blast(session, messages, cpu0))
         got = far.finish()
         near_cpu = time.process_time() - cpu0[0]
     finally:
@@ -450,7 +455,7 @@ def run_topology(topology: str, rounds: int, blocks: int, warmup: int, messages:
         far = Far("both", "pingpong", settings_for(topology, "far", port), messages)
         session = open_session(settings_for(topology, "near", port))
         try:
-            raw_blocks, mb_blocks = asyncio.run(near_interleaved_pingpong(session, blocks, block_rounds, warmup))
+            raw_blocks, mb_blocks = run_loop(near_interleaved_pingpong(session, blocks, block_rounds, warmup))
         finally:
             session.close()
             far_stats = far.finish()

@@ -37,6 +37,11 @@ from minibus.bus import Bus, BusSettings, Policy, Sender, open_session  # noqa: 
 from minibus.log import configure  # noqa: E402
 from minibus.schemas import Stimulus  # noqa: E402
 
+try:
+    from minibus.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
+except ImportError:  # a tree from before minibus.loop (a baseline)
+    run_loop = asyncio.run
+
 TPING, TPONG = "mini/bench/stimulus/tping", "mini/bench/stimulus/tpong"  # the thread-only buses' keys
 _SPAWN = mp.get_context("spawn")
 
@@ -45,7 +50,7 @@ def far_main(settings: dict, conn) -> None:
     configure("error")
     session = open_session(BusSettings(**settings))
     try:
-        conn.send(("result", asyncio.run(far(session, conn))))
+        conn.send(("result", run_loop(far(session, conn))))
     except Exception as exc:  # noqa: BLE001 - report, never hang the parent
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
     finally:
@@ -130,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit("direct.py: the ponger did not start")
         session = open_session(busbench.settings_for("router", "near", port))
         try:
-            res = asyncio.run(near(session, args.blocks, max(1, args.rounds // args.blocks), args.warmup))
+            res = run_loop(near(session, args.blocks, max(1, args.rounds // args.blocks), args.warmup))
         finally:
             session.close()
             conn.send(("stop",))

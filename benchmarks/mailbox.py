@@ -102,7 +102,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
-        print(json.dumps(asyncio.run(measure(args.messages))))
+        try:
+            from minibus.loop import run as run_loop  # the loop minibus runs on
+        except ImportError:  # a tree from before minibus.loop
+            run_loop = asyncio.run
+        print(json.dumps(run_loop(measure(args.messages))))
         return 0
     print(f"machine: {os.cpu_count()} cpus, {cpu_model()}, Python {platform.python_version()}; "
           f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")

@@ -57,6 +57,11 @@ from minibus.bus import Bus, BusSettings, Policy, open_session  # noqa: E402
 from minibus.log import configure  # noqa: E402
 from minibus.schemas import Stimulus  # noqa: E402
 
+try:
+    from minibus.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
+except ImportError:  # a tree from before minibus.loop (a baseline)
+    run_loop = asyncio.run
+
 CASES = ("callback", "inline", "inline+kept", "inline+loop", "inline+kept+loop", "inline+kept+loop+validate",
          "channel+loop", "minibus")
 KEY = busbench.DATA
@@ -153,7 +158,7 @@ def far_main(kind: str, settings: dict, messages: int, conn) -> None:
             while not count.done.wait(0.05) and time.monotonic() < deadline and not busbench.idle(count.last):
                 pass
         else:
-            subs = asyncio.run(_loop_case(session, kind, count, conn))
+            subs = run_loop(_loop_case(session, kind, count, conn))
         for sub in subs:
             sub.undeclare()
         conn.send(("result", {"received": count.n, "last_ns": count.last or time.perf_counter_ns()}))

@@ -48,6 +48,11 @@ from minibus.bus import BusSettings, open_session  # noqa: E402
 from minibus.log import configure  # noqa: E402
 from minibus.wsclient import FoxgloveClient  # noqa: E402
 
+try:
+    from minibus.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
+except ImportError:  # a tree from before minibus.loop (a baseline)
+    run_loop = asyncio.run
+
 TARGET = 0.10  # the view may cost at most 10 % (p99 up, steps/s down)
 
 
@@ -66,7 +71,7 @@ class ViewClient(threading.Thread):
 
     def run(self) -> None:
         try:
-            asyncio.run(self._main())
+            run_loop(self._main())
         except BaseException as exc:  # noqa: BLE001 - reported by the main thread
             self.error = exc
             self.ready.set()

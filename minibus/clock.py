@@ -31,6 +31,7 @@ State: the step counter. Failure: a service that never comes up is reported afte
 from __future__ import annotations
 
 import asyncio
+import time
 from typing import Callable, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -192,7 +193,7 @@ class Clock(Service):
             step_end = start + (self.step + 1) * period
             for phase, names in self.phases.items():
                 tick = self.tick(phase)
-                phase_start = loop.time()
+                phase_start = time.perf_counter()  # durations: not the loop's clock (uvloop's counts ms)
                 self.publish(self.keys.clock_tick(tick.phase), tick)
                 if names:
                     budget = min(self.params.ack_timeout, max(0.0, step_end - loop.time()))
@@ -200,7 +201,7 @@ class Clock(Service):
                         missing = sorted(names - self._acks.get((tick.step, phase), set()))
                         self.log.warning("phase_not_acked", step=tick.step, phase=phase, missing=missing)
                 if self.on_phase is not None:
-                    self.on_phase(phase, loop.time() - phase_start)
+                    self.on_phase(phase, time.perf_counter() - phase_start)
                 self._acks.pop((tick.step, phase), None)
             self.step += 1
             await asyncio.sleep(max(0.0, step_end - loop.time()))
@@ -221,7 +222,7 @@ class Clock(Service):
         self._steps = self.params.steps or 1
         self._order = list(self.phases)
         self._done = loop.create_future()
-        started = loop.time()
+        started = time.perf_counter()  # durations: not the loop's clock (uvloop's counts whole ms)
         if self.step < self._steps and not self._stopping:
             self._pi = 0
             self._begin_phase(loop.time())
@@ -250,14 +251,15 @@ class Clock(Service):
             self._sent_at = loop.time()
             self.publish(self.keys.clock_tick(tick.phase), tick)
         self._done = None
-        self.elapsed = loop.time() - started
+        self.elapsed = time.perf_counter() - started
         self.log.info("clock_finished", steps=self.step, seconds=round(self.elapsed, 3),
                       phases={p: round(x, 3) for p, x in self.phase_seconds.items()})
 
     def _begin_phase(self, now: float) -> None:
         """Publish the tick of the current phase (sim)."""
         tick = self._tick_out = self.tick(self._order[self._pi])
-        self._phase_start = self._sent_at = now
+        self._sent_at = now
+        self._phase_start = time.perf_counter()
         self._attempt = 0
         self.publish(self.keys.clock_tick(tick.phase), tick)
 
@@ -271,9 +273,10 @@ class Clock(Service):
         while self._acked(self._tick_out):
             phase = self._tick_out.phase
             now = loop.time()
-            self.phase_seconds[phase] = self.phase_seconds.get(phase, 0.0) + now - self._phase_start
+            took = time.perf_counter() - self._phase_start
+            self.phase_seconds[phase] = self.phase_seconds.get(phase, 0.0) + took
             if self.on_phase is not None:
-                self.on_phase(phase, now - self._phase_start)
+                self.on_phase(phase, took)
             self._acks.pop((self.step, phase), None)
             self._pi += 1
             if self._pi == len(self._order):

@@ -36,6 +36,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from minibus import loop as event_loop
 from minibus.bus import Bus, open_session
 from minibus.clock import Clock
 from minibus.localbus import LocalHub
@@ -300,7 +301,7 @@ def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = No
         run = InProcess(runtime, raw, vocabulary_of(raw), sim=True, steps=steps, seed=seed, robots=robots,
                         run={"state_dir": str(state.resolve()), "temporary_state": temp,
                              "model": str(Path(model).resolve()) if model else None})
-        code = asyncio.run(run.run())
+        code = event_loop.run(run.run())
         if code != 0:
             raise RuntimeError(run.error or "the in-process run failed")
         summaries = run.summaries()

@@ -18,7 +18,7 @@ import signal
 import sys
 from typing import Any
 
-from minibus import imports
+from minibus import imports, loop as event_loop
 from minibus.bus import Bus, BusSettings, Sender, open_session
 from minibus.errors import ConfigError, UserError
 from minibus.log import configure, get_logger
@@ -141,7 +141,8 @@ class GroupAcks:
     :meth:`add` (a service's :meth:`~minibus.service.Service.ack`) notes the service and
     schedules one flush for the next turn of the loop; the flush publishes, per (step,
     phase), a single ``TickAck`` from the first service that acknowledged, naming the
-    others in ``also`` (it waits :attr:`DEFER` s, at most :attr:`MAX_DEFER` times, while another
+    others in ``also`` (it waits :attr:`DEFER` s, at most :attr:`MAX_DEFER` times, on uvloop
+    once up to :attr:`UV_DEFER`, ended by that service's acknowledgement, while another
     service of that phase has not had its tick yet or has messages queued: its sample is
     taken from Zenoh a moment after its neighbours'). The services share one sender, so that acknowledgement goes out
     after everything each of them published before acknowledging. A phase whose
@@ -150,19 +151,30 @@ class GroupAcks:
 
     MAX_DEFER = 4  #: times a flush waits at most for a member whose tick or message is still coming
     DEFER = 0.0001  #: seconds of each wait
+    #: the same on uvloop, whose timers count whole milliseconds (0.1 ms would be no wait at
+    #: all): one wait of 1 ms, ended early by the last member's acknowledgement
+    UV_MAX_DEFER, UV_DEFER = 1, 0.001
 
     def __init__(self, services: list[Service]) -> None:
         self.services = services
         self._pending: dict[tuple[int, int], dict[str, Service]] = {}
         self._scheduled = False
         self._deferred = 0
+        self._timer: asyncio.TimerHandle | None = None  # a deferred flush
         self.sent = 0  #: acknowledgements published (tests, profiling)
 
     def add(self, service: Service, step: int) -> None:
         self._pending.setdefault((step, int(service.phase)), {}).setdefault(service.name, service)
+        if self._timer is not None and not self._waiting():
+            self._timer.cancel()  # the member waited for has acknowledged: no need to wait on
+            self._timer = None
+            self._scheduled = False
         if not self._scheduled:
             self._scheduled = True
             asyncio.get_running_loop().call_soon(self.flush)
+
+    def _waiting(self) -> bool:
+        return any(self._coming(step, phase, done) for (step, phase), done in self._pending.items())
 
     def _coming(self, step: int, phase: int, done: dict[str, Service]) -> bool:
         """Another stepped service of this phase has not acknowledged ``step`` yet and has
@@ -174,13 +186,15 @@ class GroupAcks:
 
     def flush(self) -> None:
         self._scheduled = False
-        if self._deferred < self.MAX_DEFER and any(self._coming(step, phase, done)
-                                                   for (step, phase), done in self._pending.items()):
+        self._timer = None
+        loop = asyncio.get_running_loop()
+        uv = type(loop).__module__.startswith("uvloop")
+        if self._deferred < (self.UV_MAX_DEFER if uv else self.MAX_DEFER) and self._waiting():
             # a little later (the loop waits in select, so the Zenoh thread gets the GIL and
             # posts the neighbour's sample): its acknowledgement then goes with the others
             self._deferred += 1
             self._scheduled = True
-            asyncio.get_running_loop().call_later(self.DEFER, self.flush)
+            self._timer = loop.call_later(self.UV_DEFER if uv else self.DEFER, self.flush)
             return
         self._deferred = 0
         pending, self._pending = self._pending, {}
@@ -212,7 +226,7 @@ def child_main(specs: list[dict[str, Any]]) -> None:
     log = get_logger(service=names, robot_id=first["robot_id"], pid=os.getpid())
     try:
         services = [build_service(spec) for spec in specs]
-        asyncio.run(serve_all(services))
+        event_loop.run(serve_all(services))
         lost = [f"{s.name}: {s.exit_error}" for s in services if s.exit_error]
         if lost:
             print("\n".join(f"minibus: error: {line}" for line in lost), file=sys.stderr, flush=True)

@@ -1,6 +1,8 @@
 """Fixtures shared by unit and functional tests.
 
-``async def`` tests run in a fresh event loop (``asyncio.run``) bounded by a timeout
+``async def`` tests run in a fresh event loop bounded by a timeout, the loop every minibus
+process runs (:func:`minibus.loop.run`: uvloop where installed; ``MINIBUS_LOOP=asyncio``
+runs them on asyncio's)
 (``@pytest.mark.async_timeout(seconds)``, default :data:`ASYNC_TIMEOUT`), so no
 pytest-asyncio is needed. The ``router`` fixture is an embedded Zenoh router on a free
 loopback port, one per test, with multicast scouting off (:class:`minibus.testing.Router`).
@@ -13,6 +15,7 @@ import inspect
 
 import pytest
 
+from minibus import loop as event_loop
 from minibus.testing import Router
 
 ASYNC_TIMEOUT = 15.0
@@ -24,7 +27,7 @@ def pytest_configure(config: pytest.Config) -> None:
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_pyfunc_call(pyfuncitem: pytest.Function):
-    """Run ``async def`` tests with ``asyncio.run`` under a timeout."""
+    """Run ``async def`` tests with :func:`minibus.loop.run` under a timeout."""
     func = pyfuncitem.obj
     if not inspect.iscoroutinefunction(func):
         return None
@@ -42,7 +45,7 @@ def pytest_pyfunc_call(pyfuncitem: pytest.Function):
             pytest.fail(f"async test did not finish within {timeout}s")
         task.result()
 
-    asyncio.run(bounded())
+    event_loop.run(bounded())
     return True
 
 

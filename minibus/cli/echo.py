@@ -10,6 +10,7 @@ import sys
 import types
 import typing
 
+from minibus import loop as event_loop
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, positive, printable
 from minibus.errors import UserError
@@ -177,7 +178,7 @@ def run(args) -> int:
     args.max_payload = config.trust.max_payload
     _filters(args.where, resolve(args.topic, Keys(robot), args.sensor_models)[1])  # bad topic or filter: fail before connecting
     try:
-        code = asyncio.run(_echo(args, settings, robot, vocab))
+        code = event_loop.run(_echo(args, settings, robot, vocab))
     except KeyboardInterrupt:
         code = 0
     _exit_now(code)

@@ -3,9 +3,9 @@ service's ``topics/<service>`` answer (see minibus.graph)."""
 
 from __future__ import annotations
 
-import asyncio
 import json
 
+from minibus import loop as event_loop
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, positive
 from minibus.graph import build
@@ -44,7 +44,7 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
 def run(args) -> int:
     config, _raw, _vocab = load(args)
     settings, robot = client_settings(args, config)
-    graph = asyncio.run(_graph(args, settings, robot))
+    graph = event_loop.run(_graph(args, settings, robot))
     if args.json:
         print(json.dumps({"robot": robot, **graph}))
         return 0

@@ -9,6 +9,7 @@ import time
 
 import zenoh
 
+from minibus import loop as event_loop
 from minibus.bus import _inline, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, positive
 from minibus.errors import UserError
@@ -104,6 +105,6 @@ def run(args) -> int:
     args.sensor_models = sensor_models(raw)
     key_expr(args.key, Keys(robot), args.sensor_models)  # a bad key fails before connecting
     try:
-        return asyncio.run(_hz(args, settings, Keys(robot)))
+        return event_loop.run(_hz(args, settings, Keys(robot)))
     except KeyboardInterrupt:
         return 0

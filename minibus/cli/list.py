@@ -9,9 +9,9 @@ given up are listed too, without a pid. A first line says each supervisor's stat
 
 from __future__ import annotations
 
-import asyncio
 import json
 
+from minibus import loop as event_loop
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, positive, printable
 from minibus.schemas import Health, SupervisorStatus
@@ -77,7 +77,7 @@ COLUMNS = ("service", "state", "pid", "host", "uptime", "msgs_in", "msgs_out", "
 def run(args) -> int:
     config, _raw, _vocab = load(args)
     settings, robot = client_settings(args, config)
-    rows, sups = asyncio.run(_list(args, settings, robot))
+    rows, sups = event_loop.run(_list(args, settings, robot))
     if args.json:
         for row in rows:
             print(json.dumps(row))

@@ -11,12 +11,12 @@ when all are identical, else the first step and key that differ and exit 1.
 
 from __future__ import annotations
 
-import asyncio
 import shutil
 import sys
 import tempfile
 from pathlib import Path
 
+from minibus import loop as event_loop
 from minibus.config import parse_runtime, read_yaml, vocabulary_of
 from minibus.errors import UserError
 from minibus.log import configure
@@ -153,7 +153,7 @@ def _run(raw: dict, steps: int, seed: int, model: Path | None, state: Path, out:
                      run={"state_dir": str(state), "model": str(model) if model else None},
                      before_clock=recorder.start)
     try:
-        code = asyncio.run(sup.run())
+        code = event_loop.run(sup.run())
     finally:
         recorder.stop()
     if sup.error:

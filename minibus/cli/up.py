@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import json
 import os
 import shutil
@@ -12,6 +11,7 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
+from minibus import loop as event_loop
 from minibus.bus import BusSettings
 from minibus.cli.common import load, port_arg, positive, seed_arg
 from minibus.config import default_config_path
@@ -297,7 +297,7 @@ def run(args) -> int:
     try:
         if metrics_settings.enabled:
             metrics = MetricsServer(metrics_settings)
-        code = asyncio.run(sup.run())
+        code = event_loop.run(sup.run())
     finally:
         if runfile is not None:
             runfile.remove()
@@ -330,7 +330,7 @@ def _run_in_process(args, config, raw, vocabulary, run_options, hint: str = "") 
     run = InProcess(config, raw, vocabulary, sim=args.sim, steps=args.steps, period=args.tick, seed=args.seed,
                     robots=args.robots or 1, run=run_options, summary_window=args.steps or LIVE_WINDOW,
                     on_started=started)
-    code = asyncio.run(run.run())
+    code = event_loop.run(run.run())
     if run.error:
         print(f"minibus: error: {run.error}", file=sys.stderr)
         return code

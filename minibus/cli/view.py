@@ -8,6 +8,7 @@ import sys
 
 from pydantic import ValidationError
 
+from minibus import loop as event_loop
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, port_arg, positive
 from minibus.errors import UserError
@@ -73,7 +74,7 @@ def run(args) -> int:
         raise UserError(str(exc)) from None
     view = FoxgloveView(ctx)
     try:
-        asyncio.run(_serve(view, settings, args.duration))
+        event_loop.run(_serve(view, settings, args.duration))
     except KeyboardInterrupt:
         pass
     return 0

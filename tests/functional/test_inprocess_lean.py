@@ -18,7 +18,10 @@ from services.sensors import SensorService
 
 
 def _loop_turns(monkeypatch, steps: int) -> int:
-    """Turns of the event loop (``_run_once``) of one in-process run of ``steps`` steps."""
+    """Turns of the event loop (``_run_once``) of one in-process run of ``steps`` steps, on
+    asyncio's own loop (uvloop's turns are not Python methods to count; the hand-overs
+    that make a turn are the same code on both)."""
+    monkeypatch.setenv("MINIBUS_LOOP", "asyncio")
     turns = [0]
     original = asyncio.BaseEventLoop._run_once
 
@@ -38,6 +41,7 @@ def test_a_step_in_process_takes_less_than_one_turn_of_the_loop(monkeypatch):
     # before: ~11 turns a step (each hop of a phase's chain, and each sensor's async tick,
     # woke the loop); now a phase's chain is handed over in one turn, so the steps share turns
     short, long = _loop_turns(monkeypatch, 40), _loop_turns(monkeypatch, 340)
+    assert short > 0, "no turn of the loop counted: the run was not on asyncio's loop"
     per_step = (long - short) / 300
     assert per_step < 1.0, f"{per_step:.2f} loop turns a step"
 

@@ -14,10 +14,10 @@ async def test_until_returns_the_value_once_true_and_false_after_the_timeout():
     box = []
     asyncio.get_running_loop().call_later(0.05, box.append, "x")
     assert await waiting.until(lambda: box and box[0], 2.0) == "x"
-    loop = asyncio.get_running_loop()
-    start = loop.time()
+    start = time.monotonic()
     assert await waiting.until(lambda: False, 0.1) is False
-    assert 0.1 <= loop.time() - start < 1.0
+    # the loop's clock decides (uvloop's counts whole milliseconds): 0.1 s, give or take one
+    assert 0.099 <= time.monotonic() - start < 1.0
 
 
 async def test_until_wakes_on_the_event_without_polling():
