@@ -1,11 +1,14 @@
 """The event loop of every minibus process: uvloop where it is installed, else asyncio's own.
 
-A lock-stepped step is a chain of hops, and each hop wakes a process's loop (the Zenoh
-thread's hand-over, the drain, the handler, the publish). uvloop (libuv, the loop of
-uvicorn and others) runs that wake-up in C: measured here, the multi-process ``--sim``
-step ×0.90 and its CPU ×0.88 (``benchmarks/README.md``, "the loop"), with the same
-summary to the byte. It is a dependency on Linux and macOS; elsewhere (Windows) asyncio's
-loop runs.
+A lock-stepped step of the multi-process robot is a chain of hops, and each hop wakes a
+process's loop (the Zenoh thread's hand-over, the drain, the handler, the publish).
+uvloop (libuv) runs that wake-up in C: measured here, the multi-process ``--sim`` step
+x0.90 and its CPU x0.88, with the same summary to the byte (``benchmarks/README.md``).
+A run of the whole robot in one loop (``--in-process``) hands messages over with
+``call_soon`` and hardly waits on a socket: there the loop makes no difference above this
+machine's noise (11 runs of 3,000 steps, uvloop / asyncio x0.80-1.22, median x1.04); it
+runs on uvloop too, so that every process runs the loop the tests run on. uvloop is a
+dependency on Linux and macOS; elsewhere (Windows) asyncio's loop runs.
 
 ``MINIBUS_LOOP=asyncio`` picks asyncio's loop anyway (its debug mode, tools that patch its
 internals); ``MINIBUS_LOOP=uvloop`` insists on uvloop. The choice is made per process, each
