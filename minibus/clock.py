@@ -102,6 +102,11 @@ class Clock(Service):
         self._task = asyncio.get_running_loop().create_task(self._guard(run()), name="clock")
 
     async def on_stop(self) -> None:
+        await self.halt()
+
+    async def halt(self) -> None:
+        """Tick no more (the run is stopping): the service itself stays up, so that what its
+        last ticks set off can still be taken in (``minibus up --in-process`` stopped early)."""
         self._stopping = True  # the loops check it too: a stop never depends on one cancellation
         if self._task is not None:
             self._task.cancel()

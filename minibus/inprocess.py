@@ -196,12 +196,18 @@ class InProcess:
             finally:
                 for task in (*finished, stop, steady):
                     task.cancel()
+            if self._stop.is_set():  # stopped early: tick no more, so that what is in flight settles
+                for robot in self.robots:
+                    await robot.clock.halt()
             errors = [f"{r.robot_id}: {r.clock.error}" if len(self.robots) > 1 else r.clock.error
                       for r in self.robots if r.clock.error]
             if errors:
                 self.error = "; ".join(errors)
             else:
-                await self._drain_collectors()
+                try:
+                    await self._drain_collectors()
+                except TimeoutError:  # the summary is then of what came in: say so, never a traceback
+                    self.log.warning("summary_incomplete", reason="messages still in flight after 5 s")
         finally:
             for robot, service in reversed(started):
                 try:

@@ -17,6 +17,13 @@ from minibus.service import Service
 from minibus.testing import ServiceHarness, merged, wait_until
 
 
+@pytest.fixture(params=["uvloop", "asyncio"], autouse=True)
+def loop_kind(request, monkeypatch):
+    """Every test on both event loops: the group's wait differs (uvloop's timers count ms)."""
+    monkeypatch.setenv("MINIBUS_LOOP", request.param)
+    return request.param
+
+
 class Params(BaseModel):
     model_config = ConfigDict(extra="forbid")
     mute_at: int | None = None  # never acknowledge this step

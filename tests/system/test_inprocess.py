@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import re
+import signal
+import time
 
 import pytest
 
@@ -50,3 +52,32 @@ def test_bad_robot_count_is_one_line(cli_factory):
     res = cli.run("up", "--sim", "--steps", "5", "--robots", "0")
     assert res.returncode == 2
     assert res.stderr.strip().splitlines() == ["minibus: error: --robots must be at least 1"]
+
+
+def test_an_in_process_run_stopped_early_exits_cleanly_with_its_summary(cli_factory, tmp_path):
+    # seen: SIGINT of `up --sim --in-process` printed a TimeoutError traceback and exited 1
+    # after 5.6 s (the clock went on ticking while the summary waited for the last step)
+    cli = cli_factory(ROBOT)
+    out = tmp_path / "early.json"
+    proc = cli.start("up", "--sim", "--in-process", "--steps", "1000000", "--summary-json", str(out))
+    cli.wait_for(lambda: proc.poll() is not None or "up in one process" in proc.err_path.read_text(), 30,
+                 "the in-process robot up")
+    time.sleep(1.5)  # some steps
+    assert proc.poll() is None, proc.err_path.read_text()[-2000:]
+    proc.send_signal(signal.SIGINT)
+    _, err = cli.finish(proc, timeout=15)
+    assert proc.returncode == 0, err[-3000:]
+    assert "Traceback" not in err, err[-3000:]
+    summary = json.loads(out.read_text())
+    assert 0 < summary["steps_recorded"] < 1000000
+
+
+def test_the_multi_process_summary_is_the_same_on_either_event_loop(cli_factory, tmp_path):
+    cli = cli_factory(ROBOT)
+    runs = {}
+    for kind in ("uvloop", "asyncio"):
+        cli.env["MINIBUS_LOOP"] = kind
+        runs[kind], _ = summary_bytes(cli, tmp_path, f"loop-{kind}", "--steps", "120", "--seed", "5")
+    del cli.env["MINIBUS_LOOP"]
+    assert runs["uvloop"] == runs["asyncio"]
+    assert json.loads(runs["uvloop"])["steps_recorded"] == 120
