@@ -6,7 +6,7 @@ uvloop (libuv) runs that wake-up in C: measured here, the multi-process ``--sim`
 x0.90 and its CPU x0.88, with the same summary to the byte (``benchmarks/README.md``).
 A run of the whole robot in one loop (``--in-process``) hands messages over with
 ``call_soon`` and hardly waits on a socket: there the loop makes no difference above this
-machine's noise (11 runs of 3,000 steps, uvloop / asyncio x0.80-1.22, median x1.04); it
+machine's noise (19 pairs of 3,000-step runs, uvloop / asyncio x0.80-1.27, median x1.04); it
 runs on uvloop too, so that every process runs the loop the tests run on. uvloop is a
 dependency on Linux and macOS; elsewhere (Windows) asyncio's loop runs.
 
