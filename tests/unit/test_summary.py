@@ -70,3 +70,22 @@ def test_a_run_without_homeostasis_says_why_it_has_no_wellbeing():
     text = out.getvalue()
     assert text.startswith("minibus: 5 steps in 0.08 s; no well-being recorded") and "homeostasis" in text
     assert "0 steps" not in text and "initial -" not in text  # what it said before
+
+
+def test_a_run_whose_summary_missed_steps_says_how_many_it_recorded():
+    # seen under a flood: "minibus: 288 steps in 72.33 s; ... mean over steps 60-300" for a
+    # 300-step run (the line counted the steps recorded, the rest of it the steps run)
+    import io
+
+    from minibus.cli.up import print_summary
+
+    base = {"initial_wellbeing": 59.4, "mean_wellbeing": 81.4, "mean_wellbeing_60_300": 85.6,
+            "final_deficits": {"hunger": 1.0}, "actions": {}, "stimuli": {}}
+    out = io.StringIO()
+    print_summary({**base, "steps": 300, "steps_recorded": 288}, 72.33, out=out)
+    first = out.getvalue().splitlines()[0]
+    assert first.startswith("minibus: 300 steps in 72.33 s (288 of them recorded); well-being initial 59.4")
+    assert "mean over steps 60-300 85.6" in first
+    out = io.StringIO()
+    print_summary({**base, "steps": 300, "steps_recorded": 300}, 2.0, out=out)
+    assert out.getvalue().startswith("minibus: 300 steps in 2.00 s; well-being initial 59.4")  # as before
