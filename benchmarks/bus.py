@@ -211,6 +211,19 @@ async def far_minibus(session: zenoh.Session, kind: str, test: str, messages: in
         await bus.close()
 
 
+def expect(conn, what: str, timeout: float, who: str = "child") -> Any:
+    """The child's next message on ``conn``, which must be ``(what, ...)``: its one field,
+    its fields, or ``None``; a timeout, the child's ``("error", text)`` or anything else raises."""
+    if not conn.poll(timeout):
+        raise TimeoutError(f"{who}: no {what!r} after {timeout:g} s")
+    reply = conn.recv()
+    if reply[0] == "error":
+        raise RuntimeError(f"{who} failed: {reply[1]}")
+    if reply[0] != what:
+        raise RuntimeError(f"{who}: expected {what!r}, got {reply!r}")
+    return reply[1] if len(reply) == 2 else reply[1:] if len(reply) > 2 else None
+
+
 class Far:
     """The child process of one measurement."""
 
@@ -223,14 +236,7 @@ class Far:
         self._expect("ready", SETUP_TIMEOUT)
 
     def _expect(self, what: str, timeout: float) -> Any:
-        if not self.conn.poll(timeout):
-            raise TimeoutError(f"child: no {what!r} after {timeout:g} s")
-        reply = self.conn.recv()
-        if reply[0] == "error":
-            raise RuntimeError(f"child failed: {reply[1]}")
-        if reply[0] != what:
-            raise RuntimeError(f"child: expected {what!r}, got {reply!r}")
-        return reply[1] if len(reply) > 1 else None
+        return expect(self.conn, what, timeout)
 
     def finish(self, timeout: float = RUN_TIMEOUT + 5) -> dict:
         try:

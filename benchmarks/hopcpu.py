@@ -161,18 +161,10 @@ def once(kind: str, port: int, rounds: int, warmup: int) -> dict:
     child.close()
     session = open_session(busbench.settings_for("router", "near", port))
     try:
-        if not conn.poll(busbench.SETUP_TIMEOUT):
-            raise TimeoutError(f"{kind}: the ponger never got ready")
-        reply = conn.recv()
-        if reply[0] != "ready":
-            raise RuntimeError(f"{kind}: {reply}")
+        busbench.expect(conn, "ready", busbench.SETUP_TIMEOUT, f"{kind} ponger")
         rtts, cpu, per = run_loop(near(session, kind, rounds, warmup, lambda: conn.send("start"),
                                        lambda: conn.send(rounds)))
-        if not conn.poll(busbench.RUN_TIMEOUT):
-            raise TimeoutError(f"{kind}: no result from the ponger")
-        reply = conn.recv()
-        if reply[0] != "result":
-            raise RuntimeError(f"{kind}: {reply}")
+        far_cpu, far_threads = busbench.expect(conn, "result", busbench.RUN_TIMEOUT, f"{kind} ponger")
     finally:
         session.close()
         proc.join(5)
@@ -182,8 +174,8 @@ def once(kind: str, port: int, rounds: int, warmup: int) -> dict:
         conn.close()
     mean_us = statistics.fmean(rtts) / 1000
     return {"kind": kind, "p50_us": statistics.median(rtts) / 1000, "mean_us": mean_us,
-            "near_cpu_us": cpu, "far_cpu_us": reply[1], "near_threads": per, "far_threads": reply[2],
-            "cores": (cpu + reply[1]) / mean_us}
+            "near_cpu_us": cpu, "far_cpu_us": far_cpu, "near_threads": per, "far_threads": far_threads,
+            "cores": (cpu + far_cpu) / mean_us}
 
 
 def main(argv: list[str] | None = None) -> int:

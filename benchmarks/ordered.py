@@ -178,19 +178,10 @@ def once(kind: str, port: int, messages: int) -> float:
     child.close()
     session = open_session(busbench.settings_for("router", "near", port))
     try:
-        if not conn.poll(busbench.SETUP_TIMEOUT):
-            raise TimeoutError(f"{kind}: the receiver never got ready")
-        reply = conn.recv()
-        if reply[0] != "ready":
-            raise RuntimeError(f"{kind}: {reply}")
+        busbench.expect(conn, "ready", busbench.SETUP_TIMEOUT, f"{kind} receiver")
         busbench.wait_matched(session, KEY)
         t0 = busbench.near_raw_blast(session, messages)
-        if not conn.poll(busbench.RUN_TIMEOUT + 10):
-            raise TimeoutError(f"{kind}: no result")
-        reply = conn.recv()
-        if reply[0] != "result":
-            raise RuntimeError(f"{kind}: {reply}")
-        got = reply[1]
+        got = busbench.expect(conn, "result", busbench.RUN_TIMEOUT + 10, f"{kind} receiver")
     finally:
         session.close()
         proc.join(5)
