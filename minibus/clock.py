@@ -85,6 +85,7 @@ class Clock(Service):
         self._task: asyncio.Task | None = None
         self._stopping = False
         self.elapsed: float | None = None  # wall seconds the lock-stepped steps took
+        self._started: float | None = None  # perf_counter when the lock-stepped run began
         self.phase_seconds: dict[int, float] = {}  # of which, per phase
         self.on_phase: Callable[[int, float], None] | None = None  # (phase, wall seconds) per phase of a step
         self._done: asyncio.Future | None = None  # sim: set when the lock-stepped run is over
@@ -108,6 +109,8 @@ class Clock(Service):
         """Tick no more (the run is stopping): the service itself stays up, so that what its
         last ticks set off can still be taken in (``minibus up --in-process`` stopped early)."""
         self._stopping = True  # the loops check it too: a stop never depends on one cancellation
+        if self.elapsed is None and self._started is not None:  # stopped early: the steps' time until now
+            self.elapsed = time.perf_counter() - self._started
         if self._task is not None:
             self._task.cancel()
             await asyncio.wait({self._task}, timeout=5.0)
@@ -227,7 +230,7 @@ class Clock(Service):
         self._steps = self.params.steps or 1
         self._order = list(self.phases)
         self._done = loop.create_future()
-        started = time.perf_counter()  # durations: not the loop's clock (uvloop's counts whole ms)
+        started = self._started = time.perf_counter()  # durations: not the loop's clock (uvloop's counts ms)
         if self.step < self._steps and not self._stopping:
             self._pi = 0
             self._begin_phase(loop.time())

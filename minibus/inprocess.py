@@ -241,7 +241,9 @@ class InProcess:
         """Wait until each collector has taken in its robot's last step."""
         for robot in self.robots:
             if robot.collector is not None and robot.clock.step:
-                await robot.collector.wait_for_step(robot.clock.step - 1, timeout)
+                if not await robot.collector.wait_for_step(robot.clock.step - 1, timeout):
+                    self.log.warning("summary_incomplete", robot_id=robot.robot_id,
+                                     reason=f"the state of step {robot.clock.step - 1} never came")
         async with asyncio.timeout(timeout):
             while any(bus.pending() for robot in self.robots for bus in robot.buses):
                 await asyncio.sleep(0)

@@ -49,6 +49,7 @@ class SummaryCollector:
         self.initial: float | None = None
         self.first: int | None = None
         self._counted = -1  # the last step added to the sums (a re-sent step counts once)
+        self._counted_wb = 0.0  # its well-being (a summary of fewer steps leaves it out)
         self._sum = self._sum60 = 0.0
         self._n = self._n60 = 0
         self.changed = asyncio.Event()
@@ -86,7 +87,7 @@ class SummaryCollector:
             wb = round(msg.wellbeing, 6)
             if self.initial is None:
                 self.initial, self.first = wb, msg.step
-            self._counted = msg.step
+            self._counted, self._counted_wb = msg.step, wb
             self._sum += wb
             self._n += 1
             if msg.step >= 60:
@@ -129,17 +130,29 @@ class SummaryCollector:
         return out
 
     def summary(self, steps: int, seed: int) -> dict:
-        trace = [round(self.wellbeing[s], 6) for s in sorted(self.wellbeing)]
+        """The summary of the run's first ``steps`` steps: a run stopped early counts the steps
+        it completed, not the one in flight whose state had already come."""
+        done = sorted(s for s in self.wellbeing if s < steps)
+        trace = [round(self.wellbeing[s], 6) for s in done]
+        n, total, n60, total60 = self._n, self._sum, self._n60, self._sum60
+        if self._counted >= steps:  # the step in flight (at most one: the clock completes each in turn)
+            n, total = n - 1, total - self._counted_wb
+            if self._counted >= 60:
+                n60, total60 = n60 - 1, total60 - self._counted_wb
+        last = max((s for s in self.deficits if s < steps), default=None)
+        final = self.deficits[last] if last is not None else (self.final.deficits if self.final else {})
         return {
             "steps": steps,
             "seed": seed,
             "steps_recorded": len(trace),
-            "first_step": min(self.wellbeing) if self.wellbeing else None,
+            # the steps whose state arrived, over the whole run (the traces keep the window's)
+            "steps_heard": n,
+            "first_step": done[0] if done else None,
             # of the whole run (the first step heard, steps 60 on, every step), not of the window
             "initial_wellbeing": self.initial,
-            f"mean_wellbeing_60_{steps}": round(self._sum60 / self._n60, 6) if self._n60 else None,
-            "mean_wellbeing": round(self._sum / self._n, 6) if self._n else None,
-            "final_deficits": {k: round(v, 6) for k, v in (self.final.deficits.items() if self.final else [])},
+            f"mean_wellbeing_60_{steps}": round(total60 / n60, 6) if n60 else None,
+            "mean_wellbeing": round(total / n, 6) if n else None,
+            "final_deficits": {k: round(v, 6) for k, v in final.items()},
             "actions": dict(sorted(self.actions.items())),
             "decisions": dict(sorted(Counter(self.step_decisions.values()).items())),
             "starts": [[step, action] for step, action in sorted(self.starts)],
@@ -147,9 +160,9 @@ class SummaryCollector:
             "onsets": self._onsets(),
             "feedback": {"count": self.feedback_count, "total": round(self.feedback_total, 6)},
             "wellbeing": trace,
-            "deficits": {name: [round(self.deficits[s][name], 6) for s in sorted(self.deficits)]
+            "deficits": {name: [round(self.deficits[s][name], 6) for s in sorted(self.deficits) if s < steps]
                          for name in (self.final.deficits if self.final else {})},
-            "running": [self.step_decisions.get(s, "idle") for s in sorted(self.wellbeing)],
+            "running": [self.step_decisions.get(s, "idle") for s in done],
         }
 
 

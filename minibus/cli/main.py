@@ -12,6 +12,7 @@ import importlib
 import os
 import sys
 
+from minibus import loop as event_loop
 from minibus.errors import UserError
 
 SUBCOMMANDS = ("up", "pub", "echo", "list", "experiment", "train", "sweep", "security", "record", "info",
@@ -36,7 +37,10 @@ SELF_LOGGING = ("up", "replay")  #: verbs that configure their own logging (leve
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    try:  # Ctrl-C while the subcommands are still imported: exit 130, no traceback
+        parser = build_parser()
+    except KeyboardInterrupt:
+        return 130
     args = parser.parse_args(argv)
     if args.command not in SELF_LOGGING:
         # a tool's own log lines (a refused payload, a stalled publisher) go to stderr,
@@ -45,6 +49,7 @@ def main(argv: list[str] | None = None) -> int:
 
         configure()
     try:
+        event_loop.kind()  # a bad MINIBUS_LOOP fails every verb alike, loop or not
         return int(args.func(args) or 0)
     except UserError as exc:
         print(f"minibus: error: {exc}", file=sys.stderr)

@@ -175,8 +175,8 @@ def print_summary(summary: dict, elapsed: float | None = None, out=sys.stderr) -
         print(f"minibus: {summary['steps']} steps{took}; no well-being recorded (no homeostasis state was "
               "published: does the config run the homeostasis service?)", file=out, flush=True)
         return
-    recorded = summary["steps_recorded"]  # fewer than run: some steps' states never reached the summary
-    counted = f"{steps} steps{took}" + (f" ({recorded} of them recorded)" if recorded != steps else "")
+    heard = summary.get("steps_heard", summary["steps_recorded"])  # fewer: some states never reached the summary
+    counted = f"{steps} step{'s' if steps != 1 else ''}{took}" + (f" ({heard} of them heard)" if heard < steps else "")
     lines = [f"minibus: {counted}; well-being initial {fmt(summary['initial_wellbeing'])}, "
              f"mean {fmt(summary['mean_wellbeing'])}" + (f", mean over steps 60-{steps} {fmt(mean)}" if mean else ""),
              "  final deficits: " + ", ".join(f"{k} {v:.1f}" for k, v in summary["final_deficits"].items()),

@@ -69,7 +69,10 @@ def test_an_in_process_run_stopped_early_exits_cleanly_with_its_summary(cli_fact
     assert proc.returncode == 0, err[-3000:]
     assert "Traceback" not in err, err[-3000:]
     summary = json.loads(out.read_text())
-    assert 0 < summary["steps_recorded"] < 1000000
+    # the steps it completed, not the one in flight whose state had already come
+    assert 0 < summary["steps_recorded"] == summary["steps"] == summary["steps_heard"] < 1000000
+    assert len(summary["wellbeing"]) == summary["steps"]
+    assert re.search(rf"minibus: {summary['steps']} steps in \d+\.\d\d s; well-being", err), err[-2000:]
 
 
 def test_the_multi_process_summary_is_the_same_on_either_event_loop(cli_factory, tmp_path):

@@ -82,10 +82,13 @@ def test_a_run_whose_summary_missed_steps_says_how_many_it_recorded():
     base = {"initial_wellbeing": 59.4, "mean_wellbeing": 81.4, "mean_wellbeing_60_300": 85.6,
             "final_deficits": {"hunger": 1.0}, "actions": {}, "stimuli": {}}
     out = io.StringIO()
-    print_summary({**base, "steps": 300, "steps_recorded": 288}, 72.33, out=out)
+    print_summary({**base, "steps": 300, "steps_recorded": 288, "steps_heard": 288}, 72.33, out=out)
     first = out.getvalue().splitlines()[0]
-    assert first.startswith("minibus: 300 steps in 72.33 s (288 of them recorded); well-being initial 59.4")
+    assert first.startswith("minibus: 300 steps in 72.33 s (288 of them heard); well-being initial 59.4")
     assert "mean over steps 60-300 85.6" in first
     out = io.StringIO()
-    print_summary({**base, "steps": 300, "steps_recorded": 300}, 2.0, out=out)
+    print_summary({**base, "steps": 300, "steps_recorded": 300, "steps_heard": 300}, 2.0, out=out)
     assert out.getvalue().startswith("minibus: 300 steps in 2.00 s; well-being initial 59.4")  # as before
+    out = io.StringIO()  # a long real-time run: the trace keeps a window, every step was heard
+    print_summary({**base, "steps": 6678, "steps_recorded": 3600, "steps_heard": 6678}, None, out=out)
+    assert out.getvalue().startswith("minibus: 6678 steps; well-being")
