@@ -224,6 +224,16 @@ def expect(conn, what: str, timeout: float, who: str = "child") -> Any:
     return reply[1] if len(reply) == 2 else reply[1:] if len(reply) > 2 else None
 
 
+def reap(proc, conn=None) -> None:
+    """End a child of a measurement: wait for it (bounded), else kill it; close its pipe."""
+    proc.join(5)
+    if proc.is_alive():
+        proc.kill()
+        proc.join(2)
+    if conn is not None:
+        conn.close()
+
+
 class Far:
     """The child process of one measurement."""
 
@@ -246,11 +256,7 @@ class Far:
         try:
             return self._expect("result", timeout)
         finally:
-            self.proc.join(5)
-            if self.proc.is_alive():
-                self.proc.kill()
-                self.proc.join(2)
-            self.conn.close()
+            reap(self.proc, self.conn)
 
 
 # -- the near side (this process) -------------------------------------------------------

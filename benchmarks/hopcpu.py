@@ -167,11 +167,7 @@ def once(kind: str, port: int, rounds: int, warmup: int) -> dict:
         far_cpu, far_threads = busbench.expect(conn, "result", busbench.RUN_TIMEOUT, f"{kind} ponger")
     finally:
         session.close()
-        proc.join(5)
-        if proc.is_alive():
-            proc.kill()
-            proc.join(2)
-        conn.close()
+        busbench.reap(proc, conn)
     mean_us = statistics.fmean(rtts) / 1000
     return {"kind": kind, "p50_us": statistics.median(rtts) / 1000, "mean_us": mean_us,
             "near_cpu_us": cpu, "far_cpu_us": far_cpu, "near_threads": per, "far_threads": far_threads,

@@ -184,11 +184,7 @@ def once(kind: str, port: int, messages: int) -> float:
         got = busbench.expect(conn, "result", busbench.RUN_TIMEOUT + 10, f"{kind} receiver")
     finally:
         session.close()
-        proc.join(5)
-        if proc.is_alive():
-            proc.kill()
-            proc.join(2)
-        conn.close()
+        busbench.reap(proc, conn)
     elapsed = (got["last_ns"] - t0) / 1e9
     return got["received"] / elapsed if elapsed > 0 else 0.0
 
