@@ -81,15 +81,16 @@ async def test_a_group_sends_one_acknowledgement_per_step_after_what_its_service
             for m in got:
                 per_step.setdefault(m.step, []).extend([m.service, *m.also])
             assert {s: sorted(n) for s, n in per_step.items()} == {s: ["a", "b", "c"] for s in range(steps)}
-            # each acknowledgement came after the three expressions of its step (one sender,
-            # one order; the probe hears both over the same link)
+            # each acknowledgement came after the expressions of its step of every service it
+            # names (one sender, one order; the probe hears both over the same link); a step
+            # split in two (above) has an acknowledgement naming fewer services
             await exprs.wait_for(3 * steps)
             seen: set[str] = set()
             for _key, m in merged(acks, exprs):
                 if isinstance(m, Expression):
                     seen.add(m.name)
                 else:
-                    assert {f"{n}_{m.step}" for n in ("a", "b", "c")} <= seen, (m, seen)
+                    assert {f"{n}_{m.step}" for n in (m.service, *m.also)} <= seen, (m, seen)
         finally:
             stop.set()
             await asyncio.wait_for(task, 10.0)
