@@ -4,7 +4,7 @@ import asyncio
 
 from structlog.testing import capture_logs
 
-from minibus.schemas import Decision, Expression, HomeostasisState, Stimulus, Vocabulary
+from minibus.bus.schemas import Decision, Expression, HomeostasisState, Stimulus, Vocabulary
 from minibus.testing import Recorder, alive_keys, sync, wait_until
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli", "water"}), processes=frozenset({"hunger"}))
@@ -201,7 +201,7 @@ async def test_invalid_query_replies_are_rejected(router):
 
 
 async def test_an_oversized_query_reply_is_refused_undecoded_by_a_tool(router):
-    from minibus.bus import MAX_REPLY
+    from minibus.bus.session import MAX_REPLY
 
     raw, client = router.session(), await router.bus()
     assert client.max_payload is None  # a tool's bus: no trust settings

@@ -7,11 +7,12 @@ import json
 
 from minibus.cli.graph import survey
 from minibus.cli.main import main
-from minibus.config import default_config_path, read_yaml, vocabulary_of
-from minibus.schemas import ServiceTopics
+from minibus.config.runtime import default_config_path, read_yaml
+from minibus.config.spec import vocabulary_of
+from minibus.bus.schemas import ServiceTopics
 from minibus.testing import ServiceHarness, alive_keys
-from services.arbiter import ArbiterService
-from services.homeostasis import HomeostasisService
+from services.arbiter.service import ArbiterService
+from services.homeostasis.service import HomeostasisService
 
 RAW = read_yaml(default_config_path())
 VOCAB = vocabulary_of(RAW)
@@ -22,7 +23,7 @@ async def test_services_answer_what_they_subscribe_and_publish(router):
         await h.start(HomeostasisService(h.context("homeostasis", config=RAW)),
                       ArbiterService(h.context("arbiter", config=RAW)))
         (key, t), = await h.probe.query(h.keys.topics("arbiter"), ServiceTopics, timeout=5.0)
-        assert key == h.keys.topics("arbiter") and t.cls == "services.arbiter:ArbiterService"
+        assert key == h.keys.topics("arbiter") and t.cls == "services.arbiter.service:ArbiterService"
         assert {"motivation", "action/*/status", "clock/tick/4"} <= set(t.subscribes)
         assert {"decision", "action/*/command", "health/arbiter", "clock/ack/arbiter"} <= set(t.declared)
         # a liveliness get right after a token appeared can still miss it: ask until both show
