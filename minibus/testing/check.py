@@ -1,0 +1,230 @@
+"""``check_service``: the checks a service author runs in CI, like Gymnasium's ``check_env``.
+
+Inputs: a service class, a robot spec (object, path, mapping or ``None``), optionally its
+name and params, ``steps`` ticks of its phase in sim mode, a ``seed`` and ``inputs``: what
+other services would publish in each step (a list indexed by step, or a callable
+``inputs(step, tick)``), each a list of ``(key, message)`` published after the step's tick.
+It builds the service twice (:func:`minibus.testing.build.build_service`) and runs each on
+an in-memory bus (:mod:`minibus.testing.memory`).
+Checks: it starts (holding its liveliness token) and stops (token gone, no task of its
+own left running) within ``timeout``; publishes only on keys it declares (Zenoh key
+expression ``includes``); every message it publishes validates against its model; a
+stepped service acknowledges each tick exactly once, a non-stepped one never; no handler
+or tick fails; both runs publish the same messages in the same order (determinism).
+Outputs: a :class:`CheckReport` of the first run's publications, step by step.
+Failures: :class:`ServiceCheckError` (an ``AssertionError``) naming the check and what was seen.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+import zenoh
+
+from minibus.bus.schemas import Message, Tick
+from minibus.config.spec import RobotSpec
+from minibus.service import Service
+from minibus.testing.build import build_service, declared_publications, is_stepped, load_spec, tick_phase
+from minibus.testing.memory import MemoryHub, Published
+
+__all__ = ["CheckReport", "Inputs", "ServiceCheckError", "check_service", "check_service_async"]
+
+#: what the other services publish in each step: by step, or ``inputs(step, tick)``
+Inputs = Sequence[Iterable[tuple[str, Message]]] | Callable[[int, Tick | None], Iterable[tuple[str, Message]]]
+
+
+class ServiceCheckError(AssertionError):
+    """A check of :func:`check_service` failed: ``check`` names it, the message says what was seen."""
+
+    def __init__(self, check: str, service: str, message: str) -> None:
+        self.check = check
+        self.service = service
+        super().__init__(f"check_service({service}): {check}: {message}")
+
+
+@dataclass
+class CheckReport:
+    """What a checked service did in its first run."""
+
+    name: str
+    phase: int | None
+    stepped: bool
+    declared: tuple[str, ...]
+    steps: list[list[Published]] = field(default_factory=list)  #: its publications, per step
+
+    def published(self, key: str | None = None) -> list[Published]:
+        """Every publication (on keys ``key`` includes, if given), in order."""
+        rows = [p for step in self.steps for p in step]
+        if key is None:
+            return rows
+        expr = zenoh.KeyExpr(key)
+        return [p for p in rows if expr.includes(zenoh.KeyExpr(p.key))]
+
+
+def check_service(cls: type[Service], spec: RobotSpec | str | Path | dict[str, Any] | None = None,
+                  params: dict[str, Any] | None = None, *, name: str | None = None, steps: int = 5,
+                  seed: int = 0, inputs: Inputs | None = None, timeout: float = 5.0) -> CheckReport:
+    """Run the checks (module docstring) in a new event loop; see :func:`check_service_async`
+    to run them from a coroutine."""
+    from minibus.run import loop as event_loop
+
+    return event_loop.run(check_service_async(cls, spec, params, name=name, steps=steps, seed=seed,
+                                              inputs=inputs, timeout=timeout))
+
+
+async def check_service_async(cls: type[Service], spec: RobotSpec | str | Path | dict[str, Any] | None = None,
+                              params: dict[str, Any] | None = None, *, name: str | None = None,
+                              steps: int = 5, seed: int = 0, inputs: Inputs | None = None,
+                              timeout: float = 5.0) -> CheckReport:
+    """:func:`check_service` in the running loop."""
+    robot = load_spec(spec)
+    first = await _run(cls, robot, name, params, steps, seed, inputs, timeout)
+    second = await _run(cls, robot, name, params, steps, seed, inputs, timeout)
+    _same(first, second)
+    return first
+
+
+def _step_inputs(inputs: Inputs | None, step: int, tick: Tick | None) -> list[tuple[str, Message]]:
+    if inputs is None:
+        return []
+    if callable(inputs):
+        return list(inputs(step, tick) or ())
+    return list(inputs[step]) if step < len(inputs) else []
+
+
+def _show(p: Published, limit: int = 300) -> str:
+    text = p.payload.decode(errors="replace")
+    return f"{p.key} {text[:limit]}{'...' if len(text) > limit else ''}"
+
+
+async def _run(cls: type[Service], robot: RobotSpec, name: str | None, params: dict[str, Any] | None,
+               steps: int, seed: int, inputs: Inputs | None, timeout: float) -> CheckReport:
+    service = build_service(cls, robot, name, params, seed=seed, sim=True)
+    sname = service.name
+    keys = service.keys
+
+    def fail(check: str, message: str) -> ServiceCheckError:
+        return ServiceCheckError(check, sname, message)
+
+    hub = MemoryHub(robot.runtime.robot_id, robot.vocabulary)
+    bus = hub.bus(sname)
+    phase, stepped = tick_phase(service), is_stepped(service)
+    report = CheckReport(sname, phase, stepped, declared_publications(service))
+    current = asyncio.current_task()
+    before = asyncio.all_tasks()
+    started = False
+    failure: ServiceCheckError | None = None
+    try:
+        try:
+            await asyncio.wait_for(service.start(bus), timeout)
+            started = True
+            await hub.settle(timeout)
+        except asyncio.TimeoutError:
+            raise fail("start", f"start() did not return within {timeout}s") from None
+        except AssertionError as exc:
+            raise fail("start", f"handlers busy after start(): {exc}") from None
+        except Exception as exc:  # noqa: BLE001 - reported as the check that failed
+            raise fail("start", f"start() raised {exc!r}") from exc
+        if keys.alive(sname) not in hub.tokens:
+            raise fail("start", f"no liveliness token {keys.alive(sname)} after start() (tokens: {sorted(hub.tokens)})")
+        await _steps(service, hub, report, robot, steps, inputs, timeout, fail)
+        errors = bus.stats.errors
+        if errors:
+            raise fail("errors", f"{errors} handler or tick failure(s) (see the log's handler_failed/tick_failed)")
+    except ServiceCheckError as exc:
+        failure = exc
+    if started:  # stopped even after a failed check; the first failure is the one reported
+        try:
+            await asyncio.wait_for(service.stop(), timeout)
+            if keys.alive(sname) in hub.tokens:
+                raise fail("stop", f"liveliness token {keys.alive(sname)} still held after stop()")
+        except asyncio.TimeoutError:
+            failure = failure or fail("stop", f"stop() did not return within {timeout}s")
+        except ServiceCheckError as exc:
+            failure = failure or exc
+        except Exception as exc:  # noqa: BLE001
+            failure = failure or fail("stop", f"stop() raised {exc!r}")
+    else:
+        await bus.close()
+    for _ in range(3):  # tasks that were cancelled finish in the next turns
+        await asyncio.sleep(0)
+    left = [t for t in asyncio.all_tasks() - before if t is not current and not t.done()]
+    if left:
+        names = sorted(t.get_name() for t in left)
+        for t in left:
+            t.cancel()
+        await asyncio.gather(*left, return_exceptions=True)
+        failure = failure or fail("stop", f"task(s) still running after stop(): {names}")
+    if failure is not None:
+        raise failure
+    exit_error = getattr(service, "exit_error", None)
+    if exit_error:
+        raise fail("stop", f"stopped with an error: {exit_error}")
+    return report
+
+
+async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: RobotSpec, steps: int,
+                 inputs: Inputs | None, timeout: float, fail: Callable[[str, str], ServiceCheckError]) -> None:
+    """Tick ``steps`` steps, feed the inputs, check what the service published in each."""
+    keys, sname, phase = service.keys, report.name, report.phase
+    exprs = [zenoh.KeyExpr(d) for d in report.declared]
+    models = {str(getattr(p, "key")): getattr(p, "model") for p in getattr(service, "publications", list)()
+              if hasattr(p, "key") and hasattr(p, "model")}  # Pub(key, Model) declarations
+    ack_key = keys.clock_ack(sname)
+    dt = robot.dt
+    context = robot.vocabulary.context()
+    for step in range(steps):
+        mark = len(hub.published)
+        tick = None
+        if phase is not None:
+            tick = Tick(step=step, phase=phase, t=step * dt, dt=dt, mode="sim")
+            hub.publish(keys.clock_tick(phase), tick)
+        for key, msg in _step_inputs(inputs, step, tick):
+            hub.publish(key, msg)
+        try:
+            await hub.settle(timeout)
+        except AssertionError as exc:
+            raise fail("settle", f"step {step}: {exc}") from None
+        out = [p for p in hub.published[mark:] if p.source == sname]
+        report.steps.append(out)
+        for p in out:
+            kx = zenoh.KeyExpr(p.key)
+            if not any(e.includes(kx) for e in exprs):
+                raise fail("declared", f"step {step}: published on {p.key}, which it does not declare "
+                                       f"(declared: {list(report.declared)})")
+            if p.error is not None:
+                raise fail("valid", f"step {step}: {p.key}: {p.error}")
+            model = models.get(p.key) or next((m for k, m in models.items() if zenoh.KeyExpr(k).includes(kx)), None)
+            if model is not None and not isinstance(p.msg, model):
+                try:
+                    model.model_validate_json(p.payload, context=context)
+                except Exception as exc:  # noqa: BLE001
+                    raise fail("valid", f"step {step}: {p.key}: not a {model.__name__}: {exc}") from None
+        acks = [p.msg for p in out if p.key == ack_key]
+        if report.stepped:
+            own = [a for a in acks if getattr(a, "step", None) == step and getattr(a, "service", None) == sname]
+            if len(acks) != 1 or len(own) != 1:
+                seen = [(getattr(a, "service", None), getattr(a, "step", None)) for a in acks]
+                raise fail("acks", f"step {step}: a stepped service acknowledges each tick exactly once; "
+                                   f"saw {len(acks)} acknowledgement(s) (service, step): {seen}")
+        elif acks:
+            raise fail("acks", f"step {step}: a service that is not stepped acknowledged {len(acks)} time(s)")
+
+
+def _same(first: CheckReport, second: CheckReport) -> None:
+    """Both runs published the same messages in the same order, step by step."""
+    for step, (a, b) in enumerate(zip(first.steps, second.steps)):
+        rows_a = [(p.key, p.payload) for p in a]
+        rows_b = [(p.key, p.payload) for p in b]
+        if rows_a == rows_b:
+            continue
+        for i, (pa, pb) in enumerate(zip(a, b)):
+            if (pa.key, pa.payload) != (pb.key, pb.payload):
+                raise ServiceCheckError("determinism", first.name,
+                                        f"step {step}, publication {i}: same seed and inputs, different "
+                                        f"outputs:\n  run 1: {_show(pa)}\n  run 2: {_show(pb)}")
+        raise ServiceCheckError("determinism", first.name,
+                                f"step {step}: same seed and inputs, {len(a)} then {len(b)} publications")
