@@ -131,9 +131,6 @@ async def _run(cls: type[Service], robot: RobotSpec, name: str | None, params: d
         if keys.alive(sname) not in hub.tokens:
             raise fail("start", f"no liveliness token {keys.alive(sname)} after start() (tokens: {sorted(hub.tokens)})")
         await _steps(service, hub, report, robot, steps, inputs, timeout, fail)
-        errors = bus.stats.errors
-        if errors:
-            raise fail("errors", f"{errors} handler or tick failure(s) (see the log's handler_failed/tick_failed)")
     except ServiceCheckError as exc:
         failure = exc
     if started:  # stopped even after a failed check; the first failure is the one reported
@@ -176,8 +173,10 @@ async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: R
     ack_key = keys.clock_ack(sname)
     dt = robot.dt
     context = robot.vocabulary.context()
+    stats = hub.buses[0].stats if hub.buses else None
     for step in range(steps):
         mark = len(hub.published)
+        errors = stats.errors if stats is not None else 0
         tick = None
         if phase is not None:
             tick = Tick(step=step, phase=phase, t=step * dt, dt=dt, mode="sim")
@@ -190,6 +189,9 @@ async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: R
             raise fail("settle", f"step {step}: {exc}") from None
         out = [p for p in hub.published[mark:] if p.source == sname]
         report.steps.append(out)
+        if stats is not None and stats.errors > errors:
+            raise fail("errors", f"step {step}: {stats.errors - errors} handler or tick failure(s) "
+                                 "(the log has handler_failed / tick_failed with the traceback)")
         for p in out:
             kx = zenoh.KeyExpr(p.key)
             if not any(e.includes(kx) for e in exprs):

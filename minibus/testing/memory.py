@@ -22,11 +22,13 @@ from dataclasses import dataclass
 from typing import Any, Callable, TypeVar
 
 import zenoh
+from pydantic import ValidationError
 
 from minibus.bus.bus import Bus
 from minibus.bus.local import LocalHub
 from minibus.bus.mailbox import Policy, Subscription
 from minibus.bus.schemas import Message, Vocabulary
+from minibus.errors import format_validation_error
 
 M = TypeVar("M", bound=Message)
 
@@ -134,8 +136,10 @@ class MemoryHub(LocalHub):
         try:
             received = type(msg).model_validate_json(payload, context=self._context)
             error = None
-        except Exception as exc:  # noqa: BLE001 - kept: the test or the checker says what failed
-            received, error = msg, f"{type(msg).__name__}: {exc}"
+        except ValidationError as exc:  # kept: the test or the checker says what failed
+            received, error = msg, f"not a valid {type(msg).__name__}: {format_validation_error(exc, first=True)}"
+        except Exception as exc:  # noqa: BLE001
+            received, error = msg, f"not a valid {type(msg).__name__}: {exc}"
         self.published.append(Published(source, key, received, payload, error))
         self._deliver(self.route(key), key, payload)
 
