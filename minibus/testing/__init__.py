@@ -9,11 +9,12 @@
 """
 
 from minibus.testing.build import build_service
-from minibus.testing.check import CheckReport, ServiceCheckError, check_service, check_service_async
+from minibus.testing.check import (CheckReport, ServiceCheckError, check_service, check_service_async,
+                                   recorded_inputs)
 from minibus.testing.harness import (TEST_ZENOH, Recorder, Router, ServiceHarness, alive_keys, free_port, merged,
                                      poll_until, sync, wait_until)
 from minibus.testing.memory import MemoryBus, MemoryHub, Published
 
 __all__ = ["TEST_ZENOH", "CheckReport", "MemoryBus", "MemoryHub", "Published", "Recorder", "Router",
            "ServiceCheckError", "ServiceHarness", "alive_keys", "build_service", "check_service",
-           "check_service_async", "free_port", "merged", "poll_until", "sync", "wait_until"]
+           "check_service_async", "free_port", "merged", "poll_until", "recorded_inputs", "sync", "wait_until"]

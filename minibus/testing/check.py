@@ -1,16 +1,14 @@
 """``check_service``: the checks a service author runs in CI, like Gymnasium's ``check_env``.
 
-Inputs: a service class, a robot spec (object, path, mapping or ``None``), optionally its
-name and params, ``steps`` ticks of its phase in sim mode, a ``seed`` and ``inputs``: what
-other services would publish in each step (a list indexed by step, or a callable
-``inputs(step, tick)``), each a list of ``(key, message)`` published after the step's tick.
-It builds the service twice (:func:`minibus.testing.build.build_service`) and runs each on
-an in-memory bus (:mod:`minibus.testing.memory`).
-Checks: it starts (holding its liveliness token) and stops (token gone, no task of its
-own left running) within ``timeout``; publishes only on keys it declares (Zenoh key
-expression ``includes``); every message it publishes validates against its model; a
-stepped service acknowledges each tick exactly once, a non-stepped one never; no handler
-or tick fails; both runs publish the same messages in the same order (determinism).
+Inputs: a service class, a robot spec (object, path, mapping or ``None``), its name and
+params (default: the spec's entry), ``steps`` ticks of its phase in sim mode, a ``seed``,
+and ``inputs``: what others publish in each step (a list by step, ``inputs(step, tick)``,
+or :func:`recorded_inputs`), ``(key, message)`` rows sent after the step's tick (or around
+it, where the rows hold it). The service is built and run twice, on a memory bus.
+Checks: it starts holding its liveliness token and stops without it, no task of its own
+left running; publishes only on keys it declares (Zenoh ``includes``), only messages that
+validate; a stepped service acknowledges each tick exactly once, another never; no
+handler or tick fails; both runs publish the same messages in the same order.
 Outputs: a :class:`CheckReport` of the first run's publications, step by step.
 Failures: :class:`ServiceCheckError` (an ``AssertionError``) naming the check and what was seen.
 """
@@ -30,7 +28,7 @@ from minibus.service import Service
 from minibus.testing.build import build_service, declared_publications, is_stepped, load_spec, tick_phase
 from minibus.testing.memory import MemoryHub, Published
 
-__all__ = ["CheckReport", "Inputs", "ServiceCheckError", "check_service", "check_service_async"]
+__all__ = ["CheckReport", "Inputs", "ServiceCheckError", "check_service", "check_service_async", "recorded_inputs"]
 
 #: what the other services publish in each step: by step, or ``inputs(step, tick)``
 Inputs = Sequence[Iterable[tuple[str, Message]]] | Callable[[int, Tick | None], Iterable[tuple[str, Message]]]
@@ -171,6 +169,7 @@ async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: R
     models = {str(getattr(p, "key")): getattr(p, "model") for p in getattr(service, "publications", list)()
               if hasattr(p, "key") and hasattr(p, "model")}  # Pub(key, Model) declarations
     ack_key = keys.clock_ack(sname)
+    tick_key = keys.clock_tick(phase) if phase is not None else None
     dt = robot.dt
     context = robot.vocabulary.context()
     stats = hub.buses[0].stats if hub.buses else None
@@ -178,10 +177,18 @@ async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: R
         mark = len(hub.published)
         errors = stats.errors if stats is not None else 0
         tick = None
+        feed = []
         if phase is not None:
             tick = Tick(step=step, phase=phase, t=step * dt, dt=dt, mode="sim")
-            hub.publish(keys.clock_tick(phase), tick)
-        for key, msg in _step_inputs(inputs, step, tick):
+            feed.append((tick_key, tick))
+        given = _step_inputs(inputs, step, tick)
+        if tick is not None and any(key == tick_key for key, _ in given):  # the inputs place the tick
+            at = next(i for i, (key, _) in enumerate(given) if key == tick_key)
+            feed = [*(row for row in given[:at]), (tick_key, tick),
+                    *(row for row in given[at + 1:] if row[0] != tick_key)]
+        else:
+            feed += given
+        for key, msg in feed:
             hub.publish(key, msg)
         try:
             await hub.settle(timeout)
@@ -230,3 +237,35 @@ def _same(first: CheckReport, second: CheckReport) -> None:
                                         f"outputs:\n  run 1: {_show(pa)}\n  run 2: {_show(pb)}")
         raise ServiceCheckError("determinism", first.name,
                                 f"step {step}: same seed and inputs, {len(a)} then {len(b)} publications")
+
+
+def recorded_inputs(path: str | Path, cls: type[Service],
+                    spec: RobotSpec | str | Path | dict[str, Any] | None = None, *, name: str | None = None,
+                    params: dict[str, Any] | None = None) -> list[list[tuple[str, Message]]]:
+    """What a service built as :func:`check_service` builds it would have heard in the
+    recording at ``path`` (a :mod:`minibus.record` MCAP file), by step: every message on a
+    key it subscribes to, validated by that subscription's model, in recorded order, with
+    its own tick where it was recorded; a message before the first tick goes to step 0."""
+    from minibus.record.recording import Recording
+
+    robot = load_spec(spec)
+    service = build_service(cls, robot, name, params)
+    subs = [(zenoh.KeyExpr(str(getattr(sub, "key"))), getattr(sub, "model")) for sub in service.subscriptions()]
+    phase = tick_phase(service)
+    tick_key = service.keys.clock_tick(phase) if phase is not None else None
+    ticks = zenoh.KeyExpr(service.keys.clock_tick("*"))
+    context = robot.vocabulary.context()
+    steps: list[list[tuple[str, Message]]] = [[]]
+    for rec in Recording(path).messages():
+        kx = zenoh.KeyExpr(rec.key)
+        if ticks.includes(kx):
+            tick = Tick.model_validate_json(rec.data)
+            while len(steps) <= tick.step:
+                steps.append([])
+            if rec.key == tick_key:
+                steps[tick.step].append((rec.key, tick))
+            continue
+        model = next((m for expr, m in subs if expr.includes(kx)), None)
+        if model is not None:
+            steps[len(steps) - 1].append((rec.key, model.model_validate_json(rec.data, context=context)))
+    return steps

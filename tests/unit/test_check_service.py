@@ -8,52 +8,53 @@ import time
 
 import pytest
 
-from minibus.bus.schemas import ActionCommand, Decision, Expression, Motivation, Tick
+from minibus.bus.keys import Keys
+from minibus.bus.schemas import Expression, LightReading, Motivation, Tick
 from minibus.config.imports import load_class
 from minibus.config.spec import RobotSpec
 from minibus.service import Service
-from minibus.testing import ServiceCheckError, check_service
+from minibus.testing import ServiceCheckError, check_service, recorded_inputs
 from minibus.testing.demo import Talker
 
 SPEC = RobotSpec.load("config/robot.yaml")
 ENTRIES = [e for e in SPEC.runtime.services if e.enabled]
 
 
-def chained_inputs(entry):
-    """What the services upstream of ``entry`` publish in each step, where its step ends on
-    one of their messages (the arbiter on the step's motivation, an action on its decision)."""
-    keys = SPEC.runtime.robot_id
-    from minibus.bus.keys import Keys
-
-    k = Keys(keys)
-    model = SPEC.require_model()
-    if entry.cls == "services.arbiter:ArbiterService":
-        def motivation(step: int, tick: Tick | None):
-            intensities = {a: 10.0 * (i + 1) + step for i, a in enumerate(model.action_names)}
-            return [(k.motivation(), Motivation(step=step, t=float(step), intensities=intensities,
-                                                candidates=list(model.action_names),
-                                                deficits={d: 50.0 for d in model.deficit_names}))]
-        return motivation
-    if entry.cls == "services.actions:ActionService":
-        action = entry.params["action"]
-
-        def decision(step: int, tick: Tick | None):
-            out = [(k.action_command(action), ActionCommand(action=action, command="start", step=step))] \
-                if step == 1 else []
-            return [*out, (k.decision(), Decision(step=step, t=float(step), action=action if step >= 1 else None,
-                                                  wants=action))]
-        return decision
-    return None
+GOLDEN = "tests/golden/sim-30.mcap"
 
 
 @pytest.mark.parametrize("entry", ENTRIES, ids=[e.name for e in ENTRIES])
-def test_every_shipped_service_passes_check_service(entry):
+def test_every_shipped_service_passes_check_service_on_the_golden_recordings_inputs(entry):
     cls = load_class(entry.cls, Service, "service class")
-    report = check_service(cls, SPEC, name=entry.name, steps=4, seed=3, inputs=chained_inputs(entry))
-    assert report.name == entry.name and len(report.steps) == 4
-    if report.stepped:  # one acknowledgement per step, of that step
-        acks = report.published(f"mini/{SPEC.runtime.robot_id}/clock/ack/{entry.name}")
-        assert [p.msg.step for p in acks] == [0, 1, 2, 3]
+    inputs = recorded_inputs(GOLDEN, cls, SPEC, name=entry.name)
+    report = check_service(cls, SPEC, name=entry.name, steps=30, seed=1, inputs=inputs)
+    assert report.name == entry.name and len(report.steps) == 30
+    acks = report.published(f"mini/mini/clock/ack/{entry.name}")
+    assert [p.msg.step for p in acks] == (list(range(30)) if report.stepped else [])
+
+
+def test_every_shipped_service_passes_check_service_on_ticks_alone_but_those_a_message_ends():
+    waits = {"services.arbiter:ArbiterService", "services.actions:ActionService"}  # on motivation, decision
+    for entry in ENTRIES:
+        cls = load_class(entry.cls, Service, "service class")
+        if entry.cls in waits:
+            with pytest.raises(ServiceCheckError, match="saw 0 acknowledgement"):
+                check_service(cls, SPEC, name=entry.name, steps=2)
+        else:
+            check_service(cls, SPEC, name=entry.name, steps=2)
+
+
+def test_recorded_inputs_are_what_the_service_hears_in_recorded_order_with_its_tick():
+    from services.arbiter import ArbiterService
+
+    steps = recorded_inputs(GOLDEN, ArbiterService, SPEC)
+    assert len(steps) == 30
+    for step, rows in enumerate(steps):
+        keys = [key.split("/", 2)[2] for key, _ in rows]
+        assert keys[:2] == ["clock/tick/4", "motivation"], (step, keys)  # then its actions' statuses
+        assert set(keys[2:]) <= {"action/sleep/status", "action/eat/status", "action/drink/status",
+                                 "action/play/status"}
+        assert rows[0][1].step == step and rows[1][1].step == step
 
 
 def test_the_report_holds_what_the_service_published_step_by_step():
@@ -64,12 +65,37 @@ def test_the_report_holds_what_the_service_published_step_by_step():
     assert [[p.key.rsplit("/", 1)[-1] for p in step] for step in report.steps] == [["expression", "talker"]] * 3
 
 
+def test_inputs_that_hold_the_tick_are_sent_around_it_others_after_it():
+    from services.perception import PerceptionService
+
+    k = Keys("mini")
+    dark = (k.sensor("photosensor"), LightReading(level=0.05))
+    tick = (k.clock_tick(PerceptionService.phase), None)  # where the tick goes; check_service makes it
+
+    def onsets(inputs) -> list[int]:
+        report = check_service(PerceptionService, SPEC, steps=3, inputs=inputs)
+        return [p.msg.step for p in report.published(k.stimulus("lights_off")) if p.msg.present]
+
+    assert onsets([[], [dark, tick], []]) == [1]  # the reading comes before the step's tick
+    assert onsets([[], [dark], []]) == [2]  # after it: perceived at the next step
+
+
 def test_the_arbiter_decides_on_every_motivation_it_is_given():
-    entry = next(e for e in ENTRIES if e.name == "arbiter")
-    report = check_service(load_class(entry.cls, Service, "service class"), SPEC, name="arbiter", steps=3,
-                           inputs=chained_inputs(entry))
-    decisions = report.published("mini/mini/decision")
-    assert [p.msg.step for p in decisions] == [0, 1, 2]
+    from services.arbiter import ArbiterService
+
+    model = SPEC.require_model()
+    k = Keys("mini")
+
+    def motivation(step: int, tick: Tick | None):
+        intensities = {a: 10.0 * (i + 1) + step for i, a in enumerate(model.action_names)}
+        return [(k.motivation(), Motivation(step=step, t=float(step), intensities=intensities,
+                                            candidates=list(model.action_names),
+                                            deficits={d: 50.0 for d in model.deficit_names}))]
+
+    report = check_service(ArbiterService, SPEC, steps=3, inputs=motivation)
+    decisions = [p.msg for p in report.published(k.decision())]
+    assert [d.step for d in decisions] == [0, 1, 2]
+    assert all(d.action in model.action_names for d in decisions)
 
 
 # -- broken services: each must fail the check it breaks ----------------------------------
