@@ -1,23 +1,18 @@
 """Run services against real, in-process Zenoh sessions on loopback (functional tests).
 
-Like dora's ``MockNode``, this module ships with the package so that every service's
-tests script inputs and record outputs the same way, over the real bus layer: an
-embedded router on ``tcp/127.0.0.1:<free port>`` with multicast scouting off, one client
-session per service, and a *probe* :class:`~minibus.bus.Bus` for the test itself.
-
-::
+Inputs: a :class:`Router` (an embedded router on ``tcp/127.0.0.1:<free port>``, multicast
+scouting off); :class:`ServiceHarness` runs each service on a client session of its own
+and gives the test a probe :class:`~minibus.bus.Bus`::
 
     async with Router() as router, ServiceHarness(router) as h:
         heard = await h.record(h.keys.expression(), Expression)   # before the publisher starts
         await h.start(Talker(h.context("talker")), Listener(h.context("listener")))
         h.tick(Tick(step=0, t=0.0, dt=1.0, mode="sim"))   # on clock/tick/<its phase>
         (key, msg), = await heard.wait_for(1, timeout=2.0)
-        assert msg.name == "hello"
 
-Every wait is bounded: :meth:`Recorder.wait_for`, :meth:`Recorder.wait_until` and
-:meth:`ServiceHarness.start` fail with an ``AssertionError`` that says what was expected
-and what was seen. Leaving the ``async with`` stops every service (``stop_timeout`` each)
-and closes every bus and session, router last.
+Outputs: what a :class:`Recorder` heard, as ``(key, msg)``. Failures: every wait is bounded
+and fails with an ``AssertionError`` saying what was expected and seen. Leaving the
+``async with`` stops every service and closes every bus and session, router last.
 """
 
 from __future__ import annotations

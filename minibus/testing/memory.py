@@ -1,9 +1,9 @@
 """An in-memory bus for unit tests of a service: no Zenoh router, no session, no thread.
 
-Inputs: ``MemoryHub(robot_id, vocabulary)``; ``hub.bus(name)`` gives a :class:`MemoryBus`,
-the :class:`~minibus.bus.Bus` a service is started on (``await service.start(bus)``).
-The test feeds it with ``hub.publish(key, msg)`` / ``hub.publish_raw(key, payload)`` and
-waits with ``await hub.settle()`` until every handler has run.
+Inputs: ``async with MemoryHub(robot_id, vocabulary) as hub``; ``await hub.start(service)``
+runs it on a new :class:`MemoryBus` (or ``await service.start(hub.bus(name))``). The test
+feeds it with ``hub.tick(step, phase)``, ``hub.publish(key, msg)`` or ``hub.publish_raw``,
+and waits with ``await hub.settle()`` until every handler has run.
 Outputs: ``hub.published`` (every publication of a bus, as :class:`Published`, in order;
 ``bus.published`` those of one bus), with ``bus.stats`` counting as on the real bus.
 Delivery is :class:`~minibus.bus.local.LocalHub`'s and each bus's mailbox: every message
@@ -27,7 +27,8 @@ from pydantic import ValidationError
 from minibus.bus.bus import Bus
 from minibus.bus.local import LocalHub
 from minibus.bus.mailbox import Policy, Subscription
-from minibus.bus.schemas import Message, Vocabulary
+from minibus.bus.keys import Keys
+from minibus.bus.schemas import Message, Tick, Vocabulary
 from minibus.errors import format_validation_error
 
 M = TypeVar("M", bound=Message)
@@ -104,6 +105,8 @@ class MemoryHub(LocalHub):
         self.tokens: dict[str, int] = {}  # key -> how many declarations hold it
         self._liveliness: list[Subscription] = []
         self._queryables: list[tuple[MemoryBus, Subscription]] = []
+        self._services: list[Any] = []
+        self.keys = Keys(robot_id)
         self._init_routes()
 
     def _init_routes(self) -> None:  # LocalHub's state, without its Zenoh session
@@ -121,6 +124,39 @@ class MemoryHub(LocalHub):
         bus = MemoryBus(self, name)
         self.buses.append(bus)
         return bus
+
+    async def start(self, service: Any) -> "MemoryBus":
+        """Start ``service`` on a new bus named after it; :meth:`aclose` stops it."""
+        bus = self.bus(service.name)
+        await service.start(bus)
+        self._services.append(service)
+        return bus
+
+    def tick(self, step: int, phase: int, dt: float = 1.0, mode: str = "sim") -> Tick:
+        """Publish the clock's tick of ``phase`` of ``step`` (``t = step * dt``); return it."""
+        tick = Tick(step=step, phase=int(phase), t=step * dt, dt=dt, mode=mode)
+        self.publish(self.keys.clock_tick(int(phase)), tick)
+        return tick
+
+    async def aclose(self) -> None:
+        """Stop the services :meth:`start` started (last first), then close every bus."""
+        while self._services:
+            await self._services.pop().stop()
+        for bus in self.buses:
+            await bus.close()
+
+    async def __aenter__(self) -> "MemoryHub":
+        return self
+
+    async def __aexit__(self, *exc: Any) -> None:
+        await self.aclose()
+
+    def close(self) -> None:
+        self._subs.clear()
+        self._routes.clear()
+        self._member.clear()
+        self._spaces.clear()
+        self._inbox.clear()
 
     # -- what the test does -----------------------------------------------------------
     def publish(self, bus: Any, key: Any = None, msg: Any = None) -> None:  # type: ignore[override]

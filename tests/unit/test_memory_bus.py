@@ -170,6 +170,40 @@ async def test_with_key_gives_the_handler_the_concrete_key_of_a_wildcard():
     await bus.close()
 
 
+async def test_a_failing_handler_is_counted_and_the_next_message_is_handled():
+    hub = MemoryHub()
+    bus = await started(hub)
+    got: list[str] = []
+
+    def handler(msg: Expression) -> None:
+        if msg.name == "bad":
+            raise ValueError("boom")
+        got.append(msg.name)
+
+    bus.subscribe(bus.keys.expression(), Expression, handler)
+    for name in ("good", "bad", "after"):
+        hub.publish(bus.keys.expression(), expression(name))
+    await hub.settle()
+    assert got == ["good", "after"] and bus.stats.errors == 1
+    await bus.close()
+
+
+async def test_settle_fails_saying_which_bus_is_busy_when_a_handler_does_not_return():
+    async with MemoryHub() as hub:
+        bus = await started(hub, "stuck")
+        gate = asyncio.Event()
+
+        async def hang(msg: Expression) -> None:
+            await gate.wait()
+
+        bus.subscribe(bus.keys.expression(), Expression, hang)
+        hub.publish(bus.keys.expression(), expression("x"))
+        with pytest.raises(AssertionError, match=r"busy after 0.05s \(buses: \['stuck'\]"):
+            await hub.settle(timeout=0.05)
+        gate.set()
+        await hub.settle()
+
+
 async def test_tokens_queries_and_liveliness_work_between_the_buses_of_a_hub():
     hub = MemoryHub()
     spec = RobotSpec.load("config/robot.yaml")
@@ -193,16 +227,14 @@ async def test_tokens_queries_and_liveliness_work_between_the_buses_of_a_hub():
 async def test_homeostasis_on_the_memory_bus_drifts_then_applies_the_running_action():
     spec = RobotSpec.load("config/robot.yaml")
     service = build_service(HomeostasisService, spec)
-    hub = MemoryHub(spec.runtime.robot_id, spec.vocabulary)
-    bus = hub.bus(service.name)
-    await service.start(bus)
-    k = service.keys
-    hub.publish(k.clock_tick(service.phase), Tick(step=0, phase=service.phase, t=0.0, dt=1.0, mode="sim"))
-    await hub.settle()
-    hub.publish(k.action_status("eat"), ActionStatus(action="eat", state="running", effect={"hunger": 10.0}))
-    hub.publish(k.clock_tick(service.phase), Tick(step=1, phase=service.phase, t=1.0, dt=1.0, mode="sim"))
-    await hub.settle()
-    await service.stop()
+    async with MemoryHub(spec.runtime.robot_id, spec.vocabulary) as hub:
+        bus = await hub.start(service)
+        k = hub.keys
+        hub.tick(0, service.phase)
+        await hub.settle()
+        hub.publish(k.action_status("eat"), ActionStatus(action="eat", state="running", effect={"hunger": 10.0}))
+        hub.tick(1, service.phase)
+        await hub.settle()
     states = hub.of(k.homeostasis_state(), HomeostasisState)
     assert [s.step for s in states] == [0, 1]
     # step 0: every deficit starts at 50 and drifts by its rate (fatigue 0.2, hunger/thirst 0.5, boredom 0.3)
@@ -213,7 +245,7 @@ async def test_homeostasis_on_the_memory_bus_drifts_then_applies_the_running_act
     assert states[1].action == "eat" and states[1].reductions == {"hunger": 10.0}
     acks = [(p.msg.step, p.msg.service) for p in bus.published if p.key == k.clock_ack("homeostasis")]
     assert acks == [(0, "homeostasis"), (1, "homeostasis")]
-    assert hub.tokens == {}
+    assert hub.tokens == {}  # stopped when the hub closed
 
 
 async def test_perception_on_the_memory_bus_turns_a_dark_reading_into_an_onset():
@@ -221,17 +253,15 @@ async def test_perception_on_the_memory_bus_turns_a_dark_reading_into_an_onset()
 
     spec = RobotSpec.load("config/robot.yaml")
     service = build_service(PerceptionService, spec)
-    hub = MemoryHub(spec.runtime.robot_id, spec.vocabulary)
-    await service.start(hub.bus(service.name))
-    k = service.keys
-    phase = service.phase
-    hub.publish(k.sensor("photosensor"), LightReading(level=0.9))
-    hub.publish(k.clock_tick(phase), Tick(step=0, phase=phase, t=0.0, dt=1.0, mode="sim"))
-    await hub.settle()
-    hub.publish(k.sensor("photosensor"), LightReading(level=0.05))
-    hub.publish(k.clock_tick(phase), Tick(step=1, phase=phase, t=1.0, dt=1.0, mode="sim"))
-    await hub.settle()
-    await service.stop()
+    async with MemoryHub(spec.runtime.robot_id, spec.vocabulary) as hub:
+        await hub.start(service)
+        k = hub.keys
+        hub.publish(k.sensor("photosensor"), LightReading(level=0.9))
+        hub.tick(0, service.phase)
+        await hub.settle()
+        hub.publish(k.sensor("photosensor"), LightReading(level=0.05))
+        hub.tick(1, service.phase)
+        await hub.settle()
     onsets = [(s.name, s.present, s.step) for s in hub.of(k.stimulus("*"), Stimulus) if s.source == "perception"]
     assert onsets == [("lights_off", True, 1)]
     frames = hub.of(k.perception(), Perception)
