@@ -5,7 +5,7 @@ params (default: the spec's entry), ``steps`` ticks of its phase in sim mode, a 
 and ``inputs``: what others publish in each step (a list by step, ``inputs(step, tick)``,
 or :func:`recorded_inputs`), ``(key, message)`` rows sent after the step's tick (or around
 it, where the rows hold it). The service is built and run twice, on a memory bus.
-Checks: it starts holding its liveliness token and stops without it, no task of its own
+Checks: it builds; it starts holding its liveliness token and stops without it, no task of its own
 left running; publishes only on keys it declares (Zenoh ``includes``), only messages that
 validate; a stepped service acknowledges each tick exactly once, another never; no
 handler or tick fails; both runs publish the same messages in the same order.
@@ -22,6 +22,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import zenoh
 
+from minibus.bus.mailbox import BusStats
 from minibus.bus.schemas import Message, Tick
 from minibus.config.spec import RobotSpec
 from minibus.service import Service
@@ -52,6 +53,7 @@ class CheckReport:
     stepped: bool
     declared: tuple[str, ...]
     steps: list[list[Published]] = field(default_factory=list)  #: its publications, per step
+    stats: BusStats = field(default_factory=BusStats)  #: its bus's counters (rejected, dropped, ...)
 
     def published(self, key: str | None = None) -> list[Published]:
         """Every publication (on keys ``key`` includes, if given), in order."""
@@ -64,25 +66,29 @@ class CheckReport:
 
 def check_service(cls: type[Service], spec: RobotSpec | str | Path | dict[str, Any] | None = None,
                   params: dict[str, Any] | None = None, *, name: str | None = None, steps: int = 5,
-                  seed: int = 0, inputs: Inputs | None = None, timeout: float = 5.0) -> CheckReport:
-    """Run the checks (module docstring) in a new event loop; see :func:`check_service_async`
-    to run them from a coroutine."""
+                  seed: int = 0, inputs: Inputs | None = None, timeout: float = 5.0,
+                  state_dir: str | Path | None = None) -> CheckReport:
+    """Run the checks (module docstring) in a new event loop (:func:`check_service_async`
+    from a coroutine). ``state_dir``: run ``n`` keeps its state in ``state_dir/run-<n>``
+    (by default the service has none); ``timeout``: seconds for start, stop and each step."""
     from minibus.run import loop as event_loop
 
     return event_loop.run(check_service_async(cls, spec, params, name=name, steps=steps, seed=seed,
-                                              inputs=inputs, timeout=timeout))
+                                              inputs=inputs, timeout=timeout, state_dir=state_dir))
 
 
 async def check_service_async(cls: type[Service], spec: RobotSpec | str | Path | dict[str, Any] | None = None,
                               params: dict[str, Any] | None = None, *, name: str | None = None,
                               steps: int = 5, seed: int = 0, inputs: Inputs | None = None,
-                              timeout: float = 5.0) -> CheckReport:
+                              timeout: float = 5.0, state_dir: str | Path | None = None) -> CheckReport:
     """:func:`check_service` in the running loop."""
     robot = load_spec(spec)
-    first = await _run(cls, robot, name, params, steps, seed, inputs, timeout)
-    second = await _run(cls, robot, name, params, steps, seed, inputs, timeout)
-    _same(first, second)
-    return first
+    runs = []
+    for n in (1, 2):  # each run from a fresh state: the second must not resume the first
+        run = {"state_dir": str(Path(state_dir) / f"run-{n}")} if state_dir is not None else {}
+        runs.append(await _run(cls, robot, name, params, steps, seed, inputs, timeout, run))
+    _same(*runs)
+    return runs[0]
 
 
 def _step_inputs(inputs: Inputs | None, step: int, tick: Tick | None) -> list[tuple[str, Message]]:
@@ -99,8 +105,11 @@ def _show(p: Published, limit: int = 300) -> str:
 
 
 async def _run(cls: type[Service], robot: RobotSpec, name: str | None, params: dict[str, Any] | None,
-               steps: int, seed: int, inputs: Inputs | None, timeout: float) -> CheckReport:
-    service = build_service(cls, robot, name, params, seed=seed, sim=True)
+               steps: int, seed: int, inputs: Inputs | None, timeout: float, run: dict[str, Any]) -> CheckReport:
+    try:
+        service = build_service(cls, robot, name, params, seed=seed, sim=True, run=run)
+    except Exception as exc:  # noqa: BLE001 - reported as the check that failed
+        raise ServiceCheckError("build", name or cls.__name__, f"{type(exc).__name__}: {exc}") from exc
     sname = service.name
     keys = service.keys
 
@@ -110,7 +119,7 @@ async def _run(cls: type[Service], robot: RobotSpec, name: str | None, params: d
     hub = MemoryHub(robot.runtime.robot_id, robot.vocabulary)
     bus = hub.bus(sname)
     phase, stepped = tick_phase(service), is_stepped(service)
-    report = CheckReport(sname, phase, stepped, declared_publications(service))
+    report = CheckReport(sname, phase, stepped, declared_publications(service), stats=bus.stats)
     current = asyncio.current_task()
     before = asyncio.all_tasks()
     started = False

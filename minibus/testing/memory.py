@@ -159,30 +159,29 @@ class MemoryHub(LocalHub):
         self._inbox.clear()
 
     # -- what the test does -----------------------------------------------------------
-    def publish(self, bus: Any, key: Any = None, msg: Any = None) -> None:  # type: ignore[override]
-        """``hub.publish(key, msg)``: deliver ``msg`` to every subscriber of ``key``, as a
-        message from outside would arrive (``hub.publish(bus, key, msg)`` is a bus's own)."""
-        if msg is None:
-            bus, key, msg = None, bus, key
+    def publish(self, key: str, msg: Message) -> None:  # type: ignore[override]
+        """Deliver ``msg`` to every subscriber of ``key`` as a message from outside arrives."""
+        self._emit(None, key, msg)
+
+    def publish_raw(self, key: str, payload: bytes | str) -> None:  # type: ignore[override]
+        """Bytes as they are, validated by each subscriber's bus (a reject if invalid)."""
+        self._emit_raw(None, key, payload)
+
+    def _emit(self, bus: "MemoryBus | None", key: str, msg: Message) -> None:
         payload = type(msg).__pydantic_serializer__.to_json(msg)
-        source = bus.name if bus is not None else "test"
         if bus is not None:
             bus.stats.msgs_out += 1
             bus._publishers.setdefault(key, None)  # published here (minibus graph)
         try:
-            received = type(msg).model_validate_json(payload, context=self._context)
-            error = None
+            received, error = type(msg).model_validate_json(payload, context=self._context), None
         except ValidationError as exc:  # kept: the test or the checker says what failed
             received, error = msg, f"not a valid {type(msg).__name__}: {format_validation_error(exc, first=True)}"
         except Exception as exc:  # noqa: BLE001
             received, error = msg, f"not a valid {type(msg).__name__}: {exc}"
-        self.published.append(Published(source, key, received, payload, error))
+        self.published.append(Published(bus.name if bus is not None else "test", key, received, payload, error))
         self._deliver(self.route(key), key, payload)
 
-    def publish_raw(self, bus: Any, key: Any = None, payload: Any = None) -> None:  # type: ignore[override]
-        """``hub.publish_raw(key, payload)``: bytes as they are, validated by each subscriber's bus."""
-        if payload is None:
-            bus, key, payload = None, bus, key
+    def _emit_raw(self, bus: "MemoryBus | None", key: str, payload: bytes | str) -> None:
         data = payload.encode() if isinstance(payload, str) else bytes(payload)
         if bus is not None:
             bus.stats.msgs_out += 1
@@ -275,9 +274,16 @@ class MemoryBus(Bus):
 
     def __init__(self, hub: MemoryHub, name: str = "service") -> None:
         super().__init__(_NullSession(), hub.robot_id, hub.vocabulary)  # type: ignore[arg-type]
-        self.hub = hub
+        self.hub: MemoryHub = hub
         self.name = name
         self.publish_thread = False
+
+    def publish(self, key: str, msg: Message) -> None:
+        """As :meth:`Bus.publish`: recorded by the hub, delivered to every matching subscriber."""
+        self.hub._emit(self, key, msg)
+
+    def publish_raw(self, key: str, payload: bytes | str) -> None:
+        self.hub._emit_raw(self, key, payload)
 
     @property
     def published(self) -> list[Published]:

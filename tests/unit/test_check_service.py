@@ -31,6 +31,9 @@ def test_every_shipped_service_passes_check_service_on_the_golden_recordings_inp
     assert report.name == entry.name and len(report.steps) == 30
     acks = report.published(f"mini/mini/clock/ack/{entry.name}")
     assert [p.msg.step for p in acks] == (list(range(30)) if report.stepped else [])
+    # what a valid run published is plausible to its subscribers, and nothing overflows
+    assert (report.stats.rejected, report.stats.dropped, report.stats.errors) == (0, 0, 0)
+    assert report.stats.msgs_in >= sum(len(rows) for rows in inputs[:30])  # its own echoes besides
 
 
 def test_every_shipped_service_passes_check_service_on_ticks_alone_but_those_a_message_ends():
@@ -55,6 +58,22 @@ def test_recorded_inputs_are_what_the_service_hears_in_recorded_order_with_its_t
         assert set(keys[2:]) <= {"action/sleep/status", "action/eat/status", "action/drink/status",
                                  "action/play/status"}
         assert rows[0][1].step == step and rows[1][1].step == step
+
+
+def test_each_run_keeps_its_state_in_a_directory_of_its_own(tmp_path):
+    from services.dopamine import DopamineService
+
+    check_service(DopamineService, SPEC, steps=3, state_dir=tmp_path)  # the second run does not resume the first
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*.npz")) == [
+        "run-1/dopamine.npz", "run-2/dopamine.npz"]
+
+
+def test_a_service_that_cannot_be_built_fails_the_build_check():
+    from services.homeostasis import HomeostasisService
+
+    with pytest.raises(ServiceCheckError, match="processes") as info:
+        check_service(HomeostasisService)  # an empty config: no processes to keep
+    assert info.value.check == "build"
 
 
 def test_the_report_holds_what_the_service_published_step_by_step():
