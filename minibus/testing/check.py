@@ -31,8 +31,10 @@ from minibus.testing.memory import MemoryHub, Published
 
 __all__ = ["CheckReport", "Inputs", "ServiceCheckError", "check_service", "check_service_async", "recorded_inputs"]
 
-#: what the other services publish in each step: by step, or ``inputs(step, tick)``
-Inputs = Sequence[Iterable[tuple[str, Message]]] | Callable[[int, Tick | None], Iterable[tuple[str, Message]]]
+#: what the other services publish in each step: by step, or ``inputs(step, tick)``; a row
+#: on the service's own tick key places its tick there (its message is not used)
+Row = tuple[str, Message | None]
+Inputs = Sequence[Iterable[Row]] | Callable[[int, Tick | None], Iterable[Row]]
 
 
 class ServiceCheckError(AssertionError):
@@ -73,6 +75,13 @@ def check_service(cls: type[Service], spec: RobotSpec | str | Path | dict[str, A
     (by default the service has none); ``timeout``: seconds for start, stop and each step."""
     from minibus.run import loop as event_loop
 
+    try:
+        asyncio.get_running_loop()
+    except RuntimeError:
+        pass
+    else:
+        raise RuntimeError("check_service() starts a loop of its own: from a coroutine, "
+                           "await check_service_async(...) instead")
     return event_loop.run(check_service_async(cls, spec, params, name=name, steps=steps, seed=seed,
                                               inputs=inputs, timeout=timeout, state_dir=state_dir))
 
@@ -91,7 +100,7 @@ async def check_service_async(cls: type[Service], spec: RobotSpec | str | Path |
     return runs[0]
 
 
-def _step_inputs(inputs: Inputs | None, step: int, tick: Tick | None) -> list[tuple[str, Message]]:
+def _step_inputs(inputs: Inputs | None, step: int, tick: Tick | None) -> list[Row]:
     if inputs is None:
         return []
     if callable(inputs):
@@ -198,6 +207,8 @@ async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: R
         else:
             feed += given
         for key, msg in feed:
+            if msg is None:
+                raise TypeError(f"check_service inputs: step {step}: a row on {key} without a message")
             hub.publish(key, msg)
         try:
             await hub.settle(timeout)

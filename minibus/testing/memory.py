@@ -107,17 +107,7 @@ class MemoryHub(LocalHub):
         self._queryables: list[tuple[MemoryBus, Subscription]] = []
         self._services: list[Any] = []
         self.keys = Keys(robot_id)
-        self._init_routes()
-
-    def _init_routes(self) -> None:  # LocalHub's state, without its Zenoh session
-        import collections
-
-        self.session = None
-        self._inbox = collections.deque()
-        self._scheduled = False
-        self._loop = None
-        self._subs, self._routes, self._exprs, self._member, self._spaces = {}, {}, {}, {}, {}
-        self.remote = False
+        super().__init__(None)  # LocalHub's routing, no Zenoh session: nothing is remote
 
     def bus(self, name: str = "service") -> "MemoryBus":
         """A new bus of this hub (start it, or let ``service.start`` do it)."""
@@ -150,13 +140,6 @@ class MemoryHub(LocalHub):
 
     async def __aexit__(self, *exc: Any) -> None:
         await self.aclose()
-
-    def close(self) -> None:
-        self._subs.clear()
-        self._routes.clear()
-        self._member.clear()
-        self._spaces.clear()
-        self._inbox.clear()
 
     # -- what the test does -----------------------------------------------------------
     def publish(self, key: str, msg: Message) -> None:  # type: ignore[override]

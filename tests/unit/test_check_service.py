@@ -222,3 +222,12 @@ def test_a_broken_service_fails_the_check_it_breaks(cls, check, seen):
     assert info.value.check == check, str(info.value)
     assert seen in str(info.value)
     assert isinstance(info.value, AssertionError)
+
+
+async def test_from_a_coroutine_check_service_says_to_await_check_service_async():
+    from minibus.testing import check_service_async
+
+    with pytest.raises(RuntimeError, match="await check_service_async"):
+        check_service(Good, steps=1)
+    report = await check_service_async(Good, steps=2)
+    assert [p.msg.t for p in report.published("mini/mini/expression")] == [report.steps[0][0].msg.t] * 2
