@@ -6,8 +6,8 @@ and ``inputs``: what others publish in each step (a list by step, ``inputs(step,
 or :func:`recorded_inputs`), ``(key, message)`` rows sent after the step's tick (or around
 it, where the rows hold it). The service is built and run twice, on a memory bus.
 Checks: it builds; it starts holding its liveliness token and stops without it, no task of its own
-left running; publishes only on keys it declares (Zenoh ``includes``), only messages that
-validate; a stepped service acknowledges each tick exactly once, another never; no
+left running; subscribes, answers, holds and publishes only on keys ``topics()`` declares
+(Zenoh ``includes``), only messages that validate; a stepped service acknowledges each tick exactly once, another never; no
 handler or tick fails; both runs publish the same messages in the same order.
 Outputs: a :class:`CheckReport` of the first run's publications, step by step.
 Failures: :class:`ServiceCheckError` (an ``AssertionError``) naming the check and what was seen.
@@ -146,6 +146,7 @@ async def _run(cls: type[Service], robot: RobotSpec, name: str | None, params: d
             raise fail("start", f"start() raised {exc!r}") from exc
         if keys.alive(sname) not in hub.tokens:
             raise fail("start", f"no liveliness token {keys.alive(sname)} after start() (tokens: {sorted(hub.tokens)})")
+        _declared_use(service, bus, hub, fail)
         await _steps(service, hub, report, robot, steps, inputs, timeout, fail)
     except ServiceCheckError as exc:
         failure = exc
@@ -177,6 +178,24 @@ async def _run(cls: type[Service], robot: RobotSpec, name: str | None, params: d
     if exit_error:
         raise fail("stop", f"stopped with an error: {exit_error}")
     return report
+
+
+def _declared_use(service: Service, bus: Any, hub: MemoryHub, fail: Callable[[str, str], ServiceCheckError]) -> None:
+    """What the started service subscribes to, answers and holds is what ``topics()`` says:
+    the router's access control is derived from it, so anything else is refused there."""
+    topics = service.topics()
+    used = {"subscribes": sorted({sub.key for sub in bus._subs if sub.kind == "message"}),
+            "queryables": sorted({sub.key for sub in bus._subs if sub.kind == "query"}),
+            "tokens": sorted(hub.tokens)}
+    for what, keys in used.items():
+        declared = getattr(topics, what, None)
+        if declared is None:
+            continue
+        exprs = [zenoh.KeyExpr(str(getattr(d, "key", d))) for d in declared]
+        for key in keys:
+            if not any(e.includes(zenoh.KeyExpr(key)) for e in exprs):
+                raise fail("declared", f"after start(): {what} {key}, which topics().{what} does not "
+                                       f"include ({[str(e) for e in exprs]})")
 
 
 async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: RobotSpec, steps: int,

@@ -141,6 +141,14 @@ class Undeclared(Base):
         self.publish(self.keys.actuator("leds"), Expression(name="sneaky", source=self.name))
 
 
+class HearsUndeclared(Base):
+    async def on_start(self) -> None:
+        self.bus.subscribe(self.keys.decision(), Expression, lambda msg: None)  # not in subscriptions()
+
+    def on_tick(self, tick: Tick) -> None:
+        self.say(tick)
+
+
 class AcksTwice(Base):
     def on_tick(self, tick: Tick) -> None:
         self.say(tick)
@@ -206,6 +214,7 @@ def test_a_correct_service_passes():
 
 @pytest.mark.parametrize("cls, check, seen", [
     (Undeclared, "declared", "mini/mini/actuator/leds"),
+    (HearsUndeclared, "declared", "subscribes mini/mini/decision"),
     (AcksTwice, "acks", "saw 2 acknowledgement(s)"),
     (NeverAcks, "acks", "saw 0 acknowledgement(s)"),
     (AcksWithoutBeingStepped, "acks", "not stepped acknowledged 1 time"),
