@@ -71,17 +71,23 @@ def build_service(cls: type[Service], spec: RobotSpec | str | Path | dict[str, A
 
 
 def tick_phase(service: Service) -> int | None:
-    """The phase whose ticks ``service`` hears, ``None`` when the clock does not drive it."""
-    if getattr(service, "on_tick", None) is None and not getattr(service, "stepped", False):
-        return None
+    """The phase whose ticks ``service`` hears, ``None`` when the clock does not drive it:
+    its ``phase`` (``None``: none); where the class also says ``stepped`` (the older API,
+    with a phase on every service), only a stepped one or one with ``on_tick``."""
     phase = getattr(service, "phase", None)
-    return None if phase is None else int(phase)
+    if phase is None:
+        return None
+    if hasattr(type(service), "stepped") and not service.stepped and getattr(service, "on_tick", None) is None:
+        return None
+    return int(phase)
 
 
 def is_stepped(service: Service) -> bool:
-    """Whether the clock waits for ``service``'s acknowledgement of each tick."""
-    stepped = getattr(service, "stepped", None)
-    return bool(stepped) if stepped is not None else tick_phase(service) is not None
+    """Whether the clock waits for ``service``'s acknowledgement of each tick: its
+    ``stepped`` where the class says, else whether it has a phase."""
+    if hasattr(type(service), "stepped"):
+        return bool(service.stepped)
+    return tick_phase(service) is not None
 
 
 def declared_publications(service: Service) -> tuple[str, ...]:

@@ -240,3 +240,22 @@ async def test_from_a_coroutine_check_service_says_to_await_check_service_async(
         check_service(Good, steps=1)
     report = await check_service_async(Good, steps=2)
     assert [p.msg.t for p in report.published("mini/mini/expression")] == [report.steps[0][0].msg.t] * 2
+
+
+def test_how_the_clock_drives_a_service_is_read_from_its_class():
+    from minibus.testing.build import build_service, is_stepped, tick_phase
+    from services.actuators import ActuatorService
+    from services.expression import ExpressionManager
+
+    drives = {name: (tick_phase(s), is_stepped(s)) for name, s in [
+        ("talker", build_service(Talker, name="talker")),
+        ("leds", build_service(ActuatorService, SPEC, name="leds")),
+        ("expression", build_service(ExpressionManager, SPEC))]}
+    assert drives == {"talker": (0, True), "leds": (None, False), "expression": (7, False)}
+
+    class PhaseOnly:  # a class with no `stepped`: its phase alone says
+        def __init__(self, phase):
+            self.phase = phase
+
+    assert (tick_phase(PhaseOnly(None)), is_stepped(PhaseOnly(None))) == (None, False)
+    assert (tick_phase(PhaseOnly(4)), is_stepped(PhaseOnly(4))) == (4, True)
