@@ -130,10 +130,12 @@ class MemoryHub(LocalHub):
 
     async def aclose(self) -> None:
         """Stop the services :meth:`start` started (last first), then close every bus."""
-        while self._services:
-            await self._services.pop().stop()
-        for bus in self.buses:
-            await bus.close()
+        try:
+            while self._services:
+                await self._services.pop().stop()
+        finally:  # a service whose stop failed still leaves no bus open
+            for bus in self.buses:
+                await bus.close()
 
     async def __aenter__(self) -> "MemoryHub":
         return self
@@ -147,7 +149,8 @@ class MemoryHub(LocalHub):
         self._emit(None, key, msg)
 
     def publish_raw(self, key: str, payload: bytes | str) -> None:  # type: ignore[override]
-        """Bytes as they are, validated by each subscriber's bus (a reject if invalid)."""
+        """Bytes as they are, validated by each subscriber's bus (a reject if invalid); raw
+        publications are delivered only, not kept in :attr:`published`."""
         self._emit_raw(None, key, payload)
 
     def _emit(self, bus: "MemoryBus | None", key: str, msg: Message) -> None:
