@@ -1,26 +1,18 @@
 """The device registry: every kind of sensor and actuator a robot can have, in one place.
 
-A *kind* names a device (``photosensor``, ``rfid``, ...): a sensor kind reads one reading
-model, and how a stimulus is perceived from it follows from that model (its *sense*):
+A *kind* names a device (``photosensor``, ``rfid``, ...). A sensor kind reads one reading
+model, and its *sense* says how a stimulus bound to it is perceived: ``level``
+(``LightReading``: present while the level is below ``below``, until it rises above
+``above``), ``tag`` (``RfidReading``: while the binding's tag is on the reader),
+``presence`` (``CameraReading``: while someone is in front of it) or ``gesture``
+(``TouchReading``: for ``hold`` s after each touch of the binding's gesture). Actuator
+kinds (``leds``, ``eyes``, ``speaker``, ``motors``) take ``ActuatorCommand``s. A config
+adds sensor kinds under ``devices: {<kind>: {sense: ..., mock: ...}}``.
 
-========  ==================  ==============================================================
-sense     reading             a stimulus bound to the device is present ...
-========  ==================  ==============================================================
-level     ``LightReading``    while the level is below ``below`` (until it rises above ``above``)
-tag       ``RfidReading``     while the tag on the reader is the binding's ``tag``
-presence  ``CameraReading``   while someone is in front of the device (it also says who)
-gesture   ``TouchReading``    for ``hold`` seconds after each touch of the binding's ``gesture``
-========  ==================  ==============================================================
-
-Actuator kinds (``leds``, ``eyes``, ``speaker``, ``motors``) are driven by
-``ActuatorCommand``s. A robot config adds a sensor kind in its ``devices:`` section,
-naming the sense it reads like (and, optionally, its default mock adapter)::
-
-    devices:
-      thermal: {sense: presence}
-
-No bus here: :mod:`minibus.spec` builds a :class:`DeviceRegistry` from a config, the
-sensor service, perception, the simulated user and ``minibus pub`` read it.
+Input: the config's ``devices:`` section. Output: a :class:`DeviceRegistry`, built by
+:mod:`minibus.config.spec` (which refuses a bad ``devices:`` section) and read by the
+sensor service, perception, the simulated user and ``minibus pub``;
+:meth:`DeviceRegistry.sensor` raises ``KeyError`` for an unknown kind. No bus here.
 """
 
 from __future__ import annotations

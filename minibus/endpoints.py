@@ -1,17 +1,13 @@
-"""Where a robot's embedded router listens: a free port for a simulation, and how the
-tools find it.
+"""Where a robot's embedded router listens, and how the tools find it.
 
-A lock-stepped simulation (``minibus up --sim``) needs no fixed port, and a fixed one
-fails as soon as something else holds it (a second robot, a ROS 2 ``rmw_zenohd``, which
-defaults to Zenoh's 7447 as well). So ``--sim`` listens on a port the OS picks on
-127.0.0.1 (:func:`free_endpoint`) unless ``--endpoint`` names one; real time keeps the
-configured ``bus.endpoint`` (other machines and tools are configured with it).
+``minibus up --sim`` listens on a port the OS picks on 127.0.0.1 (:func:`free_endpoint`)
+unless ``--endpoint`` names one, since a fixed port fails as soon as something else holds
+it (a second robot, a ROS 2 ``rmw_zenohd`` on Zenoh's 7447); real time keeps the
+configured ``bus.endpoint``. While it runs, ``minibus up`` writes a *run file*
+(:class:`RunFile`) with that endpoint for its config file; a tool given the same
+``--config`` and no ``--connect`` connects there (:func:`running_endpoint`).
 
-While it runs, ``minibus up`` writes a *run file* (:class:`RunFile`): the endpoint it
-listens on, for its config file. A tool given the same ``--config`` and no ``--connect``
-(``minibus echo``, ``list``, ``pub``, ...) connects there (:func:`running_endpoint`); the
-first line ``minibus up`` prints names the endpoint too, for ``--connect``. Run files
-live in ``$MINIBUS_RUN_DIR``, else ``$XDG_RUNTIME_DIR/minibus``, else
+Run files live in ``$MINIBUS_RUN_DIR``, else ``$XDG_RUNTIME_DIR/minibus``, else
 ``<tmp>/minibus-<uid>``, one per config (by its absolute path); one whose process is gone
 is ignored.
 """

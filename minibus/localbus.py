@@ -1,30 +1,18 @@
 """Delivery between the buses of one process without a round trip through Zenoh.
 
-In a one-process robot (:mod:`minibus.inprocess`) every service has its own
-:class:`~minibus.bus.Bus` on one shared Zenoh session. Put through Zenoh, each message
-would be serialised, put, handed back by Zenoh's local routing to each subscriber of the
-process as a sample, copied out and looked up (or validated) per subscriber. A
-:class:`LocalHub` shared by those buses delivers instead:
+In a one-process robot (:mod:`minibus.run.inprocess`) every service has its own
+:class:`~minibus.bus.Bus` on one shared Zenoh session, and a :class:`LocalHub` shared by
+those buses delivers between them. Local subscribers get a message from
+:meth:`LocalHub.publish` through their bus's mailbox, in publication order, with the same
+hand-over, queue, policies and ``guard`` as a sample from Zenoh; the message is validated
+once, on publish, with the robot's vocabulary, and the validated (immutable) object is
+shared. An invalid message is a reject of each receiving bus, as over the network.
 
-- **Local subscribers** get the message from :meth:`LocalHub.publish` directly, in
-  publication order, through each bus's mailbox (the same hand-over, queue, policies and
-  handler order as a sample from Zenoh). The message is validated **once, on publish**:
-  its JSON goes through the subscriber model's validator with the robot's vocabulary,
-  exactly as a sample from the network would, and every local subscriber that expects
-  that model shares the validated object (messages are immutable). An invalid message
-  is a reject of each receiving bus, as over the network. Each bus still runs its own
-  plausibility ``guard`` (:mod:`minibus.trust`).
-- **Remote subscribers** (``minibus echo``, ``record``, ``view`` on another session) get
-  the same bytes over Zenoh: the buses' publishers are declared with
-  ``allowed_destination=REMOTE`` and their subscribers with ``allowed_origin=REMOTE``, so
-  nothing is delivered twice; a sample from another session is validated like every
-  message from the network. Whether any remote subscriber matches the robots' keys is
-  kept by one matching listener on ``mini/**``: while none does, nothing is put (and
-  publishers are declared only when first needed), so an unobserved run declares no
-  per-key publisher at all.
-
-Key matching is Zenoh's (``KeyExpr.intersects``), computed once per published key; a
-subscription added or removed later updates the cached routes it matches.
+Remote subscribers (``minibus echo``, ``record``, ``view``) get the same bytes over Zenoh
+once (publishers ``allowed_destination=REMOTE``, subscribers ``allowed_origin=REMOTE``).
+While a matching listener on ``mini/**`` sees no remote subscriber, nothing is serialised
+or put and no per-key publisher is declared. Key matching is Zenoh's
+(``KeyExpr.intersects``), cached per key and updated as subscriptions come and go.
 """
 
 from __future__ import annotations

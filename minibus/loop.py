@@ -1,18 +1,14 @@
 """The event loop of every minibus process: uvloop where it is installed, else asyncio's own.
 
-A lock-stepped step of the multi-process robot is a chain of hops, and each hop wakes a
-process's loop (the Zenoh thread's hand-over, the drain, the handler, the publish).
-uvloop (libuv) runs that wake-up in C: measured here, the multi-process ``--sim`` step
-x0.90 and its CPU x0.88, with the same summary to the byte (``benchmarks/README.md``).
-A run of the whole robot in one loop (``--in-process``) hands messages over with
-``call_soon`` and hardly waits on a socket: there the loop makes no difference above this
-machine's noise (19 pairs of 3,000-step runs, uvloop / asyncio x0.80-1.27, median x1.04); it
-runs on uvloop too, so that every process runs the loop the tests run on. uvloop is a
-dependency on Linux and macOS; elsewhere (Windows) asyncio's loop runs.
+:func:`run` runs a coroutine on that loop; :func:`kind` says which loop it will be.
+uvloop (libuv) does the wake-up of each hop of a step in C; it is a dependency on Linux
+and macOS, and elsewhere (Windows) asyncio's loop runs. The whole robot in one process
+(``--in-process``) runs on it too, so every process runs the loop the tests run on.
 
 ``MINIBUS_LOOP=asyncio`` picks asyncio's loop anyway (its debug mode, tools that patch its
-internals); ``MINIBUS_LOOP=uvloop`` insists on uvloop. The choice is made per process, each
-time :func:`run` is called; children inherit the variable.
+internals); ``MINIBUS_LOOP=uvloop`` insists on uvloop and is a
+:class:`minibus.errors.UserError` where it is missing, as is any other value. The choice
+is made per process, each time :func:`run` is called; children inherit the variable.
 """
 
 from __future__ import annotations

@@ -1,26 +1,13 @@
 """Prometheus metrics of a running robot: ``minibus up --metrics PORT`` (or ``metrics:`` config).
 
 Off by default. When enabled, the supervisor serves ``http://HOST:PORT/metrics``
-(prometheus-client's text format) on ``127.0.0.1`` unless ``metrics.host`` says
-otherwise. What it exports, all read from the bus by the supervisor's own session:
-
-=========================================  =====================================================
-metric                                     from
-=========================================  =====================================================
-``minibus_service_up{service}``            1 while the service's liveliness token is alive, else 0
-``minibus_messages_in_total{service}``     its latest ``Health`` heartbeat (``health/<service>``)
-``minibus_messages_out_total{service}``    (idem; counters restart at 0 when a service restarts,
-``minibus_messages_rejected_total{...}``   which Prometheus' ``rate()`` handles)
-``minibus_messages_dropped_total{...}``
-``minibus_errors_total{service}``
-``minibus_restarts_total{service}``
-``minibus_uptime_seconds{service}``
-``minibus_wellbeing``                      the latest ``homeostasis/state``
-``minibus_deficit{deficit}``
-``minibus_step``                           the step of that state
-``minibus_step_phase_seconds{phase}``      histogram of the clock's wall time per phase of a step
-                                           (tick sent → every stepped service acknowledged)
-=========================================  =====================================================
+(prometheus-client's text format, ``127.0.0.1`` unless ``metrics.host`` says otherwise),
+read from the bus by the supervisor's own session: per service (``service`` label)
+``minibus_service_up`` (its liveliness token) and the counters of its latest ``Health``
+heartbeat (``minibus_messages_{in,out,rejected,dropped}_total``, ``minibus_errors_total``,
+``minibus_restarts_total``, ``minibus_uptime_seconds``; they restart at 0 with the
+service); for the robot ``minibus_wellbeing``, ``minibus_deficit{deficit}``,
+``minibus_step`` and the histogram ``minibus_step_phase_seconds{phase}``.
 
 :class:`MetricsState` is the pure part (what was heard, rendered as metric families);
 :class:`MetricsServer` binds the HTTP port (a taken port is a one-line error) and

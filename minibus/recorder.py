@@ -1,24 +1,18 @@
 """The recorder: every message of a robot's bus into an MCAP file, never slowing the robot.
 
-It runs in its own process (``minibus record``, or the child ``minibus up --record``
-starts), on a client session of its own. Its one subscriber (``mini/<robot>/**``) is a
-Zenoh channel drained by a reader thread (:class:`minibus.stream.ChannelReader`: Zenoh's
-receiving thread never takes the GIL, the reader takes it once per batch), which appends
-the samples to a queue in arrival order (one subscriber, one channel: the order across
-keys that the step of every message rests on is Zenoh's arrival order, as before); a
-writer thread takes them in batches (every 50 ms) and encodes the file (:class:`minibus.recording.RecordingWriter`). The recorder never
-validates nor decodes a payload, apart from the clock's ticks (to know the step), so
-the robot's publishers are never held back by it. If the writer ever fell
-``max_pending`` samples behind, newer samples would be dropped and counted (shown in the
-progress line and in the file's end metadata) rather than memory growing; so would
-samples beyond ``max_bytes`` of queued payload, and a payload over ``max_payload`` (the
-robot's ``trust.max_payload``: every service refuses it too) is counted and never copied
-out of Zenoh. Samples the ``--topics``/``--exclude`` selection leaves out are dropped as
-they are taken (ticks excepted: they carry the step), so they take no room either.
+Runs in its own process (``minibus record``, or the child ``minibus up --record`` starts)
+on a client session of its own, with one stream subscriber on ``mini/<robot>/**``
+(:class:`minibus.bus.stream.ChannelReader`): arrival order on that one subscriber is the
+order across keys that each message's step rests on. The reader queues raw samples; a
+writer thread takes them every 50 ms and encodes the file
+(:class:`minibus.record.recording.RecordingWriter`). Nothing is validated or decoded but
+the clock's ticks (for the step); keys ``--topics``/``--exclude`` leave out are dropped as
+they are taken (ticks are kept).
 
-Stop: SIGINT/SIGTERM (or ``stop``) undeclares the subscriber, writes what is queued and
-closes the file with its index. Progress (messages, step, size) goes to stderr when it
-is a terminal or ``progress=True``.
+Bounded: beyond ``max_pending`` samples or ``max_bytes`` of queued payload, newer samples
+are dropped and counted (in the progress line and the file's end metadata), and a payload
+over ``max_payload`` (``trust.max_payload``) is counted and never copied. SIGINT/SIGTERM
+(or ``stop``) undeclares the subscriber, writes what is queued and closes the file.
 """
 
 from __future__ import annotations

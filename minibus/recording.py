@@ -1,24 +1,18 @@
 """MCAP recordings of a robot's bus: the file format, written and read in one place.
 
-No bus import: :mod:`minibus.recorder` feeds a :class:`RecordingWriter` from Zenoh, and
-``minibus info``, ``play`` and ``replay`` read files with :func:`open_recording`.
+One MCAP channel per key (topic = the full key), message encoding ``json``, schema
+encoding ``jsonschema`` (the key's pydantic model); ``log_time`` is when the recorder
+received a message, ``publish_time`` the sample's Zenoh timestamp, ``sequence`` the clock
+step of the last tick seen. After the header come a ``minibus`` metadata record
+(:class:`RunInfo`: robot, schema version, mode, seed, steps, hashes) and the attachments
+``config.json`` and ``model.npz`` (when the robot started from one). A chunk is closed at
+least every ``flush_every`` s: after ``kill -9`` the rest is read with ``recover=True``.
 
-The file
-    One MCAP channel per key (topic = the full key, ``mini/<robot>/...``), message
-    encoding ``json``, schema encoding ``jsonschema`` with the JSON Schema of the key's
-    pydantic model (so Foxglove shows fields by name). A message's ``log_time`` is when
-    the recorder received it, ``publish_time`` the Zenoh timestamp of the sample (the
-    receive time when the sample has none), and ``sequence`` the clock step the recorder
-    had last seen a tick of. Right after the header come a ``minibus`` metadata record
-    (:class:`RunInfo`: robot, schema version, mode, seed, steps, hashes) and the
-    attachments ``config.json`` (the robot's whole config) and, when the robot started
-    from one, ``model.npz``, so a file killed mid-run still says what produced it. The
-    writer closes a chunk at least every ``flush_every`` seconds: after ``kill -9`` every
-    chunk but the last one is complete and can be read with ``recover=True``.
-
-Which model a key carries comes from the table in :mod:`minibus.keys`' docstring (the
-one list of keys and their messages) and the classes of :mod:`minibus.schemas`: see
-:func:`key_models`.
+Which model a key carries: :func:`key_models`, from the table of
+:mod:`minibus.bus.keys`' docstring and the classes of :mod:`minibus.bus.schemas`. No bus
+import: :mod:`minibus.record.recorder` feeds a :class:`RecordingWriter`; ``minibus info``,
+``play`` and ``replay`` read with :func:`open_recording`. A file that cannot be written,
+or read as a minibus recording, is a :class:`minibus.errors.UserError`.
 """
 
 from __future__ import annotations

@@ -1,28 +1,18 @@
 """Proven replay: what a recording's inputs were, and whether a re-run reproduces it.
 
-No bus here. ``minibus replay FILE --verify`` (:mod:`minibus.cli.replay`) runs the robot
-of the recording's own config lock-stepped, with the services that bring the world in
-(:data:`INPUT_SERVICES`: the simulated user, the sensor services, the user profiles)
-replaced by one service (:class:`services.replay.ReplayInputs`) that publishes, in the
-SENSE phase of each step, what the recording says came in for that step
-(:func:`plan_inputs`); then it compares every decision, dopamine and homeostasis
-message step by step (:func:`compare`).
+``minibus replay FILE --verify`` runs the recording's robot lock-stepped with the services
+that bring the world in (:data:`INPUT_SERVICES`) replaced by one
+(:class:`services.replay.ReplayInputs`) that publishes, in each step's SENSE phase, the
+inputs :func:`plan_inputs` finds for that step; :func:`compare` then checks every
+decision, dopamine and homeostasis message step by step.
 
-Inputs
-    ``sensor/<kind>`` readings, ``user/profile``, ``stimulus/<name>`` injected from
-    outside (source other than perception) and ``feedback`` injected from outside (one
-    a touch reading does not account for: perception turns every touch into one
-    feedback, which the re-run makes again). An input belongs to the step whose phase
-    consumes it after it arrived: perception reads readings and stimuli in PERCEIVE,
-    the dopamine engine feedback and profiles in VALUE (docs/runtime.md); one that came
-    after that phase of step ``n`` (between steps, in real time) belongs to ``n + 1``.
-    The step and phase are those of the last tick recorded before it.
-
-What a lock-stepped re-run cannot reproduce
-    In real time a stimulus makes the dopamine engine publish a *preview* motivation at
-    once and the arbiter may decide on it between steps (``Decision.preview``). Previews
-    are left out of the comparison and counted; a preview that started an action
-    between steps changes what follows, and the comparison then shows where.
+Inputs are ``sensor/<kind>`` readings, ``user/profile``, and ``stimulus/<name>`` and
+``feedback`` injected from outside (not made by perception). An input belongs to the step
+whose consuming phase came after it (perception reads in PERCEIVE, the dopamine engine in
+VALUE); one that came after that phase of step ``n`` belongs to ``n + 1``. A lock-stepped
+re-run cannot reproduce real-time previews (``Decision.preview``): they are left out of the
+comparison and counted; one that started an action between steps changes what follows,
+and the comparison shows where. No bus here.
 """
 
 from __future__ import annotations

@@ -1,46 +1,18 @@
 """Who may join the robot's bus and what each may do there: ``minibus security init DIR``.
 
-A *security directory* holds one identity per service of a robot config (its name), plus
-``router`` (the router's own TLS certificate), ``supervisor`` (the clock and the run's
-summary, in ``minibus up``) and ``operator`` (a person's CLI: ``minibus pub``, ``echo``,
-``list`` with ``--security DIR``), and the router's access control derived from what
-every service declares (:meth:`minibus.service.Service.topics`):
+A *security directory* holds one identity per service of a robot config, plus ``router``,
+``supervisor`` (the clock and the run summary) and ``operator`` (a person's CLI), and the
+router's access control, derived from what every service declares
+(:meth:`minibus.service.Service.topics`): a service puts only on the keys it publishes and
+reads only those it subscribes to; the supervisor puts ticks and reads everything; the
+operator reads everything and puts only ``stimulus/*``, ``feedback``, ``sensor/*`` and
+``mock/*``. Authentication is ``mtls`` (a CA, EC P-256, signs one certificate per
+identity; ``tls/`` endpoints) or ``usrpwd`` (Zenoh's user/password, plain ``tcp/``).
 
-- a service may put only on the keys it publishes (its ``publications()``, its own
-  ``health/<name>`` and ``clock/ack/<name>``), declare subscribers only on the keys it
-  reads, answer queries only on its ``health/<name>`` and hold only its ``alive/<name>``
-  token; the router delivers a key to it only if it reads that key;
-- the supervisor may put ticks (``clock/tick/*``) and the clock's health, and reads
-  everything of the robot;
-- the operator reads everything of the robot and may put only what a person injects:
-  ``stimulus/*``, ``feedback``, ``sensor/*`` and ``mock/*`` (what a person shows, does or
-  tells the robot's sensors); never ticks, acknowledgements, motivations, decisions,
-  commands, homeostasis, dopamine, expressions or actuator commands.
-
-Two ways to authenticate (``auth`` in ``security.json``):
-
-``mtls`` (default)
-    A certificate authority (EC P-256) signs one certificate per identity (common name =
-    the identity). The router listens on ``tls/`` with mutual TLS: a session without a
-    certificate, or with one of another CA, is refused at the handshake; the ACL's
-    subjects are ``cert_common_names``. Traffic is encrypted.
-``usrpwd``
-    Zenoh's user/password authentication (``transport/auth/usrpwd``): one random
-    password per identity, the router's dictionary in ``router-passwords.txt``; the ACL's
-    subjects are ``usernames``. Lighter (plain ``tcp/``, nothing to renew), but the
-    traffic is not encrypted: for a robot on one host or a trusted network.
-
-Files (``DIR/``): ``security.json`` (what was made), ``acl.json5`` (the router's
-``access_control`` section), ``router.json5`` (a complete ``zenohd`` configuration: TLS
-or the password dictionary, and the ACL), ``ca.pem`` and ``ca-key.pem``,
-``certs/<identity>.pem`` and ``certs/<identity>-key.pem`` (``mtls``), or
-``passwords/<identity>`` and ``router-passwords.txt`` (``usrpwd``). Private keys and
-passwords are written ``0600``; keep ``ca-key.pem`` off the robot once the certificates
-are made (``security init`` needs it only to add identities).
-
-A process hosting a group of services opens one session per service when security is
-on, each presenting that service's identity (see :func:`minibus.runner.serve_all`), so
-the rights of a service never depend on the group it runs in.
+:func:`init` writes ``security.json``, ``acl.json5``, ``router.json5`` (a ``zenohd``
+config), the CA, and per identity a certificate and key or a password (secrets ``0600``);
+run again, it keeps the CA and identities and adds what is missing. :func:`check` loads
+a directory for a config, or raises a ``ConfigError`` naming what to re-run (docs/security.md).
 """
 
 from __future__ import annotations

@@ -1,41 +1,18 @@
 """Stream subscriptions: a Zenoh channel, read by a thread of its own, handed to the loop in batches.
 
-A subscription of :class:`minibus.bus.Bus` normally runs its Zenoh callback inline on
-Zenoh's receiving thread (``Callback(indirect=False)``): that keeps the order of samples
-*across* the bus's subscriptions, which the lock-stepped clock relies on, but the
-receiving thread takes the GIL once per sample and, under a flood, ping-pongs it with
-the loop's thread (measured: 26-31 k samples/s through a router on 2 cores; 95-147 k
-since that thread keeps its Python thread state, :mod:`minibus.threadstate`).
+``Bus.subscribe(..., stream=True)`` declares its Zenoh subscriber on a bounded
+``zenoh.handlers.FifoChannel`` that Zenoh's thread fills without the GIL. A
+:class:`ChannelReader` thread drains it and hands each batch to the loop with one
+``call_soon_threadsafe`` (:class:`HandOver`); the loop then validates every message as for
+any subscription. The subscription's own samples keep their order, but not their order
+against the bus's other subscriptions: right for a bus with one subscription
+(``minibus echo``, the recorder), never for a service, whose phases rely on the order of
+ticks, acknowledgements and commands (those use the bus's inline callbacks).
 
-A *stream* subscription (``Bus.subscribe(..., stream=True)``) instead declares its Zenoh
-subscriber with a bounded ``zenoh.handlers.FifoChannel``, which Zenoh's thread fills
-without the GIL. One :class:`ChannelReader` thread per subscription blocks in ``recv()``
-(the GIL released), drains what else is there with ``try_recv()``, and hands the whole
-batch over with one ``loop.call_soon_threadsafe`` (:class:`HandOver`); the loop then
-validates each message exactly as for any subscription. The subscription's own samples
-keep their order (one channel, one reader, one hand-over queue); their order against the
-bus's *other* subscriptions is not kept. That is the right choice for a bus whose only
-subscription is one key expression (``minibus echo``) and for high-rate streams; never
-for a service whose phases rely on the order of ticks, acknowledgements and commands.
-
-Bounded everywhere: Zenoh's channel holds :data:`CHANNEL` samples, and a full channel
-would block the session's receiving thread (every subscription of the session), so the
-reader never waits for the loop: it keeps the channel drained into the hand-over, where
-the subscription's policy applies at once (``fifo``: what the subscription already holds
-plus what waits here never exceeds ``maxsize``, newer samples beyond are dropped and
-counted, and so is each one beyond :data:`MAX_BYTES` of payload waiting (one always fits an
-empty hand-over); ``latest``: only
-the newest waits). The loop takes at most :data:`TURN` samples
-a turn, then lets the loop run (signals, timers, other subscriptions).
-
-What zenoh-python does on undeclare (``src/handlers.rs``, ``src/pubsub.rs``, 1.10):
-undeclaring the subscriber drops the channel's sender; ``recv()`` then returns what is
-still buffered and raises ``ZError`` ("channel is empty and closed"), as does
-``try_recv()`` (it returns ``None`` only while the channel is open and empty). The reader
-blocks in the *handler's* ``recv()`` (``subscriber.handler``), never the subscriber's:
-``Subscriber.recv`` holds a borrow of the subscriber while it waits, and ``undeclare``
-from another thread would then fail with ``RuntimeError: Already borrowed`` and the
-thread would never end. Closing the session ends the channel the same way.
+Bounded: the channel holds :data:`CHANNEL` samples and is kept drained (a full channel
+would block the session's receiving thread); the policy applies in the hand-over
+(``fifo``: at most ``maxsize`` samples and :data:`MAX_BYTES` of payload wait, newer ones
+are dropped and counted; ``latest``: the newest only); the loop takes :data:`TURN` a turn.
 """
 
 from __future__ import annotations
@@ -135,6 +112,15 @@ class ChannelReader:
     undeclares the subscriber and joins the thread (bounded). The thread never raises: an
     unexpected error is logged (``stream_reader_failed``), kept in :attr:`error`, and
     ends it, undeclaring the subscriber (a channel left undrained would block Zenoh).
+
+    What zenoh-python does on undeclare (``src/handlers.rs``, ``src/pubsub.rs``, 1.10):
+    undeclaring the subscriber drops the channel's sender; ``recv()`` then returns what is
+    still buffered and raises ``ZError`` ("channel is empty and closed"), as does
+    ``try_recv()`` (``None`` only while the channel is open and empty). So the thread
+    blocks in the *handler's* ``recv()`` (``subscriber.handler``), never the subscriber's:
+    ``Subscriber.recv`` holds a borrow of the subscriber while it waits, and ``undeclare``
+    from another thread would then fail with ``RuntimeError: Already borrowed`` and the
+    thread would never end. Closing the session ends the channel the same way.
     """
 
     def __init__(self, session: zenoh.Session, key: str, convert: Callable[[Any], Any],
@@ -145,7 +131,7 @@ class ChannelReader:
         self._lock = threading.Lock()
         kwargs = {} if allowed_origin is None else {"allowed_origin": allowed_origin}
         self._sub = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity), **kwargs)
-        self._handler = self._sub.handler  # read this, not the subscriber (see the module docstring)
+        self._handler = self._sub.handler  # read this, not the subscriber (see the class docstring)
         self._batch = capacity
         self._thread = threading.Thread(target=self._run, name=f"{name}-reader", daemon=True)
         self._thread.start()

@@ -1,40 +1,18 @@
 """The supervisor behind ``minibus up``: the embedded router, the clock and the children.
 
-Policy (one-for-one, from the ``supervisor:`` config section): every enabled service
-runs in its own child process, started with the ``spawn`` method so no Zenoh session
-crosses a ``fork``. A child that dies is restarted after ``backoff_initial * 2**k``
-seconds (capped at ``backoff_max``); a child that dies more than ``max_restarts`` times
-within ``window`` seconds makes the supervisor stop everything and exit 1, unless its
-group is listed in ``isolate`` (default: ``devices``): then that group alone is given up
-(state ``failed``), the clock stops waiting for its services, and the robot runs on
-*degraded*, saying so. A child that
-exits with status 2 (a configuration or other user error) is not restarted: the
-supervisor stops and exits 2. Any other exit it was not asked for, status 0 included, is
-a crash: a robot's services are meant to run until they are stopped. On SIGINT/SIGTERM
-every child gets SIGTERM, then SIGKILL after ``stop_grace`` seconds, and the supervisor
-exits 0 (1 if a child could not keep its work, e.g. its last checkpoint failed).
-
-Watchdog: the supervisor hears every service's health heartbeat (``health/<name>``,
-every ``health_period`` s). A running child none of whose services has been heard for
-``watchdog`` seconds (after a start: that plus ``clock.startup_timeout``) is hung
-(``kill -STOP``, a stuck loop): it is killed and restarted like a crashed one. Every
-group's state (starting, running, restarting, failed) and the robot's (running,
-degraded) are answered on ``supervisor/<id>`` for ``minibus list``.
-
-Parts: a robot can be split across machines, one supervisor per part (``groups``: the
-groups it runs; ``clock``: whether the clock runs there), joined through one router. The
-clock of the part that has it waits for the stepped services of every part.
-
-The supervisor hosts the embedded Zenoh router (bus mode ``embedded``) and runs the
-clock in its own process, on the router's own session: every tick and acknowledgement
-crosses one TCP link instead of two (its subscriber's callback only hands samples over;
-its puts go through its bus's sender thread, so a stalled child never freezes the
-supervisor). Its own bus (health, ``minibus list``, the run's summary) is on a client
-session: a callback on the router's session runs on the thread that routes, and the
-summary's would sit on the stimulus -> decision path (measured: the command -> decision
-hop 0.21 ms instead of 0.13). With ``bus.security`` the clock is on that client session
-too, the identity the router's access control is written for. In simulation mode the
-run ends when the clock has done its steps.
+Every enabled group runs in a child process (``spawn``, so no Zenoh session crosses a
+``fork``), restarted one-for-one after ``backoff_initial * 2**k`` s (capped at
+``backoff_max``). More than ``max_restarts`` deaths within ``window`` s stop the robot
+(exit 1), unless the group is in ``isolate`` (default ``devices``): that group is given up
+and the robot runs on *degraded*. A child exiting with status 2 (a user error) stops the
+supervisor with exit 2; any other unrequested exit is a crash. A child none of whose
+services sent a heartbeat for ``watchdog`` s is hung: killed and restarted. SIGINT/SIGTERM
+sends every child SIGTERM, then SIGKILL after ``stop_grace`` s; exit 0, or 1 if a child
+could not keep its work. The embedded router (bus mode ``embedded``) runs here, and the
+clock on the router's own session (with ``bus.security``, on the supervisor's client
+session, the identity the ACL names); the supervisor's own bus (health, the run summary)
+is a client session, off the routing thread. Group and robot states are answered on
+``supervisor/<id>``; a robot split across machines has one supervisor per part.
 """
 
 from __future__ import annotations

@@ -1,24 +1,16 @@
 """Keep the Python thread state of a Zenoh thread that runs callbacks inline.
 
-An inline callback (``zenoh.handlers.Callback(indirect=False)``, what keeps the order of
-samples across subscriptions, :func:`minibus.bus._inline`) runs on one of Zenoh's own
-threads, which Python does not know. zenoh-python enters Python there with
-``PyGILState_Ensure`` and leaves with ``PyGILState_Release``; for a thread without a
-thread state of its own, that creates a ``PyThreadState`` on every call and destroys it
-after. Measured (``benchmarks/ordered.py``, a raw flood through a router), that is most of
-the cost of an inline callback: a callback that only counts took 0.15x the throughput of
-zenoh-python's default callback (which runs on a Python thread), and 0.97x once the
-thread's state was kept; an ordered minibus subscription went from 35k to 147k messages/s.
+An inline callback (``zenoh.handlers.Callback(indirect=False)``, which keeps the order of
+samples across subscriptions) runs on a Zenoh thread Python does not know; zenoh-python
+enters Python there with ``PyGILState_Ensure``/``Release``, which creates and destroys a
+``PyThreadState`` on every call, most of such a callback's cost. :func:`kept` wraps a
+callback so that on its first call on a thread it calls ``PyGILState_Ensure`` once more
+and never releases it: the thread state outlives each call, while the GIL is still
+released after each (what cffi does for callbacks from foreign threads).
 
-:func:`kept` wraps a callback so that, the first time it runs on a thread, it calls
-``PyGILState_Ensure`` once more and never releases it: the thread state then outlives
-each call, and the calls after that only take and give back the GIL (the GIL is still
-released after each call: the outer ``PyGILState_Release`` releases it). This is what
-cffi does for callbacks from threads that Python did not start. Costs: one thread state
-per Zenoh thread that ever ran a callback, kept until that thread ends (Zenoh's runtime
-threads live as long as the process); ``threading.local`` values set in a callback now
-persist across the calls on that thread (they did not before). Where ``ctypes.pythonapi``
-is missing, callbacks run as they are.
+Costs: one thread state per Zenoh thread that ever ran a callback, kept until the thread
+ends; ``threading.local`` values set in a callback persist across calls on that thread.
+Where ``ctypes.pythonapi`` is missing, callbacks run as they are.
 """
 
 from __future__ import annotations

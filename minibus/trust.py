@@ -1,20 +1,15 @@
 """Bounded trust: what makes a valid message *plausible* (the ``trust:`` config section).
 
-A message that parses can still be a lie: a step number far in the future, a reward of
-1.7e308, ten megabytes of JSON, five thousand touches a second. This module holds the
-bounds and the pure checks; the bus layer applies them at the edge (:mod:`minibus.bus`)
-and the services apply the rate limits where they consume a stream. Every violation is a
-*reject*: counted in the service's ``rejected`` counter (``minibus list``) and logged,
-never a state change.
+A message that parses can still be a lie: a step far in the future, a reward of 1.7e308,
+ten megabytes of JSON, five thousand touches a second. :class:`TrustSettings` holds the
+bounds; :func:`check` (and :func:`guard`, the same checks looked up once per class) says
+whether one decoded message is plausible against the service's clock step: ``None``, or
+the reason; :class:`RateLimiter` keeps token buckets per source over a time the caller
+supplies (simulated time in simulation, so a seeded run stays deterministic).
 
-- :class:`TrustSettings`: the bounds (``trust:`` in ``config/robot.yaml``).
-- :func:`check`: the plausibility of one decoded message against the service's current
-  clock step: ``None`` when plausible, else the reason.
-- :class:`RateLimiter`: token buckets per source, over a time the caller supplies (the
-  simulated time of the step in simulation, so a seeded run stays deterministic; wall
-  time in real time).
-
-No bus import: plain functions and small classes, tested with numbers.
+The bus applies the checks at the edge (:mod:`minibus.bus`), the services the rate limits
+where they consume a stream. Every violation is a *reject*: counted in the service's
+``rejected`` counter and logged, never a state change. No bus import.
 """
 
 from __future__ import annotations
