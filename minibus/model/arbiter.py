@@ -1,32 +1,13 @@
 """Action selection (docs/model.md §7): candidates, motivation, hysteresis, seeded exploration.
 
-Inputs per action (order of ``config.processes``): the motivation intensity ``M_a``
-(:meth:`minibus.model.dopamine.DopamineEngine.motivation`), the candidate mask
-(:func:`candidates`: stimulus perceived and the action's own deficit active, or with
-``arbiter.candidates: any_deficit`` at least one active deficit), the deficit the action
-reduces, and the channels that never paid out (``untried``).
-
-Rules, in order:
-
-* Hysteresis: a running action keeps the floor while its stimulus is perceived and its
-  deficit is above 0, unless another candidate's ``M`` beats it by ``margin``.
-* Greedy: otherwise the candidate with the highest ``M > 0`` wins, ties going to the
-  larger deficit; with none above 0 the robot idles.
-* Exploration (only when choosing a new action): ``epsilon`` - with probability ε a
-  uniform pick among the candidates that are untried or have ``M >= 0`` (a learned
-  negative value is never explored); ``softmax`` - a pick among those candidates and
-  "idle" (score 0) with probabilities ∝ exp(M / temperature).
-
-Public API::
-
-    candidates(config, deficits, perceived) -> (A,) bool   # the configured candidate rule
-    arb = Arbiter(config.arbiter)
-    arb.decide(motivation, candidates, deficits, running=None, rng=None,
-               untried=None, perceived=None, explore=True) -> action index | None
-    choose_batch(M, candidates, deficits, untried, rng, kind, epsilon, temperature)
-        -> (B,) int array, -1 for idle       # vectorised free choice, used in training
-
-Every random draw comes from the ``numpy.random.Generator`` passed in.
+Input per action (order of ``config.processes``): its motivation ``M_a``
+(:meth:`minibus.model.dopamine.DopamineEngine.motivation`), whether it is a candidate
+(:func:`candidates`, the configured rule), its deficit and whether its channel never paid
+out. :meth:`Arbiter.decide` returns the index of the action to run, or ``None`` to idle:
+hysteresis first, then the greedy choice, then ε-greedy or softmax exploration (the
+rules in :class:`Arbiter`'s docstring); :func:`choose_batch` is the vectorised free
+choice used in training. Every random draw comes from the ``numpy.random.Generator``
+passed in. No bus.
 """
 
 from __future__ import annotations
@@ -97,7 +78,36 @@ def choose_batch(
 
 
 class Arbiter:
-    """Chooses the action to run, or None to idle (see module docstring)."""
+    """Chooses the action to run, or None to idle.
+
+    Inputs per action (order of ``config.processes``): the motivation intensity ``M_a``
+    (:meth:`minibus.model.dopamine.DopamineEngine.motivation`), the candidate mask
+    (:func:`candidates`: stimulus perceived and the action's own deficit active, or with
+    ``arbiter.candidates: any_deficit`` at least one active deficit), the deficit the action
+    reduces, and the channels that never paid out (``untried``).
+
+    Rules, in order:
+
+    * Hysteresis: a running action keeps the floor while its stimulus is perceived and its
+      deficit is above 0, unless another candidate's ``M`` beats it by ``margin``.
+    * Greedy: otherwise the candidate with the highest ``M > 0`` wins, ties going to the
+      larger deficit; with none above 0 the robot idles.
+    * Exploration (only when choosing a new action): ``epsilon`` - with probability ε a
+      uniform pick among the candidates that are untried or have ``M >= 0`` (a learned
+      negative value is never explored); ``softmax`` - a pick among those candidates and
+      "idle" (score 0) with probabilities ∝ exp(M / temperature).
+
+    Public API::
+
+        candidates(config, deficits, perceived) -> (A,) bool   # the configured candidate rule
+        arb = Arbiter(config.arbiter)
+        arb.decide(motivation, candidates, deficits, running=None, rng=None,
+                   untried=None, perceived=None, explore=True) -> action index | None
+        choose_batch(M, candidates, deficits, untried, rng, kind, epsilon, temperature)
+            -> (B,) int array, -1 for idle       # vectorised free choice, used in training
+
+    Every random draw comes from the ``numpy.random.Generator`` passed in.
+    """
 
     def __init__(self, params: ArbiterParams):
         self.params = params

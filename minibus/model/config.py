@@ -1,35 +1,18 @@
 """The model's configuration: loading, overrides and validation.
 
-The robot's whole configuration is one YAML file (``config/robot.yaml``). This module owns
-its model sections and ignores every other top-level key (``robot_id``, ``bus``,
-``services``, ``adapters``, ... belong to the runtime):
+Input: ``config/robot.yaml`` (or another file) and overrides ``SECTION.KEY=VALUE`` (the
+value parsed as a YAML scalar; inside ``processes`` the second part names a process or
+its index: ``processes.feeding.rate=-0.7``). This module owns the model sections and
+ignores every other top-level key: ``processes`` (:class:`ProcessSpec`, one stimulus,
+action and deficit each, docs/model.md §1), ``homeostasis`` (:class:`HomeostasisParams`),
+``dopamine`` (:class:`DopamineParams`, §3-6), ``arbiter`` (:class:`ArbiterParams`, §7)
+and ``users`` (:class:`UsersParams`).
 
-``processes``
-    list of :class:`ProcessSpec` (docs/model.md §1). Process ``i`` has one stimulus and one
-    action; the action reduces that process's deficit. Adding a process is a list entry.
-``homeostasis``
-    :class:`HomeostasisParams` (dt, activation threshold, initial deficit).
-``dopamine``
-    :class:`DopamineParams` (docs/model.md §3-6).
-``arbiter``
-    :class:`ArbiterParams` (docs/model.md §7).
-``users``
-    :class:`UsersParams` (default preference β).
-
-Unknown keys inside these sections are refused with a :class:`~minibus.errors.ConfigError`
-that names the key. Overrides are strings ``SECTION.KEY=VALUE`` (the value is parsed as a
-YAML scalar); inside ``processes`` the second part names a process (or its index), as in
-``processes.feeding.rate=-0.7``.
-
-Public API::
-
-    load_model_config(path=None, overrides=()) -> ModelConfig
-    load_yaml(path) -> dict
-    parse_override("dopamine.tau=25") -> Override
-    apply_overrides(raw: dict, overrides, sections=None) -> dict   # returns a new dict
-    split_overrides(overrides, sections) -> (mine, others)
-    ModelConfig.from_mapping(raw, source="...") -> ModelConfig
-    DEFAULT_CONFIG_PATH, REPO_ROOT
+Output: a :class:`ModelConfig` (:func:`load_model_config`,
+:meth:`ModelConfig.from_mapping`); :func:`apply_overrides` returns a new dict and
+:func:`split_overrides` separates this module's overrides from others'. Failure: an
+unknown key inside these sections, or an invalid value, is a
+:class:`~minibus.errors.ConfigError` naming the key.
 """
 
 from __future__ import annotations

@@ -1,77 +1,16 @@
 """The dopamine engine (docs/model.md §2-6; paper Eq. 4-11). Pure numpy, no bus, no global RNG.
 
-Channels and slots
-------------------
-A *channel* is a (situation, action) pair; situation ``S`` is the bit set of active
-deficits (bit ``i`` for process ``i``), so there are ``2**n * A`` channels. Their gain
-vectors live in one array ``w`` of shape ``(2**n, A, K)``, with the delay statistics
-``delay_mean``/``delay_count`` of shape ``(2**n, A)``. Those arrays are the learned
-knowledge (what :mod:`minibus.model.persistence` saves).
-
-The running state (``v``, ``δvr``, trace ``e``, pleasure ``p``, ``V(t-1)``, ``φ``, ``Δ``)
-lives in *slots*, not in channels: the engine has one slot per action. A stimulus onset
-binds its action's slot to the channel of the current situation and starts a trace; the
-slot keeps a working copy of that channel's ``w`` and writes it back after every step.
-A step therefore costs O(A·K) whatever the number of situations: the 2**n channels are
-never swept (this removes the paper's computational-cost limitation). When a slot is bound
-to a different channel its running state restarts at zero (a channel idle since its last
-trace has, up to a vanishing tail, no running state).
-
-One step (time ``t``, ``dt`` seconds), per slot, in this order:
-
-1. close: while a trace is live and unrewarded, ``Δ = t − ST``; the first step with a
-   non-zero reward ``r`` sets ``RT = t`` (``Δ`` then stays ``RT − ST``) and records the
-   delay in the channel's running mean. A trace whose age reached the horizon stops;
-   with ``trace_end: reward`` a trace whose action ended (``ended``) stops too, with
-   ``trace_end: horizon`` (default) only one abandoned before any reward does. From the
-   step a trace stops, ``x = 0``. With ``reward_closes_microstate`` the first reward
-   starts a new microstate (the one after that of the step before the reward), and the
-   microstate it closes enters the trace as a whole one (``closed_microstate_trace``).
-2. onsets: a rising edge of a stimulus binds its action's slot to channel (S(t), a),
-   with ``φ`` from the reward memory (the stimulus of the last reward, for
-   ``memory_window`` seconds: same stimulus → ``phi_congruent``, another →
-   ``phi_inconsistent``, none → 1).
-3. advance (:func:`advance`)::
-
-       x(t)   one-hot at k = floor((t − ST)/micro_t) while the trace is live, else 0
-              (with reward_closes_microstate, k = k(RT−1) + 1 + floor((t − RT)/micro_t)
-              from the first reward RT on)
-       V(t)   = w · x(t)
-       v     += dt/τ (V − v)
-       ε      = r + V(t) − V(t−1)           V(t−1) kept as state (pre-update readout)
-       δvr   += dt/τδ (ε − δvr)
-       e      = λs e + g x(t−1)       λs = λ^(dt/micro_t) (trace_decay: microstate) or λ;
-                                      g = 1 (trace_input: unit) or dt/τδ
-       w     += αv δvr e                     (only when learning is on)
-       p      = p + s·β·Σ Δd γ   if this step reduced a deficit, else max(0, p − k)
-       δreg   = (δvr + p) · η^Δ · φ
-
-Rewards: ``r`` of action ``a`` is ``Δd_a · γ_a`` with ``γ = 1 + d/vmax`` (``d`` the
-deficit before the step) plus the signed external reward (a caress ``+c``, a hit ``−h``).
-
-Public API::
-
-    eng = DopamineEngine(config, learning=True)
-    tel = eng.step(perceived, deficits, reduction=None, external=None, beta=None, ended=None)
-        perceived  bool (A,)    stimulus i perceived now (order of config.processes)
-        deficits   float (n,)   deficits at the start of the step (situation and γ)
-        reduction  float (n,)   Δd_i achieved by the actions this step (>= 0)
-        external   float (A,)   signed external reward per action this step
-        beta       float or (A,) user preference per stimulus (default users.default_beta)
-        ended      bool (A,)    action episode over (reward delivered / abandoned); by
-                                default none (trace_end: reward - the rewarded step)
-    tel: Telemetry  arrays per action: dreg, v, V, dvr, p, phi, discount, live,
-                    candidate, motivation, untried; tel.as_dict() -> {action: {...}}
-    eng.motivation(deficits, perceived) -> (M, candidates, untried)   # docs/model.md §7
-        candidates: stimulus perceived and the action's own deficit active
-        (arbiter.candidates: own_deficit) or any deficit active (any_deficit)
-    eng.anticipation(deficits) -> M per action if its stimulus appeared now
-    eng.learning = False              # frozen inference / test rounds
-    eng.reset_episode()               # clear running state and time, keep w and delays
-    eng.w, eng.delay_mean, eng.delay_count   # learned arrays; eng.set_knowledge(...)
-
-The vectorised kernel (:class:`SlotState`, :func:`close_traces`, :func:`open_traces`,
-:func:`advance`) is shared with batch training (``minibus.experiments.selection``).
+:class:`DopamineEngine` holds the learned knowledge (one gain vector per (situation,
+action) channel, ``w`` of shape ``(2**n, A, K)``, and the delay statistics) and the
+running state of one slot per action. Each :meth:`DopamineEngine.step` takes what is
+perceived, the deficits, the reductions the actions achieved and the external rewards of
+one step, and returns a :class:`Telemetry` per action (δreg, value, expected reward,
+pleasure, φ, discount, motivation, ...); :meth:`DopamineEngine.motivation` gives the
+arbiter's inputs. The order of the step's updates and the equations are in the class
+docstring. The vectorised kernel (:class:`SlotState`, :func:`close_traces`,
+:func:`open_traces`, :func:`advance`) is shared with batch training
+(:mod:`minibus.experiments.selection`). Inputs of the wrong
+shape raise ``ValueError``.
 """
 
 from __future__ import annotations
@@ -286,7 +225,81 @@ class Telemetry:
 
 
 class DopamineEngine:
-    """The robot's dopamine model, driven one step at a time (see module docstring)."""
+    """The robot's dopamine model, driven one step at a time.
+
+    Channels and slots
+    ------------------
+    A *channel* is a (situation, action) pair; situation ``S`` is the bit set of active
+    deficits (bit ``i`` for process ``i``), so there are ``2**n * A`` channels. Their gain
+    vectors live in one array ``w`` of shape ``(2**n, A, K)``, with the delay statistics
+    ``delay_mean``/``delay_count`` of shape ``(2**n, A)``. Those arrays are the learned
+    knowledge (what :mod:`minibus.model.persistence` saves).
+
+    The running state (``v``, ``δvr``, trace ``e``, pleasure ``p``, ``V(t-1)``, ``φ``, ``Δ``)
+    lives in *slots*, not in channels: the engine has one slot per action. A stimulus onset
+    binds its action's slot to the channel of the current situation and starts a trace; the
+    slot keeps a working copy of that channel's ``w`` and writes it back after every step.
+    A step therefore costs O(A·K) whatever the number of situations: the 2**n channels are
+    never swept (this removes the paper's computational-cost limitation). When a slot is bound
+    to a different channel its running state restarts at zero (a channel idle since its last
+    trace has, up to a vanishing tail, no running state).
+
+    One step (time ``t``, ``dt`` seconds), per slot, in this order:
+
+    1. close: while a trace is live and unrewarded, ``Δ = t − ST``; the first step with a
+       non-zero reward ``r`` sets ``RT = t`` (``Δ`` then stays ``RT − ST``) and records the
+       delay in the channel's running mean. A trace whose age reached the horizon stops;
+       with ``trace_end: reward`` a trace whose action ended (``ended``) stops too, with
+       ``trace_end: horizon`` (default) only one abandoned before any reward does. From the
+       step a trace stops, ``x = 0``. With ``reward_closes_microstate`` the first reward
+       starts a new microstate (the one after that of the step before the reward), and the
+       microstate it closes enters the trace as a whole one (``closed_microstate_trace``).
+    2. onsets: a rising edge of a stimulus binds its action's slot to channel (S(t), a),
+       with ``φ`` from the reward memory (the stimulus of the last reward, for
+       ``memory_window`` seconds: same stimulus → ``phi_congruent``, another →
+       ``phi_inconsistent``, none → 1).
+    3. advance (:func:`advance`)::
+
+           x(t)   one-hot at k = floor((t − ST)/micro_t) while the trace is live, else 0
+                  (with reward_closes_microstate, k = k(RT−1) + 1 + floor((t − RT)/micro_t)
+                  from the first reward RT on)
+           V(t)   = w · x(t)
+           v     += dt/τ (V − v)
+           ε      = r + V(t) − V(t−1)           V(t−1) kept as state (pre-update readout)
+           δvr   += dt/τδ (ε − δvr)
+           e      = λs e + g x(t−1)       λs = λ^(dt/micro_t) (trace_decay: microstate) or λ;
+                                          g = 1 (trace_input: unit) or dt/τδ
+           w     += αv δvr e                     (only when learning is on)
+           p      = p + s·β·Σ Δd γ   if this step reduced a deficit, else max(0, p − k)
+           δreg   = (δvr + p) · η^Δ · φ
+
+    Rewards: ``r`` of action ``a`` is ``Δd_a · γ_a`` with ``γ = 1 + d/vmax`` (``d`` the
+    deficit before the step) plus the signed external reward (a caress ``+c``, a hit ``−h``).
+
+    Public API::
+
+        eng = DopamineEngine(config, learning=True)
+        tel = eng.step(perceived, deficits, reduction=None, external=None, beta=None, ended=None)
+            perceived  bool (A,)    stimulus i perceived now (order of config.processes)
+            deficits   float (n,)   deficits at the start of the step (situation and γ)
+            reduction  float (n,)   Δd_i achieved by the actions this step (>= 0)
+            external   float (A,)   signed external reward per action this step
+            beta       float or (A,) user preference per stimulus (default users.default_beta)
+            ended      bool (A,)    action episode over (reward delivered / abandoned); by
+                                    default none (trace_end: reward - the rewarded step)
+        tel: Telemetry  arrays per action: dreg, v, V, dvr, p, phi, discount, live,
+                        candidate, motivation, untried; tel.as_dict() -> {action: {...}}
+        eng.motivation(deficits, perceived) -> (M, candidates, untried)   # docs/model.md §7
+            candidates: stimulus perceived and the action's own deficit active
+            (arbiter.candidates: own_deficit) or any deficit active (any_deficit)
+        eng.anticipation(deficits) -> M per action if its stimulus appeared now
+        eng.learning = False              # frozen inference / test rounds
+        eng.reset_episode()               # clear running state and time, keep w and delays
+        eng.w, eng.delay_mean, eng.delay_count   # learned arrays; eng.set_knowledge(...)
+
+    The vectorised kernel (:class:`SlotState`, :func:`close_traces`, :func:`open_traces`,
+    :func:`advance`) is shared with batch training (``minibus.experiments.selection``).
+    """
 
     def __init__(self, config: ModelConfig, learning: bool = True):
         self.config = config

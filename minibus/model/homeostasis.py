@@ -1,24 +1,13 @@
 """Internal processes, deficits and well-being (docs/model.md §1, paper Eq. 1-3).
 
-Pure numpy, no bus. One instance holds the current value ``cv`` of every process in the
-order of ``config.processes``; process ``i`` is reduced by action ``i``.
-
-Public API::
-
-    h = Homeostasis(config)              # every deficit at homeostasis.initial_deficit
-    h.deficits -> np.ndarray (n,)        # d_i = |iv_i - cv_i|, 0..100
-    h.set_deficits(d)                    # array (n,) or {process or deficit name: value}
-    r = h.step(running=None, dt=None, effects=None)
-                                         # running: action index, name, or None;
-                                         # effects: Δd applied per process (n,) instead
-    r.before, r.deficits, r.reduction    # deficits before/after, Δd_i >= 0 from actions
-    h.wellbeing() -> float               # 100 - mean(d)
-    h.active() -> np.ndarray[bool]       # d_i > activation_threshold
-    situation_index(active) -> int       # bit i set when deficit i is active
-
-``step`` applies, for the process of the running action, its effect (deficit floored at 0)
-instead of that process's drift for this step; every other process drifts by
-``rate * dt`` and is clipped to [0, 100].
+Pure numpy, no bus. :class:`Homeostasis` holds the current value of every process in the
+order of ``config.processes``; process ``i`` is reduced by action ``i``. Each
+:meth:`Homeostasis.step` applies, for the process of the running action, its effect
+(deficit floored at 0) instead of that process's drift; every other process drifts by
+``rate * dt``, clipped to [0, 100]. It returns the deficits before and after and the
+reductions Δd the actions achieved. Well-being is ``100 - mean(d)``;
+:func:`situation_index` turns the active deficits into a situation (bit ``i`` for process
+``i``). The API is listed in :class:`Homeostasis`'s docstring.
 """
 
 from __future__ import annotations
@@ -58,7 +47,25 @@ class Homeostasis:
 
     ``config`` is the model config, or any narrowing of it that has its ``processes``,
     ``homeostasis`` params and ``process_names``/``deficit_names``/``action_names``
-    (the homeostasis service's settings)."""
+    (the homeostasis service's settings).
+
+    Public API::
+
+        h = Homeostasis(config)              # every deficit at homeostasis.initial_deficit
+        h.deficits -> np.ndarray (n,)        # d_i = |iv_i - cv_i|, 0..100
+        h.set_deficits(d)                    # array (n,) or {process or deficit name: value}
+        r = h.step(running=None, dt=None, effects=None)
+                                             # running: action index, name, or None;
+                                             # effects: Δd applied per process (n,) instead
+        r.before, r.deficits, r.reduction    # deficits before/after, Δd_i >= 0 from actions
+        h.wellbeing() -> float               # 100 - mean(d)
+        h.active() -> np.ndarray[bool]       # d_i > activation_threshold
+        situation_index(active) -> int       # bit i set when deficit i is active
+
+    ``step`` applies, for the process of the running action, its effect (deficit floored at 0)
+    instead of that process's drift for this step; every other process drifts by
+    ``rate * dt`` and is clipped to [0, 100].
+    """
 
     def __init__(self, config: ModelConfig):
         self.config = config

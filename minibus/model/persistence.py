@@ -2,29 +2,16 @@
 
 The file holds every channel's gain vector ``w`` (``(2**n, A, K)``), the delay statistics,
 the process/deficit/stimulus/action names in model order, the dopamine parameters (JSON)
-and a format version. Nothing is pickled. Saving is atomic: the data goes to a temporary
-file in the same directory, is fsync'ed, and replaces the target with ``os.replace`` (then
-the directory is fsync'ed), so a crash leaves either the old model or the new one.
-
-Rotation: ``save(path, engine, keep=N)`` keeps the previous ``N - 1`` checkpoints as
-``<stem>.1.npz`` (the one before), ``<stem>.2.npz``, ...; the newest is hard-linked into
-``.1`` before it is replaced, so at every moment a good file exists. Weights that are not
-all finite are never saved. :func:`load_latest` reads the newest file that is good and
-says which newer ones it had to skip; :func:`clean_stale` removes the temporary files a
-killed save left behind.
-
-Public API::
-
-    save(path, engine, keep=1) -> Path        # refuses non-finite weights
-    load_latest(path, engine, keep) -> (Path | None, [(Path, reason), ...])
-    clean_stale(path) -> [Path, ...]
-    rotated(path, keep) -> [Path, ...]
-    load(path, config) -> Knowledge          # refuses other robots' files, corrupt files
-    load_into(path, engine) -> Knowledge     # load and install into a DopamineEngine
-    Knowledge(w, delay_mean, delay_count, names, params)
-    FORMAT_VERSION
+and a format version; nothing is pickled. :func:`save` is atomic (a temporary file in the
+same directory, fsync'ed, ``os.replace``, the directory fsync'ed): a crash leaves the old
+model or the new one. ``keep=N`` keeps ``N - 1`` older checkpoints (``<stem>.1.npz``, ...;
+the newest is hard-linked into ``.1`` before it is replaced); weights that are not all
+finite are never saved. :func:`load` refuses another robot's or a corrupt file,
+:func:`load_latest` reads the newest good file and says which it skipped,
+:func:`clean_stale` removes what a killed save left behind.
 
 Every problem with a file is a :class:`minibus.errors.ModelFileError` with one clear line.
+The API is listed in :func:`save`'s docstring.
 """
 
 from __future__ import annotations
@@ -89,7 +76,21 @@ def save(path: str | Path, engine: DopamineEngine, keep: int = 1, durable: bool 
 
     ``durable=False`` skips the ``fsync``s (still atomic against a crash of the process,
     not of the machine): for a temporary state directory that is deleted when its run
-    ends (``minibus up --sim`` without ``--state``), where nothing is meant to outlive it."""
+    ends (``minibus up --sim`` without ``--state``), where nothing is meant to outlive it.
+
+    Public API::
+
+        save(path, engine, keep=1) -> Path        # refuses non-finite weights
+        load_latest(path, engine, keep) -> (Path | None, [(Path, reason), ...])
+        clean_stale(path) -> [Path, ...]
+        rotated(path, keep) -> [Path, ...]
+        load(path, config) -> Knowledge          # refuses other robots' files, corrupt files
+        load_into(path, engine) -> Knowledge     # load and install into a DopamineEngine
+        Knowledge(w, delay_mean, delay_count, names, params)
+        FORMAT_VERSION
+
+    Every problem with a file is a :class:`minibus.errors.ModelFileError` with one clear line.
+    """
     path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
     bad = int((~np.isfinite(engine.w)).sum() + (~np.isfinite(engine.delay_mean)).sum())

@@ -1,24 +1,15 @@
 """Bulk trials: many independent single-trace trials stepped side by side.
 
 The experiments' protocols are made of trials in which one channel sees one stimulus
-onset at ``ST`` and one reward at ``RT``. Channels share no
-weights, so ``B`` trials of ``B`` distinct channels advance together as one batch: every
-step is a handful of numpy operations on ``(B,)`` and ``(B, K)`` arrays. The equations
-and their order are exactly those of :class:`minibus.model.dopamine.DopamineEngine`
-(close, onset, advance; ``x(RT) = 0``; the trace built from ``x(t-1)``); a test checks
-that both give the same numbers.
-
-Quantities that do not feed back into learning (``v``, pleasure ``p``, ``Δ``, ``δreg``)
-are computed after the loop from the recorded ``V`` and ``δvr``, and only when asked.
-
-Public API::
-
-    out = run_trials(ws, onset, reward_step, reward, pleasure_in, steps, params,
-                     learn=True, record=False, beta=1.0, phi=1.0, tail=None,
-                     closed_form=False)
-    out.ws                 (B, K) weights after the trials (a new array)
-    out.delays             (B,) RT - ST in seconds
-    out.t, out.dreg, out.v, out.V, out.dvr, out.p   (steps,) / (B, steps) when record
+onset at ``ST`` and one reward at ``RT``. Channels share no weights, so ``B`` trials of
+``B`` distinct channels advance together as one batch of ``(B,)`` and ``(B, K)`` arrays
+(:func:`run_trials`), with the equations and order of
+:class:`minibus.model.dopamine.DopamineEngine` (a test checks both give the same
+numbers), or in closed form (one cached affine map per feature sequence, docs/model.md).
+Quantities that do not feed back into learning (``v``, pleasure, ``Δ``, ``δreg``) are
+computed after the loop from the recorded ``V`` and ``δvr``, and only when asked.
+Output: the weights after the trials, the delays and, with ``record``, the traces; the
+API is listed in :func:`run_trials`'s docstring.
 """
 
 from __future__ import annotations
@@ -197,7 +188,17 @@ def run_trials(
     its trial (:func:`_compute_maps`), cached per feature sequence relative to the onset;
     it pays off when the same sequences recur, as in selection training (one per delay).
     The choice is the caller's, never the cache's, and a map equals the step loop up to
-    float rounding (~1e-14), so results never depend on what ran before."""
+    float rounding (~1e-14), so results never depend on what ran before.
+
+    Public API::
+
+        out = run_trials(ws, onset, reward_step, reward, pleasure_in, steps, params,
+                         learn=True, record=False, beta=1.0, phi=1.0, tail=None,
+                         closed_form=False)
+        out.ws                 (B, K) weights after the trials (a new array)
+        out.delays             (B,) RT - ST in seconds
+        out.t, out.dreg, out.v, out.V, out.dvr, out.p   (steps,) / (B, steps) when record
+    """
     ws = np.array(ws, dtype=float)
     B, K = ws.shape
     onset = np.asarray(onset, dtype=np.int64).reshape(B)
