@@ -1,35 +1,16 @@
 """Adaptation: an action that stops paying is abandoned, and taken up again (docs/model.md).
 
-The paper claims "adaptation, learning, and anticipation"; this measures adaptation.
+The tested process's channel and those of ``others`` are trained side by side with their
+deficits held active; then, every round, all their stimuli appear together and the
+arbiter chooses (the paper's candidate rule, online exploration); only the chosen
+action's channel runs its trial and learns. ``extinction``: the tested action's effect is
+``extinct_effect`` (0: broccoli that no longer feeds); ``recovery``: its effect is back.
 
-Protocol. The deficits of ``process`` (the tested action's; a process or an action name,
-``feeding`` or ``eat``) and of every process (or action) in ``others`` are held at ``deficit`` (active), the rest inactive. Their channels are first
-trained side by side for ``train_rounds`` rounds (stimulus at ``stimulus_time``, reward,
-one application of the action's effect weighted by γ, at ``reward_time``). Then, every
-round, all their stimuli appear together at ``stimulus_time``; the arbiter chooses among
-the candidates (stimulus perceived and the action's own deficit active, the paper's rule,
-``minibus.experiments.common.candidates``) from the engine's motivations, with the online exploration of
-``config.arbiter``; only the chosen action's channel runs its trial and learns (as in
-the selection protocol). Two phases:
-
-``extinction``  ``extinction_rounds`` rounds in which the tested action's effect is
-                ``extinct_effect`` (0: broccoli that no longer feeds), every stimulus shown;
-``recovery``    ``recovery_rounds`` rounds with its effect back and its stimulus shown
-                alone (``recovery_stimuli: alone``, the default). With ``all`` the
-                alternatives are shown too, and a robot that has learned to avoid the
-                action takes it only when it explores (docs/model.md).
-
-Metrics per phase: ``rounds_to_motivation`` (the first round at whose end the tested
-action's motivation is below the best alternative's, in extinction, or above it again,
-in recovery); ``rounds_to_choice``, in extinction the first round of ``streak``
-consecutive rounds in which the robot chose an alternative, in recovery the first round
-of ``streak`` consecutive rounds after which the robot, shown every stimulus, would
-choose the tested action again (a greedy probe that does not learn); the choice counts;
-``preferred_before`` (the tested action had the highest motivation after training).
-``null`` when it did not happen within the phase; a recovery count is ``null`` too when
-extinction never took that away (a motivation that never fell is not "above again"). Pass: preferred before, and both counts
-found in both phases. With ``learning: false`` (or
-``extinct_effect`` equal to the effect) nothing changes and the experiment fails.
+Output (metrics): per phase ``rounds_to_motivation``, ``rounds_to_choice`` and the choice
+counts, and ``preferred_before``; ``null`` when it did not happen within the phase. Pass:
+preferred before, and both counts found in both phases; with ``learning: false`` it
+fails. An inconsistent protocol is a :class:`minibus.errors.ConfigError`. The protocol in
+full is in :func:`run`'s docstring.
 """
 
 from __future__ import annotations
@@ -129,6 +110,39 @@ def _first_streak(flags: list[bool], streak: int) -> int | None:
 
 def run(config: ModelConfig, params: AdaptationParams, rng: np.random.Generator,
         progress=None) -> Result:
+    """Runs the experiment.
+
+    The paper claims "adaptation, learning, and anticipation"; this measures adaptation.
+
+    Protocol. The deficits of ``process`` (the tested action's; a process or an action name,
+    ``feeding`` or ``eat``) and of every process (or action) in ``others`` are held at ``deficit`` (active), the rest inactive. Their channels are first
+    trained side by side for ``train_rounds`` rounds (stimulus at ``stimulus_time``, reward,
+    one application of the action's effect weighted by γ, at ``reward_time``). Then, every
+    round, all their stimuli appear together at ``stimulus_time``; the arbiter chooses among
+    the candidates (stimulus perceived and the action's own deficit active, the paper's rule,
+    ``minibus.experiments.common.candidates``) from the engine's motivations, with the online exploration of
+    ``config.arbiter``; only the chosen action's channel runs its trial and learns (as in
+    the selection protocol). Two phases:
+
+    ``extinction``  ``extinction_rounds`` rounds in which the tested action's effect is
+                    ``extinct_effect`` (0: broccoli that no longer feeds), every stimulus shown;
+    ``recovery``    ``recovery_rounds`` rounds with its effect back and its stimulus shown
+                    alone (``recovery_stimuli: alone``, the default). With ``all`` the
+                    alternatives are shown too, and a robot that has learned to avoid the
+                    action takes it only when it explores (docs/model.md).
+
+    Metrics per phase: ``rounds_to_motivation`` (the first round at whose end the tested
+    action's motivation is below the best alternative's, in extinction, or above it again,
+    in recovery); ``rounds_to_choice``, in extinction the first round of ``streak``
+    consecutive rounds in which the robot chose an alternative, in recovery the first round
+    of ``streak`` consecutive rounds after which the robot, shown every stimulus, would
+    choose the tested action again (a greedy probe that does not learn); the choice counts;
+    ``preferred_before`` (the tested action had the highest motivation after training).
+    ``null`` when it did not happen within the phase; a recovery count is ``null`` too when
+    extinction never took that away (a motivation that never fell is not "above again"). Pass: preferred before, and both counts
+    found in both phases. With ``learning: false`` (or
+    ``extinct_effect`` equal to the effect) nothing changes and the experiment fails.
+    """
     if not params.stimulus_time < params.reward_time < params.duration:
         raise ConfigError("adaptation: need stimulus_time < reward_time < duration")
     a = resolve(config, params.process)

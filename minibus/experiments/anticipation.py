@@ -1,25 +1,11 @@
 """Anticipation (paper §4.2, Fig. 4; docs/model.md §8 "anticipation").
 
-Every round the stimulus of the trained process's action appears at ``stimulus_time`` and
-stays until the reward at ``reward_time`` (one application of the action's effect on the
-held deficit, weighted by γ); the other deficits are inactive. Rounds ``shown_rounds``
-are drawn (learning stays on during them); the rounds of the pace conditions (1, 30,
-70, 100, 150, as far as ``rounds`` goes) are measured too.
-
-Metrics:
-
-* ``rounds``: for each measured round, ``stimulus_peak`` (max δreg in [ST, ST+40 s)) and
-  ``reward_peak`` (max δreg in [RT, RT+40 s));
-* ``expected_reward_rises``: in round 100 (or the last measured round) ``v`` just before
-  the reward is positive and above ``v`` at ST;
-* ``pace``: ``stimulus_30_over_100`` (round 30's stimulus peak over round 100's),
-  ``reward_30_over_1``, ``change_100_150`` (|stimulus peak 100 − 150| / peak 150) and
-  ``overshoot`` (largest learned weight over the reward, minus 1);
-* ``sweep``: ``sweep_pairs`` (ST, RT) pairs drawn from the seed (ST in [sweep_stimulus_min,
-  sweep_stimulus_max], RT − ST in [sweep_delay_min, sweep_delay_max], whole seconds), each
-  trained alone for ``sweep_rounds`` rounds; per η (the configured one and 1) each pair's
-  round-``sweep_rounds`` reward peak over round 1's (``reward_ratio``), the worst of them,
-  the smallest stimulus − reward peak difference, and how many pairs pass both conditions.
+Every round the trained action's stimulus appears at ``stimulus_time`` and stays until
+the reward at ``reward_time``; the other deficits are inactive. Output (metrics): the
+stimulus and reward dopamine peaks of the measured rounds, whether the expected reward
+rises before the reward, the pace of learning (rounds 1, 30, 100, 150), and a sweep of
+random (ST, RT) pairs, each trained alone, with the configured η and with η = 1; the
+figure draws the shown rounds. The metrics in full are in :func:`run`'s docstring.
 """
 
 from __future__ import annotations
@@ -69,7 +55,7 @@ def _reward(config: ModelConfig, a: int, deficit: float) -> tuple[float, float]:
 
 
 def sweep(config: ModelConfig, params: AnticipationParams, rng: np.random.Generator) -> dict:
-    """Many (ST, RT) pairs side by side, each on its own weights (see module docstring)."""
+    """Many (ST, RT) pairs side by side, each on its own weights (see :func:`run`)."""
     prm = config.dopamine
     dt = prm.dt
     B = params.sweep_pairs
@@ -138,6 +124,29 @@ def conditions(m: dict) -> dict[str, bool]:
 
 def run(config: ModelConfig, params: AnticipationParams, rng: np.random.Generator,
         progress=None) -> Result:
+    """Runs the experiment.
+
+    Every round the stimulus of the trained process's action appears at ``stimulus_time`` and
+    stays until the reward at ``reward_time`` (one application of the action's effect on the
+    held deficit, weighted by γ); the other deficits are inactive. Rounds ``shown_rounds``
+    are drawn (learning stays on during them); the rounds of the pace conditions (1, 30,
+    70, 100, 150, as far as ``rounds`` goes) are measured too.
+
+    Metrics:
+
+    * ``rounds``: for each measured round, ``stimulus_peak`` (max δreg in [ST, ST+40 s)) and
+      ``reward_peak`` (max δreg in [RT, RT+40 s));
+    * ``expected_reward_rises``: in round 100 (or the last measured round) ``v`` just before
+      the reward is positive and above ``v`` at ST;
+    * ``pace``: ``stimulus_30_over_100`` (round 30's stimulus peak over round 100's),
+      ``reward_30_over_1``, ``change_100_150`` (|stimulus peak 100 − 150| / peak 150) and
+      ``overshoot`` (largest learned weight over the reward, minus 1);
+    * ``sweep``: ``sweep_pairs`` (ST, RT) pairs drawn from the seed (ST in [sweep_stimulus_min,
+      sweep_stimulus_max], RT − ST in [sweep_delay_min, sweep_delay_max], whole seconds), each
+      trained alone for ``sweep_rounds`` rounds; per η (the configured one and 1) each pair's
+      round-``sweep_rounds`` reward peak over round 1's (``reward_ratio``), the worst of them,
+      the smallest stimulus − reward peak difference, and how many pairs pass both conditions.
+    """
     from minibus.errors import ConfigError
 
     if not params.stimulus_time < params.reward_time < params.duration:

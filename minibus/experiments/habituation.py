@@ -1,47 +1,17 @@
 """Habituation φ (paper §3.3, Eq. 11, after Seitz et al.; docs/model.md).
 
-The paper's second addition to DopAct: for ``memory_window`` (30 s) after a reward the
-robot remembers the stimulus that led to it; a new onset of the *same* stimulus inside
-that window is congruent and its dopamine is scaled by ``phi_congruent`` (0.75), an onset
-of *another* stimulus inside it is inconsistent (``phi_inconsistent``, 0.5).
+For ``memory_window`` (30 s) after a reward the robot remembers the stimulus that led to
+it: a new onset of the same stimulus inside that window is congruent (``phi_congruent``,
+0.75), one of another stimulus inconsistent (``phi_inconsistent``, 0.5). Two processes are
+trained side by side with their deficits held active; then, learning off, three episodes
+(``congruent``, ``inconsistent``, ``control`` outside the window) measure the tested
+action's dopamine peak at a repeated onset over its peak at the first exposure.
 
-Protocol. Two processes (``process``, the tested one, and ``other``) have their deficits
-held at ``deficit`` (both active, the rest inactive, as in the paper's held-deficit
-protocols). Their two channels are first trained side by side for ``train_rounds`` rounds
-(stimulus at ``stimulus_time``, reward, one application of the action's effect weighted
-by γ, at ``reward_time``), so the tested stimulus has a learned onset response. Then,
-with learning off, three test episodes step the engine one second at a time:
-
-``congruent``     the tested stimulus–reward pairing, then the same stimulus again
-                  ``repeat_gap`` s after the reward (inside the memory window), paired
-                  with its reward ``reward_time − stimulus_time`` s later;
-``inconsistent``  the other process's pairing first, then the tested stimulus
-                  ``repeat_gap`` s after that reward;
-``control``       as congruent, the repeat ``control_gap`` s after the reward (outside).
-
-The measured *ratio* of a condition is the tested action's dopamine peak (max δreg in
-[onset, onset + 40 s)) at the repeated onset divided by its peak at the *first exposure*
-(the tested stimulus's onset at ``stimulus_time`` in the congruent episode, when nothing
-is in the memory). That reference contains no φ, so the ratio is a measurement: it equals
-φ only if nothing but φ makes the repeated onset differ from the first. The default
-protocol is chosen so that this holds for a robot without φ: the first reward's pleasure
-(Eq. 8, ``Δd·s·γ`` = 1.4 at deficit 40, falling by ``k`` = 0.05 a second) has decayed 28 s
-after the reward, and the repeat comes at 29 s, inside the 30 s memory.
-``pleasure_at_onset`` reports what is left of it at the repeated onset. With a shorter
-``repeat_gap`` (10 s) the pleasure is still there and the congruent ratio is 0.85, not
-0.75. ``motivation_ratio`` is the same ratio for the arbiter's motivation at the onset.
-
-Each episode is also run by a robot without the reward memory (``memory_window = 0``,
-so φ = 1) on the same knowledge and inputs: ``peak_without_memory``, and
-``ratio_without_memory`` (that peak over the first exposure's) says how far the protocol
-isolates φ: 1.00 with the default protocol, 1.12 with ``repeat_gap`` 10 (the pleasure),
-where a repeated stimulus would release more dopamine than the first one without φ.
-
-Pass: every ratio within ``tolerance`` (0.05) of the paper's factor
-(``expected_congruent`` 0.75, ``expected_inconsistent`` 0.5, and 1 for the control), with
-a first-exposure peak of at least ``min_response``. With ``--set
-dopamine.phi_congruent=1 --set dopamine.phi_inconsistent=1`` the ratios are about 1 and
-the experiment fails.
+Output (metrics): each condition's ratio, the same for the motivation, the pleasure left
+at the onset, and the same episodes by a robot without the memory (how far the protocol
+isolates φ). Pass: every ratio within ``tolerance`` of the paper's factor (1 for the
+control); with φ = 1 the experiment fails. The protocol in full is in :func:`run`'s
+docstring.
 """
 
 from __future__ import annotations
@@ -157,6 +127,51 @@ def train(engine: DopamineEngine, actions: list[int], d: np.ndarray,
 
 def run(config: ModelConfig, params: HabituationParams, rng: np.random.Generator,
         progress=None) -> Result:
+    """Runs the experiment.
+
+    The paper's second addition to DopAct: for ``memory_window`` (30 s) after a reward the
+    robot remembers the stimulus that led to it; a new onset of the *same* stimulus inside
+    that window is congruent and its dopamine is scaled by ``phi_congruent`` (0.75), an onset
+    of *another* stimulus inside it is inconsistent (``phi_inconsistent``, 0.5).
+
+    Protocol. Two processes (``process``, the tested one, and ``other``) have their deficits
+    held at ``deficit`` (both active, the rest inactive, as in the paper's held-deficit
+    protocols). Their two channels are first trained side by side for ``train_rounds`` rounds
+    (stimulus at ``stimulus_time``, reward, one application of the action's effect weighted
+    by γ, at ``reward_time``), so the tested stimulus has a learned onset response. Then,
+    with learning off, three test episodes step the engine one second at a time:
+
+    ``congruent``     the tested stimulus–reward pairing, then the same stimulus again
+                      ``repeat_gap`` s after the reward (inside the memory window), paired
+                      with its reward ``reward_time − stimulus_time`` s later;
+    ``inconsistent``  the other process's pairing first, then the tested stimulus
+                      ``repeat_gap`` s after that reward;
+    ``control``       as congruent, the repeat ``control_gap`` s after the reward (outside).
+
+    The measured *ratio* of a condition is the tested action's dopamine peak (max δreg in
+    [onset, onset + 40 s)) at the repeated onset divided by its peak at the *first exposure*
+    (the tested stimulus's onset at ``stimulus_time`` in the congruent episode, when nothing
+    is in the memory). That reference contains no φ, so the ratio is a measurement: it equals
+    φ only if nothing but φ makes the repeated onset differ from the first. The default
+    protocol is chosen so that this holds for a robot without φ: the first reward's pleasure
+    (Eq. 8, ``Δd·s·γ`` = 1.4 at deficit 40, falling by ``k`` = 0.05 a second) has decayed 28 s
+    after the reward, and the repeat comes at 29 s, inside the 30 s memory.
+    ``pleasure_at_onset`` reports what is left of it at the repeated onset. With a shorter
+    ``repeat_gap`` (10 s) the pleasure is still there and the congruent ratio is 0.85, not
+    0.75. ``motivation_ratio`` is the same ratio for the arbiter's motivation at the onset.
+
+    Each episode is also run by a robot without the reward memory (``memory_window = 0``,
+    so φ = 1) on the same knowledge and inputs: ``peak_without_memory``, and
+    ``ratio_without_memory`` (that peak over the first exposure's) says how far the protocol
+    isolates φ: 1.00 with the default protocol, 1.12 with ``repeat_gap`` 10 (the pleasure),
+    where a repeated stimulus would release more dopamine than the first one without φ.
+
+    Pass: every ratio within ``tolerance`` (0.05) of the paper's factor
+    (``expected_congruent`` 0.75, ``expected_inconsistent`` 0.5, and 1 for the control), with
+    a first-exposure peak of at least ``min_response``. With ``--set
+    dopamine.phi_congruent=1 --set dopamine.phi_inconsistent=1`` the ratios are about 1 and
+    the experiment fails.
+    """
     if not params.stimulus_time < params.reward_time <= params.train_duration:
         raise ConfigError("habituation: need stimulus_time < reward_time <= train_duration")
     a = process_index(config, params.process)

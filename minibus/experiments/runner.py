@@ -1,21 +1,14 @@
 """Run the paper's experiments by name and write their figures and metrics.
 
-``run_experiment(name, out_dir, ...)`` loads ``config/robot.yaml`` (the model) and
+:func:`run_experiment` loads ``config/robot.yaml`` (the model) and
 ``config/experiments.yaml`` (the protocols), applies ``SECTION.KEY=VALUE`` overrides to
-either file (a model section such as ``dopamine.tau`` or an experiment section such as
-``anticipation.rounds``; ``users.default_beta`` is the model's, any other ``users.KEY``
-the users experiment's), seeds one ``numpy.random.Generator`` per experiment from the
-same seed, runs it, and writes ``OUT/NAME/NAME.png`` and ``OUT/NAME/metrics.json``.
-Same seed, same configuration: same metrics, bit for bit.
-
-Public API::
-
-    NAMES                                          # the experiment names
-    load_setup(config_path=None, experiments_path=None, overrides=()) -> Setup
-    run_one(name, setup, seed, progress=True, engine=None, jobs=1) -> Result
-    run_experiment(name, out_dir="results", seed=None, config_path=None,
-                   experiments_path=None, overrides=(), model_path=None,
-                   progress=True, jobs=1) -> dict[name, metrics]
+either file (``dopamine.tau`` is the model's, ``anticipation.rounds`` an experiment's;
+``users.default_beta`` is the model's, any other ``users.KEY`` the users experiment's),
+seeds one ``numpy.random.Generator`` per experiment from the same seed, runs it, and
+writes ``OUT/NAME/NAME.png`` and ``OUT/NAME/metrics.json``. Same seed, same
+configuration: same metrics, bit for bit. An unknown name, key or value is a
+:class:`minibus.errors.ConfigError`. The API is listed in :func:`run_experiment`'s
+docstring.
 """
 
 from __future__ import annotations
@@ -170,6 +163,17 @@ def run_experiment(
     progress: bool = True,
     jobs: int = 1,
 ) -> dict[str, dict]:
+    """Runs the experiment.
+
+    Public API::
+
+        NAMES                                          # the experiment names
+        load_setup(config_path=None, experiments_path=None, overrides=()) -> Setup
+        run_one(name, setup, seed, progress=True, engine=None, jobs=1) -> Result
+        run_experiment(name, out_dir="results", seed=None, config_path=None,
+                       experiments_path=None, overrides=(), model_path=None,
+                       progress=True, jobs=1) -> dict[name, metrics]
+    """
     names = NAMES if name == "all" else (name,)
     if name != "all" and name not in MODULES:
         raise UserError(f"unknown experiment {name!r} (choose from {', '.join(NAMES)}, all)")

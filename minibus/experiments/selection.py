@@ -1,26 +1,13 @@
 """Autonomous action selection (paper §4.5, Fig. 7; docs/model.md §8 "selection").
 
-Training protocol, per round, for every non-empty situation side by side (situations share
-no weights, so they form one batch of :func:`minibus.model.trials.run_trials`): random
-deficit levels inside the situation (active ones uniform in (threshold, 100], the others
-in [0, threshold)), each stimulus available with ``stimulus_probability`` (at least one),
-an arbiter choice among the candidates (:func:`minibus.model.arbiter.choose_batch` with
-the training ``epsilon``; with ``arbiter.candidates: own_deficit`` an available stimulus
-whose action's own deficit is active, with ``any_deficit`` any available stimulus), and the reward ``delay_min``..``delay_max`` seconds after
-the onset: one application of the chosen action's effect, ``Δd = min(effect, d)`` only
-for an active deficit, weighted by ``γ = 1 + d/vmax``.
-
-Evaluation: for every situation and action, a frozen trial (no learning) at the test
-deficit levels; the action's *dopamine* is its anticipatory peak, the maximum ``δreg``
-in ``[ST, ST + 40 s)``. A situation is *correct* when its best action reduces an active
-deficit and no active deficit belongs to an action of larger effect (so hunger/thirst win
-over fatigue/boredom, and fatigue over boredom).
-
-Public API::
-
-    train(engine, params, rng, rounds=None, progress=None) -> engine   # in place
-    evaluate(engine, params) -> (metrics, series)
-    run(config, params, rng, progress=None, engine=None) -> Result
+Training (:func:`train`): every round gives every non-empty situation one trial, side by
+side as one batch of :func:`minibus.model.trials.run_trials`, with random deficits inside
+the situation, random available stimuli, an arbiter choice among the candidates and a
+delayed reward (the chosen action's effect weighted by γ). Evaluation (:func:`evaluate`):
+a frozen trial for every situation and action; an action's dopamine is its anticipatory
+peak. Output (metrics): per situation the best action and whether it is *correct* (it
+reduces an active deficit and none of larger effect is active). The protocol in full is in
+:func:`run`'s docstring.
 """
 
 from __future__ import annotations
@@ -176,6 +163,30 @@ def run(
     progress=None,
     engine: DopamineEngine | None = None,
 ) -> Result:
+    """Runs the experiment.
+
+    Training protocol, per round, for every non-empty situation side by side (situations share
+    no weights, so they form one batch of :func:`minibus.model.trials.run_trials`): random
+    deficit levels inside the situation (active ones uniform in (threshold, 100], the others
+    in [0, threshold)), each stimulus available with ``stimulus_probability`` (at least one),
+    an arbiter choice among the candidates (:func:`minibus.model.arbiter.choose_batch` with
+    the training ``epsilon``; with ``arbiter.candidates: own_deficit`` an available stimulus
+    whose action's own deficit is active, with ``any_deficit`` any available stimulus), and the reward ``delay_min``..``delay_max`` seconds after
+    the onset: one application of the chosen action's effect, ``Δd = min(effect, d)`` only
+    for an active deficit, weighted by ``γ = 1 + d/vmax``.
+
+    Evaluation: for every situation and action, a frozen trial (no learning) at the test
+    deficit levels; the action's *dopamine* is its anticipatory peak, the maximum ``δreg``
+    in ``[ST, ST + 40 s)``. A situation is *correct* when its best action reduces an active
+    deficit and no active deficit belongs to an action of larger effect (so hunger/thirst win
+    over fatigue/boredom, and fatigue over boredom).
+
+    Public API::
+
+        train(engine, params, rng, rounds=None, progress=None) -> engine   # in place
+        evaluate(engine, params) -> (metrics, series)
+        run(config, params, rng, progress=None, engine=None) -> Result
+    """
     engine = engine if engine is not None else DopamineEngine(config)
     train(engine, params, rng, progress=progress)
     metrics, series = evaluate(engine, params)

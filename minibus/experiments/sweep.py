@@ -1,36 +1,16 @@
 """Parameter sweeps: one experiment over a grid of overrides and a range of seeds.
 
-A sweep is a plan of runs, one per (grid point, seed). A grid point is a set of
-``SECTION.KEY=VALUE`` overrides, the same that ``minibus experiment --set`` accepts; every
-point is validated with :func:`minibus.experiments.runner.load_setup` before anything
-runs, and every run is :func:`minibus.experiments.runner.run_one` with the point's
-:class:`~minibus.experiments.runner.Setup`, so a run of a sweep gives the metrics that
-``minibus experiment NAME --seed S --set ...`` writes, bit for bit.
-
-Runs go to an executor with the :class:`concurrent.futures.Executor` interface: loky
-worker processes on the local cores (``joblib.externals.loky``), or a Dask distributed
-cluster (``Client(address).get_executor()``). Each finished run is appended to
-``OUT/runs.jsonl`` at once, as one line: its ``run_id`` (a hash of the experiment, the
-whole validated configuration and the seed), the experiment, the grid values, the seed and
-every metric of its ``metrics.json`` flattened (``a.b`` for nested keys, ``a.0`` for list
-items). A sweep skips the runs whose ``run_id`` is already in the file, so a killed sweep
-resumes where it stopped, and a changed configuration reruns. ``OUT/runs.csv`` is the same
-table, rewritten whenever a sweep ends (or is interrupted). A pass condition is a boolean
-metric (every one, by default) or a comparison given by the user (``mean_60_300>=88``);
-``OUT/pass-<condition>.png`` shows, for each, the fraction of the sweep's runs passing
-over the first two grid axes (seeds, and any further axis, pooled).
-
-Public API::
-
-    parse_grid(["dopamine.alpha_v=0.01,0.1", ...]) -> list[Axis]
-    parse_seeds("1-20") -> list[int]
-    parse_condition("mean_60_300>=88") -> Condition
-    plan(name, axes, seeds, config_path=None, experiments_path=None, overrides=()) -> list[Run]
-    flatten(metrics) -> dict[str, scalar]
-    run_point(name, setup, seed) -> dict          # what a worker runs
-    Table(out_dir)                                # runs.jsonl / runs.csv, locked while open
-    sweep(name, axes, seeds, out_dir, ..., executor=None, jobs=None, scheduler=None) -> Report
-    pass_fractions(rows, axes, condition) -> (xs, ys, fraction, count)
+A sweep is a plan of runs, one per (grid point, seed); a grid point is a set of
+``SECTION.KEY=VALUE`` overrides, all validated (:func:`minibus.experiments.runner.load_setup`)
+before anything runs, and a run gives the metrics ``minibus experiment NAME --seed S --set
+...`` writes, bit for bit. Runs go to an executor (loky worker processes, or a Dask
+cluster's ``get_executor()``). Each finished run is appended at once to ``OUT/runs.jsonl``
+(its ``run_id``, a hash of experiment, validated configuration and seed; the grid values;
+every metric, flattened); a sweep skips the runs already there, so a killed sweep resumes
+and a changed configuration reruns. ``OUT/runs.csv`` is the same table, rewritten when a
+sweep ends; ``OUT/pass-<condition>.png`` shows the fraction of runs passing each pass
+condition (a boolean metric, or ``mean_60_300>=88``) over the first two grid axes.
+The API is listed in :func:`sweep`'s docstring.
 """
 
 from __future__ import annotations
@@ -559,6 +539,18 @@ def sweep(
     and ``inline``, the runs run in this process), or on the Dask scheduler at
     ``scheduler``. A run that fails stops the sweep (the runs already
     finished stay in the table); a :class:`UserError` of a run names the run.
+
+    Public API::
+
+        parse_grid(["dopamine.alpha_v=0.01,0.1", ...]) -> list[Axis]
+        parse_seeds("1-20") -> list[int]
+        parse_condition("mean_60_300>=88") -> Condition
+        plan(name, axes, seeds, config_path=None, experiments_path=None, overrides=()) -> list[Run]
+        flatten(metrics) -> dict[str, scalar]
+        run_point(name, setup, seed) -> dict          # what a worker runs
+        Table(out_dir)                                # runs.jsonl / runs.csv, locked while open
+        sweep(name, axes, seeds, out_dir, ..., executor=None, jobs=None, scheduler=None) -> Report
+        pass_fractions(rows, axes, condition) -> (xs, ys, fraction, count)
     """
     if scheduler is not None:
         check_scheduler(scheduler)

@@ -1,40 +1,15 @@
 """Dynamic stimuli and rewards (paper §4.3, Fig. 5; docs/model.md §8 "timing").
 
-Training: ``rounds`` rounds with the stimulus time normal around ``stimulus_mean`` and the
-reward time normal around ``reward_mean``, each clipped to its range. How the two are
-drawn is ``draw``:
+Training: ``rounds`` rounds with the stimulus and the reward at random times (``draw``:
+``coupled``, one deviate placing both at a fixed delay, or ``independent``); the learned
+delay ``D̂`` is the channel's running mean of onset-to-reward delays. Then three test
+rounds without learning: the reward ``early`` (before the expected time ``E = ST + D̂``),
+``on_time`` (at ``E``) and ``late``, and an unexpected reward on untrained weights.
 
-* ``coupled`` (default): one normal deviate ``z`` per round places both,
-  ``ST = stimulus_mean + stimulus_std·z`` and ``RT = reward_mean + reward_std·z`` (plus a
-  normal ``delay_jitter``, 0 by default): the stimulus produces its reward a fixed delay
-  later, at a random moment ("a stimulus produces a delayed reward at random moments",
-  paper §4.3), and the robot learns when to expect it;
-* ``independent``: ``ST`` and ``RT`` drawn separately, so the delay spreads by
-  ``sqrt(stimulus_std² + reward_std²)`` (35 s with the defaults).
-
-The *learned delay* ``D̂`` is the channel's running mean of onset-to-reward delays after
-training. Then three
-test rounds without learning, each with its stimulus at ``<case>_stimulus_time``:
-
-* ``early``: the reward ``early_advance`` s (at least 60) before the expected time
-  ``E = ST + D̂``;
-* ``on_time``: the reward at ``E`` (the control);
-* ``late``: the reward ``late_delay`` s (at least 60) after ``E``;
-
-and an *unexpected* reward: the on-time round on untrained weights.
-
-Metrics per case: ``expected_time`` ``E``, ``reward_time``, ``dip`` (min δreg in
-``[E − 20 s, E + 40 s)`` outside ``[RT, RT + 40 s)``, the reward's own window; 0 when
-that leaves nothing) and ``burst`` (max δreg in ``[RT, RT + 40 s)``); ``unexpected_burst``;
-``passes`` per case (:func:`passes`, with ``dip_threshold`` and ``burst_ratio`` below).
-
-Pass conditions (:func:`passes`), with ``u`` the unexpected burst:
-
-* early and late (the paper's Fig. 5): ``dip < −dip_threshold·u`` and
-  ``burst > burst_ratio·u``;
-* on time: ``dip ≥ −dip_threshold·u`` and ``burst ≤ burst_ratio·u``.
-
-The two sets exclude each other, so the on-time round fails either label.
+Output (metrics): per case the expected and reward times, the ``dip`` and ``burst`` of
+δreg, and :func:`passes`: early and late need a dip and a burst beyond thresholds relative
+to the unexpected burst, on time neither (the two exclude each other). The protocol in
+full is in :func:`run`'s docstring.
 """
 
 from __future__ import annotations
@@ -80,7 +55,7 @@ class TimingParams(BaseModel):
 
 def passes(case: str, m: dict, params: TimingParams) -> bool:
     """Whether the measured ``m`` (``dip``, ``burst``, ``unexpected_burst``) shows the
-    pattern expected of ``case`` (see module docstring)."""
+    pattern expected of ``case`` (see :func:`run`)."""
     u = m["unexpected_burst"]
     dipped = m["dip"] < -params.dip_threshold * u
     surprised = m["burst"] > params.burst_ratio * u
@@ -92,7 +67,7 @@ def passes(case: str, m: dict, params: TimingParams) -> bool:
 
 
 def draw_times(params: TimingParams, rng: np.random.Generator) -> tuple[float, float]:
-    """One training round's stimulus and reward times (``draw``, module docstring)."""
+    """One training round's stimulus and reward times (``draw``, see :func:`run`)."""
     z = rng.normal()
     st = np.clip(params.stimulus_mean + params.stimulus_std * z,
                  params.stimulus_min, params.stimulus_max)
@@ -112,6 +87,44 @@ def measure(t: np.ndarray, x: np.ndarray, expected: float, rt: float) -> dict[st
 
 def run(config: ModelConfig, params: TimingParams, rng: np.random.Generator,
         progress=None) -> Result:
+    """Runs the experiment.
+
+    Training: ``rounds`` rounds with the stimulus time normal around ``stimulus_mean`` and the
+    reward time normal around ``reward_mean``, each clipped to its range. How the two are
+    drawn is ``draw``:
+
+    * ``coupled`` (default): one normal deviate ``z`` per round places both,
+      ``ST = stimulus_mean + stimulus_std·z`` and ``RT = reward_mean + reward_std·z`` (plus a
+      normal ``delay_jitter``, 0 by default): the stimulus produces its reward a fixed delay
+      later, at a random moment ("a stimulus produces a delayed reward at random moments",
+      paper §4.3), and the robot learns when to expect it;
+    * ``independent``: ``ST`` and ``RT`` drawn separately, so the delay spreads by
+      ``sqrt(stimulus_std² + reward_std²)`` (35 s with the defaults).
+
+    The *learned delay* ``D̂`` is the channel's running mean of onset-to-reward delays after
+    training. Then three
+    test rounds without learning, each with its stimulus at ``<case>_stimulus_time``:
+
+    * ``early``: the reward ``early_advance`` s (at least 60) before the expected time
+      ``E = ST + D̂``;
+    * ``on_time``: the reward at ``E`` (the control);
+    * ``late``: the reward ``late_delay`` s (at least 60) after ``E``;
+
+    and an *unexpected* reward: the on-time round on untrained weights.
+
+    Metrics per case: ``expected_time`` ``E``, ``reward_time``, ``dip`` (min δreg in
+    ``[E − 20 s, E + 40 s)`` outside ``[RT, RT + 40 s)``, the reward's own window; 0 when
+    that leaves nothing) and ``burst`` (max δreg in ``[RT, RT + 40 s)``); ``unexpected_burst``;
+    ``passes`` per case (:func:`passes`, with ``dip_threshold`` and ``burst_ratio`` below).
+
+    Pass conditions (:func:`passes`), with ``u`` the unexpected burst:
+
+    * early and late (the paper's Fig. 5): ``dip < −dip_threshold·u`` and
+      ``burst > burst_ratio·u``;
+    * on time: ``dip ≥ −dip_threshold·u`` and ``burst ≤ burst_ratio·u``.
+
+    The two sets exclude each other, so the on-time round fails either label.
+    """
     from minibus.errors import ConfigError
 
     engine = DopamineEngine(config)

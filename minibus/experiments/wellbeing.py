@@ -1,44 +1,16 @@
 """Well-being regulation (paper §4.6, Fig. 8), with baselines (docs/model.md §8 "wellbeing").
 
-Every run is the runtime's: the real services of ``config/robot.yaml`` (sensors,
-perception, homeostasis, dopamine, arbiter, actions, the simulated user, ...) lock-stepped
-in one process on one Zenoh session (:func:`minibus.inprocess.simulate`, what
-``minibus up --sim --in-process`` runs), for ``steps`` steps from every deficit at
-``initial_deficit``. The experiment only chooses, per run, the robot's model file, the
-arbiter's policy, the simulated user's scenario and the seed, and reads the run's
-summary: its numbers and figure are those of the runtime.
+Every run is the runtime's: the real services of ``config/robot.yaml`` lock-stepped in one
+process (:func:`minibus.run.inprocess.simulate`, what ``minibus up --sim --in-process``
+runs). The experiment only chooses, per run, the model file, the arbiter's policy
+(``trained``, ``untrained``, ``random``, ``oracle``), the simulated user (``paper`` or
+``several``) and the seed, and reads the run's summary.
 
-Two simulated users (:mod:`services.simuser`), both the runtime's default scenario
-(``config/scenarios/cooperative.yaml``: friendly, caresses Mini while it plays) with:
-
-``paper``   the paper's experimenter (Fig. 8): brings the stimulus Mini asks for
-            (``ask_for_<stimulus>``) after U(user_delay_min, user_delay_max) s, takes it
-            away when its action is over, or after ``user_patience`` s if Mini never takes it.
-``several`` the variant where the decision matters: comes U(visit_gap_min,
-            visit_gap_max) s after Mini asks, bringing what was asked for and, unasked,
-            each other stimulus with ``offer_probability`` (one object on the RFID reader:
-            broccoli and water never together), and takes everything away once an action
-            has finished (scenario ``take_back: all``; ``config/scenarios/several.yaml``).
-
-Policies compared on the same run seeds (``seeds`` runs, seeds drawn from the
-experiment's generator) and the same protocol, each a model file and an arbiter policy:
-``trained`` (the selection protocol's model, or ``--model``), ``untrained`` (every gain
-0), ``random`` (the trained model's delay statistics with every gain drawn uniform in
-[0, the trained model's largest gain], seeded per run seed), and ``oracle`` (arbiter
-``policy: largest_deficit``: asks for, and takes, the largest active deficit; no model).
-The dopamine service keeps learning online when ``learning`` is on.
-
-Metrics: ``wellbeing`` (the Fig. 8 run: the trained model with the paper's user and the
-seed ``run_seed``, one value per step as the homeostasis service published it),
-``initial`` (its first step's), ``mean_60_300`` (its mean over steps [mean_from, steps)),
-``baselines``: ``{"seeds": [...], "users": {user: {policy: {"means": [...], "mean",
-"std"}}}, "advantage": {user: trained - random}}``, and ``pass``: ``rises`` (the run's
-mean is above its initial well-being), ``fig8`` (the run's mean >= ``paper_min``) and,
-with baselines, ``paper`` (the trained mean over the seeds with the paper's user >=
-``paper_min``) and ``several`` (trained - random with the several user >= ``min_advantage``).
-
-Runs are independent: ``jobs`` > 1 runs them on that many local worker processes
-(joblib/loky), with the same numbers as one by one.
+Output (metrics): ``wellbeing`` of the Fig. 8 run (trained model, paper's user), its
+``initial`` and ``mean_60_300``, ``baselines`` (per user and policy, over ``seeds`` run
+seeds) and ``pass`` (``rises``, ``fig8``, ``paper``, ``several``). Runs are independent:
+``jobs`` > 1 runs them on local worker processes with the same numbers. The protocol in
+full is in :func:`run`'s docstring.
 """
 
 from __future__ import annotations
@@ -226,7 +198,7 @@ def _seeds(rng: np.random.Generator, n: int) -> list[int]:
 def baselines(trained: DopamineEngine, params: WellbeingParams, rng: np.random.Generator,
               progress=None, done: int = 0, policies=POLICIES, users=USERS,
               robot: Mapping | None = None, jobs: int = 1, workspace: _Workspace | None = None) -> dict:
-    """Every policy with every user for ``params.seeds`` run seeds (module docstring).
+    """Every policy with every user for ``params.seeds`` run seeds (see :func:`run`).
 
     Run ``j`` of every policy and user is the robot run with the seed ``seeds[j]``; the
     random weights of run ``j`` come from ``default_rng([seeds[j], 99])``."""
@@ -269,7 +241,7 @@ def baselines(trained: DopamineEngine, params: WellbeingParams, rng: np.random.G
 
 
 def conditions(metrics: dict, params: WellbeingParams) -> dict[str, bool]:
-    """The pass conditions of ``metrics`` (module docstring)."""
+    """The pass conditions of ``metrics`` (see :func:`run`)."""
     out = {"rises": bool(metrics["mean_60_300"] > metrics["initial"]),
            "fig8": bool(metrics["mean_60_300"] >= params.paper_min)}
     base = metrics.get("baselines")
@@ -300,7 +272,48 @@ def run(
     """Train (unless ``engine`` is given), run Fig. 8 and the baselines through the runtime.
 
     ``robot``: the robot config the runs start from (default ``config/robot.yaml``); its
-    model sections are replaced by ``config``'s. ``jobs``: worker processes for the runs."""
+    model sections are replaced by ``config``'s. ``jobs``: worker processes for the runs.
+
+    Every run is the runtime's: the real services of ``config/robot.yaml`` (sensors,
+    perception, homeostasis, dopamine, arbiter, actions, the simulated user, ...) lock-stepped
+    in one process on one Zenoh session (:func:`minibus.inprocess.simulate`, what
+    ``minibus up --sim --in-process`` runs), for ``steps`` steps from every deficit at
+    ``initial_deficit``. The experiment only chooses, per run, the robot's model file, the
+    arbiter's policy, the simulated user's scenario and the seed, and reads the run's
+    summary: its numbers and figure are those of the runtime.
+
+    Two simulated users (:mod:`services.simuser`), both the runtime's default scenario
+    (``config/scenarios/cooperative.yaml``: friendly, caresses Mini while it plays) with:
+
+    ``paper``   the paper's experimenter (Fig. 8): brings the stimulus Mini asks for
+                (``ask_for_<stimulus>``) after U(user_delay_min, user_delay_max) s, takes it
+                away when its action is over, or after ``user_patience`` s if Mini never takes it.
+    ``several`` the variant where the decision matters: comes U(visit_gap_min,
+                visit_gap_max) s after Mini asks, bringing what was asked for and, unasked,
+                each other stimulus with ``offer_probability`` (one object on the RFID reader:
+                broccoli and water never together), and takes everything away once an action
+                has finished (scenario ``take_back: all``; ``config/scenarios/several.yaml``).
+
+    Policies compared on the same run seeds (``seeds`` runs, seeds drawn from the
+    experiment's generator) and the same protocol, each a model file and an arbiter policy:
+    ``trained`` (the selection protocol's model, or ``--model``), ``untrained`` (every gain
+    0), ``random`` (the trained model's delay statistics with every gain drawn uniform in
+    [0, the trained model's largest gain], seeded per run seed), and ``oracle`` (arbiter
+    ``policy: largest_deficit``: asks for, and takes, the largest active deficit; no model).
+    The dopamine service keeps learning online when ``learning`` is on.
+
+    Metrics: ``wellbeing`` (the Fig. 8 run: the trained model with the paper's user and the
+    seed ``run_seed``, one value per step as the homeostasis service published it),
+    ``initial`` (its first step's), ``mean_60_300`` (its mean over steps [mean_from, steps)),
+    ``baselines``: ``{"seeds": [...], "users": {user: {policy: {"means": [...], "mean",
+    "std"}}}, "advantage": {user: trained - random}}``, and ``pass``: ``rises`` (the run's
+    mean is above its initial well-being), ``fig8`` (the run's mean >= ``paper_min``) and,
+    with baselines, ``paper`` (the trained mean over the seeds with the paper's user >=
+    ``paper_min``) and ``several`` (trained - random with the several user >= ``min_advantage``).
+
+    Runs are independent: ``jobs`` > 1 runs them on that many local worker processes
+    (joblib/loky), with the same numbers as one by one.
+    """
     ws = _Workspace(config, params, robot)  # the users' scenarios are checked before training
     try:
         if engine is None:
