@@ -1,31 +1,18 @@
 """The hardware adapter interface: one per device kind, mock or real behind it.
 
-A *sensor adapter* turns a device into readings (the models of
-:data:`minibus.devices.BUILTIN_KINDS`' readings); an *actuator adapter* drives a device with
-:class:`~minibus.schemas.ActuatorCommand` messages. Services own the bus, adapters own
-the device: an adapter never imports the bus, so it is tested with plain files.
+A *sensor adapter* turns a device into readings (the reading models of
+:data:`minibus.config.devices.BUILTIN_KINDS`); an *actuator adapter* drives a device with
+:class:`~minibus.bus.schemas.ActuatorCommand` messages. Services own the bus, adapters own
+the device: an adapter never imports the bus, so it is tested with plain files. The
+lifecycle (configure, ``open``, ``poll``/``apply``, ``close``) is in :class:`Adapter`.
 
-Lifecycle, the same for both::
-
-    Adapter(params, log=...)   configure only: validate ``params`` (its ``Params`` model), no I/O
-    open()                     acquire the device; a missing device is a ConfigError naming the path
-    poll(t) / apply(command)   many times
-    close()                    release the device; safe to call twice, and after a failed open()
-
-``poll(t)`` returns one reading, or ``None`` when nothing changed since the last poll
-(level-like devices: the reading is reported when it differs from the last one reported,
-ignoring its time ``t``; touch: every new touch). A device may have several readings
-waiting (touches): callers call ``poll`` again until it returns ``None``. Readings are
-stamped with the ``t`` they were polled at.
-
-Failure behaviour: a reading that fails (device gone, garbage) is never an exception out
-of ``poll``/``apply``: the adapter logs a structured warning once when the device starts
-failing (and ``device_recovered`` when it works again), counts it in ``failures`` and
-returns ``None``.
-
-Methods are plain (synchronous, non-blocking) because every device here is a file read
-or write that never waits; an adapter that must wait may define them ``async`` and the
-services await the result.
+``poll(t)`` returns one reading stamped ``t``, or ``None`` when nothing changed (level-like
+devices report a reading that differs from the last one; touch every new touch; callers
+poll again until ``None``). A missing device at ``open()`` is a ``ConfigError`` naming the
+path; a reading that fails later (device gone, garbage) is never an exception: the
+adapter logs once when the device starts failing (and ``device_recovered``), counts it in
+``failures`` and returns ``None``. Methods are synchronous and non-blocking (every device
+here is a file); an adapter that must wait may define them ``async``.
 """
 
 from __future__ import annotations
@@ -46,7 +33,15 @@ class NoParams(BaseModel):
 
 
 class Adapter:
-    """Shared configuration, logging and failure reporting of every adapter."""
+    """Shared configuration, logging and failure reporting of every adapter.
+
+    Lifecycle, the same for sensor and actuator adapters::
+
+        Adapter(params, log=...)   configure only: validate ``params`` (its ``Params`` model), no I/O
+        open()                     acquire the device; a missing device is a ConfigError naming the path
+        poll(t) / apply(command)   many times
+        close()                    release the device; safe to call twice, and after a failed open()
+    """
 
     Params: ClassVar[type[BaseModel]] = NoParams
     kind: ClassVar[str] = ""  #: the device kind (minibus.devices); "": a generic adapter, told its kind
