@@ -2,33 +2,16 @@
 
     python benchmarks/bus.py [--rounds 2000] [--blocks 10] [--messages 20000] [--runs 3] [--json results.json]
 
-Measures, in one run, for small messages (a ``Stimulus``, about 70 bytes of JSON):
-
-* ping-pong round-trip latency (p50, p99) over ``--rounds`` round trips of each kind after
-  a warm-up, raw and minibus on the same sessions and the same far child, alternating in
-  ``--blocks`` blocks (raw, minibus, raw, minibus, ...): the p50 ratio is the median of
-  the blocks' ratios, so both kinds are measured under the same load; the pooled p50s
-  are printed too;
-* one-way throughput: ``--messages`` messages sent as fast as possible, messages/s =
-  delivered / (last arrival - first send), for raw, ``minibus`` (an ordered subscription,
-  the default) and ``minibus stream`` (``subscribe(stream=True)``), ``--runs`` times in
-  turn; the median of the runs and of the per-run ratios to raw; with the CPU a delivered
-  message costs both processes (``time.process_time``: the publisher's, which holds the
-  router in router mode, and the receiver's) and the rate that cost allows on this
-  machine's cores (the ceiling: cores / CPU a message);
-
-through (a) raw zenoh-python (plain callbacks, ``threading.Event``, pre-encoded bytes) and
-(b) minibus ``Bus`` objects in asyncio loops (``Bus.publish`` serialises with pydantic,
-``Bus.subscribe`` validates with the robot's vocabulary and hands over through the
-``Mailbox``), each peer-to-peer and through a router-mode session (the embedded router of
-``minibus up``). Every case uses ``minibus.bus.BusSettings``/``open_session``, so the
-transport is identical; only loopback, explicit endpoints on free ports, no scouting.
-
-Process layout (the realistic one: every service is its own process): the pinger /
-publisher runs in this process (and, in router mode, the router too, like the
-supervisor); the ponger / receiver runs in a child process started with ``spawn``.
-Cross-process times use ``time.perf_counter_ns`` (CLOCK_MONOTONIC, system-wide on Linux).
-Every wait has a timeout; every session is closed.
+Small messages (a ``Stimulus``, about 70 bytes of JSON) through raw zenoh-python
+(plain callbacks, pre-encoded bytes) and through minibus ``Bus`` objects (pydantic
+serialisation, validation with the robot's vocabulary, the mailbox's hand-over), each
+peer-to-peer and through a router-mode session. Ping-pong latency: raw and minibus
+alternate in ``--blocks`` blocks on the same sessions, the p50 ratio is the median of the
+blocks' ratios. One-way throughput of raw, ``minibus`` (ordered) and ``minibus stream``,
+``--runs`` times in turn, with the CPU a delivered message costs both processes. The
+pinger/publisher (and the router) run here, the ponger/receiver in a ``spawn``ed child;
+loopback, free ports, no scouting, every wait bounded. Exit status 1 when a target is
+missed. benchmarks/README.md has the targets and the latest figures.
 """
 
 from __future__ import annotations
@@ -64,8 +47,8 @@ SETUP_TIMEOUT = 15.0  # s: child start, session open, route establishment
 RUN_TIMEOUT = 30.0  # s: one measurement
 IDLE_TIMEOUT = 2.0  # s without a message after the first: the rest was lost
 _SPAWN = mp.get_context("spawn")
-P50_TARGET = 1.5  # minibus/raw ping-pong p50 (issue 11)
-THROUGHPUT_TARGET = 0.25  # minibus/raw one-way throughput (issue 11)
+P50_TARGET = 1.5  # minibus/raw ping-pong p50, peer and router (benchmarks/README.md)
+THROUGHPUT_TARGET = 0.25  # minibus/raw one-way ordered throughput, peer and router (benchmarks/README.md)
 
 
 def free_port() -> int:

@@ -3,19 +3,13 @@
     python benchmarks/direct.py [--rounds 3000] [--blocks 15] [--warmup 300] [--json PATH]
 
 Routed ping-pong (this process: the router and the pinger; a ``spawn`` child: the ponger),
-three kinds on the same two sessions, alternating in ``--blocks`` blocks (raw, direct,
-thread, raw, direct, thread, ...), so that all three see the same load:
-
-* ``raw``: zenoh-python alone (as ``benchmarks/bus.py``'s raw ping-pong);
-* ``direct``: a minibus ``Bus`` on each side with its session's default ``Sender``: an
-  idle bus puts on the loop's thread (``minibus.bus``, "Publishing");
-* ``thread``: a second ``Bus`` on each side whose ``Sender`` has no session to probe, so
-  every put goes through its thread, as every put did before direct puts.
-
-Prints the pooled p50/p99 of each kind and the medians of the per-block p50 ratios
-(direct/raw, thread/raw, direct/thread), with how many puts each sender made directly and
-through its thread (a check that the two minibus kinds are what they say). Loopback,
-explicit endpoints, free ports, no scouting; every wait has a timeout.
+three kinds on the same two sessions alternating in ``--blocks`` blocks: ``raw``
+(zenoh-python alone), ``direct`` (a ``Bus`` whose idle sender puts on the loop's thread)
+and ``thread`` (a ``Bus`` whose ``Sender`` has no session to probe, so every put goes
+through its thread). Prints the pooled p50/p99 of each kind, the medians of the
+per-block p50 ratios, and how many puts each sender made directly and through its thread
+(a check that the two minibus kinds are what they say). Loopback, free ports, no
+scouting; every wait has a timeout.
 """
 
 from __future__ import annotations

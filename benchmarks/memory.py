@@ -1,19 +1,15 @@
-"""RSS of every process of the robot over a long simulated run (issue 10: bounded memory).
-
-Runs ``minibus up --sim --steps N`` (the default config, a free loopback port, its own
-temporary state), follows the step from ``homeostasis/state`` on a client session of the
-run's router, and samples the resident set size (``/proc/<pid>/status`` VmRSS) of the
-supervisor and of each child every ``--sample`` seconds. Each child is named by the
-services whose health heartbeat carries its pid.
-
-For each process it reports the RSS after ``--warmup`` steps and at the end, and the
-least-squares slope of RSS against steps after the warm-up, in KB per 1,000 steps, with
-that slope extrapolated to 86,400 steps (a simulated day at dt = 1 s). A run longer than
-``--max-seconds`` is stopped (SIGINT) and reported as far as it went: the extrapolation
-then says what a whole day would add at the measured slope.
+"""RSS of every process of the robot over a long simulated run: is memory bounded?
 
     python benchmarks/memory.py                          # 86,400 steps, stops after 15 min
     python benchmarks/memory.py --steps 20000 --max-seconds 300 --json memory.json
+
+Runs ``minibus up --sim --steps N`` (the default config, a free loopback port, a temporary
+state), follows the step from ``homeostasis/state`` and samples the RSS
+(``/proc/<pid>/status`` VmRSS) of the supervisor and of each child every ``--sample`` s;
+a child is named by the services whose heartbeat carries its pid. Per process: the RSS
+after ``--warmup`` steps and at the end, the least-squares slope in KB per 1,000 steps,
+and that slope extrapolated to 86,400 steps (a simulated day). A run longer than
+``--max-seconds`` is stopped (SIGINT) and reported as far as it went.
 """
 
 from __future__ import annotations

@@ -5,8 +5,8 @@ Measures, in one run:
 1. steps per second of :class:`minibus.model.dopamine.DopamineEngine` (4 processes,
    stimuli appearing and disappearing, rewards, learning on);
 2. wall time of ``minibus train --rounds 1000`` (a subprocess, start-up included) and of
-   the training alone; side by side, the same command of a baseline revision (default
-   1f067b1, the reading before issue 7), extracted with ``git archive`` into a temporary
+   the training alone; side by side, the same command of a ``--baseline`` revision
+   (default 1f067b1), extracted with ``git archive`` into a temporary
    directory, alternating runs (``--repeat`` each, median);
 3. how the cost of one engine step grows with the number of processes: 4, 6, 8 and 10
    processes, i.e. 16 to 1024 situations (the extra processes are copies of the paper's

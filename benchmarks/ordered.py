@@ -2,37 +2,17 @@
 
     python benchmarks/ordered.py [--messages 20000] [--runs 3] [--json results.json]
 
-Issue 11 asks an ordered minibus subscription for >= 0.25x raw zenoh-python's one-way
-throughput through a router. This benchmark separates what the runtime costs from what
-the API allows: a raw publisher floods one key (``--messages`` small ``Stimulus``
-payloads, as ``benchmarks/bus.py``) through a router-mode session in this process, and a
-child process receives them in one of these ways, each on raw zenoh-python but the last:
-
-``callback``
-    zenoh-python's default callback (``indirect=True``: a thread of its own per
-    subscriber) that only counts: the raw reference of ``benchmarks/bus.py``.
-``inline``
-    ``Callback(indirect=False)``, counting on Zenoh's receiving thread: the only handler
-    whose samples keep their order across subscriptions (each other handler has a thread
-    or a channel per subscriber), one GIL acquisition per sample.
-``inline+kept``
-    the same, the Zenoh thread keeping its Python thread state between calls
-    (:mod:`minibus.threadstate`, as every inline callback of minibus does).
-``inline+loop``, ``inline+kept+loop``
-    the same, handing each sample to an asyncio loop the way ``minibus.bus.Mailbox`` does
-    (a deque, one ``call_soon_threadsafe`` per drain), the loop only counting: the
-    least an ordered hand-over into asyncio costs, without validation.
-``inline+kept+loop+validate``
-    and the loop validates each payload with pydantic (``Stimulus.model_validate_json``).
-``channel+loop``
-    a ``FifoChannel`` drained by a thread of its own, a batch per ``call_soon_threadsafe``
-    (what ``minibus.stream`` does): its own order only.
-``minibus``
-    a ``minibus.bus.Bus`` ordered subscription (validation, vocabulary, guard, policy).
-
-Messages/s = received / (last arrival - first put). Cases run in turn (``--runs`` rounds
-of every case); each case's ratio is the median of its per-round ratios to ``callback``.
-Loopback only, a free port, no scouting; every session is closed, every wait bounded.
+Separates what the runtime costs from what zenoh-python's API allows: a raw publisher
+floods one key (``--messages`` ``Stimulus`` payloads) through a router-mode session in
+this process, and a child receives them in one of these ways: ``callback`` (zenoh-python's
+default, counting), ``inline`` (``Callback(indirect=False)``, the only handler that keeps
+the order across subscriptions), ``inline+kept`` (the Zenoh thread keeping its thread
+state, :mod:`minibus.bus.threadstate`), ``inline+loop`` and ``inline+kept+loop`` (handed
+to an asyncio loop as the mailbox does), ``inline+kept+loop+validate`` (and pydantic
+validation), ``channel+loop`` (a ``FifoChannel`` and a reader thread, as
+:mod:`minibus.bus.stream`) and ``minibus`` (an ordered ``Bus`` subscription).
+Messages/s = received / (last arrival - first put); each case's ratio is the median of
+its per-round ratios to ``callback``. Loopback, a free port, every wait bounded.
 """
 
 from __future__ import annotations

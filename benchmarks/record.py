@@ -2,23 +2,16 @@
 
     python benchmarks/record.py [--trials 300] [--blocks 4] [--sim-runs 4] [--steps 300] [--json out.json]
 
-Measures, on loopback only (free ports, no scouting), with and without a recorder:
+1. **Stimulus -> decision latency** of a real-time robot, as ``benchmarks/runtime.py``
+   measures it: one robot runs the whole time, trials run in ``--blocks`` alternating
+   pairs of blocks, without and then with a ``minibus record`` process attached to the
+   robot's router (every key but health, into a temporary MCAP file).
+2. **``--sim`` steps per second**: ``minibus up --sim --steps N --seed 0``, ``--sim-runs``
+   times each, alternately without and with ``--record OUT.mcap``, from the clock's
+   ``clock_finished`` line.
 
-1. **stimulus -> decision latency** of a real-time robot, exactly as
-   ``benchmarks/runtime.py`` does (same trained model, config and trial loop: hungry
-   robot, simulated user off, broccoli onset -> ``eat`` decision, offset -> pause, only
-   in the quiet part of each step). One robot runs the whole time; trials run in
-   ``--blocks`` alternating pairs of blocks: ``--trials`` trials with no recorder, then
-   ``--trials`` with a ``minibus record`` process attached to the robot's router
-   (every key but health into an MCAP file in a temporary directory), which is stopped
-   (Ctrl-C: the file is closed) before the next pair. Alternating blocks on one robot
-   keeps the machine's drift out of the comparison.
-2. **``--sim`` steps per second**: ``minibus up --sim --steps N --seed 0`` (default
-   config, simulated user on), ``--sim-runs`` times each, alternately without and with
-   ``--record OUT.mcap``; steps/s from the clock's own ``clock_finished`` line (wall
-   seconds of the lock-stepped steps).
-
-Target: with the recorder, p99 latency and median steps/s within 10 % of without.
+Target: with the recorder, p99 latency and median steps/s within 10 % of without (exit
+status 1 when missed). Loopback only, free ports, no scouting.
 """
 
 from __future__ import annotations

@@ -2,54 +2,17 @@
 
     python benchmarks/runtime.py [--trials 1000] [--sim-runs 3] [--steps 300] [--json results.json]
 
-Measures, in one run, on loopback only (free ports, no scouting):
+1. **Stimulus -> decision** of a real-time ``minibus up`` with a trained model, hunger 90
+   and no simulated user: per trial a ``Stimulus(broccoli)`` onset and offset, timed from
+   the ``put`` to the raw callback that receives the ``eat`` decision and the pause (three
+   hops through the router), only in the quiet part of each step (:func:`latency_trials`).
+2. **Raw zenoh** in the same run: ping-pong through the robot's router and a router of
+   its own, and a raw chain of ``CHAIN_HOPS`` hops (the onset's p99 target: within 3x).
+3. **``minibus up --sim --steps 300 --seed 0``**, ``--sim-runs`` times: the clock's
+   ``clock_finished`` seconds (per phase) and the command's wall time.
 
-1. **stimulus -> decision latency** of a real-time ``minibus up`` (every service in its
-   own process, the embedded router in the supervisor). A model is trained first
-   (``minibus train --rounds 300 --seed 1``) so that a hungry robot's motivation to eat
-   broccoli is positive and the arbiter decides ``eat`` every time (a fresh robot would
-   only explore it with probability 0.1). The robot starts with hunger 90 (the other
-   deficits at 5, so eat is the only candidate), a step of eating takes only
-   ``EAT_EFFECT`` (0.1) of hunger away (so hunger stays active: eat is possible only
-   while its own deficit is active), the simulated user is disabled and the
-   clock ticks every ``--tick`` s (default 1.0). A client session in this process then,
-   per trial, publishes ``Stimulus(broccoli, present=True)`` on ``stimulus/broccoli`` and
-   waits for the ``Decision`` whose action is ``eat`` on ``decision`` (the dopamine
-   engine publishes a preview ``Motivation`` at once, the arbiter decides on it; three
-   hops through the router), then publishes ``present=False`` and waits for the decision
-   that pauses eat (action ``None``, previous ``eat``). Both are timed with
-   ``time.perf_counter_ns`` from just before the ``put`` to the entry of the raw zenoh
-   callback that receives the decision.
-2. **raw zenoh ping-pong** in the same run, while the robot is up: pre-encoded bytes
-   echoed by a raw ponger in a child process (``benchmarks/bus.py``'s raw case), once
-   through the robot's own embedded router and once through a router-mode session of
-   this process on another free port; two hops per round trip. And a **raw chain of
-   equal hops** (``CHAIN_HOPS`` = 3, the stimulus's bench → dopamine → arbiter → bench):
-   two raw relay processes passing the bytes on, through the robot's router; the target
-   is the onset's p99 within 3x the chain's.
-3. **wall time of ``minibus up --sim --steps 300 --seed 0``** with the default robot
-   config (simulated user on) on a free port, ``--sim-runs`` times: the clock's own
-   ``clock_finished`` figures (wall seconds of the lock-stepped steps and per phase) and
-   the wall time of the whole command (Python start-up, spawning the services, shutdown).
-
-``--baseline DIR`` (``--repeat N``) also measures 1. with the robot of another source tree
-(its own ``config/robot.yaml``, the same trained model), interleaved with this tree's
-(A B A B ...), and prints onset p50/p99 and the raw chain's p50/p99 of each run.
-
-How trials are kept clean of the clock's steps (every ``--tick`` s the clock ticks the
-phases, which publishes a regular ``Decision`` too, and an action that is running at the
-ACT tick applies its effect to hunger): this process subscribes to ``clock/tick/*`` and
-runs trials only in the quiet part of each step, from ``QUIET_AFTER`` after the tick of
-the step's last phase until ``GUARD_BEFORE`` before the next step is due. Every trial ends with the
-offset, but the step after a trial still perceives the broccoli seen since the step
-before, so the robot eats a bite then (``EAT_EFFECT``): hunger stays far above the
-activation threshold (checked: the lowest hunger seen is reported).
-A trial during which any tick arrived is discarded (counted as ``overlapped``); a
-decision is matched on content (onset: action eat, previous not eat; offset: action
-None, previous eat) and any other decision received inside a trial is counted. Every
-wait is bounded (``--trial-timeout`` per decision; timeouts are counted, and the trial
-is dropped). Every subprocess runs in its own process group, killed at the end, also on
-an error or Ctrl-C; every session is closed.
+``--baseline DIR`` (``--repeat N``) measures 1. with another tree too, interleaved. Every
+subprocess runs in its own process group. Exit status 1 when the p99 or --sim target is missed.
 """
 
 from __future__ import annotations
@@ -91,7 +54,7 @@ QUIET_AFTER = 0.03  # s after the last tick of a step before trials may start
 GUARD_BEFORE = 0.15  # s before the next step is due when trials stop
 STARTUP_TIMEOUT = 60.0  # s for the robot to come up
 TARGET_P99_MS = 5.0
-TARGET_CHAIN_RATIO = 3.0  # onset -> decision p99 within 3x a raw chain of equal hops (issue 11)
+TARGET_CHAIN_RATIO = 3.0  # onset -> decision p99 within 3x a raw chain of equal hops
 CHAIN_HOPS = 3  # the stimulus's path: bench -> dopamine -> arbiter -> bench, each hop through the router
 EAT_EFFECT = 0.1  # hunger a step of eating takes away in the latency robot (default 10): it stays hungry
 TARGET_SIM_S = 3.0
@@ -279,8 +242,8 @@ class Watcher:
         """(latest step, arrival of its first tick, arrival of its last tick) once the latest
         step has ticked its last phase (the highest seen), else (None, None, None): a step
         whose later phases are still to come is not quiet, however long its earlier ones
-        took (seen: under load a phase outlasted ``QUIET_AFTER`` and most trials overlapped
-        the step's next tick)."""
+        took (under load a phase can outlast ``QUIET_AFTER``, and the trials would then
+        overlap the step's next tick)."""
         with self.lock:
             if not self.ticks:
                 return None, None, None
@@ -361,6 +324,23 @@ def is_offset(d: Decision) -> bool:
 
 def latency_trials(session: zenoh.Session, keys: Keys, w: Watcher, trials: int, warmup: int, tick: float,
                    timeout: float, gap: float, budget: float) -> dict[str, Any]:
+    """Runs the latency trials and returns their latencies and counts.
+
+    How trials are kept clean of the clock's steps (every ``--tick`` s the clock ticks the
+    phases, which publishes a regular ``Decision`` too, and an action that is running at the
+    ACT tick applies its effect to hunger): this process subscribes to ``clock/tick/*`` and
+    runs trials only in the quiet part of each step, from ``QUIET_AFTER`` after the tick of
+    the step's last phase until ``GUARD_BEFORE`` before the next step is due. Every trial ends with the
+    offset, but the step after a trial still perceives the broccoli seen since the step
+    before, so the robot eats a bite then (``EAT_EFFECT``): hunger stays far above the
+    activation threshold (checked: the lowest hunger seen is reported).
+    A trial during which any tick arrived is discarded (counted as ``overlapped``); a
+    decision is matched on content (onset: action eat, previous not eat; offset: action
+    None, previous eat) and any other decision received inside a trial is counted. Every
+    wait is bounded (``--trial-timeout`` per decision; timeouts are counted, and the trial
+    is dropped). Every subprocess runs in its own process group, killed at the end, also on
+    an error or Ctrl-C; every session is closed.
+    """
     pub = session.declare_publisher(keys.stimulus("broccoli"))
     on = Stimulus(name="broccoli", present=True, source="bench").model_dump_json().encode()
     off = Stimulus(name="broccoli", present=False, source="bench").model_dump_json().encode()

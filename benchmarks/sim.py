@@ -1,31 +1,17 @@
 """Simulation speed, in one run: in-process vs multi-process `--sim`, fleets, and raw RTT.
 
-Measured side by side in one run, on this machine:
+    python benchmarks/sim.py [--steps 3000] [--day] [--mp-steps 300] [--mp-runs N] [--fleet 1,10,50] [--baseline DIR]
 
-- **raw routed ping-pong** p50 (``benchmarks/bus.py``'s raw case through a router-mode
-  session: pre-encoded bytes, plain zenoh callbacks, the ponger in a ``spawn``ed child);
-- **multi-process** ``minibus up --sim --steps S`` (``--mp-steps``, default 300): the
-  clock's ``clock_finished`` seconds (the lock-stepped steps only) and the command's wall
-  time; ms a step and step time / raw RTT; the CPU seconds of every process of the run
-  (``wait4`` of the command: the supervisor and the children it reaped) for the median
-  run and for a run of a fifth of the steps: their difference a step is the CPU a step
-  costs, and that divided by the cores the shortest step this machine can run;
-- **in-process** ``minibus up --sim --in-process --steps S`` (``--steps``, default 3000;
-  ``--day`` for 86,400): the same figures, plus steps/s, CPU seconds and the peak RSS of
-  the command (``wait4``), and the RSS of a run ten times shorter, to show memory does
-  not grow with the steps;
-- **fleets** ``minibus up --sim --robots N --steps F`` (``--fleet``, default 1,10,50;
-  ``--fleet-steps`` default 100): wall seconds of the slowest robot's steps divided by
-  N·F, the cost of one robot-step.
-
-With ``--baseline DIR`` every case also runs with another source tree right after this
-tree's; ``--mp-runs N`` repeats the multi-process pair N times (A B A B ..., each pair
-after a raw ping-pong of its own) and reports the median of the after/before ratios.
-
-Every command runs on a free loopback port with ``config/robot.yaml`` (simulated user on,
-no model), seed 0, in its own process group, killed at the end or on a timeout. Exit
-status 1 when a target is missed (in-process <= 1 ms a step; multi-process <= 10 raw
-round trips a step; fleet cost per robot-step within 2x from N=1 to the largest N).
+Measured side by side: raw routed ping-pong p50 (``benchmarks/bus.py``'s raw case);
+multi-process ``minibus up --sim --steps S`` (ms a step, step / raw RTT, the CPU a step
+from a long run minus a short one, and the shortest step that CPU allows on this
+machine's cores); in-process ``--sim --in-process`` (``--steps``, or ``--day`` for 86,400:
+steps/s, CPU, peak RSS, and the RSS of a run ten times shorter); fleets
+``--robots N`` (the cost of one robot-step). ``--baseline DIR`` runs every case with
+another source tree right after this tree's; ``--mp-runs N`` repeats the multi-process
+pair. Every command runs ``config/robot.yaml`` on a free loopback port, seed 0, in its own
+process group. Exit status 1 when a target is missed (in-process <= 1 ms a step;
+multi-process <= 10 raw round trips a step; fleet cost within 2x from N=1 to the largest).
 """
 
 from __future__ import annotations

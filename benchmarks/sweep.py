@@ -1,23 +1,13 @@
 """Benchmark of ``minibus sweep`` (not a test): run ``python benchmarks/sweep.py``.
 
-Runs the same sweep (same experiment, grid, seeds and overrides, so the same runs) side
-by side in one process, each into a fresh output directory:
-
-1. one worker (``--jobs 1``: the runs run one after the other in the sweep's process);
-2. one loky worker process (the pool path, to see its start-up and transfer cost);
-3. two loky worker processes (``--jobs 2``);
-4. with ``--dask``, a Dask ``LocalCluster`` of two single-threaded worker processes on
-   loopback (no dashboard), through ``--scheduler``.
-
-For each: runs, wall seconds of :func:`minibus.experiments.sweep.sweep` (pool start-up
-and the table included, heatmaps excluded), seconds until the first run is in the table
-(start-up, imports in the workers, one run), runs/s, the speed-up over case 1, and runs/s
-after the first run (start-up left out), and CPU seconds a run over every process
-(the sweep's and its workers', start-up included: on a shared machine wall time says how
-busy the CPUs were, CPU time what the sweep cost). Checks
-that every case wrote the same rows (same metrics, bit for bit). Prints a Markdown table;
-the load average before and after tells how busy the machine was. ``--repeat`` rounds of
-every case, interleaved (the order rotates each round), and the table gives medians.
+Runs the same sweep (same experiment, grid, seeds and overrides) side by side, each into a
+fresh directory: in the sweep's own process (``--jobs 1``), on one and on two loky worker
+processes and, with ``--dask``, on a Dask ``LocalCluster`` of two single-threaded workers.
+For each: wall seconds of :func:`minibus.experiments.sweep.sweep` (heatmaps excluded),
+seconds to the first run, runs/s (also after the first run), the speed-up over
+``--jobs 1``, and CPU seconds a run over every process. Checks that every case wrote the
+same rows, bit for bit (exit status 1 otherwise). ``--repeat`` interleaved rounds (the
+order rotating), medians; the load average before and after is printed.
 """
 
 from __future__ import annotations

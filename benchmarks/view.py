@@ -2,29 +2,14 @@
 
     python benchmarks/view.py [--rounds 2] [--trials 300] [--steps 300] [--json results.json]
 
-Two conditions, alternated ``--rounds`` times (without, with, without, with, ...) so that
-a change of the machine's load hits both alike:
-
-- **without**: the robot alone;
-- **with**: ``minibus view`` attached to the robot's bus, and a Foxglove WebSocket client
-  (:class:`minibus.wsclient.FoxgloveClient`, in a thread of this process) subscribed to
-  every channel the view advertises (dopamine per action, motivation, homeostasis,
-  decisions, expressions, every service's health), so every message is forwarded.
-
-In both, the robot's services connect as clients to a Zenoh router of this process
-(``minibus up --connect``), so that the view and its client are attached *before* a
-``--sim`` run starts. Per condition and round:
-
-1. **stimulus → decision** (``benchmarks/runtime.py``'s trials, ``--trials`` of them after
-   ``--warmup``): a real-time robot (``--tick 1``, a trained model, hunger 90, no simulated
-   user) sees broccoli appear and go; the time from the stimulus ``put`` to the raw zenoh
-   callback that receives the ``eat`` decision (and the pause after the offset).
-2. **``minibus up --sim --steps N``** (``--sim-runs`` runs): steps per second from the
-   clock's ``clock_finished`` line.
-
-Targets: with the view, the p99 of stimulus → decision and the ``--sim`` steps per second
-within 10 % of the robot alone (medians over the rounds). Exit status 1 when missed.
-Every subprocess is killed with its process group at the end, every session closed.
+Two conditions, alternated ``--rounds`` times: the robot alone, and with ``minibus view``
+attached and a Foxglove WebSocket client (:class:`minibus.testing.wsclient.FoxgloveClient`)
+subscribed to every channel it advertises. The robot's services connect to a router of
+this process (``minibus up --connect``), so the view is attached before a ``--sim`` run
+starts. Per condition and round: stimulus -> decision (``benchmarks/runtime.py``'s
+trials) and ``--sim-runs`` runs of ``minibus up --sim --steps N`` (steps/s from
+``clock_finished``). Targets: with the view, the p99 and the steps/s within 10 % of the
+robot alone (medians over the rounds); exit status 1 when missed.
 """
 
 from __future__ import annotations
