@@ -148,9 +148,9 @@ def robot_config(port: int, *, latency: bool, robot: Path | None = None) -> dict
         # hunger must stay active for every trial: with the paper's candidate rule eat is
         # possible only while its own deficit is active, and the robot eats on the step
         # after a trial (that step's perception holds the broccoli seen since the step
-        # before), which took hunger from 90 to below the activation threshold in a few
-        # seconds (10 a step), after which no trial led to a decision. A bite now takes
-        # EAT_EFFECT of hunger away: ~90 steps of trials leave it above 80.
+        # before); with the default effect (10 a step) hunger would fall below the
+        # activation threshold in a few seconds and no trial would lead to a decision. A
+        # bite takes EAT_EFFECT of hunger away: ~90 steps of trials leave it above 80.
         for proc in raw["processes"]:
             if proc["deficit"] == "hunger":
                 proc["effect"] = EAT_EFFECT

@@ -47,7 +47,7 @@ async def until(cond: Callable[[], Any], timeout: float, event: asyncio.Event | 
         try:
             # asyncio.timeout, not wait_for: on Python 3.11 wait_for can swallow a
             # cancellation that arrives as the wait ends, and a caller (the clock) would go
-            # on after it was cancelled (seen: a supervisor that never finished stopping)
+            # on after it was cancelled (a supervisor would then never finish stopping)
             async with asyncio.timeout(remaining if interval is None else min(interval, remaining)):
                 await event.wait()
         except TimeoutError:

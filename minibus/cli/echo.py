@@ -188,9 +188,8 @@ def _exit_now(code: int) -> None:
     """End the process at once: the session is closed and the output flushed.
 
     Left to the interpreter's normal exit, Zenoh's runtimes shut down after ``atexit``
-    with a timeout each; on a loaded machine that took 1-10 s after the last line of
-    Python had run (measured: SIGINT handled and the session closed within 10 ms, the
-    process gone 1.3-9.6 s later), and a test waiting 10 s for `echo` to end failed.
+    with a timeout each, which on a loaded machine can take seconds after the session
+    was closed: `echo --count N` would not end when its output does.
     """
     for stream in (sys.stdout, sys.stderr):
         try:

@@ -22,7 +22,7 @@ from minibus.model.dopamine import DopamineEngine, record_delays
 from minibus.model.homeostasis import situation_mask
 from minibus.model.trials import prepare_maps, run_trials
 
-PEAK_WINDOW = 40.0  # s, the window of a stimulus or reward peak (issue 3)
+PEAK_WINDOW = 40.0  # s, the window of a stimulus or reward peak (docs/model.md §8)
 
 
 class SelectionParams(BaseModel):
