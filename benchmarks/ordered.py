@@ -32,14 +32,14 @@ import zenoh
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bus as busbench  # noqa: E402  (benchmarks/bus.py: settings, blast, machine)
-from minibus import threadstate  # noqa: E402
+from minibus.bus import threadstate  # noqa: E402
 from minibus.bus import Bus, BusSettings, Policy, open_session  # noqa: E402
 from minibus.log import configure  # noqa: E402
-from minibus.schemas import Stimulus  # noqa: E402
+from minibus.bus.schemas import Stimulus  # noqa: E402
 
 try:
-    from minibus.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
-except ImportError:  # a tree from before minibus.loop (a baseline)
+    from minibus.run.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
+except ImportError:  # a tree from before minibus.run.loop (a baseline)
     run_loop = asyncio.run
 
 CASES = ("callback", "inline", "inline+kept", "inline+loop", "inline+kept+loop", "inline+kept+loop+validate",

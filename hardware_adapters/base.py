@@ -23,10 +23,10 @@ from typing import Any, ClassVar
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from minibus.errors import ConfigError, format_validation_error
-from minibus.imports import load_class
+from minibus.config.imports import load_class
 from minibus.log import get_logger
-from minibus.devices import BUILTIN_KINDS
-from minibus.schemas import ActuatorCommand, Message
+from minibus.config.devices import BUILTIN_KINDS
+from minibus.bus.schemas import ActuatorCommand, Message
 
 class NoParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -44,7 +44,7 @@ class Adapter:
     """
 
     Params: ClassVar[type[BaseModel]] = NoParams
-    kind: ClassVar[str] = ""  #: the device kind (minibus.devices); "": a generic adapter, told its kind
+    kind: ClassVar[str] = ""  #: the device kind (minibus.config.devices); "": a generic adapter, told its kind
 
     def __init__(self, params: dict[str, Any] | None = None, *, log=None) -> None:
         try:
@@ -142,7 +142,7 @@ def load_adapter(path: str, base: type[Adapter], params: dict[str, Any] | None =
     """Import ``"package.module:Class"``, check it is a ``base`` and build it with ``params``.
 
     A generic sensor adapter (no ``kind`` of its own, e.g. the mock sensor a config's
-    ``devices:`` kind uses) is specialised to ``kind`` (a :class:`minibus.devices.DeviceKind`)
+    ``devices:`` kind uses) is specialised to ``kind`` (a :class:`minibus.config.devices.DeviceKind`)
     and its reading model first."""
     cls = load_class(path, base, "adapter")
     if kind is not None and not cls.kind and issubclass(cls, SensorAdapter):

@@ -22,7 +22,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from minibus.schemas import CameraReading, LightReading, Message, RfidReading, TouchReading
+from minibus.bus.schemas import CameraReading, LightReading, Message, RfidReading, TouchReading
 
 Sense = Literal["level", "tag", "presence", "gesture"]
 

@@ -27,7 +27,7 @@ from typing import Any, Callable, TextIO
 
 import zenoh
 
-from minibus.recording import RecordingWriter
+from minibus.record.recording import RecordingWriter
 
 _TICK = "/clock/tick/"
 _OVERSIZE = ("oversize",)  # what the reader makes of a payload over max_payload
@@ -97,7 +97,7 @@ class BusRecorder:
 
     def start(self) -> None:
         from minibus.log import get_logger
-        from minibus.stream import ChannelReader
+        from minibus.bus.stream import ChannelReader
 
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._thread.start()
@@ -212,13 +212,13 @@ def record(spec: dict[str, Any], ready: Callable[[], None] | None = None,
            stop: threading.Event | None = None) -> RecordingWriter:
     """Record with the settings of ``spec`` (JSON-ready, so a spawned child can take it):
     ``bus`` (:class:`~minibus.bus.BusSettings` fields), ``robot_id``, ``out``, ``info``
-    (:class:`~minibus.recording.RunInfo` fields), ``config`` (raw), ``model`` (path or
+    (:class:`~minibus.record.recording.RunInfo` fields), ``config`` (raw), ``model`` (path or
     None), ``topics``, ``exclude``, ``health``, ``progress``, ``duration``, ``chunk_size``,
     ``flush_every``."""
     from pathlib import Path
 
     from minibus.bus import BusSettings, open_session
-    from minibus.recording import RunInfo, selector
+    from minibus.record.recording import RunInfo, selector
 
     settings = BusSettings.model_validate(spec["bus"])
     info = RunInfo(**spec["info"])
@@ -242,7 +242,7 @@ def record(spec: dict[str, Any], ready: Callable[[], None] | None = None,
 
 def _max_payload(raw: dict[str, Any] | None) -> int:
     """The robot's ``trust.max_payload`` (what every service refuses undecoded)."""
-    from minibus.trust import TrustSettings
+    from minibus.bus.trust import TrustSettings
 
     trust = (raw or {}).get("trust") or {}
     try:
@@ -255,7 +255,7 @@ def child_main(spec: dict[str, Any], ready) -> None:
     """Target of the recorder process ``minibus up --record`` spawns (``ready``: an
     ``multiprocessing.Event`` set once the subscription is in place)."""
     from minibus.errors import UserError
-    from minibus.runner import _die_with_parent
+    from minibus.run.runner import _die_with_parent
 
     _die_with_parent()
     try:
@@ -275,7 +275,7 @@ class RecorderProcess:
                  seed: int, model=None, ready_timeout: float = 60.0) -> None:
         from dataclasses import asdict
 
-        from minibus.recording import RunInfo, config_bytes, sha256
+        from minibus.record.recording import RunInfo, config_bytes, sha256
 
         model_bytes = model.read_bytes() if model is not None else None
         info = RunInfo(robot_id=config.robot_id, mode="sim" if sim else "realtime", seed=seed, steps=steps,
@@ -297,7 +297,7 @@ class RecorderProcess:
     async def start(self, _supervisor=None) -> None:
         import multiprocessing as mp
 
-        from minibus import waiting
+        from minibus.bus import waiting
 
         from minibus.errors import UserError
 

@@ -27,7 +27,7 @@ import types
 import zenoh
 from pydantic import BaseModel
 
-from minibus.keys import ROOT
+from minibus.bus.keys import ROOT
 
 if TYPE_CHECKING:  # pragma: no cover
     from minibus.bus import Bus, Subscription
