@@ -163,9 +163,7 @@ class LocalHub:
 
     DRAIN_BATCH = 4096  #: entries handed over per turn of the loop at most
 
-    def __init__(self, session: zenoh.Session | None) -> None:
-        """``session``: the one the buses share, ``None`` for buses with no Zenoh behind them
-        (:mod:`minibus.testing.memory`): then nothing is remote."""
+    def __init__(self, session: zenoh.Session) -> None:
         self.session = session
         # local deliveries not yet accepted by their mailboxes, in publication order: one
         # loop callback hands over all of them (instead of one per receiving mailbox)
@@ -178,12 +176,9 @@ class LocalHub:
         self._member: dict[int, list[str]] = {}  # by subscription: the cached routes it is in
         self._spaces: dict[str, dict[int, "Subscription"]] = {}  # by robot segment (see _space)
         self.remote = False  #: some subscriber of another session matches ``mini/**``
-        self._watch: Any = None
-        self._listener: Any = None
-        if session is not None:
-            self._watch = session.declare_publisher(f"{ROOT}/**", allowed_destination=REMOTE)
-            self._listener = self._watch.declare_matching_listener(self._on_matching)
-            self.remote = bool(self._watch.matching_status.matching)
+        self._watch = session.declare_publisher(f"{ROOT}/**", allowed_destination=REMOTE)
+        self._listener = self._watch.declare_matching_listener(self._on_matching)
+        self.remote = bool(self._watch.matching_status.matching)
 
     def _on_matching(self, status) -> None:  # on a Zenoh thread: one attribute write
         self.remote = bool(status.matching)
@@ -340,8 +335,6 @@ class LocalHub:
 
     def close(self) -> None:
         for entity in (self._listener, self._watch):
-            if entity is None:
-                continue
             try:
                 entity.undeclare()
             except Exception:  # noqa: BLE001 - gone with the session

@@ -59,8 +59,21 @@ class _Entity:
             hook()
 
 
+class _NoMatch:
+    matching = False
+
+
+class _Watch(_Entity):
+    """The hub's ``mini/**`` watch on a null session: no remote subscriber, ever."""
+
+    matching_status = _NoMatch()
+
+    def declare_matching_listener(self, *args: Any, **kw: Any) -> _Entity:
+        return _Entity()
+
+
 class _NullSession:
-    """The session of a :class:`MemoryBus`: declares nothing anywhere (the hub delivers)."""
+    """The session of a memory hub and its buses: declares nothing anywhere (the hub delivers)."""
 
     def __init__(self) -> None:
         self._closed = False
@@ -68,8 +81,8 @@ class _NullSession:
     def declare_subscriber(self, *args: Any, **kw: Any) -> _Entity:
         return _Entity()
 
-    def declare_publisher(self, *args: Any, **kw: Any) -> _Entity:
-        return _Entity()
+    def declare_publisher(self, *args: Any, **kw: Any) -> _Watch:
+        return _Watch()
 
     def is_closed(self) -> bool:
         return self._closed
@@ -107,7 +120,7 @@ class MemoryHub(LocalHub):
         self._queryables: list[tuple[MemoryBus, Subscription]] = []
         self._services: list[Any] = []
         self.keys = Keys(robot_id)
-        super().__init__(None)  # LocalHub's routing, no Zenoh session: nothing is remote
+        super().__init__(_NullSession())  # type: ignore[arg-type]  # LocalHub's routing; nothing is remote
 
     def bus(self, name: str = "service") -> "MemoryBus":
         """A new bus of this hub (start it, or let ``service.start`` do it)."""
