@@ -204,6 +204,23 @@ async def test_settle_fails_saying_which_bus_is_busy_when_a_handler_does_not_ret
         await hub.settle()
 
 
+async def test_wants_says_whether_anyone_listens_and_a_closed_subscription_hears_nothing_more():
+    hub = MemoryHub()
+    bus = await started(hub)
+    k = bus.keys
+    assert not bus.wants(k.health("svc"))  # a heartbeat nobody hears is not built
+    got: list[str] = []
+    sub = bus.subscribe(k.health("*"), Expression, lambda m: got.append(m.name), stream=True)  # ordered here
+    assert bus.wants(k.health("svc"))
+    hub.publish(k.health("svc"), expression("one"))
+    await hub.settle()
+    sub.close()
+    hub.publish(k.health("svc"), expression("two"))
+    await hub.settle()
+    assert got == ["one"] and not bus.wants(k.health("svc"))
+    await bus.close()
+
+
 async def test_tokens_queries_and_liveliness_work_between_the_buses_of_a_hub():
     hub = MemoryHub()
     spec = RobotSpec.load("config/robot.yaml")
