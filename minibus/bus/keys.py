@@ -1,39 +1,20 @@
-"""Every Zenoh key expression Minibus uses, built in one place.
+"""Every key expression of a robot, and the message each of the framework's keys carries.
 
 All keys live under ``mini/<robot_id>/`` so several robots can share one Zenoh network.
-Services never format key strings themselves: they call a method of :class:`Keys`.
-
-========================  ==============================================  =============
-key                       message                                         publisher
-========================  ==============================================  =============
-mock/<kind>               reading a mock adapter is told to produce        simulated user,
-                          (same models as sensor/<kind>)                   minibus pub
-sensor/<kind>             raw reading (``LightReading``, ``RfidReading``,  adapters
-                          ``CameraReading``, ``TouchReading``)
-stimulus/<name>           ``Stimulus`` (onset/offset of a stimulus)        perception
-perception                ``Perception`` (every stimulus, once per step)   perception
-feedback                  ``Feedback`` (signed user reward)                perception
-user/profile              ``UserProfile`` (current user's preferences)      user profiles
-homeostasis/state         ``HomeostasisState``                             homeostasis
-clock/tick/<phase>        ``Tick`` of one phase of a step                  clock
-clock/ack/<service>       ``TickAck``                                      stepped services
-dopamine/<action>         ``Dopamine`` telemetry of one motivation         dopamine
-motivation                ``Motivation`` (all candidates' intensities)     dopamine
-decision                  ``Decision``                                     arbiter
-action/<name>/command     ``ActionCommand`` (start/pause/resume/stop)      arbiter
-action/<name>/status      ``ActionStatus`` (lifecycle and effect)          actions
-expression                ``Expression`` request                           actions, liveliness
-actuator/<kind>           ``ActuatorCommand``                              expression manager
-health/<service>          ``Health`` (heartbeat and queryable)             every service
-alive/<service>           liveliness token                                 every service
-topics/<service>          ``ServiceTopics`` (queryable: minibus graph)     every service
-supervisor/<id>           ``SupervisorStatus`` (queryable: its groups)     every supervisor
-========================  ==============================================  =============
+A framework key is built by a method of :class:`Keys` (``keys.decision()``); a key of a
+service's own by :meth:`Keys.key` (``keys.key("mood")`` is ``mini/<robot>/mood``), never by
+formatting strings. :data:`MESSAGES` maps each :class:`Keys` method to the model its key
+carries (the one place that says so; ``sensor``/``mock`` carry the reading of the device's
+kind, :func:`builtin_models` expands them); a service's own keys and models are declared by
+the service and gathered by :mod:`minibus.observe.catalog`. Invalid segments are a ValueError.
 """
 
 from __future__ import annotations
 
 import re
+from typing import Callable, Mapping
+
+from minibus.bus import schemas as s
 
 ROOT = "mini"
 WILD = "*"
@@ -124,6 +105,12 @@ class Keys:
     def topics(self, service: str) -> str:
         return self._k("topics", check_segment(service, "service name"))
 
+    def key(self, relative: str) -> str:
+        """A key (or key expression: ``*``, ``**``) of this robot by its path under the
+        prefix: ``key("mood")`` is ``mini/<robot_id>/mood``; for a service's own keys."""
+        parts = relative.strip("/").split("/") if isinstance(relative, str) else [relative]
+        return self._k(*(p if p == "**" else check_segment(p, "key segment") for p in parts))
+
     def relative(self, key: str) -> str:
         """``key`` without this robot's ``mini/<robot_id>/`` prefix (unchanged if not under it)."""
         return key[len(self.prefix) + 1:] if key.startswith(self.prefix + "/") else key
@@ -138,3 +125,31 @@ class Keys:
         if not key.startswith(head):
             raise ValueError(f"{key!r} is not under {head!r}")
         return key[len(head):].split("/", 1)[0]
+
+
+#: the model each key family of :class:`Keys` carries (None: a liveliness token, no message);
+#: ``sensor`` and ``mock`` carry their device kind's reading (:func:`builtin_models`)
+MESSAGES: dict[str, type[s.Message] | None] = {
+    "sensor": None, "mock": None, "alive": None,
+    "user_profile": s.UserProfile, "stimulus": s.Stimulus, "perception": s.Perception,
+    "feedback": s.Feedback, "homeostasis_state": s.HomeostasisState, "clock_tick": s.Tick,
+    "clock_ack": s.TickAck, "dopamine": s.Dopamine, "motivation": s.Motivation, "decision": s.Decision,
+    "action_command": s.ActionCommand, "action_status": s.ActionStatus, "expression": s.Expression,
+    "actuator": s.ActuatorCommand, "health": s.Health, "supervisor": s.SupervisorStatus,
+    "topics": s.ServiceTopics,
+}
+#: the methods of :class:`Keys` that build no key of a message family
+HELPERS = ("key", "relative", "all", "service_of")
+
+
+def builtin_models(keys: Keys, readings: Mapping[str, type[s.Message]]) -> dict[str, type[s.Message]]:
+    """Key expression -> model of every framework key of ``keys``' robot (``*`` for a name),
+    ``sensor/<kind>`` and ``mock/<kind>`` for each kind of ``readings`` (kind -> reading)."""
+    out: dict[str, type[s.Message]] = {}
+    for kind, reading in readings.items():
+        out[keys.sensor(kind)] = out[keys.mock(kind)] = reading
+    for name, model in MESSAGES.items():
+        if model is not None:
+            build: Callable[..., str] = getattr(keys, name)
+            out[build(*([WILD] * (build.__code__.co_argcount - 1)))] = model
+    return out

@@ -16,94 +16,30 @@ The file
     writer closes a chunk at least every ``flush_every`` seconds: after ``kill -9`` every
     chunk but the last one is complete and can be read with ``recover=True``.
 
-Which model a key carries comes from the table in :mod:`minibus.bus.keys`' docstring (the
-one list of keys and their messages) and the classes of :mod:`minibus.bus.schemas`: see
-:func:`key_models`.
+Which model a key carries comes from the robot's catalog (:mod:`minibus.observe.catalog`:
+the framework's keys and what its services declare), built from the config the file
+attaches; a key the catalog does not know gets a channel without a schema.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import re
 import time
 from dataclasses import asdict, dataclass, field
 from fnmatch import fnmatchcase
-from functools import lru_cache
 from pathlib import Path
-from typing import Any, BinaryIO, Iterator
+from typing import Any, BinaryIO, Iterator, Mapping
 
 from minibus.bus import keys as keys_module
 from minibus.bus import schemas
-from minibus.config.devices import sensor_models
-from minibus.errors import UserError
+from minibus.errors import ConfigError, UserError
 
 FORMAT = "minibus-recording"
 FORMAT_VERSION = 1
 MAGIC = b"\x89MCAP0\r\n"
 CONFIG_ATTACHMENT = "config.json"
 MODEL_ATTACHMENT = "model.npz"
-
-# -- key -> model, from the keys module's table ------------------------------------------
-
-
-@lru_cache(maxsize=1)
-def key_models() -> tuple[tuple[tuple[str, ...], tuple[type[schemas.Message], ...]], ...]:
-    """Every key pattern of :mod:`minibus.bus.keys` (its docstring table) and its model(s).
-
-    A pattern is a tuple of segments, ``<name>`` matching any one segment. A row naming
-    several models (``sensor/<kind>``) picks one by that segment through
-    :func:`minibus.config.devices.sensor_models` (the registry's built-in kinds); "same models as K" refers to row K; a row
-    naming none (``alive/<service>``: liveliness tokens) carries no message.
-    """
-    doc = keys_module.__doc__ or ""
-    lines = doc.splitlines()
-    rules = [i for i, line in enumerate(lines) if line.startswith("====")]
-    if len(rules) < 3:
-        raise RuntimeError("minibus.bus.keys: its docstring table is missing")
-    spans = [m.span() for m in re.finditer(r"=+", lines[rules[0]])]
-    (_, key_end), (msg_start, msg_end) = spans[0], spans[1]
-    rows: list[tuple[str, str]] = []
-    for line in lines[rules[1] + 1:rules[2]]:
-        if not line.strip():
-            continue
-        key = line[:key_end].strip()
-        text = line[msg_start:msg_end]
-        if key:
-            rows.append((key, text))
-        elif rows:
-            rows[-1] = (rows[-1][0], rows[-1][1] + " " + text)
-    found: dict[str, tuple[type[schemas.Message], ...]] = {}
-    refers: dict[str, str] = {}
-    for key, text in rows:
-        names = re.findall(r"``([A-Z]\w*)``", text)
-        same = re.search(r"same models? as ([\w/<>]+)", text)
-        if same and not names:
-            refers[key] = same.group(1)
-        models = tuple(getattr(schemas, n) for n in names)
-        for n, m in zip(names, models):
-            if not (isinstance(m, type) and issubclass(m, schemas.Message)):
-                raise RuntimeError(f"minibus.bus.keys: {key} names {n}, which is no message of minibus.bus.schemas")
-        found[key] = models
-    for key, other in refers.items():
-        found[key] = found.get(other, ())
-    return tuple((tuple(k.split("/")), v) for k, v in found.items())
-
-
-def model_for(key: str) -> type[schemas.Message] | None:
-    """The message model of a full key (``mini/<robot>/dopamine/eat`` -> ``Dopamine``)."""
-    parts = key.split("/")[2:] if key.startswith(keys_module.ROOT + "/") else key.split("/")
-    for pattern, models in key_models():
-        if len(pattern) != len(parts):
-            continue
-        slots = [p for pat, p in zip(pattern, parts) if pat.startswith("<")]
-        if all(pat.startswith("<") or pat == p for pat, p in zip(pattern, parts)):
-            if len(models) <= 1:
-                return models[0] if models else None
-            by_kind = sensor_models().get(slots[0]) if slots else None
-            return by_kind if by_kind in models else None
-    return None
-
 
 def json_schema(model: type[schemas.Message]) -> bytes:
     return json.dumps(model.model_json_schema(), sort_keys=True).encode()
@@ -189,15 +125,26 @@ class RecordingWriter:
     Memory stays bounded whatever the length: messages go into the current chunk
     (``chunk_size`` bytes, compressed), which is written out when full or when
     ``flush_every`` seconds have passed; only the chunk index grows (one small entry
-    per chunk).
+    per chunk). A channel's schema is its key's model in ``catalog`` (a
+    :class:`~minibus.observe.catalog.Catalog`; default: the catalog of ``config``, or the
+    framework's keys alone without one).
     """
 
     def __init__(self, path: str | Path, info: RunInfo, *, config: dict[str, Any] | None = None,
                  model: bytes | None = None, chunk_size: int = 1 << 20, flush_every: float = 1.0,
-                 compression: str = "zstd") -> None:
+                 compression: str = "zstd", catalog: Mapping[str, type[schemas.Message]] | None = None) -> None:
         from mcap.writer import CompressionType, Writer
 
+        from minibus.observe import catalog as catalogs
+
         self.path = Path(path)
+        if catalog is None:
+            try:
+                catalog = catalogs.catalog_of(config) if config is not None else catalogs.framework(info.robot_id)
+            except ConfigError as exc:
+                raise UserError(f"{self.path}: the keys of the robot to record: {exc}") from None
+        self.catalog = catalog if isinstance(catalog, catalogs.Catalog) else \
+            catalogs.Catalog(keys_module.Keys(info.robot_id), dict(catalog))
         if config is not None:  # the hashes are those of what is attached
             info.config_sha256 = sha256(config_bytes(config))
         if model is not None:
@@ -233,7 +180,7 @@ class RecordingWriter:
         cid = self._channels.get(key)
         if cid is not None:
             return cid
-        model = model_for(key)
+        model = self.catalog.model_for(key)
         sid = 0
         if model is not None:
             sid = self._schemas.get(model, 0)

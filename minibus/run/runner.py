@@ -35,6 +35,18 @@ def load_class(path: str) -> type[Service]:
     return imports.load_class(path, Service, "service class")
 
 
+def built_services(robot) -> dict[str, Service]:
+    """Every enabled service of the validated robot spec ``robot``, by name: built, not
+    started (``__init__`` does no I/O), for what they declare (the ACL, the catalog)."""
+    out: dict[str, Service] = {}
+    for spec in robot.runtime.services:
+        if spec.enabled:
+            cls = load_class(spec.cls)
+            out[spec.name] = cls(ServiceContext.of(cls, robot, spec.name, spec.params,
+                                                   robot_id=robot.runtime.robot_id, phase=spec.phase))
+    return out
+
+
 def build_service(spec: dict[str, Any]) -> Service:
     """The service a child's spec names, given only its class's narrowed settings of the
     robot spec (validated once per process: the services of one group share it)."""

@@ -126,7 +126,8 @@ def supervisor_rights(keys: Keys, clock_topics) -> Rights:
 
 
 def service_rights(topics) -> Rights:
-    return Rights(put=list(topics.publishes), subscribe=list(topics.subscribes),
+    # a publication is a key expression, or an object with its ``key`` (``Pub(key, Model)``)
+    return Rights(put=[getattr(p, "key", p) for p in topics.publishes], subscribe=list(topics.subscribes),
                   queryable=list(topics.queryables), token=list(topics.tokens))
 
 
@@ -148,30 +149,23 @@ def access_control(rights: dict[str, Rights], robot: str, auth: Auth = "mtls") -
 
 def robot_rights(raw: dict[str, Any]) -> tuple[str, dict[str, Rights]]:
     """The robot id and the rights of every identity of a robot config (services built,
-    not started: ``__init__`` does no I/O)."""
+    not started: :func:`minibus.run.runner.built_services`)."""
     from minibus.run.clock import Clock
-    from minibus.config.spec import parse_runtime
-    from minibus.run.runner import load_class
+    from minibus.run.runner import built_services
     from minibus.service import ServiceContext
     from minibus.config.spec import spec_of
 
-    config = parse_runtime(raw)
     robot = spec_of(raw)
-    keys = Keys(config.robot_id)
-    rights: dict[str, Rights] = {}
-    for spec in config.services:
-        if not spec.enabled:
-            continue
-        if spec.name in RESERVED:
+    robot_id = robot.runtime.robot_id
+    keys = Keys(robot_id)
+    for spec in robot.runtime.services:
+        if spec.enabled and spec.name in RESERVED:
             raise ConfigError(f"service name {spec.name!r} is reserved for the {spec.name}'s identity; rename it")
-        cls = load_class(spec.cls)
-        service = cls(ServiceContext.of(cls, robot, spec.name, spec.params, robot_id=config.robot_id,
-                                        phase=spec.phase))
-        rights[spec.name] = service_rights(service.topics())
-    clock = Clock(ServiceContext.of(Clock, robot, "clock", robot_id=config.robot_id))
+    rights = {name: service_rights(service.topics()) for name, service in built_services(robot).items()}
+    clock = Clock(ServiceContext.of(Clock, robot, "clock", robot_id=robot_id))
     rights[SUPERVISOR] = supervisor_rights(keys, clock.topics())
     rights[OPERATOR] = operator_rights(keys)
-    return config.robot_id, rights
+    return robot_id, rights
 
 
 def acl_text(acl: dict[str, Any], source: str) -> str:

@@ -2,6 +2,7 @@
 
 import pytest
 
+from minibus.bus import schemas as s
 from minibus.bus.keys import Keys, check_segment
 
 K = Keys("mini")
@@ -30,6 +31,9 @@ EXPECTED = [
     (K.all(), "mini/mini/**"),
     (K.topics("arbiter"), "mini/mini/topics/arbiter"),
     (K.relative(K.action_status("eat")), "action/eat/status"),
+    (K.key("mood"), "mini/mini/mood"),
+    (K.key("mood/state"), "mini/mini/mood/state"),
+    (K.key("mood/*"), "mini/mini/mood/*"),
     (K.relative("mini/other/decision"), "mini/other/decision"),
 ]
 
@@ -43,7 +47,7 @@ def test_every_key_function_is_covered_here():
     tested = {"sensor", "mock", "user_profile", "stimulus", "perception", "feedback", "homeostasis_state",
               "clock_tick", "clock_ack", "dopamine", "motivation", "decision", "action_command",
               "action_status", "expression", "actuator", "health", "alive", "all", "service_of", "topics",
-              "relative", "supervisor"}
+              "relative", "supervisor", "key"}
     public = {n for n in dir(Keys) if not n.startswith("_") and callable(getattr(Keys, n))}
     assert public == tested, "add the new key function to EXPECTED"
 
@@ -103,3 +107,20 @@ def test_service_of_reads_the_segment_under_a_family():
     assert K.service_of("mini/mini/action/eat/status", "action") == "eat"
     with pytest.raises(ValueError, match="not under"):
         K.service_of("mini/other/alive/arbiter", "alive")
+
+
+@pytest.mark.parametrize("bad", ["", "a//b", "a b", "$x/y", "a*"])
+def test_a_services_own_key_is_checked_segment_by_segment(bad):
+    with pytest.raises(ValueError, match="invalid key segment"):
+        K.key(bad)
+
+
+def test_every_message_family_has_its_model_in_one_place():
+    from minibus.bus.keys import HELPERS, MESSAGES, builtin_models
+
+    public = {n for n in dir(Keys) if not n.startswith("_") and callable(getattr(Keys, n))}
+    assert set(MESSAGES) | set(HELPERS) == public and not set(MESSAGES) & set(HELPERS)
+    models = builtin_models(K, {"rfid": s.RfidReading})
+    assert models[K.sensor("rfid")] is models[K.mock("rfid")] is s.RfidReading
+    assert models[K.action_status("*")] is s.ActionStatus and models[K.clock_tick()] is s.Tick
+    assert K.alive("*") not in models and K.sensor("camera") not in models

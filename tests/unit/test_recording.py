@@ -16,15 +16,21 @@ from minibus.bus import schemas as s
 from minibus.config.devices import sensor_models
 from minibus.errors import UserError
 from minibus.bus.keys import Keys
-from minibus.record.recording import (Recorded, RecordingWriter, RunInfo, key_models, model_for, open_recording, selector, summarize)
+from minibus.record.recording import (Recorded, RecordingWriter, RunInfo, open_recording, selector, summarize)
+from minibus.bus.keys import HELPERS, MESSAGES
+from minibus.observe.catalog import catalog_of, framework
 from minibus.record.replay import Outputs, compare, plan_inputs, replay_config
 from minibus.observe.topics import TOPICS
 
 K = Keys("mini")
-NOT_MESSAGES = {"all", "service_of", "relative", "alive"}  # a wildcard, two helpers, liveliness tokens
+NOT_MESSAGES = {*HELPERS, "alive"}  # helpers (a wildcard, a service's own key), liveliness tokens
+CATALOG = framework("mini")
+model_for = CATALOG.model_for
 
 
 def test_every_key_of_the_keys_module_has_its_model():
+    assert set(MESSAGES) | set(HELPERS) == {n for n, _ in inspect.getmembers(Keys, inspect.isfunction)
+                                             if not n.startswith("_")}
     for name, method in inspect.getmembers(Keys, inspect.isfunction):
         if name.startswith("_") or name in NOT_MESSAGES:
             continue
@@ -34,11 +40,27 @@ def test_every_key_of_the_keys_module_has_its_model():
                 assert model_for(getattr(K, name)(kind)) is model
             continue
         key = getattr(K, name)(*args) if name != "clock_tick" else K.clock_tick(3)
-        assert model_for(key) is not None, f"Keys.{name} ({key}) has no model in the keys table"
-    for topic, (key, model, _) in TOPICS.items():  # the CLI's names agree with the table
+        assert model_for(key) is not None, f"Keys.{name} ({key}) has no model in keys.MESSAGES"
+    for topic, (key, model, _) in TOPICS.items():  # the CLI's names agree with the catalog
         assert model_for(key(K).replace("*", "x")) is model, topic
     assert model_for(K.alive("x")) is None and model_for("mini/mini/nothing/here") is None
-    assert len(key_models()) >= 17
+    assert len(CATALOG) >= 17
+
+
+def test_the_catalog_of_a_config_has_its_device_kinds_and_the_recorder_uses_it(tmp_path):
+    raw = {"robot_id": "r2", "devices": {"thermal": {"sense": "presence"}}}
+    cat = catalog_of(raw)
+    assert cat.model_for("mini/r2/sensor/thermal") is s.CameraReading
+    assert cat.model_for("mini/r2/mock/thermal") is s.CameraReading
+    assert cat.model_for("mini/mini/decision") is None  # another robot's key
+    w = RecordingWriter(tmp_path / "a.mcap", RunInfo(robot_id="r2"), config=raw)
+    w.write("mini/r2/sensor/thermal", s.CameraReading(user_present=True).model_dump_json().encode(), 1)
+    w.write("mini/r2/unknown/key", b"{}", 2)
+    w.close()
+    with open(tmp_path / "a.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    names = {c.topic: summary.schemas[c.schema_id].name if c.schema_id else "" for c in summary.channels.values()}
+    assert names == {"mini/r2/sensor/thermal": "CameraReading", "mini/r2/unknown/key": ""}
 
 
 def _tick(step: int, phase: int) -> bytes:
