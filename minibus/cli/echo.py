@@ -16,12 +16,14 @@ from minibus.cli.common import add_connection_args, client_settings, load, posit
 from minibus.errors import UserError
 from minibus.bus.secdir import OPERATOR
 from minibus.bus.keys import Keys
+from minibus.observe.catalog import catalog_of
 from minibus.observe.topics import TOPICS, resolve, sensor_models
 
 
 def register(sub) -> None:
     p = sub.add_parser("echo", help="print the messages of a topic",
-                       description="Topics: " + ", ".join([*TOPICS, "sensor/<kind>", "actuator/<kind>"]))
+                       description="Topics: " + ", ".join([*TOPICS, "sensor/<kind>", "actuator/<kind>"])
+                                   + ", or a key a service of the config declares (e.g. mood)")
     p.add_argument("topic")
     p.add_argument("--json", action="store_true", help="JSON lines instead of a table")
     p.add_argument("--count", type=int, default=None, help="stop after N messages")
@@ -121,7 +123,7 @@ def _filters(items: list[str], model) -> list[tuple[str, str]]:
 
 async def _echo(args, settings, robot, vocab) -> int:
     keys = Keys(robot)
-    key, model = resolve(args.topic, keys, args.sensor_models)
+    key, model = args.resolved
     session = open_session(settings, identity=OPERATOR)
     bus = Bus(session, robot, vocab, owns_session=True)
     bus.max_payload = args.max_payload  # what every service refuses undecoded is not copied here either
@@ -176,7 +178,10 @@ def run(args) -> int:
     settings, robot = client_settings(args, config)
     args.sensor_models = sensor_models(raw)
     args.max_payload = config.trust.max_payload
-    _filters(args.where, resolve(args.topic, Keys(robot), args.sensor_models)[1])  # bad topic or filter: fail before connecting
+    # a bad topic or filter fails before connecting; the catalog is built only for a name
+    # that is no named topic (a service's own key)
+    args.resolved = resolve(args.topic, Keys(robot), args.sensor_models, lambda: catalog_of(raw))
+    _filters(args.where, args.resolved[1])
     try:
         code = event_loop.run(_echo(args, settings, robot, vocab))
     except KeyboardInterrupt:

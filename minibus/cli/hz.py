@@ -22,7 +22,8 @@ from minibus.observe.topics import TOPICS, resolve, sensor_models
 def register(sub) -> None:
     p = sub.add_parser("hz", help="message rate, period and size statistics of a key",
                        description="KEY is a topic name (" + ", ".join([*TOPICS, "sensor/<kind>"]) + ") or a key "
-                                   "expression under mini/<robot>/ (e.g. 'dopamine/eat', 'action/*/status', '**'). "
+                                   "expression under mini/<robot>/ (e.g. 'dopamine/eat', 'action/*/status', '**', "
+                                   "or 'mood', a key a service declares). "
                                    "Payloads are measured as they travel; nothing is decoded.")
     p.add_argument("key")
     p.add_argument("--window", type=int, default=1000, help="messages in the sliding window (default 1000)")

@@ -44,7 +44,8 @@ def register(sub) -> None:
     se.add_argument("value", nargs="+")
     se.add_argument("--user", default=None)
 
-    raw = kinds.add_parser("raw", help="any message: SCHEMA KEY JSON (KEY relative to mini/<robot>/)")
+    raw = kinds.add_parser("raw", help="any message: SCHEMA KEY JSON (KEY relative to mini/<robot>/; SCHEMA "
+                                       "a model of the robot's keys, a service's own included, e.g. Mood)")
     raw.add_argument("schema")
     raw.add_argument("key")
     raw.add_argument("json")
@@ -57,7 +58,7 @@ def register(sub) -> None:
         q.set_defaults(func=run)
 
 
-def _build(args, keys, vocab, sense: str | None = None) -> tuple[str, s.Message | str]:
+def _build(args, keys, vocab, sense: str | None = None, catalog=None) -> tuple[str, s.Message | str]:
     ctx = vocab.context()
     now = 0.0
     if args.kind == "stimulus":
@@ -70,7 +71,7 @@ def _build(args, keys, vocab, sense: str | None = None) -> tuple[str, s.Message 
              "source": "cli"}, context=ctx)
     if args.kind == "sensor":
         return keys.sensor(args.device), _sensor(args.device, args.value, args.user, sense)
-    model = schema(args.schema)
+    model = schema(args.schema, catalog)
     key = args.key if args.key.startswith("mini/") else f"{keys.prefix}/{args.key.lstrip('/')}"
     if args.unchecked:
         return key, args.json
@@ -115,8 +116,13 @@ def run(args) -> int:
             raise UserError(exc.args[0]) from None
     if args.kind == "stimulus" and vocab.stimuli and args.name not in vocab.stimuli:
         raise UserError(f"unknown stimulus {args.name!r}; the config's: {', '.join(sorted(vocab.stimuli))}")
+    catalog = None
+    if args.kind == "raw":  # the robot's models, a service's own included
+        from minibus.observe.catalog import catalog_of
+
+        catalog = catalog_of(raw)
     try:
-        key, msg = _build(args, Keys(robot), vocab, sense)
+        key, msg = _build(args, Keys(robot), vocab, sense, catalog)
     except ValidationError as exc:
         raise UserError(f"invalid {args.kind}: {format_validation_error(exc, first=True)}") from None
     except ValueError as exc:

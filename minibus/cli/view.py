@@ -14,6 +14,8 @@ from minibus.cli.common import add_connection_args, client_settings, load, port_
 from minibus.errors import UserError
 from minibus.bus.keys import check_segment
 from minibus.service import ServiceContext, _first_error
+from minibus.config.spec import spec_of
+from minibus.observe.catalog import catalog_of
 from minibus.observe.topics import TOPICS
 from minibus.observe.view import DEFAULT_PORT, DEFAULT_TOPICS, FoxgloveView
 
@@ -24,7 +26,8 @@ def register(sub) -> None:
     p = sub.add_parser("view", help="serve the bus on a Foxglove WebSocket (live view in Foxglove)",
                        description="Serve the robot's telemetry on a Foxglove WebSocket "
                                    f"(open ws://HOST:PORT in Foxglove; ready layout: {LAYOUT}). "
-                                   "Topics: " + ", ".join(TOPICS))
+                                   "Topics: " + ", ".join(TOPICS) + ", or a key a service of the config "
+                                   "declares (e.g. mood)")
     p.add_argument("--host", default="127.0.0.1", help="interface to serve on (default 127.0.0.1)")
     p.add_argument("--port", type=port_arg, default=DEFAULT_PORT, help=f"WebSocket port (default {DEFAULT_PORT}; 0: any)")
     p.add_argument("--topic", action="append", default=None, metavar="NAME",
@@ -48,7 +51,7 @@ async def _serve(view: FoxgloveView, settings, duration: float | None) -> None:
         raise
     try:
         print(f"minibus: Foxglove WebSocket on {view.url} for robot {view.ctx.robot_id!r} "
-              f"({len(view.params.topics)} topics); in Foxglove: Open connection → Foxglove WebSocket, "
+              f"({len(view.params.topics) + len(view.params.keys)} topics); in Foxglove: Open connection → Foxglove WebSocket, "
               f"layout {LAYOUT}; Ctrl-C stops", file=sys.stderr, flush=True)
         try:
             await asyncio.wait_for(stop.wait(), duration)
@@ -59,15 +62,23 @@ async def _serve(view: FoxgloveView, settings, duration: float | None) -> None:
 
 
 def run(args) -> int:
-    config, _raw, vocab = load(args)
+    config, raw, vocab = load(args)
     settings, robot = client_settings(args, config)
-    params = {"host": args.host, "port": args.port, "topics": args.topic or list(DEFAULT_TOPICS)}
+    topics = args.topic or list(DEFAULT_TOPICS)
+    own = [t for t in topics if t not in TOPICS]  # keys services declare (the catalog says their models)
+    if own:
+        catalog = catalog_of(raw)
+        if unknown := [t for t in own if catalog.named(t) is None]:
+            topics = unknown  # refused by the params, as a name of no key is
+        else:
+            topics = [t for t in topics if t in TOPICS]
+    params = {"host": args.host, "port": args.port, "topics": topics, "keys": own}
     try:
         FoxgloveView.Params.model_validate(params)
     except ValidationError as exc:
         raise UserError(f"--topic: {_first_error(exc).split(': ', 1)[-1]}") from None
     ctx = ServiceContext(name=args.name, robot_id=robot, params=params, bus=settings, vocabulary=vocab,
-                         health_period=config.supervisor.health_period)
+                         health_period=config.supervisor.health_period, settings=spec_of(raw))
     try:
         check_segment(args.name, "--name")
     except ValueError as exc:

@@ -2,16 +2,23 @@
 
 ``minibus echo dopamine`` subscribes to ``keys.dopamine("*")`` and decodes ``Dopamine``;
 ``sensor/<kind>`` and ``actuator/<kind>`` pick one device, ``sensor``/``actuator`` all.
+Any other name is a key expression of the robot's catalog (:mod:`minibus.observe.catalog`),
+by its path under the robot: ``mood`` for the key a service declares as ``keys.key("mood")``.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import TYPE_CHECKING, Callable, Union
 
 from minibus.bus import schemas as s
 from minibus.config.devices import sensor_models
 from minibus.errors import UserError
 from minibus.bus.keys import Keys
+
+if TYPE_CHECKING:
+    from minibus.observe.catalog import Catalog
+
+CatalogArg = Union["Catalog", Callable[[], "Catalog"], None]
 
 TOPICS: dict[str, tuple[Callable[[Keys], str], type[s.Message], str]] = {
     "dopamine": (lambda k: k.dopamine("*"), s.Dopamine, "dopamine telemetry of every motivation"),
@@ -30,9 +37,12 @@ TOPICS: dict[str, tuple[Callable[[Keys], str], type[s.Message], str]] = {
 }
 
 
-def resolve(name: str, keys: Keys, sensors: dict[str, type[s.Message]] | None = None) -> tuple[str, type[s.Message]]:
+def resolve(name: str, keys: Keys, sensors: dict[str, type[s.Message]] | None = None,
+            catalog: CatalogArg = None) -> tuple[str, type[s.Message]]:
     """Key expression and model of topic ``name`` (``sensor/rfid``, ``dopamine``, ...);
-    ``sensors``: the config's sensor kinds and their readings (default: the built-in ones)."""
+    ``sensors``: the config's sensor kinds and their readings (default: the built-in ones);
+    ``catalog`` (or a function making it, called only for a name of none of those): the
+    robot's keys, for a key of a service's own (``mood``)."""
     family, _, device = name.partition("/")
     if family == "sensor":
         sensors = sensors or sensor_models()
@@ -43,11 +53,26 @@ def resolve(name: str, keys: Keys, sensors: dict[str, type[s.Message]] | None = 
         return keys.sensor(device), sensors[device]
     if family == "actuator" and device:
         return keys.actuator(device), s.ActuatorCommand
-    if name not in TOPICS:
-        known = ", ".join([*TOPICS, "sensor/<kind>", "actuator/<kind>"])
+    if name in TOPICS:
+        key, model, _ = TOPICS[name]
+        return key(keys), model
+    cat = catalog() if callable(catalog) else catalog
+    hit = cat.named(name) if cat is not None else None
+    if hit is None:
+        own = [n for n in (cat.names() if cat is not None else []) if n.split("/")[0] not in _FAMILIES]
+        known = ", ".join([*TOPICS, "sensor/<kind>", "actuator/<kind>", *own])
         raise UserError(f"unknown topic {name!r}; known: {known}")
-    key, model, _ = TOPICS[name]
-    return key(keys), model
+    return hit
+
+
+def _families() -> set[str]:
+    """The first segments of the framework's keys (what the named topics already cover)."""
+    from minibus.bus.keys import builtin_models
+
+    return {Keys("x").relative(k).split("/")[0] for k in builtin_models(Keys("x"), {"kind": s.Message})}
+
+
+_FAMILIES = _families()
 
 
 def sensor_models(raw: dict) -> dict[str, type[s.Message]]:
@@ -58,11 +83,14 @@ def sensor_models(raw: dict) -> dict[str, type[s.Message]]:
     return {k: reg.kinds[k].reading for k in reg.sensors()}
 
 
-def schema(name: str) -> type[s.Message]:
-    """The message model called ``name`` (e.g. ``Stimulus``), for ``minibus pub raw``."""
-    model = getattr(s, name, None)
-    if not (isinstance(model, type) and issubclass(model, s.Message) and model is not s.Message):
-        known = sorted(n for n, v in vars(s).items()
-                       if isinstance(v, type) and issubclass(v, s.Message) and v is not s.Message)
-        raise UserError(f"unknown schema {name!r}; known: {', '.join(known)}")
-    return model
+def schema(name: str, catalog: "Catalog | None" = None) -> type[s.Message]:
+    """The message model called ``name`` (e.g. ``Stimulus``, or ``Mood`` of a service's own
+    key) among those of ``catalog`` (default: the framework's), for ``minibus pub raw``."""
+    if catalog is None:
+        from minibus.observe.catalog import framework
+
+        catalog = framework("x")
+    models = catalog.models()
+    if name not in models:
+        raise UserError(f"unknown schema {name!r}; known: {', '.join(sorted(models))}")
+    return models[name]

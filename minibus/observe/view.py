@@ -10,7 +10,8 @@ Purpose
 Subscribes
     The keys of ``params.topics`` (names of :data:`minibus.observe.topics.TOPICS`; default
     :data:`DEFAULT_TOPICS`: dopamine per action, motivation, homeostasis (deficits and
-    well-being), decisions, expressions and health), FIFO.
+    well-being), decisions, expressions and health) and ``params.keys`` (keys services
+    declare, e.g. ``mood``, with their models from the robot's catalog), FIFO.
 Publishes
     Nothing on the bus. On the WebSocket (foxglove-sdk's server, subprotocol
     ``foxglove.sdk.v1``): one channel per key, advertised at start for every key it can
@@ -29,13 +30,14 @@ Failure
 from __future__ import annotations
 
 import time
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Callable
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from minibus.bus import schemas as s
 from minibus.bus import Policy
-from minibus.errors import UserError
+from minibus.errors import ConfigError, UserError
 from minibus.bus.keys import Keys
 from minibus.service import Service, Sub
 from minibus.observe.topics import TOPICS
@@ -51,6 +53,8 @@ class ViewParams(BaseModel):
     port: int = Field(DEFAULT_PORT, ge=0, le=65535, description="WebSocket port (0: any free port)")
     topics: list[str] = Field(default_factory=lambda: list(DEFAULT_TOPICS),
                               description="names of minibus.observe.topics.TOPICS to serve")
+    keys: list[str] = Field(default_factory=list,
+                            description="keys services declare (under mini/<robot>/, e.g. mood) to serve")
     backlog: int = Field(1024, ge=1, description="messages buffered per client before the oldest are dropped")
 
     @field_validator("topics")
@@ -60,6 +64,24 @@ class ViewParams(BaseModel):
             if name not in TOPICS:
                 raise ValueError(f"unknown topic {name!r}; known: {', '.join(TOPICS)}")
         return topics
+
+
+@dataclass(frozen=True)
+class ViewSettings:
+    """The robot's catalog (built when first asked: the view is built by the catalog too)."""
+
+    catalog: Callable[[], Any]
+
+    def model(self, name: str) -> tuple[str, type[s.Message]]:
+        hit = self.catalog().named(name)
+        if hit is None:
+            raise ConfigError(f"view: no service of the robot declares the key {name!r}")
+        return hit
+
+
+def _lazy(make: Callable[[], Any]) -> Callable[[], Any]:
+    made: list[Any] = []
+    return lambda: made[0] if made else (made.append(make()) or made[0])
 
 
 def json_schema(model: type[s.Message]) -> dict[str, Any]:
@@ -75,10 +97,12 @@ def topic_of(key: str, prefix: str) -> str:
     return "/" + key[len(prefix) + 1:] if key.startswith(prefix + "/") else "/" + key
 
 
-def known_keys(keys: Keys, vocabulary: s.Vocabulary, topics: list[str]) -> dict[str, type[s.Message]]:
-    """The keys of ``topics`` that can be named before any message: every topic without a
-    wildcard, and ``dopamine/<action>`` for each action of the vocabulary."""
-    out: dict[str, type[s.Message]] = {}
+def known_keys(keys: Keys, vocabulary: s.Vocabulary, topics: list[str],
+               own: dict[str, type[s.Message]] | None = None) -> dict[str, type[s.Message]]:
+    """The keys of ``topics`` (and of ``own``, key expression -> model) that can be named
+    before any message: every one without a wildcard, and ``dopamine/<action>`` for each
+    action of the vocabulary."""
+    out: dict[str, type[s.Message]] = {k: m for k, m in (own or {}).items() if "*" not in k}
     for name in topics:
         key, model = TOPICS[name][0](keys), TOPICS[name][1]
         if name == "dopamine":
@@ -92,6 +116,13 @@ class FoxgloveView(Service):
     """Serves the chosen topics of the bus on a Foxglove WebSocket (see the module docstring)."""
 
     Params = ViewParams
+    Settings = ViewSettings
+
+    @classmethod
+    def narrow(cls, spec, params: ViewParams) -> ViewSettings:
+        from minibus.observe.catalog import catalog
+
+        return ViewSettings(_lazy(lambda: catalog(spec)))
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
@@ -100,15 +131,20 @@ class FoxgloveView(Service):
         self.channels: dict[str, Any] = {}
         self.forwarded = 0  # messages handed to the WebSocket server (some client subscribed)
 
+    def own(self) -> dict[str, type[s.Message]]:
+        """Key expression -> model of ``params.keys`` (the robot's catalog)."""
+        return dict(self.settings.model(name) for name in self.params.keys)
+
     def subscriptions(self) -> list[Sub]:
-        return [Sub(TOPICS[name][0](self.keys), TOPICS[name][1], self.on_message, Policy.FIFO,
-                    maxsize=100_000, with_key=True) for name in self.params.topics]
+        named = [(TOPICS[name][0](self.keys), TOPICS[name][1]) for name in self.params.topics]
+        return [Sub(key, model, self.on_message, Policy.FIFO, maxsize=100_000, with_key=True)
+                for key, model in [*named, *self.own().items()]]
 
     async def on_start(self) -> None:
         import foxglove  # here, not at import: the rest of Minibus does not need it
 
         self.context = foxglove.Context()
-        for key, model in known_keys(self.keys, self.ctx.vocabulary, self.params.topics).items():
+        for key, model in known_keys(self.keys, self.ctx.vocabulary, self.params.topics, self.own()).items():
             self._channel(key, model)  # the channels a layout names exist before any message
         try:
             self.server = foxglove.start_server(

@@ -8,6 +8,11 @@ from pydantic import ValidationError
 
 from minibus.bus import schemas as s
 from minibus.bus.schemas import SCHEMA_VERSION, Vocabulary
+from minibus.config.runtime import REPO_ROOT, read_yaml
+from minibus.observe.catalog import catalog_of
+
+ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
+ROBOT_MOOD = {**ROBOT, "services": [*ROBOT["services"], {"name": "mood", "class": "tests.fixtures.mood:MoodService"}]}
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli", "water", "user"}),
                    actions=frozenset({"eat", "drink", "play", "sleep"}),
@@ -221,6 +226,30 @@ def test_every_message_family_is_covered_here():
     families = {m for m in vars(s).values()
                 if isinstance(m, type) and issubclass(m, s.Message) and m is not s.Message}
     assert families == set(VALID), "add a valid payload (and invalid ones) for the new message"
+    # the framework's keys carry every one of them, and its services declare no other
+    assert set(catalog_of(ROBOT).values()) == set(VALID), "a key's model has no valid payload here"
+
+
+# every message a robot's keys carry (a service's own included), from the catalog
+DECLARED = sorted({*catalog_of(ROBOT).values(), *catalog_of(ROBOT_MOOD).values()}, key=lambda m: m.__name__)
+
+
+@pytest.mark.parametrize("model", DECLARED, ids=lambda m: m.__name__)
+def test_every_declared_message_is_versioned_strict_and_has_an_object_schema(model):
+    assert issubclass(model, s.Message) and model.model_config.get("extra") == "forbid"
+    assert model.model_config.get("frozen") is True
+    assert model.model_fields["v"].default == SCHEMA_VERSION
+    schema = model.model_json_schema()
+    assert schema["type"] == "object" and "v" in schema["properties"]
+    if model in VALID:
+        with pytest.raises(ValidationError, match="extra"):
+            model.model_validate({**VALID[model], "surprise": 1})
+
+
+def test_a_services_own_message_is_declared():
+    from tests.fixtures.mood import Mood
+
+    assert Mood in DECLARED and Mood not in VALID
 
 
 def test_sensor_models_cover_every_sensor_kind():

@@ -1,0 +1,141 @@
+"""The catalog (minibus.observe.catalog): every key a robot publishes and its model, from
+what its services declare; a service outside minibus/ brings its own key and message."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pytest
+
+from minibus.bus import schemas as s
+from minibus.bus.keys import Keys
+from minibus.config.runtime import REPO_ROOT, read_yaml
+from minibus.config.spec import spec_of
+from minibus.errors import ConfigError, UserError
+from minibus.observe.catalog import catalog, catalog_of, framework
+from minibus.service import Service
+from tests.fixtures.mood import Mood
+
+ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
+MOOD = {"name": "mood", "class": "tests.fixtures.mood:MoodService", "group": "perception"}
+K = Keys(ROBOT["robot_id"])
+
+
+def with_services(*extra: dict) -> dict:
+    return {**ROBOT, "services": [*ROBOT["services"], *extra]}
+
+
+@dataclass(frozen=True)
+class Pub:  # the shape of the coming service API's declaration: a key and its model
+    key: str
+    model: type[s.Message]
+
+
+class PubService(Service):
+    """Declares with Pub objects, a framework key among them (with its own model)."""
+
+    def publications(self):
+        return [Pub(self.keys.key("weather/today"), Mood), Pub(self.keys.decision(), s.Decision),
+                self.keys.expression()]
+
+
+class WrongModel(Service):
+    def publications(self):
+        return [Pub(self.keys.decision(), Mood)]
+
+
+class Twice(Service):
+    messages = {"mood": s.Decision}
+
+    def publications(self):
+        return [self.keys.key("mood")]
+
+
+def test_a_services_own_key_and_model_are_in_the_catalog():
+    cat = catalog_of(with_services(MOOD))
+    assert cat[K.key("mood")] is Mood and cat.model_for(K.key("mood")) is Mood
+    assert cat.named("mood") == (K.key("mood"), Mood)
+    assert "mood" in cat.names() and cat.models()["Mood"] is Mood
+    assert K.key("mood") not in catalog_of(ROBOT)  # only when the config runs the service
+
+
+def test_the_framework_keys_are_in_every_catalog():
+    cat = catalog_of(ROBOT)
+    assert framework(K.robot_id) == {k: v for k, v in cat.items()}  # robot.yaml's services add no key
+    expected = {K.decision(): s.Decision, K.clock_tick(): s.Tick, K.clock_ack("*"): s.TickAck,
+                K.health("*"): s.Health, K.dopamine("*"): s.Dopamine, K.sensor("rfid"): s.RfidReading,
+                K.mock("touch"): s.TouchReading, K.supervisor("*"): s.SupervisorStatus}
+    assert expected.items() <= cat.items()
+    assert cat.model_for(K.dopamine("eat")) is s.Dopamine and cat.model_for(K.action_status("eat")) is s.ActionStatus
+    assert cat.model_for(K.alive("x")) is None and cat.model_for("mini/other/decision") is None
+
+
+def test_pub_declarations_give_their_model_and_strings_fall_back(monkeypatch):
+    import sys
+    import types
+
+    mod = types.ModuleType("pub_fixture")
+    mod.PubService, mod.WrongModel, mod.Twice = PubService, WrongModel, Twice
+    monkeypatch.setitem(sys.modules, "pub_fixture", mod)
+    cat = catalog_of(with_services({"name": "weather", "class": "pub_fixture:PubService"}))
+    assert cat.model_for(K.key("weather/today")) is Mood
+    assert cat[K.decision()] is s.Decision and cat[K.expression()] is s.Expression
+    with pytest.raises(ConfigError, match="service 'bad': decision carries Decision .*not Mood"):
+        catalog_of(with_services({"name": "bad", "class": "pub_fixture:WrongModel"}))
+    with pytest.raises(ConfigError, match="service 'twice': mood carries Mood \\(declared by service 'mood'\\)"):
+        catalog_of(with_services(MOOD, {"name": "twice", "class": "pub_fixture:Twice"}))
+
+
+def test_a_pub_declaration_reaches_the_acl(monkeypatch):
+    import sys
+    import types
+
+    from minibus.run.security import robot_rights
+
+    mod = types.ModuleType("pub_fixture")
+    mod.PubService = PubService
+    monkeypatch.setitem(sys.modules, "pub_fixture", mod)
+    _robot, rights = robot_rights(with_services(MOOD, {"name": "weather", "class": "pub_fixture:PubService"}))
+    assert K.key("weather/today") in rights["weather"].put and K.decision() in rights["weather"].put
+    assert K.key("mood") in rights["mood"].put and K.decision() in rights["mood"].subscribe
+    assert K.key("mood") not in rights["arbiter"].put
+
+
+def test_echo_hz_and_pub_find_a_services_own_key_by_its_name():
+    from minibus.cli.hz import key_expr
+    from minibus.observe.topics import resolve, schema
+
+    cat = catalog_of(with_services(MOOD))
+    assert resolve("mood", K, catalog=cat) == (K.key("mood"), Mood)
+    assert resolve("mood", K, catalog=lambda: cat) == (K.key("mood"), Mood)
+    assert resolve("decision", K, catalog=lambda: pytest.fail("a named topic needs no catalog")) == \
+        (K.decision(), s.Decision)
+    with pytest.raises(UserError, match="unknown topic 'moody'; known: .*, mood$"):
+        resolve("moody", K, catalog=cat)
+    with pytest.raises(UserError, match="unknown topic 'mood'"):
+        resolve("mood", K, catalog=catalog_of(ROBOT))
+    assert schema("Mood", cat) is Mood and schema("Stimulus") is s.Stimulus
+    with pytest.raises(UserError, match="unknown schema 'Mood'"):
+        schema("Mood")
+    assert key_expr("mood", K) == (K.key("mood"), "mood")
+
+
+def test_the_view_serves_a_services_own_key_with_its_schema():
+    from minibus.observe.view import FoxgloveView, json_schema, known_keys
+    from minibus.service import ServiceContext
+
+    raw = with_services(MOOD)
+    view = FoxgloveView(ServiceContext(name="view", robot_id=K.robot_id, params={"keys": ["mood"], "topics": []},
+                                       settings=spec_of(raw)))
+    assert [(sub.key, sub.model) for sub in view.subscriptions()] == [(K.key("mood"), Mood)]
+    assert known_keys(K, spec_of(raw).vocabulary, [], view.own()) == {K.key("mood"): Mood}
+    assert json_schema(Mood)["title"] == "Mood" and "valence" in json_schema(Mood)["properties"]
+    # in the config itself, the view is built by the catalog it reads: no recursion
+    _robot_id, rights = __import__("minibus.run.security", fromlist=["x"]).robot_rights(
+        {**raw, "services": [*raw["services"], {"name": "foxglove", "class": "minibus.observe.view:FoxgloveView",
+                                               "params": {"keys": ["mood"], "port": 0}}]})
+    assert K.key("mood") in rights["foxglove"].subscribe
+    blind = FoxgloveView(ServiceContext(name="view", robot_id=K.robot_id, params={"keys": ["mood"]},
+                                        settings=spec_of(ROBOT)))
+    with pytest.raises(ConfigError, match="no service of the robot declares the key 'mood'"):
+        blind.subscriptions()
