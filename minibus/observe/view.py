@@ -1,30 +1,17 @@
 """The live view: the robot's bus served on a Foxglove WebSocket (``minibus view``).
 
-Purpose
-    Lets Foxglove (desktop or web app: *Open connection* → *Foxglove WebSocket* →
-    ``ws://127.0.0.1:8765``) show the robot live. Each bus key of the chosen topics becomes
-    one Foxglove channel named after the key under the robot's prefix
-    (``mini/<robot>/dopamine/eat`` → ``/dopamine/eat``), with message encoding ``json``
-    and the JSON Schema of the key's pydantic model, so Foxglove shows fields by name.
-    ``config/foxglove/minibus-layout.json`` is a ready layout for these channels.
-Subscribes
-    The keys of ``params.topics`` (names of :data:`minibus.observe.topics.TOPICS`; default
-    :data:`DEFAULT_TOPICS`: dopamine per action, motivation, homeostasis (deficits and
-    well-being), decisions, expressions and health) and ``params.keys`` (keys services
-    declare, e.g. ``mood``, with their models from the robot's catalog), FIFO.
-Publishes
-    Nothing on the bus. On the WebSocket (foxglove-sdk's server, subprotocol
-    ``foxglove.sdk.v1``): one channel per key, advertised at start for every key it can
-    name from the config (a dopamine channel per action) and on the first message of any
-    other key (e.g. each service's ``/health/<service>``); a message's log time is the
-    wall time it was received.
-State
-    The channels; nothing else. A message is serialised only when some client is
-    subscribed to its channel, so an unwatched view costs one validation per message.
-Failure
-    A port that is taken or a host that does not resolve is a one-line error at start.
-    A slow client loses its oldest messages (the server's per-client backlog,
-    ``params.backlog``): the view never holds the bus up.
+Each bus key of the chosen topics becomes one Foxglove channel named after the key under
+the robot's prefix (``mini/<robot>/dopamine/eat`` → ``/dopamine/eat``), message encoding
+``json``, with the JSON Schema of its model (``config/foxglove/minibus-layout.json`` is a
+ready layout). Subscribes (FIFO) to ``params.topics`` (names of
+:data:`minibus.observe.topics.TOPICS`; default :data:`DEFAULT_TOPICS`) and ``params.keys``
+(keys services declare, e.g. ``mood``, with their models from the robot's catalog).
+Publishes nothing on the bus; on the WebSocket (foxglove-sdk, ``foxglove.sdk.v1``) a
+channel per key, advertised at start for every key it can name (a dopamine channel per
+action, each own key without a wildcard) and on the first message of any other.
+A message is serialised only when a client watches its channel; a slow client loses its
+oldest messages (``params.backlog``). A taken port or a host that does not resolve is a
+one-line error at start; an own key no service declares is a ConfigError.
 """
 
 from __future__ import annotations

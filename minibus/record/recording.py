@@ -1,24 +1,15 @@
 """MCAP recordings of a robot's bus: the file format, written and read in one place.
 
-No bus import: :mod:`minibus.record.recorder` feeds a :class:`RecordingWriter` from Zenoh, and
+No bus import: :mod:`minibus.record.recorder` feeds a :class:`RecordingWriter` from Zenoh;
 ``minibus info``, ``play`` and ``replay`` read files with :func:`open_recording`.
-
-The file
-    One MCAP channel per key (topic = the full key, ``mini/<robot>/...``), message
-    encoding ``json``, schema encoding ``jsonschema`` with the JSON Schema of the key's
-    pydantic model (so Foxglove shows fields by name). A message's ``log_time`` is when
-    the recorder received it, ``publish_time`` the Zenoh timestamp of the sample (the
-    receive time when the sample has none), and ``sequence`` the clock step the recorder
-    had last seen a tick of. Right after the header come a ``minibus`` metadata record
-    (:class:`RunInfo`: robot, schema version, mode, seed, steps, hashes) and the
-    attachments ``config.json`` (the robot's whole config) and, when the robot started
-    from one, ``model.npz``, so a file killed mid-run still says what produced it. The
-    writer closes a chunk at least every ``flush_every`` seconds: after ``kill -9`` every
-    chunk but the last one is complete and can be read with ``recover=True``.
-
-Which model a key carries comes from the robot's catalog (:mod:`minibus.observe.catalog`:
-the framework's keys and what its services declare), built from the config the file
-attaches; a key the catalog does not know gets a channel without a schema.
+One channel per key (topic = the full key), message encoding ``json``, schema encoding
+``jsonschema``: the JSON Schema of the key's model in the robot's catalog
+(:mod:`minibus.observe.catalog`, built from the attached config; a key it does not know
+has no schema). ``log_time`` is the receive time, ``publish_time`` the Zenoh timestamp,
+``sequence`` the clock step last ticked. First come the ``minibus`` metadata
+(:class:`RunInfo`) and the attachments ``config.json`` and (when the robot started from
+one) ``model.npz``; a chunk closes at least every ``flush_every`` s, so after ``kill -9``
+every chunk but the last is read with ``recover=True``. Bad files are a UserError.
 """
 
 from __future__ import annotations
