@@ -139,3 +139,18 @@ def test_the_view_serves_a_services_own_key_with_its_schema():
                                         settings=spec_of(ROBOT)))
     with pytest.raises(ConfigError, match="no service of the robot declares the key 'mood'"):
         blind.subscriptions()
+
+
+def test_pub_raw_builds_a_services_own_message():
+    from types import SimpleNamespace
+
+    from minibus.cli.pub import _build
+
+    cat = catalog_of(with_services(MOOD))
+    args = SimpleNamespace(kind="raw", schema="Mood", key="mood", json='{"step": 1, "t": 1.0, "valence": 0.5}',
+                           unchecked=False)
+    key, msg = _build(args, K, s.Vocabulary(), None, cat)
+    assert key == K.key("mood") and msg == Mood(step=1, t=1.0, valence=0.5)
+    with pytest.raises(ValueError):  # the model's own bounds hold
+        _build(SimpleNamespace(**{**vars(args), "json": '{"step": 1, "t": 1.0, "valence": 3}'}), K,
+               s.Vocabulary(), None, cat)
