@@ -25,9 +25,10 @@ from minibus.errors import ConfigError
 class Catalog(dict[str, type[Message]]):
     """Key expression (full, ``mini/<robot>/...``) -> message model, for one robot."""
 
-    def __init__(self, keys: Keys, models: dict[str, type[Message]]) -> None:
+    def __init__(self, keys: Keys, models: dict[str, type[Message]], owners: dict[str, str] | None = None) -> None:
         super().__init__(models)
         self.keys = keys
+        self.owners = dict(owners or {})  #: key expression -> the service declaring it (not the framework's)
         self._exprs = {k: zenoh.KeyExpr(k) for k in models}
 
     def model_for(self, key: str) -> type[Message] | None:
@@ -49,9 +50,10 @@ class Catalog(dict[str, type[Message]]):
         key = f"{self.keys.prefix}/{name.strip('/')}"
         return (key, self[key]) if key in self else None
 
-    def names(self) -> list[str]:
-        """Every entry's key expression relative to the robot, sorted."""
-        return sorted(self.keys.relative(k) for k in self)
+    def names(self, own: bool = False) -> list[str]:
+        """Every entry's key expression relative to the robot (``own``: only those services
+        declare beyond the framework's), sorted."""
+        return sorted(self.keys.relative(k) for k in (self.owners if own else self))
 
     def models(self) -> dict[str, type[Message]]:
         """Every model the robot's keys carry, by class name."""
@@ -76,7 +78,7 @@ def catalog(spec: Any) -> Catalog:
     registry = spec.registry
     builtin = builtin_models(keys, {k: registry.kinds[k].reading for k in registry.sensors()})
     models = dict(builtin)
-    owner = {k: "the framework" for k in builtin}
+    owner: dict[str, str] = {}
     for name, service in built_services(spec).items():
         for key, model in declared(service):
             ke = zenoh.KeyExpr(key)
@@ -85,10 +87,11 @@ def catalog(spec: Any) -> Catalog:
                 continue  # a framework key (or a key without a model: recorded without a schema)
             theirs = next(iter(framework), None) or (models[key] if key in models else None)
             if theirs is not None and theirs is not model:
+                by = f"service {owner[key]!r}" if key in owner and not framework else "the framework"
                 raise ConfigError(f"service {name!r}: {keys.relative(key)} carries {theirs.__name__} "
-                                  f"(declared by {owner.get(key, 'the framework')}), not {model.__name__}")
-            models[key], owner[key] = model, f"service {name!r}"
-    return Catalog(keys, models)
+                                  f"(declared by {by}), not {model.__name__}")
+            models[key], owner[key] = model, name
+    return Catalog(keys, models, owner)
 
 
 def framework(robot_id: str) -> Catalog:

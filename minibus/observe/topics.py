@@ -59,20 +59,10 @@ def resolve(name: str, keys: Keys, sensors: dict[str, type[s.Message]] | None = 
     cat = catalog() if callable(catalog) else catalog
     hit = cat.named(name) if cat is not None else None
     if hit is None:
-        own = [n for n in (cat.names() if cat is not None else []) if n.split("/")[0] not in _FAMILIES]
+        own = cat.names(own=True) if cat is not None else []
         known = ", ".join([*TOPICS, "sensor/<kind>", "actuator/<kind>", *own])
         raise UserError(f"unknown topic {name!r}; known: {known}")
     return hit
-
-
-def _families() -> set[str]:
-    """The first segments of the framework's keys (what the named topics already cover)."""
-    from minibus.bus.keys import builtin_models
-
-    return {Keys("x").relative(k).split("/")[0] for k in builtin_models(Keys("x"), {"kind": s.Message})}
-
-
-_FAMILIES = _families()
 
 
 def sensor_models(raw: dict) -> dict[str, type[s.Message]]:

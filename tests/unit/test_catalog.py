@@ -154,3 +154,9 @@ def test_pub_raw_builds_a_services_own_message():
     with pytest.raises(ValueError):  # the model's own bounds hold
         _build(SimpleNamespace(**{**vars(args), "json": '{"step": 1, "t": 1.0, "valence": 3}'}), K,
                s.Vocabulary(), None, cat)
+
+
+def test_the_catalog_says_which_keys_services_bring():
+    cat = catalog_of(with_services(MOOD))
+    assert cat.owners == {K.key("mood"): "mood"} and cat.names(own=True) == ["mood"]
+    assert catalog_of(ROBOT).owners == {}
