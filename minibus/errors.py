@@ -7,7 +7,10 @@ a process of the robot config named by its ``name`` rather than its index.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from pydantic import ValidationError
 
 
 class UserError(Exception):
@@ -26,11 +29,11 @@ class ModelFileError(UserError):
     """A model (.npz) file that is missing, corrupt, or made for another robot."""
 
 
-def format_validation_error(exc, raw: Any = None, first: bool = False) -> str:
+def format_validation_error(exc: ValidationError, raw: Any = None, first: bool = False) -> str:
     """One line for a pydantic ``ValidationError``: ``key: message`` per problem (only the
     message when it is about the whole model; only the first problem with ``first``); with the config mapping ``raw``, ``processes.<i>`` becomes
     ``processes.<name>``."""
-    parts = []
+    parts: list[str] = []
     for err in exc.errors(include_url=False):
         loc = list(err["loc"])
         if len(loc) >= 2 and loc[0] == "processes" and isinstance(loc[1], int) and raw:

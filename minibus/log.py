@@ -10,8 +10,12 @@ from __future__ import annotations
 import logging
 import os
 import sys
+from typing import Any, TextIO, cast
 
 import structlog
+
+#: what :func:`get_logger` returns (and what the bus takes as its ``log``)
+Logger = structlog.typing.FilteringBoundLogger
 
 _configured = False
 
@@ -49,12 +53,14 @@ def configure(level: str | None = None, fmt: str | None = None) -> None:
             renderer,
         ],
         wrapper_class=structlog.make_filtering_bound_logger(getattr(logging, level, logging.INFO)),
-        logger_factory=structlog.PrintLoggerFactory(_Stderr()),
+        # structlog calls only write() and flush() of its file
+        logger_factory=structlog.PrintLoggerFactory(cast(TextIO, _Stderr())),
         cache_logger_on_first_use=False,
     )
     _configured = True
 
 
-def get_logger(**bound):
+def get_logger(**bound: Any) -> Logger:
     """A structlog logger with ``bound`` keys (e.g. ``service=..., robot_id=...``)."""
-    return structlog.get_logger().bind(**bound)
+    logger: Logger = structlog.get_logger().bind(**bound)
+    return logger

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import inspect
-from typing import Any, Awaitable, Callable, TypeVar
+from typing import TYPE_CHECKING, Any, Awaitable, Callable, TypeVar, cast
 
 import zenoh
 from pydantic import ValidationError
@@ -28,8 +28,11 @@ from minibus.bus.stream import ChannelReader, HandOver
 
 from minibus.bus.mailbox import (BusStats, Mailbox, Policy, Subscription, _decoded_for, _DECODED_MAX, _inline,
                                    _Oversize)
-from minibus.bus.sender import Sender, _release_sender, _session_sender, _RawPut
+from minibus.bus.sender import Putter, Sender, _release_sender, _session_sender, _RawPut
 from minibus.bus.session import MAX_REPLY
+
+if TYPE_CHECKING:
+    from minibus.log import Logger
 
 M = TypeVar("M", bound=Message)
 
@@ -46,7 +49,7 @@ class Bus:
     """
 
     def __init__(self, session: zenoh.Session, robot_id: str, vocabulary: Vocabulary | None = None,
-                 *, log=None, owns_session: bool = False, default_maxsize: int = 1024,
+                 *, log: Logger | None = None, owns_session: bool = False, default_maxsize: int = 1024,
                  sender: "Sender | None" = None) -> None:
         """``sender``: a :class:`Sender` shared with the other buses of one process's
         session (``minibus.run.runner.serve_all``): their puts keep one order across the buses
@@ -65,13 +68,14 @@ class Bus:
         self._failed_on: dict[str, int] = {}  # handler failures per key (their log is thinned out)
         self.owns_session = owns_session
         self.default_maxsize = default_maxsize
-        self._publishers: dict[str, zenoh.Publisher] = {}
+        # None: published only to local subscribers (a bus of a LocalHub), none declared
+        self._publishers: dict[str, zenoh.Publisher | None] = {}
         self._sender: Sender | None = sender
         self._owns_sender = sender is None
         self._subs: set[Subscription] = set()
         self._declared: list[Any] = []
         self._mailbox: Mailbox | None = None
-        self._task: asyncio.Task | None = None
+        self._task: asyncio.Task[None] | None = None
         self.max_payload: int | None = None  #: bytes; larger payloads are rejected undecoded
         self.guard: Callable[[Message], str | None] | None = None  #: plausibility of a valid message
         #: puts go through the sender thread (a stalled router cannot freeze the loop); off
@@ -142,7 +146,7 @@ class Bus:
                 key, congestion_control=zenoh.CongestionControl.BLOCK)
         self._put(pub, type(msg).__pydantic_serializer__.to_json(msg), key)
 
-    def _remote_publisher(self, key: str):
+    def _remote_publisher(self, key: str) -> zenoh.Publisher:
         """The publisher of ``key`` for other sessions only (a bus of a :class:`LocalHub`)."""
         pub = self._publishers.get(key)
         if pub is None:
@@ -150,7 +154,7 @@ class Bus:
                 key, congestion_control=zenoh.CongestionControl.BLOCK, allowed_destination=zenoh.Locality.REMOTE)
         return pub
 
-    def _put(self, pub, payload: bytes | str, key: str) -> None:
+    def _put(self, pub: Putter, payload: bytes | str, key: str) -> None:
         """Put ``payload`` with ``pub`` (anything with a ``put``) through the session's
         :class:`Sender`: directly while that cannot block, else by its thread; every
         publication of a bus, raw ones included, keeps the order it was asked for."""
@@ -167,7 +171,7 @@ class Bus:
             self.stats.dropped += 1
             n = self.stats.dropped
             if n & (n - 1) == 0:
-                self.log.warning("publish_stalled", key=key, pending=self._sender.max_pending, dropped=n)
+                self.log.warning("publish_stalled", key=key, pending=sender.max_pending, dropped=n)
 
     def wants(self, key: str) -> bool:
         """Whether a message on ``key`` may reach a subscriber (always, but for a bus of a
@@ -223,6 +227,7 @@ class Bus:
             cap = self.max_payload
             n = len(payload)
             # over the cap: not copied out of Zenoh, only its size crosses into the loop
+            item: bytes | _Oversize
             if cap is None or n <= cap:
                 item = payload.to_bytes()
                 mailbox._posted_bytes += n + cost
@@ -246,7 +251,7 @@ class Bus:
     def _subscribe_stream(self, sub: Subscription, mailbox: Mailbox, wildcard: bool) -> Subscription:
         key = sub.key
 
-        def convert(sample: zenoh.Sample) -> tuple:  # the reader thread
+        def convert(sample: zenoh.Sample) -> tuple[bytes | _Oversize, str]:  # the reader thread
             payload = sample.payload
             cap = self.max_payload
             # over the cap: not copied out of Zenoh, only its size crosses into the loop
@@ -292,8 +297,8 @@ class Bus:
         """Ask every queryable matching ``key``; return the valid replies."""
         cap = self.max_payload or MAX_REPLY
 
-        def get() -> list[tuple[str, bytes]]:
-            out = []
+        def get() -> list[tuple[str, bytes | _Oversize]]:
+            out: list[tuple[str, bytes | _Oversize]] = []
             replies = self.session.get(key, target=zenoh.QueryTarget.ALL,
                                        consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout)
             for reply in replies:
@@ -319,7 +324,7 @@ class Bus:
         return await asyncio.to_thread(get)
 
     # decoding and delivery (loop thread)
-    def decode(self, key: str, payload: bytes, model: type[M]) -> M | None:
+    def decode(self, key: str, payload: bytes | _Oversize, model: type[M]) -> M | None:
         """Validate ``payload`` as ``model`` and check it is plausible (``max_payload``,
         ``guard``); on failure log, count and return ``None``.
 
@@ -334,15 +339,16 @@ class Bus:
             else:
                 decoded = self._decoded
                 ckey = (model, payload)
-                msg = decoded.get(ckey)
+                msg = cast("M | None", decoded.get(ckey))  # cached under its own model
                 if msg is None:  # model_validate_json without its Python frame (0.5 us of 1.8 here)
                     msg = model.__pydantic_validator__.validate_json(payload, context=self._context)
                     if len(decoded) >= _DECODED_MAX:
                         decoded.clear()
                     decoded[ckey] = msg
-                reason = self.guard(msg) if self.guard is not None else None
-                if reason is None:
+                implausible = self.guard(msg) if self.guard is not None else None
+                if implausible is None:
                     return msg
+                reason = implausible
         except ValidationError as exc:
             reason = _reason(exc)
         except Exception as exc:  # noqa: BLE001 - any undecodable payload is a reject

@@ -22,15 +22,18 @@ from typing import TYPE_CHECKING, Any
 
 import asyncio
 import collections
+import contextlib
 import types
 
 import zenoh
 from pydantic import BaseModel
 
 from minibus.bus.keys import ROOT
+from minibus.bus.schemas import Message
 
 if TYPE_CHECKING:  # pragma: no cover
     from minibus.bus import Bus, Subscription
+    from minibus.bus.mailbox import Mailbox
 
 REMOTE = zenoh.Locality.REMOTE
 
@@ -43,10 +46,10 @@ def _checks_vocabulary(annotation: Any) -> bool:
     return any(_checks_vocabulary(arg) for arg in typing.get_args(annotation))
 
 
-_SELF_VALID: dict[type, bool] = {}
+_SELF_VALID: dict[type[BaseModel], bool] = {}
 
 
-def self_valid(cls: type) -> bool:
+def self_valid(cls: type[BaseModel]) -> bool:
     """Whether an instance of ``cls`` built by its constructor is exactly what validating
     its JSON would give: no field's check depends on the robot's vocabulary (the
     constructor cannot see it). Such a message published in this process is not validated
@@ -111,10 +114,10 @@ def _field_kind(info: Any) -> Any:
     return _UNSUPPORTED if kind is None else kind
 
 
-_NAMES: dict[type, tuple[tuple[str, str], ...] | None] = {}
+_NAMES: dict[type[BaseModel], tuple[tuple[str, str], ...] | None] = {}
 
 
-def vocabulary_fields(cls: type) -> tuple[tuple[str, str], ...] | None:
+def vocabulary_fields(cls: type[BaseModel]) -> tuple[tuple[str, str], ...] | None:
     """``(field, vocabulary kind)`` of every field of ``cls`` whose names the vocabulary
     checks, when each is a name, an optional name, or names (list/tuple/set items, dict
     keys) and nothing else of the message depends on the vocabulary; ``()`` for a
@@ -125,15 +128,16 @@ def vocabulary_fields(cls: type) -> tuple[tuple[str, str], ...] | None:
         return _NAMES[cls]
     plan: tuple[tuple[str, str], ...] | None = ()
     if not self_valid(cls):
-        fields = []
+        fields: list[tuple[str, str]] = []
         for name, info in cls.model_fields.items():
             kind = _field_kind(info)
             if kind is _UNSUPPORTED:
-                fields = None
+                plan = None
                 break
             if kind is not None:
                 fields.append((name, kind))
-        plan = tuple(fields) if fields is not None else None
+        else:
+            plan = tuple(fields)
     _NAMES[cls] = plan
     return plan
 
@@ -167,7 +171,7 @@ class LocalHub:
         self.session = session
         # local deliveries not yet accepted by their mailboxes, in publication order: one
         # loop callback hands over all of them (instead of one per receiving mailbox)
-        self._inbox: collections.deque[tuple] = collections.deque()
+        self._inbox: collections.deque[tuple[Mailbox, Subscription, Any, str]] = collections.deque()
         self._scheduled = False
         self._loop: asyncio.AbstractEventLoop | None = None
         self._subs: dict[int, "Subscription"] = {}  # by id, in the order they were made
@@ -178,9 +182,10 @@ class LocalHub:
         self.remote = False  #: some subscriber of another session matches ``mini/**``
         self._watch = session.declare_publisher(f"{ROOT}/**", allowed_destination=REMOTE)
         self._listener = self._watch.declare_matching_listener(self._on_matching)
-        self.remote = bool(self._watch.matching_status.matching)
+        # zenoh's stub says bool; 1.10 returns a MatchingStatus (as its listener is given)
+        self.remote = bool(self._watch.matching_status.matching)  # type: ignore[attr-defined]
 
-    def _on_matching(self, status) -> None:  # on a Zenoh thread: one attribute write
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:  # on a Zenoh thread: one attribute write
         self.remote = bool(status.matching)
 
     # subscriptions
@@ -296,17 +301,17 @@ class LocalHub:
             self._loop.call_soon(self._drain)
 
     def _deliver(self, subs: list["Subscription"], key: str, payload: bytes) -> None:
-        shared: dict[type, Any] = {}  # model -> the message validated once (None: rejected)
+        shared: dict[type[Message], Any] = {}  # model -> the message validated once (None: rejected)
         for sub in subs:
             bus, mailbox = sub.bus, sub.bus._mailbox
-            if mailbox is None:
-                continue
             model = sub.model
+            if mailbox is None or model is None:  # (a local subscription is a message's: it has a model)
+                continue
             if model not in shared:
                 shared[model] = bus.validate(key, payload, model)
             msg = shared[model]
-            if msg is None:
-                bus.reject(key, model.__name__, bus.last_reason)
+            if msg is None:  # validate() says why in last_reason
+                bus.reject(key, model.__name__, bus.last_reason or "invalid payload")
                 continue
             self._inbox.append((mailbox, sub, msg, key))
         self._schedule()
@@ -334,11 +339,10 @@ class LocalHub:
         return len(self._inbox)
 
     def close(self) -> None:
-        for entity in (self._listener, self._watch):
-            try:
-                entity.undeclare()
-            except Exception:  # noqa: BLE001 - gone with the session
-                pass
+        with contextlib.suppress(Exception):  # gone with the session
+            self._listener.undeclare()
+        with contextlib.suppress(Exception):
+            self._watch.undeclare()
         self._subs.clear()
         self._routes.clear()
         self._member.clear()

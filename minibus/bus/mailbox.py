@@ -26,13 +26,14 @@ from minibus.bus.schemas import Message, Vocabulary
 
 if TYPE_CHECKING:
     from minibus.bus.bus import Bus
+    from minibus.log import Logger
 
 
 
 # -- the thread -> asyncio hand-over ----------------------------------------------------
 
 
-def _inline(callback: Callable[[Any], None]) -> zenoh.handlers.Callback:
+def _inline(callback: Callable[[Any], None]) -> zenoh.handlers.Callback[Any]:
     """Run ``callback`` on the Zenoh thread that received the sample.
 
     zenoh-python's default runs each subscriber's Python callback on a thread of its own,
@@ -64,7 +65,9 @@ class BusStats:
     errors: int = 0
 
 
-Handler = Callable[..., Awaitable[None] | None]
+#: a subscription's handler: a message's (sync or async, what it returns is awaited if
+#: awaitable), a liveliness subscription's or a queryable's reply (a message or ``None``)
+Handler = Callable[..., Any]
 
 
 class _Oversize(int):
@@ -87,7 +90,7 @@ class Subscription:
         self.fast = kind == "message" and not self.is_async
         self.pending = 0
         self.overflows = 0
-        self.last_entry: list | None = None
+        self.last_entry: list[Any] | None = None  # its queue entry, [sub, item, key]
         self.zenoh_sub: Any = None
         # samples of this subscription posted by Zenoh's threads / taken by the loop's drain
         # (each side writes one of them; a lost update of two threads at once loosens the
@@ -118,11 +121,11 @@ class Subscription:
 
 #: per vocabulary (by identity), validated messages by (model, payload), shared by the
 #: buses of a process that use that vocabulary
-_DECODED: dict[int, tuple[Vocabulary, dict[tuple, Message]]] = {}
+_DECODED: dict[int, tuple[Vocabulary, dict[tuple[type[Message], bytes], Message]]] = {}
 _DECODED_MAX = 2048
 
 
-def _decoded_for(vocabulary: Vocabulary) -> dict[tuple, Message]:
+def _decoded_for(vocabulary: Vocabulary) -> dict[tuple[type[Message], bytes], Message]:
     entry = _DECODED.get(id(vocabulary))
     if entry is None or entry[0] is not vocabulary:  # new, or an id reused by another object
         if len(_DECODED) >= 64:  # bounded: a process rarely has more than one vocabulary
@@ -151,8 +154,8 @@ class Mailbox:
     INBOX_BYTES = 8 << 20  #: counting ENTRY_COST for each entry beside its payload
     ENTRY_COST = 200  #: bytes an entry takes beside its payload (the tuple, the bytes object's header)
 
-    def __init__(self, loop: asyncio.AbstractEventLoop, stats: BusStats, log,
-                 decode: Callable[[str, bytes, type], Any] | None = None,
+    def __init__(self, loop: asyncio.AbstractEventLoop, stats: BusStats, log: Logger,
+                 decode: Callable[[str, Any, type[Message]], Message | None] | None = None,
                  direct: Callable[[Subscription, Any, str], Awaitable[None] | None] | None = None,
                  check: Callable[[str, Any], Any] | None = None) -> None:
         self._loop, self._stats, self._log = loop, stats, log
@@ -163,12 +166,12 @@ class Mailbox:
         self._direct = direct
         self._idle = False
         self._thread = threading.get_ident()  # the loop's thread (the mailbox is made in the loop)
-        self._queue: collections.deque[list] = collections.deque()
+        self._queue: collections.deque[list[Any]] = collections.deque()  # [sub or _AWAIT or None, item, key]
         self._wake = asyncio.Event()
         self._closed = False
         # posted by Zenoh threads, not yet accepted by the loop; one call_soon_threadsafe
         # drains every sample posted while it was pending (deque appends/pops are atomic)
-        self._inbox: collections.deque[tuple] = collections.deque()
+        self._inbox: collections.deque[tuple[Subscription | None, Any, str, bool]] = collections.deque()
         self._scheduled = False
         # payload bytes posted to / taken from the inbox (the loop writes only the second). A
         # `+=` from two threads at once may lose an update: that only loosens the bound a little
@@ -210,8 +213,7 @@ class Mailbox:
     def _drain(self) -> None:
         self._scheduled = False  # before popping: a post after this schedules a new drain
         inbox, accept, queue = self._inbox, self._accept, self._queue
-        decode, direct = self._decode, self._direct
-        fast = decode is not None and direct is not None  # a bus's mailbox (not a bare one, in tests)
+        decode, direct = self._decode, self._direct  # both set for a bus's mailbox (not a bare one, in tests)
         # only what was posted before this drain began: under a flood the Zenoh threads
         # refill the inbox faster than it empties, and a drain that ran until it was empty
         # never gave the loop back (seen: `minibus echo` deaf to SIGINT for good)
@@ -224,7 +226,8 @@ class Mailbox:
                 # the common case, fused (what _accept does for it, without its checks and
                 # call): a remote message for a sync handler while the consumer is idle is
                 # validated and handed to its handler here, in arrival order
-                if fast and sub.fast and not local and self._idle and not queue and not self._closed:
+                if (sub.fast and not local and self._idle and not queue and not self._closed
+                        and decode is not None and direct is not None and sub.model is not None):
                     msg = decode(key, item, sub.model)
                     if msg is not None:
                         rest = direct(sub, msg, key)
@@ -255,7 +258,7 @@ class Mailbox:
             self._log.warning("inbox_overflow", key=self.overrun_key, bound=self.overrun_why, dropped=now,
                               max_samples=self.INBOX_MAX, max_bytes=self.INBOX_BYTES)
 
-    def accept_stream(self, sub: Subscription, items: list, dropped: int) -> None:
+    def accept_stream(self, sub: Subscription, items: list[tuple[Any, str]], dropped: int) -> None:
         """A batch of a stream subscription (the loop's thread, :class:`minibus.bus.stream.HandOver`):
         each ``(payload, key)`` accepted as if posted; ``dropped`` samples its policy already
         dropped on the reader thread are counted here."""
@@ -277,7 +280,7 @@ class Mailbox:
     def _accept(self, sub: Subscription | None, item: Any, key: str, local: bool = False) -> None:
         if self._closed:
             return
-        if self._decode is not None and sub is not None and sub.kind == "message":
+        if self._decode is not None and sub is not None and sub.kind == "message" and sub.model is not None:
             item = self._check(key, item) if local and self._check is not None else self._decode(key, item, sub.model)
             if item is None:  # rejected (counted and logged by decode)
                 return

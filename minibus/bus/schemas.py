@@ -14,11 +14,11 @@ the clock's step number.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Final, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationInfo
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION: Final = 1
 
 # -- vocabulary -------------------------------------------------------------------------
 
@@ -38,7 +38,7 @@ class Vocabulary:
 _SINGULAR = {"stimuli": "stimulus", "actions": "action", "processes": "process"}
 
 
-def _known(kind: str):
+def _known(kind: str) -> AfterValidator:
     def check(value: Any, info: ValidationInfo) -> Any:
         vocab = (info.context or {}).get("vocabulary")
         known: frozenset[str] = getattr(vocab, kind, frozenset()) if vocab else frozenset()
@@ -50,7 +50,7 @@ def _known(kind: str):
                 raise ValueError(f"unknown {_SINGULAR[kind]} {name!r}; known: {sorted(known)}")
         return value
 
-    check.vocabulary_kind = kind  # marks a field the vocabulary checks (minibus.bus.local looks for it)
+    setattr(check, "vocabulary_kind", kind)  # marks a field the vocabulary checks (minibus.bus.local looks for it)
     return AfterValidator(check)
 
 

@@ -27,7 +27,8 @@ def read_acl(path: Path) -> dict[str, Any]:
     """The ``access_control`` section of an ``acl.json5`` written by :func:`acl_text`."""
     try:
         text = "\n".join(line for line in path.read_text().splitlines() if not line.lstrip().startswith("//"))
-        return json.loads(text)["access_control"]
+        acl: dict[str, Any] = json.loads(text)["access_control"]
+        return acl
     except (OSError, ValueError, KeyError) as exc:
         raise ConfigError(f"{path}: not an acl.json5 written by `minibus security init` ({exc})") from None
 

@@ -14,7 +14,7 @@ import queue
 import secrets
 import threading
 import time
-from typing import Any
+from typing import Any, Protocol
 
 import zenoh
 
@@ -23,6 +23,13 @@ from minibus.bus import waiting
 
 
 # -- publishing off the loop -------------------------------------------------------------
+
+
+class Putter(Protocol):
+    """What the sender puts a payload with: a ``zenoh.Publisher``, a :class:`_RawPut`, the
+    remote publisher of a :class:`~minibus.bus.local.LocalHub`'s bus."""
+
+    def put(self, payload: bytes | str, /) -> object: ...
 
 
 class _RawPut:
@@ -52,7 +59,7 @@ PROBE_KEY = "@minibus-{token}/probe"
 PROBE_TIMEOUT = 10.0  #: s; a probe unanswered by then proves nothing
 
 
-def _ignore(_reply) -> None:
+def _ignore(_reply: zenoh.Reply) -> None:
     pass
 
 
@@ -87,7 +94,8 @@ class Sender:
         self.name = name
         self.max_pending, self.max_bytes, self.block_timeout = max_pending, max_bytes, block_timeout
         self.session, self.budget = session, budget
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        # (seq, publisher, payload, cost, id(owner)) per put; None ends the thread
+        self._queue: queue.SimpleQueue[tuple[int, Putter, bytes | str, int, int] | None] = queue.SimpleQueue()
         self._pending = 0
         self._bytes = 0
         self._lock = threading.Lock()
@@ -121,7 +129,7 @@ class Sender:
         """Bytes put since the last proof that the router read this session's link."""
         return self._written - self._read
 
-    def put(self, publisher, payload: bytes | str, key_len: int = 0, owner: Any = None) -> bool:
+    def put(self, publisher: Putter, payload: bytes | str, key_len: int = 0, owner: Any = None) -> bool:
         """Put ``payload`` with ``publisher`` (anything with a ``put``) directly if that
         cannot block and cannot overtake what was asked for before, else hand it to the
         thread (:meth:`send`); ``False``: dropped, the backlog is stalled. ``owner``: who
@@ -144,7 +152,7 @@ class Sender:
                 return True
         return self.send(publisher, payload, cost, owner)
 
-    def send(self, publisher, payload: bytes | str, cost: int | None = None, owner: Any = None) -> bool:
+    def send(self, publisher: Putter, payload: bytes | str, cost: int | None = None, owner: Any = None) -> bool:
         """Hand ``payload`` to the thread (see the class docstring)."""
         size = len(payload)
         if cost is None:
@@ -168,12 +176,15 @@ class Sender:
         return True
 
     def _full(self, size: int) -> bool:
-        return self._pending >= self.max_pending or (self._pending and self._bytes + size > self.max_bytes)
+        return self._pending >= self.max_pending or (self._pending > 0 and self._bytes + size > self.max_bytes)
 
     def _send_probe(self) -> None:
         """Ask the router a query that it answers only after reading everything put before
         it (same link, same priority queue, answered by the router itself): its answer
         moves ``_read`` up to ``_written`` now. One probe at a time."""
+        session = self.session
+        if session is None:  # nobody to ask (the callers check first): no proof
+            return
         mark = self._written
         sent = time.monotonic()
         self._probe = mark
@@ -185,9 +196,9 @@ class Sender:
             self._probe = None
 
         try:
-            self.session.get(self._probe_key, zenoh.handlers.Callback(_ignore, answered, indirect=False),
-                             timeout=PROBE_TIMEOUT, priority=zenoh.Priority.DATA,
-                             congestion_control=zenoh.CongestionControl.BLOCK)
+            session.get(self._probe_key, zenoh.handlers.Callback(_ignore, answered, indirect=False),
+                        timeout=PROBE_TIMEOUT, priority=zenoh.Priority.DATA,
+                        congestion_control=zenoh.CongestionControl.BLOCK)
         except Exception:  # noqa: BLE001 - a closed session: no proof, puts go through the thread
             self._probe = None
             return
@@ -251,7 +262,7 @@ class Sender:
 
 #: the :class:`Sender` of each session that buses share without being handed one:
 #: id(session) -> [session, sender, buses using it]
-_SESSION_SENDERS: dict[int, list] = {}
+_SESSION_SENDERS: dict[int, list[Any]] = {}
 
 
 def _session_sender(session: zenoh.Session, name: str) -> Sender:
@@ -261,7 +272,8 @@ def _session_sender(session: zenoh.Session, name: str) -> Sender:
     if entry is None or entry[0] is not session:  # none yet, or an id reused by another session
         entry = _SESSION_SENDERS[id(session)] = [session, Sender(name, session=session), 0]
     entry[2] += 1
-    return entry[1]
+    sender: Sender = entry[1]
+    return sender
 
 
 def _release_sender(session: zenoh.Session, sender: Sender) -> None:

@@ -80,7 +80,7 @@ class BusSettings(BaseModel):
 
     @field_validator("endpoint", "connect", "listen")
     @classmethod
-    def _endpoints(cls, value):
+    def _endpoints(cls, value: str | list[str]) -> str | list[str]:
         for ep in [value] if isinstance(value, str) else value:
             if "/" not in ep or not ep.split("/", 1)[1]:
                 raise ValueError(f"endpoint {ep!r} is not of the form proto/address:port")

@@ -20,16 +20,21 @@ from __future__ import annotations
 import asyncio
 import collections
 import threading
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, Generic, TypeVar
 
 import zenoh
+
+if TYPE_CHECKING:
+    from minibus.log import Logger
+
+T = TypeVar("T")  #: what a stream hands over per sample (``convert``'s result)
 
 CHANNEL = 1024  #: samples Zenoh's channel of one stream subscription holds
 TURN = 1024  #: samples the loop accepts per turn at most
 MAX_BYTES = 32 << 20  #: payload bytes that may wait in one hand-over (fifo); newer samples beyond are dropped
 
 
-class HandOver:
+class HandOver(Generic[T]):
     """What a reader thread took from Zenoh and the loop has not accepted yet.
 
     ``put(batch)`` (the reader thread) applies the policy at once and never blocks (but
@@ -39,19 +44,19 @@ class HandOver:
     thread) says how many more samples the subscription may hold (``fifo``).
     """
 
-    def __init__(self, loop: asyncio.AbstractEventLoop, accept: Callable[[list, int], None], *,
-                 latest: bool, room: Callable[[], int], size: Callable[[Any], int] | None = None,
+    def __init__(self, loop: asyncio.AbstractEventLoop, accept: Callable[[list[T], int], None], *,
+                 latest: bool, room: Callable[[], int], size: Callable[[T], int] | None = None,
                  max_bytes: int = MAX_BYTES) -> None:
         self._loop, self._accept, self._latest, self._room = loop, accept, latest, room
         self._size, self.max_bytes = size or (lambda item: 0), max_bytes
         self._lock = threading.Lock()
-        self._staged: collections.deque = collections.deque()
+        self._staged: collections.deque[T] = collections.deque()
         self._bytes = 0  # of what is staged (``size`` of each item)
         self._dropped = 0
         self._scheduled = False
         self.closed = False
 
-    def put(self, batch: list) -> None:
+    def put(self, batch: list[T]) -> None:
         with self._lock:
             staged = self._staged
             if self._latest:
@@ -62,7 +67,7 @@ class HandOver:
             else:
                 room = self._room() - len(staged)
                 size, budget = self._size, self.max_bytes - self._bytes
-                fits = []
+                fits: list[T] = []
                 for item in batch:  # in order, each that has room in count and in bytes
                     n = size(item)  # (one item always fits an empty hand-over, whatever its size)
                     if len(fits) < room and (n <= budget or (not staged and not fits)):
@@ -104,7 +109,7 @@ class HandOver:
             self._bytes = 0
 
 
-class ChannelReader:
+class ChannelReader(Generic[T]):
     """A Zenoh subscriber on a ``FifoChannel`` and the thread that drains it.
 
     ``convert(sample)`` (on the reader thread) turns a sample into what ``deliver(batch)``
@@ -123,14 +128,14 @@ class ChannelReader:
     thread would never end. Closing the session ends the channel the same way.
     """
 
-    def __init__(self, session: zenoh.Session, key: str, convert: Callable[[Any], Any],
-                 deliver: Callable[[list], None], *, log, name: str = "stream",
+    def __init__(self, session: zenoh.Session, key: str, convert: Callable[[zenoh.Sample], T],
+                 deliver: Callable[[list[T]], None], *, log: Logger, name: str = "stream",
                  allowed_origin: Any = None, capacity: int = CHANNEL) -> None:
         self.key, self._convert, self._deliver, self._log = key, convert, deliver, log
         self.error: BaseException | None = None
         self._lock = threading.Lock()
         kwargs = {} if allowed_origin is None else {"allowed_origin": allowed_origin}
-        self._sub = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity), **kwargs)
+        self._sub: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]] | None = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity), **kwargs)
         self._handler = self._sub.handler  # read this, not the subscriber (see the class docstring)
         self._batch = capacity
         self._thread = threading.Thread(target=self._run, name=f"{name}-reader", daemon=True)
@@ -149,13 +154,13 @@ class ChannelReader:
                 ended = False
                 while len(batch) < limit:
                     try:
-                        sample = try_recv()
+                        more = try_recv()
                     except zenoh.ZError:
                         ended = True
                         break
-                    if sample is None:
+                    if more is None:
                         break
-                    batch.append(convert(sample))
+                    batch.append(convert(more))
                 deliver(batch)
                 if ended:
                     return

@@ -17,7 +17,9 @@ from __future__ import annotations
 import asyncio
 import inspect
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Literal, TypeVar
+
+T = TypeVar("T")
 
 
 async def until(cond: Callable[[], Any], timeout: float, event: asyncio.Event | None = None, *,
@@ -54,7 +56,7 @@ async def until(cond: Callable[[], Any], timeout: float, event: asyncio.Event | 
             pass
 
 
-def poll(cond: Callable[[], Any], timeout: float, interval: float = 0.01) -> Any:
+def poll(cond: Callable[[], T], timeout: float, interval: float = 0.01) -> T | Literal[False]:
     """Check ``cond()`` every ``interval`` seconds until it is true (return its value) or
     ``timeout`` passes (return ``False``); for threads and processes, outside the loop."""
     deadline = time.monotonic() + timeout
