@@ -23,11 +23,10 @@ def candidates(config: ModelConfig, deficits: np.ndarray, perceived: np.ndarray)
     active; with ``any_deficit``, any deficit active. The same rule as
     :meth:`~minibus.model.dopamine.DopamineEngine.motivation`, for callers without an
     engine (an oracle policy)."""
-    active = np.asarray(deficits, float) > config.homeostasis.activation_threshold
+    active: np.ndarray = np.asarray(deficits, float) > config.homeostasis.activation_threshold
     perceived = np.asarray(perceived, bool)
-    if config.arbiter.candidates == "any_deficit":
-        return perceived & bool(active.any())
-    return perceived & active
+    mask: np.ndarray = perceived & (bool(active.any()) if config.arbiter.candidates == "any_deficit" else active)
+    return mask
 
 
 def choose_batch(

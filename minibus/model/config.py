@@ -123,7 +123,8 @@ class DopamineParams(_Strict):
     def lam_step(self) -> float:
         """Eligibility retention per step of ``dt`` (``trace_decay``)."""
         if self.trace_decay == "microstate":
-            return self.lam ** (self.dt / self.micro_t)
+            step: float = self.lam ** (self.dt / self.micro_t)  # lam >= 0: a float
+            return step
         return self.lam
 
     @property

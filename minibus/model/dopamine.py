@@ -77,7 +77,7 @@ def close_traces(
     ``st.delta``)."""
     pending = st.live & np.isnan(st.reward_time)
     st.delta = np.where(pending, t - st.start, st.delta)
-    newly = pending & (r != 0)
+    newly: np.ndarray = pending & (r != 0)
     st.reward_time = np.where(newly, t, st.reward_time)
     if p.reward_closes_microstate and p.trace_end == "horizon" and newly.any():
         # the reward step opens the microstate after the one of the step before it
@@ -97,7 +97,8 @@ def close_traces(
 
 def microstate(st: SlotState, t: float, p: DopamineParams) -> np.ndarray:
     """Microstate index each slot's trace is in at time ``t`` (meaningful while live)."""
-    return st.grid_base + np.floor((t - st.grid_origin) / p.micro_t + 1e-9).astype(np.int64)
+    k: np.ndarray = st.grid_base + np.floor((t - st.grid_origin) / p.micro_t + 1e-9).astype(np.int64)
+    return k
 
 
 def open_traces(
@@ -463,4 +464,5 @@ class DopamineEngine:
     def anticipation(self, deficits: np.ndarray) -> np.ndarray:
         """``M_a`` each action would have if its stimulus appeared now (microstate 0)."""
         S = self.situation(deficits)
-        return (self.w[S, :, 0]) * self.params.eta ** self.delay_mean[S] * self.phi_now()
+        m: np.ndarray = (self.w[S, :, 0]) * self.params.eta ** self.delay_mean[S] * self.phi_now()
+        return m

@@ -87,7 +87,8 @@ class Homeostasis:
 
     @property
     def deficits(self) -> np.ndarray:
-        return np.abs(self.ideal - self.values)
+        d: np.ndarray = np.abs(self.ideal - self.values)
+        return d
 
     def set_deficits(self, deficits: np.ndarray | Mapping[str, float]) -> None:
         if isinstance(deficits, Mapping):
@@ -109,7 +110,7 @@ class Homeostasis:
         return self.deficits > self.threshold
 
     def situation(self) -> int:
-        return situation_index(self.active())
+        return int(situation_index(self.active()))  # one mask: an int already
 
     def wellbeing(self) -> float:
         return float(100.0 - self.deficits.mean())

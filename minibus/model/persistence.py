@@ -22,6 +22,7 @@ import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -40,7 +41,7 @@ class Knowledge:
     delay_mean: np.ndarray
     delay_count: np.ndarray
     names: dict[str, list[str]]
-    params: dict
+    params: dict[str, Any]
 
 
 def _names(config: ModelConfig) -> dict[str, list[str]]:
@@ -112,18 +113,18 @@ def save(path: str | Path, engine: DopamineEngine, keep: int = 1, durable: bool 
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
+            np.savez(fh, allow_pickle=True, **arrays)  # numpy's default, named: else mypy matches **arrays to it
             fh.flush()
             if durable:
                 os.fsync(fh.fileno())
-        names = rotated(path, keep)
+        rotations = rotated(path, keep)
         if keep > 1 and path.exists():
-            for older, newer in zip(reversed(names[1:]), reversed(names[:-1])):
+            for older, newer in zip(reversed(rotations[1:]), reversed(rotations[:-1])):
                 if newer.exists() and newer != path:
                     os.replace(newer, older)
-            if names[1].exists():
-                os.unlink(names[1])
-            os.link(path, names[1])  # the newest is also the one before until it is replaced
+            if rotations[1].exists():
+                os.unlink(rotations[1])
+            os.link(path, rotations[1])  # the newest is also the one before until it is replaced
         os.replace(tmp, path)
     except BaseException as exc:
         try:

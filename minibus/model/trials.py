@@ -14,6 +14,7 @@ API is listed in :func:`run_trials`'s docstring.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,11 +34,12 @@ class TrialsOutput:
     p: np.ndarray | None = None
 
 
-_MAPS: dict = {}
+#: the affine map of each trial ``(n, rt, paid)`` under the parameters of :func:`_params_key`
+_MAPS: dict[tuple[tuple[int, int, bool], tuple[object, ...]], np.ndarray] = {}
 _MAPS_SIZE = 4096  # affine maps kept (one per relative feature sequence; ~8 KB each)
 
 
-def _params_key(K: int, params: DopamineParams) -> tuple:
+def _params_key(K: int, params: DopamineParams) -> tuple[object, ...]:
     return (K, params.lam_step, params.trace_gain, params.alpha_v, params.dt, params.tau_delta, params.micro_t,
             params.horizon, params.trace_end, params.reward_closes_microstate,
             params.closed_microstate_trace)
@@ -134,7 +136,7 @@ def _keys(onset: np.ndarray, rstep: np.ndarray, reward: np.ndarray, steps: int,
             for b in range(onset.size)]
 
 
-def _maps_for(keys: list[tuple[int, int, bool]], K: int, params: DopamineParams) -> list:
+def _maps_for(keys: list[tuple[int, int, bool]], K: int, params: DopamineParams) -> list[np.ndarray]:
     pk = _params_key(K, params)
     missing = [key for key in dict.fromkeys(keys) if (key, pk) not in _MAPS]
     if missing:
@@ -142,7 +144,7 @@ def _maps_for(keys: list[tuple[int, int, bool]], K: int, params: DopamineParams)
     return [_MAPS[(key, pk)] for key in keys]
 
 
-def prepare_maps(reward_steps, steps: int, tail: int | None, K: int,
+def prepare_maps(reward_steps: Iterable[int], steps: int, tail: int | None, K: int,
                  params: DopamineParams) -> None:
     """Compute in one batch the affine maps of paid trials with the onset at step 0 and
     the reward at each of ``reward_steps`` (a cache warm-up: results never depend on it)."""
@@ -155,7 +157,7 @@ def _affine(ws: np.ndarray, onset: np.ndarray, rstep: np.ndarray, reward: np.nda
     """Weights after one learning trial per lane, from the (cached) affine maps."""
     K = ws.shape[1]
     T = np.stack(_maps_for(_keys(onset, rstep, reward, steps, tail, params), K, params))
-    out = np.einsum("bij,bj->bi", T[:, :, :K], ws)
+    out: np.ndarray = np.einsum("bij,bj->bi", T[:, :, :K], ws)
     out += T[:, :, K] * reward[:, None]
     return out
 
@@ -218,8 +220,9 @@ def run_trials(
     R = np.where(ti[:, None] == rstep[None, :], reward[None, :], 0.0)
     # the microstate a first reward closes enters the trace as a whole one (closing_topup)
     top = np.where((reward != 0) & (rstep > onset), params.closing_topup(rstep - onset), 0.0)
-    closes = (R != 0) & (top[None, :] != 0)
-    has_top = closes.any(axis=1).tolist()
+    closes: np.ndarray = (R != 0) & (top[None, :] != 0)
+    # (np.asarray: numpy's stubs allow a scalar for any(axis=1); a 2-D mask gives its rows)
+    has_top: list[bool] = np.asarray(closes.any(axis=1)).tolist()
     k_eff = int(k.max()) + 1 if live.any() else 1  # columns any trace can reach
 
     rows = np.arange(B)
@@ -246,7 +249,7 @@ def run_trials(
     # so far have e = 0 exactly and are skipped (adding 0 changes nothing).
     aligned = bool((k == k[:, :1]).all())  # with the grid shifted by rewards, not always
     kcol = k.max(axis=1).tolist()
-    all_live = live.all(axis=1).tolist()
+    all_live: list[bool] = np.asarray(live.all(axis=1)).tolist()  # (as has_top)
     has_r = (R != 0).any(axis=1).tolist()
     keep = 1.0 - a_d
     kc_prev = 0
