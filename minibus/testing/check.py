@@ -206,7 +206,6 @@ async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: R
     models = {str(getattr(p, "key")): getattr(p, "model") for p in getattr(service, "publications", list)()
               if hasattr(p, "key") and hasattr(p, "model")}  # Pub(key, Model) declarations
     ack_key = keys.clock_ack(sname)
-    tick_key = keys.clock_tick(phase) if phase is not None else None
     dt = robot.dt
     context = robot.vocabulary.context()
     stats = hub.buses[0].stats if hub.buses else None
@@ -214,17 +213,19 @@ async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: R
         mark = len(hub.published)
         errors = stats.errors if stats is not None else 0
         tick = None
-        feed = []
+        feed: list[Row] = []
+        given = _step_inputs(inputs, step, None)
         if phase is not None:
             tick = Tick(step=step, phase=phase, t=step * dt, dt=dt, mode="sim")
-            feed.append((tick_key, tick))
-        given = _step_inputs(inputs, step, tick)
-        if tick is not None and any(key == tick_key for key, _ in given):  # the inputs place the tick
-            at = next(i for i, (key, _) in enumerate(given) if key == tick_key)
-            feed = [*(row for row in given[:at]), (tick_key, tick),
-                    *(row for row in given[at + 1:] if row[0] != tick_key)]
+            given = _step_inputs(inputs, step, tick)
+            tick_key = keys.clock_tick(phase)
+            at = next((i for i, (key, _) in enumerate(given) if key == tick_key), None)
+            if at is None:  # after the tick
+                feed = [(tick_key, tick), *given]
+            else:  # where the inputs place it
+                feed = [*given[:at], (tick_key, tick), *(row for row in given[at + 1:] if row[0] != tick_key)]
         else:
-            feed += given
+            feed = given
         for key, msg in feed:
             if msg is None:
                 raise TypeError(f"check_service inputs: step {step}: a row on {key} without a message")

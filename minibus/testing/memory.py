@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import asyncio
 from dataclasses import dataclass
-from typing import Any, Callable, TypeVar
+from typing import Any, Callable, Literal, TypeVar, cast
 
 import zenoh
 from pydantic import ValidationError
@@ -94,7 +94,7 @@ class _NullSession:
 class _Query:
     """A query handed to a queryable's mailbox, as Zenoh hands one over."""
 
-    def __init__(self, future: asyncio.Future) -> None:
+    def __init__(self, future: asyncio.Future[list[tuple[str, str]]]) -> None:
         self.future = future
         self.replies: list[tuple[str, str]] = []
 
@@ -135,7 +135,7 @@ class MemoryHub(LocalHub):
         self._services.append(service)
         return bus
 
-    def tick(self, step: int, phase: int, dt: float = 1.0, mode: str = "sim") -> Tick:
+    def tick(self, step: int, phase: int, dt: float = 1.0, mode: Literal["sim", "realtime"] = "sim") -> Tick:
         """Publish the clock's tick of ``phase`` of ``step`` (``t = step * dt``); return it."""
         tick = Tick(step=step, phase=int(phase), t=step * dt, dt=dt, mode=mode)
         self.publish(self.keys.clock_tick(int(phase)), tick)
@@ -192,8 +192,8 @@ class MemoryHub(LocalHub):
     def of(self, key: str, model: type[M] | None = None) -> list[M]:
         """The messages published on keys that ``key`` (a key expression) includes."""
         expr = zenoh.KeyExpr(key)
-        return [p.msg for p in self.published if expr.includes(zenoh.KeyExpr(p.key))
-                and (model is None or isinstance(p.msg, model))]  # type: ignore[misc]
+        return [cast(M, p.msg) for p in self.published if expr.includes(zenoh.KeyExpr(p.key))
+                and (model is None or isinstance(p.msg, model))]
 
     def quiet(self) -> bool:
         """Nothing is waiting for a handler and no handler is running."""
@@ -289,7 +289,7 @@ class MemoryBus(Bus):
         """This bus's publications, in order."""
         return [p for p in self.hub.published if p.source == self.name]
 
-    def subscribe(self, key: str, model: type[M], handler: Callable[[M], Any], *,  # type: ignore[override]
+    def subscribe(self, key: str, model: type[M], handler: Callable[[M], Any], *,
                   policy: Policy | str = Policy.FIFO, maxsize: int | None = None,
                   with_key: bool = False, stream: bool = False) -> Subscription:
         """As :meth:`Bus.subscribe`; ``stream`` is ordered like the others here."""
