@@ -34,35 +34,30 @@ import asyncio
 import time
 from typing import Callable, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from minibus import waiting
-from minibus.bus import Policy
+from minibus.config import ClockSettings
 from minibus.schemas import Tick, TickAck
-from minibus.service import Service, Sub
-
-
-class ClockParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    dt: float = Field(1.0, gt=0, description="simulated seconds per step")
-    mode: Literal["realtime", "sim"] = "realtime"
-    period: float | None = Field(None, gt=0, description="wall seconds per tick in real time (default dt)")
-    steps: int | None = Field(None, ge=1, description="stop after this many steps (sim: required)")
-    wait_for: list[str] | dict[int, list[str]] = Field(
-        default_factory=list, description="stepped services to wait for, per phase")
-    ack_timeout: float = Field(2.0, gt=0)
-    max_resends: int = Field(30, ge=1, description="sim: resends of one tick before the run fails")
-    startup_timeout: float = Field(30.0, gt=0)
-    groups: list[list[str]] = Field(
-        default_factory=list, description="services that share a process (and its session) and may "
-                                          "acknowledge together: TickAck.also names only the sender's group")
+from minibus.service import Pub, QoS, Service, ServiceConfig, Sub
 
 
 class Clock(Service):
     """Publishes ticks; in sim mode waits for every stepped service's acknowledgement."""
 
-    Params = ClockParams
+    class Config(ClockSettings, ServiceConfig):
+        """The robot's ``clock:`` section (:class:`~minibus.config.ClockSettings`) and how
+        this run steps, as the runner says."""
+
+        dt: float = Field(1.0, gt=0, description="simulated seconds per step")
+        mode: Literal["realtime", "sim"] = "realtime"
+        period: float | None = Field(None, gt=0, description="wall seconds per tick in real time (default dt)")
+        steps: int | None = Field(None, ge=1, description="stop after this many steps (sim: required)")
+        wait_for: list[str] | dict[int, list[str]] = Field(
+            default_factory=list, description="stepped services to wait for, per phase")
+        groups: list[list[str]] = Field(
+            default_factory=list, description="services that share a process (and its session) and may "
+                                              "acknowledge together: TickAck.also names only the sender's group")
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
@@ -70,14 +65,14 @@ class Clock(Service):
         self.finished = asyncio.Event()
         self.error: str | None = None
         self._acks: dict[tuple[int, int], set[str]] = {}
-        wait = self.params.wait_for
+        wait = self.config.wait_for
         self.phases: dict[int, set[str]] = (
             {int(p): set(names) for p, names in wait.items()} if isinstance(wait, dict) else {0: set(wait)})
         self.phases = {p: self.phases[p] for p in sorted(self.phases)} or {0: set()}
         self.expected = set().union(*self.phases.values())
         #: service -> the other services of its group process (whom its TickAck.also may name)
         self._peers: dict[str, frozenset[str]] = {
-            name: frozenset(group) - {name} for group in self.params.groups for name in group}
+            name: frozenset(group) - {name} for group in self.config.groups for name in group}
         self.refused_acks = 0  #: acknowledgements not counted (another's key, also outside the group)
         self._ack_event = asyncio.Event()
         self._alive: set[str] = set()
@@ -91,15 +86,15 @@ class Clock(Service):
         self._done: asyncio.Future | None = None  # sim: set when the lock-stepped run is over
         self._tick_out: Tick | None = None  # sim: the tick in flight
 
-    def publications(self) -> list[str]:
-        return [self.keys.clock_tick("*")]
+    def publications(self) -> list[Pub]:
+        return [Pub(self.keys.clock_tick("*"), Tick)]
 
     def subscriptions(self) -> list[Sub]:
-        return [Sub(self.keys.clock_ack("*"), TickAck, self.on_ack, Policy.FIFO, maxsize=100_000, with_key=True)]
+        return [Sub(self.keys.clock_ack("*"), TickAck, self.on_ack, QoS.ACKS)]
 
     async def on_start(self) -> None:
         self.bus.subscribe_liveliness(self.keys.alive("*"), self.on_alive)
-        run = self._run_sim if self.params.mode == "sim" else self._run_realtime
+        run = self._run_sim if self.config.mode == "sim" else self._run_realtime
         self._task = asyncio.get_running_loop().create_task(self._guard(run()), name="clock")
 
     async def on_stop(self) -> None:
@@ -173,8 +168,8 @@ class Clock(Service):
         self._alive_event.set()
 
     def tick(self, phase: int = 0) -> Tick:
-        return Tick(step=self.step, phase=phase, t=self.step * self.params.dt, dt=self.params.dt,
-                    mode=self.params.mode)
+        return Tick(step=self.step, phase=phase, t=self.step * self.config.dt, dt=self.config.dt,
+                    mode=self.config.mode)
 
     def _acked(self, tick: Tick) -> bool:
         return self.phases[tick.phase] <= self._acks.get((tick.step, tick.phase), set())
@@ -192,19 +187,19 @@ class Clock(Service):
 
     async def _run_realtime(self) -> None:
         loop = asyncio.get_running_loop()
-        period = self.params.period or self.params.dt
+        period = self.config.period or self.config.dt
         expected = self.expected
-        if not await self._wait(lambda: expected <= self._alive, self._alive_event, self.params.startup_timeout):
+        if not await self._wait(lambda: expected <= self._alive, self._alive_event, self.config.startup_timeout):
             self.log.warning("clock_starting_without", missing=sorted(expected - self._alive))
         start = loop.time()
-        while not self._stopping and (self.params.steps is None or self.step < self.params.steps):
+        while not self._stopping and (self.config.steps is None or self.step < self.config.steps):
             step_end = start + (self.step + 1) * period
             for phase, names in self.phases.items():
                 tick = self.tick(phase)
                 phase_start = time.perf_counter()  # durations: not the loop's clock (uvloop's counts ms)
                 self.publish(self.keys.clock_tick(tick.phase), tick)
                 if names:
-                    budget = min(self.params.ack_timeout, max(0.0, step_end - loop.time()))
+                    budget = min(self.config.ack_timeout, max(0.0, step_end - loop.time()))
                     if not await self._wait(lambda: self._acked(tick), self._ack_event, budget):
                         missing = sorted(names - self._acks.get((tick.step, phase), set()))
                         self.log.warning("phase_not_acked", step=tick.step, phase=phase, missing=missing)
@@ -216,7 +211,7 @@ class Clock(Service):
 
     async def _run_sim(self) -> None:
         expected = self.expected
-        if not await self._wait(lambda: expected <= self._alive, self._alive_event, self.params.startup_timeout):
+        if not await self._wait(lambda: expected <= self._alive, self._alive_event, self.config.startup_timeout):
             missing = sorted(expected - self._alive)
             self.error = f"stepped services never came up: {', '.join(missing)}"
             self.log.error("clock_startup_timeout", missing=missing)
@@ -227,7 +222,7 @@ class Clock(Service):
         # re-sends it when its acknowledgements are late, and fails the run after
         # ``max_resends``.
         loop = asyncio.get_running_loop()
-        self._steps = self.params.steps or 1
+        self._steps = self.config.steps or 1
         self._order = list(self.phases)
         self._done = loop.create_future()
         started = self._started = time.perf_counter()  # durations: not the loop's clock (uvloop's counts ms)
@@ -237,7 +232,7 @@ class Clock(Service):
             self._advance()
         else:
             self._done.set_result(None)
-        timeout = self.params.ack_timeout
+        timeout = self.config.ack_timeout
         while not self._done.done():
             delay = self._sent_at + timeout - loop.time()
             if delay > 0:
@@ -251,9 +246,9 @@ class Clock(Service):
             waiting = sorted(self.phases[tick.phase] - self._acks.get((tick.step, tick.phase), set()))
             self.log.warning("tick_resent", step=tick.step, phase=tick.phase, waiting_for=waiting)
             self._attempt += 1
-            if self._attempt > self.params.max_resends:
+            if self._attempt > self.config.max_resends:
                 self.error = (f"step {tick.step} never completed: no acknowledgement from "
-                              f"{', '.join(waiting)} after {self.params.max_resends} resends")
+                              f"{', '.join(waiting)} after {self.config.max_resends} resends")
                 self._done.cancel()
                 return
             self._sent_at = loop.time()

@@ -1,47 +1,40 @@
-"""Two tiny services that talk over the bus: the foundation's demo and test fixture.
+"""Two tiny services that talk over the bus: the demo and a test fixture.
 
-``Talker`` publishes an ``Expression`` named ``hello`` on every tick; ``Listener`` counts
-what it hears and logs every ``log_every``-th message. Both are stepped, so
-``minibus up --config config/demo.yaml --sim --steps 20`` runs lock-stepped.
+``Talker`` publishes an ``Expression`` named ``word`` on every tick; ``Listener`` counts
+what it hears and logs every ``log_every``-th message. Both work in phase WORLD, so
+``minibus up --config config/demo.yaml --sim --steps 20`` runs lock-stepped. ``Crasher``
+dies ``after`` seconds after it starts (the supervisor's restart policy under test).
 """
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict
-
 from minibus.schemas import Expression, Tick
-from minibus.service import Service, Sub
-
-
-class TalkerParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    word: str = "hello"
+from minibus.service import Phase, Pub, Service, ServiceConfig, Sub
 
 
 class Talker(Service):
-    """Purpose: says ``word`` every tick. Publishes: ``expression``. Subscribes: ticks."""
+    """Says ``word`` every tick. Publishes: ``expression``."""
 
-    Params = TalkerParams
-    stepped = True
+    class Config(ServiceConfig):
+        word: str = "hello"
 
-    def publications(self) -> list[str]:
-        return [self.keys.expression()]
+    phase = Phase.WORLD
+
+    def publications(self) -> list[Pub]:
+        return [Pub(self.keys.expression(), Expression)]
 
     def on_tick(self, tick: Tick) -> None:
         self.publish(self.keys.expression(),
-                     Expression(name=self.params.word, source=self.name, t=tick.t, params={"step": tick.step}))
-
-
-class ListenerParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    log_every: int = 1
+                     Expression(name=self.config.word, source=self.name, t=tick.t, params={"step": tick.step}))
 
 
 class Listener(Service):
-    """Purpose: counts the expressions it hears. Subscribes: ``expression``, ticks."""
+    """Counts the expressions it hears. Subscribes: ``expression``."""
 
-    Params = ListenerParams
-    stepped = True
+    class Config(ServiceConfig):
+        log_every: int = 1
+
+    phase = Phase.WORLD  # stepped with the talker: a lock-stepped run ends after it heard the last
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
@@ -52,25 +45,18 @@ class Listener(Service):
 
     def on_expression(self, msg: Expression) -> None:
         self.heard += 1
-        if self.heard % self.params.log_every == 0:
+        if self.heard % self.config.log_every == 0:
             self.log.info("heard", word=msg.name, source=msg.source, step=msg.params.get("step"), total=self.heard)
-
-    def on_tick(self, tick: Tick) -> None:
-        pass
-
-
-class CrasherParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    after: float = 0.2
 
 
 class Crasher(Service):
     """A service that dies ``after`` seconds after it starts: exercises the restart policy."""
 
-    Params = CrasherParams
+    class Config(ServiceConfig):
+        after: float = 0.2
 
     async def on_start(self) -> None:
         import asyncio
         import os
 
-        asyncio.get_running_loop().call_later(self.params.after, os._exit, 1)
+        asyncio.get_running_loop().call_later(self.config.after, os._exit, 1)

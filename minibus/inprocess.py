@@ -43,9 +43,9 @@ from minibus.localbus import LocalHub
 from minibus.config import RuntimeConfig, default_config_path, parse_runtime, read_yaml, vocabulary_of
 from minibus.errors import UserError
 from minibus.log import configure, get_logger
-from minibus.runner import load_class
+from minibus.imports import load_class
 from minibus.schemas import Vocabulary
-from minibus.service import Service, ServiceContext
+from minibus.service import RunOptions, Service, ServiceContext
 from minibus.spec import spec_of
 from minibus.summary import SummaryCollector
 
@@ -117,37 +117,34 @@ class InProcess:
             state_dir = options.get("state_dir")
             if state_dir is not None and robots > 1:
                 state_dir = str(Path(state_dir) / rid)
-            opts = {"sim": sim, **options, "state_dir": state_dir}
-            services, phases, stepped = [], {}, {}
+            opts = RunOptions.of({"sim": sim, **options, "state_dir": state_dir})
+            services = []
             for spec in config.services:
                 if not spec.enabled:
                     continue
-                cls = load_class(spec.cls)
-                phase = spec.phase if spec.phase is not None else cls.phase
-                phases[spec.name] = phase
-                stepped[spec.name] = spec.stepped if spec.stepped is not None else cls.stepped
-                params = copy.deepcopy(spec.params)
-                ctx = ServiceContext(name=spec.name, robot_id=rid, params=params, bus=config.bus,
-                                     vocabulary=vocabulary, settings=cls.settings_of(robot, spec.name, params),
-                                     trust=config.trust, phase=phase, seed=rseed, run=opts,
+                cls = load_class(spec.cls, Service, "service class")
+                ctx = ServiceContext(name=spec.name, robot_id=rid, bus=config.bus,
+                                     settings=cls.configure(robot, spec.name, copy.deepcopy(spec.params)),
+                                     vocabulary=vocabulary, trust=config.trust, phase=spec.phase,
+                                     stepped=spec.stepped, seed=rseed, run=opts,
                                      health_period=config.supervisor.health_period)
                 services.append(cls(ctx))
             wait: dict[int, list[str]] = {}
-            for name, phase in phases.items():
-                names = wait.setdefault(phase, [])
-                if stepped[name]:
-                    names.append(name)
+            for service in services:
+                if service.phase is not None:  # ticked even if no one waits
+                    names = wait.setdefault(int(service.phase), [])
+                    if service.stepped:
+                        names.append(service.name)
             c = config.clock
             # the robots share one loop: a phase may wait behind every other robot's work, so
             # the wait before a tick is re-sent grows with the fleet (in one process nothing
             # is lost on the way; a re-sent tick would only add work)
-            params = {"dt": c.dt, "mode": "sim" if sim else "realtime", "steps": steps, "period": period,
+            params = {**c.model_dump(), "mode": "sim" if sim else "realtime", "steps": steps, "period": period,
                       "ack_timeout": c.ack_timeout * robots, "startup_timeout": c.startup_timeout * robots,
-                      "max_resends": c.max_resends,
                       "wait_for": wait}
-            clock = Clock(ServiceContext(name="clock", robot_id=rid, params=params, bus=config.bus,
+            clock = Clock(ServiceContext(name="clock", robot_id=rid, bus=config.bus,
+                                         settings=Clock.configure(robot, "clock", params),
                                          vocabulary=vocabulary, trust=config.trust,
-                                         settings=Clock.settings_of(robot, "clock", params),
                                          health_period=config.supervisor.health_period))
             self.robots.append(RobotRun(rid, rseed, services, clock))
 

@@ -6,7 +6,9 @@ SIGTERM/SIGINT, stops it cleanly and exits 0 (3 if a service could not keep its 
 the way out, e.g. its last checkpoint failed). A configuration error exits 2 without a
 restart (nor does any other user error, such as a missing device or a bad model file);
 the child also asks Linux to SIGTERM it if the supervisor dies, so no orphan is
-left behind.
+left behind. How a service is run (alone, in a group sharing a session and one
+acknowledgement per phase, or in one process with all the others) is decided here and
+in :mod:`minibus.inprocess`, never by the service.
 """
 
 from __future__ import annotations
@@ -23,33 +25,26 @@ from minibus.bus import Bus, BusSettings, Sender, open_session
 from minibus.errors import ConfigError, UserError
 from minibus.log import configure, get_logger
 from minibus.schemas import Vocabulary
-from minibus.service import Service, ServiceContext
+from minibus.service import RunOptions, Service, ServiceContext
 
 EXIT_CONFIG = 2
 EXIT_LOST = 3  #: the services stopped, but one could not keep its work (e.g. a failed checkpoint)
 
 
-def load_class(path: str) -> type[Service]:
-    """The :class:`Service` class a config names as ``"package.module:ClassName"``."""
-    return imports.load_class(path, Service, "service class")
-
-
 def build_service(spec: dict[str, Any]) -> Service:
-    """The service a child's spec names, given only its class's narrowed settings of the
-    robot spec (validated once per process: the services of one group share it)."""
+    """The service a child's spec names, given only its class's config (built from the
+    robot spec, validated once per process: the services of one group share it)."""
     from minibus.spec import spec_of
 
     robot = spec_of(spec.get("config", {}))
-    cls = load_class(spec["cls"])
-    params = spec.get("params", {})
+    cls = imports.load_class(spec["cls"], Service, "service class")
     ctx = ServiceContext(
-        name=spec["name"], robot_id=spec["robot_id"], params=params,
+        name=spec["name"], robot_id=spec["robot_id"], settings=cls.configure(robot, spec["name"], spec.get("params", {})),
         bus=BusSettings.model_validate(spec["bus"]),
         vocabulary=Vocabulary(**{k: frozenset(v) for k, v in spec.get("vocabulary", {}).items()}),
-        settings=cls.settings_of(robot, spec["name"], params), trust=robot.runtime.trust,
-        restarts=spec.get("restarts", 0),
-        health_period=spec.get("health_period", 1.0), phase=spec.get("phase"), seed=spec.get("seed", 0),
-        run=spec.get("run", {}))
+        trust=robot.runtime.trust, restarts=spec.get("restarts", 0),
+        health_period=spec.get("health_period", 1.0), phase=spec.get("phase"), stepped=spec.get("stepped"),
+        seed=spec.get("seed", 0), run=RunOptions.of(spec.get("run")))
     return cls(ctx)
 
 
@@ -120,7 +115,7 @@ async def serve_group(services: list[Service], session, stop: asyncio.Event) -> 
         sender = Sender(services[0].ctx.robot_id, session=session)
         acks = GroupAcks(services)
         for s in services:
-            s.group_acks = acks
+            s._acks = acks.add  # the service only calls ack(); how it goes out is the group's
     try:
         tasks = [asyncio.create_task(serve(s, session=session, stop=stop, signals=False, sender=sender),
                                      name=s.name) for s in services]
@@ -180,7 +175,7 @@ class GroupAcks:
         """Another stepped service of this phase has not acknowledged ``step`` yet and has
         not had its tick yet, or has messages waiting: what starts or ends its step was
         taken from Zenoh a moment after its neighbours' (each bus has its own subscriber)."""
-        return any(s.stepped and s.on_tick is not None and int(s.phase) == phase and s.name not in done
+        return any(s.stepped and s.phase is not None and int(s.phase) == phase and s.name not in done
                    and s.acked_step < step and s.bus is not None and (s.last_step < step or s.bus.pending())
                    for s in self.services)
 
@@ -227,7 +222,7 @@ def child_main(specs: list[dict[str, Any]]) -> None:
     try:
         services = [build_service(spec) for spec in specs]
         event_loop.run(serve_all(services))
-        lost = [f"{s.name}: {s.exit_error}" for s in services if s.exit_error]
+        lost = [f"{s.name}: {s.lost}" for s in services if s.lost]
         if lost:
             print("\n".join(f"minibus: error: {line}" for line in lost), file=sys.stderr, flush=True)
             sys.exit(EXIT_LOST)

@@ -154,8 +154,8 @@ def robot_rights(raw: dict[str, Any]) -> tuple[str, dict[str, Rights]]:
     not started: ``__init__`` does no I/O)."""
     from minibus.clock import Clock
     from minibus.config import parse_runtime
-    from minibus.runner import load_class
-    from minibus.service import ServiceContext
+    from minibus.imports import load_class
+    from minibus.service import Service, ServiceContext
     from minibus.spec import spec_of
 
     config = parse_runtime(raw)
@@ -167,7 +167,7 @@ def robot_rights(raw: dict[str, Any]) -> tuple[str, dict[str, Rights]]:
             continue
         if spec.name in RESERVED:
             raise ConfigError(f"service name {spec.name!r} is reserved for the {spec.name}'s identity; rename it")
-        cls = load_class(spec.cls)
+        cls = load_class(spec.cls, Service, "service class")
         service = cls(ServiceContext.of(cls, robot, spec.name, spec.params, robot_id=config.robot_id,
                                         phase=spec.phase))
         rights[spec.name] = service_rights(service.topics())

@@ -1,40 +1,18 @@
-"""The service base class: one lifecycle, written down once.
+"""The service base class: what a service author writes, and nothing of how it is run.
 
-::
+A service declares a ``Config`` (its ``params:``, and what it needs of the robot spec),
+an optional ``phase`` of the step, its subscriptions (``Sub`` with a ``QoS`` preset) and
+publications (``Pub``), and handlers; it calls ``self.publish``, reads ``self.config``,
+``self.clock``, ``self.log`` and ``self.rng``; ``on_start``/``on_stop`` open and release
+what it holds. Which process runs it, whether its acknowledgements go out alone or with a
+group's, and on which session, is the runner's business (:mod:`minibus.runner`).
 
-    narrow(spec, params)   classmethod: this class's own settings from the robot spec
-    __init__(ctx)      configure only: validate params, take ctx.settings, no I/O
-    await start(bus)   health queryable, subscribe, on_start(), then liveliness token
-        ... handlers run one at a time, in arrival order (see minibus.bus), never
-            before on_start has returned: what arrives meanwhile waits (bounded, in order) ...
-        on_<message>(msg)   a handler a subclass registered in subscriptions()
-        on_tick(tick)       every clock tick, if the subclass defines it
-    await stop()       on_stop(), then the bus undeclares everything in reverse
-
-A subclass sets ``Params`` (a pydantic model of its ``params:`` config) and, when it
-needs anything of the robot spec, ``Settings`` (a frozen dataclass) with the classmethod
-:meth:`Service.narrow` that takes it from the validated spec: a service is given those
-settings and the vocabulary, never the spec or the raw config. It overrides
-``subscriptions()`` to declare what it listens to, ``publications()`` to declare the keys
-it publishes on, and ``on_tick`` if it is driven by the clock. :meth:`Service.topics`
-gathers both (plus the health, acknowledgement, tick and liveliness keys every service
-uses): ``minibus security init`` derives the router's access control from them, so a
-service may publish only where it declared it does. A *stepped* service (``stepped = True``) acknowledges each tick once its step is
-done, so the lock-step clock can wait for it; by default the acknowledgement is sent
-right after ``on_tick`` returns, and a service whose step ends later (on another
-message) sets ``ack_after_tick = False`` and calls :meth:`ack` itself: the arbiter and
-the actions end their step on the message that triggers it (the step's motivation, the
-step's decision), so one phase holds a whole chain: dopamine → arbiter → actions.
-
-Every service publishes a :class:`~minibus.schemas.Health` heartbeat on
-``health/<name>`` every ``health_period`` seconds and answers queries there.
-
-Trust: before a handler sees a message the bus has checked it against the robot's
-``trust:`` bounds (:mod:`minibus.trust`): payload size, finite bounded values, and a step
-within ``step_window`` of this service's current step (:meth:`current_step`, the last
-tick it took), ticks included, so one forged far-future step cannot stall a service.
-It also answers queries on ``topics/<name>`` with what it subscribes to and publishes
-(:mod:`minibus.graph`).
+Inputs: a :class:`ServiceContext` (built by a runner, :meth:`Service.configure` making its
+settings) and, at :meth:`Service.start`, a started bus. Outputs: what it publishes, a
+``health/<name>`` heartbeat and queryable, ``topics/<name>`` (:mod:`minibus.graph`), and
+a clock acknowledgement per step when it has a phase. Failures: invalid params or a spec
+the service cannot serve are a one-line ConfigError at configure time; a failing handler
+or step is counted and logged, never fatal; untrusted input is rejected at the edge.
 """
 
 from __future__ import annotations
@@ -47,77 +25,184 @@ import time
 from collections import deque
 from dataclasses import dataclass, field, replace
 from enum import IntEnum
-from typing import Any, Callable, ClassVar
+from typing import Any, Callable, ClassVar, TypeVar
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from minibus.bus import Bus, BusSettings, Policy
 from minibus.errors import ConfigError, format_validation_error
 from minibus.keys import Keys
 from minibus.log import get_logger
 from minibus.schemas import Health, Message, ServiceTopics, Tick, TickAck, Vocabulary
-from minibus.trust import TrustSettings, guard
+from minibus.trust import RateLimiter, TrustSettings, guard
 
 
 class Phase(IntEnum):
-    """The phases of one step, in the order the clock ticks them (see minibus.clock).
+    """When in a step the clock ticks a service (``Service.phase``), in order.
 
-    A phase is ticked only if some service works in it: with the default services FEEL,
-    DECIDE and ACT name their stage of the step (docs/runtime.md) but are not ticked —
-    homeostasis shares PERCEIVE, and the arbiter and the actions are chained in VALUE."""
+    The numbers travel in ticks and acknowledgements (``clock/tick/<phase>``); a phase
+    is ticked only when some service works in it. A service whose step ends on a
+    message rather than on its tick (the arbiter on the step's motivation, the actions on
+    the step's decision) works in the phase of the service that sends that message and
+    marks that subscription :attr:`QoS.STEP`: one phase holds the chain. EXPRESS is the
+    step's output: ticked last, never waited for (what is expressed never feeds back)."""
 
     WORLD = 0  #: the simulated world and user act (mock side only)
     SENSE = 1  #: hardware adapters publish their readings
-    PERCEIVE = 2  #: perception turns readings into stimuli and feedback; user profiles
-    FEEL = 3  #: internal processes (homeostasis runs in PERCEIVE: it is independent of it)
-    VALUE = 4  #: the dopamine engine steps and publishes motivations
-    DECIDE = 5  #: the arbiter decides and commands actions
-    ACT = 6  #: actions run, report their effect, ask for what they need
-    EXPRESS = 7  #: expression and idle-motion managers (not stepped) drive the actuators
+    PERCEIVE = 2  #: perception, user profiles, homeostasis (independent of what is perceived now)
+    VALUE = 4  #: the dopamine engine, then, chained on its motivation, the arbiter and the actions
+    EXPRESS = 7  #: expression and idle-motion managers drive the actuators (not waited for)
 
 
-class NoParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+def derived(default: Any = None, description: str = "", *, factory: Callable[[], Any] | None = None) -> Any:
+    """A :class:`ServiceConfig` field taken from the robot spec by ``from_spec``, never
+    from ``params:`` (naming it there is an unknown key); ``factory`` makes its default."""
+    if factory is not None:
+        return Field(default_factory=factory, description=description, json_schema_extra={"derived": True})
+    return Field(default, description=description, json_schema_extra={"derived": True})
+
+
+C = TypeVar("C", bound="ServiceConfig")
+
+
+class ServiceConfig(BaseModel):
+    """Base of a service's ``Config``: its ``params:`` (unknown keys refused), frozen.
+
+    Override :meth:`from_spec` to take what the service needs of the robot spec into
+    :func:`derived` fields, or to refuse what the spec cannot serve (``ValueError``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+
+    @classmethod
+    def from_spec(cls: type[C], spec: Any, params: dict[str, Any]) -> C:
+        """The config of a service with ``params`` on the validated robot ``spec``
+        (:class:`~minibus.spec.RobotSpec`; ``None`` for a tool run without one).
+
+        When is this called? Once, when the robot config is loaded (every problem is
+        found before any process starts) and again where the service is built.
+        What to do here? Validate ``params`` (``super().from_spec``), take what the
+        service needs of ``spec`` with ``model_copy(update=...)`` into derived fields,
+        and raise ``ValueError(message)``, or ``ValueError(param, message)`` for a
+        problem with one param, for what the spec must refuse. Do no I/O but reading
+        the files the params name."""
+        return cls.model_validate(params)
+
+    @classmethod
+    def reads(cls, spec: Any, params: dict[str, Any]) -> list[str]:
+        """The device kinds whose readings this service brings onto the bus (a sensor
+        adapter's, a replay's): the robot spec checks each perceived device is read."""
+        return []
+
+    @classmethod
+    def derived_fields(cls) -> set[str]:
+        return {name for name, f in cls.model_fields.items()
+                if isinstance(f.json_schema_extra, dict) and f.json_schema_extra.get("derived")}
 
 
 @dataclass(frozen=True)
-class NoSettings:
-    """The settings of a service that needs nothing of the robot spec."""
+class RunOptions:
+    """What the runner tells a service of the run: a simulation or not, where the robot's
+    state lives (``temporary_state``: deleted when the run ends) and the model to start
+    from (``minibus up --state``, ``--model``)."""
+
+    sim: bool = False
+    state_dir: str | None = None
+    temporary_state: bool = False
+    model: str | None = None
+
+    @classmethod
+    def of(cls, options: dict[str, Any] | None) -> "RunOptions":
+        known = {k: v for k, v in (options or {}).items() if k in cls.__dataclass_fields__}
+        return cls(**known)
 
 
 @dataclass
 class ServiceContext:
-    """What a service is given: its name, the robot, its params, the vocabulary, the bus's
-    trust bounds and ``settings``: its own typed settings, narrowed from the robot spec by
-    its class (:meth:`Service.narrow`). Never the spec or the raw config.
-
-    Build one for a class with :meth:`of`. A tool or test may hand ``settings`` the whole
-    validated :class:`~minibus.spec.RobotSpec` instead (or leave it ``None``: an empty
-    config's spec): the base class narrows it before the service's own ``__init__`` reads
-    anything, and keeps only the narrowed settings."""
+    """What a runner gives a service: its name and robot, its ``settings`` (an instance of
+    the class's ``Config``: :meth:`Service.configure`; ``None``: its defaults), the bus, the
+    vocabulary, the robot's trust bounds, and how it is run (phase and stepping as
+    deployed, seed, run options). Never the robot spec or the raw config."""
 
     name: str
     robot_id: str = "mini"
-    params: dict[str, Any] = field(default_factory=dict)
+    settings: ServiceConfig | None = None  # the service's config, built from its params and the spec
     bus: BusSettings = field(default_factory=BusSettings)
     vocabulary: Vocabulary = field(default_factory=Vocabulary)
-    settings: Any = None  # the class's narrowed settings (see above)
     trust: TrustSettings = field(default_factory=TrustSettings)  # the robot's ``trust:`` bounds
     restarts: int = 0
     health_period: float = 1.0
-    phase: int | None = None  # the phase of each step this service works in (default: class's)
+    phase: int | None = None  # the phase this service works in as deployed (default: its class's)
+    stepped: bool | None = None  # whether the clock waits for it as deployed (default: its phase says)
     seed: int = 0  # the run's seed; a service derives its own generator with rng()
-    run: dict[str, Any] = field(default_factory=dict)  # run options: model, state_dir, sim
+    run: RunOptions = field(default_factory=RunOptions)
 
     @classmethod
-    def of(cls, service: type["Service"], spec, name: str, params: dict[str, Any] | None = None,
+    def of(cls, service: type["Service"], spec: Any, name: str, params: dict[str, Any] | None = None,
            **kw: Any) -> "ServiceContext":
-        """A context for ``service`` on the validated robot ``spec``: the class's narrowed
-        settings, the spec's vocabulary and trust bounds (``kw`` may set the others)."""
-        params = params if params is not None else {}
-        kw.setdefault("vocabulary", spec.vocabulary)
-        kw.setdefault("trust", spec.runtime.trust)
-        return cls(name=name, params=params, settings=service.settings_of(spec, name, params), **kw)
+        """A context for ``service`` on the validated robot ``spec``: its config, the spec's
+        vocabulary and trust bounds (``kw`` may set the others)."""
+        if spec is not None:
+            kw.setdefault("vocabulary", spec.vocabulary)
+            kw.setdefault("trust", spec.runtime.trust)
+        return cls(name=name, settings=service.configure(spec, name, params or {}), **kw)
+
+
+@dataclass(frozen=True)
+class QoS:
+    """How a subscription's messages are queued and admitted: use a preset.
+
+    ``SENSOR``/``STATE``: only the newest pending message counts (latest wins);
+    ``COMMANDS``: every message, in order (commands, events, statuses; the default);
+    ``ACKS``: every message in order, a deep queue (acknowledgements, observers);
+    ``STEP``: every message in order, and the one of the current step ends this
+    service's step (see :class:`Phase`): the base refuses one of a step not ticked yet,
+    calls :meth:`Service.on_repeat` for one already done, else the handler, then
+    acknowledges. A message with ``preview=True`` never ends a step.
+    ``preset.limited(rate)``: at most ``trust.<rate>_rate`` messages a second per
+    ``source``, the rest rejected, at the edge (``"stimulus"``, ``"feedback"``,
+    ``"preview"``); a step's own message (``preview=False``) and the service's own
+    (``source`` is its name) are never limited."""
+
+    policy: Policy = Policy.FIFO
+    depth: int | None = None
+    ends_step: bool = False
+    rate: str | None = None
+
+    def limited(self, rate: str) -> "QoS":
+        return replace(self, rate=rate)
+
+    SENSOR: ClassVar["QoS"]
+    STATE: ClassVar["QoS"]
+    COMMANDS: ClassVar["QoS"]
+    ACKS: ClassVar["QoS"]
+    STEP: ClassVar["QoS"]
+
+
+QoS.SENSOR = QoS(Policy.LATEST)
+QoS.STATE = QoS(Policy.LATEST)
+QoS.COMMANDS = QoS(Policy.FIFO)
+QoS.ACKS = QoS(Policy.FIFO, depth=100_000)
+QoS.STEP = QoS(Policy.FIFO, ends_step=True)
+
+
+@dataclass(frozen=True)
+class Sub:
+    """A subscription (:meth:`Service.subscriptions`): ``handler(msg)`` for each valid
+    ``model`` on ``key``, or ``handler(msg, key)`` when it has a parameter named ``key``."""
+
+    key: str
+    model: type[Message]
+    handler: Callable[..., Any]
+    qos: QoS = QoS.COMMANDS
+
+
+@dataclass(frozen=True)
+class Pub:
+    """A publication (:meth:`Service.publications`): ``model`` messages on ``key`` (a key
+    expression). The security ACL and ``minibus graph`` are derived from these."""
+
+    key: str
+    model: type[Message]
 
 
 @dataclass(frozen=True)
@@ -130,48 +215,67 @@ class Topics:
     tokens: tuple[str, ...]
 
 
-@dataclass(frozen=True)
-class Sub:
-    """A subscription a service declares in :meth:`Service.subscriptions`."""
+class ServiceClock:
+    """The robot's clock as a service sees it, the same API in simulation and real time.
 
-    key: str
-    model: type[Message]
-    handler: Callable[[Any], Any]
-    policy: Policy = Policy.FIFO
-    maxsize: int | None = None
-    with_key: bool = False
+    ``sim``: the last tick was a simulation's (False before any tick); ``step`` and
+    ``t``: the last tick's step (-1 before any) and robot time; :meth:`now`: seconds to
+    count time in: the step's time in a simulation (so a seeded run is the same run),
+    the monotonic wall clock in real time."""
+
+    __slots__ = ("sim", "step", "t")
+
+    def __init__(self) -> None:
+        self.sim, self.step, self.t = False, -1, 0.0
+
+    def now(self) -> float:
+        return self.t if self.sim else time.monotonic()
+
+    def at(self, tick: Tick) -> None:
+        self.sim, self.step, self.t = tick.mode == "sim", tick.step, tick.t
+
+
+class WorkLost(Exception):
+    """Raised by ``on_stop`` when the service could not keep its work (e.g. its last
+    checkpoint failed): the service still stops, and its run ends in failure saying why."""
 
 
 class Service:
-    """Base of every Minibus service. See the module docstring for the lifecycle."""
+    """Base of every Minibus service.
 
-    Params: ClassVar[type[BaseModel]] = NoParams
-    #: the type of what :meth:`narrow` returns: this class's settings from the robot spec
-    Settings: ClassVar[type] = NoSettings
-    #: what the robot spec checks this service's params against: "sensor" (params.device),
-    #: "actuator" (params.kind), "action" (params.action), "inputs" (publishes every
-    #: device's readings: a replay); None: nothing
-    spec_role: ClassVar[str | None] = None
-    stepped: ClassVar[bool] = False
-    ack_after_tick: ClassVar[bool] = True
-    phase: int = 0  #: the phase of each step this service works in (config may override)
+    Hooks, in the order they are called (py_trees style: when, and what to do there):
+
+    - ``Config.from_spec``: at load; validate, take what is needed of the spec.
+    - ``__init__(ctx)``: once, when built; set up state from ``self.config``; no I/O.
+    - ``on_start()``: subscriptions are open, no handler runs until it returns; open
+      devices and files, load models. Raising stops the service (a ConfigError or
+      UserError: no restart).
+    - handlers (``Sub``): each message, one at a time, in arrival order; do not block.
+    - ``on_tick(tick)``: with a ``phase``, each step's tick of that phase; do the step's
+      work and publish; the step is acknowledged when it returns (async: when it ends),
+      unless a ``QoS.STEP`` subscription ends it.
+    - ``on_repeat(step)``: the clock re-sent a step this service already did (something
+      downstream missed it); publish again what the next service's step waits for.
+    - ``on_stop()``: before the bus closes; flush, checkpoint, release devices; raise
+      :class:`WorkLost` if the work could not be kept.
+    """
+
+    Config: ClassVar[type[ServiceConfig]] = ServiceConfig
+    #: the phase of each step the clock ticks this service in; None: never ticked
+    phase: ClassVar[Phase | int | None] = None
 
     def __init__(self, ctx: ServiceContext) -> None:
-        self.params = self.validate_params(ctx.name, ctx.params)
-        if ctx.settings is None or _is_spec(ctx.settings):  # a tool's or test's context: narrow it here
-            from minibus.spec import spec_of
-
-            spec = ctx.settings if ctx.settings is not None else spec_of({})
-            ctx = replace(ctx, settings=self._narrowed(spec, ctx.name, self.params), trust=spec.runtime.trust)
-        if not isinstance(ctx.settings, self.Settings):
-            raise ConfigError(f"service {ctx.name!r}: given {type(ctx.settings).__name__}, not its own "
-                              f"{self.Settings.__name__}")
-        self.ctx = ctx
+        config = ctx.settings if ctx.settings is not None else type(self).configure(None, ctx.name, {})
+        if not isinstance(config, self.Config):
+            raise ConfigError(f"service {ctx.name!r}: given a {type(config).__name__}, not its own "
+                              f"{self.Config.__qualname__}")
+        self.ctx = replace(ctx, settings=config)
         self.name = ctx.name
-        self.settings = ctx.settings  #: what this class took from the robot spec (narrow), no more
+        self.config = config  #: this service's Config: its params and what it took from the spec
         self.trust: TrustSettings = ctx.trust
         self.log = get_logger(service=ctx.name, robot_id=ctx.robot_id)
         self.keys = Keys(ctx.robot_id)
+        self.clock = ServiceClock()  #: the robot's clock (now(), sim, step, t)
         self._checked_keys: set[str] = set()  # keys published so far, checked against publications()
         self.bus: Bus | None = None
         self.started_at = time.time()
@@ -180,87 +284,86 @@ class Service:
         self.acked_step = -1  # the last step acknowledged (a re-sent tick is re-acked only up to it)
         if ctx.phase is not None:
             self.phase = ctx.phase
+        #: the clock waits for this service's acknowledgement of each step
+        self.stepped = ctx.stepped if ctx.stepped is not None else (
+            self.phase is not None and self.phase != Phase.EXPRESS)
         self._heartbeat: asyncio.Task | None = None
-        self.exit_error: str | None = None  #: set by on_stop when the service's work was lost
+        self.lost: str | None = None  #: why on_stop could not keep the work (WorkLost), for the runner
         self._ack_key: str | None = None
-        #: set by the runner of a group process: this service's acknowledgements go out as
-        #: one with those of the group's other services that finish the same phase together
-        self.group_acks: Any = None
+        self._acks: Callable[["Service", int], None] | None = None  # the runner's (a group's), else alone
+        self._chained: bool | None = None  # a QoS.STEP subscription ends the step (known at start)
         self._pid: int | None = None
         self._host: str | None = None
 
-    # -- what a service takes from the robot spec -----------------------------------------
-    @classmethod
-    def narrow(cls, spec, params: BaseModel) -> Any:
-        """This class's own settings (an instance of ``Settings``, frozen), taken from the
-        validated robot ``spec`` (:class:`~minibus.spec.RobotSpec`) and this service's
-        validated ``params``; a ValueError (the service's ConfigError, named) when the spec
-        cannot serve them. The service is given these and the vocabulary, never the spec."""
-        return NoSettings()
+    @property
+    def sim(self) -> bool:
+        """The robot runs lock-stepped in simulation (the last tick said so)."""
+        return self.clock.sim
 
+    # -- what runners call -------------------------------------------------------------------
     @classmethod
-    def validate_params(cls, name: str, params: dict[str, Any]) -> BaseModel:
-        """``params`` as this class's ``Params``; a one-line ConfigError if invalid."""
+    def configure(cls, spec: Any, name: str, params: dict[str, Any]) -> ServiceConfig:
+        """This class's config for a service ``name`` with ``params`` on ``spec`` (see
+        :meth:`ServiceConfig.from_spec`); a one-line ConfigError naming the service."""
+        given = sorted(cls.Config.derived_fields() & set(params or {}))
+        if given:
+            raise ConfigError(f"service {name!r}: invalid params: {given[0]}: unknown key")
         try:
-            return cls.Params.model_validate(params)
+            return cls.Config.from_spec(spec, dict(params or {}))
         except ValidationError as exc:
-            raise ConfigError(f"service {name!r}: invalid params: {_first_error(exc)}") from None
-
-    @classmethod
-    def settings_of(cls, spec, name: str, params: dict[str, Any]) -> Any:
-        """The settings a service ``name`` of this class with raw ``params`` is given."""
-        return cls._narrowed(spec, name, cls.validate_params(name, params))
-
-    @classmethod
-    def _narrowed(cls, spec, name: str, params: BaseModel) -> Any:
-        try:
-            return cls.narrow(spec, params)
+            raise ConfigError(f"service {name!r}: invalid params: {format_validation_error(exc, first=True)}") \
+                from None
         except ValueError as exc:
-            raise ConfigError(f"service {name!r}: {exc}") from None
+            raise ConfigError(f"service {name!r}: {exc.args[-1] if exc.args else exc}") from None
 
-    # -- hooks for subclasses ------------------------------------------------------------
-    @classmethod
-    def config_problems(cls, params: BaseModel, spec) -> list[tuple[str, str]]:
-        """What the robot spec must refuse at load in this service's validated ``params``
-        beyond their model (files they name and the names in them), as ``(path under
-        params, message)``: the same checks the service would fail on at start, made once,
-        before any child process runs."""
-        return []
-
+    # -- declarations ----------------------------------------------------------------------
     def subscriptions(self) -> list[Sub]:
-        """The messages this service handles (besides clock ticks)."""
+        """What this service hears (ticks are the base's, from ``phase``)."""
         return []
 
-    def publications(self) -> list[str]:
-        """The key expressions this service publishes on (besides its health and acks)."""
+    def publications(self) -> list[Pub]:
+        """What this service publishes (besides its health and acknowledgements)."""
         return []
 
     def topics(self) -> Topics:
         """Every key this service publishes, subscribes to, answers queries on or holds a
         liveliness token on; no I/O (valid right after ``__init__``)."""
         subscribes = [sub.key for sub in self.subscriptions()]
-        if self.on_tick is not None:
+        if self.phase is not None:
             subscribes.append(self.keys.clock_tick(self.phase))
-        return Topics(publishes=(*self.publications(), self.keys.health(self.name), self.keys.clock_ack(self.name)),
-                      subscribes=tuple(subscribes), queryables=(self.keys.health(self.name), self.keys.topics(self.name)),
+        publishes = (*(p.key for p in self.publications()), self.keys.health(self.name),
+                     self.keys.clock_ack(self.name))
+        return Topics(publishes=publishes, subscribes=tuple(subscribes),
+                      queryables=(self.keys.health(self.name), self.keys.topics(self.name)),
                       tokens=(self.keys.alive(self.name),))
 
+    # -- hooks (see the class docstring) -------------------------------------------------------
     async def on_start(self) -> None:
-        """Called once subscriptions are open; no handler runs until it returns (messages
-        that arrive meanwhile are held, in order, and handled right after)."""
+        """Subscriptions are open; no handler runs until this returns."""
 
     async def on_stop(self) -> None:
-        """Called before the bus is closed: flush, checkpoint, release devices."""
+        """Before the bus closes: flush, checkpoint, release devices."""
 
-    on_tick: Callable[[Tick], Any] | None = None  # defined by clock-driven subclasses
+    on_tick: Callable[[Tick], Any] | None = None  #: defined by a service with work of its own each step
 
-    def on_repeat(self, tick: Tick) -> None:
-        """A tick of a step this service already started came again (the clock re-sends a
-        tick whose acknowledgements are missing, e.g. after a restart downstream). A
-        service whose step feeds a chain (it publishes what the next service's step
-        waits for) publishes that again here."""
+    def on_repeat(self, step: int) -> None:
+        """The clock re-sent ``step``, which this service already did."""
 
-    # -- lifecycle -------------------------------------------------------------------------
+    # -- what a service calls ------------------------------------------------------------------
+    def publish(self, key: str, msg: Message) -> None:
+        if key not in self._checked_keys:
+            self._check_declared(key)
+        self.bus.publish(key, msg)
+
+    def rng(self, salt: str = ""):
+        """A numpy generator seeded by the run's seed, this service's name and ``salt``."""
+        import zlib
+
+        import numpy as np
+
+        return np.random.default_rng([self.ctx.seed, zlib.crc32(f"{self.name}/{salt}".encode())])
+
+    # -- lifecycle (the runner's) ------------------------------------------------------------
     async def start(self, bus: Bus) -> None:
         self.bus = bus
         self.keys = bus.keys
@@ -272,10 +375,12 @@ class Service:
         bus.declare_queryable(self.keys.health(self.name), self.health)
         bus.declare_queryable(self.keys.topics(self.name), self.topics_report)
         gate = _StartGate(bus, self.log)  # what arrives during on_start waits for it, in order
-        for sub in self.subscriptions():
-            gate.subscribe(sub.key, sub.model, sub.handler, policy=sub.policy, maxsize=sub.maxsize,
-                           with_key=sub.with_key)
-        if self.on_tick is not None:
+        subs = self.subscriptions()
+        self._chained = any(sub.qos.ends_step for sub in subs)
+        for sub in subs:
+            gate.subscribe(sub.key, sub.model, self._handler(sub), policy=sub.qos.policy, maxsize=sub.qos.depth,
+                           with_key=_wants_key(sub.handler))
+        if self.phase is not None:
             gate.subscribe(self.keys.clock_tick(self.phase), Tick, self._tick, policy=Policy.FIFO)
         await self.on_start()
         await gate.open()
@@ -294,44 +399,21 @@ class Service:
                 pass
         try:
             await self.on_stop()
+        except WorkLost as exc:
+            self.lost = str(exc)
         finally:
             if self.bus is not None:
                 await self.bus.close()
             self.log.info("service_stopped")
 
-    # -- helpers ---------------------------------------------------------------------------
     def current_step(self) -> int | None:
         """The clock step this service is at (``None`` before its first tick: anything goes)."""
         return self.last_step if self.last_step >= 0 else None
 
-    def ahead_of_clock(self, step: int) -> bool:
-        """``step`` is past the step after this service's last tick: no clock said so yet
-        (the message that starts a step follows its tick), so it is a forgery."""
-        return self.last_step >= 0 and step > self.last_step + 1
-
-    def reject(self, key: str, msg: Message, reason: str) -> None:
-        """Refuse a valid message a handler found implausible (e.g. over its rate): counted."""
-        self.bus.reject(key, type(msg).__name__, reason)
-
-    def publish(self, key: str, msg: Message) -> None:
-        if key not in self._checked_keys:
-            self._check_declared(key)
-        self.bus.publish(key, msg)
-
-    def _check_declared(self, key: str) -> None:
-        """Warn once per key published without being declared in :meth:`publications`:
-        on a secured robot the router drops it (the ACL is derived from the declarations)."""
-        import zenoh
-
-        self._checked_keys.add(key)
-        if not any(zenoh.KeyExpr(declared).includes(zenoh.KeyExpr(key)) for declared in self.topics().publishes):
-            self.log.warning("publish_undeclared", key=key,
-                             hint="add it to publications(): a secured router drops it")
-
     def ack(self, step: int) -> None:
         """Tell the lock-step clock this service has finished its phase of ``step``."""
-        if self.group_acks is not None:  # one acknowledgement for the group's services (runner.GroupAcks)
-            self.group_acks.add(self, int(step))
+        if self._acks is not None:  # the runner's: one acknowledgement for a group's services
+            self._acks(self, int(step))
         else:
             self.publish_ack(int(step))
         if step > self.acked_step:
@@ -344,14 +426,6 @@ class Service:
             self._ack_key = self.keys.clock_ack(self.name)
         # validated as it is built (pydantic-core: quicker than model_construct's Python)
         self.bus.publish(self._ack_key, TickAck(service=self.name, step=step, phase=int(self.phase), also=also))
-
-    def rng(self, salt: str = ""):
-        """A numpy generator seeded by the run's seed, this service's name and ``salt``."""
-        import zlib
-
-        import numpy as np
-
-        return np.random.default_rng([self.ctx.seed, zlib.crc32(f"{self.name}/{salt}".encode())])
 
     def health(self) -> Health:
         s = self.bus.stats if self.bus else None
@@ -369,25 +443,104 @@ class Service:
 
         return describe(self)
 
+    # -- internals ---------------------------------------------------------------------------
+    def _check_declared(self, key: str) -> None:
+        """Warn once per key published without being declared in :meth:`publications`:
+        on a secured robot the router drops it (the ACL is derived from the declarations)."""
+        import zenoh
+
+        self._checked_keys.add(key)
+        if not any(zenoh.KeyExpr(declared).includes(zenoh.KeyExpr(key)) for declared in self.topics().publishes):
+            self.log.warning("publish_undeclared", key=key,
+                             hint="add it to publications(): a secured router drops it")
+
+    def _reject(self, key: str, msg: Message, reason: str) -> None:
+        self.bus.reject(key, type(msg).__name__, reason)
+
+    def _handler(self, sub: Sub) -> Callable[..., Any]:
+        """``sub``'s handler behind what its QoS admits (rate, step), or itself."""
+        handler = sub.handler
+        if sub.qos.ends_step:
+            handler = self._step_ending(sub.key, handler)
+        if sub.qos.rate is not None:
+            handler = self._rate_limited(sub.key, sub.qos.rate, handler)
+        if sub.qos.ends_step:
+            handler = self._ticked_only(sub.key, handler)
+        return handler
+
+    def _ticked_only(self, key: str, handler: Callable[..., Any]) -> Callable[..., Any]:
+        def ticked(msg: Any, *rest: Any) -> Any:
+            step = msg.step
+            if self.last_step >= 0 and step > self.last_step + 1:  # its tick comes first: a forgery
+                self._reject(key, msg, f"step {step} not ticked yet (at {self.last_step})")
+                return None
+            return handler(msg, *rest)
+
+        return ticked
+
+    def _rate_limited(self, key: str, rate: str, handler: Callable[..., Any]) -> Callable[..., Any]:
+        t = self.trust
+        per_second = getattr(t, f"{rate}_rate")
+        limiter = RateLimiter(per_second, getattr(t, f"{rate}_burst"), t.max_sources)
+        what = {"stimulus": "stimuli", "feedback": "feedback messages", "preview": "previews"}.get(rate, rate)
+
+        def limited(msg: Any, *rest: Any) -> Any:
+            source = getattr(msg, "source", None)
+            if getattr(msg, "preview", True) and source != self.name \
+                    and not limiter.allow(source or rate, self.clock.now()):
+                self._reject(key, msg, f"source {source!r} over {per_second:g} {what}/s" if source is not None
+                             else f"{what} over {per_second:g}/s")
+                return None
+            return handler(msg, *rest)
+
+        return limited
+
+    def _step_ending(self, key: str, handler: Callable[..., Any]) -> Callable[..., Any]:
+        def step_message(msg: Any, *rest: Any) -> Any:
+            if getattr(msg, "preview", False):
+                return handler(msg, *rest)
+            step = msg.step
+            if step <= self.acked_step:  # the clock re-sent the step: publish again, acknowledge again
+                self.on_repeat(step)
+                self.ack(step)
+                return None
+            result = handler(msg, *rest)
+            if result is not None and inspect.isawaitable(result):
+                return self._ack_after(result, step)
+            self.ack(step)
+            return None
+
+        return step_message
+
+    async def _ack_after(self, result: Any, step: int) -> None:
+        try:
+            await result
+        finally:
+            self.ack(step)
+
     def _tick(self, tick: Tick):
         """Handle a tick (a sync handler, so the bus hands a tick over at once; an async
         ``on_tick`` is returned as an awaitable that the bus awaits in turn)."""
         if tick.phase != self.phase:
             return None
         if tick.step <= self.last_step:  # a re-sent tick: ack again if that step is done
-            self.on_repeat(tick)
+            if not self._chained:  # a chained step is repeated by its message (QoS.STEP)
+                self.on_repeat(tick.step)
             if self.stepped and tick.step <= self.acked_step:
                 self.ack(tick.step)
             return None
         self.last_step = tick.step
-        try:
-            result = self.on_tick(tick)
-        except Exception:  # noqa: BLE001 - counted; the step still ends, so a run never hangs on it
-            self._tick_failed(tick)
-            result = None
+        self.clock.at(tick)
+        result = None
+        if self.on_tick is not None:
+            try:
+                result = self.on_tick(tick)
+            except Exception:  # noqa: BLE001 - counted; the step still ends, so a run never hangs on it
+                self._tick_failed(tick)
+                result = None
         if asyncio.iscoroutine(result):
             return self._end_tick(tick, result)
-        if self.stepped and self.ack_after_tick:
+        if self.stepped and not self._chained:
             self.ack(tick.step)
         return None
 
@@ -398,7 +551,7 @@ class Service:
             raise
         except Exception:  # noqa: BLE001 - counted; the step still ends
             self._tick_failed(tick)
-        if self.stepped and self.ack_after_tick:
+        if self.stepped and not self._chained:
             self.ack(tick.step)
 
     def _tick_failed(self, tick: Tick) -> None:
@@ -411,6 +564,14 @@ class Service:
             key = self.keys.health(self.name)
             if self.bus.wants(key):  # in one process with no one listening: nothing to build
                 self.bus.publish(key, self.health())
+
+
+def _wants_key(handler: Callable[..., Any]) -> bool:
+    """The handler takes the message's key (a parameter named ``key``)."""
+    try:
+        return "key" in inspect.signature(handler).parameters
+    except (TypeError, ValueError):
+        return False
 
 
 class _StartGate:
@@ -498,12 +659,6 @@ class _Slot:
         self.count = 0
         self.overflowed = False
         self.open = False
-
-
-def _is_spec(obj: Any) -> bool:
-    from minibus.spec import RobotSpec
-
-    return isinstance(obj, RobotSpec)
 
 
 def _first_error(exc: ValidationError) -> str:

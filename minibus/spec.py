@@ -183,11 +183,13 @@ class RobotSpec(BaseModel):
 
     @cached_property
     def read_devices(self) -> list[str]:
-        """The device kinds an enabled sensor service reads, in service order."""
-        roles = [(s, _role(s.cls)) for s in self.runtime.services if s.enabled and _loads(s.cls)]
-        if any(role == "inputs" for _, role in roles):  # a replay brings every device's readings
-            return self.registry.sensors()
-        return list(dict.fromkeys(s.params.get("device") for s, role in roles if role == "sensor"))
+        """The device kinds an enabled service brings readings of (its Config's ``reads``), in
+        service order."""
+        out: list[str] = []
+        for s in self.runtime.services:
+            if s.enabled and _loads(s.cls):
+                out.extend(_service_class(s.cls).Config.reads(self, s.params))
+        return list(dict.fromkeys(out))
 
     @property
     def feedback_devices(self) -> list[str]:
@@ -240,41 +242,24 @@ class RobotSpec(BaseModel):
             raise ConfigError(f"{self.source}: {where}: {what}")
 
     def problems(self) -> list[tuple[str, str]]:
-        """Every cross-reference that does not hold, as (dotted path, message)."""
+        """Every cross-reference that does not hold, as (dotted path, message): service
+        classes, the processes' bindings and dt, each service's config (its own checks of
+        its params against the spec: :meth:`~minibus.service.ServiceConfig.from_spec`),
+        then whether every perceived device is read."""
         out: list[tuple[str, str]] = []
         reg = self.registry
         m = self.model
-        read: dict[str, str] = {}  # device kind -> the service reading it
-        deferred: list[ServiceSpec] = []  # services whose params, files and settings are checked last
+        services: list[ServiceSpec] = []
         for s in self.runtime.services:
             if not s.enabled:
                 continue
             try:
-                role = _role(s.cls)
+                _service_class(s.cls)
             except ConfigError as exc:
                 out.append((f"services.{s.name}.class", str(exc)))
                 continue
-            before = len(out)
-            if role == "sensor":
-                device = s.params.get("device")
-                if device not in reg.sensors():
-                    out.append((f"services.{s.name}.params.device",
-                                f"unknown sensor kind {device!r}; known: {', '.join(reg.sensors())} "
-                                "(add one under `devices:`)"))
-                else:
-                    read.setdefault(device, s.name)
-            elif role == "actuator":
-                kind = s.params.get("kind")
-                if kind not in reg.actuators():
-                    out.append((f"services.{s.name}.params.kind",
-                                f"unknown actuator kind {kind!r}; known: {', '.join(reg.actuators())}"))
-            elif role == "action" and m is not None:
-                action = s.params.get("action")
-                if action not in m.action_names:
-                    out.append((f"services.{s.name}.params.action",
-                                f"unknown action {action!r}; the processes' actions: {', '.join(m.action_names)}"))
-            if len(out) == before:
-                deferred.append(s)
+            services.append(s)
+        bound = True  # every binding names a known sensor kind (the services' configs read them)
         if m is not None:
             for p in m.processes:
                 b = self.bindings[p.stimulus]
@@ -283,13 +268,10 @@ class RobotSpec(BaseModel):
                 if kind is None or kind.role != "sensor":
                     out.append((f"{where}.device", f"unknown sensor kind {b.device!r}; known: "
                                 f"{', '.join(reg.sensors())} (add one under `devices:`)"))
+                    bound = False
                     continue
                 if kind.sense == "gesture" and b.gesture is None:
                     out.append((f"{where}.gesture", f"a {b.device} binding names its gesture (caress or hit)"))
-                if self.runtime.services and b.device not in self.read_devices:
-                    out.append((where, f"no sensor service reads a {b.device!r} device, so stimulus "
-                                f"{p.stimulus!r} can never be perceived (add a services.sensors:SensorService "
-                                f"with params.device: {b.device})"))
             tags: dict[tuple[str, str], str] = {}
             for p in m.processes:
                 b = self.bindings[p.stimulus]
@@ -305,9 +287,19 @@ class RobotSpec(BaseModel):
                 out.append(("clock.dt", f"{clock_dt:g} disagrees with homeostasis.dt and dopamine.dt "
                             f"({m.homeostasis.dt:g}): one step is one dt for every service (leave clock.dt out "
                             "to use the model's)"))
-        if not out:  # each service's params, adapter, files and settings, once the rest holds
-            for s in deferred:
-                out.extend(_params_problems(s, self))
+        if bound:
+            for s in services:
+                problem = _config_problem(s, self)
+                if problem is not None:
+                    out.append(problem)
+                    break  # one service's config at a time: the next may depend on what it fixes
+        if m is not None and not out and self.runtime.services:
+            for p in m.processes:
+                b = self.bindings[p.stimulus]
+                if b.device not in self.read_devices:
+                    out.append((f"processes.{p.name}.sensor", f"no sensor service reads a {b.device!r} device, "
+                                f"so stimulus {p.stimulus!r} can never be perceived (add a "
+                                f"services.sensors:SensorService with params.device: {b.device})"))
         return out
 
 
@@ -329,45 +321,46 @@ class _Devices(BaseModel):
         return devices
 
 
-def _role(cls_path: str) -> str | None:
-    """What a service class consumes from the spec (its ``spec_role``); a ConfigError if
-    the class does not load."""
+def _service_class(cls_path: str):
+    """The service class a config names; a ConfigError if it does not load."""
     from minibus.service import Service
 
-    return getattr(load_class(cls_path, Service, "service class"), "spec_role", None)
+    return load_class(cls_path, Service, "service class")
 
 
-def _params_problems(s: ServiceSpec, spec: "RobotSpec") -> list[tuple[str, str]]:
-    """A service's ``params`` against its class's ``Params`` model, and the adapter class
-    it names (when it names one): checked at load, where a child process would die on
-    them later."""
-    from minibus.service import Service
+def _config_problem(s: ServiceSpec, spec: "RobotSpec") -> tuple[str, str] | None:
+    """What the service's class refuses of its ``params`` on this spec (its Config), and
+    the adapter class it names (when it names one): checked at load, where a child
+    process would die on them later."""
+    from pydantic import ValidationError
 
-    cls = load_class(s.cls, Service, "service class")
+    cls = _service_class(s.cls)
+    where = f"services.{s.name}.params"
+    derived = sorted(cls.Config.derived_fields() & set(s.params))
+    if derived:
+        return where, f"{derived[0]}: unknown key"
     try:
-        params = cls.Params.model_validate(s.params)
+        config = cls.Config.from_spec(spec, dict(s.params))
     except ValidationError as exc:
-        return [(f"services.{s.name}.params", format_validation_error(exc, first=True))]
-    adapter = getattr(params, "adapter", None)
+        return where, format_validation_error(exc, first=True)
+    except (ValueError, KeyError, ConfigError) as exc:
+        if isinstance(exc, ValueError) and len(exc.args) == 2:  # (param, message)
+            return f"{where}.{exc.args[0]}", str(exc.args[1])
+        return where, str(exc.args[0]) if exc.args else str(exc)
+    adapter = getattr(config, "adapter", None)
     if isinstance(adapter, str):
         from hardware_adapters.base import Adapter
 
         try:
             load_class(adapter, Adapter, "adapter")
         except ConfigError as exc:
-            return [(f"services.{s.name}.params.adapter", str(exc))]
-    problems = [(f"services.{s.name}.params.{where}", what) for where, what in cls.config_problems(params, spec)]
-    if not problems:  # what the service is given must be servable too (e.g. idle motion's sleep_action)
-        try:
-            cls.narrow(spec, params)
-        except (ValueError, KeyError, ConfigError) as exc:
-            problems.append((f"services.{s.name}.params", str(exc.args[0]) if isinstance(exc, KeyError) else str(exc)))
-    return problems
+            return f"{where}.adapter", str(exc)
+    return None
 
 
 def _loads(cls_path: str) -> bool:
     try:
-        _role(cls_path)
+        _service_class(cls_path)
     except ConfigError:
         return False
     return True

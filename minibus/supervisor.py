@@ -55,10 +55,11 @@ from minibus.bus import Bus, open_session
 from minibus.clock import Clock
 from minibus.config import RuntimeConfig, ServiceSpec
 from minibus.log import get_logger
-from minibus.runner import EXIT_CONFIG, EXIT_LOST, child_main, load_class
+from minibus.imports import load_class
+from minibus.runner import EXIT_CONFIG, EXIT_LOST, child_main
 from minibus.schemas import GroupState, Health, SupervisorStatus, Vocabulary
 from minibus.security import SUPERVISOR
-from minibus.service import ServiceContext
+from minibus.service import Phase, Service, ServiceContext
 from minibus.spec import spec_of
 from minibus.trust import check
 
@@ -108,9 +109,11 @@ class Supervisor:
         for spec in config.services:
             if spec.enabled:
                 all_groups.setdefault(spec.group or spec.name, []).append(spec)
-                cls = load_class(spec.cls)  # a wrong class path fails here, before anything starts
-                self.phases[spec.name] = spec.phase if spec.phase is not None else cls.phase
-                self.stepped[spec.name] = spec.stepped if spec.stepped is not None else cls.stepped
+                # a wrong class path fails here, before anything starts
+                cls = load_class(spec.cls, Service, "service class")
+                phase = self.phases[spec.name] = spec.phase if spec.phase is not None else cls.phase
+                self.stepped[spec.name] = spec.stepped if spec.stepped is not None else (
+                    phase is not None and phase != Phase.EXPRESS)
         self.all_children = [Child(name, specs) for name, specs in all_groups.items()]
         self.children = [c for c in self.all_children if groups is None or c.name in groups]
         self.run_clock = clock
@@ -135,6 +138,7 @@ class Supervisor:
             "vocabulary": {"stimuli": sorted(v.stimuli), "actions": sorted(v.actions),
                            "processes": sorted(v.processes)},
             "config": self.raw, "restarts": child.restarts, "phase": self.phases[spec.name],
+            "stepped": self.stepped[spec.name],
             "seed": self.seed, "run": self.run_options, "health_period": self.config.supervisor.health_period,
             "log_level": self.log_level,
         }
@@ -321,23 +325,24 @@ class Supervisor:
         phases: dict[int, list[str]] = {}
         for child in self.all_children:
             for spec in child.specs:
-                names = phases.setdefault(self.phases[spec.name], [])  # ticked even if no one waits
+                if self.phases[spec.name] is None:
+                    continue
+                names = phases.setdefault(int(self.phases[spec.name]), [])  # ticked even if no one waits
                 if self.stepped[spec.name]:
                     names.append(spec.name)
         return phases
 
     async def _start_clock(self) -> None:
         c = self.config.clock
-        params = {"dt": c.dt, "mode": "sim" if self.sim else "realtime", "steps": self.steps,
-                  "period": self.period, "ack_timeout": c.ack_timeout, "startup_timeout": c.startup_timeout, "max_resends": c.max_resends,
-                  "wait_for": self.wait_for(),
+        params = {**c.model_dump(), "mode": "sim" if self.sim else "realtime", "steps": self.steps,
+                  "period": self.period, "wait_for": self.wait_for(),
                   # who may acknowledge together (runner.GroupAcks: a group on one shared
                   # session; a secured robot gives each service a session of its own)
                   "groups": [] if self.config.bus.security is not None else
                   [[s.name for s in child.specs] for child in self.all_children if len(child.specs) > 1]}
-        ctx = ServiceContext(name="clock", robot_id=self.config.robot_id, params=params,
+        ctx = ServiceContext(name="clock", robot_id=self.config.robot_id,
+                             settings=Clock.configure(spec_of(self.raw), "clock", params),
                              bus=self.config.bus, vocabulary=self.vocabulary, trust=self.config.trust,
-                             settings=Clock.settings_of(spec_of(self.raw), "clock", params),
                              health_period=self.config.supervisor.health_period)
         self.clock = Clock(ctx)
         await self.clock.start(Bus(self.clock_session or self.session, self.config.robot_id, self.vocabulary,

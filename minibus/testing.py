@@ -9,7 +9,7 @@ session per service, and a *probe* :class:`~minibus.bus.Bus` for the test itself
 
     async with Router() as router, ServiceHarness(router) as h:
         heard = await h.record(h.keys.expression(), Expression)   # before the publisher starts
-        await h.start(Talker(h.context("talker")), Listener(h.context("listener")))
+        await h.start(h.service(Talker, "talker"), h.service(Listener, "listener"))
         h.tick(Tick(step=0, t=0.0, dt=1.0, mode="sim"))   # on clock/tick/<its phase>
         (key, msg), = await heard.wait_for(1, timeout=2.0)
         assert msg.name == "hello"
@@ -35,9 +35,10 @@ from minibus.errors import UserError
 from minibus.keys import Keys
 from minibus.runner import serve
 from minibus.schemas import Message, Vocabulary
-from minibus.service import Service, ServiceContext
+from minibus.service import RunOptions, Service, ServiceContext
 
 M = TypeVar("M", bound=Message)
+S = TypeVar("S", bound=Service)
 
 #: Zenoh config entries for test sessions: no 500 ms scouting delay when a router opens.
 TEST_ZENOH: dict[str, Any] = {"scouting/delay": 0}
@@ -50,6 +51,24 @@ def free_port(host: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
         sock.bind((host, 0))
         return sock.getsockname()[1]
+
+
+def context(service: type[Service], name: str, params: dict[str, Any] | None = None,
+            config: dict[str, Any] | None = None, **kw: Any) -> ServiceContext:
+    """A :class:`ServiceContext` for a ``service`` class: its config built from ``params``
+    on the spec of ``config`` (a robot config mapping; default: an empty one), that
+    spec's vocabulary and trust bounds; ``run`` may be a mapping (``kw``: the others)."""
+    from minibus.spec import spec_of
+
+    if isinstance(kw.get("run"), dict):
+        kw["run"] = RunOptions.of(kw["run"])
+    return ServiceContext.of(service, spec_of(config if config is not None else {}), name, params, **kw)
+
+
+def service(cls: type[S], name: str, params: dict[str, Any] | None = None, config: dict[str, Any] | None = None,
+            **kw: Any) -> S:
+    """An instance of ``cls`` built on :func:`context` (no bus: nothing is started)."""
+    return cls(context(cls, name, params, config, **kw))
 
 
 class Router:
@@ -295,18 +314,17 @@ class ServiceHarness:
         self._recorders: list[Recorder] = []
 
     # -- setup -------------------------------------------------------------------------
-    def context(self, name: str, params: dict[str, Any] | None = None, config: dict[str, Any] | None = None,
-                **kw: Any) -> ServiceContext:
-        """A :class:`ServiceContext` for this harness's robot, vocabulary and router; with
-        ``config`` (a robot config mapping) it carries that config's validated spec, which
-        the service's class narrows to its own settings as it is built."""
-        from minibus.spec import spec_of
-
+    def context(self, service: type[Service], name: str, params: dict[str, Any] | None = None,
+                config: dict[str, Any] | None = None, **kw: Any) -> ServiceContext:
+        """:func:`context` on this harness's robot, vocabulary and router."""
         kw.setdefault("health_period", 0.1)
-        if config is not None:
-            kw.setdefault("settings", spec_of(config))
-        return ServiceContext(name=name, robot_id=self.robot_id, params=params or {},
-                              bus=self.router.client_settings(), vocabulary=self.vocabulary, **kw)
+        return context(service, name, params, config, robot_id=self.robot_id, bus=self.router.client_settings(),
+                       vocabulary=self.vocabulary, **kw)
+
+    def service(self, service: type[S], name: str, params: dict[str, Any] | None = None,
+                config: dict[str, Any] | None = None, **kw: Any) -> S:
+        """An instance of ``service`` built on :meth:`context` (not started)."""
+        return service(self.context(service, name, params, config, **kw))
 
     async def __aenter__(self) -> "ServiceHarness":
         self.router.open()

@@ -31,21 +31,19 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, field_validator
 
 from minibus import schemas as s
-from minibus.bus import Policy
 from minibus.errors import UserError
 from minibus.keys import Keys
-from minibus.service import Service, Sub
+from minibus.service import QoS, Service, ServiceConfig, Sub
 from minibus.topics import TOPICS
 
 DEFAULT_TOPICS = ("dopamine", "motivation", "homeostasis", "decision", "expression", "health")
 DEFAULT_PORT = 8765
 
 
-class ViewParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class ViewParams(ServiceConfig):
 
     host: str = Field("127.0.0.1", description="interface to serve on (loopback unless you mean otherwise)")
     port: int = Field(DEFAULT_PORT, ge=0, le=65535, description="WebSocket port (0: any free port)")
@@ -91,7 +89,7 @@ def known_keys(keys: Keys, vocabulary: s.Vocabulary, topics: list[str]) -> dict[
 class FoxgloveView(Service):
     """Serves the chosen topics of the bus on a Foxglove WebSocket (see the module docstring)."""
 
-    Params = ViewParams
+    Config = ViewParams
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
@@ -101,22 +99,22 @@ class FoxgloveView(Service):
         self.forwarded = 0  # messages handed to the WebSocket server (some client subscribed)
 
     def subscriptions(self) -> list[Sub]:
-        return [Sub(TOPICS[name][0](self.keys), TOPICS[name][1], self.on_message, Policy.FIFO,
-                    maxsize=100_000, with_key=True) for name in self.params.topics]
+        return [Sub(TOPICS[name][0](self.keys), TOPICS[name][1], self.on_message, QoS.ACKS)
+                for name in self.config.topics]
 
     async def on_start(self) -> None:
         import foxglove  # here, not at import: the rest of Minibus does not need it
 
         self.context = foxglove.Context()
-        for key, model in known_keys(self.keys, self.ctx.vocabulary, self.params.topics).items():
+        for key, model in known_keys(self.keys, self.ctx.vocabulary, self.config.topics).items():
             self._channel(key, model)  # the channels a layout names exist before any message
         try:
             self.server = foxglove.start_server(
-                name=f"minibus {self.ctx.robot_id}", host=self.params.host, port=self.params.port,
-                context=self.context, message_backlog_size=self.params.backlog)
+                name=f"minibus {self.ctx.robot_id}", host=self.config.host, port=self.config.port,
+                context=self.context, message_backlog_size=self.config.backlog)
         except RuntimeError as exc:
             reason = str(exc).removeprefix("FoxgloveError: ")
-            raise UserError(f"cannot serve Foxglove on {self.params.host}:{self.params.port}: {reason}") from None
+            raise UserError(f"cannot serve Foxglove on {self.config.host}:{self.config.port}: {reason}") from None
         self.log.info("foxglove_serving", url=self.url)
 
     async def on_stop(self) -> None:
@@ -133,7 +131,7 @@ class FoxgloveView(Service):
 
     @property
     def url(self) -> str:
-        return f"ws://{self.params.host}:{self.port}"
+        return f"ws://{self.config.host}:{self.port}"
 
     def _channel(self, key: str, model: type[s.Message]):
         import foxglove

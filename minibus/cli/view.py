@@ -48,7 +48,7 @@ async def _serve(view: FoxgloveView, settings, duration: float | None) -> None:
         raise
     try:
         print(f"minibus: Foxglove WebSocket on {view.url} for robot {view.ctx.robot_id!r} "
-              f"({len(view.params.topics)} topics); in Foxglove: Open connection → Foxglove WebSocket, "
+              f"({len(view.config.topics)} topics); in Foxglove: Open connection → Foxglove WebSocket, "
               f"layout {LAYOUT}; Ctrl-C stops", file=sys.stderr, flush=True)
         try:
             await asyncio.wait_for(stop.wait(), duration)
@@ -63,10 +63,10 @@ def run(args) -> int:
     settings, robot = client_settings(args, config)
     params = {"host": args.host, "port": args.port, "topics": args.topic or list(DEFAULT_TOPICS)}
     try:
-        FoxgloveView.Params.model_validate(params)
+        view_config = FoxgloveView.Config.model_validate(params)
     except ValidationError as exc:
         raise UserError(f"--topic: {_first_error(exc).split(': ', 1)[-1]}") from None
-    ctx = ServiceContext(name=args.name, robot_id=robot, params=params, bus=settings, vocabulary=vocab,
+    ctx = ServiceContext(name=args.name, robot_id=robot, settings=view_config, bus=settings, vocabulary=vocab,
                          health_period=config.supervisor.health_period)
     try:
         check_segment(args.name, "--name")

@@ -3,31 +3,28 @@
 from __future__ import annotations
 
 import inspect
-from dataclasses import dataclass
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from hardware_adapters.base import ActuatorAdapter, call, load_adapter
-from minibus.bus import Policy
 from minibus.errors import ConfigError
 from minibus.schemas import ActuatorCommand
-from minibus.service import Service, Sub
+from minibus.service import QoS, Service, ServiceConfig, Sub
 
 
-@dataclass(frozen=True)
-class ActuatorSettings:
-    """What an actuator service takes from the robot spec: its kind, checked to be known."""
-
-    kind: str
-
-
-class ActuatorParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    kind: str = Field(description="the actuator kind (minibus.devices.ACTUATOR_KINDS)")
+class ActuatorConfig(ServiceConfig):
+    kind: str = Field(description="the actuator kind (minibus.devices.ACTUATOR_KINDS), checked to be known")
     adapter: str = Field(description="package.module:Class of an ActuatorAdapter, e.g. hardware_adapters.mock.actuators:MockLeds")
     adapter_params: dict[str, Any] = Field(default_factory=dict)
+
+    @classmethod
+    def from_spec(cls, spec, params) -> "ActuatorConfig":
+        config = super().from_spec(spec, params)
+        if config.kind not in spec.registry.actuators():
+            raise ValueError("kind", f"unknown actuator kind {config.kind!r}; known: "
+                             f"{', '.join(spec.registry.actuators())}")
+        return config
 
 
 class ActuatorService(Service):
@@ -48,19 +45,11 @@ class ActuatorService(Service):
     acts as soon as a command arrives, in both modes.
     """
 
-    Params = ActuatorParams
-    Settings = ActuatorSettings
-    spec_role = "actuator"
-
-    @classmethod
-    def narrow(cls, spec, params: ActuatorParams) -> ActuatorSettings:
-        if params.kind not in spec.registry.actuators():
-            raise ValueError(f"unknown actuator kind {params.kind!r}; known: {', '.join(spec.registry.actuators())}")
-        return ActuatorSettings(params.kind)
+    Config = ActuatorConfig
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        p = self.params
+        p = self.config
         self.adapter: ActuatorAdapter = load_adapter(p.adapter, ActuatorAdapter, p.adapter_params,
                                                      log=self.log.bind(device=p.kind))
         if self.adapter.kind and self.adapter.kind != p.kind:
@@ -68,11 +57,11 @@ class ActuatorService(Service):
         self.applied = 0
 
     def subscriptions(self) -> list[Sub]:
-        return [Sub(self.keys.actuator(self.params.kind), ActuatorCommand, self.on_command, policy=Policy.FIFO)]
+        return [Sub(self.keys.actuator(self.config.kind), ActuatorCommand, self.on_command, QoS.COMMANDS)]
 
     async def on_start(self) -> None:
         await call(self.adapter.open)
-        self.log.info("adapter_opened", device=self.params.kind, adapter=self.params.adapter)
+        self.log.info("adapter_opened", device=self.config.kind, adapter=self.config.adapter)
 
     async def on_stop(self) -> None:
         await call(self.adapter.close)
@@ -80,8 +69,8 @@ class ActuatorService(Service):
     def on_command(self, command: ActuatorCommand):
         """Apply ``command``: in the handler for a sync adapter (every mock: no wake-up of
         the service's task), or returning what is left to await for an async one."""
-        if command.kind != self.params.kind:
-            self.log.warning("actuator_kind_mismatch", kind=command.kind, expected=self.params.kind,
+        if command.kind != self.config.kind:
+            self.log.warning("actuator_kind_mismatch", kind=command.kind, expected=self.config.kind,
                              command=command.command)
             return None
         try:

@@ -7,9 +7,9 @@ Subscribes
     ``action/*/status`` (FIFO): an action that finished on its own gives the floor back.
 Publishes
     ``decision`` for every step's motivation (a preview only when the choice changes),
-    ``action/<name>/command`` on each lifecycle change. Works in phase VALUE: its step
-    starts when the step's motivation arrives and ends when it has published the
-    decision (then it acknowledges), so dopamine, arbiter and actions share one phase.
+    ``action/<name>/command`` on each lifecycle change. Works in phase VALUE, chained:
+    its step is the step's motivation (``QoS.STEP``) and ends when it has published the
+    decision, so dopamine, arbiter and actions share one phase.
 State
     The running and paused actions (:mod:`services.arbiter.logic`) and a seeded generator
     for exploration (the run's seed and this service's name).
@@ -21,59 +21,54 @@ Failure
 
 from __future__ import annotations
 
-import time
-
-from minibus.schemas import ActionCommand, ActionStatus, Decision, Motivation, Tick
-from minibus.service import Phase, Service, Sub
-from minibus.trust import RateLimiter
+from minibus.schemas import ActionCommand, ActionStatus, Decision, Motivation
+from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, derived
 from services.arbiter.logic import ArbiterLogic, ArbiterServiceParams, ArbiterSettings
 
 
-class ArbiterService(Service):
-    Params = ArbiterServiceParams
-    Settings = ArbiterSettings
-    stepped = True
-    phase = Phase.VALUE
-    ack_after_tick = False
+class ArbiterConfig(ArbiterServiceParams, ServiceConfig):
+    settings: ArbiterSettings | None = derived(None, "the model's arbiter params and the processes' names")
 
     @classmethod
-    def narrow(cls, spec, params: ArbiterServiceParams) -> ArbiterSettings:
-        return ArbiterSettings.of(spec.require_model())
+    def from_spec(cls, spec, params) -> "ArbiterConfig":
+        config = super().from_spec(spec, params)
+        return config.model_copy(update={"settings": ArbiterSettings.of(spec.require_model())})
+
+
+class ArbiterService(Service):
+    Config = ArbiterConfig
+    phase = Phase.VALUE  # chained: its step is the step's motivation (QoS.STEP)
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.logic = ArbiterLogic(self.settings, self.params)
+        self.logic = ArbiterLogic(self.config.settings, self.config)
         self.decisions: dict[str, int] = {}
         self.last_decision: Decision | None = None
-        self.previews = RateLimiter(self.trust.preview_rate, self.trust.preview_burst, 1)
 
     async def on_start(self) -> None:
         self.generator = self.rng("exploration")
 
-    def publications(self) -> list[str]:
-        return [self.keys.action_command("*"), self.keys.decision()]
+    def publications(self) -> list[Pub]:
+        return [Pub(self.keys.action_command("*"), ActionCommand), Pub(self.keys.decision(), Decision)]
 
     def subscriptions(self) -> list[Sub]:
-        return [Sub(self.keys.motivation(), Motivation, self.on_motivation),
-                Sub(self.keys.action_status("*"), ActionStatus, self.on_status)]
+        # previews beyond trust.preview_rate are refused: a flickering stimulus must not
+        # thrash the actions (the step's motivation still decides)
+        return [Sub(self.keys.motivation(), Motivation, self.on_motivation, QoS.STEP.limited("preview")),
+                Sub(self.keys.action_status("*"), ActionStatus, self.on_status, QoS.COMMANDS)]
 
     def on_status(self, msg: ActionStatus) -> None:
         if msg.action == self.logic.running and msg.state in ("finished", "idle", "stopped"):
             self.logic.running = None
 
+    def on_repeat(self, step: int) -> None:
+        """The step's motivation came again (the clock re-sent the step): the actions may
+        not have had its decision."""
+        if self.last_decision is not None and self.last_decision.step == step:
+            self.publish(self.keys.decision(), self.last_decision)
+
     def on_motivation(self, msg: Motivation) -> None:
-        if self.ahead_of_clock(msg.step):
-            self.reject(self.keys.motivation(), msg, f"step {msg.step} not ticked yet (at {self.last_step})")
-            return
-        if msg.preview and not self.previews.allow("preview", time.monotonic()):
-            # a flickering stimulus must not thrash the actions: the step's motivation decides
-            self.reject(self.keys.motivation(), msg, f"previews over {self.trust.preview_rate:g}/s")
-            return
-        if not msg.preview and msg.step <= self.acked_step:  # the clock re-sent the step
-            if self.last_decision is not None and self.last_decision.step == msg.step:
-                self.publish(self.keys.decision(), self.last_decision)
-            self.ack(msg.step)
-            return
+        """The step's motivation (QoS.STEP: the step ends when this returns), or a preview."""
         out = self.logic.decide(msg.t, msg.intensities, msg.candidates, msg.untried, msg.anticipation,
                                 msg.deficits, self.generator)
         for action, command in out.commands:
@@ -88,7 +83,3 @@ class ArbiterService(Service):
             self.publish(self.keys.decision(), decision)
             if not msg.preview:
                 self.last_decision = decision
-                self.ack(msg.step)
-
-    def on_tick(self, tick: Tick) -> None:
-        """The step is done when its motivation has been decided on (on_motivation)."""

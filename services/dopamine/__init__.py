@@ -26,79 +26,66 @@ Failure
     A missing, corrupt or mismatched model file stops the service with one clear line
     (no restart: it would not help). Feedback beyond ``trust.feedback_rate`` a second per
     source is rejected, and a step's reward stays within ``±trust.max_reward``. If the
-    last checkpoint of a run fails, the process exits with status 3 and says why, so
-    the run does not end as if the robot's learning were saved. Feedback arriving with no action to credit goes to
+    last checkpoint of a run fails, the run fails and says why (``WorkLost``), so it
+    does not end as if the robot's learning were saved. Feedback arriving with no action to credit goes to
     ``feedback_action`` (default: the action of the user stimulus).
 """
 
 from __future__ import annotations
 
 import sys
-import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from minibus.bus import Policy
-from minibus.errors import ConfigError, ModelFileError
+from minibus.errors import ModelFileError
 from minibus.model import persistence
 from minibus.model.config import ModelConfig
 from minibus.model.dopamine import DopamineEngine
 from minibus.schemas import (ActionStatus, Dopamine, Feedback, HomeostasisState, Motivation, Perception, Stimulus,
                              Tick, UserProfile)
-from minibus.service import Phase, Service, Sub
-from minibus.trust import RateLimiter
+from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, WorkLost, derived
 
 
-@dataclass(frozen=True)
-class DopamineSettings:
-    """What the dopamine engine takes from the robot spec: the model sections (processes,
-    ``homeostasis``, ``dopamine``, ``arbiter``, ``users``: the engine, its ``.npz`` and its
-    users' ``β`` are all of them) and the stimulus that is the user being there (the
-    one a presence device perceives; its action is credited with feedback by default)."""
-
-    model: ModelConfig
-    user_stimulus: str | None
-
-
-class DopamineServiceParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class DopamineConfig(ServiceConfig):
     learning: bool = True
     checkpoint_every: int = Field(30, ge=1, description="steps between checkpoints")
     checkpoint_keep: int = Field(3, ge=1, description="good checkpoints kept (the newest and older ones)")
     model: str | None = Field(None, description="model file to start from (the run's --model wins)")
-    feedback_action: str | None = Field(None, description="action credited with feedback when none runs")
+    feedback_action: str | None = Field(None, description="action credited with feedback when none runs "
+                                        "(default: the action of the stimulus a presence device perceives)")
+    #: the model sections (processes, homeostasis, dopamine, arbiter, users: the engine,
+    #: its .npz and its users' β are all of them)
+    sections: ModelConfig | None = derived(None, "the model sections of the robot spec")
+    user_stimulus: str | None = derived(None, "the stimulus a presence device perceives (the user there)")
+
+    @classmethod
+    def from_spec(cls, spec, params) -> "DopamineConfig":
+        config = super().from_spec(spec, params)
+        model = spec.require_model()
+        fb, user = config.feedback_action, spec.user_stimulus  # the stimulus a presence device (camera) perceives
+        if fb is None and user in model.stimulus_names:
+            fb = model.action_names[model.stimulus_names.index(user)]
+        if fb is not None and fb not in model.action_names:
+            raise ValueError("feedback_action", f"feedback_action {fb!r} is not an action "
+                             f"({', '.join(model.action_names)})")
+        return config.model_copy(update={"sections": model, "feedback_action": fb, "user_stimulus": user})
 
 
 class DopamineService(Service):
-    Params = DopamineServiceParams
-    Settings = DopamineSettings
-    stepped = True
+    Config = DopamineConfig
     phase = Phase.VALUE
-
-    @classmethod
-    def narrow(cls, spec, params: DopamineServiceParams) -> DopamineSettings:
-        return DopamineSettings(model=spec.require_model(), user_stimulus=spec.user_stimulus)
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.config = self.settings.model
-        self.engine = DopamineEngine(self.config, learning=self.params.learning)
-        cfg = self.config
+        cfg = self.model = self.config.sections
+        self.engine = DopamineEngine(cfg, learning=self.config.learning)
         self.actions, self.stimuli, self.deficit_names = cfg.action_names, cfg.stimulus_names, cfg.deficit_names
-        fb = self.params.feedback_action
-        user = self.settings.user_stimulus  # the stimulus a presence device (camera) perceives
-        if fb is None and user in self.stimuli:
-            fb = self.actions[self.stimuli.index(user)]
-        if fb is not None and fb not in self.actions:
-            raise ConfigError(f"dopamine: feedback_action {fb!r} is not an action ({', '.join(self.actions)})")
-        self.feedback_action = fb
-        state_dir = ctx.run.get("state_dir")
-        self.checkpoint = Path(state_dir) / "dopamine.npz" if state_dir else None
-        self.model_path = ctx.run.get("model") or self.params.model
+        self.feedback_action = self.config.feedback_action
+        run = self.ctx.run  # where the robot's state lives, the model to start from
+        self.checkpoint = Path(run.state_dir) / "dopamine.npz" if run.state_dir else None
+        self.model_path = run.model or self.config.model
         self.perceived = np.zeros(len(self.actions), dtype=bool)
         self.preview_perceived: np.ndarray | None = None  # stimuli seen since the last frame
         self.homeostasis: HomeostasisState | None = None
@@ -106,27 +93,25 @@ class DopamineService(Service):
         self.beta = np.full(len(self.actions), cfg.users.default_beta)
         self.status: dict[str, str] = {}
         self.ended = np.zeros(len(self.actions), dtype=bool)
-        self.realtime = True
         self.resumed_from: str | None = None
         self.last_motivation: Motivation | None = None
-        self.t = 0.0
-        tr = self.trust
-        self.feedback_limit = RateLimiter(tr.feedback_rate, tr.feedback_burst, tr.max_sources)
-        self.stimulus_limit = RateLimiter(tr.stimulus_rate, tr.stimulus_burst, tr.max_sources)
         self.checkpoint_error: str | None = None  # the last save's failure, None once one succeeds
 
-    def publications(self) -> list[str]:
-        return [*(self.keys.dopamine(a) for a in self.actions), self.keys.motivation()]
+    def publications(self) -> list[Pub]:
+        return [*(Pub(self.keys.dopamine(a), Dopamine) for a in self.actions), Pub(self.keys.motivation(), Motivation)]
 
     def subscriptions(self) -> list[Sub]:
         k = self.keys
         return [
-            Sub(k.perception(), Perception, self.on_perception, Policy.LATEST),
-            Sub(k.homeostasis_state(), HomeostasisState, self.on_homeostasis, Policy.LATEST),
-            Sub(k.feedback(), Feedback, self.on_feedback),
-            Sub(k.user_profile(), UserProfile, self.on_profile, Policy.LATEST),
-            Sub(k.action_status("*"), ActionStatus, self.on_status),
-            Sub(k.stimulus("*"), Stimulus, self.on_stimulus),
+            Sub(k.perception(), Perception, self.on_perception, QoS.STATE),
+            Sub(k.homeostasis_state(), HomeostasisState, self.on_homeostasis, QoS.STATE),
+            # feedback enters the robot here (perception's touches, or injected): its one rate limit
+            Sub(k.feedback(), Feedback, self.on_feedback, QoS.COMMANDS.limited("feedback")),
+            Sub(k.user_profile(), UserProfile, self.on_profile, QoS.STATE),
+            Sub(k.action_status("*"), ActionStatus, self.on_status, QoS.COMMANDS),
+            # injected stimuli are limited where they enter, by perception; what they make
+            # here (previews) by the arbiter, on its own input
+            Sub(k.stimulus("*"), Stimulus, self.on_stimulus, QoS.COMMANDS),
         ]
 
     async def on_start(self) -> None:
@@ -135,7 +120,7 @@ class DopamineService(Service):
             for stale in persistence.clean_stale(self.checkpoint):
                 self.log.warning("stale_temp_removed", path=str(stale))
             # ModelFileError if no checkpoint is good: one clear line, no restart
-            path, skipped = persistence.load_latest(self.checkpoint, self.engine, self.params.checkpoint_keep)
+            path, skipped = persistence.load_latest(self.checkpoint, self.engine, self.config.checkpoint_keep)
             for bad, reason in skipped:
                 self.log.warning("checkpoint_skipped", path=str(bad), reason=reason, using=str(path))
                 print(f"minibus: warning: {bad} is unusable ({reason}); resuming from {path}",
@@ -152,15 +137,15 @@ class DopamineService(Service):
     async def on_stop(self) -> None:
         self.save()
         if self.checkpoint_error is not None:  # the run's end must not claim it was saved
-            self.exit_error = f"what the robot learned could not be saved: {self.checkpoint_error}"
+            raise WorkLost(f"what the robot learned could not be saved: {self.checkpoint_error}")
 
     def save(self) -> None:
         if self.checkpoint is not None and self.engine.learning:
             try:
                 self.checkpoint.parent.mkdir(parents=True, exist_ok=True)
                 # a temporary state directory (deleted when the run ends) needs no fsync
-                persistence.save(self.checkpoint, self.engine, keep=self.params.checkpoint_keep,
-                                 durable=not self.ctx.run.get("temporary_state", False))
+                persistence.save(self.checkpoint, self.engine, keep=self.config.checkpoint_keep,
+                                 durable=not self.ctx.run.temporary_state)
                 self.checkpoint_error = None
             except (OSError, ModelFileError) as exc:  # the previous checkpoint is intact (atomic save)
                 self.bus.stats.errors += 1
@@ -175,21 +160,12 @@ class DopamineService(Service):
     def on_homeostasis(self, msg: HomeostasisState) -> None:
         self.homeostasis = msg
 
-    def _now(self) -> float:
-        """The time rate limits count in: wall time in real time, the step's time in a
-        simulation (so a seeded run stays the same run)."""
-        return time.monotonic() if self.realtime else self.t
-
     def on_feedback(self, msg: Feedback) -> None:
-        if not self.feedback_limit.allow(msg.source, self._now()):
-            self.reject(self.keys.feedback(), msg, f"source {msg.source!r} over {self.trust.feedback_rate:g} "
-                        "feedback messages/s")
-            return
         bound = self.trust.max_reward  # a step's reward stays within the bound of one message
         self.feedback = min(bound, max(-bound, self.feedback + msg.reward))
 
     def on_profile(self, msg: UserProfile) -> None:
-        default = self.config.users.default_beta
+        default = self.model.users.default_beta
         self.beta = np.array([msg.beta.get(s, default) for s in self.stimuli])
 
     def on_status(self, msg: ActionStatus) -> None:
@@ -200,11 +176,7 @@ class DopamineService(Service):
 
     def on_stimulus(self, msg: Stimulus) -> None:
         """Real time: a stimulus appeared or went: publish the motivations it makes now."""
-        if not self.realtime or self.homeostasis is None:
-            return
-        if not self.stimulus_limit.allow(msg.source, self._now()):
-            self.reject(self.keys.stimulus(msg.name), msg, f"source {msg.source!r} over "
-                        f"{self.trust.stimulus_rate:g} stimuli/s")
+        if self.sim or self.homeostasis is None:
             return
         i = self.stimuli.index(msg.name)
         if self.preview_perceived is None:
@@ -233,13 +205,12 @@ class DopamineService(Service):
             anticipation={a: float(x) for a, x in zip(self.actions, antic)},
             deficits=dict(state.deficits), preview=preview)
 
-    def on_repeat(self, tick: Tick) -> None:
+    def on_repeat(self, step: int) -> None:
         """The clock re-sent this step's tick: the arbiter may not have had its motivation."""
-        if self.last_motivation is not None and self.last_motivation.step == tick.step:
+        if self.last_motivation is not None and self.last_motivation.step == step:
             self.publish(self.keys.motivation(), self.last_motivation)
 
     def on_tick(self, tick: Tick) -> None:
-        self.realtime, self.t = tick.mode == "realtime", tick.t
         state = self.homeostasis
         if state is None:  # homeostasis has not spoken yet: nothing to feel, but the arbiter waits
             self.last_motivation = Motivation(step=tick.step, t=tick.t, intensities={})
@@ -269,5 +240,5 @@ class DopamineService(Service):
                 dopamine=float(tel.dreg[i]), expected_reward=float(tel.v[i]), value=float(tel.V[i]),
                 reward_dopamine=float(tel.dvr[i]), pleasure=float(tel.p[i]), phi=float(tel.phi[i]),
                 live=bool(tel.live[i])))
-        if tick.step % self.params.checkpoint_every == self.params.checkpoint_every - 1:
+        if tick.step % self.config.checkpoint_every == self.config.checkpoint_every - 1:
             self.save()

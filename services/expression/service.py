@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Mapping
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from minibus.errors import ConfigError
 from minibus.schemas import ActuatorCommand, Expression, Tick
-from minibus.service import Phase, Service, Sub
+from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, derived
 
 from .arbitration import DEFAULT_DEFINITIONS, DEFAULT_PHRASES, Command, ResourceArbiter, ExpressionTable
 
@@ -19,9 +18,7 @@ from .arbitration import DEFAULT_DEFINITIONS, DEFAULT_PHRASES, Command, Resource
 ACTION_DEFAULT: dict[str, Any] = {"priority": 50, "commands": {"eyes": {"command": "show", "params": {"emotion": "happy"}}}}
 
 
-class ExpressionParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class ExpressionConfig(ServiceConfig):
     definitions: dict[str, dict[str, Any]] = Field(
         default_factory=lambda: {k: dict(v) for k, v in DEFAULT_DEFINITIONS.items()},
         description="{name: {priority, commands: {resource: {command, params}}}}; replaces the defaults")
@@ -29,18 +26,19 @@ class ExpressionParams(BaseModel):
         default_factory=dict, description="definitions added to (or replacing entries of) `definitions`")
     phrases: dict[str, str] = Field(default_factory=lambda: dict(DEFAULT_PHRASES),
                                     description="what Mini says in ask_for_<stimulus>, per stimulus")
+    #: the processes' actions (one with no definition gets the default one), each
+    #: process's ``expression`` (action -> definition) and ``ask`` (stimulus -> phrase)
+    actions: tuple[str, ...] = derived((), "the processes' actions")
+    expressions: Mapping[str, Mapping[str, Any]] = derived(None, factory=dict, description="action -> its expression")
+    asks: Mapping[str, str] = derived(None, factory=dict, description="stimulus -> what Mini says asking for it")
 
-
-@dataclass(frozen=True)
-class ExpressionSettings:
-    """What the expression manager takes from the robot spec: the processes' actions (an
-    action with no definition gets the default one), each process's ``expression`` (how
-    its action is expressed: action -> definition) and ``ask`` (what Mini says asking for
-    its stimulus: stimulus -> phrase)."""
-
-    actions: tuple[str, ...]
-    expressions: Mapping[str, Mapping[str, Any]]
-    asks: Mapping[str, str]
+    @classmethod
+    def from_spec(cls, spec, params) -> "ExpressionConfig":
+        config = super().from_spec(spec, params)
+        actions = tuple(spec.model.action_names) if spec.model is not None else ()
+        return config.model_copy(update={"actions": actions,
+                                         "expressions": MappingProxyType(dict(spec.expressions)),
+                                         "asks": MappingProxyType(dict(spec.asks))})
 
 
 class ExpressionManager(Service):
@@ -67,34 +65,26 @@ class ExpressionManager(Service):
     (``unknown_expression``) and counted in ``ResourceArbiter.dropped``.
     """
 
-    Params = ExpressionParams
-    Settings = ExpressionSettings
-    stepped = False
-    phase = Phase.EXPRESS
-
-    @classmethod
-    def narrow(cls, spec, params: ExpressionParams) -> ExpressionSettings:
-        actions = tuple(spec.model.action_names) if spec.model is not None else ()
-        return ExpressionSettings(actions=actions, expressions=MappingProxyType(dict(spec.expressions)),
-                                  asks=MappingProxyType(dict(spec.asks)))
+    Config = ExpressionConfig
+    phase = Phase.EXPRESS  # ticked to expire expressions, never waited for
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         try:
             # an action of the processes with no definition shows it is happy doing it; what
             # Mini says asking for a stimulus: the process's `ask`, else these params'
-            actions = {a: self.settings.expressions.get(a, ACTION_DEFAULT) for a in self.settings.actions}
-            table = ExpressionTable({**actions, **self.params.definitions, **self.params.extra_definitions},
-                                    {**self.params.phrases, **self.settings.asks})
+            actions = {a: self.config.expressions.get(a, ACTION_DEFAULT) for a in self.config.actions}
+            table = ExpressionTable({**actions, **self.config.definitions, **self.config.extra_definitions},
+                                    {**self.config.phrases, **self.config.asks})
         except (ValueError, TypeError, AttributeError) as exc:
             raise ConfigError(f"service {ctx.name!r}: invalid expression definitions: {exc}") from None
         self.arbiter = ResourceArbiter(table)
 
-    def publications(self) -> list[str]:
-        return [self.keys.actuator("*")]
+    def publications(self) -> list[Pub]:
+        return [Pub(self.keys.actuator("*"), ActuatorCommand)]
 
     def subscriptions(self) -> list[Sub]:
-        return [Sub(self.keys.expression(), Expression, self.on_expression)]
+        return [Sub(self.keys.expression(), Expression, self.on_expression, QoS.COMMANDS)]
 
     def on_expression(self, msg: Expression) -> None:
         known = set(self.arbiter.unknown)

@@ -23,59 +23,57 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from minibus.errors import ConfigError
 from minibus.model.config import HomeostasisParams, ProcessNames, ProcessSpec
 from minibus.model.homeostasis import Homeostasis
 from minibus.schemas import ActionStatus, HomeostasisState, Tick
-from minibus.service import Phase, Service, Sub
+from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, derived
 
 
 @dataclass(frozen=True)
 class HomeostasisSettings(ProcessNames):
-    """What the homeostasis service takes from the robot spec: the processes (deficit,
-    ideal, rate, effect, action) and the ``homeostasis`` params; all
-    :class:`~minibus.model.homeostasis.Homeostasis` reads."""
+    """What the homeostasis model reads of the robot spec: the processes (deficit, ideal,
+    rate, effect, action) and the ``homeostasis`` params."""
 
     processes: tuple[ProcessSpec, ...]
     homeostasis: HomeostasisParams
 
 
-class HomeostasisServiceParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class HomeostasisConfig(ServiceConfig):
     initial: dict[str, float] = Field(default_factory=dict, description="deficit name -> initial deficit")
+    settings: HomeostasisSettings | None = derived(None, "the processes and the homeostasis params")
+
+    @classmethod
+    def from_spec(cls, spec, params) -> "HomeostasisConfig":
+        config = super().from_spec(spec, params)
+        m = spec.require_model()
+        unknown = set(config.initial) - set(m.deficit_names)
+        if unknown:
+            raise ValueError("initial", f"unknown deficits {sorted(unknown)}; known: {m.deficit_names}")
+        return config.model_copy(update={"settings": HomeostasisSettings(processes=tuple(m.processes),
+                                                                         homeostasis=m.homeostasis)})
 
 
 class HomeostasisService(Service):
-    Params = HomeostasisServiceParams
-    Settings = HomeostasisSettings
-    stepped = True
+    Config = HomeostasisConfig
     phase = Phase.PERCEIVE
-
-    @classmethod
-    def narrow(cls, spec, params: HomeostasisServiceParams) -> HomeostasisSettings:
-        m = spec.require_model()
-        return HomeostasisSettings(processes=tuple(m.processes), homeostasis=m.homeostasis)
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
+        self.settings = self.config.settings
         self.model = Homeostasis(self.settings)
         self.deficit_names = self.settings.deficit_names
-        if self.params.initial:
-            unknown = set(self.params.initial) - set(self.deficit_names)
-            if unknown:
-                raise ConfigError(f"homeostasis: unknown deficits {sorted(unknown)}; known: {self.deficit_names}")
+        if self.config.initial:
             self.model.set_deficits({self.settings.process_names[self.deficit_names.index(k)]: v
-                                     for k, v in self.params.initial.items()})
+                                     for k, v in self.config.initial.items()})
         self.status: dict[str, ActionStatus] = {}
 
-    def publications(self) -> list[str]:
-        return [self.keys.homeostasis_state()]
+    def publications(self) -> list[Pub]:
+        return [Pub(self.keys.homeostasis_state(), HomeostasisState)]
 
     def subscriptions(self) -> list[Sub]:
-        return [Sub(self.keys.action_status("*"), ActionStatus, self.on_status)]
+        return [Sub(self.keys.action_status("*"), ActionStatus, self.on_status, QoS.COMMANDS)]
 
     def on_status(self, msg: ActionStatus) -> None:
         self.status[msg.action] = msg

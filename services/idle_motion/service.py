@@ -2,21 +2,21 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-from minibus.bus import Policy
 from minibus.schemas import Decision, Expression, HomeostasisState, Tick
-from minibus.service import Phase, Service, Sub
+from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub
 
 from .policy import IdleMotion, IdleMotionSettings
 
 
-@dataclass(frozen=True)
-class IdleMotionSpecSettings:
-    """What the idle-motion manager takes from the robot spec: its ``sleep_action``,
-    checked to be one of the processes' actions (None: Mini never sleeps)."""
-
-    sleep_action: str | None
+class IdleMotionConfig(IdleMotionSettings, ServiceConfig):
+    @classmethod
+    def from_spec(cls, spec, params) -> "IdleMotionConfig":
+        config = super().from_spec(spec, params)
+        actions = spec.model.action_names if spec.model is not None else []
+        if config.sleep_action is not None and config.sleep_action not in actions:
+            raise ValueError(f"sleep_action {config.sleep_action!r} is not an action of the processes "
+                             f"({', '.join(actions) or 'none'})")
+        return config
 
 
 class IdleMotionManager(Service):
@@ -46,31 +46,21 @@ class IdleMotionManager(Service):
     arrived it breathes calmly and blinks (no deficits known).
     """
 
-    Params = IdleMotionSettings
-    Settings = IdleMotionSpecSettings
-    stepped = False
-    phase = Phase.EXPRESS
-
-    @classmethod
-    def narrow(cls, spec, params: IdleMotionSettings) -> IdleMotionSpecSettings:
-        actions = spec.model.action_names if spec.model is not None else []
-        if params.sleep_action is not None and params.sleep_action not in actions:
-            raise ValueError(f"sleep_action {params.sleep_action!r} is not an action of the processes "
-                             f"({', '.join(actions) or 'none'})")
-        return IdleMotionSpecSettings(params.sleep_action)
+    Config = IdleMotionConfig
+    phase = Phase.EXPRESS  # never waited for: what it expresses never feeds back into decisions
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.policy = IdleMotion(self.params, self.rng("blink"))  # its params are the policy's settings
+        self.policy = IdleMotion(self.config, self.rng("blink"))  # its params are the policy's settings
         self.state: HomeostasisState | None = None
         self.decision: Decision | None = None
 
-    def publications(self) -> list[str]:
-        return [self.keys.expression()]
+    def publications(self) -> list[Pub]:
+        return [Pub(self.keys.expression(), Expression)]
 
     def subscriptions(self) -> list[Sub]:
-        return [Sub(self.keys.homeostasis_state(), HomeostasisState, self.on_state, Policy.LATEST),
-                Sub(self.keys.decision(), Decision, self.on_decision, Policy.LATEST)]
+        return [Sub(self.keys.homeostasis_state(), HomeostasisState, self.on_state, QoS.STATE),
+                Sub(self.keys.decision(), Decision, self.on_decision, QoS.STATE)]
 
     def on_state(self, msg: HomeostasisState) -> None:
         self.state = msg
@@ -80,7 +70,7 @@ class IdleMotionManager(Service):
 
     @property
     def sleeping(self) -> bool:
-        action = self.settings.sleep_action
+        action = self.config.sleep_action
         if action is None:
             return False
         if self.decision is not None:
@@ -91,5 +81,5 @@ class IdleMotionManager(Service):
         deficits = self.state.deficits if self.state is not None else {}
         for req in self.policy.step(tick.t, deficits, self.sleeping, tick.dt):
             self.publish(self.keys.expression(), Expression(
-                name=req.name, source=self.name, priority=self.params.priority, duration=req.duration,
+                name=req.name, source=self.name, priority=self.config.priority, duration=req.duration,
                 params=req.params, t=tick.t))

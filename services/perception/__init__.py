@@ -19,27 +19,28 @@ Failure
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass
 from functools import partial
 
-from minibus.bus import Policy
 from minibus.devices import DeviceKind
 from minibus.schemas import Feedback, Perception, Stimulus, Tick, TouchReading
-from minibus.service import Phase, Service, Sub
-from minibus.trust import RateLimiter
+from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, derived
 from services.perception.logic import Perception as PerceptionLogic
 from services.perception.logic import PerceptionParams
 
 
-@dataclass(frozen=True)
-class PerceptionSettings:
-    """What perception takes from the robot spec: each process's stimulus binding (in
-    process order) and the devices it listens to (those its stimuli are bound to, then the
-    gesture devices whose touches are the user's feedback)."""
+class PerceptionConfig(PerceptionParams, ServiceConfig):
+    #: each process's stimulus binding, in process order (minibus.spec.Perceived)
+    perceived: tuple = derived((), "each process's stimulus binding")
+    #: the devices it listens to: those its stimuli are bound to, then the gesture devices
+    #: whose touches are the user's feedback
+    devices: tuple[DeviceKind, ...] = derived((), "the devices it listens to")
 
-    perceived: tuple  # of minibus.spec.Perceived
-    devices: tuple[DeviceKind, ...]
+    @classmethod
+    def from_spec(cls, spec, params) -> "PerceptionConfig":
+        config = super().from_spec(spec, params)
+        devices = dict.fromkeys([*spec.sensed_devices, *spec.feedback_devices])  # + the user's touches
+        return config.model_copy(update={"perceived": tuple(spec.perceived.values()),
+                                         "devices": tuple(spec.registry.sensor(d) for d in devices)})
 
     def perceives(self, device: str) -> bool:
         """Some stimulus is perceived by ``device``."""
@@ -47,77 +48,60 @@ class PerceptionSettings:
 
 
 class PerceptionService(Service):
-    Params = PerceptionParams
-    Settings = PerceptionSettings
-    stepped = True
+    Config = PerceptionConfig
     phase = Phase.PERCEIVE
-
-    @classmethod
-    def narrow(cls, spec, params: PerceptionParams) -> PerceptionSettings:
-        devices = dict.fromkeys([*spec.sensed_devices, *spec.feedback_devices])  # + the user's touches
-        return PerceptionSettings(perceived=tuple(spec.perceived.values()),
-                                  devices=tuple(spec.registry.sensor(d) for d in devices))
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.logic = PerceptionLogic(self.params, self.settings.perceived)
-        self.t = 0.0
-        self.step = 0
-        self.realtime = True
+        self.logic = PerceptionLogic(self.config, self.config.perceived)
         self.seen: dict[str, int] = {}
-        tr = self.trust
-        self.injected = RateLimiter(tr.stimulus_rate, tr.stimulus_burst, tr.max_sources)
 
-    def publications(self) -> list[str]:
+    def publications(self) -> list[Pub]:
         k = self.keys
-        return [k.stimulus("*"), k.perception(), k.feedback()]
+        return [Pub(k.stimulus("*"), Stimulus), Pub(k.perception(), Perception), Pub(k.feedback(), Feedback)]
 
     def subscriptions(self) -> list[Sub]:
         k = self.keys
         subs = []
-        for kind in self.settings.devices:
+        for kind in self.config.devices:
             device = kind.name
             if kind.sense == "gesture":
-                subs.append(Sub(k.sensor(device), kind.reading, partial(self.on_touch, device), Policy.FIFO))
+                subs.append(Sub(k.sensor(device), kind.reading, partial(self.on_touch, device), QoS.COMMANDS))
             else:
-                subs.append(Sub(k.sensor(device), kind.reading, partial(self.on_reading, device), Policy.LATEST))
-        return [*subs, Sub(k.stimulus("*"), Stimulus, self.on_stimulus, Policy.FIFO)]
+                subs.append(Sub(k.sensor(device), kind.reading, partial(self.on_reading, device), QoS.SENSOR))
+        # injected stimuli enter the robot here: their one rate limit (perception's own are not limited)
+        return [*subs, Sub(k.stimulus("*"), Stimulus, self.on_stimulus, QoS.COMMANDS.limited("stimulus"))]
 
     def on_reading(self, device: str, msg) -> None:
         self.logic.reading(device, msg)
-        if self.realtime:
+        if not self.sim:
             self._events()
 
     def on_touch(self, device: str, msg: TouchReading) -> None:
         reward = self.logic.touch(device, msg)
         self.publish(self.keys.feedback(), Feedback(gesture=msg.gesture, reward=reward, user_id=msg.user_id,
-                                                    t=self.t, step=self.step))
-        if self.realtime and self.settings.perceives(device):
+                                                    t=self.clock.t, step=max(0, self.clock.step)))
+        if not self.sim and self.config.perceives(device):
             self._events()
 
     def on_stimulus(self, msg: Stimulus) -> None:
         if msg.source != "perception":
-            now = time.monotonic() if self.realtime else self.t
-            if not self.injected.allow(msg.source, now):
-                self.reject(self.keys.stimulus(msg.name), msg, f"source {msg.source!r} over "
-                            f"{self.trust.stimulus_rate:g} stimuli/s")
-                return
             self.logic.inject(msg.name, msg.present)
-            if self.realtime:
+            if not self.sim:
                 self._events(publish=False)
 
     def _events(self, publish: bool = True) -> dict[str, bool]:
-        events, present = self.logic.step(self.t)
+        t, step = self.clock.t, max(0, self.clock.step)
+        events, present = self.logic.step(t)
         for name, on in events:
             if on:
                 self.seen[name] = self.seen.get(name, 0) + 1
             if publish:
                 self.publish(self.keys.stimulus(name),
-                             Stimulus(name=name, present=on, t=self.t, step=self.step, source="perception"))
+                             Stimulus(name=name, present=on, t=t, step=step, source="perception"))
         return present
 
     def on_tick(self, tick: Tick) -> None:
-        self.t, self.step, self.realtime = tick.t, tick.step, tick.mode == "realtime"
         present = self._events()
         self.publish(self.keys.perception(), Perception(step=tick.step, t=tick.t, present=present,
                                                         user_id=self.logic.user_id))

@@ -19,41 +19,32 @@ Failure
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import zenoh
-from pydantic import BaseModel, ConfigDict
 
 from minibus.errors import ConfigError, UserError
 from minibus.recording import open_recording
 from minibus.replay import REPLAY_PHASE, plan_inputs
 from minibus.schemas import Tick
-from minibus.service import Service
+from minibus.service import Service, ServiceConfig, derived
 
 
-@dataclass(frozen=True)
-class ReplaySettings:
-    """What the replay takes from the robot spec: the devices whose touches are feedback."""
-
-    feedback_devices: tuple[str, ...]
-
-
-class ReplayParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class ReplayConfig(ServiceConfig):
     file: str
+    feedback_devices: tuple[str, ...] = derived((), "the devices whose touches are feedback")
+
+    @classmethod
+    def from_spec(cls, spec, params) -> "ReplayConfig":
+        config = super().from_spec(spec, params)
+        return config.model_copy(update={"feedback_devices": tuple(spec.feedback_devices)})
+
+    @classmethod
+    def reads(cls, spec, params) -> list[str]:
+        return spec.registry.sensors()  # it brings every device's recorded readings
 
 
 class ReplayInputs(Service):
-    Params = ReplayParams
-    Settings = ReplaySettings
-    spec_role = "inputs"  # publishes every device's recorded readings (the robot spec's check)
-    stepped = True
+    Config = ReplayConfig
     phase = REPLAY_PHASE
-
-    @classmethod
-    def narrow(cls, spec, params) -> "ReplaySettings":
-        return ReplaySettings(feedback_devices=tuple(spec.feedback_devices))
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
@@ -63,7 +54,7 @@ class ReplayInputs(Service):
 
     async def on_start(self) -> None:
         try:
-            self.plan = plan_inputs(open_recording(self.params.file).messages(), list(self.settings.feedback_devices))
+            self.plan = plan_inputs(open_recording(self.config.file).messages(), list(self.config.feedback_devices))
         except UserError as exc:
             raise ConfigError(f"replay: {exc}") from None
         self.log.info("replay_plan", steps=len(self.plan), inputs=sum(map(len, self.plan.values())))

@@ -2,35 +2,36 @@
 
 from __future__ import annotations
 
-import asyncio
 import inspect
-from dataclasses import dataclass
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from hardware_adapters.base import SensorAdapter, call, load_adapter
-from minibus.bus import Policy
 from minibus.devices import DeviceKind
 from minibus.errors import ConfigError
 from minibus.schemas import Message, Tick
-from minibus.service import Phase, Service, Sub
+from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, derived
 
 
-@dataclass(frozen=True)
-class SensorSettings:
-    """What a sensor service takes from the robot spec: its device kind (reading model, sense)."""
-
-    kind: DeviceKind
-
-
-class SensorParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class SensorConfig(ServiceConfig):
     device: str = Field(description="the device kind (minibus.devices; the robot spec checks it is known)")
     adapter: str = Field(description="package.module:Class of a SensorAdapter, e.g. hardware_adapters.mock.rfid:MockRfid")
     adapter_params: dict[str, Any] = Field(default_factory=dict)
     max_per_poll: int = Field(64, ge=1, description="readings taken from the adapter per poll (touch bursts)")
+    kind: DeviceKind | None = derived(None, "the device kind (reading model, sense)")
+
+    @classmethod
+    def from_spec(cls, spec, params) -> "SensorConfig":
+        config = super().from_spec(spec, params)
+        if config.device not in spec.registry.sensors():
+            raise ValueError("device", f"unknown sensor kind {config.device!r}; known: "
+                             f"{', '.join(spec.registry.sensors())} (add one under `devices:`)")
+        return config.model_copy(update={"kind": spec.registry.sensor(config.device)})
+
+    @classmethod
+    def reads(cls, spec, params) -> list[str]:
+        return [params.get("device")]
 
 
 class SensorService(Service):
@@ -59,23 +60,13 @@ class SensorService(Service):
     are rejected by the bus (``payload_rejected``, counted in ``rejected``).
     """
 
-    Params = SensorParams
-    Settings = SensorSettings
-    spec_role = "sensor"
-    stepped = True
+    Config = SensorConfig
     phase = Phase.SENSE
-
-    @classmethod
-    def narrow(cls, spec, params: SensorParams) -> SensorSettings:
-        try:
-            return SensorSettings(spec.registry.sensor(params.device))
-        except KeyError as exc:
-            raise ValueError(exc.args[0]) from None
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        p = self.params
-        self.kind = self.settings.kind
+        p = self.config
+        self.kind = self.config.kind
         self.model: type[Message] = self.kind.reading
         self.adapter: SensorAdapter = load_adapter(p.adapter, SensorAdapter, p.adapter_params,
                                                    log=self.log.bind(device=p.device), kind=self.kind)
@@ -83,30 +74,27 @@ class SensorService(Service):
             raise ConfigError(f"service {self.name!r}: adapter {p.adapter!r} does not read a {p.device} "
                               f"({self.model.__name__})")
         self.is_mock = callable(getattr(self.adapter, "inject", None))
-        self.mode: str | None = None  # of the last tick seen
-        self._tick_t: float | None = None
-        self._tick_at = 0.0
+        self._tick_at = 0.0  # the clock's now() when the last tick came
         self.published = 0
 
-    def publications(self) -> list[str]:
-        return [self.keys.sensor(self.params.device)]
+    def publications(self) -> list[Pub]:
+        return [Pub(self.keys.sensor(self.config.device), self.model)]
 
     def subscriptions(self) -> list[Sub]:
         if not self.is_mock:
             return []
-        policy = Policy.FIFO if self.kind.every_reading else Policy.LATEST
-        return [Sub(self.keys.mock(self.params.device), self.model, self.on_mock, policy=policy)]
+        qos = QoS.COMMANDS if self.kind.every_reading else QoS.SENSOR
+        return [Sub(self.keys.mock(self.config.device), self.model, self.on_mock, qos)]
 
     async def on_start(self) -> None:
         await call(self.adapter.open)
-        self.log.info("adapter_opened", device=self.params.device, adapter=self.params.adapter)
+        self.log.info("adapter_opened", device=self.config.device, adapter=self.config.adapter)
 
     async def on_stop(self) -> None:
         await call(self.adapter.close)
 
     def on_tick(self, tick: Tick):
-        self.mode, self._tick_t = tick.mode, tick.t
-        self._tick_at = asyncio.get_running_loop().time()
+        self._tick_at = self.clock.now()
         # a sync adapter (every mock) is polled in the tick's handler: the step costs no
         # wake-up of the service's task; an async one returns what is left to await
         return self._poll(tick.t)
@@ -115,18 +103,18 @@ class SensorService(Service):
         """Hand ``reading`` to the mock (in the handler when its ``inject`` is sync); in real
         time poll it at once."""
         result = self.adapter.inject(reading)
-        if inspect.isawaitable(result) or self.mode in (None, "realtime"):
+        if inspect.isawaitable(result) or not self.sim:
             return self._mocked(reading, result)
         return None
 
     async def _mocked(self, reading: Message, result) -> None:
         if inspect.isawaitable(result):
             await result
-        if self.mode in (None, "realtime"):
-            if self._tick_t is None:
+        if not self.sim:
+            if self.clock.step < 0:  # no tick yet: the reading's own time
                 t = reading.t
-            else:
-                t = self._tick_t + max(0.0, asyncio.get_running_loop().time() - self._tick_at)
+            else:  # the last tick's time, plus the wall seconds since
+                t = self.clock.t + max(0.0, self.clock.now() - self._tick_at)
             await self.poll(t)
 
     async def poll(self, t: float) -> None:
@@ -138,15 +126,15 @@ class SensorService(Service):
     def _poll(self, t: float):
         """:meth:`poll` without a coroutine while the adapter answers synchronously: ``None``
         when done, else an awaitable of the rest (the adapter's ``poll`` is ``async``)."""
-        key = self.keys.sensor(self.params.device)
-        for n in range(self.params.max_per_poll):
+        key = self.keys.sensor(self.config.device)
+        for n in range(self.config.max_per_poll):
             try:
                 reading = self.adapter.poll(t)
             except Exception:  # noqa: BLE001 - a broken adapter must not stop the step
                 self._poll_failed()
                 return None
             if inspect.isawaitable(reading):
-                return self._poll_async(t, reading, self.params.max_per_poll - n)
+                return self._poll_async(t, reading, self.config.max_per_poll - n)
             if reading is None:
                 return None
             self.publish(key, reading)
@@ -154,7 +142,7 @@ class SensorService(Service):
         return None
 
     async def _poll_async(self, t: float, pending, left: int) -> None:
-        key = self.keys.sensor(self.params.device)
+        key = self.keys.sensor(self.config.device)
         for _ in range(left):
             try:
                 reading = await pending if pending is not None else await call(self.adapter.poll, t)
@@ -169,4 +157,4 @@ class SensorService(Service):
 
     def _poll_failed(self) -> None:
         self.bus.stats.errors += 1
-        self.log.exception("sensor_poll_failed", device=self.params.device)
+        self.log.exception("sensor_poll_failed", device=self.config.device)

@@ -2,38 +2,42 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
 from typing import Mapping
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from minibus.bus import Policy
 from minibus.errors import ConfigError
 from minibus.paths import resolve
 from minibus.schemas import ActionStatus, Expression, Tick
-from minibus.service import Phase, Service, Sub
+from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, derived
 
 from .policy import Sense, SimUser, load_scenario, senses_of
 
 
-@dataclass(frozen=True)
-class SimUserSettings:
-    """What the simulated user takes from the robot spec: which action each stimulus
-    enables (stimulus -> action, in process order), how each stimulus is made present
-    (its device and tag/gesture) and the device its touches are felt on (feedback)."""
-
-    actions: Mapping[str, str]
-    senses: Mapping[str, Sense]
-    feedback_device: str | None
-
-
-class SimUserParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class SimUserConfig(ServiceConfig):
     scenario: str = Field("config/scenarios/cooperative.yaml",
                           description="scenario file, relative to the repo root or absolute")
+    #: which action each stimulus enables (stimulus -> action, in process order), how each
+    #: stimulus is made present (its device and tag/gesture) and the device its touches
+    #: are felt on (feedback)
+    actions: Mapping[str, str] = derived(None, factory=dict, description="stimulus -> action")
+    senses: Mapping[str, Sense] = derived(None, factory=dict, description="stimulus -> how it is made present")
+    feedback_device: str | None = derived(None, "the device touches are felt on")
+
+    @classmethod
+    def from_spec(cls, spec, params) -> "SimUserConfig":
+        config = super().from_spec(spec, params)
+        model = spec.require_model()
+        try:  # the scenario names stimuli of the robot: checked at load
+            load_scenario(resolve(Path(config.scenario)), set(model.stimulus_names))
+        except ConfigError as exc:
+            raise ValueError("scenario", str(exc)) from None
+        return config.model_copy(update={
+            "actions": MappingProxyType(dict(zip(model.stimulus_names, model.action_names))),
+            "senses": MappingProxyType(senses_of(spec.perceived.values())),
+            "feedback_device": next(iter(spec.feedback_devices), None)})
 
 
 class SimulatedUser(Service):
@@ -63,44 +67,26 @@ class SimulatedUser(Service):
     ignored, logged once (``unknown_request``).
     """
 
-    Params = SimUserParams
-    Settings = SimUserSettings
-    stepped = True
+    Config = SimUserConfig
     phase = Phase.WORLD
-
-    @classmethod
-    def narrow(cls, spec, params: SimUserParams) -> SimUserSettings:
-        model = spec.require_model()
-        return SimUserSettings(actions=MappingProxyType(dict(zip(model.stimulus_names, model.action_names))),
-                               senses=MappingProxyType(senses_of(spec.perceived.values())),
-                               feedback_device=next(iter(spec.feedback_devices), None))
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        path = Path(self.params.scenario)
+        path = Path(self.config.scenario)
         self.scenario_path = resolve(path)
         self.user: SimUser | None = None
 
-    def publications(self) -> list[str]:
-        return [self.keys.mock("*")]
+    def publications(self) -> list[Pub]:
+        from minibus.schemas import Message
+
+        return [Pub(self.keys.mock("*"), Message)]  # each device's own reading model
 
     def subscriptions(self) -> list[Sub]:
-        return [Sub(self.keys.expression(), Expression, self.on_expression),
-                Sub(self.keys.action_status("*"), ActionStatus, self.on_status, Policy.FIFO)]
-
-    @classmethod
-    def config_problems(cls, params: "SimUserParams", spec) -> list[tuple[str, str]]:
-        model = spec.model
-        if model is None:
-            return []
-        try:
-            load_scenario(resolve(Path(params.scenario)), set(model.stimulus_names))
-        except ConfigError as exc:
-            return [("scenario", str(exc))]
-        return []
+        return [Sub(self.keys.expression(), Expression, self.on_expression, QoS.COMMANDS),
+                Sub(self.keys.action_status("*"), ActionStatus, self.on_status, QoS.COMMANDS)]
 
     async def on_start(self) -> None:
-        s = self.settings
+        s = self.config
         scenario = load_scenario(self.scenario_path, set(s.actions))
         self.user = SimUser(scenario, dict(s.actions), self.rng("world"), dict(s.senses),
                             feedback_device=s.feedback_device)

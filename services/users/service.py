@@ -2,36 +2,37 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from pydantic import Field
 
-from pydantic import BaseModel, ConfigDict, Field
-
-from minibus.bus import Policy
 from minibus.errors import ConfigError
 from minibus.paths import resolve  # config/users of the working directory, else of the source tree
 from minibus.schemas import CameraReading, Tick, UserProfile
-from minibus.service import Phase, Service, Sub
+from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, derived
 
 from .profiles import ProfileBook, load_profiles
 
 
-@dataclass(frozen=True)
-class ProfilesSettings:
-    """What the user profiles take from the robot spec: the stimuli (sorted: a profile's
-    ``β`` keys), ``users.default_beta``, and the presence devices (cameras) whose
-    readings name the user."""
-
-    stimuli: tuple[str, ...]
-    default_beta: float
-    cameras: tuple[str, ...]
-
-
-class ProfilesParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class ProfilesConfig(ServiceConfig):
     directory: str = Field("config/users", description="profiles directory (relative to the repo root, or absolute)")
     anonymous_id: str = Field("guest", pattern=r"^[a-z][a-z0-9_]*$",
                               description="user id of a present but unrecognised user")
+    #: the stimuli (sorted: a profile's β keys), ``users.default_beta``, and the presence
+    #: devices (cameras) whose readings name the user
+    stimuli: tuple[str, ...] = derived((), "the stimuli, sorted")
+    default_beta: float = derived(1.0, "users.default_beta")
+    cameras: tuple[str, ...] = derived((), "the presence devices")
+
+    @classmethod
+    def from_spec(cls, spec, params) -> "ProfilesConfig":
+        config = super().from_spec(spec, params)
+        model = spec.require_model()
+        try:  # the profiles name stimuli of the robot: checked at load
+            load_profiles(resolve(config.directory), model.stimulus_names, model.users.default_beta)
+        except ConfigError as exc:
+            raise ValueError("directory", str(exc)) from None
+        return config.model_copy(update={"stimuli": tuple(sorted(model.stimulus_names)),
+                                         "default_beta": model.users.default_beta,
+                                         "cameras": tuple(spec.presence_devices)})
 
 
 class UserProfiles(Service):
@@ -57,46 +58,27 @@ class UserProfiles(Service):
     (``unknown_user``).
     """
 
-    Params = ProfilesParams
-    Settings = ProfilesSettings
-    stepped = True
+    Config = ProfilesConfig
     phase = Phase.PERCEIVE
-
-    @classmethod
-    def narrow(cls, spec, params: ProfilesParams) -> ProfilesSettings:
-        model = spec.require_model()
-        return ProfilesSettings(stimuli=tuple(sorted(model.stimulus_names)), default_beta=model.users.default_beta,
-                                cameras=tuple(spec.presence_devices))
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
-        self.directory = resolve(self.params.directory)
-        s = self.settings
+        self.directory = resolve(self.config.directory)
+        s = self.config
         self.stimuli, self.default_beta, self.cameras = s.stimuli, s.default_beta, list(s.cameras)
         self.book: ProfileBook | None = None
         self.camera: CameraReading | None = None
         self.current: tuple[str | None, dict[str, float]] = (None, {})
 
-    @classmethod
-    def config_problems(cls, params: ProfilesParams, spec) -> list[tuple[str, str]]:
-        model = spec.model
-        if model is None:
-            return []
-        try:
-            load_profiles(resolve(params.directory), model.stimulus_names, model.users.default_beta)
-        except ConfigError as exc:
-            return [("directory", str(exc))]
-        return []
-
-    def publications(self) -> list[str]:
-        return [self.keys.user_profile()]
+    def publications(self) -> list[Pub]:
+        return [Pub(self.keys.user_profile(), UserProfile)]
 
     def subscriptions(self) -> list[Sub]:
-        return [Sub(self.keys.sensor(device), CameraReading, self.on_camera, Policy.LATEST) for device in self.cameras]
+        return [Sub(self.keys.sensor(device), CameraReading, self.on_camera, QoS.SENSOR) for device in self.cameras]
 
     async def on_start(self) -> None:
         profiles = load_profiles(self.directory, self.stimuli, self.default_beta)
-        self.book = ProfileBook(profiles, self.stimuli, self.default_beta, self.params.anonymous_id)
+        self.book = ProfileBook(profiles, self.stimuli, self.default_beta, self.config.anonymous_id)
         self.log.info("profiles_loaded", directory=str(self.directory), users=sorted(profiles))
         self._publish(0.0)
 

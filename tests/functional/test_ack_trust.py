@@ -17,7 +17,7 @@ from tests.functional.test_group_acks import Member, run_group
 
 
 def clock(h: ServiceHarness, **params) -> Clock:
-    return Clock(h.context("clock", params={"mode": "sim", "dt": 1.0, "steps": 3, **params}))
+    return h.service(Clock, "clock", params={"mode": "sim", "dt": 1.0, "steps": 3, **params})
 
 
 async def test_an_acknowledgement_on_another_services_key_is_not_counted(router):
@@ -50,7 +50,7 @@ async def test_a_forged_acknowledgement_over_the_bus_does_not_complete_a_step(ro
     ``bus.security`` anyone may publish there; the router's ACL is what closes it.)"""
     async with ServiceHarness(router) as h:
         stop = asyncio.Event()
-        group = [Member(h.context("steady")), Member(h.context("mute", params={"mute_at": 1}))]
+        group = [h.service(Member, "steady"), h.service(Member, "mute", params={"mute_at": 1})]
         task = await run_group(h, group, stop)
         try:
             c = clock(h, wait_for=["steady", "mute"], groups=[["steady", "mute"]], ack_timeout=0.2, max_resends=3)

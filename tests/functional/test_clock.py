@@ -8,17 +8,15 @@ on the journal the clock and the services write in this process::
 
 import asyncio
 
-from pydantic import BaseModel, ConfigDict
 from structlog.testing import capture_logs
 
 from minibus.clock import Clock
-from minibus.schemas import Expression, Tick, TickAck
-from minibus.service import Service
+from minibus.schemas import Perception, Tick, TickAck
+from minibus.service import Phase, QoS, Service, ServiceConfig, Sub
 from minibus.testing import ServiceHarness, merged
 
 
-class StepperParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class StepperParams(ServiceConfig):
     delay: float = 0.0  # seconds each step takes
     lose_ack_of: int | None = None  # the first ack of this step is lost on the way
 
@@ -26,9 +24,8 @@ class StepperParams(BaseModel):
 class Stepper(Service):
     """A stepped test service: records the steps it did, acks each one (maybe late)."""
 
-    Params = StepperParams
-    stepped = True
-    ack_after_tick = False
+    Config = StepperParams
+    phase = Phase.WORLD
 
     def __init__(self, ctx):
         super().__init__(ctx)
@@ -37,12 +34,11 @@ class Stepper(Service):
 
     async def on_tick(self, tick: Tick) -> None:
         self.steps.append(tick.step)
-        if self.params.delay:
-            await asyncio.sleep(self.params.delay)
-        self.ack(tick.step)
+        if self.config.delay:
+            await asyncio.sleep(self.config.delay)
 
     def ack(self, step: int) -> None:
-        if step == self.params.lose_ack_of and not self.lost:  # sent, and lost on the way
+        if step == self.config.lose_ack_of and not self.lost:  # sent, and lost on the way
             self.lost = True
             self.acked_step = step
             return
@@ -68,8 +64,8 @@ JOURNAL: list[tuple[str, str | None, int]] = []
 
 def sim_clock(h, steps, wait_for, **params):
     JOURNAL.clear()
-    return JournalClock(h.context("clock", params={"mode": "sim", "dt": 0.5, "steps": steps,
-                                            "wait_for": wait_for, **params}))
+    return h.service(JournalClock, "clock", params={"mode": "sim", "dt": 0.5, "steps": steps,
+                                            "wait_for": wait_for, **params})
 
 
 def check_lock_step(trace, services, steps):
@@ -92,7 +88,7 @@ async def test_sim_clock_waits_for_every_stepped_service(router):
     async with ServiceHarness(router) as h:
         ticks = await h.record(h.keys.clock_tick(), Tick)
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
-        a, b = Stepper(h.context("a")), Stepper(h.context("b", params={"delay": 0.005}))
+        a, b = h.service(Stepper, "a"), h.service(Stepper, "b", params={"delay": 0.005})
         await h.start(a, b)
         clock = sim_clock(h, steps, ["a", "b"])
         await h.start(clock)
@@ -110,7 +106,7 @@ async def test_a_slow_stepped_service_delays_the_clock(router):
     async with ServiceHarness(router) as h:
         ticks = await h.record(h.keys.clock_tick(), Tick)
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
-        await h.start(Stepper(h.context("fast")), Stepper(h.context("slow", params={"delay": delay})))
+        await h.start(h.service(Stepper, "fast"), h.service(Stepper, "slow", params={"delay": delay}))
         loop = asyncio.get_running_loop()
         clock = sim_clock(h, steps, ["fast", "slow"])
         start = loop.time()
@@ -128,8 +124,8 @@ async def test_a_slow_stepped_service_delays_the_clock(router):
 async def test_a_tick_is_resent_when_an_ack_is_missing(router):
     async with ServiceHarness(router) as h:
         ticks = await h.record(h.keys.clock_tick(), Tick)
-        lossy = Stepper(h.context("lossy", params={"lose_ack_of": 1}))
-        await h.start(lossy, Stepper(h.context("steady")))
+        lossy = h.service(Stepper, "lossy", params={"lose_ack_of": 1})
+        await h.start(lossy, h.service(Stepper, "steady"))
         clock = sim_clock(h, 3, ["lossy", "steady"], ack_timeout=0.15)
         with capture_logs() as logs:
             await h.start(clock)
@@ -154,7 +150,7 @@ async def test_realtime_clock_ticks_at_roughly_its_rate(router):
     dt, window = 0.02, 0.5
     async with ServiceHarness(router) as h:
         ticks = await h.record(h.keys.clock_tick(), Tick)
-        await h.start(Clock(h.context("clock", params={"mode": "realtime", "dt": dt})))
+        await h.start(h.service(Clock, "clock", params={"mode": "realtime", "dt": dt}))
         await asyncio.sleep(window)
         count = len(ticks)
         assert window / dt * 0.4 <= count <= window / dt * 1.6 + 2, count  # ~25, loosely
@@ -166,7 +162,7 @@ async def test_realtime_clock_ticks_at_roughly_its_rate(router):
 async def test_realtime_clock_stops_after_its_steps(router):
     async with ServiceHarness(router) as h:
         ticks = await h.record(h.keys.clock_tick(), Tick)
-        clock = Clock(h.context("clock", params={"mode": "realtime", "dt": 0.01, "steps": 5}))
+        clock = h.service(Clock, "clock", params={"mode": "realtime", "dt": 0.01, "steps": 5})
         await h.start(clock)
         await asyncio.wait_for(clock.finished.wait(), 2.0)
         await ticks.wait_for(5)
@@ -175,37 +171,26 @@ async def test_realtime_clock_stops_after_its_steps(router):
 
 
 class Deferred(Service):
-    """A stepped service whose step ends on a later message (``ack_after_tick = False``)."""
+    """A stepped service whose step ends on a later message (``QoS.STEP``)."""
 
-    stepped = True
-    ack_after_tick = False
-
-    def __init__(self, ctx):
-        super().__init__(ctx)
-        self.pending: int | None = None
+    phase = Phase.WORLD
 
     def subscriptions(self):
-        from minibus.service import Sub
-        return [Sub(self.keys.expression(), Expression, self.on_expression)]
+        return [Sub(self.keys.perception(), Perception, self.on_frame, QoS.STEP)]
 
-    def on_tick(self, tick: Tick) -> None:
-        self.pending = tick.step
-
-    def on_expression(self, msg: Expression) -> None:
-        if msg.name == "done" and self.pending is not None:
-            self.ack(self.pending)
-            self.pending = None
+    def on_frame(self, msg: Perception) -> None:
+        """The step's frame: the step is done."""
 
 
 async def test_a_resent_tick_is_not_acked_before_the_step_is_done(router):
     async with ServiceHarness(router) as h:
         ticks = await h.record(h.keys.clock_tick(), Tick)
-        await h.start(Deferred(h.context("deferred")))
+        await h.start(h.service(Deferred, "deferred"))
         clock = sim_clock(h, 1, ["deferred"], ack_timeout=0.05)
         await h.start(clock)
         await ticks.wait_for(3)  # tick 0, re-sent twice while the step is still running
         assert not clock.finished.is_set()
-        h.publish(h.keys.expression(), Expression(name="done", source="probe"))
+        h.publish(h.keys.perception(), Perception(step=0, t=0.0, present={}))  # the step is done
         await asyncio.wait_for(clock.finished.wait(), 2.0)
         assert {m.step for m in ticks.messages} == {0}
 
@@ -213,7 +198,7 @@ async def test_a_resent_tick_is_not_acked_before_the_step_is_done(router):
 class Faulty(Service):
     """A stepped service whose step raises on odd steps."""
 
-    stepped = True
+    phase = Phase.WORLD
 
     def on_tick(self, tick: Tick) -> None:
         if tick.step % 2:
@@ -223,16 +208,15 @@ class Faulty(Service):
 class Silent(Service):
     """A stepped service that never acknowledges (it waits for a message that never comes)."""
 
-    stepped = True
-    ack_after_tick = False
+    phase = Phase.WORLD
 
-    def on_tick(self, tick: Tick) -> None:
-        pass
+    def subscriptions(self):
+        return [Sub(self.keys.perception(), Perception, lambda msg: None, QoS.STEP)]
 
 
 async def test_a_step_that_raises_is_counted_and_the_run_goes_on(router):
     async with ServiceHarness(router) as h:
-        faulty = Faulty(h.context("faulty"))
+        faulty = h.service(Faulty, "faulty")
         await h.start(faulty)
         clock = sim_clock(h, 4, ["faulty"])
         with capture_logs() as logs:
@@ -245,7 +229,7 @@ async def test_a_step_that_raises_is_counted_and_the_run_goes_on(router):
 
 async def test_a_step_that_never_completes_fails_the_run_after_max_resends(router):
     async with ServiceHarness(router) as h:
-        await h.start(Silent(h.context("silent")))
+        await h.start(h.service(Silent, "silent"))
         clock = sim_clock(h, 3, ["silent"], ack_timeout=0.05, max_resends=3)
         await h.start(clock)
         await asyncio.wait_for(clock.finished.wait(), 5.0)
@@ -256,13 +240,13 @@ async def test_a_stopped_clock_ticks_no_more(router):
     """Stopping lands at any point of a step (here: many stops at random moments of fast
     real-time steps that wait for a stepped service); the clock never ticks on after it."""
     async with ServiceHarness(router) as h:
-        await h.start(Stepper(h.context("a")))
+        await h.start(h.service(Stepper, "a"))
         ticks = await h.record(h.keys.clock_tick(), Tick)
         loop = asyncio.get_running_loop()
         published = 0  # ticks the clocks asked their bus to publish
         for i in range(15):
-            clock = Clock(h.context(f"clock{i}", params={"mode": "realtime", "dt": 0.002, "wait_for": ["a"],
-                                                         "ack_timeout": 0.001}))
+            clock = h.service(Clock, f"clock{i}", params={"mode": "realtime", "dt": 0.002, "wait_for": ["a"],
+                                                         "ack_timeout": 0.001})
             sent: list[Tick] = []
             publish = clock.publish
             clock.publish = lambda key, msg, publish=publish, sent=sent: (

@@ -50,7 +50,7 @@ async def test_perception_turns_readings_into_stimuli_frames_and_feedback(router
         stimuli = await h.record(h.keys.stimulus("*"), Stimulus)
         frames = await h.record(h.keys.perception(), Perception)
         feedback = await h.record(h.keys.feedback(), Feedback)
-        await h.start(PerceptionService(h.context("perception", config=RAW)))
+        await h.start(h.service(PerceptionService, "perception", config=RAW))
         await tick(h, acks, 0, Phase.PERCEIVE, "perception")
         h.publish(h.keys.sensor("rfid"), RfidReading(tag="broccoli"))
         h.publish(h.keys.sensor("touch"), TouchReading(gesture="hit", intensity=3))
@@ -74,7 +74,7 @@ async def test_homeostasis_drifts_and_applies_the_running_action(router):
     async with harness(router) as h:
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
         states = await h.record(h.keys.homeostasis_state(), HomeostasisState)
-        await h.start(HomeostasisService(h.context("homeostasis", {"initial": {"hunger": 50}}, config=RAW)))
+        await h.start(h.service(HomeostasisService, "homeostasis", {"initial": {"hunger": 50}}, config=RAW))
         await tick(h, acks, 0, Phase.PERCEIVE, "homeostasis")
         h.publish(h.keys.action_status("eat"), ActionStatus(action="eat", state="running", effect={"hunger": 10}))
         await tick(h, acks, 1, Phase.PERCEIVE, "homeostasis")
@@ -98,8 +98,8 @@ async def test_dopamine_learns_publishes_and_checkpoints(router, tmp_path):
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
         tele = await h.record(h.keys.dopamine("eat"), Dopamine)
         motiv = await h.record(h.keys.motivation(), Motivation)
-        svc = DopamineService(h.context("dopamine", {"checkpoint_every": 5}, config=RAW,
-                                        run={"state_dir": str(tmp_path)}))
+        svc = h.service(DopamineService, "dopamine", {"checkpoint_every": 5}, config=RAW,
+                                        run={"state_dir": str(tmp_path)})
         await h.start(svc)
         present = {"lights_off": False, "broccoli": True, "water": False, "user": False}
         for step in range(8):
@@ -120,7 +120,7 @@ async def test_dopamine_learns_publishes_and_checkpoints(router, tmp_path):
     assert abs(saved.w).sum() > 0  # learned something, saved on stop
     # a new engine resumes from the checkpoint
     async with harness(router) as h:
-        svc2 = DopamineService(h.context("dopamine", config=RAW, run={"state_dir": str(tmp_path)}))
+        svc2 = h.service(DopamineService, "dopamine", config=RAW, run={"state_dir": str(tmp_path)})
         await h.start(svc2)
         assert svc2.resumed_from == str(tmp_path / "dopamine.npz")
         assert (svc2.engine.w == saved.w).all()
@@ -130,7 +130,7 @@ async def test_dopamine_refuses_a_corrupt_model(router, tmp_path):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a model")
     async with harness(router) as h:
-        svc = DopamineService(h.context("dopamine", config=RAW, run={"model": str(bad)}))
+        svc = h.service(DopamineService, "dopamine", config=RAW, run={"model": str(bad)})
         with pytest.raises(ModelFileError):
             await svc.on_start()
 
@@ -140,22 +140,24 @@ async def test_arbiter_decides_commands_and_gives_the_floor_back(router):
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
         decisions = await h.record(h.keys.decision(), Decision)
         commands = await h.record(h.keys.action_command("*"), ActionCommand)
-        await h.start(ArbiterService(h.context("arbiter", {"explore": False}, config=RAW)))
+        await h.start(h.service(ArbiterService, "arbiter", {"explore": False}, config=RAW))
         d = {"fatigue": 10.0, "hunger": 60.0, "thirst": 10.0, "boredom": 10.0}
         h.publish(h.keys.motivation(), Motivation(step=0, t=0, intensities={"eat": 3.0}, candidates=["eat"],
                                                   deficits=d))
-        await tick(h, acks, 0, Phase.DECIDE, "arbiter")
+        await tick(h, acks, 0, Phase.VALUE, "arbiter")
         (_, dec), = await decisions.wait_for(1)
         assert dec.action == "eat" and dec.intensity == 3.0
         (_, cmd), = await commands.wait_for(1)
         assert (cmd.action, cmd.command) == ("eat", "start")
         # eat finishes on its own: the next motivation chooses again from scratch
         h.publish(h.keys.action_status("eat"), ActionStatus(action="eat", state="finished"))
+        h.tick(Tick(step=1, phase=int(Phase.VALUE), t=1.0, dt=1.0, mode="sim"))  # its motivation follows its tick
         h.publish(h.keys.motivation(), Motivation(step=1, t=1, intensities={"eat": 3.0}, candidates=["eat"],
                                                   deficits=d))
         await commands.wait_for(2)
         assert commands.messages[1].command == "start"
         # nothing to do: idle, and Mini wants what it anticipates most
+        h.tick(Tick(step=2, phase=int(Phase.VALUE), t=2.0, dt=1.0, mode="sim"))
         h.publish(h.keys.motivation(), Motivation(step=2, t=2, intensities={}, deficits=d,
                                                   anticipation={"eat": 1.0, "drink": 0.0}))
         await decisions.wait_for(3)
@@ -169,7 +171,7 @@ async def test_action_runs_reports_effect_finishes_and_asks(router):
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
         status = await h.record(h.keys.action_status("eat"), ActionStatus)
         expr = await h.record(h.keys.expression(), Expression)
-        await h.start(ActionService(h.context("eat", {"action": "eat", "ask_every": 3}, config=RAW)))
+        await h.start(h.service(ActionService, "eat", {"action": "eat", "ask_every": 3}, config=RAW))
         h.publish(h.keys.homeostasis_state(), state(0, hunger=60))
 
         async def decide(step: int, **kw) -> None:  # the step of an action is the step's decision
@@ -198,7 +200,7 @@ async def test_dopamine_previews_motivation_on_stimulus_events_in_real_time(rout
     async with harness(router) as h:
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
         motiv = await h.record(h.keys.motivation(), Motivation)
-        await h.start(DopamineService(h.context("dopamine", config=RAW)))
+        await h.start(h.service(DopamineService, "dopamine", config=RAW))
         h.publish(h.keys.homeostasis_state(), state(0, hunger=60.0))
         await tick(h, acks, 0, Phase.VALUE, "dopamine", mode="realtime")
         await motiv.wait_for(1)
@@ -227,7 +229,7 @@ async def test_dopamine_publishes_the_steps_motivation_before_its_telemetry(rout
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
         tele = await h.record(h.keys.dopamine("*"), Dopamine)
         motiv = await h.record(h.keys.motivation(), Motivation)
-        await h.start(DopamineService(h.context("dopamine", config=RAW)))
+        await h.start(h.service(DopamineService, "dopamine", config=RAW))
         present = {"lights_off": False, "broccoli": True, "water": False, "user": False}
         for step in range(3):
             h.publish(h.keys.perception(), Perception(step=step, t=float(step), present=present))

@@ -26,8 +26,8 @@ def tick(step, mode="sim", phase=Phase.SENSE):
 
 
 def sensor(h, device, adapter=None, **adapter_params):
-    return SensorService(h.context(device, {"device": device, "adapter": adapter or MOCK[device],
-                                            "adapter_params": adapter_params}, health_period=0.05))
+    return h.service(SensorService, device, {"device": device, "adapter": adapter or MOCK[device],
+                                            "adapter_params": adapter_params}, health_period=0.05)
 
 
 async def eventually(predicate, timeout=2.0, what="condition"):
@@ -130,8 +130,8 @@ async def test_invalid_mock_payloads_are_rejected_and_counted_and_the_service_go
 async def test_actuator_commands_reach_the_mock_adapter_in_order(router):
     async with ServiceHarness(router) as h:
         health = await h.record(h.keys.health("leds"), Health)
-        leds = ActuatorService(h.context("leds", {"kind": "leds", "adapter": "hardware_adapters.mock.actuators:MockLeds"},
-                                         health_period=0.05))
+        leds = h.service(ActuatorService, "leds", {"kind": "leds", "adapter": "hardware_adapters.mock.actuators:MockLeds"},
+                                         health_period=0.05)
         await h.start(leds)
         sent = [ActuatorCommand(kind="leds", command="on", params={"color": "red"}, expression="eat"),
                 ActuatorCommand(kind="leds", command="off")]
@@ -148,9 +148,9 @@ async def test_real_eyes_adapter_writes_the_commands_it_receives(router, tmp_pat
     port = tmp_path / "ttyEYES"
     port.write_text("")
     async with ServiceHarness(router) as h:
-        eyes = ActuatorService(h.context("eyes", {"kind": "eyes", "adapter": "hardware_adapters.real.lines:SerialEyes",
+        eyes = h.service(ActuatorService, "eyes", {"kind": "eyes", "adapter": "hardware_adapters.real.lines:SerialEyes",
                                                   "adapter_params": {"path": str(port), "format": "text",
-                                                                     "template": "EYES {command} {color}"}}))
+                                                                     "template": "EYES {command} {color}"}})
         await h.start(eyes)
         h.publish(h.keys.actuator("eyes"), ActuatorCommand(kind="eyes", command="show", params={"color": "blue"}))
         await eventually(lambda: port.read_text() == "EYES show blue\n", what="the line on the port")
@@ -166,13 +166,12 @@ async def test_a_missing_device_stops_the_service_at_start_with_a_config_error(r
 
 
 def test_an_adapter_for_another_device_or_kind_is_a_config_error():
-    from minibus.service import ServiceContext
+    from minibus.testing import service
     with pytest.raises(ConfigError, match="does not read a photosensor"):
-        SensorService(ServiceContext("light", params={"device": "photosensor", "adapter": MOCK["rfid"]}))
+        service(SensorService, "light", {"device": "photosensor", "adapter": MOCK["rfid"]})
     with pytest.raises(ConfigError, match="drives leds, not speaker"):
-        ActuatorService(ServiceContext("speaker", params={"kind": "speaker",
-                                                          "adapter": "hardware_adapters.mock.actuators:MockLeds"}))
+        service(ActuatorService, "speaker", {"kind": "speaker", "adapter": "hardware_adapters.mock.actuators:MockLeds"})
     with pytest.raises(ConfigError, match="unknown sensor kind 'sonar'; known: camera, photosensor, rfid, touch"):
-        SensorService(ServiceContext("x", params={"device": "sonar", "adapter": MOCK["rfid"]}))
+        service(SensorService, "x", {"device": "sonar", "adapter": MOCK["rfid"]})
     with pytest.raises(ConfigError, match="unknown actuator kind 'arm'"):
-        ActuatorService(ServiceContext("x", params={"kind": "arm", "adapter": "hardware_adapters.mock.actuators:MockLeds"}))
+        service(ActuatorService, "x", {"kind": "arm", "adapter": "hardware_adapters.mock.actuators:MockLeds"})

@@ -19,8 +19,8 @@ VOCAB = vocabulary_of(RAW)
 
 async def test_services_answer_what_they_subscribe_and_publish(router):
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
-        await h.start(HomeostasisService(h.context("homeostasis", config=RAW)),
-                      ArbiterService(h.context("arbiter", config=RAW)))
+        await h.start(h.service(HomeostasisService, "homeostasis", config=RAW),
+                      h.service(ArbiterService, "arbiter", config=RAW))
         (key, t), = await h.probe.query(h.keys.topics("arbiter"), ServiceTopics, timeout=5.0)
         assert key == h.keys.topics("arbiter") and t.cls == "services.arbiter:ArbiterService"
         assert {"motivation", "action/*/status", "clock/tick/4"} <= set(t.subscribes)

@@ -8,12 +8,10 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from pydantic import BaseModel, ConfigDict
-
 from minibus.clock import Clock
 from minibus.runner import serve_group
 from minibus.schemas import Expression, Tick, TickAck
-from minibus.service import Service
+from minibus.service import Phase, Pub, Service, ServiceConfig
 from minibus.testing import ServiceHarness, merged, wait_until
 
 
@@ -24,25 +22,25 @@ def loop_kind(request, monkeypatch):
     return request.param
 
 
-class Params(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class Params(ServiceConfig):
     mute_at: int | None = None  # never acknowledge this step
 
 
 class Member(Service):
     """A stepped service that publishes an expression, then acknowledges (unless muted)."""
 
-    Params = Params
-    stepped = True
-    ack_after_tick = False
+    Config = Params
+    phase = Phase.WORLD
 
-    def publications(self) -> list[str]:
-        return [self.keys.expression()]
+    def publications(self) -> list[Pub]:
+        return [Pub(self.keys.expression(), Expression)]
 
     def on_tick(self, tick: Tick) -> None:
         self.publish(self.keys.expression(), Expression(name=f"{self.name}_{tick.step}", source=self.name))
-        if tick.step != self.params.mute_at:
-            self.ack(tick.step)
+
+    def ack(self, step: int) -> None:
+        if step != self.config.mute_at:  # a muted step never ends
+            super().ack(step)
 
 
 async def run_group(h: ServiceHarness, services: list[Service], stop: asyncio.Event) -> asyncio.Task:
@@ -53,7 +51,7 @@ async def run_group(h: ServiceHarness, services: list[Service], stop: asyncio.Ev
 
 
 def clock_of(h: ServiceHarness, steps: int, names: list[str], **params) -> Clock:
-    return Clock(h.context("clock", params={"mode": "sim", "dt": 1.0, "steps": steps, "wait_for": names, **params}))
+    return h.service(Clock, "clock", params={"mode": "sim", "dt": 1.0, "steps": steps, "wait_for": names, **params})
 
 
 @pytest.mark.async_timeout(20)
@@ -63,7 +61,7 @@ async def test_a_group_sends_one_acknowledgement_per_step_after_what_its_service
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
         exprs = await h.record(h.keys.expression(), Expression)
         stop = asyncio.Event()
-        group = [Member(h.context(n)) for n in ("a", "b", "c")]
+        group = [h.service(Member, n) for n in ("a", "b", "c")]
         task = await run_group(h, group, stop)
         try:
             clock = clock_of(h, steps, ["a", "b", "c"], groups=[["a", "b", "c"]])
@@ -100,8 +98,8 @@ async def test_a_group_sends_one_acknowledgement_per_step_after_what_its_service
 async def test_one_acknowledgement_per_group_still_names_the_service_that_never_answered(router):
     async with ServiceHarness(router) as h:
         stop = asyncio.Event()
-        group = [Member(h.context("steady")), Member(h.context("mute", params={"mute_at": 2})),
-                 Member(h.context("other"))]
+        group = [h.service(Member, "steady"), h.service(Member, "mute", params={"mute_at": 2}),
+                 h.service(Member, "other")]
         task = await run_group(h, group, stop)
         try:
             clock = clock_of(h, 5, {0: ["steady", "mute", "other"]}, ack_timeout=0.1, max_resends=2,

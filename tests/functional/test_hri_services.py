@@ -67,7 +67,7 @@ def state(step, deficits, action=None):
 async def test_expression_manager_drives_actuators_by_priority_and_expires(router):
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
         cmds = await h.record(h.keys.actuator("*"), ActuatorCommand)
-        await h.start(ExpressionManager(h.context("expression", config=ROBOT)))
+        await h.start(h.service(ExpressionManager, "expression", config=ROBOT))
         h.publish(h.keys.expression(), Expression(name="ask_for_broccoli", source="eat", duration=3.0, t=0.0))
         h.publish(h.keys.expression(), Expression(name="blink", source="idle_motion", priority=1, t=1.0))  # dropped
         h.publish(h.keys.expression(), Expression(name="eat", source="eat", duration=2.0, t=1.0))
@@ -85,9 +85,9 @@ async def test_expression_manager_drives_actuators_by_priority_and_expires(route
 async def test_idle_motion_blinks_breathes_by_state_and_not_while_sleeping(router):
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
         exprs = await h.record(h.keys.expression(), Expression)
-        svc = IdleMotionManager(h.context("idle_motion", {"blink_period": 3.0, "blink_jitter": 0.0,
+        svc = h.service(IdleMotionManager, "idle_motion", {"blink_period": 3.0, "blink_jitter": 0.0,
                                                          "breathe_duration": 100.0, "sleep_action": "sleep"},
-                                          config=ROBOT, seed=7))
+                                          config=ROBOT, seed=7)
         await h.start(svc)
         calm = {"fatigue": 5.0, "hunger": 5.0, "thirst": 5.0, "boredom": 5.0}
         h.publish(h.keys.homeostasis_state(), state(0, calm))
@@ -118,7 +118,7 @@ async def test_user_profiles_published_on_start_and_on_a_user_change_only(router
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
         acks = await h.record(h.keys.clock_ack("users"), TickAck)
         profiles = await h.record(h.keys.user_profile(), UserProfile)
-        svc = UserProfiles(h.context("users", config={**ROBOT, "users": {"default_beta": 0.9}}))
+        svc = h.service(UserProfiles, "users", config={**ROBOT, "users": {"default_beta": 0.9}})
         await h.start(svc)
         await profiles.wait_for(1)
         readings = {1: CameraReading(user_present=True, user_id="ana"), 3: CameraReading(user_present=True, user_id="zoe"),
@@ -138,8 +138,8 @@ async def test_simulated_user_brings_broccoli_after_the_delay_and_takes_it_away(
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
         acks = await h.record(h.keys.clock_ack("simuser"), TickAck)
         rfid = await h.record(h.keys.mock("rfid"), RfidReading)
-        svc = SimulatedUser(h.context("simuser", {"scenario": "config/scenarios/cooperative.yaml"},
-                                      config=ROBOT, seed=11))
+        svc = h.service(SimulatedUser, "simuser", {"scenario": "config/scenarios/cooperative.yaml"},
+                                      config=ROBOT, seed=11)
         expected = math.ceil(svc.rng("world").uniform(2.0, 8.0))  # the service's first draw
         await h.start(svc)
         await tick(h, acks, 0, Phase.WORLD)
@@ -164,8 +164,8 @@ async def test_unfriendly_user_hits_mini_while_it_plays(router):
         acks = await h.record(h.keys.clock_ack("simuser"), TickAck)
         touch = await h.record(h.keys.mock("touch"), TouchReading)
         cam = await h.record(h.keys.mock("camera"), CameraReading)
-        svc = SimulatedUser(h.context("simuser", {"scenario": "config/scenarios/unfriendly.yaml"},
-                                      config=ROBOT, seed=3))
+        svc = h.service(SimulatedUser, "simuser", {"scenario": "config/scenarios/unfriendly.yaml"},
+                                      config=ROBOT, seed=3)
         await h.start(svc)
         await tick(h, acks, 0, Phase.WORLD)
         assert touch.messages == []

@@ -87,8 +87,8 @@ async def test_a_sensor_with_an_async_adapter_still_publishes_then_acknowledges(
     async with ServiceHarness(router) as h:
         readings = await h.record(h.keys.sensor("rfid"), RfidReading)
         acks = await h.record(h.keys.clock_ack("rfid"), TickAck)
-        rfid = SensorService(h.context("rfid", {"device": "rfid", "adapter": f"{__name__}:AsyncRfid"},
-                                       health_period=0.05))
+        rfid = h.service(SensorService, "rfid", {"device": "rfid", "adapter": f"{__name__}:AsyncRfid"},
+                                       health_period=0.05)
         await h.start(rfid)
         h.tick(Tick(step=0, phase=Phase.SENSE, t=0.0, dt=1.0, mode="sim"))
         await acks.wait_for(1)

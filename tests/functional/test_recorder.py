@@ -122,7 +122,7 @@ async def test_the_replay_service_publishes_a_steps_inputs_on_its_tick(router, t
         light = await h.record(h.keys.sensor("photosensor"), LightReading)
         stim = await h.record(h.keys.stimulus("*"), Stimulus)
         fb = await h.record(h.keys.feedback(), Feedback)
-        await h.start(ReplayInputs(h.context("replay_inputs", {"file": str(path)})))
+        await h.start(h.service(ReplayInputs, "replay_inputs", {"file": str(path)}))
         h.tick(Tick(step=0, phase=1, t=0.0, dt=1.0, mode="sim"))
         await light.wait_for(1)
         await sync(h.probe)

@@ -195,7 +195,7 @@ async def test_publishing_an_undeclared_key_is_warned_once(router):
     async with ServiceHarness(router) as h:
         heard = await h.record(h.keys.expression(), Expression)
         with capture_logs() as logs:
-            await h.start(Talker(h.context("talker")), Forgetful(h.context("forgetful")))
+            await h.start(h.service(Talker, "talker"), h.service(Forgetful, "forgetful"))
             for step in range(3):
                 h.tick(Tick(step=step, t=float(step), dt=1.0, mode="sim", phase=0))
             await heard.wait_for(6)

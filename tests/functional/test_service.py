@@ -27,7 +27,7 @@ class Failing(Service):
 async def test_listener_publishes_health_with_counters(router):
     async with ServiceHarness(router) as h:
         health = await h.record(h.keys.health("listener"), Health)
-        listener = Listener(h.context("listener", health_period=0.05))
+        listener = h.service(Listener, "listener", health_period=0.05)
         await h.start(listener)
         for i in range(3):
             h.publish(h.keys.expression(), Expression(name="hello", source="probe", params={"i": i}))
@@ -42,8 +42,8 @@ async def test_listener_publishes_health_with_counters(router):
 
 async def test_health_is_answered_on_query(router):
     async with ServiceHarness(router) as h:
-        await h.start(Listener(h.context("listener", health_period=10)),
-                      Talker(h.context("talker", health_period=10)))
+        await h.start(h.service(Listener, "listener", health_period=10),
+                      h.service(Talker, "talker", health_period=10))
         replies = await h.probe.query(h.keys.health("*"), Health, timeout=1.0)
         assert sorted(key for key, _ in replies) == ["mini/mini/health/listener", "mini/mini/health/talker"]
         assert {key.rsplit("/", 1)[1]: msg.service for key, msg in replies} == {
@@ -54,8 +54,8 @@ async def test_health_is_answered_on_query(router):
 async def test_talker_speaks_on_each_tick_and_listener_hears(router):
     async with ServiceHarness(router) as h:
         heard = await h.record(h.keys.expression(), Expression)
-        listener = Listener(h.context("listener"))
-        await h.start(listener, Talker(h.context("talker", params={"word": "hola"})))
+        listener = h.service(Listener, "listener")
+        await h.start(listener, h.service(Talker, "talker", params={"word": "hola"}))
         for step in range(3):
             h.tick(Tick(step=step, t=float(step), dt=1.0, mode="sim"))
         await heard.wait_for(3)
@@ -71,7 +71,7 @@ async def test_talker_speaks_on_each_tick_and_listener_hears(router):
 async def test_a_failing_handler_is_counted_and_the_service_goes_on(router):
     async with ServiceHarness(router) as h:
         health = await h.record(h.keys.health("failing"), Health)
-        svc = Failing(h.context("failing", health_period=0.05))
+        svc = h.service(Failing, "failing", health_period=0.05)
         await h.start(svc)
         for name in ("one", "boom", "two"):
             h.publish(h.keys.expression(), Expression(name=name, source="probe"))
@@ -82,7 +82,7 @@ async def test_a_failing_handler_is_counted_and_the_service_goes_on(router):
 
 async def test_liveliness_token_follows_the_service(router):
     async with ServiceHarness(router) as h:
-        talker = Talker(h.context("talker"))
+        talker = h.service(Talker, "talker")
         await h.start(talker)
         assert "talker" in h.alive
         assert await alive_keys(h.probe, ["mini/mini/alive/talker"]) == ["mini/mini/alive/talker"]

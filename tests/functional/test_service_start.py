@@ -9,14 +9,14 @@ import asyncio
 
 from minibus.bus import Policy
 from minibus.schemas import Expression, Tick, TickAck
-from minibus.service import Service, Sub
+from minibus.service import Phase, QoS, Service, Sub
 from minibus.testing import ServiceHarness, sync, wait_until
 
 
 class SlowStart(Service):
     """Takes 0.3 s to start; records, for each message, whether on_start had returned."""
 
-    stepped = True
+    phase = Phase.WORLD
     policy = Policy.FIFO
     maxsize: int | None = None
     handler_is_async = False
@@ -30,7 +30,7 @@ class SlowStart(Service):
 
     def subscriptions(self):
         handler = self.on_expression_async if self.handler_is_async else self.on_expression
-        return [Sub(self.keys.expression(), Expression, handler, self.policy, self.maxsize)]
+        return [Sub(self.keys.expression(), Expression, handler, QoS(self.policy, self.maxsize))]
 
     async def on_start(self):
         await sync(self.bus)  # the subscriptions have reached the router: nothing published now is lost
@@ -66,7 +66,7 @@ async def _wait(cond, what, timeout=3.0):
 async def test_messages_during_on_start_are_handled_after_it_in_order(router):
     async with ServiceHarness(router) as h:
         acks = await h.record(h.keys.clock_ack("slow"), TickAck)
-        service = SlowStart(h.context("slow"))
+        service = h.service(SlowStart, "slow")
         await _start_and_publish(h, service, tick=True)
         await _wait(lambda: len(service.heard) == 5 and service.ticks, "5 messages and a tick handled")
         # seen before: 5 of 5 handled during on_start (every flag False)
@@ -82,7 +82,7 @@ async def test_messages_during_on_start_are_handled_after_it_in_order(router):
 
 async def test_async_handlers_wait_for_on_start_too(router):
     async with ServiceHarness(router) as h:
-        service = SlowStart(h.context("slow"))
+        service = h.service(SlowStart, "slow")
         service.handler_is_async = True
         await _start_and_publish(h, service)
         await _wait(lambda: len(service.heard) == 5, "5 messages handled")
@@ -91,7 +91,7 @@ async def test_async_handlers_wait_for_on_start_too(router):
 
 async def test_what_waits_for_on_start_is_bounded_by_the_subscription_policy(router):
     async with ServiceHarness(router) as h:
-        fifo = SlowStart(h.context("fifo"))
+        fifo = h.service(SlowStart, "fifo")
         fifo.maxsize = 3
         await _start_and_publish(h, fifo)
         await _wait(lambda: len(fifo.heard) == 3, "the 3 held messages handled")
@@ -100,7 +100,7 @@ async def test_what_waits_for_on_start_is_bounded_by_the_subscription_policy(rou
         assert fifo.bus.stats.dropped == 2
         await h.stop(fifo)
 
-        latest = SlowStart(h.context("latest"))
+        latest = h.service(SlowStart, "latest")
         latest.policy = Policy.LATEST
         await _start_and_publish(h, latest)
         await _wait(lambda: latest.heard, "the held message handled")

@@ -67,7 +67,7 @@ async def test_merged_keeps_the_probe_arrival_order(router):
 
 async def test_a_service_that_fails_to_start_is_reported_and_released(router):
     async with ServiceHarness(router) as h:
-        broken = BrokenStart(h.context("broken"))
+        broken = h.service(BrokenStart, "broken")
         with pytest.raises(AssertionError, match="'broken' exited while starting: RuntimeError"):
             await h.start(broken, timeout=2.0)
         mailboxes = [t for t in asyncio.all_tasks() if t.get_name() == "bus-mailbox"]
@@ -79,13 +79,13 @@ async def test_a_service_that_does_not_stop_is_reported_not_hung(router):
     h = ServiceHarness(router, stop_timeout=0.2)
     with pytest.raises(AssertionError, match="'stuck' did not stop within 0.2s"):
         async with h:
-            await h.start(NeverStops(h.context("stuck")))
+            await h.start(h.service(NeverStops, "stuck"))
     assert h.probe is None
 
 
 async def test_a_private_router_is_closed_on_exit():
     async with ServiceHarness() as h:
-        await h.start(Service(h.context("plain")))
+        await h.start(h.service(Service, "plain"))
         router = h.router
         assert router.port is not None
     assert router._router is None and router._sessions == []

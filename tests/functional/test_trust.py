@@ -47,7 +47,7 @@ async def test_a_forged_far_future_motivation_does_not_stop_decisions(router):
     async with harness(router) as h:
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
         decisions = await h.record(h.keys.decision(), Decision)
-        arbiter = ArbiterService(h.context("arbiter", {"explore": False}, config=RAW))
+        arbiter = h.service(ArbiterService, "arbiter", {"explore": False}, config=RAW)
         await h.start(arbiter)
         h.tick(Tick(step=0, phase=int(Phase.VALUE), t=0.0, dt=1.0, mode="sim"))
         h.publish(h.keys.motivation(), Motivation(step=0, t=0, intensities={"eat": 3.0}, candidates=["eat"],
@@ -67,7 +67,7 @@ async def test_a_forged_far_future_tick_does_not_stop_the_dopamine_engine(router
     async with harness(router) as h:
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
         motiv = await h.record(h.keys.motivation(), Motivation)
-        svc = DopamineService(h.context("dopamine", config=RAW))
+        svc = h.service(DopamineService, "dopamine", config=RAW)
         await h.start(svc)
         h.publish(h.keys.homeostasis_state(), state(0))
         await tick(h, acks, 0, Phase.VALUE, "dopamine")
@@ -83,7 +83,7 @@ async def test_a_forged_far_future_tick_does_not_stop_the_dopamine_engine(router
 async def test_huge_rewards_are_rejected_and_the_checkpoint_stays_finite(router, tmp_path):
     async with harness(router) as h:
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
-        svc = DopamineService(h.context("dopamine", config=RAW, run={"state_dir": str(tmp_path)}))
+        svc = h.service(DopamineService, "dopamine", config=RAW, run={"state_dir": str(tmp_path)})
         await h.start(svc)
         present = {"lights_off": False, "broccoli": False, "water": False, "user": True}
         for step in range(6):
@@ -101,7 +101,7 @@ async def test_huge_rewards_are_rejected_and_the_checkpoint_stays_finite(router,
 async def test_a_feedback_flood_is_rate_limited_per_source(router):
     async with harness(router) as h:
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
-        svc = DopamineService(h.context("dopamine", config=RAW))
+        svc = h.service(DopamineService, "dopamine", config=RAW)
         await h.start(svc)
         h.publish(h.keys.homeostasis_state(), state(0))
         await tick(h, acks, 0, Phase.VALUE, "dopamine")
@@ -116,7 +116,7 @@ async def test_a_feedback_flood_is_rate_limited_per_source(router):
 
 async def test_an_oversized_payload_is_rejected_before_it_is_decoded(router):
     async with harness(router) as h:
-        svc = PerceptionService(h.context("perception", config=RAW))
+        svc = h.service(PerceptionService, "perception", config=RAW)
         await h.start(svc)
         valid = json.dumps({"name": "water", "present": True, "source": "test"})
         h.publish_raw(h.keys.stimulus("water"), valid[:-1] + " " * 200_000 + "}")  # valid JSON, 200 kB
@@ -136,7 +136,7 @@ async def test_stimulus_toggles_do_not_thrash_the_actions(router):
     async with harness(router) as h:
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
         commands = await h.record(h.keys.action_command("*"), ActionCommand)
-        arbiter = ArbiterService(h.context("arbiter", {"explore": False}, config=RAW))
+        arbiter = h.service(ArbiterService, "arbiter", {"explore": False}, config=RAW)
         await h.start(arbiter)
         h.tick(Tick(step=0, phase=int(Phase.VALUE), t=0.0, dt=1.0, mode="realtime"))
         on = dict(intensities={"eat": 3.0}, candidates=["eat"], deficits=D)

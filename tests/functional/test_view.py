@@ -27,7 +27,7 @@ def dopamine(step: int, action: str = "eat", level: float = 1.25) -> Dopamine:
 
 async def test_view_serves_json_schema_channels_and_forwards_bus_messages(router):
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
-        view = FoxgloveView(h.context("view", {"port": free_port()}))
+        view = h.service(FoxgloveView, "view", {"port": free_port()})
         await h.start(view)
         async with FoxgloveClient(f"ws://127.0.0.1:{view.port}") as fg:
             assert fg.subprotocol == SUBPROTOCOL
@@ -69,14 +69,14 @@ async def test_view_serves_json_schema_channels_and_forwards_bus_messages(router
 
 async def test_view_port_in_use_is_a_one_line_error(router):
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
-        first = FoxgloveView(h.context("view1", {"port": 0}))
+        first = h.service(FoxgloveView, "view1", {"port": 0})
         await h.start(first)
-        second = FoxgloveView(h.context("view2", {"port": first.port}))
+        second = h.service(FoxgloveView, "view2", {"port": first.port})
         with pytest.raises(AssertionError, match="cannot serve Foxglove on 127.0.0.1:.*in use"):
             await h.start(second)
 
 
 def test_view_params_reject_unknown_topics():
     with pytest.raises(ValidationError, match="unknown topic 'dopamin'"):
-        FoxgloveView.Params.model_validate({"topics": ["dopamin"]})
+        FoxgloveView.Config.model_validate({"topics": ["dopamin"]})
     assert set(DEFAULT_TOPICS) == {"dopamine", "motivation", "homeostasis", "decision", "expression", "health"}

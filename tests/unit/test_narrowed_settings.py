@@ -1,9 +1,8 @@
-"""Each service is given only its own typed, narrowed settings and the vocabulary (issue 8).
+"""Each service is given only its own typed config and the vocabulary, never the spec.
 
-Before: every service was handed the whole config (``ctx.config``) and the whole robot spec
-(``ctx.spec``) and took what it liked from them. Now a service class says what it takes
-(``Service.narrow``: a small frozen settings object of its own), and the supervisor's
-children, the in-process runner and ``ServiceContext.of`` hand it that alone.
+A service class says what it takes of the robot spec (``Config.from_spec``: a frozen
+pydantic model of its own), and the supervisor's children, the in-process runner and
+``ServiceContext.of`` hand it that alone.
 """
 
 from __future__ import annotations
@@ -15,14 +14,14 @@ import pkgutil
 from typing import Any
 
 import pytest
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 
 import services
 from minibus import spec as spec_module
 from minibus.clock import Clock
 from minibus.config import RuntimeConfig, default_config_path, read_yaml
 from minibus.errors import ConfigError
-from minibus.service import Service, ServiceContext
+from minibus.service import Service, ServiceConfig, ServiceContext
 from minibus.spec import RobotSpec
 
 ROBOT = read_yaml(default_config_path())
@@ -70,9 +69,9 @@ def instances(raw: dict) -> list[tuple[str, type[Service], dict[str, Any]]]:
 
 
 def _load(path: str) -> type[Service]:
-    from minibus.runner import load_class
+    from minibus.imports import load_class
 
-    return load_class(path)
+    return load_class(path, Service, "service class")
 
 
 def reachable(root: Any, depth: int = 8):
@@ -117,9 +116,9 @@ def test_every_shipped_service_class_declares_its_settings():
             "services.replay:ReplayInputs", "services.idle_motion.service:IdleMotionManager",
             "minibus.clock:Clock"} <= set(classes)
     for path, cls in classes.items():
-        assert dataclasses.is_dataclass(cls.Settings), path
-        assert cls.Settings.__dataclass_params__.frozen, path
-        assert "narrow" not in vars(cls) or cls.Settings is not Service.Settings, f"{path} narrows to nothing"
+        assert issubclass(cls.Config, ServiceConfig), path
+        assert cls.Config.model_config["frozen"], path
+        assert "from_spec" not in vars(cls.Config) or cls.Config is not ServiceConfig, f"{path} takes nothing"
 
 
 @pytest.mark.parametrize("raw", [ROBOT, five()], ids=["robot.yaml", "five processes"])
@@ -127,7 +126,7 @@ def test_each_service_builds_from_its_narrowed_settings_alone_and_keeps_no_spec(
     spec = RobotSpec.from_mapping(copy.deepcopy(raw))
     built = []
     for name, cls, params in instances(raw):
-        settings = cls.settings_of(spec, name, params)
+        settings = cls.configure(spec, name, params)
         built.append((name, cls, params, settings))
     assert len(built) >= 20
 
@@ -137,12 +136,11 @@ def test_each_service_builds_from_its_narrowed_settings_alone_and_keeps_no_spec(
     monkeypatch.setattr(spec_module, "spec_of", no_spec)
     monkeypatch.setattr(RobotSpec, "from_mapping", classmethod(no_spec))
     for name, cls, params, settings in built:
-        svc = cls(ServiceContext(name, params=copy.deepcopy(params), settings=settings,
-                                 vocabulary=spec.vocabulary, trust=spec.runtime.trust))
-        assert isinstance(svc.settings, cls.Settings) and svc.ctx.settings is settings, name
-        if dataclasses.fields(settings):
-            with pytest.raises(dataclasses.FrozenInstanceError):
-                setattr(settings, dataclasses.fields(settings)[0].name, None)
+        svc = cls(ServiceContext(name, settings=settings, vocabulary=spec.vocabulary, trust=spec.runtime.trust))
+        assert isinstance(svc.config, cls.Config) and svc.ctx.settings is settings and svc.config is settings, name
+        if type(settings).model_fields:
+            with pytest.raises(ValidationError, match="frozen"):
+                setattr(settings, next(iter(type(settings).model_fields)), None)
         for obj in reachable(svc):
             assert not isinstance(obj, (RobotSpec, RuntimeConfig)), f"{name} keeps the robot spec"
             assert not (isinstance(obj, dict) and {"processes", "services"} <= set(obj)), \
@@ -160,18 +158,18 @@ def test_the_five_processes_reach_each_service_through_its_own_settings():
     from services.simuser import SimulatedUser
     from services.users import UserProfiles
 
-    assert ActionService.settings_of(spec, "cuddle", {"action": "cuddle"}) == \
-        ActionService.Settings(action="cuddle", deficit="loneliness", stimulus="caress", effect=6.0)
-    assert HomeostasisService.settings_of(spec, "h", {}).deficit_names[-1] == "loneliness"
-    arb = ArbiterService.settings_of(spec, "a", {})
+    act = ActionService.configure(spec, "cuddle", {"action": "cuddle"})
+    assert (act.action, act.deficit, act.stimulus, act.effect) == ("cuddle", "loneliness", "caress", 6.0)
+    assert HomeostasisService.configure(spec, "h", {}).settings.deficit_names[-1] == "loneliness"
+    arb = ArbiterService.configure(spec, "a", {}).settings
     assert arb.actions[-1] == "cuddle" and arb.stimuli[-1] == "caress" and arb.deficits[-1] == "loneliness"
     assert arb.threshold == spec.model.homeostasis.activation_threshold and arb.arbiter == spec.model.arbiter
-    assert DopamineService.settings_of(spec, "d", {}).user_stimulus == "user"
-    assert UserProfiles.settings_of(spec, "u", {}).stimuli == tuple(sorted(spec.model.stimulus_names))
-    assert ExpressionManager.settings_of(spec, "e", {}).asks["caress"] == SOCIAL["ask"]
-    per = PerceptionService.settings_of(spec, "p", {})
+    assert DopamineService.configure(spec, "d", {}).user_stimulus == "user"
+    assert UserProfiles.configure(spec, "u", {}).stimuli == tuple(sorted(spec.model.stimulus_names))
+    assert ExpressionManager.configure(spec, "e", {}).asks["caress"] == SOCIAL["ask"]
+    per = PerceptionService.configure(spec, "p", {})
     assert [p.stimulus for p in per.perceived][-1] == "caress" and per.perceives("touch")
-    sim = SimulatedUser.settings_of(spec, "s", {})
+    sim = SimulatedUser.configure(spec, "s", {})
     assert sim.actions["caress"] == "cuddle" and sim.senses["caress"].device == "touch"
 
 
@@ -181,11 +179,11 @@ def test_what_cannot_be_narrowed_is_one_line_naming_the_service():
 
     spec = RobotSpec.from_mapping(copy.deepcopy(ROBOT))
     with pytest.raises(ConfigError, match=r"^service 'dance': unknown action 'dance'; known: sleep, eat"):
-        ActionService.settings_of(spec, "dance", {"action": "dance"})
+        ActionService.configure(spec, "dance", {"action": "dance"})
     with pytest.raises(ConfigError, match=r"^service 'arm': unknown actuator kind 'arm'"):
-        ActuatorService.settings_of(spec, "arm", {"kind": "arm", "adapter": "x:Y"})
+        ActuatorService.configure(spec, "arm", {"kind": "arm", "adapter": "x:Y"})
     with pytest.raises(ConfigError, match=r"^service 'h': invalid params"):
-        Clock.settings_of(spec, "h", {"steps": 0})
+        Clock.configure(spec, "h", {"steps": 0})
 
 
 def test_the_runners_hand_each_service_its_settings_only():
@@ -199,11 +197,11 @@ def test_the_runners_hand_each_service_its_settings_only():
     robot = run.robots[0]
     assert "cuddle" in {s.name for s in robot.services}
     for svc in [*robot.services, robot.clock]:
-        assert isinstance(svc.ctx.settings, type(svc).Settings), svc.name
+        assert isinstance(svc.ctx.settings, type(svc).Config), svc.name
         assert not any(isinstance(o, RobotSpec) for o in reachable(svc)), svc.name
     child = build_service({"name": "cuddle", "cls": "services.actions:ActionService", "robot_id": "mini",
                            "params": {"action": "cuddle"}, "bus": {}, "config": raw})
-    assert child.settings.deficit == "loneliness" and child.deficit == "loneliness"
+    assert child.config.deficit == "loneliness" and child.deficit == "loneliness"
     assert not any(isinstance(o, RobotSpec) for o in reachable(child))
 
 
@@ -212,12 +210,12 @@ def test_which_action_is_sleep_is_config_checked_against_the_processes():
     from services.idle_motion import IdleMotionManager
 
     spec = RobotSpec.from_mapping(copy.deepcopy(ROBOT))
-    assert IdleMotionManager.settings_of(spec, "idle", {}).sleep_action is None  # no name in code
+    assert IdleMotionManager.configure(spec, "idle", {}).sleep_action is None  # no name in code
     shipped = next(s for s in spec.runtime.services if s.name == "idle_motion")
-    assert IdleMotionManager.settings_of(spec, "idle_motion", shipped.params).sleep_action == "sleep"
+    assert IdleMotionManager.configure(spec, "idle_motion", shipped.params).sleep_action == "sleep"
     with pytest.raises(ConfigError, match=r"^service 'idle': sleep_action 'nap' is not an action of the "
                                           r"processes \(sleep, eat, drink, play\)$"):
-        IdleMotionManager.settings_of(spec, "idle", {"sleep_action": "nap"})
+        IdleMotionManager.configure(spec, "idle", {"sleep_action": "nap"})
     svc = IdleMotionManager(ServiceContext.of(IdleMotionManager, spec, "idle"))
     svc.state = type("State", (), {"action": "sleep"})()
     assert not svc.sleeping  # with no sleep_action, Mini never sleeps

@@ -136,7 +136,7 @@ def test_one_dt_and_max_resends_from_yaml_reach_the_clock():
     assert spec.runtime.clock.dt == 0.5 and spec.runtime.clock.max_resends == 3  # dt: the model's
     run = InProcess(spec.runtime, raw, spec.vocabulary, sim=True, steps=1)
     clock = run.robots[0].clock
-    assert clock.params.dt == 0.5 and clock.params.max_resends == 3
+    assert clock.config.dt == 0.5 and clock.config.max_resends == 3
 
 
 def test_perception_perceives_a_gesture_stimulus_for_its_hold_time():
