@@ -40,13 +40,13 @@ from minibus import loop as event_loop
 from minibus.bus import Bus, open_session
 from minibus.clock import Clock
 from minibus.localbus import LocalHub
-from minibus.config import RuntimeConfig, default_config_path, parse_runtime, read_yaml, vocabulary_of
+from minibus.config import RuntimeConfig, default_config_path, read_yaml
 from minibus.errors import UserError
 from minibus.log import configure, get_logger
 from minibus.imports import load_class
 from minibus.schemas import Vocabulary
 from minibus.service import RunOptions, Service, ServiceContext
-from minibus.spec import spec_of
+from minibus.spec import RobotSpec
 from minibus.summary import SummaryCollector
 
 
@@ -63,11 +63,9 @@ def robot_seed(seed: int, index: int, robots: int) -> int:
     return int(np.random.SeedSequence(seed, spawn_key=(index,)).generate_state(1, dtype=np.uint32)[0])
 
 
-def stimulus_actions(raw: dict) -> dict[str, str]:
+def stimulus_actions(spec: RobotSpec) -> dict[str, str]:
     """stimulus -> action of the robot spec's processes (empty without processes)."""
-    from minibus.spec import spec_of
-
-    model = spec_of(raw).model
+    model = spec.model
     return dict(zip(model.stimulus_names, model.action_names)) if model is not None else {}
 
 
@@ -92,11 +90,14 @@ class InProcess:
     clock, collects the summaries and stops everything in reverse, session last.
     """
 
-    def __init__(self, config: RuntimeConfig, raw: dict[str, Any], vocabulary: Vocabulary, *,
+    def __init__(self, spec: RobotSpec, *,
                  sim: bool = True, steps: int | None = None, period: float | None = None, seed: int = 0,
                  robots: int = 1, run: dict[str, Any] | None = None, summary_window: int | None = None,
                  on_started: Callable[["InProcess"], Any] | None = None) -> None:
-        self.config, self.raw, self.vocabulary = config, raw, vocabulary
+        self.spec = spec  #: the validated robot (its runtime as this run changed it)
+        self.config: RuntimeConfig = spec.runtime
+        self.vocabulary: Vocabulary = spec.vocabulary
+        config, vocabulary = self.config, self.vocabulary
         self.sim, self.steps, self.period, self.seed = sim, steps, period, seed
         self.summary_window = summary_window
         self.on_started = on_started
@@ -110,7 +111,7 @@ class InProcess:
         self._stop = asyncio.Event()
         options = run or {}
         self.robots: list[RobotRun] = []
-        robot = spec_of(raw)  # validated once; each service is given its own part of it
+        robot = spec  # validated once; each service is given its own config of it
         ids = robot_ids(config.robot_id, robots)
         for index, rid in enumerate(ids):
             rseed = robot_seed(seed, index, robots)
@@ -170,7 +171,7 @@ class InProcess:
                 bus = self._new_bus(robot.robot_id, self.log.bind(robot_id=robot.robot_id))
                 await bus.start()
                 robot.buses.append(bus)
-                robot.collector = SummaryCollector(bus, stimulus_actions(self.raw), window=self.summary_window)
+                robot.collector = SummaryCollector(bus, stimulus_actions(self.spec), window=self.summary_window)
                 robot.collector.start()
                 for service in robot.services:
                     await service.start(self._bus(robot, service))
@@ -292,7 +293,8 @@ def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = No
         raw = read_yaml(Path(config) if config is not None else default_config_path())
     if overrides is not None:
         overrides(raw)
-    runtime = parse_runtime(raw)
+    spec = RobotSpec.from_mapping(raw)
+    runtime = spec.runtime.model_copy(deep=True)
     if runtime.bus.mode == "embedded":
         if endpoint is None:
             from minibus.testing import free_port
@@ -303,7 +305,7 @@ def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = No
     temp = state_dir is None
     state = Path(tempfile.mkdtemp(prefix="minibus-state-")) if temp else Path(state_dir)
     try:
-        run = InProcess(runtime, raw, vocabulary_of(raw), sim=True, steps=steps, seed=seed, robots=robots,
+        run = InProcess(spec.with_runtime(runtime), sim=True, steps=steps, seed=seed, robots=robots,
                         run={"state_dir": str(state.resolve()), "temporary_state": temp,
                              "model": str(Path(model).resolve()) if model else None})
         code = event_loop.run(run.run())

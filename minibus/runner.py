@@ -32,11 +32,9 @@ EXIT_LOST = 3  #: the services stopped, but one could not keep its work (e.g. a 
 
 
 def build_service(spec: dict[str, Any]) -> Service:
-    """The service a child's spec names, given only its class's config (built from the
-    robot spec, validated once per process: the services of one group share it)."""
-    from minibus.spec import spec_of
-
-    robot = spec_of(spec.get("config", {}))
+    """The service a child's spec names, given only its class's config, built from the
+    robot spec the supervisor sends (``spec``: the services of one group share it)."""
+    robot = spec["spec"]
     cls = imports.load_class(spec["cls"], Service, "service class")
     ctx = ServiceContext(
         name=spec["name"], robot_id=spec["robot_id"], settings=cls.configure(robot, spec["name"], spec.get("params", {})),

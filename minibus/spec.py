@@ -152,6 +152,11 @@ class RobotSpec(BaseModel):
         raw = apply_overrides(load_yaml(path), overrides) if overrides else load_yaml(path)
         return cls.from_mapping(raw, str(path))
 
+    def with_runtime(self, runtime: RuntimeConfig) -> "RobotSpec":
+        """This spec with ``runtime`` in place of its own (a run's changes: endpoint,
+        security, ...); the model and the bindings are shared."""
+        return self.model_copy(update={"runtime": runtime})
+
     # -- what services read ----------------------------------------------------------------
     @cached_property
     def registry(self) -> DeviceRegistry:

@@ -60,7 +60,7 @@ from minibus.runner import EXIT_CONFIG, EXIT_LOST, child_main
 from minibus.schemas import GroupState, Health, SupervisorStatus, Vocabulary
 from minibus.security import SUPERVISOR
 from minibus.service import Phase, Service, ServiceContext
-from minibus.spec import spec_of
+from minibus.spec import RobotSpec
 from minibus.trust import check
 
 _SPAWN = mp.get_context("spawn")
@@ -86,7 +86,7 @@ class Child:
 class Supervisor:
     """Starts, watches and stops the services of one robot config."""
 
-    def __init__(self, config: RuntimeConfig, raw: dict[str, Any], vocabulary: Vocabulary, *,
+    def __init__(self, spec: RobotSpec, *,
                  sim: bool = False, steps: int | None = None, period: float | None = None,
                  log_level: str | None = None, seed: int = 0, run: dict[str, Any] | None = None,
                  on_started: Callable[["Supervisor"], Awaitable[None]] | None = None,
@@ -97,7 +97,10 @@ class Supervisor:
         A robot split in parts runs one supervisor per part, one of them with the clock.
         ``before_clock`` runs once the children are started, before the clock (a recorder
         that must hear the first tick)."""
-        self.config, self.raw, self.vocabulary = config, raw, vocabulary
+        self.spec = spec  #: the validated robot: what every child is built from
+        self.config: RuntimeConfig = spec.runtime
+        self.vocabulary: Vocabulary = spec.vocabulary
+        config = self.config
         self.sim, self.steps, self.period, self.log_level = sim, steps, period, log_level
         self.on_started, self.on_finished = on_started, on_finished
         self.before_clock = before_clock  # e.g. a recorder that must hear the first tick
@@ -137,7 +140,7 @@ class Supervisor:
             "robot_id": self.config.robot_id, "bus": self.config.bus.model_dump(),
             "vocabulary": {"stimuli": sorted(v.stimuli), "actions": sorted(v.actions),
                            "processes": sorted(v.processes)},
-            "config": self.raw, "restarts": child.restarts, "phase": self.phases[spec.name],
+            "spec": self.spec, "restarts": child.restarts, "phase": self.phases[spec.name],
             "stepped": self.stepped[spec.name],
             "seed": self.seed, "run": self.run_options, "health_period": self.config.supervisor.health_period,
             "log_level": self.log_level,
@@ -341,7 +344,7 @@ class Supervisor:
                   "groups": [] if self.config.bus.security is not None else
                   [[s.name for s in child.specs] for child in self.all_children if len(child.specs) > 1]}
         ctx = ServiceContext(name="clock", robot_id=self.config.robot_id,
-                             settings=Clock.configure(spec_of(self.raw), "clock", params),
+                             settings=Clock.configure(self.spec, "clock", params),
                              bus=self.config.bus, vocabulary=self.vocabulary, trust=self.config.trust,
                              health_period=self.config.supervisor.health_period)
         self.clock = Clock(ctx)

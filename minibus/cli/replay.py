@@ -149,7 +149,9 @@ def _run(raw: dict, steps: int, seed: int, model: Path | None, state: Path, out:
     state.mkdir(parents=True, exist_ok=True)
     recorder = RecorderProcess(str(out), config, raw, sim=True, steps=steps, seed=seed, model=model)
     recorder.spec.update(progress=False, quiet=True)
-    sup = Supervisor(config, raw, vocabulary, sim=True, steps=steps, log_level="warning", seed=seed,
+    from minibus.spec import spec_of
+
+    sup = Supervisor(spec_of(raw).with_runtime(config), sim=True, steps=steps, log_level="warning", seed=seed,
                      run={"state_dir": str(state), "model": str(model) if model else None},
                      before_clock=recorder.start)
     try:

@@ -73,8 +73,9 @@ def register(sub) -> None:
 
 def stimulus_actions(raw: dict) -> dict[str, str]:
     from minibus.inprocess import stimulus_actions as of
+    from minibus.spec import spec_of
 
-    return of(raw)
+    return of(spec_of(raw))
 
 
 def deficit_actions(raw: dict) -> dict[str, str]:
@@ -292,7 +293,9 @@ def run(args) -> int:
         recording = RecorderProcess(args.record, config, raw, sim=args.sim, steps=args.steps, seed=args.seed,
                                 model=_start_model(args, raw, state))
 
-    sup = Supervisor(config, raw, vocabulary, sim=args.sim, steps=args.steps, period=args.tick,
+    from minibus.spec import spec_of
+
+    sup = Supervisor(spec_of(raw).with_runtime(config), sim=args.sim, steps=args.steps, period=args.tick,
                      log_level=args.log_level or ("warning" if args.sim else None), seed=args.seed,
                      run=run_options, on_started=started, on_finished=finished, groups=groups,
                      clock=run_clock, before_clock=recording.start if recording else None)
@@ -329,7 +332,9 @@ def _run_in_process(args, config, raw, vocabulary, run_options, hint: str = "") 
         who = f"robot {config.robot_id!r}" if n == 1 else f"{n} robots ({run.robots[0].robot_id} ... {run.robots[-1].robot_id})"
         print(f"minibus: {who} up in one process, {where} ({mode}{hint})", file=sys.stderr, flush=True)
 
-    run = InProcess(config, raw, vocabulary, sim=args.sim, steps=args.steps, period=args.tick, seed=args.seed,
+    from minibus.spec import spec_of
+
+    run = InProcess(spec_of(raw).with_runtime(config), sim=args.sim, steps=args.steps, period=args.tick, seed=args.seed,
                     robots=args.robots or 1, run=run_options, summary_window=args.steps or LIVE_WINDOW,
                     on_started=started)
     code = event_loop.run(run.run())

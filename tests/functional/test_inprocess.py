@@ -13,6 +13,7 @@ from minibus.bus import Bus, BusSettings, open_session
 from minibus.config import REPO_ROOT, parse_runtime, read_yaml, vocabulary_of
 from minibus.inprocess import InProcess, robot_ids, robot_seed, simulate
 from minibus.schemas import Decision, Tick
+from minibus.spec import RobotSpec
 from minibus.testing import TEST_ZENOH, Recorder, free_port
 
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
@@ -57,7 +58,7 @@ async def test_in_process_robot_is_observable_from_outside():
     port = free_port()
     raw = {**ROBOT, "bus": {"mode": "embedded", "endpoint": f"tcp/127.0.0.1:{port}", "zenoh": TEST_ZENOH}}
     runtime = parse_runtime(raw)
-    run = InProcess(runtime, raw, vocabulary_of(raw), sim=True, steps=400, seed=1, robots=2,
+    run = InProcess(RobotSpec.from_mapping(raw).with_runtime(runtime), sim=True, steps=400, seed=1, robots=2,
                     run={"state_dir": None, "model": None})
     task = asyncio.create_task(run.run())
     session = None
@@ -86,4 +87,4 @@ async def test_in_process_robot_is_observable_from_outside():
 def test_a_bad_service_class_fails_before_anything_opens():
     raw = {**ROBOT, "services": [{"name": "x", "class": "services.nope:Nothing"}]}
     with pytest.raises(Exception, match="nope"):
-        InProcess(parse_runtime(raw), raw, vocabulary_of(raw), steps=1)
+        InProcess(RobotSpec.from_mapping(raw), steps=1)

@@ -13,6 +13,7 @@ from minibus.cli.list import survey_all
 from minibus.config import parse_runtime, vocabulary_of
 from minibus.supervisor import Supervisor
 from minibus.testing import free_port, wait_until
+from minibus.spec import RobotSpec
 
 
 def demo(port: int) -> dict:
@@ -60,7 +61,7 @@ async def test_clock_on_the_router_session_supervisor_hears_health_serves_list_a
         finally:
             sup.request_stop()
 
-    sup = Supervisor(config, raw, vocabulary, period=0.2, on_started=started)
+    sup = Supervisor(RobotSpec.from_mapping(raw).with_runtime(config), period=0.2, on_started=started)
     code = await sup.run()
     assert code == 0, sup.error
     assert seen["on_router"] and seen["own_bus"]

@@ -193,14 +193,14 @@ def test_the_runners_hand_each_service_its_settings_only():
     from minibus.runner import build_service
 
     raw = five()
-    run = InProcess(parse_runtime(raw), raw, vocabulary_of(raw), steps=3)
+    run = InProcess(RobotSpec.from_mapping(raw), steps=3)
     robot = run.robots[0]
     assert "cuddle" in {s.name for s in robot.services}
     for svc in [*robot.services, robot.clock]:
         assert isinstance(svc.ctx.settings, type(svc).Config), svc.name
         assert not any(isinstance(o, RobotSpec) for o in reachable(svc)), svc.name
     child = build_service({"name": "cuddle", "cls": "services.actions:ActionService", "robot_id": "mini",
-                           "params": {"action": "cuddle"}, "bus": {}, "config": raw})
+                           "params": {"action": "cuddle"}, "bus": {}, "spec": RobotSpec.from_mapping(raw)})
     assert child.config.deficit == "loneliness" and child.deficit == "loneliness"
     assert not any(isinstance(o, RobotSpec) for o in reachable(child))
 

@@ -134,7 +134,7 @@ def test_one_dt_and_max_resends_from_yaml_reach_the_clock():
     raw["dopamine"] = {**raw["dopamine"], "dt": 0.5}
     spec = RobotSpec.from_mapping(raw)
     assert spec.runtime.clock.dt == 0.5 and spec.runtime.clock.max_resends == 3  # dt: the model's
-    run = InProcess(spec.runtime, raw, spec.vocabulary, sim=True, steps=1)
+    run = InProcess(spec, sim=True, steps=1)
     clock = run.robots[0].clock
     assert clock.config.dt == 0.5 and clock.config.max_resends == 3
 
