@@ -8,8 +8,10 @@ kinds it adds (``devices``, :mod:`minibus.devices`). :meth:`RobotSpec.from_mappi
 validates the sections and then every cross-reference between them:
 
 * each process says how its stimulus is perceived (``sensor: {device: <kind>, ...}``),
-  the kind is known and, when the config lists services, a sensor service reads it;
-* each sensor and actuator service names a known kind, each action service an action;
+  the kind is known and, when the config lists services, a service reads it (its
+  ``Config.reads``);
+* each service's class loads and its ``Config.from_spec`` accepts its params on this
+  spec (a sensor or actuator its kind, an action service its action, files it names);
 * ``clock.dt`` (when given), ``homeostasis.dt`` and ``dopamine.dt`` agree.
 
 The first problem found is a :class:`~minibus.errors.ConfigError` of one line,
