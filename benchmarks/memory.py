@@ -37,7 +37,7 @@ sys.path.insert(0, str(REPO))
 
 import zenoh  # noqa: E402
 
-from minibus.keys import Keys  # noqa: E402
+from minibus.bus.keys import Keys  # noqa: E402
 
 DAY = 86_400
 

@@ -5,11 +5,11 @@ an optional ``phase`` of the step, its subscriptions (``Sub`` with a ``QoS`` pre
 publications (``Pub``), and handlers; it calls ``self.publish``, reads ``self.config``,
 ``self.clock``, ``self.log`` and ``self.rng``; ``on_start``/``on_stop`` open and release
 what it holds. Which process runs it, whether its acknowledgements go out alone or with a
-group's, and on which session, is the runner's business (:mod:`minibus.runner`).
+group's, and on which session, is the runner's business (:mod:`minibus.run.runner`).
 
 Inputs: a :class:`ServiceContext` (built by a runner, :meth:`Service.configure` making its
 settings) and, at :meth:`Service.start`, a started bus. Outputs: what it publishes, a
-``health/<name>`` heartbeat and queryable, ``topics/<name>`` (:mod:`minibus.graph`), and
+``health/<name>`` heartbeat and queryable, ``topics/<name>`` (:mod:`minibus.observe.graph`), and
 a clock acknowledgement per step when it has a phase. Failures: invalid params or a spec
 the service cannot serve are a one-line ConfigError at configure time; a failing handler
 or step is counted and logged, never fatal; untrusted input is rejected at the edge.
@@ -31,10 +31,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from minibus.bus import Bus, BusSettings, Policy
 from minibus.errors import ConfigError, format_validation_error
-from minibus.keys import Keys
+from minibus.bus.keys import Keys
 from minibus.log import get_logger
-from minibus.schemas import Health, Message, ServiceTopics, Tick, TickAck, Vocabulary
-from minibus.trust import RateLimiter, TrustSettings, guard
+from minibus.bus.schemas import Health, Message, ServiceTopics, Tick, TickAck, Vocabulary
+from minibus.bus.trust import RateLimiter, TrustSettings, guard
 
 
 class Phase(IntEnum):
@@ -76,7 +76,7 @@ class ServiceConfig(BaseModel):
     @classmethod
     def from_spec(cls: type[C], spec: Any, params: dict[str, Any]) -> C:
         """The config of a service with ``params`` on the validated robot ``spec``
-        (:class:`~minibus.spec.RobotSpec`; ``None`` for a tool run without one).
+        (:class:`~minibus.config.spec.RobotSpec`; ``None`` for a tool run without one).
 
         When is this called? Once, when the robot config is loaded (every problem is
         found before any process starts) and again where the service is built.
@@ -439,7 +439,7 @@ class Service:
 
     def topics_report(self) -> ServiceTopics:
         """What this service subscribes to and publishes (``topics/<name>``, for ``minibus graph``)."""
-        from minibus.graph import describe
+        from minibus.observe.graph import describe
 
         return describe(self)
 

@@ -4,7 +4,7 @@ The robot of the recording's own config (its ``config.json`` attachment, checked
 against its hash) runs lock-stepped (``--sim``) for the recorded number of steps, with
 the recorded seed and the model it started from (its ``model.npz`` attachment, or
 ``--model`` with the same content hash), on an embedded router on a free loopback port;
-the recording's inputs come in step by step (:mod:`minibus.replay`). ``--verify``
+the recording's inputs come in step by step (:mod:`minibus.record.replay`). ``--verify``
 compares every decision, dopamine and homeostasis message with the recording: exit 0
 when all are identical, else the first step and key that differ and exit 1.
 """
@@ -16,13 +16,14 @@ import sys
 import tempfile
 from pathlib import Path
 
-from minibus import loop as event_loop
-from minibus.config import parse_runtime, read_yaml, vocabulary_of
+from minibus.run import loop as event_loop
+from minibus.config.spec import parse_runtime, vocabulary_of
+from minibus.config.runtime import read_yaml
 from minibus.errors import UserError
 from minibus.log import configure
-from minibus.recording import config_bytes, open_recording, sha256
-from minibus.replay import Outputs, compare, is_compared, replay_config
-from minibus.schemas import SCHEMA_VERSION
+from minibus.record.recording import config_bytes, open_recording, sha256
+from minibus.record.replay import Outputs, compare, is_compared, replay_config
+from minibus.bus.schemas import SCHEMA_VERSION
 
 
 def register(sub) -> None:
@@ -140,8 +141,8 @@ def run(args) -> int:
 
 
 def _run(raw: dict, steps: int, seed: int, model: Path | None, state: Path, out: Path) -> int:
-    from minibus.recorder import RecorderProcess
-    from minibus.supervisor import Supervisor
+    from minibus.record.recorder import RecorderProcess
+    from minibus.run.supervisor import Supervisor
 
     config = parse_runtime(raw, "the recording's config")
     vocabulary = vocabulary_of(raw)
@@ -149,7 +150,7 @@ def _run(raw: dict, steps: int, seed: int, model: Path | None, state: Path, out:
     state.mkdir(parents=True, exist_ok=True)
     recorder = RecorderProcess(str(out), config, raw, sim=True, steps=steps, seed=seed, model=model)
     recorder.spec.update(progress=False, quiet=True)
-    from minibus.spec import spec_of
+    from minibus.config.spec import spec_of
 
     sup = Supervisor(spec_of(raw).with_runtime(config), sim=True, steps=steps, log_level="warning", seed=seed,
                      run={"state_dir": str(state), "model": str(model) if model else None},

@@ -9,12 +9,12 @@ from pydantic import Field
 
 from hardware_adapters.base import ActuatorAdapter, call, load_adapter
 from minibus.errors import ConfigError
-from minibus.schemas import ActuatorCommand
+from minibus.bus.schemas import ActuatorCommand
 from minibus.service import QoS, Service, ServiceConfig, Sub
 
 
 class ActuatorConfig(ServiceConfig):
-    kind: str = Field(description="the actuator kind (minibus.devices.ACTUATOR_KINDS), checked to be known")
+    kind: str = Field(description="the actuator kind (minibus.config.devices.ACTUATOR_KINDS), checked to be known")
     adapter: str = Field(description="package.module:Class of an ActuatorAdapter, e.g. hardware_adapters.mock.actuators:MockLeds")
     adapter_params: dict[str, Any] = Field(default_factory=dict)
 

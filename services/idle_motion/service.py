@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from minibus.schemas import Decision, Expression, HomeostasisState, Tick
+from minibus.bus.schemas import Decision, Expression, HomeostasisState, Tick
 from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub
 
-from .policy import IdleMotion, IdleMotionSettings
+from .logic import IdleMotion, IdleMotionSettings
 
 
 class IdleMotionConfig(IdleMotionSettings, ServiceConfig):

@@ -5,11 +5,11 @@ from __future__ import annotations
 from pydantic import Field
 
 from minibus.errors import ConfigError
-from minibus.paths import resolve  # config/users of the working directory, else of the source tree
-from minibus.schemas import CameraReading, Tick, UserProfile
+from minibus.config.paths import resolve  # config/users of the working directory, else of the source tree
+from minibus.bus.schemas import CameraReading, Tick, UserProfile
 from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, derived
 
-from .profiles import ProfileBook, load_profiles
+from .logic import ProfileBook, load_profiles
 
 
 class ProfilesConfig(ServiceConfig):

@@ -16,9 +16,9 @@ import time
 
 import zenoh
 
-from minibus import stream as stream_mod
+from minibus.bus import stream as stream_mod
 from minibus.bus import Policy
-from minibus.schemas import Stimulus, Vocabulary
+from minibus.bus.schemas import Stimulus, Vocabulary
 from minibus.testing import sync, wait_until
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli"}))

@@ -10,8 +10,8 @@ import asyncio
 
 from structlog.testing import capture_logs
 
-from minibus.clock import Clock
-from minibus.schemas import Perception, Tick, TickAck
+from minibus.run.clock import Clock
+from minibus.bus.schemas import Perception, Tick, TickAck
 from minibus.service import Phase, QoS, Service, ServiceConfig, Sub
 from minibus.testing import ServiceHarness, merged
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 import re
 import types
 
-from minibus.paths import REPO_ROOT
-from minibus.schemas import Decision, Expression, Tick
+from minibus.config.paths import REPO_ROOT
+from minibus.bus.schemas import Decision, Expression, Tick
 from minibus.service import Phase
 from minibus.testing import ServiceHarness, service
 

@@ -36,9 +36,9 @@ from typing import Callable, Literal
 
 from pydantic import Field
 
-from minibus import waiting
-from minibus.config import ClockSettings
-from minibus.schemas import Tick, TickAck
+from minibus.bus import waiting
+from minibus.config.runtime import ClockSettings
+from minibus.bus.schemas import Tick, TickAck
 from minibus.service import Pub, QoS, Service, ServiceConfig, Sub
 
 
@@ -292,4 +292,4 @@ class Clock(Service):
 
     @staticmethod
     async def _wait(cond, event: asyncio.Event, timeout: float) -> bool:
-        return await waiting.until(cond, timeout, event)  # cancellation-safe (see minibus.waiting)
+        return await waiting.until(cond, timeout, event)  # cancellation-safe (see minibus.bus.waiting)

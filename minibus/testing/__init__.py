@@ -29,12 +29,12 @@ from typing import Any, Callable, Generic, TypeVar
 
 import zenoh
 
-from minibus import waiting
+from minibus.bus import waiting
 from minibus.bus import Bus, BusSettings, open_session
 from minibus.errors import UserError
-from minibus.keys import Keys
-from minibus.runner import serve
-from minibus.schemas import Message, Vocabulary
+from minibus.bus.keys import Keys
+from minibus.run.runner import serve
+from minibus.bus.schemas import Message, Vocabulary
 from minibus.service import RunOptions, Service, ServiceContext
 
 M = TypeVar("M", bound=Message)
@@ -58,7 +58,7 @@ def context(service: type[Service], name: str, params: dict[str, Any] | None = N
     """A :class:`ServiceContext` for a ``service`` class: its config built from ``params``
     on the spec of ``config`` (a robot config mapping; default: an empty one), that
     spec's vocabulary and trust bounds; ``run`` may be a mapping (``kw``: the others)."""
-    from minibus.spec import spec_of
+    from minibus.config.spec import spec_of
 
     if isinstance(kw.get("run"), dict):
         kw["run"] = RunOptions.of(kw["run"])
@@ -261,7 +261,7 @@ async def wait_until(cond: Callable[[], Any], timeout: float, what: str, *, even
     """Wait in the loop until ``cond()`` is true and return its value; after ``timeout``
     seconds fail with an ``AssertionError`` that says ``what`` was waited for and, with
     ``seen``, what there was instead. ``event``: wake when it is set (see
-    :func:`minibus.waiting.until`); ``cond`` may be a coroutine function."""
+    :func:`minibus.bus.waiting.until`); ``cond`` may be a coroutine function."""
     value = await waiting.until(cond, timeout, event, interval=interval)
     if not value:
         raise _timed_out(timeout, what, seen)
@@ -289,7 +289,7 @@ class ServiceHarness:
     ``robot_id``, vocabulary ``vocabulary``) and watches liveliness tokens. Then:
 
     - ``await h.record(key, Model)`` -> a started :class:`Recorder` on the probe;
-    - ``await h.start(*services)`` runs each with :func:`minibus.runner.serve` on a new
+    - ``await h.start(*services)`` runs each with :func:`minibus.run.runner.serve` on a new
       session and returns once every ``alive/<name>`` token is visible;
     - ``h.publish(key, msg)`` / ``h.publish_raw(key, payload)`` script inputs;
     - ``await h.stop(service)`` stops one service early (e.g. to see its token go).

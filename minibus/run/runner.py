@@ -8,7 +8,7 @@ restart (nor does any other user error, such as a missing device or a bad model 
 the child also asks Linux to SIGTERM it if the supervisor dies, so no orphan is
 left behind. How a service is run (alone, in a group sharing a session and one
 acknowledgement per phase, or in one process with all the others) is decided here and
-in :mod:`minibus.inprocess`, never by the service.
+in :mod:`minibus.run.inprocess`, never by the service.
 """
 
 from __future__ import annotations
@@ -20,11 +20,12 @@ import signal
 import sys
 from typing import Any
 
-from minibus import imports, loop as event_loop
+from minibus.config import imports
+from minibus.run import loop as event_loop
 from minibus.bus import Bus, BusSettings, Sender, open_session
 from minibus.errors import ConfigError, UserError
 from minibus.log import configure, get_logger
-from minibus.schemas import Vocabulary
+from minibus.bus.schemas import Vocabulary
 from minibus.service import RunOptions, Service, ServiceContext
 
 EXIT_CONFIG = 2

@@ -8,7 +8,7 @@ dies ``after`` seconds after it starts (the supervisor's restart policy under te
 
 from __future__ import annotations
 
-from minibus.schemas import Expression, Tick
+from minibus.bus.schemas import Expression, Tick
 from minibus.service import Phase, Pub, Service, ServiceConfig, Sub
 
 
