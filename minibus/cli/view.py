@@ -51,7 +51,7 @@ async def _serve(view: FoxgloveView, settings, duration: float | None) -> None:
         raise
     try:
         print(f"minibus: Foxglove WebSocket on {view.url} for robot {view.ctx.robot_id!r} "
-              f"({len(view.params.topics) + len(view.params.keys)} topics); in Foxglove: Open connection → Foxglove WebSocket, "
+              f"({len(view.config.topics) + len(view.config.keys)} topics); in Foxglove: Open connection → Foxglove WebSocket, "
               f"layout {LAYOUT}; Ctrl-C stops", file=sys.stderr, flush=True)
         try:
             await asyncio.wait_for(stop.wait(), duration)
@@ -74,11 +74,11 @@ def run(args) -> int:
             topics = [t for t in topics if t in TOPICS]
     params = {"host": args.host, "port": args.port, "topics": topics, "keys": own}
     try:
-        FoxgloveView.Params.model_validate(params)
+        view_config = FoxgloveView.Config.from_spec(spec_of(raw), params)
     except ValidationError as exc:
         raise UserError(f"--topic: {_first_error(exc).split(': ', 1)[-1]}") from None
-    ctx = ServiceContext(name=args.name, robot_id=robot, params=params, bus=settings, vocabulary=vocab,
-                         health_period=config.supervisor.health_period, settings=spec_of(raw))
+    ctx = ServiceContext(name=args.name, robot_id=robot, settings=view_config, bus=settings, vocabulary=vocab,
+                         health_period=config.supervisor.health_period)
     try:
         check_segment(args.name, "--name")
     except ValueError as exc:

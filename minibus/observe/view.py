@@ -20,37 +20,16 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, field_validator
 
 from minibus.bus import schemas as s
-from minibus.bus import Policy
 from minibus.errors import ConfigError, UserError
 from minibus.bus.keys import Keys
-from minibus.service import Service, Sub
+from minibus.service import QoS, Service, ServiceConfig, Sub, derived
 from minibus.observe.topics import TOPICS
 
 DEFAULT_TOPICS = ("dopamine", "motivation", "homeostasis", "decision", "expression", "health")
 DEFAULT_PORT = 8765
-
-
-class ViewParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    host: str = Field("127.0.0.1", description="interface to serve on (loopback unless you mean otherwise)")
-    port: int = Field(DEFAULT_PORT, ge=0, le=65535, description="WebSocket port (0: any free port)")
-    topics: list[str] = Field(default_factory=lambda: list(DEFAULT_TOPICS),
-                              description="names of minibus.observe.topics.TOPICS to serve")
-    keys: list[str] = Field(default_factory=list,
-                            description="keys services declare (under mini/<robot>/, e.g. mood) to serve")
-    backlog: int = Field(1024, ge=1, description="messages buffered per client before the oldest are dropped")
-
-    @field_validator("topics")
-    @classmethod
-    def _known(cls, topics: list[str]) -> list[str]:
-        for name in topics:
-            if name not in TOPICS:
-                raise ValueError(f"unknown topic {name!r}; known: {', '.join(TOPICS)}")
-        return topics
 
 
 @dataclass(frozen=True)
@@ -69,6 +48,35 @@ class ViewSettings:
 def _lazy(make: Callable[[], Any]) -> Callable[[], Any]:
     made: list[Any] = []
     return lambda: made[0] if made else (made.append(make()) or made[0])
+
+
+class ViewParams(ServiceConfig):
+
+    host: str = Field("127.0.0.1", description="interface to serve on (loopback unless you mean otherwise)")
+    port: int = Field(DEFAULT_PORT, ge=0, le=65535, description="WebSocket port (0: any free port)")
+    topics: list[str] = Field(default_factory=lambda: list(DEFAULT_TOPICS),
+                              description="names of minibus.observe.topics.TOPICS to serve")
+    keys: list[str] = Field(default_factory=list,
+                            description="keys services declare (under mini/<robot>/, e.g. mood) to serve")
+    backlog: int = Field(1024, ge=1, description="messages buffered per client before the oldest are dropped")
+    catalog: ViewSettings | None = derived(None, "the robot's catalog, built when first asked")
+
+    @field_validator("topics")
+    @classmethod
+    def _known(cls, topics: list[str]) -> list[str]:
+        for name in topics:
+            if name not in TOPICS:
+                raise ValueError(f"unknown topic {name!r}; known: {', '.join(TOPICS)}")
+        return topics
+
+    @classmethod
+    def from_spec(cls, spec: Any, params: dict[str, Any]) -> "ViewParams":
+        config = super().from_spec(spec, params)
+        if spec is None:
+            return config
+        from minibus.observe.catalog import catalog
+
+        return config.model_copy(update={"catalog": ViewSettings(_lazy(lambda: catalog(spec)))})
 
 
 def json_schema(model: type[s.Message]) -> dict[str, Any]:
@@ -102,14 +110,7 @@ def known_keys(keys: Keys, vocabulary: s.Vocabulary, topics: list[str],
 class FoxgloveView(Service):
     """Serves the chosen topics of the bus on a Foxglove WebSocket (see the module docstring)."""
 
-    Params = ViewParams
-    Settings = ViewSettings
-
-    @classmethod
-    def narrow(cls, spec, params: ViewParams) -> ViewSettings:
-        from minibus.observe.catalog import catalog
-
-        return ViewSettings(_lazy(lambda: catalog(spec)))
+    Config = ViewParams
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
@@ -120,26 +121,29 @@ class FoxgloveView(Service):
 
     def own(self) -> dict[str, type[s.Message]]:
         """Key expression -> model of ``params.keys`` (the robot's catalog)."""
-        return dict(self.settings.model(name) for name in self.params.keys)
+        if not self.config.keys:
+            return {}
+        if self.config.catalog is None:
+            raise ConfigError("view: serving services' own keys needs the robot spec")
+        return dict(self.config.catalog.model(name) for name in self.config.keys)
 
     def subscriptions(self) -> list[Sub]:
-        named = [(TOPICS[name][0](self.keys), TOPICS[name][1]) for name in self.params.topics]
-        return [Sub(key, model, self.on_message, Policy.FIFO, maxsize=100_000, with_key=True)
-                for key, model in [*named, *self.own().items()]]
+        named = [(TOPICS[name][0](self.keys), TOPICS[name][1]) for name in self.config.topics]
+        return [Sub(key, model, self.on_message, QoS.ACKS) for key, model in [*named, *self.own().items()]]
 
     async def on_start(self) -> None:
         import foxglove  # here, not at import: the rest of Minibus does not need it
 
         self.context = foxglove.Context()
-        for key, model in known_keys(self.keys, self.ctx.vocabulary, self.params.topics, self.own()).items():
+        for key, model in known_keys(self.keys, self.ctx.vocabulary, self.config.topics, self.own()).items():
             self._channel(key, model)  # the channels a layout names exist before any message
         try:
             self.server = foxglove.start_server(
-                name=f"minibus {self.ctx.robot_id}", host=self.params.host, port=self.params.port,
-                context=self.context, message_backlog_size=self.params.backlog)
+                name=f"minibus {self.ctx.robot_id}", host=self.config.host, port=self.config.port,
+                context=self.context, message_backlog_size=self.config.backlog)
         except RuntimeError as exc:
             reason = str(exc).removeprefix("FoxgloveError: ")
-            raise UserError(f"cannot serve Foxglove on {self.params.host}:{self.params.port}: {reason}") from None
+            raise UserError(f"cannot serve Foxglove on {self.config.host}:{self.config.port}: {reason}") from None
         self.log.info("foxglove_serving", url=self.url)
 
     async def on_stop(self) -> None:
@@ -156,7 +160,7 @@ class FoxgloveView(Service):
 
     @property
     def url(self) -> str:
-        return f"ws://{self.params.host}:{self.port}"
+        return f"ws://{self.config.host}:{self.port}"
 
     def _channel(self, key: str, model: type[s.Message]):
         import foxglove

@@ -41,13 +41,12 @@ from minibus.bus import Bus, open_session
 from minibus.run.clock import Clock
 from minibus.bus.local import LocalHub
 from minibus.config.runtime import RuntimeConfig, default_config_path, read_yaml
-from minibus.config.spec import parse_runtime, vocabulary_of
 from minibus.errors import UserError
 from minibus.log import configure, get_logger
-from minibus.run.runner import load_class
+from minibus.config.imports import load_class
 from minibus.bus.schemas import Vocabulary
-from minibus.service import Service, ServiceContext
-from minibus.config.spec import spec_of
+from minibus.service import RunOptions, Service, ServiceContext
+from minibus.config.spec import RobotSpec
 from minibus.observe.summary import SummaryCollector
 
 
@@ -64,11 +63,9 @@ def robot_seed(seed: int, index: int, robots: int) -> int:
     return int(np.random.SeedSequence(seed, spawn_key=(index,)).generate_state(1, dtype=np.uint32)[0])
 
 
-def stimulus_actions(raw: dict) -> dict[str, str]:
+def stimulus_actions(spec: RobotSpec) -> dict[str, str]:
     """stimulus -> action of the robot spec's processes (empty without processes)."""
-    from minibus.config.spec import spec_of
-
-    model = spec_of(raw).model
+    model = spec.model
     return dict(zip(model.stimulus_names, model.action_names)) if model is not None else {}
 
 
@@ -93,11 +90,14 @@ class InProcess:
     clock, collects the summaries and stops everything in reverse, session last.
     """
 
-    def __init__(self, config: RuntimeConfig, raw: dict[str, Any], vocabulary: Vocabulary, *,
+    def __init__(self, spec: RobotSpec, *,
                  sim: bool = True, steps: int | None = None, period: float | None = None, seed: int = 0,
                  robots: int = 1, run: dict[str, Any] | None = None, summary_window: int | None = None,
                  on_started: Callable[["InProcess"], Any] | None = None) -> None:
-        self.config, self.raw, self.vocabulary = config, raw, vocabulary
+        self.spec = spec  #: the validated robot (its runtime as this run changed it)
+        self.config: RuntimeConfig = spec.runtime
+        self.vocabulary: Vocabulary = spec.vocabulary
+        config, vocabulary = self.config, self.vocabulary
         self.sim, self.steps, self.period, self.seed = sim, steps, period, seed
         self.summary_window = summary_window
         self.on_started = on_started
@@ -111,44 +111,41 @@ class InProcess:
         self._stop = asyncio.Event()
         options = run or {}
         self.robots: list[RobotRun] = []
-        robot = spec_of(raw)  # validated once; each service is given its own part of it
+        robot = spec  # validated once; each service is given its own config of it
         ids = robot_ids(config.robot_id, robots)
         for index, rid in enumerate(ids):
             rseed = robot_seed(seed, index, robots)
             state_dir = options.get("state_dir")
             if state_dir is not None and robots > 1:
                 state_dir = str(Path(state_dir) / rid)
-            opts = {"sim": sim, **options, "state_dir": state_dir}
-            services, phases, stepped = [], {}, {}
+            opts = RunOptions.of({"sim": sim, **options, "state_dir": state_dir})
+            services = []
             for spec in config.services:
                 if not spec.enabled:
                     continue
-                cls = load_class(spec.cls)
-                phase = spec.phase if spec.phase is not None else cls.phase
-                phases[spec.name] = phase
-                stepped[spec.name] = spec.stepped if spec.stepped is not None else cls.stepped
-                params = copy.deepcopy(spec.params)
-                ctx = ServiceContext(name=spec.name, robot_id=rid, params=params, bus=config.bus,
-                                     vocabulary=vocabulary, settings=cls.settings_of(robot, spec.name, params),
-                                     trust=config.trust, phase=phase, seed=rseed, run=opts,
+                cls = load_class(spec.cls, Service, "service class")
+                ctx = ServiceContext(name=spec.name, robot_id=rid, bus=config.bus,
+                                     settings=cls.configure(robot, spec.name, copy.deepcopy(spec.params)),
+                                     vocabulary=vocabulary, trust=config.trust, phase=spec.phase,
+                                     stepped=spec.stepped, seed=rseed, run=opts,
                                      health_period=config.supervisor.health_period)
                 services.append(cls(ctx))
             wait: dict[int, list[str]] = {}
-            for name, phase in phases.items():
-                names = wait.setdefault(phase, [])
-                if stepped[name]:
-                    names.append(name)
+            for service in services:
+                if service.phase is not None:  # ticked even if no one waits
+                    names = wait.setdefault(int(service.phase), [])
+                    if service.stepped:
+                        names.append(service.name)
             c = config.clock
             # the robots share one loop: a phase may wait behind every other robot's work, so
             # the wait before a tick is re-sent grows with the fleet (in one process nothing
             # is lost on the way; a re-sent tick would only add work)
-            params = {"dt": c.dt, "mode": "sim" if sim else "realtime", "steps": steps, "period": period,
+            params = {**c.model_dump(), "mode": "sim" if sim else "realtime", "steps": steps, "period": period,
                       "ack_timeout": c.ack_timeout * robots, "startup_timeout": c.startup_timeout * robots,
-                      "max_resends": c.max_resends,
                       "wait_for": wait}
-            clock = Clock(ServiceContext(name="clock", robot_id=rid, params=params, bus=config.bus,
+            clock = Clock(ServiceContext(name="clock", robot_id=rid, bus=config.bus,
+                                         settings=Clock.configure(robot, "clock", params),
                                          vocabulary=vocabulary, trust=config.trust,
-                                         settings=Clock.settings_of(robot, "clock", params),
                                          health_period=config.supervisor.health_period))
             self.robots.append(RobotRun(rid, rseed, services, clock))
 
@@ -174,7 +171,7 @@ class InProcess:
                 bus = self._new_bus(robot.robot_id, self.log.bind(robot_id=robot.robot_id))
                 await bus.start()
                 robot.buses.append(bus)
-                robot.collector = SummaryCollector(bus, stimulus_actions(self.raw), window=self.summary_window)
+                robot.collector = SummaryCollector(bus, stimulus_actions(self.spec), window=self.summary_window)
                 robot.collector.start()
                 for service in robot.services:
                     await service.start(self._bus(robot, service))
@@ -296,7 +293,8 @@ def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = No
         raw = read_yaml(Path(config) if config is not None else default_config_path())
     if overrides is not None:
         overrides(raw)
-    runtime = parse_runtime(raw)
+    spec = RobotSpec.from_mapping(raw)
+    runtime = spec.runtime.model_copy(deep=True)
     if runtime.bus.mode == "embedded":
         if endpoint is None:
             from minibus.testing import free_port
@@ -307,7 +305,7 @@ def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = No
     temp = state_dir is None
     state = Path(tempfile.mkdtemp(prefix="minibus-state-")) if temp else Path(state_dir)
     try:
-        run = InProcess(runtime, raw, vocabulary_of(raw), sim=True, steps=steps, seed=seed, robots=robots,
+        run = InProcess(spec.with_runtime(runtime), sim=True, steps=steps, seed=seed, robots=robots,
                         run={"state_dir": str(state.resolve()), "temporary_state": temp,
                              "model": str(Path(model).resolve()) if model else None})
         code = event_loop.run(run.run())

@@ -33,11 +33,12 @@ from minibus.bus import Bus, open_session
 from minibus.run.clock import Clock
 from minibus.config.runtime import RuntimeConfig, ServiceSpec
 from minibus.log import get_logger
-from minibus.run.runner import EXIT_CONFIG, EXIT_LOST, child_main, load_class
+from minibus.config.imports import load_class
+from minibus.run.runner import EXIT_CONFIG, EXIT_LOST, child_main
 from minibus.bus.schemas import GroupState, Health, SupervisorStatus, Vocabulary
 from minibus.bus.secdir import SUPERVISOR
-from minibus.service import ServiceContext
-from minibus.config.spec import spec_of
+from minibus.service import Phase, Service, ServiceContext
+from minibus.config.spec import RobotSpec
 from minibus.bus.trust import check
 
 _SPAWN = mp.get_context("spawn")
@@ -63,7 +64,7 @@ class Child:
 class Supervisor:
     """Starts, watches and stops the services of one robot config."""
 
-    def __init__(self, config: RuntimeConfig, raw: dict[str, Any], vocabulary: Vocabulary, *,
+    def __init__(self, spec: RobotSpec, *,
                  sim: bool = False, steps: int | None = None, period: float | None = None,
                  log_level: str | None = None, seed: int = 0, run: dict[str, Any] | None = None,
                  on_started: Callable[["Supervisor"], Awaitable[None]] | None = None,
@@ -74,7 +75,10 @@ class Supervisor:
         A robot split in parts runs one supervisor per part, one of them with the clock.
         ``before_clock`` runs once the children are started, before the clock (a recorder
         that must hear the first tick)."""
-        self.config, self.raw, self.vocabulary = config, raw, vocabulary
+        self.spec = spec  #: the validated robot: what every child is built from
+        self.config: RuntimeConfig = spec.runtime
+        self.vocabulary: Vocabulary = spec.vocabulary
+        config = self.config
         self.sim, self.steps, self.period, self.log_level = sim, steps, period, log_level
         self.on_started, self.on_finished = on_started, on_finished
         self.before_clock = before_clock  # e.g. a recorder that must hear the first tick
@@ -86,9 +90,11 @@ class Supervisor:
         for spec in config.services:
             if spec.enabled:
                 all_groups.setdefault(spec.group or spec.name, []).append(spec)
-                cls = load_class(spec.cls)  # a wrong class path fails here, before anything starts
-                self.phases[spec.name] = spec.phase if spec.phase is not None else cls.phase
-                self.stepped[spec.name] = spec.stepped if spec.stepped is not None else cls.stepped
+                # a wrong class path fails here, before anything starts
+                cls = load_class(spec.cls, Service, "service class")
+                phase = self.phases[spec.name] = spec.phase if spec.phase is not None else cls.phase
+                self.stepped[spec.name] = spec.stepped if spec.stepped is not None else (
+                    phase is not None and phase != Phase.EXPRESS)
         self.all_children = [Child(name, specs) for name, specs in all_groups.items()]
         self.children = [c for c in self.all_children if groups is None or c.name in groups]
         self.run_clock = clock
@@ -112,7 +118,8 @@ class Supervisor:
             "robot_id": self.config.robot_id, "bus": self.config.bus.model_dump(),
             "vocabulary": {"stimuli": sorted(v.stimuli), "actions": sorted(v.actions),
                            "processes": sorted(v.processes)},
-            "config": self.raw, "restarts": child.restarts, "phase": self.phases[spec.name],
+            "spec": self.spec, "restarts": child.restarts, "phase": self.phases[spec.name],
+            "stepped": self.stepped[spec.name],
             "seed": self.seed, "run": self.run_options, "health_period": self.config.supervisor.health_period,
             "log_level": self.log_level,
         }
@@ -299,23 +306,24 @@ class Supervisor:
         phases: dict[int, list[str]] = {}
         for child in self.all_children:
             for spec in child.specs:
-                names = phases.setdefault(self.phases[spec.name], [])  # ticked even if no one waits
+                if self.phases[spec.name] is None:
+                    continue
+                names = phases.setdefault(int(self.phases[spec.name]), [])  # ticked even if no one waits
                 if self.stepped[spec.name]:
                     names.append(spec.name)
         return phases
 
     async def _start_clock(self) -> None:
         c = self.config.clock
-        params = {"dt": c.dt, "mode": "sim" if self.sim else "realtime", "steps": self.steps,
-                  "period": self.period, "ack_timeout": c.ack_timeout, "startup_timeout": c.startup_timeout, "max_resends": c.max_resends,
-                  "wait_for": self.wait_for(),
+        params = {**c.model_dump(), "mode": "sim" if self.sim else "realtime", "steps": self.steps,
+                  "period": self.period, "wait_for": self.wait_for(),
                   # who may acknowledge together (runner.GroupAcks: a group on one shared
                   # session; a secured robot gives each service a session of its own)
                   "groups": [] if self.config.bus.security is not None else
                   [[s.name for s in child.specs] for child in self.all_children if len(child.specs) > 1]}
-        ctx = ServiceContext(name="clock", robot_id=self.config.robot_id, params=params,
+        ctx = ServiceContext(name="clock", robot_id=self.config.robot_id,
+                             settings=Clock.configure(self.spec, "clock", params),
                              bus=self.config.bus, vocabulary=self.vocabulary, trust=self.config.trust,
-                             settings=Clock.settings_of(spec_of(self.raw), "clock", params),
                              health_period=self.config.supervisor.health_period)
         self.clock = Clock(ctx)
         await self.clock.start(Bus(self.clock_session or self.session, self.config.robot_id, self.vocabulary,
