@@ -3,16 +3,20 @@
 :func:`catalog` builds every enabled service of a validated robot spec without I/O
 (:func:`minibus.run.runner.built_services`, as the ACL does) and returns key expression ->
 model: the framework's own keys (:func:`minibus.bus.keys.builtin_models`: ticks, acks,
-health, ..., a reading per device kind of the spec) and each service's ``publications()``.
-A publication is a key expression or an object with ``key`` and ``model`` (``Pub``); one
-without a model is a framework key, else found in the class's ``messages`` (relative key ->
-model: the bridge until every service declares ``Pub``); one found nowhere has no model.
-Two models on one key expression are a ConfigError. The recorder, ``echo``/``hz``/``pub``
-and the live view read their schemas here (:meth:`Catalog.model_for` for concrete keys).
+health, ..., a reading per device kind of the spec) and each service's ``Pub(key, Model)``.
+A Pub on a framework key keeps the framework's model of each concrete key its expression
+covers (``mock/*`` declared as the base ``Message``, or a union of readings, is recorded
+per device kind with that kind's reading), and its model must admit each of them. A Pub
+on a key of the service's own adds its model (a union has no one schema there: recorded
+without one). Two models on one key expression are a ConfigError. The recorder,
+``echo``/``hz``/``pub`` and the live view read their schemas here (:meth:`Catalog.model_for`
+for concrete keys).
 """
 
 from __future__ import annotations
 
+import types
+import typing
 from typing import Any, Iterable
 
 import zenoh
@@ -60,14 +64,21 @@ class Catalog(dict[str, type[Message]]):
         return {m.__name__: m for m in self.values()}
 
 
-def declared(service: Any) -> Iterable[tuple[str, type[Message] | None]]:
-    """``(key expression, model or None)`` of each publication ``service`` declares."""
-    bridge = getattr(type(service), "messages", None) or {}  # relative key -> model, until Pub
+def declared(service: Any) -> Iterable[tuple[str, tuple[type[Message], ...]]]:
+    """``(key expression, models)`` of each ``Pub`` ``service`` declares: the Pub's model,
+    or each member of a union (``LightReading | TouchReading``)."""
     for p in service.publications():
-        key, model = getattr(p, "key", p), getattr(p, "model", None)
-        if model is None:
-            model = bridge.get(service.keys.relative(key))
-        yield key, model
+        yield p.key, _members(p.model)
+
+
+def _members(model: Any) -> tuple[type[Message], ...]:
+    if typing.get_origin(model) in (typing.Union, types.UnionType):
+        return tuple(typing.get_args(model))
+    return (model,)
+
+
+def _name(members: tuple[type[Message], ...]) -> str:
+    return " | ".join(m.__name__ for m in members)
 
 
 def catalog(spec: Any) -> Catalog:
@@ -80,16 +91,22 @@ def catalog(spec: Any) -> Catalog:
     models = dict(builtin)
     owner: dict[str, str] = {}
     for name, service in built_services(spec).items():
-        for key, model in declared(service):
+        for key, members in declared(service):
             ke = zenoh.KeyExpr(key)
-            framework = {m for k, m in builtin.items() if zenoh.KeyExpr(k).intersects(ke)}
-            if model is None or (framework and all(issubclass(m, model) for m in framework)):
-                continue  # a framework key (or a key without a model: recorded without a schema)
-            theirs = next(iter(framework), None) or (models[key] if key in models else None)
+            framework = {k: m for k, m in builtin.items() if zenoh.KeyExpr(k).intersects(ke)}
+            if framework:  # the framework's keys: each concrete key keeps its own model
+                wrong = next((m for m in framework.values() if not any(issubclass(m, b) for b in members)), None)
+                if wrong is not None:
+                    raise ConfigError(f"service {name!r}: {keys.relative(key)} carries {wrong.__name__} "
+                                      f"(declared by the framework), not {_name(members)}")
+                continue
+            if len(members) != 1:
+                continue  # a union on a key of its own: no one schema, recorded without one
+            (model,) = members
+            theirs = models.get(key)
             if theirs is not None and theirs is not model:
-                by = f"service {owner[key]!r}" if key in owner and not framework else "the framework"
                 raise ConfigError(f"service {name!r}: {keys.relative(key)} carries {theirs.__name__} "
-                                  f"(declared by {by}), not {model.__name__}")
+                                  f"(declared by service {owner[key]!r}), not {model.__name__}")
             models[key], owner[key] = model, name
     return Catalog(keys, models, owner)
 

@@ -3,8 +3,6 @@ what its services declare; a service outside minibus/ brings its own key and mes
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import pytest
 
 from minibus.bus import schemas as s
@@ -13,7 +11,7 @@ from minibus.config.runtime import REPO_ROOT, read_yaml
 from minibus.config.spec import spec_of
 from minibus.errors import ConfigError, UserError
 from minibus.observe.catalog import catalog, catalog_of, framework
-from minibus.service import Service
+from minibus.service import Pub, Service
 from tests.fixtures.mood import Mood
 
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
@@ -25,18 +23,12 @@ def with_services(*extra: dict) -> dict:
     return {**ROBOT, "services": [*ROBOT["services"], *extra]}
 
 
-@dataclass(frozen=True)
-class Pub:  # the shape of the coming service API's declaration: a key and its model
-    key: str
-    model: type[s.Message]
-
-
 class PubService(Service):
-    """Declares with Pub objects, a framework key among them (with its own model)."""
+    """Declares a key of its own and framework keys (with the framework's models)."""
 
     def publications(self):
         return [Pub(self.keys.key("weather/today"), Mood), Pub(self.keys.decision(), s.Decision),
-                self.keys.expression()]
+                Pub(self.keys.expression(), s.Expression)]
 
 
 class WrongModel(Service):
@@ -45,10 +37,21 @@ class WrongModel(Service):
 
 
 class Twice(Service):
-    messages = {"mood": s.Decision}
+    def publications(self):
+        return [Pub(self.keys.key("mood"), s.Decision)]
+
+
+class Readings(Service):
+    """A wildcard framework key of several kinds, as the base Message and as a union."""
 
     def publications(self):
-        return [self.keys.key("mood")]
+        return [Pub(self.keys.mock("*"), s.Message),
+                Pub(self.keys.sensor("*"), s.LightReading | s.TouchReading | s.RfidReading | s.Message)]
+
+
+class TooNarrow(Service):
+    def publications(self):
+        return [Pub(self.keys.mock("*"), s.LightReading | s.TouchReading)]
 
 
 def test_a_services_own_key_and_model_are_in_the_catalog():
@@ -70,7 +73,7 @@ def test_the_framework_keys_are_in_every_catalog():
     assert cat.model_for(K.alive("x")) is None and cat.model_for("mini/other/decision") is None
 
 
-def test_pub_declarations_give_their_model_and_strings_fall_back(monkeypatch):
+def test_pub_declarations_give_their_model_and_framework_keys_keep_theirs(monkeypatch):
     import sys
     import types
 
@@ -84,6 +87,21 @@ def test_pub_declarations_give_their_model_and_strings_fall_back(monkeypatch):
         catalog_of(with_services({"name": "bad", "class": "pub_fixture:WrongModel"}))
     with pytest.raises(ConfigError, match="service 'twice': mood carries Mood \\(declared by service 'mood'\\)"):
         catalog_of(with_services(MOOD, {"name": "twice", "class": "pub_fixture:Twice"}))
+
+
+def test_a_generic_pub_on_a_wildcard_of_several_kinds_keeps_each_kinds_reading(monkeypatch):
+    import sys
+    import types
+
+    mod = types.ModuleType("pub_fixture")
+    mod.Readings, mod.TooNarrow = Readings, TooNarrow
+    monkeypatch.setitem(sys.modules, "pub_fixture", mod)
+    cat = catalog_of(with_services({"name": "readings", "class": "pub_fixture:Readings"}))
+    assert dict(cat) == dict(framework(K.robot_id))  # every concrete key keeps its kind's reading
+    assert cat.model_for(K.mock("photosensor")) is s.LightReading and cat.model_for(K.sensor("touch")) is s.TouchReading
+    assert cat.model_for(K.mock("rfid")) is s.RfidReading
+    with pytest.raises(ConfigError, match="service 'narrow': mock/\\* carries .*Reading .*not LightReading | TouchReading"):
+        catalog_of(with_services({"name": "narrow", "class": "pub_fixture:TooNarrow"}))
 
 
 def test_a_pub_declaration_reaches_the_acl(monkeypatch):
@@ -122,11 +140,10 @@ def test_echo_hz_and_pub_find_a_services_own_key_by_its_name():
 
 def test_the_view_serves_a_services_own_key_with_its_schema():
     from minibus.observe.view import FoxgloveView, json_schema, known_keys
-    from minibus.service import ServiceContext
+    from minibus.testing import service
 
     raw = with_services(MOOD)
-    view = FoxgloveView(ServiceContext(name="view", robot_id=K.robot_id, params={"keys": ["mood"], "topics": []},
-                                       settings=spec_of(raw)))
+    view = service(FoxgloveView, "view", {"keys": ["mood"], "topics": []}, config=raw, robot_id=K.robot_id)
     assert [(sub.key, sub.model) for sub in view.subscriptions()] == [(K.key("mood"), Mood)]
     assert known_keys(K, spec_of(raw).vocabulary, [], view.own()) == {K.key("mood"): Mood}
     assert json_schema(Mood)["title"] == "Mood" and "valence" in json_schema(Mood)["properties"]
@@ -135,8 +152,7 @@ def test_the_view_serves_a_services_own_key_with_its_schema():
         {**raw, "services": [*raw["services"], {"name": "foxglove", "class": "minibus.observe.view:FoxgloveView",
                                                "params": {"keys": ["mood"], "port": 0}}]})
     assert K.key("mood") in rights["foxglove"].subscribe
-    blind = FoxgloveView(ServiceContext(name="view", robot_id=K.robot_id, params={"keys": ["mood"]},
-                                        settings=spec_of(ROBOT)))
+    blind = service(FoxgloveView, "view", {"keys": ["mood"]}, config=ROBOT, robot_id=K.robot_id)
     with pytest.raises(ConfigError, match="no service of the robot declares the key 'mood'"):
         blind.subscriptions()
 
