@@ -15,10 +15,13 @@ from __future__ import annotations
 
 import importlib
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from minibus.config.spec import RobotSpec
-from minibus.service import Service, ServiceContext
+from minibus.service import Phase, Service
+from minibus.testing.harness import service
+
+S = TypeVar("S", bound=Service)
 
 __all__ = ["build_service", "declared_publications", "is_stepped", "load_spec", "spec_entry", "tick_phase"]
 
@@ -50,46 +53,47 @@ def spec_entry(spec: RobotSpec, cls: type[Service], name: str | None = None) -> 
     return None
 
 
-def build_service(cls: type[Service], spec: RobotSpec | str | Path | dict[str, Any] | None = None,
+def build_service(cls: type[S], spec: RobotSpec | str | Path | dict[str, Any] | None = None,
                   name: str | None = None, params: dict[str, Any] | None = None, *, seed: int = 0,
-                  sim: bool = True, run: dict[str, Any] | None = None) -> Service:
+                  sim: bool = True, run: dict[str, Any] | None = None) -> S:
     """A ``cls`` service configured from ``spec`` as the runner would configure it.
 
     ``name`` and ``params`` default to the spec's entry for it (:func:`spec_entry`), else
-    the class's name in lower case and no params; ``run``: run options beside ``sim``
-    (``state_dir``, ``model``); ``seed``: the run's seed.
+    the class's name in lower case and no params; the entry's ``phase:`` and ``stepped:``
+    overrides are its deployment's; ``run``: run options beside ``sim`` (``state_dir``,
+    ``model``); ``seed``: the run's seed. Built by :func:`minibus.testing.harness.service`
+    (no bus, no I/O).
     """
     robot = load_spec(spec)
     entry = spec_entry(robot, cls, name)
     name = name or (entry.name if entry is not None else cls.__name__.lower())
     if params is None:
         params = dict(entry.params) if entry is not None else {}
-    phase = entry.phase if entry is not None else None
-    ctx = ServiceContext.of(cls, robot, name, params, robot_id=robot.runtime.robot_id, seed=seed,
-                            run={"sim": sim, **(run or {})}, phase=phase, health_period=3600.0)
-    return cls(ctx)
+    return service(cls, name, params, config=robot, robot_id=robot.runtime.robot_id, seed=seed,
+                   run={"sim": sim, **(run or {})}, health_period=3600.0,
+                   phase=entry.phase if entry is not None else None,
+                   stepped=entry.stepped if entry is not None else None)
 
 
-def tick_phase(service: Service) -> int | None:
-    """The phase whose ticks ``service`` hears, ``None`` when the clock does not drive it:
-    its ``phase`` (``None``: none); where the class also says ``stepped`` (the older API,
-    with a phase on every service), only a stepped one or one with ``on_tick``."""
+def tick_phase(service: Any) -> int | None:
+    """The phase whose ticks ``service`` hears: its ``phase`` (the deployment's
+    ``phase:`` when it has one), ``None`` when the clock does not drive it."""
     phase = getattr(service, "phase", None)
-    if phase is None:
-        return None
-    if hasattr(type(service), "stepped") and not service.stepped and getattr(service, "on_tick", None) is None:
-        return None
-    return int(phase)
+    return None if phase is None else int(phase)
 
 
-def is_stepped(service: Service) -> bool:
-    """Whether the clock waits for ``service``'s acknowledgement of each tick: its
-    ``stepped`` where the class says, else whether it has a phase."""
-    if hasattr(type(service), "stepped"):
-        return bool(service.stepped)
-    return tick_phase(service) is not None
+def is_stepped(service: Any) -> bool:
+    """Whether the clock waits for ``service``'s acknowledgement of each tick: the
+    deployment's ``stepped:`` (its context's) when it says, else whether it has a phase
+    other than :attr:`Phase.EXPRESS` (ticked last, never waited for)."""
+    override = getattr(getattr(service, "ctx", None), "stepped", None)
+    if override is not None:
+        return bool(override)
+    phase = tick_phase(service)
+    return phase is not None and phase != Phase.EXPRESS
 
 
 def declared_publications(service: Service) -> tuple[str, ...]:
-    """The key expressions ``service`` declares it publishes on (strings or ``Pub``-like)."""
-    return tuple(str(getattr(p, "key", p)) for p in service.topics().publishes)
+    """The key expressions ``service`` declares it publishes on (its ``topics()``: each
+    ``Pub``'s key, its health and its acknowledgements)."""
+    return tuple(service.topics().publishes)

@@ -5,10 +5,12 @@ params (default: the spec's entry), ``steps`` ticks of its phase in sim mode, a 
 and ``inputs``: what others publish in each step (a list by step, ``inputs(step, tick)``,
 or :func:`recorded_inputs`), ``(key, message)`` rows sent after the step's tick (or around
 it, where the rows hold it). The service is built and run twice, on a memory bus.
-Checks: it builds; it starts holding its liveliness token and stops without it, no task of its own
-left running; subscribes, answers, holds and publishes only on keys ``topics()`` declares
-(Zenoh ``includes``), only messages that validate; a stepped service acknowledges each tick exactly once, another never; no
-handler or tick fails; both runs publish the same messages in the same order.
+Checks: it builds; it starts holding its liveliness token and stops without it, no task
+of its own left running, its work kept (``on_stop`` raises no ``WorkLost``); subscribes,
+answers, holds and publishes only on keys ``topics()`` declares (Zenoh ``includes``), only
+messages that validate against their ``Pub`` model; a stepped service acknowledges each
+tick exactly once, another never; no handler or tick fails; both runs publish the same
+messages in the same order.
 Outputs: a :class:`CheckReport` of the first run's publications, step by step.
 Failures: :class:`ServiceCheckError` (an ``AssertionError``) naming the check and what was seen.
 """
@@ -21,6 +23,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 import zenoh
+from pydantic import TypeAdapter
 
 from minibus.bus.mailbox import BusStats
 from minibus.bus.schemas import Message, Tick
@@ -174,9 +177,8 @@ async def _run(cls: type[Service], robot: RobotSpec, name: str | None, params: d
         failure = failure or fail("stop", f"task(s) still running after stop(): {names}")
     if failure is not None:
         raise failure
-    exit_error = getattr(service, "exit_error", None)
-    if exit_error:
-        raise fail("stop", f"stopped with an error: {exit_error}")
+    if service.lost:  # on_stop raised WorkLost
+        raise fail("stop", f"stopped with an error: {service.lost}")
     return report
 
 
@@ -203,8 +205,7 @@ async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: R
     """Tick ``steps`` steps, feed the inputs, check what the service published in each."""
     keys, sname, phase = service.keys, report.name, report.phase
     exprs = [zenoh.KeyExpr(d) for d in report.declared]
-    models = {str(getattr(p, "key")): getattr(p, "model") for p in getattr(service, "publications", list)()
-              if hasattr(p, "key") and hasattr(p, "model")}  # Pub(key, Model) declarations
+    models = {p.key: p.model for p in service.publications()}  # Pub(key, Model): a class or a union
     ack_key = keys.clock_ack(sname)
     dt = robot.dt
     context = robot.vocabulary.context()
@@ -249,9 +250,10 @@ async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: R
             model = models.get(p.key) or next((m for k, m in models.items() if zenoh.KeyExpr(k).includes(kx)), None)
             if model is not None and not isinstance(p.msg, model):
                 try:
-                    model.model_validate_json(p.payload, context=context)
+                    TypeAdapter(model).validate_json(p.payload, context=context)
                 except Exception as exc:  # noqa: BLE001
-                    raise fail("valid", f"step {step}: {p.key}: not a {model.__name__}: {exc}") from None
+                    what = getattr(model, "__name__", None) or str(model)
+                    raise fail("valid", f"step {step}: {p.key}: not a {what}: {exc}") from None
         acks = [p.msg for p in out if p.key == ack_key]
         if report.stepped:
             own = [a for a in acks if getattr(a, "step", None) == step and getattr(a, "service", None) == sname]

@@ -20,7 +20,7 @@ from __future__ import annotations
 import asyncio
 import itertools
 import socket
-from typing import Any, Callable, Generic, TypeVar
+from typing import TYPE_CHECKING, Any, Callable, Generic, TypeVar
 
 import zenoh
 
@@ -31,6 +31,9 @@ from minibus.bus.keys import Keys
 from minibus.run.runner import serve
 from minibus.bus.schemas import Message, Vocabulary
 from minibus.service import RunOptions, Service, ServiceContext
+
+if TYPE_CHECKING:
+    from minibus.config.spec import RobotSpec
 
 M = TypeVar("M", bound=Message)
 S = TypeVar("S", bound=Service)
@@ -49,19 +52,21 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 
 def context(service: type[Service], name: str, params: dict[str, Any] | None = None,
-            config: dict[str, Any] | None = None, **kw: Any) -> ServiceContext:
+            config: "dict[str, Any] | RobotSpec | None" = None, **kw: Any) -> ServiceContext:
     """A :class:`ServiceContext` for a ``service`` class: its config built from ``params``
-    on the spec of ``config`` (a robot config mapping; default: an empty one), that
-    spec's vocabulary and trust bounds; ``run`` may be a mapping (``kw``: the others)."""
-    from minibus.config.spec import spec_of
+    on the spec of ``config`` (a robot config mapping or a validated
+    :class:`~minibus.config.spec.RobotSpec`; default: an empty one), that spec's
+    vocabulary and trust bounds; ``run`` may be a mapping (``kw``: the others)."""
+    from minibus.config.spec import RobotSpec, spec_of
 
     if isinstance(kw.get("run"), dict):
         kw["run"] = RunOptions.of(kw["run"])
-    return ServiceContext.of(service, spec_of(config if config is not None else {}), name, params, **kw)
+    spec = config if isinstance(config, RobotSpec) else spec_of(config if config is not None else {})
+    return ServiceContext.of(service, spec, name, params, **kw)
 
 
-def service(cls: type[S], name: str, params: dict[str, Any] | None = None, config: dict[str, Any] | None = None,
-            **kw: Any) -> S:
+def service(cls: type[S], name: str, params: dict[str, Any] | None = None,
+            config: "dict[str, Any] | RobotSpec | None" = None, **kw: Any) -> S:
     """An instance of ``cls`` built on :func:`context` (no bus: nothing is started)."""
     return cls(context(cls, name, params, config, **kw))
 

@@ -7,12 +7,13 @@ import random
 import time
 
 import pytest
+from pydantic import Field
 
 from minibus.bus.keys import Keys
-from minibus.bus.schemas import Expression, LightReading, Motivation, Tick
+from minibus.bus.schemas import Expression, LightReading, Message, Motivation, Tick
 from minibus.config.imports import load_class
 from minibus.config.spec import RobotSpec
-from minibus.service import Service
+from minibus.service import Phase, Pub, QoS, Service, Sub
 from minibus.testing import ServiceCheckError, check_service, recorded_inputs
 from minibus.testing.demo import Talker
 
@@ -121,13 +122,41 @@ def test_the_arbiter_decides_on_every_motivation_it_is_given():
 
 
 class Base(Service):
-    stepped = True
+    phase = Phase.WORLD  # ticked and waited for: stepped
 
-    def publications(self) -> list[str]:
-        return [self.keys.expression()]
+    def publications(self) -> list[Pub]:
+        return [Pub(self.keys.expression(), Expression)]
 
     def say(self, tick: Tick, t: float = 0.0) -> None:
         self.publish(self.keys.expression(), Expression(name="hello", source=self.name, t=t))
+
+
+class Ready(Message):
+    """What ends a chained service's step (``QoS.STEP``), as a motivation ends the arbiter's."""
+
+    step: int = Field(ge=0)
+
+
+class Chained(Base):
+    """Its step ends on a ``Ready`` of the step (``QoS.STEP``) on each of ``ends``, which it
+    publishes itself on ``sends`` after its tick (its own messages come back to it)."""
+
+    ends: tuple[str, ...] = ("ready",)
+    sends: tuple[str, ...] = ("ready",)
+
+    def subscriptions(self) -> list[Sub]:
+        return [Sub(self.keys.key(k), Ready, self.on_ready, QoS.STEP) for k in self.ends]
+
+    def publications(self) -> list[Pub]:
+        return [*super().publications(), *(Pub(self.keys.key(k), Ready) for k in self.sends)]
+
+    def on_ready(self, msg: Ready) -> None:
+        pass
+
+    def on_tick(self, tick: Tick) -> None:
+        self.say(tick)
+        for k in self.sends:
+            self.publish(self.keys.key(k), Ready(step=tick.step))
 
 
 class Good(Base):
@@ -149,24 +178,25 @@ class HearsUndeclared(Base):
         self.say(tick)
 
 
-class AcksTwice(Base):
-    def on_tick(self, tick: Tick) -> None:
-        self.say(tick)
-        self.ack(tick.step)  # and the base class acknowledges again after on_tick
+class AcksTwice(Chained):
+    """A service cannot acknowledge by hand in this API; what acknowledges a step twice is
+    a step that two messages end: two ``QoS.STEP`` subscriptions, both sent in each step
+    (the second is taken for a re-sent step, and acknowledged again)."""
+
+    ends = sends = ("ready/a", "ready/b")
 
 
-class NeverAcks(Base):
-    ack_after_tick = False
+class NeverAcks(Chained):
+    """Its step ends on a message nobody sends: the tick alone never ends it."""
 
-    def on_tick(self, tick: Tick) -> None:
-        self.say(tick)
+    sends = ()
 
 
-class AcksWithoutBeingStepped(Base):
-    stepped = False
+class AcksWithoutBeingStepped(Chained):
+    """Ticked in EXPRESS (never waited for), yet its step ends on a message (``QoS.STEP``):
+    it acknowledges steps the clock does not wait for."""
 
-    def on_tick(self, tick: Tick) -> None:
-        self.publish_ack(tick.step)
+    phase = Phase.EXPRESS
 
 
 class FromRandom(Base):
@@ -253,7 +283,7 @@ def test_how_the_clock_drives_a_service_is_read_from_its_class():
         ("expression", build_service(ExpressionManager, SPEC))]}
     assert drives == {"talker": (0, True), "leds": (None, False), "expression": (7, False)}
 
-    class PhaseOnly:  # a class with no `stepped`: its phase alone says
+    class PhaseOnly:  # no context with a `stepped:` override: its phase alone says
         def __init__(self, phase):
             self.phase = phase
 
