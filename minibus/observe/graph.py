@@ -26,8 +26,8 @@ def declared(service) -> list[str]:
     """The keys (relative) a service declares it publishes: its class's
     :meth:`~minibus.service.Service.topics` (the same declarations the security ACL is
     derived from), health and clock acknowledgements included."""
-    keys = service.keys  # a publication: a key expression, or an object with its key (Pub)
-    return [keys.relative(getattr(k, "key", k)) for k in service.topics().publishes]
+    keys = service.keys  # topics().publishes: the key expression of each Pub
+    return [keys.relative(k) for k in service.topics().publishes]
 
 
 def describe(service) -> ServiceTopics:

@@ -98,8 +98,8 @@ def supervisor_rights(keys: Keys, clock_topics) -> Rights:
 
 
 def service_rights(topics) -> Rights:
-    # a publication is a key expression, or an object with its ``key`` (``Pub(key, Model)``)
-    return Rights(put=[getattr(p, "key", p) for p in topics.publishes], subscribe=list(topics.subscribes),
+    # ``topics``: a service's Topics (each Pub's key, its health and acknowledgements)
+    return Rights(put=list(topics.publishes), subscribe=list(topics.subscribes),
                   queryable=list(topics.queryables), token=list(topics.tokens))
 
 

@@ -193,7 +193,7 @@ def _declared_use(service: Service, bus: Any, hub: MemoryHub, fail: Callable[[st
         declared = getattr(topics, what, None)
         if declared is None:
             continue
-        exprs = [zenoh.KeyExpr(str(getattr(d, "key", d))) for d in declared]
+        exprs = [zenoh.KeyExpr(d) for d in declared]
         for key in keys:
             if not any(e.includes(zenoh.KeyExpr(key)) for e in exprs):
                 raise fail("declared", f"after start(): {what} {key}, which topics().{what} does not "
