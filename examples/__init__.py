@@ -1,0 +1,1 @@
+"""Runnable examples of extending Minibus from outside ``minibus/`` (see README.md here)."""

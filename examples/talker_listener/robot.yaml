@@ -1,0 +1,13 @@
+# A talker and a listener with a message and a key of their own (examples/talker_listener).
+#   minibus up --sim --steps 10 --config examples/talker_listener/robot.yaml
+#   minibus echo chat --config examples/talker_listener/robot.yaml   (while it runs in real time)
+# Run from the repository root, so that `examples` is importable.
+robot_id: chatty
+bus:
+  mode: embedded
+  endpoint: tcp/127.0.0.1:7447
+clock:
+  dt: 1.0
+services:
+  - {name: talker, class: examples.talker_listener:Talker, params: {word: hello}}
+  - {name: listener, class: examples.talker_listener:Listener}
