@@ -63,3 +63,33 @@ def test_it_passes_check_service(spec):
     assert [m.step for m in moods] == [0, 1, 2, 3]
     assert [m.valence for m in moods] == pytest.approx([-0.6, -0.4, -0.2, 0.0])
     assert [m.action for m in moods] == [None, "eat", None, "eat"]
+
+
+def test_minibus_up_records_it_and_echo_decodes_it(minibus):
+    """The guide's "See it": a recording has the ``mood`` channel with Mood's JSON schema,
+    and ``minibus echo mood`` decodes it from a robot running in real time."""
+    import json
+
+    from mcap.reader import make_reader
+
+    config = str(minibus.config(with_mood()))
+    out = minibus.cwd / "run.mcap"
+    res = minibus.run("up", "--sim", "--steps", "8", "--seed", "3", "--record", str(out), "--config", config,
+                      timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    info = json.loads(minibus.run("info", str(out), "--json").stdout)
+    topics = {t["key"]: (t["schema"], t["count"]) for t in info["topics"]}
+    assert topics["mini/mini/mood"] == ("Mood", 8), topics
+    with open(out, "rb") as f:
+        summary = make_reader(f).get_summary()
+    (chan,) = [c for c in summary.channels.values() if c.topic == "mini/mini/mood"]
+    schema = summary.schemas[chan.schema_id]
+    assert schema.encoding == "jsonschema" and json.loads(schema.data) == Mood.model_json_schema()
+
+    minibus.start("up", "--tick", "0.2", "--state", str(minibus.cwd / "state"), "--config", config)
+    res = minibus.run("echo", "mood", "--json", "--count", "2", "--timeout", "90", "--config", config, timeout=120)
+    assert res.returncode == 0, res.stderr[-3000:]
+    lines = [json.loads(line) for line in res.stdout.splitlines() if line.startswith("{")]
+    assert [line["key"] for line in lines] == ["mini/mini/mood"] * 2
+    moods = [Mood.model_validate({k: v for k, v in line.items() if k != "key"}) for line in lines]
+    assert all(-1.0 <= m.valence <= 1.0 for m in moods) and moods[1].step > moods[0].step
