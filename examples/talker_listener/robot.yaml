@@ -1,7 +1,8 @@
 # A talker and a listener with a message and a key of their own (examples/talker_listener).
-#   minibus up --sim --steps 10 --config examples/talker_listener/robot.yaml
-#   minibus echo chat --config examples/talker_listener/robot.yaml   (while it runs in real time)
-# Run from the repository root, so that `examples` is importable.
+# From the repository root (PYTHONPATH=. makes `examples` importable):
+#   PYTHONPATH=. minibus up --sim --steps 10 --log-level info --config examples/talker_listener/robot.yaml
+#   PYTHONPATH=. minibus up --config examples/talker_listener/robot.yaml     (real time), then
+#   minibus echo chat --config examples/talker_listener/robot.yaml           (in another shell)
 robot_id: chatty
 bus:
   mode: embedded
