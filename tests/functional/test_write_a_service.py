@@ -1,41 +1,46 @@
-"""docs/services.md's example service runs as written: configured, ticked in its phase,
-publishing what it declares, built from a robot config's entry."""
+"""docs/services.md shows tested code: each Python block is an excerpt, word for word, of
+the file its first line names (an example under examples/ or its test, which the tests
+of tests/examples/ run), its config entry is the example's, and every link resolves."""
 
 from __future__ import annotations
 
 import re
-import types
+
+import pytest
+import yaml
 
 from minibus.config.paths import REPO_ROOT
-from minibus.bus.schemas import Decision, Expression, Tick
-from minibus.service import Phase
-from minibus.testing import ServiceHarness, service
 
 DOC = (REPO_ROOT / "docs" / "services.md").read_text(encoding="utf-8")
+BLOCKS = re.findall(r"```python\n(.*?)```", DOC, re.S)
 
 
-def example() -> types.ModuleType:
-    """The first Python block of the guide, as a module."""
-    code = re.search(r"```python\n(.*?)```", DOC, re.S).group(1)
-    module = types.ModuleType("mood_example")
-    exec(compile(code, "docs/services.md", "exec"), module.__dict__)
-    return module
+def test_the_guide_shows_the_mood_example_and_the_adapter():
+    named = [block.splitlines()[0] for block in BLOCKS]
+    assert {"# examples/mood/messages.py", "# examples/mood/service.py", "# tests/examples/test_mood.py",
+            "# examples/adapter/sound.py", "# tests/examples/test_adapter.py"} <= set(named)
+    assert 'Pub(self.keys.key("mood"), Mood)' in DOC and "check_service" in DOC and "MemoryHub" in DOC
 
 
-def test_the_example_declares_what_it_publishes_and_is_ticked_last():
-    Mood = example().Mood
-    mood = service(Mood, "mood", {"word": "glad"})
-    assert mood.config.word == "glad" and mood.phase == Phase.EXPRESS and not mood.stepped
-    assert mood.keys.expression() in mood.topics().publishes
+@pytest.mark.parametrize("block", BLOCKS, ids=[b.splitlines()[0] for b in BLOCKS])
+def test_each_python_block_is_an_excerpt_of_a_tested_file(block):
+    first, _, code = block.partition("\n")
+    path = REPO_ROOT / first.removeprefix("# ").strip()
+    assert first.startswith("# ") and path.is_file(), f"a block must name its file on its first line: {first!r}"
+    assert code.strip() and code.rstrip("\n") in path.read_text(encoding="utf-8"), \
+        f"docs/services.md's block differs from {path.relative_to(REPO_ROOT)}: keep them in step"
 
 
-async def test_the_example_says_its_word_on_its_tick(router):
-    Mood = example().Mood
-    async with ServiceHarness(router) as h:
-        heard = await h.record(h.keys.expression(), Expression)
-        mood = h.service(Mood, "mood", {"word": "glad"})
-        await h.start(mood)
-        h.publish(h.keys.decision(), Decision(step=0, t=0.0, action="eat", reason="test"))
-        h.tick(Tick(step=0, phase=int(Phase.EXPRESS), t=0.0, dt=1.0, mode="sim"))
-        (_, msg), = await heard.wait_for(1)
-        assert msg.name == "glad" and msg.source == "mood"
+def test_the_config_entry_is_the_examples():
+    (entry,) = yaml.safe_load((REPO_ROOT / "examples" / "mood" / "entry.yaml").read_text())["services"]
+    shown = re.search(r"```yaml\n\s*- (\{name: mood.*?\})\n```", DOC, re.S).group(1)
+    assert yaml.safe_load(shown) == entry
+    adapter = yaml.safe_load((REPO_ROOT / "examples" / "adapter" / "robot.yaml").read_text())
+    shown = yaml.safe_load(re.search(r"```yaml\n(devices:.*?)```", DOC, re.S).group(1))
+    assert shown["devices"] == adapter["devices"] and shown["services"] == adapter["services"]
+
+
+def test_every_link_resolves():
+    for target in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", DOC):
+        if "://" not in target:
+            assert (REPO_ROOT / "docs" / target).resolve().exists(), target
