@@ -2,7 +2,7 @@
 # From the repository root (PYTHONPATH=. makes `examples` importable):
 #   PYTHONPATH=. minibus up --sim --steps 10 --log-level info --config examples/talker_listener/robot.yaml
 #   PYTHONPATH=. minibus up --config examples/talker_listener/robot.yaml     (real time), then
-#   minibus echo chat --config examples/talker_listener/robot.yaml           (in another shell)
+#   PYTHONPATH=. minibus echo chat --config examples/talker_listener/robot.yaml   (another shell)
 robot_id: chatty
 bus:
   mode: embedded
