@@ -1,6 +1,6 @@
 # A sound-level meter on its own (examples/adapter/sound.py): a new device kind and the
-# sensor service that reads it. From the repository root (PYTHONPATH=.: `examples` importable):
-#   PYTHONPATH=. minibus up --sim --steps 20 --record run.mcap --config examples/adapter/robot.yaml
+# sensor service that reads it. From the repository root:
+#   minibus up --sim --steps 20 --record run.mcap --config examples/adapter/robot.yaml
 #   minibus info run.mcap        (the `sensor/microphone` channel: LightReading levels)
 robot_id: ears
 bus:

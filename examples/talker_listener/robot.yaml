@@ -1,8 +1,8 @@
 # A talker and a listener with a message and a key of their own (examples/talker_listener).
-# From the repository root (PYTHONPATH=. makes `examples` importable):
-#   PYTHONPATH=. minibus up --sim --steps 10 --log-level info --config examples/talker_listener/robot.yaml
-#   PYTHONPATH=. minibus up --config examples/talker_listener/robot.yaml     (real time), then
-#   PYTHONPATH=. minibus echo chat --config examples/talker_listener/robot.yaml   (another shell)
+# From the repository root:
+#   minibus up --sim --steps 10 --log-level info --config examples/talker_listener/robot.yaml
+#   minibus up --config examples/talker_listener/robot.yaml     (real time), then
+#   minibus echo chat --config examples/talker_listener/robot.yaml   (another shell)
 robot_id: chatty
 bus:
   mode: embedded

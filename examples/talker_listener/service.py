@@ -4,7 +4,7 @@
 hears every ``Chat`` in order (``QoS.COMMANDS``), counts it and logs ``heard``. Both work
 in phase WORLD, so the lock-stepped clock waits for both and a ``--sim`` run ends only
 once the last step was heard. Run it: ``minibus up --sim --steps 10 --config
-examples/talker_listener/robot.yaml`` (from the repository root, ``PYTHONPATH=.``).
+examples/talker_listener/robot.yaml`` (from the repository root).
 """
 
 from __future__ import annotations

@@ -37,6 +37,10 @@ SELF_LOGGING = ("up", "replay")  #: verbs that configure their own logging (leve
 
 
 def main(argv: list[str] | None = None) -> int:
+    # a config's classes are found in the working directory too, as with `python -m`
+    # (appended: an installed package is never shadowed); children inherit the path
+    if os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())
     try:  # Ctrl-C while the subcommands are still imported: exit 130, no traceback
         parser = build_parser()
     except KeyboardInterrupt:
