@@ -4,36 +4,14 @@
 ``homeostasis``, ``dopamine``, ``arbiter``, ``users``, validated by
 :mod:`minibus.model.config`), the runtime's (``robot_id``, ``bus``, ``supervisor``,
 ``clock``, ``services``, ``trust``, ``metrics``, :mod:`minibus.config.runtime`) and the device
-kinds it adds (``devices``, :mod:`minibus.config.devices`). :meth:`RobotSpec.from_mapping`
-validates the sections and then every cross-reference between them:
+kinds it adds (``devices``, :mod:`minibus.config.devices`).
 
-* each process says how its stimulus is perceived (``sensor: {device: <kind>, ...}``),
-  the kind is known and, when the config lists services, a service reads it (its
-  ``Config.reads``);
-* each service's class loads and its ``Config.from_spec`` accepts its params on this
-  spec (a sensor or actuator its kind, an action service its action, files it names);
-* ``clock.dt`` (when given), ``homeostasis.dt`` and ``dopamine.dt`` agree.
-
-The first problem found is a :class:`~minibus.errors.ConfigError` of one line,
-``<file>: <dotted.path>: <what is wrong>`` (processes named by their ``name``); the CLI
-prints it and exits 2.
-
-Action services are derived from the processes: a process whose action no
-``services.actions:ActionService`` entry runs gets one (named after the action, in group
-``actions``). Adding a process is one entry in ``processes`` (plus its device's sensor
-service when it needs a new kind of device).
-
-Each process's ``sensor`` binding::
-
-    {device: photosensor, below: 0.2, above: 0.3}   # level: present below `below` (hysteresis `above`)
-    {device: rfid, tag: broccoli}                   # tag: present while that tag is on the reader
-    {device: camera}                                # presence: present while someone is there
-    {device: touch, gesture: caress, hold: 3}       # gesture: present `hold` s after each such touch
-
-A process may also say ``ask`` (what Mini says asking for its stimulus) and
-``expression`` (how its action is expressed while it runs, an expression definition
-``{priority, commands: {resource: {command, params}}}``; none: a happy face).
-"""
+Input: the raw mapping (:meth:`RobotSpec.from_mapping`) or a file (:meth:`RobotSpec.load`).
+Output: the validated spec, with the action services derived from the processes and each
+process's stimulus binding (:class:`SensorBinding`, :class:`Perceived`).
+Failure: the first problem found, in a section or a cross-reference between them
+(:meth:`RobotSpec.problems`), is a :class:`~minibus.errors.ConfigError` of one line,
+``<file>: <dotted.path>: <what is wrong>``; the CLI prints it and exits 2."""
 
 from __future__ import annotations
 
@@ -59,7 +37,13 @@ SPEC_SECTIONS = ("devices",)
 
 
 class SensorBinding(BaseModel):
-    """How the robot perceives one process's stimulus (see the module docstring)."""
+    """How the robot perceives one process's stimulus: a process's ``sensor`` binding::
+
+        {device: photosensor, below: 0.2, above: 0.3}   # level: present below `below` (hysteresis `above`)
+        {device: rfid, tag: broccoli}                   # tag: present while that tag is on the reader
+        {device: camera}                                # presence: present while someone is there
+        {device: touch, gesture: caress, hold: 3}       # gesture: present `hold` s after each such touch
+    """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -94,7 +78,18 @@ class Perceived:
 
 
 class RobotSpec(BaseModel):
-    """The whole robot config (see the module docstring); build it with :meth:`from_mapping`."""
+    """The whole robot config (see the module docstring); build it with :meth:`from_mapping`.
+
+    Besides its ``sensor`` binding (:class:`SensorBinding`), a process may say ``ask``
+    (what Mini says asking for its stimulus: :attr:`asks`) and ``expression`` (how its
+    action is expressed while it runs, an expression definition ``{priority, commands:
+    {resource: {command, params}}}``; none: a happy face: :attr:`expressions`).
+
+    Action services are derived from the processes: a process whose action no
+    ``services.actions:ActionService`` entry runs gets one (named after the action, in group
+    ``actions``). Adding a process is one entry in ``processes`` (plus its device's sensor
+    service when it needs a new kind of device).
+    """
 
     model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True)
 
@@ -111,7 +106,20 @@ class RobotSpec(BaseModel):
     # -- loading -------------------------------------------------------------------------
     @classmethod
     def from_mapping(cls, raw: dict[str, Any], source: str = "config") -> "RobotSpec":
-        """Validate the whole config and its cross-references; a ConfigError of one line."""
+        """Validate the whole config and its cross-references; a ConfigError of one line.
+
+        The cross-references (:meth:`problems`):
+
+        * each process says how its stimulus is perceived (``sensor: {device: <kind>, ...}``),
+          the kind is known and, when the config lists services, a service reads it (its
+          ``Config.reads``);
+        * each service's class loads and its ``Config.from_spec`` accepts its params on this
+          spec (a sensor or actuator its kind, an action service its action, files it names);
+        * ``clock.dt`` (when given), ``homeostasis.dt`` and ``dopamine.dt`` agree.
+
+        The first problem found is ``<file>: <dotted.path>: <what is wrong>`` (processes
+        named by their ``name``).
+        """
         if not isinstance(raw, dict):
             raise ConfigError(f"{source}: the top level must be a mapping")
         from minibus.config.runtime import RUNTIME_SECTIONS

@@ -1,32 +1,18 @@
 """The clock service: drives every clock-driven service in ``dt`` steps.
 
-A step is ticked phase by phase: ``wait_for`` maps each phase to the stepped services
-that work in it (a plain list means phase 0), and the clock publishes ``Tick(step=n,
-phase=p)`` for each phase in order, waiting for the acknowledgements of that phase's
-services before the next phase. Because each service acknowledges after it has
-published, and Zenoh delivers in order along the way, every phase sees what the earlier
-phases of the step published: a stimulus perceived in step ``n`` is decided on in step
-``n``, the same way in both modes.
-
-Simulation mode is lock-stepped: it first waits until every service in ``wait_for`` is
-alive, then steps as fast as the acknowledgements come. A tick whose acknowledgements do
-not all arrive within ``ack_timeout`` is published again (a restarted service picks it
-up; services that already did that step acknowledge again without redoing it), so a run
-never hangs on a lost message; after ``max_resends`` the run fails with an error naming
-the services that never answered. Real-time mode waits up to ``startup_timeout`` for the
-stepped services too (then starts without the missing ones), then starts a step every
-``period`` wall seconds
-(on the loop's monotonic clock, so it does not drift) and waits for each phase at most
-``ack_timeout`` (and never past the step's period), then moves on: a dead service does
-not stop the robot. Tick ``n`` carries ``t = n * dt`` in both modes.
+A step is ticked phase by phase (``wait_for``: phase -> the stepped services that work in
+it), each phase's tick once the previous phase's services have acknowledged, so every
+phase sees what the earlier phases of the step published. Simulation mode is
+lock-stepped; real-time mode starts a step every ``period`` wall seconds (see
+:class:`Clock` for both modes and the resend rules). Tick ``n`` carries ``t = n * dt``.
 
 Subscribes: ``clock/ack/*`` (``TickAck``: one service's, or one for the services of a
-group process that finished the same phase together, ``service`` and ``also``; the clock
-still counts, and names when they are missing, services), ``alive/*`` (liveliness).
+group process that finished the same phase together, ``service`` and ``also``),
+``alive/*`` (liveliness).
 Publishes: ``clock/tick/<phase>`` (``Tick``): a service hears only its own phase.
-State: the step counter. Failure: a service that never comes up is reported after
-``startup_timeout`` and the clock stops (``finished`` is set with ``error``).
-"""
+State: the step counter. Failure (sim): a service that never comes up within
+``startup_timeout``, or a tick unacknowledged after ``max_resends`` resends, stops the
+clock (``finished`` is set with ``error`` naming the services)."""
 
 from __future__ import annotations
 
@@ -43,10 +29,34 @@ from minibus.service import Pub, QoS, Service, ServiceConfig, Sub
 
 
 class Clock(Service):
-    """Publishes ticks; in sim mode waits for every stepped service's acknowledgement."""
+    """Publishes ticks; in sim mode waits for every stepped service's acknowledgement.
+
+    Phases: ``wait_for`` maps each phase to the stepped services that work in it (a plain
+    list means phase 0), and the clock publishes ``Tick(step=n, phase=p)`` for each phase
+    in order, waiting for the acknowledgements of that phase's services before the next
+    phase. Because each service acknowledges after it has published, and Zenoh delivers in
+    order along the way, every phase sees what the earlier phases of the step published: a
+    stimulus perceived in step ``n`` is decided on in step ``n``, the same way in both modes.
+    The clock counts, and names when they are missing, services (a group's ``TickAck``
+    counts for its ``service`` and each of ``also``).
+
+    Simulation mode is lock-stepped: it first waits until every service in ``wait_for`` is
+    alive (up to ``startup_timeout``, else the run fails), then steps as fast as the
+    acknowledgements come. A tick whose acknowledgements do not all arrive within
+    ``ack_timeout`` is published again (a restarted service picks it up; services that
+    already did that step acknowledge again without redoing it), so a run never hangs on a
+    lost message; after ``max_resends`` the run fails with an error naming the services
+    that never answered.
+
+    Real-time mode waits up to ``startup_timeout`` for the stepped services too (then
+    starts without the missing ones), then starts a step every ``period`` wall seconds (on
+    the loop's monotonic clock, so it does not drift) and waits for each phase at most
+    ``ack_timeout`` (and never past the step's period), then moves on: a dead service does
+    not stop the robot.
+    """
 
     class Config(ClockSettings, ServiceConfig):
-        """The robot's ``clock:`` section (:class:`~minibus.config.ClockSettings`) and how
+        """The robot's ``clock:`` section (:class:`~minibus.config.runtime.ClockSettings`) and how
         this run steps, as the runner says."""
 
         dt: float = Field(1.0, gt=0, description="simulated seconds per step")

@@ -6,22 +6,13 @@ processes, on the same key expressions and the real bus API (each service keeps 
 queryable), lock-stepped by the same :class:`~minibus.run.clock.Clock`. Only the arrangement
 differs: one Zenoh session for everything, so a message between two services never
 leaves the process. With the embedded bus that session is the router itself (listening on
-``bus.endpoint``), so ``minibus echo`` and ``minibus list`` see the robot from outside as
-they do a multi-process one.
+``bus.endpoint``), so ``minibus echo`` and ``minibus list`` see the robot from outside.
 
-For a given seed, config and model the run's summary is the multi-process run's, byte for
-byte (``tests/system/test_inprocess.py``).
-
-Python API (for experiments)::
-
-    from minibus.run.inprocess import simulate
-    summary = simulate(steps=300, seed=1)          # config/robot.yaml, a fresh robot
-    summary = simulate(steps=300, config="my.yaml", model="model.npz", robots=3)
-
-Fleets: ``robots=N`` runs N robots side by side in the same loop on the same session,
-each with its own robot id (``<robot_id>-1`` ... ``<robot_id>-N``), so its own key
-namespace, its own seed (:func:`robot_seed`), its own state directory and its own clock.
-"""
+Input: a robot spec (:class:`InProcess`, one robot or a fleet) or a config (:func:`simulate`,
+the Python API). Output: each robot's summary; for a given seed, config and model it is
+the multi-process run's, byte for byte (``tests/system/test_inprocess.py``).
+Failure: a config mistake fails before anything opens (a ConfigError); a failed run
+returns 1 from ``InProcess.run`` (:func:`simulate` raises a RuntimeError naming why)."""
 
 from __future__ import annotations
 
@@ -88,6 +79,11 @@ class InProcess:
     params validated, so a config mistake fails before anything opens); ``await run()``
     opens the session, starts every robot's services, then its clock, waits for every
     clock, collects the summaries and stops everything in reverse, session last.
+
+    Fleets: ``robots=N`` runs N robots side by side in the same loop on the same session,
+    each with its own robot id (``<robot_id>-1`` ... ``<robot_id>-N``, :func:`robot_ids`),
+    so its own key namespace, its own seed (:func:`robot_seed`), its own state directory and
+    its own clock.
     """
 
     def __init__(self, spec: RobotSpec, *,
@@ -284,6 +280,12 @@ def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = No
     loopback port) is where the session listens. ``state_dir`` (default: a temporary
     directory, removed) is where the dopamine engine checkpoints. Logging is configured
     once per process (``log_level`` unless it already was; ``None`` leaves it alone).
+
+    For experiments::
+
+        from minibus.run.inprocess import simulate
+        summary = simulate(steps=300, seed=1)          # config/robot.yaml, a fresh robot
+        summary = simulate(steps=300, config="my.yaml", model="model.npz", robots=3)
     """
     if log_level is not None:
         configure(log_level)

@@ -1,26 +1,18 @@
 """Action services: one service per action of the processes (sleep, eat, drink, play, ...).
 
-A process's action gets its service from the robot spec when the config declares none
-(:mod:`minibus.config.spec`).
-
 Purpose
-    Execute one action (params ``action``) when the arbiter says so, apply its effect
-    through homeostasis, express it, and ask the user for its stimulus when the arbiter
-    wants it (Mini only asks for one thing at a time: the arbiter's ``wants``).
+    Execute one action (params ``action``) when the arbiter says so: apply its effect
+    through homeostasis, express it, ask for its stimulus while the arbiter ``wants`` it.
 Subscribes
     ``action/<name>/command`` and ``decision`` (FIFO), ``homeostasis/state`` (latest).
 Publishes
-    ``action/<name>/status`` when its state changes, and every step while it runs, with
-    ``effect`` {deficit: amount}; ``expression`` requests: the action's own expression when it starts,
-    ``ask_for_<stimulus>`` every ``ask_every`` seconds while it is wanted.
+    ``action/<name>/status`` on each state change and every step while it runs (``effect``);
+    ``expression`` requests: its own when it starts, ``ask_for_<stimulus>`` while wanted.
 State
-    The lifecycle (:mod:`services.actions.logic`). Works in phase VALUE, chained: its
-    step is the step's decision (``QoS.STEP``; the arbiter's commands come just before
-    it), acknowledged once it has reported.
+    The lifecycle (:mod:`services.actions.logic`). Phase VALUE, chained (:class:`ActionService`).
 Failure
-    Commands that do not fit the state (resume while idle) are ignored and counted in
-    ``lifecycle.ignored``.
-"""
+    Commands that do not fit the state (resume while idle) are ignored, counted in
+    ``lifecycle.ignored``; unknown actions are refused at load (:class:`ActionConfig`)."""
 
 from __future__ import annotations
 
@@ -52,6 +44,17 @@ class ActionConfig(ServiceConfig):
 
 
 class ActionService(Service):
+    """Runs the action of params ``action``.
+
+    A process's action gets its service from the robot spec when the config declares none
+    (:mod:`minibus.config.spec`). Mini only asks for one thing at a time: the arbiter's
+    ``wants``, for which this service requests ``ask_for_<stimulus>`` every ``ask_every``
+    seconds. A status while it runs carries ``effect`` {deficit: amount}.
+
+    Works in phase VALUE, chained: its step is the step's decision (``QoS.STEP``; the
+    arbiter's commands come just before it), acknowledged once it has reported.
+    """
+
     Config = ActionConfig
     phase = Phase.VALUE  # chained: its step is the step's decision (QoS.STEP)
 

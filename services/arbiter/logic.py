@@ -1,26 +1,16 @@
 """The arbiter's logic, bus-free: docs/model.md §7 choice plus the actions' lifecycle.
 
 :class:`minibus.model.arbiter.Arbiter` picks the action (hysteresis, seeded exploration);
-this module turns successive choices into lifecycle commands and into what Mini asks for:
-
-* another action wins: the running one is *stopped*; if it lost the floor because its
-  stimulus disappeared it is *paused* instead, and *resumed* if it wins again within
-  ``resume_window`` seconds (stopped after that); once its deficit has reached 0 it is
-  not stopped: the action finishes on its own (status ``finished``);
-* idle with an active deficit: Mini *wants* the action with the highest anticipated
-  motivation among those whose stimulus is missing (never one with a learned negative
-  value), ties going to the larger deficit.
-
-``policy`` (a params option) says what the choice is made on: ``motivation`` (the
-default, the model's) or ``largest_deficit``, an oracle that needs no learning: a
-candidate's motivation is its own deficit (the same hysteresis margin, never exploring)
-and, idle, Mini wants the action of the largest active deficit whose stimulus is missing.
-It is the well-being experiment's oracle baseline (docs/model.md §8).
+:class:`ArbiterLogic` turns successive choices into lifecycle commands (start, pause,
+resume, stop) and into what Mini asks for (``wants``), by the rules of its docstring,
+on the choice ``policy`` of its params (:class:`ArbiterServiceParams`).
 
     arb = ArbiterLogic(settings, params)   # ArbiterSettings (or the ModelConfig they are taken from)
     out = arb.decide(t, intensities, candidates, untried, anticipation, deficits, rng)
     out.action, out.commands [(action, "start"|"pause"|"resume"|"stop")], out.wants, out.explored
-"""
+
+State: the running and the paused action (and when it was paused). Failure: none of its
+own; params out of range are refused by :class:`ArbiterServiceParams`."""
 
 from __future__ import annotations
 
@@ -72,6 +62,23 @@ class Outcome:
 
 
 class ArbiterLogic:
+    """Successive choices to lifecycle commands and ``wants``.
+
+    * another action wins: the running one is *stopped*; if it lost the floor because its
+      stimulus disappeared it is *paused* instead, and *resumed* if it wins again within
+      ``resume_window`` seconds (stopped after that); once its deficit has reached 0 it is
+      not stopped: the action finishes on its own (status ``finished``);
+    * idle with an active deficit: Mini *wants* the action with the highest anticipated
+      motivation among those whose stimulus is missing (never one with a learned negative
+      value), ties going to the larger deficit.
+
+    ``policy`` says what the choice is made on: ``motivation`` (the default, the model's)
+    or ``largest_deficit``, an oracle that needs no learning: a candidate's motivation is
+    its own deficit (the same hysteresis margin, never exploring) and, idle, Mini wants the
+    action of the largest active deficit whose stimulus is missing. It is the well-being
+    experiment's oracle baseline (docs/model.md §8).
+    """
+
     def __init__(self, settings: ArbiterSettings | ModelConfig, params: ArbiterServiceParams) -> None:
         if isinstance(settings, ModelConfig):
             settings = ArbiterSettings.of(settings)

@@ -7,17 +7,12 @@ Subscribes
     ``action/*/status`` (FIFO): an action that finished on its own gives the floor back.
 Publishes
     ``decision`` for every step's motivation (a preview only when the choice changes),
-    ``action/<name>/command`` on each lifecycle change. Works in phase VALUE, chained:
-    its step is the step's motivation (``QoS.STEP``) and ends when it has published the
-    decision, so dopamine, arbiter and actions share one phase.
+    ``action/<name>/command`` on each lifecycle change; phase VALUE (:class:`ArbiterService`).
 State
-    The running and paused actions (:mod:`services.arbiter.logic`) and a seeded generator
-    for exploration (the run's seed and this service's name).
+    The running and paused actions (:mod:`services.arbiter.logic`), a seeded generator.
 Failure
     Motivations naming unknown actions, or with a step the clock has not ticked, are
-    rejected; previews beyond ``trust.preview_rate`` a second are rejected (the step's
-    motivation still decides), so a flickering stimulus cannot thrash the actuators.
-"""
+    rejected; previews beyond ``trust.preview_rate`` a second are rejected."""
 
 from __future__ import annotations
 
@@ -36,6 +31,15 @@ class ArbiterConfig(ArbiterServiceParams, ServiceConfig):
 
 
 class ArbiterService(Service):
+    """Decides on every motivation (the lifecycle rules: :class:`~services.arbiter.logic.ArbiterLogic`).
+
+    Works in phase VALUE, chained: its step is the step's motivation (``QoS.STEP``) and
+    ends when it has published the decision, so dopamine, arbiter and actions share one
+    phase. Previews beyond ``trust.preview_rate`` a second are rejected (the step's
+    motivation still decides), so a flickering stimulus cannot thrash the actuators.
+    Exploration draws from a generator seeded by the run's seed and this service's name.
+    """
+
     Config = ArbiterConfig
     phase = Phase.VALUE  # chained: its step is the step's motivation (QoS.STEP)
 

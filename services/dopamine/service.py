@@ -1,35 +1,18 @@
 """Dopamine engine service: the model of docs/model.md §2-6, learning online.
 
 Purpose
-    Steps :class:`minibus.model.dopamine.DopamineEngine` once per step with what the
-    robot perceives, its deficits, the reductions its actions achieved and the user's
-    feedback, and publishes every motivation's dopamine.
+    Steps :class:`minibus.model.dopamine.DopamineEngine` once per step on what came in.
 Subscribes
-    ``perception`` and ``homeostasis/state`` (latest), ``feedback`` (FIFO),
-    ``user/profile`` (latest), ``action/*/status`` (FIFO), ``stimulus/*`` (FIFO, real-time
-    previews).
+    ``perception``, ``homeostasis/state`` and ``user/profile`` (latest), ``feedback`` and
+    ``action/*/status`` (FIFO), ``stimulus/*`` (FIFO, real-time previews).
 Publishes
-    ``motivation`` every step (phase VALUE: the arbiter's step starts when it arrives),
-    then ``dopamine/<action>`` for every action (telemetry for observers);
+    ``motivation`` every step (phase VALUE), then ``dopamine/<action>`` for every action;
     in real time also a ``motivation`` preview as soon as a stimulus appears or goes.
 State
-    The engine (learned gain vectors and running traces). Learned knowledge is saved
-    atomically to ``<state_dir>/dopamine.npz`` every ``checkpoint_every`` steps and on
-    stop, never with non-finite weights, keeping the ``checkpoint_keep - 1`` previous
-    ones (``dopamine.1.npz``, ...), and fsync'ed, but for a temporary state directory
-    (``minibus up --sim`` without ``--state``, run option ``temporary_state``: it is
-    deleted when the run ends); at start the service removes the temporary files of
-    killed saves and resumes from the newest good checkpoint (a corrupt or non-finite
-    newer one is skipped with a warning naming it), else from the run's ``--model``
-    file, else it starts fresh.
+    The engine (learned gains, traces), checkpointed in ``<state_dir>`` (:class:`DopamineService`).
 Failure
-    A missing, corrupt or mismatched model file stops the service with one clear line
-    (no restart: it would not help). Feedback beyond ``trust.feedback_rate`` a second per
-    source is rejected, and a step's reward stays within ``±trust.max_reward``. If the
-    last checkpoint of a run fails, the run fails and says why (``WorkLost``), so it
-    does not end as if the robot's learning were saved. Feedback arriving with no action to credit goes to
-    ``feedback_action`` (default: the action of the user stimulus).
-"""
+    A missing, corrupt or mismatched model file stops the service (no restart); feedback
+    beyond ``trust.feedback_rate`` is rejected; a failed last checkpoint fails the run."""
 
 from __future__ import annotations
 
@@ -73,6 +56,30 @@ class DopamineConfig(ServiceConfig):
 
 
 class DopamineService(Service):
+    """Steps the engine with what the robot perceives, its deficits, the reductions its
+    actions achieved and the user's feedback, and publishes every motivation's dopamine.
+
+    ``motivation`` is published first (phase VALUE: the arbiter's step starts when it
+    arrives), then ``dopamine/<action>`` for every action (telemetry for observers).
+
+    Learned knowledge (the learned gain vectors) is saved atomically to
+    ``<state_dir>/dopamine.npz`` every ``checkpoint_every`` steps and on stop, never with
+    non-finite weights, keeping the ``checkpoint_keep - 1`` previous ones
+    (``dopamine.1.npz``, ...), and fsync'ed, but for a temporary state directory
+    (``minibus up --sim`` without ``--state``, run option ``temporary_state``: it is deleted
+    when the run ends). At start the service removes the temporary files of killed saves
+    and resumes from the newest good checkpoint (a corrupt or non-finite newer one is
+    skipped with a warning naming it), else from the run's ``--model`` file, else it
+    starts fresh.
+
+    Failure: a missing, corrupt or mismatched model file stops the service with one clear
+    line (no restart: it would not help). Feedback beyond ``trust.feedback_rate`` a second
+    per source is rejected, and a step's reward stays within ``±trust.max_reward``. If the
+    last checkpoint of a run fails, the run fails and says why (``WorkLost``), so it does
+    not end as if the robot's learning were saved. Feedback arriving with no action to
+    credit goes to ``feedback_action`` (default: the action of the user stimulus).
+    """
+
     Config = DopamineConfig
     phase = Phase.VALUE
 

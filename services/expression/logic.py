@@ -5,26 +5,13 @@ params) into one actuator command per resource; :class:`ResourceArbiter` decides
 drives each resource, expires requests whose ``duration`` is over and returns the
 actuator commands to publish, as plain :class:`Command` tuples.
 
-Rules (robot time ``now`` in seconds, from the requests' ``t`` and the clock's ticks):
-
-- an expression holds every resource of its definition from ``t`` until
-  ``t + duration`` (it expires when ``now >= t + duration``);
-- its priority is ``max(request.priority, definition.priority)``: the table's priority
-  is a floor, so an action that leaves ``priority`` at the schema default still wins
-  over spontaneous liveliness expressions;
-- a request is *all or nothing*: if any resource it needs is held by an expression of
-  higher priority, the request is **dropped** (not queued: spontaneous expressions and
-  the actions' requests are re-sent while they matter, and a queued blink or an old
-  question would be played too late to mean anything);
-- otherwise it pre-empts whatever holds its resources with lower or equal priority
-  (equal priority: the newer wins); a pre-empted expression loses only the shared
-  resources and keeps its others until it expires;
-- a request identical to the one that holds its resources (same name, source and
-  params) only extends the hold: nothing is re-sent, so an action that repeats its
-  expression every step does not restart its sound every step;
-- a resource that becomes free (expiry) is sent its rest command (the ``idle``
-  definition's command for that resource, ``stop`` if it has none).
-"""
+Input: requests (name, source, priority, ``duration``, ``t``, params) and the robot time
+``now`` in seconds. Output: the commands to publish, in resource order. The rules
+(priority floor, all or nothing, pre-emption, a repeat extends its hold, rest commands)
+are :class:`ResourceArbiter`'s docstring.
+Failure: a definition driving an unknown resource, or none, is a ValueError when the
+table is built; a request of an unknown name, or one that loses a resource to a higher
+priority, is dropped (counted in ``ResourceArbiter.dropped``)."""
 
 from __future__ import annotations
 
@@ -159,11 +146,31 @@ class Active:
 
 
 class ResourceArbiter:
-    """Which expression drives each resource; see the module docstring for the rules.
+    """Which expression drives each resource.
 
     ``request(...)`` and ``expire(now)`` return the commands to publish, in resource
     order of the definition; ``holders()`` is the current assignment (for tests, logs).
     ``dropped`` counts requests refused for a busy resource or an unknown name.
+
+    Rules (robot time ``now`` in seconds, from the requests' ``t`` and the clock's ticks):
+
+    - an expression holds every resource of its definition from ``t`` until
+      ``t + duration`` (it expires when ``now >= t + duration``);
+    - its priority is ``max(request.priority, definition.priority)``: the table's priority
+      is a floor, so an action that leaves ``priority`` at the schema default still wins
+      over spontaneous liveliness expressions;
+    - a request is *all or nothing*: if any resource it needs is held by an expression of
+      higher priority, the request is **dropped** (not queued: spontaneous expressions and
+      the actions' requests are re-sent while they matter, and a queued blink or an old
+      question would be played too late to mean anything);
+    - otherwise it pre-empts whatever holds its resources with lower or equal priority
+      (equal priority: the newer wins); a pre-empted expression loses only the shared
+      resources and keeps its others until it expires;
+    - a request identical to the one that holds its resources (same name, source and
+      params) only extends the hold: nothing is re-sent, so an action that repeats its
+      expression every step does not restart its sound every step;
+    - a resource that becomes free (expiry) is sent its rest command (the ``idle``
+      definition's command for that resource, ``stop`` if it has none).
     """
 
     def __init__(self, table: ExpressionTable) -> None:

@@ -2,21 +2,17 @@
 
 Purpose
     Owns the internal processes of docs/model.md §1 (:class:`minibus.model.homeostasis.Homeostasis`)
-    and advances them once per step.
+    and advances them once per step, in phase PERCEIVE (see :class:`HomeostasisService`).
 Subscribes
     ``action/*/status`` (FIFO): the action running in the previous step, whose reported
     effect (deficit -> amount) is applied in this one (instead of that process's drift).
 Publishes
-    ``homeostasis/state`` every step: deficits before and after the step, well-being,
-    active deficits, the reductions Δd applied and by which action. It works in phase
-    PERCEIVE, beside perception: it needs nothing perceived in this step (only the
-    previous step's actions), and the clock then waits for one phase less.
+    ``homeostasis/state`` every step (deficits, well-being, the reductions Δd applied).
 State
-    The current value of every process; ``initial`` param (deficit name -> value) or the
-    config's ``homeostasis.initial_deficit`` at start.
+    The current value of every process; at start the ``initial`` param (deficit -> value)
+    or the config's ``homeostasis.initial_deficit``.
 Failure
-    Statuses of unknown actions are rejected by the bus layer (vocabulary).
-"""
+    Statuses of unknown actions are rejected by the bus layer (vocabulary)."""
 
 from __future__ import annotations
 
@@ -56,6 +52,15 @@ class HomeostasisConfig(ServiceConfig):
 
 
 class HomeostasisService(Service):
+    """Advances the internal processes once per step.
+
+    Its ``homeostasis/state`` carries the deficits before and after the step, well-being,
+    the active deficits, the reductions Δd applied and by which action.
+
+    It works in phase PERCEIVE, beside perception: it needs nothing perceived in this step
+    (only the previous step's actions), and the clock then waits for one phase less.
+    """
+
     Config = HomeostasisConfig
     phase = Phase.PERCEIVE
 

@@ -1,20 +1,16 @@
 """Perception logic, bus-free: raw readings to stimulus states, onsets/offsets, feedback.
 
 State per stimulus: the raw condition (from the latest reading of the device that
-perceives it, see :mod:`minibus.config.spec`), how long it has held, and the debounced state. A
-stimulus flips only when its raw condition has differed from its state for at least
-``debounce`` seconds (0: at once). An injected stimulus (from ``minibus pub stimulus`` or
-a test) overrides the sensors until it is turned off. How a reading makes a stimulus
-present follows from its device's sense (:mod:`minibus.config.devices`): a level below the
-binding's ``below`` (hysteresis up to ``above``), the binding's tag on a tag reader,
-someone in front of a presence device, a touch of the binding's gesture within its
-``hold`` seconds.
+perceives it, see :mod:`minibus.config.spec`; the senses: :meth:`Perception.reading`),
+how long it has held, and the debounced state. A stimulus flips only when its raw
+condition has differed from its state for at least ``debounce`` seconds (0: at once).
+An injected stimulus (from ``minibus pub stimulus`` or a test) overrides the sensors
+until it is turned off. Readings of devices that perceive nothing change nothing.
 
     p = Perception(params, spec.perceived.values())
     p.reading("rfid", RfidReading(tag="broccoli"))
     events, present = p.step(t)        # [(name, present)], {name: bool}
-    p.touch("touch", TouchReading(...)) -> reward (signed float)
-"""
+    p.touch("touch", TouchReading(...)) -> reward (signed float)"""
 
 from __future__ import annotations
 
@@ -65,7 +61,13 @@ class Perception:
         return [p.stimulus for p in self.perceived]
 
     def reading(self, device: str, msg: Message) -> None:
-        """Update the raw conditions of the stimuli ``device`` perceives from one of its readings."""
+        """Update the raw conditions of the stimuli ``device`` perceives from one of its readings.
+
+        How a reading makes a stimulus present follows from its device's sense
+        (:mod:`minibus.config.devices`): a level below the binding's ``below`` (hysteresis up
+        to ``above``), the binding's tag on a tag reader, someone in front of a presence
+        device, a touch of the binding's gesture within its ``hold`` seconds (see :meth:`step`).
+        """
         for p in self.by_device.get(device, ()):
             ch = self.channels[p.stimulus]
             b = p.binding

@@ -3,19 +3,16 @@
 Purpose
     The paper's perception manager (§3.2.1): one uniform view of what the robot perceives.
 Subscribes
-    ``sensor/<device>`` of every device a process's stimulus is bound to (:mod:`minibus.config.spec`;
-    latest, FIFO for gesture devices such as touch), ``sensor/touch`` (FIFO) for feedback,
-    ``stimulus/*`` (FIFO: injected stimuli, source other than perception; at most
-    ``trust.stimulus_rate`` a second per source, the rest rejected).
+    ``sensor/<device>`` of every device a process's stimulus is bound to
+    (:mod:`minibus.config.spec`) and of the gesture devices whose touches are feedback
+    (latest; FIFO for gesture devices), ``stimulus/*`` (FIFO: injected stimuli, rate-limited).
 Publishes
     ``stimulus/<name>`` on each onset/offset, ``perception`` every step (phase PERCEIVE),
-    ``feedback`` for each touch (caress positive, hit negative). In real time an onset is
-    published as soon as the reading arrives, not only at the next step.
+    ``feedback`` for each touch (caress positive, hit negative); see :class:`PerceptionService`.
 State
     The debounced state of every stimulus (:mod:`services.perception.logic`).
 Failure
-    Invalid readings are rejected by the bus layer and change nothing.
-"""
+    Invalid readings are rejected by the bus layer and change nothing."""
 
 from __future__ import annotations
 
@@ -48,6 +45,13 @@ class PerceptionConfig(PerceptionParams, ServiceConfig):
 
 
 class PerceptionService(Service):
+    """Perceives the stimuli every step and turns touches into feedback.
+
+    Injected stimuli (``stimulus/*`` of a source other than perception) enter the robot
+    here: at most ``trust.stimulus_rate`` a second per source, the rest rejected. In real
+    time an onset is published as soon as the reading arrives, not only at the next step.
+    """
+
     Config = PerceptionConfig
     phase = Phase.PERCEIVE
 

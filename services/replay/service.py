@@ -1,10 +1,9 @@
 """The replay input service: a recording's inputs, step by step, in place of the world.
 
 Purpose
-    ``minibus replay`` runs the robot without the services that bring the world in
-    (simulated user, sensors, user profiles: :data:`minibus.record.replay.INPUT_SERVICES`);
-    this service publishes instead what the recording says came in for each step
-    (:func:`minibus.record.replay.plan_inputs`), payloads byte for byte.
+    For ``minibus replay`` (the robot without the services that bring the world in:
+    :data:`minibus.record.replay.INPUT_SERVICES`): publishes what the recording says came
+    in for each step (:func:`minibus.record.replay.plan_inputs`), payloads byte for byte.
 Subscribes
     clock ticks of its phase (SENSE, stepped).
 Publishes
@@ -12,10 +11,8 @@ Publishes
     injected ``stimulus/<name>`` and injected ``feedback`` of step ``n``, in recorded
     order, on their keys under this robot's prefix; then it acknowledges.
 State
-    The plan (step -> inputs), read from the recording at start.
-Failure
-    A recording that cannot be read is a ConfigError on start (the child exits 2).
-"""
+    The plan (step -> inputs), read from the recording at start. Failure: a recording that
+    cannot be read is a ConfigError on start (the child exits 2)."""
 
 from __future__ import annotations
 
@@ -43,6 +40,9 @@ class ReplayConfig(ServiceConfig):
 
 
 class ReplayInputs(Service):
+    """Publishes a recording's inputs in place of the simulated user, the sensors and the
+    user profiles; params ``file``: the recording."""
+
     Config = ReplayConfig
     phase = REPLAY_PHASE
 

@@ -3,38 +3,16 @@
 No bus here. :class:`SimUser` is given what it heard (``ask_for_<stimulus>`` requests,
 action statuses) and, once per step, the robot time and returns the world changes to
 make, as :class:`WorldCommand` tuples ``(device kind, reading)`` for the mock adapters.
+How it behaves is its :class:`Scenario` (:func:`load_scenario`); what it does each step
+is :meth:`SimUser.step`; each stimulus is brought on the device the robot perceives it
+with (:class:`Sense`, :meth:`SimUser.bring`).
 All randomness comes from the generator it is given, drawn in a fixed order per step
 (new requests sorted by stimulus, then the touch), so the same seed and inputs give
 the same world.
 
-Per step (``t``):
-
-1. new requests (heard since the last step) for a stimulus the scenario brings, that
-   is neither pending nor in place, get a delay ``U(delay_min, delay_max)``; due at
-   ``request.t + delay``. With ``offer_probability`` > 0 (a user who shows several
-   things at once) each other stimulus it brings, on a device the visit does not use
-   yet, comes along unasked with that probability (drawn in stimulus order), due at
-   the same time;
-2. a stimulus in place is taken away (device back to its default) when the action it
-   enables stopped, finished or went idle after it ran, or ``hold_max`` seconds after
-   it was brought (``patience`` seconds if its action never ran, when set). With
-   ``take_back: all`` a stimulus stays when Mini leaves its action for another one, and
-   the user takes everything away once an action it brought for has finished (its
-   deficit reached 0): the visit is over;
-3. a due request is brought. The RFID reader holds one object: bringing water while
-   broccoli is on it replaces the broccoli;
-4. with ``visit_every`` set, the user also comes by unasked every ``visit_every``
-   seconds and stays ``visit_stay`` seconds (longer if Mini plays: until play ends);
-5. while the interaction action (the one the interaction stimulus enables: the user
-   being there, play) runs, with probability ``touch_prob`` the user touches Mini: a
-   friendly one caresses, an unfriendly one hits, intensity ``U(lo, hi)``.
-
-Devices: each stimulus is brought on the device the robot perceives it with (its
-:class:`Sense`, from the robot spec's bindings): a level device goes dark
-(``dark_level``; back to ``light_level``), a tag reader gets the binding's tag, a
-presence device sees the user (``user_id``), and a gesture device is touched with the
-binding's gesture every step while the stimulus is in place (intensity ``U(lo, hi)``).
-"""
+Failure: a scenario file that cannot be read or validated, or brings unknown stimuli, and
+a stimulus no device brings are a ConfigError; requests for stimuli it does not know are
+ignored (kept in ``SimUser.ignored``)."""
 
 from __future__ import annotations
 
@@ -208,6 +186,12 @@ class SimUser:
         return None
 
     def bring(self, stimulus: str, t: float) -> WorldCommand:
+        """The reading that brings ``stimulus`` on the device the robot perceives it with
+        (its :class:`Sense`, from the robot spec's bindings): a level device goes dark
+        (``dark_level``; back to ``light_level``), a tag reader gets the binding's tag, a
+        presence device sees the user (``user_id``), and a gesture device is touched with
+        the binding's gesture every step while the stimulus is in place (intensity
+        ``U(lo, hi)``)."""
         device, sense, what = self.senses[stimulus]
         s = self.scenario
         if sense == "level":
@@ -232,6 +216,28 @@ class SimUser:
                 used.add(self.device(other))
 
     def step(self, t: float) -> list[WorldCommand]:
+        """The world changes of the step at robot time ``t``:
+
+        1. new requests (heard since the last step) for a stimulus the scenario brings, that
+           is neither pending nor in place, get a delay ``U(delay_min, delay_max)``; due at
+           ``request.t + delay``. With ``offer_probability`` > 0 (a user who shows several
+           things at once) each other stimulus it brings, on a device the visit does not use
+           yet, comes along unasked with that probability (drawn in stimulus order), due at
+           the same time;
+        2. a stimulus in place is taken away (device back to its default) when the action it
+           enables stopped, finished or went idle after it ran, or ``hold_max`` seconds after
+           it was brought (``patience`` seconds if its action never ran, when set). With
+           ``take_back: all`` a stimulus stays when Mini leaves its action for another one,
+           and the user takes everything away once an action it brought for has finished
+           (its deficit reached 0): the visit is over;
+        3. a due request is brought. The RFID reader holds one object: bringing water while
+           broccoli is on it replaces the broccoli;
+        4. with ``visit_every`` set, the user also comes by unasked every ``visit_every``
+           seconds and stays ``visit_stay`` seconds (longer if Mini plays: until play ends);
+        5. while the interaction action (the one the interaction stimulus enables: the user
+           being there, play) runs, with probability ``touch_prob`` the user touches Mini: a
+           friendly one caresses, an unfriendly one hits, intensity ``U(lo, hi)``.
+        """
         s = self.scenario
         out: list[WorldCommand] = []
         if not self.started:
