@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from minibus.config.runtime import REPO_ROOT, read_yaml
-from minibus.testing import free_port
+from minibus.testing import free_port, poll_until
 
 EXAMPLES = REPO_ROOT / "examples"
 
@@ -54,6 +54,20 @@ class Minibus:
             proc = subprocess.Popen([sys.executable, "-m", "minibus.cli.main", *args], cwd=self.cwd, env=self.env,
                                     stdout=out, stderr=err, text=True, start_new_session=True)
         self.procs.append(proc)
+        return proc
+
+    def up(self, *args: str, timeout: float = 60) -> subprocess.Popen:
+        """``minibus up ARGS`` in the background, once its services answer ``minibus list``."""
+        proc = self.start("up", *args)
+        config = args[args.index("--config") + 1] if "--config" in args else None
+
+        def listed() -> bool:
+            if proc.poll() is not None:
+                raise AssertionError(f"minibus up exited {proc.returncode}")
+            res = self.run("list", "--json", "--timeout", "0.5", *(["--config", config] if config else []))
+            return res.returncode == 0 and bool(res.stdout.strip())
+
+        poll_until(listed, timeout, "minibus up's services listed", interval=0.3)
         return proc
 
     def close(self) -> None:

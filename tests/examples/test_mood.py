@@ -86,7 +86,7 @@ def test_minibus_up_records_it_and_echo_decodes_it(minibus):
     schema = summary.schemas[chan.schema_id]
     assert schema.encoding == "jsonschema" and json.loads(schema.data) == Mood.model_json_schema()
 
-    minibus.start("up", "--tick", "0.2", "--state", str(minibus.cwd / "state"), "--config", config)
+    minibus.up("--tick", "0.2", "--state", str(minibus.cwd / "state"), "--config", config)
     res = minibus.run("echo", "mood", "--json", "--count", "2", "--timeout", "90", "--config", config, timeout=120)
     assert res.returncode == 0, res.stderr[-3000:]
     lines = [json.loads(line) for line in res.stdout.splitlines() if line.startswith("{")]
