@@ -39,7 +39,6 @@ import json
 import multiprocessing as mp
 import os
 import platform
-import socket
 import statistics
 import sys
 import threading
@@ -49,6 +48,7 @@ from typing import Any
 import zenoh
 
 from minibus.bus import Bus, BusSettings, Policy, open_session
+from minibus.endpoints import free_port
 from minibus.log import configure
 from minibus.schemas import Stimulus, Vocabulary
 
@@ -67,11 +67,6 @@ _SPAWN = mp.get_context("spawn")
 P50_TARGET = 1.5  # minibus/raw ping-pong p50 (issue 11)
 THROUGHPUT_TARGET = 0.25  # minibus/raw one-way throughput (issue 11)
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def message(step: int) -> Stimulus:

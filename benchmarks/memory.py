@@ -22,7 +22,6 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -37,15 +36,11 @@ sys.path.insert(0, str(REPO))
 
 import zenoh  # noqa: E402
 
+from minibus.endpoints import free_port  # noqa: E402
 from minibus.keys import Keys  # noqa: E402
 
 DAY = 86_400
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def rss_kb(pid: int) -> int | None:

@@ -298,7 +298,7 @@ def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = No
     runtime = parse_runtime(raw)
     if runtime.bus.mode == "embedded":
         if endpoint is None:
-            from minibus.testing import free_port
+            from minibus.endpoints import free_port
             endpoint = f"tcp/127.0.0.1:{free_port()}"
         runtime.bus = runtime.bus.model_copy(update={"endpoint": endpoint})
     if model is not None and not Path(model).is_file():

@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import asyncio
 import itertools
-import socket
 from typing import Any, Callable, Generic, TypeVar
 
 import zenoh
 
 from minibus import waiting
 from minibus.bus import Bus, BusSettings, open_session
+from minibus.endpoints import free_port  # re-exported: the tests' one free port
 from minibus.errors import UserError
 from minibus.keys import Keys
 from minibus.runner import serve
@@ -43,13 +43,6 @@ M = TypeVar("M", bound=Message)
 TEST_ZENOH: dict[str, Any] = {"scouting/delay": 0}
 
 _arrival = itertools.count()  # shared by every Recorder: the probe-side arrival order
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that was free a moment ago (bind port 0, read it, release it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind((host, 0))
-        return sock.getsockname()[1]
 
 
 class Router:

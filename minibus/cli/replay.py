@@ -42,11 +42,9 @@ def register(sub) -> None:
 def _free_endpoint() -> str:
     """A loopback endpoint on a port that was free a moment ago: a replay never meets a
     robot that runs on this machine."""
-    import socket
+    from minibus.endpoints import free_port
 
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+    return f"tcp/127.0.0.1:{free_port()}"
 
 
 def check(args, rec) -> tuple[dict, bytes | None, int]:

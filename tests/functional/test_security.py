@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import socket
 from pathlib import Path
 
 import pytest
@@ -22,7 +21,7 @@ from minibus.keys import Keys
 from minibus.paths import REPO_ROOT
 from minibus.schemas import Decision, Feedback, Stimulus, Vocabulary
 from minibus.security import OPERATOR
-from minibus.testing import Recorder, Router, poll_until, sync
+from minibus.testing import Recorder, Router, free_port, poll_until, sync
 
 VOCAB = Vocabulary(stimuli=frozenset({"lights_off", "broccoli", "water", "user"}),
                    actions=frozenset({"sleep", "eat", "drink", "play"}))
@@ -97,18 +96,13 @@ async def test_no_certificate_or_another_ca_is_refused(security_dir, other_ca_di
         await feedback.wait_for(1)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 def test_shipped_tls_example_authenticates_every_session(security_dir, other_ca_dir):
     """config/zenoh/tls.json5 only encrypted (any holder of the CA certificate got in); now
     it demands a client certificate of the robot's CA."""
     text = (REPO_ROOT / "config" / "zenoh" / "tls.json5").read_text().replace("/zenoh/security", security_dir)
     conf = zenoh.Config.from_json5(text)
-    port = _free_port()
+    port = free_port()
     conf.insert_json5("mode", '"router"')
     conf.insert_json5("listen/endpoints", json.dumps([f"tls/127.0.0.1:{port}"]))
     conf.insert_json5("scouting/multicast/enabled", "false")
@@ -154,7 +148,7 @@ def test_generated_zenohd_config_serves_the_robot_and_refuses_forgeries(security
     """DIR/router.json5 is what docker/compose.yaml gives zenohd: run a router on it (listen
     moved to a free loopback port) and check authentication and the ACL hold."""
     conf = zenoh.Config.from_file(str(Path(security_dir) / "router.json5"))
-    port = _free_port()
+    port = free_port()
     conf.insert_json5("listen/endpoints", json.dumps([f"tls/127.0.0.1:{port}"]))
     router = zenoh.open(conf)
     settings = BusSettings(mode="client", connect=[f"tcp/127.0.0.1:{port}"], security=security_dir)

@@ -8,7 +8,7 @@ import urllib.request
 from prometheus_client.parser import text_string_to_metric_families
 
 from minibus.config import REPO_ROOT, read_yaml
-from tests.system.conftest import free_port
+from minibus.testing import free_port
 
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
 SERVICES = {s["name"] for s in ROBOT["services"] if s.get("enabled", True)}

@@ -7,9 +7,8 @@ import copy
 
 from minibus.config import REPO_ROOT, read_yaml
 from minibus.schemas import Decision, Dopamine
-from minibus.testing import wait_until
+from minibus.testing import free_port, wait_until
 from minibus.wsclient import SUBPROTOCOL, FoxgloveClient
-from tests.system.conftest import free_port
 
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
 

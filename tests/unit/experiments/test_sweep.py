@@ -5,7 +5,6 @@ import csv
 import io
 import json
 import math
-import socket
 import sys
 
 import pytest
@@ -13,15 +12,11 @@ import pytest
 from minibus.cli.main import main
 from minibus.experiments import runner
 from minibus.experiments import sweep as sw
+from minibus.testing import free_port
 
 FAST = ["--set", "timing.rounds=3"]
 GRID = ["--grid", "dopamine.alpha_v=0.01,0.1", "--grid", "dopamine.lambda=0.5"]
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def children(psutil):
