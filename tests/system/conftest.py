@@ -1,7 +1,9 @@
 """Fixtures for system tests: ``minibus`` subprocesses on a free loopback port.
 
 Every process a test starts runs in its own session (process group) and is killed with
-its group at teardown, so a failing test never leaves a supervisor or child behind.
+its group at teardown, so a failing test never leaves a supervisor or child behind. Its
+working directory is the test's ``tmp_path``: what a command writes to a relative path
+(``state/<robot>/`` of ``minibus up`` without ``--state``) stays out of the checkout.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ class Cli:
     def run(self, *args: str, timeout: float = 30, config: bool = True) -> subprocess.CompletedProcess:
         extra = ["--config", str(self.config_path)] if config else []
         return subprocess.run(self.argv(*args, *extra), capture_output=True, text=True, timeout=timeout,
-                              cwd=REPO, env=self.env)
+                              cwd=self.tmp_path, env=self.env)
 
     def start(self, *args: str) -> subprocess.Popen:
         """Start ``minibus ARGS`` in the background; its output goes to files, never to a
@@ -49,7 +51,7 @@ class Cli:
         n = len(self.procs)
         out, err = self.tmp_path / f"proc{n}.out", self.tmp_path / f"proc{n}.err"
         with open(out, "w") as fo, open(err, "w") as fe:
-            proc = subprocess.Popen(self.argv(*args, "--config", str(self.config_path)), cwd=REPO, env=self.env,
+            proc = subprocess.Popen(self.argv(*args, "--config", str(self.config_path)), cwd=self.tmp_path, env=self.env,
                                     stdout=fo, stderr=fe, text=True, start_new_session=True)
         proc.out_path, proc.err_path = out, err
         self.procs.append(proc)
