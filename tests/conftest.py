@@ -6,12 +6,15 @@ runs them on asyncio's)
 (``@pytest.mark.async_timeout(seconds)``, default :data:`ASYNC_TIMEOUT`), so no
 pytest-asyncio is needed. The ``router`` fixture is an embedded Zenoh router on a free
 loopback port, one per test, with multicast scouting off (:class:`minibus.testing.Router`).
+Tests under ``tests/system`` are marked ``system``; the fast loop leaves them out:
+``python -m pytest -q -m "not system"``.
 """
 
 from __future__ import annotations
 
 import asyncio
 import inspect
+from pathlib import Path
 
 import pytest
 
@@ -19,10 +22,15 @@ from minibus import loop as event_loop
 from minibus.testing import Router
 
 ASYNC_TIMEOUT = 15.0
+SYSTEM = Path(__file__).resolve().parent / "system"
 
 
-def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line("markers", "async_timeout(seconds): bound of an async test's run time")
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark every test under ``tests/system`` ``system`` (they start the CLI in
+    subprocesses): ``-m "not system"`` is the fast loop. Markers are in pyproject.toml."""
+    for item in items:
+        if SYSTEM in item.path.parents:
+            item.add_marker(pytest.mark.system)
 
 
 @pytest.hookimpl(tryfirst=True)
