@@ -1,11 +1,15 @@
-"""The project stands alone: its reading of the paper is in docs/model.md (issue 7, seen 7)."""
+"""Minibus stands alone: what the repository ships is complete without anything beside it,
+and docs/model.md states the model the code implements (every equation, every departure)."""
 
 import re
 import subprocess
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-OUTSIDE = ["../" + "shared", "/wo" + "rk/" + "shared", "MODEL" + ".md"]
+#: what a shipped file must not name (spelt in pieces, so that this file does not): a sibling
+#: checkout, the path of the machine the code was written on, a model document other than
+#: docs/model.md
+OUTSIDE = ["../" + "shared", "/wo" + "rk/", "/ho" + "me/", "/Us" + "ers/", "MODEL" + ".md"]
 SUFFIXES = {".py", ".md", ".yaml", ".yml", ".json5", ".json", ".toml", ".txt", ".cfg", ""}
 
 
@@ -22,7 +26,7 @@ def shipped_text_files():
                 continue
 
 
-def test_nothing_refers_to_a_reading_outside_the_repository():
+def test_no_shipped_file_names_a_path_outside_the_repository():
     found = [f"{p.relative_to(ROOT)}: {needle}" for p, text in shipped_text_files()
              for needle in OUTSIDE if needle in text]
     assert found == []
