@@ -211,6 +211,19 @@ async def sync(bus: Bus, timeout: float = 1.0) -> None:
     await bus.alive(bus.keys.alive("__sync__"), timeout=timeout)
 
 
+async def routed(bus: Bus | zenoh.Session, key: str, timeout: float = 5.0) -> None:
+    """Wait until the session of ``bus`` (a :class:`Bus` or a Zenoh session) knows a
+    subscriber of another session matching ``key`` (Zenoh's matching status): from then on
+    what it publishes on ``key`` reaches one. A put made before the route exists is lost,
+    silently; this is the condition to wait for instead of a pause."""
+    session = bus.session if isinstance(bus, Bus) else bus
+    watch = session.declare_publisher(key, allowed_destination=zenoh.Locality.REMOTE)
+    try:
+        await wait_until(lambda: watch.matching_status.matching, timeout, f"a subscriber of {key!r}")
+    finally:
+        watch.undeclare()
+
+
 async def alive_keys(bus: Bus, expected: list[str], key: str | None = None, timeout: float = 1.0) -> list[str]:
     """:meth:`Bus.alive` (``alive/*`` by default), asked again until it answers ``expected``
     (sorted) or ``timeout`` passes; returns the last answer. A liveliness get issued right

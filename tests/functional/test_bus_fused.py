@@ -10,7 +10,7 @@ import asyncio
 
 from minibus.bus import Mailbox, Policy
 from minibus.schemas import Stimulus, Vocabulary
-from minibus.testing import wait_until
+from minibus.testing import routed, wait_until
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli"}))
 
@@ -31,7 +31,7 @@ async def test_an_idle_consumer_is_skipped_for_a_remote_message(router, monkeypa
     monkeypatch.setattr(Mailbox, "_accept", counting)
     key = receiver.keys.stimulus("broccoli")
     receiver.subscribe(key, Stimulus, lambda m: got.append(m.step))
-    await asyncio.sleep(0.2)  # the route
+    await routed(sender, key)
     for step in range(5):
         sender.publish(key, stim(step))
     await wait_until(lambda: len(got) == 5, 5.0, "five messages")
@@ -48,13 +48,13 @@ async def test_an_awaitable_from_a_sync_handler_is_awaited_before_the_next_messa
         events.append(f"{msg.step} start {k == key}")
         if msg.step == 0:
             async def rest():
-                await asyncio.sleep(0.1)  # 1 and 2 arrive meanwhile
+                await asyncio.sleep(0.1)  # a busy handler (what is under test): 1 and 2 arrive meanwhile
                 events.append("0 done")
             return rest()
         return None
 
     receiver.subscribe(key, Stimulus, handler, with_key=True)
-    await asyncio.sleep(0.2)
+    await routed(sender, key)
     for step in range(3):
         sender.publish(key, stim(step))
     await wait_until(lambda: len(events) == 4, 5.0, "three messages and the awaitable")
@@ -68,13 +68,13 @@ async def test_guard_and_size_rejects_are_never_handed_over(router):
     got = []
     key = receiver.keys.stimulus("broccoli")
     receiver.subscribe(key, Stimulus, lambda m: got.append(m.step))
-    await asyncio.sleep(0.2)
+    await routed(sender, key)
     sender.publish(key, stim(1))
     sender.publish(key, stim(2))  # the guard's reject
     sender.publish_raw(key, stim(9).model_dump_json() + " " * 300)  # valid JSON, over max_payload
     sender.publish(key, stim(3))
     await wait_until(lambda: len(got) == 2 and receiver.stats.rejected == 2, 5.0, "two delivered, two rejected")
-    await asyncio.sleep(0.05)
+    await asyncio.sleep(0.05)  # nothing more comes: an absence is waited for with time
     assert got == [1, 3]
     assert receiver.stats.rejected == 2 and receiver.stats.msgs_in == 2
 
@@ -92,16 +92,15 @@ async def test_a_busy_consumer_keeps_the_policy_of_latest(router):
         return None
 
     receiver.subscribe(key, Stimulus, handler, policy=Policy.LATEST)
-    await asyncio.sleep(0.2)
+    await routed(sender, key)
     sender.publish(key, stim(0))
     await wait_until(lambda: got == [0], 5.0, "the first message")
     for step in range(1, 6):
         sender.publish(key, stim(step))
     await wait_until(lambda: receiver.stats.msgs_in + receiver.stats.dropped >= 5, 5.0, "the rest taken in")
-    await asyncio.sleep(0.1)
     release.set()
     await wait_until(lambda: len(got) == 2, 5.0, "the newest after the busy handler")
-    await asyncio.sleep(0.05)
+    await asyncio.sleep(0.05)  # nothing more comes: an absence is waited for with time
     assert got == [0, 5]  # 1-4 superseded while the consumer was busy, as on the general path
 
 
@@ -111,7 +110,7 @@ async def test_a_closed_mailbox_hands_over_nothing(router):
     key = receiver.keys.stimulus("broccoli")
     sub = receiver.subscribe(key, Stimulus, lambda m: got.append(m.step))
     mailbox = receiver._mailbox
-    await asyncio.sleep(0.05)  # the consumer waits: idle
+    await wait_until(lambda: mailbox._idle, 5.0, "the consumer idle")
     for step in range(3):  # what Zenoh's thread leaves, then the bus closes before the drain
         sub.inboxed += 1
         mailbox._inbox.append((sub, stim(step).model_dump_json().encode(), key, False))

@@ -12,14 +12,13 @@ from __future__ import annotations
 
 import asyncio
 import threading
-import time
 
 import zenoh
 
 from minibus import stream as stream_mod
 from minibus.bus import Policy
 from minibus.schemas import Stimulus, Vocabulary
-from minibus.testing import sync, wait_until
+from minibus.testing import poll_until, routed, sync, wait_until
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli"}))
 
@@ -70,7 +69,8 @@ async def test_fifo_overflow_is_dropped_and_counted_and_never_blocks_zenoh(route
                                                                                      indirect=False))
     session, pub = raw_publisher(router, key)
     await sync(receiver)
-    time.sleep(0.2)  # the routes of the publisher's session exist
+    await routed(session, key)
+    await routed(session, marker_key)
     try:
         for p in payloads(n):
             pub.put(p)
@@ -81,7 +81,7 @@ async def test_fifo_overflow_is_dropped_and_counted_and_never_blocks_zenoh(route
         await wait_until(lambda: receiver.stats.msgs_in + receiver.stats.dropped >= n, 10,
                          "every sample delivered or dropped",
                          seen=lambda: (receiver.stats.msgs_in, receiver.stats.dropped))
-        await asyncio.sleep(0.1)
+        await asyncio.sleep(0.1)  # nothing more comes: an absence is waited for with time
     finally:
         msub.undeclare()
     assert receiver.stats.msgs_in + receiver.stats.dropped == n
@@ -94,16 +94,20 @@ async def test_latest_keeps_the_newest_of_a_burst(router):
     receiver = await router.bus(vocabulary=VOCAB)
     key = f"{receiver.keys.prefix}/sensor"
     got: list[int] = []
-    receiver.subscribe(key, Stimulus, lambda m: got.append(m.step), policy=Policy.LATEST, stream=True)
-    _, pub = raw_publisher(router, key)
+    sub = receiver.subscribe(key, Stimulus, lambda m: got.append(m.step), policy=Policy.LATEST, stream=True)
+    session, pub = raw_publisher(router, key)
     await sync(receiver)
-    time.sleep(0.2)
+    await routed(session, key)
     n = 2000
     for p in payloads(n):
         pub.put(p)
-    time.sleep(1.0)  # the loop is blocked while the burst arrives: only the newest may wait
+    # the loop is blocked while the burst arrives: the reader has taken every sample, of
+    # which only the newest may wait
+    handover = sub.handover
+    poll_until(lambda: handover._dropped + handover.pending() >= n, 30, "the burst read",
+               seen=lambda: (handover._dropped, handover.pending()))
     await wait_until(lambda: got and got[-1] == n - 1, 5, "the newest sample", seen=lambda: got[-5:])
-    await asyncio.sleep(0.1)
+    await asyncio.sleep(0.1)  # nothing more comes: an absence is waited for with time
     assert got[-1] == n - 1 and got == sorted(got)
     assert len(got) <= 3  # the newest, give or take what arrived as the loop woke up
     assert receiver.stats.dropped == n - len(got) and receiver.stats.msgs_in == len(got)
@@ -165,13 +169,13 @@ async def test_close_ends_the_reader_thread_and_a_closed_stream_delivers_nothing
     for step in range(2, 200):
         sender.publish(key, Stimulus(name="broccoli", present=True, step=step))
     await sync(sender)
-    await asyncio.sleep(0.3)
+    await asyncio.sleep(0.3)  # nothing comes: an absence is waited for with time
     assert got == [1]
     await receiver.close()  # the whole bus: its last reader ends too
     assert len(readers()) == before
     assert other.reader is None and receiver.pending() == 0
     sender.publish(f"{key}2", Stimulus(name="broccoli", present=True, step=500))
-    await asyncio.sleep(0.3)
+    await asyncio.sleep(0.3)  # nothing comes: an absence is waited for with time
     assert got == [1]
 
 
@@ -200,7 +204,8 @@ async def test_a_failing_reader_is_logged_and_ends_without_raising(router):
                                                                                          indirect=False))
         session, pub = raw_publisher(router, key)
         await sync(receiver)
-        time.sleep(0.2)
+        await routed(session, key)
+        await routed(session, marker_key)
         pub.put(b"1")
         await wait_until(lambda: not reader.alive, 5, "the reader to end")
         # its subscriber is gone with it: more than the channel holds cannot block Zenoh's thread

@@ -12,7 +12,7 @@ import asyncio
 from minibus.bus import Bus
 from minibus.localbus import LocalHub
 from minibus.schemas import Stimulus, Tick, Vocabulary
-from minibus.testing import Recorder
+from minibus.testing import Recorder, wait_until
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli", "water"}))
 
@@ -37,17 +37,15 @@ async def test_local_delivery_is_validated_once_and_shared_in_order(router):
         for step in range(50):
             pub.publish(f"mini/stimulus/{'broccoli' if step % 2 else 'water'}",
                         Stimulus(name="broccoli" if step % 2 else "water", present=True, step=step))
-        for _ in range(100):
-            await asyncio.sleep(0.01)
-            if len(got_a) == 50 and len(got_b) == 25:
-                break
+        await wait_until(lambda: len(got_a) >= 50 and len(got_b) >= 25, 5, "every local delivery",
+                         seen=lambda: (len(got_a), len(got_b)))
         assert [m.step for _, m in got_a] == list(range(50))  # every message once, in order
         assert [m.step for m in got_b] == list(range(1, 50, 2))
         assert got_a[1][1] is got_b[0]  # one validated object shared by the two buses
         assert got_a[0][0] == "mini/stimulus/water"
         # a message the vocabulary does not know is a reject of each bus that would get it
         pub.publish("mini/stimulus/broccoli", Stimulus(name="cake", present=True))
-        await asyncio.sleep(0.1)
+        await wait_until(lambda: a.stats.rejected and b.stats.rejected, 5, "a reject of each bus")
         assert a.stats.rejected == 1 and b.stats.rejected == 1 and len(got_b) == 25
         # no Zenoh publisher was declared: nobody outside listened
         assert all(p is None for p in pub._publishers.values()) and "mini/stimulus/water" in pub._publishers
@@ -64,25 +62,21 @@ async def test_remote_subscribers_get_each_message_once_and_remote_samples_are_v
         seen_local: list[Stimulus] = []
         local.subscribe("mini/stimulus/*", Stimulus, seen_local.append)
         outside = await Recorder(remote, "mini/stimulus/*", Stimulus).start()
-        for _ in range(200):  # the hub learns of the remote subscriber through Zenoh
-            if hub.remote:
-                break
-            await asyncio.sleep(0.01)
+        # the hub learns of the remote subscriber through Zenoh
+        await wait_until(lambda: hub.remote, 5, "the hub to see the remote subscriber")
         assert hub.remote
         assert local.wants("mini/health/x")  # someone outside listens to the robot's keys
         for step in range(20):
             pub.publish("mini/stimulus/water", Stimulus(name="water", present=True, step=step))
         await outside.wait_for(20, timeout=5)
-        await asyncio.sleep(0.2)
+        await wait_until(lambda: len(seen_local) >= 20, 5, "every local delivery", seen=lambda: len(seen_local))
+        await asyncio.sleep(0.2)  # no second copy comes: an absence is waited for with time
         assert [m.step for m in outside.messages] == list(range(20))  # once each, in order
         assert [m.step for m in seen_local] == list(range(20))  # not twice (Zenoh + hub)
         # from another session: validated on arrival (an unknown name is refused)
         remote.publish_raw("mini/stimulus/water", b'{"name": "cake", "present": true}')
         remote.publish("mini/stimulus/water", Stimulus(name="water", present=False, step=99))
-        for _ in range(200):
-            if seen_local[-1].step == 99:
-                break
-            await asyncio.sleep(0.01)
+        await wait_until(lambda: seen_local[-1].step == 99, 5, "the remote sample")
         assert seen_local[-1].step == 99 and local.stats.rejected == 1
     finally:
         for bus in (pub, local):
@@ -98,7 +92,7 @@ async def test_a_hub_knows_when_nothing_can_hear_a_key(router):
         ticks.subscribe("mini/clock/tick/0", Tick, got.append)
         assert pub.wants("mini/clock/tick/0") and not pub.wants("mini/clock/tick/1")
         pub.publish("mini/clock/tick/0", Tick(step=0, t=0.0, dt=1.0, mode="sim"))
-        await asyncio.sleep(0.05)
+        await wait_until(lambda: got, 5, "the tick")
         assert len(got) == 1
     finally:
         for bus in (pub, ticks):
@@ -126,10 +120,11 @@ async def test_subscriptions_made_or_closed_after_a_key_was_routed_are_seen(rout
         pub.publish("mini/clock/tick/0", Tick(step=0, t=0.0, dt=1.0, mode="sim"))  # routes the key
         sub = b.subscribe("mini/clock/tick/*", Tick, later.append)
         pub.publish("mini/clock/tick/0", Tick(step=1, t=1.0, dt=1.0, mode="sim"))
-        await asyncio.sleep(0.05)
+        await wait_until(lambda: len(first) >= 2 and later, 5, "tick 1 delivered to both")
         sub.close()
         pub.publish("mini/clock/tick/0", Tick(step=2, t=2.0, dt=1.0, mode="sim"))
-        await asyncio.sleep(0.05)
+        await wait_until(lambda: len(first) >= 3, 5, "tick 2")
+        await asyncio.sleep(0.05)  # and not to the closed one: an absence is waited for with time
         assert [t.step for t in first] == [0, 1, 2] and [t.step for t in later] == [1]
     finally:
         for bus in (pub, a, b):
