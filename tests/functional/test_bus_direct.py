@@ -11,12 +11,17 @@ import sys
 import threading
 import time
 
+import pytest
+
 from minibus.bus import DIRECT_MAX, PUT_OVERHEAD, Bus, BusSettings, Sender, open_session
 from minibus.schemas import Expression, Stimulus, Vocabulary
-from minibus.testing import TEST_ZENOH, Recorder, free_port
+from minibus.testing import TEST_ZENOH, Recorder, free_port, wait_until
 from tests.functional.test_bus_stall import ROUTER  # a router in a process of its own, to SIGSTOP
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli"}))
+#: s a stopped router or subscriber stays stopped at most: far more than a loaded machine
+#: takes for the burst (the tests resume it as soon as the burst is over)
+STALL_BOUND = 45.0
 
 
 
@@ -55,10 +60,12 @@ async def test_a_mixed_sequence_of_direct_and_queued_puts_keeps_its_order(router
         # if they could overtake it, then a pause: the thread drains, the router answers its probe
         params = {"blob": big} if i % size == 2 else {}
         sender_bus.publish(key, Expression(name=f"e_{i}", source="t", params=params))
-        if i % size == size - 1:
-            await asyncio.sleep(0.02)
+        if i % size == size - 1:  # the thread has drained and the router answered its probe
+            sender = sender_bus._sender
+            await wait_until(lambda: not sender.pending and sender._probe is None, 10.0,
+                             "the sender's thread drained and its probe answered")
     await rec.wait_for(n, timeout=10.0)
-    await asyncio.sleep(0.05)
+    await wait_until(lambda: len(seen) >= n, 5.0, "every message in the handler", seen=lambda: len(seen))
     assert seen == list(range(n))  # a direct put never overtook a queued one
     sender = sender_bus._sender
     assert sender.queued >= blocks * (size - 2) // 2 and sender.direct >= blocks, (sender.direct, sender.queued)
@@ -99,11 +106,19 @@ def test_discard_drops_what_waits_in_the_thread_and_a_direct_put_is_never_behind
         sender.close(1.0)
 
 
+@pytest.mark.async_timeout(STALL_BOUND + 30)
 async def test_a_router_stalled_in_a_burst_of_direct_puts_never_freezes_the_loop():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = subprocess.Popen([sys.executable, "-c", ROUTER, endpoint], stdout=subprocess.PIPE, text=True)
     stalled = threading.Event()
-    resume = threading.Timer(4.0, lambda: (stalled.clear(), os.kill(router.pid, signal.SIGCONT)))
+    resumed = threading.Lock()
+
+    def resume_now() -> None:  # once: from the timer, or when the test has seen the loop run
+        if resumed.acquire(blocking=False):
+            stalled.clear()
+            os.kill(router.pid, signal.SIGCONT)
+
+    resume = threading.Timer(STALL_BOUND, resume_now)
     session = bus = listener = None
     try:
         assert (await asyncio.to_thread(router.stdout.readline)).strip() == "up"
@@ -118,30 +133,39 @@ async def test_a_router_stalled_in_a_burst_of_direct_puts_never_freezes_the_loop
         async def beat() -> None:
             while True:
                 beats.append(stalled.is_set())
-                await asyncio.sleep(0.05)
+                await asyncio.sleep(0.05)  # the loop's heartbeat: what the test counts
 
         # a subscriber elsewhere: else Zenoh does not send what no one listens to
         listener = open_session(BusSettings(mode="client", connect=[endpoint], zenoh=dict(TEST_ZENOH)))
         heard = []
         listener.declare_subscriber(key, lambda sample: heard.append(1))
         beater = asyncio.create_task(beat())
+
+        def put_until_heard() -> bool:
+            if not heard:
+                bus.publish(key, msg)
+            return bool(heard)
+
+        await wait_until(put_until_heard, 10.0, "the route to the listener", interval=0.02)
         for i in range(200):  # the burst begins with the router reading: direct puts
             bus.publish(key, msg)
-            await asyncio.sleep(0.002 if heard else 0.02)
+            await asyncio.sleep(0.002)  # paced: each put finds the budget and goes direct
         assert heard  # the route exists: the router forwards what the bus puts
         sender = bus._sender
         assert sender.direct > 0
         os.kill(router.pid, signal.SIGSTOP)
         stalled.set()
-        resume.start()  # bounded: the router goes on after 4 s whatever happens here
+        resume.start()  # bounded: the router goes on after STALL_BOUND s whatever happens here
         direct_at_stop = sender.direct
         big = Expression(name="x", source="test", params={"blob": "y" * 50_000})
         for i in range(4000):  # 2 MB of small ones (over the budget), then 100 MB: far more than
             bus.publish(key, msg if i < 2000 else big)  # the socket buffers and Zenoh's queues hold
             if i % 20 == 0:
-                await asyncio.sleep(0)
+                await asyncio.sleep(0)  # a turn for the heartbeat
         direct_after = sender.direct - direct_at_stop
-        await asyncio.sleep(0.5)
+        await asyncio.sleep(0.5)  # the router still stopped: the loop's beats meanwhile are under test
+        resume.cancel()  # the router goes on now, not after a fixed time a loaded machine may
+        resume_now()  # need all of for the burst (a loop frozen in a put is resumed by the timer)
         beater.cancel()
         during = sum(beats)
         assert during >= 5, f"the loop ran {during} times while the router was stopped"
@@ -163,6 +187,20 @@ async def test_a_router_stalled_in_a_burst_of_direct_puts_never_freezes_the_loop
         router.wait(10)
 
 
+#: Zenoh closes a link whose ``BLOCK`` put has waited ``wait_before_close`` (5 s by default):
+#: the router its egress to the stopped subscriber, our session its link to the router. On a
+#: loaded machine the burst can take longer than that to fill our link and the sender's
+#: backlog, and a closed link ends the stall the test is about: keep them open past STALL_BOUND.
+KEEP_BLOCKED_LINKS = {"transport/link/tx/queue/congestion_control/block/wait_before_close":
+                      int(2 * STALL_BOUND * 1e6)}  # us
+PATIENT_ROUTER = f"""
+import sys, time
+from minibus.bus import BusSettings, open_session
+s = open_session(BusSettings(endpoint=sys.argv[1], router_zenoh={KEEP_BLOCKED_LINKS!r}), "router")
+print("up", flush=True)
+time.sleep(120)  # alive until the test kills it
+"""
+
 SLOW_SUBSCRIBER = """
 import sys, time
 from minibus.bus import BusSettings, open_session
@@ -174,26 +212,35 @@ def on_sample(sample):
     seen.append(1)
 s.declare_subscriber(sys.argv[2], on_sample)
 print("up", flush=True)
-time.sleep(120)
+time.sleep(120)  # alive until the test kills it
 """
 
 
+@pytest.mark.async_timeout(STALL_BOUND + 30)
 async def test_samples_from_others_are_no_proof_the_router_reads_our_link():
     """A router whose reader of our link is blocked on a full egress (a stopped subscriber
     of our key) still forwards another session's samples to us: the loop must not take
     them for a proof that its direct puts are read, and stays live."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = subprocess.Popen([sys.executable, "-c", ROUTER, endpoint], stdout=subprocess.PIPE, text=True)
+    router = subprocess.Popen([sys.executable, "-c", PATIENT_ROUTER, endpoint], stdout=subprocess.PIPE, text=True)
     slow = None
     stalled = threading.Event()
     session = bus = chatter = None
     chatting = threading.Event()
     window: list[float] = []  # when the subscriber was stopped, and resumed
-    resume = threading.Timer(8.0, lambda: (window.append(time.monotonic()), stalled.clear(),
-                                           os.kill(slow.pid, signal.SIGCONT)))
+    resumed = threading.Lock()
+
+    def resume_now() -> None:  # once: from the timer, or when the burst is over
+        if resumed.acquire(blocking=False):
+            window.append(time.monotonic())
+            stalled.clear()
+            os.kill(slow.pid, signal.SIGCONT)
+
+    resume = threading.Timer(STALL_BOUND, resume_now)
     try:
         assert (await asyncio.to_thread(router.stdout.readline)).strip() == "up"
-        session = open_session(BusSettings(mode="client", connect=[endpoint], zenoh=dict(TEST_ZENOH)))
+        session = open_session(BusSettings(mode="client", connect=[endpoint],
+                                           zenoh={**TEST_ZENOH, **KEEP_BLOCKED_LINKS}))
         bus = Bus(session, "mini", VOCAB)
         await bus.start()
         key = bus.keys.expression()
@@ -219,7 +266,7 @@ async def test_samples_from_others_are_no_proof_the_router_reads_our_link():
         async def until_heard() -> None:
             while True:
                 bus.publish(key, msg)
-                await asyncio.sleep(0.01)
+                await asyncio.sleep(0.01)  # the pace of the puts until the subscriber prints "got"
 
         pinger = asyncio.create_task(until_heard())  # direct puts, until the slow subscriber hears them
         line = await asyncio.wait_for(asyncio.to_thread(slow.stdout.readline), 10.0)
@@ -232,28 +279,35 @@ async def test_samples_from_others_are_no_proof_the_router_reads_our_link():
         async def beat() -> None:
             while True:
                 beats.append(time.monotonic())
-                await asyncio.sleep(0.05)
+                await asyncio.sleep(0.05)  # the loop's heartbeat: what the test counts
 
         beater = asyncio.create_task(beat())
         os.kill(slow.pid, signal.SIGSTOP)
         window.append(time.monotonic())
         stalled.set()
-        resume.start()  # bounded: the subscriber goes on after 8 s whatever (time for a loaded machine to fill our link) happens here
+        resume.start()  # bounded: the subscriber goes on after STALL_BOUND s whatever happens here
         # up to 100 MB, each put small enough to go direct, in chunks within the budget, each
-        # chunk after a new sample of the chatter: the slow egress fills, then our link
+        # chunk after a new sample of the chatter: the slow egress fills, then our link. Only
+        # while nothing waits in the sender's thread can the next put be direct (and a sample
+        # taken for a proof let it block the loop): once the thread is stuck, nothing to wait for
         near_max = Expression(name="x", source="test", params={"blob": "y" * (DIRECT_MAX - 1000)})
         for i in range(14_000):
             bus.publish(key, near_max)
-            if i % 4 == 3:
+            if i % 4 == 3 and not sender.pending:
                 fresh.clear()
                 try:
                     await asyncio.wait_for(fresh.wait(), 0.05)
                 except asyncio.TimeoutError:
                     pass
+            elif i % 4 == 3:
+                await asyncio.sleep(0)  # a turn for the heartbeat
             if bus.stats.dropped > 100 or not stalled.is_set():
                 break
-        while stalled.is_set():
-            await asyncio.sleep(0.05)
+        # the burst is over (dropped, or 100 MB put): resume the subscriber now rather than
+        # after a fixed time, which a loaded machine may need all of to fill our link (a loop
+        # frozen in a put never gets here: the timer resumes it, and the gap below shows it)
+        resume.cancel()
+        resume_now()
         beater.cancel()
         start, end = window
         points = [start, *(t for t in beats if start < t < end), end]
