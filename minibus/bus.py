@@ -594,7 +594,7 @@ class _RawPut:
         self.session, self.key = session, key
 
     def put(self, payload: bytes | str) -> None:
-        self.session.put(self.key, payload)
+        self.session.put(self.key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
 
 #: bytes (payload + key + PUT_OVERHEAD each) a session may put directly since the router last
