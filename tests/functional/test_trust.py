@@ -19,7 +19,7 @@ from minibus.model.config import ModelConfig
 from minibus.schemas import (ActionCommand, Decision, Feedback, HomeostasisState, Motivation, Perception, Stimulus,
                              Tick, TickAck)
 from minibus.service import Phase
-from minibus.testing import ServiceHarness, sync
+from minibus.testing import ServiceHarness, routed, sync, wait_until
 from services.arbiter import ArbiterService
 from services.dopamine import DopamineService
 from services.perception import PerceptionService
@@ -118,14 +118,13 @@ async def test_an_oversized_payload_is_rejected_before_it_is_decoded(router):
     async with harness(router) as h:
         svc = PerceptionService(h.context("perception", config=RAW))
         await h.start(svc)
+        await routed(h.probe, h.keys.stimulus("water"))  # else the first put can be lost, silently
         valid = json.dumps({"name": "water", "present": True, "source": "test"})
         h.publish_raw(h.keys.stimulus("water"), valid[:-1] + " " * 200_000 + "}")  # valid JSON, 200 kB
         h.publish(h.keys.stimulus("water"), Stimulus(name="water", present=True, source="test"))
         await sync(h.probe)
-        for _ in range(50):
-            if svc.health().rejected + svc.health().msgs_in >= 2:
-                break
-            await asyncio.sleep(0.05)
+        await wait_until(lambda: svc.health().rejected + svc.health().msgs_in >= 2, 10, "both stimuli taken in",
+                         seen=lambda: svc.health())
         assert svc.health().rejected == 1 and svc.health().msgs_in == 1
 
 
@@ -152,9 +151,11 @@ async def test_stimulus_toggles_do_not_thrash_the_actions(router):
                 msg = on if sent % 2 else dict(intensities={}, deficits=D)
                 h.publish(h.keys.motivation(), Motivation(step=0, t=0.001 * sent, preview=True, **msg))
                 sent += 1
-            await asyncio.sleep(0.005)
+            await asyncio.sleep(0.005)  # the pace of the toggles (a rate is under test)
         await sync(h.probe)
-        await asyncio.sleep(0.3)
+        await wait_until(lambda: arbiter.health().msgs_in + arbiter.health().dropped >= sent + 2, 20,
+                         "every preview taken in by the arbiter", seen=lambda: arbiter.health())
+        await asyncio.sleep(0.3)  # its last commands arrive; no more come: an absence takes time
         elapsed = loop.time() - start
         n = len(commands)
         assert {m.command for m in commands.messages} <= {"pause", "resume"}
