@@ -6,8 +6,8 @@ runs them on asyncio's)
 (``@pytest.mark.async_timeout(seconds)``, default :data:`ASYNC_TIMEOUT`), so no
 pytest-asyncio is needed. The ``router`` fixture is an embedded Zenoh router on a free
 loopback port, one per test, with multicast scouting off (:class:`minibus.testing.Router`).
-Tests under ``tests/system`` are marked ``system``; the fast loop leaves them out:
-``python -m pytest -q -m "not system"``.
+Tests under ``tests/system`` are marked ``system``, tests that take seconds of CPU ``slow``;
+the fast loop leaves both out: ``python -m pytest -q -m "not system and not slow"``.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ SYSTEM = Path(__file__).resolve().parent / "system"
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """Mark every test under ``tests/system`` ``system`` (they start the CLI in
-    subprocesses): ``-m "not system"`` is the fast loop. Markers are in pyproject.toml."""
+    subprocesses). Markers are registered in pyproject.toml."""
     for item in items:
         if SYSTEM in item.path.parents:
             item.add_marker(pytest.mark.system)

@@ -55,6 +55,7 @@ def test_hz_and_graph_mistakes(capsys):
     assert "no Zenoh router reachable" in one_line_error(capsys, ["graph", "--connect", "tcp/127.0.0.1:1"])
 
 
+@pytest.mark.slow
 def test_metrics_mistakes(capsys, tmp_path, taken_port):
     raw = read_yaml(REPO_ROOT / "config" / "robot.yaml")
     cfg = tmp_path / "robot.yaml"

@@ -75,6 +75,7 @@ def test_each_pass_condition_can_fail(default):
     assert m["recovery"]["rounds_to_choice"] is None and m["pass"] is False
 
 
+@pytest.mark.slow
 def test_recovery_among_the_alternatives_needs_exploration():
     # with play shown too, eat is taken again only when the robot explores: after
     # 200 rounds it has not recovered; with more rounds it does

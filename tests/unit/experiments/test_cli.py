@@ -24,6 +24,7 @@ def _code(out_dir, *names) -> int:
 ALL = ("anticipation", "timing", "users", "selection", "wellbeing", "habituation", "adaptation")
 
 
+@pytest.mark.slow
 def test_experiment_all_writes_figures_and_metrics(tmp_path, capsys):
     code = main(["experiment", "all", "--out", str(tmp_path), "--seed", "1", *FAST])
     assert code == _code(tmp_path, *ALL) == 1  # 3 rounds of training cannot pass
@@ -40,6 +41,7 @@ def test_experiment_all_writes_figures_and_metrics(tmp_path, capsys):
     assert len(json.loads((tmp_path / "wellbeing" / "metrics.json").read_text())["wellbeing"]) == 80
 
 
+@pytest.mark.slow
 def test_an_experiment_exits_1_when_its_pass_conditions_fail_and_0_when_they_hold(tmp_path, capsys):
     assert main(["experiment", "timing", "--out", str(tmp_path / "ok")]) == 0
     assert json.loads((tmp_path / "ok/timing/metrics.json").read_text())["pass"] is True
@@ -99,6 +101,7 @@ def test_user_errors_exit_2_with_one_line(args, message, capsys, tmp_path):
     assert err.count("\n") == 1 and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_train_then_wellbeing_with_the_model(tmp_path, capsys):
     model = tmp_path / "mini.npz"
     assert main(["train", "--rounds", "200", "--out", str(model), "--seed", "2"]) == 0

@@ -27,6 +27,7 @@ def anticipation_metrics(setup):
     return metrics("anticipation", setup)
 
 
+@pytest.mark.slow
 def test_anticipation(anticipation_metrics):
     m = anticipation_metrics
     r1, r100 = m["rounds"]["1"], m["rounds"]["100"]
@@ -39,6 +40,7 @@ def test_anticipation(anticipation_metrics):
     assert m["expected_reward_rises"] is True
 
 
+@pytest.mark.slow
 def test_the_reward_is_predicted_at_any_delay(anticipation_metrics):
     # issue 7, seen 1: 25 (ST, RT) pairs, ST 40-150 s, RT - ST 150-300 s, whole seconds
     sw = anticipation_metrics["sweep"]
@@ -88,6 +90,7 @@ def test_the_sweep_condition_can_fail():
     assert e["passing"] < e["total"] and e["worst_reward_ratio"] > 0.3
 
 
+@pytest.mark.slow
 def test_learning_has_the_papers_pace(anticipation_metrics):
     # issue 7, seen 2: round 30 already responds to the stimulus, the reward peak has
     # fallen below round 1's, round 100 is converged and no weight overshoots its reward
@@ -223,6 +226,7 @@ def test_wellbeing_trains_its_own_model(setup):
     assert m["mean_60_300"] >= 88.0
 
 
+@pytest.mark.slow
 def test_same_seed_same_metrics_bit_for_bit(setup):
     short = load_setup(overrides=["selection.rounds=30", "timing.rounds=30",
                                   "users.rounds=20", "anticipation.rounds=100"])
@@ -235,6 +239,7 @@ def test_same_seed_same_metrics_bit_for_bit(setup):
     assert c != a
 
 
+@pytest.mark.slow
 def test_protocol_modules_are_seed_driven(setup):
     cfg = setup.config
     p = timing.TimingParams(draw="independent")

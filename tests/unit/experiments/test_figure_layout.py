@@ -7,6 +7,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from minibus.experiments.figures import panel_label, selection
@@ -16,6 +17,7 @@ def test_panel_labels_go_on_with_letters():
     assert [panel_label(i) for i in (0, 25, 26, 27, 30, 51, 52)] == ["a", "z", "aa", "ab", "ae", "az", "ba"]
 
 
+@pytest.mark.slow
 def test_five_process_selection_figure_keeps_its_title_above_the_panels(tmp_path):
     actions = ["sleep", "eat", "drink", "play", "cuddle"]
     n = 2 ** len(actions) - 1

@@ -37,6 +37,7 @@ def sweep_cli(out, *extra):
     return main(["sweep", "timing", *GRID, "--seeds", "1-2", *FAST, "--out", str(out), *extra])
 
 
+@pytest.mark.slow
 def test_local_grid_runs_every_point_and_seed_like_minibus_experiment(tmp_path, capsys):
     import psutil  # a dependency of distributed (dev extra)
     out = tmp_path / "sweep"
@@ -73,6 +74,7 @@ def test_local_grid_runs_every_point_and_seed_like_minibus_experiment(tmp_path, 
     assert (out / "pass-late.dip_lt_-0.01.png").stat().st_size > 5_000
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_gives_the_same_table(tmp_path, capsys):
     import distributed
     local, remote = tmp_path / "local", tmp_path / "dask"
@@ -90,6 +92,7 @@ def test_dask_local_cluster_gives_the_same_table(tmp_path, capsys):
     assert "4 runs" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_resume_runs_nothing_new_then_only_what_is_missing(tmp_path, capsys):
     out = tmp_path / "sweep"
     assert sweep_cli(out, "--jobs", "1") == 0

@@ -19,6 +19,7 @@ from minibus.model import persistence
 from minibus.model.dopamine import DopamineEngine
 
 SEED = 7
+pytestmark = pytest.mark.slow  # 17 robot runs and more: seconds each on a loaded machine
 
 
 @pytest.fixture(scope="module")
