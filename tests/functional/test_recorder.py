@@ -10,7 +10,7 @@ from minibus.cli.main import main
 from minibus.recorder import BusRecorder
 from minibus.recording import RecordingWriter, RunInfo, open_recording, selector
 from minibus.schemas import Decision, Dopamine, Feedback, Health, LightReading, Stimulus, Tick
-from minibus.testing import Recorder, ServiceHarness, sync
+from minibus.testing import Recorder, ServiceHarness, sync, wait_until
 
 
 def _tick(step: int, phase: int = 0) -> Tick:
@@ -34,7 +34,9 @@ async def test_the_recorder_writes_every_key_of_its_robot_with_step_and_times(ro
     probe = await Recorder(bus, k.dopamine("*"), Dopamine).start()
     bus.publish(k.dopamine("eat"), Dopamine(action="eat", step=3, t=3, dopamine=0.0, expected_reward=0.0))
     await probe.wait_for(1)
-    await asyncio.sleep(0.2)
+    # the recorder's reader takes them in order: the last one written means every one was seen
+    await wait_until(lambda: rec.writer.messages >= 8, 10, "the 8 kept messages written",
+                     seen=lambda: rec.writer.messages)
     await asyncio.to_thread(rec.stop)
     got = list(open_recording(path).messages())
     assert [m.key.split("/", 2)[2] for m in got] == ["clock/tick/0", "dopamine/eat"] * 3 + ["decision", "dopamine/eat"]
@@ -68,7 +70,8 @@ async def test_the_recorder_keeps_the_order_of_a_burst_across_keys_and_stop_ends
     probe = await Recorder(bus, k.decision(), Decision).start()
     bus.publish(k.decision(), Decision(step=steps, t=steps, action=None))
     await probe.wait_for(1, timeout=10)
-    await asyncio.sleep(0.3)
+    await wait_until(lambda: rec.writer.messages + len(rec._queue) + rec.dropped >= steps * 8 + 1, 10,
+                     "the burst taken by the recorder's reader", seen=lambda: (rec.writer.messages, rec.dropped))
     await asyncio.to_thread(rec.stop)
     assert "recorder-reader" not in [t.name for t in threading.enumerate()]
     got = [m for m in open_recording(path).messages() if "/dopamine/" in m.key]
@@ -95,7 +98,8 @@ async def test_the_recorder_is_bounded_in_bytes_and_refuses_payloads_over_the_ro
     probe = await Recorder(bus, k.clock_tick(0), Tick).start()
     bus.publish(k.clock_tick(0), _tick(1))  # a tick: recorded (it carries the step), after the rest
     await probe.wait_for(1)
-    await asyncio.sleep(0.2)
+    await wait_until(lambda: len(rec._queue) >= 7, 10, "the tick queued behind the 6 that fit",
+                     seen=lambda: (len(rec._queue), rec.dropped))
     assert rec.oversize == 1 and rec.dropped == 1 + 4, (rec.oversize, rec.dropped)
     await asyncio.to_thread(rec.stop)
     got = [m.data for m in open_recording(path).messages()]

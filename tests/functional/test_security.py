@@ -139,7 +139,7 @@ async def test_user_password_auth_refuses_strangers_and_limits_each_user(usrpwd_
         await sync(leds)
         (await _bus(router, "perception")).publish(K.feedback(), Feedback(gesture="hit", reward=-2.0))
         await feedback.wait_for(1)
-        await asyncio.sleep(0.3)
+        await asyncio.sleep(0.3)  # no forgery comes: an absence is waited for with time
         assert [m.reward for m in feedback.messages] == [-2.0]
         assert Path(usrpwd_dir, "router-passwords.txt").stat().st_mode & 0o077 == 0
 
@@ -160,12 +160,14 @@ def test_generated_zenohd_config_serves_the_robot_and_refuses_forgeries(security
         sessions[0].declare_subscriber(K.feedback(), lambda sample: got.append(sample.payload.to_string()))
         import time
 
-        time.sleep(0.2)
+        watch = sessions[2].declare_publisher(K.feedback())  # the route of the authorised one
+        poll_until(lambda: watch.matching_status.matching, 5, "the route to the subscriber", interval=0.02)
+        watch.undeclare()
         for i in range(10):
             sessions[1].put(K.feedback(), f"forged {i}")
         sessions[2].put(K.feedback(), "perceived")
         poll_until(lambda: "perceived" in got, 3, "the authorised feedback", seen=lambda: got, interval=0.02)
-        time.sleep(0.2)
+        time.sleep(0.2)  # no forgery comes: an absence is waited for with time
         assert got == ["perceived"]
     finally:
         for s in sessions:
