@@ -30,7 +30,7 @@ async def test_other_robots_keys_are_not_delivered(router):
     other.publish(other.keys.stimulus("water"), Stimulus(name="water", present=True))
     mini.publish(mini.keys.stimulus("broccoli"), Stimulus(name="broccoli", present=True))
     await rec.wait_for(1)
-    await asyncio.sleep(0.05)
+    await asyncio.sleep(0.05)  # the other robot's does not come: an absence is waited for with time
     assert [key for key, _ in rec.items] == ["mini/mini/stimulus/broccoli"]
 
 
@@ -99,7 +99,7 @@ async def test_a_failing_handler_is_counted_and_delivery_goes_on(router):
             raise RuntimeError("handler bug")
 
     async def async_handler(msg):
-        await asyncio.sleep(0)
+        await asyncio.sleep(0)  # a handler that awaits
         seen.append(("async", msg.name))
         if msg.name == "boom":
             raise ValueError("async handler bug")
@@ -112,10 +112,8 @@ async def test_a_failing_handler_is_counted_and_delivery_goes_on(router):
         for name in ("ok", "boom", "after"):
             sender.publish(key, Expression(name=name, source="test"))
         await rec.wait_for(3)
-        for _ in range(50):  # the other handlers of the last message may still be queued
-            if len(seen) == 6:
-                break
-            await asyncio.sleep(0.01)
+        # the other handlers of the last message may still be queued
+        await wait_until(lambda: len(seen) >= 6, 5, "every handler of the three", seen=lambda: seen)
     assert sorted(seen) == sorted([(kind, n) for kind in ("sync", "async") for n in ("ok", "boom", "after")])
     assert receiver.stats.errors == 2
     failed = [e for e in logs if e["event"] == "handler_failed"]
@@ -151,10 +149,7 @@ async def test_liveliness_history_reports_tokens_already_there(router):
     await sync(owner)
     events = []
     watcher.subscribe_liveliness(watcher.keys.alive("*"), lambda key, alive: events.append((key, alive)))
-    for _ in range(100):
-        if events:
-            break
-        await asyncio.sleep(0.01)
+    await wait_until(lambda: events, 5, "the token declared before the subscription")
     assert events == [("mini/mini/alive/early", True)]
 
 
@@ -208,9 +203,13 @@ async def test_an_oversized_query_reply_is_refused_undecoded_by_a_tool(router):
     big = b'{"name": "pong", "source": "server", "pad": "' + b"x" * MAX_REPLY + b'"}'
     queryable = raw.declare_queryable("mini/mini/health/big", lambda q: q.reply("mini/mini/health/big", big))
     try:
-        await asyncio.sleep(0.3)
-        replies = await client.query(client.keys.health("*"), Expression, timeout=2.0)
-        assert replies == [] and client.stats.rejected == 1
+        async def refused() -> bool:  # asked again until the queryable is routed (no reply, no reject)
+            replies = await client.query(client.keys.health("*"), Expression, timeout=2.0)
+            assert replies == []
+            return client.stats.rejected > 0
+
+        await wait_until(refused, 10, "the big reply refused")
+        assert client.stats.rejected == 1
         assert "cap" in client.last_reason  # refused for its size, before any decoding
     finally:
         queryable.undeclare()
