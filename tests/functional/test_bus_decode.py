@@ -38,7 +38,7 @@ async def test_one_payload_is_validated_once_for_every_bus_of_the_process(router
         sender.publish(key, Stimulus(name="broccoli", present=False, step=2))
         for rec in recs[:3]:
             await rec.wait_for(2)
-        await asyncio.sleep(0.05)
+        await asyncio.sleep(0.05)  # nothing more comes: an absence is waited for with time
         assert [[m.step for m in rec.messages] for rec in recs[:3]] == [[1, 2]] * 3
         assert recs[3].messages == []  # "broccoli" is unknown to the other vocabulary: rejected there
         assert all(bus.stats.rejected == 1 for bus in buses)  # the garbage: rejected and counted on each

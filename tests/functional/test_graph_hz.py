@@ -46,7 +46,7 @@ async def test_hz_measures_count_and_sizes_of_what_travels(router, capsys):
             h.publish_raw(h.keys.decision(), b"x" * 100)  # hz never decodes: any payload counts
             h.publish_raw(h.keys.motivation(), b"y" * 7)  # another key: not counted
             sent += 1
-            await asyncio.sleep(0.02)
+            await asyncio.sleep(0.02)  # the pace of the puts until hz has its five
         assert await run == 0
     final = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert final["final"] and final["key"] == "decision" and final["count"] >= 5 and final["keys"] == 1

@@ -13,7 +13,7 @@ from minibus.bus import Bus, BusSettings, open_session
 from minibus.config import REPO_ROOT, parse_runtime, read_yaml, vocabulary_of
 from minibus.inprocess import InProcess, robot_ids, robot_seed, simulate
 from minibus.schemas import Decision, Tick
-from minibus.testing import TEST_ZENOH, Recorder, free_port
+from minibus.testing import TEST_ZENOH, Recorder, free_port, wait_until
 
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
 STEPS = 60
@@ -62,10 +62,7 @@ async def test_in_process_robot_is_observable_from_outside():
     task = asyncio.create_task(run.run())
     session = None
     try:
-        for _ in range(100):  # the run's session opens inside run()
-            await asyncio.sleep(0.02)
-            if run.session is not None:
-                break
+        await wait_until(lambda: run.session is not None or task.done(), 10, "the run's session (opened in run())")
         session = open_session(BusSettings(mode="client", connect=[f"tcp/127.0.0.1:{port}"], zenoh=TEST_ZENOH))
         bus = Bus(session, "mini-2", vocabulary_of(raw))
         await bus.start()

@@ -12,7 +12,7 @@ import os
 from minibus.inprocess import simulate
 from minibus.schemas import RfidReading, Tick, TickAck
 from minibus.service import Phase
-from minibus.testing import ServiceHarness
+from minibus.testing import ServiceHarness, wait_until
 from hardware_adapters.mock.rfid import MockRfid
 from services.sensors import SensorService
 
@@ -75,11 +75,11 @@ class AsyncRfid(MockRfid):
     """A mock rfid whose ``poll`` and ``inject`` must be awaited (an adapter that waits)."""
 
     async def poll(self, t):
-        await asyncio.sleep(0)
+        await asyncio.sleep(0)  # an awaitable poll
         return super().poll(t)
 
     async def inject(self, reading):
-        await asyncio.sleep(0)
+        await asyncio.sleep(0)  # an awaitable inject
         return super().inject(reading)
 
 
@@ -125,10 +125,8 @@ async def test_a_local_message_with_known_names_is_shared_as_built_and_an_unknow
         pub.publish("mini/mini/motivation", good)
         bad = Motivation(step=2, t=2.0, intensities={"cake": 1.0})
         pub.publish("mini/mini/motivation", bad)
-        for _ in range(100):
-            await asyncio.sleep(0.01)
-            if got_a and got_b and a.stats.rejected and b.stats.rejected:
-                break
+        await wait_until(lambda: got_a and got_b and a.stats.rejected and b.stats.rejected, 5,
+                         "the good one delivered, the bad one rejected by each bus")
         assert got_a == [good] and got_a[0] is good and got_b[0] is good
         assert a.stats.rejected == 1 and b.stats.rejected == 1
         expected = a.validate("k", bad.model_dump_json().encode(), Motivation)

@@ -4,7 +4,6 @@ still hears its children's health, answers ``minibus list`` and stops its childr
 
 from __future__ import annotations
 
-import asyncio
 
 import pytest
 
@@ -50,10 +49,8 @@ async def test_clock_on_the_router_session_supervisor_hears_health_serves_list_a
                     rows, sups = await survey_all(bus, 1.0)
                     seen["rows"], seen["sups"] = rows, sups
                     return bool(sups) and {"talker", "listener", "clock"} <= {r["service"] for r in rows}
-                deadline = asyncio.get_running_loop().time() + 20
-                while not await listed():
-                    assert asyncio.get_running_loop().time() < deadline, seen
-                    await asyncio.sleep(0.2)
+                await wait_until(listed, 20, "the supervisor and its services listed", seen=lambda: seen,
+                                 interval=0.2)
             finally:
                 await bus.close()
             seen["procs"] = [c.process for c in sup.children]

@@ -16,7 +16,7 @@ class BrokenStart(Service):
 
 class NeverStops(Service):
     async def on_stop(self):
-        await asyncio.sleep(30)
+        await asyncio.sleep(30)  # a stop that hangs: what the harness must bound
 
 
 def test_free_port_is_bindable():
