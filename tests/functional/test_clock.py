@@ -38,7 +38,7 @@ class Stepper(Service):
     async def on_tick(self, tick: Tick) -> None:
         self.steps.append(tick.step)
         if self.params.delay:
-            await asyncio.sleep(self.params.delay)
+            await asyncio.sleep(self.params.delay)  # a slow step, as the test sets it
         self.ack(tick.step)
 
     def ack(self, step: int) -> None:
@@ -155,7 +155,7 @@ async def test_realtime_clock_ticks_at_roughly_its_rate(router):
     async with ServiceHarness(router) as h:
         ticks = await h.record(h.keys.clock_tick(), Tick)
         await h.start(Clock(h.context("clock", params={"mode": "realtime", "dt": dt})))
-        await asyncio.sleep(window)
+        await asyncio.sleep(window)  # the window the rate is counted in: what is under test
         count = len(ticks)
         assert window / dt * 0.4 <= count <= window / dt * 1.6 + 2, count  # ~25, loosely
         steps = [m.step for m in ticks.messages]
@@ -170,7 +170,7 @@ async def test_realtime_clock_stops_after_its_steps(router):
         await h.start(clock)
         await asyncio.wait_for(clock.finished.wait(), 2.0)
         await ticks.wait_for(5)
-        await asyncio.sleep(0.05)
+        await asyncio.sleep(0.05)  # no sixth comes: an absence is waited for with time
         assert [m.step for m in ticks.messages] == [0, 1, 2, 3, 4]
 
 
@@ -268,15 +268,15 @@ async def test_a_stopped_clock_ticks_no_more(router):
             clock.publish = lambda key, msg, publish=publish, sent=sent: (
                 sent.append(msg) if isinstance(msg, Tick) else None, publish(key, msg))
             await h.start(clock)
-            await asyncio.sleep(0.01 + 0.003 * (i % 5))
+            await asyncio.sleep(0.01 + 0.003 * (i % 5))  # a stop at some moment of a step: under test
             start = loop.time()
             await h.stop(clock)
             assert loop.time() - start < 2.0 and clock.finished.is_set()
             at_stop = len(sent)
-            await asyncio.sleep(0.03)
+            await asyncio.sleep(0.03)  # no tick after the stop: an absence is waited for with time
             assert len(sent) == at_stop, f"clock {i} ticked on after stop()"
             published += at_stop
         # and nothing went out but what was published before the stops (a tick put before its
         # clock's stop may still be on its way then; none comes from after it)
-        await asyncio.sleep(0.3)
+        await asyncio.sleep(0.3)  # the ticks in flight arrive; no others: an absence takes time
         assert len(ticks) <= published

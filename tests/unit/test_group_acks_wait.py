@@ -8,6 +8,7 @@ import asyncio
 
 import pytest
 
+from minibus import waiting
 from minibus.runner import GroupAcks
 
 
@@ -51,11 +52,11 @@ async def test_the_late_members_ack_ends_the_wait_at_once(loop_kind, monkeypatch
     acks = GroupAcks([a, b])
     a.tick(1)
     a.ack(acks, 1)  # b has not had its tick yet: the flush waits for it
-    await asyncio.sleep(0.01)
+    await asyncio.sleep(0.01)  # and sends nothing meanwhile: an absence is waited for with time
     assert sent == [] and acks._timer is not None
     b.tick(1)
     b.ack(acks, 1)
-    await asyncio.sleep(0.01)  # not 5 s
+    await waiting.until(lambda: sent, 1.0)  # not 5 s
     assert sent == [("a", 1, ("b",))]
     assert acks._timer is None
 
@@ -68,7 +69,6 @@ async def test_a_member_that_never_comes_holds_the_others_only_so_long(loop_kind
     a.ack(acks, 1)
     loop = asyncio.get_running_loop()
     t0 = loop.time()
-    while not sent and loop.time() - t0 < 2.0:
-        await asyncio.sleep(0.001)
+    await waiting.until(lambda: sent, 2.0, interval=0.001)
     assert sent == [("a", 1, ())]  # sent without b, after the bounded wait
     assert loop.time() - t0 < 0.5

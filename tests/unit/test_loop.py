@@ -31,7 +31,7 @@ def test_asyncio_on_request(monkeypatch):
 
 def test_the_coroutine_result_comes_back(monkeypatch):
     async def answer() -> int:
-        await asyncio.sleep(0)
+        await asyncio.sleep(0)  # a coroutine that awaits
         return 42
 
     for kind in ("asyncio", "uvloop") if sys.platform != "win32" else ("asyncio",):

@@ -9,6 +9,7 @@ import threading
 
 from structlog.testing import capture_logs
 
+from minibus import waiting
 from minibus.bus import BusStats, Mailbox, Policy, Subscription
 from minibus.log import get_logger
 
@@ -31,10 +32,8 @@ async def drain(mailbox, delivered, until):
 
     task = asyncio.create_task(mailbox.run(deliver))
     try:
-        for _ in range(200):
-            await asyncio.sleep(0.005)
-            if until():
-                break
+        await settle()  # the consumer's first turns, whatever ``until`` says
+        await waiting.until(until, 1.0, interval=0.005)
     finally:
         task.cancel()
         await asyncio.gather(task, return_exceptions=True)
@@ -42,7 +41,7 @@ async def drain(mailbox, delivered, until):
 
 async def settle():
     for _ in range(5):
-        await asyncio.sleep(0)
+        await asyncio.sleep(0)  # a few turns of the loop
 
 
 async def test_latest_keeps_only_the_newest_pending_sample():
@@ -158,7 +157,7 @@ async def test_handlers_run_one_at_a_time():
     async def deliver(s, item, key):
         running[0] += 1
         overlaps[0] = max(overlaps[0], running[0])
-        await asyncio.sleep(0.01)
+        await asyncio.sleep(0.01)  # a handler that takes time: the next must wait for it
         running[0] -= 1
         done.append(item)
 
@@ -166,10 +165,7 @@ async def test_handlers_run_one_at_a_time():
         mailbox.post(sub, i, "k/a")
     task = asyncio.create_task(mailbox.run(deliver))
     try:
-        for _ in range(100):
-            await asyncio.sleep(0.01)
-            if len(done) == 4:
-                break
+        await waiting.until(lambda: len(done) == 4, 5.0)
     finally:
         task.cancel()
         await asyncio.gather(task, return_exceptions=True)
@@ -214,10 +210,7 @@ async def test_an_idle_consumer_hands_a_sync_handler_its_message_in_the_drain():
         thread = threading.Thread(target=lambda: [mailbox.post(sub, i, "k/a") for i in range(3)])
         thread.start()
         await asyncio.to_thread(thread.join, 2.0)
-        for _ in range(50):
-            await asyncio.sleep(0.002)
-            if len(delivered) == 3:
-                break
+        await waiting.until(lambda: len(delivered) == 3, 5.0)
         assert delivered == [("k/a", 0), ("k/a", 1), ("k/a", 2)]
         assert woken == []
     finally:
@@ -230,7 +223,7 @@ async def test_an_awaitable_a_sync_handler_returns_is_awaited_before_the_next_me
     trace = []
 
     async def slow(item):
-        await asyncio.sleep(0.02)
+        await asyncio.sleep(0.02)  # an awaitable that takes time: "b" must wait for it
         trace.append(f"{item} done")
 
     def direct(sub, item, key):
@@ -249,10 +242,7 @@ async def test_an_awaitable_a_sync_handler_returns_is_awaited_before_the_next_me
         await settle()
         mailbox.post(sub, "a", "k/a")
         mailbox.post(sub, "b", "k/a")
-        for _ in range(100):
-            await asyncio.sleep(0.005)
-            if len(trace) == 3:
-                break
+        await waiting.until(lambda: len(trace) == 3, 5.0)
         assert trace == ["a start", "a done", "b start"]
     finally:
         task.cancel()

@@ -40,7 +40,7 @@ async def test_until_takes_a_coroutine_condition():
     calls = []
 
     async def asked():
-        await asyncio.sleep(0)
+        await asyncio.sleep(0)  # a condition that awaits
         calls.append(1)
         return len(calls) >= 3
 
@@ -50,7 +50,7 @@ async def test_until_takes_a_coroutine_condition():
 
 async def test_until_does_not_swallow_a_cancellation():
     task = asyncio.ensure_future(waiting.until(lambda: False, 10.0, asyncio.Event()))
-    await asyncio.sleep(0.01)
+    await asyncio.sleep(0.01)  # the task is inside its wait when it is cancelled
     task.cancel()
     with pytest.raises(asyncio.CancelledError):
         await task

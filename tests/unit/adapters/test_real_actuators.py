@@ -129,7 +129,7 @@ def test_speaker_kills_a_command_that_outlives_its_timeout():
     speaker.open()
     speaker.apply(cmd("speaker", "play"))
     proc = speaker.running[0][1]
-    time.sleep(0.1)
+    time.sleep(0.1)  # past its 0.05 s timeout: what is under test
     with capture_logs() as logs:
         speaker.apply(cmd("speaker", "play"))
     assert proc.returncode is not None and "speaker_command_killed" in warnings(logs)
