@@ -141,7 +141,7 @@ def test_a_killed_recorder_leaves_its_chunks_and_ctrl_c_a_clean_file(cli_factory
             while not stop.is_set() and step < 200_000:
                 session.put("mini/mini/decision", Decision(step=step, t=float(step), action=None).model_dump_json())
                 step += 1
-                time.sleep(0.001)
+                time.sleep(0.001)  # the pace of a busy bus (what is recorded)
 
         talker = threading.Thread(target=publish, daemon=True)
         talker.start()

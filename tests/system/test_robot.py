@@ -225,7 +225,7 @@ class Sprayer(threading.Thread):
                     for payload in GARBAGE:
                         session.put(key, payload)
                         self.sent += 1
-                time.sleep(self.pause)
+                time.sleep(self.pause)  # the spray's pace (the garbage is under test)
         finally:
             session.close()
 

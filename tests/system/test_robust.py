@@ -136,7 +136,7 @@ def test_echo_stops_on_sigint_while_its_topic_floods(cli_factory):
             while not stop.is_set() and time.monotonic() < deadline:
                 for _ in range(200):
                     pub.put(payload)
-                time.sleep(0.001)
+                time.sleep(0.001)  # the flood's pace (the flood is under test)
 
         thread = threading.Thread(target=flood, daemon=True)
         thread.start()
@@ -179,7 +179,7 @@ def test_echo_refuses_a_payload_over_the_robots_cap_as_every_service_does(cli_fa
         while echo.poll() is None and time.monotonic() < deadline:
             session.put(key, big)
             session.put(key, small)
-            time.sleep(0.1)
+            time.sleep(0.1)  # the pace of the puts until echo has its one
         echo.wait(timeout=10)
         assert echo.returncode == 0, echo.err_path.read_text() if hasattr(echo, "err_path") else ""
         lines = echo.out_path.read_text().splitlines()
@@ -232,13 +232,13 @@ def test_forged_future_steps_do_not_grow_the_supervisor(cli_factory, tmp_path):
             pubs[2].put(f'{{"step":{step},"t":1.0,"wellbeing":50.0,"deficits":{{"hunger":10.0}}}}')
             sent[0] += 3
             if step % 50 == 0:
-                time.sleep(0.001)
+                time.sleep(0.001)  # the flood's pace (the flood is under test)
 
     thread = threading.Thread(target=flood, daemon=True)
     thread.start()
     try:
-        time.sleep(5)
-        before = rss_kb(sup.pid)
+        time.sleep(5)  # the stated bound is on the growth from the 5th to the 17th second of the flood:
+        before = rss_kb(sup.pid)  # the window is what is under test
         time.sleep(12)
         after = rss_kb(sup.pid)
     finally:
