@@ -67,6 +67,7 @@ def test_same_seed_same_file(tmp_path):
         (tmp_path / "b/timing/metrics.json").read_bytes()
 
 
+@pytest.mark.slow
 def test_model_overrides_reach_the_experiment(tmp_path):
     args = ["experiment", "anticipation", "--out", str(tmp_path), "--set",
             "anticipation.rounds=1", "--set", "anticipation.shown_rounds=[1]"]

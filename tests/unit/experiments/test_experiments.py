@@ -55,6 +55,7 @@ def test_the_reward_is_predicted_at_any_delay(anticipation_metrics):
         assert e["passing"] == e["total"] == 25
 
 
+@pytest.mark.slow
 def test_a_reward_1_s_after_a_microstate_boundary_is_predicted():
     # issue 7, seen 1 (the pair the sweep left at 37 %): ST 40 / RT 241 has a 1 s
     # microstate before the reward; it enters the trace as a whole one when the reward
@@ -71,6 +72,7 @@ def test_a_reward_1_s_after_a_microstate_boundary_is_predicted():
     assert m["100"]["reward_peak"] > 0.3 * m["1"]["reward_peak"]
 
 
+@pytest.mark.slow
 def test_a_reward_inside_a_microstate_is_predicted():
     # issue 7, seen 1: 120/330 (the reward in the middle of microstate 10), also with η = 1
     for extra in ([], ["dopamine.eta=1.0"]):

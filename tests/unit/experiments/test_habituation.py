@@ -71,6 +71,7 @@ def test_one_factor_at_a_time_fails_only_its_condition():
     assert m["pass"] is False
 
 
+@pytest.mark.slow
 def test_a_repeat_outside_the_memory_is_not_habituated():
     m = metrics(["habituation.repeat_gap=45"])  # > memory_window (30 s)
     assert m["congruent"]["ratio"] == pytest.approx(1.0, abs=1e-3)
