@@ -23,9 +23,12 @@ def test_graph_and_hz_of_a_running_robot(cli_factory, tmp_path):
         assert res.returncode == 0, res.stderr
         g = json.loads(res.stdout)
         answered = {s["service"] for s in g["services"] if s["class"]}
-        return g if SERVICES <= answered and "motivation" in {t["key"] for t in g["topics"]} else None
+        # and all alive in the same graph: its liveliness query and its topics query are
+        # two, each bounded by --timeout, and on a loaded machine one can miss a reply
+        alive = all(s["alive"] for s in g["services"])
+        return g if SERVICES <= answered and alive and "motivation" in {t["key"] for t in g["topics"]} else None
 
-    g = cli.wait_for(graph, 60, "every service's topics")
+    g = cli.wait_for(graph, 60, "every service's topics, every service alive")
     services = {s["service"]: s for s in g["services"]}
     assert SERVICES | {"clock"} <= set(services) and all(s["alive"] for s in services.values())
     topics = {t["key"]: t for t in g["topics"]}
