@@ -48,13 +48,13 @@ from typing import Any
 import zenoh
 
 from minibus.bus import Bus, BusSettings, Policy, open_session
-from minibus.endpoints import free_port
+from minibus.run.endpoints import free_port
 from minibus.log import configure
-from minibus.schemas import Stimulus, Vocabulary
+from minibus.bus.schemas import Stimulus, Vocabulary
 
 try:
-    from minibus.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
-except ImportError:  # a tree from before minibus.loop (a baseline)
+    from minibus.run.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
+except ImportError:  # a tree from before minibus.run.loop (a baseline)
     run_loop = asyncio.run
 
 PING, PONG, DATA = "mini/bench/stimulus/ping", "mini/bench/stimulus/pong", "mini/bench/stimulus/data"

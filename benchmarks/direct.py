@@ -35,11 +35,11 @@ import bus as busbench  # noqa: E402  (benchmarks/bus.py): pingers, machine info
 
 from minibus.bus import Bus, BusSettings, Policy, Sender, open_session  # noqa: E402
 from minibus.log import configure  # noqa: E402
-from minibus.schemas import Stimulus  # noqa: E402
+from minibus.bus.schemas import Stimulus  # noqa: E402
 
 try:
-    from minibus.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
-except ImportError:  # a tree from before minibus.loop (a baseline)
+    from minibus.run.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
+except ImportError:  # a tree from before minibus.run.loop (a baseline)
     run_loop = asyncio.run
 
 TPING, TPONG = "mini/bench/stimulus/tping", "mini/bench/stimulus/tpong"  # the thread-only buses' keys

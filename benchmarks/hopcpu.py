@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bus as busbench  # noqa: E402  (benchmarks/bus.py)
 from minibus.bus import Bus, BusSettings, Policy, open_session  # noqa: E402
 from minibus.log import configure  # noqa: E402
-from minibus.schemas import Stimulus  # noqa: E402
+from minibus.bus.schemas import Stimulus  # noqa: E402
 
 run_loop = busbench.run_loop
 TIMEOUT = 2.0  # s for one round trip

@@ -44,7 +44,7 @@ async def measure(messages: int) -> dict:
 
     from minibus.bus import Bus, Policy
     from minibus.log import configure
-    from minibus.schemas import Stimulus, Vocabulary
+    from minibus.bus.schemas import Stimulus, Vocabulary
 
     configure("error")
     vocab = Vocabulary(stimuli=frozenset({"lights_off", "broccoli", "water", "user"}))
@@ -103,8 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.child:
         try:
-            from minibus.loop import run as run_loop  # the loop minibus runs on
-        except ImportError:  # a tree from before minibus.loop
+            from minibus.run.loop import run as run_loop  # the loop minibus runs on
+        except ImportError:  # a tree from before minibus.run.loop
             run_loop = asyncio.run
         print(json.dumps(run_loop(measure(args.messages))))
         return 0

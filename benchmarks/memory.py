@@ -36,8 +36,8 @@ sys.path.insert(0, str(REPO))
 
 import zenoh  # noqa: E402
 
-from minibus.endpoints import free_port  # noqa: E402
-from minibus.keys import Keys  # noqa: E402
+from minibus.run.endpoints import free_port  # noqa: E402
+from minibus.bus.keys import Keys  # noqa: E402
 
 DAY = 86_400
 

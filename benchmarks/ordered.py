@@ -17,7 +17,7 @@ child process receives them in one of these ways, each on raw zenoh-python but t
     or a channel per subscriber), one GIL acquisition per sample.
 ``inline+kept``
     the same, the Zenoh thread keeping its Python thread state between calls
-    (:mod:`minibus.threadstate`, as every inline callback of minibus does).
+    (:mod:`minibus.bus.threadstate`, as every inline callback of minibus does).
 ``inline+loop``, ``inline+kept+loop``
     the same, handing each sample to an asyncio loop the way ``minibus.bus.Mailbox`` does
     (a deque, one ``call_soon_threadsafe`` per drain), the loop only counting: the
@@ -26,7 +26,7 @@ child process receives them in one of these ways, each on raw zenoh-python but t
     and the loop validates each payload with pydantic (``Stimulus.model_validate_json``).
 ``channel+loop``
     a ``FifoChannel`` drained by a thread of its own, a batch per ``call_soon_threadsafe``
-    (what ``minibus.stream`` does): its own order only.
+    (what ``minibus.bus.stream`` does): its own order only.
 ``minibus``
     a ``minibus.bus.Bus`` ordered subscription (validation, vocabulary, guard, policy).
 
@@ -52,14 +52,14 @@ import zenoh
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bus as busbench  # noqa: E402  (benchmarks/bus.py: settings, blast, machine)
-from minibus import threadstate  # noqa: E402
+from minibus.bus import threadstate  # noqa: E402
 from minibus.bus import Bus, BusSettings, Policy, open_session  # noqa: E402
 from minibus.log import configure  # noqa: E402
-from minibus.schemas import Stimulus  # noqa: E402
+from minibus.bus.schemas import Stimulus  # noqa: E402
 
 try:
-    from minibus.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
-except ImportError:  # a tree from before minibus.loop (a baseline)
+    from minibus.run.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
+except ImportError:  # a tree from before minibus.run.loop (a baseline)
     run_loop = asyncio.run
 
 CASES = ("callback", "inline", "inline+kept", "inline+loop", "inline+kept+loop", "inline+kept+loop+validate",

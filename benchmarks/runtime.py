@@ -80,9 +80,9 @@ import bus as busbench  # noqa: E402  benchmarks/bus.py: raw ping-pong, free por
 
 from minibus.bus import BusSettings, open_session  # noqa: E402
 from minibus.errors import UserError  # noqa: E402
-from minibus.keys import Keys  # noqa: E402
+from minibus.bus.keys import Keys  # noqa: E402
 from minibus.log import configure  # noqa: E402
-from minibus.schemas import Decision, HomeostasisState, Stimulus, Tick  # noqa: E402
+from minibus.bus.schemas import Decision, HomeostasisState, Stimulus, Tick  # noqa: E402
 from minibus.service import Phase  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]

@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from minibus.endpoints import free_port
+from minibus.run.endpoints import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 

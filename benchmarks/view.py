@@ -7,7 +7,7 @@ a change of the machine's load hits both alike:
 
 - **without**: the robot alone;
 - **with**: ``minibus view`` attached to the robot's bus, and a Foxglove WebSocket client
-  (:class:`minibus.wsclient.FoxgloveClient`, in a thread of this process) subscribed to
+  (:class:`minibus.testing.wsclient.FoxgloveClient`, in a thread of this process) subscribed to
   every channel the view advertises (dopamine per action, motivation, homeostasis,
   decisions, expressions, every service's health), so every message is forwarded.
 
@@ -46,11 +46,11 @@ import runtime as rt  # noqa: E402  benchmarks/runtime.py: trials, subprocesses,
 
 from minibus.bus import BusSettings, open_session  # noqa: E402
 from minibus.log import configure  # noqa: E402
-from minibus.wsclient import FoxgloveClient  # noqa: E402
+from minibus.testing.wsclient import FoxgloveClient  # noqa: E402
 
 try:
-    from minibus.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
-except ImportError:  # a tree from before minibus.loop (a baseline)
+    from minibus.run.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
+except ImportError:  # a tree from before minibus.run.loop (a baseline)
     run_loop = asyncio.run
 
 TARGET = 0.10  # the view may cost at most 10 % (p99 up, steps/s down)

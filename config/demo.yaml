@@ -15,10 +15,10 @@ clock:
   dt: 1.0
 services:
   - name: talker
-    class: minibus.demo:Talker
+    class: minibus.testing.demo:Talker
     stepped: true
     params: {word: hello}
   - name: listener
-    class: minibus.demo:Listener
+    class: minibus.testing.demo:Listener
     stepped: true
     params: {log_every: 5}

@@ -5,7 +5,7 @@
 
 # Internal processes (docs/model.md §1, paper Table 3). One stimulus enables one action, which
 # reduces this process's deficit by `effect` per step while it runs. `sensor` says which
-# device perceives the stimulus and how (minibus/spec.py): a level below `below` (light),
+# device perceives the stimulus and how (minibus/config/spec.py): a level below `below` (light),
 # a `tag` on a tag reader (default: the stimulus's name), someone in front of a presence
 # device (camera), a `gesture` on a touch device. `ask` is what Mini says asking for it;
 # `expression` how Mini shows its action while it runs ({priority, commands: {resource:
@@ -87,7 +87,7 @@ users:
   default_beta: 1.0      # preference of an unknown user for every stimulus
 
 # ---------------------------------------------------------------------------------------
-# The runtime (minibus.config): robot id, bus, supervision policy, clock and services.
+# The runtime (minibus.config.runtime): robot id, bus, supervision policy, clock and services.
 
 robot_id: mini
 
@@ -106,7 +106,7 @@ supervisor:
   watchdog: 10                 # a child silent (no heartbeat) this long is killed and restarted
   isolate: [devices]           # groups given up alone when they keep crashing (the robot runs on degraded)
 
-# Bounded trust (minibus/trust.py): what every service refuses, counted in `minibus list`.
+# Bounded trust (minibus/bus/trust.py): what every service refuses, counted in `minibus list`.
 trust:
   step_window: 300             # a message's step within this many steps of the service's clock step
   max_payload: 65536           # bytes, checked before decoding
@@ -120,7 +120,7 @@ trust:
   preview_burst: 4
 
 # Prometheus metrics of every service, the well-being and deficits, the step's phases
-# (minibus/metrics.py): enabled: true, or `minibus up --metrics PORT`, serves /metrics.
+# (minibus/observe/metrics.py): enabled: true, or `minibus up --metrics PORT`, serves /metrics.
 metrics: {enabled: false, host: 127.0.0.1, port: 9464}
 
 clock:                         # dt: the model's (homeostasis.dt = dopamine.dt); a clock.dt must agree
@@ -186,5 +186,5 @@ services:
 
   # the live view in Foxglove (what `minibus view` runs): uncomment to serve the bus on
   # ws://127.0.0.1:8765 while the robot runs; layout: config/foxglove/minibus-layout.json
-  # - {name: foxglove, class: minibus.view:FoxgloveView,
+  # - {name: foxglove, class: minibus.observe.view:FoxgloveView,
   #    params: {host: 127.0.0.1, port: 8765}}

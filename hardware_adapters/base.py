@@ -1,8 +1,8 @@
 """The hardware adapter interface: one per device kind, mock or real behind it.
 
 A *sensor adapter* turns a device into readings (the models of
-:data:`minibus.devices.BUILTIN_KINDS`' readings); an *actuator adapter* drives a device with
-:class:`~minibus.schemas.ActuatorCommand` messages. Services own the bus, adapters own
+:data:`minibus.config.devices.BUILTIN_KINDS`' readings); an *actuator adapter* drives a device with
+:class:`~minibus.bus.schemas.ActuatorCommand` messages. Services own the bus, adapters own
 the device: an adapter never imports the bus, so it is tested with plain files.
 
 Lifecycle, the same for both::
@@ -36,10 +36,10 @@ from typing import Any, ClassVar
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from minibus.errors import ConfigError, format_validation_error
-from minibus.imports import load_class
+from minibus.config.imports import load_class
 from minibus.log import get_logger
-from minibus.devices import BUILTIN_KINDS
-from minibus.schemas import ActuatorCommand, Message
+from minibus.config.devices import BUILTIN_KINDS
+from minibus.bus.schemas import ActuatorCommand, Message
 
 class NoParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -49,7 +49,7 @@ class Adapter:
     """Shared configuration, logging and failure reporting of every adapter."""
 
     Params: ClassVar[type[BaseModel]] = NoParams
-    kind: ClassVar[str] = ""  #: the device kind (minibus.devices); "": a generic adapter, told its kind
+    kind: ClassVar[str] = ""  #: the device kind (minibus.config.devices); "": a generic adapter, told its kind
 
     def __init__(self, params: dict[str, Any] | None = None, *, log=None) -> None:
         try:
@@ -147,7 +147,7 @@ def load_adapter(path: str, base: type[Adapter], params: dict[str, Any] | None =
     """Import ``"package.module:Class"``, check it is a ``base`` and build it with ``params``.
 
     A generic sensor adapter (no ``kind`` of its own, e.g. the mock sensor a config's
-    ``devices:`` kind uses) is specialised to ``kind`` (a :class:`minibus.devices.DeviceKind`)
+    ``devices:`` kind uses) is specialised to ``kind`` (a :class:`minibus.config.devices.DeviceKind`)
     and its reading model first."""
     cls = load_class(path, base, "adapter")
     if kind is not None and not cls.kind and issubclass(cls, SensorAdapter):

@@ -24,16 +24,16 @@ Threads
     that consumer is idle (nothing queued, no handler running), a message for a sync
     handler is handed to it by the drain itself, without waking the task: same order,
     one loop iteration less. A sample published by this process's own loop (services
-    sharing one session: ``minibus.inprocess``) is posted with ``call_soon``, without the
+    sharing one session: ``minibus.run.inprocess``) is posted with ``call_soon``, without the
     self-pipe of ``call_soon_threadsafe``.
 
-    A *stream* subscription (``subscribe(..., stream=True)``, :mod:`minibus.stream`) is the
+    A *stream* subscription (``subscribe(..., stream=True)``, :mod:`minibus.bus.stream`) is the
     exception: its Zenoh subscriber is a bounded ``FifoChannel`` that a reader thread of
     its own drains (blocked in ``recv()`` without the GIL), handing each batch to the loop
     with one ``call_soon_threadsafe``; the loop validates every message as for any
     subscription, and the policy applies already on the reader thread (a slow loop never
     blocks Zenoh's receiving thread: newer samples beyond ``maxsize``, or beyond
-    ``minibus.stream.MAX_BYTES`` of payload waiting, are dropped and counted, ``latest``
+    ``minibus.bus.stream.MAX_BYTES`` of payload waiting, are dropped and counted, ``latest``
     keeps the newest; a payload over ``max_payload`` is not copied). Its messages keep their own order, not their
     order against the bus's other subscriptions: for a bus with one subscription
     (``minibus echo``) or a high-rate stream, never for a stepped service. ``close()``
@@ -90,14 +90,14 @@ Publishing
 
 Validation
     Payloads are decoded with the subscription's pydantic model and the robot's
-    :class:`~minibus.schemas.Vocabulary`. An invalid payload (not JSON, wrong schema, out
+    :class:`~minibus.bus.schemas.Vocabulary`. An invalid payload (not JSON, wrong schema, out
     of range, unknown name) is dropped with a ``payload_rejected`` warning naming the key
     and the reason, and counted in :attr:`BusStats.rejected`; it never raises. The
     warning is logged for the 1st, 2nd, 4th, 8th, ... reject on a key (with ``count``),
     so a flood of garbage is visible but cannot drown the log. A payload over
     ``max_payload`` bytes is rejected before it is copied or decoded, and a valid message
     is then checked for plausibility by ``guard`` (a service sets it from
-    :mod:`minibus.trust`: steps near its clock's, bounded finite values): an implausible
+    :mod:`minibus.bus.trust`: steps near its clock's, bounded finite values): an implausible
     message is a reject like an invalid one. Messages are immutable: the buses of one
     process that receive the same payload as the same model with the same vocabulary
     share one validated message (every payload is validated once per process, not once
@@ -121,12 +121,12 @@ from typing import Any, Awaitable, Callable, Literal, TypeVar
 import zenoh
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from minibus import threadstate, waiting
+from minibus.bus import threadstate, waiting
 from minibus.errors import UserError
-from minibus.keys import Keys
+from minibus.bus.keys import Keys
 from minibus.log import get_logger
-from minibus.schemas import Message, Vocabulary
-from minibus.stream import ChannelReader, HandOver
+from minibus.bus.schemas import Message, Vocabulary
+from minibus.bus.stream import ChannelReader, HandOver
 
 M = TypeVar("M", bound=Message)
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -176,7 +176,7 @@ class BusSettings(BaseModel):
     @model_validator(mode="after")
     def _secure_endpoints(self) -> "BusSettings":
         if self.security is not None:
-            from minibus.security import SecurityDir
+            from minibus.bus.secdir import SecurityDir
 
             sec = SecurityDir.load(self.security)
             self.security = str(sec.path)  # absolute: children and tools resolve it alike
@@ -206,10 +206,10 @@ def zenoh_config(settings: BusSettings, role: Literal["router", "service"] = "se
 
     ``settings.zenoh`` applies to service sessions only, ``settings.router_zenoh`` to the
     router only. With ``settings.security`` the session presents ``identity`` (a service
-    name, ``supervisor`` or ``operator``; see :mod:`minibus.security`)."""
+    name, ``supervisor`` or ``operator``; see :mod:`minibus.run.security`)."""
     secured: dict[str, Any] = {}
     if settings.security is not None:
-        from minibus.security import SecurityDir
+        from minibus.bus.secdir import SecurityDir
 
         sec = SecurityDir.load(settings.security)
         if role == "router":
@@ -278,7 +278,7 @@ def _inline(callback: Callable[[Any], None]) -> zenoh.handlers.Callback:
     consecutive samples on six keys arrived out of order). :meth:`Mailbox.post` is quick
     and never blocks, so it can run inline, and arrival order is kept end to end. The
     Zenoh thread keeps its Python thread state from its first callback on
-    (:mod:`minibus.threadstate`): else one is made and destroyed for every sample, which
+    (:mod:`minibus.bus.threadstate`): else one is made and destroyed for every sample, which
     cost an ordered subscription three quarters of its throughput.
     """
     return zenoh.handlers.Callback(threadstate.kept(callback), indirect=False)
@@ -334,7 +334,7 @@ class Subscription:
         self.inboxed = 0
         self.drained = 0
         self.inbox_max = max(maxsize, Mailbox.DRAIN_BATCH)  # its policy's own bound, at least a drain's worth
-        #: a stream subscription's reader thread and hand-over (:mod:`minibus.stream`)
+        #: a stream subscription's reader thread and hand-over (:mod:`minibus.bus.stream`)
         self.reader: Any = None
         self.handover: Any = None
 
@@ -395,7 +395,7 @@ class Mailbox:
                  check: Callable[[str, Any], Any] | None = None) -> None:
         self._loop, self._stats, self._log = loop, stats, log
         self._decode = decode
-        self._check = check  # a message validated by its local publisher (minibus.localbus): guard only
+        self._check = check  # a message validated by its local publisher (minibus.bus.local): guard only
         # hands an accepted entry of a sync handler to it at once when the consumer is idle
         # (nothing queued, nothing running): one loop iteration less per message, same order
         self._direct = direct
@@ -420,7 +420,7 @@ class Mailbox:
 
     def post(self, sub: Subscription | None, item: Any, key: str, local: bool = False) -> None:
         """Called on a Zenoh thread; never blocks, never raises. ``local``: ``item`` is a
-        message already validated by a publisher of this process (:mod:`minibus.localbus`)."""
+        message already validated by a publisher of this process (:mod:`minibus.bus.local`)."""
         if sub is not None:
             if sub.kind == "query" and (sub.inboxed - sub.drained >= sub.inbox_max or self.full()):
                 self.overrun += 1  # a flood of queries: answered at once with nothing, not queued
@@ -494,7 +494,7 @@ class Mailbox:
                               max_samples=self.INBOX_MAX, max_bytes=self.INBOX_BYTES)
 
     def accept_stream(self, sub: Subscription, items: list, dropped: int) -> None:
-        """A batch of a stream subscription (the loop's thread, :class:`minibus.stream.HandOver`):
+        """A batch of a stream subscription (the loop's thread, :class:`minibus.bus.stream.HandOver`):
         each ``(payload, key)`` accepted as if posted; ``dropped`` samples its policy already
         dropped on the reader thread are counted here."""
         if dropped:
@@ -851,7 +851,7 @@ class Bus:
                  *, log=None, owns_session: bool = False, default_maxsize: int = 1024,
                  sender: "Sender | None" = None) -> None:
         """``sender``: a :class:`Sender` shared with the other buses of one process's
-        session (``minibus.runner.serve_all``): their puts keep one order across the buses
+        session (``minibus.run.runner.serve_all``): their puts keep one order across the buses
         (a group's one acknowledgement goes out after what each of them published), on one
         thread instead of one each; the owner of a shared sender closes it. Without one,
         the bus uses its session's (made with the first bus on it that publishes, closed
@@ -877,11 +877,11 @@ class Bus:
         self.max_payload: int | None = None  #: bytes; larger payloads are rejected undecoded
         self.guard: Callable[[Message], str | None] | None = None  #: plausibility of a valid message
         #: puts go through the sender thread (a stalled router cannot freeze the loop); off
-        #: for buses on the process's own router session (minibus.inprocess): local puts
+        #: for buses on the process's own router session (minibus.run.inprocess): local puts
         #: cannot stall, and a put from the loop's thread skips the self-pipe on delivery
         self.publish_thread = True
-        #: the process's :class:`~minibus.localbus.LocalHub` when buses share one session
-        #: (minibus.inprocess): local subscribers are served without Zenoh, remote ones over it
+        #: the process's :class:`~minibus.bus.local.LocalHub` when buses share one session
+        #: (minibus.run.inprocess): local subscribers are served without Zenoh, remote ones over it
         self.hub: Any = None
         self.last_reason: str | None = None  #: why the last :meth:`validate` or reject refused a payload
 
@@ -973,7 +973,7 @@ class Bus:
 
     def wants(self, key: str) -> bool:
         """Whether a message on ``key`` may reach a subscriber (always, but for a bus of a
-        :class:`~minibus.localbus.LocalHub` that knows no one listens): a heartbeat nobody
+        :class:`~minibus.bus.local.LocalHub` that knows no one listens): a heartbeat nobody
         can hear need not be built."""
         return self.hub is None or self.hub.wants(key)
 
@@ -997,7 +997,7 @@ class Bus:
         """Deliver every valid ``model`` published on ``key`` to ``handler`` (sync or async).
 
         ``with_key=True`` calls ``handler(msg, key)``. Requires :meth:`start` first.
-        ``stream=True``: a stream subscription (:mod:`minibus.stream`): its own messages
+        ``stream=True``: a stream subscription (:mod:`minibus.bus.stream`): its own messages
         in their order, not ordered against this bus's other subscriptions, read from a
         Zenoh channel by a thread of its own (about the throughput of an ordered one under a
         flood, ``benchmarks/README.md``); the same validation, policy and counters.
@@ -1155,7 +1155,7 @@ class Bus:
     def validate(self, key: str, payload: bytes, model: type[M]) -> M | None:
         """``payload`` validated as ``model`` with this bus's vocabulary, or ``None`` (the
         reason in :attr:`last_reason`; nothing counted or logged): the validation a
-        :class:`~minibus.localbus.LocalHub` runs once on publish."""
+        :class:`~minibus.bus.local.LocalHub` runs once on publish."""
         try:
             return model.model_validate_json(payload, context=self._context)
         except ValidationError as exc:

@@ -26,15 +26,15 @@ message) sets ``ack_after_tick = False`` and calls :meth:`ack` itself: the arbit
 the actions end their step on the message that triggers it (the step's motivation, the
 step's decision), so one phase holds a whole chain: dopamine → arbiter → actions.
 
-Every service publishes a :class:`~minibus.schemas.Health` heartbeat on
+Every service publishes a :class:`~minibus.bus.schemas.Health` heartbeat on
 ``health/<name>`` every ``health_period`` seconds and answers queries there.
 
 Trust: before a handler sees a message the bus has checked it against the robot's
-``trust:`` bounds (:mod:`minibus.trust`): payload size, finite bounded values, and a step
+``trust:`` bounds (:mod:`minibus.bus.trust`): payload size, finite bounded values, and a step
 within ``step_window`` of this service's current step (:meth:`current_step`, the last
 tick it took), ticks included, so one forged far-future step cannot stall a service.
 It also answers queries on ``topics/<name>`` with what it subscribes to and publishes
-(:mod:`minibus.graph`).
+(:mod:`minibus.observe.graph`).
 """
 
 from __future__ import annotations
@@ -53,14 +53,14 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from minibus.bus import Bus, BusSettings, Policy
 from minibus.errors import ConfigError, format_validation_error
-from minibus.keys import Keys
+from minibus.bus.keys import Keys
 from minibus.log import get_logger
-from minibus.schemas import Health, Message, ServiceTopics, Tick, TickAck, Vocabulary
-from minibus.trust import TrustSettings, guard
+from minibus.bus.schemas import Health, Message, ServiceTopics, Tick, TickAck, Vocabulary
+from minibus.bus.trust import TrustSettings, guard
 
 
 class Phase(IntEnum):
-    """The phases of one step, in the order the clock ticks them (see minibus.clock).
+    """The phases of one step, in the order the clock ticks them (see minibus.run.clock).
 
     A phase is ticked only if some service works in it: with the default services FEEL,
     DECIDE and ACT name their stage of the step (docs/runtime.md) but are not ticked —
@@ -92,7 +92,7 @@ class ServiceContext:
     its class (:meth:`Service.narrow`). Never the spec or the raw config.
 
     Build one for a class with :meth:`of`. A tool or test may hand ``settings`` the whole
-    validated :class:`~minibus.spec.RobotSpec` instead (or leave it ``None``: an empty
+    validated :class:`~minibus.config.spec.RobotSpec` instead (or leave it ``None``: an empty
     config's spec): the base class narrows it before the service's own ``__init__`` reads
     anything, and keeps only the narrowed settings."""
 
@@ -159,7 +159,7 @@ class Service:
     def __init__(self, ctx: ServiceContext) -> None:
         self.params = self.validate_params(ctx.name, ctx.params)
         if ctx.settings is None or _is_spec(ctx.settings):  # a tool's or test's context: narrow it here
-            from minibus.spec import spec_of
+            from minibus.config.spec import spec_of
 
             spec = ctx.settings if ctx.settings is not None else spec_of({})
             ctx = replace(ctx, settings=self._narrowed(spec, ctx.name, self.params), trust=spec.runtime.trust)
@@ -193,7 +193,7 @@ class Service:
     @classmethod
     def narrow(cls, spec, params: BaseModel) -> Any:
         """This class's own settings (an instance of ``Settings``, frozen), taken from the
-        validated robot ``spec`` (:class:`~minibus.spec.RobotSpec`) and this service's
+        validated robot ``spec`` (:class:`~minibus.config.spec.RobotSpec`) and this service's
         validated ``params``; a ValueError (the service's ConfigError, named) when the spec
         cannot serve them. The service is given these and the vocabulary, never the spec."""
         return NoSettings()
@@ -365,7 +365,7 @@ class Service:
 
     def topics_report(self) -> ServiceTopics:
         """What this service subscribes to and publishes (``topics/<name>``, for ``minibus graph``)."""
-        from minibus.graph import describe
+        from minibus.observe.graph import describe
 
         return describe(self)
 
@@ -501,7 +501,7 @@ class _Slot:
 
 
 def _is_spec(obj: Any) -> bool:
-    from minibus.spec import RobotSpec
+    from minibus.config.spec import RobotSpec
 
     return isinstance(obj, RobotSpec)
 

@@ -1,7 +1,7 @@
 """Fixtures shared by unit and functional tests.
 
 ``async def`` tests run in a fresh event loop bounded by a timeout, the loop every minibus
-process runs (:func:`minibus.loop.run`: uvloop where installed; ``MINIBUS_LOOP=asyncio``
+process runs (:func:`minibus.run.loop.run`: uvloop where installed; ``MINIBUS_LOOP=asyncio``
 runs them on asyncio's)
 (``@pytest.mark.async_timeout(seconds)``, default :data:`ASYNC_TIMEOUT`), so no
 pytest-asyncio is needed. The ``router`` fixture is an embedded Zenoh router on a free
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from minibus import loop as event_loop
+from minibus.run import loop as event_loop
 from minibus.testing import Router
 
 ASYNC_TIMEOUT = 15.0
@@ -35,7 +35,7 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_pyfunc_call(pyfuncitem: pytest.Function):
-    """Run ``async def`` tests with :func:`minibus.loop.run` under a timeout."""
+    """Run ``async def`` tests with :func:`minibus.run.loop.run` under a timeout."""
     func = pyfuncitem.obj
     if not inspect.iscoroutinefunction(func):
         return None
@@ -70,8 +70,8 @@ def _security_dir(tmp_path_factory, name: str, auth: str = "mtls", raw: dict | N
 
     import yaml
 
-    from minibus.paths import REPO_ROOT
-    from minibus.security import init
+    from minibus.config.paths import REPO_ROOT
+    from minibus.run.security import init
 
     shipped = raw is None
     raw = raw if raw is not None else yaml.safe_load((REPO_ROOT / "config" / "robot.yaml").read_text())

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from hardware_adapters.base import ActuatorAdapter
-from minibus.schemas import ActuatorCommand
+from minibus.bus.schemas import ActuatorCommand
 
 
 class MockActuator(ActuatorAdapter):

@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from hardware_adapters.base import ChangeFilter, Recent, SensorAdapter
 from minibus.errors import ConfigError, format_validation_error
-from minibus.schemas import Message
+from minibus.bus.schemas import Message
 
 
 class MockParams(BaseModel):

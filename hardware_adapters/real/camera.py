@@ -22,7 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from hardware_adapters.base import SensorAdapter
 from hardware_adapters.real._io import LineReader
-from minibus.schemas import CameraReading
+from minibus.bus.schemas import CameraReading
 
 
 class FaceFeedCameraParams(BaseModel):

@@ -15,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hardware_adapters.base import ActuatorAdapter
 from hardware_adapters.real._io import require
-from minibus.schemas import ActuatorCommand
+from minibus.bus.schemas import ActuatorCommand
 
 
 class SysfsLedsParams(BaseModel):

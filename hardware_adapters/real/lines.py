@@ -19,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hardware_adapters.base import ActuatorAdapter
 from hardware_adapters.real._io import open_fd, require
-from minibus.schemas import ActuatorCommand
+from minibus.bus.schemas import ActuatorCommand
 
 
 class LineSinkParams(BaseModel):

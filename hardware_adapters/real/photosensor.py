@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hardware_adapters.base import SensorAdapter
 from hardware_adapters.real._io import require
-from minibus.schemas import LightReading
+from minibus.bus.schemas import LightReading
 
 
 class IioPhotosensorParams(BaseModel):

@@ -19,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hardware_adapters.base import SensorAdapter
 from hardware_adapters.real._io import LineReader
-from minibus.schemas import RfidReading
+from minibus.bus.schemas import RfidReading
 
 _TAG = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
 

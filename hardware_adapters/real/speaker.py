@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hardware_adapters.base import ActuatorAdapter
 from minibus.errors import ConfigError
-from minibus.schemas import ActuatorCommand
+from minibus.bus.schemas import ActuatorCommand
 
 
 class CommandSpeakerParams(BaseModel):

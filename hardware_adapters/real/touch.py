@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from hardware_adapters.base import SensorAdapter
 from hardware_adapters.real._io import Reader
-from minibus.schemas import Name, TouchReading
+from minibus.bus.schemas import Name, TouchReading
 
 EVENT = struct.Struct("llHHi")
 EV_SYN, EV_KEY, EV_ABS = 0x00, 0x01, 0x03

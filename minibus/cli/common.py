@@ -10,9 +10,10 @@ from pydantic import ValidationError
 
 from minibus.bus import BusSettings
 from minibus.errors import UserError, format_validation_error
-from minibus.keys import check_segment
-from minibus.config import RuntimeConfig, default_config_path, parse_runtime, read_yaml, vocabulary_of
-from minibus.schemas import Vocabulary
+from minibus.bus.keys import check_segment
+from minibus.config.runtime import RuntimeConfig, default_config_path, read_yaml
+from minibus.config.spec import parse_runtime, vocabulary_of
+from minibus.bus.schemas import Vocabulary
 
 
 def seed_arg(text: str) -> int:
@@ -79,7 +80,7 @@ def client_settings(args, config: RuntimeConfig) -> tuple[BusSettings, str]:
     bus = config.bus
     connect = [args.connect] if args.connect else bus.connect_endpoints()
     if not args.connect and bus.mode == "embedded" and not bus.connect:
-        from minibus.endpoints import running_endpoint
+        from minibus.run.endpoints import running_endpoint
 
         # a `minibus up` of this config runs: where it listens (a --sim robot's port is free)
         running = running_endpoint(getattr(args, "config", None) or default_config_path())
@@ -93,7 +94,7 @@ def client_settings(args, config: RuntimeConfig) -> tuple[BusSettings, str]:
     except (ValidationError, ValueError) as exc:
         msg = format_validation_error(exc, first=True) if isinstance(exc, ValidationError) else str(exc)
         if running:
-            from minibus.endpoints import run_file_of
+            from minibus.run.endpoints import run_file_of
 
             where = run_file_of(getattr(args, "config", None) or default_config_path())
             raise UserError(f"the run file {where} of a running `minibus up` names a bad endpoint: {msg} "

@@ -10,13 +10,13 @@ import sys
 import types
 import typing
 
-from minibus import loop as event_loop
+from minibus.run import loop as event_loop
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, positive, printable
 from minibus.errors import UserError
-from minibus.security import OPERATOR
-from minibus.keys import Keys
-from minibus.topics import TOPICS, resolve, sensor_models
+from minibus.bus.secdir import OPERATOR
+from minibus.bus.keys import Keys
+from minibus.observe.topics import TOPICS, resolve, sensor_models
 
 
 def register(sub) -> None:
@@ -150,7 +150,7 @@ async def _echo(args, settings, robot, vocab) -> int:
         if args.count is not None and seen >= args.count:
             done.set()
 
-    # its only subscription: a stream (minibus.stream), in the order of its one Zenoh subscriber
+    # its only subscription: a stream (minibus.bus.stream), in the order of its one Zenoh subscriber
     bus.subscribe(key, model, show, with_key=True, stream=True)
     # a round trip to the router: the subscription is in place when "listening" is said
     # (what is published after that line is shown; a script may wait for it)

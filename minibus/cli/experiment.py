@@ -99,7 +99,7 @@ def _summary(name: str, m: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from minibus.spec import check_robot_file
+    from minibus.config.spec import check_robot_file
 
     check_robot_file(args.config)  # the whole robot, cross-references included
     results = run_experiment(

@@ -1,15 +1,15 @@
 """``minibus graph``: who publishes and subscribes what, from liveliness tokens and each
-service's ``topics/<service>`` answer (see minibus.graph)."""
+service's ``topics/<service>`` answer (see minibus.observe.graph)."""
 
 from __future__ import annotations
 
 import json
 
-from minibus import loop as event_loop
+from minibus.run import loop as event_loop
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, positive
-from minibus.graph import build
-from minibus.schemas import ServiceTopics
+from minibus.observe.graph import build
+from minibus.bus.schemas import ServiceTopics
 
 
 def register(sub) -> None:

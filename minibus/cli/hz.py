@@ -9,13 +9,13 @@ import time
 
 import zenoh
 
-from minibus import loop as event_loop
+from minibus.run import loop as event_loop
 from minibus.bus import _inline, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, positive
 from minibus.errors import UserError
-from minibus.keys import Keys
-from minibus.rates import RateStats, line
-from minibus.topics import TOPICS, resolve, sensor_models
+from minibus.bus.keys import Keys
+from minibus.observe.rates import RateStats, line
+from minibus.observe.topics import TOPICS, resolve, sensor_models
 
 
 def register(sub) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from minibus.recording import open_recording, summarize
+from minibus.record.recording import open_recording, summarize
 
 
 def register(sub) -> None:

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import json
 
-from minibus import loop as event_loop
+from minibus.run import loop as event_loop
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, positive, printable
-from minibus.schemas import Health, SupervisorStatus
-from minibus.security import OPERATOR
+from minibus.bus.schemas import Health, SupervisorStatus
+from minibus.bus.secdir import OPERATOR
 
 
 def register(sub) -> None:

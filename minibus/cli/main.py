@@ -12,7 +12,7 @@ import importlib
 import os
 import sys
 
-from minibus import loop as event_loop
+from minibus.run import loop as event_loop
 from minibus.errors import UserError
 
 SUBCOMMANDS = ("up", "pub", "echo", "list", "experiment", "train", "sweep", "security", "record", "info",

@@ -17,8 +17,8 @@ import zenoh
 from minibus.bus import open_session
 from minibus.cli.common import add_connection_args, client_settings, load, non_negative
 from minibus.errors import UserError
-from minibus.progress import Progress
-from minibus.recording import open_recording, selector
+from minibus.observe.progress import Progress
+from minibus.record.recording import open_recording, selector
 
 
 def bound(text: str) -> tuple[str, float]:

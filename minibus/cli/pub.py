@@ -11,12 +11,12 @@ import time
 
 from pydantic import ValidationError
 
-from minibus import schemas as s
+from minibus.bus import schemas as s
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, non_negative
 from minibus.errors import UserError, format_validation_error
-from minibus.security import OPERATOR
-from minibus.topics import schema
+from minibus.bus.secdir import OPERATOR
+from minibus.observe.topics import schema
 
 
 def register(sub) -> None:
@@ -104,8 +104,8 @@ def _sensor(device: str, value: list[str], user: str | None, sense: str | None) 
 def run(args) -> int:
     config, raw, vocab = load(args)
     settings, robot = client_settings(args, config)
-    from minibus.keys import Keys
-    from minibus.spec import spec_of
+    from minibus.bus.keys import Keys
+    from minibus.config.spec import spec_of
 
     sense = None
     if args.kind == "sensor":

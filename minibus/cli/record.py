@@ -7,7 +7,7 @@ from pathlib import Path
 
 from minibus.cli.common import add_connection_args, client_settings, load, positive
 from minibus.errors import UserError
-from minibus.recording import RunInfo, config_bytes, sha256
+from minibus.record.recording import RunInfo, config_bytes, sha256
 
 
 def register(sub) -> None:
@@ -50,7 +50,7 @@ def run(args) -> int:
                    topics=args.topics, exclude=args.exclude, recorder="record")
     from dataclasses import asdict
 
-    from minibus.recorder import record
+    from minibus.record.recorder import record
 
     spec = {"bus": settings.model_dump(), "robot_id": robot, "out": str(out), "info": asdict(info),
             "config": raw, "model": model, "topics": args.topics, "exclude": args.exclude,

@@ -4,7 +4,7 @@ The robot of the recording's own config (its ``config.json`` attachment, checked
 against its hash) runs lock-stepped (``--sim``) for the recorded number of steps, with
 the recorded seed and the model it started from (its ``model.npz`` attachment, or
 ``--model`` with the same content hash), on an embedded router on a free loopback port;
-the recording's inputs come in step by step (:mod:`minibus.replay`). ``--verify``
+the recording's inputs come in step by step (:mod:`minibus.record.replay`). ``--verify``
 compares every decision, dopamine and homeostasis message with the recording: exit 0
 when all are identical, else the first step and key that differ and exit 1.
 """
@@ -16,13 +16,14 @@ import sys
 import tempfile
 from pathlib import Path
 
-from minibus import loop as event_loop
-from minibus.config import parse_runtime, read_yaml, vocabulary_of
+from minibus.run import loop as event_loop
+from minibus.config.spec import parse_runtime, vocabulary_of
+from minibus.config.runtime import read_yaml
 from minibus.errors import UserError
 from minibus.log import configure
-from minibus.recording import config_bytes, open_recording, sha256
-from minibus.replay import Outputs, compare, is_compared, replay_config
-from minibus.schemas import SCHEMA_VERSION
+from minibus.record.recording import config_bytes, open_recording, sha256
+from minibus.record.replay import Outputs, compare, is_compared, replay_config
+from minibus.bus.schemas import SCHEMA_VERSION
 
 
 def register(sub) -> None:
@@ -42,7 +43,7 @@ def register(sub) -> None:
 def _free_endpoint() -> str:
     """A loopback endpoint on a port that was free a moment ago: a replay never meets a
     robot that runs on this machine."""
-    from minibus.endpoints import free_port
+    from minibus.run.endpoints import free_port
 
     return f"tcp/127.0.0.1:{free_port()}"
 
@@ -138,8 +139,8 @@ def run(args) -> int:
 
 
 def _run(raw: dict, steps: int, seed: int, model: Path | None, state: Path, out: Path) -> int:
-    from minibus.recorder import RecorderProcess
-    from minibus.supervisor import Supervisor
+    from minibus.record.recorder import RecorderProcess
+    from minibus.run.supervisor import Supervisor
 
     config = parse_runtime(raw, "the recording's config")
     vocabulary = vocabulary_of(raw)

@@ -1,6 +1,6 @@
 """``minibus security init DIR``: certificates (or passwords) and the router's access control.
 
-See :mod:`minibus.security` for what the directory holds and what each identity may do.
+See :mod:`minibus.run.security` for what the directory holds and what each identity may do.
 """
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 from minibus.cli.common import load
-from minibus.config import default_config_path
-from minibus.paths import REPO_ROOT
+from minibus.config.runtime import default_config_path
+from minibus.config.paths import REPO_ROOT
 
 
 def register(sub) -> None:
@@ -37,7 +37,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from minibus.security import init
+    from minibus.run.security import init
 
     args.connect = args.robot = None
     _config, raw, _vocab = load(args)

@@ -19,7 +19,7 @@ from minibus.experiments import selection
 from minibus.experiments.runner import load_setup
 from minibus.model import persistence
 from minibus.model.dopamine import DopamineEngine
-from minibus.progress import Progress
+from minibus.observe.progress import Progress
 
 
 def register(sub) -> None:
@@ -40,7 +40,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from minibus.spec import check_robot_file
+    from minibus.config.spec import check_robot_file
 
     check_robot_file(args.config)  # the whole robot, cross-references included
     setup = load_setup(args.config, args.experiments_config, args.overrides)

@@ -11,18 +11,18 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from minibus import loop as event_loop
+from minibus.run import loop as event_loop
 from minibus.bus import BusSettings
 from minibus.cli.common import load, port_arg, positive, seed_arg
-from minibus.config import default_config_path
-from minibus.endpoints import RunFile, free_endpoint
+from minibus.config.runtime import default_config_path
+from minibus.run.endpoints import RunFile, free_endpoint
 from minibus.errors import UserError, format_validation_error
 from minibus.log import configure
-from minibus.statedir import StateLock
-from minibus.security import check as check_security
-from minibus.metrics import MetricsServer
-from minibus.summary import SummaryCollector, plot
-from minibus.supervisor import Supervisor
+from minibus.run.statedir import StateLock
+from minibus.run.security import check as check_security
+from minibus.observe.metrics import MetricsServer
+from minibus.observe.summary import SummaryCollector, plot
+from minibus.run.supervisor import Supervisor
 
 
 def register(sub) -> None:
@@ -72,14 +72,14 @@ def register(sub) -> None:
 
 
 def stimulus_actions(raw: dict) -> dict[str, str]:
-    from minibus.inprocess import stimulus_actions as of
+    from minibus.run.inprocess import stimulus_actions as of
 
     return of(raw)
 
 
 def deficit_actions(raw: dict) -> dict[str, str]:
     """deficit -> action of the robot spec's processes (the figure's legend)."""
-    from minibus.spec import spec_of
+    from minibus.config.spec import spec_of
 
     model = spec_of(raw).model
     return dict(zip(model.deficit_names, model.action_names)) if model is not None else {}
@@ -149,14 +149,14 @@ def _part(args, config) -> tuple[set[str] | None, bool]:
 
 def _start_model(args, raw: dict, state: Path) -> Path | None:
     """The file the dopamine engine will start from: its checkpoint, else --model, else
-    the dopamine service's ``model`` param (see services.dopamine)."""
+    the dopamine service's ``model`` param (see services.dopamine.service)."""
     checkpoint = state / "dopamine.npz"
     if checkpoint.exists():
         return checkpoint
     if args.model:
         return Path(args.model).resolve()
-    from minibus.paths import resolve
-    from minibus.spec import spec_of
+    from minibus.config.paths import resolve
+    from minibus.config.spec import spec_of
 
     for spec in spec_of(raw).runtime.services:
         if spec.enabled and spec.cls.startswith("services.dopamine:") and spec.params.get("model"):
@@ -192,7 +192,7 @@ def run(args) -> int:
     _check(args)
     if args.model is not None:  # a corrupt model, or one made for other processes: one line, before any start
         from minibus.model.persistence import load as load_model
-        from minibus.spec import spec_of
+        from minibus.config.spec import spec_of
 
         if (model_config := spec_of(raw).model) is not None:
             load_model(args.model, model_config)
@@ -209,7 +209,7 @@ def run(args) -> int:
             raise UserError(f"--connect/--endpoint/--security: {format_validation_error(exc, first=True)}") from None
     if config.bus.security:
         check_security(config.bus.security, raw, config)
-    # a simulation needs no fixed port: one the OS picks, unless --endpoint names one (minibus.endpoints)
+    # a simulation needs no fixed port: one the OS picks, unless --endpoint names one (minibus.run.endpoints)
     free = args.sim and not args.endpoint and not connect and config.bus.mode == "embedded" and not config.bus.connect
     if free:
         config.bus.endpoint = free_endpoint(config.bus.endpoint)
@@ -287,7 +287,7 @@ def run(args) -> int:
 
     recording = None
     if args.record is not None:
-        from minibus.recorder import RecorderProcess
+        from minibus.record.recorder import RecorderProcess
 
         recording = RecorderProcess(args.record, config, raw, sim=args.sim, steps=args.steps, seed=args.seed,
                                 model=_start_model(args, raw, state))
@@ -318,8 +318,8 @@ def run(args) -> int:
 
 
 def _run_in_process(args, config, raw, vocabulary, run_options, hint: str = "") -> int:
-    """``--in-process`` / ``--robots N``: every service in this process (minibus.inprocess)."""
-    from minibus.inprocess import InProcess
+    """``--in-process`` / ``--robots N``: every service in this process (minibus.run.inprocess)."""
+    from minibus.run.inprocess import InProcess
 
     def started(run: InProcess) -> None:
         n = len(run.robots)

@@ -8,14 +8,14 @@ import sys
 
 from pydantic import ValidationError
 
-from minibus import loop as event_loop
+from minibus.run import loop as event_loop
 from minibus.bus import Bus, open_session
 from minibus.cli.common import add_connection_args, client_settings, load, port_arg, positive
 from minibus.errors import UserError
-from minibus.keys import check_segment
+from minibus.bus.keys import check_segment
 from minibus.service import ServiceContext, _first_error
-from minibus.topics import TOPICS
-from minibus.view import DEFAULT_PORT, DEFAULT_TOPICS, FoxgloveView
+from minibus.observe.topics import TOPICS
+from minibus.observe.view import DEFAULT_PORT, DEFAULT_TOPICS, FoxgloveView
 
 LAYOUT = "config/foxglove/minibus-layout.json"
 

@@ -53,7 +53,7 @@ from minibus.model.config import (
 )
 from minibus.model.config import UsersParams as ModelUsersParams
 from minibus.model.dopamine import DopamineEngine
-from minibus.progress import Progress
+from minibus.observe.progress import Progress
 
 MODULES = {
     "anticipation": (anticipation, anticipation.AnticipationParams),

@@ -56,7 +56,7 @@ import numpy as np
 from minibus.errors import ConfigError, UserError
 from minibus.experiments import runner
 from minibus.model.config import parse_override
-from minibus.progress import Progress
+from minibus.observe.progress import Progress
 
 RESERVED = ("run_id", "experiment", "seed")
 

@@ -2,7 +2,7 @@
 
 Every run is the runtime's: the real services of ``config/robot.yaml`` (sensors,
 perception, homeostasis, dopamine, arbiter, actions, the simulated user, ...) lock-stepped
-in one process on one Zenoh session (:func:`minibus.inprocess.simulate`, what
+in one process on one Zenoh session (:func:`minibus.run.inprocess.simulate`, what
 ``minibus up --sim --in-process`` runs), for ``steps`` steps from every deficit at
 ``initial_deficit``. The experiment only chooses, per run, the robot's model file, the
 arbiter's policy, the simulated user's scenario and the seed, and reads the run's
@@ -59,7 +59,7 @@ from minibus.experiments.common import Result
 from minibus.model import persistence
 from minibus.model.config import DEFAULT_CONFIG_PATH, ModelConfig, load_yaml
 from minibus.model.dopamine import DopamineEngine
-from minibus.paths import resolve
+from minibus.config.paths import resolve
 
 POLICIES = ("trained", "untrained", "random", "oracle")
 USERS = ("paper", "several")
@@ -153,8 +153,8 @@ def random_positive(trained: DopamineEngine, rng: np.random.Generator) -> Dopami
 
 
 def run_robot(raw: dict, model: str | None, seed: int, steps: int) -> dict:
-    """One run of the whole robot in this process: its summary (:mod:`minibus.summary`)."""
-    from minibus.inprocess import simulate
+    """One run of the whole robot in this process: its summary (:mod:`minibus.observe.summary`)."""
+    from minibus.run.inprocess import simulate
 
     return simulate(steps, seed=seed, config=raw, model=model)
 
@@ -193,7 +193,7 @@ class _Workspace:
         self.dir = Path(tempfile.mkdtemp(prefix="minibus-wellbeing-"))
         self.config, self.params, self.robot = config, params, robot
         self.raws: dict[tuple[str, str], dict] = {}
-        from services.simuser.policy import load_scenario
+        from services.simuser.logic import load_scenario
 
         try:
             for user in USERS:

@@ -46,15 +46,15 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from minibus.errors import ConfigError, format_validation_error  # noqa: F401 - re-exported
-from minibus.paths import REPO_ROOT, config_file  # noqa: F401 - REPO_ROOT re-exported
+from minibus.config.paths import REPO_ROOT, config_file  # noqa: F401 - REPO_ROOT re-exported
 
-# config/ of the working directory if it has one, else of the source tree (minibus.paths)
+# config/ of the working directory if it has one, else of the source tree (minibus.config.paths)
 DEFAULT_CONFIG_PATH = config_file("robot.yaml")
 DEFAULT_EXPERIMENTS_PATH = config_file("experiments.yaml")
 
 MODEL_SECTIONS = ("processes", "homeostasis", "dopamine", "arbiter", "users")
 #: keys of a process entry the runtime owns (how its stimulus is perceived, what Mini says
-#: asking for it, how its action is expressed: minibus.spec); the model ignores them
+#: asking for it, how its action is expressed: minibus.config.spec); the model ignores them
 RUNTIME_PROCESS_KEYS = ("sensor", "ask", "expression")
 
 

@@ -11,7 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from hardware_adapters.base import ActuatorAdapter, call, load_adapter
 from minibus.bus import Policy
 from minibus.errors import ConfigError
-from minibus.schemas import ActuatorCommand
+from minibus.bus.schemas import ActuatorCommand
 from minibus.service import Service, Sub
 
 
@@ -25,7 +25,7 @@ class ActuatorSettings:
 class ActuatorParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    kind: str = Field(description="the actuator kind (minibus.devices.ACTUATOR_KINDS)")
+    kind: str = Field(description="the actuator kind (minibus.config.devices.ACTUATOR_KINDS)")
     adapter: str = Field(description="package.module:Class of an ActuatorAdapter, e.g. hardware_adapters.mock.actuators:MockLeds")
     adapter_params: dict[str, Any] = Field(default_factory=dict)
 

@@ -1,6 +1,6 @@
 """Expression manager: expression definitions, priority arbitration, actuator commands."""
 
-from .arbitration import Command, ExpressionTable, ResourceArbiter
+from .logic import Command, ExpressionTable, ResourceArbiter
 from .service import ExpressionManager
 
 __all__ = ["Command", "ExpressionManager", "ExpressionTable", "ResourceArbiter"]

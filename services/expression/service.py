@@ -9,10 +9,10 @@ from typing import Any, Mapping
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.errors import ConfigError
-from minibus.schemas import ActuatorCommand, Expression, Tick
+from minibus.bus.schemas import ActuatorCommand, Expression, Tick
 from minibus.service import Phase, Service, Sub
 
-from .arbitration import DEFAULT_DEFINITIONS, DEFAULT_PHRASES, Command, ResourceArbiter, ExpressionTable
+from .logic import DEFAULT_DEFINITIONS, DEFAULT_PHRASES, Command, ResourceArbiter, ExpressionTable
 
 
 #: the expression of an action of the processes the definitions do not name
@@ -48,7 +48,7 @@ class ExpressionManager(Service):
 
     Purpose: turns each ``Expression`` request into ``ActuatorCommand``s on the
     resources of its definition (leds, eyes, speaker, motors) and resolves conflicts
-    between requests by priority (rules: :mod:`services.expression.arbitration`; a
+    between requests by priority (rules: :mod:`services.expression.logic`; a
     lower-priority request for a busy resource is dropped, not queued).
 
     Subscribes: ``expression`` (FIFO, every request in arrival order); clock ticks of

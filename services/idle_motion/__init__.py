@@ -1,7 +1,7 @@
 """Idle-motion manager: spontaneous blinking and breathing by state (the paper's
 "liveliness manager"; renamed so that liveliness means Zenoh's liveliness tokens only)."""
 
-from .policy import IdleMotion, IdleMotionSettings, breathing_rate
+from .logic import IdleMotion, IdleMotionSettings, breathing_rate
 from .service import IdleMotionManager
 
 __all__ = ["IdleMotion", "IdleMotionManager", "IdleMotionSettings", "breathing_rate"]

@@ -5,10 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from minibus.bus import Policy
-from minibus.schemas import Decision, Expression, HomeostasisState, Tick
+from minibus.bus.schemas import Decision, Expression, HomeostasisState, Tick
 from minibus.service import Phase, Service, Sub
 
-from .policy import IdleMotion, IdleMotionSettings
+from .logic import IdleMotion, IdleMotionSettings
 
 
 @dataclass(frozen=True)

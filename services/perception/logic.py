@@ -1,11 +1,11 @@
 """Perception logic, bus-free: raw readings to stimulus states, onsets/offsets, feedback.
 
 State per stimulus: the raw condition (from the latest reading of the device that
-perceives it, see :mod:`minibus.spec`), how long it has held, and the debounced state. A
+perceives it, see :mod:`minibus.config.spec`), how long it has held, and the debounced state. A
 stimulus flips only when its raw condition has differed from its state for at least
 ``debounce`` seconds (0: at once). An injected stimulus (from ``minibus pub stimulus`` or
 a test) overrides the sensors until it is turned off. How a reading makes a stimulus
-present follows from its device's sense (:mod:`minibus.devices`): a level below the
+present follows from its device's sense (:mod:`minibus.config.devices`): a level below the
 binding's ``below`` (hysteresis up to ``above``), the binding's tag on a tag reader,
 someone in front of a presence device, a touch of the binding's gesture within its
 ``hold`` seconds.
@@ -23,10 +23,10 @@ from typing import TYPE_CHECKING, Iterable
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from minibus.schemas import CameraReading, LightReading, Message, RfidReading, TouchReading
+from minibus.bus.schemas import CameraReading, LightReading, Message, RfidReading, TouchReading
 
 if TYPE_CHECKING:  # the spec's bindings; no bus import here
-    from minibus.spec import Perceived
+    from minibus.config.spec import Perceived
 
 
 class PerceptionParams(BaseModel):

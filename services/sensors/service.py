@@ -11,9 +11,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hardware_adapters.base import SensorAdapter, call, load_adapter
 from minibus.bus import Policy
-from minibus.devices import DeviceKind
+from minibus.config.devices import DeviceKind
 from minibus.errors import ConfigError
-from minibus.schemas import Message, Tick
+from minibus.bus.schemas import Message, Tick
 from minibus.service import Phase, Service, Sub
 
 
@@ -27,7 +27,7 @@ class SensorSettings:
 class SensorParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    device: str = Field(description="the device kind (minibus.devices; the robot spec checks it is known)")
+    device: str = Field(description="the device kind (minibus.config.devices; the robot spec checks it is known)")
     adapter: str = Field(description="package.module:Class of a SensorAdapter, e.g. hardware_adapters.mock.rfid:MockRfid")
     adapter_params: dict[str, Any] = Field(default_factory=dict)
     max_per_poll: int = Field(64, ge=1, description="readings taken from the adapter per poll (touch bursts)")

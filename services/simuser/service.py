@@ -11,11 +11,11 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.bus import Policy
 from minibus.errors import ConfigError
-from minibus.paths import resolve
-from minibus.schemas import ActionStatus, Expression, Tick
+from minibus.config.paths import resolve
+from minibus.bus.schemas import ActionStatus, Expression, Tick
 from minibus.service import Phase, Service, Sub
 
-from .policy import Sense, SimUser, load_scenario, senses_of
+from .logic import Sense, SimUser, load_scenario, senses_of
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,7 @@ class SimulatedUser(Service):
     a stimulus (``ask_for_<stimulus>``) it brings it after a seeded random delay, takes
     it away when the action that used it ends (or after ``hold_max``), and while Mini
     plays it caresses (friendly) or hits (unfriendly) it. Behaviour: a scenario file
-    (:class:`~services.simuser.policy.Scenario`); stimulus -> action: the robot config's
+    (:class:`~services.simuser.logic.Scenario`); stimulus -> action: the robot config's
     ``processes``.
 
     Subscribes: ``expression`` (FIFO: every request), ``action/*/status`` (FIFO: every

@@ -1,6 +1,6 @@
 """User profiles: per-user preferences β loaded from files, published on a user change."""
 
-from .profiles import Profile, ProfileBook, load_profiles
+from .logic import Profile, ProfileBook, load_profiles
 from .service import UserProfiles
 
 __all__ = ["Profile", "ProfileBook", "UserProfiles", "load_profiles"]

@@ -8,11 +8,11 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.bus import Policy
 from minibus.errors import ConfigError
-from minibus.paths import resolve  # config/users of the working directory, else of the source tree
-from minibus.schemas import CameraReading, Tick, UserProfile
+from minibus.config.paths import resolve  # config/users of the working directory, else of the source tree
+from minibus.bus.schemas import CameraReading, Tick, UserProfile
 from minibus.service import Phase, Service, Sub
 
-from .profiles import ProfileBook, load_profiles
+from .logic import ProfileBook, load_profiles
 
 
 @dataclass(frozen=True)

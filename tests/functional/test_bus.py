@@ -4,7 +4,7 @@ import asyncio
 
 from structlog.testing import capture_logs
 
-from minibus.schemas import Decision, Expression, HomeostasisState, Stimulus, Vocabulary
+from minibus.bus.schemas import Decision, Expression, HomeostasisState, Stimulus, Vocabulary
 from minibus.testing import Recorder, alive_keys, sync, wait_until
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli", "water"}), processes=frozenset({"hunger"}))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 
 from minibus.bus import Bus
-from minibus.schemas import Stimulus, Vocabulary
+from minibus.bus.schemas import Stimulus, Vocabulary
 from minibus.testing import Recorder
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli"}))

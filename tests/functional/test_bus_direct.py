@@ -14,7 +14,7 @@ import time
 import pytest
 
 from minibus.bus import DIRECT_MAX, PUT_OVERHEAD, Bus, BusSettings, Sender, open_session
-from minibus.schemas import Expression, Stimulus, Vocabulary
+from minibus.bus.schemas import Expression, Stimulus, Vocabulary
 from minibus.testing import TEST_ZENOH, Recorder, free_port, wait_until
 from tests.functional.test_bus_stall import ROUTER  # a router in a process of its own, to SIGSTOP
 

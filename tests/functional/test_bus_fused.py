@@ -9,7 +9,7 @@ from __future__ import annotations
 import asyncio
 
 from minibus.bus import Mailbox, Policy
-from minibus.schemas import Stimulus, Vocabulary
+from minibus.bus.schemas import Stimulus, Vocabulary
 from minibus.testing import routed, wait_until
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli"}))

@@ -15,7 +15,7 @@ import time
 import zenoh
 
 from minibus.bus import Mailbox
-from minibus.schemas import Stimulus, Vocabulary
+from minibus.bus.schemas import Stimulus, Vocabulary
 from minibus.testing import poll_until, wait_until
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli"}))
@@ -143,7 +143,7 @@ async def test_a_flood_of_queries_is_bounded_and_each_one_answered(router):
     subscription's bound they are answered at once, with nothing."""
     import zenoh
 
-    from minibus.schemas import Health
+    from minibus.bus.schemas import Health
 
     asker, service = router.session(), await router.bus(vocabulary=VOCAB)
     key = f"{service.keys.prefix}/health/victim"

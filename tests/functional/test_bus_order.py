@@ -15,7 +15,7 @@ import tomllib
 from importlib.metadata import version
 from pathlib import Path
 
-from minibus.schemas import Stimulus, Vocabulary
+from minibus.bus.schemas import Stimulus, Vocabulary
 from minibus.testing import Recorder, merged
 
 KEYS = 6

@@ -12,7 +12,7 @@ import threading
 import pytest
 
 from minibus.bus import Bus, BusSettings, open_session
-from minibus.schemas import Expression
+from minibus.bus.schemas import Expression
 from minibus.testing import TEST_ZENOH, free_port
 
 ROUTER = """

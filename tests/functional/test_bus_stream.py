@@ -15,9 +15,9 @@ import threading
 
 import zenoh
 
-from minibus import stream as stream_mod
+from minibus.bus import stream as stream_mod
 from minibus.bus import Policy
-from minibus.schemas import Stimulus, Vocabulary
+from minibus.bus.schemas import Stimulus, Vocabulary
 from minibus.testing import poll_until, routed, sync, wait_until
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli"}))

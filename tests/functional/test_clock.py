@@ -11,8 +11,8 @@ import asyncio
 from pydantic import BaseModel, ConfigDict
 from structlog.testing import capture_logs
 
-from minibus.clock import Clock
-from minibus.schemas import Expression, Tick, TickAck
+from minibus.run.clock import Clock
+from minibus.bus.schemas import Expression, Tick, TickAck
 from minibus.service import Service
 from minibus.testing import ServiceHarness, merged
 

@@ -8,20 +8,19 @@ from __future__ import annotations
 
 import pytest
 
-from minibus.config import default_config_path, read_yaml, vocabulary_of
+from minibus.config.runtime import default_config_path, read_yaml
+from minibus.config.spec import vocabulary_of
 from minibus.errors import ModelFileError
 from minibus.model.config import ModelConfig
 from minibus.model import persistence
-from minibus.schemas import (ActionCommand, ActionStatus, Decision, Dopamine, Expression, Feedback,
-                             HomeostasisState, Motivation, Perception, RfidReading, Stimulus, Tick, TickAck,
-                             TouchReading)
+from minibus.bus.schemas import (ActionCommand, ActionStatus, Decision, Dopamine, Expression, Feedback, HomeostasisState, Motivation, Perception, RfidReading, Stimulus, Tick, TickAck, TouchReading)
 from minibus.service import Phase
 from minibus.testing import ServiceHarness
-from services.actions import ActionService
-from services.arbiter import ArbiterService
-from services.dopamine import DopamineService
-from services.homeostasis import HomeostasisService
-from services.perception import PerceptionService
+from services.actions.service import ActionService
+from services.arbiter.service import ArbiterService
+from services.dopamine.service import DopamineService
+from services.homeostasis.service import HomeostasisService
+from services.perception.service import PerceptionService
 
 RAW = read_yaml(default_config_path())
 VOCAB = vocabulary_of(RAW)

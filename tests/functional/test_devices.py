@@ -10,7 +10,7 @@ import asyncio
 import pytest
 
 from minibus.errors import ConfigError
-from minibus.schemas import ActuatorCommand, Health, LightReading, RfidReading, Tick, TickAck, TouchReading
+from minibus.bus.schemas import ActuatorCommand, Health, LightReading, RfidReading, Tick, TickAck, TouchReading
 from minibus.service import Phase
 from minibus.testing import ServiceHarness, wait_until
 from services.actuators import ActuatorService

@@ -7,11 +7,12 @@ import json
 
 from minibus.cli.graph import survey
 from minibus.cli.main import main
-from minibus.config import default_config_path, read_yaml, vocabulary_of
-from minibus.schemas import ServiceTopics
+from minibus.config.runtime import default_config_path, read_yaml
+from minibus.config.spec import vocabulary_of
+from minibus.bus.schemas import ServiceTopics
 from minibus.testing import ServiceHarness, alive_keys
-from services.arbiter import ArbiterService
-from services.homeostasis import HomeostasisService
+from services.arbiter.service import ArbiterService
+from services.homeostasis.service import HomeostasisService
 
 RAW = read_yaml(default_config_path())
 VOCAB = vocabulary_of(RAW)

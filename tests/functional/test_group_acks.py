@@ -1,4 +1,4 @@
-"""One acknowledgement per group process and phase (minibus.runner.serve_group): the
+"""One acknowledgement per group process and phase (minibus.run.runner.serve_group): the
 services of a group on one session send one ``TickAck`` naming them all, after what each
 published; the lock-step clock still counts services, and names the one that never
 answered."""
@@ -10,9 +10,9 @@ import asyncio
 import pytest
 from pydantic import BaseModel, ConfigDict
 
-from minibus.clock import Clock
-from minibus.runner import serve_group
-from minibus.schemas import Expression, Tick, TickAck
+from minibus.run.clock import Clock
+from minibus.run.runner import serve_group
+from minibus.bus.schemas import Expression, Tick, TickAck
 from minibus.service import Service
 from minibus.testing import ServiceHarness, merged, wait_until
 

@@ -16,12 +16,10 @@ import math
 import numpy as np
 import yaml
 
-from minibus.config import REPO_ROOT
+from minibus.config.runtime import REPO_ROOT
 
-from minibus.schemas import (ActionStatus, ActuatorCommand, CameraReading, Decision, Expression,
-                             HomeostasisState, RfidReading, Tick, TickAck, TouchReading, UserProfile,
-                             Vocabulary)
-from minibus.config import default_config_path, read_yaml
+from minibus.bus.schemas import (ActionStatus, ActuatorCommand, CameraReading, Decision, Expression, HomeostasisState, RfidReading, Tick, TickAck, TouchReading, UserProfile, Vocabulary)
+from minibus.config.runtime import default_config_path, read_yaml
 from minibus.service import Phase
 from minibus.testing import ServiceHarness, wait_until
 from services.expression import ExpressionManager

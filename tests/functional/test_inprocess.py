@@ -1,4 +1,4 @@
-"""A robot (or a fleet) in one process: minibus.inprocess over a real Zenoh session.
+"""A robot (or a fleet) in one process: minibus.run.inprocess over a real Zenoh session.
 
 Each run listens on a free loopback port (multicast scouting off) and closes its session.
 """
@@ -10,9 +10,10 @@ import asyncio
 import pytest
 
 from minibus.bus import Bus, BusSettings, open_session
-from minibus.config import REPO_ROOT, parse_runtime, read_yaml, vocabulary_of
-from minibus.inprocess import InProcess, robot_ids, robot_seed, simulate
-from minibus.schemas import Decision, Tick
+from minibus.config.runtime import REPO_ROOT, read_yaml
+from minibus.config.spec import parse_runtime, vocabulary_of
+from minibus.run.inprocess import InProcess, robot_ids, robot_seed, simulate
+from minibus.bus.schemas import Decision, Tick
 from minibus.testing import TEST_ZENOH, Recorder, free_port, wait_until
 
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")

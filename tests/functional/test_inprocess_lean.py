@@ -3,14 +3,14 @@ temporary state directory (a real one keeps its durability), and sensors whose a
 is async still publish and acknowledge on their tick.
 
 Counts, not timings: how many turns of the asyncio loop and how many ``fsync`` calls a
-run makes (each run is a few hundred steps of ``minibus.inprocess.simulate``).
+run makes (each run is a few hundred steps of ``minibus.run.inprocess.simulate``).
 """
 
 import asyncio
 import os
 
-from minibus.inprocess import simulate
-from minibus.schemas import RfidReading, Tick, TickAck
+from minibus.run.inprocess import simulate
+from minibus.bus.schemas import RfidReading, Tick, TickAck
 from minibus.service import Phase
 from minibus.testing import ServiceHarness, wait_until
 from hardware_adapters.mock.rfid import MockRfid
@@ -104,8 +104,8 @@ async def test_a_local_message_with_known_names_is_shared_as_built_and_an_unknow
     the vocabulary): a message whose names are known reaches every local subscriber as the
     object built; one with an unknown name is the reject it was, with the same reason."""
     from minibus.bus import Bus
-    from minibus.localbus import LocalHub
-    from minibus.schemas import Motivation, Vocabulary
+    from minibus.bus.local import LocalHub
+    from minibus.bus.schemas import Motivation, Vocabulary
 
     vocab = Vocabulary(actions=frozenset({"eat", "drink"}), processes=frozenset({"hunger"}))
     hub = LocalHub(router._router)
@@ -138,8 +138,8 @@ async def test_a_local_message_with_known_names_is_shared_as_built_and_an_unknow
 
 
 def test_names_checked_on_publish_are_those_the_vocabulary_checks_and_other_shapes_fall_back():
-    from minibus import schemas
-    from minibus.localbus import names_known, vocabulary_fields
+    from minibus.bus import schemas
+    from minibus.bus.local import names_known, vocabulary_fields
 
     assert vocabulary_fields(schemas.Tick) == ()
     assert vocabulary_fields(schemas.Decision) == (("action", "actions"), ("previous", "actions"),

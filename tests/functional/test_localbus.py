@@ -10,8 +10,8 @@ from __future__ import annotations
 import asyncio
 
 from minibus.bus import Bus
-from minibus.localbus import LocalHub
-from minibus.schemas import Stimulus, Tick, Vocabulary
+from minibus.bus.local import LocalHub
+from minibus.bus.schemas import Stimulus, Tick, Vocabulary
 from minibus.testing import Recorder, wait_until
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli", "water"}))
@@ -103,8 +103,8 @@ async def test_a_hub_knows_when_nothing_can_hear_a_key(router):
 def test_only_messages_without_vocabulary_checks_skip_validation_on_publish():
     """A message whose fields the vocabulary checks must be validated with it even when
     this process built it (its constructor cannot see the vocabulary); the others need not."""
-    from minibus import schemas
-    from minibus.localbus import self_valid
+    from minibus.bus import schemas
+    from minibus.bus.local import self_valid
 
     assert self_valid(schemas.Tick) and self_valid(schemas.TickAck) and self_valid(schemas.Health)
     for cls in (schemas.Stimulus, schemas.Motivation, schemas.Decision, schemas.Dopamine,

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from minibus.inprocess import simulate
+from minibus.run.inprocess import simulate
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="uvloop is not a dependency on Windows")

@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from minibus.cli.main import main
-from minibus.config import REPO_ROOT, read_yaml
+from minibus.config.runtime import REPO_ROOT, read_yaml
 
 
 def one_line_error(capsys, argv: list[str]) -> str:

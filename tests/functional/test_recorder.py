@@ -7,9 +7,9 @@ import asyncio
 import json
 
 from minibus.cli.main import main
-from minibus.recorder import BusRecorder
-from minibus.recording import RecordingWriter, RunInfo, open_recording, selector
-from minibus.schemas import Decision, Dopamine, Feedback, Health, LightReading, Stimulus, Tick
+from minibus.record.recorder import BusRecorder
+from minibus.record.recording import RecordingWriter, RunInfo, open_recording, selector
+from minibus.bus.schemas import Decision, Dopamine, Feedback, Health, LightReading, Stimulus, Tick
 from minibus.testing import Recorder, ServiceHarness, sync, wait_until
 
 
@@ -108,7 +108,7 @@ async def test_the_recorder_is_bounded_in_bytes_and_refuses_payloads_over_the_ro
 
 
 async def test_the_replay_service_publishes_a_steps_inputs_on_its_tick(router, tmp_path):
-    from services.replay import ReplayInputs
+    from services.replay.service import ReplayInputs
 
     path = tmp_path / "inputs.mcap"
     w = RecordingWriter(path, RunInfo(robot_id="mini"), config={"robot_id": "mini"})

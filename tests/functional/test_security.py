@@ -17,10 +17,10 @@ import zenoh
 
 from minibus.bus import Bus, BusSettings, open_session
 from minibus.errors import UserError
-from minibus.keys import Keys
-from minibus.paths import REPO_ROOT
-from minibus.schemas import Decision, Feedback, Stimulus, Vocabulary
-from minibus.security import OPERATOR
+from minibus.bus.keys import Keys
+from minibus.config.paths import REPO_ROOT
+from minibus.bus.schemas import Decision, Feedback, Stimulus, Vocabulary
+from minibus.bus.secdir import OPERATOR
 from minibus.testing import Recorder, Router, free_port, poll_until, sync
 
 VOCAB = Vocabulary(stimuli=frozenset({"lights_off", "broccoli", "water", "user"}),
@@ -180,8 +180,8 @@ async def test_publishing_an_undeclared_key_is_warned_once(router):
     dropped by a secured router, so the service says so (once per key)."""
     from structlog.testing import capture_logs
 
-    from minibus.demo import Talker
-    from minibus.schemas import Expression, Tick
+    from minibus.testing.demo import Talker
+    from minibus.bus.schemas import Expression, Tick
     from minibus.testing import ServiceHarness
 
     class Forgetful(Talker):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import asyncio
 
 from minibus.bus import DIRECT_BUDGET
-from minibus.schemas import Perception
+from minibus.bus.schemas import Perception
 from minibus.testing import Recorder, Router
 from tests.functional.test_security import VOCAB, K, _bus
 

@@ -2,8 +2,8 @@
 
 import asyncio
 
-from minibus.demo import Listener, Talker
-from minibus.schemas import Expression, Health, Tick
+from minibus.testing.demo import Listener, Talker
+from minibus.bus.schemas import Expression, Health, Tick
 from minibus.service import Service, Sub
 from minibus.testing import ServiceHarness, alive_keys
 

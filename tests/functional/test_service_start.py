@@ -8,7 +8,7 @@ Scenario (a 0.3 s ``on_start``, five messages published during it)::
 import asyncio
 
 from minibus.bus import Policy
-from minibus.schemas import Expression, Tick, TickAck
+from minibus.bus.schemas import Expression, Tick, TickAck
 from minibus.service import Service, Sub
 from minibus.testing import ServiceHarness, sync, wait_until
 

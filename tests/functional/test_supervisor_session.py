@@ -9,8 +9,8 @@ import pytest
 
 from minibus.bus import Bus, BusSettings, open_session
 from minibus.cli.list import survey_all
-from minibus.config import parse_runtime, vocabulary_of
-from minibus.supervisor import Supervisor
+from minibus.config.spec import parse_runtime, vocabulary_of
+from minibus.run.supervisor import Supervisor
 from minibus.testing import free_port, wait_until
 
 
@@ -21,8 +21,8 @@ def demo(port: int) -> dict:
         "supervisor": {"health_period": 0.2, "stop_grace": 3, "watchdog": 0},
         "clock": {"dt": 1.0},
         "services": [
-            {"name": "talker", "class": "minibus.demo:Talker", "stepped": True},
-            {"name": "listener", "class": "minibus.demo:Listener", "stepped": True},
+            {"name": "talker", "class": "minibus.testing.demo:Talker", "stepped": True},
+            {"name": "listener", "class": "minibus.testing.demo:Listener", "stepped": True},
         ],
     }
 

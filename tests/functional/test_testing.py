@@ -4,7 +4,7 @@ import asyncio
 
 import pytest
 
-from minibus.schemas import Expression, Health
+from minibus.bus.schemas import Expression, Health
 from minibus.service import Service
 from minibus.testing import Router, ServiceHarness, free_port, merged
 

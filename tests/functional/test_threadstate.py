@@ -1,4 +1,4 @@
-"""Zenoh's threads keep their Python thread state across inline callbacks (minibus.threadstate):
+"""Zenoh's threads keep their Python thread state across inline callbacks (minibus.bus.threadstate):
 without it, one is made and destroyed per sample (``benchmarks/ordered.py``: an inline
 callback that only counts ran at 0.15x zenoh-python's default callback; kept, 0.97x)."""
 
@@ -8,7 +8,7 @@ import threading
 import time
 from collections import defaultdict
 
-from minibus import threadstate
+from minibus.bus import threadstate
 from minibus.bus import _inline
 
 SAMPLES = 200

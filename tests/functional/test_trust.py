@@ -13,16 +13,16 @@ import json
 
 import numpy as np
 
-from minibus.config import default_config_path, read_yaml, vocabulary_of
+from minibus.config.runtime import default_config_path, read_yaml
+from minibus.config.spec import vocabulary_of
 from minibus.model import persistence
 from minibus.model.config import ModelConfig
-from minibus.schemas import (ActionCommand, Decision, Feedback, HomeostasisState, Motivation, Perception, Stimulus,
-                             Tick, TickAck)
+from minibus.bus.schemas import (ActionCommand, Decision, Feedback, HomeostasisState, Motivation, Perception, Stimulus, Tick, TickAck)
 from minibus.service import Phase
 from minibus.testing import ServiceHarness, routed, sync, wait_until
-from services.arbiter import ArbiterService
-from services.dopamine import DopamineService
-from services.perception import PerceptionService
+from services.arbiter.service import ArbiterService
+from services.dopamine.service import DopamineService
+from services.perception.service import PerceptionService
 
 RAW = read_yaml(default_config_path())
 VOCAB = vocabulary_of(RAW)

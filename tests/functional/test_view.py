@@ -11,11 +11,12 @@ import json
 import pytest
 from pydantic import ValidationError
 
-from minibus.config import default_config_path, read_yaml, vocabulary_of
-from minibus.schemas import Dopamine, Health, HomeostasisState
+from minibus.config.runtime import default_config_path, read_yaml
+from minibus.config.spec import vocabulary_of
+from minibus.bus.schemas import Dopamine, Health, HomeostasisState
 from minibus.testing import ServiceHarness, free_port
-from minibus.view import DEFAULT_TOPICS, FoxgloveView
-from minibus.wsclient import SUBPROTOCOL, FoxgloveClient
+from minibus.observe.view import DEFAULT_TOPICS, FoxgloveView
+from minibus.testing.wsclient import SUBPROTOCOL, FoxgloveClient
 
 VOCAB = vocabulary_of(read_yaml(default_config_path()))
 

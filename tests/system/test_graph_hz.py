@@ -5,7 +5,7 @@ from __future__ import annotations
 import copy
 import json
 
-from minibus.config import REPO_ROOT, read_yaml
+from minibus.config.runtime import REPO_ROOT, read_yaml
 
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
 SERVICES = {s["name"] for s in ROBOT["services"] if s.get("enabled", True)}

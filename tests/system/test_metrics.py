@@ -7,7 +7,7 @@ import urllib.request
 
 from prometheus_client.parser import text_string_to_metric_families
 
-from minibus.config import REPO_ROOT, read_yaml
+from minibus.config.runtime import REPO_ROOT, read_yaml
 from minibus.testing import free_port
 
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")

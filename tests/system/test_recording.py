@@ -14,9 +14,9 @@ from pathlib import Path
 import yaml
 from mcap.reader import make_reader
 
-from minibus.config import REPO_ROOT, read_yaml
-from minibus.recording import RecordingWriter, open_recording
-from minibus.schemas import Decision
+from minibus.config.runtime import REPO_ROOT, read_yaml
+from minibus.record.recording import RecordingWriter, open_recording
+from minibus.bus.schemas import Decision
 from minibus.testing import Router
 
 GOLDEN = REPO_ROOT / "tests" / "golden" / "sim-30.mcap"

@@ -21,10 +21,10 @@ import pytest
 import yaml
 import zenoh
 
-from minibus import waiting
+from minibus.bus import waiting
 from minibus.bus import BusSettings, open_session
-from minibus.config import REPO_ROOT, read_yaml
-from minibus.keys import Keys
+from minibus.config.runtime import REPO_ROOT, read_yaml
+from minibus.bus.keys import Keys
 from minibus.model import persistence
 from minibus.model.config import ModelConfig
 

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from minibus.config import REPO_ROOT, read_yaml
+from minibus.config.runtime import REPO_ROOT, read_yaml
 from minibus.model import persistence
 from minibus.model.config import ModelConfig
 from minibus.model.dopamine import DopamineEngine
@@ -92,7 +92,7 @@ def test_a_stopped_arbiter_is_killed_and_restarted_by_the_watchdog(cli_factory, 
 
 def test_a_crash_looping_device_group_is_isolated_and_the_robot_runs_on_degraded(cli_factory):
     config = {**DEMO, "supervisor": {**DEMO["supervisor"], "max_restarts": 1},  # given up at the 2nd exit
-              "services": [*DEMO["services"], {"name": "flaky", "class": "minibus.demo:Crasher",
+              "services": [*DEMO["services"], {"name": "flaky", "class": "minibus.testing.demo:Crasher",
                                                "group": "devices", "params": {"after": 0.05}}]}
     cli = cli_factory(config)
     sup = cli.up("--tick", "0.1")
@@ -119,8 +119,8 @@ def test_echo_stops_on_sigint_while_its_topic_floods(cli_factory):
     signal's cancellation (reproduced 6/6 with this flood before the fix)."""
     import threading
 
-    from minibus.keys import Keys
-    from minibus.schemas import HomeostasisState
+    from minibus.bus.keys import Keys
+    from minibus.bus.schemas import HomeostasisState
     from minibus.testing import Router
 
     d = {"fatigue": 10.0, "hunger": 60.0, "thirst": 10.0, "boredom": 10.0}
@@ -163,8 +163,8 @@ def test_echo_refuses_a_payload_over_the_robots_cap_as_every_service_does(cli_fa
     import json as _json
     import time
 
-    from minibus.keys import Keys
-    from minibus.schemas import Decision
+    from minibus.bus.keys import Keys
+    from minibus.bus.schemas import Decision
     from minibus.testing import Router
 
     cli = cli_factory(DEMO)
@@ -206,7 +206,7 @@ def test_forged_future_steps_do_not_grow_the_supervisor(cli_factory, tmp_path):
 
     import zenoh
 
-    from minibus.keys import Keys
+    from minibus.bus.keys import Keys
 
     cli = cli_factory(DEMO)
     sup = cli.up("--tick", "0.01", "--state", str(tmp_path / "state"))

@@ -71,13 +71,13 @@ def test_tools_connect_as_the_operator_and_strangers_are_refused(cli_factory, ot
     ({"bus": {"zenoh": {"access_control": {"enabled": True, "default_permission": "deny",
                                            "subjects": [{"id": "u", "usernames": ["mini"]}]}}}},
      False, "bus.router_zenoh"),
-    ({"services": [*DEMO["services"], {"name": "stranger", "class": "minibus.demo:Talker"}]},
+    ({"services": [*DEMO["services"], {"name": "stranger", "class": "minibus.testing.demo:Talker"}]},
      True, "has no identity for stranger"),
     ({"robot_id": "other"}, True, "is for robot 'systest', not 'other'"),
 ])
 def test_a_misplaced_acl_or_an_outdated_security_directory_is_one_clear_error(cli_factory, change, secured,
                                                                              message):
-    from minibus.security import init
+    from minibus.run.security import init
 
     cli = cli_factory(DEMO)
     flags = ["--security", str(init(cli.tmp_path / "security", DEMO).path)] if secured else []

@@ -14,7 +14,7 @@ import json
 
 import pytest
 
-from minibus.config import REPO_ROOT, read_yaml
+from minibus.config.runtime import REPO_ROOT, read_yaml
 
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
 

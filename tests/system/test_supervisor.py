@@ -16,8 +16,8 @@ DEMO = {
                    "stop_grace": 3, "health_period": 0.2},
     "clock": {"dt": 1.0},
     "services": [
-        {"name": "talker", "class": "minibus.demo:Talker", "stepped": True},
-        {"name": "listener", "class": "minibus.demo:Listener", "stepped": True, "params": {"log_every": 1}},
+        {"name": "talker", "class": "minibus.testing.demo:Talker", "stepped": True},
+        {"name": "listener", "class": "minibus.testing.demo:Listener", "stepped": True, "params": {"log_every": 1}},
     ],
 }
 
@@ -61,7 +61,7 @@ def test_sim_run_finishes_lockstepped(cli_factory):
 
 
 def test_crashing_service_makes_supervisor_give_up(cli_factory):
-    config = {**DEMO, "services": [{"name": "crasher", "class": "minibus.demo:Crasher", "params": {"after": 0.05}}]}
+    config = {**DEMO, "services": [{"name": "crasher", "class": "minibus.testing.demo:Crasher", "params": {"after": 0.05}}]}
     cli = cli_factory(config)
     res = cli.run("up", "--tick", "0.1", timeout=60)
     assert res.returncode == 1
@@ -70,9 +70,9 @@ def test_crashing_service_makes_supervisor_give_up(cli_factory):
 
 
 @pytest.mark.parametrize("services, message", [
-    ([{"name": "x", "class": "minibus.demo:Nope"}], "cannot load service class"),
+    ([{"name": "x", "class": "minibus.testing.demo:Nope"}], "cannot load service class"),
     # checked at load, with its path in the file (was: the child's "invalid params" once started)
-    ([{"name": "x", "class": "minibus.demo:Talker", "params": {"wrod": "hi"}}], "services.x.params: wrod: unknown key"),
+    ([{"name": "x", "class": "minibus.testing.demo:Talker", "params": {"wrod": "hi"}}], "services.x.params: wrod: unknown key"),
 ])
 def test_bad_service_config_is_one_clear_error(cli_factory, services, message):
     cli = cli_factory({**DEMO, "services": services})

@@ -5,10 +5,10 @@ from __future__ import annotations
 import asyncio
 import copy
 
-from minibus.config import REPO_ROOT, read_yaml
-from minibus.schemas import Decision, Dopamine
+from minibus.config.runtime import REPO_ROOT, read_yaml
+from minibus.bus.schemas import Decision, Dopamine
 from minibus.testing import free_port, wait_until
-from minibus.wsclient import SUBPROTOCOL, FoxgloveClient
+from minibus.testing.wsclient import SUBPROTOCOL, FoxgloveClient
 
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
 

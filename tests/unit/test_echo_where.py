@@ -4,7 +4,7 @@ import pytest
 
 from minibus.cli.echo import _filters, _matches
 from minibus.errors import UserError
-from minibus.schemas import Decision
+from minibus.bus.schemas import Decision
 
 
 def matches(msg, *items: str) -> bool:

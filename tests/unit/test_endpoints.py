@@ -5,7 +5,7 @@ import os
 import subprocess
 import sys
 
-from minibus.endpoints import RunFile, _started, free_endpoint, running_endpoint
+from minibus.run.endpoints import RunFile, _started, free_endpoint, running_endpoint
 
 
 def test_a_run_file_names_the_endpoint_of_its_config_while_its_process_lives(tmp_path, monkeypatch):
@@ -105,7 +105,7 @@ def test_a_bad_endpoint_in_a_run_file_is_one_line_naming_the_file(tmp_path):
     config.write_text("robot_id: mini\n")
     env = {**os.environ, "MINIBUS_RUN_DIR": str(tmp_path / "run")}
     code = ("import os, sys; os.environ.update(MINIBUS_RUN_DIR=sys.argv[1]); "
-            "from minibus.endpoints import RunFile; RunFile(sys.argv[2]).write('garbage', 'mini')")
+            "from minibus.run.endpoints import RunFile; RunFile(sys.argv[2]).write('garbage', 'mini')")
     subprocess.run([sys.executable, "-c", code, env["MINIBUS_RUN_DIR"], str(config)], check=True, timeout=30)
     path = json.loads(next((tmp_path / "run").glob("*.json")).read_text())
     path["pid"], path["started"] = os.getpid(), _started(os.getpid())  # the file's robot is alive (this test)

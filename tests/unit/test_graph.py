@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from minibus.graph import build, covered, declared, intersects, publications
-from minibus.schemas import ServiceTopics
+from minibus.observe.graph import build, covered, declared, intersects, publications
+from minibus.bus.schemas import ServiceTopics
 
 
 def test_key_expressions_intersect_like_zenohs():
@@ -20,7 +20,7 @@ def test_declared_keys_are_the_services_own_declarations_relative_to_the_robot()
     # the graph shows what Service.topics() declares (what the security ACL is derived from)
     from types import SimpleNamespace
 
-    from minibus.keys import Keys
+    from minibus.bus.keys import Keys
     from minibus.service import Topics
 
     keys = Keys("mini")

@@ -1,4 +1,4 @@
-"""GroupAcks' wait for a member whose tick is still coming (minibus.runner): the member's
+"""GroupAcks' wait for a member whose tick is still coming (minibus.run.runner): the member's
 own acknowledgement ends the wait at once, on either event loop, and a member that never
 comes holds the others back only for the bounded wait."""
 
@@ -8,8 +8,8 @@ import asyncio
 
 import pytest
 
-from minibus import waiting
-from minibus.runner import GroupAcks
+from minibus.bus import waiting
+from minibus.run.runner import GroupAcks
 
 
 class FakeBus:

@@ -2,7 +2,7 @@
 
 import pytest
 
-from minibus.keys import Keys, check_segment
+from minibus.bus.keys import Keys, check_segment
 
 K = Keys("mini")
 

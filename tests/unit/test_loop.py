@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from minibus import loop as event_loop
+from minibus.run import loop as event_loop
 from minibus.errors import UserError
 
 

@@ -9,7 +9,7 @@ import threading
 
 from structlog.testing import capture_logs
 
-from minibus import waiting
+from minibus.bus import waiting
 from minibus.bus import BusStats, Mailbox, Policy, Subscription
 from minibus.log import get_logger
 

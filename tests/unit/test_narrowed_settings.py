@@ -18,12 +18,12 @@ import pytest
 from pydantic import BaseModel
 
 import services
-from minibus import spec as spec_module
-from minibus.clock import Clock
-from minibus.config import RuntimeConfig, default_config_path, read_yaml
+from minibus.config import spec as spec_module
+from minibus.run.clock import Clock
+from minibus.config.runtime import RuntimeConfig, default_config_path, read_yaml
 from minibus.errors import ConfigError
 from minibus.service import Service, ServiceContext
-from minibus.spec import RobotSpec
+from minibus.config.spec import RobotSpec
 
 ROBOT = read_yaml(default_config_path())
 SOCIAL = {"name": "social", "deficit": "loneliness", "ideal": 100, "rate": -0.3, "stimulus": "caress",
@@ -33,7 +33,7 @@ SOCIAL = {"name": "social", "deficit": "loneliness", "ideal": 100, "rate": -0.3,
 #: params of the shipped classes config/robot.yaml does not run
 EXTRA_PARAMS: dict[str, dict[str, Any]] = {
     "services.replay:ReplayInputs": {"file": "never-opened.mcap"},
-    "minibus.clock:Clock": {"mode": "sim", "steps": 3},
+    "minibus.run.clock:Clock": {"mode": "sim", "steps": 3},
 }
 
 
@@ -47,7 +47,7 @@ def shipped_classes() -> dict[str, type[Service]]:
     """Every Service subclass the project ships: all of services/*, the clock, the view, the demo."""
     for mod in pkgutil.walk_packages(services.__path__, "services."):
         importlib.import_module(mod.name)
-    for name in ("minibus.clock", "minibus.view", "minibus.demo"):
+    for name in ("minibus.run.clock", "minibus.observe.view", "minibus.testing.demo"):
         importlib.import_module(name)
     out, todo = {}, [Service]
     while todo:
@@ -70,7 +70,7 @@ def instances(raw: dict) -> list[tuple[str, type[Service], dict[str, Any]]]:
 
 
 def _load(path: str) -> type[Service]:
-    from minibus.runner import load_class
+    from minibus.run.runner import load_class
 
     return load_class(path)
 
@@ -115,7 +115,7 @@ def test_every_shipped_service_class_declares_its_settings():
             "services.simuser.service:SimulatedUser", "services.expression.service:ExpressionManager",
             "services.sensors.service:SensorService", "services.actuators.service:ActuatorService",
             "services.replay:ReplayInputs", "services.idle_motion.service:IdleMotionManager",
-            "minibus.clock:Clock"} <= set(classes)
+            "minibus.run.clock:Clock"} <= set(classes)
     for path, cls in classes.items():
         assert dataclasses.is_dataclass(cls.Settings), path
         assert cls.Settings.__dataclass_params__.frozen, path
@@ -151,12 +151,12 @@ def test_each_service_builds_from_its_narrowed_settings_alone_and_keeps_no_spec(
 
 def test_the_five_processes_reach_each_service_through_its_own_settings():
     spec = RobotSpec.from_mapping(five())
-    from services.actions import ActionService
-    from services.arbiter import ArbiterService
-    from services.dopamine import DopamineService
+    from services.actions.service import ActionService
+    from services.arbiter.service import ArbiterService
+    from services.dopamine.service import DopamineService
     from services.expression import ExpressionManager
-    from services.homeostasis import HomeostasisService
-    from services.perception import PerceptionService
+    from services.homeostasis.service import HomeostasisService
+    from services.perception.service import PerceptionService
     from services.simuser import SimulatedUser
     from services.users import UserProfiles
 
@@ -176,7 +176,7 @@ def test_the_five_processes_reach_each_service_through_its_own_settings():
 
 
 def test_what_cannot_be_narrowed_is_one_line_naming_the_service():
-    from services.actions import ActionService
+    from services.actions.service import ActionService
     from services.actuators import ActuatorService
 
     spec = RobotSpec.from_mapping(copy.deepcopy(ROBOT))
@@ -190,9 +190,9 @@ def test_what_cannot_be_narrowed_is_one_line_naming_the_service():
 
 def test_the_runners_hand_each_service_its_settings_only():
     """The in-process runner and a supervisor's child build from the spec once, then narrow."""
-    from minibus.config import parse_runtime, vocabulary_of
-    from minibus.inprocess import InProcess
-    from minibus.runner import build_service
+    from minibus.config.spec import parse_runtime, vocabulary_of
+    from minibus.run.inprocess import InProcess
+    from minibus.run.runner import build_service
 
     raw = five()
     run = InProcess(parse_runtime(raw), raw, vocabulary_of(raw), steps=3)
@@ -226,7 +226,7 @@ def test_which_action_is_sleep_is_config_checked_against_the_processes():
 def test_the_actions_expressions_and_the_phrases_come_from_the_processes():
     """Before: the expression manager's code named sleep/eat/drink/play and the four stimuli."""
     from services.expression import ExpressionManager
-    from services.expression.arbitration import DEFAULT_DEFINITIONS, DEFAULT_PHRASES
+    from services.expression.logic import DEFAULT_DEFINITIONS, DEFAULT_PHRASES
 
     spec = RobotSpec.from_mapping(copy.deepcopy(ROBOT))
     assert not set(DEFAULT_DEFINITIONS) & set(spec.model.action_names)

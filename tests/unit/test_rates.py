@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from minibus.rates import RateStats, line
+from minibus.observe.rates import RateStats, line
 
 
 def test_rate_period_size_and_bandwidth_of_a_window():

@@ -1,4 +1,4 @@
-"""The recording format (minibus.recording) and the replay's pure logic (minibus.replay):
+"""The recording format (minibus.record.recording) and the replay's pure logic (minibus.record.replay):
 keys to models, writing and reading MCAP, incomplete and foreign files, bounded memory,
 the inputs of a step and the comparison of two runs."""
 
@@ -12,14 +12,13 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from minibus import schemas as s
-from minibus.devices import sensor_models
+from minibus.bus import schemas as s
+from minibus.config.devices import sensor_models
 from minibus.errors import UserError
-from minibus.keys import Keys
-from minibus.recording import (Recorded, RecordingWriter, RunInfo, key_models, model_for, open_recording,
-                               selector, summarize)
-from minibus.replay import Outputs, compare, plan_inputs, replay_config
-from minibus.topics import TOPICS
+from minibus.bus.keys import Keys
+from minibus.record.recording import (Recorded, RecordingWriter, RunInfo, key_models, model_for, open_recording, selector, summarize)
+from minibus.record.replay import Outputs, compare, plan_inputs, replay_config
+from minibus.observe.topics import TOPICS
 
 K = Keys("mini")
 NOT_MESSAGES = {"all", "service_of", "relative", "alive"}  # a wildcard, two helpers, liveliness tokens

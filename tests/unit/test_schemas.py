@@ -6,8 +6,8 @@ import math
 import pytest
 from pydantic import ValidationError
 
-from minibus import schemas as s
-from minibus.schemas import SCHEMA_VERSION, Vocabulary
+from minibus.bus import schemas as s
+from minibus.bus.schemas import SCHEMA_VERSION, Vocabulary
 
 VOCAB = Vocabulary(stimuli=frozenset({"broccoli", "water", "user"}),
                    actions=frozenset({"eat", "drink", "play", "sleep"}),
@@ -225,7 +225,7 @@ def test_every_message_family_is_covered_here():
 
 def test_sensor_models_cover_every_sensor_kind():
     """The registry is the one list of sensor kinds (schemas kept a second, SENSOR_MODELS)."""
-    from minibus.devices import sensor_models
+    from minibus.config.devices import sensor_models
 
     assert not hasattr(s, "SENSOR_MODELS")
     assert sensor_models() == {"photosensor": s.LightReading, "rfid": s.RfidReading, "camera": s.CameraReading,

@@ -10,10 +10,11 @@ import pytest
 import yaml
 
 from minibus.bus import BusSettings, zenoh_config
-from minibus.config import parse_runtime
+from minibus.config.spec import parse_runtime
 from minibus.errors import ConfigError
-from minibus.paths import REPO_ROOT
-from minibus.security import OPERATOR, SUPERVISOR, access_control, read_acl, robot_rights
+from minibus.config.paths import REPO_ROOT
+from minibus.bus.secdir import OPERATOR, SUPERVISOR
+from minibus.run.security import access_control, read_acl, robot_rights
 
 CONFIG = REPO_ROOT / "config" / "robot.yaml"
 
@@ -90,7 +91,7 @@ def test_a_router_setting_in_the_services_zenoh_entries_is_an_error():
 
 
 def test_a_secured_service_session_needs_an_identity(tmp_path: Path):
-    from minibus.security import init
+    from minibus.run.security import init
 
     sec = init(tmp_path / "sec", {"robot_id": "r1", "services": []}, auth="usrpwd")
     assert sec.identities == ["router", SUPERVISOR, OPERATOR]
@@ -126,9 +127,9 @@ def test_docker_compose_runs_the_secured_router_and_the_open_example_stays_on_lo
 
 
 def test_a_security_directory_that_does_not_fit_the_config_is_refused_before_start(tmp_path: Path):
-    from minibus.security import check, init
+    from minibus.run.security import check, init
 
-    raw = {"robot_id": "r1", "services": [{"name": "talker", "class": "minibus.demo:Talker"}],
+    raw = {"robot_id": "r1", "services": [{"name": "talker", "class": "minibus.testing.demo:Talker"}],
            "bus": {"endpoint": "tcp/127.0.0.1:7000"}}
     directory = init(tmp_path / "sec", raw).path
     config = parse_runtime({**raw, "bus": {**raw["bus"], "security": str(directory)}})
@@ -138,7 +139,7 @@ def test_a_security_directory_that_does_not_fit_the_config_is_refused_before_sta
     with pytest.raises(ConfigError, match="names localhost, 127.0.0.1, not 10.0.0.5"):
         check(directory, raw, elsewhere)
     # a service that now publishes more than the ACL was made for: the ACL is outdated
-    listener = {**raw, "services": [{"name": "talker", "class": "minibus.demo:Listener"}]}
+    listener = {**raw, "services": [{"name": "talker", "class": "minibus.testing.demo:Listener"}]}
     with pytest.raises(ConfigError, match="does not match the services"):
         check(directory, listener, config)
     with pytest.raises(ConfigError, match="no security.json"):

@@ -14,11 +14,12 @@ import copy
 import numpy as np
 import pytest
 
-from minibus.config import default_config_path, parse_runtime, read_yaml
+from minibus.config.runtime import default_config_path, read_yaml
+from minibus.config.spec import parse_runtime
 from minibus.errors import ConfigError
-from minibus.inprocess import InProcess
-from minibus.schemas import LightReading, TouchReading
-from minibus.spec import RobotSpec
+from minibus.run.inprocess import InProcess
+from minibus.bus.schemas import LightReading, TouchReading
+from minibus.config.spec import RobotSpec
 from services.perception.logic import Perception, PerceptionParams
 from services.simuser import Scenario, SimUser, senses_of
 
@@ -198,7 +199,7 @@ def test_expressions_and_user_profiles_know_the_fifth_process(tmp_path):
     """a7b92ce: ask_for_caress said a made-up phrase, cuddle was an unknown expression."""
     from minibus.service import ServiceContext
     from services.expression import ExpressionManager
-    from services.users.profiles import load_profiles
+    from services.users.logic import load_profiles
 
     svc = ExpressionManager(ServiceContext.of(ExpressionManager, RobotSpec.from_mapping(five()), "expression"))
     asked = svc.arbiter.request("ask_for_caress", "cuddle", 60, 5.0, 0.0, {})

@@ -1,9 +1,9 @@
-"""The stream hand-over (minibus.stream.HandOver) is bounded in bytes as well as in count:
+"""The stream hand-over (minibus.bus.stream.HandOver) is bounded in bytes as well as in count:
 a flood of big payloads drops (and counts) what is beyond the budget, in order."""
 
 import asyncio
 
-from minibus.stream import HandOver
+from minibus.bus.stream import HandOver
 
 
 async def test_a_fifo_hand_over_drops_what_is_beyond_its_byte_budget_and_counts_it():

@@ -1,7 +1,7 @@
 """The run summary: what it counts, the onset dopamine, and the bounded window of a live run."""
 
-from minibus.schemas import ActionCommand, Decision, Dopamine, Feedback, HomeostasisState, Stimulus
-from minibus.summary import SummaryCollector, plot
+from minibus.bus.schemas import ActionCommand, Decision, Dopamine, Feedback, HomeostasisState, Stimulus
+from minibus.observe.summary import SummaryCollector, plot
 
 
 def feed(c: SummaryCollector, steps: int) -> None:

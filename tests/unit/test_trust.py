@@ -1,12 +1,12 @@
-"""The plausibility bounds and rate limits of minibus.trust, with numbers."""
+"""The plausibility bounds and rate limits of minibus.bus.trust, with numbers."""
 
 from __future__ import annotations
 
 import pytest
 from pydantic import ValidationError
 
-from minibus.schemas import ActionStatus, Decision, Feedback, Motivation, Tick
-from minibus.trust import RateLimiter, TrustSettings, check
+from minibus.bus.schemas import ActionStatus, Decision, Feedback, Motivation, Tick
+from minibus.bus.trust import RateLimiter, TrustSettings, check
 
 S = TrustSettings()
 
@@ -58,8 +58,8 @@ def test_injected_stimuli_and_feedback_carry_no_step_and_pass_the_window_at_any_
     from argparse import Namespace
 
     from minibus.cli.pub import _build
-    from minibus.keys import Keys
-    from minibus.schemas import Vocabulary
+    from minibus.bus.keys import Keys
+    from minibus.bus.schemas import Vocabulary
 
     vocab = Vocabulary(stimuli=frozenset({"water"}), actions=frozenset({"drink"}))
     for args in (Namespace(kind="feedback", gesture="caress", intensity=5.0, user=None),

@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 import re
 
-from minibus.config import REPO_ROOT, read_yaml, vocabulary_of
-from minibus.keys import Keys
-from minibus.view import DEFAULT_TOPICS, json_schema, known_keys, topic_of
+from minibus.config.runtime import REPO_ROOT, read_yaml
+from minibus.config.spec import vocabulary_of
+from minibus.bus.keys import Keys
+from minibus.observe.view import DEFAULT_TOPICS, json_schema, known_keys, topic_of
 
 LAYOUT = json.loads((REPO_ROOT / "config" / "foxglove" / "minibus-layout.json").read_text())
 RAW = read_yaml(REPO_ROOT / "config" / "robot.yaml")

@@ -1,4 +1,4 @@
-"""One deadline wait (minibus.waiting) and the test helpers that say what they waited for."""
+"""One deadline wait (minibus.bus.waiting) and the test helpers that say what they waited for."""
 
 import asyncio
 import threading
@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from minibus import waiting
+from minibus.bus import waiting
 from minibus.testing import poll_until, wait_until
 
 

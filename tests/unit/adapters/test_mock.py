@@ -11,7 +11,7 @@ from hardware_adapters.mock.photosensor import MockPhotosensor
 from hardware_adapters.mock.rfid import MockRfid
 from hardware_adapters.mock.touch import MockTouch
 from minibus.errors import ConfigError
-from minibus.schemas import ActuatorCommand, CameraReading, LightReading, RfidReading, TouchReading
+from minibus.bus.schemas import ActuatorCommand, CameraReading, LightReading, RfidReading, TouchReading
 
 
 def test_each_mock_reads_its_devices_model():
@@ -107,7 +107,7 @@ def test_history_and_injected_readings_are_bounded():
     """~0.85 KB a step forever: a robot running for days kept every command and reading."""
     from hardware_adapters.mock.actuators import MockLeds
     from hardware_adapters.mock.rfid import MockRfid
-    from minibus.schemas import ActuatorCommand, RfidReading
+    from minibus.bus.schemas import ActuatorCommand, RfidReading
 
     leds, rfid = MockLeds(), MockRfid()
     for i in range(5000):

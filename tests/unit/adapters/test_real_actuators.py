@@ -13,7 +13,7 @@ from hardware_adapters.real.leds import SysfsLeds
 from hardware_adapters.real.lines import SerialEyes, SerialMotors
 from hardware_adapters.real.speaker import CommandSpeaker
 from minibus.errors import ConfigError
-from minibus.schemas import ActuatorCommand
+from minibus.bus.schemas import ActuatorCommand
 from minibus.testing import poll_until
 
 

@@ -13,7 +13,7 @@ from hardware_adapters.real.photosensor import IioPhotosensor
 from hardware_adapters.real.rfid import SerialRfid
 from hardware_adapters.real.touch import EV_ABS, EV_KEY, EV_SYN, EVENT, EvdevTouch
 from minibus.errors import ConfigError
-from minibus.schemas import CameraReading, LightReading, RfidReading
+from minibus.bus.schemas import CameraReading, LightReading, RfidReading
 
 BTN_TOUCH, ABS_PRESSURE = 330, 24
 

@@ -13,7 +13,7 @@ import pytest
 
 from hardware_adapters.real.lines import SerialEyes
 from hardware_adapters.real.rfid import SerialRfid
-from minibus.schemas import ActuatorCommand
+from minibus.bus.schemas import ActuatorCommand
 from minibus.testing import poll_until
 
 

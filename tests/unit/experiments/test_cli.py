@@ -130,7 +130,7 @@ def test_wellbeing_refuses_a_corrupt_or_foreign_model(tmp_path, capsys):
 def test_progress_bar_draws_on_a_terminal_only():
     import io
 
-    from minibus.progress import Progress
+    from minibus.observe.progress import Progress
 
     class Tty(io.StringIO):
         def isatty(self):

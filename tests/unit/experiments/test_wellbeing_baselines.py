@@ -3,7 +3,7 @@
 Issue 7, "what was seen" 5: on the paper's protocol random positive weights do as well as
 the trained model; a variant where the decision matters must separate them. Issue 11:
 the experiment ran a robot loop and a user model of its own; every run is now the
-in-process robot (``minibus.inprocess.simulate``), so its numbers are the runtime's.
+in-process robot (``minibus.run.inprocess.simulate``), so its numbers are the runtime's.
 These tests run a couple of seeds (a robot run is ~0.5 s); the 10-seed figures are in
 docs/model.md §8."""
 
@@ -14,7 +14,7 @@ import pytest
 
 from minibus.experiments import selection, wellbeing
 from minibus.experiments.runner import load_setup
-from minibus.inprocess import simulate
+from minibus.run.inprocess import simulate
 from minibus.model import persistence
 from minibus.model.dopamine import DopamineEngine
 

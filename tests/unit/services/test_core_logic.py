@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from minibus.config import default_config_path, read_yaml
+from minibus.config.runtime import default_config_path, read_yaml
 from minibus.errors import ConfigError
 from minibus.model.config import ModelConfig
-from minibus.schemas import CameraReading, LightReading, RfidReading, TouchReading
+from minibus.bus.schemas import CameraReading, LightReading, RfidReading, TouchReading
 from services.actions.logic import Lifecycle
 from services.arbiter.logic import ArbiterLogic, ArbiterServiceParams
-from minibus.spec import RobotSpec
+from minibus.config.spec import RobotSpec
 from services.perception.logic import Perception, PerceptionParams
 
 STIMULI = RobotSpec.load(default_config_path()).perceived.values()  # lights_off, broccoli, water, user

@@ -13,14 +13,14 @@ Trace of the first test (priority floor: ask_for 40, eat 50, blink/breathe 0)::
 import pytest
 
 from services.expression import ExpressionTable
-from services.expression.arbitration import DEFAULT_DEFINITIONS
+from services.expression.logic import DEFAULT_DEFINITIONS
 
 
 def arbiter():
     """The shipped robot's expression manager's arbiter (actions' expressions and asks from its processes)."""
-    from minibus.config import default_config_path, read_yaml
+    from minibus.config.runtime import default_config_path, read_yaml
     from minibus.service import ServiceContext
-    from minibus.spec import RobotSpec
+    from minibus.config.spec import RobotSpec
     from services.expression import ExpressionManager
 
     spec = RobotSpec.from_mapping(read_yaml(default_config_path()))

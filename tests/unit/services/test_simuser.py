@@ -12,9 +12,9 @@ Trace of the cooperative run (seed 0; delay drawn at the step after the request)
 import numpy as np
 import pytest
 
-from minibus.config import REPO_ROOT, default_config_path
+from minibus.config.runtime import REPO_ROOT, default_config_path
 from minibus.errors import ConfigError
-from minibus.spec import RobotSpec
+from minibus.config.spec import RobotSpec
 from services.simuser import Scenario, SimUser, load_scenario, senses_of
 
 SPEC = RobotSpec.load(default_config_path())  # the shipped robot: lights_off, broccoli, water, user

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from minibus.config import REPO_ROOT
+from minibus.config.runtime import REPO_ROOT
 from minibus.errors import ConfigError
 from services.users import ProfileBook, load_profiles
 

@@ -1,6 +1,6 @@
 """Delivery between the buses of one process without a round trip through Zenoh.
 
-In a one-process robot (:mod:`minibus.inprocess`) every service has its own
+In a one-process robot (:mod:`minibus.run.inprocess`) every service has its own
 :class:`~minibus.bus.Bus` on one shared Zenoh session. Put through Zenoh, each message
 would be serialised, put, handed back by Zenoh's local routing to each subscriber of the
 process as a sample, copied out and looked up (or validated) per subscriber. A
@@ -13,7 +13,7 @@ process as a sample, copied out and looked up (or validated) per subscriber. A
   exactly as a sample from the network would, and every local subscriber that expects
   that model shares the validated object (messages are immutable). An invalid message
   is a reject of each receiving bus, as over the network. Each bus still runs its own
-  plausibility ``guard`` (:mod:`minibus.trust`).
+  plausibility ``guard`` (:mod:`minibus.bus.trust`).
 - **Remote subscribers** (``minibus echo``, ``record``, ``view`` on another session) get
   the same bytes over Zenoh: the buses' publishers are declared with
   ``allowed_destination=REMOTE`` and their subscribers with ``allowed_origin=REMOTE``, so
@@ -39,7 +39,7 @@ import types
 import zenoh
 from pydantic import BaseModel
 
-from minibus.keys import ROOT
+from minibus.bus.keys import ROOT
 
 if TYPE_CHECKING:  # pragma: no cover
     from minibus.bus import Bus, Subscription

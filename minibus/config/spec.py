@@ -3,8 +3,8 @@
 :class:`RobotSpec` holds every section of a robot config: the model's (``processes``,
 ``homeostasis``, ``dopamine``, ``arbiter``, ``users``, validated by
 :mod:`minibus.model.config`), the runtime's (``robot_id``, ``bus``, ``supervisor``,
-``clock``, ``services``, ``trust``, ``metrics``, :mod:`minibus.config`) and the device
-kinds it adds (``devices``, :mod:`minibus.devices`). :meth:`RobotSpec.from_mapping`
+``clock``, ``services``, ``trust``, ``metrics``, :mod:`minibus.config.runtime`) and the device
+kinds it adds (``devices``, :mod:`minibus.config.devices`). :meth:`RobotSpec.from_mapping`
 validates the sections and then every cross-reference between them:
 
 * each process says how its stimulus is perceived (``sensor: {device: <kind>, ...}``),
@@ -42,13 +42,13 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from minibus.config import DEFAULT_DT, RuntimeConfig, ServiceSpec
-from minibus.devices import DeviceKind, DeviceKindSpec, DeviceRegistry
+from minibus.config.runtime import DEFAULT_DT, RuntimeConfig, ServiceSpec
+from minibus.config.devices import DeviceKind, DeviceKindSpec, DeviceRegistry
 from minibus.errors import ConfigError
-from minibus.imports import load_class
+from minibus.config.imports import load_class
 from minibus.model.config import (MODEL_SECTIONS, ModelConfig, apply_overrides, format_validation_error,
                                   load_yaml)
-from minibus.schemas import Vocabulary
+from minibus.bus.schemas import Vocabulary
 
 #: the service class an action is run by when the config declares none
 ACTION_SERVICE = "services.actions:ActionService"
@@ -112,7 +112,7 @@ class RobotSpec(BaseModel):
         """Validate the whole config and its cross-references; a ConfigError of one line."""
         if not isinstance(raw, dict):
             raise ConfigError(f"{source}: the top level must be a mapping")
-        from minibus.config import RUNTIME_SECTIONS
+        from minibus.config.runtime import RUNTIME_SECTIONS
 
         known = set(RUNTIME_SECTIONS) | set(MODEL_SECTIONS) | set(SPEC_SECTIONS)
         unknown = sorted(k for k in raw if k not in known)
@@ -319,8 +319,8 @@ class _Devices(BaseModel):
     @field_validator("devices")
     @classmethod
     def _new(cls, devices: dict[str, DeviceKindSpec]) -> dict[str, DeviceKindSpec]:
-        from minibus.devices import BUILTIN_KINDS
-        from minibus.keys import check_segment
+        from minibus.config.devices import BUILTIN_KINDS
+        from minibus.bus.keys import check_segment
 
         for name in devices:
             check_segment(name, "device kind")
@@ -389,7 +389,7 @@ def _validated(model: type[BaseModel], data: Any, raw: Any, source: str, prefix:
 def check_robot_file(path: str | Path | None) -> RobotSpec | None:
     """Validate a robot config file as a whole when it is one (it lists ``services``):
     what ``minibus train`` and ``minibus experiment`` read is the robot ``up`` would run."""
-    from minibus.config import default_config_path
+    from minibus.config.runtime import default_config_path
 
     path = Path(path) if path is not None else default_config_path()
     if not path.exists():

@@ -1,6 +1,6 @@
 """MCAP recordings of a robot's bus: the file format, written and read in one place.
 
-No bus import: :mod:`minibus.recorder` feeds a :class:`RecordingWriter` from Zenoh, and
+No bus import: :mod:`minibus.record.recorder` feeds a :class:`RecordingWriter` from Zenoh, and
 ``minibus info``, ``play`` and ``replay`` read files with :func:`open_recording`.
 
 The file
@@ -16,8 +16,8 @@ The file
     writer closes a chunk at least every ``flush_every`` seconds: after ``kill -9`` every
     chunk but the last one is complete and can be read with ``recover=True``.
 
-Which model a key carries comes from the table in :mod:`minibus.keys`' docstring (the
-one list of keys and their messages) and the classes of :mod:`minibus.schemas`: see
+Which model a key carries comes from the table in :mod:`minibus.bus.keys`' docstring (the
+one list of keys and their messages) and the classes of :mod:`minibus.bus.schemas`: see
 :func:`key_models`.
 """
 
@@ -33,9 +33,9 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, BinaryIO, Iterator
 
-from minibus import keys as keys_module
-from minibus import schemas
-from minibus.devices import sensor_models
+from minibus.bus import keys as keys_module
+from minibus.bus import schemas
+from minibus.config.devices import sensor_models
 from minibus.errors import UserError
 
 FORMAT = "minibus-recording"
@@ -49,18 +49,18 @@ MODEL_ATTACHMENT = "model.npz"
 
 @lru_cache(maxsize=1)
 def key_models() -> tuple[tuple[tuple[str, ...], tuple[type[schemas.Message], ...]], ...]:
-    """Every key pattern of :mod:`minibus.keys` (its docstring table) and its model(s).
+    """Every key pattern of :mod:`minibus.bus.keys` (its docstring table) and its model(s).
 
     A pattern is a tuple of segments, ``<name>`` matching any one segment. A row naming
     several models (``sensor/<kind>``) picks one by that segment through
-    :func:`minibus.devices.sensor_models` (the registry's built-in kinds); "same models as K" refers to row K; a row
+    :func:`minibus.config.devices.sensor_models` (the registry's built-in kinds); "same models as K" refers to row K; a row
     naming none (``alive/<service>``: liveliness tokens) carries no message.
     """
     doc = keys_module.__doc__ or ""
     lines = doc.splitlines()
     rules = [i for i, line in enumerate(lines) if line.startswith("====")]
     if len(rules) < 3:
-        raise RuntimeError("minibus.keys: its docstring table is missing")
+        raise RuntimeError("minibus.bus.keys: its docstring table is missing")
     spans = [m.span() for m in re.finditer(r"=+", lines[rules[0]])]
     (_, key_end), (msg_start, msg_end) = spans[0], spans[1]
     rows: list[tuple[str, str]] = []
@@ -83,7 +83,7 @@ def key_models() -> tuple[tuple[tuple[str, ...], tuple[type[schemas.Message], ..
         models = tuple(getattr(schemas, n) for n in names)
         for n, m in zip(names, models):
             if not (isinstance(m, type) and issubclass(m, schemas.Message)):
-                raise RuntimeError(f"minibus.keys: {key} names {n}, which is no message of minibus.schemas")
+                raise RuntimeError(f"minibus.bus.keys: {key} names {n}, which is no message of minibus.bus.schemas")
         found[key] = models
     for key, other in refers.items():
         found[key] = found.get(other, ())

@@ -39,7 +39,7 @@ passwords are written ``0600``; keep ``ca-key.pem`` off the robot once the certi
 are made (``security init`` needs it only to add identities).
 
 A process hosting a group of services opens one session per service when security is
-on, each presenting that service's identity (see :func:`minibus.runner.serve_all`), so
+on, each presenting that service's identity (see :func:`minibus.run.runner.serve_all`), so
 the rights of a service never depend on the group it runs in.
 """
 
@@ -55,7 +55,7 @@ from pathlib import Path
 from typing import Any, Iterable, Literal
 
 from minibus.errors import ConfigError, UserError
-from minibus.keys import Keys
+from minibus.bus.keys import Keys
 
 MANIFEST = "security.json"
 ROUTER, SUPERVISOR, OPERATOR = "router", "supervisor", "operator"
@@ -152,11 +152,11 @@ def access_control(rights: dict[str, Rights], robot: str, auth: Auth = "mtls") -
 def robot_rights(raw: dict[str, Any]) -> tuple[str, dict[str, Rights]]:
     """The robot id and the rights of every identity of a robot config (services built,
     not started: ``__init__`` does no I/O)."""
-    from minibus.clock import Clock
-    from minibus.config import parse_runtime
-    from minibus.runner import load_class
+    from minibus.run.clock import Clock
+    from minibus.config.spec import parse_runtime
+    from minibus.run.runner import load_class
     from minibus.service import ServiceContext
-    from minibus.spec import spec_of
+    from minibus.config.spec import spec_of
 
     config = parse_runtime(raw)
     robot = spec_of(raw)

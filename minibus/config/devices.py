@@ -19,7 +19,7 @@ naming the sense it reads like (and, optionally, its default mock adapter)::
     devices:
       thermal: {sense: presence}
 
-No bus here: :mod:`minibus.spec` builds a :class:`DeviceRegistry` from a config, the
+No bus here: :mod:`minibus.config.spec` builds a :class:`DeviceRegistry` from a config, the
 sensor service, perception, the simulated user and ``minibus pub`` read it.
 """
 
@@ -30,7 +30,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from minibus.schemas import CameraReading, LightReading, Message, RfidReading, TouchReading
+from minibus.bus.schemas import CameraReading, LightReading, Message, RfidReading, TouchReading
 
 Sense = Literal["level", "tag", "presence", "gesture"]
 

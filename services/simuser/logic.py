@@ -47,7 +47,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from minibus.errors import ConfigError, format_validation_error
-from minibus.schemas import CameraReading, LightReading, Message, RfidReading, TouchReading
+from minibus.bus.schemas import CameraReading, LightReading, Message, RfidReading, TouchReading
 
 ENDED = ("stopped", "finished", "idle")
 
@@ -114,7 +114,7 @@ def load_scenario(path: Path, stimuli: set[str] | None = None) -> Scenario:
 
 
 class Sense(NamedTuple):
-    """How the world brings one stimulus: on ``device``, read as ``sense`` (minibus.devices);
+    """How the world brings one stimulus: on ``device``, read as ``sense`` (minibus.config.devices);
     ``what``: the tag (tag readers) or gesture (gesture devices)."""
 
     device: str

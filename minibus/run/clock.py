@@ -36,9 +36,9 @@ from typing import Callable, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from minibus import waiting
+from minibus.bus import waiting
 from minibus.bus import Policy
-from minibus.schemas import Tick, TickAck
+from minibus.bus.schemas import Tick, TickAck
 from minibus.service import Service, Sub
 
 
@@ -297,4 +297,4 @@ class Clock(Service):
 
     @staticmethod
     async def _wait(cond, event: asyncio.Event, timeout: float) -> bool:
-        return await waiting.until(cond, timeout, event)  # cancellation-safe (see minibus.waiting)
+        return await waiting.until(cond, timeout, event)  # cancellation-safe (see minibus.bus.waiting)

@@ -18,11 +18,12 @@ import signal
 import sys
 from typing import Any
 
-from minibus import imports, loop as event_loop
+from minibus.config import imports
+from minibus.run import loop as event_loop
 from minibus.bus import Bus, BusSettings, Sender, open_session
 from minibus.errors import ConfigError, UserError
 from minibus.log import configure, get_logger
-from minibus.schemas import Vocabulary
+from minibus.bus.schemas import Vocabulary
 from minibus.service import Service, ServiceContext
 
 EXIT_CONFIG = 2
@@ -37,7 +38,7 @@ def load_class(path: str) -> type[Service]:
 def build_service(spec: dict[str, Any]) -> Service:
     """The service a child's spec names, given only its class's narrowed settings of the
     robot spec (validated once per process: the services of one group share it)."""
-    from minibus.spec import spec_of
+    from minibus.config.spec import spec_of
 
     robot = spec_of(spec.get("config", {}))
     cls = load_class(spec["cls"])

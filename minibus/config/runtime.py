@@ -1,6 +1,6 @@
 """The runtime part of a robot config: robot id, bus, supervisor policy, clock, services.
 
-``config/robot.yaml`` holds the whole robot, validated as one by :mod:`minibus.spec`
+``config/robot.yaml`` holds the whole robot, validated as one by :mod:`minibus.config.spec`
 (every cross-reference included). This module models the sections the runtime owns
 (``robot_id``, ``bus``, ``supervisor``, ``clock``, ``services``, ``trust``, ``metrics``);
 the model sections (processes, dopamine, arbiter, ...) are :mod:`minibus.model`'s.
@@ -16,12 +16,12 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from minibus.bus import BusSettings
-from minibus.keys import check_segment
-from minibus.metrics import MetricsSettings
+from minibus.bus.keys import check_segment
+from minibus.config.runtime import MetricsSettings
 from minibus.model.config import load_yaml
-from minibus.paths import REPO_ROOT, config_file, resolve  # noqa: F401 - re-exported
-from minibus.schemas import Vocabulary
-from minibus.trust import TrustSettings
+from minibus.config.paths import REPO_ROOT, config_file, resolve  # noqa: F401 - re-exported
+from minibus.bus.schemas import Vocabulary
+from minibus.bus.trust import TrustSettings
 
 RUNTIME_SECTIONS = ("robot_id", "bus", "supervisor", "clock", "services", "trust", "metrics")
 
@@ -81,7 +81,7 @@ class ClockSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     dt: float | None = Field(None, gt=0, description="seconds of robot time per step (default: the model's "
-                             "homeostasis.dt and dopamine.dt, which it must equal; minibus.spec)")
+                             "homeostasis.dt and dopamine.dt, which it must equal; minibus.config.spec)")
     ack_timeout: float = Field(2.0, gt=0)
     startup_timeout: float = Field(30.0, gt=0)
     max_resends: int = Field(30, ge=1, description="sim: resends of one tick before the run fails")
@@ -119,15 +119,15 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
 
 
 def parse_runtime(raw: dict[str, Any], source: str = "config") -> RuntimeConfig:
-    """The runtime part of the whole robot spec (:mod:`minibus.spec`), validated with every
+    """The runtime part of the whole robot spec (:mod:`minibus.config.spec`), validated with every
     cross-reference; its services include the action services derived from the processes."""
-    from minibus.spec import spec_of
+    from minibus.config.spec import spec_of
 
     return spec_of(raw, source).runtime.model_copy(deep=True)  # the caller's to change (--endpoint, ...)
 
 
 def vocabulary_of(raw: dict[str, Any]) -> Vocabulary:
     """The stimuli, actions and processes named by the config's ``processes`` list."""
-    from minibus.spec import spec_of
+    from minibus.config.spec import spec_of
 
     return spec_of(raw).vocabulary

@@ -2,11 +2,11 @@
 
 It runs in its own process (``minibus record``, or the child ``minibus up --record``
 starts), on a client session of its own. Its one subscriber (``mini/<robot>/**``) is a
-Zenoh channel drained by a reader thread (:class:`minibus.stream.ChannelReader`: Zenoh's
+Zenoh channel drained by a reader thread (:class:`minibus.bus.stream.ChannelReader`: Zenoh's
 receiving thread never takes the GIL, the reader takes it once per batch), which appends
 the samples to a queue in arrival order (one subscriber, one channel: the order across
 keys that the step of every message rests on is Zenoh's arrival order, as before); a
-writer thread takes them in batches (every 50 ms) and encodes the file (:class:`minibus.recording.RecordingWriter`). The recorder never
+writer thread takes them in batches (every 50 ms) and encodes the file (:class:`minibus.record.recording.RecordingWriter`). The recorder never
 validates nor decodes a payload, apart from the clock's ticks (to know the step), so
 the robot's publishers are never held back by it. If the writer ever fell
 ``max_pending`` samples behind, newer samples would be dropped and counted (shown in the
@@ -33,7 +33,7 @@ from typing import Any, Callable, TextIO
 
 import zenoh
 
-from minibus.recording import RecordingWriter
+from minibus.record.recording import RecordingWriter
 
 _TICK = "/clock/tick/"
 _OVERSIZE = ("oversize",)  # what the reader makes of a payload over max_payload
@@ -103,7 +103,7 @@ class BusRecorder:
 
     def start(self) -> None:
         from minibus.log import get_logger
-        from minibus.stream import ChannelReader
+        from minibus.bus.stream import ChannelReader
 
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._thread.start()
@@ -218,13 +218,13 @@ def record(spec: dict[str, Any], ready: Callable[[], None] | None = None,
            stop: threading.Event | None = None) -> RecordingWriter:
     """Record with the settings of ``spec`` (JSON-ready, so a spawned child can take it):
     ``bus`` (:class:`~minibus.bus.BusSettings` fields), ``robot_id``, ``out``, ``info``
-    (:class:`~minibus.recording.RunInfo` fields), ``config`` (raw), ``model`` (path or
+    (:class:`~minibus.record.recording.RunInfo` fields), ``config`` (raw), ``model`` (path or
     None), ``topics``, ``exclude``, ``health``, ``progress``, ``duration``, ``chunk_size``,
     ``flush_every``."""
     from pathlib import Path
 
     from minibus.bus import BusSettings, open_session
-    from minibus.recording import RunInfo, selector
+    from minibus.record.recording import RunInfo, selector
 
     settings = BusSettings.model_validate(spec["bus"])
     info = RunInfo(**spec["info"])
@@ -248,7 +248,7 @@ def record(spec: dict[str, Any], ready: Callable[[], None] | None = None,
 
 def _max_payload(raw: dict[str, Any] | None) -> int:
     """The robot's ``trust.max_payload`` (what every service refuses undecoded)."""
-    from minibus.trust import TrustSettings
+    from minibus.bus.trust import TrustSettings
 
     trust = (raw or {}).get("trust") or {}
     try:
@@ -261,7 +261,7 @@ def child_main(spec: dict[str, Any], ready) -> None:
     """Target of the recorder process ``minibus up --record`` spawns (``ready``: an
     ``multiprocessing.Event`` set once the subscription is in place)."""
     from minibus.errors import UserError
-    from minibus.runner import _die_with_parent
+    from minibus.run.runner import _die_with_parent
 
     _die_with_parent()
     try:
@@ -281,7 +281,7 @@ class RecorderProcess:
                  seed: int, model=None, ready_timeout: float = 60.0) -> None:
         from dataclasses import asdict
 
-        from minibus.recording import RunInfo, config_bytes, sha256
+        from minibus.record.recording import RunInfo, config_bytes, sha256
 
         model_bytes = model.read_bytes() if model is not None else None
         info = RunInfo(robot_id=config.robot_id, mode="sim" if sim else "realtime", seed=seed, steps=steps,
@@ -303,7 +303,7 @@ class RecorderProcess:
     async def start(self, _supervisor=None) -> None:
         import multiprocessing as mp
 
-        from minibus import waiting
+        from minibus.bus import waiting
 
         from minibus.errors import UserError
 

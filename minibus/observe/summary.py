@@ -20,9 +20,9 @@ from __future__ import annotations
 import asyncio
 from collections import Counter, deque
 
-from minibus import waiting
+from minibus.bus import waiting
 from minibus.bus import Bus
-from minibus.schemas import ActionCommand, Decision, Dopamine, Feedback, HomeostasisState, Stimulus
+from minibus.bus.schemas import ActionCommand, Decision, Dopamine, Feedback, HomeostasisState, Stimulus
 
 
 class SummaryCollector:

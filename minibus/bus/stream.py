@@ -5,7 +5,7 @@ Zenoh's receiving thread (``Callback(indirect=False)``): that keeps the order of
 *across* the bus's subscriptions, which the lock-stepped clock relies on, but the
 receiving thread takes the GIL once per sample and, under a flood, ping-pongs it with
 the loop's thread (measured: 26-31 k samples/s through a router on 2 cores; 95-147 k
-since that thread keeps its Python thread state, :mod:`minibus.threadstate`).
+since that thread keeps its Python thread state, :mod:`minibus.bus.threadstate`).
 
 A *stream* subscription (``Bus.subscribe(..., stream=True)``) instead declares its Zenoh
 subscriber with a bounded ``zenoh.handlers.FifoChannel``, which Zenoh's thread fills

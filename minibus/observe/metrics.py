@@ -35,7 +35,7 @@ from typing import Iterator
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.errors import UserError
-from minibus.schemas import Health, HomeostasisState
+from minibus.bus.schemas import Health, HomeostasisState
 
 PHASE_BUCKETS = (0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5)
 COUNTERS = (("msgs_in", "messages_in", "messages a service accepted (valid)"),

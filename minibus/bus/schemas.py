@@ -50,7 +50,7 @@ def _known(kind: str):
                 raise ValueError(f"unknown {_SINGULAR[kind]} {name!r}; known: {sorted(known)}")
         return value
 
-    check.vocabulary_kind = kind  # marks a field the vocabulary checks (minibus.localbus looks for it)
+    check.vocabulary_kind = kind  # marks a field the vocabulary checks (minibus.bus.local looks for it)
     return AfterValidator(check)
 
 
@@ -181,7 +181,7 @@ class TickAck(Message):
     step: Step
     phase: int = Field(0, ge=0, le=99)
     #: the other services of the same process that finished the same phase of the same
-    #: step: one acknowledgement for a group (minibus.runner.GroupAcks)
+    #: step: one acknowledgement for a group (minibus.run.runner.GroupAcks)
     also: tuple[Name, ...] = Field((), max_length=64)
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict
 
-from minibus.schemas import Expression, Tick
+from minibus.bus.schemas import Expression, Tick
 from minibus.service import Service, Sub
 
 

@@ -28,13 +28,13 @@ from typing import Any, Callable, Generic, TypeVar
 
 import zenoh
 
-from minibus import waiting
+from minibus.bus import waiting
 from minibus.bus import Bus, BusSettings, open_session
-from minibus.endpoints import free_port  # re-exported: the tests' one free port
+from minibus.run.endpoints import free_port  # re-exported: the tests' one free port
 from minibus.errors import UserError
-from minibus.keys import Keys
-from minibus.runner import serve
-from minibus.schemas import Message, Vocabulary
+from minibus.bus.keys import Keys
+from minibus.run.runner import serve
+from minibus.bus.schemas import Message, Vocabulary
 from minibus.service import Service, ServiceContext
 
 M = TypeVar("M", bound=Message)
@@ -248,7 +248,7 @@ async def wait_until(cond: Callable[[], Any], timeout: float, what: str, *, even
     """Wait in the loop until ``cond()`` is true and return its value; after ``timeout``
     seconds fail with an ``AssertionError`` that says ``what`` was waited for and, with
     ``seen``, what there was instead. ``event``: wake when it is set (see
-    :func:`minibus.waiting.until`); ``cond`` may be a coroutine function."""
+    :func:`minibus.bus.waiting.until`); ``cond`` may be a coroutine function."""
     value = await waiting.until(cond, timeout, event, interval=interval)
     if not value:
         raise _timed_out(timeout, what, seen)
@@ -276,7 +276,7 @@ class ServiceHarness:
     ``robot_id``, vocabulary ``vocabulary``) and watches liveliness tokens. Then:
 
     - ``await h.record(key, Model)`` -> a started :class:`Recorder` on the probe;
-    - ``await h.start(*services)`` runs each with :func:`minibus.runner.serve` on a new
+    - ``await h.start(*services)`` runs each with :func:`minibus.run.runner.serve` on a new
       session and returns once every ``alive/<name>`` token is visible;
     - ``h.publish(key, msg)`` / ``h.publish_raw(key, payload)`` script inputs;
     - ``await h.stop(service)`` stops one service early (e.g. to see its token go).
@@ -306,7 +306,7 @@ class ServiceHarness:
         """A :class:`ServiceContext` for this harness's robot, vocabulary and router; with
         ``config`` (a robot config mapping) it carries that config's validated spec, which
         the service's class narrows to its own settings as it is built."""
-        from minibus.spec import spec_of
+        from minibus.config.spec import spec_of
 
         kw.setdefault("health_period", 0.1)
         if config is not None:

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from typing import Callable
 
-from minibus import schemas as s
-from minibus.devices import sensor_models
+from minibus.bus import schemas as s
+from minibus.config.devices import sensor_models
 from minibus.errors import UserError
-from minibus.keys import Keys
+from minibus.bus.keys import Keys
 
 TOPICS: dict[str, tuple[Callable[[Keys], str], type[s.Message], str]] = {
     "dopamine": (lambda k: k.dopamine("*"), s.Dopamine, "dopamine telemetry of every motivation"),
@@ -52,7 +52,7 @@ def resolve(name: str, keys: Keys, sensors: dict[str, type[s.Message]] | None = 
 
 def sensor_models(raw: dict) -> dict[str, type[s.Message]]:
     """The sensor kinds of a robot config (built-in and added under ``devices:``) and their readings."""
-    from minibus.spec import spec_of
+    from minibus.config.spec import spec_of
 
     reg = spec_of(raw).registry
     return {k: reg.kinds[k].reading for k in reg.sensors()}

@@ -8,7 +8,7 @@ Purpose
     and the JSON Schema of the key's pydantic model, so Foxglove shows fields by name.
     ``config/foxglove/minibus-layout.json`` is a ready layout for these channels.
 Subscribes
-    The keys of ``params.topics`` (names of :data:`minibus.topics.TOPICS`; default
+    The keys of ``params.topics`` (names of :data:`minibus.observe.topics.TOPICS`; default
     :data:`DEFAULT_TOPICS`: dopamine per action, motivation, homeostasis (deficits and
     well-being), decisions, expressions and health), FIFO.
 Publishes
@@ -33,12 +33,12 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from minibus import schemas as s
+from minibus.bus import schemas as s
 from minibus.bus import Policy
 from minibus.errors import UserError
-from minibus.keys import Keys
+from minibus.bus.keys import Keys
 from minibus.service import Service, Sub
-from minibus.topics import TOPICS
+from minibus.observe.topics import TOPICS
 
 DEFAULT_TOPICS = ("dopamine", "motivation", "homeostasis", "decision", "expression", "health")
 DEFAULT_PORT = 8765
@@ -50,7 +50,7 @@ class ViewParams(BaseModel):
     host: str = Field("127.0.0.1", description="interface to serve on (loopback unless you mean otherwise)")
     port: int = Field(DEFAULT_PORT, ge=0, le=65535, description="WebSocket port (0: any free port)")
     topics: list[str] = Field(default_factory=lambda: list(DEFAULT_TOPICS),
-                              description="names of minibus.topics.TOPICS to serve")
+                              description="names of minibus.observe.topics.TOPICS to serve")
     backlog: int = Field(1024, ge=1, description="messages buffered per client before the oldest are dropped")
 
     @field_validator("topics")

@@ -3,7 +3,7 @@
 ``minibus up --sim --in-process`` runs the same service classes as the supervisor's child
 processes, on the same key expressions and the real bus API (each service keeps its own
 :class:`~minibus.bus.Bus`: its own mailbox, counters, liveliness token and health
-queryable), lock-stepped by the same :class:`~minibus.clock.Clock`. Only the arrangement
+queryable), lock-stepped by the same :class:`~minibus.run.clock.Clock`. Only the arrangement
 differs: one Zenoh session for everything, so a message between two services never
 leaves the process. With the embedded bus that session is the router itself (listening on
 ``bus.endpoint``), so ``minibus echo`` and ``minibus list`` see the robot from outside as
@@ -14,7 +14,7 @@ byte (``tests/system/test_inprocess.py``).
 
 Python API (for experiments)::
 
-    from minibus.inprocess import simulate
+    from minibus.run.inprocess import simulate
     summary = simulate(steps=300, seed=1)          # config/robot.yaml, a fresh robot
     summary = simulate(steps=300, config="my.yaml", model="model.npz", robots=3)
 
@@ -36,18 +36,19 @@ from typing import Any, Callable
 
 import numpy as np
 
-from minibus import loop as event_loop
+from minibus.run import loop as event_loop
 from minibus.bus import Bus, open_session
-from minibus.clock import Clock
-from minibus.localbus import LocalHub
-from minibus.config import RuntimeConfig, default_config_path, parse_runtime, read_yaml, vocabulary_of
+from minibus.run.clock import Clock
+from minibus.bus.local import LocalHub
+from minibus.config.runtime import RuntimeConfig, default_config_path, read_yaml
+from minibus.config.spec import parse_runtime, vocabulary_of
 from minibus.errors import UserError
 from minibus.log import configure, get_logger
-from minibus.runner import load_class
-from minibus.schemas import Vocabulary
+from minibus.run.runner import load_class
+from minibus.bus.schemas import Vocabulary
 from minibus.service import Service, ServiceContext
-from minibus.spec import spec_of
-from minibus.summary import SummaryCollector
+from minibus.config.spec import spec_of
+from minibus.observe.summary import SummaryCollector
 
 
 def robot_ids(robot_id: str, robots: int) -> list[str]:
@@ -65,7 +66,7 @@ def robot_seed(seed: int, index: int, robots: int) -> int:
 
 def stimulus_actions(raw: dict) -> dict[str, str]:
     """stimulus -> action of the robot spec's processes (empty without processes)."""
-    from minibus.spec import spec_of
+    from minibus.config.spec import spec_of
 
     model = spec_of(raw).model
     return dict(zip(model.stimulus_names, model.action_names)) if model is not None else {}
@@ -260,7 +261,7 @@ class InProcess:
         return bus
 
     def summaries(self) -> dict[str, dict]:
-        """Each robot's summary (see :mod:`minibus.summary`), by robot id, once run."""
+        """Each robot's summary (see :mod:`minibus.observe.summary`), by robot id, once run."""
         out = {}
         for robot in self.robots:
             steps = robot.clock.step
@@ -298,7 +299,7 @@ def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = No
     runtime = parse_runtime(raw)
     if runtime.bus.mode == "embedded":
         if endpoint is None:
-            from minibus.endpoints import free_port
+            from minibus.run.endpoints import free_port
             endpoint = f"tcp/127.0.0.1:{free_port()}"
         runtime.bus = runtime.bus.model_copy(update={"endpoint": endpoint})
     if model is not None and not Path(model).is_file():

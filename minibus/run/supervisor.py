@@ -50,17 +50,17 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Awaitable, Callable
 
-from minibus import waiting
+from minibus.bus import waiting
 from minibus.bus import Bus, open_session
-from minibus.clock import Clock
-from minibus.config import RuntimeConfig, ServiceSpec
+from minibus.run.clock import Clock
+from minibus.config.runtime import RuntimeConfig, ServiceSpec
 from minibus.log import get_logger
-from minibus.runner import EXIT_CONFIG, EXIT_LOST, child_main, load_class
-from minibus.schemas import GroupState, Health, SupervisorStatus, Vocabulary
-from minibus.security import SUPERVISOR
+from minibus.run.runner import EXIT_CONFIG, EXIT_LOST, child_main, load_class
+from minibus.bus.schemas import GroupState, Health, SupervisorStatus, Vocabulary
+from minibus.bus.secdir import SUPERVISOR
 from minibus.service import ServiceContext
-from minibus.spec import spec_of
-from minibus.trust import check
+from minibus.config.spec import spec_of
+from minibus.bus.trust import check
 
 _SPAWN = mp.get_context("spawn")
 

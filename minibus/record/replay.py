@@ -32,7 +32,7 @@ import json
 from dataclasses import dataclass, field
 from typing import Any, Iterable
 
-from minibus.recording import Recorded
+from minibus.record.recording import Recorded
 
 #: service classes whose output is an input of the recording, replaced in a replay
 INPUT_SERVICES = ("services.simuser:SimulatedUser", "services.sensors:SensorService",

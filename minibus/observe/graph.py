@@ -1,7 +1,7 @@
 """Who publishes and subscribes what: the data behind ``minibus graph``.
 
 Every service answers a query on ``topics/<service>`` with a
-:class:`~minibus.schemas.ServiceTopics`: the key expressions it subscribes to (read from
+:class:`~minibus.bus.schemas.ServiceTopics`: the key expressions it subscribes to (read from
 its bus, so always exact), the keys it has published on so far (idem), and the keys its
 class *declares* it publishes (:meth:`Service.topics`, which the security ACL is
 derived from too) (a key it publishes only
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from minibus.schemas import ServiceTopics
+from minibus.bus.schemas import ServiceTopics
 
 def class_path(cls: type) -> str:
     return f"{cls.__module__}:{cls.__qualname__}"

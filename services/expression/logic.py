@@ -31,7 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Mapping, NamedTuple
 
-from minibus.devices import ACTUATOR_KINDS
+from minibus.config.devices import ACTUATOR_KINDS
 
 Params = dict[str, str | float | int | bool]
 

@@ -21,7 +21,7 @@ import json
 import struct
 from typing import Any
 
-from minibus import waiting
+from minibus.bus import waiting
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 MESSAGE_DATA = 0x01

@@ -1,0 +1,1 @@
+"""Watching a robot: live view, metrics, graph, rates, run summaries, progress."""

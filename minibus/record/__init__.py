@@ -1,0 +1,1 @@
+"""Recordings: the MCAP format, the recorder process, proven replay."""
