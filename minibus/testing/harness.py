@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import asyncio
 import itertools
-import socket
 from typing import Any, Callable, Generic, TypeVar
 
 import zenoh
 
 from minibus.bus import waiting
 from minibus.bus import Bus, BusSettings, open_session
+from minibus.run.endpoints import free_port  # re-exported: the tests' one free port
 from minibus.errors import UserError
 from minibus.bus.keys import Keys
 from minibus.run.runner import serve
@@ -39,13 +39,6 @@ S = TypeVar("S", bound=Service)
 TEST_ZENOH: dict[str, Any] = {"scouting/delay": 0}
 
 _arrival = itertools.count()  # shared by every Recorder: the probe-side arrival order
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that was free a moment ago (bind port 0, read it, release it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind((host, 0))
-        return sock.getsockname()[1]
 
 
 def context(service: type[Service], name: str, params: dict[str, Any] | None = None,
@@ -230,6 +223,19 @@ def merged(*recorders: Recorder) -> list[tuple[str, Message]]:
 async def sync(bus: Bus, timeout: float = 1.0) -> None:
     """Round trip to the router so that declarations made on ``bus`` have reached it."""
     await bus.alive(bus.keys.alive("__sync__"), timeout=timeout)
+
+
+async def routed(bus: Bus | zenoh.Session, key: str, timeout: float = 5.0) -> None:
+    """Wait until the session of ``bus`` (a :class:`Bus` or a Zenoh session) knows a
+    subscriber of another session matching ``key`` (Zenoh's matching status): from then on
+    what it publishes on ``key`` reaches one. A put made before the route exists is lost,
+    silently; this is the condition to wait for instead of a pause."""
+    session = bus.session if isinstance(bus, Bus) else bus
+    watch = session.declare_publisher(key, allowed_destination=zenoh.Locality.REMOTE)
+    try:
+        await wait_until(lambda: watch.matching_status.matching, timeout, f"a subscriber of {key!r}")
+    finally:
+        watch.undeclare()
 
 
 async def alive_keys(bus: Bus, expected: list[str], key: str | None = None, timeout: float = 1.0) -> list[str]:

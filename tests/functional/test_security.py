@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import socket
 from pathlib import Path
 
 import pytest
@@ -22,7 +21,7 @@ from minibus.bus.keys import Keys
 from minibus.config.paths import REPO_ROOT
 from minibus.bus.schemas import Decision, Feedback, Stimulus, Vocabulary
 from minibus.bus.secdir import OPERATOR
-from minibus.testing import Recorder, Router, poll_until, sync
+from minibus.testing import Recorder, Router, free_port, poll_until, sync
 
 VOCAB = Vocabulary(stimuli=frozenset({"lights_off", "broccoli", "water", "user"}),
                    actions=frozenset({"sleep", "eat", "drink", "play"}))
@@ -97,18 +96,13 @@ async def test_no_certificate_or_another_ca_is_refused(security_dir, other_ca_di
         await feedback.wait_for(1)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 def test_shipped_tls_example_authenticates_every_session(security_dir, other_ca_dir):
     """config/zenoh/tls.json5 only encrypted (any holder of the CA certificate got in); now
     it demands a client certificate of the robot's CA."""
     text = (REPO_ROOT / "config" / "zenoh" / "tls.json5").read_text().replace("/zenoh/security", security_dir)
     conf = zenoh.Config.from_json5(text)
-    port = _free_port()
+    port = free_port()
     conf.insert_json5("mode", '"router"')
     conf.insert_json5("listen/endpoints", json.dumps([f"tls/127.0.0.1:{port}"]))
     conf.insert_json5("scouting/multicast/enabled", "false")
@@ -145,7 +139,7 @@ async def test_user_password_auth_refuses_strangers_and_limits_each_user(usrpwd_
         await sync(leds)
         (await _bus(router, "perception")).publish(K.feedback(), Feedback(gesture="hit", reward=-2.0))
         await feedback.wait_for(1)
-        await asyncio.sleep(0.3)
+        await asyncio.sleep(0.3)  # no forgery comes: an absence is waited for with time
         assert [m.reward for m in feedback.messages] == [-2.0]
         assert Path(usrpwd_dir, "router-passwords.txt").stat().st_mode & 0o077 == 0
 
@@ -154,7 +148,7 @@ def test_generated_zenohd_config_serves_the_robot_and_refuses_forgeries(security
     """DIR/router.json5 is what docker/compose.yaml gives zenohd: run a router on it (listen
     moved to a free loopback port) and check authentication and the ACL hold."""
     conf = zenoh.Config.from_file(str(Path(security_dir) / "router.json5"))
-    port = _free_port()
+    port = free_port()
     conf.insert_json5("listen/endpoints", json.dumps([f"tls/127.0.0.1:{port}"]))
     router = zenoh.open(conf)
     settings = BusSettings(mode="client", connect=[f"tcp/127.0.0.1:{port}"], security=security_dir)
@@ -166,12 +160,14 @@ def test_generated_zenohd_config_serves_the_robot_and_refuses_forgeries(security
         sessions[0].declare_subscriber(K.feedback(), lambda sample: got.append(sample.payload.to_string()))
         import time
 
-        time.sleep(0.2)
+        watch = sessions[2].declare_publisher(K.feedback())  # the route of the authorised one
+        poll_until(lambda: watch.matching_status.matching, 5, "the route to the subscriber", interval=0.02)
+        watch.undeclare()
         for i in range(10):
             sessions[1].put(K.feedback(), f"forged {i}")
         sessions[2].put(K.feedback(), "perceived")
         poll_until(lambda: "perceived" in got, 3, "the authorised feedback", seen=lambda: got, interval=0.02)
-        time.sleep(0.2)
+        time.sleep(0.2)  # no forgery comes: an absence is waited for with time
         assert got == ["perceived"]
     finally:
         for s in sessions:
