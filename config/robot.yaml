@@ -144,8 +144,10 @@ services:
   #           adapter_params: {path: /dev/ttyUSB0, tags: {"0A1B2C3D4E": broccoli, "5F6E7D8C9B": water}}}
   - {name: camera, class: services.sensors:SensorService, group: devices,
      params: {device: camera, adapter: hardware_adapters.mock.camera:MockCamera}}
-  #  params: {device: camera, adapter: hardware_adapters.real.camera:FaceFeedCamera,
-  #           adapter_params: {path: /run/mini/faces.jsonl, stale_after: 10.0}}
+  #  params: {device: camera, adapter: hardware_adapters.real.camera:OpenCVCamera,  # pip install -e '.[vision]'
+  #           adapter_params: {source: 0, fps: 5, hits: 2, window: 3, stale_after: 3.0}}
+  #  or a face recogniser's feed: adapter: hardware_adapters.real.camera:FaceFeedCamera,
+  #           adapter_params: {path: /run/mini/faces.jsonl, stale_after: 10.0}
   - {name: touch, class: services.sensors:SensorService, group: devices,
      params: {device: touch, adapter: hardware_adapters.mock.touch:MockTouch}}
   #  params: {device: touch, adapter: hardware_adapters.real.touch:EvdevTouch,

@@ -1,8 +1,9 @@
 """Camera presence from a JSON-lines feed written by an external face detector.
 
-Minibus does no vision. A separate program (a face detector/recogniser on the robot's
-camera) appends one JSON object per line to a file or FIFO whenever what it sees
-changes::
+A camera whose faces Minibus finds itself is :class:`OpenCVCamera` (the ``vision`` extra,
+:mod:`hardware_adapters.real.opencv_camera`, importable from here too). For another
+detector or a recogniser, that program appends one JSON object per line to a file or
+FIFO whenever what it sees changes::
 
     {"present": true, "user_id": "ana"}
     {"present": false}
@@ -23,6 +24,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from hardware_adapters.base import SensorAdapter
 from hardware_adapters.real._io import LineReader
 from minibus.bus.schemas import CameraReading
+from hardware_adapters.real.opencv_camera import OpenCVCamera  # noqa: F401 - its config path
+
+__all__ = ["FaceFeedCamera", "OpenCVCamera"]
 
 
 class FaceFeedCameraParams(BaseModel):

@@ -55,9 +55,9 @@ class SensorService(Service):
     Failure behaviour: an unknown adapter, invalid ``adapter_params``, an adapter for
     another device or a missing device at start is a ConfigError (the child exits 2, no
     restart). A failing read is the adapter's warning (``sensor_read_failed``) and no
-    reading; an adapter that raises anyway is logged (``sensor_poll_failed``), counted in
-    ``errors``, and the step is still acknowledged. Invalid ``mock/<device>`` payloads
-    are rejected by the bus (``payload_rejected``, counted in ``rejected``).
+    reading, counted in ``errors`` (``minibus list``); an adapter that raises anyway is
+    logged (``sensor_poll_failed``), counted in ``errors``, and the step is still
+    acknowledged. Invalid ``mock/<device>`` payloads are rejected by the bus (``payload_rejected``, counted in ``rejected``).
     """
 
     Config = SensorConfig
@@ -154,6 +154,13 @@ class SensorService(Service):
                 return
             self.publish(key, reading)
             self.published += 1
+
+    def health(self):
+        """The service's health, its ``errors`` counting the adapter's device failures too
+        (a camera unplugged, a port gone): ``minibus list`` shows them."""
+        health = super().health()
+        failures = getattr(self.adapter, "failures", 0)
+        return health.model_copy(update={"errors": health.errors + failures}) if failures else health
 
     def _poll_failed(self) -> None:
         self.bus.stats.errors += 1
