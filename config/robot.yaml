@@ -158,8 +158,10 @@ services:
      params: {kind: eyes, adapter: hardware_adapters.mock.actuators:MockEyes}}
   - {name: speaker, class: services.actuators:ActuatorService, group: devices,
      params: {kind: speaker, adapter: hardware_adapters.mock.actuators:MockSpeaker}}
-  #  params: {kind: speaker, adapter: hardware_adapters.real.speaker:CommandSpeaker,
-  #           adapter_params: {command: [espeak, "{text}"], timeout: 30}}
+  #  params: {kind: speaker, adapter: hardware_adapters.real.espeak:EspeakSpeaker,  # apt-get install espeak-ng
+  #           adapter_params: {voice: en, speed: 160}}
+  #  or a command per sound: adapter: hardware_adapters.real.speaker:CommandSpeaker,
+  #           adapter_params: {command: [aplay, "sounds/{sound}.wav"], timeout: 30}
   - {name: motors, class: services.actuators:ActuatorService, group: devices,
      params: {kind: motors, adapter: hardware_adapters.mock.actuators:MockMotors}}
 

@@ -10,7 +10,11 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 
 WORKDIR /app
 COPY . /app
-RUN pip install . && useradd --create-home --uid 1000 mini && mkdir -p /app/state && chown -R mini /app
+# the real speaker (hardware_adapters/real/espeak.py) speaks with Debian's espeak-ng;
+# the camera's OpenCV is the vision extra
+RUN apt-get update -qq && apt-get install -y -qq --no-install-recommends espeak-ng \
+    && rm -rf /var/lib/apt/lists/*
+RUN pip install '.[vision]' && useradd --create-home --uid 1000 mini && mkdir -p /app/state && chown -R mini /app
 USER mini
 
 # config/ is read from the working directory (minibus.config.default_config_path)
