@@ -16,7 +16,7 @@ from minibus.run import loop as event_loop
 from minibus.errors import UserError
 
 SUBCOMMANDS = ("up", "pub", "echo", "list", "experiment", "train", "sweep", "security", "record", "info",
-               "play", "replay", "view", "hz", "graph")
+               "play", "replay", "view", "hz", "graph", "doctor")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -51,6 +51,8 @@ def register(sub) -> None:
     p.add_argument("--connect", default=None, metavar="ENDPOINT",
                    help="join an existing Zenoh router (zenohd) as clients instead of embedding one, "
                         "e.g. tcp/192.168.1.10:7447 for a robot that spans machines")
+    p.add_argument("--degraded", action="store_true",
+                   help="start even when a device fails the checks of `minibus doctor` (its service then fails alone)")
     p.add_argument("--only", default=None, metavar="GROUPS",
                    help="run only these groups (comma-separated; `clock` is the clock): a part of a robot "
                         "split across machines, joined through a router (--connect)")
@@ -228,6 +230,12 @@ def run(args) -> int:
             raise UserError("--record starts its recorder before the supervisor's clock; with --in-process, "
                             "run `minibus record OUT.mcap` beside the robot instead")
     groups, run_clock = _part(args, config)
+    if not args.degraded:  # every device the config names opens, or no start (minibus doctor)
+        from minibus.cli.doctor import failing
+
+        if bad := failing(config, groups):
+            raise UserError("a device failed its check: " + "; ".join(c.line(0) for c in bad)
+                            + " (`minibus doctor` checks them all; `--degraded` starts without it)")
     if args.sim and not run_clock:
         raise UserError("--sim needs the clock in this part (a part without it runs in real time, "
                         "stepped by the clock of another)")
