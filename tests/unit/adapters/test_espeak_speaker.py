@@ -71,6 +71,8 @@ def test_a_newer_command_interrupts_the_utterance_still_running(tmp_path):
     try:
         speaker.apply(say("I'm bored, will you play with me?", "ask_for_user"))
         first = speaker.speaking
+        poll_until(lambda: (tmp_path / "said").exists() and "bored" in (tmp_path / "said").read_text(), 10,
+                   "the first text read: Mini is speaking")
         speaker.apply(say("Ouch!", "hit"))  # a higher-priority expression took the speaker
         poll_until(lambda: first.poll() is not None, 10, "the first utterance stopped")
         assert first.returncode == -15 and speaker.interrupted == 1 and speaker.speaking.poll() is None
