@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Callable, Union
 
 from minibus.bus import schemas as s
-from minibus.config.devices import sensor_models
+from minibus.config.devices import sensor_models as builtin_sensor_models
 from minibus.errors import UserError
 from minibus.bus.keys import Keys
 
@@ -45,7 +45,7 @@ def resolve(name: str, keys: Keys, sensors: dict[str, type[s.Message]] | None = 
     robot's keys, for a key of a service's own (``mood``)."""
     family, _, device = name.partition("/")
     if family == "sensor":
-        sensors = sensors or sensor_models()
+        sensors = sensors or builtin_sensor_models()
         if not device:
             raise UserError("say which sensor: " + ", ".join(f"sensor/{k}" for k in sensors))
         if device not in sensors:

@@ -37,3 +37,12 @@ def test_a_number_field_wants_a_number():
         with pytest.raises(UserError, match="is a number"):
             _filters([bad], Decision)
     assert _filters(["t=5", "step=3", "action=eat", "wants=null"], Decision)
+
+
+def test_a_sensor_topic_resolves_on_the_built_in_kinds_without_a_config():
+    from minibus.bus.keys import Keys
+    from minibus.bus.schemas import RfidReading
+    from minibus.observe.topics import resolve
+
+    key, model = resolve("sensor/rfid", Keys("mini"))
+    assert key == Keys("mini").sensor("rfid") and model is RfidReading
