@@ -15,7 +15,7 @@ from minibus.config.spec import parse_runtime, vocabulary_of
 from minibus.run.inprocess import InProcess, robot_ids, robot_seed, simulate
 from minibus.bus.schemas import Decision, Tick
 from minibus.config.spec import RobotSpec
-from minibus.testing import TEST_ZENOH, Recorder, free_port
+from minibus.testing import TEST_ZENOH, Recorder, free_port, wait_until
 
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
 STEPS = 60
@@ -64,10 +64,7 @@ async def test_in_process_robot_is_observable_from_outside():
     task = asyncio.create_task(run.run())
     session = None
     try:
-        for _ in range(100):  # the run's session opens inside run()
-            await asyncio.sleep(0.02)
-            if run.session is not None:
-                break
+        await wait_until(lambda: run.session is not None or task.done(), 10, "the run's session (opened in run())")
         session = open_session(BusSettings(mode="client", connect=[f"tcp/127.0.0.1:{port}"], zenoh=TEST_ZENOH))
         bus = Bus(session, "mini-2", vocabulary_of(raw))
         await bus.start()

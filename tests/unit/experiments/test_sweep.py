@@ -5,7 +5,6 @@ import csv
 import io
 import json
 import math
-import socket
 import sys
 
 import pytest
@@ -13,15 +12,11 @@ import pytest
 from minibus.cli.main import main
 from minibus.experiments import runner
 from minibus.experiments import sweep as sw
+from minibus.testing import free_port
 
 FAST = ["--set", "timing.rounds=3"]
 GRID = ["--grid", "dopamine.alpha_v=0.01,0.1", "--grid", "dopamine.lambda=0.5"]
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def children(psutil):
@@ -42,6 +37,7 @@ def sweep_cli(out, *extra):
     return main(["sweep", "timing", *GRID, "--seeds", "1-2", *FAST, "--out", str(out), *extra])
 
 
+@pytest.mark.slow
 def test_local_grid_runs_every_point_and_seed_like_minibus_experiment(tmp_path, capsys):
     import psutil  # a dependency of distributed (dev extra)
     out = tmp_path / "sweep"
@@ -78,6 +74,7 @@ def test_local_grid_runs_every_point_and_seed_like_minibus_experiment(tmp_path, 
     assert (out / "pass-late.dip_lt_-0.01.png").stat().st_size > 5_000
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_gives_the_same_table(tmp_path, capsys):
     import distributed
     local, remote = tmp_path / "local", tmp_path / "dask"
@@ -95,6 +92,7 @@ def test_dask_local_cluster_gives_the_same_table(tmp_path, capsys):
     assert "4 runs" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_resume_runs_nothing_new_then_only_what_is_missing(tmp_path, capsys):
     out = tmp_path / "sweep"
     assert sweep_cli(out, "--jobs", "1") == 0
