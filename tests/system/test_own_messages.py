@@ -1,10 +1,12 @@
 """A service outside minibus/ with a key and a message of its own (tests/fixtures/mood),
 added to a config and nothing else: the ACL allows its key, a recording of a sim run has
-its channel with its JSON schema, and `minibus echo mood` decodes it."""
+its channel with its JSON schema, and `minibus echo mood` decodes it. The CLI runs in the
+test's tmp_path, where the package lies beside the config, as a user's would."""
 
 from __future__ import annotations
 
 import json
+import shutil
 
 from mcap.reader import make_reader
 
@@ -17,8 +19,18 @@ MOOD = {"name": "mood", "class": "tests.fixtures.mood:MoodService", "group": "pe
 CONFIG = {**ROBOT, "services": [*ROBOT["services"], MOOD]}
 
 
+def beside_the_config(tmp_path) -> None:
+    """``tests.fixtures.mood`` in the CLI's working directory (found there: minibus.cli.main)."""
+    for package in ("tests", "tests/fixtures"):
+        (tmp_path / package).mkdir(exist_ok=True)
+        shutil.copy(REPO_ROOT / package / "__init__.py", tmp_path / package / "__init__.py")
+    shutil.copytree(REPO_ROOT / "tests" / "fixtures" / "mood", tmp_path / "tests" / "fixtures" / "mood",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+
+
 def test_a_services_own_message_is_allowed_recorded_and_echoed(cli_factory, tmp_path):
     cli = cli_factory(CONFIG)
+    beside_the_config(tmp_path)
     res = cli.run("security", "init", str(tmp_path / "sec"), "--auth", "usrpwd", timeout=120)
     assert res.returncode == 0, res.stderr
     acl = read_acl(tmp_path / "sec" / "acl.json5")
