@@ -31,9 +31,9 @@ from typing import Any
 import zenoh
 
 from minibus.bus import Bus, BusSettings, Policy, open_session
-from minibus.run.endpoints import free_port
-from minibus.log import configure
 from minibus.bus.schemas import Stimulus, Vocabulary
+from minibus.log import configure
+from minibus.run.endpoints import free_port
 
 try:
     from minibus.run.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
@@ -49,7 +49,6 @@ IDLE_TIMEOUT = 2.0  # s without a message after the first: the rest was lost
 _SPAWN = mp.get_context("spawn")
 P50_TARGET = 1.5  # minibus/raw ping-pong p50, peer and router (benchmarks/README.md)
 THROUGHPUT_TARGET = 0.25  # minibus/raw one-way ordered throughput, peer and router (benchmarks/README.md)
-
 
 
 def message(step: int) -> Stimulus:
@@ -168,8 +167,14 @@ async def far_minibus(session: zenoh.Session, kind: str, test: str, messages: in
             if state["n"] >= messages:
                 done.set()
 
-        bus.subscribe(DATA, Stimulus, on_data, policy=Policy.FIFO, maxsize=messages + 16,
-                      **({"stream": True} if kind == "stream" else {}))  # a tree without streams runs the rest
+        bus.subscribe(
+            DATA,
+            Stimulus,
+            on_data,
+            policy=Policy.FIFO,
+            maxsize=messages + 16,
+            **({"stream": True} if kind == "stream" else {}),
+        )  # a tree without streams runs the rest
         cpu0 = time.process_time()
         conn.send(("ready",))
         deadline = time.monotonic() + RUN_TIMEOUT
@@ -177,12 +182,18 @@ async def far_minibus(session: zenoh.Session, kind: str, test: str, messages: in
             try:
                 await asyncio.wait_for(done.wait(), 0.1)
                 break
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 pass
         cpu = time.process_time() - cpu0
         last = state["last"] or time.perf_counter_ns()
-        return {"received": state["n"], "last_ns": last, "order_ok": state["order_ok"],
-                "dropped": bus.stats.dropped, "rejected": bus.stats.rejected, "cpu_s": cpu}
+        return {
+            "received": state["n"],
+            "last_ns": last,
+            "order_ok": state["order_ok"],
+            "dropped": bus.stats.dropped,
+            "rejected": bus.stats.rejected,
+            "cpu_s": cpu,
+        }
     finally:
         for entity in raw:
             entity.undeclare()
@@ -217,8 +228,9 @@ class Far:
 
     def __init__(self, kind: str, test: str, settings: BusSettings, messages: int) -> None:
         self.conn, child = _SPAWN.Pipe()
-        self.proc = _SPAWN.Process(target=far_main, args=(kind, test, settings.model_dump(), messages, child),
-                                   daemon=True)
+        self.proc = _SPAWN.Process(
+            target=far_main, args=(kind, test, settings.model_dump(), messages, child), daemon=True
+        )
         self.proc.start()
         child.close()
         self._expect("ready", SETUP_TIMEOUT)
@@ -342,8 +354,9 @@ class MinibusPinger:
         return rtts
 
 
-async def near_interleaved_pingpong(session: zenoh.Session, blocks: int, block_rounds: int,
-                                    warmup: int) -> tuple[list[list[int]], list[list[int]]]:
+async def near_interleaved_pingpong(
+    session: zenoh.Session, blocks: int, block_rounds: int, warmup: int
+) -> tuple[list[list[int]], list[list[int]]]:
     """Raw and minibus ping-pong on the same session and the same far child, interleaved
     (warm-up of both, then ``blocks`` times: a raw block, a minibus block, each of
     ``block_rounds`` round trips): both see the same load. Returns the blocks' RTTs."""
@@ -422,17 +435,30 @@ def throughput_once(case: str, topology: str, port: int, messages: int) -> dict:
         session.close()
     elapsed = (got["last_ns"] - t0) / 1e9
     received = max(1, got["received"])
-    return {"received": got["received"], "elapsed_s": elapsed,
-            "msgs_per_s": got["received"] / elapsed if elapsed > 0 else 0.0,
-            "sent_per_s": messages / ((t_sent - t0) / 1e9),
-            "lost": messages - got["received"], "dropped": got.get("dropped", 0),
-            "rejected": got.get("rejected", 0), "order_ok": got.get("order_ok", True),
-            # CPU µs a delivered message: this process's (publisher + router) and the receiver's
-            "near_cpu_us": 1e6 * near_cpu / received, "far_cpu_us": 1e6 * got.get("cpu_s", 0.0) / received}
+    return {
+        "received": got["received"],
+        "elapsed_s": elapsed,
+        "msgs_per_s": got["received"] / elapsed if elapsed > 0 else 0.0,
+        "sent_per_s": messages / ((t_sent - t0) / 1e9),
+        "lost": messages - got["received"],
+        "dropped": got.get("dropped", 0),
+        "rejected": got.get("rejected", 0),
+        "order_ok": got.get("order_ok", True),
+        # CPU µs a delivered message: this process's (publisher + router) and the receiver's
+        "near_cpu_us": 1e6 * near_cpu / received,
+        "far_cpu_us": 1e6 * got.get("cpu_s", 0.0) / received,
+    }
 
 
-def run_topology(topology: str, rounds: int, blocks: int, warmup: int, messages: int, runs: int,
-                 cases: tuple[str, ...] = tuple(THROUGHPUT)) -> dict:
+def run_topology(
+    topology: str,
+    rounds: int,
+    blocks: int,
+    warmup: int,
+    messages: int,
+    runs: int,
+    cases: tuple[str, ...] = tuple(THROUGHPUT),
+) -> dict:
     """Every case of one topology on one router (or one listening child): the interleaved
     ping-pong, then ``runs`` rounds of the three throughput cases, one after the other."""
     port = free_port()
@@ -452,13 +478,22 @@ def run_topology(topology: str, rounds: int, blocks: int, warmup: int, messages:
         block_ratios = [percentile(m, 0.5) / percentile(r, 0.5) for r, m in zip(raw_blocks, mb_blocks)]
         for kind, rtt_blocks in (("raw", raw_blocks), ("minibus", mb_blocks)):
             rtts = [x for b in rtt_blocks for x in b]
-            out[kind] = {"kind": kind, "topology": topology, "rounds": len(rtts), "blocks": blocks,
-                         "p50_us": percentile(rtts, 0.50), "p99_us": percentile(rtts, 0.99),
-                         "mean_us": statistics.fmean(rtts) / 1000.0,
-                         "block_p50_us": [percentile(b, 0.5) for b in rtt_blocks]}
-        out["minibus"].update(block_ratios=block_ratios, p50_ratio=statistics.median(block_ratios),
-                              pingpong_rejected=far_stats.get("rejected", 0),
-                              pingpong_dropped=far_stats.get("dropped", 0))
+            out[kind] = {
+                "kind": kind,
+                "topology": topology,
+                "rounds": len(rtts),
+                "blocks": blocks,
+                "p50_us": percentile(rtts, 0.50),
+                "p99_us": percentile(rtts, 0.99),
+                "mean_us": statistics.fmean(rtts) / 1000.0,
+                "block_p50_us": [percentile(b, 0.5) for b in rtt_blocks],
+            }
+        out["minibus"].update(
+            block_ratios=block_ratios,
+            p50_ratio=statistics.median(block_ratios),
+            pingpong_rejected=far_stats.get("rejected", 0),
+            pingpong_dropped=far_stats.get("dropped", 0),
+        )
         if "minibus stream" in cases:
             out["minibus stream"] = {"kind": "minibus stream", "topology": topology}
         per_run: dict[str, list[dict]] = {case: [] for case in cases}
@@ -467,16 +502,25 @@ def run_topology(topology: str, rounds: int, blocks: int, warmup: int, messages:
                 per_run[case].append(throughput_once(case, topology, port, messages))
         for case, results in per_run.items():
             rates = [r["msgs_per_s"] for r in results]
-            out[case].update(messages=messages, runs=runs, msgs_per_s=statistics.median(rates), run_msgs_per_s=rates,
-                             sent_per_s=statistics.median(r["sent_per_s"] for r in results),
-                             received=sum(r["received"] for r in results), lost=sum(r["lost"] for r in results),
-                             dropped=sum(r["dropped"] for r in results), rejected=sum(r["rejected"] for r in results),
-                             order_ok=all(r["order_ok"] for r in results),
-                             near_cpu_us=statistics.median(r["near_cpu_us"] for r in results),
-                             far_cpu_us=statistics.median(r["far_cpu_us"] for r in results))
+            out[case].update(
+                messages=messages,
+                runs=runs,
+                msgs_per_s=statistics.median(rates),
+                run_msgs_per_s=rates,
+                sent_per_s=statistics.median(r["sent_per_s"] for r in results),
+                received=sum(r["received"] for r in results),
+                lost=sum(r["lost"] for r in results),
+                dropped=sum(r["dropped"] for r in results),
+                rejected=sum(r["rejected"] for r in results),
+                order_ok=all(r["order_ok"] for r in results),
+                near_cpu_us=statistics.median(r["near_cpu_us"] for r in results),
+                far_cpu_us=statistics.median(r["far_cpu_us"] for r in results),
+            )
         for case in cases[1:]:
-            ratios = [m["msgs_per_s"] / r["msgs_per_s"] if r["msgs_per_s"] else 0.0
-                      for r, m in zip(per_run["raw"], per_run[case])]
+            ratios = [
+                m["msgs_per_s"] / r["msgs_per_s"] if r["msgs_per_s"] else 0.0
+                for r, m in zip(per_run["raw"], per_run[case])
+            ]
             out[case]["throughput_ratio"] = statistics.median(ratios)
             out[case]["run_throughput_ratios"] = ratios
     finally:
@@ -495,9 +539,15 @@ def machine() -> dict:
     except OSError:
         pass
     from importlib.metadata import version
-    return {"nproc": os.cpu_count(), "cpu": cpu, "python": platform.python_version(),
-            "zenoh": version("eclipse-zenoh"), "pydantic": version("pydantic"),
-            "platform": platform.platform()}
+
+    return {
+        "nproc": os.cpu_count(),
+        "cpu": cpu,
+        "python": platform.python_version(),
+        "zenoh": version("eclipse-zenoh"),
+        "pydantic": version("pydantic"),
+        "platform": platform.platform(),
+    }
 
 
 def load_average() -> str:
@@ -509,15 +559,21 @@ def load_average() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--rounds", type=int, default=2000, help="measured ping-pong round trips of each kind (default 2000)")
-    p.add_argument("--blocks", type=int, default=10,
-                   help="raw and minibus ping-pong alternate in this many blocks (default 10)")
+    p.add_argument(
+        "--rounds", type=int, default=2000, help="measured ping-pong round trips of each kind (default 2000)"
+    )
+    p.add_argument(
+        "--blocks", type=int, default=10, help="raw and minibus ping-pong alternate in this many blocks (default 10)"
+    )
     p.add_argument("--warmup", type=int, default=200, help="ping-pong warm-up round trips (default 200)")
     p.add_argument("--messages", type=int, default=20000, help="messages of each throughput run (default 20000)")
     p.add_argument("--runs", type=int, default=3, help="throughput runs of each case, interleaved (default 3)")
     p.add_argument("--json", metavar="PATH", default=None, help="also write the results as JSON")
-    p.add_argument("--no-stream", action="store_true",
-                   help="leave out the minibus stream case (a source tree without stream subscriptions)")
+    p.add_argument(
+        "--no-stream",
+        action="store_true",
+        help="leave out the minibus stream case (a source tree without stream subscriptions)",
+    )
     args = p.parse_args(argv)
     cases = tuple(c for c in THROUGHPUT if not (args.no_stream and c == "minibus stream"))
     if args.rounds < 1 or args.messages < 1 or args.warmup < 0 or args.blocks < 1 or args.runs < 1:
@@ -527,59 +583,88 @@ def main(argv: list[str] | None = None) -> int:
     load_before = load_average()
     results: dict[tuple[str, str], dict] = {}
     for topology in ("peer", "router"):
-        print(f"running {topology}: ping-pong raw/minibus interleaved, then throughput "
-              f"raw / minibus / minibus stream x{args.runs} ...", file=sys.stderr, flush=True)
-        for case, r in run_topology(topology, args.rounds, args.blocks, args.warmup, args.messages,
-                                    args.runs, cases).items():
+        print(
+            f"running {topology}: ping-pong raw/minibus interleaved, then throughput "
+            f"raw / minibus / minibus stream x{args.runs} ...",
+            file=sys.stderr,
+            flush=True,
+        )
+        for case, r in run_topology(
+            topology, args.rounds, args.blocks, args.warmup, args.messages, args.runs, cases
+        ).items():
             results[(case, topology)] = r
 
     info = machine()
     info["load_average"] = {"start": load_before, "end": load_average()}
-    print(f"\nmachine: {info['nproc']} cpus, {info['cpu']}, Python {info['python']}, "
-          f"zenoh {info['zenoh']}, pydantic {info['pydantic']}; load average {load_before} (start), "
-          f"{info['load_average']['end']} (end)")
+    print(
+        f"\nmachine: {info['nproc']} cpus, {info['cpu']}, Python {info['python']}, "
+        f"zenoh {info['zenoh']}, pydantic {info['pydantic']}; load average {load_before} (start), "
+        f"{info['load_average']['end']} (end)"
+    )
     rounds = results[("raw", "router")]["rounds"]
-    print(f"ping-pong: {rounds} rounds of each kind after {args.warmup} warm-up, raw and minibus alternating "
-          f"in {args.blocks} blocks on the same sessions (p50/p99 pooled); throughput: {args.messages} messages, "
-          f"median of {args.runs} interleaved runs")
-    print("minibus = ordered subscription (the default: order kept across a bus's subscriptions); "
-          "minibus stream = subscribe(stream=True) (own order only); both validate every message\n")
-    head = (f"{'case':<24}{'p50 us':>9}{'p99 us':>9}{'msgs/s':>11}{'lost':>6}{'dropped':>8}{'rejected':>9}"
-            f"{'order':>7}{'sent/s':>11}{'cpu us':>8}{'ceiling':>10}")
+    print(
+        f"ping-pong: {rounds} rounds of each kind after {args.warmup} warm-up, raw and minibus alternating "
+        f"in {args.blocks} blocks on the same sessions (p50/p99 pooled); throughput: {args.messages} messages, "
+        f"median of {args.runs} interleaved runs"
+    )
+    print(
+        "minibus = ordered subscription (the default: order kept across a bus's subscriptions); "
+        "minibus stream = subscribe(stream=True) (own order only); both validate every message\n"
+    )
+    head = (
+        f"{'case':<24}{'p50 us':>9}{'p99 us':>9}{'msgs/s':>11}{'lost':>6}{'dropped':>8}{'rejected':>9}"
+        f"{'order':>7}{'sent/s':>11}{'cpu us':>8}{'ceiling':>10}"
+    )
     print(head)
     print("-" * len(head))
     for (kind, topology), r in results.items():
         p50 = f"{r['p50_us']:>9.1f}{r['p99_us']:>9.1f}" if "p50_us" in r else f"{'-':>9}{'-':>9}"
-        print(f"{kind + ' / ' + topology:<24}{p50}{r['msgs_per_s']:>11,.0f}"
-              f"{r['lost']:>6}{r['dropped']:>8}{r['rejected']:>9}{'ok' if r['order_ok'] else 'LOST':>7}"
-              f"{r['sent_per_s']:>11,.0f}" +
-              (f"{r['near_cpu_us'] + r['far_cpu_us']:>8.1f}{info['nproc'] * 1e6 / (r['near_cpu_us'] + r['far_cpu_us']):>10,.0f}"
-               if r.get("far_cpu_us") else ""))
-    print("(sent/s: the publisher alone, first put to last put handed to Zenoh: Bus.publish and its sender "
-          "thread for both minibus cases, a ceiling of their msgs/s; cpu us: CPU a delivered message of both "
-          "processes (publisher and router, receiver), median of the runs; ceiling: the cores / cpu us, the "
-          "msgs/s this machine could reach at that cost if nothing else ran)\n")
+        print(
+            f"{kind + ' / ' + topology:<24}{p50}{r['msgs_per_s']:>11,.0f}"
+            f"{r['lost']:>6}{r['dropped']:>8}{r['rejected']:>9}{'ok' if r['order_ok'] else 'LOST':>7}"
+            f"{r['sent_per_s']:>11,.0f}"
+            + (
+                f"{r['near_cpu_us'] + r['far_cpu_us']:>8.1f}{info['nproc'] * 1e6 / (r['near_cpu_us'] + r['far_cpu_us']):>10,.0f}"
+                if r.get("far_cpu_us")
+                else ""
+            )
+        )
+    print(
+        "(sent/s: the publisher alone, first put to last put handed to Zenoh: Bus.publish and its sender "
+        "thread for both minibus cases, a ceiling of their msgs/s; cpu us: CPU a delivered message of both "
+        "processes (publisher and router, receiver), median of the runs; ceiling: the cores / cpu us, the "
+        "msgs/s this machine could reach at that cost if nothing else ran)\n"
+    )
     ratios = {}
     ok = True
     for topology in ("peer", "router"):
         mb, st = results[("minibus", topology)], results.get(("minibus stream", topology))
         lat, thr = mb["p50_ratio"], mb["throughput_ratio"]
         sthr = st["throughput_ratio"] if st else float("nan")
-        ratios[topology] = {"p50_ratio": lat, "p50_block_ratios": mb["block_ratios"],
-                            "p50_pooled_ratio": mb["p50_us"] / results[("raw", topology)]["p50_us"],
-                            "throughput_ratio": thr, "stream_throughput_ratio": sthr}
+        ratios[topology] = {
+            "p50_ratio": lat,
+            "p50_block_ratios": mb["block_ratios"],
+            "p50_pooled_ratio": mb["p50_us"] / results[("raw", topology)]["p50_us"],
+            "throughput_ratio": thr,
+            "stream_throughput_ratio": sthr,
+        }
         verdict = lambda good: "ok" if good else "MISSED"  # noqa: E731
         ok &= lat <= P50_TARGET and thr >= THROUGHPUT_TARGET
-        print(f"minibus/raw {topology:<7} p50 x{lat:.2f} (median of {len(mb['block_ratios'])} block ratios, "
-              f"pooled x{ratios[topology]['p50_pooled_ratio']:.2f}; target <= {P50_TARGET:g}: "
-              f"{verdict(lat <= P50_TARGET)})   throughput ordered x{thr:.2f} (target >= {THROUGHPUT_TARGET:g}: "
-              f"{verdict(thr >= THROUGHPUT_TARGET)})" +
-              (f", stream x{sthr:.2f} ({verdict(sthr >= THROUGHPUT_TARGET)})" if st else ", stream not run"))
+        print(
+            f"minibus/raw {topology:<7} p50 x{lat:.2f} (median of {len(mb['block_ratios'])} block ratios, "
+            f"pooled x{ratios[topology]['p50_pooled_ratio']:.2f}; target <= {P50_TARGET:g}: "
+            f"{verdict(lat <= P50_TARGET)})   throughput ordered x{thr:.2f} (target >= {THROUGHPUT_TARGET:g}: "
+            f"{verdict(thr >= THROUGHPUT_TARGET)})"
+            + (f", stream x{sthr:.2f} ({verdict(sthr >= THROUGHPUT_TARGET)})" if st else ", stream not run")
+        )
     print(f"\ntotal {time.monotonic() - started:.1f} s")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"machine": info, "args": vars(args),
-                       "results": [dict(r) for r in results.values()], "ratios": ratios}, fh, indent=2)
+            json.dump(
+                {"machine": info, "args": vars(args), "results": [dict(r) for r in results.values()], "ratios": ratios},
+                fh,
+                indent=2,
+            )
     return 0 if ok else 1
 
 

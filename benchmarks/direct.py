@@ -28,8 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bus as busbench  # noqa: E402  (benchmarks/bus.py): pingers, machine info, free ports
 
 from minibus.bus import Bus, BusSettings, Policy, Sender, open_session  # noqa: E402
-from minibus.log import configure  # noqa: E402
 from minibus.bus.schemas import Stimulus  # noqa: E402
+from minibus.log import configure  # noqa: E402
 
 try:
     from minibus.run.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
@@ -88,8 +88,10 @@ async def near(session, blocks: int, block_rounds: int, warmup: int) -> dict:
     await thread.start()
     out: dict = {"raw": [], "direct": [], "thread": []}
     try:
-        pingers = {"direct": busbench.MinibusPinger(direct, total),
-                   "thread": busbench.MinibusPinger(thread, total, ping=TPING, pong=TPONG)}
+        pingers = {
+            "direct": busbench.MinibusPinger(direct, total),
+            "thread": busbench.MinibusPinger(thread, total, ping=TPING, pong=TPONG),
+        }
         raw.contact()
         raw.block(warmup)
         for p in pingers.values():
@@ -121,8 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     router = open_session(BusSettings(mode="embedded", endpoint=f"tcp/127.0.0.1:{port}"), "router")
     try:
         conn, child = _SPAWN.Pipe()
-        proc = _SPAWN.Process(target=far_main, args=(busbench.settings_for("router", "far", port).model_dump(), child),
-                              daemon=True)
+        proc = _SPAWN.Process(
+            target=far_main, args=(busbench.settings_for("router", "far", port).model_dump(), child), daemon=True
+        )
         proc.start()
         child.close()
         if not conn.poll(busbench.SETUP_TIMEOUT) or conn.recv()[0] != "ready":
@@ -144,10 +147,14 @@ def main(argv: list[str] | None = None) -> int:
     summary: dict = {"load_start": load0, "load_end": load1, "counts_near": res["counts"], "counts_far": far_counts}
     info = busbench.machine()
     summary["machine"] = info
-    print(f"machine: {info['nproc']} cpus, {info['cpu']}, Python {info['python']}, zenoh {info['zenoh']}; load average "
-          f"{' '.join(f'{x:.2f}' for x in load0)} (start), {' '.join(f'{x:.2f}' for x in load1)} (end)")
-    print(f"routed ping-pong, {args.blocks} blocks of {max(1, args.rounds // args.blocks)} round trips of each kind, "
-          f"alternating raw/direct/thread, after {args.warmup} warm-up")
+    print(
+        f"machine: {info['nproc']} cpus, {info['cpu']}, Python {info['python']}, zenoh {info['zenoh']}; load average "
+        f"{' '.join(f'{x:.2f}' for x in load0)} (start), {' '.join(f'{x:.2f}' for x in load1)} (end)"
+    )
+    print(
+        f"routed ping-pong, {args.blocks} blocks of {max(1, args.rounds // args.blocks)} round trips of each kind, "
+        f"alternating raw/direct/thread, after {args.warmup} warm-up"
+    )
     print(f"\n{'kind':8} {'p50 us':>8} {'p99 us':>8}")
     for kind in ("raw", "direct", "thread"):
         rtts = [x for b in res[kind] for x in b]

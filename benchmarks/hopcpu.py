@@ -27,9 +27,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bus as busbench  # noqa: E402  (benchmarks/bus.py)
+
 from minibus.bus import Bus, BusSettings, Policy, open_session  # noqa: E402
-from minibus.log import configure  # noqa: E402
 from minibus.bus.schemas import Stimulus  # noqa: E402
+from minibus.log import configure  # noqa: E402
 
 run_loop = busbench.run_loop
 TIMEOUT = 2.0  # s for one round trip
@@ -155,23 +156,32 @@ async def near(session, kind: str, rounds: int, warmup: int, start, stop) -> tup
 
 def once(kind: str, port: int, rounds: int, warmup: int) -> dict:
     conn, child = busbench._SPAWN.Pipe()
-    proc = busbench._SPAWN.Process(target=far_main, daemon=True,
-                                   args=(kind, busbench.settings_for("router", "far", port).model_dump(), child))
+    proc = busbench._SPAWN.Process(
+        target=far_main, daemon=True, args=(kind, busbench.settings_for("router", "far", port).model_dump(), child)
+    )
     proc.start()
     child.close()
     session = open_session(busbench.settings_for("router", "near", port))
     try:
         busbench.expect(conn, "ready", busbench.SETUP_TIMEOUT, f"{kind} ponger")
-        rtts, cpu, per = run_loop(near(session, kind, rounds, warmup, lambda: conn.send("start"),
-                                       lambda: conn.send(rounds)))
+        rtts, cpu, per = run_loop(
+            near(session, kind, rounds, warmup, lambda: conn.send("start"), lambda: conn.send(rounds))
+        )
         far_cpu, far_threads = busbench.expect(conn, "result", busbench.RUN_TIMEOUT, f"{kind} ponger")
     finally:
         session.close()
         busbench.reap(proc, conn)
     mean_us = statistics.fmean(rtts) / 1000
-    return {"kind": kind, "p50_us": statistics.median(rtts) / 1000, "mean_us": mean_us,
-            "near_cpu_us": cpu, "far_cpu_us": far_cpu, "near_threads": per, "far_threads": far_threads,
-            "cores": (cpu + far_cpu) / mean_us}
+    return {
+        "kind": kind,
+        "p50_us": statistics.median(rtts) / 1000,
+        "mean_us": mean_us,
+        "near_cpu_us": cpu,
+        "far_cpu_us": far_cpu,
+        "near_threads": per,
+        "far_threads": far_threads,
+        "cores": (cpu + far_cpu) / mean_us,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -184,8 +194,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--rounds and --runs must be positive, --warmup non-negative")
     configure("error")
     info = busbench.machine()
-    print(f"machine: {info['nproc']} cpus, {info['cpu']}, Python {info['python']}, zenoh {info['zenoh']}; "
-          f"load average {busbench.load_average()}")
+    print(
+        f"machine: {info['nproc']} cpus, {info['cpu']}, Python {info['python']}, zenoh {info['zenoh']}; "
+        f"load average {busbench.load_average()}"
+    )
     port = busbench.free_port()
     router = open_session(BusSettings(mode="embedded", endpoint=f"tcp/127.0.0.1:{port}"), "router")
     results: dict[str, list[dict]] = {"raw": [], "minibus": []}
@@ -194,22 +206,31 @@ def main(argv: list[str] | None = None) -> int:
             for kind in results:
                 r = once(kind, port, args.rounds, args.warmup)
                 results[kind].append(r)
-                print(f"run {run + 1}/{args.runs} {kind:8s} RTT p50 {r['p50_us']:6.0f} µs, mean {r['mean_us']:6.0f}; "
-                      f"CPU a round trip: pinger + router {r['near_cpu_us']:6.1f} µs, ponger {r['far_cpu_us']:6.1f} µs; "
-                      f"{r['cores']:.2f} cores busy", flush=True)
+                print(
+                    f"run {run + 1}/{args.runs} {kind:8s} RTT p50 {r['p50_us']:6.0f} µs, mean {r['mean_us']:6.0f}; "
+                    f"CPU a round trip: pinger + router {r['near_cpu_us']:6.1f} µs, ponger {r['far_cpu_us']:6.1f} µs; "
+                    f"{r['cores']:.2f} cores busy",
+                    flush=True,
+                )
                 for side in ("near", "far"):
-                    shown = ", ".join(f"{n} {c:.0f} µs/{w:.1f} wakes"
-                                      for n, (c, w) in sorted(r[f"{side}_threads"].items(), key=lambda kv: -kv[1][0]))
+                    shown = ", ".join(
+                        f"{n} {c:.0f} µs/{w:.1f} wakes"
+                        for n, (c, w) in sorted(r[f"{side}_threads"].items(), key=lambda kv: -kv[1][0])
+                    )
                     print(f"    {'pinger + router' if side == 'near' else 'ponger':15s} {shown}")
     finally:
         router.close()
-    med = {k: {f: statistics.median(r[f] for r in rs) for f in ("p50_us", "near_cpu_us", "far_cpu_us", "cores")}
-           for k, rs in results.items()}
+    med = {
+        k: {f: statistics.median(r[f] for r in rs) for f in ("p50_us", "near_cpu_us", "far_cpu_us", "cores")}
+        for k, rs in results.items()
+    }
     raw, mb = med["raw"], med["minibus"]
-    print(f"\nmedian of {args.runs} runs: raw round trip {raw['p50_us']:.0f} µs p50, "
-          f"{raw['near_cpu_us'] + raw['far_cpu_us']:.0f} µs of CPU ({raw['cores']:.2f} cores busy); "
-          f"minibus {mb['p50_us']:.0f} µs p50, {mb['near_cpu_us'] + mb['far_cpu_us']:.0f} µs of CPU "
-          f"({mb['cores']:.2f} cores); minibus / raw CPU x{(mb['near_cpu_us'] + mb['far_cpu_us']) / (raw['near_cpu_us'] + raw['far_cpu_us']):.2f}")
+    print(
+        f"\nmedian of {args.runs} runs: raw round trip {raw['p50_us']:.0f} µs p50, "
+        f"{raw['near_cpu_us'] + raw['far_cpu_us']:.0f} µs of CPU ({raw['cores']:.2f} cores busy); "
+        f"minibus {mb['p50_us']:.0f} µs p50, {mb['near_cpu_us'] + mb['far_cpu_us']:.0f} µs of CPU "
+        f"({mb['cores']:.2f} cores); minibus / raw CPU x{(mb['near_cpu_us'] + mb['far_cpu_us']) / (raw['near_cpu_us'] + raw['far_cpu_us']):.2f}"
+    )
     print(f"load average at the end {busbench.load_average()}")
     return 0
 

@@ -43,13 +43,14 @@ async def measure(messages: int) -> dict:
     import zenoh
 
     from minibus.bus import Bus, Policy
-    from minibus.log import configure
     from minibus.bus.schemas import Stimulus, Vocabulary
+    from minibus.log import configure
 
     configure("error")
     vocab = Vocabulary(stimuli=frozenset({"lights_off", "broccoli", "water", "user"}))
-    payloads = [Stimulus(name="lights_off", present=True, t=12.5, step=i).model_dump_json().encode()
-                for i in range(messages)]
+    payloads = [
+        Stimulus(name="lights_off", present=True, t=12.5, step=i).model_dump_json().encode() for i in range(messages)
+    ]
     conf = zenoh.Config()
     conf.insert_json5("mode", '"peer"')
     conf.insert_json5("scouting/multicast/enabled", "false")
@@ -87,8 +88,14 @@ async def measure(messages: int) -> dict:
 def run_tree(tree: Path, messages: int) -> dict:
     """This script's measurement on ``tree``'s code, in a fresh process."""
     env = {**os.environ, "PYTHONPATH": str(tree)}
-    out = subprocess.run([sys.executable, __file__, "--child", "--messages", str(messages)], env=env,
-                         capture_output=True, text=True, timeout=300, cwd=tree)
+    out = subprocess.run(
+        [sys.executable, __file__, "--child", "--messages", str(messages)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tree,
+    )
     if out.returncode != 0:
         raise RuntimeError(f"{tree}: {out.stderr.strip().splitlines()[-1:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -108,23 +115,32 @@ def main(argv: list[str] | None = None) -> int:
             run_loop = asyncio.run
         print(json.dumps(run_loop(measure(args.messages))))
         return 0
-    print(f"machine: {os.cpu_count()} cpus, {cpu_model()}, Python {platform.python_version()}; "
-          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(
+        f"machine: {os.cpu_count()} cpus, {cpu_model()}, Python {platform.python_version()}; "
+        f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}"
+    )
     trees = [("this tree", REPO)] + ([("baseline", args.baseline.resolve())] if args.baseline else [])
     results: dict[str, list[dict]] = {name: [] for name, _ in trees}
     for run in range(args.runs):
         for name, tree in trees:
             r = run_tree(tree, args.messages)
             results[name].append(r)
-            print(f"run {run + 1}/{args.runs} {name:9s}: loop side {r['loop_us']:.2f} µs a message "
-                  f"(validation alone {r['validate_us']:.2f})", flush=True)
+            print(
+                f"run {run + 1}/{args.runs} {name:9s}: loop side {r['loop_us']:.2f} µs a message "
+                f"(validation alone {r['validate_us']:.2f})",
+                flush=True,
+            )
     for name, rs in results.items():
-        print(f"{name:9s}: median loop side {statistics.median(r['loop_us'] for r in rs):.2f} µs a message, "
-              f"validation alone {statistics.median(r['validate_us'] for r in rs):.2f}")
+        print(
+            f"{name:9s}: median loop side {statistics.median(r['loop_us'] for r in rs):.2f} µs a message, "
+            f"validation alone {statistics.median(r['validate_us'] for r in rs):.2f}"
+        )
     if args.baseline:
         ratios = [a["loop_us"] / b["loop_us"] for a, b in zip(results["this tree"], results["baseline"])]
-        print(f"this tree / baseline, loop side: median x{statistics.median(ratios):.2f} "
-              f"(pairs: {', '.join(f'{r:.2f}' for r in ratios)})")
+        print(
+            f"this tree / baseline, loop side: median x{statistics.median(ratios):.2f} "
+            f"(pairs: {', '.join(f'{r:.2f}' for r in ratios)})"
+        )
     print(f"load average at the end {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 

@@ -32,11 +32,10 @@ sys.path.insert(0, str(REPO))
 
 import zenoh  # noqa: E402
 
-from minibus.run.endpoints import free_port  # noqa: E402
 from minibus.bus.keys import Keys  # noqa: E402
+from minibus.run.endpoints import free_port  # noqa: E402
 
 DAY = 86_400
-
 
 
 def rss_kb(pid: int) -> int | None:
@@ -87,10 +86,29 @@ def main() -> int:
     raw["bus"] = {**raw.get("bus", {}), "endpoint": endpoint}
     tmp = Path(tempfile.mkdtemp(prefix="minibus-memory-"))
     (tmp / "robot.yaml").write_text(yaml.safe_dump(raw))
-    proc = subprocess.Popen([sys.executable, "-m", "minibus.cli.main", "up", "--sim", "--steps", str(args.steps),
-                             "--config", str(tmp / "robot.yaml"), "--endpoint", endpoint, "--state", str(tmp / "state"),
-                             "--log-level", "error"], cwd=REPO, stdout=subprocess.DEVNULL,
-                            stderr=open(tmp / "up.err", "w"), start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "minibus.cli.main",
+            "up",
+            "--sim",
+            "--steps",
+            str(args.steps),
+            "--config",
+            str(tmp / "robot.yaml"),
+            "--endpoint",
+            endpoint,
+            "--state",
+            str(tmp / "state"),
+            "--log-level",
+            "error",
+        ],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=open(tmp / "up.err", "w"),
+        start_new_session=True,
+    )
     keys = Keys(raw.get("robot_id", "mini"))
     step = [0]
     names: dict[int, set[str]] = {}
@@ -108,7 +126,7 @@ def main() -> int:
                 break
             except zenoh.ZError:
                 if proc.poll() is not None:
-                    raise SystemExit(f"minibus up ended: {(tmp / 'up.err').read_text()[-2000:]}")
+                    raise SystemExit(f"minibus up ended: {(tmp / 'up.err').read_text()[-2000:]}") from None
                 time.sleep(0.5)
         lock = threading.Lock()
 
@@ -128,8 +146,10 @@ def main() -> int:
             with lock:
                 names.setdefault(h["pid"], set()).add(h["service"])
 
-        subs = [session.declare_subscriber(keys.homeostasis_state(), on_state),
-                session.declare_subscriber(keys.health("*"), on_health)]
+        subs = [
+            session.declare_subscriber(keys.homeostasis_state(), on_state),
+            session.declare_subscriber(keys.health("*"), on_health),
+        ]
         last_print = 0.0
         while proc.poll() is None:
             time.sleep(args.sample)
@@ -161,21 +181,39 @@ def main() -> int:
     elapsed = time.monotonic() - started
     rows = []
     for pid, pts in samples.items():
-        label = "supervisor (router, clock, summary)" if pid == proc.pid else \
-            ",".join(sorted(names.get(pid, set()))) or "multiprocessing resource tracker"
+        label = (
+            "supervisor (router, clock, summary)"
+            if pid == proc.pid
+            else ",".join(sorted(names.get(pid, set()))) or "multiprocessing resource tracker"
+        )
         k = slope(pts)
-        rows.append({"process": label, "pid": pid, "first_step": pts[0][0], "last_step": pts[-1][0],
-                     "rss_first_mb": round(pts[0][1] / 1024, 1), "rss_last_mb": round(pts[-1][1] / 1024, 1),
-                     "kb_per_1000_steps": round(k * 1000, 2),
-                     "extrapolated_day_growth_mb": round(k * (DAY - pts[0][0]) / 1024, 1)})
+        rows.append(
+            {
+                "process": label,
+                "pid": pid,
+                "first_step": pts[0][0],
+                "last_step": pts[-1][0],
+                "rss_first_mb": round(pts[0][1] / 1024, 1),
+                "rss_last_mb": round(pts[-1][1] / 1024, 1),
+                "kb_per_1000_steps": round(k * 1000, 2),
+                "extrapolated_day_growth_mb": round(k * (DAY - pts[0][0]) / 1024, 1),
+            }
+        )
     rows.sort(key=lambda r: (not r["process"].startswith("supervisor"), r["process"]))
-    result = {"steps_requested": args.steps, "steps_reached": step[0], "seconds": round(elapsed, 1),
-              "steps_per_second": round(step[0] / elapsed, 1), "processes": rows}
+    result = {
+        "steps_requested": args.steps,
+        "steps_reached": step[0],
+        "seconds": round(elapsed, 1),
+        "steps_per_second": round(step[0] / elapsed, 1),
+        "processes": rows,
+    }
     print(f"{'process':44s} {'steps':>13s} {'RSS MB':>13s} {'KB/1k steps':>11s} {'+MB/day':>8s}")
     for r in rows:
-        print(f"{r['process'][:44]:44s} {r['first_step']:6d}-{r['last_step']:6d} "
-              f"{r['rss_first_mb']:6.1f}-{r['rss_last_mb']:6.1f} {r['kb_per_1000_steps']:11.2f} "
-              f"{r['extrapolated_day_growth_mb']:8.1f}")
+        print(
+            f"{r['process'][:44]:44s} {r['first_step']:6d}-{r['last_step']:6d} "
+            f"{r['rss_first_mb']:6.1f}-{r['rss_last_mb']:6.1f} {r['kb_per_1000_steps']:11.2f} "
+            f"{r['extrapolated_day_growth_mb']:8.1f}"
+        )
     print(f"{step[0]} of {args.steps} steps in {elapsed:.0f} s ({result['steps_per_second']} steps/s)")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1) + "\n")

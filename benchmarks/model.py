@@ -72,17 +72,20 @@ def _train_once(rounds: int, root: Path) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "model.npz")
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "minibus.cli.main", "train", "--rounds",
-                        str(rounds), "--out", out], check=True, cwd=root, env=env,
-                       stdout=subprocess.DEVNULL)
+        subprocess.run(
+            [sys.executable, "-m", "minibus.cli.main", "train", "--rounds", str(rounds), "--out", out],
+            check=True,
+            cwd=root,
+            env=env,
+            stdout=subprocess.DEVNULL,
+        )
         return time.perf_counter() - t0
 
 
 def train_side_by_side(rounds: int, baseline: str, repeat: int) -> tuple[float, float]:
     """Median wall time of ``minibus train`` here and at ``baseline``, runs alternating."""
     with tempfile.TemporaryDirectory() as tmp:
-        archive = subprocess.run(["git", "archive", baseline], cwd=ROOT, check=True,
-                                 capture_output=True).stdout
+        archive = subprocess.run(["git", "archive", baseline], cwd=ROOT, check=True, capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
         now, base = [], []
         for _ in range(repeat):
@@ -107,9 +110,11 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3, help="train runs of each, alternating")
     args = ap.parse_args()
 
-    print(f"machine: {platform.processor() or platform.machine()}, "
-          f"python {platform.python_version()}, numpy {np.__version__}, "
-          f"{os.cpu_count()} cpus")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, "
+        f"python {platform.python_version()}, numpy {np.__version__}, "
+        f"{os.cpu_count()} cpus"
+    )
     per_step = engine_steps(config_with(4), args.steps)
     print("\n| measure | value |\n|---|---|")
     print(f"| engine steps per second (4 processes) | {1 / per_step:,.0f} |")
@@ -117,8 +122,7 @@ def main() -> int:
     print(f"| `minibus train --rounds {args.rounds}` wall time | {wall:.2f} s |")
     print(f"| training alone ({args.rounds} selection rounds, in process) | {inproc:.2f} s |")
     now, base = train_side_by_side(args.rounds, args.baseline, args.repeat)
-    print(f"| `minibus train --rounds {args.rounds}`, median of {args.repeat}, this tree | "
-          f"{now:.2f} s |")
+    print(f"| `minibus train --rounds {args.rounds}`, median of {args.repeat}, this tree | {now:.2f} s |")
     print(f"| the same at {args.baseline} (side by side) | {base:.2f} s |")
     print(f"| ratio this tree / {args.baseline} | {now / base:.2f} |")
 

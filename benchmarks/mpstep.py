@@ -64,10 +64,11 @@ def sample(pids: list[int]) -> dict[tuple[int, str], tuple[int, int]]:
                 status = Path(f"/proc/{pid}/task/{tid}/status").read_text()
             except OSError:
                 continue
-            name = stat[stat.index("(") + 1:stat.rindex(")")]
+            name = stat[stat.index("(") + 1 : stat.rindex(")")]
             fields = stat.rsplit(")", 1)[1].split()
-            vol = next(int(line.split()[1]) for line in status.splitlines()
-                       if line.startswith("voluntary_ctxt_switches"))
+            vol = next(
+                int(line.split()[1]) for line in status.splitlines() if line.startswith("voluntary_ctxt_switches")
+            )
             acc = out[(pid, thread_kind(name))]
             acc[0] += int(fields[11]) + int(fields[12])
             acc[1] += vol
@@ -85,9 +86,28 @@ def run_one(tmp: Path, name: str, steps: int, window: float, tree: Path) -> dict
     cfg, env = rtbench.sim_run_setup(tmp, name, tree)
     err = tmp / f"{name}.err"
     with open(err, "w") as fe:
-        proc = subprocess.Popen([sys.executable, "-m", "minibus.cli.main", "up", "--config", str(cfg), "--sim",
-                                 "--seed", "0", "--steps", str(steps), "--log-level", "info"], cwd=tree, env=env,
-                                stdout=subprocess.DEVNULL, stderr=fe, start_new_session=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "minibus.cli.main",
+                "up",
+                "--config",
+                str(cfg),
+                "--sim",
+                "--seed",
+                "0",
+                "--steps",
+                str(steps),
+                "--log-level",
+                "info",
+            ],
+            cwd=tree,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=fe,
+            start_new_session=True,
+        )
     try:
         deadline = time.monotonic() + 120
         while "clock" not in err.read_text() or "service_started" not in err.read_text():
@@ -95,8 +115,10 @@ def run_one(tmp: Path, name: str, steps: int, window: float, tree: Path) -> dict
                 raise RuntimeError(f"{name}: no start ({err})")
             time.sleep(0.05)
         # wait for the first step: the robot is up once the clock ticks (its phases log nothing: wait)
-        while not any(e.get("event") == "service_started" and e.get("service") == "idle_motion"
-                      for e in rtbench.json_events(err.read_text())):
+        while not any(
+            e.get("event") == "service_started" and e.get("service") == "idle_motion"
+            for e in rtbench.json_events(err.read_text())
+        ):
             if proc.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f"{name}: no start ({err})")
             time.sleep(0.05)
@@ -125,13 +147,21 @@ def run_one(tmp: Path, name: str, steps: int, window: float, tree: Path) -> dict
     for (pid, kind), (j1, v1) in b.items():
         j0, v0 = a.get((pid, kind), (0, 0))
         rows[names.get(pid, str(pid))][kind] = [1000 * (j1 - j0) / TICK / n, (v1 - v0) / n]
-    return {"steps": fin[-1]["steps"], "seconds": fin[-1]["seconds"], "ms_per_step": 1000 / rate,
-            "phases": fin[-1]["phases"], "window_steps": n, "procs": rows}
+    return {
+        "steps": fin[-1]["steps"],
+        "seconds": fin[-1]["seconds"],
+        "ms_per_step": 1000 / rate,
+        "phases": fin[-1]["phases"],
+        "window_steps": n,
+        "procs": rows,
+    }
 
 
 def show(label: str, r: dict[str, Any]) -> None:
-    print(f"\n{label}: {r['steps']} steps in {r['seconds']:.2f} s, {r['ms_per_step']:.2f} ms a step; "
-          f"phases (s): {r['phases']}; window {r['window_steps']:.0f} steps")
+    print(
+        f"\n{label}: {r['steps']} steps in {r['seconds']:.2f} s, {r['ms_per_step']:.2f} ms a step; "
+        f"phases (s): {r['phases']}; window {r['window_steps']:.0f} steps"
+    )
     print(f"  {'process':12s} {'thread':16s} {'CPU ms/step':>11s} {'wakes/step':>10s}")
     total = 0.0
     for proc, threads in sorted(r["procs"].items()):

@@ -32,18 +32,32 @@ import zenoh
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bus as busbench  # noqa: E402  (benchmarks/bus.py: settings, blast, machine)
-from minibus.bus import threadstate  # noqa: E402
-from minibus.bus import Bus, BusSettings, Policy, open_session  # noqa: E402
-from minibus.log import configure  # noqa: E402
+
+from minibus.bus import (  # noqa: E402
+    Bus,
+    BusSettings,
+    Policy,
+    open_session,
+    threadstate,  # noqa: E402
+)
 from minibus.bus.schemas import Stimulus  # noqa: E402
+from minibus.log import configure  # noqa: E402
 
 try:
     from minibus.run.loop import run as run_loop  # the loop minibus runs on (uvloop where installed)
 except ImportError:  # a tree from before minibus.run.loop (a baseline)
     run_loop = asyncio.run
 
-CASES = ("callback", "inline", "inline+kept", "inline+loop", "inline+kept+loop", "inline+kept+loop+validate",
-         "channel+loop", "minibus")
+CASES = (
+    "callback",
+    "inline",
+    "inline+kept",
+    "inline+loop",
+    "inline+kept+loop",
+    "inline+kept+loop+validate",
+    "channel+loop",
+    "minibus",
+)
 KEY = busbench.DATA
 
 
@@ -103,6 +117,7 @@ async def _loop_case(session: zenoh.Session, kind: str, count: _Count, conn) -> 
 
         threading.Thread(target=reader, daemon=True).start()
     else:
+
         def on_sample(sample: zenoh.Sample) -> None:
             inbox.append(sample.payload.to_bytes())
             if not state["scheduled"]:
@@ -129,9 +144,11 @@ def far_main(kind: str, settings: dict, messages: int, conn) -> None:
     try:
         if kind in ("callback", "inline", "inline+kept"):
             hit = lambda s: count.hit()  # noqa: E731
-            handler = (hit if kind == "callback" else
-                       zenoh.handlers.Callback(threadstate.kept(hit) if kind == "inline+kept" else hit,
-                                               indirect=False))
+            handler = (
+                hit
+                if kind == "callback"
+                else zenoh.handlers.Callback(threadstate.kept(hit) if kind == "inline+kept" else hit, indirect=False)
+            )
             subs = [session.declare_subscriber(KEY, handler)]
             conn.send(("ready",))
             deadline = time.monotonic() + busbench.RUN_TIMEOUT
@@ -151,9 +168,11 @@ def far_main(kind: str, settings: dict, messages: int, conn) -> None:
 
 def once(kind: str, port: int, messages: int) -> float:
     conn, child = busbench._SPAWN.Pipe()
-    proc = busbench._SPAWN.Process(target=far_main, daemon=True,
-                                   args=(kind, busbench.settings_for("router", "far", port).model_dump(),
-                                         messages, child))
+    proc = busbench._SPAWN.Process(
+        target=far_main,
+        daemon=True,
+        args=(kind, busbench.settings_for("router", "far", port).model_dump(), messages, child),
+    )
     proc.start()
     child.close()
     session = open_session(busbench.settings_for("router", "near", port))
@@ -191,8 +210,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n{'case':<22} {'msgs/s (median)':>16} {'/ callback':>11}")
     for kind in CASES:
         ratios = [x / c if c else 0.0 for x, c in zip(rates[kind], rates["callback"])]
-        out["cases"][kind] = {"msgs_per_s": statistics.median(rates[kind]), "runs": rates[kind],
-                              "ratio": statistics.median(ratios), "run_ratios": ratios}
+        out["cases"][kind] = {
+            "msgs_per_s": statistics.median(rates[kind]),
+            "runs": rates[kind],
+            "ratio": statistics.median(ratios),
+            "run_ratios": ratios,
+        }
         print(f"{kind:<22} {statistics.median(rates[kind]):>16,.0f} {statistics.median(ratios):>10.3f}x")
     print(f"load average at the end {busbench.load_average()}")
     if args.json:

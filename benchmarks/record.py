@@ -62,8 +62,7 @@ def measure_latency(procs: rt.Procs, tmp: Path, model: Path, args) -> dict[str, 
         for block in range(args.blocks):
             off += trials_raw(session, keys, w, args.trials, args)
             out = tmp / f"latency-{block}.mcap"
-            rec = procs.start(f"record-{block}", "record", str(out), "--config", str(cfg),
-                              "--connect", endpoint)
+            rec = procs.start(f"record-{block}", "record", str(out), "--config", str(cfg), "--connect", endpoint)
             t0 = time.monotonic()
             while not out.exists() or out.stat().st_size < 1000:
                 if rec.poll() is not None or time.monotonic() - t0 > 30:
@@ -74,8 +73,11 @@ def measure_latency(procs: rt.Procs, tmp: Path, model: Path, args) -> dict[str, 
             rec.send_signal(signal.SIGINT)
             rec.wait(timeout=30)
             recorded.append(out.stat().st_size)
-            print(f"  block {block + 1}/{args.blocks}: {len(off)} trials without, {len(on)} with a "
-                  f"recorder", file=sys.stderr, flush=True)
+            print(
+                f"  block {block + 1}/{args.blocks}: {len(off)} trials without, {len(on)} with a recorder",
+                file=sys.stderr,
+                flush=True,
+            )
     return {"without": rt.summary_ms(off), "with": rt.summary_ms(on), "recorded_bytes": recorded}
 
 
@@ -85,18 +87,40 @@ def measure_sim(procs: rt.Procs, tmp: Path, args) -> dict[str, list[dict[str, An
         for case in ("without", "with"):
             cfg = rt.write_config(tmp, f"sim-{case}-{i}.yaml", rt.robot_config(busbench.free_port(), latency=False))
             extra = ["--record", str(tmp / f"sim-{i}.mcap")] if case == "with" else []
-            proc, wall = procs.run(f"sim-{case}-{i}", "up", "--config", str(cfg), "--sim", "--steps", str(args.steps),
-                                   "--seed", "0", "--log-level", "info", *extra, timeout=300)
+            proc, wall = procs.run(
+                f"sim-{case}-{i}",
+                "up",
+                "--config",
+                str(cfg),
+                "--sim",
+                "--steps",
+                str(args.steps),
+                "--seed",
+                "0",
+                "--log-level",
+                "info",
+                *extra,
+                timeout=300,
+            )
             if proc.returncode != 0:
                 raise RuntimeError(f"sim run exited with {proc.returncode} (see {proc.err_path})")
             fin = [e for e in rt.json_events(proc.err_path.read_text()) if e.get("event") == "clock_finished"]
             if not fin:
                 raise RuntimeError(f"sim run: no clock_finished line (see {proc.err_path})")
             seconds = fin[-1]["seconds"]
-            runs[case].append({"seconds": seconds, "steps_per_s": fin[-1]["steps"] / seconds, "wall_s": wall,
-                               "bytes": (tmp / f"sim-{i}.mcap").stat().st_size if case == "with" else None})
-            print(f"  sim {case} recorder {i + 1}/{args.sim_runs}: {fin[-1]['steps'] / seconds:.0f} steps/s",
-                  file=sys.stderr, flush=True)
+            runs[case].append(
+                {
+                    "seconds": seconds,
+                    "steps_per_s": fin[-1]["steps"] / seconds,
+                    "wall_s": wall,
+                    "bytes": (tmp / f"sim-{i}.mcap").stat().st_size if case == "with" else None,
+                }
+            )
+            print(
+                f"  sim {case} recorder {i + 1}/{args.sim_runs}: {fin[-1]['steps'] / seconds:.0f} steps/s",
+                file=sys.stderr,
+                flush=True,
+            )
     return runs
 
 
@@ -128,31 +152,53 @@ def main(argv: list[str] | None = None) -> int:
     sim_ratio = med["with"] / med["without"]
     lat_ratio = p99["with"] / p99["without"] if p99["without"] and p99["with"] else None
     g = info["git"]
-    print(f"\nmachine: {info['nproc']} cpus, {info['cpu']}, Python {info['python']}, zenoh {info['zenoh']}; "
-          f"load average {info['loadavg_start']} at start, {info['loadavg_end']} at end")
+    print(
+        f"\nmachine: {info['nproc']} cpus, {info['cpu']}, Python {info['python']}, zenoh {info['zenoh']}; "
+        f"load average {info['loadavg_start']} at start, {info['loadavg_end']} at end"
+    )
     print(f"code: commit {g['commit']}" + (f" + changes in {', '.join(g['modified'])}" if g["modified"] else ""))
     print(f"\n{'stimulus -> decision':<24}{'n':>6}{'p50 ms':>9}{'p90 ms':>9}{'p99 ms':>9}{'max ms':>9}")
     for case in ("without", "with"):
         r = lat[case]
-        print(f"{case + ' recorder':<24}{r['n']:>6}{rt.fmt(r['p50_ms'], '.3f'):>9}{rt.fmt(r['p90_ms'], '.3f'):>9}"
-              f"{rt.fmt(r['p99_ms'], '.3f'):>9}{rt.fmt(r['max_ms'], '.3f'):>9}")
-    print(f"\n{'--sim ' + str(args.steps) + ' steps':<24}" + "".join(f"{'run ' + str(i + 1):>9}"
-                                                               for i in range(args.sim_runs)) + f"{'median':>9}")
+        print(
+            f"{case + ' recorder':<24}{r['n']:>6}{rt.fmt(r['p50_ms'], '.3f'):>9}{rt.fmt(r['p90_ms'], '.3f'):>9}"
+            f"{rt.fmt(r['p99_ms'], '.3f'):>9}{rt.fmt(r['max_ms'], '.3f'):>9}"
+        )
+    print(
+        f"\n{'--sim ' + str(args.steps) + ' steps':<24}"
+        + "".join(f"{'run ' + str(i + 1):>9}" for i in range(args.sim_runs))
+        + f"{'median':>9}"
+    )
     for case in ("without", "with"):
-        print(f"{case + ' recorder':<24}" + "".join(f"{r['steps_per_s']:>9.0f}" for r in sim[case])
-              + f"{med[case]:>9.0f}  steps/s")
+        print(
+            f"{case + ' recorder':<24}"
+            + "".join(f"{r['steps_per_s']:>9.0f}" for r in sim[case])
+            + f"{med[case]:>9.0f}  steps/s"
+        )
     sizes = [r["bytes"] for r in sim["with"] if r["bytes"]]
     if sizes:
         print(f"recording of {args.steps} steps: {statistics.median(sizes) / 1024:.0f} KiB")
     lat_ok = lat_ratio is not None and lat_ratio <= 1 + TARGET
     sim_ok = sim_ratio >= 1 - TARGET
-    print(f"\nwith / without: p99 latency x{rt.fmt(lat_ratio)} ({'ok' if lat_ok else 'MISSED'}, target <= "
-          f"{1 + TARGET:.2f}); --sim steps/s x{sim_ratio:.2f} ({'ok' if sim_ok else 'MISSED'}, target >= "
-          f"{1 - TARGET:.2f})")
+    print(
+        f"\nwith / without: p99 latency x{rt.fmt(lat_ratio)} ({'ok' if lat_ok else 'MISSED'}, target <= "
+        f"{1 + TARGET:.2f}); --sim steps/s x{sim_ratio:.2f} ({'ok' if sim_ok else 'MISSED'}, target >= "
+        f"{1 - TARGET:.2f})"
+    )
     print(f"total {time.monotonic() - started:.0f} s")
     if args.json:
-        Path(args.json).write_text(json.dumps({"machine": info, "args": vars(args), "latency": lat, "sim": sim,
-                                               "ratios": {"p99": lat_ratio, "steps_per_s": sim_ratio}}, indent=1))
+        Path(args.json).write_text(
+            json.dumps(
+                {
+                    "machine": info,
+                    "args": vars(args),
+                    "latency": lat,
+                    "sim": sim,
+                    "ratios": {"p99": lat_ratio, "steps_per_s": sim_ratio},
+                },
+                indent=1,
+            )
+        )
     return 0 if lat_ok and sim_ok else 1
 
 

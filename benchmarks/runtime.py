@@ -22,8 +22,8 @@ import contextlib
 import copy
 import json
 import os
-import shutil
 import queue
+import shutil
 import signal
 import statistics
 import subprocess
@@ -42,10 +42,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bus as busbench  # noqa: E402  benchmarks/bus.py: raw ping-pong, free ports, machine info
 
 from minibus.bus import BusSettings, open_session  # noqa: E402
-from minibus.errors import UserError  # noqa: E402
 from minibus.bus.keys import Keys  # noqa: E402
-from minibus.log import configure  # noqa: E402
 from minibus.bus.schemas import Decision, HomeostasisState, Stimulus, Tick  # noqa: E402
+from minibus.errors import UserError  # noqa: E402
+from minibus.log import configure  # noqa: E402
 from minibus.service import Phase  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -68,9 +68,14 @@ def percentile(values: list[int], q: float) -> float:
 def summary_ms(values: list[int]) -> dict[str, Any]:
     if not values:
         return {"n": 0, "p50_ms": None, "p90_ms": None, "p99_ms": None, "mean_ms": None, "max_ms": None}
-    return {"n": len(values), "p50_ms": percentile(values, 0.50), "p90_ms": percentile(values, 0.90),
-            "p99_ms": percentile(values, 0.99),
-            "mean_ms": statistics.fmean(values) / 1e6, "max_ms": max(values) / 1e6}
+    return {
+        "n": len(values),
+        "p50_ms": percentile(values, 0.50),
+        "p90_ms": percentile(values, 0.90),
+        "p99_ms": percentile(values, 0.99),
+        "mean_ms": statistics.fmean(values) / 1e6,
+        "max_ms": max(values) / 1e6,
+    }
 
 
 # -- subprocesses -----------------------------------------------------------------------
@@ -89,8 +94,15 @@ class Procs:
         out, err = self.tmp / f"{name}.out", self.tmp / f"{name}.err"
         env = self.env if tree == REPO else {**self.env, "PYTHONPATH": str(tree)}
         with open(out, "w") as fo, open(err, "w") as fe:
-            proc = subprocess.Popen([sys.executable, "-m", "minibus.cli.main", *args], cwd=tree, env=env,
-                                    stdout=fo, stderr=fe, text=True, start_new_session=True)
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "minibus.cli.main", *args],
+                cwd=tree,
+                env=env,
+                stdout=fo,
+                stderr=fe,
+                text=True,
+                start_new_session=True,
+            )
         proc.out_path, proc.err_path = out, err  # type: ignore[attr-defined]
         self.procs.append(proc)
         return proc
@@ -103,8 +115,9 @@ class Procs:
             proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.kill(proc)
-            raise TimeoutError(f"`minibus {' '.join(args)}` did not finish in {timeout:g} s "
-                               f"(see {proc.err_path})") from None  # type: ignore[attr-defined]
+            raise TimeoutError(
+                f"`minibus {' '.join(args)}` did not finish in {timeout:g} s (see {proc.err_path})"
+            ) from None  # type: ignore[attr-defined]
         return proc, time.perf_counter() - t0
 
     @staticmethod
@@ -157,8 +170,13 @@ def robot_config(port: int, *, latency: bool, robot: Path | None = None) -> dict
         # the trials come faster than a person would show things (the trust defaults: 5
         # stimuli and 2 previews acted on a second): the rate limits are lifted, so every
         # trial is a stimulus -> decision, not a refusal
-        raw["trust"] = {**raw.get("trust", {}), "stimulus_rate": 1000.0, "stimulus_burst": 1000,
-                        "preview_rate": 1000.0, "preview_burst": 1000}
+        raw["trust"] = {
+            **raw.get("trust", {}),
+            "stimulus_rate": 1000.0,
+            "stimulus_burst": 1000,
+            "preview_rate": 1000.0,
+            "preview_burst": 1000,
+        }
     return raw
 
 
@@ -171,8 +189,9 @@ def write_config(tmp: Path, name: str, raw: dict) -> Path:
 def sim_run_setup(tmp: Path, name: str, tree: Path = REPO) -> tuple[Path, dict[str, str]]:
     """The config (the default robot of ``tree`` on a free port, no latency robot) and
     the environment of a ``minibus up --sim`` of the source tree ``tree``."""
-    cfg = write_config(tmp, f"{name}.yaml", robot_config(busbench.free_port(), latency=False,
-                                                         robot=tree / "config" / "robot.yaml"))
+    cfg = write_config(
+        tmp, f"{name}.yaml", robot_config(busbench.free_port(), latency=False, robot=tree / "config" / "robot.yaml")
+    )
     env = {**os.environ, "MINIBUS_LOG_FORMAT": "json", "OPENBLAS_NUM_THREADS": "1"}
     if tree != REPO:
         env["PYTHONPATH"] = str(tree)
@@ -281,8 +300,7 @@ def connect(endpoint: str, proc: subprocess.Popen, timeout: float) -> zenoh.Sess
             time.sleep(0.2)
 
 
-def wait_alive(session: zenoh.Session, keys: Keys, names: set[str], proc: subprocess.Popen,
-               timeout: float) -> None:
+def wait_alive(session: zenoh.Session, keys: Keys, names: set[str], proc: subprocess.Popen, timeout: float) -> None:
     deadline = time.monotonic() + timeout
     alive: set[str] = set()
     while time.monotonic() < deadline:
@@ -322,8 +340,17 @@ def is_offset(d: Decision) -> bool:
     return d.action is None and d.previous == "eat"
 
 
-def latency_trials(session: zenoh.Session, keys: Keys, w: Watcher, trials: int, warmup: int, tick: float,
-                   timeout: float, gap: float, budget: float) -> dict[str, Any]:
+def latency_trials(
+    session: zenoh.Session,
+    keys: Keys,
+    w: Watcher,
+    trials: int,
+    warmup: int,
+    tick: float,
+    timeout: float,
+    gap: float,
+    budget: float,
+) -> dict[str, Any]:
     """Runs the latency trials and returns their latencies and counts.
 
     How trials are kept clean of the clock's steps (every ``--tick`` s the clock ticks the
@@ -346,8 +373,15 @@ def latency_trials(session: zenoh.Session, keys: Keys, w: Watcher, trials: int, 
     off = Stimulus(name="broccoli", present=False, source="bench").model_dump_json().encode()
     onsets: list[int] = []
     offsets: list[int] = []
-    counts = {"attempted": 0, "warmup": 0, "overlapped": 0, "timeouts_onset": 0, "timeouts_offset": 0,
-              "other_decisions": 0, "explored": 0}
+    counts = {
+        "attempted": 0,
+        "warmup": 0,
+        "overlapped": 0,
+        "timeouts_onset": 0,
+        "timeouts_offset": 0,
+        "other_decisions": 0,
+        "explored": 0,
+    }
     others: list[Decision] = []
     started = time.monotonic()
     guard_ns, quiet_ns, period_ns = int(GUARD_BEFORE * 1e9), int(QUIET_AFTER * 1e9), int(tick * 1e9)
@@ -390,9 +424,13 @@ def latency_trials(session: zenoh.Session, keys: Keys, w: Watcher, trials: int, 
         pub.undeclare()
     with w.lock:
         hunger = list(w.hunger)
-    counts.update(measured=len(onsets), seconds=round(time.monotonic() - started, 2),
-                  hunger_min=min(hunger) if hunger else None, hunger_max=max(hunger) if hunger else None,
-                  steps_seen=len(hunger))
+    counts.update(
+        measured=len(onsets),
+        seconds=round(time.monotonic() - started, 2),
+        hunger_min=min(hunger) if hunger else None,
+        hunger_max=max(hunger) if hunger else None,
+        steps_seen=len(hunger),
+    )
     return {"onset": summary_ms(onsets), "offset": summary_ms(offsets), "counts": counts}
 
 
@@ -448,13 +486,22 @@ class LatencyRobot:
     endpoint: str  #: where its router listens (or the router it joined)
     keys: Keys
     session: zenoh.Session  #: the benchmark's client session on it
-    watcher: "Watcher"
+    watcher: Watcher
     startup_s: float  #: from the start of `minibus up` to its first whole step
 
 
 @contextlib.contextmanager
-def latency_robot(procs: Procs, tmp: Path, model: Path, *, tick: float = 1.0, tag: str = "latency",
-                  raw: dict | None = None, endpoint: str | None = None, tree: Path = REPO):
+def latency_robot(
+    procs: Procs,
+    tmp: Path,
+    model: Path,
+    *,
+    tick: float = 1.0,
+    tag: str = "latency",
+    raw: dict | None = None,
+    endpoint: str | None = None,
+    tree: Path = REPO,
+):
     """Start the trained, hungry real-time robot of the latency trials, wait until every
     service is alive and a whole step was seen, yield a :class:`LatencyRobot`; on the way
     out (also on an error) close the watcher and the session and stop the robot.
@@ -462,14 +509,28 @@ def latency_robot(procs: Procs, tmp: Path, model: Path, *, tick: float = 1.0, ta
     ``raw``: the robot's config (default :func:`robot_config` on a free port, embedded
     router); ``endpoint``: where to connect (default the config's own router); ``tree``: the
     source tree that runs the robot (a baseline's)."""
-    raw = raw if raw is not None else robot_config(busbench.free_port(), latency=True,
-                                                   robot=tree / "config" / "robot.yaml")
+    raw = (
+        raw
+        if raw is not None
+        else robot_config(busbench.free_port(), latency=True, robot=tree / "config" / "robot.yaml")
+    )
     endpoint = endpoint or raw["bus"]["endpoint"]
     cfg = write_config(tmp, f"{tag}.yaml", raw)
     keys = Keys(raw["robot_id"])
     names = {s["name"] for s in raw["services"] if s.get("enabled", True)}
-    sup = procs.start(f"{tag}-up", "up", "--config", str(cfg), "--model", str(model), "--tick", str(tick),
-                      "--state", str(tmp / f"{tag}-state"), tree=tree)
+    sup = procs.start(
+        f"{tag}-up",
+        "up",
+        "--config",
+        str(cfg),
+        "--model",
+        str(model),
+        "--tick",
+        str(tick),
+        "--state",
+        str(tmp / f"{tag}-state"),
+        tree=tree,
+    )
     try:
         t_up = time.monotonic()
         session = connect(endpoint, sup, STARTUP_TIMEOUT)
@@ -493,15 +554,24 @@ def latency_robot(procs: Procs, tmp: Path, model: Path, *, tick: float = 1.0, ta
         procs.stop(sup)
 
 
-def measure_latency(procs: Procs, tmp: Path, model: Path, args, tree: Path = REPO,
-                    tag: str = "latency") -> dict[str, Any]:
+def measure_latency(
+    procs: Procs, tmp: Path, model: Path, args, tree: Path = REPO, tag: str = "latency"
+) -> dict[str, Any]:
     with latency_robot(procs, tmp, model, tick=args.tick, tree=tree, tag=tag) as robot:
         print(f"  {args.trials} trials ...", file=sys.stderr, flush=True)
-        result = latency_trials(robot.session, robot.keys, robot.watcher, args.trials, args.warmup, args.tick,
-                                args.trial_timeout, args.gap, args.budget)
+        result = latency_trials(
+            robot.session,
+            robot.keys,
+            robot.watcher,
+            args.trials,
+            args.warmup,
+            args.tick,
+            args.trial_timeout,
+            args.gap,
+            args.budget,
+        )
         result["startup_s"] = robot.startup_s
-        print("  raw ping-pong through the robot's router and through a raw router ...", file=sys.stderr,
-              flush=True)
+        print("  raw ping-pong through the robot's router and through a raw router ...", file=sys.stderr, flush=True)
         result["raw_robot_router"] = raw_pingpong(robot.endpoint, args.rounds, 200)
         print(f"  a raw chain of {CHAIN_HOPS} hops through the robot's router ...", file=sys.stderr, flush=True)
         result["raw_chain"] = raw_chain(robot.endpoint, CHAIN_HOPS, args.rounds, 200)
@@ -518,19 +588,40 @@ def measure_sim(procs: Procs, tmp: Path, args) -> list[dict[str, Any]]:
     runs = []
     for i in range(args.sim_runs):
         cfg = write_config(tmp, f"sim{i}.yaml", robot_config(busbench.free_port(), latency=False))
-        proc, wall = procs.run(f"sim{i}", "up", "--config", str(cfg), "--sim", "--steps", str(args.steps),
-                               "--seed", "0", "--log-level", "info", timeout=180)
+        proc, wall = procs.run(
+            f"sim{i}",
+            "up",
+            "--config",
+            str(cfg),
+            "--sim",
+            "--steps",
+            str(args.steps),
+            "--seed",
+            "0",
+            "--log-level",
+            "info",
+            timeout=180,
+        )
         if proc.returncode != 0:
             raise RuntimeError(f"sim run {i} exited with {proc.returncode} (see {proc.err_path})")
         fin = [e for e in json_events(proc.err_path.read_text()) if e.get("event") == "clock_finished"]
         if not fin:
             raise RuntimeError(f"sim run {i}: no clock_finished line (see {proc.err_path})")
         events = json_events(proc.err_path.read_text())
-        runs.append({"steps": fin[-1]["steps"], "seconds": fin[-1]["seconds"],
-                     "phases": {int(p): x for p, x in fin[-1]["phases"].items()}, "wall_s": wall,
-                     "tick_resent": sum(1 for e in events if e.get("event") == "tick_resent")})
-        print(f"  sim run {i + 1}/{args.sim_runs}: steps {fin[-1]['seconds']:.2f} s, command {wall:.2f} s",
-              file=sys.stderr, flush=True)
+        runs.append(
+            {
+                "steps": fin[-1]["steps"],
+                "seconds": fin[-1]["seconds"],
+                "phases": {int(p): x for p, x in fin[-1]["phases"].items()},
+                "wall_s": wall,
+                "tick_resent": sum(1 for e in events if e.get("event") == "tick_resent"),
+            }
+        )
+        print(
+            f"  sim run {i + 1}/{args.sim_runs}: steps {fin[-1]['seconds']:.2f} s, command {wall:.2f} s",
+            file=sys.stderr,
+            flush=True,
+        )
     return runs
 
 
@@ -555,8 +646,9 @@ def workspace(prefix: str, keep: bool = False, train_rounds: int = 300):
     try:
         print("training the model ...", file=sys.stderr, flush=True)
         model = tmp / "model.npz"
-        proc, train_s = procs.run("train", "train", "--rounds", str(train_rounds), "--out", str(model),
-                                  "--seed", "1", timeout=120)
+        proc, train_s = procs.run(
+            "train", "train", "--rounds", str(train_rounds), "--out", str(model), "--seed", "1", timeout=120
+        )
         if proc.returncode != 0:
             raise RuntimeError(f"minibus train exited with {proc.returncode} (see {proc.err_path})")
         yield tmp, procs, model, train_s
@@ -575,11 +667,13 @@ def workspace(prefix: str, keep: bool = False, train_rounds: int = 300):
 
 def git_state() -> dict[str, Any]:
     """The commit measured, and the files that differ from it (the working tree is what runs)."""
+
     def git(*a: str) -> str:
         try:
             return subprocess.run(["git", *a], cwd=REPO, capture_output=True, text=True, timeout=10).stdout
         except (OSError, subprocess.TimeoutExpired):
             return ""
+
     dirty = [line[3:] for line in git("status", "--porcelain", "--untracked-files=no").splitlines()]
     return {"commit": git("rev-parse", "--short", "HEAD").strip(), "modified": dirty}
 
@@ -590,31 +684,43 @@ def fmt(x: float | None, spec: str = ".2f") -> str:
 
 def report(info: dict, args, train_s: float, lat: dict, sims: list[dict], total: float) -> dict:
     c = lat["counts"]
-    print(f"\nmachine: {info['nproc']} cpus, {info['cpu']}, Python {info['python']}, zenoh {info['zenoh']}, "
-          f"pydantic {info['pydantic']}; load average {info['loadavg_start']} at start, "
-          f"{info['loadavg_end']} at end")
+    print(
+        f"\nmachine: {info['nproc']} cpus, {info['cpu']}, Python {info['python']}, zenoh {info['zenoh']}, "
+        f"pydantic {info['pydantic']}; load average {info['loadavg_start']} at start, "
+        f"{info['loadavg_end']} at end"
+    )
     g = info["git"]
-    print(f"code: commit {g['commit']}" + (f" + uncommitted changes in {', '.join(g['modified'])}"
-                                          if g["modified"] else " (clean)"))
-    print(f"model: minibus train --rounds {args.train_rounds} --seed 1 in {train_s:.2f} s; "
-          f"robot up in {lat['startup_s']:.1f} s, tick {args.tick:g} s")
-    print(f"trials: {c['attempted']} attempted in {c['seconds']:.1f} s, {c['warmup']} warm-up, "
-          f"{c['measured']} measured; discarded: {c['overlapped']} overlapped a tick, "
-          f"{c['timeouts_onset']} onset / {c['timeouts_offset']} offset timeouts "
-          f"({args.trial_timeout:g} s); {c['other_decisions']} other decisions inside trials; "
-          f"hunger {fmt(c['hunger_min'], '.1f')}..{fmt(c['hunger_max'], '.1f')} over {c['steps_seen']} steps\n")
-    rows = [("stimulus onset -> decision eat", lat["onset"], "3 hops"),
-            ("stimulus offset -> decision pause", lat["offset"], "3 hops"),
-            ("raw ping-pong, robot's router", lat["raw_robot_router"], "2 hops"),
-            ("raw chain, robot's router", lat["raw_chain"], f"{CHAIN_HOPS} hops"),
-            ("raw ping-pong, own raw router", lat["raw_own_router"], "2 hops")]
+    print(
+        f"code: commit {g['commit']}"
+        + (f" + uncommitted changes in {', '.join(g['modified'])}" if g["modified"] else " (clean)")
+    )
+    print(
+        f"model: minibus train --rounds {args.train_rounds} --seed 1 in {train_s:.2f} s; "
+        f"robot up in {lat['startup_s']:.1f} s, tick {args.tick:g} s"
+    )
+    print(
+        f"trials: {c['attempted']} attempted in {c['seconds']:.1f} s, {c['warmup']} warm-up, "
+        f"{c['measured']} measured; discarded: {c['overlapped']} overlapped a tick, "
+        f"{c['timeouts_onset']} onset / {c['timeouts_offset']} offset timeouts "
+        f"({args.trial_timeout:g} s); {c['other_decisions']} other decisions inside trials; "
+        f"hunger {fmt(c['hunger_min'], '.1f')}..{fmt(c['hunger_max'], '.1f')} over {c['steps_seen']} steps\n"
+    )
+    rows = [
+        ("stimulus onset -> decision eat", lat["onset"], "3 hops"),
+        ("stimulus offset -> decision pause", lat["offset"], "3 hops"),
+        ("raw ping-pong, robot's router", lat["raw_robot_router"], "2 hops"),
+        ("raw chain, robot's router", lat["raw_chain"], f"{CHAIN_HOPS} hops"),
+        ("raw ping-pong, own raw router", lat["raw_own_router"], "2 hops"),
+    ]
     head = f"{'latency':<36}{'n':>6}{'p50 ms':>9}{'p90 ms':>9}{'p99 ms':>9}{'max ms':>9}  path"
     print(head)
     print("-" * len(head))
     for name, r, path in rows:
-        print(f"{name:<36}{r['n']:>6}{fmt(r['p50_ms'], '.3f'):>9}{fmt(r['p90_ms'], '.3f'):>9}"
-              f"{fmt(r['p99_ms'], '.3f'):>9}"
-              f"{fmt(r['max_ms'], '.3f'):>9}  {path}")
+        print(
+            f"{name:<36}{r['n']:>6}{fmt(r['p50_ms'], '.3f'):>9}{fmt(r['p90_ms'], '.3f'):>9}"
+            f"{fmt(r['p99_ms'], '.3f'):>9}"
+            f"{fmt(r['max_ms'], '.3f'):>9}  {path}"
+        )
     raw = lat["raw_robot_router"]
     ratios = {}
     for q in ("p50", "p99"):
@@ -624,10 +730,14 @@ def report(info: dict, args, train_s: float, lat: dict, sims: list[dict], total:
     for q in ("p50", "p99"):
         a, b = lat["onset"][f"{q}_ms"], chain[f"{q}_ms"]
         ratios[f"onset_{q}_over_chain"] = a / b if a and b else None
-    print(f"\nruntime / raw ping-pong (robot's router): p50 x{fmt(ratios['onset_p50_over_raw'])}, "
-          f"p99 x{fmt(ratios['onset_p99_over_raw'])}")
-    print(f"runtime / raw chain of {CHAIN_HOPS} hops (robot's router): p50 x{fmt(ratios['onset_p50_over_chain'])}, "
-          f"p99 x{fmt(ratios['onset_p99_over_chain'])}")
+    print(
+        f"\nruntime / raw ping-pong (robot's router): p50 x{fmt(ratios['onset_p50_over_raw'])}, "
+        f"p99 x{fmt(ratios['onset_p99_over_raw'])}"
+    )
+    print(
+        f"runtime / raw chain of {CHAIN_HOPS} hops (robot's router): p50 x{fmt(ratios['onset_p50_over_chain'])}, "
+        f"p99 x{fmt(ratios['onset_p99_over_chain'])}"
+    )
 
     phase_names = {int(p): p.name for p in Phase}
     print(f"\n{'sim run':<10}{'steps s':>9}{'command s':>11}  per phase s (clock_finished)")
@@ -643,32 +753,49 @@ def report(info: dict, args, train_s: float, lat: dict, sims: list[dict], total:
     sim_ok = med_steps is not None and med_steps < TARGET_SIM_S
     chain_ratio = ratios["onset_p99_over_chain"]
     chain_ok = chain_ratio is not None and chain_ratio <= TARGET_CHAIN_RATIO and c["measured"] >= args.trials
-    print(f"\ntarget p99 onset -> decision <= {TARGET_CHAIN_RATIO:g}x a raw chain of {CHAIN_HOPS} hops: "
-          f"x{fmt(chain_ratio)} ({'ok' if chain_ok else 'MISSED'}"
-          f"{'' if c['measured'] >= args.trials else ', too few trials'})")
-    print(f"\ntarget p99 onset -> decision < {TARGET_P99_MS:g} ms: {fmt(p99, '.3f')} ms "
-          f"({'ok' if lat_ok else 'MISSED'}{'' if c['measured'] >= args.trials else ', too few trials'})")
-    print(f"target {args.steps} simulated steps < {TARGET_SIM_S:g} s: median {fmt(med_steps)} s of steps "
-          f"({'ok' if sim_ok else 'MISSED'}); whole command median {fmt(med_wall)} s")
+    print(
+        f"\ntarget p99 onset -> decision <= {TARGET_CHAIN_RATIO:g}x a raw chain of {CHAIN_HOPS} hops: "
+        f"x{fmt(chain_ratio)} ({'ok' if chain_ok else 'MISSED'}"
+        f"{'' if c['measured'] >= args.trials else ', too few trials'})"
+    )
+    print(
+        f"\ntarget p99 onset -> decision < {TARGET_P99_MS:g} ms: {fmt(p99, '.3f')} ms "
+        f"({'ok' if lat_ok else 'MISSED'}{'' if c['measured'] >= args.trials else ', too few trials'})"
+    )
+    print(
+        f"target {args.steps} simulated steps < {TARGET_SIM_S:g} s: median {fmt(med_steps)} s of steps "
+        f"({'ok' if sim_ok else 'MISSED'}); whole command median {fmt(med_wall)} s"
+    )
     print(f"\ntotal {total:.1f} s")
-    return {"machine": info, "args": vars(args), "train_s": train_s, "latency": lat, "ratios": ratios,
-            "sim": {"runs": sims, "median_steps_s": med_steps, "median_command_s": med_wall},
-            "targets": {"p99_ms": {"target": TARGET_P99_MS, "value": p99, "ok": lat_ok},
-                        "p99_over_chain": {"target": TARGET_CHAIN_RATIO, "value": chain_ratio, "ok": chain_ok},
-                        "sim_s": {"target": TARGET_SIM_S, "value": med_steps, "ok": sim_ok}},
-            "total_s": total}
+    return {
+        "machine": info,
+        "args": vars(args),
+        "train_s": train_s,
+        "latency": lat,
+        "ratios": ratios,
+        "sim": {"runs": sims, "median_steps_s": med_steps, "median_command_s": med_wall},
+        "targets": {
+            "p99_ms": {"target": TARGET_P99_MS, "value": p99, "ok": lat_ok},
+            "p99_over_chain": {"target": TARGET_CHAIN_RATIO, "value": chain_ratio, "ok": chain_ok},
+            "sim_s": {"target": TARGET_SIM_S, "value": med_steps, "ok": sim_ok},
+        },
+        "total_s": total,
+    }
 
 
 def report_pairs(pairs: list[dict], baseline: Path) -> None:
     """Before (``baseline``) and after, each pair measured back to back."""
+
     def row(name: str, r: dict) -> str:
         on, ch = r["onset"], r["raw_chain"]
         ratio = on["p99_ms"] / ch["p99_ms"] if on["p99_ms"] and ch["p99_ms"] else None
-        return (f"{name:<22}{on['n']:>6}{fmt(on['p50_ms'], '.3f'):>10}{fmt(on['p99_ms'], '.3f'):>10}"
-                f"{fmt(ch['p50_ms'], '.3f'):>10}{fmt(ch['p99_ms'], '.3f'):>10}{'x' + fmt(ratio):>10}")
+        return (
+            f"{name:<22}{on['n']:>6}{fmt(on['p50_ms'], '.3f'):>10}{fmt(on['p99_ms'], '.3f'):>10}"
+            f"{fmt(ch['p50_ms'], '.3f'):>10}{fmt(ch['p99_ms'], '.3f'):>10}{'x' + fmt(ratio):>10}"
+        )
+
     print(f"\nbefore ({baseline}) and after, back to back:")
-    print(f"{'run':<22}{'n':>6}{'onset p50':>10}{'onset p99':>10}{'chain p50':>10}{'chain p99':>10}"
-          f"{'p99/chain':>10}")
+    print(f"{'run':<22}{'n':>6}{'onset p50':>10}{'onset p99':>10}{'chain p50':>10}{'chain p99':>10}{'p99/chain':>10}")
     for i, pair in enumerate(pairs):
         print(row(f"after {i + 1}", pair["after"]))
         print(row(f"before {i + 1}", pair["before"]))
@@ -679,8 +806,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--trials", type=int, default=1000, help="measured onset trials (default 1000)")
     p.add_argument("--warmup", type=int, default=20, help="trials run first and not measured (default 20)")
     p.add_argument("--trial-timeout", type=float, default=1.0, help="s to wait for each decision (default 1)")
-    p.add_argument("--gap", type=float, default=0.005, help="s between an event's decision and the next event "
-                                                            "(default 0.005)")
+    p.add_argument(
+        "--gap", type=float, default=0.005, help="s between an event's decision and the next event (default 0.005)"
+    )
     p.add_argument("--budget", type=float, default=90.0, help="s at most for the trials (default 90)")
     p.add_argument("--tick", type=float, default=1.0, help="wall s per step of the real-time robot (default 1)")
     p.add_argument("--rounds", type=int, default=2000, help="raw ping-pong round trips (default 2000)")
@@ -689,11 +817,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=300, help="steps of each --sim run (default 300)")
     p.add_argument("--json", metavar="PATH", default=None, help="also write the results as JSON")
     p.add_argument("--keep", action="store_true", help="keep the temporary directory (configs, logs)")
-    p.add_argument("--baseline", metavar="DIR", type=Path, default=None,
-                   help="also measure the latency robot of this source tree (e.g. `git archive 0f95fec | "
-                        "tar -x -C DIR`), interleaved with this tree's: before and after in one run")
-    p.add_argument("--repeat", type=int, default=1,
-                   help="with --baseline: latency runs of each tree, interleaved A B A B ... (default 1)")
+    p.add_argument(
+        "--baseline",
+        metavar="DIR",
+        type=Path,
+        default=None,
+        help="also measure the latency robot of this source tree (e.g. `git archive 0f95fec | "
+        "tar -x -C DIR`), interleaved with this tree's: before and after in one run",
+    )
+    p.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="with --baseline: latency runs of each tree, interleaved A B A B ... (default 1)",
+    )
     args = p.parse_args(argv)
     if args.trials < 1 or args.rounds < 1 or args.sim_runs < 1 or args.steps < 1 or args.warmup < 0:
         p.error("--trials, --rounds, --sim-runs and --steps must be positive, --warmup non-negative")
@@ -711,8 +848,7 @@ def main(argv: list[str] | None = None) -> int:
                 for i in range(args.repeat):
                     after = lat if i == 0 else measure_latency(procs, tmp, model, args, tag=f"latency-a{i}")
                     print(f"latency: the baseline {args.baseline} ...", file=sys.stderr, flush=True)
-                    before = measure_latency(procs, tmp, model, args, tree=args.baseline.resolve(),
-                                             tag=f"latency-b{i}")
+                    before = measure_latency(procs, tmp, model, args, tree=args.baseline.resolve(), tag=f"latency-b{i}")
                     pairs.append({"after": after, "before": before})
             print(f"sim: {args.sim_runs} x minibus up --sim --steps {args.steps} ...", file=sys.stderr, flush=True)
             sims = measure_sim(procs, tmp, args)

@@ -29,8 +29,17 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def run(steps: int, security: str | None) -> tuple[float, float]:
-    argv = [sys.executable, "-m", "minibus.cli.main", "up", "--sim", "--steps", str(steps),
-            "--endpoint", f"tcp/127.0.0.1:{free_port()}"]
+    argv = [
+        sys.executable,
+        "-m",
+        "minibus.cli.main",
+        "up",
+        "--sim",
+        "--steps",
+        str(steps),
+        "--endpoint",
+        f"tcp/127.0.0.1:{free_port()}",
+    ]
     if security:
         argv += ["--security", security]
     t0 = time.perf_counter()
@@ -51,21 +60,33 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="minibus-bench-sec-") as tmp:
         sec = str(Path(tmp) / "security")
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "minibus.cli.main", "security", "init", sec], check=True,
-                       capture_output=True, timeout=120, cwd=REPO)
+        subprocess.run(
+            [sys.executable, "-m", "minibus.cli.main", "security", "init", sec],
+            check=True,
+            capture_output=True,
+            timeout=120,
+            cwd=REPO,
+        )
         init_s = time.perf_counter() - t0
         results: dict[str, list[tuple[float, float]]] = {"open": [], "secured": []}
         for i in range(args.rounds):
             order = [("open", None), ("secured", sec)] if i % 2 == 0 else [("secured", sec), ("open", None)]
             for name, directory in order:
                 results[name].append(run(args.steps, directory))
-                print(f"round {i + 1}/{args.rounds} {name}: steps {results[name][-1][0]:.2f} s, "
-                      f"command {results[name][-1][1]:.2f} s", file=sys.stderr, flush=True)
+                print(
+                    f"round {i + 1}/{args.rounds} {name}: steps {results[name][-1][0]:.2f} s, "
+                    f"command {results[name][-1][1]:.2f} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
     out = {"steps": args.steps, "rounds": args.rounds, "security_init_s": round(init_s, 2)}
     for name, rows in results.items():
         steps_s = statistics.median(r[0] for r in rows)
-        out[name] = {"steps_wall_s": round(steps_s, 3), "steps_per_s": round(args.steps / steps_s, 1),
-                     "command_wall_s": round(statistics.median(r[1] for r in rows), 2)}
+        out[name] = {
+            "steps_wall_s": round(steps_s, 3),
+            "steps_per_s": round(args.steps / steps_s, 1),
+            "command_wall_s": round(statistics.median(r[1] for r in rows), 2),
+        }
     out["ratio_steps_wall"] = round(out["secured"]["steps_wall_s"] / out["open"]["steps_wall_s"], 2)
     out["ratio_command_wall"] = round(out["secured"]["command_wall_s"] / out["open"]["command_wall_s"], 2)
     print(json.dumps(out, indent=1))

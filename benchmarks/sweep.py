@@ -30,8 +30,6 @@ import bus as busbench  # noqa: E402  benchmarks/bus.py: machine info
 from minibus.experiments import sweep as sw  # noqa: E402
 
 
-
-
 def cpu_seconds() -> float:
     """CPU time of this process and of its reaped children (loky and Dask workers once
     their pool or cluster is shut down)."""
@@ -55,13 +53,15 @@ def steady(rep) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--experiment", default="timing")
-    ap.add_argument("--grid", action="append", default=None,
-                    help="default: dopamine.alpha_v=0.01,0.03,0.1 and dopamine.lambda=0.5,0.9")
+    ap.add_argument(
+        "--grid",
+        action="append",
+        default=None,
+        help="default: dopamine.alpha_v=0.01,0.03,0.1 and dopamine.lambda=0.5,0.9",
+    )
     ap.add_argument("--seeds", default="1-8")
-    ap.add_argument("--set", action="append", default=None, dest="overrides",
-                    help="default: timing.rounds=30")
-    ap.add_argument("--repeat", type=int, default=3,
-                    help="rounds of every case, interleaved; the table gives medians")
+    ap.add_argument("--set", action="append", default=None, dest="overrides", help="default: timing.rounds=30")
+    ap.add_argument("--repeat", type=int, default=3, help="rounds of every case, interleaved; the table gives medians")
     ap.add_argument("--dask", action="store_true", help="also on a Dask LocalCluster")
     ap.add_argument("--json", default=None, metavar="PATH", help="also write the figures here")
     args = ap.parse_args()
@@ -69,9 +69,11 @@ def main() -> int:
     overrides = args.overrides if args.overrides is not None else ["timing.rounds=30"]
     axes = sw.parse_grid(grid)
     seeds = sw.parse_seeds(args.seeds)
-    cases = [("1 worker (in-process)", {"jobs": 1}),
-             ("1 loky worker", {"jobs": 1, "inline": False}),
-             ("2 loky workers", {"jobs": 2})]
+    cases = [
+        ("1 worker (in-process)", {"jobs": 1}),
+        ("1 loky worker", {"jobs": 1, "inline": False}),
+        ("2 loky workers", {"jobs": 2}),
+    ]
     if args.dask:
         cases.append(("2 Dask workers", {"dask": 2}))
     load0 = os.getloadavg()
@@ -79,39 +81,44 @@ def main() -> int:
     rows: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for rnd in range(args.repeat):
-            order = cases[rnd % len(cases):] + cases[:rnd % len(cases)]  # rotate the order
+            order = cases[rnd % len(cases) :] + cases[: rnd % len(cases)]  # rotate the order
             for label, kw in order:
                 out = Path(tmp) / f"{rnd}-{label.replace(' ', '_')}"
-                measured[label].append(one_case(args.experiment, axes, seeds, overrides, out,
-                                                dict(kw)))
+                measured[label].append(one_case(args.experiment, axes, seeds, overrides, out, dict(kw)))
                 rows[label] = rows_of(out)
                 m = measured[label][-1]
-                print(f"round {rnd + 1}: {label}: {m['runs']} runs in {m['seconds']:.2f} s",
-                      file=sys.stderr)
+                print(f"round {rnd + 1}: {label}: {m['runs']} runs in {m['seconds']:.2f} s", file=sys.stderr)
     load1 = os.getloadavg()
     same = all(r == rows[cases[0][0]] for r in rows.values())
-    med = {label: {k: statistics.median(m[k] for m in ms) for k in ms[0]}
-           for label, ms in measured.items()}
+    med = {label: {k: statistics.median(m[k] for m in ms) for k in ms[0]} for label, ms in measured.items()}
     base = med[cases[0][0]]["runs_per_s"]
     n = med[cases[0][0]]["runs"]
-    print(f"\nSweep of `{args.experiment}`: {' x '.join(str(len(a.values)) for a in axes)} "
-          f"grid x {len(seeds)} seeds = {n:.0f} runs; --set {' '.join(overrides)}; "
-          f"median of {args.repeat} interleaved rounds")
-    print(f"CPU: {busbench.machine()['cpu']}, {len(os.sched_getaffinity(0))} CPUs; Python "
-          f"{platform.python_version()}; load average {load0[0]:.1f} before, "
-          f"{load1[0]:.1f} after\n")
-    print("| case | s | first run s | runs/s | vs 1 worker | runs/s after the first "
-          "| CPU s a run |")
+    print(
+        f"\nSweep of `{args.experiment}`: {' x '.join(str(len(a.values)) for a in axes)} "
+        f"grid x {len(seeds)} seeds = {n:.0f} runs; --set {' '.join(overrides)}; "
+        f"median of {args.repeat} interleaved rounds"
+    )
+    print(
+        f"CPU: {busbench.machine()['cpu']}, {len(os.sched_getaffinity(0))} CPUs; Python "
+        f"{platform.python_version()}; load average {load0[0]:.1f} before, "
+        f"{load1[0]:.1f} after\n"
+    )
+    print("| case | s | first run s | runs/s | vs 1 worker | runs/s after the first | CPU s a run |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     for label, m in med.items():
-        print(f"| {label} | {m['seconds']:.2f} | {m['first_s']:.2f} | {m['runs_per_s']:.2f} | "
-              f"{m['runs_per_s'] / base:.2f}x | {m['steady_runs_per_s']:.2f} | "
-              f"{m['cpu_s_per_run']:.3f} |")
+        print(
+            f"| {label} | {m['seconds']:.2f} | {m['first_s']:.2f} | {m['runs_per_s']:.2f} | "
+            f"{m['runs_per_s'] / base:.2f}x | {m['steady_runs_per_s']:.2f} | "
+            f"{m['cpu_s_per_run']:.3f} |"
+        )
     print(f"\nsame rows in every case: {same}")
     if args.json:
-        Path(args.json).write_text(json.dumps({
-            "runs": n, "load": [load0[0], load1[0]], "same_rows": same, "median": med,
-            "rounds": measured}, indent=2))
+        Path(args.json).write_text(
+            json.dumps(
+                {"runs": n, "load": [load0[0], load1[0]], "same_rows": same, "median": med, "rounds": measured},
+                indent=2,
+            )
+        )
     return 0 if same else 1
 
 
@@ -121,17 +128,30 @@ def one_case(name, axes, seeds, overrides, out: Path, kw: dict) -> dict:
     if n_dask:
         from distributed import LocalCluster
 
-        with LocalCluster(n_workers=n_dask, threads_per_worker=1, processes=True,
-                          host="127.0.0.1", dashboard_address=None) as cluster:
-            rep = sw.sweep(name, axes, seeds, out, overrides=overrides, progress=False,
-                           heatmaps=False, scheduler=cluster.scheduler_address)
+        with LocalCluster(
+            n_workers=n_dask, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+        ) as cluster:
+            rep = sw.sweep(
+                name,
+                axes,
+                seeds,
+                out,
+                overrides=overrides,
+                progress=False,
+                heatmaps=False,
+                scheduler=cluster.scheduler_address,
+            )
     else:
-        rep = sw.sweep(name, axes, seeds, out, overrides=overrides, progress=False,
-                       heatmaps=False, **kw)
+        rep = sw.sweep(name, axes, seeds, out, overrides=overrides, progress=False, heatmaps=False, **kw)
     cpu = cpu_seconds() - c0  # the workers' CPU too, once they are gone
-    return {"runs": rep.ran, "seconds": rep.seconds, "first_s": rep.first_seconds,
-            "runs_per_s": rep.runs_per_second, "steady_runs_per_s": steady(rep),
-            "cpu_s_per_run": cpu / rep.ran}
+    return {
+        "runs": rep.ran,
+        "seconds": rep.seconds,
+        "first_s": rep.first_seconds,
+        "runs_per_s": rep.runs_per_second,
+        "steady_runs_per_s": steady(rep),
+        "cpu_s_per_run": cpu / rep.ran,
+    }
 
 
 if __name__ == "__main__":

@@ -101,15 +101,16 @@ class Condition:
         self.view = None
         self.client: ViewClient | None = None
 
-    def __enter__(self) -> "Condition":
+    def __enter__(self) -> Condition:
         if self.with_view:
             port = busbench.free_port()
             self.view = self.procs.start(f"{self.name}-view", "view", "--connect", self.endpoint, "--port", str(port))
             self.client = ViewClient(f"ws://127.0.0.1:{port}")
             self.client.start()
             if not self.client.ready.wait(rt.STARTUP_TIMEOUT) or self.client.error:
-                raise RuntimeError(f"the view's client did not subscribe: {self.client.error!r} "
-                                   f"(see {self.view.err_path})")
+                raise RuntimeError(
+                    f"the view's client did not subscribe: {self.client.error!r} (see {self.view.err_path})"
+                )
         return self
 
     def __exit__(self, *exc) -> None:
@@ -131,23 +132,49 @@ def config_for(endpoint: str, latency: bool) -> dict:
 
 
 def latency_run(procs: rt.Procs, tmp: Path, model: Path, endpoint: str, tag: str, args) -> dict[str, Any]:
-    with rt.latency_robot(procs, tmp, model, tick=1.0, tag=f"{tag}-latency", raw=config_for(endpoint, latency=True),
-                          endpoint=endpoint) as robot:
-        return rt.latency_trials(robot.session, robot.keys, robot.watcher, args.trials, args.warmup, 1.0,
-                                 args.trial_timeout, args.gap, args.budget)
+    with rt.latency_robot(
+        procs, tmp, model, tick=1.0, tag=f"{tag}-latency", raw=config_for(endpoint, latency=True), endpoint=endpoint
+    ) as robot:
+        return rt.latency_trials(
+            robot.session,
+            robot.keys,
+            robot.watcher,
+            args.trials,
+            args.warmup,
+            1.0,
+            args.trial_timeout,
+            args.gap,
+            args.budget,
+        )
 
 
 def sim_run(procs: rt.Procs, tmp: Path, endpoint: str, tag: str, args) -> dict[str, Any]:
     cfg = rt.write_config(tmp, f"{tag}-sim.yaml", config_for(endpoint, latency=False))
-    proc, wall = procs.run(f"{tag}-sim", "up", "--config", str(cfg), "--sim", "--steps", str(args.steps),
-                           "--seed", "0", "--log-level", "info", timeout=180)
+    proc, wall = procs.run(
+        f"{tag}-sim",
+        "up",
+        "--config",
+        str(cfg),
+        "--sim",
+        "--steps",
+        str(args.steps),
+        "--seed",
+        "0",
+        "--log-level",
+        "info",
+        timeout=180,
+    )
     if proc.returncode != 0:
         raise RuntimeError(f"sim run {tag} exited with {proc.returncode} (see {proc.err_path})")
     fin = [e for e in rt.json_events(proc.err_path.read_text()) if e.get("event") == "clock_finished"]
     if not fin:
         raise RuntimeError(f"sim run {tag}: no clock_finished line (see {proc.err_path})")
-    return {"steps": fin[-1]["steps"], "seconds": fin[-1]["seconds"],
-            "steps_per_s": fin[-1]["steps"] / fin[-1]["seconds"], "wall_s": wall}
+    return {
+        "steps": fin[-1]["steps"],
+        "seconds": fin[-1]["seconds"],
+        "steps_per_s": fin[-1]["steps"] / fin[-1]["seconds"],
+        "wall_s": wall,
+    }
 
 
 def measure(procs: rt.Procs, tmp: Path, model: Path, args) -> dict[str, list[dict]]:
@@ -161,16 +188,29 @@ def measure(procs: rt.Procs, tmp: Path, model: Path, args) -> dict[str, list[dic
                 with Condition(procs, tag, endpoint, name == "with") as cond:
                     lat = latency_run(procs, tmp, model, endpoint, tag, args)
                     sims = [sim_run(procs, tmp, endpoint, f"{tag}-{i}", args) for i in range(args.sim_runs)]
-                    row = {"round": rnd, "onset": lat["onset"], "offset": lat["offset"], "counts": lat["counts"],
-                           "sims": sims, **cond.stats()}
+                    row = {
+                        "round": rnd,
+                        "onset": lat["onset"],
+                        "offset": lat["offset"],
+                        "counts": lat["counts"],
+                        "sims": sims,
+                        **cond.stats(),
+                    }
             finally:
                 router.close()
             results[name].append(row)
             sps = statistics.median(s["steps_per_s"] for s in sims)
-            print(f"  round {rnd + 1}/{args.rounds} {name:7s} view: onset p50 {rt.fmt(lat['onset']['p50_ms'], '.3f')} "
-                  f"p99 {rt.fmt(lat['onset']['p99_ms'], '.3f')} ms (n {lat['onset']['n']}), --sim {sps:.1f} steps/s"
-                  + (f", client got {row['view_messages_received']} messages on {row['view_channels']} channels"
-                     if name == "with" else ""), file=sys.stderr, flush=True)
+            print(
+                f"  round {rnd + 1}/{args.rounds} {name:7s} view: onset p50 {rt.fmt(lat['onset']['p50_ms'], '.3f')} "
+                f"p99 {rt.fmt(lat['onset']['p99_ms'], '.3f')} ms (n {lat['onset']['n']}), --sim {sps:.1f} steps/s"
+                + (
+                    f", client got {row['view_messages_received']} messages on {row['view_channels']} channels"
+                    if name == "with"
+                    else ""
+                ),
+                file=sys.stderr,
+                flush=True,
+            )
     return results
 
 
@@ -189,19 +229,27 @@ def report(info: dict, args, results: dict[str, list[dict]], total: float) -> di
         }
     p99_ratio = rows["with"]["onset_p99_ms"] / rows["without"]["onset_p99_ms"]
     sps_ratio = rows["with"]["steps_per_s"] / rows["without"]["steps_per_s"]
-    targets = {"p99_ratio": {"value": p99_ratio, "target": f"<= {1 + TARGET:.2f}", "ok": p99_ratio <= 1 + TARGET},
-               "steps_ratio": {"value": sps_ratio, "target": f">= {1 - TARGET:.2f}", "ok": sps_ratio >= 1 - TARGET}}
-    print(f"\nmachine: {info['cpu']}, {info['nproc']} CPUs, load {info['loadavg_start']} -> {info['loadavg_end']}; "
-          f"commit {info['git']['commit']}" + (f" + modified {', '.join(info['git']['modified'])}"
-                                               if info['git']['modified'] else ""))
-    print(f"{args.rounds} rounds, {args.trials} trials and {args.sim_runs} x {args.steps}-step --sim runs per "
-          f"condition and round; medians over the rounds; {total:.0f} s in all\n")
+    targets = {
+        "p99_ratio": {"value": p99_ratio, "target": f"<= {1 + TARGET:.2f}", "ok": p99_ratio <= 1 + TARGET},
+        "steps_ratio": {"value": sps_ratio, "target": f">= {1 - TARGET:.2f}", "ok": sps_ratio >= 1 - TARGET},
+    }
+    print(
+        f"\nmachine: {info['cpu']}, {info['nproc']} CPUs, load {info['loadavg_start']} -> {info['loadavg_end']}; "
+        f"commit {info['git']['commit']}"
+        + (f" + modified {', '.join(info['git']['modified'])}" if info["git"]["modified"] else "")
+    )
+    print(
+        f"{args.rounds} rounds, {args.trials} trials and {args.sim_runs} x {args.steps}-step --sim runs per "
+        f"condition and round; medians over the rounds; {total:.0f} s in all\n"
+    )
     print("| condition            | onset p50 ms | onset p99 ms | offset p99 ms | --sim steps/s |")
     print("|----------------------|-------------:|-------------:|--------------:|--------------:|")
     for name, label in (("without", "robot alone"), ("with", "with view + client")):
         r = rows[name]
-        print(f"| {label:20s} | {rt.fmt(r['onset_p50_ms'], '.3f'):>12s} | {rt.fmt(r['onset_p99_ms'], '.3f'):>12s} | "
-              f"{rt.fmt(r['offset_p99_ms'], '.3f'):>13s} | {rt.fmt(r['steps_per_s'], '.1f'):>13s} |")
+        print(
+            f"| {label:20s} | {rt.fmt(r['onset_p50_ms'], '.3f'):>12s} | {rt.fmt(r['onset_p99_ms'], '.3f'):>12s} | "
+            f"{rt.fmt(r['offset_p99_ms'], '.3f'):>13s} | {rt.fmt(r['steps_per_s'], '.1f'):>13s} |"
+        )
     got = [r.get("view_messages_received", 0) for r in results["with"]]
     print(f"\nview's client received {', '.join(map(str, got))} messages (per round)")
     for name, t in targets.items():

@@ -32,8 +32,6 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 import bus as busbench  # noqa: E402  benchmarks/bus.py: machine info
 
 
-
-
 def case(model: str, seeds: int, jobs: int) -> dict:
     """One case, in this (fresh) process: the experiment from ``model``."""
     import numpy as np
@@ -48,18 +46,26 @@ def case(model: str, seeds: int, jobs: int) -> dict:
     persistence.load_into(model, engine)
     params = setup.params["wellbeing"].model_copy(update={"seeds": seeds})
     t0 = time.perf_counter()
-    res = wellbeing.run(setup.config, params, np.random.default_rng(7), engine=engine, robot=setup.robot,
-                        jobs=jobs)
+    res = wellbeing.run(setup.config, params, np.random.default_rng(7), engine=engine, robot=setup.robot, jobs=jobs)
     wall = time.perf_counter() - t0
     if jobs > 1:  # reap the workers, so their CPU time is counted
         from joblib.externals.loky import get_reusable_executor
 
         get_reusable_executor().shutdown(wait=True)
-    cpu = sum(getattr(resource.getrusage(who), f) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
-              for f in ("ru_utime", "ru_stime"))
+    cpu = sum(
+        getattr(resource.getrusage(who), f)
+        for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+        for f in ("ru_utime", "ru_stime")
+    )
     runs = wellbeing.total_runs(params)
-    return {"jobs": jobs, "wall": wall, "runs": runs, "steps": runs * params.steps, "cpu": cpu,
-            "metrics": json.dumps(res.metrics, sort_keys=True)}
+    return {
+        "jobs": jobs,
+        "wall": wall,
+        "runs": runs,
+        "steps": runs * params.steps,
+        "cpu": cpu,
+        "metrics": json.dumps(res.metrics, sort_keys=True),
+    }
 
 
 def main() -> int:
@@ -90,9 +96,14 @@ def main() -> int:
     results: dict[int, list[dict]] = {1: [], 2: []}
     order = [1, 2]
     for r in range(args.repeat):
-        for jobs in order[r % 2:] + order[:r % 2]:
-            out = subprocess.run([sys.executable, __file__, "--case", f"{model},{args.seeds},{jobs}"],
-                                 capture_output=True, text=True, timeout=3600, cwd=ROOT)
+        for jobs in order[r % 2 :] + order[: r % 2]:
+            out = subprocess.run(
+                [sys.executable, __file__, "--case", f"{model},{args.seeds},{jobs}"],
+                capture_output=True,
+                text=True,
+                timeout=3600,
+                cwd=ROOT,
+            )
             if out.returncode != 0:
                 print(out.stderr[-3000:], file=sys.stderr)
                 return 1
@@ -100,10 +111,14 @@ def main() -> int:
     load1 = os.getloadavg()
     metrics = {res["metrics"] for rows in results.values() for res in rows}
     same = len(metrics) == 1
-    print(f"CPU: {busbench.machine()['cpu']} ({os.cpu_count()} CPUs), Python {platform.python_version()}; "
-          f"load average {load0[0]:.1f} before, {load1[0]:.1f} after")
-    print(f"{results[1][0]['runs']} robot runs of {results[1][0]['steps'] // results[1][0]['runs']} steps; "
-          f"medians of {args.repeat} round(s); same metrics in every case: {same}\n")
+    print(
+        f"CPU: {busbench.machine()['cpu']} ({os.cpu_count()} CPUs), Python {platform.python_version()}; "
+        f"load average {load0[0]:.1f} before, {load1[0]:.1f} after"
+    )
+    print(
+        f"{results[1][0]['runs']} robot runs of {results[1][0]['steps'] // results[1][0]['runs']} steps; "
+        f"medians of {args.repeat} round(s); same metrics in every case: {same}\n"
+    )
     print("| case | wall s | runs/s | robot-steps/s | vs --jobs 1 | CPU s a run |")
     print("|---|---:|---:|---:|---:|---:|")
     base = statistics.median(r["wall"] for r in results[1])
@@ -111,11 +126,22 @@ def main() -> int:
         wall = statistics.median(r["wall"] for r in rows)
         cpu = statistics.median(r["cpu"] / r["runs"] for r in rows)
         runs, steps = rows[0]["runs"], rows[0]["steps"]
-        print(f"| --jobs {jobs} | {wall:.1f} | {runs / wall:.2f} | {steps / wall:.0f} | {base / wall:.2f}x | {cpu:.2f} |")
+        print(
+            f"| --jobs {jobs} | {wall:.1f} | {runs / wall:.2f} | {steps / wall:.0f} | {base / wall:.2f}x | {cpu:.2f} |"
+        )
     if args.json:
-        Path(args.json).write_text(json.dumps({"load": [load0, load1], "results": {
-            j: [{k: v for k, v in r.items() if k != "metrics"} for r in rows] for j, rows in results.items()},
-            "same_metrics": same}, indent=2))
+        Path(args.json).write_text(
+            json.dumps(
+                {
+                    "load": [load0, load1],
+                    "results": {
+                        j: [{k: v for k, v in r.items() if k != "metrics"} for r in rows] for j, rows in results.items()
+                    },
+                    "same_metrics": same,
+                },
+                indent=2,
+            )
+        )
     return 0 if same else 1
 
 

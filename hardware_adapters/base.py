@@ -22,11 +22,12 @@ from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from minibus.errors import ConfigError, format_validation_error
-from minibus.config.imports import load_class
-from minibus.log import get_logger
-from minibus.config.devices import BUILTIN_KINDS
 from minibus.bus.schemas import ActuatorCommand, Message
+from minibus.config.devices import BUILTIN_KINDS
+from minibus.config.imports import load_class
+from minibus.errors import ConfigError, format_validation_error
+from minibus.log import get_logger
+
 
 class NoParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -50,8 +51,9 @@ class Adapter:
         try:
             self.params = self.Params.model_validate(params or {})
         except ValidationError as exc:
-            raise ConfigError(f"{type(self).__name__}: invalid adapter_params: "
-                              f"{format_validation_error(exc, first=True)}") from None
+            raise ConfigError(
+                f"{type(self).__name__}: invalid adapter_params: {format_validation_error(exc, first=True)}"
+            ) from None
         self.log = (log or get_logger()).bind(adapter=type(self).__name__, device=self.kind)
         self.failures = 0  #: readings or writes that failed since the adapter was created
         self._failing: str | None = None
@@ -137,8 +139,9 @@ class ActuatorAdapter(Adapter):
         raise NotImplementedError
 
 
-def load_adapter(path: str, base: type[Adapter], params: dict[str, Any] | None = None, *, log=None,
-                 kind=None) -> Adapter:
+def load_adapter(
+    path: str, base: type[Adapter], params: dict[str, Any] | None = None, *, log=None, kind=None
+) -> Adapter:
     """Import ``"package.module:Class"``, check it is a ``base`` and build it with ``params``.
 
     A generic sensor adapter (no ``kind`` of its own, e.g. the mock sensor a config's
@@ -146,8 +149,16 @@ def load_adapter(path: str, base: type[Adapter], params: dict[str, Any] | None =
     and its reading model first."""
     cls = load_class(path, base, "adapter")
     if kind is not None and not cls.kind and issubclass(cls, SensorAdapter):
-        cls = type(cls.__name__, (cls,), {"kind": kind.name, "model": kind.reading,
-                                           "every_reading": kind.every_reading, "__module__": cls.__module__})
+        cls = type(
+            cls.__name__,
+            (cls,),
+            {
+                "kind": kind.name,
+                "model": kind.reading,
+                "every_reading": kind.every_reading,
+                "__module__": cls.__module__,
+            },
+        )
     return cls(params, log=log)
 
 

@@ -11,10 +11,9 @@ ACL find the key and its model in ``publications()``.
 
 from __future__ import annotations
 
+from examples.mood.messages import Mood
 from minibus.bus.schemas import Decision, HomeostasisState
 from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub
-
-from examples.mood.messages import Mood
 
 
 class MoodService(Service):
@@ -29,8 +28,10 @@ class MoodService(Service):
         self.last: Mood | None = None
 
     def subscriptions(self) -> list[Sub]:
-        return [Sub(self.keys.decision(), Decision, self.on_decision, QoS.STEP),
-                Sub(self.keys.homeostasis_state(), HomeostasisState, self.on_state, QoS.STATE)]
+        return [
+            Sub(self.keys.decision(), Decision, self.on_decision, QoS.STEP),
+            Sub(self.keys.homeostasis_state(), HomeostasisState, self.on_state, QoS.STATE),
+        ]
 
     def publications(self) -> list[Pub]:
         return [Pub(self.keys.key("mood"), Mood)]

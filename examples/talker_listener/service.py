@@ -9,10 +9,9 @@ examples/talker_listener/robot.yaml`` (from the repository root).
 
 from __future__ import annotations
 
+from examples.talker_listener.messages import Chat
 from minibus.bus.schemas import Tick
 from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub
-
-from examples.talker_listener.messages import Chat
 
 
 class Talker(Service):

@@ -11,8 +11,14 @@ class MockActuator(ActuatorAdapter):
 
     def apply(self, command: ActuatorCommand) -> None:
         self.history.append(command)
-        self.log.info("actuator_command", kind=command.kind, command=command.command,
-                      params=dict(command.params), expression=command.expression, t=command.t)
+        self.log.info(
+            "actuator_command",
+            kind=command.kind,
+            command=command.command,
+            params=dict(command.params),
+            expression=command.expression,
+            t=command.t,
+        )
 
 
 class MockLeds(MockActuator):

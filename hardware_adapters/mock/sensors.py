@@ -13,15 +13,16 @@ from typing import Any, ClassVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from hardware_adapters.base import ChangeFilter, Recent, SensorAdapter
-from minibus.errors import ConfigError, format_validation_error
 from minibus.bus.schemas import Message
+from minibus.errors import ConfigError, format_validation_error
 
 
 class MockParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     scenario: list[tuple[float, dict[str, Any]]] = Field(
-        default_factory=list, description="[t, reading fields] pairs, injected when a poll reaches t")
+        default_factory=list, description="[t, reading fields] pairs, injected when a poll reaches t"
+    )
 
 
 class MockSensor(SensorAdapter):
@@ -39,11 +40,13 @@ class MockSensor(SensorAdapter):
     def __init__(self, params: dict[str, Any] | None = None, *, log=None) -> None:
         super().__init__(params, log=log)
         try:
-            self.scenario = sorted(((float(t), self.model.model_validate(r)) for t, r in self.params.scenario),
-                                   key=lambda row: row[0])
+            self.scenario = sorted(
+                ((float(t), self.model.model_validate(r)) for t, r in self.params.scenario), key=lambda row: row[0]
+            )
         except ValidationError as exc:
-            raise ConfigError(f"{type(self).__name__}: invalid scenario reading: "
-                              f"{format_validation_error(exc, first=True)}") from None
+            raise ConfigError(
+                f"{type(self).__name__}: invalid scenario reading: {format_validation_error(exc, first=True)}"
+            ) from None
         self._next = 0  # index of the next scenario entry
         self._pending: collections.deque[Message] = collections.deque(maxlen=1024)  # unpolled: the newest
         self._filter = ChangeFilter()

@@ -23,8 +23,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from hardware_adapters.base import SensorAdapter
 from hardware_adapters.real._io import LineReader
-from minibus.bus.schemas import CameraReading
 from hardware_adapters.real.opencv_camera import OpenCVCamera  # noqa: F401 - its config path
+from minibus.bus.schemas import CameraReading
 
 __all__ = ["FaceFeedCamera", "OpenCVCamera"]
 
@@ -69,13 +69,22 @@ class FaceFeedCamera(SensorAdapter):
                     raise TypeError("present is not a boolean")
                 reading = CameraReading(user_present=present, user_id=obj.get("user_id") if present else None)
             except (ValueError, TypeError, KeyError, AttributeError, ValidationError) as exc:
-                self.failed("sensor_read_failed", path=str(self.reader.path), reason="invalid feed line",
-                            line=line[:80], error=str(exc).splitlines()[0][:120])
+                self.failed(
+                    "sensor_read_failed",
+                    path=str(self.reader.path),
+                    reason="invalid feed line",
+                    line=line[:80],
+                    error=str(exc).splitlines()[0][:120],
+                )
                 continue
             self.ok()
             self.current, self.heard_at = (reading.user_present, reading.user_id), t
-        if self.current is not None and self.current[0] and self.params.stale_after is not None \
-                and t - self.heard_at > self.params.stale_after:
+        if (
+            self.current is not None
+            and self.current[0]
+            and self.params.stale_after is not None
+            and t - self.heard_at > self.params.stale_after
+        ):
             self.log.warning("camera_feed_stale", path=str(self.reader.path), silent_for=t - self.heard_at)
             self.current = (False, None)
         if self.current is None or self.current == self.reported:

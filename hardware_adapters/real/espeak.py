@@ -87,8 +87,9 @@ class EspeakSpeaker(ActuatorAdapter):
         if self.params.wav_dir is not None:
             wav = Path(self.params.wav_dir) / f"{self.said:04d}-{command.command}.wav"
         try:
-            proc = subprocess.Popen(self.argv(wav), stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                                    stderr=subprocess.DEVNULL)
+            proc = subprocess.Popen(
+                self.argv(wav), stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+            )
             proc.stdin.write(text.encode("utf-8") + b"\n")  # bounded (max_chars): fits the pipe
             proc.stdin.close()
         except OSError as exc:
@@ -109,8 +110,9 @@ class EspeakSpeaker(ActuatorAdapter):
     def _reap(self) -> None:
         if self.speaking is not None and self.speaking.poll() is not None:
             if self.speaking.returncode != 0:
-                self.failed("actuator_write_failed", argv=self.speaking.args,
-                            reason=f"exit status {self.speaking.returncode}")
+                self.failed(
+                    "actuator_write_failed", argv=self.speaking.args, reason=f"exit status {self.speaking.returncode}"
+                )
             self.speaking = None
         self.stopping = [proc for proc in self.stopping if proc.poll() is None]
 

@@ -51,17 +51,28 @@ class SysfsLeds(ActuatorAdapter):
         elif command.command in ("on", "set") and (command.command == "on" or "brightness" in params):
             brightness = params.get("brightness", 1.0)
         else:
-            self.log.warning("actuator_command_unsupported", command=command.command, params=dict(params),
-                             supported=["on", "off", "set(brightness)"])
+            self.log.warning(
+                "actuator_command_unsupported",
+                command=command.command,
+                params=dict(params),
+                supported=["on", "off", "set(brightness)"],
+            )
             return
         if isinstance(brightness, bool) or not isinstance(brightness, (int, float)) or not 0 <= brightness <= 1:
-            self.log.warning("actuator_command_unsupported", command=command.command,
-                             reason=f"brightness must be 0..1, got {brightness!r}")
+            self.log.warning(
+                "actuator_command_unsupported",
+                command=command.command,
+                reason=f"brightness must be 0..1, got {brightness!r}",
+            )
             return
         led = params.get("led")
         if led is not None and led not in self.files:
-            self.log.warning("actuator_command_unsupported", command=command.command,
-                             reason=f"unknown led {led!r}", known=sorted(self.files))
+            self.log.warning(
+                "actuator_command_unsupported",
+                command=command.command,
+                reason=f"unknown led {led!r}",
+                known=sorted(self.files),
+            )
             return
         for name in [led] if led is not None else self.files:
             path = self.files[name]

@@ -46,8 +46,7 @@ class LineSink(ActuatorAdapter):
         path = require(self.params.path, what)
         fifo = stat.S_ISFIFO(path.stat().st_mode)
         # a FIFO opened read-write never fails for want of a reader (Linux)
-        self.fd, self.port = open_fd(path, os.O_RDWR if fifo else os.O_WRONLY | os.O_APPEND,
-                                     self.params.baudrate, what)
+        self.fd, self.port = open_fd(path, os.O_RDWR if fifo else os.O_WRONLY | os.O_APPEND, self.params.baudrate, what)
 
     def close(self) -> None:
         if self.port is not None:
@@ -58,8 +57,14 @@ class LineSink(ActuatorAdapter):
 
     def line(self, command: ActuatorCommand) -> str:
         if self.params.format == "json":
-            return json.dumps({"command": command.command, "params": dict(command.params),
-                               "expression": command.expression, "t": command.t})
+            return json.dumps(
+                {
+                    "command": command.command,
+                    "params": dict(command.params),
+                    "expression": command.expression,
+                    "t": command.t,
+                }
+            )
         return self.params.template.format(command=command.command, **command.params)
 
     def apply(self, command: ActuatorCommand) -> None:
@@ -67,14 +72,18 @@ class LineSink(ActuatorAdapter):
         try:
             data = (self.line(command) + "\n").encode()
         except (KeyError, IndexError, ValueError) as exc:
-            self.log.warning("actuator_command_unsupported", command=command.command,
-                             reason=f"template needs {exc}", template=self.params.template)
+            self.log.warning(
+                "actuator_command_unsupported",
+                command=command.command,
+                reason=f"template needs {exc}",
+                template=self.params.template,
+            )
             return
         try:
             if self.fd is None:
                 raise OSError("not open")
             while data:
-                data = data[os.write(self.fd, data):]
+                data = data[os.write(self.fd, data) :]
         except BlockingIOError:
             self.failed("actuator_write_failed", path=self.params.path, reason="device busy, line dropped")
             return

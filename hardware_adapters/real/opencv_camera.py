@@ -35,8 +35,9 @@ def import_cv2() -> Any:
     try:
         import cv2
     except ImportError:
-        raise ConfigError("camera: OpenCVCamera needs OpenCV: pip install -e '.[vision]' "
-                          "(opencv-python-headless<5)") from None
+        raise ConfigError(
+            "camera: OpenCVCamera needs OpenCV: pip install -e '.[vision]' (opencv-python-headless<5)"
+        ) from None
     return cv2
 
 
@@ -46,8 +47,10 @@ def cascade_path(cv2: Any, cascade: str) -> Path:
         return Path(cascade)
     base = getattr(getattr(cv2, "data", None), "haarcascades", None)
     if not base:
-        raise ConfigError("camera: this OpenCV ships no Haar cascades (cv2.data.haarcascades; "
-                          "OpenCV 5 dropped them): install opencv-python-headless<5 or give `cascade` a path")
+        raise ConfigError(
+            "camera: this OpenCV ships no Haar cascades (cv2.data.haarcascades; "
+            "OpenCV 5 dropped them): install opencv-python-headless<5 or give `cascade` a path"
+        )
     return Path(base) / cascade
 
 
@@ -62,15 +65,16 @@ class OpenCVCameraParams(BaseModel):
     window: int = Field(3, ge=1, description="frames the presence is decided on")
     stale_after: float = Field(3.0, gt=0, description="seconds (poll time) without a face before the user is gone")
     retry_after: float = Field(2.0, gt=0, description="seconds between re-opens of a camera that failed")
-    cascade: str = Field("haarcascade_frontalface_default.xml",
-                         description="a cascade in cv2.data.haarcascades, or a path to one")
+    cascade: str = Field(
+        "haarcascade_frontalface_default.xml", description="a cascade in cv2.data.haarcascades, or a path to one"
+    )
     scale_factor: float = Field(1.1, gt=1.0, description="detectMultiScale's scaleFactor")
     min_neighbors: int = Field(5, ge=0, description="detectMultiScale's minNeighbors")
     min_size: int = Field(40, ge=8, description="pixels, the smallest face looked for")
     max_width: int = Field(640, ge=64, description="frames wider than this are scaled down before detection")
 
     @model_validator(mode="after")
-    def _hits_fit(self) -> "OpenCVCameraParams":
+    def _hits_fit(self) -> OpenCVCameraParams:
         if self.hits > self.window:
             raise ValueError(f"hits ({self.hits}) must not exceed window ({self.window})")
         return self
@@ -117,8 +121,10 @@ class OpenCVCamera(SensorAdapter):
             raise ConfigError(f"camera: no video file at {self.params.source} (check the adapter's `source` param)")
         self.cap = self._capture()
         if self.cap is None:
-            raise ConfigError(f"camera: cannot open {self.where} (check the adapter's `source` param "
-                              "and that the user may read the device: docs/hardware.md)")
+            raise ConfigError(
+                f"camera: cannot open {self.where} (check the adapter's `source` param "
+                "and that the user may read the device: docs/hardware.md)"
+            )
         if not self.stepped:
             self._stop.clear()
             self._thread = threading.Thread(target=self._run, name=f"camera:{self.where}", daemon=True)
@@ -217,11 +223,11 @@ class OpenCVCamera(SensorAdapter):
         grey = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         if grey.shape[1] > p.max_width:
             scale = p.max_width / grey.shape[1]
-            grey = cv2.resize(grey, (p.max_width, max(1, round(grey.shape[0] * scale))),
-                              interpolation=cv2.INTER_AREA)
+            grey = cv2.resize(grey, (p.max_width, max(1, round(grey.shape[0] * scale))), interpolation=cv2.INTER_AREA)
         grey = cv2.equalizeHist(grey)
-        faces = self.detector.detectMultiScale(grey, scaleFactor=p.scale_factor, minNeighbors=p.min_neighbors,
-                                               minSize=(p.min_size, p.min_size))
+        faces = self.detector.detectMultiScale(
+            grey, scaleFactor=p.scale_factor, minNeighbors=p.min_neighbors, minSize=(p.min_size, p.min_size)
+        )
         return len(faces) > 0
 
     def _run(self) -> None:

@@ -49,8 +49,7 @@ class IioPhotosensor(SensorAdapter):
             if raw < 0:
                 raise ValueError("negative")
         except ValueError:
-            self.failed("sensor_read_failed", path=str(self.path), reason="not a non-negative integer",
-                        text=text[:40])
+            self.failed("sensor_read_failed", path=str(self.path), reason="not a non-negative integer", text=text[:40])
             return None
         self.ok()
         level = min(1.0, raw / self.params.max_raw)

@@ -70,8 +70,11 @@ class SerialRfid(SensorAdapter):
             name = self._name(line)
             if name is not None:
                 self.current, self.seen_at = name, t
-        if self.current is not None and self.params.absent_after is not None \
-                and t - self.seen_at > self.params.absent_after:
+        if (
+            self.current is not None
+            and self.params.absent_after is not None
+            and t - self.seen_at > self.params.absent_after
+        ):
             self.current = None
         if self.current == self.reported:
             return None

@@ -19,8 +19,8 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field
 
 from hardware_adapters.base import ActuatorAdapter
-from minibus.errors import ConfigError
 from minibus.bus.schemas import ActuatorCommand
+from minibus.errors import ConfigError
 
 
 class CommandSpeakerParams(BaseModel):
@@ -56,8 +56,14 @@ class CommandSpeaker(ActuatorAdapter):
             self.log.info("speaker_noop", command=command.command, params=dict(command.params))
             return
         if p.file:
-            line = json.dumps({"command": command.command, "params": dict(command.params),
-                               "expression": command.expression, "t": command.t})
+            line = json.dumps(
+                {
+                    "command": command.command,
+                    "params": dict(command.params),
+                    "expression": command.expression,
+                    "t": command.t,
+                }
+            )
             try:
                 with open(p.file, "a", encoding="utf-8") as f:
                     f.write(line + "\n")
@@ -68,12 +74,17 @@ class CommandSpeaker(ActuatorAdapter):
             try:
                 args = [arg.format(command=command.command, **command.params) for arg in p.command]
             except (KeyError, IndexError, ValueError) as exc:
-                self.log.warning("actuator_command_unsupported", command=command.command,
-                                 reason=f"template needs {exc}", template=p.command)
+                self.log.warning(
+                    "actuator_command_unsupported",
+                    command=command.command,
+                    reason=f"template needs {exc}",
+                    template=p.command,
+                )
                 return
             try:
-                proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                        stderr=subprocess.DEVNULL)
+                proc = subprocess.Popen(
+                    args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+                )
             except OSError as exc:
                 self.failed("actuator_write_failed", argv=args, reason=exc.strerror or str(exc))
                 return

@@ -75,9 +75,9 @@ class EvdevTouch(SensorAdapter):
         else:
             self.ok()
         n = len(self._buf) // EVENT.size
-        for _sec, _usec, type_, code, value in EVENT.iter_unpack(self._buf[:n * EVENT.size]):
+        for _sec, _usec, type_, code, value in EVENT.iter_unpack(self._buf[: n * EVENT.size]):
             self._event(type_, code, value)
-        self._buf = self._buf[n * EVENT.size:]
+        self._buf = self._buf[n * EVENT.size :]
         if not self._touches:
             return None
         gesture, intensity = self._touches.popleft()

@@ -13,5 +13,15 @@ from minibus.bus.mailbox import BusStats, Mailbox, Policy, Subscription
 from minibus.bus.sender import Sender
 from minibus.bus.session import DEFAULT_ENDPOINT, BusSettings, open_session, zenoh_config
 
-__all__ = ["Bus", "BusSettings", "BusStats", "DEFAULT_ENDPOINT", "Mailbox", "Policy", "Sender", "Subscription",
-           "open_session", "zenoh_config"]
+__all__ = [
+    "Bus",
+    "BusSettings",
+    "BusStats",
+    "DEFAULT_ENDPOINT",
+    "Mailbox",
+    "Policy",
+    "Sender",
+    "Subscription",
+    "open_session",
+    "zenoh_config",
+]

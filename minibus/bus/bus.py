@@ -16,20 +16,19 @@ from __future__ import annotations
 
 import asyncio
 import inspect
-from typing import TYPE_CHECKING, Any, Awaitable, Callable, TypeVar, cast
+from collections.abc import Awaitable, Callable
+from typing import TYPE_CHECKING, Any, TypeVar, cast
 
 import zenoh
 from pydantic import ValidationError
 
 from minibus.bus.keys import Keys
-from minibus.log import get_logger
+from minibus.bus.mailbox import _DECODED_MAX, BusStats, Mailbox, Policy, Subscription, _decoded_for, _inline, _Oversize
 from minibus.bus.schemas import Message, Vocabulary
-from minibus.bus.stream import ChannelReader, HandOver
-
-from minibus.bus.mailbox import (BusStats, Mailbox, Policy, Subscription, _decoded_for, _DECODED_MAX, _inline,
-                                   _Oversize)
-from minibus.bus.sender import Putter, Sender, _release_sender, _session_sender, _RawPut
+from minibus.bus.sender import Putter, Sender, _RawPut, _release_sender, _session_sender
 from minibus.bus.session import MAX_REPLY
+from minibus.bus.stream import ChannelReader, HandOver
+from minibus.log import get_logger
 
 if TYPE_CHECKING:
     from minibus.log import Logger
@@ -48,9 +47,17 @@ class Bus:
     everything in reverse order (and closes the session if the bus owns it).
     """
 
-    def __init__(self, session: zenoh.Session, robot_id: str, vocabulary: Vocabulary | None = None,
-                 *, log: Logger | None = None, owns_session: bool = False, default_maxsize: int = 1024,
-                 sender: "Sender | None" = None) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        robot_id: str,
+        vocabulary: Vocabulary | None = None,
+        *,
+        log: Logger | None = None,
+        owns_session: bool = False,
+        default_maxsize: int = 1024,
+        sender: Sender | None = None,
+    ) -> None:
         """``sender``: a :class:`Sender` shared with the other buses of one process's
         session (``minibus.run.runner.serve_all``): their puts keep one order across the buses
         (a group's one acknowledgement goes out after what each of them published), on one
@@ -143,7 +150,8 @@ class Bus:
         pub = self._publishers.get(key)
         if pub is None:
             pub = self._publishers[key] = self.session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK)
+                key, congestion_control=zenoh.CongestionControl.BLOCK
+            )
         self._put(pub, type(msg).__pydantic_serializer__.to_json(msg), key)
 
     def _remote_publisher(self, key: str) -> zenoh.Publisher:
@@ -151,7 +159,8 @@ class Bus:
         pub = self._publishers.get(key)
         if pub is None:
             pub = self._publishers[key] = self.session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK, allowed_destination=zenoh.Locality.REMOTE)
+                key, congestion_control=zenoh.CongestionControl.BLOCK, allowed_destination=zenoh.Locality.REMOTE
+            )
         return pub
 
     def _put(self, pub: Putter, payload: bytes | str, key: str) -> None:
@@ -193,9 +202,17 @@ class Bus:
         self._put(_RawPut(self.session, key), payload, key)
 
     # subscribe
-    def subscribe(self, key: str, model: type[M], handler: Callable[[M], Any], *,
-                  policy: Policy | str = Policy.FIFO, maxsize: int | None = None,
-                  with_key: bool = False, stream: bool = False) -> Subscription:
+    def subscribe(
+        self,
+        key: str,
+        model: type[M],
+        handler: Callable[[M], Any],
+        *,
+        policy: Policy | str = Policy.FIFO,
+        maxsize: int | None = None,
+        with_key: bool = False,
+        stream: bool = False,
+    ) -> Subscription:
         """Deliver every valid ``model`` published on ``key`` to ``handler`` (sync or async).
 
         ``with_key=True`` calls ``handler(msg, key)``. Requires :meth:`start` first.
@@ -205,8 +222,9 @@ class Bus:
         flood, ``benchmarks/README.md``); the same validation, policy and counters.
         """
         mailbox = self._require_started()
-        sub = Subscription(self, key, model, handler, Policy(policy), maxsize or self.default_maxsize,
-                           with_key=with_key)
+        sub = Subscription(
+            self, key, model, handler, Policy(policy), maxsize or self.default_maxsize, with_key=with_key
+        )
         wildcard = "*" in key  # a wildcard: the sample's own key is part of the message
         if stream:
             return self._subscribe_stream(sub, mailbox, wildcard)
@@ -240,8 +258,9 @@ class Bus:
                 mailbox._schedule()
 
         if self.hub is not None:  # local publishers deliver themselves: Zenoh brings only remote samples
-            sub.zenoh_sub = self.session.declare_subscriber(key, _inline(on_sample),
-                                                            allowed_origin=zenoh.Locality.REMOTE)
+            sub.zenoh_sub = self.session.declare_subscriber(
+                key, _inline(on_sample), allowed_origin=zenoh.Locality.REMOTE
+            )
             self.hub.add(sub)
         else:
             sub.zenoh_sub = self.session.declare_subscriber(key, _inline(on_sample))
@@ -258,26 +277,38 @@ class Bus:
             item = payload.to_bytes() if cap is None or len(payload) <= cap else _Oversize(len(payload))
             return item, str(sample.key_expr) if wildcard else key
 
-        sub.handover = HandOver(mailbox._loop, lambda items, dropped: mailbox.accept_stream(sub, items, dropped),
-                                latest=sub.policy is Policy.LATEST, room=lambda: sub.maxsize - sub.pending,
-                                size=lambda item: 0 if isinstance(item[0], int) else len(item[0]))
+        sub.handover = HandOver(
+            mailbox._loop,
+            lambda items, dropped: mailbox.accept_stream(sub, items, dropped),
+            latest=sub.policy is Policy.LATEST,
+            room=lambda: sub.maxsize - sub.pending,
+            size=lambda item: 0 if isinstance(item[0], int) else len(item[0]),
+        )
         origin = zenoh.Locality.REMOTE if self.hub is not None else None
-        sub.reader = ChannelReader(self.session, key, convert, sub.handover.put, log=self.log,
-                                   name=f"{self.keys.robot_id}-stream", allowed_origin=origin)
+        sub.reader = ChannelReader(
+            self.session,
+            key,
+            convert,
+            sub.handover.put,
+            log=self.log,
+            name=f"{self.keys.robot_id}-stream",
+            allowed_origin=origin,
+        )
         if self.hub is not None:  # local publishers deliver themselves: Zenoh brings only remote samples
             self.hub.add(sub)
         self._subs.add(sub)
         mailbox.streams.add(sub)
         return sub
 
-    def subscribe_liveliness(self, key: str, handler: Callable[[str, bool], Any], *,
-                             history: bool = True) -> Subscription:
+    def subscribe_liveliness(
+        self, key: str, handler: Callable[[str, bool], Any], *, history: bool = True
+    ) -> Subscription:
         """Call ``handler(token_key, alive)`` when a liveliness token appears or vanishes."""
         mailbox = self._require_started()
         sub = Subscription(self, key, None, handler, Policy.FIFO, self.default_maxsize, "liveliness")
         sub.zenoh_sub = self.session.liveliness().declare_subscriber(
-            key, _inline(lambda s: mailbox.post(sub, s.kind == zenoh.SampleKind.PUT, str(s.key_expr))),
-            history=history)
+            key, _inline(lambda s: mailbox.post(sub, s.kind == zenoh.SampleKind.PUT, str(s.key_expr))), history=history
+        )
         self._subs.add(sub)
         return sub
 
@@ -299,13 +330,15 @@ class Bus:
 
         def get() -> list[tuple[str, bytes | _Oversize]]:
             out: list[tuple[str, bytes | _Oversize]] = []
-            replies = self.session.get(key, target=zenoh.QueryTarget.ALL,
-                                       consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout)
+            replies = self.session.get(
+                key, target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout
+            )
             for reply in replies:
                 if reply.ok is not None:
                     payload = reply.ok.payload  # over the cap: refused uncopied, as a sample is
-                    out.append((str(reply.ok.key_expr),
-                                payload.to_bytes() if len(payload) <= cap else _Oversize(len(payload))))
+                    out.append(
+                        (str(reply.ok.key_expr), payload.to_bytes() if len(payload) <= cap else _Oversize(len(payload)))
+                    )
             return out
 
         replies = []
@@ -317,9 +350,9 @@ class Bus:
 
     async def alive(self, key: str, timeout: float = 1.0) -> list[str]:
         """Keys of the liveliness tokens matching ``key`` alive now."""
+
         def get() -> list[str]:
-            return [str(r.ok.key_expr) for r in self.session.liveliness().get(key, timeout=timeout)
-                    if r.ok is not None]
+            return [str(r.ok.key_expr) for r in self.session.liveliness().get(key, timeout=timeout) if r.ok is not None]
 
         return await asyncio.to_thread(get)
 

@@ -12,7 +12,7 @@ the service and gathered by :mod:`minibus.observe.catalog`. Invalid segments are
 from __future__ import annotations
 
 import re
-from typing import Callable, Mapping
+from collections.abc import Callable, Mapping
 
 from minibus.bus import schemas as s
 
@@ -113,7 +113,7 @@ class Keys:
 
     def relative(self, key: str) -> str:
         """``key`` without this robot's ``mini/<robot_id>/`` prefix (unchanged if not under it)."""
-        return key[len(self.prefix) + 1:] if key.startswith(self.prefix + "/") else key
+        return key[len(self.prefix) + 1 :] if key.startswith(self.prefix + "/") else key
 
     def all(self) -> str:
         """Every key of this robot (``mini/<robot_id>/**``)."""
@@ -124,18 +124,31 @@ class Keys:
         head = self._k(family) + "/"
         if not key.startswith(head):
             raise ValueError(f"{key!r} is not under {head!r}")
-        return key[len(head):].split("/", 1)[0]
+        return key[len(head) :].split("/", 1)[0]
 
 
 #: the model each key family of :class:`Keys` carries (None: a liveliness token, no message);
 #: ``sensor`` and ``mock`` carry their device kind's reading (:func:`builtin_models`)
 MESSAGES: dict[str, type[s.Message] | None] = {
-    "sensor": None, "mock": None, "alive": None,
-    "user_profile": s.UserProfile, "stimulus": s.Stimulus, "perception": s.Perception,
-    "feedback": s.Feedback, "homeostasis_state": s.HomeostasisState, "clock_tick": s.Tick,
-    "clock_ack": s.TickAck, "dopamine": s.Dopamine, "motivation": s.Motivation, "decision": s.Decision,
-    "action_command": s.ActionCommand, "action_status": s.ActionStatus, "expression": s.Expression,
-    "actuator": s.ActuatorCommand, "health": s.Health, "supervisor": s.SupervisorStatus,
+    "sensor": None,
+    "mock": None,
+    "alive": None,
+    "user_profile": s.UserProfile,
+    "stimulus": s.Stimulus,
+    "perception": s.Perception,
+    "feedback": s.Feedback,
+    "homeostasis_state": s.HomeostasisState,
+    "clock_tick": s.Tick,
+    "clock_ack": s.TickAck,
+    "dopamine": s.Dopamine,
+    "motivation": s.Motivation,
+    "decision": s.Decision,
+    "action_command": s.ActionCommand,
+    "action_status": s.ActionStatus,
+    "expression": s.Expression,
+    "actuator": s.ActuatorCommand,
+    "health": s.Health,
+    "supervisor": s.SupervisorStatus,
     "topics": s.ServiceTopics,
 }
 #: the methods of :class:`Keys` that build no key of a message family

@@ -17,13 +17,12 @@ or put and no per-key publisher is declared. Key matching is Zenoh's
 
 from __future__ import annotations
 
-import typing
-from typing import TYPE_CHECKING, Any
-
 import asyncio
 import collections
 import contextlib
 import types
+import typing
+from typing import TYPE_CHECKING, Any
 
 import zenoh
 from pydantic import BaseModel
@@ -58,9 +57,10 @@ def self_valid(cls: type[BaseModel]) -> bool:
     known = _SELF_VALID.get(cls)
     if known is None:
         known = _SELF_VALID[cls] = not any(
-            _checks_vocabulary(f.annotation) or any(hasattr(getattr(m, "func", None), "vocabulary_kind")
-                                                    for m in f.metadata)
-            for f in cls.model_fields.values())
+            _checks_vocabulary(f.annotation)
+            or any(hasattr(getattr(m, "func", None), "vocabulary_kind") for m in f.metadata)
+            for f in cls.model_fields.values()
+        )
     return known
 
 
@@ -174,11 +174,11 @@ class LocalHub:
         self._inbox: collections.deque[tuple[Mailbox, Subscription, Any, str]] = collections.deque()
         self._scheduled = False
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._subs: dict[int, "Subscription"] = {}  # by id, in the order they were made
-        self._routes: dict[str, list["Subscription"]] = {}
+        self._subs: dict[int, Subscription] = {}  # by id, in the order they were made
+        self._routes: dict[str, list[Subscription]] = {}
         self._exprs: dict[int, zenoh.KeyExpr] = {}
         self._member: dict[int, list[str]] = {}  # by subscription: the cached routes it is in
-        self._spaces: dict[str, dict[int, "Subscription"]] = {}  # by robot segment (see _space)
+        self._spaces: dict[str, dict[int, Subscription]] = {}  # by robot segment (see _space)
         self.remote = False  #: some subscriber of another session matches ``mini/**``
         self._watch = session.declare_publisher(f"{ROOT}/**", allowed_destination=REMOTE)
         self._listener = self._watch.declare_matching_listener(self._on_matching)
@@ -197,7 +197,7 @@ class LocalHub:
         space = parts[1] if len(parts) > 1 else ""
         return "*" if "*" in space or "$" in space or parts[0] != ROOT else space
 
-    def add(self, sub: "Subscription") -> None:
+    def add(self, sub: Subscription) -> None:
         expr = zenoh.KeyExpr(sub.key)
         self._subs[id(sub)] = sub
         self._exprs[id(sub)] = expr
@@ -208,7 +208,7 @@ class LocalHub:
                 subs.append(sub)
                 member.append(key)
 
-    def remove(self, sub: "Subscription") -> None:
+    def remove(self, sub: Subscription) -> None:
         if self._subs.pop(id(sub), None) is not None:
             self._exprs.pop(id(sub), None)
             self._spaces.get(self._space(sub.key), {}).pop(id(sub), None)
@@ -217,7 +217,7 @@ class LocalHub:
                 if subs is not None and sub in subs:
                     subs.remove(sub)
 
-    def route(self, key: str) -> list["Subscription"]:
+    def route(self, key: str) -> list[Subscription]:
         """The local subscriptions a message on ``key`` reaches, in subscription order."""
         subs = self._routes.get(key)
         if subs is None:
@@ -240,7 +240,7 @@ class LocalHub:
         return self.remote or bool(self.route(key))
 
     # publishing
-    def publish(self, bus: "Bus", key: str, msg: Any) -> None:
+    def publish(self, bus: Bus, key: str, msg: Any) -> None:
         """Deliver ``msg`` to the local subscribers of ``key`` and, if anyone outside
         listens, put it on Zenoh; in publication order for each subscriber."""
         subs = self._routes.get(key)
@@ -274,7 +274,7 @@ class LocalHub:
             payload = cls.__pydantic_serializer__.to_json(msg)
         self._deliver(subs, key, payload)
 
-    def publish_raw(self, bus: "Bus", key: str, payload: bytes) -> None:
+    def publish_raw(self, bus: Bus, key: str, payload: bytes) -> None:
         """Raw bytes (tools and tests): put for remote subscribers, and validated by each
         local subscriber's bus like a sample from the network."""
         if self.remote:
@@ -286,7 +286,7 @@ class LocalHub:
             if mailbox is not None:
                 mailbox.post(sub, payload, key)
 
-    def _hand_over(self, subs: list["Subscription"], key: str, msg: Any) -> None:
+    def _hand_over(self, subs: list[Subscription], key: str, msg: Any) -> None:
         for sub in subs:
             mailbox = sub.bus._mailbox
             if mailbox is not None:
@@ -300,7 +300,7 @@ class LocalHub:
                 self._loop = asyncio.get_running_loop()
             self._loop.call_soon(self._drain)
 
-    def _deliver(self, subs: list["Subscription"], key: str, payload: bytes) -> None:
+    def _deliver(self, subs: list[Subscription], key: str, payload: bytes) -> None:
         shared: dict[type[Message], Any] = {}  # model -> the message validated once (None: rejected)
         for sub in subs:
             bus, mailbox = sub.bus, sub.bus._mailbox

@@ -16,8 +16,9 @@ import collections
 import enum
 import inspect
 import threading
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Awaitable, Callable, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import zenoh
 
@@ -27,7 +28,6 @@ from minibus.bus.schemas import Message, Vocabulary
 if TYPE_CHECKING:
     from minibus.bus.bus import Bus
     from minibus.log import Logger
-
 
 
 # -- the thread -> asyncio hand-over ----------------------------------------------------
@@ -80,9 +80,17 @@ class _Oversize(int):
 class Subscription:
     """One typed subscription: its key, model, handler and bounded queue."""
 
-    def __init__(self, bus: "Bus", key: str, model: type[Message] | None, handler: Handler,
-                 policy: Policy, maxsize: int, kind: Literal["message", "liveliness", "query"] = "message",
-                 with_key: bool = False) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        key: str,
+        model: type[Message] | None,
+        handler: Handler,
+        policy: Policy,
+        maxsize: int,
+        kind: Literal["message", "liveliness", "query"] = "message",
+        with_key: bool = False,
+    ) -> None:
         self.bus, self.key, self.model, self.handler = bus, key, model, handler
         self.policy, self.maxsize, self.kind, self.with_key = Policy(policy), maxsize, kind, with_key
         self.is_async = inspect.iscoroutinefunction(handler)
@@ -154,10 +162,15 @@ class Mailbox:
     INBOX_BYTES = 8 << 20  #: counting ENTRY_COST for each entry beside its payload
     ENTRY_COST = 200  #: bytes an entry takes beside its payload (the tuple, the bytes object's header)
 
-    def __init__(self, loop: asyncio.AbstractEventLoop, stats: BusStats, log: Logger,
-                 decode: Callable[[str, Any, type[Message]], Message | None] | None = None,
-                 direct: Callable[[Subscription, Any, str], Awaitable[None] | None] | None = None,
-                 check: Callable[[str, Any], Any] | None = None) -> None:
+    def __init__(
+        self,
+        loop: asyncio.AbstractEventLoop,
+        stats: BusStats,
+        log: Logger,
+        decode: Callable[[str, Any, type[Message]], Message | None] | None = None,
+        direct: Callable[[Subscription, Any, str], Awaitable[None] | None] | None = None,
+        check: Callable[[str, Any], Any] | None = None,
+    ) -> None:
         self._loop, self._stats, self._log = loop, stats, log
         self._decode = decode
         self._check = check  # a message validated by its local publisher (minibus.bus.local): guard only
@@ -226,8 +239,16 @@ class Mailbox:
                 # the common case, fused (what _accept does for it, without its checks and
                 # call): a remote message for a sync handler while the consumer is idle is
                 # validated and handed to its handler here, in arrival order
-                if (sub.fast and not local and self._idle and not queue and not self._closed
-                        and decode is not None and direct is not None and sub.model is not None):
+                if (
+                    sub.fast
+                    and not local
+                    and self._idle
+                    and not queue
+                    and not self._closed
+                    and decode is not None
+                    and direct is not None
+                    and sub.model is not None
+                ):
                     msg = decode(key, item, sub.model)
                     if msg is not None:
                         rest = direct(sub, msg, key)
@@ -246,8 +267,7 @@ class Mailbox:
 
     def full(self) -> bool:
         """Whether the inbox holds its bound of samples or bytes (Zenoh's thread, for a sample)."""
-        return (len(self._inbox) >= self.INBOX_MAX
-                or self._posted_bytes - self._taken_bytes >= self.INBOX_BYTES)
+        return len(self._inbox) >= self.INBOX_MAX or self._posted_bytes - self._taken_bytes >= self.INBOX_BYTES
 
     def _count_overrun(self) -> None:
         """Count (in ``dropped``) and log (1st, 2nd, 4th, ...) the samples dropped at a full inbox."""
@@ -255,8 +275,14 @@ class Mailbox:
         new, self._overrun_seen = now - self._overrun_seen, now
         self._stats.dropped += new
         if now.bit_length() > (now - new).bit_length():
-            self._log.warning("inbox_overflow", key=self.overrun_key, bound=self.overrun_why, dropped=now,
-                              max_samples=self.INBOX_MAX, max_bytes=self.INBOX_BYTES)
+            self._log.warning(
+                "inbox_overflow",
+                key=self.overrun_key,
+                bound=self.overrun_why,
+                dropped=now,
+                max_samples=self.INBOX_MAX,
+                max_bytes=self.INBOX_BYTES,
+            )
 
     def accept_stream(self, sub: Subscription, items: list[tuple[Any, str]], dropped: int) -> None:
         """A batch of a stream subscription (the loop's thread, :class:`minibus.bus.stream.HandOver`):
@@ -345,5 +371,3 @@ class Mailbox:
         self.streams.clear()
         self._queue.clear()
         self._inbox.clear()
-
-

@@ -50,7 +50,8 @@ def _known(kind: str) -> AfterValidator:
                 raise ValueError(f"unknown {_SINGULAR[kind]} {name!r}; known: {sorted(known)}")
         return value
 
-    setattr(check, "vocabulary_kind", kind)  # marks a field the vocabulary checks (minibus.bus.local looks for it)
+    # marks a field the vocabulary checks (minibus.bus.local looks for it); setattr: a function has no such attribute to type
+    setattr(check, "vocabulary_kind", kind)  # noqa: B010
     return AfterValidator(check)
 
 
@@ -114,8 +115,11 @@ class Stimulus(Message):
     name: StimulusName
     present: bool
     t: Seconds = 0.0
-    step: Step | None = Field(None, description="the step perception saw it in; None when injected from "
-                              "outside (no step window applies: rate limits do)")
+    step: Step | None = Field(
+        None,
+        description="the step perception saw it in; None when injected from "
+        "outside (no step window applies: rate limits do)",
+    )
     source: Name = Field("cli", description="perception, or who injected it (cli, a test)")
 
 
@@ -135,10 +139,14 @@ class Feedback(Message):
     reward: Finite = Field(description="signed reward (caress > 0, hit < 0)")
     user_id: Name | None = None
     t: Seconds = 0.0
-    step: Step | None = Field(None, description="the step perception felt it in; None when injected from "
-                              "outside (no step window applies: rate limits do)")
-    source: Name = Field("perception", description="perception, or who injected it (cli, a test); "
-                         "feedback is rate-limited per source")
+    step: Step | None = Field(
+        None,
+        description="the step perception felt it in; None when injected from "
+        "outside (no step window applies: rate limits do)",
+    )
+    source: Name = Field(
+        "perception", description="perception, or who injected it (cli, a test); feedback is rate-limited per source"
+    )
 
 
 # -- homeostasis, clock -----------------------------------------------------------------
@@ -153,10 +161,11 @@ class HomeostasisState(Message):
     wellbeing: float = Field(ge=0, le=100, allow_inf_nan=False, description="well-being, 0 (lousy) .. 100 (ideal)")
     active: list[Name] = Field(default_factory=list, description="deficits that are active (d > threshold)")
     before: Annotated[dict[Name, Deficit], _known("processes")] = Field(
-        default_factory=dict, description="deficits at the start of the step")
-    reductions: Annotated[dict[Name, Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)]],
-                          _known("processes")] = Field(
-        default_factory=dict, description="deficit reduction Δd applied this step by the running action")
+        default_factory=dict, description="deficits at the start of the step"
+    )
+    reductions: Annotated[
+        dict[Name, Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)]], _known("processes")
+    ] = Field(default_factory=dict, description="deficit reduction Δd applied this step by the running action")
     action: ActionName | None = Field(None, description="the action whose effect was applied this step")
 
 
@@ -210,12 +219,15 @@ class Motivation(Message):
     step: Step
     t: Seconds
     intensities: Annotated[dict[Name, Finite], _known("actions")] = Field(
-        description="motivation intensity M_a of each action whose stimulus is perceived")
-    candidates: list[Name] = Field(default_factory=list, description="actions that may start now "
-                                   "(stimulus perceived and a deficit active)")
+        description="motivation intensity M_a of each action whose stimulus is perceived"
+    )
+    candidates: list[Name] = Field(
+        default_factory=list, description="actions that may start now (stimulus perceived and a deficit active)"
+    )
     untried: list[Name] = Field(default_factory=list, description="actions whose channel never paid out")
     anticipation: Annotated[dict[Name, Finite], _known("actions")] = Field(
-        default_factory=dict, description="M_a each action would have if its stimulus appeared now")
+        default_factory=dict, description="M_a each action would have if its stimulus appeared now"
+    )
     deficits: Annotated[dict[Name, Deficit], _known("processes")] = Field(default_factory=dict)
     preview: bool = Field(False, description="recomputed on a stimulus event between steps (real time)")
 
@@ -249,15 +261,18 @@ class ActionStatus(Message):
     state: Literal["idle", "running", "paused", "finished", "stopped"]
     step: Step = 0
     t: Seconds = 0.0
-    effect: dict[Name, Finite] = Field(default_factory=dict, description="deficit reduction applied this step, per process")
+    effect: dict[Name, Finite] = Field(
+        default_factory=dict, description="deficit reduction applied this step, per process"
+    )
 
 
 class UserProfile(Message):
     """The current user's preferences ``β`` per stimulus (Eq. 8); ``None`` user: nobody."""
 
     user_id: Name | None
-    beta: Annotated[dict[Name, Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)]], _known("stimuli")] = \
-        Field(default_factory=dict)
+    beta: Annotated[dict[Name, Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)]], _known("stimuli")] = Field(
+        default_factory=dict
+    )
     t: Seconds = 0.0
 
 
@@ -303,7 +318,6 @@ class Health(Message):
     errors: int = 0
     restarts: int = 0
     state: Literal["starting", "running", "stopping"] = "running"
-
 
 
 class GroupState(BaseModel):

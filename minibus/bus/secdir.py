@@ -46,14 +46,15 @@ class SecurityDir:
     identities: list[str]
 
     @classmethod
-    def load(cls, path: str | Path) -> "SecurityDir":
+    def load(cls, path: str | Path) -> SecurityDir:
         path = Path(path)
         try:
             data = json.loads((path / MANIFEST).read_text())
             return cls(path.resolve(), data["auth"], data["robot_id"], list(data["identities"]))
         except FileNotFoundError:
-            raise ConfigError(f"security directory {path}: no {MANIFEST} "
-                              "(make one with `minibus security init DIR`)") from None
+            raise ConfigError(
+                f"security directory {path}: no {MANIFEST} (make one with `minibus security init DIR`)"
+            ) from None
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ConfigError(f"security directory {path}: unreadable {MANIFEST} ({exc})") from None
 
@@ -77,30 +78,38 @@ class SecurityDir:
     def _need(self, *files: Path) -> None:
         for f in files:
             if not f.is_file():
-                raise ConfigError(f"security directory {self.path}: {f.relative_to(self.path)} is missing "
-                                  "(run `minibus security init` again)")
+                raise ConfigError(
+                    f"security directory {self.path}: {f.relative_to(self.path)} is missing "
+                    "(run `minibus security init` again)"
+                )
 
     def secure_endpoint(self, endpoint: str) -> str:
         """``tcp/HOST:PORT`` becomes ``tls/HOST:PORT`` with mutual TLS; others stay."""
         if self.auth == "mtls" and endpoint.startswith("tcp/"):
-            return "tls/" + endpoint[len("tcp/"):]
+            return "tls/" + endpoint[len("tcp/") :]
         return endpoint
 
     def session_entries(self, identity: str) -> dict[str, Any]:
         """Zenoh config entries (path -> value) of a client session presenting ``identity``."""
         if identity not in self.identities:
-            raise ConfigError(f"security directory {self.path} has no identity {identity!r} "
-                              f"(run `minibus security init` again for this config)")
+            raise ConfigError(
+                f"security directory {self.path} has no identity {identity!r} "
+                f"(run `minibus security init` again for this config)"
+            )
         if self.auth == "usrpwd":
             self._need(self.password_file(identity))
-            return {"transport/auth/usrpwd/user": identity,
-                    "transport/auth/usrpwd/password": self.password_file(identity).read_text().strip()}
+            return {
+                "transport/auth/usrpwd/user": identity,
+                "transport/auth/usrpwd/password": self.password_file(identity).read_text().strip(),
+            }
         self._need(self.ca, self.cert(identity), self.key(identity))
-        return {"transport/link/tls/root_ca_certificate": str(self.ca),
-                "transport/link/tls/enable_mtls": True,
-                "transport/link/tls/connect_certificate": str(self.cert(identity)),
-                "transport/link/tls/connect_private_key": str(self.key(identity)),
-                "transport/link/tls/verify_name_on_connect": True}
+        return {
+            "transport/link/tls/root_ca_certificate": str(self.ca),
+            "transport/link/tls/enable_mtls": True,
+            "transport/link/tls/connect_certificate": str(self.cert(identity)),
+            "transport/link/tls/connect_private_key": str(self.key(identity)),
+            "transport/link/tls/verify_name_on_connect": True,
+        }
 
     def router_entries(self) -> dict[str, Any]:
         """Zenoh config entries of the robot's router: authentication and access control."""
@@ -110,12 +119,14 @@ class SecurityDir:
             entries = {"transport/auth/usrpwd/dictionary_file": str(self.dictionary)}
         else:
             self._need(self.ca, self.cert(ROUTER), self.key(ROUTER))
-            entries = {"transport/link/tls/root_ca_certificate": str(self.ca),
-                       "transport/link/tls/enable_mtls": True,
-                       "transport/link/tls/listen_certificate": str(self.cert(ROUTER)),
-                       "transport/link/tls/listen_private_key": str(self.key(ROUTER)),
-                       # the router connects to other routers (bus.connect) as itself
-                       "transport/link/tls/connect_certificate": str(self.cert(ROUTER)),
-                       "transport/link/tls/connect_private_key": str(self.key(ROUTER))}
+            entries = {
+                "transport/link/tls/root_ca_certificate": str(self.ca),
+                "transport/link/tls/enable_mtls": True,
+                "transport/link/tls/listen_certificate": str(self.cert(ROUTER)),
+                "transport/link/tls/listen_private_key": str(self.key(ROUTER)),
+                # the router connects to other routers (bus.connect) as itself
+                "transport/link/tls/connect_certificate": str(self.cert(ROUTER)),
+                "transport/link/tls/connect_private_key": str(self.key(ROUTER)),
+            }
         entries["access_control"] = read_acl(self.path / "acl.json5")
         return entries

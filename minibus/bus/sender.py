@@ -20,8 +20,6 @@ import zenoh
 
 from minibus.bus import waiting
 
-
-
 # -- publishing off the loop -------------------------------------------------------------
 
 
@@ -88,9 +86,16 @@ class Sender:
     that publishes), hence its order and its budget.
     """
 
-    def __init__(self, name: str, max_pending: int = 10_000, max_bytes: int = 16 << 20,
-                 block_timeout: float = 0.5, *, session: zenoh.Session | None = None,
-                 budget: int = DIRECT_BUDGET) -> None:
+    def __init__(
+        self,
+        name: str,
+        max_pending: int = 10_000,
+        max_bytes: int = 16 << 20,
+        block_timeout: float = 0.5,
+        *,
+        session: zenoh.Session | None = None,
+        budget: int = DIRECT_BUDGET,
+    ) -> None:
         self.name = name
         self.max_pending, self.max_bytes, self.block_timeout = max_pending, max_bytes, block_timeout
         self.session, self.budget = session, budget
@@ -135,8 +140,12 @@ class Sender:
         thread (:meth:`send`); ``False``: dropped, the backlog is stalled. ``owner``: who
         asked (a bus), for :meth:`discard`."""
         cost = len(payload) + key_len + PUT_OVERHEAD
-        if (not self._pending and self.session is not None and cost <= DIRECT_MAX
-                and self._written + cost + PROBE_COST - self._read <= self.budget):
+        if (
+            not self._pending
+            and self.session is not None
+            and cost <= DIRECT_MAX
+            and self._written + cost + PROBE_COST - self._read <= self.budget
+        ):
             ident = threading.get_ident()
             if self._owner is None:
                 self._owner = ident
@@ -196,9 +205,13 @@ class Sender:
             self._probe = None
 
         try:
-            session.get(self._probe_key, zenoh.handlers.Callback(_ignore, answered, indirect=False),
-                        timeout=PROBE_TIMEOUT, priority=zenoh.Priority.DATA,
-                        congestion_control=zenoh.CongestionControl.BLOCK)
+            session.get(
+                self._probe_key,
+                zenoh.handlers.Callback(_ignore, answered, indirect=False),
+                timeout=PROBE_TIMEOUT,
+                priority=zenoh.Priority.DATA,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
         except Exception:  # noqa: BLE001 - a closed session: no proof, puts go through the thread
             self._probe = None
             return
@@ -233,8 +246,7 @@ class Sender:
             except Exception:  # noqa: BLE001 - undeclared on close, session gone: nothing to send to
                 self.failed += 1
             self._written += cost  # only this thread writes it while something is pending
-            if (self.session is not None and self._queue.empty() and self._probe is None
-                    and self._written > self._read):
+            if self.session is not None and self._queue.empty() and self._probe is None and self._written > self._read:
                 # the backlog is empty: prove the router reads, so that the caller's next
                 # puts may be direct again (sent before this one stops counting as pending)
                 self._send_probe()
@@ -286,5 +298,3 @@ def _release_sender(session: zenoh.Session, sender: Sender) -> None:
     if entry[2] <= 0:
         del _SESSION_SENDERS[id(session)]
         sender.close(0.5)
-
-

@@ -20,14 +20,16 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from minibus.errors import UserError
 
-
-
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MAX_REPLY = 1 << 20  #: bytes of a query reply a bus without ``max_payload`` (a tool's) still decodes
 #: Zenoh config paths that only a router may carry: on a service's session they would make
 #: it deny, or demand, what its router does not (a silent deadlock of the whole robot).
-ROUTER_ONLY = ("access_control", "transport/auth/usrpwd/dictionary_file",
-               "transport/link/tls/listen_certificate", "transport/link/tls/listen_private_key")
+ROUTER_ONLY = (
+    "access_control",
+    "transport/auth/usrpwd/dictionary_file",
+    "transport/link/tls/listen_certificate",
+    "transport/link/tls/listen_private_key",
+)
 
 
 # -- settings and sessions --------------------------------------------------------------
@@ -52,8 +54,10 @@ class BusSettings(BaseModel):
         description="extra Zenoh config entries of the embedded router only (access_control, auth, ...)",
     )
     security: str | None = Field(
-        None, description="a directory made by `minibus security init`: mutual TLS (or user/password) "
-                          "and the router's access control; tcp/ endpoints become tls/")
+        None,
+        description="a directory made by `minibus security init`: mutual TLS (or user/password) "
+        "and the router's access control; tcp/ endpoints become tls/",
+    )
 
     @field_validator("zenoh")
     @classmethod
@@ -61,13 +65,15 @@ class BusSettings(BaseModel):
         for path in value:
             for prefix in ROUTER_ONLY:
                 if path == prefix or path.startswith(prefix + "/"):
-                    raise ValueError(f"{path!r} configures the router, not the services' sessions "
-                                     f"(where it would cut every service off the bus): put it in "
-                                     f"bus.router_zenoh, or use bus.security")
+                    raise ValueError(
+                        f"{path!r} configures the router, not the services' sessions "
+                        f"(where it would cut every service off the bus): put it in "
+                        f"bus.router_zenoh, or use bus.security"
+                    )
         return value
 
     @model_validator(mode="after")
-    def _secure_endpoints(self) -> "BusSettings":
+    def _secure_endpoints(self) -> BusSettings:
         if self.security is not None:
             from minibus.bus.secdir import SecurityDir
 
@@ -93,8 +99,9 @@ class BusSettings(BaseModel):
         return list(self.connect)
 
 
-def zenoh_config(settings: BusSettings, role: Literal["router", "service"] = "service",
-                 identity: str | None = None) -> zenoh.Config:
+def zenoh_config(
+    settings: BusSettings, role: Literal["router", "service"] = "service", identity: str | None = None
+) -> zenoh.Config:
     """Build the ``zenoh.Config`` for a router (the supervisor's) or a service session.
 
     ``settings.zenoh`` applies to service sessions only, ``settings.router_zenoh`` to the
@@ -132,14 +139,20 @@ def zenoh_config(settings: BusSettings, role: Literal["router", "service"] = "se
         try:
             conf.insert_json5(path, json.dumps(value))
         except zenoh.ZError as exc:
-            where = "bus.router_zenoh" if path in extra and role == "router" else "bus.zenoh" if path in extra \
+            where = (
+                "bus.router_zenoh"
+                if path in extra and role == "router"
+                else "bus.zenoh"
+                if path in extra
                 else f"bus.security {settings.security}"
+            )
             raise UserError(f"{where}: invalid Zenoh entry {path!r}: {str(exc).split(' at /', 1)[0]}") from None
     return conf
 
 
-def open_session(settings: BusSettings, role: Literal["router", "service"] = "service",
-                 identity: str | None = None) -> zenoh.Session:
+def open_session(
+    settings: BusSettings, role: Literal["router", "service"] = "service", identity: str | None = None
+) -> zenoh.Session:
     """Open a Zenoh session; an unreachable router or a busy port is a :class:`UserError`.
 
     With security on, a router that refuses the session (no certificate, another CA, a
@@ -150,13 +163,17 @@ def open_session(settings: BusSettings, role: Literal["router", "service"] = "se
         text = str(exc).split(" at /", 1)[0]
         if settings.security is not None and role != "router":
             where = ", ".join(settings.connect_endpoints() or settings.listen) or "(no endpoint)"
-            raise UserError(f"no Zenoh router reachable at {where} that accepts identity {identity!r} of "
-                            f"{settings.security} ({text}); is it running, with this security directory?") from None
+            raise UserError(
+                f"no Zenoh router reachable at {where} that accepts identity {identity!r} of "
+                f"{settings.security} ({text}); is it running, with this security directory?"
+            ) from None
         if role == "router":
-            raise UserError(f"cannot start the embedded Zenoh router on {settings.endpoint} ({text}); "
-                            "is another `minibus up` running? choose another bus.endpoint") from None
+            raise UserError(
+                f"cannot start the embedded Zenoh router on {settings.endpoint} ({text}); "
+                "is another `minibus up` running? choose another bus.endpoint"
+            ) from None
         where = ", ".join(settings.connect_endpoints() or settings.listen) or "(no endpoint)"
-        raise UserError(f"no Zenoh router reachable at {where} ({text}); is it running? "
-                        "(`minibus up` embeds one; --connect ENDPOINT picks another)") from None
-
-
+        raise UserError(
+            f"no Zenoh router reachable at {where} ({text}); is it running? "
+            "(`minibus up` embeds one; --connect ENDPOINT picks another)"
+        ) from None

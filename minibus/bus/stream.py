@@ -20,7 +20,8 @@ from __future__ import annotations
 import asyncio
 import collections
 import threading
-from typing import TYPE_CHECKING, Any, Callable, Generic, TypeVar
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 import zenoh
 
@@ -44,9 +45,16 @@ class HandOver(Generic[T]):
     thread) says how many more samples the subscription may hold (``fifo``).
     """
 
-    def __init__(self, loop: asyncio.AbstractEventLoop, accept: Callable[[list[T], int], None], *,
-                 latest: bool, room: Callable[[], int], size: Callable[[T], int] | None = None,
-                 max_bytes: int = MAX_BYTES) -> None:
+    def __init__(
+        self,
+        loop: asyncio.AbstractEventLoop,
+        accept: Callable[[list[T], int], None],
+        *,
+        latest: bool,
+        room: Callable[[], int],
+        size: Callable[[T], int] | None = None,
+        max_bytes: int = MAX_BYTES,
+    ) -> None:
         self._loop, self._accept, self._latest, self._room = loop, accept, latest, room
         self._size, self.max_bytes = size or (lambda item: 0), max_bytes
         self._lock = threading.Lock()
@@ -128,14 +136,25 @@ class ChannelReader(Generic[T]):
     thread would never end. Closing the session ends the channel the same way.
     """
 
-    def __init__(self, session: zenoh.Session, key: str, convert: Callable[[zenoh.Sample], T],
-                 deliver: Callable[[list[T]], None], *, log: Logger, name: str = "stream",
-                 allowed_origin: Any = None, capacity: int = CHANNEL) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        convert: Callable[[zenoh.Sample], T],
+        deliver: Callable[[list[T]], None],
+        *,
+        log: Logger,
+        name: str = "stream",
+        allowed_origin: Any = None,
+        capacity: int = CHANNEL,
+    ) -> None:
         self.key, self._convert, self._deliver, self._log = key, convert, deliver, log
         self.error: BaseException | None = None
         self._lock = threading.Lock()
         kwargs = {} if allowed_origin is None else {"allowed_origin": allowed_origin}
-        self._sub: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]] | None = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity), **kwargs)
+        self._sub: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]] | None = session.declare_subscriber(
+            key, zenoh.handlers.FifoChannel(capacity), **kwargs
+        )
         self._handler = self._sub.handler  # read this, not the subscriber (see the class docstring)
         self._batch = capacity
         self._thread = threading.Thread(target=self._run, name=f"{name}-reader", daemon=True)

@@ -16,7 +16,8 @@ Where ``ctypes.pythonapi`` is missing, callbacks run as they are.
 from __future__ import annotations
 
 import threading
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 try:  # ctypes.pythonapi is a PyDLL: the call keeps the GIL, as PyGILState_Ensure needs
     import ctypes

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -27,23 +28,28 @@ class TrustSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     step_window: int = Field(
-        300, ge=1, description="a message's step must be within this many steps of the service's current step")
+        300, ge=1, description="a message's step must be within this many steps of the service's current step"
+    )
     max_payload: int = Field(65536, ge=256, description="bytes; a larger payload is rejected before decoding")
     max_reward: float = Field(100.0, gt=0, allow_inf_nan=False, description="|feedback reward| bound")
-    max_intensity: float = Field(1e6, gt=0, allow_inf_nan=False,
-                                 description="|motivation intensity| and |dopamine value| bound")
+    max_intensity: float = Field(
+        1e6, gt=0, allow_inf_nan=False, description="|motivation intensity| and |dopamine value| bound"
+    )
     max_effect: float = Field(100.0, gt=0, allow_inf_nan=False, description="an action's deficit reduction bound")
     stimulus_rate: float = Field(5.0, gt=0, description="injected stimulus events per second, per source")
     stimulus_burst: int = Field(10, ge=1)
     feedback_rate: float = Field(5.0, gt=0, description="feedback messages per second, per source")
     feedback_burst: int = Field(10, ge=1)
-    preview_rate: float = Field(2.0, gt=0, description="real time: decisions on previews per second (the "
-                                "arbiter's pause/resume commands between steps)")
+    preview_rate: float = Field(
+        2.0,
+        gt=0,
+        description="real time: decisions on previews per second (the arbiter's pause/resume commands between steps)",
+    )
     preview_burst: int = Field(4, ge=1)
     max_sources: int = Field(32, ge=1, description="sources tracked per stream; the oldest is forgotten")
 
     @classmethod
-    def of(cls, raw: dict[str, Any] | None) -> "TrustSettings":
+    def of(cls, raw: dict[str, Any] | None) -> TrustSettings:
         """The ``trust:`` section of a robot config (defaults when absent)."""
         section = (raw or {}).get("trust") or {}
         return cls.model_validate(section)
@@ -88,8 +94,13 @@ def _action_status(msg: Any, s: TrustSettings) -> str | None:
 
 
 #: the value bounds of each message type, by class name (the others have none but the step)
-_VALUES = {"Feedback": _feedback, "Motivation": _motivation, "Decision": _decision, "Dopamine": _dopamine,
-           "ActionStatus": _action_status}
+_VALUES = {
+    "Feedback": _feedback,
+    "Motivation": _motivation,
+    "Decision": _decision,
+    "Dopamine": _dopamine,
+    "ActionStatus": _action_status,
+}
 _BY_CLASS: dict[type, Any] = {}
 
 

@@ -17,13 +17,15 @@ from __future__ import annotations
 import asyncio
 import inspect
 import time
-from typing import Any, Callable, Literal, TypeVar
+from collections.abc import Callable
+from typing import Any, Literal, TypeVar
 
 T = TypeVar("T")
 
 
-async def until(cond: Callable[[], Any], timeout: float, event: asyncio.Event | None = None, *,
-                interval: float | None = None) -> Any:
+async def until(
+    cond: Callable[[], Any], timeout: float, event: asyncio.Event | None = None, *, interval: float | None = None
+) -> Any:
     """Wait in the loop until ``cond()`` is true (return its value) or ``timeout`` passes
     (return ``False``).
 

@@ -9,11 +9,11 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from minibus.bus import BusSettings
-from minibus.errors import UserError, format_validation_error
 from minibus.bus.keys import check_segment
+from minibus.bus.schemas import Vocabulary
 from minibus.config.runtime import RuntimeConfig, default_config_path, read_yaml
 from minibus.config.spec import parse_runtime, vocabulary_of
-from minibus.bus.schemas import Vocabulary
+from minibus.errors import UserError, format_validation_error
 
 
 def seed_arg(text: str) -> int:
@@ -60,12 +60,20 @@ def port_arg(text: str) -> int:
 
 def add_connection_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, default=None, help="robot config (default: config/robot.yaml)")
-    p.add_argument("--connect", metavar="ENDPOINT", default=None,
-                   help="Zenoh router to connect to (default: the config's embedded router endpoint)")
+    p.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        default=None,
+        help="Zenoh router to connect to (default: the config's embedded router endpoint)",
+    )
     p.add_argument("--robot", metavar="ID", default=None, help="robot id (default: the config's)")
-    p.add_argument("--security", metavar="DIR", default=None,
-                   help="connect as the operator of this security directory (`minibus security init`; "
-                        "default: the config's bus.security)")
+    p.add_argument(
+        "--security",
+        metavar="DIR",
+        default=None,
+        help="connect as the operator of this security directory (`minibus security init`; "
+        "default: the config's bus.security)",
+    )
 
 
 def load(args) -> tuple[RuntimeConfig, dict, Vocabulary]:
@@ -88,17 +96,24 @@ def client_settings(args, config: RuntimeConfig) -> tuple[BusSettings, str]:
     else:
         running = None
     try:
-        settings = BusSettings(mode="client", endpoint=bus.endpoint, connect=connect,
-                               multicast_scouting=bus.multicast_scouting, zenoh=bus.zenoh,
-                               security=getattr(args, "security", None) or bus.security)
+        settings = BusSettings(
+            mode="client",
+            endpoint=bus.endpoint,
+            connect=connect,
+            multicast_scouting=bus.multicast_scouting,
+            zenoh=bus.zenoh,
+            security=getattr(args, "security", None) or bus.security,
+        )
     except (ValidationError, ValueError) as exc:
         msg = format_validation_error(exc, first=True) if isinstance(exc, ValidationError) else str(exc)
         if running:
             from minibus.run.endpoints import run_file_of
 
             where = run_file_of(getattr(args, "config", None) or default_config_path())
-            raise UserError(f"the run file {where} of a running `minibus up` names a bad endpoint: {msg} "
-                            "(remove it, or give --connect)") from None
+            raise UserError(
+                f"the run file {where} of a running `minibus up` names a bad endpoint: {msg} "
+                "(remove it, or give --connect)"
+            ) from None
         raise UserError(f"--connect: {msg}") from None
     try:
         robot = check_segment(args.robot, "robot id") if args.robot else config.robot_id
@@ -115,4 +130,3 @@ def printable(text: object) -> str:
     if s.isprintable():
         return s
     return "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in s)
-

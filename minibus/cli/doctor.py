@@ -92,8 +92,11 @@ def failing(config, groups: set[str] | None = None) -> list[DeviceCheck]:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("doctor", help="open every device the config names and say, one line each, if it works",
-                       description=__doc__.splitlines()[0])
+    p = sub.add_parser(
+        "doctor",
+        help="open every device the config names and say, one line each, if it works",
+        description=__doc__.splitlines()[0],
+    )
     p.add_argument("--config", default=None, help="robot config (default: config/robot.yaml)")
     p.set_defaults(func=run)
 

@@ -10,26 +10,35 @@ import sys
 import types
 import typing
 
-from minibus.run import loop as event_loop
 from minibus.bus import Bus, open_session
+from minibus.bus.keys import Keys
+from minibus.bus.secdir import OPERATOR
 from minibus.cli.common import add_connection_args, client_settings, load, positive, printable
 from minibus.errors import UserError
-from minibus.bus.secdir import OPERATOR
-from minibus.bus.keys import Keys
 from minibus.observe.catalog import catalog_of
 from minibus.observe.topics import TOPICS, resolve, sensor_models
+from minibus.run import loop as event_loop
 
 
 def register(sub) -> None:
-    p = sub.add_parser("echo", help="print the messages of a topic",
-                       description="Topics: " + ", ".join([*TOPICS, "sensor/<kind>", "actuator/<kind>"])
-                                   + ", or a key a service of the config declares (e.g. mood)")
+    p = sub.add_parser(
+        "echo",
+        help="print the messages of a topic",
+        description="Topics: "
+        + ", ".join([*TOPICS, "sensor/<kind>", "actuator/<kind>"])
+        + ", or a key a service of the config declares (e.g. mood)",
+    )
     p.add_argument("topic")
     p.add_argument("--json", action="store_true", help="JSON lines instead of a table")
     p.add_argument("--count", type=int, default=None, help="stop after N messages")
-    p.add_argument("--where", action="append", default=[], metavar="FIELD=VALUE",
-                   help="only messages whose FIELD equals VALUE (repeatable), e.g. --where action=eat; "
-                        "null (or None) for no value")
+    p.add_argument(
+        "--where",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="only messages whose FIELD equals VALUE (repeatable), e.g. --where action=eat; "
+        "null (or None) for no value",
+    )
     p.add_argument("--timeout", type=positive, default=None, help="stop after S seconds")
     add_connection_args(p)
     p.set_defaults(func=run)
@@ -160,13 +169,12 @@ async def _echo(args, settings, robot, vocab) -> int:
     print(f"minibus: echo {key}: listening", file=sys.stderr, flush=True)
     try:
         await asyncio.wait_for(done.wait(), args.timeout)
-    except asyncio.TimeoutError:
+    except TimeoutError:
         pass
     finally:
         await bus.close()
     if args.count is not None and seen < args.count:
-        print(f"minibus: echo {args.topic}: {seen} of {args.count} messages within {args.timeout:g} s",
-              file=sys.stderr)
+        print(f"minibus: echo {args.topic}: {seen} of {args.count} messages within {args.timeout:g} s", file=sys.stderr)
         return 1
     return 0
 

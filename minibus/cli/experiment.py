@@ -22,23 +22,38 @@ def register(sub) -> None:
         f"NAME is one of {', '.join(NAMES)} or all.",
     )
     p.add_argument("name", metavar="NAME", help=f"{', '.join(NAMES)} or all")
-    p.add_argument("--out", default="results", metavar="DIR",
-                   help="output directory (default ./results)")
-    p.add_argument("--seed", type=seed_arg, default=None, metavar="N",
-                   help="random seed (default: seed of config/experiments.yaml)")
-    p.add_argument("--config", default=None, metavar="PATH",
-                   help="robot config (default config/robot.yaml)")
-    p.add_argument("--experiments-config", default=None, metavar="PATH",
-                   help="experiment protocols (default config/experiments.yaml)")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   dest="overrides",
-                   help="override a parameter of either file (repeatable); "
-                   "users.default_beta is the robot's, any other users.KEY the experiment's")
-    p.add_argument("--model", default=None, metavar="PATH",
-                   help="trained .npz for wellbeing (default: train first)")
-    p.add_argument("--jobs", type=_jobs, default=None, metavar="N",
-                   help="worker processes for the experiments that run the whole robot "
-                   "(wellbeing; default: every local core)")
+    p.add_argument("--out", default="results", metavar="DIR", help="output directory (default ./results)")
+    p.add_argument(
+        "--seed",
+        type=seed_arg,
+        default=None,
+        metavar="N",
+        help="random seed (default: seed of config/experiments.yaml)",
+    )
+    p.add_argument("--config", default=None, metavar="PATH", help="robot config (default config/robot.yaml)")
+    p.add_argument(
+        "--experiments-config",
+        default=None,
+        metavar="PATH",
+        help="experiment protocols (default config/experiments.yaml)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        dest="overrides",
+        help="override a parameter of either file (repeatable); "
+        "users.default_beta is the robot's, any other users.KEY the experiment's",
+    )
+    p.add_argument("--model", default=None, metavar="PATH", help="trained .npz for wellbeing (default: train first)")
+    p.add_argument(
+        "--jobs",
+        type=_jobs,
+        default=None,
+        metavar="N",
+        help="worker processes for the experiments that run the whole robot (wellbeing; default: every local core)",
+    )
     p.set_defaults(func=run)
 
 
@@ -63,16 +78,27 @@ def _cores() -> int:
 
 def _summary(name: str, m: dict) -> str:
     if name == "anticipation":
-        parts = [f"round {r}: stimulus {v['stimulus_peak']:.2f} reward {v['reward_peak']:.2f}"
-                 for r, v in m["rounds"].items()]
+        parts = [
+            f"round {r}: stimulus {v['stimulus_peak']:.2f} reward {v['reward_peak']:.2f}"
+            for r, v in m["rounds"].items()
+        ]
         return "; ".join(parts) + f"; v rises: {m['expected_reward_rises']}; pass: {m['pass']}"
     if name == "timing":
-        return "; ".join(f"{c}: dip {m[c]['dip']:.2f}, burst {m[c]['burst']:.2f}, "
-                         f"passes {m[c]['passes']}" for c in ("early", "on_time", "late")) \
+        return (
+            "; ".join(
+                f"{c}: dip {m[c]['dip']:.2f}, burst {m[c]['burst']:.2f}, passes {m[c]['passes']}"
+                for c in ("early", "on_time", "late")
+            )
             + f"; unexpected burst {m['unexpected_burst']:.2f}; pass: {m['pass']}"
+        )
     if name == "users":
-        return "; ".join(f"{u}: onset {m[u]['onset_dopamine']:+.2f}, engages {m[u]['engages']}"
-                         for u in ("friendly", "unfriendly")) + f"; pass: {m['pass']}"
+        return (
+            "; ".join(
+                f"{u}: onset {m[u]['onset_dopamine']:+.2f}, engages {m[u]['engages']}"
+                for u in ("friendly", "unfriendly")
+            )
+            + f"; pass: {m['pass']}"
+        )
     if name == "selection":
         return f"{m['correct']}/{m['total']} situations correct; pass: {m['pass']}"
     if name == "wellbeing":
@@ -82,19 +108,26 @@ def _summary(name: str, m: dict) -> str:
                 line += f"; {user}: " + ", ".join(f"{p} {r['mean']:.1f}" for p, r in rows.items())
         return line + f"; conditions: {m['conditions']}; pass: {m['pass']}"
     if name == "habituation":
-        return "; ".join(f"{c}: ratio {m[c]['ratio']:.2f} (expected {m['expected'][c]:g})"
-                         for c in ("congruent", "inconsistent", "control")) + \
-            f"; pass: {m['pass']}"
+        return (
+            "; ".join(
+                f"{c}: ratio {m[c]['ratio']:.2f} (expected {m['expected'][c]:g})"
+                for c in ("congruent", "inconsistent", "control")
+            )
+            + f"; pass: {m['pass']}"
+        )
     if name == "adaptation":
         e, r = m["extinction"], m["recovery"]
 
         def after(n, unit=""):
             return "never" if n is None else f"after {n}{unit}"
-        return (f"{m['action']} stops paying: motivation below the alternatives "
-                f"{after(e['rounds_to_motivation'], ' rounds')}, choice changes "
-                f"{after(e['rounds_to_choice'])}; effect back: above again "
-                f"{after(r['rounds_to_motivation'])}, chosen again {after(r['rounds_to_choice'])}; "
-                f"pass: {m['pass']}")
+
+        return (
+            f"{m['action']} stops paying: motivation below the alternatives "
+            f"{after(e['rounds_to_motivation'], ' rounds')}, choice changes "
+            f"{after(e['rounds_to_choice'])}; effect back: above again "
+            f"{after(r['rounds_to_motivation'])}, chosen again {after(r['rounds_to_choice'])}; "
+            f"pass: {m['pass']}"
+        )
     return ""
 
 
@@ -118,7 +151,8 @@ def run(args: argparse.Namespace) -> int:
         if metrics.get("pass") is False:
             failed.append(name)
     if failed:  # like a test: a reproduction that does not hold is not a success
-        print(f"minibus: {', '.join(failed)}: the pass conditions do not hold (metrics.json says which)",
-              file=sys.stderr)
+        print(
+            f"minibus: {', '.join(failed)}: the pass conditions do not hold (metrics.json says which)", file=sys.stderr
+        )
         return 1
     return 0

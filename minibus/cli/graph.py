@@ -5,17 +5,21 @@ from __future__ import annotations
 
 import json
 
-from minibus.run import loop as event_loop
 from minibus.bus import Bus, open_session
+from minibus.bus.schemas import ServiceTopics
 from minibus.cli.common import add_connection_args, client_settings, load, positive
 from minibus.observe.graph import build
-from minibus.bus.schemas import ServiceTopics
+from minibus.run import loop as event_loop
 
 
 def register(sub) -> None:
     p = sub.add_parser("graph", help="who publishes and subscribes what (services and topics)")
     p.add_argument("--json", action="store_true", help="one JSON object: services and topics")
-    p.add_argument("--all", action="store_true", help="also show the heartbeats (health/*) and the clock's acknowledgements (clock/ack/*)")
+    p.add_argument(
+        "--all",
+        action="store_true",
+        help="also show the heartbeats (health/*) and the clock's acknowledgements (clock/ack/*)",
+    )
     p.add_argument("--timeout", type=positive, default=1.0, help="seconds to wait for answers")
     add_connection_args(p)
     p.set_defaults(func=run)
@@ -52,10 +56,16 @@ def run(args) -> int:
         print(f"no services alive for robot {robot!r} at {', '.join(settings.connect)}")
         return 0
     join = lambda xs: "-" if xs is None else ", ".join(xs) or "-"  # noqa: E731
-    lines = _table(["service", "alive", "publishes", "subscribes"],
-                   [[s["service"], "yes" if s["alive"] else "no", join(s["publishes"]), join(s["subscribes"])]
-                    for s in graph["services"]])
-    lines += [""] + _table(["topic", "publishers", "subscribers"],
-                           [[t["key"], join(t["publishers"]), join(t["subscribers"])] for t in graph["topics"]])
+    lines = _table(
+        ["service", "alive", "publishes", "subscribes"],
+        [
+            [s["service"], "yes" if s["alive"] else "no", join(s["publishes"]), join(s["subscribes"])]
+            for s in graph["services"]
+        ],
+    )
+    lines += [""] + _table(
+        ["topic", "publishers", "subscribers"],
+        [[t["key"], join(t["publishers"]), join(t["subscribers"])] for t in graph["topics"]],
+    )
     print("\n".join(lines))
     return 0

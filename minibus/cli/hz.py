@@ -9,22 +9,25 @@ import time
 
 import zenoh
 
-from minibus.run import loop as event_loop
 from minibus.bus import open_session
+from minibus.bus.keys import Keys
 from minibus.bus.mailbox import _inline
 from minibus.cli.common import add_connection_args, client_settings, load, positive
 from minibus.errors import UserError
-from minibus.bus.keys import Keys
 from minibus.observe.rates import RateStats, line
 from minibus.observe.topics import TOPICS, resolve, sensor_models
+from minibus.run import loop as event_loop
 
 
 def register(sub) -> None:
-    p = sub.add_parser("hz", help="message rate, period and size statistics of a key",
-                       description="KEY is a topic name (" + ", ".join([*TOPICS, "sensor/<kind>"]) + ") or a key "
-                                   "expression under mini/<robot>/ (e.g. 'dopamine/eat', 'action/*/status', '**', "
-                                   "or 'mood', a key a service declares). "
-                                   "Payloads are measured as they travel; nothing is decoded.")
+    p = sub.add_parser(
+        "hz",
+        help="message rate, period and size statistics of a key",
+        description="KEY is a topic name (" + ", ".join([*TOPICS, "sensor/<kind>"]) + ") or a key "
+        "expression under mini/<robot>/ (e.g. 'dopamine/eat', 'action/*/status', '**', "
+        "or 'mood', a key a service declares). "
+        "Payloads are measured as they travel; nothing is decoded.",
+    )
     p.add_argument("key")
     p.add_argument("--window", type=int, default=1000, help="messages in the sliding window (default 1000)")
     p.add_argument("--period", type=positive, default=1.0, metavar="S", help="seconds between reports (default 1)")
@@ -74,7 +77,7 @@ async def _hz(args, settings, keys: Keys) -> int:
                     break
                 try:
                     await asyncio.wait_for(done.wait(), wait)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     pass
                 if not done.is_set() and (end is None or loop.time() < end):
                     _print(args, label, stats)

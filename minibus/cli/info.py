@@ -8,12 +8,18 @@ from minibus.record.recording import open_recording, summarize
 
 
 def register(sub) -> None:
-    p = sub.add_parser("info", help="what a recording holds: duration, steps, messages per topic, rates",
-                       description=__doc__.splitlines()[0])
+    p = sub.add_parser(
+        "info",
+        help="what a recording holds: duration, steps, messages per topic, rates",
+        description=__doc__.splitlines()[0],
+    )
     p.add_argument("file", metavar="FILE.mcap")
     p.add_argument("--json", action="store_true", help="one JSON object instead of a table")
-    p.add_argument("--recover", action="store_true",
-                   help="read the complete chunks of a file that was not closed (its recorder was killed)")
+    p.add_argument(
+        "--recover",
+        action="store_true",
+        help="read the complete chunks of a file that was not closed (its recorder was killed)",
+    )
     p.set_defaults(func=run)
 
 
@@ -27,19 +33,24 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(s))
         return 0
-    steps = (f"{s['steps']} (steps {s['first_step']}-{s['last_step']})" if s["steps"] else "0")
-    lines = [f"file:       {s['file']}" + ("" if s["complete"] else "  (incomplete: read its complete chunks)"),
-             f"robot:      {s['robot_id']}  mode {s['mode']}  seed {s['seed'] if s['seed'] is not None else '-'}",
-             f"duration:   {s['duration']:.3f} s",
-             f"steps:      {steps}",
-             f"messages:   {s['messages']} on {len(s['topics'])} topics",
-             f"config:     sha256 {s['config_sha256'][:16] or '-'}",
-             f"model:      " + (f"sha256 {s['model_sha256'][:16]}" if s["model_sha256"] else "none (a fresh engine)"),
-             f"attached:   {', '.join(s['attachments']) or '-'}", ""]
+    steps = f"{s['steps']} (steps {s['first_step']}-{s['last_step']})" if s["steps"] else "0"
+    lines = [
+        f"file:       {s['file']}" + ("" if s["complete"] else "  (incomplete: read its complete chunks)"),
+        f"robot:      {s['robot_id']}  mode {s['mode']}  seed {s['seed'] if s['seed'] is not None else '-'}",
+        f"duration:   {s['duration']:.3f} s",
+        f"steps:      {steps}",
+        f"messages:   {s['messages']} on {len(s['topics'])} topics",
+        f"config:     sha256 {s['config_sha256'][:16] or '-'}",
+        "model:      " + (f"sha256 {s['model_sha256'][:16]}" if s["model_sha256"] else "none (a fresh engine)"),
+        f"attached:   {', '.join(s['attachments']) or '-'}",
+        "",
+    ]
     rows = [("topic", "schema", "count", "rate/s", "size")]
     prefix = f"mini/{s['robot_id']}/"
-    rows += [(t["key"].removeprefix(prefix), t["schema"] or "-", str(t["count"]), f"{t['rate_hz']:.1f}",
-              _size(t["bytes"])) for t in s["topics"]]
+    rows += [
+        (t["key"].removeprefix(prefix), t["schema"] or "-", str(t["count"]), f"{t['rate_hz']:.1f}", _size(t["bytes"]))
+        for t in s["topics"]
+    ]
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
     for r in rows:
         lines.append("  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))

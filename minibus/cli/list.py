@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import json
 
-from minibus.run import loop as event_loop
 from minibus.bus import Bus, open_session
-from minibus.cli.common import add_connection_args, client_settings, load, positive, printable
 from minibus.bus.schemas import Health, SupervisorStatus
 from minibus.bus.secdir import OPERATOR
+from minibus.cli.common import add_connection_args, client_settings, load, positive, printable
+from minibus.run import loop as event_loop
 
 
 def register(sub) -> None:
@@ -70,8 +70,19 @@ async def _list(args, settings, robot) -> list[dict]:
         await bus.close()
 
 
-COLUMNS = ("service", "state", "pid", "host", "uptime", "msgs_in", "msgs_out", "rejected", "dropped", "errors",
-           "restarts")
+COLUMNS = (
+    "service",
+    "state",
+    "pid",
+    "host",
+    "uptime",
+    "msgs_in",
+    "msgs_out",
+    "rejected",
+    "dropped",
+    "errors",
+    "restarts",
+)
 
 
 def run(args) -> int:
@@ -86,10 +97,13 @@ def run(args) -> int:
         print(f"no services alive for robot {robot!r} at {', '.join(settings.connect)}")
         return 0
     for sup in sups:
-        failed = [printable(f"{g} ({st.reason})" if st.reason else g)
-                  for g, st in sup.groups.items() if st.state == "failed"]
-        print(f"robot {robot!r}, {printable(sup.supervisor)} on {printable(sup.host)}: {printable(sup.state)}"
-              + (f"; given up: {', '.join(failed)}" if failed else ""))
+        failed = [
+            printable(f"{g} ({st.reason})" if st.reason else g) for g, st in sup.groups.items() if st.state == "failed"
+        ]
+        print(
+            f"robot {robot!r}, {printable(sup.supervisor)} on {printable(sup.host)}: {printable(sup.state)}"
+            + (f"; given up: {', '.join(failed)}" if failed else "")
+        )
     print(render(rows), end="", flush=True)
     return 0
 
@@ -111,14 +125,25 @@ def render(rows: list[dict], width: int | None = None) -> str:
 
     tty = sys.stdout.isatty()
     utf8 = (getattr(sys.stdout, "encoding", None) or "").lower().replace("-", "") == "utf8"
-    table = Table(box=box.SIMPLE_HEAD if utf8 else box.ASCII2, pad_edge=False, show_edge=False,
-                  collapse_padding=True, header_style="bold" if tty else "")
+    table = Table(
+        box=box.SIMPLE_HEAD if utf8 else box.ASCII2,
+        pad_edge=False,
+        show_edge=False,
+        collapse_padding=True,
+        header_style="bold" if tty else "",
+    )
     for c in COLUMNS:
         table.add_column(c, justify="right" if c in NUMERIC else "left", no_wrap=True)
     for r in rows:
-        table.add_row(*(Text("-" if r.get(c) is None else f"{r[c]:.1f}" if c == "uptime" else printable(r[c]))
-                        for c in COLUMNS))  # Text: a forged name is shown, never read as rich markup
+        table.add_row(
+            *(Text("-" if r.get(c) is None else f"{r[c]:.1f}" if c == "uptime" else printable(r[c])) for c in COLUMNS)
+        )  # Text: a forged name is shown, never read as rich markup
     out = io.StringIO()
-    Console(file=out, width=width or (None if tty else 10_000), force_terminal=tty, highlight=False,
-            color_system="auto" if tty else None).print(table)
+    Console(
+        file=out,
+        width=width or (None if tty else 10_000),
+        force_terminal=tty,
+        highlight=False,
+        color_system="auto" if tty else None,
+    ).print(table)
     return "\n".join(line.rstrip() for line in out.getvalue().rstrip().splitlines()) + "\n"

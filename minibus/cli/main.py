@@ -12,11 +12,27 @@ import importlib
 import os
 import sys
 
-from minibus.run import loop as event_loop
 from minibus.errors import UserError
+from minibus.run import loop as event_loop
 
-SUBCOMMANDS = ("up", "pub", "echo", "list", "experiment", "train", "sweep", "security", "record", "info",
-               "play", "replay", "view", "hz", "graph", "doctor")
+SUBCOMMANDS = (
+    "up",
+    "pub",
+    "echo",
+    "list",
+    "experiment",
+    "train",
+    "sweep",
+    "security",
+    "record",
+    "info",
+    "play",
+    "replay",
+    "view",
+    "hz",
+    "graph",
+    "doctor",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -38,13 +38,19 @@ def bound(text: str) -> tuple[str, float]:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("play", help="republish a recording onto a bus at its own rate",
-                       description=__doc__.splitlines()[0])
+    p = sub.add_parser(
+        "play", help="republish a recording onto a bus at its own rate", description=__doc__.splitlines()[0]
+    )
     p.add_argument("file", metavar="FILE.mcap")
     p.add_argument("--rate", type=non_negative, default=1.0, help="speed factor (2: twice as fast; 0: at once)")
     p.add_argument("--loop", action="store_true", help="start again at the end (Ctrl-C stops)")
-    p.add_argument("--topics", action="append", default=[], metavar="PATTERN",
-                   help="only keys matching PATTERN, relative to mini/<robot>/ (repeatable)")
+    p.add_argument(
+        "--topics",
+        action="append",
+        default=[],
+        metavar="PATTERN",
+        help="only keys matching PATTERN, relative to mini/<robot>/ (repeatable)",
+    )
     p.add_argument("--exclude", action="append", default=[], metavar="PATTERN", help="leave out these keys")
     p.add_argument("--clock", action="store_true", help="republish clock ticks and acknowledgements too")
     p.add_argument("--start", type=bound, default=None, metavar="STEP|Ss", help="first step (or time) to play")
@@ -64,6 +70,7 @@ def _window(args, first_ns: int):
             if (after and x < value) or (not after and x > value):
                 return False
         return True
+
     return inside
 
 
@@ -99,11 +106,12 @@ def run(args) -> int:
                         delay = start + (m.log_ns - t0) / 1e9 / args.rate - time.monotonic()
                         if delay > 0:
                             time.sleep(delay)
-                    key = dst + m.key[len(src):]
+                    key = dst + m.key[len(src) :]
                     pub = publishers.get(key)
                     if pub is None:
                         pub = publishers[key] = session.declare_publisher(
-                            key, congestion_control=zenoh.CongestionControl.BLOCK)
+                            key, congestion_control=zenoh.CongestionControl.BLOCK
+                        )
                     pub.put(m.data)
                     sent += 1
                     bar.update(i + 1)

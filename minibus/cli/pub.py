@@ -11,17 +11,18 @@ import time
 
 from pydantic import ValidationError
 
-from minibus.bus import schemas as s
 from minibus.bus import Bus, open_session
+from minibus.bus import schemas as s
+from minibus.bus.secdir import OPERATOR
 from minibus.cli.common import add_connection_args, client_settings, load, non_negative
 from minibus.errors import UserError, format_validation_error
-from minibus.bus.secdir import OPERATOR
 from minibus.observe.topics import schema
 
 
 def register(sub) -> None:
-    p = sub.add_parser("pub", help="publish a stimulus, feedback, sensor reading or any message",
-                       description=__doc__.splitlines()[0])
+    p = sub.add_parser(
+        "pub", help="publish a stimulus, feedback, sensor reading or any message", description=__doc__.splitlines()[0]
+    )
     kinds = p.add_subparsers(dest="kind", metavar="KIND", required=True)
 
     st = kinds.add_parser("stimulus", help="a stimulus onset (--on) or offset (--off)")
@@ -35,17 +36,23 @@ def register(sub) -> None:
     fb.add_argument("intensity", type=float)
     fb.add_argument("--user", default=None)
 
-    se = kinds.add_parser("sensor", help="a raw sensor reading, as a hardware adapter would send it",
-                          description="DEVICE VALUE, by how the config's device kind is read: a level "
-                                      "device (photosensor) LEVEL (0..1) | a tag reader (rfid) TAG|none | a "
-                                      "presence device (camera) present|absent [--user ID] | a gesture device "
-                                      "(touch) caress|hit INTENSITY [--user ID]")
+    se = kinds.add_parser(
+        "sensor",
+        help="a raw sensor reading, as a hardware adapter would send it",
+        description="DEVICE VALUE, by how the config's device kind is read: a level "
+        "device (photosensor) LEVEL (0..1) | a tag reader (rfid) TAG|none | a "
+        "presence device (camera) present|absent [--user ID] | a gesture device "
+        "(touch) caress|hit INTENSITY [--user ID]",
+    )
     se.add_argument("device", help="a sensor kind of the config (built in or under `devices:`)")
     se.add_argument("value", nargs="+")
     se.add_argument("--user", default=None)
 
-    raw = kinds.add_parser("raw", help="any message: SCHEMA KEY JSON (KEY relative to mini/<robot>/; SCHEMA "
-                                       "a model of the robot's keys, a service's own included, e.g. Mood)")
+    raw = kinds.add_parser(
+        "raw",
+        help="any message: SCHEMA KEY JSON (KEY relative to mini/<robot>/; SCHEMA "
+        "a model of the robot's keys, a service's own included, e.g. Mood)",
+    )
     raw.add_argument("schema")
     raw.add_argument("key")
     raw.add_argument("json")
@@ -63,12 +70,14 @@ def _build(args, keys, vocab, sense: str | None = None, catalog=None) -> tuple[s
     now = 0.0
     if args.kind == "stimulus":
         return keys.stimulus(args.name), s.Stimulus.model_validate(
-            {"name": args.name, "present": args.present, "t": now}, context=ctx)
+            {"name": args.name, "present": args.present, "t": now}, context=ctx
+        )
     if args.kind == "feedback":
         sign = 1.0 if args.gesture == "caress" else -1.0
         return keys.feedback(), s.Feedback.model_validate(
-            {"gesture": args.gesture, "reward": sign * abs(args.intensity), "user_id": args.user,
-             "source": "cli"}, context=ctx)
+            {"gesture": args.gesture, "reward": sign * abs(args.intensity), "user_id": args.user, "source": "cli"},
+            context=ctx,
+        )
     if args.kind == "sensor":
         return keys.sensor(args.device), _sensor(args.device, args.value, args.user, sense)
     model = schema(args.schema, catalog)

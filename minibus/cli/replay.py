@@ -16,22 +16,28 @@ import sys
 import tempfile
 from pathlib import Path
 
-from minibus.run import loop as event_loop
-from minibus.config.spec import parse_runtime, vocabulary_of
+from minibus.bus.schemas import SCHEMA_VERSION
 from minibus.config.runtime import read_yaml
+from minibus.config.spec import parse_runtime, vocabulary_of
 from minibus.errors import UserError
 from minibus.log import configure
 from minibus.record.recording import config_bytes, open_recording, sha256
 from minibus.record.replay import Outputs, compare, is_compared, replay_config
-from minibus.bus.schemas import SCHEMA_VERSION
+from minibus.run import loop as event_loop
 
 
 def register(sub) -> None:
-    p = sub.add_parser("replay", help="re-run a recorded robot from its inputs; --verify diffs every decision",
-                       description=__doc__.splitlines()[0])
+    p = sub.add_parser(
+        "replay",
+        help="re-run a recorded robot from its inputs; --verify diffs every decision",
+        description=__doc__.splitlines()[0],
+    )
     p.add_argument("file", metavar="FILE.mcap")
-    p.add_argument("--verify", action="store_true",
-                   help="compare decisions, dopamine and homeostasis step by step (exit 1 at the first difference)")
+    p.add_argument(
+        "--verify",
+        action="store_true",
+        help="compare decisions, dopamine and homeostasis step by step (exit 1 at the first difference)",
+    )
     p.add_argument("--model", default=None, help="the model file the recording names (default: its attachment)")
     p.add_argument("--config", default=None, help="a robot config that must be the recording's (by content hash)")
     p.add_argument("--robot", default=None, metavar="ID", help="the robot the recording must be of")
@@ -52,8 +58,10 @@ def check(args, rec) -> tuple[dict, bytes | None, int]:
     """The recording's config, model and step count, after every check a user can fail."""
     info = rec.info
     if info.schema_version != SCHEMA_VERSION:
-        raise UserError(f"{args.file} was recorded with message schema version {info.schema_version}; "
-                        f"this Minibus speaks version {SCHEMA_VERSION}")
+        raise UserError(
+            f"{args.file} was recorded with message schema version {info.schema_version}; "
+            f"this Minibus speaks version {SCHEMA_VERSION}"
+        )
     if args.robot is not None and args.robot != info.robot_id:
         raise UserError(f"{args.file} is a recording of robot {info.robot_id!r}, not {args.robot!r}")
     raw = rec.config()
@@ -63,13 +71,19 @@ def check(args, rec) -> tuple[dict, bytes | None, int]:
         given = read_yaml(args.config)
         if sha256(config_bytes(given)) != info.config_sha256:
             rid = given.get("robot_id")
-            what = (f"robot {rid!r}, not {info.robot_id!r}" if rid and rid != info.robot_id
-                    else "another version of the config")
-            raise UserError(f"{args.file} was recorded with {what} (config sha256 {info.config_sha256[:12]}, "
-                            f"{args.config} has {sha256(config_bytes(given))[:12]})")
+            what = (
+                f"robot {rid!r}, not {info.robot_id!r}"
+                if rid and rid != info.robot_id
+                else "another version of the config"
+            )
+            raise UserError(
+                f"{args.file} was recorded with {what} (config sha256 {info.config_sha256[:12]}, "
+                f"{args.config} has {sha256(config_bytes(given))[:12]})"
+            )
     if raw.get("robot_id", "mini") != info.robot_id:
-        raise UserError(f"{args.file}: its config is of robot {raw.get('robot_id')!r}, its messages of "
-                        f"{info.robot_id!r}")
+        raise UserError(
+            f"{args.file}: its config is of robot {raw.get('robot_id')!r}, its messages of {info.robot_id!r}"
+        )
     model = None
     if args.model is not None:
         try:
@@ -79,13 +93,16 @@ def check(args, rec) -> tuple[dict, bytes | None, int]:
         if not info.model_sha256:
             raise UserError(f"{args.file}: its robot started from no model; leave out --model")
         if sha256(model) != info.model_sha256:
-            raise UserError(f"--model {args.model} is not the model {args.file} names (sha256 "
-                            f"{sha256(model)[:12]}, recorded {info.model_sha256[:12]})")
+            raise UserError(
+                f"--model {args.model} is not the model {args.file} names (sha256 "
+                f"{sha256(model)[:12]}, recorded {info.model_sha256[:12]})"
+            )
     elif info.model_sha256:
         model = rec.model()
         if model is None:
-            raise UserError(f"{args.file} names a model (sha256 {info.model_sha256[:12]}) it does not hold; "
-                            "pass it with --model")
+            raise UserError(
+                f"{args.file} names a model (sha256 {info.model_sha256[:12]}) it does not hold; pass it with --model"
+            )
     ticks = [m.step for m in rec.messages(lambda k: k.split("/")[2:4] == ["clock", "tick"])]
     if not ticks:
         raise UserError(f"{args.file} holds no clock tick: nothing to replay")
@@ -114,26 +131,38 @@ def run(args) -> int:
         if code != 0:
             raise UserError(f"the replay's robot failed (exit {code}; see above)")
         if not args.verify:
-            print(f"minibus: replayed {steps} steps of {args.file}" + (f" into {args.out}" if args.out else ""),
-                  file=sys.stderr)
+            print(
+                f"minibus: replayed {steps} steps of {args.file}" + (f" into {args.out}" if args.out else ""),
+                file=sys.stderr,
+            )
             return 0
         recorded = Outputs.of(rec.messages(is_compared), last_step=steps - 1)
         replayed = Outputs.of(open_recording(out).messages(is_compared), last_step=steps - 1)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     if mode == "realtime":
-        print(f"minibus: {args.file} is a real-time recording, replayed step by step: its "
-              f"{len(recorded.preview_decisions)} preview decision(s) made between steps (on a stimulus, before "
-              "the next step) are real-time only: a lock-stepped replay cannot make them, and they are not compared",
-              file=sys.stderr)
+        print(
+            f"minibus: {args.file} is a real-time recording, replayed step by step: its "
+            f"{len(recorded.preview_decisions)} preview decision(s) made between steps (on a stimulus, before "
+            "the next step) are real-time only: a lock-stepped replay cannot make them, and they are not compared",
+            file=sys.stderr,
+        )
     diff = compare(recorded, replayed)
     if diff is None:
-        print(f"minibus: replay of {args.file} verified: {steps} steps, {recorded.count} decision, dopamine "
-              f"and homeostasis messages identical")
+        print(
+            f"minibus: replay of {args.file} verified: {steps} steps, {recorded.count} decision, dopamine "
+            f"and homeostasis messages identical"
+        )
         return 0
     before = [(st, a) for st, a in recorded.preview_decisions if st <= diff.step]
-    why = (f" (after the real-time preview decision of step {before[-1][0]}: {before[-1][1] or 'idle'}, "
-           "which a lock-stepped replay cannot make)") if before else ""
+    why = (
+        (
+            f" (after the real-time preview decision of step {before[-1][0]}: {before[-1][1] or 'idle'}, "
+            "which a lock-stepped replay cannot make)"
+        )
+        if before
+        else ""
+    )
     print(f"minibus: replay of {args.file} differs at {diff}{why}")
     return 1
 
@@ -143,16 +172,22 @@ def _run(raw: dict, steps: int, seed: int, model: Path | None, state: Path, out:
     from minibus.run.supervisor import Supervisor
 
     config = parse_runtime(raw, "the recording's config")
-    vocabulary = vocabulary_of(raw)
+    vocabulary_of(raw)
     configure("warning")
     state.mkdir(parents=True, exist_ok=True)
     recorder = RecorderProcess(str(out), config, raw, sim=True, steps=steps, seed=seed, model=model)
     recorder.spec.update(progress=False, quiet=True)
     from minibus.config.spec import spec_of
 
-    sup = Supervisor(spec_of(raw).with_runtime(config), sim=True, steps=steps, log_level="warning", seed=seed,
-                     run={"state_dir": str(state), "model": str(model) if model else None},
-                     before_clock=recorder.start)
+    sup = Supervisor(
+        spec_of(raw).with_runtime(config),
+        sim=True,
+        steps=steps,
+        log_level="warning",
+        seed=seed,
+        run={"state_dir": str(state), "model": str(model) if model else None},
+        before_clock=recorder.start,
+    )
     try:
         code = event_loop.run(sup.run())
     finally:

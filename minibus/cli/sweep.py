@@ -23,30 +23,51 @@ def register(sub) -> None:
         "cores or a Dask cluster. Runs already in OUT/runs.jsonl are skipped.",
     )
     p.add_argument("name", metavar="EXPERIMENT", help=", ".join(NAMES))
-    p.add_argument("--grid", action="append", default=[], metavar="SECTION.KEY=V1,V2,...",
-                   help="a grid axis: any key --set accepts and its values (repeatable; "
-                   "the first two axes are the heatmaps' x and y)")
-    p.add_argument("--seeds", default=None, metavar="RANGE",
-                   help="seeds, e.g. 1-20 or 1,2,5 (default: the seed of "
-                   "config/experiments.yaml)")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   dest="overrides", help="a parameter fixed for every run (repeatable)")
-    p.add_argument("--pass", action="append", default=None, metavar="METRIC OP VALUE",
-                   dest="conditions",
-                   help="a pass condition such as mean_60_300>=88 (repeatable; default: "
-                   "every boolean metric)")
-    p.add_argument("--out", default=None, metavar="DIR",
-                   help="output directory (default ./results/sweep-EXPERIMENT)")
-    p.add_argument("--jobs", default=None, metavar="N",
-                   help="local worker processes (default: one per core)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run on the Dask scheduler at ADDRESS (tcp://HOST:PORT)")
-    p.add_argument("--scheduler-timeout", default="10", metavar="S",
-                   help="seconds to wait for the scheduler (default 10)")
-    p.add_argument("--config", default=None, metavar="PATH",
-                   help="robot config (default config/robot.yaml)")
-    p.add_argument("--experiments-config", default=None, metavar="PATH",
-                   help="experiment protocols (default config/experiments.yaml)")
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=V1,V2,...",
+        help="a grid axis: any key --set accepts and its values (repeatable; "
+        "the first two axes are the heatmaps' x and y)",
+    )
+    p.add_argument(
+        "--seeds",
+        default=None,
+        metavar="RANGE",
+        help="seeds, e.g. 1-20 or 1,2,5 (default: the seed of config/experiments.yaml)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        dest="overrides",
+        help="a parameter fixed for every run (repeatable)",
+    )
+    p.add_argument(
+        "--pass",
+        action="append",
+        default=None,
+        metavar="METRIC OP VALUE",
+        dest="conditions",
+        help="a pass condition such as mean_60_300>=88 (repeatable; default: every boolean metric)",
+    )
+    p.add_argument("--out", default=None, metavar="DIR", help="output directory (default ./results/sweep-EXPERIMENT)")
+    p.add_argument("--jobs", default=None, metavar="N", help="local worker processes (default: one per core)")
+    p.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS", help="run on the Dask scheduler at ADDRESS (tcp://HOST:PORT)"
+    )
+    p.add_argument(
+        "--scheduler-timeout", default="10", metavar="S", help="seconds to wait for the scheduler (default 10)"
+    )
+    p.add_argument("--config", default=None, metavar="PATH", help="robot config (default config/robot.yaml)")
+    p.add_argument(
+        "--experiments-config",
+        default=None,
+        metavar="PATH",
+        help="experiment protocols (default config/experiments.yaml)",
+    )
     p.set_defaults(func=run)
 
 
@@ -85,19 +106,27 @@ def run(args: argparse.Namespace) -> int:
         seeds = sweep.parse_seeds(args.seeds)
     else:
         seeds = [load_setup(args.config, args.experiments_config, args.overrides).seed]
-    conditions = ([sweep.parse_condition(c) for c in args.conditions]
-                  if args.conditions is not None else None)
+    conditions = [sweep.parse_condition(c) for c in args.conditions] if args.conditions is not None else None
     out = args.out or f"results/sweep-{args.name}"
     report = sweep.sweep(
-        args.name, axes, seeds, out,
-        config_path=args.config, experiments_path=args.experiments_config,
-        overrides=args.overrides, conditions=conditions, jobs=jobs,
-        scheduler=args.scheduler, scheduler_timeout=timeout,
+        args.name,
+        axes,
+        seeds,
+        out,
+        config_path=args.config,
+        experiments_path=args.experiments_config,
+        overrides=args.overrides,
+        conditions=conditions,
+        jobs=jobs,
+        scheduler=args.scheduler,
+        scheduler_timeout=timeout,
     )
     rate = f", {report.runs_per_second:.2f} runs/s" if report.ran else ""
     runs = "run" if report.ran == 1 else "runs"
-    print(f"{args.name}: {report.ran} {runs} in {report.seconds:.1f} s{rate} "
-          f"({report.skipped} of {report.total} already in the table) -> {out}/runs.csv")
+    print(
+        f"{args.name}: {report.ran} {runs} in {report.seconds:.1f} s{rate} "
+        f"({report.skipped} of {report.total} already in the table) -> {out}/runs.csv"
+    )
     if report.heatmaps:
         n = len(report.heatmaps)
         names = ", ".join(c.text for c in report.conditions)

@@ -28,14 +28,12 @@ def register(sub) -> None:
         help="train the dopamine model offline and save it (.npz)",
         description="Train with the selection protocol (paper §4.5) and save the model.",
     )
-    p.add_argument("--rounds", type=int, default=None, metavar="N",
-                   help="training rounds (default: selection.rounds)")
+    p.add_argument("--rounds", type=int, default=None, metavar="N", help="training rounds (default: selection.rounds)")
     p.add_argument("--out", required=True, metavar="PATH", help="model file to write (.npz)")
     p.add_argument("--seed", type=seed_arg, default=None, metavar="N")
     p.add_argument("--config", default=None, metavar="PATH")
     p.add_argument("--experiments-config", default=None, metavar="PATH")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   dest="overrides")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="overrides")
     p.set_defaults(func=run)
 
 
@@ -52,11 +50,12 @@ def run(args: argparse.Namespace) -> int:
     engine = DopamineEngine(setup.config)
     t0 = time.perf_counter()
     with Progress(rounds, label="train") as bar:
-        selection.train(engine, params, np.random.default_rng(seed), rounds=rounds,
-                        progress=bar)
+        selection.train(engine, params, np.random.default_rng(seed), rounds=rounds, progress=bar)
     elapsed = time.perf_counter() - t0
     metrics, _ = selection.evaluate(engine, params)
     persistence.save(args.out, engine)
-    print(f"trained {rounds} rounds in {elapsed:.2f} s; "
-          f"{metrics['correct']}/{metrics['total']} situations correct; saved {args.out}")
+    print(
+        f"trained {rounds} rounds in {elapsed:.2f} s; "
+        f"{metrics['correct']}/{metrics['total']} situations correct; saved {args.out}"
+    )
     return 0

@@ -8,30 +8,40 @@ import sys
 
 from pydantic import ValidationError
 
-from minibus.run import loop as event_loop
 from minibus.bus import Bus, open_session
-from minibus.cli.common import add_connection_args, client_settings, load, port_arg, positive
-from minibus.errors import UserError
 from minibus.bus.keys import check_segment
-from minibus.service import ServiceContext, _first_error
+from minibus.cli.common import add_connection_args, client_settings, load, port_arg, positive
 from minibus.config.spec import spec_of
+from minibus.errors import UserError
 from minibus.observe.catalog import catalog_of
 from minibus.observe.topics import TOPICS
 from minibus.observe.view import DEFAULT_PORT, DEFAULT_TOPICS, FoxgloveView
+from minibus.run import loop as event_loop
+from minibus.service import ServiceContext, _first_error
 
 LAYOUT = "config/foxglove/minibus-layout.json"
 
 
 def register(sub) -> None:
-    p = sub.add_parser("view", help="serve the bus on a Foxglove WebSocket (live view in Foxglove)",
-                       description="Serve the robot's telemetry on a Foxglove WebSocket "
-                                   f"(open ws://HOST:PORT in Foxglove; ready layout: {LAYOUT}). "
-                                   "Topics: " + ", ".join(TOPICS) + ", or a key a service of the config "
-                                   "declares (e.g. mood)")
+    p = sub.add_parser(
+        "view",
+        help="serve the bus on a Foxglove WebSocket (live view in Foxglove)",
+        description="Serve the robot's telemetry on a Foxglove WebSocket "
+        f"(open ws://HOST:PORT in Foxglove; ready layout: {LAYOUT}). "
+        "Topics: " + ", ".join(TOPICS) + ", or a key a service of the config "
+        "declares (e.g. mood)",
+    )
     p.add_argument("--host", default="127.0.0.1", help="interface to serve on (default 127.0.0.1)")
-    p.add_argument("--port", type=port_arg, default=DEFAULT_PORT, help=f"WebSocket port (default {DEFAULT_PORT}; 0: any)")
-    p.add_argument("--topic", action="append", default=None, metavar="NAME",
-                   help=f"serve this topic (repeatable; default: {', '.join(DEFAULT_TOPICS)})")
+    p.add_argument(
+        "--port", type=port_arg, default=DEFAULT_PORT, help=f"WebSocket port (default {DEFAULT_PORT}; 0: any)"
+    )
+    p.add_argument(
+        "--topic",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help=f"serve this topic (repeatable; default: {', '.join(DEFAULT_TOPICS)})",
+    )
     p.add_argument("--duration", type=positive, default=None, metavar="S", help="stop after S seconds")
     p.add_argument("--name", default="view", help="service name on the bus (default: view)")
     add_connection_args(p)
@@ -50,12 +60,16 @@ async def _serve(view: FoxgloveView, settings, duration: float | None) -> None:
         await bus.close()
         raise
     try:
-        print(f"minibus: Foxglove WebSocket on {view.url} for robot {view.ctx.robot_id!r} "
-              f"({len(view.config.topics) + len(view.config.keys)} topics); in Foxglove: Open connection → Foxglove WebSocket, "
-              f"layout {LAYOUT}; Ctrl-C stops", file=sys.stderr, flush=True)
+        print(
+            f"minibus: Foxglove WebSocket on {view.url} for robot {view.ctx.robot_id!r} "
+            f"({len(view.config.topics) + len(view.config.keys)} topics); in Foxglove: Open connection → Foxglove WebSocket, "
+            f"layout {LAYOUT}; Ctrl-C stops",
+            file=sys.stderr,
+            flush=True,
+        )
         try:
             await asyncio.wait_for(stop.wait(), duration)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             pass
     finally:
         await view.stop()
@@ -77,8 +91,14 @@ def run(args) -> int:
         view_config = FoxgloveView.Config.from_spec(spec_of(raw), params)
     except ValidationError as exc:
         raise UserError(f"--topic: {_first_error(exc).split(': ', 1)[-1]}") from None
-    ctx = ServiceContext(name=args.name, robot_id=robot, settings=view_config, bus=settings, vocabulary=vocab,
-                         health_period=config.supervisor.health_period)
+    ctx = ServiceContext(
+        name=args.name,
+        robot_id=robot,
+        settings=view_config,
+        bus=settings,
+        vocabulary=vocab,
+        health_period=config.supervisor.health_period,
+    )
     try:
         check_segment(args.name, "--name")
     except ValueError as exc:

@@ -27,8 +27,12 @@ from minibus.bus.schemas import CameraReading, LightReading, Message, RfidReadin
 Sense = Literal["level", "tag", "presence", "gesture"]
 
 #: the reading model of each sense
-READINGS: dict[str, type[Message]] = {"level": LightReading, "tag": RfidReading, "presence": CameraReading,
-                                      "gesture": TouchReading}
+READINGS: dict[str, type[Message]] = {
+    "level": LightReading,
+    "tag": RfidReading,
+    "presence": CameraReading,
+    "gesture": TouchReading,
+}
 
 #: the built-in sensor kinds and their senses (a kind's reading follows from its sense)
 BUILTIN_SENSORS: dict[str, str] = {"photosensor": "level", "rfid": "tag", "camera": "presence", "touch": "gesture"}
@@ -60,8 +64,10 @@ class DeviceKind:
 
 
 def _builtin() -> dict[str, DeviceKind]:
-    kinds = {name: DeviceKind(name, "sensor", sense, f"hardware_adapters.mock.{name}:Mock{name.capitalize()}")
-             for name, sense in BUILTIN_SENSORS.items()}
+    kinds = {
+        name: DeviceKind(name, "sensor", sense, f"hardware_adapters.mock.{name}:Mock{name.capitalize()}")
+        for name, sense in BUILTIN_SENSORS.items()
+    }
     kinds.update({name: DeviceKind(name, "actuator") for name in ACTUATOR_KINDS})
     return kinds
 
@@ -91,7 +97,7 @@ class DeviceRegistry:
     kinds: dict[str, DeviceKind]
 
     @classmethod
-    def of(cls, added: dict[str, DeviceKindSpec] | None = None) -> "DeviceRegistry":
+    def of(cls, added: dict[str, DeviceKindSpec] | None = None) -> DeviceRegistry:
         kinds = dict(BUILTIN_KINDS)
         for name, spec in (added or {}).items():
             kinds[name] = DeviceKind(name, "sensor", spec.sense, spec.mock)

@@ -17,9 +17,9 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from minibus.bus import BusSettings
 from minibus.bus.keys import check_segment
-from minibus.model.config import load_yaml
-from minibus.config.paths import REPO_ROOT, config_file, resolve  # noqa: F401 - re-exported
 from minibus.bus.trust import TrustSettings
+from minibus.config.paths import REPO_ROOT, config_file, resolve  # noqa: F401 - re-exported
+from minibus.model.config import load_yaml
 
 RUNTIME_SECTIONS = ("robot_id", "bus", "supervisor", "clock", "services", "trust", "metrics")
 
@@ -66,10 +66,17 @@ class SupervisorPolicy(BaseModel):
     backoff_max: float = Field(10.0, ge=0)
     stop_grace: float = Field(5.0, gt=0, description="seconds a child has to stop before SIGKILL")
     health_period: float = Field(1.0, gt=0, description="seconds between health heartbeats")
-    watchdog: float = Field(10.0, ge=0, description="seconds a running child may stay silent (no health "
-                            "heartbeat) before it is killed and restarted; 0: no watchdog")
-    isolate: list[str] = Field(default_factory=lambda: ["devices"], description="groups that, when they keep "
-                               "crashing, are given up alone: the robot runs on without them, degraded")
+    watchdog: float = Field(
+        10.0,
+        ge=0,
+        description="seconds a running child may stay silent (no health "
+        "heartbeat) before it is killed and restarted; 0: no watchdog",
+    )
+    isolate: list[str] = Field(
+        default_factory=lambda: ["devices"],
+        description="groups that, when they keep "
+        "crashing, are given up alone: the robot runs on without them, degraded",
+    )
 
 
 DEFAULT_DT = 1.0
@@ -78,8 +85,12 @@ DEFAULT_DT = 1.0
 class ClockSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    dt: float | None = Field(None, gt=0, description="seconds of robot time per step (default: the model's "
-                             "homeostasis.dt and dopamine.dt, which it must equal; minibus.config.spec)")
+    dt: float | None = Field(
+        None,
+        gt=0,
+        description="seconds of robot time per step (default: the model's "
+        "homeostasis.dt and dopamine.dt, which it must equal; minibus.config.spec)",
+    )
     ack_timeout: float = Field(2.0, gt=0)
     startup_timeout: float = Field(30.0, gt=0)
     max_resends: int = Field(30, ge=1, description="sim: resends of one tick before the run fails")

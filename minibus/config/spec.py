@@ -22,13 +22,12 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from minibus.config.runtime import DEFAULT_DT, RuntimeConfig, ServiceSpec
-from minibus.config.devices import DeviceKind, DeviceKindSpec, DeviceRegistry
-from minibus.errors import ConfigError
-from minibus.config.imports import load_class
-from minibus.model.config import (MODEL_SECTIONS, ModelConfig, apply_overrides, format_validation_error,
-                                  load_yaml)
 from minibus.bus.schemas import Vocabulary
+from minibus.config.devices import DeviceKind, DeviceKindSpec, DeviceRegistry
+from minibus.config.imports import load_class
+from minibus.config.runtime import DEFAULT_DT, RuntimeConfig, ServiceSpec
+from minibus.errors import ConfigError
+from minibus.model.config import MODEL_SECTIONS, ModelConfig, apply_overrides, format_validation_error, load_yaml
 
 #: the service class an action is run by when the config declares none
 ACTION_SERVICE = "services.actions:ActionService"
@@ -39,24 +38,25 @@ SPEC_SECTIONS = ("devices",)
 class SensorBinding(BaseModel):
     """How the robot perceives one process's stimulus: a process's ``sensor`` binding::
 
-        {device: photosensor, below: 0.2, above: 0.3}   # level: present below `below` (hysteresis `above`)
-        {device: rfid, tag: broccoli}                   # tag: present while that tag is on the reader
-        {device: camera}                                # presence: present while someone is there
-        {device: touch, gesture: caress, hold: 3}       # gesture: present `hold` s after each such touch
+    {device: photosensor, below: 0.2, above: 0.3}   # level: present below `below` (hysteresis `above`)
+    {device: rfid, tag: broccoli}                   # tag: present while that tag is on the reader
+    {device: camera}                                # presence: present while someone is there
+    {device: touch, gesture: caress, hold: 3}       # gesture: present `hold` s after each such touch
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     device: str = Field(min_length=1, description="the device kind that perceives the stimulus")
-    tag: str | None = Field(None, pattern=r"^[A-Za-z0-9_\-]+$", description="tag readers: the tag (default: "
-                            "the stimulus's name)")
+    tag: str | None = Field(
+        None, pattern=r"^[A-Za-z0-9_\-]+$", description="tag readers: the tag (default: the stimulus's name)"
+    )
     gesture: Literal["caress", "hit"] | None = Field(None, description="touch: the gesture that is the stimulus")
     below: float = Field(0.2, ge=0, le=1, description="level: present below this level")
     above: float = Field(0.3, ge=0, le=1, description="level: absent again above this level (hysteresis)")
     hold: float = Field(3.0, gt=0, description="gesture: seconds the stimulus stays after a touch")
 
     @model_validator(mode="after")
-    def _levels(self) -> "SensorBinding":
+    def _levels(self) -> SensorBinding:
         if self.above < self.below:
             raise ValueError("above must be >= below")
         return self
@@ -105,7 +105,7 @@ class RobotSpec(BaseModel):
 
     # -- loading -------------------------------------------------------------------------
     @classmethod
-    def from_mapping(cls, raw: dict[str, Any], source: str = "config") -> "RobotSpec":
+    def from_mapping(cls, raw: dict[str, Any], source: str = "config") -> RobotSpec:
         """Validate the whole config and its cross-references; a ConfigError of one line.
 
         The cross-references (:meth:`problems`):
@@ -137,19 +137,30 @@ class RobotSpec(BaseModel):
         for i, p in enumerate(raw.get("processes") or []):
             name = p.get("name", i)
             if p.get("sensor") is None:
-                raise ConfigError(f"{source}: processes.{name}.sensor: stimulus {p.get('stimulus')!r} has no "
-                                  "sensor binding (which device perceives it, e.g. {device: rfid})")
+                raise ConfigError(
+                    f"{source}: processes.{name}.sensor: stimulus {p.get('stimulus')!r} has no "
+                    "sensor binding (which device perceives it, e.g. {device: rfid})"
+                )
             b = _validated(SensorBinding, p["sensor"], raw, source, prefix=f"processes.{name}.sensor")
             bindings[p["stimulus"]] = b
             if p.get("ask") is not None:
                 asks[p["stimulus"]] = str(p["ask"])
             if p.get("expression") is not None:
                 if not isinstance(p["expression"], dict):
-                    raise ConfigError(f"{source}: processes.{name}.expression: an expression definition "
-                                      "({priority, commands: {resource: {command, params}}})")
+                    raise ConfigError(
+                        f"{source}: processes.{name}.expression: an expression definition "
+                        "({priority, commands: {resource: {command, params}}})"
+                    )
                 expressions[p["action"]] = p["expression"]
-        spec = cls(runtime=runtime, model=model, bindings=bindings, asks=asks, expressions=expressions,
-                   devices=devices, source=source)
+        spec = cls(
+            runtime=runtime,
+            model=model,
+            bindings=bindings,
+            asks=asks,
+            expressions=expressions,
+            devices=devices,
+            source=source,
+        )
         spec._derive_actions()
         spec._cross_check()
         if runtime.clock.dt is None:  # one dt: the model's, unless the clock says (and agrees)
@@ -157,12 +168,12 @@ class RobotSpec(BaseModel):
         return spec
 
     @classmethod
-    def load(cls, path: str | Path, overrides=()) -> "RobotSpec":
+    def load(cls, path: str | Path, overrides=()) -> RobotSpec:
         path = Path(path)
         raw = apply_overrides(load_yaml(path), overrides) if overrides else load_yaml(path)
         return cls.from_mapping(raw, str(path))
 
-    def with_runtime(self, runtime: RuntimeConfig) -> "RobotSpec":
+    def with_runtime(self, runtime: RuntimeConfig) -> RobotSpec:
         """This spec with ``runtime`` in place of its own (a run's changes: endpoint,
         security, ...); the model and the bindings are shared."""
         return self.model_copy(update={"runtime": runtime})
@@ -183,10 +194,16 @@ class RobotSpec(BaseModel):
         """stimulus -> how it is perceived, in process order."""
         if self.model is None:
             return {}
-        return {p.stimulus: Perceived(p.stimulus, p.action, p.deficit,
-                                      self.registry.sensor(self.bindings[p.stimulus].device),
-                                      self.bindings[p.stimulus])
-                for p in self.model.processes}
+        return {
+            p.stimulus: Perceived(
+                p.stimulus,
+                p.action,
+                p.deficit,
+                self.registry.sensor(self.bindings[p.stimulus].device),
+                self.bindings[p.stimulus],
+            )
+            for p in self.model.processes
+        }
 
     def perceived_by(self, device: str) -> list[Perceived]:
         return [p for p in self.perceived.values() if p.device.name == device]
@@ -228,8 +245,11 @@ class RobotSpec(BaseModel):
         m = self.model
         if m is None:
             return Vocabulary()
-        return Vocabulary(stimuli=frozenset(m.stimulus_names), actions=frozenset(m.action_names),
-                          processes=frozenset(m.process_names) | frozenset(m.deficit_names))
+        return Vocabulary(
+            stimuli=frozenset(m.stimulus_names),
+            actions=frozenset(m.action_names),
+            processes=frozenset(m.process_names) | frozenset(m.deficit_names),
+        )
 
     @property
     def dt(self) -> float:
@@ -246,8 +266,11 @@ class RobotSpec(BaseModel):
             if action in served:
                 continue
             name = action if action not in names else f"action_{action}"
-            self.runtime.services.append(ServiceSpec.model_validate(
-                {"name": name, "class": ACTION_SERVICE, "group": "actions", "params": {"action": action}}))
+            self.runtime.services.append(
+                ServiceSpec.model_validate(
+                    {"name": name, "class": ACTION_SERVICE, "group": "actions", "params": {"action": action}}
+                )
+            )
             names.add(name)
 
     def _cross_check(self) -> None:
@@ -281,8 +304,13 @@ class RobotSpec(BaseModel):
                 where = f"processes.{p.name}.sensor"
                 kind = reg.kinds.get(b.device)
                 if kind is None or kind.role != "sensor":
-                    out.append((f"{where}.device", f"unknown sensor kind {b.device!r}; known: "
-                                f"{', '.join(reg.sensors())} (add one under `devices:`)"))
+                    out.append(
+                        (
+                            f"{where}.device",
+                            f"unknown sensor kind {b.device!r}; known: "
+                            f"{', '.join(reg.sensors())} (add one under `devices:`)",
+                        )
+                    )
                     bound = False
                     continue
                 if kind.sense == "gesture" and b.gesture is None:
@@ -294,14 +322,23 @@ class RobotSpec(BaseModel):
                 if kind is not None and kind.sense == "tag":
                     key = (b.device, b.tag or p.stimulus)
                     if key in tags:
-                        out.append((f"processes.{p.name}.sensor.tag", f"tag {key[1]!r} of {b.device} already "
-                                    f"means {tags[key]!r}"))
+                        out.append(
+                            (
+                                f"processes.{p.name}.sensor.tag",
+                                f"tag {key[1]!r} of {b.device} already means {tags[key]!r}",
+                            )
+                        )
                     tags[key] = p.stimulus
             clock_dt = self.runtime.clock.dt
             if clock_dt is not None and abs(clock_dt - m.homeostasis.dt) > 1e-12:
-                out.append(("clock.dt", f"{clock_dt:g} disagrees with homeostasis.dt and dopamine.dt "
-                            f"({m.homeostasis.dt:g}): one step is one dt for every service (leave clock.dt out "
-                            "to use the model's)"))
+                out.append(
+                    (
+                        "clock.dt",
+                        f"{clock_dt:g} disagrees with homeostasis.dt and dopamine.dt "
+                        f"({m.homeostasis.dt:g}): one step is one dt for every service (leave clock.dt out "
+                        "to use the model's)",
+                    )
+                )
         if bound:
             for s in services:
                 problem = _config_problem(s, self)
@@ -312,9 +349,14 @@ class RobotSpec(BaseModel):
             for p in m.processes:
                 b = self.bindings[p.stimulus]
                 if b.device not in self.read_devices:
-                    out.append((f"processes.{p.name}.sensor", f"no sensor service reads a {b.device!r} device, "
-                                f"so stimulus {p.stimulus!r} can never be perceived (add a "
-                                f"services.sensors:SensorService with params.device: {b.device})"))
+                    out.append(
+                        (
+                            f"processes.{p.name}.sensor",
+                            f"no sensor service reads a {b.device!r} device, "
+                            f"so stimulus {p.stimulus!r} can never be perceived (add a "
+                            f"services.sensors:SensorService with params.device: {b.device})",
+                        )
+                    )
         return out
 
 
@@ -326,8 +368,8 @@ class _Devices(BaseModel):
     @field_validator("devices")
     @classmethod
     def _new(cls, devices: dict[str, DeviceKindSpec]) -> dict[str, DeviceKindSpec]:
-        from minibus.config.devices import BUILTIN_KINDS
         from minibus.bus.keys import check_segment
+        from minibus.config.devices import BUILTIN_KINDS
 
         for name in devices:
             check_segment(name, "device kind")
@@ -343,7 +385,7 @@ def _service_class(cls_path: str):
     return load_class(cls_path, Service, "service class")
 
 
-def _config_problem(s: ServiceSpec, spec: "RobotSpec") -> tuple[str, str] | None:
+def _config_problem(s: ServiceSpec, spec: RobotSpec) -> tuple[str, str] | None:
     """What the service's class refuses of its ``params`` on this spec (its Config), and
     the adapter class it names (when it names one): checked at load, where a child
     process would die on them later."""

@@ -15,9 +15,9 @@ full is in :func:`run`'s docstring.
 
 from __future__ import annotations
 
-import numpy as np
 from typing import Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.errors import ConfigError
@@ -75,16 +75,25 @@ class _Trials:
         rew = np.asarray(rewards, dtype=float)
         if not (eng.learning or record):
             return None  # frozen: a trial changes nothing
-        out = run_trials(w_flat[ch], np.full(B, self.st), np.full(B, self.rt), rew, rew,
-                         self.steps, self.prm, learn=eng.learning, record=record,
-                         beta=eng.config.users.default_beta, tail=self.tail,
-                         closed_form=eng.learning and not record)
+        out = run_trials(
+            w_flat[ch],
+            np.full(B, self.st),
+            np.full(B, self.rt),
+            rew,
+            rew,
+            self.steps,
+            self.prm,
+            learn=eng.learning,
+            record=record,
+            beta=eng.config.users.default_beta,
+            tail=self.tail,
+            closed_form=eng.learning and not record,
+        )
         if eng.learning:
             w_flat[ch] = out.ws
             paid = rew != 0
             if paid.any():
-                record_delays(eng.delay_mean.reshape(-1), eng.delay_count.reshape(-1),
-                              ch[paid], out.delays[paid])
+                record_delays(eng.delay_mean.reshape(-1), eng.delay_count.reshape(-1), ch[paid], out.delays[paid])
         return out
 
 
@@ -94,9 +103,11 @@ def resolve(config: ModelConfig, name: str) -> int:
         return config.action_names.index(name)
     if name in config.process_names:
         return process_index(config, name)
-    raise ConfigError(f"unknown process or action {name!r} (processes: "
-                      f"{', '.join(config.process_names)}; actions: "
-                      f"{', '.join(config.action_names)})")
+    raise ConfigError(
+        f"unknown process or action {name!r} (processes: "
+        f"{', '.join(config.process_names)}; actions: "
+        f"{', '.join(config.action_names)})"
+    )
 
 
 def _first_streak(flags: list[bool], streak: int) -> int | None:
@@ -108,8 +119,7 @@ def _first_streak(flags: list[bool], streak: int) -> int | None:
     return None
 
 
-def run(config: ModelConfig, params: AdaptationParams, rng: np.random.Generator,
-        progress=None) -> Result:
+def run(config: ModelConfig, params: AdaptationParams, rng: np.random.Generator, progress=None) -> Result:
     """Runs the experiment.
 
     The paper claims "adaptation, learning, and anticipation"; this measures adaptation.
@@ -148,8 +158,7 @@ def run(config: ModelConfig, params: AdaptationParams, rng: np.random.Generator,
     a = resolve(config, params.process)
     others = [resolve(config, o) for o in params.others]
     if not others or a in others:
-        raise ConfigError("adaptation: others must name at least one process other than "
-                          "process")
+        raise ConfigError("adaptation: others must name at least one process other than process")
     group = [a, *others]
     d = np.zeros(config.n)
     d[group] = params.deficit
@@ -175,15 +184,19 @@ def run(config: ModelConfig, params: AdaptationParams, rng: np.random.Generator,
 
     M0 = motivation()
     preferred = bool(M0[a] > max(M0[o] for o in others))
-    phases = {"extinction": (params.extinction_rounds, params.extinct_effect),
-              "recovery": (params.recovery_rounds, float(effect[a]))}
+    phases = {
+        "extinction": (params.extinction_rounds, params.extinct_effect),
+        "recovery": (params.recovery_rounds, float(effect[a])),
+    }
     shown = set(params.shown_rounds)
     motivation_log = [M0.tolist()]
     choices_log: list[int] = []
-    metrics: dict = {"action": config.action_names[a],
-                     "alternatives": [config.action_names[o] for o in others],
-                     "motivation_before": {config.action_names[g]: float(M0[g]) for g in group},
-                     "preferred_before": preferred}
+    metrics: dict = {
+        "action": config.action_names[a],
+        "alternatives": [config.action_names[o] for o in others],
+        "motivation_before": {config.action_names[g]: float(M0[g]) for g in group},
+        "preferred_before": preferred,
+    }
     curves: dict = {}
     for phase, (rounds, eff) in phases.items():
         below, left = [], []
@@ -191,8 +204,7 @@ def run(config: ModelConfig, params: AdaptationParams, rng: np.random.Generator,
         counts["idle"] = 0
         for r in range(1, rounds + 1):
             # extinction: every stimulus shown; recovery: the tested one alone (or all)
-            seen = perceived if (phase == "extinction" or params.recovery_stimuli == "all") \
-                else solo
+            seen = perceived if (phase == "extinction" or params.recovery_stimuli == "all") else solo
             M, _, untried = engine.motivation(d, seen)
             choice = arbiter.decide(M, candidates(config, d, seen), d, None, rng, untried, seen)
             record = phase == "extinction" and r in shown
@@ -206,14 +218,12 @@ def run(config: ModelConfig, params: AdaptationParams, rng: np.random.Generator,
             motivation_log.append(Mr.tolist())
             choices_log.append(-1 if choice is None else choice)
             best_other = max(Mr[o] for o in others)
-            below.append(bool(Mr[a] < best_other) if phase == "extinction"
-                         else bool(Mr[a] > best_other))
+            below.append(bool(Mr[a] < best_other) if phase == "extinction" else bool(Mr[a] > best_other))
             if phase == "extinction":
                 left.append(choice != a)
             else:  # would it take it again, everything shown? (greedy probe, no learning)
                 Mp, _, up = engine.motivation(d, perceived)
-                left.append(arbiter.decide(Mp, cand, d, None, None, up, perceived,
-                                           explore=False) == a)
+                left.append(arbiter.decide(Mp, cand, d, None, None, up, perceived, explore=False) == a)
             done += 1
             if progress is not None:
                 progress.update(done)
@@ -229,16 +239,23 @@ def run(config: ModelConfig, params: AdaptationParams, rng: np.random.Generator,
             "rounds_to_motivation": to_motivation,
             "rounds_to_choice": to_choice,
             "choices": counts,
-            "motivation_end": {config.action_names[g]: float(motivation_log[-1][g])
-                               for g in group},
+            "motivation_end": {config.action_names[g]: float(motivation_log[-1][g]) for g in group},
         }
     metrics["pass"] = bool(
         preferred
-        and all(metrics[p]["rounds_to_motivation"] is not None
-                and metrics[p]["rounds_to_choice"] is not None for p in phases)
+        and all(
+            metrics[p]["rounds_to_motivation"] is not None and metrics[p]["rounds_to_choice"] is not None
+            for p in phases
+        )
     )
-    series = {"motivation": np.array(motivation_log), "choices": np.array(choices_log),
-              "group": group, "names": config.action_names, "curves": curves,
-              "extinction_rounds": params.extinction_rounds,
-              "st": trials.st * config.dopamine.dt, "rt": trials.rt * config.dopamine.dt}
+    series = {
+        "motivation": np.array(motivation_log),
+        "choices": np.array(choices_log),
+        "group": group,
+        "names": config.action_names,
+        "curves": curves,
+        "extinction_rounds": params.extinction_rounds,
+        "st": trials.st * config.dopamine.dt,
+        "rt": trials.rt * config.dopamine.dt,
+    }
     return Result("adaptation", metrics, series, engine)

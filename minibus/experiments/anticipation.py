@@ -77,27 +77,33 @@ def sweep(config: ModelConfig, params: AnticipationParams, rng: np.random.Genera
     for r in range(1, last + 1):
         if r in (1, last):  # record this round's curves (before its learning is applied)
             for name, p in etas.items():
-                out = run_trials(ws, st, rt, R, np.full(B, pin), steps, p, learn=True,
-                                 record=True, beta=beta)
+                out = run_trials(ws, st, rt, R, np.full(B, pin), steps, p, learn=True, record=True, beta=beta)
                 t = out.t
-                pk = np.array([[peaks(t, out.dreg[b], st[b] * dt, rt[b] * dt)[f]
-                                for f in ("stimulus_peak", "reward_peak")] for b in range(B)])
+                pk = np.array(
+                    [
+                        [peaks(t, out.dreg[b], st[b] * dt, rt[b] * dt)[f] for f in ("stimulus_peak", "reward_peak")]
+                        for b in range(B)
+                    ]
+                )
                 measured[name][r] = pk
             ws = out.ws
         else:
-            ws = run_trials(ws, st, rt, R, np.full(B, pin), steps, prm, learn=True,
-                            tail=int(round(PEAK_WINDOW / dt))).ws
-    res: dict = {"pairs": [[float(s * dt), float(x * dt)] for s, x in zip(st, rt)],
-                 "rounds": last, "eta": {}}
+            ws = run_trials(
+                ws, st, rt, R, np.full(B, pin), steps, prm, learn=True, tail=int(round(PEAK_WINDOW / dt))
+            ).ws
+    res: dict = {"pairs": [[float(s * dt), float(x * dt)] for s, x in zip(st, rt)], "rounds": last, "eta": {}}
     for name in etas:
         first, end = measured[name][1], measured[name][last]
         ratio = end[:, 1] / np.maximum(first[:, 1], 1e-12)
         margin = end[:, 0] - end[:, 1]
         ok = (ratio <= params.reward_ratio_max) & (margin > 0)
-        res["eta"][name] = {"reward_ratio": [float(x) for x in ratio],
-                            "worst_reward_ratio": float(ratio.max()),
-                            "min_stimulus_minus_reward": float(margin.min()),
-                            "passing": int(ok.sum()), "total": B}
+        res["eta"][name] = {
+            "reward_ratio": [float(x) for x in ratio],
+            "worst_reward_ratio": float(ratio.max()),
+            "min_stimulus_minus_reward": float(margin.min()),
+            "passing": int(ok.sum()),
+            "total": B,
+        }
     return res
 
 
@@ -107,23 +113,28 @@ def conditions(m: dict) -> dict[str, bool]:
     r = m["rounds"]
     out: dict[str, bool] = {}
     if "1" in r:
-        out["round_1_reward_first"] = bool(r["1"]["reward_peak"] > 1.0
-                                          and r["1"]["reward_peak"] > 10 * max(r["1"]["stimulus_peak"], 0.01))
+        out["round_1_reward_first"] = bool(
+            r["1"]["reward_peak"] > 1.0 and r["1"]["reward_peak"] > 10 * max(r["1"]["stimulus_peak"], 0.01)
+        )
     if "100" in r:
-        out["round_100_stimulus_first"] = bool(r["100"]["stimulus_peak"] > r["100"]["reward_peak"] > 0
-                                               and r["100"]["stimulus_peak"] > 2.0)
+        out["round_100_stimulus_first"] = bool(
+            r["100"]["stimulus_peak"] > r["100"]["reward_peak"] > 0 and r["100"]["stimulus_peak"] > 2.0
+        )
     out["expected_reward_rises"] = bool(m["expected_reward_rises"])
     pace = m.get("pace") or {}
     if pace:
-        out["pace"] = bool(pace["stimulus_30_over_100"] >= 0.25 and pace["reward_30_over_1"] < 1.0
-                           and pace["change_100_150"] <= 0.10 and pace["overshoot"] <= 0.10)
+        out["pace"] = bool(
+            pace["stimulus_30_over_100"] >= 0.25
+            and pace["reward_30_over_1"] < 1.0
+            and pace["change_100_150"] <= 0.10
+            and pace["overshoot"] <= 0.10
+        )
     for eta, e in (m.get("sweep") or {}).get("eta", {}).items():
         out[f"sweep_eta_{eta}"] = bool(e["passing"] == e["total"])
     return out
 
 
-def run(config: ModelConfig, params: AnticipationParams, rng: np.random.Generator,
-        progress=None) -> Result:
+def run(config: ModelConfig, params: AnticipationParams, rng: np.random.Generator, progress=None) -> Result:
     """Runs the experiment.
 
     Every round the stimulus of the trained process's action appears at ``stimulus_time`` and
@@ -151,8 +162,7 @@ def run(config: ModelConfig, params: AnticipationParams, rng: np.random.Generato
 
     if not params.stimulus_time < params.reward_time < params.duration:
         raise ConfigError("anticipation: need stimulus_time < reward_time < duration")
-    if params.sweep_stimulus_min > params.sweep_stimulus_max or \
-            params.sweep_delay_min > params.sweep_delay_max:
+    if params.sweep_stimulus_min > params.sweep_stimulus_max or params.sweep_delay_min > params.sweep_delay_max:
         raise ConfigError("anticipation: sweep ranges need min <= max")
     engine = DopamineEngine(config)
     prm = config.dopamine
@@ -171,13 +181,22 @@ def run(config: ModelConfig, params: AnticipationParams, rng: np.random.Generato
     curves: dict[int, dict] = {}
     for r in range(1, params.rounds + 1):
         rec = r in measured
-        out = run_trials(w_flat[[ch]], [st], [rt], [rew], [pin], steps, prm, learn=True,
-                         record=rec, beta=config.users.default_beta,
-                         tail=int(round(PEAK_WINDOW / dt)))
+        out = run_trials(
+            w_flat[[ch]],
+            [st],
+            [rt],
+            [rew],
+            [pin],
+            steps,
+            prm,
+            learn=True,
+            record=rec,
+            beta=config.users.default_beta,
+            tail=int(round(PEAK_WINDOW / dt)),
+        )
         w_flat[ch] = out.ws[0]
         if rew != 0:
-            record_delays(engine.delay_mean.reshape(-1), engine.delay_count.reshape(-1),
-                          np.array([ch]), out.delays)
+            record_delays(engine.delay_mean.reshape(-1), engine.delay_count.reshape(-1), np.array([ch]), out.delays)
         if rec:
             rounds[str(r)] = peaks(out.t, out.dreg[0], st * dt, rt * dt)
             if r in shown:
@@ -195,15 +214,19 @@ def run(config: ModelConfig, params: AnticipationParams, rng: np.random.Generato
         pace = {
             "stimulus_30_over_100": s[30] / s[100] if s[100] else 0.0,
             "reward_30_over_1": rounds["30"]["reward_peak"] / rounds["1"]["reward_peak"]
-            if rounds["1"]["reward_peak"] else float("inf"),
+            if rounds["1"]["reward_peak"]
+            else float("inf"),
             "change_100_150": abs(s[100] - s[150]) / abs(s[150]) if s[150] else float("inf"),
             "overshoot": float(w_flat[ch].max() / rew - 1.0) if rew else 0.0,
         }
-    metrics = {"rounds": {k: rounds[k] for k in sorted(rounds, key=int)},
-               "expected_reward_rises": rises, "pace": pace,
-               "sweep": sweep(config, params, rng),
-               "stimulus_time": st * dt, "reward_time": rt * dt}
+    metrics = {
+        "rounds": {k: rounds[k] for k in sorted(rounds, key=int)},
+        "expected_reward_rises": rises,
+        "pace": pace,
+        "sweep": sweep(config, params, rng),
+        "stimulus_time": st * dt,
+        "reward_time": rt * dt,
+    }
     metrics["conditions"] = conditions(metrics)
     metrics["pass"] = all(metrics["conditions"].values())
-    return Result("anticipation", metrics, {"curves": curves, "st": st * dt, "rt": rt * dt},
-                  engine)
+    return Result("anticipation", metrics, {"curves": curves, "st": st * dt, "rt": rt * dt}, engine)

@@ -58,15 +58,15 @@ class Condition:
             return (v == self.value) == (self.op == "==")
         if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
             return None
-        return {">=": v >= self.value, "<=": v <= self.value,
-                ">": v > self.value, "<": v < self.value}[self.op]
+        return {">=": v >= self.value, "<=": v <= self.value, ">": v > self.value, "<": v < self.value}[self.op]
 
 
 def parse_condition(text: str) -> Condition:
     m = re.fullmatch(r"\s*([^<>=!\s]+)\s*(>=|<=|==|!=|>|<)\s*(\S.*?)\s*", text)
     if not m:
-        raise UserError(f"bad --pass {text!r}: expected METRIC OP VALUE, OP one of "
-                        f"{' '.join(OPS)} (e.g. mean_60_300>=88)")
+        raise UserError(
+            f"bad --pass {text!r}: expected METRIC OP VALUE, OP one of {' '.join(OPS)} (e.g. mean_60_300>=88)"
+        )
     metric, op, raw = m.groups()
     value = parse_override(f"x.y={raw}").value
     if op not in ("==", "!=") and (isinstance(value, bool) or not isinstance(value, (int, float))):
@@ -79,8 +79,7 @@ def default_conditions(rows: Iterable[dict[str, Any]], columns: Iterable[str]) -
     skip = set(columns)
     names: dict[str, None] = {}
     for row in rows:
-        names.update(dict.fromkeys(k for k, v in row.items()
-                                   if isinstance(v, bool) and k not in skip))
+        names.update(dict.fromkeys(k for k, v in row.items() if isinstance(v, bool) and k not in skip))
     return [Condition(n) for n in names]
 
 
@@ -115,8 +114,9 @@ def pass_fractions(rows: Sequence[dict[str, Any]], axes: Sequence[Axis], cond: C
     return xs, ys, frac, count
 
 
-def draw_heatmap(path: Path, name: str, axes: Sequence[Axis], cond: Condition,
-                 rows: Sequence[dict[str, Any]], n_seeds: int) -> None:
+def draw_heatmap(
+    path: Path, name: str, axes: Sequence[Axis], cond: Condition, rows: Sequence[dict[str, Any]], n_seeds: int
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -124,24 +124,30 @@ def draw_heatmap(path: Path, name: str, axes: Sequence[Axis], cond: Condition,
 
     xs, ys, frac, count = pass_fractions(rows, axes, cond)
     fig, ax = plt.subplots(figsize=(1.6 + 1.2 * len(xs), 1.6 + 0.9 * len(ys)))
-    im = ax.imshow(np.ma.masked_invalid(frac), cmap="viridis", vmin=0.0, vmax=1.0,
-                   origin="lower", aspect="auto")
+    im = ax.imshow(np.ma.masked_invalid(frac), cmap="viridis", vmin=0.0, vmax=1.0, origin="lower", aspect="auto")
     for (r, c), f in np.ndenumerate(frac):
         text = "–" if np.isnan(f) else f"{f:.2f}\n({count[r, c]})"
-        ax.text(c, r, text, ha="center", va="center", fontsize=8,
-                color="black" if (not np.isnan(f) and f > 0.6) else "white")
+        ax.text(
+            c,
+            r,
+            text,
+            ha="center",
+            va="center",
+            fontsize=8,
+            color="black" if (not np.isnan(f) and f > 0.6) else "white",
+        )
     ax.set_xticks(range(len(xs)), [str(v) for v in xs])
     ax.set_yticks(range(len(ys)), [str(v) for v in ys])
     ax.set_xlabel(axes[0].key if axes else "")
     ax.set_ylabel(axes[1].key if len(axes) > 1 else "")
     pooled = f", pooled over {', '.join(a.key for a in axes[2:])}" if len(axes) > 2 else ""
-    ax.set_title(f"{name}: fraction of runs with {cond.text}\n"
-                 f"({n_seeds} seeds a cell{pooled}; runs counted in brackets)", fontsize=9)
+    ax.set_title(
+        f"{name}: fraction of runs with {cond.text}\n({n_seeds} seeds a cell{pooled}; runs counted in brackets)",
+        fontsize=9,
+    )
     fig.colorbar(im, ax=ax, fraction=0.05)
     fig.tight_layout()
     tmp = path.with_name(path.name + ".tmp.png")
     fig.savefig(tmp, dpi=100)
     plt.close(fig)
     os.replace(tmp, path)
-
-

@@ -14,9 +14,7 @@ import re
 from collections.abc import Iterator
 from concurrent.futures import Executor
 
-
 from minibus.errors import UserError
-
 
 
 def _need(module: str, package: str):
@@ -65,8 +63,9 @@ def dask_executor(address: str, timeout: float = 10.0) -> Iterator[Executor]:
     check_scheduler(address)
 
     Client = _need("distributed", "dask[distributed]").Client
-    quiet = [logging.getLogger(n) for n in ("distributed", "distributed.client",
-                                            "distributed.core", "distributed.comm")]
+    quiet = [
+        logging.getLogger(n) for n in ("distributed", "distributed.client", "distributed.core", "distributed.comm")
+    ]
     levels = [lg.level for lg in quiet]
     for lg in quiet:
         lg.setLevel(logging.CRITICAL)
@@ -82,5 +81,3 @@ def dask_executor(address: str, timeout: float = 10.0) -> Iterator[Executor]:
         yield client.get_executor(pure=False)
     finally:
         client.close()
-
-

@@ -17,8 +17,18 @@ import numpy as np  # noqa: E402
 
 GREEN = "#2ca02c"
 BLUE = "#1f77b4"
-ACTION_COLOURS = ["#9467bd", "#d62728", "#17becf", "#ff7f0e", "#8c564b", "#e377c2",
-                  "#7f7f7f", "#bcbd22", "#1f77b4", "#2ca02c"]
+ACTION_COLOURS = [
+    "#9467bd",
+    "#d62728",
+    "#17becf",
+    "#ff7f0e",
+    "#8c564b",
+    "#e377c2",
+    "#7f7f7f",
+    "#bcbd22",
+    "#1f77b4",
+    "#2ca02c",
+]
 
 
 def _trace_panel(ax, t, dreg, v, st, rt, title):
@@ -41,7 +51,7 @@ def anticipation(result, path: Path) -> None:
     for ax, r, letter in zip(axes.flat, rounds, "abcdefgh"):
         c = curves[r]
         _trace_panel(ax, c["t"], c["dreg"], c["v"], st, rt, f"({letter}) Round {r}")
-    for ax in list(axes.flat)[len(rounds):]:
+    for ax in list(axes.flat)[len(rounds) :]:
         ax.axis("off")
     axes.flat[0].legend(loc="upper right", fontsize=8)
     fig.suptitle(f"Anticipation: stimulus at {st:g} s, reward at {rt:g} s")
@@ -66,8 +76,7 @@ def _two(result, path: Path, names, titles, suptitle) -> None:
 def timing(result, path: Path) -> None:
     curves = result.series["curves"]
     names = ("early", "late", "on_time")
-    titles = ("(a) Reward earlier than expected", "(b) Reward later than expected",
-              "(c) Control: reward on time")
+    titles = ("(a) Reward earlier than expected", "(b) Reward later than expected", "(c) Control: reward on time")
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.2), sharey=True)
     for ax, name, title in zip(axes, names, titles):
         c = curves[name]
@@ -81,9 +90,13 @@ def timing(result, path: Path) -> None:
 
 
 def users(result, path: Path) -> None:
-    _two(result, path, ("friendly", "unfriendly"),
-         ("(a) Friendly user (caress)", "(b) Unfriendly user (hit)"),
-         "Learning to avoid negative situations (last training round)")
+    _two(
+        result,
+        path,
+        ("friendly", "unfriendly"),
+        ("(a) Friendly user (caress)", "(b) Unfriendly user (hit)"),
+        "Learning to avoid negative situations (last training round)",
+    )
 
 
 def selection(result, path: Path, config):
@@ -93,12 +106,10 @@ def selection(result, path: Path, config):
     n = len(sits)
     cols = 5 if n > 8 else max(1, n)
     rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), sharex=True,
-                             sharey=True, squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), sharex=True, sharey=True, squeeze=False)
     for i, (ax, sit) in enumerate(zip(axes.flat, sits)):
         for a, name in enumerate(config.action_names):
-            ax.plot(t, curves[i, a], lw=1.1, color=ACTION_COLOURS[a % len(ACTION_COLOURS)],
-                    label=f"{name}")
+            ax.plot(t, curves[i, a], lw=1.1, color=ACTION_COLOURS[a % len(ACTION_COLOURS)], label=f"{name}")
         ax.axvline(s["stimulus_time"], color="grey", ls="--", lw=0.7)
         ax.axvline(s["reward_time"], color="grey", ls=":", lw=0.7)
         label = panel_label(i)
@@ -112,8 +123,9 @@ def selection(result, path: Path, config):
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=7, loc="upper right")
-    title = fig.suptitle(f"Dopamine per motivation in each situation "
-                         f"({result.metrics['correct']}/{result.metrics['total']} correct)")
+    fig.suptitle(
+        f"Dopamine per motivation in each situation ({result.metrics['correct']}/{result.metrics['total']} correct)"
+    )
     fig.tight_layout(rect=(0, 0, 1, title_room(fig, rows)))
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -154,12 +166,20 @@ def wellbeing(result, path: Path) -> None:
         lane = fig.add_subplot(grid[1, 0], sharex=ax)
         bars = fig.add_subplot(grid[:, 1])
     ax.plot(steps, wb, color=GREEN, lw=1.5, label="well-being")
-    ax.axhline(result.metrics["mean_60_300"], color="grey", ls="--", lw=0.8,
-               label=f"mean after step 60: {result.metrics['mean_60_300']:.1f}")
+    ax.axhline(
+        result.metrics["mean_60_300"],
+        color="grey",
+        ls="--",
+        lw=0.8,
+        label=f"mean after step 60: {result.metrics['mean_60_300']:.1f}",
+    )
     ax.set_ylim(0, 100)
     ax.set_ylabel("well-being (0-100)")
-    ax.set_title(f"Well-being regulation with the trained dopamine model (the runtime, seed "
-                 f"{result.metrics.get('run_seed', '?')})", fontsize=10)
+    ax.set_title(
+        f"Well-being regulation with the trained dopamine model (the runtime, seed "
+        f"{result.metrics.get('run_seed', '?')})",
+        fontsize=10,
+    )
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
     plt.setp(ax.get_xticklabels(), visible=False)
@@ -179,8 +199,7 @@ def wellbeing(result, path: Path) -> None:
             means = [base["users"][u][pol]["mean"] for u in users]
             stds = [base["users"][u][pol]["std"] for u in users]
             x = np.arange(len(users)) + (j - (len(policies) - 1) / 2) * width
-            bars.bar(x, means, width, yerr=stds, capsize=3, label=pol,
-                     color=colours[j % len(colours)])
+            bars.bar(x, means, width, yerr=stds, capsize=3, label=pol, color=colours[j % len(colours)])
         bars.set_xticks(np.arange(len(users)))
         bars.set_xticklabels([f"{u} user" for u in users])
         bars.set_ylim(0, 100)
@@ -197,23 +216,30 @@ def habituation(result, path: Path) -> None:
     curves = result.series["curves"]
     a_names = result.series["names"]
     window = result.series["window"]
-    titles = {"congruent": "(a) Congruent: the same stimulus again",
-              "inconsistent": "(b) Inconsistent: another stimulus's reward first",
-              "control": "(c) Control: the repeat outside the memory"}
+    titles = {
+        "congruent": "(a) Congruent: the same stimulus again",
+        "inconsistent": "(b) Inconsistent: another stimulus's reward first",
+        "control": "(c) Control: the repeat outside the memory",
+    }
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.2), sharey=True)
     for ax, (name, title) in zip(axes, titles.items()):
         ep, ep0 = curves[name]["with"], curves[name]["without"]
         a, first = ep["tested"], ep["first"]
         t = ep["t"]
-        ax.plot(t, ep0["dreg"][:, a], color=GREEN, lw=1.0, ls="--", alpha=0.6,
-                label=f"δreg {a_names[a]}, no reward memory (φ = 1)")
+        ax.plot(
+            t,
+            ep0["dreg"][:, a],
+            color=GREEN,
+            lw=1.0,
+            ls="--",
+            alpha=0.6,
+            label=f"δreg {a_names[a]}, no reward memory (φ = 1)",
+        )
         ax.plot(t, ep["dreg"][:, a], color=GREEN, lw=1.5, label=f"δreg {a_names[a]}")
         ax.plot(t, ep["v"][:, a], color=BLUE, lw=1.2, label=f"expected reward v {a_names[a]}")
         if first != a:
-            ax.plot(t, ep["dreg"][:, first], color="#7f7f7f", lw=1.0,
-                    label=f"δreg {a_names[first]}")
-        ax.axvspan(ep["rt"], ep["rt"] + window, color="#ffdd99", alpha=0.4,
-                   label=f"reward memory ({window:g} s)")
+            ax.plot(t, ep["dreg"][:, first], color="#7f7f7f", lw=1.0, label=f"δreg {a_names[first]}")
+        ax.axvspan(ep["rt"], ep["rt"] + window, color="#ffdd99", alpha=0.4, label=f"reward memory ({window:g} s)")
         for x, ls in ((ep["st"], "--"), (ep["rt"], ":"), (ep["onset"], "--"), (ep["rt2"], ":")):
             ax.axvline(x, color="grey", ls=ls, lw=0.8)
         ax.axhline(0, color="black", lw=0.5)
@@ -239,11 +265,9 @@ def adaptation(result, path: Path) -> None:
     grid = fig.add_gridspec(2, 2, height_ratios=[1.4, 1])
     ax = fig.add_subplot(grid[0, :])
     for g in group:
-        ax.plot(rounds, M[:, g], lw=1.5, color=ACTION_COLOURS[g % len(ACTION_COLOURS)],
-                label=f"motivation {names[g]}")
+        ax.plot(rounds, M[:, g], lw=1.5, color=ACTION_COLOURS[g % len(ACTION_COLOURS)], label=f"motivation {names[g]}")
     ax.axvspan(0, n_ext, color="#f4cccc", alpha=0.4, label=f"{m['action']} pays nothing")
-    ax.axvspan(n_ext, rounds[-1], color="#d9ead3", alpha=0.4,
-               label=f"{m['action']} pays again (shown alone)")
+    ax.axvspan(n_ext, rounds[-1], color="#d9ead3", alpha=0.4, label=f"{m['action']} pays again (shown alone)")
     for phase, off in (("extinction", 0), ("recovery", n_ext)):
         for key, ls in (("rounds_to_motivation", "--"), ("rounds_to_choice", ":")):
             r = m[phase][key]
@@ -255,8 +279,10 @@ def adaptation(result, path: Path) -> None:
     ax.scatter(np.arange(1, len(choices) + 1)[chosen], ys[chosen], s=6, c=cols, alpha=0.6)
     ax.set_xlabel("round")
     ax.set_ylabel("motivation M (a.u.)")
-    ax.set_title("(a) Motivation and choice per round (dots: the action chosen); dashed: "
-                 "motivation crosses, dotted: choice changes")
+    ax.set_title(
+        "(a) Motivation and choice per round (dots: the action chosen); dashed: "
+        "motivation crosses, dotted: choice changes"
+    )
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
     ax2 = fig.add_subplot(grid[1, 0])
@@ -278,8 +304,13 @@ def adaptation(result, path: Path) -> None:
     labels = list(m["extinction"]["choices"])
     x = np.arange(len(labels))
     for j, phase in enumerate(("extinction", "recovery")):
-        ax3.bar(x + (j - 0.5) * 0.4, [m[phase]["choices"][k] for k in labels], 0.4,
-                label=phase, color=["#cc4125", "#6aa84f"][j])
+        ax3.bar(
+            x + (j - 0.5) * 0.4,
+            [m[phase]["choices"][k] for k in labels],
+            0.4,
+            label=phase,
+            color=["#cc4125", "#6aa84f"][j],
+        )
     ax3.set_xticks(x)
     ax3.set_xticklabels(labels)
     ax3.set_ylabel("rounds")

@@ -48,8 +48,7 @@ class HabituationParams(BaseModel):
     min_response: float = Field(0.5, ge=0.0)
 
 
-def _episode(engine: DopamineEngine, first: int, tested: int, d: np.ndarray,
-             st: int, rt: int, gap: int) -> dict:
+def _episode(engine: DopamineEngine, first: int, tested: int, d: np.ndarray, st: int, rt: int, gap: int) -> dict:
     """Pairing of action ``first`` over [st, rt], then ``tested`` from rt + gap on."""
     cfg = engine.config
     A = engine.A
@@ -85,10 +84,19 @@ def _episode(engine: DopamineEngine, first: int, tested: int, d: np.ndarray,
         motivation[i] = tel.motivation
         pleasure[i] = tel.p
     dt = cfg.dopamine.dt
-    return {"t": np.arange(steps) * dt, "dreg": dreg, "v": v, "motivation": motivation,
-            "pleasure": pleasure,
-            "st": st * dt, "rt": rt * dt, "onset": on2 * dt, "rt2": rt2 * dt,
-            "first": first, "tested": tested}
+    return {
+        "t": np.arange(steps) * dt,
+        "dreg": dreg,
+        "v": v,
+        "motivation": motivation,
+        "pleasure": pleasure,
+        "st": st * dt,
+        "rt": rt * dt,
+        "onset": on2 * dt,
+        "rt2": rt2 * dt,
+        "first": first,
+        "tested": tested,
+    }
 
 
 def _peak(ep: dict, start: float, a: int) -> float:
@@ -97,8 +105,7 @@ def _peak(ep: dict, start: float, a: int) -> float:
     return float(ep["dreg"][win, a].max())
 
 
-def train(engine: DopamineEngine, actions: list[int], d: np.ndarray,
-          params: HabituationParams, progress=None) -> None:
+def train(engine: DopamineEngine, actions: list[int], d: np.ndarray, params: HabituationParams, progress=None) -> None:
     """Train the channels of ``actions`` in the situation of ``d`` side by side."""
     cfg = engine.config
     prm = cfg.dopamine
@@ -114,19 +121,27 @@ def train(engine: DopamineEngine, actions: list[int], d: np.ndarray,
     w_flat = engine.w.reshape(-1, engine.K)
     B = len(actions)
     for r in range(params.train_rounds):
-        out = run_trials(w_flat[ch], np.full(B, st), np.full(B, rt), rew, rew, steps, prm,
-                         learn=True, tail=int(round(PEAK_WINDOW / dt)), closed_form=True)
+        out = run_trials(
+            w_flat[ch],
+            np.full(B, st),
+            np.full(B, rt),
+            rew,
+            rew,
+            steps,
+            prm,
+            learn=True,
+            tail=int(round(PEAK_WINDOW / dt)),
+            closed_form=True,
+        )
         w_flat[ch] = out.ws
         paid = rew != 0
         if paid.any():
-            record_delays(engine.delay_mean.reshape(-1), engine.delay_count.reshape(-1),
-                          ch[paid], out.delays[paid])
+            record_delays(engine.delay_mean.reshape(-1), engine.delay_count.reshape(-1), ch[paid], out.delays[paid])
         if progress is not None:
             progress.update(r + 1)
 
 
-def run(config: ModelConfig, params: HabituationParams, rng: np.random.Generator,
-        progress=None) -> Result:
+def run(config: ModelConfig, params: HabituationParams, rng: np.random.Generator, progress=None) -> Result:
     """Runs the experiment.
 
     The paper's second addition to DopAct: for ``memory_window`` (30 s) after a reward the
@@ -182,18 +197,17 @@ def run(config: ModelConfig, params: HabituationParams, rng: np.random.Generator
     d[[a, b]] = params.deficit
     engine = DopamineEngine(config)
     train(engine, [a, b], d, params, progress)
-    forgetful_cfg = config.model_copy(
-        update={"dopamine": config.dopamine.model_copy(update={"memory_window": 0.0})})
+    forgetful_cfg = config.model_copy(update={"dopamine": config.dopamine.model_copy(update={"memory_window": 0.0})})
     dt = config.dopamine.dt
     st, rt = int(round(params.stimulus_time / dt)), int(round(params.reward_time / dt))
-    gaps = {"congruent": params.repeat_gap, "inconsistent": params.repeat_gap,
-            "control": params.control_gap}
+    gaps = {"congruent": params.repeat_gap, "inconsistent": params.repeat_gap, "control": params.control_gap}
     firsts = {"congruent": a, "inconsistent": b, "control": a}
-    expected = {"congruent": params.expected_congruent,
-                "inconsistent": params.expected_inconsistent, "control": 1.0}
-    metrics: dict = {"expected": expected, "memory_window": config.dopamine.memory_window,
-                     "phi": {"congruent": config.dopamine.phi_congruent,
-                             "inconsistent": config.dopamine.phi_inconsistent}}
+    expected = {"congruent": params.expected_congruent, "inconsistent": params.expected_inconsistent, "control": 1.0}
+    metrics: dict = {
+        "expected": expected,
+        "memory_window": config.dopamine.memory_window,
+        "phi": {"congruent": config.dopamine.phi_congruent, "inconsistent": config.dopamine.phi_inconsistent},
+    }
     curves: dict = {}
     first_peak = first_motivation = None
     ok_all = True
@@ -212,15 +226,18 @@ def run(config: ModelConfig, params: HabituationParams, rng: np.random.Generator
         i_on = int(round(ep["onset"] / dt))
         m, m0 = float(ep["motivation"][i_on, a]), float(ep0["motivation"][i_on, a])
         ratio = peak / first_peak if first_peak != 0 else float("nan")
-        ok = bool(first_peak >= params.min_response
-                  and abs(ratio - expected[name]) <= params.tolerance)
+        ok = bool(first_peak >= params.min_response and abs(ratio - expected[name]) <= params.tolerance)
         ok_all &= ok
         metrics[name] = {
-            "onset": ep["onset"], "gap": gap * dt,
-            "peak": peak, "ratio": ratio, "peak_without_memory": peak0,
+            "onset": ep["onset"],
+            "gap": gap * dt,
+            "peak": peak,
+            "ratio": ratio,
+            "peak_without_memory": peak0,
             "ratio_without_memory": peak0 / first_peak if first_peak != 0 else float("nan"),
             "pleasure_at_onset": float(ep0["pleasure"][i_on, a]),
-            "motivation": m, "motivation_without_memory": m0,
+            "motivation": m,
+            "motivation_without_memory": m0,
             "motivation_ratio": m / first_motivation if first_motivation else float("nan"),
             "pass": ok,
         }
@@ -228,6 +245,5 @@ def run(config: ModelConfig, params: HabituationParams, rng: np.random.Generator
     metrics["first_exposure_peak"] = first_peak
     metrics["first_exposure_motivation"] = first_motivation
     metrics["pass"] = ok_all
-    series = {"curves": curves, "names": config.action_names,
-              "window": config.dopamine.memory_window}
+    series = {"curves": curves, "names": config.action_names, "window": config.dopamine.memory_window}
     return Result("habituation", metrics, series, engine)

@@ -97,7 +97,7 @@ def load_setup(
         for o in reversed(mine):  # a bad value given on the command line is the command line's
             path = f"{config_path}: {o.section}.{'.'.join(o.keys)}:"
             if text.startswith(path):
-                raise ConfigError(f"--set {o.text!r}: {text[len(str(config_path)) + 2:]}") from None
+                raise ConfigError(f"--set {o.text!r}: {text[len(str(config_path)) + 2 :]}") from None
         raise
     raw_exp = apply_overrides(load_yaml(experiments_path), exp_over)
     extra = sorted(set(raw_exp) - set(NAMES) - {"seed"})
@@ -135,16 +135,25 @@ def _total(name: str, setup: Setup, trained: bool) -> int:
     }[name]()
 
 
-def run_one(name: str, setup: Setup, seed: int, progress: bool = True,
-            engine: DopamineEngine | None = None, jobs: int = 1) -> Result:
+def run_one(
+    name: str, setup: Setup, seed: int, progress: bool = True, engine: DopamineEngine | None = None, jobs: int = 1
+) -> Result:
     """One experiment; ``jobs`` worker processes for the ones that run whole robots."""
     module, _ = MODULES[name]
     rng = np.random.default_rng(seed)
     total = _total(name, setup, engine is not None)
     with Progress(total, label=name, enabled=None if (progress and total) else False) as bar:
         if name == "wellbeing":
-            return module.run(setup.config, setup.params[name], rng, bar, engine=engine,
-                              selection_params=setup.params["selection"], robot=setup.robot, jobs=jobs)
+            return module.run(
+                setup.config,
+                setup.params[name],
+                rng,
+                bar,
+                engine=engine,
+                selection_params=setup.params["selection"],
+                robot=setup.robot,
+                jobs=jobs,
+            )
         return module.run(setup.config, setup.params[name], rng, bar)
 
 

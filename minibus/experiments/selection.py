@@ -84,9 +84,7 @@ def train(
         M = engine.w[S, :, 0] * prm.eta ** engine.delay_mean[S]
         untried = engine.delay_count[S] == 0
         cand = avail & (d > thr) if own else avail
-        choice = choose_batch(
-            M, cand, d, untried, rng, arb.exploration, params.epsilon, arb.temperature
-        )
+        choice = choose_batch(M, cand, d, untried, rng, arb.exploration, params.epsilon, arb.temperature)
         lanes = np.flatnonzero(choice >= 0)
         if lanes.size:
             a = choice[lanes]
@@ -95,8 +93,16 @@ def train(
             red = np.where(dd > thr, np.minimum(effect[a], dd), 0.0)
             rew = red * (1.0 + dd / prm.vmax)
             out = run_trials(
-                w_flat[ch], np.zeros(lanes.size, dtype=np.int64), delay[lanes],
-                rew, rew, steps, prm, learn=True, tail=tail, closed_form=True,
+                w_flat[ch],
+                np.zeros(lanes.size, dtype=np.int64),
+                delay[lanes],
+                rew,
+                rew,
+                steps,
+                prm,
+                learn=True,
+                tail=tail,
+                closed_form=True,
             )
             w_flat[ch] = out.ws
             paid = rew != 0
@@ -126,8 +132,16 @@ def evaluate(engine: DopamineEngine, params: SelectionParams) -> tuple[dict, dic
     rt = st + int(round(params.test_delay / dt))
     steps = int(round(params.test_duration / dt))
     out = run_trials(
-        engine.w[lanes_S, lanes_a], np.full(lanes_S.size, st), np.full(lanes_S.size, rt),
-        rew, rew, steps, prm, learn=False, record=True, beta=cfg.users.default_beta,
+        engine.w[lanes_S, lanes_a],
+        np.full(lanes_S.size, st),
+        np.full(lanes_S.size, rt),
+        rew,
+        rew,
+        steps,
+        prm,
+        learn=False,
+        record=True,
+        beta=cfg.users.default_beta,
     )
     win = (out.t >= st * dt) & (out.t < st * dt + PEAK_WINDOW)
     peaks = out.dreg[:, win].max(axis=1).reshape(len(order), A)

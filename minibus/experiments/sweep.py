@@ -35,11 +35,17 @@ import numpy as np
 
 from minibus.errors import ConfigError, UserError
 from minibus.experiments import runner
+from minibus.experiments.conditions import (  # noqa: F401
+    OPS,
+    Condition,
+    default_conditions,
+    draw_heatmap,
+    parse_condition,
+    pass_fractions,
+)
+from minibus.experiments.executors import check_scheduler, dask_executor, local_executor, local_jobs  # noqa: F401
 from minibus.model.config import parse_override
 from minibus.observe.progress import Progress
-from minibus.experiments.conditions import (OPS, Condition, default_conditions, draw_heatmap, parse_condition,  # noqa: F401
-                                            pass_fractions)
-from minibus.experiments.executors import (check_scheduler, dask_executor, local_executor, local_jobs)  # noqa: F401
 
 RESERVED = ("run_id", "experiment", "seed")
 
@@ -121,7 +127,7 @@ def parse_seeds(text: str) -> list[int]:
 @dataclass(frozen=True)
 class Run:
     experiment: str
-    point: tuple[Any, ...]          # the grid values, in axis order
+    point: tuple[Any, ...]  # the grid values, in axis order
     seed: int
     setup: runner.Setup
     run_id: str
@@ -180,8 +186,7 @@ def plan(
         point = tuple(a.values[i] for a, i in zip(axes, idx))
         first = _run_id(name, setup, seeds[0])
         if first in seen:
-            raise UserError(f"--grid points {seen[first]} and {' '.join(point_over)} are the "
-                            "same configuration")
+            raise UserError(f"--grid points {seen[first]} and {' '.join(point_over)} are the same configuration")
         seen[first] = " ".join(point_over)
         for seed in seeds:
             runs.append(Run(name, point, seed, setup, _run_id(name, setup, seed)))
@@ -267,8 +272,7 @@ class Table:
             try:
                 row = json.loads(line)
             except json.JSONDecodeError:
-                raise UserError(f"{self.jsonl}: a line is not JSON; move the file away "
-                                "to start a new table") from None
+                raise UserError(f"{self.jsonl}: a line is not JSON; move the file away to start a new table") from None
             if not isinstance(row, dict) or "run_id" not in row:
                 raise UserError(f"{self.jsonl}: a line is not a run of a sweep")
             self.rows.append(row)
@@ -289,8 +293,7 @@ class Table:
         order, then the others as they are in the JSON lines; columns in order of first
         appearance."""
         rank = {rid: i for i, rid in enumerate(order)}
-        rows = sorted(enumerate(self.rows),
-                      key=lambda ir: (rank.get(ir[1]["run_id"], len(rank)), ir[0]))
+        rows = sorted(enumerate(self.rows), key=lambda ir: (rank.get(ir[1]["run_id"], len(rank)), ir[0]))
         columns: dict[str, None] = {}
         for _, row in rows:
             columns.update(dict.fromkeys(row))
@@ -326,7 +329,7 @@ class Report:
     skipped: int
     ran: int
     seconds: float
-    first_seconds: float = float("nan")   # until the first run of this call was in the table
+    first_seconds: float = float("nan")  # until the first run of this call was in the table
     heatmaps: list[Path] = field(default_factory=list)
     conditions: list[Condition] = field(default_factory=list)
 
@@ -382,8 +385,7 @@ def sweep(
         for cond in conditions or ():
             if cond.metric not in row:
                 known = ", ".join(k for k in row if k not in columns)
-                raise UserError(f"--pass {cond.text}: {name} has no metric {cond.metric!r} "
-                                f"(metrics: {known[:300]})")
+                raise UserError(f"--pass {cond.text}: {name} has no metric {cond.metric!r} (metrics: {known[:300]})")
 
     with Table(out_dir) as table:
         done = table.done
@@ -402,14 +404,14 @@ def sweep(
                     ctx = local_executor(workers)
                 else:  # one worker: in this process, no pool to start
                     ctx = contextlib.nullcontext(None)
-                with ctx as ex, Progress(len(todo), label="sweep",
-                                         enabled=None if progress else False) as bar:
+                with ctx as ex, Progress(len(todo), label="sweep", enabled=None if progress else False) as bar:
                     first = _drive(ex, todo, axes, table, bar, check) - t0
         finally:
             seconds = time.perf_counter() - t0
             table.write_csv([r.run_id for r in runs])
-        report = Report(Path(out_dir), len(runs), len(runs) - len(todo), len(todo), seconds,
-                        first if todo else float("nan"))
+        report = Report(
+            Path(out_dir), len(runs), len(runs) - len(todo), len(todo), seconds, first if todo else float("nan")
+        )
         mine = [row for row in table.rows if row["run_id"] in ids]
     if conditions is None:
         conditions = default_conditions(mine, columns)
@@ -422,8 +424,14 @@ def sweep(
     return report
 
 
-def _drive(ex: Executor | None, todo: Sequence[Run], axes: Sequence[Axis], table: Table,
-           bar: Progress, check: Callable[[dict[str, Any]], None]) -> float:
+def _drive(
+    ex: Executor | None,
+    todo: Sequence[Run],
+    axes: Sequence[Axis],
+    table: Table,
+    bar: Progress,
+    check: Callable[[dict[str, Any]], None],
+) -> float:
     """Run ``todo`` (on ``ex``, or here when it is None), appending each row as it comes;
     ``check`` sees the first row before it is kept. Returns when (``perf_counter``) the
     first row was kept."""
@@ -446,8 +454,7 @@ def _drive(ex: Executor | None, todo: Sequence[Run], axes: Sequence[Axis], table
         for i, run in enumerate(todo):
             keep(run, lambda run=run: run_point(run.experiment, run.setup, run.seed), i + 1)
         return first[0]
-    pending: dict[Future, Run] = {ex.submit(run_point, r.experiment, r.setup, r.seed): r
-                                  for r in todo}
+    pending: dict[Future, Run] = {ex.submit(run_point, r.experiment, r.setup, r.seed): r for r in todo}
     finished = 0
     try:
         while pending:

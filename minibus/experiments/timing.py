@@ -14,9 +14,9 @@ full is in :func:`run`'s docstring.
 
 from __future__ import annotations
 
-import numpy as np
 from typing import Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from minibus.experiments.common import Result, held_deficits, process_index
@@ -50,7 +50,7 @@ class TimingParams(BaseModel):
     late_stimulus_time: float = Field(60.0, ge=0.0)
     late_delay: float = Field(80.0, ge=60.0)
     dip_threshold: float = Field(0.05, gt=0.0)  # of the unexpected burst
-    burst_ratio: float = Field(0.3, gt=0.0)     # of the unexpected burst
+    burst_ratio: float = Field(0.3, gt=0.0)  # of the unexpected burst
 
 
 def passes(case: str, m: dict, params: TimingParams) -> bool:
@@ -69,8 +69,7 @@ def passes(case: str, m: dict, params: TimingParams) -> bool:
 def draw_times(params: TimingParams, rng: np.random.Generator) -> tuple[float, float]:
     """One training round's stimulus and reward times (``draw``, see :func:`run`)."""
     z = rng.normal()
-    st = np.clip(params.stimulus_mean + params.stimulus_std * z,
-                 params.stimulus_min, params.stimulus_max)
+    st = np.clip(params.stimulus_mean + params.stimulus_std * z, params.stimulus_min, params.stimulus_max)
     if params.draw == "independent":
         z = rng.normal()
     rt = params.reward_mean + params.reward_std * z
@@ -85,8 +84,7 @@ def measure(t: np.ndarray, x: np.ndarray, expected: float, rt: float) -> dict[st
     return {"dip": float(x[win].min()) if win.any() else 0.0, "burst": float(x[at].max())}
 
 
-def run(config: ModelConfig, params: TimingParams, rng: np.random.Generator,
-        progress=None) -> Result:
+def run(config: ModelConfig, params: TimingParams, rng: np.random.Generator, progress=None) -> Result:
     """Runs the experiment.
 
     Training: ``rounds`` rounds with the stimulus time normal around ``stimulus_mean`` and the
@@ -147,49 +145,55 @@ def run(config: ModelConfig, params: TimingParams, rng: np.random.Generator,
         rt_i = min(max(rt_i, st_i + 1), steps - 1)
         train_st.append(st_i * dt)
         train_delay.append((rt_i - st_i) * dt)
-        out = run_trials(w_flat[[ch]], [st_i], [rt_i], [rew], [rew], steps, prm,
-                         learn=True, tail=int(round(PEAK_WINDOW / dt)))
+        out = run_trials(
+            w_flat[[ch]], [st_i], [rt_i], [rew], [rew], steps, prm, learn=True, tail=int(round(PEAK_WINDOW / dt))
+        )
         w_flat[ch] = out.ws[0]
-        record_delays(engine.delay_mean.reshape(-1), engine.delay_count.reshape(-1),
-                      np.array([ch]), out.delays)
+        record_delays(engine.delay_mean.reshape(-1), engine.delay_count.reshape(-1), np.array([ch]), out.delays)
         if progress is not None:
             progress.update(r)
     learned = float(engine.delay_mean.reshape(-1)[ch])
     offset = {"early": -params.early_advance, "on_time": 0.0, "late": params.late_delay}
-    st_t = {"early": params.early_stimulus_time, "on_time": params.on_time_stimulus_time,
-            "late": params.late_stimulus_time}
+    st_t = {
+        "early": params.early_stimulus_time,
+        "on_time": params.on_time_stimulus_time,
+        "late": params.late_stimulus_time,
+    }
     st_i = np.array([int(round(st_t[c] / dt)) for c in CASES])
     rt_i = np.array([int(round((st_t[c] + learned + offset[c]) / dt)) for c in CASES])
     if (rt_i <= st_i).any() or (rt_i * dt + PEAK_WINDOW > steps * dt).any():
-        raise ConfigError("timing: a test reward falls before its stimulus or after the "
-                          "round's end (check the *_stimulus_time, offsets and duration)")
+        raise ConfigError(
+            "timing: a test reward falls before its stimulus or after the "
+            "round's end (check the *_stimulus_time, offsets and duration)"
+        )
     ws = np.vstack([np.repeat(w_flat[[ch]], len(CASES), axis=0), np.zeros((1, engine.K))])
     st_all = np.append(st_i, st_i[1])
     rt_all = np.append(rt_i, rt_i[1])
     R = np.full(len(st_all), rew)
-    out = run_trials(ws, st_all, rt_all, R, R, steps, prm, learn=False, record=True,
-                     beta=config.users.default_beta)
+    out = run_trials(ws, st_all, rt_all, R, R, steps, prm, learn=False, record=True, beta=config.users.default_beta)
     t = out.t
     u_rt = rt_all[-1] * dt
     unexpected = measure(t, out.dreg[-1], u_rt, u_rt)["burst"]
     metrics: dict = {
-        "learned_delay": learned, "unexpected_burst": unexpected,
-        "training": {"draw": params.draw, "stimulus_mean": float(np.mean(train_st)),
-                     "stimulus_std": float(np.std(train_st)),
-                     "delay_std": float(np.std(train_delay)),
-                     "delay_min": float(min(train_delay)),
-                     "delay_max": float(max(train_delay))},
+        "learned_delay": learned,
+        "unexpected_burst": unexpected,
+        "training": {
+            "draw": params.draw,
+            "stimulus_mean": float(np.mean(train_st)),
+            "stimulus_std": float(np.std(train_st)),
+            "delay_std": float(np.std(train_delay)),
+            "delay_min": float(min(train_delay)),
+            "delay_max": float(max(train_delay)),
+        },
     }
     curves = {}
     for j, name in enumerate(CASES):
         st, rt = st_i[j] * dt, rt_i[j] * dt
         expected = st + learned
         m = measure(t, out.dreg[j], expected, rt)
-        m.update({"stimulus_time": float(st), "reward_time": float(rt),
-                  "expected_time": float(expected)})
+        m.update({"stimulus_time": float(st), "reward_time": float(rt), "expected_time": float(expected)})
         m["passes"] = passes(name, {**m, "unexpected_burst": unexpected}, params)
         metrics[name] = m
-        curves[name] = {"t": t, "dreg": out.dreg[j], "v": out.v[j], "st": st, "rt": rt,
-                        "expected": expected}
+        curves[name] = {"t": t, "dreg": out.dreg[j], "v": out.v[j], "st": st, "rt": rt, "expected": expected}
     metrics["pass"] = all(metrics[name]["passes"] for name in CASES)
     return Result("timing", metrics, {"curves": curves}, engine)

@@ -44,12 +44,13 @@ def conditions(m: dict) -> dict[str, bool]:
     """The pass conditions (docs/model.md §8): a friendly user's onset dopamine is
     positive and the arbiter engages, an unfriendly one's negative and it declines."""
     f, u = m["friendly"], m["unfriendly"]
-    return {"friendly_played": bool(f["onset_dopamine"] > 0 and f["engages"]),
-            "unfriendly_declined": bool(u["onset_dopamine"] < 0 and not u["engages"])}
+    return {
+        "friendly_played": bool(f["onset_dopamine"] > 0 and f["engages"]),
+        "unfriendly_declined": bool(u["onset_dopamine"] < 0 and not u["engages"]),
+    }
 
 
-def run(config: ModelConfig, params: UserAdaptationParams, rng: np.random.Generator,
-        progress=None) -> Result:
+def run(config: ModelConfig, params: UserAdaptationParams, rng: np.random.Generator, progress=None) -> Result:
     prm = config.dopamine
     dt = prm.dt
     a = process_index(config, params.process)
@@ -59,8 +60,10 @@ def run(config: ModelConfig, params: UserAdaptationParams, rng: np.random.Genera
     curves: dict[str, dict] = {}
     engines = {}
     done = 0
-    for name, sign, lo, hi in (("friendly", 1.0, params.caress_min, params.caress_max),
-                               ("unfriendly", -1.0, params.hit_min, params.hit_max)):
+    for name, sign, lo, hi in (
+        ("friendly", 1.0, params.caress_min, params.caress_max),
+        ("unfriendly", -1.0, params.hit_min, params.hit_max),
+    ):
         engine = DopamineEngine(config)
         ch = engine.situation(d) * engine.A + a
         w_flat = engine.w.reshape(-1, engine.K)
@@ -70,13 +73,22 @@ def run(config: ModelConfig, params: UserAdaptationParams, rng: np.random.Genera
             rt_i = min(max(rt_i, st_i + 1), steps - 1)
             rew = sign * rng.uniform(lo, hi)
             last = r == params.rounds
-            out = run_trials(w_flat[[ch]], [st_i], [rt_i], [rew], [0.0], steps, prm,
-                             learn=True, record=last, beta=config.users.default_beta,
-                             tail=int(round(PEAK_WINDOW / dt)))
+            out = run_trials(
+                w_flat[[ch]],
+                [st_i],
+                [rt_i],
+                [rew],
+                [0.0],
+                steps,
+                prm,
+                learn=True,
+                record=last,
+                beta=config.users.default_beta,
+                tail=int(round(PEAK_WINDOW / dt)),
+            )
             w_flat[ch] = out.ws[0]
             if rew != 0:
-                record_delays(engine.delay_mean.reshape(-1), engine.delay_count.reshape(-1),
-                              np.array([ch]), out.delays)
+                record_delays(engine.delay_mean.reshape(-1), engine.delay_count.reshape(-1), np.array([ch]), out.delays)
             done += 1
             if progress is not None:
                 progress.update(done)
@@ -88,8 +100,7 @@ def run(config: ModelConfig, params: UserAdaptationParams, rng: np.random.Genera
         perceived[a] = True
         M, cand, untried = engine.motivation(d, perceived)
         choice = Arbiter(config.arbiter).decide(M, cand, d, None, rng, untried, perceived)
-        metrics[name] = {"onset_dopamine": onset, "engages": choice == a,
-                         "motivation": float(M[a])}
+        metrics[name] = {"onset_dopamine": onset, "engages": choice == a, "motivation": float(M[a])}
         curves[name] = {"t": t, "dreg": x, "v": out.v[0], "st": st_i * dt, "rt": rt_i * dt}
         engines[name] = engine
     metrics["conditions"] = conditions(metrics)

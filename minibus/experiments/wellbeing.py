@@ -26,12 +26,12 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from minibus.config.paths import resolve
 from minibus.errors import ConfigError
 from minibus.experiments.common import Result
 from minibus.model import persistence
 from minibus.model.config import DEFAULT_CONFIG_PATH, ModelConfig, load_yaml
 from minibus.model.dopamine import DopamineEngine
-from minibus.config.paths import resolve
 
 POLICIES = ("trained", "untrained", "random", "oracle")
 USERS = ("paper", "several")
@@ -56,8 +56,10 @@ class WellbeingParams(BaseModel):
     visit_gap_max: float = Field(40.0, ge=0.0)
     paper_min: float = Field(88.0, ge=0.0, le=100.0)
     min_advantage: float = Field(3.0)
-    scenario: str = Field("config/scenarios/cooperative.yaml",
-                          description="the simulated user both users start from (relative to the repo root)")
+    scenario: str = Field(
+        "config/scenarios/cooperative.yaml",
+        description="the simulated user both users start from (relative to the repo root)",
+    )
 
     @model_validator(mode="after")
     def _ranges(self) -> WellbeingParams:
@@ -70,6 +72,7 @@ class WellbeingParams(BaseModel):
 
 # -- what a run is made of ------------------------------------------------------------------
 
+
 def scenario(params: WellbeingParams, user: str) -> dict[str, Any]:
     """The simulated user's scenario for ``user`` (``paper`` or ``several``)."""
     if user not in USERS:
@@ -77,11 +80,16 @@ def scenario(params: WellbeingParams, user: str) -> dict[str, Any]:
     base = load_yaml(resolve(params.scenario))
     out = dict(base or {}, name=f"wellbeing-{user}", patience=params.user_patience)
     if user == "paper":
-        out.update(delay_min=params.user_delay_min, delay_max=params.user_delay_max,
-                   offer_probability=0.0, take_back="each")
+        out.update(
+            delay_min=params.user_delay_min, delay_max=params.user_delay_max, offer_probability=0.0, take_back="each"
+        )
     else:
-        out.update(delay_min=params.visit_gap_min, delay_max=params.visit_gap_max,
-                   offer_probability=params.offer_probability, take_back="all")
+        out.update(
+            delay_min=params.visit_gap_min,
+            delay_max=params.visit_gap_max,
+            offer_probability=params.offer_probability,
+            take_back="all",
+        )
     return out
 
 
@@ -92,8 +100,13 @@ def _service(raw: dict, cls: str) -> dict:
     raise ConfigError(f"wellbeing: the robot config runs no {cls} service")
 
 
-def robot_config(config: ModelConfig, params: WellbeingParams, scenario_path: str | Path,
-                 policy: str = "trained", robot: Mapping | None = None) -> dict:
+def robot_config(
+    config: ModelConfig,
+    params: WellbeingParams,
+    scenario_path: str | Path,
+    policy: str = "trained",
+    robot: Mapping | None = None,
+) -> dict:
     """The robot config of one run: ``robot`` (default ``config/robot.yaml``) with the
     model sections of ``config``, every deficit at ``initial_deficit``, the simulated user
     of ``scenario_path``, online learning as ``learning`` says and, for the oracle, the
@@ -104,12 +117,15 @@ def robot_config(config: ModelConfig, params: WellbeingParams, scenario_path: st
     robot_processes = {p.get("name"): p for p in raw.get("processes") or [] if isinstance(p, dict)}
     raw.update(config.model_dump(mode="json", by_alias=True))
     # the model's processes keep the robot's runtime keys (the sensor binding, the ask)
-    raw["processes"] = [{**{k: v for k, v in robot_processes.get(p["name"], {}).items() if k not in p}, **p}
-                        for p in raw["processes"]]
+    raw["processes"] = [
+        {**{k: v for k, v in robot_processes.get(p["name"], {}).items() if k not in p}, **p} for p in raw["processes"]
+    ]
     raw["homeostasis"]["initial_deficit"] = params.initial_deficit
-    for cls, update in ((SIMUSER, {"scenario": str(scenario_path)}),
-                        (DOPAMINE, {"learning": params.learning}),
-                        (ARBITER, {"policy": "largest_deficit" if policy == "oracle" else "motivation"})):
+    for cls, update in (
+        (SIMUSER, {"scenario": str(scenario_path)}),
+        (DOPAMINE, {"learning": params.learning}),
+        (ARBITER, {"policy": "largest_deficit" if policy == "oracle" else "motivation"}),
+    ):
         spec = _service(raw, cls)
         spec["params"] = {**(spec.get("params") or {}), **update}
     return raw
@@ -119,8 +135,7 @@ def random_positive(trained: DopamineEngine, rng: np.random.Generator) -> Dopami
     """A copy of ``trained`` whose gains are uniform in [0, its largest gain]."""
     eng = copy.deepcopy(trained)
     top = float(max(trained.w.max(), 1e-9))
-    eng.set_knowledge(rng.uniform(0.0, top, trained.w.shape), trained.delay_mean,
-                      trained.delay_count)
+    eng.set_knowledge(rng.uniform(0.0, top, trained.w.shape), trained.delay_mean, trained.delay_count)
     return eng
 
 
@@ -133,7 +148,7 @@ def run_robot(raw: dict, model: str | None, seed: int, steps: int) -> dict:
 
 def _mean(summary: dict, params: WellbeingParams) -> float:
     wb = summary["wellbeing"]
-    return float(np.mean(wb[min(params.mean_from, len(wb) - 1):]))
+    return float(np.mean(wb[min(params.mean_from, len(wb) - 1) :]))
 
 
 def _run_all(jobs: list[tuple[dict, str | None, int, int]], n_jobs: int, progress, done: int) -> list[dict]:
@@ -174,8 +189,9 @@ class _Workspace:
                 try:  # a bad one fails here, in one line
                     load_scenario(path, set(config.stimulus_names))
                 except ConfigError as exc:
-                    raise ConfigError(f"wellbeing.scenario {params.scenario} ({user} user): "
-                                      f"{str(exc).split(': ', 1)[-1]}") from None
+                    raise ConfigError(
+                        f"wellbeing.scenario {params.scenario} ({user} user): {str(exc).split(': ', 1)[-1]}"
+                    ) from None
                 for policy in POLICIES:
                     self.raws[(user, policy)] = robot_config(config, params, path, policy, robot)
         except Exception:
@@ -195,9 +211,18 @@ def _seeds(rng: np.random.Generator, n: int) -> list[int]:
     return [int(s) for s in rng.integers(0, 2**31, n)]
 
 
-def baselines(trained: DopamineEngine, params: WellbeingParams, rng: np.random.Generator,
-              progress=None, done: int = 0, policies=POLICIES, users=USERS,
-              robot: Mapping | None = None, jobs: int = 1, workspace: _Workspace | None = None) -> dict:
+def baselines(
+    trained: DopamineEngine,
+    params: WellbeingParams,
+    rng: np.random.Generator,
+    progress=None,
+    done: int = 0,
+    policies=POLICIES,
+    users=USERS,
+    robot: Mapping | None = None,
+    jobs: int = 1,
+    workspace: _Workspace | None = None,
+) -> dict:
     """Every policy with every user for ``params.seeds`` run seeds (see :func:`run`).
 
     Run ``j`` of every policy and user is the robot run with the seed ``seeds[j]``; the
@@ -213,8 +238,7 @@ def baselines(trained: DopamineEngine, params: WellbeingParams, rng: np.random.G
             random_path = None
             if "random" in policies:
                 random_path = ws.model(f"random-{j}", random_positive(trained, np.random.default_rng([seed, 99])))
-            models = {"trained": trained_path, "untrained": untrained_path, "random": random_path,
-                      "oracle": None}
+            models = {"trained": trained_path, "untrained": untrained_path, "random": random_path, "oracle": None}
             for user in users:
                 for policy in policies:
                     if policy not in models:
@@ -242,8 +266,10 @@ def baselines(trained: DopamineEngine, params: WellbeingParams, rng: np.random.G
 
 def conditions(metrics: dict, params: WellbeingParams) -> dict[str, bool]:
     """The pass conditions of ``metrics`` (see :func:`run`)."""
-    out = {"rises": bool(metrics["mean_60_300"] > metrics["initial"]),
-           "fig8": bool(metrics["mean_60_300"] >= params.paper_min)}
+    out = {
+        "rises": bool(metrics["mean_60_300"] > metrics["initial"]),
+        "fig8": bool(metrics["mean_60_300"] >= params.paper_min),
+    }
     base = metrics.get("baselines")
     if base is not None:
         users = base["users"]
@@ -327,8 +353,9 @@ def run(
             done = 0
         trained = copy.deepcopy(engine)
         run_seed = _seeds(rng, 1)[0]
-        main = _run_all([(ws.raws[("paper", "trained")], ws.model("fig8", trained), run_seed, params.steps)],
-                        1, progress, done)[0]
+        main = _run_all(
+            [(ws.raws[("paper", "trained")], ws.model("fig8", trained), run_seed, params.steps)], 1, progress, done
+        )[0]
         metrics: dict[str, Any] = {
             "run_seed": run_seed,
             "wellbeing": [float(x) for x in main["wellbeing"]],
@@ -336,8 +363,9 @@ def run(
             "mean_60_300": _mean(main, params),
         }
         if params.seeds:
-            metrics["baselines"] = baselines(trained, params, rng, progress, done + 1, robot=robot, jobs=jobs,
-                                             workspace=ws)
+            metrics["baselines"] = baselines(
+                trained, params, rng, progress, done + 1, robot=robot, jobs=jobs, workspace=ws
+            )
     finally:
         ws.close()
     metrics["conditions"] = conditions(metrics, params)

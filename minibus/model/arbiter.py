@@ -138,7 +138,13 @@ class Arbiter:
             return int(np.argmax(np.where(top, d, -np.inf)))
         p = self.params
         choice = choose_batch(
-            M[None], cand[None], d[None], untried[None],
-            rng if explore else None, p.exploration, p.epsilon, p.temperature,
+            M[None],
+            cand[None],
+            d[None],
+            untried[None],
+            rng if explore else None,
+            p.exploration,
+            p.epsilon,
+            p.temperature,
         )[0]
         return None if choice < 0 else int(choice)

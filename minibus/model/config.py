@@ -28,8 +28,8 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from minibus.errors import ConfigError, format_validation_error  # noqa: F401 - re-exported
 from minibus.config.paths import REPO_ROOT, config_file  # noqa: F401 - REPO_ROOT re-exported
+from minibus.errors import ConfigError, format_validation_error  # noqa: F401 - re-exported
 
 # config/ of the working directory if it has one, else of the source tree (minibus.config.paths)
 DEFAULT_CONFIG_PATH = config_file("robot.yaml")
@@ -138,8 +138,9 @@ class DopamineParams(_Strict):
         of the steps that microstate did not last, ``g·Σ_{d≤i<M} λs^i`` with ``d`` the
         steps it lasted and ``M`` those of a whole one. 0 where nothing is closed early."""
         rel = np.asarray(rel_reward, dtype=np.int64)
-        if not (self.reward_closes_microstate and self.trace_end == "horizon"
-                and self.closed_microstate_trace == "whole"):
+        if not (
+            self.reward_closes_microstate and self.trace_end == "horizon" and self.closed_microstate_trace == "whole"
+        ):
             return np.zeros(rel.shape)
         k_before = np.floor((rel - 1) * self.dt / self.micro_t + 1e-9)
         first = np.ceil(k_before * self.micro_t / self.dt - 1e-9).astype(np.int64)
@@ -148,7 +149,7 @@ class DopamineParams(_Strict):
         lam = self.lam_step
         missing = np.maximum(M - d, 0)
         if lam < 1.0:
-            top = self.trace_gain * lam ** d * (1.0 - lam ** missing) / (1.0 - lam)
+            top = self.trace_gain * lam**d * (1.0 - lam**missing) / (1.0 - lam)
         else:
             top = self.trace_gain * missing.astype(float)
         return np.where((rel >= 1) & (d >= 1), top, 0.0)
@@ -230,7 +231,6 @@ class ModelConfig(ProcessNames, _Strict):
             raise ValueError("homeostasis.dt and dopamine.dt must be equal")
         return self
 
-
     @classmethod
     def from_mapping(cls, raw: Mapping[str, Any], source: str = "config") -> ModelConfig:
         """Validate the model sections of ``raw``; other top-level keys are ignored."""
@@ -240,8 +240,10 @@ class ModelConfig(ProcessNames, _Strict):
         if "processes" not in mine:
             raise ConfigError(f"{source}: missing section 'processes'")
         if isinstance(mine["processes"], list):
-            mine["processes"] = [{k: v for k, v in p.items() if k not in RUNTIME_PROCESS_KEYS}
-                                 if isinstance(p, dict) else p for p in mine["processes"]]
+            mine["processes"] = [
+                {k: v for k, v in p.items() if k not in RUNTIME_PROCESS_KEYS} if isinstance(p, dict) else p
+                for p in mine["processes"]
+            ]
         try:
             return cls.model_validate(mine)
         except ValidationError as exc:
@@ -330,8 +332,7 @@ def apply_overrides(
         ov = o if isinstance(o, Override) else parse_override(o)
         if allowed is not None and ov.section not in allowed:
             raise ConfigError(
-                f"bad --set {ov.text!r}: unknown section {ov.section!r} "
-                f"(expected one of {', '.join(sorted(allowed))})"
+                f"bad --set {ov.text!r}: unknown section {ov.section!r} (expected one of {', '.join(sorted(allowed))})"
             )
         node: Any = out.setdefault(ov.section, {})
         if node is None:
@@ -370,9 +371,7 @@ def _list_index(items: list[Any], key: str, text: str) -> int:
     raise ConfigError(f"bad --set {text!r}: no entry {key!r} (entries: {', '.join(names)})")
 
 
-def load_model_config(
-    path: str | Path | None = None, overrides: Iterable[str | Override] = ()
-) -> ModelConfig:
+def load_model_config(path: str | Path | None = None, overrides: Iterable[str | Override] = ()) -> ModelConfig:
     """Load and validate the model part of a robot config, with ``SECTION.KEY=VALUE``
     overrides applied to the model sections (any other section is an error)."""
     path = Path(path) if path is not None else DEFAULT_CONFIG_PATH

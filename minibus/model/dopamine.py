@@ -68,9 +68,7 @@ class SlotState:
         return SlotState(**{k: v.copy() for k, v in self.__dict__.items()})
 
 
-def close_traces(
-    st: SlotState, t: float, r: np.ndarray, ended: np.ndarray, p: DopamineParams
-) -> np.ndarray:
+def close_traces(st: SlotState, t: float, r: np.ndarray, ended: np.ndarray, p: DopamineParams) -> np.ndarray:
     """Step 1: Δ bookkeeping, first rewards, ends and horizon expiry.
 
     Returns the mask of slots whose trace got its first reward at ``t`` (their delay is
@@ -175,13 +173,11 @@ def advance(
     st.V_prev = V
     st.k_prev = k
     st.p = np.where(pleasure_in > 0, st.p + pleasure_in * p.s * beta, np.maximum(0.0, st.p - p.k))
-    dreg = (st.dvr + st.p) * p.eta ** st.delta * st.phi
+    dreg = (st.dvr + st.p) * p.eta**st.delta * st.phi
     return V, dreg
 
 
-def record_delays(
-    mean_flat: np.ndarray, count_flat: np.ndarray, channels: np.ndarray, delays: np.ndarray
-) -> None:
+def record_delays(mean_flat: np.ndarray, count_flat: np.ndarray, channels: np.ndarray, delays: np.ndarray) -> None:
     """Running mean of onset-to-reward delays; ``channels`` must be distinct."""
     count_flat[channels] += 1
     mean_flat[channels] += (delays - mean_flat[channels]) / count_flat[channels]
@@ -207,8 +203,17 @@ class Telemetry:
     untried: np.ndarray
     fields: tuple[str, ...] = field(
         default=(
-            "dreg", "v", "V", "dvr", "p", "phi", "discount",
-            "live", "candidate", "motivation", "untried",
+            "dreg",
+            "v",
+            "V",
+            "dvr",
+            "p",
+            "phi",
+            "discount",
+            "live",
+            "candidate",
+            "motivation",
+            "untried",
         ),
         repr=False,
     )
@@ -332,9 +337,7 @@ class DopamineEngine:
     def t(self) -> float:
         return self.step_index * self.params.dt
 
-    def set_knowledge(
-        self, w: np.ndarray, delay_mean: np.ndarray, delay_count: np.ndarray
-    ) -> None:
+    def set_knowledge(self, w: np.ndarray, delay_mean: np.ndarray, delay_count: np.ndarray) -> None:
         """Replace the learned arrays (shapes checked) and reload bound slots."""
         for name, arr, shape in (
             ("w", w, self.w.shape),
@@ -434,9 +437,7 @@ class DopamineEngine:
         )
 
     # -- decision inputs (docs/model.md §7) -------------------------------------------------
-    def _motivation(
-        self, S: int, perceived: np.ndarray, t: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _motivation(self, S: int, perceived: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         st = self.state
         A = self._actions
         k = np.where(st.live, microstate(st, t, self.params), 0)
@@ -452,9 +453,7 @@ class DopamineEngine:
         untried = self.delay_count[S] == 0
         return M, cand, untried
 
-    def motivation(
-        self, deficits: np.ndarray, perceived: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def motivation(self, deficits: np.ndarray, perceived: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Motivation intensity ``M_a = (V + p) η^D̂ φ`` of every action in the situation of
         ``deficits`` (as of the last step), the candidate mask (stimulus perceived and the
         action's own deficit active, or with ``arbiter.candidates: any_deficit`` at least

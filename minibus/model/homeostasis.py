@@ -145,7 +145,5 @@ class Homeostasis:
         acting = applied > 0
         new_d = np.maximum(0.0, before - applied)
         reduction = np.where(acting, before - new_d, 0.0)
-        self.values = np.where(
-            acting, np.clip(self.ideal + self._side * new_d, 0.0, 100.0), self.values
-        )
+        self.values = np.where(acting, np.clip(self.ideal + self._side * new_d, 0.0, 100.0), self.values)
         return HomeostasisStep(before=before, deficits=self.deficits, reduction=reduction)

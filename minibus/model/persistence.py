@@ -96,8 +96,9 @@ def save(path: str | Path, engine: DopamineEngine, keep: int = 1, durable: bool 
     directory = path.parent if str(path.parent) else Path(".")
     bad = int((~np.isfinite(engine.w)).sum() + (~np.isfinite(engine.delay_mean)).sum())
     if bad:
-        raise ModelFileError(f"refusing to save model {path}: {bad} non-finite values "
-                             "(the previous checkpoint is kept)")
+        raise ModelFileError(
+            f"refusing to save model {path}: {bad} non-finite values (the previous checkpoint is kept)"
+        )
     if not directory.is_dir():
         raise ModelFileError(f"cannot save model {path}: directory {directory} does not exist")
     arrays = {
@@ -161,9 +162,7 @@ def load(path: str | Path, config: ModelConfig) -> Knowledge:
         raise ModelFileError(f"{path} is not a minibus model file")
     version = int(data.get("format_version", -1))
     if version != FORMAT_VERSION:
-        raise ModelFileError(
-            f"{path} has model format version {version}; this minibus reads {FORMAT_VERSION}"
-        )
+        raise ModelFileError(f"{path} has model format version {version}; this minibus reads {FORMAT_VERSION}")
     missing = [k for k in ("w", "delay_mean", "delay_count", "params", *_NAME_FIELDS) if k not in data]
     if missing:
         raise ModelFileError(f"model file {path} is incomplete (missing {', '.join(missing)})")
@@ -172,15 +171,13 @@ def load(path: str | Path, config: ModelConfig) -> Knowledge:
     for key in _NAME_FIELDS:
         if names[key] != expected[key]:
             raise ModelFileError(
-                f"{path} was made for {key} [{', '.join(names[key])}], "
-                f"this robot has [{', '.join(expected[key])}]"
+                f"{path} was made for {key} [{', '.join(names[key])}], this robot has [{', '.join(expected[key])}]"
             )
     n, K = config.n, config.dopamine.n_micro
     w = data["w"]
     if w.shape != (2**n, n, K):
         raise ModelFileError(
-            f"{path} has gain vectors of shape {w.shape}, this config needs {(2**n, n, K)} "
-            f"(micro_t/horizon differ?)"
+            f"{path} has gain vectors of shape {w.shape}, this config needs {(2**n, n, K)} (micro_t/horizon differ?)"
         )
     if data["delay_mean"].shape != (2**n, n) or data["delay_count"].shape != (2**n, n):
         raise ModelFileError(f"model file {path} has delay statistics of the wrong shape")

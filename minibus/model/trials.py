@@ -40,13 +40,24 @@ _MAPS_SIZE = 4096  # affine maps kept (one per relative feature sequence; ~8 KB 
 
 
 def _params_key(K: int, params: DopamineParams) -> tuple[object, ...]:
-    return (K, params.lam_step, params.trace_gain, params.alpha_v, params.dt, params.tau_delta, params.micro_t,
-            params.horizon, params.trace_end, params.reward_closes_microstate,
-            params.closed_microstate_trace)
+    return (
+        K,
+        params.lam_step,
+        params.trace_gain,
+        params.alpha_v,
+        params.dt,
+        params.tau_delta,
+        params.micro_t,
+        params.horizon,
+        params.trace_end,
+        params.reward_closes_microstate,
+        params.closed_microstate_trace,
+    )
 
 
-def features(ti: np.ndarray, onset: np.ndarray, rstep: np.ndarray, paid: np.ndarray, K: int,
-             params: DopamineParams) -> tuple[np.ndarray, np.ndarray]:
+def features(
+    ti: np.ndarray, onset: np.ndarray, rstep: np.ndarray, paid: np.ndarray, K: int, params: DopamineParams
+) -> tuple[np.ndarray, np.ndarray]:
     """Microstate ``k`` (0 where dead) and live mask of every step ``ti`` and trial, as
     ``(len(ti), B)`` arrays. ``paid`` marks the trials whose reward is not 0: only those
     shift their grid with ``reward_closes_microstate``."""
@@ -125,15 +136,15 @@ def _compute_maps(keys: list[tuple[int, int, bool]], K: int, params: DopaminePar
             _MAPS[(key, pk)] = W[j].copy()
 
 
-def _keys(onset: np.ndarray, rstep: np.ndarray, reward: np.ndarray, steps: int,
-          tail: int | None, params: DopamineParams) -> list[tuple[int, int, bool]]:
+def _keys(
+    onset: np.ndarray, rstep: np.ndarray, reward: np.ndarray, steps: int, tail: int | None, params: DopamineParams
+) -> list[tuple[int, int, bool]]:
     """``(n, rt, paid)`` of each lane relative to its onset; ``n`` follows the step loop's
     end rule for a single lane (``tail`` steps after its trace ends)."""
     horizon_steps = int(np.ceil(params.horizon / params.dt - 1e-9))
     last = rstep if params.trace_end == "reward" else onset + horizon_steps
     end = np.full(onset.shape, steps) if tail is None else np.minimum(steps, last + 1 + tail)
-    return [(int(end[b] - onset[b]), int(rstep[b] - onset[b]), bool(reward[b] != 0))
-            for b in range(onset.size)]
+    return [(int(end[b] - onset[b]), int(rstep[b] - onset[b]), bool(reward[b] != 0)) for b in range(onset.size)]
 
 
 def _maps_for(keys: list[tuple[int, int, bool]], K: int, params: DopamineParams) -> list[np.ndarray]:
@@ -144,16 +155,22 @@ def _maps_for(keys: list[tuple[int, int, bool]], K: int, params: DopamineParams)
     return [_MAPS[(key, pk)] for key in keys]
 
 
-def prepare_maps(reward_steps: Iterable[int], steps: int, tail: int | None, K: int,
-                 params: DopamineParams) -> None:
+def prepare_maps(reward_steps: Iterable[int], steps: int, tail: int | None, K: int, params: DopamineParams) -> None:
     """Compute in one batch the affine maps of paid trials with the onset at step 0 and
     the reward at each of ``reward_steps`` (a cache warm-up: results never depend on it)."""
     rs = np.asarray(list(reward_steps), dtype=np.int64)
     _maps_for(_keys(np.zeros_like(rs), rs, np.ones(rs.size), steps, tail, params), K, params)
 
 
-def _affine(ws: np.ndarray, onset: np.ndarray, rstep: np.ndarray, reward: np.ndarray,
-            steps: int, tail: int | None, params: DopamineParams) -> np.ndarray:
+def _affine(
+    ws: np.ndarray,
+    onset: np.ndarray,
+    rstep: np.ndarray,
+    reward: np.ndarray,
+    steps: int,
+    tail: int | None,
+    params: DopamineParams,
+) -> np.ndarray:
     """Weights after one learning trial per lane, from the (cached) affine maps."""
     K = ws.shape[1]
     T = np.stack(_maps_for(_keys(onset, rstep, reward, steps, tail, params), K, params))
@@ -207,7 +224,6 @@ def run_trials(
     rstep = np.asarray(reward_step, dtype=np.int64).reshape(B)
     reward = np.asarray(reward, dtype=float).reshape(B)
     dt = params.dt
-    micro = params.micro_t
     horizon_steps = int(np.ceil(params.horizon / dt - 1e-9))
     last = rstep.max() if params.trace_end == "reward" else (onset + horizon_steps).max()
     end = steps if (record or tail is None) else min(steps, int(last) + 1 + tail)

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import types
 import typing
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import zenoh
 
@@ -97,16 +98,20 @@ def catalog(spec: Any) -> Catalog:
             if framework:  # the framework's keys: each concrete key keeps its own model
                 wrong = next((m for m in framework.values() if not any(issubclass(m, b) for b in members)), None)
                 if wrong is not None:
-                    raise ConfigError(f"service {name!r}: {keys.relative(key)} carries {wrong.__name__} "
-                                      f"(declared by the framework), not {_name(members)}")
+                    raise ConfigError(
+                        f"service {name!r}: {keys.relative(key)} carries {wrong.__name__} "
+                        f"(declared by the framework), not {_name(members)}"
+                    )
                 continue
             if len(members) != 1:
                 continue  # a union on a key of its own: no one schema, recorded without one
             (model,) = members
             theirs = models.get(key)
             if theirs is not None and theirs is not model:
-                raise ConfigError(f"service {name!r}: {keys.relative(key)} carries {theirs.__name__} "
-                                  f"(declared by service {owner[key]!r}), not {model.__name__}")
+                raise ConfigError(
+                    f"service {name!r}: {keys.relative(key)} carries {theirs.__name__} "
+                    f"(declared by service {owner[key]!r}), not {model.__name__}"
+                )
             models[key], owner[key] = model, name
     return Catalog(keys, models, owner)
 

@@ -18,6 +18,7 @@ from typing import Any
 
 from minibus.bus.schemas import ServiceTopics
 
+
 def class_path(cls: type) -> str:
     return f"{cls.__module__}:{cls.__qualname__}"
 
@@ -35,9 +36,13 @@ def describe(service) -> ServiceTopics:
     bus, keys = service.bus, service.keys
     subs = sorted({keys.relative(s.key) for s in list(bus._subs) if s.kind == "message"})
     published = sorted({keys.relative(k) for k in list(bus._publishers)})
-    return ServiceTopics(service=service.name, cls=class_path(type(service)), subscribes=subs,
-                         declared=declared(service),
-                         published=published)
+    return ServiceTopics(
+        service=service.name,
+        cls=class_path(type(service)),
+        subscribes=subs,
+        declared=declared(service),
+        published=published,
+    )
 
 
 # -- matching ---------------------------------------------------------------------------
@@ -84,11 +89,16 @@ def build(alive: list[str], topics: list[ServiceTopics], show_all: bool = False)
     services = []
     for name in sorted(set(alive) | set(by_name)):
         t = by_name.get(name)
-        services.append({
-            "service": name, "alive": name in alive, "class": t.cls if t else None,
-            "publishes": [k for k in publications(t) if visible(k)] if t else None,
-            "subscribes": [k for k in t.subscribes if visible(k)] if t else None,
-            "undeclared": [k for k in t.published if not covered(k, t.declared)] if t else None})
+        services.append(
+            {
+                "service": name,
+                "alive": name in alive,
+                "class": t.cls if t else None,
+                "publishes": [k for k in publications(t) if visible(k)] if t else None,
+                "subscribes": [k for k in t.subscribes if visible(k)] if t else None,
+                "undeclared": [k for k in t.published if not covered(k, t.declared)] if t else None,
+            }
+        )
     rows: dict[str, dict[str, list[str]]] = {}
     for t in topics:
         for key in publications(t):
@@ -97,5 +107,4 @@ def build(alive: list[str], topics: list[ServiceTopics], show_all: bool = False)
     for key, row in rows.items():
         row["subscribers"] = sorted(t.service for t in topics if any(intersects(key, s) for s in t.subscribes))
         row["publishers"].sort()
-    return {"services": services,
-            "topics": [{"key": k, **rows[k]} for k in sorted(rows)]}
+    return {"services": services, "topics": [{"key": k, **rows[k]} for k in sorted(rows)]}

@@ -17,20 +17,21 @@ service); for the robot ``minibus_wellbeing``, ``minibus_deficit{deficit}``,
 from __future__ import annotations
 
 import threading
-from typing import Iterator
+from collections.abc import Iterator
 
-
-from minibus.errors import UserError
 from minibus.bus.schemas import Health, HomeostasisState
 from minibus.config.runtime import MetricsSettings  # noqa: F401 - the section this module serves
+from minibus.errors import UserError
 
 PHASE_BUCKETS = (0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5)
-COUNTERS = (("msgs_in", "messages_in", "messages a service accepted (valid)"),
-            ("msgs_out", "messages_out", "messages a service published"),
-            ("rejected", "messages_rejected", "invalid payloads a service rejected"),
-            ("dropped", "messages_dropped", "messages a service dropped (queue policy)"),
-            ("errors", "errors", "handler and step errors of a service"),
-            ("restarts", "restarts", "times the supervisor restarted the service"))
+COUNTERS = (
+    ("msgs_in", "messages_in", "messages a service accepted (valid)"),
+    ("msgs_out", "messages_out", "messages a service published"),
+    ("rejected", "messages_rejected", "invalid payloads a service rejected"),
+    ("dropped", "messages_dropped", "messages a service dropped (queue policy)"),
+    ("errors", "errors", "handler and step errors of a service"),
+    ("restarts", "restarts", "times the supervisor restarted the service"),
+)
 
 
 class MetricsState:
@@ -61,8 +62,9 @@ class MetricsState:
 
         with self._lock:
             health, alive, state = dict(self.health), dict(self.alive), self.state
-        up = GaugeMetricFamily("minibus_service_up", "1 while the service's liveliness token is alive",
-                               labels=["service"])
+        up = GaugeMetricFamily(
+            "minibus_service_up", "1 while the service's liveliness token is alive", labels=["service"]
+        )
         for name in sorted(set(alive) | set(health)):
             up.add_metric([name], 1.0 if alive.get(name) else 0.0)
         yield up
@@ -77,8 +79,9 @@ class MetricsState:
         yield uptime
         if state is not None:
             yield GaugeMetricFamily("minibus_wellbeing", "the robot's well-being, 0..100", value=state.wellbeing)
-            deficits = GaugeMetricFamily("minibus_deficit", "deficit of each internal process, 0..100",
-                                         labels=["deficit"])
+            deficits = GaugeMetricFamily(
+                "minibus_deficit", "deficit of each internal process, 0..100", labels=["deficit"]
+            )
             for name, value in sorted(state.deficits.items()):
                 deficits.add_metric([name], value)
             yield deficits
@@ -95,14 +98,17 @@ class MetricsServer:
         self.state = MetricsState()
         self.registry = CollectorRegistry(auto_describe=True)
         self.registry.register(self.state)
-        self.phase_seconds = Histogram("minibus_step_phase_seconds",
-                                       "wall time of one phase of a step: tick sent to every acknowledgement",
-                                       ["phase"], registry=self.registry, buckets=PHASE_BUCKETS)
+        self.phase_seconds = Histogram(
+            "minibus_step_phase_seconds",
+            "wall time of one phase of a step: tick sent to every acknowledgement",
+            ["phase"],
+            registry=self.registry,
+            buckets=PHASE_BUCKETS,
+        )
         try:
             self._httpd, self._thread = start_http_server(settings.port, settings.host, registry=self.registry)
         except OSError as exc:
-            raise UserError(f"cannot serve metrics on {settings.host}:{settings.port}: "
-                            f"{exc.strerror or exc}") from None
+            raise UserError(f"cannot serve metrics on {settings.host}:{settings.port}: {exc.strerror or exc}") from None
         self.port = self._httpd.server_address[1]
 
     @property
@@ -114,8 +120,9 @@ class MetricsServer:
         keys = bus.keys
         bus.subscribe(keys.health("*"), Health, self.state.on_health, maxsize=10_000)
         bus.subscribe(keys.homeostasis_state(), HomeostasisState, self.state.on_state, policy="latest")
-        bus.subscribe_liveliness(keys.alive("*"), lambda k, alive: self.state.on_alive(
-            keys.service_of(k, "alive"), alive))
+        bus.subscribe_liveliness(
+            keys.alive("*"), lambda k, alive: self.state.on_alive(keys.service_of(k, "alive"), alive)
+        )
 
     def observe_phase(self, phase: int, seconds: float) -> None:
         """The clock's hook: one phase of one step took ``seconds``."""

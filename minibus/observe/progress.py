@@ -19,8 +19,9 @@ from typing import TextIO
 
 
 class Progress:
-    def __init__(self, total: int, label: str = "", stream: TextIO | None = None,
-                 width: int = 30, enabled: bool | None = None):
+    def __init__(
+        self, total: int, label: str = "", stream: TextIO | None = None, width: int = 30, enabled: bool | None = None
+    ):
         self.total = max(1, int(total))
         self.label = label
         self.stream = stream if stream is not None else sys.stderr
@@ -36,12 +37,19 @@ class Progress:
 
     def _start(self) -> None:
         from rich.console import Console
-        from rich.progress import (BarColumn, MofNCompleteColumn, Progress as Bar, TextColumn,
-                                   TimeElapsedColumn, TimeRemainingColumn)
+        from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+        from rich.progress import Progress as Bar
 
         console = Console(file=self.stream, force_terminal=True, highlight=False)
-        self._bar = Bar(TextColumn("{task.description:>12}"), BarColumn(bar_width=self.width), MofNCompleteColumn(),
-                        TimeElapsedColumn(), TimeRemainingColumn(), console=console, auto_refresh=False)
+        self._bar = Bar(
+            TextColumn("{task.description:>12}"),
+            BarColumn(bar_width=self.width),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            console=console,
+            auto_refresh=False,
+        )
         self._task = self._bar.add_task(self.label, total=self.total)
         self._bar.start()
 

@@ -41,18 +41,33 @@ class RateStats:
         with self._lock:
             times, sizes, keys = list(self._times), list(self._sizes), len(self._keys)
             count, total = self.count, self.bytes
-        out: dict[str, Any] = {"count": count, "bytes": total, "keys": keys, "window": len(times),
-                               "rate": None, "period_min": None, "period_max": None, "period_mean": None,
-                               "period_std": None, "size_min": None, "size_max": None, "size_mean": None,
-                               "bandwidth": None}
+        out: dict[str, Any] = {
+            "count": count,
+            "bytes": total,
+            "keys": keys,
+            "window": len(times),
+            "rate": None,
+            "period_min": None,
+            "period_max": None,
+            "period_mean": None,
+            "period_std": None,
+            "size_min": None,
+            "size_max": None,
+            "size_mean": None,
+            "bandwidth": None,
+        }
         if sizes:
             out.update(size_min=min(sizes), size_max=max(sizes), size_mean=sum(sizes) / len(sizes))
         if len(times) >= 2:
             periods = [b - a for a, b in zip(times, times[1:])]
             span = times[-1] - times[0]
             mean = span / len(periods)
-            out.update(period_min=min(periods), period_max=max(periods), period_mean=mean,
-                       period_std=math.sqrt(sum((p - mean) ** 2 for p in periods) / len(periods)))
+            out.update(
+                period_min=min(periods),
+                period_max=max(periods),
+                period_mean=mean,
+                period_std=math.sqrt(sum((p - mean) ** 2 for p in periods) / len(periods)),
+            )
             if span > 0:
                 out["rate"] = len(periods) / span
                 out["bandwidth"] = sum(sizes[1:]) / span
@@ -74,7 +89,9 @@ def line(key: str, r: dict[str, Any]) -> str:
         return f"{key}: {r['count']} message(s) of {r['size_min']} B; a rate needs two"
     ms = lambda s: f"{s * 1e3:.3f}"  # noqa: E731
     keys = f", {r['keys']} keys" if r["keys"] > 1 else ""
-    return (f"{key}: rate {r['rate']:.2f} Hz  period ms min {ms(r['period_min'])} max {ms(r['period_max'])} "
-            f"mean {ms(r['period_mean'])} std {ms(r['period_std'])}  size B min {r['size_min']} "
-            f"max {r['size_max']} mean {r['size_mean']:.1f}  bw {_si(r['bandwidth'], 'B/s')}  "
-            f"(window {r['window']}, total {r['count']}{keys})")
+    return (
+        f"{key}: rate {r['rate']:.2f} Hz  period ms min {ms(r['period_min'])} max {ms(r['period_max'])} "
+        f"mean {ms(r['period_mean'])} std {ms(r['period_std'])}  size B min {r['size_min']} "
+        f"max {r['size_max']} mean {r['size_mean']:.1f}  bw {_si(r['bandwidth'], 'B/s')}  "
+        f"(window {r['window']}, total {r['count']}{keys})"
+    )

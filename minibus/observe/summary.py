@@ -20,14 +20,18 @@ from __future__ import annotations
 import asyncio
 from collections import Counter, deque
 
-from minibus.bus import waiting
-from minibus.bus import Bus
+from minibus.bus import Bus, waiting
 from minibus.bus.schemas import ActionCommand, Decision, Dopamine, Feedback, HomeostasisState, Stimulus
 
 
 class SummaryCollector:
-    def __init__(self, bus: Bus, stimulus_actions: dict[str, str] | None = None, onset_window: int = 10,
-                 window: int | None = None) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        stimulus_actions: dict[str, str] | None = None,
+        onset_window: int = 10,
+        window: int | None = None,
+    ) -> None:
         """``window``: keep the per-step traces of the last ``window`` steps only (a robot
         that runs for days must not grow without bound); ``None`` keeps every step."""
         self.bus = bus
@@ -122,11 +126,20 @@ class SummaryCollector:
         out = []
         for step, stimulus in sorted(self.onsets):
             action = self.stimulus_actions.get(stimulus)
-            window = [self.dopamine[(s, action)] for s in range(step, step + self.onset_window)
-                      if (s, action) in self.dopamine]
+            window = [
+                self.dopamine[(s, action)]
+                for s in range(step, step + self.onset_window)
+                if (s, action) in self.dopamine
+            ]
             peak = max(window, key=abs) if window else None
-            out.append({"step": step, "stimulus": stimulus, "action": action,
-                        "dopamine": None if peak is None else round(peak, 6)})
+            out.append(
+                {
+                    "step": step,
+                    "stimulus": stimulus,
+                    "action": action,
+                    "dopamine": None if peak is None else round(peak, 6),
+                }
+            )
         return out
 
     def summary(self, steps: int, seed: int) -> dict:
@@ -160,8 +173,10 @@ class SummaryCollector:
             "onsets": self._onsets(),
             "feedback": {"count": self.feedback_count, "total": round(self.feedback_total, 6)},
             "wellbeing": trace,
-            "deficits": {name: [round(self.deficits[s][name], 6) for s in sorted(self.deficits) if s < steps]
-                         for name in (self.final.deficits if self.final else {})},
+            "deficits": {
+                name: [round(self.deficits[s][name], 6) for s in sorted(self.deficits) if s < steps]
+                for name in (self.final.deficits if self.final else {})
+            },
             "running": [self.step_decisions.get(s, "idle") for s in done],
         }
 
@@ -180,12 +195,17 @@ def plot(summary: dict, path, action_of: dict[str, str] | None = None) -> None:
     colour = {}
     for i, (name, trace) in enumerate(summary["deficits"].items()):
         colour[(action_of or {}).get(name, name)] = f"C{i}"
-        top.plot(steps[:len(trace)], trace, lw=1, alpha=0.8, color=f"C{i}", label=f"{name} deficit")
+        top.plot(steps[: len(trace)], trace, lw=1, alpha=0.8, color=f"C{i}", label=f"{name} deficit")
     top.plot(steps, summary["wellbeing"], color="black", lw=2, label="well-being")
     mean_key = f"mean_wellbeing_60_{summary['steps']}"
     if summary.get(mean_key) is not None:
-        top.axhline(summary[mean_key], color="black", ls=":", lw=1,
-                    label=f"mean over steps 60-{summary['steps']}: {summary[mean_key]:.1f}")
+        top.axhline(
+            summary[mean_key],
+            color="black",
+            ls=":",
+            lw=1,
+            label=f"mean over steps 60-{summary['steps']}: {summary[mean_key]:.1f}",
+        )
     top.set_ylim(0, 100)
     top.set_ylabel("level (0-100)")
     top.legend(loc="lower right", fontsize=8, ncol=2)

@@ -8,12 +8,13 @@ by its path under the robot: ``mood`` for the key a service declares as ``keys.k
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Callable, Union
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Union
 
 from minibus.bus import schemas as s
+from minibus.bus.keys import Keys
 from minibus.config.devices import sensor_models as builtin_sensor_models
 from minibus.errors import UserError
-from minibus.bus.keys import Keys
 
 if TYPE_CHECKING:
     from minibus.observe.catalog import Catalog
@@ -37,8 +38,9 @@ TOPICS: dict[str, tuple[Callable[[Keys], str], type[s.Message], str]] = {
 }
 
 
-def resolve(name: str, keys: Keys, sensors: dict[str, type[s.Message]] | None = None,
-            catalog: CatalogArg = None) -> tuple[str, type[s.Message]]:
+def resolve(
+    name: str, keys: Keys, sensors: dict[str, type[s.Message]] | None = None, catalog: CatalogArg = None
+) -> tuple[str, type[s.Message]]:
     """Key expression and model of topic ``name`` (``sensor/rfid``, ``dopamine``, ...);
     ``sensors``: the config's sensor kinds and their readings (default: the built-in ones);
     ``catalog`` (or a function making it, called only for a name of none of those): the
@@ -73,7 +75,7 @@ def sensor_models(raw: dict) -> dict[str, type[s.Message]]:
     return {k: reg.kinds[k].reading for k in reg.sensors()}
 
 
-def schema(name: str, catalog: "Catalog | None" = None) -> type[s.Message]:
+def schema(name: str, catalog: Catalog | None = None) -> type[s.Message]:
     """The message model called ``name`` (e.g. ``Stimulus``, or ``Mood`` of a service's own
     key) among those of ``catalog`` (default: the framework's), for ``minibus pub raw``."""
     if catalog is None:

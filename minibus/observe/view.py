@@ -17,16 +17,17 @@ one-line error at start; an own key no service declares is a ConfigError.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from pydantic import Field, field_validator
 
 from minibus.bus import schemas as s
-from minibus.errors import ConfigError, UserError
 from minibus.bus.keys import Keys
-from minibus.service import QoS, Service, ServiceConfig, Sub, derived
+from minibus.errors import ConfigError, UserError
 from minibus.observe.topics import TOPICS
+from minibus.service import QoS, Service, ServiceConfig, Sub, derived
 
 DEFAULT_TOPICS = ("dopamine", "motivation", "homeostasis", "decision", "expression", "health")
 DEFAULT_PORT = 8765
@@ -51,13 +52,14 @@ def _lazy(make: Callable[[], Any]) -> Callable[[], Any]:
 
 
 class ViewParams(ServiceConfig):
-
     host: str = Field("127.0.0.1", description="interface to serve on (loopback unless you mean otherwise)")
     port: int = Field(DEFAULT_PORT, ge=0, le=65535, description="WebSocket port (0: any free port)")
-    topics: list[str] = Field(default_factory=lambda: list(DEFAULT_TOPICS),
-                              description="names of minibus.observe.topics.TOPICS to serve")
-    keys: list[str] = Field(default_factory=list,
-                            description="keys services declare (under mini/<robot>/, e.g. mood) to serve")
+    topics: list[str] = Field(
+        default_factory=lambda: list(DEFAULT_TOPICS), description="names of minibus.observe.topics.TOPICS to serve"
+    )
+    keys: list[str] = Field(
+        default_factory=list, description="keys services declare (under mini/<robot>/, e.g. mood) to serve"
+    )
     backlog: int = Field(1024, ge=1, description="messages buffered per client before the oldest are dropped")
     catalog: ViewSettings | None = derived(None, "the robot's catalog, built when first asked")
 
@@ -70,7 +72,7 @@ class ViewParams(ServiceConfig):
         return topics
 
     @classmethod
-    def from_spec(cls, spec: Any, params: dict[str, Any]) -> "ViewParams":
+    def from_spec(cls, spec: Any, params: dict[str, Any]) -> ViewParams:
         config = super().from_spec(spec, params)
         if spec is None:
             return config
@@ -89,11 +91,12 @@ def json_schema(model: type[s.Message]) -> dict[str, Any]:
 
 def topic_of(key: str, prefix: str) -> str:
     """The Foxglove topic of a bus key: its path under the robot's prefix, with a leading ``/``."""
-    return "/" + key[len(prefix) + 1:] if key.startswith(prefix + "/") else "/" + key
+    return "/" + key[len(prefix) + 1 :] if key.startswith(prefix + "/") else "/" + key
 
 
-def known_keys(keys: Keys, vocabulary: s.Vocabulary, topics: list[str],
-               own: dict[str, type[s.Message]] | None = None) -> dict[str, type[s.Message]]:
+def known_keys(
+    keys: Keys, vocabulary: s.Vocabulary, topics: list[str], own: dict[str, type[s.Message]] | None = None
+) -> dict[str, type[s.Message]]:
     """The keys of ``topics`` (and of ``own``, key expression -> model) that can be named
     before any message: every one without a wildcard, and ``dopamine/<action>`` for each
     action of the vocabulary."""
@@ -139,8 +142,12 @@ class FoxgloveView(Service):
             self._channel(key, model)  # the channels a layout names exist before any message
         try:
             self.server = foxglove.start_server(
-                name=f"minibus {self.ctx.robot_id}", host=self.config.host, port=self.config.port,
-                context=self.context, message_backlog_size=self.config.backlog)
+                name=f"minibus {self.ctx.robot_id}",
+                host=self.config.host,
+                port=self.config.port,
+                context=self.context,
+                message_backlog_size=self.config.backlog,
+            )
         except RuntimeError as exc:
             reason = str(exc).removeprefix("FoxgloveError: ")
             raise UserError(f"cannot serve Foxglove on {self.config.host}:{self.config.port}: {reason}") from None
@@ -169,7 +176,8 @@ class FoxgloveView(Service):
         channel = self.channels.get(topic)
         if channel is None:
             channel = self.channels[topic] = foxglove.Channel(
-                topic, schema=json_schema(model), context=self.context, metadata={"key": key})
+                topic, schema=json_schema(model), context=self.context, metadata={"key": key}
+            )
         return channel
 
     def on_message(self, msg: s.Message, key: str) -> None:

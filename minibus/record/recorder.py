@@ -23,7 +23,8 @@ import signal
 import sys
 import threading
 import time
-from typing import Any, Callable, TextIO
+from collections.abc import Callable
+from typing import Any, TextIO
 
 import zenoh
 
@@ -46,10 +47,19 @@ def ntp64_ns(ts: Any) -> int | None:
 class BusRecorder:
     """Subscribes to ``mini/<robot>/**`` on ``session`` and feeds ``writer``."""
 
-    def __init__(self, session: zenoh.Session, writer: RecordingWriter, robot_id: str,
-                 keep: Callable[[str], bool], *, progress: bool = False, stream: TextIO | None = None,
-                 max_pending: int = 200_000, max_bytes: int = 256 << 20,
-                 max_payload: int | None = None) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        writer: RecordingWriter,
+        robot_id: str,
+        keep: Callable[[str], bool],
+        *,
+        progress: bool = False,
+        stream: TextIO | None = None,
+        max_pending: int = 200_000,
+        max_bytes: int = 256 << 20,
+        max_payload: int | None = None,
+    ) -> None:
         self.session, self.writer, self.robot_id, self.keep = session, writer, robot_id, keep
         self.progress, self.stream = progress, stream or sys.stderr
         self.max_pending, self.max_bytes, self.max_payload = max_pending, max_bytes, max_payload
@@ -96,13 +106,19 @@ class BusRecorder:
         self._queue.extend(fits)
 
     def start(self) -> None:
-        from minibus.log import get_logger
         from minibus.bus.stream import ChannelReader
+        from minibus.log import get_logger
 
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._thread.start()
-        self._reader = ChannelReader(self.session, f"mini/{self.robot_id}/**", self._convert, self._take,
-                                     log=get_logger(robot_id=self.robot_id), name="recorder")
+        self._reader = ChannelReader(
+            self.session,
+            f"mini/{self.robot_id}/**",
+            self._convert,
+            self._take,
+            log=get_logger(robot_id=self.robot_id),
+            name="recorder",
+        )
         # a round trip to the router: the subscription is in place when start returns
         list(self.session.liveliness().get(f"mini/{self.robot_id}/alive/__recorder_sync__", timeout=1.0))
 
@@ -149,8 +165,10 @@ class BusRecorder:
         w = self.writer
         step = "-" if w.last_step is None else w.last_step
         drop = f", {self.dropped} dropped" if self.dropped else ""
-        self.stream.write(f"\rminibus: recording {w.path}: {w.messages} messages, step {step}, "
-                          f"{w.size() / 2**20:.1f} MiB{drop}" + ("\n" if final else ""))
+        self.stream.write(
+            f"\rminibus: recording {w.path}: {w.messages} messages, step {step}, "
+            f"{w.size() / 2**20:.1f} MiB{drop}" + ("\n" if final else "")
+        )
         self.stream.flush()
 
     def stop(self) -> None:
@@ -166,8 +184,12 @@ class BusRecorder:
             from minibus.log import get_logger
 
             get_logger(robot_id=self.robot_id).warning(
-                "recording_dropped", dropped=self.dropped, oversize=self.oversize, path=str(self.writer.path),
-                hint="over trust.max_payload, or the writer fell behind its bounds")
+                "recording_dropped",
+                dropped=self.dropped,
+                oversize=self.oversize,
+                path=str(self.writer.path),
+                hint="over trust.max_payload, or the writer fell behind its bounds",
+            )
         self.writer.close()
         if self.progress:
             self.show(final=True)
@@ -175,10 +197,18 @@ class BusRecorder:
             raise self.error
 
 
-def run_recorder(open_session: Callable[[], zenoh.Session], make_writer: Callable[[], RecordingWriter],
-                 robot_id: str, keep: Callable[[str], bool], *, progress: bool,
-                 ready: Callable[[], None] | None = None, stop: threading.Event | None = None,
-                 duration: float | None = None, max_payload: int | None = None) -> RecordingWriter:
+def run_recorder(
+    open_session: Callable[[], zenoh.Session],
+    make_writer: Callable[[], RecordingWriter],
+    robot_id: str,
+    keep: Callable[[str], bool],
+    *,
+    progress: bool,
+    ready: Callable[[], None] | None = None,
+    stop: threading.Event | None = None,
+    duration: float | None = None,
+    max_payload: int | None = None,
+) -> RecordingWriter:
     """Record until SIGINT/SIGTERM, ``stop`` or ``duration`` seconds; returns the closed writer
     (payloads over ``max_payload`` bytes are counted, not recorded)."""
     stop = stop or threading.Event()
@@ -208,8 +238,9 @@ def run_recorder(open_session: Callable[[], zenoh.Session], make_writer: Callabl
 # -- the recorder's own process (``minibus record``, ``minibus up --record``) --------------
 
 
-def record(spec: dict[str, Any], ready: Callable[[], None] | None = None,
-           stop: threading.Event | None = None) -> RecordingWriter:
+def record(
+    spec: dict[str, Any], ready: Callable[[], None] | None = None, stop: threading.Event | None = None
+) -> RecordingWriter:
     """Record with the settings of ``spec`` (JSON-ready, so a spawned child can take it):
     ``bus`` (:class:`~minibus.bus.BusSettings` fields), ``robot_id``, ``out``, ``info``
     (:class:`~minibus.record.recording.RunInfo` fields), ``config`` (raw), ``model`` (path or
@@ -226,17 +257,38 @@ def record(spec: dict[str, Any], ready: Callable[[], None] | None = None,
     keep = selector(spec["robot_id"], spec.get("topics"), spec.get("exclude"), spec.get("health", False))
     writer = run_recorder(
         lambda: open_session(settings),
-        lambda: RecordingWriter(spec["out"], info, config=spec.get("config"), model=model,
-                                chunk_size=spec.get("chunk_size", 1 << 20),
-                                flush_every=spec.get("flush_every", 1.0)),
-        spec["robot_id"], keep, progress=spec.get("progress", False), ready=ready, stop=stop,
-        duration=spec.get("duration"), max_payload=_max_payload(spec.get("config")))
+        lambda: RecordingWriter(
+            spec["out"],
+            info,
+            config=spec.get("config"),
+            model=model,
+            chunk_size=spec.get("chunk_size", 1 << 20),
+            flush_every=spec.get("flush_every", 1.0),
+        ),
+        spec["robot_id"],
+        keep,
+        progress=spec.get("progress", False),
+        ready=ready,
+        stop=stop,
+        duration=spec.get("duration"),
+        max_payload=_max_payload(spec.get("config")),
+    )
     steps = f", steps {writer.first_step}-{writer.last_step}" if writer.last_step is not None else ""
-    steps += (f"; {writer.dropped} dropped (over trust.max_payload, or beyond the queue's bounds; "
-              "the file's minibus.end metadata says so too)") if writer.dropped else ""
+    steps += (
+        (
+            f"; {writer.dropped} dropped (over trust.max_payload, or beyond the queue's bounds; "
+            "the file's minibus.end metadata says so too)"
+        )
+        if writer.dropped
+        else ""
+    )
     if not spec.get("quiet"):
-            print(f"minibus: recorded {writer.messages} messages{steps} to {writer.path} "
-              f"({writer.path.stat().st_size / 2**20:.2f} MiB)", file=sys.stderr, flush=True)
+        print(
+            f"minibus: recorded {writer.messages} messages{steps} to {writer.path} "
+            f"({writer.path.stat().st_size / 2**20:.2f} MiB)",
+            file=sys.stderr,
+            flush=True,
+        )
     return writer
 
 
@@ -271,23 +323,51 @@ class RecorderProcess:
     the clock's first tick (:meth:`start` is the supervisor's ``before_clock`` hook),
     stopped (SIGTERM: the file is closed with its index) after the robot has stopped."""
 
-    def __init__(self, out: str, config, raw: dict[str, Any], *, sim: bool, steps: int | None,
-                 seed: int, model=None, ready_timeout: float = 60.0) -> None:
+    def __init__(
+        self,
+        out: str,
+        config,
+        raw: dict[str, Any],
+        *,
+        sim: bool,
+        steps: int | None,
+        seed: int,
+        model=None,
+        ready_timeout: float = 60.0,
+    ) -> None:
         from dataclasses import asdict
 
         from minibus.record.recording import RunInfo, config_bytes, sha256
 
         model_bytes = model.read_bytes() if model is not None else None
-        info = RunInfo(robot_id=config.robot_id, mode="sim" if sim else "realtime", seed=seed, steps=steps,
-                       dt=config.clock.dt, config_sha256=sha256(config_bytes(raw)),
-                       model_sha256=sha256(model_bytes) if model_bytes is not None else "",
-                       model_path=str(model or ""), recorder="up")
+        info = RunInfo(
+            robot_id=config.robot_id,
+            mode="sim" if sim else "realtime",
+            seed=seed,
+            steps=steps,
+            dt=config.clock.dt,
+            config_sha256=sha256(config_bytes(raw)),
+            model_sha256=sha256(model_bytes) if model_bytes is not None else "",
+            model_path=str(model or ""),
+            recorder="up",
+        )
         bus = config.bus
         connect = bus.connect_endpoints()
-        self.spec = {"bus": {"mode": "client" if bus.mode != "peer" else "peer", "connect": connect,
-                             "listen": [], "multicast_scouting": bus.multicast_scouting, "zenoh": bus.zenoh},
-                     "robot_id": config.robot_id, "out": str(out), "info": asdict(info), "config": raw,
-                     "model": str(model) if model is not None else None, "progress": sys.stderr.isatty()}
+        self.spec = {
+            "bus": {
+                "mode": "client" if bus.mode != "peer" else "peer",
+                "connect": connect,
+                "listen": [],
+                "multicast_scouting": bus.multicast_scouting,
+                "zenoh": bus.zenoh,
+            },
+            "robot_id": config.robot_id,
+            "out": str(out),
+            "info": asdict(info),
+            "config": raw,
+            "model": str(model) if model is not None else None,
+            "progress": sys.stderr.isatty(),
+        }
         if bus.mode == "peer":
             self.spec["bus"]["mode"] = "client"
             self.spec["bus"]["connect"] = list(bus.connect) or list(bus.listen)
@@ -298,15 +378,15 @@ class RecorderProcess:
         import multiprocessing as mp
 
         from minibus.bus import waiting
-
         from minibus.errors import UserError
 
         ctx = mp.get_context("spawn")
         ready = ctx.Event()
         self.process = ctx.Process(target=child_main, args=(self.spec, ready), name="minibus-recorder")
         self.process.start()
-        started = await waiting.until(lambda: ready.is_set() or self.process.exitcode is not None,
-                                      self.ready_timeout, interval=0.05)
+        started = await waiting.until(
+            lambda: ready.is_set() or self.process.exitcode is not None, self.ready_timeout, interval=0.05
+        )
         if not (started and ready.is_set()):
             raise UserError(f"the recorder of {self.spec['out']} did not start (see the error above)")
 

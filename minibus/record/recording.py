@@ -17,10 +17,11 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, field
 from fnmatch import fnmatchcase
 from pathlib import Path
-from typing import Any, BinaryIO, Iterator, Mapping
+from typing import Any, BinaryIO
 
 from minibus.bus import keys as keys_module
 from minibus.bus import schemas
@@ -31,6 +32,7 @@ FORMAT_VERSION = 1
 MAGIC = b"\x89MCAP0\r\n"
 CONFIG_ATTACHMENT = "config.json"
 MODEL_ATTACHMENT = "model.npz"
+
 
 def json_schema(model: type[schemas.Message]) -> bytes:
     return json.dumps(model.model_json_schema(), sort_keys=True).encode()
@@ -71,7 +73,7 @@ class RunInfo:
         return {k: json.dumps(v) for k, v in asdict(self).items()}
 
     @classmethod
-    def from_metadata(cls, data: dict[str, str]) -> "RunInfo":
+    def from_metadata(cls, data: dict[str, str]) -> RunInfo:
         values = {}
         for name in cls.__dataclass_fields__:
             if name in data:
@@ -87,8 +89,7 @@ class RunInfo:
 # -- topic filters -------------------------------------------------------------------------
 
 
-def selector(robot_id: str, topics: list[str] | None = None, exclude: list[str] | None = None,
-             health: bool = False):
+def selector(robot_id: str, topics: list[str] | None = None, exclude: list[str] | None = None, health: bool = False):
     """A predicate over full keys: under ``mini/<robot>/``, matching one of ``topics``
     (shell patterns relative to the robot prefix, e.g. ``dopamine/*``, ``sensor/*``; all
     when empty) and none of ``exclude``; ``health/*`` only with ``health=True``."""
@@ -99,7 +100,7 @@ def selector(robot_id: str, topics: list[str] | None = None, exclude: list[str] 
     def keep(key: str) -> bool:
         if not key.startswith(prefix):
             return False
-        rel = key[len(prefix):]
+        rel = key[len(prefix) :]
         if topics and not any(fnmatchcase(rel, p) or fnmatchcase(rel, p + "/*") for p in topics):
             return False
         return not any(fnmatchcase(rel, p) or fnmatchcase(rel, p + "/*") for p in exclude)
@@ -121,9 +122,18 @@ class RecordingWriter:
     framework's keys alone without one).
     """
 
-    def __init__(self, path: str | Path, info: RunInfo, *, config: dict[str, Any] | None = None,
-                 model: bytes | None = None, chunk_size: int = 1 << 20, flush_every: float = 1.0,
-                 compression: str = "zstd", catalog: Mapping[str, type[schemas.Message]] | None = None) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        info: RunInfo,
+        *,
+        config: dict[str, Any] | None = None,
+        model: bytes | None = None,
+        chunk_size: int = 1 << 20,
+        flush_every: float = 1.0,
+        compression: str = "zstd",
+        catalog: Mapping[str, type[schemas.Message]] | None = None,
+    ) -> None:
         from mcap.writer import CompressionType, Writer
 
         from minibus.observe import catalog as catalogs
@@ -134,8 +144,11 @@ class RecordingWriter:
                 catalog = catalogs.catalog_of(config) if config is not None else catalogs.framework(info.robot_id)
             except ConfigError as exc:
                 raise UserError(f"{self.path}: the keys of the robot to record: {exc}") from None
-        self.catalog = catalog if isinstance(catalog, catalogs.Catalog) else \
-            catalogs.Catalog(keys_module.Keys(info.robot_id), dict(catalog))
+        self.catalog = (
+            catalog
+            if isinstance(catalog, catalogs.Catalog)
+            else catalogs.Catalog(keys_module.Keys(info.robot_id), dict(catalog))
+        )
         if config is not None:  # the hashes are those of what is attached
             info.config_sha256 = sha256(config_bytes(config))
         if model is not None:
@@ -145,8 +158,7 @@ class RecordingWriter:
             self._file: BinaryIO = open(self.path, "wb")
         except OSError as exc:
             raise UserError(f"cannot write {self.path}: {exc.strerror or exc}") from None
-        self._writer = Writer(self._file, chunk_size=chunk_size,
-                              compression=CompressionType[compression.upper()])
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType[compression.upper()])
         self._writer.start(profile="", library="minibus")
         now = time.time_ns()
         self._writer.add_metadata("minibus", info.metadata())
@@ -177,18 +189,23 @@ class RecordingWriter:
             sid = self._schemas.get(model, 0)
             if not sid:
                 sid = self._schemas[model] = self._writer.register_schema(
-                    name=model.__name__, encoding="jsonschema", data=json_schema(model))
+                    name=model.__name__, encoding="jsonschema", data=json_schema(model)
+                )
         cid = self._channels[key] = self._writer.register_channel(
-            topic=key, message_encoding="json", schema_id=sid,
-            metadata={"model": model.__name__ if model else ""})
+            topic=key, message_encoding="json", schema_id=sid, metadata={"model": model.__name__ if model else ""}
+        )
         return cid
 
-    def write(self, key: str, data: bytes, log_ns: int, publish_ns: int | None = None,
-              step: int | None = None) -> None:
+    def write(self, key: str, data: bytes, log_ns: int, publish_ns: int | None = None, step: int | None = None) -> None:
         log_ns = max(log_ns, self._last_log + 1)  # strictly increasing: the file keeps arrival order
         self._last_log = log_ns
-        self._writer.add_message(self._channel(key), log_time=log_ns, data=data,
-                                 publish_time=publish_ns or log_ns, sequence=0 if step is None else step)
+        self._writer.add_message(
+            self._channel(key),
+            log_time=log_ns,
+            data=data,
+            publish_time=publish_ns or log_ns,
+            sequence=0 if step is None else step,
+        )
         self.messages += 1
         if step is not None:
             self.last_step = step
@@ -211,13 +228,18 @@ class RecordingWriter:
         if self.closed:
             return
         self.closed = True
-        self._writer.add_metadata("minibus.end", {"messages": str(self.messages),
-                                                  "first_step": json.dumps(self.first_step),
-                                                  "last_step": json.dumps(self.last_step),
-                                                  "mode": self.observed_mode,
-                                                  # samples the recorder could not keep (over the
-                                                  # payload cap, or beyond its queue's bounds)
-                                                  "dropped": str(self.dropped)})
+        self._writer.add_metadata(
+            "minibus.end",
+            {
+                "messages": str(self.messages),
+                "first_step": json.dumps(self.first_step),
+                "last_step": json.dumps(self.last_step),
+                "mode": self.observed_mode,
+                # samples the recorder could not keep (over the
+                # payload cap, or beyond its queue's bounds)
+                "dropped": str(self.dropped),
+            },
+        )
         self._writer.finish()
         self._file.close()
 
@@ -252,8 +274,10 @@ class Recording:
     def __init__(self, path: str | Path, recover: bool = False) -> None:
         self.path = Path(path)
         if not self.path.is_file():
-            raise UserError(f"{self.path}: " + ("not a regular file (a recording is an .mcap file)"
-                                                if self.path.exists() else "no such file"))
+            raise UserError(
+                f"{self.path}: "
+                + ("not a regular file (a recording is an .mcap file)" if self.path.exists() else "no such file")
+            )
         try:
             with open(self.path, "rb") as f:
                 head = f.read(len(MAGIC))
@@ -267,19 +291,23 @@ class Recording:
             raise UserError(f"{self.path} is not an MCAP file")
         self.complete = size > 2 * len(MAGIC) and tail == MAGIC
         if not self.complete and not recover:
-            raise UserError(f"{self.path} is incomplete (no index: the recorder was killed, or the file was cut); "
-                            "`minibus info --recover` reads its complete chunks")
+            raise UserError(
+                f"{self.path} is incomplete (no index: the recorder was killed, or the file was cut); "
+                "`minibus info --recover` reads its complete chunks"
+            )
         self.recover = recover
         self.metadata: dict[str, dict[str, str]] = {}
         self.attachments: dict[str, bytes] = {}
-        for record in self._records(stop_at_message=True):
+        for _record in self._records(stop_at_message=True):
             pass
         if "minibus" not in self.metadata:
             raise UserError(f"{self.path} is an MCAP file but not a Minibus recording (no minibus metadata)")
         self.info = RunInfo.from_metadata(self.metadata["minibus"])
         if self.info.format != FORMAT or self.info.format_version != FORMAT_VERSION:
-            raise UserError(f"{self.path}: recording format {self.info.format} v{self.info.format_version} "
-                            f"is not {FORMAT} v{FORMAT_VERSION}")
+            raise UserError(
+                f"{self.path}: recording format {self.info.format} v{self.info.format_version} "
+                f"is not {FORMAT} v{FORMAT_VERSION}"
+            )
         self.truncated = False  # set when reading the messages hit a cut record
 
     def _records(self, stop_at_message: bool = False) -> Iterator[Any]:
@@ -400,14 +428,22 @@ def summarize(rec: Recording) -> dict[str, Any]:
     if mode == "unknown" and end.get("mode"):  # a recorder not started by ``up``: the ticks it saw
         mode = end["mode"]
     return {
-        "file": str(rec.path), "complete": rec.complete and not rec.truncated,
-        "robot_id": rec.info.robot_id, "mode": mode, "seed": rec.info.seed,
-        "config_sha256": rec.info.config_sha256, "model_sha256": rec.info.model_sha256,
+        "file": str(rec.path),
+        "complete": rec.complete and not rec.truncated,
+        "robot_id": rec.info.robot_id,
+        "mode": mode,
+        "seed": rec.info.seed,
+        "config_sha256": rec.info.config_sha256,
+        "model_sha256": rec.info.model_sha256,
         "duration": ((last - first) / 1e9) if first is not None else 0.0,
-        "start_ns": first, "steps": len(steps), "first_step": min(steps) if steps else None,
+        "start_ns": first,
+        "steps": len(steps),
+        "first_step": min(steps) if steps else None,
         "last_step": max(steps) if steps else None,
         "messages": sum(t.count for t in topics.values()),
-        "topics": [{"key": t.key, "schema": t.schema, "count": t.count, "bytes": t.bytes,
-                    "rate_hz": round(t.rate(), 3)} for t in sorted(topics.values(), key=lambda t: t.key)],
+        "topics": [
+            {"key": t.key, "schema": t.schema, "count": t.count, "bytes": t.bytes, "rate_hz": round(t.rate(), 3)}
+            for t in sorted(topics.values(), key=lambda t: t.key)
+        ],
         "attachments": sorted(rec.attachments),
     }

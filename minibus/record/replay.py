@@ -19,14 +19,14 @@ from __future__ import annotations
 
 import copy
 import json
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, Iterable
+from typing import Any
 
 from minibus.record.recording import Recorded
 
 #: service classes whose output is an input of the recording, replaced in a replay
-INPUT_SERVICES = ("services.simuser:SimulatedUser", "services.sensors:SensorService",
-                  "services.users:UserProfiles")
+INPUT_SERVICES = ("services.simuser:SimulatedUser", "services.sensors:SensorService", "services.users:UserProfiles")
 REPLAY_SERVICE = "services.replay:ReplayInputs"
 #: the phase that consumes each input family (minibus.service.Phase: SENSE 1, PERCEIVE 2, VALUE 4)
 CONSUMED_AT = {"sensor": 2, "stimulus": 2, "feedback": 4, "user": 4}
@@ -39,8 +39,9 @@ def _rel(key: str) -> list[str]:
     return key.split("/")[2:]
 
 
-def plan_inputs(messages: Iterable[Recorded], gestures: Iterable[str] = ("touch",)
-                ) -> dict[int, list[tuple[str, bytes]]]:
+def plan_inputs(
+    messages: Iterable[Recorded], gestures: Iterable[str] = ("touch",)
+) -> dict[int, list[tuple[str, bytes]]]:
     """step -> the inputs to publish in its SENSE phase, as (key relative to the robot,
     payload), in recorded order. ``gestures``: the devices whose readings perception answers
     with feedback (the robot spec's ``feedback_devices``)."""
@@ -94,8 +95,7 @@ def replay_config(raw: dict[str, Any], recording: str, endpoint: str) -> dict[st
         services.append(spec)
     services.append({"name": "replay_inputs", "class": REPLAY_SERVICE, "params": {"file": recording}})
     out["services"] = services
-    out["bus"] = {**(out.get("bus") or {}), "mode": "embedded", "endpoint": endpoint, "connect": [],
-                  "listen": []}
+    out["bus"] = {**(out.get("bus") or {}), "mode": "embedded", "endpoint": endpoint, "connect": [], "listen": []}
     return out
 
 
@@ -114,7 +114,7 @@ class Outputs:
     count: int = 0
 
     @classmethod
-    def of(cls, messages: Iterable[Recorded], last_step: int | None = None) -> "Outputs":
+    def of(cls, messages: Iterable[Recorded], last_step: int | None = None) -> Outputs:
         out = cls()
         for m in messages:
             if not is_compared(m.key):

@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import asyncio
 import time
-from typing import Callable, Literal
+from collections.abc import Callable
+from typing import Literal
 
 from pydantic import Field
 
 from minibus.bus import waiting
-from minibus.config.runtime import ClockSettings
 from minibus.bus.schemas import Tick, TickAck
+from minibus.config.runtime import ClockSettings
 from minibus.service import Pub, QoS, Service, ServiceConfig, Sub
 
 
@@ -64,10 +65,13 @@ class Clock(Service):
         period: float | None = Field(None, gt=0, description="wall seconds per tick in real time (default dt)")
         steps: int | None = Field(None, ge=1, description="stop after this many steps (sim: required)")
         wait_for: list[str] | dict[int, list[str]] = Field(
-            default_factory=list, description="stepped services to wait for, per phase")
+            default_factory=list, description="stepped services to wait for, per phase"
+        )
         groups: list[list[str]] = Field(
-            default_factory=list, description="services that share a process (and its session) and may "
-                                              "acknowledge together: TickAck.also names only the sender's group")
+            default_factory=list,
+            description="services that share a process (and its session) and may "
+            "acknowledge together: TickAck.also names only the sender's group",
+        )
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
@@ -77,12 +81,14 @@ class Clock(Service):
         self._acks: dict[tuple[int, int], set[str]] = {}
         wait = self.config.wait_for
         self.phases: dict[int, set[str]] = (
-            {int(p): set(names) for p, names in wait.items()} if isinstance(wait, dict) else {0: set(wait)})
+            {int(p): set(names) for p, names in wait.items()} if isinstance(wait, dict) else {0: set(wait)}
+        )
         self.phases = {p: self.phases[p] for p in sorted(self.phases)} or {0: set()}
         self.expected = set().union(*self.phases.values())
         #: service -> the other services of its group process (whom its TickAck.also may name)
         self._peers: dict[str, frozenset[str]] = {
-            name: frozenset(group) - {name} for group in self.config.groups for name in group}
+            name: frozenset(group) - {name} for group in self.config.groups for name in group
+        }
         self.refused_acks = 0  #: acknowledgements not counted (another's key, also outside the group)
         self._ack_event = asyncio.Event()
         self._alive: set[str] = set()
@@ -178,8 +184,7 @@ class Clock(Service):
         self._alive_event.set()
 
     def tick(self, phase: int = 0) -> Tick:
-        return Tick(step=self.step, phase=phase, t=self.step * self.config.dt, dt=self.config.dt,
-                    mode=self.config.mode)
+        return Tick(step=self.step, phase=phase, t=self.step * self.config.dt, dt=self.config.dt, mode=self.config.mode)
 
     def _acked(self, tick: Tick) -> bool:
         return self.phases[tick.phase] <= self._acks.get((tick.step, tick.phase), set())
@@ -210,7 +215,7 @@ class Clock(Service):
                 self.publish(self.keys.clock_tick(tick.phase), tick)
                 if names:
                     budget = min(self.config.ack_timeout, max(0.0, step_end - loop.time()))
-                    if not await self._wait(lambda: self._acked(tick), self._ack_event, budget):
+                    if not await self._wait(lambda tick=tick: self._acked(tick), self._ack_event, budget):
                         missing = sorted(names - self._acks.get((tick.step, phase), set()))
                         self.log.warning("phase_not_acked", step=tick.step, phase=phase, missing=missing)
                 if self.on_phase is not None:
@@ -257,16 +262,22 @@ class Clock(Service):
             self.log.warning("tick_resent", step=tick.step, phase=tick.phase, waiting_for=waiting)
             self._attempt += 1
             if self._attempt > self.config.max_resends:
-                self.error = (f"step {tick.step} never completed: no acknowledgement from "
-                              f"{', '.join(waiting)} after {self.config.max_resends} resends")
+                self.error = (
+                    f"step {tick.step} never completed: no acknowledgement from "
+                    f"{', '.join(waiting)} after {self.config.max_resends} resends"
+                )
                 self._done.cancel()
                 return
             self._sent_at = loop.time()
             self.publish(self.keys.clock_tick(tick.phase), tick)
         self._done = None
         self.elapsed = time.perf_counter() - started
-        self.log.info("clock_finished", steps=self.step, seconds=round(self.elapsed, 3),
-                      phases={p: round(x, 3) for p, x in self.phase_seconds.items()})
+        self.log.info(
+            "clock_finished",
+            steps=self.step,
+            seconds=round(self.elapsed, 3),
+            phases={p: round(x, 3) for p, x in self.phase_seconds.items()},
+        )
 
     def _begin_phase(self, now: float) -> None:
         """Publish the tick of the current phase (sim)."""

@@ -39,7 +39,7 @@ def free_endpoint(like: str) -> str:
 
 
 MAX_RUN_FILE = 4096  # bytes: a run file is one short JSON line
-_PID_MAX = 2 ** 22  # Linux's largest pid (pid_max is at most 4194304)
+_PID_MAX = 2**22  # Linux's largest pid (pid_max is at most 4194304)
 
 
 def run_dir() -> Path:
@@ -85,7 +85,7 @@ def _started(pid: int) -> int | None:
     try:
         with open(f"/proc/{pid}/stat", "rb") as f:
             text = f.read(4096)
-        return int(text[text.rindex(b")") + 2:].split()[19])  # after "pid (comm) ": field 3 on
+        return int(text[text.rindex(b")") + 2 :].split()[19])  # after "pid (comm) ": field 3 on
     except (OSError, ValueError, IndexError):
         return None
 
@@ -118,7 +118,7 @@ class RunFile:
         self.config = Path(config).resolve()
         self.path = _path(config)
 
-    def write(self, endpoint: str, robot_id: str) -> "RunFile":
+    def write(self, endpoint: str, robot_id: str) -> RunFile:
         try:
             self.path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
             if not _private(self.path.parent):  # someone else's directory: write nothing there
@@ -128,8 +128,18 @@ class RunFile:
                 tmp.unlink()
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
             with os.fdopen(fd, "w") as out:
-                out.write(json.dumps({"pid": os.getpid(), "started": _started(os.getpid()), "endpoint": endpoint,
-                                      "robot_id": robot_id, "config": str(self.config)}) + "\n")
+                out.write(
+                    json.dumps(
+                        {
+                            "pid": os.getpid(),
+                            "started": _started(os.getpid()),
+                            "endpoint": endpoint,
+                            "robot_id": robot_id,
+                            "config": str(self.config),
+                        }
+                    )
+                    + "\n"
+                )
             os.replace(tmp, self.path)
         except OSError:  # no writable run directory: the tools need --connect, as the first line says
             pass

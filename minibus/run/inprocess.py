@@ -21,24 +21,25 @@ import copy
 import shutil
 import signal
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from minibus.run import loop as event_loop
 from minibus.bus import Bus, open_session
-from minibus.run.clock import Clock
 from minibus.bus.local import LocalHub
+from minibus.bus.schemas import Vocabulary
+from minibus.config.imports import load_class
 from minibus.config.runtime import RuntimeConfig, default_config_path, read_yaml
+from minibus.config.spec import RobotSpec
 from minibus.errors import UserError
 from minibus.log import configure, get_logger
-from minibus.config.imports import load_class
-from minibus.bus.schemas import Vocabulary
-from minibus.service import RunOptions, Service, ServiceContext
-from minibus.config.spec import RobotSpec
 from minibus.observe.summary import SummaryCollector
+from minibus.run import loop as event_loop
+from minibus.run.clock import Clock
+from minibus.service import RunOptions, Service, ServiceContext
 
 
 def robot_ids(robot_id: str, robots: int) -> list[str]:
@@ -86,10 +87,19 @@ class InProcess:
     its own clock.
     """
 
-    def __init__(self, spec: RobotSpec, *,
-                 sim: bool = True, steps: int | None = None, period: float | None = None, seed: int = 0,
-                 robots: int = 1, run: dict[str, Any] | None = None, summary_window: int | None = None,
-                 on_started: Callable[["InProcess"], Any] | None = None) -> None:
+    def __init__(
+        self,
+        spec: RobotSpec,
+        *,
+        sim: bool = True,
+        steps: int | None = None,
+        period: float | None = None,
+        seed: int = 0,
+        robots: int = 1,
+        run: dict[str, Any] | None = None,
+        summary_window: int | None = None,
+        on_started: Callable[[InProcess], Any] | None = None,
+    ) -> None:
         self.spec = spec  #: the validated robot (its runtime as this run changed it)
         self.config: RuntimeConfig = spec.runtime
         self.vocabulary: Vocabulary = spec.vocabulary
@@ -120,11 +130,19 @@ class InProcess:
                 if not spec.enabled:
                     continue
                 cls = load_class(spec.cls, Service, "service class")
-                ctx = ServiceContext(name=spec.name, robot_id=rid, bus=config.bus,
-                                     settings=cls.configure(robot, spec.name, copy.deepcopy(spec.params)),
-                                     vocabulary=vocabulary, trust=config.trust, phase=spec.phase,
-                                     stepped=spec.stepped, seed=rseed, run=opts,
-                                     health_period=config.supervisor.health_period)
+                ctx = ServiceContext(
+                    name=spec.name,
+                    robot_id=rid,
+                    bus=config.bus,
+                    settings=cls.configure(robot, spec.name, copy.deepcopy(spec.params)),
+                    vocabulary=vocabulary,
+                    trust=config.trust,
+                    phase=spec.phase,
+                    stepped=spec.stepped,
+                    seed=rseed,
+                    run=opts,
+                    health_period=config.supervisor.health_period,
+                )
                 services.append(cls(ctx))
             wait: dict[int, list[str]] = {}
             for service in services:
@@ -136,13 +154,26 @@ class InProcess:
             # the robots share one loop: a phase may wait behind every other robot's work, so
             # the wait before a tick is re-sent grows with the fleet (in one process nothing
             # is lost on the way; a re-sent tick would only add work)
-            params = {**c.model_dump(), "mode": "sim" if sim else "realtime", "steps": steps, "period": period,
-                      "ack_timeout": c.ack_timeout * robots, "startup_timeout": c.startup_timeout * robots,
-                      "wait_for": wait}
-            clock = Clock(ServiceContext(name="clock", robot_id=rid, bus=config.bus,
-                                         settings=Clock.configure(robot, "clock", params),
-                                         vocabulary=vocabulary, trust=config.trust,
-                                         health_period=config.supervisor.health_period))
+            params = {
+                **c.model_dump(),
+                "mode": "sim" if sim else "realtime",
+                "steps": steps,
+                "period": period,
+                "ack_timeout": c.ack_timeout * robots,
+                "startup_timeout": c.startup_timeout * robots,
+                "wait_for": wait,
+            }
+            clock = Clock(
+                ServiceContext(
+                    name="clock",
+                    robot_id=rid,
+                    bus=config.bus,
+                    settings=Clock.configure(robot, "clock", params),
+                    vocabulary=vocabulary,
+                    trust=config.trust,
+                    health_period=config.supervisor.health_period,
+                )
+            )
             self.robots.append(RobotRun(rid, rseed, services, clock))
 
     def request_stop(self) -> None:
@@ -193,8 +224,11 @@ class InProcess:
             if self._stop.is_set():  # stopped early: tick no more, so that what is in flight settles
                 for robot in self.robots:
                     await robot.clock.halt()
-            errors = [f"{r.robot_id}: {r.clock.error}" if len(self.robots) > 1 else r.clock.error
-                      for r in self.robots if r.clock.error]
+            errors = [
+                f"{r.robot_id}: {r.clock.error}" if len(self.robots) > 1 else r.clock.error
+                for r in self.robots
+                if r.clock.error
+            ]
             if errors:
                 self.error = "; ".join(errors)
             else:
@@ -236,8 +270,11 @@ class InProcess:
         for robot in self.robots:
             if robot.collector is not None and robot.clock.step:
                 if not await robot.collector.wait_for_step(robot.clock.step - 1, timeout):
-                    self.log.warning("summary_incomplete", robot_id=robot.robot_id,
-                                     reason=f"the state of step {robot.clock.step - 1} never came")
+                    self.log.warning(
+                        "summary_incomplete",
+                        robot_id=robot.robot_id,
+                        reason=f"the state of step {robot.clock.step - 1} never came",
+                    )
         async with asyncio.timeout(timeout):
             while any(bus.pending() for robot in self.robots for bus in robot.buses):
                 await asyncio.sleep(0)
@@ -269,9 +306,18 @@ class InProcess:
         return max(times) if times else None
 
 
-def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = None, model: str | Path | None = None,
-             robots: int = 1, endpoint: str | None = None, state_dir: str | Path | None = None,
-             overrides: Callable[[dict], None] | None = None, log_level: str | None = "warning") -> dict:
+def simulate(
+    steps: int,
+    *,
+    seed: int = 0,
+    config: str | Path | dict | None = None,
+    model: str | Path | None = None,
+    robots: int = 1,
+    endpoint: str | None = None,
+    state_dir: str | Path | None = None,
+    overrides: Callable[[dict], None] | None = None,
+    log_level: str | None = "warning",
+) -> dict:
     """Run a robot (or ``robots`` robots) lock-stepped for ``steps`` steps in this process;
     return its summary (a fleet: a dict of summaries by robot id).
 
@@ -300,6 +346,7 @@ def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = No
     if runtime.bus.mode == "embedded":
         if endpoint is None:
             from minibus.run.endpoints import free_port
+
             endpoint = f"tcp/127.0.0.1:{free_port()}"
         runtime.bus = runtime.bus.model_copy(update={"endpoint": endpoint})
     if model is not None and not Path(model).is_file():
@@ -307,9 +354,18 @@ def simulate(steps: int, *, seed: int = 0, config: str | Path | dict | None = No
     temp = state_dir is None
     state = Path(tempfile.mkdtemp(prefix="minibus-state-")) if temp else Path(state_dir)
     try:
-        run = InProcess(spec.with_runtime(runtime), sim=True, steps=steps, seed=seed, robots=robots,
-                        run={"state_dir": str(state.resolve()), "temporary_state": temp,
-                             "model": str(Path(model).resolve()) if model else None})
+        run = InProcess(
+            spec.with_runtime(runtime),
+            sim=True,
+            steps=steps,
+            seed=seed,
+            robots=robots,
+            run={
+                "state_dir": str(state.resolve()),
+                "temporary_state": temp,
+                "model": str(Path(model).resolve()) if model else None,
+            },
+        )
         code = event_loop.run(run.run())
         if code != 0:
             raise RuntimeError(run.error or "the in-process run failed")

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import asyncio
 import os
-from typing import Any, Coroutine, Literal, TypeVar
+from collections.abc import Coroutine
+from typing import Any, Literal, TypeVar
 
 from minibus.errors import UserError
 

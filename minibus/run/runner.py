@@ -20,12 +20,12 @@ import signal
 import sys
 from typing import Any
 
-from minibus.config import imports
-from minibus.run import loop as event_loop
 from minibus.bus import Bus, BusSettings, Sender, open_session
+from minibus.bus.schemas import Vocabulary
+from minibus.config import imports
 from minibus.errors import ConfigError, UserError
 from minibus.log import configure, get_logger
-from minibus.bus.schemas import Vocabulary
+from minibus.run import loop as event_loop
 from minibus.service import RunOptions, Service, ServiceContext
 
 EXIT_CONFIG = 2
@@ -39,8 +39,9 @@ def built_services(robot) -> dict[str, Service]:
     for spec in robot.runtime.services:
         if spec.enabled:
             cls = imports.load_class(spec.cls, Service, "service class")
-            out[spec.name] = cls(ServiceContext.of(cls, robot, spec.name, spec.params,
-                                                   robot_id=robot.runtime.robot_id, phase=spec.phase))
+            out[spec.name] = cls(
+                ServiceContext.of(cls, robot, spec.name, spec.params, robot_id=robot.runtime.robot_id, phase=spec.phase)
+            )
     return out
 
 
@@ -50,17 +51,29 @@ def build_service(spec: dict[str, Any]) -> Service:
     robot = spec["spec"]
     cls = imports.load_class(spec["cls"], Service, "service class")
     ctx = ServiceContext(
-        name=spec["name"], robot_id=spec["robot_id"], settings=cls.configure(robot, spec["name"], spec.get("params", {})),
+        name=spec["name"],
+        robot_id=spec["robot_id"],
+        settings=cls.configure(robot, spec["name"], spec.get("params", {})),
         bus=BusSettings.model_validate(spec["bus"]),
         vocabulary=Vocabulary(**{k: frozenset(v) for k, v in spec.get("vocabulary", {}).items()}),
-        trust=robot.runtime.trust, restarts=spec.get("restarts", 0),
-        health_period=spec.get("health_period", 1.0), phase=spec.get("phase"), stepped=spec.get("stepped"),
-        seed=spec.get("seed", 0), run=RunOptions.of(spec.get("run")))
+        trust=robot.runtime.trust,
+        restarts=spec.get("restarts", 0),
+        health_period=spec.get("health_period", 1.0),
+        phase=spec.get("phase"),
+        stepped=spec.get("stepped"),
+        seed=spec.get("seed", 0),
+        run=RunOptions.of(spec.get("run")),
+    )
     return cls(ctx)
 
 
-async def serve(service: Service, session=None, stop: asyncio.Event | None = None,
-                signals: bool = True, sender: Sender | None = None) -> None:
+async def serve(
+    service: Service,
+    session=None,
+    stop: asyncio.Event | None = None,
+    signals: bool = True,
+    sender: Sender | None = None,
+) -> None:
     """Run ``service`` on ``session`` (opened from its context if ``None``) until ``stop``;
     ``sender``: the session's :class:`~minibus.bus.Sender`, shared with the other services
     of its process."""
@@ -70,8 +83,7 @@ async def serve(service: Service, session=None, stop: asyncio.Event | None = Non
     owns = session is None
     if owns:
         session = open_session(service.ctx.bus, identity=service.name)
-    bus = Bus(session, service.ctx.robot_id, service.ctx.vocabulary, log=service.log, owns_session=owns,
-              sender=sender)
+    bus = Bus(session, service.ctx.robot_id, service.ctx.vocabulary, log=service.log, owns_session=owns, sender=sender)
     try:
         await service.start(bus)
     except BaseException:  # a failed start must not leave subscriptions, tasks or a session behind
@@ -128,8 +140,10 @@ async def serve_group(services: list[Service], session, stop: asyncio.Event) -> 
         for s in services:
             s._acks = acks.add  # the service only calls ack(); how it goes out is the group's
     try:
-        tasks = [asyncio.create_task(serve(s, session=session, stop=stop, signals=False, sender=sender),
-                                     name=s.name) for s in services]
+        tasks = [
+            asyncio.create_task(serve(s, session=session, stop=stop, signals=False, sender=sender), name=s.name)
+            for s in services
+        ]
         await asyncio.wait(tasks, return_when=asyncio.FIRST_EXCEPTION)
         stop.set()
         results = await asyncio.gather(*tasks, return_exceptions=True)
@@ -186,9 +200,16 @@ class GroupAcks:
         """Another stepped service of this phase has not acknowledged ``step`` yet and has
         not had its tick yet, or has messages waiting: what starts or ends its step was
         taken from Zenoh a moment after its neighbours' (each bus has its own subscriber)."""
-        return any(s.stepped and s.phase is not None and int(s.phase) == phase and s.name not in done
-                   and s.acked_step < step and s.bus is not None and (s.last_step < step or s.bus.pending())
-                   for s in self.services)
+        return any(
+            s.stepped
+            and s.phase is not None
+            and int(s.phase) == phase
+            and s.name not in done
+            and s.acked_step < step
+            and s.bus is not None
+            and (s.last_step < step or s.bus.pending())
+            for s in self.services
+        )
 
     def flush(self) -> None:
         self._scheduled = False

@@ -22,13 +22,14 @@ import ipaddress
 import json
 import os
 import secrets
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
-from minibus.errors import ConfigError, UserError
 from minibus.bus.keys import Keys
 from minibus.bus.secdir import MANIFEST, OPERATOR, RESERVED, ROUTER, SUPERVISOR, Auth, SecurityDir, read_acl
+from minibus.errors import ConfigError, UserError
 
 CERT_DAYS = 825  # about two years and three months: the longest lifetime common TLS stacks accept
 CA_DAYS = 3650
@@ -56,8 +57,15 @@ class Rights:
 
         def rule(kind: str, flow: str, messages: list[str], keys: list[str]) -> None:
             if keys:
-                out.append({"id": f"{identity}-{kind}", "permission": "allow", "flows": [flow],
-                            "messages": messages, "key_exprs": _unique(keys)})
+                out.append(
+                    {
+                        "id": f"{identity}-{kind}",
+                        "permission": "allow",
+                        "flows": [flow],
+                        "messages": messages,
+                        "key_exprs": _unique(keys),
+                    }
+                )
 
         # a right to receive is never a right to send: each flow has its own rule
         rule("put", "ingress", ["put", "delete"], self.put)
@@ -86,21 +94,34 @@ def _unique(items: Iterable[str]) -> list[str]:
 
 def operator_rights(keys: Keys) -> Rights:
     """A person's CLI: reads everything; injects only stimuli, feedback and sensor readings."""
-    return Rights(put=[keys.stimulus("*"), keys.feedback(), keys.sensor("*"), keys.mock("*")],
-                  subscribe=[keys.all()], query=[keys.health("*")], liveliness=[keys.alive("*")])
+    return Rights(
+        put=[keys.stimulus("*"), keys.feedback(), keys.sensor("*"), keys.mock("*")],
+        subscribe=[keys.all()],
+        query=[keys.health("*")],
+        liveliness=[keys.alive("*")],
+    )
 
 
 def supervisor_rights(keys: Keys, clock_topics) -> Rights:
     """The supervisor's session: the clock (ticks, its health) and the run's summary (reads all)."""
-    return Rights(put=list(clock_topics.publishes), subscribe=[keys.all()],
-                  queryable=list(clock_topics.queryables), query=[keys.health("*")],
-                  token=list(clock_topics.tokens), liveliness=[keys.alive("*")])
+    return Rights(
+        put=list(clock_topics.publishes),
+        subscribe=[keys.all()],
+        queryable=list(clock_topics.queryables),
+        query=[keys.health("*")],
+        token=list(clock_topics.tokens),
+        liveliness=[keys.alive("*")],
+    )
 
 
 def service_rights(topics) -> Rights:
     # ``topics``: a service's Topics (each Pub's key, its health and acknowledgements)
-    return Rights(put=list(topics.publishes), subscribe=list(topics.subscribes),
-                  queryable=list(topics.queryables), token=list(topics.tokens))
+    return Rights(
+        put=list(topics.publishes),
+        subscribe=list(topics.subscribes),
+        queryable=list(topics.queryables),
+        token=list(topics.tokens),
+    )
 
 
 def access_control(rights: dict[str, Rights], robot: str, auth: Auth = "mtls") -> dict[str, Any]:
@@ -115,17 +136,16 @@ def access_control(rights: dict[str, Rights], robot: str, auth: Auth = "mtls") -
         rules.extend(own)
         subjects.append({"id": identity, field_name: [identity]})
         policies.append({"id": identity, "rules": [x["id"] for x in own], "subjects": [identity]})
-    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
-            "policies": policies}
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
 
 def robot_rights(raw: dict[str, Any]) -> tuple[str, dict[str, Rights]]:
     """The robot id and the rights of every identity of a robot config (services built,
     not started: :func:`minibus.run.runner.built_services`)."""
+    from minibus.config.spec import spec_of
     from minibus.run.clock import Clock
     from minibus.run.runner import built_services
     from minibus.service import ServiceContext
-    from minibus.config.spec import spec_of
 
     robot = spec_of(raw)
     robot_id = robot.runtime.robot_id
@@ -142,10 +162,12 @@ def robot_rights(raw: dict[str, Any]) -> tuple[str, dict[str, Rights]]:
 
 def acl_text(acl: dict[str, Any], source: str) -> str:
     """``acl.json5``: the section as JSON (valid JSON5) under a comment saying where it came from."""
-    head = ("// The router's access control, written by `minibus security init` from the services\n"
-            f"// declared in {source} (Service.topics): deny by default; each identity (certificate\n"
-            "// common name or user name) may put only on the keys it owns, read only what it reads.\n"
-            "// Regenerate it (`minibus security init DIR --config ...`) rather than editing it.\n")
+    head = (
+        "// The router's access control, written by `minibus security init` from the services\n"
+        f"// declared in {source} (Service.topics): deny by default; each identity (certificate\n"
+        "// common name or user name) may put only on the keys it owns, read only what it reads.\n"
+        "// Regenerate it (`minibus security init DIR --config ...`) rather than editing it.\n"
+    )
     body = {k: v for k, v in acl.items() if k not in ("rules", "subjects", "policies")}
     lines = ["{", '  "access_control": {']
     lines += [f"    {json.dumps(k)}: {json.dumps(v)}," for k, v in body.items()]
@@ -190,18 +212,33 @@ class _Authority:
             return
         self.key = ec.generate_private_key(ec.SECP256R1())
         name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, f"minibus CA ({directory.name})")])
-        now = datetime.datetime.now(datetime.timezone.utc)
-        self.cert = (x509.CertificateBuilder().subject_name(name).issuer_name(name)
-                     .public_key(self.key.public_key()).serial_number(x509.random_serial_number())
-                     .not_valid_before(now - datetime.timedelta(minutes=5))
-                     .not_valid_after(now + datetime.timedelta(days=CA_DAYS))
-                     .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-                     .add_extension(x509.KeyUsage(digital_signature=True, key_cert_sign=True, crl_sign=True,
-                                                  content_commitment=False, key_encipherment=False,
-                                                  data_encipherment=False, key_agreement=False,
-                                                  encipher_only=False, decipher_only=False), critical=True)
-                     .add_extension(x509.SubjectKeyIdentifier.from_public_key(self.key.public_key()), critical=False)
-                     .sign(self.key, hashes.SHA256()))
+        now = datetime.datetime.now(datetime.UTC)
+        self.cert = (
+            x509.CertificateBuilder()
+            .subject_name(name)
+            .issuer_name(name)
+            .public_key(self.key.public_key())
+            .serial_number(x509.random_serial_number())
+            .not_valid_before(now - datetime.timedelta(minutes=5))
+            .not_valid_after(now + datetime.timedelta(days=CA_DAYS))
+            .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+            .add_extension(
+                x509.KeyUsage(
+                    digital_signature=True,
+                    key_cert_sign=True,
+                    crl_sign=True,
+                    content_commitment=False,
+                    key_encipherment=False,
+                    data_encipherment=False,
+                    key_agreement=False,
+                    encipher_only=False,
+                    decipher_only=False,
+                ),
+                critical=True,
+            )
+            .add_extension(x509.SubjectKeyIdentifier.from_public_key(self.key.public_key()), critical=False)
+            .sign(self.key, hashes.SHA256())
+        )
         cert_path.write_bytes(self.cert.public_bytes(serialization.Encoding.PEM))
         _write_private(key_path, self._pem(self.key))
 
@@ -217,26 +254,30 @@ class _Authority:
         from cryptography.x509.oid import ExtendedKeyUsageOID
 
         key = self.ec.generate_private_key(self.ec.SECP256R1())
-        now = datetime.datetime.now(datetime.timezone.utc)
+        now = datetime.datetime.now(datetime.UTC)
         names: list[Any] = []
         for host in hosts or [identity]:
             try:
                 names.append(x509.IPAddress(ipaddress.ip_address(host)))
             except ValueError:
                 names.append(x509.DNSName(host))
-        cert = (x509.CertificateBuilder()
-                .subject_name(x509.Name([x509.NameAttribute(self.NameOID.COMMON_NAME, identity)]))
-                .issuer_name(self.cert.subject).public_key(key.public_key())
-                .serial_number(x509.random_serial_number())
-                .not_valid_before(now - datetime.timedelta(minutes=5))
-                .not_valid_after(now + datetime.timedelta(days=CERT_DAYS))
-                .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-                .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
-                                                      ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
-                .add_extension(x509.SubjectAlternativeName(names), critical=False)
-                .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(self.key.public_key()),
-                               critical=False)
-                .sign(self.key, self.hashes.SHA256()))
+        cert = (
+            x509.CertificateBuilder()
+            .subject_name(x509.Name([x509.NameAttribute(self.NameOID.COMMON_NAME, identity)]))
+            .issuer_name(self.cert.subject)
+            .public_key(key.public_key())
+            .serial_number(x509.random_serial_number())
+            .not_valid_before(now - datetime.timedelta(minutes=5))
+            .not_valid_after(now + datetime.timedelta(days=CERT_DAYS))
+            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+            .add_extension(
+                x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]),
+                critical=False,
+            )
+            .add_extension(x509.SubjectAlternativeName(names), critical=False)
+            .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(self.key.public_key()), critical=False)
+            .sign(self.key, self.hashes.SHA256())
+        )
         cert_path.parent.mkdir(parents=True, exist_ok=True)
         cert_path.write_bytes(cert.public_bytes(self.serialization.Encoding.PEM))
         _write_private(key_path, self._pem(key))
@@ -247,26 +288,40 @@ def router_config_text(sec: SecurityDir, listen: str, root: str | None = None) -
     file paths are under ``root`` (where the router sees DIR; default: DIR itself)."""
     root = (root or str(sec.path)).rstrip("/")
     entries = sec.router_entries()
-    conf: dict[str, Any] = {"mode": "router", "listen": {"endpoints": [listen]},
-                            "scouting": {"multicast": {"enabled": False}},
-                            "adminspace": {"permissions": {"read": False, "write": False}}}
+    conf: dict[str, Any] = {
+        "mode": "router",
+        "listen": {"endpoints": [listen]},
+        "scouting": {"multicast": {"enabled": False}},
+        "adminspace": {"permissions": {"read": False, "write": False}},
+    }
     for path, value in entries.items():
         if isinstance(value, str) and value.startswith(str(sec.path) + "/"):
-            value = root + value[len(str(sec.path)):]
+            value = root + value[len(str(sec.path)) :]
         node = conf
         *parents, leaf = path.split("/")
         for p in parents:
             node = node.setdefault(p, {})
         node[leaf] = value
-    head = ("// zenohd configuration of this robot's router, written by `minibus security init`:\n"
-            f"//   zenohd -c {root}/router.json5\n"
-            "// authentication (" + ("mutual TLS" if sec.auth == "mtls" else "user/password") +
-            ") and the access control of acl.json5. Regenerate rather than edit.\n")
+    head = (
+        "// zenohd configuration of this robot's router, written by `minibus security init`:\n"
+        f"//   zenohd -c {root}/router.json5\n"
+        "// authentication ("
+        + ("mutual TLS" if sec.auth == "mtls" else "user/password")
+        + ") and the access control of acl.json5. Regenerate rather than edit.\n"
+    )
     return head + json.dumps(conf, indent=2) + "\n"
 
 
-def init(directory: str | Path, raw: dict[str, Any], *, source: str = "config", auth: Auth = "mtls",
-         hosts: list[str] | None = None, listen: str | None = None, root: str | None = None) -> SecurityDir:
+def init(
+    directory: str | Path,
+    raw: dict[str, Any],
+    *,
+    source: str = "config",
+    auth: Auth = "mtls",
+    hosts: list[str] | None = None,
+    listen: str | None = None,
+    root: str | None = None,
+) -> SecurityDir:
     """Make (or complete) the security directory of the robot config ``raw``.
 
     Identities already in ``directory`` (with the same CA) keep their certificate or
@@ -304,8 +359,12 @@ def init(directory: str | Path, raw: dict[str, Any], *, source: str = "config", 
         _write_private(directory / "router-passwords.txt", ("\n".join(lines) + "\n").encode())
     acl = access_control(rights, Keys(robot_id).all(), auth)
     (directory / "acl.json5").write_text(acl_text(acl, source))
-    manifest.write_text(json.dumps({"version": 1, "auth": auth, "robot_id": robot_id,
-                                    "identities": identities, "hosts": hosts}, indent=1) + "\n")
+    manifest.write_text(
+        json.dumps(
+            {"version": 1, "auth": auth, "robot_id": robot_id, "identities": identities, "hosts": hosts}, indent=1
+        )
+        + "\n"
+    )
     sec = SecurityDir.load(directory)
     default_listen = "tls/0.0.0.0:7447" if auth == "mtls" else "tcp/0.0.0.0:7447"
     (directory / "router.json5").write_text(router_config_text(sec, listen or default_listen, root))
@@ -323,16 +382,22 @@ def check(directory: str | Path, raw: dict[str, Any], config=None) -> SecurityDi
         raise ConfigError(f"security directory {directory} is for robot {sec.robot_id!r}, not {robot_id!r}")
     missing = [name for name in rights if name not in sec.identities]
     if missing:
-        raise ConfigError(f"security directory {directory} has no identity for {', '.join(missing)}: "
-                          "run `minibus security init DIR --config ...` again")
+        raise ConfigError(
+            f"security directory {directory} has no identity for {', '.join(missing)}: "
+            "run `minibus security init DIR --config ...` again"
+        )
     if sec.auth == "mtls" and config is not None:
         hosts = json.loads((sec.path / MANIFEST).read_text()).get("hosts") or []
         for endpoint in config.bus.connect_endpoints():
             host = endpoint.split("/", 1)[1].split("#", 1)[0].split("?", 1)[0].rsplit(":", 1)[0].strip("[]")
             if host not in hosts:
-                raise ConfigError(f"the router's certificate in {directory} names {', '.join(hosts)}, not {host} "
-                                  f"(of {endpoint}): run `minibus security init DIR --host {host}` again")
+                raise ConfigError(
+                    f"the router's certificate in {directory} names {', '.join(hosts)}, not {host} "
+                    f"(of {endpoint}): run `minibus security init DIR --host {host}` again"
+                )
     if read_acl(sec.path / "acl.json5") != access_control(rights, Keys(robot_id).all(), sec.auth):
-        raise ConfigError(f"{sec.path / 'acl.json5'} does not match the services of this config: "
-                          "run `minibus security init DIR --config ...` again")
+        raise ConfigError(
+            f"{sec.path / 'acl.json5'} does not match the services of this config: "
+            "run `minibus security init DIR --config ...` again"
+        )
     return sec

@@ -22,15 +22,17 @@ class StateLock:
         self.path = Path(directory) / ".lock"
         self._fd: int | None = None
 
-    def acquire(self, what: str = "") -> "StateLock":
+    def acquire(self, what: str = "") -> StateLock:
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
             os.close(fd)
-            raise UserError(f"state directory {self.path.parent} is in use by another robot ({holder}); "
-                            "stop it first, or pass --state with another directory") from None
+            raise UserError(
+                f"state directory {self.path.parent} is in use by another robot ({holder}); "
+                "stop it first, or pass --state with another directory"
+            ) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}{', ' + what if what else ''}\n".encode(), 0)
         self._fd = fd

@@ -25,21 +25,21 @@ import socket
 import sys
 import time
 from collections import deque
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
-from typing import Any, Awaitable, Callable
+from typing import Any
 
-from minibus.bus import waiting
-from minibus.bus import Bus, open_session
-from minibus.run.clock import Clock
-from minibus.config.runtime import RuntimeConfig, ServiceSpec
-from minibus.log import get_logger
-from minibus.config.imports import load_class
-from minibus.run.runner import EXIT_CONFIG, EXIT_LOST, child_main
+from minibus.bus import Bus, open_session, waiting
 from minibus.bus.schemas import GroupState, Health, SupervisorStatus, Vocabulary
 from minibus.bus.secdir import SUPERVISOR
-from minibus.service import Phase, Service, ServiceContext
-from minibus.config.spec import RobotSpec
 from minibus.bus.trust import check
+from minibus.config.imports import load_class
+from minibus.config.runtime import RuntimeConfig, ServiceSpec
+from minibus.config.spec import RobotSpec
+from minibus.log import get_logger
+from minibus.run.clock import Clock
+from minibus.run.runner import EXIT_CONFIG, EXIT_LOST, child_main
+from minibus.service import Phase, Service, ServiceContext
 
 _SPAWN = mp.get_context("spawn")
 
@@ -64,13 +64,22 @@ class Child:
 class Supervisor:
     """Starts, watches and stops the services of one robot config."""
 
-    def __init__(self, spec: RobotSpec, *,
-                 sim: bool = False, steps: int | None = None, period: float | None = None,
-                 log_level: str | None = None, seed: int = 0, run: dict[str, Any] | None = None,
-                 on_started: Callable[["Supervisor"], Awaitable[None]] | None = None,
-                 before_clock: Callable[["Supervisor"], Awaitable[None]] | None = None,
-                 on_finished: Callable[["Supervisor"], Awaitable[None]] | None = None,
-                 groups: set[str] | None = None, clock: bool = True) -> None:
+    def __init__(
+        self,
+        spec: RobotSpec,
+        *,
+        sim: bool = False,
+        steps: int | None = None,
+        period: float | None = None,
+        log_level: str | None = None,
+        seed: int = 0,
+        run: dict[str, Any] | None = None,
+        on_started: Callable[[Supervisor], Awaitable[None]] | None = None,
+        before_clock: Callable[[Supervisor], Awaitable[None]] | None = None,
+        on_finished: Callable[[Supervisor], Awaitable[None]] | None = None,
+        groups: set[str] | None = None,
+        clock: bool = True,
+    ) -> None:
         """``groups``: run only these groups (``None``: all); ``clock``: run the clock here.
         A robot split in parts runs one supervisor per part, one of them with the clock.
         ``before_clock`` runs once the children are started, before the clock (a recorder
@@ -93,8 +102,9 @@ class Supervisor:
                 # a wrong class path fails here, before anything starts
                 cls = load_class(spec.cls, Service, "service class")
                 phase = self.phases[spec.name] = spec.phase if spec.phase is not None else cls.phase
-                self.stepped[spec.name] = spec.stepped if spec.stepped is not None else (
-                    phase is not None and phase != Phase.EXPRESS)
+                self.stepped[spec.name] = (
+                    spec.stepped if spec.stepped is not None else (phase is not None and phase != Phase.EXPRESS)
+                )
         self.all_children = [Child(name, specs) for name, specs in all_groups.items()]
         self.children = [c for c in self.all_children if groups is None or c.name in groups]
         self.run_clock = clock
@@ -114,20 +124,29 @@ class Supervisor:
     def _spec(self, child: Child, spec: ServiceSpec) -> dict[str, Any]:
         v = self.vocabulary
         return {
-            "name": spec.name, "cls": spec.cls, "params": spec.params,
-            "robot_id": self.config.robot_id, "bus": self.config.bus.model_dump(),
-            "vocabulary": {"stimuli": sorted(v.stimuli), "actions": sorted(v.actions),
-                           "processes": sorted(v.processes)},
-            "spec": self.spec, "restarts": child.restarts, "phase": self.phases[spec.name],
+            "name": spec.name,
+            "cls": spec.cls,
+            "params": spec.params,
+            "robot_id": self.config.robot_id,
+            "bus": self.config.bus.model_dump(),
+            "vocabulary": {
+                "stimuli": sorted(v.stimuli),
+                "actions": sorted(v.actions),
+                "processes": sorted(v.processes),
+            },
+            "spec": self.spec,
+            "restarts": child.restarts,
+            "phase": self.phases[spec.name],
             "stepped": self.stepped[spec.name],
-            "seed": self.seed, "run": self.run_options, "health_period": self.config.supervisor.health_period,
+            "seed": self.seed,
+            "run": self.run_options,
+            "health_period": self.config.supervisor.health_period,
             "log_level": self.log_level,
         }
 
     def _start(self, child: Child) -> None:
         specs = [self._spec(child, spec) for spec in child.specs]
-        child.process = _SPAWN.Process(target=child_main, args=(specs,), name=f"minibus-{child.name}",
-                                       daemon=False)
+        child.process = _SPAWN.Process(target=child_main, args=(specs,), name=f"minibus-{child.name}", daemon=False)
         child.process.start()
         child.restart_at = None
         child.state, child.started_at, child.heard_at = "starting", time.monotonic(), None
@@ -178,8 +197,11 @@ class Supervisor:
         if now - since > timeout:
             child.reason = f"silent for {now - since:.1f} s (no health heartbeat)"
             self.log.error("child_unresponsive", child=child.name, pid=child.process.pid, silent=round(now - since, 1))
-            print(f"minibus: warning: {child.name} (pid {child.process.pid}) is {child.reason}: killed, "
-                  "to be restarted", file=sys.stderr, flush=True)
+            print(
+                f"minibus: warning: {child.name} (pid {child.process.pid}) is {child.reason}: killed, to be restarted",
+                file=sys.stderr,
+                flush=True,
+            )
             child.process.kill()  # SIGKILL works on a stopped process too; _check restarts it
 
     def _on_health(self, msg: Health) -> None:
@@ -198,8 +220,12 @@ class Supervisor:
         if self.clock is not None:
             self.clock.drop(names)
         self.log.error("group_isolated", child=child.name, reason=why)
-        print(f"minibus: warning: {child.name} keeps crashing ({why}): given up; the robot runs on "
-              f"without {', '.join(sorted(names))} (degraded)", file=sys.stderr, flush=True)
+        print(
+            f"minibus: warning: {child.name} keeps crashing ({why}): given up; the robot runs on "
+            f"without {', '.join(sorted(names))} (degraded)",
+            file=sys.stderr,
+            flush=True,
+        )
 
     @property
     def degraded(self) -> bool:
@@ -207,12 +233,20 @@ class Supervisor:
 
     def status(self) -> SupervisorStatus:
         return SupervisorStatus(
-            supervisor=self.name, host=self.host[:255],
+            supervisor=self.name,
+            host=self.host[:255],
             state="stopping" if self._stop.is_set() else "degraded" if self.degraded else "running",
-            groups={c.name: GroupState(state=c.state, services=[s.name for s in c.specs],
-                                       pid=c.process.pid if c.process is not None and c.state != "failed" else None,
-                                       restarts=c.restarts, reason=c.reason[:300])
-                    for c in self.children})
+            groups={
+                c.name: GroupState(
+                    state=c.state,
+                    services=[s.name for s in c.specs],
+                    pid=c.process.pid if c.process is not None and c.state != "failed" else None,
+                    restarts=c.restarts,
+                    reason=c.reason[:300],
+                )
+                for c in self.children
+            },
+        )
 
     def _fail(self, message: str, code: int) -> None:
         if self.error is None:
@@ -252,8 +286,9 @@ class Supervisor:
             # hop shorter; its puts still go through its bus's sender thread, so a stalled
             # child never freezes this loop. With bus.security it keeps the client session:
             # the router's ACL is written for the supervisor's identity.
-            self.clock_session = self.router if self.router is not None and bus_settings.security is None \
-                else self.session
+            self.clock_session = (
+                self.router if self.router is not None and bus_settings.security is None else self.session
+            )
             self.bus = Bus(self.session, self.config.robot_id, self.vocabulary, log=self.log)
             trust = self.config.trust
             self.bus.max_payload = trust.max_payload  # the summary's traces: steps near the clock's
@@ -279,7 +314,7 @@ class Supervisor:
                     break
                 try:
                     await asyncio.wait_for(self._stop.wait(), 0.05)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     pass
             if self.on_finished is not None and self.error is None:
                 await self.on_finished(self)
@@ -315,16 +350,28 @@ class Supervisor:
 
     async def _start_clock(self) -> None:
         c = self.config.clock
-        params = {**c.model_dump(), "mode": "sim" if self.sim else "realtime", "steps": self.steps,
-                  "period": self.period, "wait_for": self.wait_for(),
-                  # who may acknowledge together (runner.GroupAcks: a group on one shared
-                  # session; a secured robot gives each service a session of its own)
-                  "groups": [] if self.config.bus.security is not None else
-                  [[s.name for s in child.specs] for child in self.all_children if len(child.specs) > 1]}
-        ctx = ServiceContext(name="clock", robot_id=self.config.robot_id,
-                             settings=Clock.configure(self.spec, "clock", params),
-                             bus=self.config.bus, vocabulary=self.vocabulary, trust=self.config.trust,
-                             health_period=self.config.supervisor.health_period)
+        params = {
+            **c.model_dump(),
+            "mode": "sim" if self.sim else "realtime",
+            "steps": self.steps,
+            "period": self.period,
+            "wait_for": self.wait_for(),
+            # who may acknowledge together (runner.GroupAcks: a group on one shared
+            # session; a secured robot gives each service a session of its own)
+            "groups": []
+            if self.config.bus.security is not None
+            else [[s.name for s in child.specs] for child in self.all_children if len(child.specs) > 1],
+        }
+        ctx = ServiceContext(
+            name="clock",
+            robot_id=self.config.robot_id,
+            settings=Clock.configure(self.spec, "clock", params),
+            bus=self.config.bus,
+            vocabulary=self.vocabulary,
+            trust=self.config.trust,
+            health_period=self.config.supervisor.health_period,
+        )
         self.clock = Clock(ctx)
-        await self.clock.start(Bus(self.clock_session or self.session, self.config.robot_id, self.vocabulary,
-                                   log=self.clock.log))
+        await self.clock.start(
+            Bus(self.clock_session or self.session, self.config.robot_id, self.vocabulary, log=self.clock.log)
+        )

@@ -11,5 +11,18 @@ from minibus.service.base import Service, ServiceClock, WorkLost
 from minibus.service.config import RunOptions, ServiceConfig, ServiceContext, _first_error, derived
 from minibus.service.declare import Phase, Pub, QoS, Sub, Topics
 
-__all__ = ["Phase", "Pub", "QoS", "RunOptions", "Service", "ServiceClock", "ServiceConfig", "ServiceContext", "Sub",
-           "Topics", "WorkLost", "_first_error", "derived"]
+__all__ = [
+    "Phase",
+    "Pub",
+    "QoS",
+    "RunOptions",
+    "Service",
+    "ServiceClock",
+    "ServiceConfig",
+    "ServiceContext",
+    "Sub",
+    "Topics",
+    "WorkLost",
+    "_first_error",
+    "derived",
+]

@@ -22,20 +22,21 @@ import inspect
 import os
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import replace
-from typing import Any, Callable, ClassVar
+from typing import Any, ClassVar
 
 from pydantic import ValidationError
 
 from minibus.bus import Bus, Policy
-from minibus.errors import ConfigError, format_validation_error
 from minibus.bus.keys import Keys
-from minibus.log import get_logger
 from minibus.bus.schemas import Health, Message, ServiceTopics, Tick, TickAck
+from minibus.bus.trust import RateLimiter, TrustSettings, guard
+from minibus.errors import ConfigError, format_validation_error
+from minibus.log import get_logger
 from minibus.service.config import ServiceConfig, ServiceContext
 from minibus.service.declare import Phase, Pub, Sub, Topics
 from minibus.service.gate import _StartGate
-from minibus.bus.trust import RateLimiter, TrustSettings, guard
 
 
 class ServiceClock:
@@ -90,8 +91,9 @@ class Service:
     def __init__(self, ctx: ServiceContext) -> None:
         config = ctx.settings if ctx.settings is not None else type(self).configure(None, ctx.name, {})
         if not isinstance(config, self.Config):
-            raise ConfigError(f"service {ctx.name!r}: given a {type(config).__name__}, not its own "
-                              f"{self.Config.__qualname__}")
+            raise ConfigError(
+                f"service {ctx.name!r}: given a {type(config).__name__}, not its own {self.Config.__qualname__}"
+            )
         self.ctx = replace(ctx, settings=config)
         self.name = ctx.name
         self.config = config  #: this service's Config: its params and what it took from the spec
@@ -108,12 +110,13 @@ class Service:
         if ctx.phase is not None:
             self.phase = ctx.phase
         #: the clock waits for this service's acknowledgement of each step
-        self.stepped = ctx.stepped if ctx.stepped is not None else (
-            self.phase is not None and self.phase != Phase.EXPRESS)
+        self.stepped = (
+            ctx.stepped if ctx.stepped is not None else (self.phase is not None and self.phase != Phase.EXPRESS)
+        )
         self._heartbeat: asyncio.Task | None = None
         self.lost: str | None = None  #: why on_stop could not keep the work (WorkLost), for the runner
         self._ack_key: str | None = None
-        self._acks: Callable[["Service", int], None] | None = None  # the runner's (a group's), else alone
+        self._acks: Callable[[Service, int], None] | None = None  # the runner's (a group's), else alone
         self._chained: bool | None = None  # a QoS.STEP subscription ends the step (known at start)
         self._pid: int | None = None
         self._host: str | None = None
@@ -134,8 +137,7 @@ class Service:
         try:
             return cls.Config.from_spec(spec, dict(params or {}))
         except ValidationError as exc:
-            raise ConfigError(f"service {name!r}: invalid params: {format_validation_error(exc, first=True)}") \
-                from None
+            raise ConfigError(f"service {name!r}: invalid params: {format_validation_error(exc, first=True)}") from None
         except ValueError as exc:
             raise ConfigError(f"service {name!r}: {exc.args[-1] if exc.args else exc}") from None
 
@@ -154,11 +156,13 @@ class Service:
         subscribes = [sub.key for sub in self.subscriptions()]
         if self.phase is not None:
             subscribes.append(self.keys.clock_tick(self.phase))
-        publishes = (*(p.key for p in self.publications()), self.keys.health(self.name),
-                     self.keys.clock_ack(self.name))
-        return Topics(publishes=publishes, subscribes=tuple(subscribes),
-                      queryables=(self.keys.health(self.name), self.keys.topics(self.name)),
-                      tokens=(self.keys.alive(self.name),))
+        publishes = (*(p.key for p in self.publications()), self.keys.health(self.name), self.keys.clock_ack(self.name))
+        return Topics(
+            publishes=publishes,
+            subscribes=tuple(subscribes),
+            queryables=(self.keys.health(self.name), self.keys.topics(self.name)),
+            tokens=(self.keys.alive(self.name),),
+        )
 
     # -- hooks (see the class docstring) -------------------------------------------------------
     async def on_start(self) -> None:
@@ -201,8 +205,14 @@ class Service:
         subs = self.subscriptions()
         self._chained = any(sub.qos.ends_step for sub in subs)
         for sub in subs:
-            gate.subscribe(sub.key, sub.model, self._handler(sub), policy=sub.qos.policy, maxsize=sub.qos.depth,
-                           with_key=_wants_key(sub.handler))
+            gate.subscribe(
+                sub.key,
+                sub.model,
+                self._handler(sub),
+                policy=sub.qos.policy,
+                maxsize=sub.qos.depth,
+                with_key=_wants_key(sub.handler),
+            )
         if self.phase is not None:
             gate.subscribe(self.keys.clock_tick(self.phase), Tick, self._tick, policy=Policy.FIFO)
         await self.on_start()
@@ -253,12 +263,19 @@ class Service:
     def health(self) -> Health:
         s = self.bus.stats if self.bus else None
         return Health(
-            service=self.name, pid=self._pid or os.getpid(), host=self._host or socket.gethostname(),
+            service=self.name,
+            pid=self._pid or os.getpid(),
+            host=self._host or socket.gethostname(),
             started_at=self.started_at,
-            uptime=max(0.0, time.time() - self.started_at), msgs_in=s.msgs_in if s else 0,
-            msgs_out=s.msgs_out if s else 0, rejected=s.rejected if s else 0, dropped=s.dropped if s else 0,
+            uptime=max(0.0, time.time() - self.started_at),
+            msgs_in=s.msgs_in if s else 0,
+            msgs_out=s.msgs_out if s else 0,
+            rejected=s.rejected if s else 0,
+            dropped=s.dropped if s else 0,
             errors=s.errors if s else 0,
-            restarts=self.ctx.restarts, state=self.run_state)
+            restarts=self.ctx.restarts,
+            state=self.run_state,
+        )
 
     def topics_report(self) -> ServiceTopics:
         """What this service subscribes to and publishes (``topics/<name>``, for ``minibus graph``)."""
@@ -274,8 +291,7 @@ class Service:
 
         self._checked_keys.add(key)
         if not any(zenoh.KeyExpr(declared).includes(zenoh.KeyExpr(key)) for declared in self.topics().publishes):
-            self.log.warning("publish_undeclared", key=key,
-                             hint="add it to publications(): a secured router drops it")
+            self.log.warning("publish_undeclared", key=key, hint="add it to publications(): a secured router drops it")
 
     def _reject(self, key: str, msg: Message, reason: str) -> None:
         self.bus.reject(key, type(msg).__name__, reason)
@@ -309,10 +325,18 @@ class Service:
 
         def limited(msg: Any, *rest: Any) -> Any:
             source = getattr(msg, "source", None)
-            if getattr(msg, "preview", True) and source != self.name \
-                    and not limiter.allow(source or rate, self.clock.now()):
-                self._reject(key, msg, f"source {source!r} over {per_second:g} {what}/s" if source is not None
-                             else f"{what} over {per_second:g}/s")
+            if (
+                getattr(msg, "preview", True)
+                and source != self.name
+                and not limiter.allow(source or rate, self.clock.now())
+            ):
+                self._reject(
+                    key,
+                    msg,
+                    f"source {source!r} over {per_second:g} {what}/s"
+                    if source is not None
+                    else f"{what} over {per_second:g}/s",
+                )
                 return None
             return handler(msg, *rest)
 

@@ -10,15 +10,16 @@ vocabulary, trust bounds, seed and :class:`RunOptions`. Invalid params are a one
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Callable, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from minibus.bus import BusSettings
-from minibus.errors import format_validation_error
 from minibus.bus.schemas import Vocabulary
 from minibus.bus.trust import TrustSettings
+from minibus.errors import format_validation_error
 
 if TYPE_CHECKING:
     from minibus.service.base import Service
@@ -65,8 +66,11 @@ class ServiceConfig(BaseModel):
 
     @classmethod
     def derived_fields(cls) -> set[str]:
-        return {name for name, f in cls.model_fields.items()
-                if isinstance(f.json_schema_extra, dict) and f.json_schema_extra.get("derived")}
+        return {
+            name
+            for name, f in cls.model_fields.items()
+            if isinstance(f.json_schema_extra, dict) and f.json_schema_extra.get("derived")
+        }
 
 
 @dataclass(frozen=True)
@@ -81,7 +85,7 @@ class RunOptions:
     model: str | None = None
 
     @classmethod
-    def of(cls, options: dict[str, Any] | None) -> "RunOptions":
+    def of(cls, options: dict[str, Any] | None) -> RunOptions:
         known = {k: v for k, v in (options or {}).items() if k in cls.__dataclass_fields__}
         return cls(**known)
 
@@ -107,8 +111,9 @@ class ServiceContext:
     run: RunOptions = field(default_factory=RunOptions)
 
     @classmethod
-    def of(cls, service: type["Service"], spec: Any, name: str, params: dict[str, Any] | None = None,
-           **kw: Any) -> "ServiceContext":
+    def of(
+        cls, service: type[Service], spec: Any, name: str, params: dict[str, Any] | None = None, **kw: Any
+    ) -> ServiceContext:
         """A context for ``service`` on the validated robot ``spec``: its config, the spec's
         vocabulary and trust bounds (``kw`` may set the others)."""
         if spec is not None:

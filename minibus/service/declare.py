@@ -9,10 +9,10 @@ and ``minibus graph`` are derived. No I/O.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from enum import IntEnum
-from typing import Any, Callable, ClassVar
-
+from typing import Any, ClassVar
 
 from minibus.bus import Policy
 from minibus.bus.schemas import Message
@@ -56,14 +56,14 @@ class QoS:
     ends_step: bool = False
     rate: str | None = None
 
-    def limited(self, rate: str) -> "QoS":
+    def limited(self, rate: str) -> QoS:
         return replace(self, rate=rate)
 
-    SENSOR: ClassVar["QoS"]
-    STATE: ClassVar["QoS"]
-    COMMANDS: ClassVar["QoS"]
-    ACKS: ClassVar["QoS"]
-    STEP: ClassVar["QoS"]
+    SENSOR: ClassVar[QoS]
+    STATE: ClassVar[QoS]
+    COMMANDS: ClassVar[QoS]
+    ACKS: ClassVar[QoS]
+    STEP: ClassVar[QoS]
 
 
 QoS.SENSOR = QoS(Policy.LATEST)

@@ -10,8 +10,8 @@ from __future__ import annotations
 import asyncio
 import inspect
 from collections import deque
-from typing import Any, Callable
-
+from collections.abc import Callable
+from typing import Any
 
 from minibus.bus import Bus, Policy
 from minibus.bus.schemas import Message
@@ -34,23 +34,34 @@ class _StartGate:
         self.held: deque[list] = deque()  # [slot, args]; a superseded entry's slot is None
         self.slots: list[_Slot] = []
 
-    def subscribe(self, key: str, model: type[Message], handler: Callable[..., Any], *, policy: Policy,
-                  maxsize: int | None = None, with_key: bool = False) -> None:
+    def subscribe(
+        self,
+        key: str,
+        model: type[Message],
+        handler: Callable[..., Any],
+        *,
+        policy: Policy,
+        maxsize: int | None = None,
+        with_key: bool = False,
+    ) -> None:
         slot = _Slot(key, handler)
         if inspect.iscoroutinefunction(handler):  # the same kind of callable: the bus treats it alike
+
             async def held(*args: Any) -> None:
                 if slot.open:  # a bus that kept this stand-in after open()
                     return await handler(*args)
                 self.hold(slot, args)
         else:
+
             def held(*args: Any) -> Any:
                 if slot.open:
                     return handler(*args)
                 self.hold(slot, args)
+
         slot.sub = self.bus.subscribe(key, model, held, policy=policy, maxsize=maxsize, with_key=with_key)
         self.slots.append(slot)
 
-    def hold(self, slot: "_Slot", args: tuple) -> None:
+    def hold(self, slot: _Slot, args: tuple) -> None:
         sub = slot.sub
         if sub.policy is Policy.LATEST and slot.last is not None:
             slot.last[0] = None  # superseded: only the newest waits

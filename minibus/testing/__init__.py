@@ -9,12 +9,45 @@
 """
 
 from minibus.testing.build import build_service
-from minibus.testing.check import (CheckReport, ServiceCheckError, check_service, check_service_async,
-                                   recorded_inputs)
-from minibus.testing.harness import (TEST_ZENOH, Recorder, Router, ServiceHarness, alive_keys, context, free_port,
-                                     merged, poll_until, routed, service, sync, wait_until)
+from minibus.testing.check import CheckReport, ServiceCheckError, check_service, check_service_async, recorded_inputs
+from minibus.testing.harness import (
+    TEST_ZENOH,
+    Recorder,
+    Router,
+    ServiceHarness,
+    alive_keys,
+    context,
+    free_port,
+    merged,
+    poll_until,
+    routed,
+    service,
+    sync,
+    wait_until,
+)
 from minibus.testing.memory import MemoryBus, MemoryHub, Published
 
-__all__ = ["TEST_ZENOH", "CheckReport", "MemoryBus", "MemoryHub", "Published", "Recorder", "Router",
-           "ServiceCheckError", "ServiceHarness", "alive_keys", "build_service", "check_service",
-           "check_service_async", "context", "free_port", "merged", "poll_until", "recorded_inputs", "routed", "service", "sync", "wait_until"]
+__all__ = [
+    "TEST_ZENOH",
+    "CheckReport",
+    "MemoryBus",
+    "MemoryHub",
+    "Published",
+    "Recorder",
+    "Router",
+    "ServiceCheckError",
+    "ServiceHarness",
+    "alive_keys",
+    "build_service",
+    "check_service",
+    "check_service_async",
+    "context",
+    "free_port",
+    "merged",
+    "poll_until",
+    "recorded_inputs",
+    "routed",
+    "service",
+    "sync",
+    "wait_until",
+]

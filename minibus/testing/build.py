@@ -53,9 +53,16 @@ def spec_entry(spec: RobotSpec, cls: type[Service], name: str | None = None) -> 
     return None
 
 
-def build_service(cls: type[S], spec: RobotSpec | str | Path | dict[str, Any] | None = None,
-                  name: str | None = None, params: dict[str, Any] | None = None, *, seed: int = 0,
-                  sim: bool = True, run: dict[str, Any] | None = None) -> S:
+def build_service(
+    cls: type[S],
+    spec: RobotSpec | str | Path | dict[str, Any] | None = None,
+    name: str | None = None,
+    params: dict[str, Any] | None = None,
+    *,
+    seed: int = 0,
+    sim: bool = True,
+    run: dict[str, Any] | None = None,
+) -> S:
     """A ``cls`` service configured from ``spec`` as the runner would configure it.
 
     ``name`` and ``params`` default to the spec's entry for it (:func:`spec_entry`), else
@@ -69,10 +76,18 @@ def build_service(cls: type[S], spec: RobotSpec | str | Path | dict[str, Any] | 
     name = name or (entry.name if entry is not None else cls.__name__.lower())
     if params is None:
         params = dict(entry.params) if entry is not None else {}
-    return service(cls, name, params, config=robot, robot_id=robot.runtime.robot_id, seed=seed,
-                   run={"sim": sim, **(run or {})}, health_period=3600.0,
-                   phase=entry.phase if entry is not None else None,
-                   stepped=entry.stepped if entry is not None else None)
+    return service(
+        cls,
+        name,
+        params,
+        config=robot,
+        robot_id=robot.runtime.robot_id,
+        seed=seed,
+        run={"sim": sim, **(run or {})},
+        health_period=3600.0,
+        phase=entry.phase if entry is not None else None,
+        stepped=entry.stepped if entry is not None else None,
+    )
 
 
 def tick_phase(service: Any) -> int | None:

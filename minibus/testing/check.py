@@ -18,9 +18,10 @@ Failures: :class:`ServiceCheckError` (an ``AssertionError``) naming the check an
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 import zenoh
 from pydantic import TypeAdapter
@@ -69,10 +70,18 @@ class CheckReport:
         return [p for p in rows if expr.includes(zenoh.KeyExpr(p.key))]
 
 
-def check_service(cls: type[Service], spec: RobotSpec | str | Path | dict[str, Any] | None = None,
-                  params: dict[str, Any] | None = None, *, name: str | None = None, steps: int = 5,
-                  seed: int = 0, inputs: Inputs | None = None, timeout: float = 5.0,
-                  state_dir: str | Path | None = None) -> CheckReport:
+def check_service(
+    cls: type[Service],
+    spec: RobotSpec | str | Path | dict[str, Any] | None = None,
+    params: dict[str, Any] | None = None,
+    *,
+    name: str | None = None,
+    steps: int = 5,
+    seed: int = 0,
+    inputs: Inputs | None = None,
+    timeout: float = 5.0,
+    state_dir: str | Path | None = None,
+) -> CheckReport:
     """Run the checks (module docstring) in a new event loop (:func:`check_service_async`
     from a coroutine). ``state_dir``: run ``n`` keeps its state in ``state_dir/run-<n>``
     (by default the service has none); ``timeout``: seconds for start, stop and each step."""
@@ -83,16 +92,28 @@ def check_service(cls: type[Service], spec: RobotSpec | str | Path | dict[str, A
     except RuntimeError:
         pass
     else:
-        raise RuntimeError("check_service() starts a loop of its own: from a coroutine, "
-                           "await check_service_async(...) instead")
-    return event_loop.run(check_service_async(cls, spec, params, name=name, steps=steps, seed=seed,
-                                              inputs=inputs, timeout=timeout, state_dir=state_dir))
+        raise RuntimeError(
+            "check_service() starts a loop of its own: from a coroutine, await check_service_async(...) instead"
+        )
+    return event_loop.run(
+        check_service_async(
+            cls, spec, params, name=name, steps=steps, seed=seed, inputs=inputs, timeout=timeout, state_dir=state_dir
+        )
+    )
 
 
-async def check_service_async(cls: type[Service], spec: RobotSpec | str | Path | dict[str, Any] | None = None,
-                              params: dict[str, Any] | None = None, *, name: str | None = None,
-                              steps: int = 5, seed: int = 0, inputs: Inputs | None = None,
-                              timeout: float = 5.0, state_dir: str | Path | None = None) -> CheckReport:
+async def check_service_async(
+    cls: type[Service],
+    spec: RobotSpec | str | Path | dict[str, Any] | None = None,
+    params: dict[str, Any] | None = None,
+    *,
+    name: str | None = None,
+    steps: int = 5,
+    seed: int = 0,
+    inputs: Inputs | None = None,
+    timeout: float = 5.0,
+    state_dir: str | Path | None = None,
+) -> CheckReport:
     """:func:`check_service` in the running loop."""
     robot = load_spec(spec)
     runs = []
@@ -116,8 +137,17 @@ def _show(p: Published, limit: int = 300) -> str:
     return f"{p.key} {text[:limit]}{'...' if len(text) > limit else ''}"
 
 
-async def _run(cls: type[Service], robot: RobotSpec, name: str | None, params: dict[str, Any] | None,
-               steps: int, seed: int, inputs: Inputs | None, timeout: float, run: dict[str, Any]) -> CheckReport:
+async def _run(
+    cls: type[Service],
+    robot: RobotSpec,
+    name: str | None,
+    params: dict[str, Any] | None,
+    steps: int,
+    seed: int,
+    inputs: Inputs | None,
+    timeout: float,
+    run: dict[str, Any],
+) -> CheckReport:
     try:
         service = build_service(cls, robot, name, params, seed=seed, sim=True, run=run)
     except Exception as exc:  # noqa: BLE001 - reported as the check that failed
@@ -141,7 +171,7 @@ async def _run(cls: type[Service], robot: RobotSpec, name: str | None, params: d
             await asyncio.wait_for(service.start(bus), timeout)
             started = True
             await hub.settle(timeout)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             raise fail("start", f"start() did not return within {timeout}s") from None
         except AssertionError as exc:
             raise fail("start", f"handlers busy after start(): {exc}") from None
@@ -158,7 +188,7 @@ async def _run(cls: type[Service], robot: RobotSpec, name: str | None, params: d
             await asyncio.wait_for(service.stop(), timeout)
             if keys.alive(sname) in hub.tokens:
                 raise fail("stop", f"liveliness token {keys.alive(sname)} still held after stop()")
-        except asyncio.TimeoutError:
+        except TimeoutError:
             failure = failure or fail("stop", f"stop() did not return within {timeout}s")
         except ServiceCheckError as exc:
             failure = failure or exc
@@ -186,9 +216,11 @@ def _declared_use(service: Service, bus: Any, hub: MemoryHub, fail: Callable[[st
     """What the started service subscribes to, answers and holds is what ``topics()`` says:
     the router's access control is derived from it, so anything else is refused there."""
     topics = service.topics()
-    used = {"subscribes": sorted({sub.key for sub in bus._subs if sub.kind == "message"}),
-            "queryables": sorted({sub.key for sub in bus._subs if sub.kind == "query"}),
-            "tokens": sorted(hub.tokens)}
+    used = {
+        "subscribes": sorted({sub.key for sub in bus._subs if sub.kind == "message"}),
+        "queryables": sorted({sub.key for sub in bus._subs if sub.kind == "query"}),
+        "tokens": sorted(hub.tokens),
+    }
     for what, keys in used.items():
         declared = getattr(topics, what, None)
         if declared is None:
@@ -196,12 +228,22 @@ def _declared_use(service: Service, bus: Any, hub: MemoryHub, fail: Callable[[st
         exprs = [zenoh.KeyExpr(d) for d in declared]
         for key in keys:
             if not any(e.includes(zenoh.KeyExpr(key)) for e in exprs):
-                raise fail("declared", f"after start(): {what} {key}, which topics().{what} does not "
-                                       f"include ({[str(e) for e in exprs]})")
+                raise fail(
+                    "declared",
+                    f"after start(): {what} {key}, which topics().{what} does not include ({[str(e) for e in exprs]})",
+                )
 
 
-async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: RobotSpec, steps: int,
-                 inputs: Inputs | None, timeout: float, fail: Callable[[str, str], ServiceCheckError]) -> None:
+async def _steps(
+    service: Service,
+    hub: MemoryHub,
+    report: CheckReport,
+    robot: RobotSpec,
+    steps: int,
+    inputs: Inputs | None,
+    timeout: float,
+    fail: Callable[[str, str], ServiceCheckError],
+) -> None:
     """Tick ``steps`` steps, feed the inputs, check what the service published in each."""
     keys, sname, phase = service.keys, report.name, report.phase
     exprs = [zenoh.KeyExpr(d) for d in report.declared]
@@ -224,7 +266,7 @@ async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: R
             if at is None:  # after the tick
                 feed = [(tick_key, tick), *given]
             else:  # where the inputs place it
-                feed = [*given[:at], (tick_key, tick), *(row for row in given[at + 1:] if row[0] != tick_key)]
+                feed = [*given[:at], (tick_key, tick), *(row for row in given[at + 1 :] if row[0] != tick_key)]
         else:
             feed = given
         for key, msg in feed:
@@ -238,13 +280,18 @@ async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: R
         out = [p for p in hub.published[mark:] if p.source == sname]
         report.steps.append(out)
         if stats is not None and stats.errors > errors:
-            raise fail("errors", f"step {step}: {stats.errors - errors} handler or tick failure(s) "
-                                 "(the log has handler_failed / tick_failed with the traceback)")
+            raise fail(
+                "errors",
+                f"step {step}: {stats.errors - errors} handler or tick failure(s) "
+                "(the log has handler_failed / tick_failed with the traceback)",
+            )
         for p in out:
             kx = zenoh.KeyExpr(p.key)
             if not any(e.includes(kx) for e in exprs):
-                raise fail("declared", f"step {step}: published on {p.key}, which it does not declare "
-                                       f"(declared: {list(report.declared)})")
+                raise fail(
+                    "declared",
+                    f"step {step}: published on {p.key}, which it does not declare (declared: {list(report.declared)})",
+                )
             if p.error is not None:
                 raise fail("valid", f"step {step}: {p.key}: {p.error}")
             model = models.get(p.key) or next((m for k, m in models.items() if zenoh.KeyExpr(k).includes(kx)), None)
@@ -259,8 +306,11 @@ async def _steps(service: Service, hub: MemoryHub, report: CheckReport, robot: R
             own = [a for a in acks if getattr(a, "step", None) == step and getattr(a, "service", None) == sname]
             if len(acks) != 1 or len(own) != 1:
                 seen = [(getattr(a, "service", None), getattr(a, "step", None)) for a in acks]
-                raise fail("acks", f"step {step}: a stepped service acknowledges each tick exactly once; "
-                                   f"saw {len(acks)} acknowledgement(s) (service, step): {seen}")
+                raise fail(
+                    "acks",
+                    f"step {step}: a stepped service acknowledges each tick exactly once; "
+                    f"saw {len(acks)} acknowledgement(s) (service, step): {seen}",
+                )
         elif acks:
             raise fail("acks", f"step {step}: a service that is not stepped acknowledged {len(acks)} time(s)")
 
@@ -274,16 +324,25 @@ def _same(first: CheckReport, second: CheckReport) -> None:
             continue
         for i, (pa, pb) in enumerate(zip(a, b)):
             if (pa.key, pa.payload) != (pb.key, pb.payload):
-                raise ServiceCheckError("determinism", first.name,
-                                        f"step {step}, publication {i}: same seed and inputs, different "
-                                        f"outputs:\n  run 1: {_show(pa)}\n  run 2: {_show(pb)}")
-        raise ServiceCheckError("determinism", first.name,
-                                f"step {step}: same seed and inputs, {len(a)} then {len(b)} publications")
+                raise ServiceCheckError(
+                    "determinism",
+                    first.name,
+                    f"step {step}, publication {i}: same seed and inputs, different "
+                    f"outputs:\n  run 1: {_show(pa)}\n  run 2: {_show(pb)}",
+                )
+        raise ServiceCheckError(
+            "determinism", first.name, f"step {step}: same seed and inputs, {len(a)} then {len(b)} publications"
+        )
 
 
-def recorded_inputs(path: str | Path, cls: type[Service],
-                    spec: RobotSpec | str | Path | dict[str, Any] | None = None, *, name: str | None = None,
-                    params: dict[str, Any] | None = None) -> list[list[tuple[str, Message]]]:
+def recorded_inputs(
+    path: str | Path,
+    cls: type[Service],
+    spec: RobotSpec | str | Path | dict[str, Any] | None = None,
+    *,
+    name: str | None = None,
+    params: dict[str, Any] | None = None,
+) -> list[list[tuple[str, Message]]]:
     """What a service built as :func:`check_service` builds it would have heard in the
     recording at ``path`` (a :mod:`minibus.record` MCAP file), by step: every message on a
     key it subscribes to, validated by that subscription's model, in recorded order, with
@@ -292,7 +351,7 @@ def recorded_inputs(path: str | Path, cls: type[Service],
 
     robot = load_spec(spec)
     service = build_service(cls, robot, name, params)
-    subs = [(zenoh.KeyExpr(str(getattr(sub, "key"))), getattr(sub, "model")) for sub in service.subscriptions()]
+    subs = [(zenoh.KeyExpr(str(sub.key)), sub.model) for sub in service.subscriptions()]
     phase = tick_phase(service)
     tick_key = service.keys.clock_tick(phase) if phase is not None else None
     ticks = zenoh.KeyExpr(service.keys.clock_tick("*"))

@@ -24,8 +24,10 @@ class Talker(Service):
         return [Pub(self.keys.expression(), Expression)]
 
     def on_tick(self, tick: Tick) -> None:
-        self.publish(self.keys.expression(),
-                     Expression(name=self.config.word, source=self.name, t=tick.t, params={"step": tick.step}))
+        self.publish(
+            self.keys.expression(),
+            Expression(name=self.config.word, source=self.name, t=tick.t, params={"step": tick.step}),
+        )
 
 
 class Listener(Service):

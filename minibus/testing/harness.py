@@ -19,17 +19,17 @@ from __future__ import annotations
 
 import asyncio
 import itertools
-from typing import TYPE_CHECKING, Any, Callable, Generic, TypeVar
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 import zenoh
 
-from minibus.bus import waiting
-from minibus.bus import Bus, BusSettings, open_session
-from minibus.run.endpoints import free_port  # re-exported: the tests' one free port
-from minibus.errors import UserError
+from minibus.bus import Bus, BusSettings, open_session, waiting
 from minibus.bus.keys import Keys
-from minibus.run.runner import serve
 from minibus.bus.schemas import Message, Vocabulary
+from minibus.errors import UserError
+from minibus.run.endpoints import free_port  # re-exported: the tests' one free port
+from minibus.run.runner import serve
 from minibus.service import RunOptions, Service, ServiceContext
 
 if TYPE_CHECKING:
@@ -44,8 +44,13 @@ TEST_ZENOH: dict[str, Any] = {"scouting/delay": 0}
 _arrival = itertools.count()  # shared by every Recorder: the probe-side arrival order
 
 
-def context(service: type[Service], name: str, params: dict[str, Any] | None = None,
-            config: "dict[str, Any] | RobotSpec | None" = None, **kw: Any) -> ServiceContext:
+def context(
+    service: type[Service],
+    name: str,
+    params: dict[str, Any] | None = None,
+    config: dict[str, Any] | RobotSpec | None = None,
+    **kw: Any,
+) -> ServiceContext:
     """A :class:`ServiceContext` for a ``service`` class: its config built from ``params``
     on the spec of ``config`` (a robot config mapping or a validated
     :class:`~minibus.config.spec.RobotSpec`; default: an empty one), that spec's
@@ -58,8 +63,13 @@ def context(service: type[Service], name: str, params: dict[str, Any] | None = N
     return ServiceContext.of(service, spec, name, params, **kw)
 
 
-def service(cls: type[S], name: str, params: dict[str, Any] | None = None,
-            config: "dict[str, Any] | RobotSpec | None" = None, **kw: Any) -> S:
+def service(
+    cls: type[S],
+    name: str,
+    params: dict[str, Any] | None = None,
+    config: dict[str, Any] | RobotSpec | None = None,
+    **kw: Any,
+) -> S:
     """An instance of ``cls`` built on :func:`context` (no bus: nothing is started)."""
     return cls(context(cls, name, params, config, **kw))
 
@@ -72,9 +82,15 @@ class Router:
     :meth:`bus` a started :class:`Bus` on one; :meth:`close` closes them all, router last.
     """
 
-    def __init__(self, port: int | None = None, *, robot_id: str = "mini",
-                 vocabulary: Vocabulary | None = None, security: str | None = None,
-                 probe_identity: str = "supervisor") -> None:
+    def __init__(
+        self,
+        port: int | None = None,
+        *,
+        robot_id: str = "mini",
+        vocabulary: Vocabulary | None = None,
+        security: str | None = None,
+        probe_identity: str = "supervisor",
+    ) -> None:
         self.security = security  # a `minibus security init` directory: mutual TLS (or passwords) and ACL
         self.probe_identity = probe_identity  # who the probe and sessions opened without an identity are
         self._fixed_port = port
@@ -90,15 +106,20 @@ class Router:
         return self.client_settings().connect[0]
 
     def router_settings(self) -> BusSettings:
-        return BusSettings(mode="embedded", endpoint=f"tcp/127.0.0.1:{self.port}", router_zenoh=dict(TEST_ZENOH),
-                           security=self.security)
+        return BusSettings(
+            mode="embedded",
+            endpoint=f"tcp/127.0.0.1:{self.port}",
+            router_zenoh=dict(TEST_ZENOH),
+            security=self.security,
+        )
 
     def client_settings(self) -> BusSettings:
         """Settings of a client session of this router (explicit endpoint, no multicast)."""
-        return BusSettings(mode="client", connect=[f"tcp/127.0.0.1:{self.port}"], zenoh=dict(TEST_ZENOH),
-                           security=self.security)
+        return BusSettings(
+            mode="client", connect=[f"tcp/127.0.0.1:{self.port}"], zenoh=dict(TEST_ZENOH), security=self.security
+        )
 
-    def open(self) -> "Router":
+    def open(self) -> Router:
         if self._router is not None:
             return self
         attempts = 1 if self._fixed_port else 3  # a free port can be taken before we bind it
@@ -124,8 +145,7 @@ class Router:
 
     async def bus(self, *, robot_id: str | None = None, vocabulary: Vocabulary | None = None) -> Bus:
         """A started :class:`Bus` on a new client session; closed by :meth:`aclose`."""
-        bus = Bus(self.session(), robot_id or self.robot_id,
-                  self.vocabulary if vocabulary is None else vocabulary)
+        bus = Bus(self.session(), robot_id or self.robot_id, self.vocabulary if vocabulary is None else vocabulary)
         await bus.start()
         self._buses.append(bus)
         return bus
@@ -147,13 +167,13 @@ class Router:
             self._router.close()
             self._router = None
 
-    def __enter__(self) -> "Router":
+    def __enter__(self) -> Router:
         return self.open()
 
     def __exit__(self, *exc) -> None:
         self.close()
 
-    async def __aenter__(self) -> "Router":
+    async def __aenter__(self) -> Router:
         return self.open()
 
     async def __aexit__(self, *exc) -> None:
@@ -174,7 +194,7 @@ class Recorder(Generic[M]):
         self._changed = asyncio.Event()
         self._sub = None
 
-    async def start(self) -> "Recorder[M]":
+    async def start(self) -> Recorder[M]:
         self._sub = self.bus.subscribe(self.key, self.model, self._on_msg, with_key=True)
         await sync(self.bus)
         return self
@@ -199,8 +219,9 @@ class Recorder(Generic[M]):
         """Wait until at least ``n`` messages were recorded; return them all."""
         return await self.wait_until(lambda msgs: len(msgs) >= n, timeout, f"at least {n} message(s)")
 
-    async def wait_until(self, predicate: Callable[[list[M]], Any], timeout: float = 2.0,
-                         what: str | None = None) -> list[tuple[str, M]]:
+    async def wait_until(
+        self, predicate: Callable[[list[M]], Any], timeout: float = 2.0, what: str | None = None
+    ) -> list[tuple[str, M]]:
         """Wait until ``predicate(messages)`` is true; return every ``(key, msg)`` recorded.
 
         Raises ``AssertionError`` naming the key, the expectation and the last messages
@@ -210,7 +231,8 @@ class Recorder(Generic[M]):
             seen = [m.model_dump() for m in self.messages[-5:]]
             raise AssertionError(
                 f"{self.key}: expected {what or getattr(predicate, '__name__', 'predicate')} "
-                f"within {timeout}s; got {len(self.items)} message(s), last: {seen}")
+                f"within {timeout}s; got {len(self.items)} message(s), last: {seen}"
+            )
         return list(self.items)
 
     def close(self) -> None:
@@ -258,12 +280,20 @@ async def alive_keys(bus: Bus, expected: list[str], key: str | None = None, time
 
 
 def _timed_out(timeout: float, what: str, seen: Callable[[], Any] | None) -> AssertionError:
-    return AssertionError(f"timed out after {timeout} s waiting for {what}"
-                          + (f"; seen: {seen()!r}" if seen is not None else ""))
+    return AssertionError(
+        f"timed out after {timeout} s waiting for {what}" + (f"; seen: {seen()!r}" if seen is not None else "")
+    )
 
 
-async def wait_until(cond: Callable[[], Any], timeout: float, what: str, *, event: asyncio.Event | None = None,
-                     seen: Callable[[], Any] | None = None, interval: float | None = None) -> Any:
+async def wait_until(
+    cond: Callable[[], Any],
+    timeout: float,
+    what: str,
+    *,
+    event: asyncio.Event | None = None,
+    seen: Callable[[], Any] | None = None,
+    interval: float | None = None,
+) -> Any:
     """Wait in the loop until ``cond()`` is true and return its value; after ``timeout``
     seconds fail with an ``AssertionError`` that says ``what`` was waited for and, with
     ``seen``, what there was instead. ``event``: wake when it is set (see
@@ -274,8 +304,9 @@ async def wait_until(cond: Callable[[], Any], timeout: float, what: str, *, even
     return value
 
 
-def poll_until(cond: Callable[[], Any], timeout: float, what: str, *, seen: Callable[[], Any] | None = None,
-               interval: float = 0.05) -> Any:
+def poll_until(
+    cond: Callable[[], Any], timeout: float, what: str, *, seen: Callable[[], Any] | None = None, interval: float = 0.05
+) -> Any:
     """:func:`wait_until` outside the loop (subprocesses, threads): checks every ``interval``."""
     value = waiting.poll(cond, timeout, interval)
     if not value:
@@ -304,9 +335,15 @@ class ServiceHarness:
     probe and every session it opened. Pass ``router=None`` to own a private router.
     """
 
-    def __init__(self, router: Router | None = None, *, robot_id: str = "mini",
-                 vocabulary: Vocabulary | None = None, startup_timeout: float = 5.0,
-                 stop_timeout: float = 5.0) -> None:
+    def __init__(
+        self,
+        router: Router | None = None,
+        *,
+        robot_id: str = "mini",
+        vocabulary: Vocabulary | None = None,
+        startup_timeout: float = 5.0,
+        stop_timeout: float = 5.0,
+    ) -> None:
         self._owns_router = router is None
         self.router = router or Router(robot_id=robot_id, vocabulary=vocabulary)
         self.robot_id = robot_id
@@ -320,19 +357,39 @@ class ServiceHarness:
         self._recorders: list[Recorder] = []
 
     # -- setup -------------------------------------------------------------------------
-    def context(self, service: type[Service], name: str, params: dict[str, Any] | None = None,
-                config: dict[str, Any] | None = None, **kw: Any) -> ServiceContext:
+    def context(
+        self,
+        service: type[Service],
+        name: str,
+        params: dict[str, Any] | None = None,
+        config: dict[str, Any] | None = None,
+        **kw: Any,
+    ) -> ServiceContext:
         """:func:`context` on this harness's robot, vocabulary and router."""
         kw.setdefault("health_period", 0.1)
-        return context(service, name, params, config, robot_id=self.robot_id, bus=self.router.client_settings(),
-                       vocabulary=self.vocabulary, **kw)
+        return context(
+            service,
+            name,
+            params,
+            config,
+            robot_id=self.robot_id,
+            bus=self.router.client_settings(),
+            vocabulary=self.vocabulary,
+            **kw,
+        )
 
-    def service(self, service: type[S], name: str, params: dict[str, Any] | None = None,
-                config: dict[str, Any] | None = None, **kw: Any) -> S:
+    def service(
+        self,
+        service: type[S],
+        name: str,
+        params: dict[str, Any] | None = None,
+        config: dict[str, Any] | None = None,
+        **kw: Any,
+    ) -> S:
         """An instance of ``service`` built on :meth:`context` (not started)."""
         return service(self.context(service, name, params, config, **kw))
 
-    async def __aenter__(self) -> "ServiceHarness":
+    async def __aenter__(self) -> ServiceHarness:
         self.router.open()
         try:
             self.probe = await self.router.bus(robot_id=self.robot_id, vocabulary=self.vocabulary)
@@ -382,8 +439,9 @@ class ServiceHarness:
         for service in services:
             stop = asyncio.Event()
             session = self.router.session(identity=service.name)
-            task = asyncio.get_running_loop().create_task(serve(service, session, stop, signals=False),
-                                                          name=f"serve-{service.name}")
+            task = asyncio.get_running_loop().create_task(
+                serve(service, session, stop, signals=False), name=f"serve-{service.name}"
+            )
             run = _Running(service, session, stop, task)
             self._running.append(run)
             started.append(run)
@@ -391,8 +449,12 @@ class ServiceHarness:
 
     async def _wait_alive(self, runs: list[_Running], timeout: float) -> None:
         names = {run.service.name for run in runs}
-        up = await waiting.until(lambda: names <= self.alive or any(run.task.done() for run in runs), timeout,
-                                 self._alive_changed, interval=0.05)  # a task that ends sets no event
+        up = await waiting.until(
+            lambda: names <= self.alive or any(run.task.done() for run in runs),
+            timeout,
+            self._alive_changed,
+            interval=0.05,
+        )  # a task that ends sets no event
         for run in runs:
             if run.task.done() and not names <= self.alive:
                 for other in runs:  # stopped here, so that leaving the harness does not report them again
@@ -401,8 +463,9 @@ class ServiceHarness:
                 exc = None if run.task.cancelled() else run.task.exception()
                 raise AssertionError(f"service {run.service.name!r} exited while starting: {exc!r}") from exc
         if not up:
-            raise AssertionError(f"services {sorted(names - self.alive)} not alive within {timeout}s "
-                                 f"(alive: {sorted(self.alive)})")
+            raise AssertionError(
+                f"services {sorted(names - self.alive)} not alive within {timeout}s (alive: {sorted(self.alive)})"
+            )
 
     async def wait_gone(self, name: str, timeout: float = 2.0) -> None:
         """Wait until the token of service ``name`` has disappeared."""
@@ -425,7 +488,7 @@ class ServiceHarness:
         run.stop.set()
         try:
             await asyncio.wait_for(asyncio.shield(run.task), self.stop_timeout)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             problem = f"service {run.service.name!r} did not stop within {self.stop_timeout}s"
             run.task.cancel()
             await asyncio.gather(run.task, return_exceptions=True)

@@ -18,16 +18,17 @@ after its timeout; a message invalid against its own model is kept with its ``er
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, Literal, TypeVar, cast
+from typing import Any, Literal, TypeVar, cast
 
 import zenoh
 from pydantic import ValidationError
 
 from minibus.bus.bus import Bus
+from minibus.bus.keys import Keys
 from minibus.bus.local import LocalHub
 from minibus.bus.mailbox import Policy, Subscription
-from minibus.bus.keys import Keys
 from minibus.bus.schemas import Message, Tick, Vocabulary
 from minibus.errors import format_validation_error
 
@@ -122,13 +123,13 @@ class MemoryHub(LocalHub):
         self.keys = Keys(robot_id)
         super().__init__(_NullSession())  # type: ignore[arg-type]  # LocalHub's routing; nothing is remote
 
-    def bus(self, name: str = "service") -> "MemoryBus":
+    def bus(self, name: str = "service") -> MemoryBus:
         """A new bus of this hub (start it, or let ``service.start`` do it)."""
         bus = MemoryBus(self, name)
         self.buses.append(bus)
         return bus
 
-    async def start(self, service: Any) -> "MemoryBus":
+    async def start(self, service: Any) -> MemoryBus:
         """Start ``service`` on a new bus named after it; :meth:`aclose` stops it."""
         bus = self.bus(service.name)
         await service.start(bus)
@@ -150,7 +151,7 @@ class MemoryHub(LocalHub):
             for bus in self.buses:
                 await bus.close()
 
-    async def __aenter__(self) -> "MemoryHub":
+    async def __aenter__(self) -> MemoryHub:
         return self
 
     async def __aexit__(self, *exc: Any) -> None:
@@ -166,7 +167,7 @@ class MemoryHub(LocalHub):
         publications are delivered only, not kept in :attr:`published`."""
         self._emit_raw(None, key, payload)
 
-    def _emit(self, bus: "MemoryBus | None", key: str, msg: Message) -> None:
+    def _emit(self, bus: MemoryBus | None, key: str, msg: Message) -> None:
         payload = type(msg).__pydantic_serializer__.to_json(msg)
         if bus is not None:
             bus.stats.msgs_out += 1
@@ -180,7 +181,7 @@ class MemoryHub(LocalHub):
         self.published.append(Published(bus.name if bus is not None else "test", key, received, payload, error))
         self._deliver(self.route(key), key, payload)
 
-    def _emit_raw(self, bus: "MemoryBus | None", key: str, payload: bytes | str) -> None:
+    def _emit_raw(self, bus: MemoryBus | None, key: str, payload: bytes | str) -> None:
         data = payload.encode() if isinstance(payload, str) else bytes(payload)
         if bus is not None:
             bus.stats.msgs_out += 1
@@ -192,8 +193,11 @@ class MemoryHub(LocalHub):
     def of(self, key: str, model: type[M] | None = None) -> list[M]:
         """The messages published on keys that ``key`` (a key expression) includes."""
         expr = zenoh.KeyExpr(key)
-        return [cast(M, p.msg) for p in self.published if expr.includes(zenoh.KeyExpr(p.key))
-                and (model is None or isinstance(p.msg, model))]
+        return [
+            cast(M, p.msg)
+            for p in self.published
+            if expr.includes(zenoh.KeyExpr(p.key)) and (model is None or isinstance(p.msg, model))
+        ]
 
     def quiet(self) -> bool:
         """Nothing is waiting for a handler and no handler is running."""
@@ -222,8 +226,9 @@ class MemoryHub(LocalHub):
                 await asyncio.sleep(0.001)
             if loop.time() > deadline:
                 busy = [b.name for b in self.buses if b._mailbox is not None and not b._mailbox._idle]
-                raise AssertionError(f"handlers still busy after {timeout}s (buses: {busy}, "
-                                     f"waiting: {len(self._inbox)})")
+                raise AssertionError(
+                    f"handlers still busy after {timeout}s (buses: {busy}, waiting: {len(self._inbox)})"
+                )
 
     # -- liveliness and queries (for the buses) ------------------------------------------
     def _token(self, key: str, alive: bool) -> None:
@@ -258,7 +263,7 @@ class MemoryHub(LocalHub):
         for query in asked:
             try:
                 replies = await asyncio.wait_for(query.future, timeout)
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 continue
             for rkey, payload in replies:
                 try:
@@ -289,14 +294,23 @@ class MemoryBus(Bus):
         """This bus's publications, in order."""
         return [p for p in self.hub.published if p.source == self.name]
 
-    def subscribe(self, key: str, model: type[M], handler: Callable[[M], Any], *,
-                  policy: Policy | str = Policy.FIFO, maxsize: int | None = None,
-                  with_key: bool = False, stream: bool = False) -> Subscription:
+    def subscribe(
+        self,
+        key: str,
+        model: type[M],
+        handler: Callable[[M], Any],
+        *,
+        policy: Policy | str = Policy.FIFO,
+        maxsize: int | None = None,
+        with_key: bool = False,
+        stream: bool = False,
+    ) -> Subscription:
         """As :meth:`Bus.subscribe`; ``stream`` is ordered like the others here."""
         return super().subscribe(key, model, handler, policy=policy, maxsize=maxsize, with_key=with_key)
 
-    def subscribe_liveliness(self, key: str, handler: Callable[[str, bool], Any], *,
-                             history: bool = True) -> Subscription:
+    def subscribe_liveliness(
+        self, key: str, handler: Callable[[str, bool], Any], *, history: bool = True
+    ) -> Subscription:
         mailbox = self._require_started()
         sub = Subscription(self, key, None, handler, Policy.FIFO, self.default_maxsize, "liveliness")
         hub = self.hub

@@ -48,11 +48,12 @@ class FoxgloveClient:
         self._advertised = asyncio.Event()
         self._reader: asyncio.Task | None = None
 
-    async def __aenter__(self) -> "FoxgloveClient":
+    async def __aenter__(self) -> FoxgloveClient:
         import websockets
 
         self.ws = await asyncio.wait_for(
-            websockets.connect(self.url, subprotocols=[SUBPROTOCOL], max_size=None), self.timeout)
+            websockets.connect(self.url, subprotocols=[SUBPROTOCOL], max_size=None), self.timeout
+        )
         self._reader = asyncio.get_running_loop().create_task(self._read())
         return self
 
@@ -87,10 +88,13 @@ class FoxgloveClient:
 
     async def wait_for_topics(self, topics: list[str], timeout: float | None = None) -> dict[str, dict]:
         """The advertised channels, once every topic of ``topics`` is among them."""
-        if not await waiting.until(lambda: set(topics) <= set(self.channels), timeout or self.timeout,
-                                   self._advertised):
-            raise AssertionError(f"topics {sorted(set(topics) - set(self.channels))} not advertised "
-                                 f"within {timeout or self.timeout} s (advertised: {sorted(self.channels)})")
+        if not await waiting.until(
+            lambda: set(topics) <= set(self.channels), timeout or self.timeout, self._advertised
+        ):
+            raise AssertionError(
+                f"topics {sorted(set(topics) - set(self.channels))} not advertised "
+                f"within {timeout or self.timeout} s (advertised: {sorted(self.channels)})"
+            )
         return self.channels
 
     async def subscribe(self, *topics: str) -> None:

@@ -2,4 +2,4 @@
 
 from services.actions.service import ActionService
 
-__all__ = ['ActionService']
+__all__ = ["ActionService"]

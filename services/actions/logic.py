@@ -12,9 +12,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 TRANSITIONS = {
-    ("idle", "start"): "running", ("stopped", "start"): "running", ("finished", "start"): "running",
-    ("running", "pause"): "paused", ("paused", "resume"): "running",
-    ("running", "stop"): "stopped", ("paused", "stop"): "stopped",
+    ("idle", "start"): "running",
+    ("stopped", "start"): "running",
+    ("finished", "start"): "running",
+    ("running", "pause"): "paused",
+    ("paused", "resume"): "running",
+    ("running", "stop"): "stopped",
+    ("paused", "stop"): "stopped",
 }
 
 

@@ -33,12 +33,11 @@ class ActionConfig(ServiceConfig):
     effect: float = derived(0.0, "its process's effect on the deficit, per step")
 
     @classmethod
-    def from_spec(cls, spec, params) -> "ActionConfig":
+    def from_spec(cls, spec, params) -> ActionConfig:
         config = super().from_spec(spec, params)
         model = spec.require_model()
         if config.action not in model.action_names:
-            raise ValueError("action", f"unknown action {config.action!r}; known: "
-                             f"{', '.join(model.action_names)}")
+            raise ValueError("action", f"unknown action {config.action!r}; known: {', '.join(model.action_names)}")
         p = model.processes[model.action_names.index(config.action)]
         return config.model_copy(update={"deficit": p.deficit, "stimulus": p.stimulus, "effect": p.effect})
 
@@ -86,8 +85,10 @@ class ActionService(Service):
             self.log.info("action_" + msg.command, action=self.action, step=msg.step, was=before)
             if msg.command in ("start", "resume"):
                 self.started += msg.command == "start"
-                self.publish(self.keys.expression(), Expression(
-                    name=self.action, source=self.name, priority=self.config.priority, duration=60.0))
+                self.publish(
+                    self.keys.expression(),
+                    Expression(name=self.action, source=self.name, priority=self.config.priority, duration=60.0),
+                )
 
     def on_decision(self, msg: Decision) -> None:
         """The step's decision (QoS.STEP: the step ends when this returns), or a preview."""
@@ -102,14 +103,24 @@ class ActionService(Service):
         state = self.lifecycle.step(self.deficit_now)
         if state != self.reported or state == "running":
             effect = {self.deficit: self.effect} if state == "running" else {}
-            self.publish(self.keys.action_status(self.action), ActionStatus(
-                action=self.action, state=state, step=step, t=t, effect=effect))
+            self.publish(
+                self.keys.action_status(self.action),
+                ActionStatus(action=self.action, state=state, step=step, t=t, effect=effect),
+            )
             self.reported = state
         if self.wanted and state == "idle":
             if self.last_ask is None or t - self.last_ask >= self.config.ask_every:
                 self.last_ask = t
-                self.publish(self.keys.expression(), Expression(
-                    name=f"ask_for_{self.stimulus}", source=self.name, priority=self.config.ask_priority,
-                    duration=5.0, t=t, params={"deficit": self.deficit}))
+                self.publish(
+                    self.keys.expression(),
+                    Expression(
+                        name=f"ask_for_{self.stimulus}",
+                        source=self.name,
+                        priority=self.config.ask_priority,
+                        duration=5.0,
+                        t=t,
+                        params={"deficit": self.deficit},
+                    ),
+                )
         elif not self.wanted:
             self.last_ask = None

@@ -8,22 +8,25 @@ from typing import Any
 from pydantic import Field
 
 from hardware_adapters.base import ActuatorAdapter, call, load_adapter
-from minibus.errors import ConfigError
 from minibus.bus.schemas import ActuatorCommand
+from minibus.errors import ConfigError
 from minibus.service import QoS, Service, ServiceConfig, Sub
 
 
 class ActuatorConfig(ServiceConfig):
     kind: str = Field(description="the actuator kind (minibus.config.devices.ACTUATOR_KINDS), checked to be known")
-    adapter: str = Field(description="package.module:Class of an ActuatorAdapter, e.g. hardware_adapters.mock.actuators:MockLeds")
+    adapter: str = Field(
+        description="package.module:Class of an ActuatorAdapter, e.g. hardware_adapters.mock.actuators:MockLeds"
+    )
     adapter_params: dict[str, Any] = Field(default_factory=dict)
 
     @classmethod
-    def from_spec(cls, spec, params) -> "ActuatorConfig":
+    def from_spec(cls, spec, params) -> ActuatorConfig:
         config = super().from_spec(spec, params)
         if config.kind not in spec.registry.actuators():
-            raise ValueError("kind", f"unknown actuator kind {config.kind!r}; known: "
-                             f"{', '.join(spec.registry.actuators())}")
+            raise ValueError(
+                "kind", f"unknown actuator kind {config.kind!r}; known: {', '.join(spec.registry.actuators())}"
+            )
         return config
 
 
@@ -50,8 +53,9 @@ class ActuatorService(Service):
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
         p = self.config
-        self.adapter: ActuatorAdapter = load_adapter(p.adapter, ActuatorAdapter, p.adapter_params,
-                                                     log=self.log.bind(device=p.kind))
+        self.adapter: ActuatorAdapter = load_adapter(
+            p.adapter, ActuatorAdapter, p.adapter_params, log=self.log.bind(device=p.kind)
+        )
         if self.adapter.kind and self.adapter.kind != p.kind:
             raise ConfigError(f"service {self.name!r}: adapter {p.adapter!r} drives {self.adapter.kind}, not {p.kind}")
         self.applied = 0
@@ -70,8 +74,9 @@ class ActuatorService(Service):
         """Apply ``command``: in the handler for a sync adapter (every mock: no wake-up of
         the service's task), or returning what is left to await for an async one."""
         if command.kind != self.config.kind:
-            self.log.warning("actuator_kind_mismatch", kind=command.kind, expected=self.config.kind,
-                             command=command.command)
+            self.log.warning(
+                "actuator_kind_mismatch", kind=command.kind, expected=self.config.kind, command=command.command
+            )
             return None
         try:
             result = self.adapter.apply(command)

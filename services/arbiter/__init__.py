@@ -2,4 +2,4 @@
 
 from services.arbiter.service import ArbiterService
 
-__all__ = ['ArbiterService']
+__all__ = ["ArbiterService"]

@@ -30,7 +30,8 @@ class ArbiterServiceParams(BaseModel):
     resume_window: float = Field(10.0, ge=0, description="seconds a paused action may resume")
     explore: bool = Field(True, description="seeded exploration (docs/model.md §7) on; off: always greedy")
     policy: Literal["motivation", "largest_deficit"] = Field(
-        "motivation", description="choose on the model's motivations, or on the deficits (an oracle baseline)")
+        "motivation", description="choose on the model's motivations, or on the deficits (an oracle baseline)"
+    )
 
 
 @dataclass(frozen=True)
@@ -45,9 +46,14 @@ class ArbiterSettings:
     threshold: float
 
     @classmethod
-    def of(cls, model: ModelConfig) -> "ArbiterSettings":
-        return cls(arbiter=model.arbiter, actions=tuple(model.action_names), stimuli=tuple(model.stimulus_names),
-                   deficits=tuple(model.deficit_names), threshold=model.homeostasis.activation_threshold)
+    def of(cls, model: ModelConfig) -> ArbiterSettings:
+        return cls(
+            arbiter=model.arbiter,
+            actions=tuple(model.action_names),
+            stimuli=tuple(model.stimulus_names),
+            deficits=tuple(model.deficit_names),
+            threshold=model.homeostasis.activation_threshold,
+        )
 
 
 @dataclass
@@ -91,9 +97,16 @@ class ArbiterLogic:
         self.paused: str | None = None
         self.paused_at = 0.0
 
-    def decide(self, t: float, intensities: dict[str, float], candidates: list[str], untried: list[str],
-               anticipation: dict[str, float], deficits: dict[str, float],
-               rng: np.random.Generator | None) -> Outcome:
+    def decide(
+        self,
+        t: float,
+        intensities: dict[str, float],
+        candidates: list[str],
+        untried: list[str],
+        anticipation: dict[str, float],
+        deficits: dict[str, float],
+        rng: np.random.Generator | None,
+    ) -> Outcome:
         A = self.actions
         perceived = np.array([a in intensities for a in A])
         M = np.array([intensities.get(a, 0.0) for a in A])
@@ -105,13 +118,28 @@ class ArbiterLogic:
         if oracle:  # a candidate's motivation is its own deficit
             M = np.where(cand, d, 0.0)
         explore = self.params.explore and rng is not None and not oracle
-        choice = self.model.decide(M, cand, d, running=running, rng=rng if explore else None, untried=tried,
-                                   perceived=perceived, explore=explore)
-        greedy = choice if not explore else self.model.decide(M, cand, d, running=running, untried=tried,
-                                                             perceived=perceived, explore=False)
+        choice = self.model.decide(
+            M,
+            cand,
+            d,
+            running=running,
+            rng=rng if explore else None,
+            untried=tried,
+            perceived=perceived,
+            explore=explore,
+        )
+        greedy = (
+            choice
+            if not explore
+            else self.model.decide(M, cand, d, running=running, untried=tried, perceived=perceived, explore=False)
+        )
         new = None if choice is None else A[choice]
-        out = Outcome(action=new, previous=self.running, explored=choice != greedy,
-                      intensity=float(M[choice]) if choice is not None else 0.0)
+        out = Outcome(
+            action=new,
+            previous=self.running,
+            explored=choice != greedy,
+            intensity=float(M[choice]) if choice is not None else 0.0,
+        )
         if self.paused and new != self.paused and t - self.paused_at > self.params.resume_window:
             out.commands.append((self.paused, "stop"))
             self.paused = None

@@ -25,7 +25,7 @@ class ArbiterConfig(ArbiterServiceParams, ServiceConfig):
     settings: ArbiterSettings | None = derived(None, "the model's arbiter params and the processes' names")
 
     @classmethod
-    def from_spec(cls, spec, params) -> "ArbiterConfig":
+    def from_spec(cls, spec, params) -> ArbiterConfig:
         config = super().from_spec(spec, params)
         return config.model_copy(update={"settings": ArbiterSettings.of(spec.require_model())})
 
@@ -58,8 +58,10 @@ class ArbiterService(Service):
     def subscriptions(self) -> list[Sub]:
         # previews beyond trust.preview_rate are refused: a flickering stimulus must not
         # thrash the actions (the step's motivation still decides)
-        return [Sub(self.keys.motivation(), Motivation, self.on_motivation, QoS.STEP.limited("preview")),
-                Sub(self.keys.action_status("*"), ActionStatus, self.on_status, QoS.COMMANDS)]
+        return [
+            Sub(self.keys.motivation(), Motivation, self.on_motivation, QoS.STEP.limited("preview")),
+            Sub(self.keys.action_status("*"), ActionStatus, self.on_status, QoS.COMMANDS),
+        ]
 
     def on_status(self, msg: ActionStatus) -> None:
         if msg.action == self.logic.running and msg.state in ("finished", "idle", "stopped"):
@@ -73,17 +75,25 @@ class ArbiterService(Service):
 
     def on_motivation(self, msg: Motivation) -> None:
         """The step's motivation (QoS.STEP: the step ends when this returns), or a preview."""
-        out = self.logic.decide(msg.t, msg.intensities, msg.candidates, msg.untried, msg.anticipation,
-                                msg.deficits, self.generator)
+        out = self.logic.decide(
+            msg.t, msg.intensities, msg.candidates, msg.untried, msg.anticipation, msg.deficits, self.generator
+        )
         for action, command in out.commands:
-            self.publish(self.keys.action_command(action), ActionCommand(action=action, command=command,
-                                                                         step=msg.step))
+            self.publish(self.keys.action_command(action), ActionCommand(action=action, command=command, step=msg.step))
             if command == "start":
                 self.decisions[action] = self.decisions.get(action, 0) + 1
         if not msg.preview or out.commands:
-            decision = Decision(step=msg.step, t=msg.t, action=out.action, previous=out.previous,
-                                reason=out.reason, intensity=out.intensity, wants=out.wants,
-                                explored=out.explored, preview=msg.preview)
+            decision = Decision(
+                step=msg.step,
+                t=msg.t,
+                action=out.action,
+                previous=out.previous,
+                reason=out.reason,
+                intensity=out.intensity,
+                wants=out.wants,
+                explored=out.explored,
+                preview=msg.preview,
+            )
             self.publish(self.keys.decision(), decision)
             if not msg.preview:
                 self.last_decision = decision

@@ -2,4 +2,4 @@
 
 from services.dopamine.service import DopamineService
 
-__all__ = ['DopamineService']
+__all__ = ["DopamineService"]

@@ -22,11 +22,21 @@ from pathlib import Path
 import numpy as np
 from pydantic import Field
 
+from minibus.bus.schemas import (
+    ActionStatus,
+    Dopamine,
+    Feedback,
+    HomeostasisState,
+    Motivation,
+    Perception,
+    Stimulus,
+    Tick,
+    UserProfile,
+)
 from minibus.errors import ModelFileError
 from minibus.model import persistence
 from minibus.model.config import ModelConfig
 from minibus.model.dopamine import DopamineEngine
-from minibus.bus.schemas import (ActionStatus, Dopamine, Feedback, HomeostasisState, Motivation, Perception, Stimulus, Tick, UserProfile)
 from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, WorkLost, derived
 
 
@@ -35,23 +45,27 @@ class DopamineConfig(ServiceConfig):
     checkpoint_every: int = Field(30, ge=1, description="steps between checkpoints")
     checkpoint_keep: int = Field(3, ge=1, description="good checkpoints kept (the newest and older ones)")
     model: str | None = Field(None, description="model file to start from (the run's --model wins)")
-    feedback_action: str | None = Field(None, description="action credited with feedback when none runs "
-                                        "(default: the action of the stimulus a presence device perceives)")
+    feedback_action: str | None = Field(
+        None,
+        description="action credited with feedback when none runs "
+        "(default: the action of the stimulus a presence device perceives)",
+    )
     #: the model sections (processes, homeostasis, dopamine, arbiter, users: the engine,
     #: its .npz and its users' β are all of them)
     sections: ModelConfig | None = derived(None, "the model sections of the robot spec")
     user_stimulus: str | None = derived(None, "the stimulus a presence device perceives (the user there)")
 
     @classmethod
-    def from_spec(cls, spec, params) -> "DopamineConfig":
+    def from_spec(cls, spec, params) -> DopamineConfig:
         config = super().from_spec(spec, params)
         model = spec.require_model()
         fb, user = config.feedback_action, spec.user_stimulus  # the stimulus a presence device (camera) perceives
         if fb is None and user in model.stimulus_names:
             fb = model.action_names[model.stimulus_names.index(user)]
         if fb is not None and fb not in model.action_names:
-            raise ValueError("feedback_action", f"feedback_action {fb!r} is not an action "
-                             f"({', '.join(model.action_names)})")
+            raise ValueError(
+                "feedback_action", f"feedback_action {fb!r} is not an action ({', '.join(model.action_names)})"
+            )
         return config.model_copy(update={"sections": model, "feedback_action": fb, "user_stimulus": user})
 
 
@@ -129,16 +143,18 @@ class DopamineService(Service):
             path, skipped = persistence.load_latest(self.checkpoint, self.engine, self.config.checkpoint_keep)
             for bad, reason in skipped:
                 self.log.warning("checkpoint_skipped", path=str(bad), reason=reason, using=str(path))
-                print(f"minibus: warning: {bad} is unusable ({reason}); resuming from {path}",
-                      file=sys.stderr, flush=True)
+                print(
+                    f"minibus: warning: {bad} is unusable ({reason}); resuming from {path}", file=sys.stderr, flush=True
+                )
             resume = path is not None
         if path is None and self.model_path is not None:
             path = self.model_path
             persistence.load_into(path, self.engine)
         if path is not None:
             self.resumed_from = str(path)
-            self.log.info("model_loaded", path=str(path), resumed=resume,
-                          w_sum=round(float(np.abs(self.engine.w).sum()), 6))
+            self.log.info(
+                "model_loaded", path=str(path), resumed=resume, w_sum=round(float(np.abs(self.engine.w).sum()), 6)
+            )
 
     async def on_stop(self) -> None:
         self.save()
@@ -150,8 +166,12 @@ class DopamineService(Service):
             try:
                 self.checkpoint.parent.mkdir(parents=True, exist_ok=True)
                 # a temporary state directory (deleted when the run ends) needs no fsync
-                persistence.save(self.checkpoint, self.engine, keep=self.config.checkpoint_keep,
-                                 durable=not self.ctx.run.temporary_state)
+                persistence.save(
+                    self.checkpoint,
+                    self.engine,
+                    keep=self.config.checkpoint_keep,
+                    durable=not self.ctx.run.temporary_state,
+                )
                 self.checkpoint_error = None
             except (OSError, ModelFileError) as exc:  # the previous checkpoint is intact (atomic save)
                 self.bus.stats.errors += 1
@@ -190,26 +210,36 @@ class DopamineService(Service):
         if self.preview_perceived[i] == msg.present:
             return
         self.preview_perceived[i] = msg.present
-        self.publish(self.keys.motivation(), self._motivation(self.preview_perceived.copy(), self.homeostasis,
-                                                              preview=True))
+        self.publish(
+            self.keys.motivation(), self._motivation(self.preview_perceived.copy(), self.homeostasis, preview=True)
+        )
 
     # -- one step ----------------------------------------------------------------------------
     def _deficits(self, msg: HomeostasisState, field: str) -> np.ndarray:
         values = getattr(msg, field) or msg.deficits
         return np.array([values[d] for d in self.deficit_names])
 
-    def _motivation(self, perceived: np.ndarray, state: HomeostasisState, preview: bool,
-                    step: int | None = None, t: float | None = None) -> Motivation:
+    def _motivation(
+        self,
+        perceived: np.ndarray,
+        state: HomeostasisState,
+        preview: bool,
+        step: int | None = None,
+        t: float | None = None,
+    ) -> Motivation:
         deficits = self._deficits(state, "deficits")
         M, cand, untried = self.engine.motivation(deficits, perceived)
         antic = self.engine.anticipation(deficits)
         return Motivation(
-            step=state.step if step is None else step, t=state.t if t is None else t,
+            step=state.step if step is None else step,
+            t=state.t if t is None else t,
             intensities={a: float(M[i]) for i, a in enumerate(self.actions) if perceived[i]},
             candidates=[a for i, a in enumerate(self.actions) if cand[i]],
             untried=[a for i, a in enumerate(self.actions) if untried[i]],
             anticipation={a: float(x) for a, x in zip(self.actions, antic)},
-            deficits=dict(state.deficits), preview=preview)
+            deficits=dict(state.deficits),
+            preview=preview,
+        )
 
     def on_repeat(self, step: int) -> None:
         """The clock re-sent this step's tick: the arbiter may not have had its motivation."""
@@ -233,18 +263,30 @@ class DopamineService(Service):
         running = np.array([self.status.get(a) == "running" for a in self.actions])
         ended = self.ended | (~self.perceived & ~running)
         self.ended = np.zeros_like(self.ended)
-        tel = self.engine.step(self.perceived, before, reduction=reduction, external=external,
-                               beta=self.beta, ended=ended)
+        tel = self.engine.step(
+            self.perceived, before, reduction=reduction, external=external, beta=self.beta, ended=ended
+        )
         # the motivation first: the arbiter's step (and the phase's chain) waits for it,
         # while the per-action telemetry only goes to observers (the run's summary, recorders)
         self.last_motivation = self._motivation(self.perceived, state, False, tick.step, tick.t)
         self.publish(self.keys.motivation(), self.last_motivation)
         situation = [d for d in self.deficit_names if d in state.active]
         for i, action in enumerate(self.actions):
-            self.publish(self.keys.dopamine(action), Dopamine(
-                action=action, step=tick.step, t=tick.t, situation=situation,
-                dopamine=float(tel.dreg[i]), expected_reward=float(tel.v[i]), value=float(tel.V[i]),
-                reward_dopamine=float(tel.dvr[i]), pleasure=float(tel.p[i]), phi=float(tel.phi[i]),
-                live=bool(tel.live[i])))
+            self.publish(
+                self.keys.dopamine(action),
+                Dopamine(
+                    action=action,
+                    step=tick.step,
+                    t=tick.t,
+                    situation=situation,
+                    dopamine=float(tel.dreg[i]),
+                    expected_reward=float(tel.v[i]),
+                    value=float(tel.V[i]),
+                    reward_dopamine=float(tel.dvr[i]),
+                    pleasure=float(tel.p[i]),
+                    phi=float(tel.phi[i]),
+                    live=bool(tel.live[i]),
+                ),
+            )
         if tick.step % self.config.checkpoint_every == self.config.checkpoint_every - 1:
             self.save()

@@ -15,8 +15,9 @@ priority, is dropped (counted in ``ResourceArbiter.dropped``)."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping, NamedTuple
+from typing import Any, NamedTuple
 
 from minibus.config.devices import ACTUATOR_KINDS
 
@@ -33,15 +34,27 @@ DEFAULT_PHRASES: dict[str, str] = {}
 #: its process's ``expression``); ``<stimulus>`` in a name is a pattern, and
 #: ``{stimulus}`` / ``{phrase}`` in a string parameter are filled in from the request
 DEFAULT_DEFINITIONS: dict[str, dict[str, Any]] = {
-    "ask_for_<stimulus>": {"priority": 40, "commands": {
-        "speaker": {"command": "say", "params": {"text": "{phrase}"}},
-        "eyes": {"command": "look", "params": {"target": "user"}}}},
+    "ask_for_<stimulus>": {
+        "priority": 40,
+        "commands": {
+            "speaker": {"command": "say", "params": {"text": "{phrase}"}},
+            "eyes": {"command": "look", "params": {"target": "user"}},
+        },
+    },
     "blink": {"priority": 0, "commands": {"eyes": {"command": "blink", "params": {"speed": 1.0}}}},
-    "breathe": {"priority": 0, "commands": {
-        "leds": {"command": "pulse", "params": {"part": "heart", "rate": 0.25, "low": 0.2, "high": 1.0}}}},
-    "idle": {"priority": 0, "commands": {
-        "eyes": {"command": "open"}, "leds": {"command": "off"},
-        "speaker": {"command": "silence"}, "motors": {"command": "rest"}}},
+    "breathe": {
+        "priority": 0,
+        "commands": {"leds": {"command": "pulse", "params": {"part": "heart", "rate": 0.25, "low": 0.2, "high": 1.0}}},
+    },
+    "idle": {
+        "priority": 0,
+        "commands": {
+            "eyes": {"command": "open"},
+            "leds": {"command": "off"},
+            "speaker": {"command": "silence"},
+            "motors": {"command": "rest"},
+        },
+    },
 }
 
 
@@ -72,8 +85,9 @@ class ExpressionTable:
     ``rate`` of ``breathe``); ``ask_for_<stimulus>`` matches every ``ask_for_*`` name.
     """
 
-    def __init__(self, definitions: Mapping[str, Mapping[str, Any]] | None = None,
-                 phrases: Mapping[str, str] | None = None) -> None:
+    def __init__(
+        self, definitions: Mapping[str, Mapping[str, Any]] | None = None, phrases: Mapping[str, str] | None = None
+    ) -> None:
         self.phrases = {**DEFAULT_PHRASES, **(phrases or {})}
         self._defs: dict[str, Definition] = {}
         self._patterns: dict[str, Definition] = {}  # prefix -> definition
@@ -106,7 +120,7 @@ class ExpressionTable:
             return self._defs[name], {}
         for prefix, d in self._patterns.items():
             if name.startswith(prefix) and len(name) > len(prefix):
-                stim = name[len(prefix):]
+                stim = name[len(prefix) :]
                 return d, {"stimulus": stim, "phrase": self.phrases.get(stim, f"Can I have some {stim}?")}
         raise UnknownExpression(name)
 
@@ -183,8 +197,9 @@ class ResourceArbiter:
     def holders(self) -> dict[str, str]:
         return {res: a.name for res, a in sorted(self.active.items())}
 
-    def request(self, name: str, source: str, priority: int, duration: float, t: float,
-                params: Mapping[str, Any] | None = None) -> list[Command]:
+    def request(
+        self, name: str, source: str, priority: int, duration: float, t: float, params: Mapping[str, Any] | None = None
+    ) -> list[Command]:
         params = dict(params or {})
         try:
             d, _ = self.table.lookup(name)
@@ -200,8 +215,11 @@ class ResourceArbiter:
         # a repeat of the expression that holds exactly these resources: extend its hold
         if len(holders) == 1:
             (a,) = holders.values()
-            if (a.name, a.source, a.params) == (name, source, params) and a.resources == resources \
-                    and a.end >= self.now:
+            if (
+                (a.name, a.source, a.params) == (name, source, params)
+                and a.resources == resources
+                and a.end >= self.now
+            ):
                 a.end = max(a.end, end)
                 return []
         out = self.expire(self.now)

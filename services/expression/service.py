@@ -2,30 +2,36 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any
 
 from pydantic import Field
 
-from minibus.errors import ConfigError
 from minibus.bus.schemas import ActuatorCommand, Expression, Tick
+from minibus.errors import ConfigError
 from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, derived
 
-from .logic import DEFAULT_DEFINITIONS, DEFAULT_PHRASES, Command, ResourceArbiter, ExpressionTable
-
+from .logic import DEFAULT_DEFINITIONS, DEFAULT_PHRASES, Command, ExpressionTable, ResourceArbiter
 
 #: the expression of an action of the processes the definitions do not name
-ACTION_DEFAULT: dict[str, Any] = {"priority": 50, "commands": {"eyes": {"command": "show", "params": {"emotion": "happy"}}}}
+ACTION_DEFAULT: dict[str, Any] = {
+    "priority": 50,
+    "commands": {"eyes": {"command": "show", "params": {"emotion": "happy"}}},
+}
 
 
 class ExpressionConfig(ServiceConfig):
     definitions: dict[str, dict[str, Any]] = Field(
         default_factory=lambda: {k: dict(v) for k, v in DEFAULT_DEFINITIONS.items()},
-        description="{name: {priority, commands: {resource: {command, params}}}}; replaces the defaults")
+        description="{name: {priority, commands: {resource: {command, params}}}}; replaces the defaults",
+    )
     extra_definitions: dict[str, dict[str, Any]] = Field(
-        default_factory=dict, description="definitions added to (or replacing entries of) `definitions`")
-    phrases: dict[str, str] = Field(default_factory=lambda: dict(DEFAULT_PHRASES),
-                                    description="what Mini says in ask_for_<stimulus>, per stimulus")
+        default_factory=dict, description="definitions added to (or replacing entries of) `definitions`"
+    )
+    phrases: dict[str, str] = Field(
+        default_factory=lambda: dict(DEFAULT_PHRASES), description="what Mini says in ask_for_<stimulus>, per stimulus"
+    )
     #: the processes' actions (one with no definition gets the default one), each
     #: process's ``expression`` (action -> definition) and ``ask`` (stimulus -> phrase)
     actions: tuple[str, ...] = derived((), "the processes' actions")
@@ -33,12 +39,16 @@ class ExpressionConfig(ServiceConfig):
     asks: Mapping[str, str] = derived(None, factory=dict, description="stimulus -> what Mini says asking for it")
 
     @classmethod
-    def from_spec(cls, spec, params) -> "ExpressionConfig":
+    def from_spec(cls, spec, params) -> ExpressionConfig:
         config = super().from_spec(spec, params)
         actions = tuple(spec.model.action_names) if spec.model is not None else ()
-        return config.model_copy(update={"actions": actions,
-                                         "expressions": MappingProxyType(dict(spec.expressions)),
-                                         "asks": MappingProxyType(dict(spec.asks))})
+        return config.model_copy(
+            update={
+                "actions": actions,
+                "expressions": MappingProxyType(dict(spec.expressions)),
+                "asks": MappingProxyType(dict(spec.asks)),
+            }
+        )
 
 
 class ExpressionManager(Service):
@@ -74,8 +84,10 @@ class ExpressionManager(Service):
             # an action of the processes with no definition shows it is happy doing it; what
             # Mini says asking for a stimulus: the process's `ask`, else these params'
             actions = {a: self.config.expressions.get(a, ACTION_DEFAULT) for a in self.config.actions}
-            table = ExpressionTable({**actions, **self.config.definitions, **self.config.extra_definitions},
-                                    {**self.config.phrases, **self.config.asks})
+            table = ExpressionTable(
+                {**actions, **self.config.definitions, **self.config.extra_definitions},
+                {**self.config.phrases, **self.config.asks},
+            )
         except (ValueError, TypeError, AttributeError) as exc:
             raise ConfigError(f"service {ctx.name!r}: invalid expression definitions: {exc}") from None
         self.arbiter = ResourceArbiter(table)
@@ -98,5 +110,9 @@ class ExpressionManager(Service):
 
     def _send(self, commands: list[Command]) -> None:
         for c in commands:
-            self.publish(self.keys.actuator(c.kind), ActuatorCommand(
-                kind=c.kind, command=c.command, params=c.params, expression=c.expression, t=self.arbiter.now))
+            self.publish(
+                self.keys.actuator(c.kind),
+                ActuatorCommand(
+                    kind=c.kind, command=c.command, params=c.params, expression=c.expression, t=self.arbiter.now
+                ),
+            )

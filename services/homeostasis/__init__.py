@@ -2,4 +2,4 @@
 
 from services.homeostasis.service import HomeostasisService
 
-__all__ = ['HomeostasisService']
+__all__ = ["HomeostasisService"]

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import Field
 
+from minibus.bus.schemas import ActionStatus, HomeostasisState, Tick
 from minibus.model.config import HomeostasisParams, ProcessNames, ProcessSpec
 from minibus.model.homeostasis import Homeostasis
-from minibus.bus.schemas import ActionStatus, HomeostasisState, Tick
 from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, derived
 
 
@@ -41,14 +41,15 @@ class HomeostasisConfig(ServiceConfig):
     settings: HomeostasisSettings | None = derived(None, "the processes and the homeostasis params")
 
     @classmethod
-    def from_spec(cls, spec, params) -> "HomeostasisConfig":
+    def from_spec(cls, spec, params) -> HomeostasisConfig:
         config = super().from_spec(spec, params)
         m = spec.require_model()
         unknown = set(config.initial) - set(m.deficit_names)
         if unknown:
             raise ValueError("initial", f"unknown deficits {sorted(unknown)}; known: {m.deficit_names}")
-        return config.model_copy(update={"settings": HomeostasisSettings(processes=tuple(m.processes),
-                                                                         homeostasis=m.homeostasis)})
+        return config.model_copy(
+            update={"settings": HomeostasisSettings(processes=tuple(m.processes), homeostasis=m.homeostasis)}
+        )
 
 
 class HomeostasisService(Service):
@@ -70,8 +71,9 @@ class HomeostasisService(Service):
         self.model = Homeostasis(self.settings)
         self.deficit_names = self.settings.deficit_names
         if self.config.initial:
-            self.model.set_deficits({self.settings.process_names[self.deficit_names.index(k)]: v
-                                     for k, v in self.config.initial.items()})
+            self.model.set_deficits(
+                {self.settings.process_names[self.deficit_names.index(k)]: v for k, v in self.config.initial.items()}
+            )
         self.status: dict[str, ActionStatus] = {}
 
     def publications(self) -> list[Pub]:
@@ -84,8 +86,7 @@ class HomeostasisService(Service):
         self.status[msg.action] = msg
 
     def running(self) -> str | None:
-        running = [a for a in self.settings.action_names
-                   if a in self.status and self.status[a].state == "running"]
+        running = [a for a in self.settings.action_names if a in self.status and self.status[a].state == "running"]
         return running[0] if running else None
 
     def on_tick(self, tick: Tick) -> None:
@@ -97,11 +98,16 @@ class HomeostasisService(Service):
                     effects[self.deficit_names.index(deficit)] = max(0.0, amount)
         r = self.model.step(dt=tick.dt, effects=effects)
         names = self.deficit_names
-        self.publish(self.keys.homeostasis_state(), HomeostasisState(
-            step=tick.step, t=tick.t,
-            deficits={n: float(d) for n, d in zip(names, r.deficits)},
-            before={n: float(d) for n, d in zip(names, r.before)},
-            wellbeing=min(100.0, max(0.0, self.model.wellbeing())),
-            active=[n for n, a in zip(names, self.model.active()) if a],
-            reductions={n: float(x) for n, x in zip(names, r.reduction) if x > 0},
-            action=action))
+        self.publish(
+            self.keys.homeostasis_state(),
+            HomeostasisState(
+                step=tick.step,
+                t=tick.t,
+                deficits={n: float(d) for n, d in zip(names, r.deficits)},
+                before={n: float(d) for n, d in zip(names, r.before)},
+                wellbeing=min(100.0, max(0.0, self.model.wellbeing())),
+                active=[n for n, a in zip(names, self.model.active()) if a],
+                reductions={n: float(x) for n, x in zip(names, r.reduction) if x > 0},
+                action=action,
+            ),
+        )

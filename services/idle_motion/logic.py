@@ -17,7 +17,8 @@ only randomness is the blink jitter, drawn from the generator it is given.
 
 from __future__ import annotations
 
-from typing import Mapping, NamedTuple
+from collections.abc import Mapping
+from typing import NamedTuple
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -45,11 +46,14 @@ class IdleMotionSettings(BaseModel):
     rate_step: float = Field(0.02, ge=0, description="rate resolution; a smaller change is not re-sent")
     breathe_duration: float = Field(10.0, gt=0, description="seconds a breathe request holds the LEDs")
     priority: int = Field(1, ge=0, le=100, description="priority of the spontaneous expressions (low)")
-    sleep_action: str | None = Field(None, description="the action of the processes during which Mini's eyes "
-                                     "are closed (None: Mini never sleeps; shipped config: sleep)")
+    sleep_action: str | None = Field(
+        None,
+        description="the action of the processes during which Mini's eyes "
+        "are closed (None: Mini never sleeps; shipped config: sleep)",
+    )
 
     @model_validator(mode="after")
-    def _consistent(self) -> "IdleMotionSettings":
+    def _consistent(self) -> IdleMotionSettings:
         if not 0 <= self.blink_jitter < self.blink_period:
             raise ValueError("need blink_period > 0 and 0 <= blink_jitter < blink_period")
         if not 0 < self.rate_calm <= self.rate_stressed:

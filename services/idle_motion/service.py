@@ -10,12 +10,14 @@ from .logic import IdleMotion, IdleMotionSettings
 
 class IdleMotionConfig(IdleMotionSettings, ServiceConfig):
     @classmethod
-    def from_spec(cls, spec, params) -> "IdleMotionConfig":
+    def from_spec(cls, spec, params) -> IdleMotionConfig:
         config = super().from_spec(spec, params)
         actions = spec.model.action_names if spec.model is not None else []
         if config.sleep_action is not None and config.sleep_action not in actions:
-            raise ValueError(f"sleep_action {config.sleep_action!r} is not an action of the processes "
-                             f"({', '.join(actions) or 'none'})")
+            raise ValueError(
+                f"sleep_action {config.sleep_action!r} is not an action of the processes "
+                f"({', '.join(actions) or 'none'})"
+            )
         return config
 
 
@@ -59,8 +61,10 @@ class IdleMotionManager(Service):
         return [Pub(self.keys.expression(), Expression)]
 
     def subscriptions(self) -> list[Sub]:
-        return [Sub(self.keys.homeostasis_state(), HomeostasisState, self.on_state, QoS.STATE),
-                Sub(self.keys.decision(), Decision, self.on_decision, QoS.STATE)]
+        return [
+            Sub(self.keys.homeostasis_state(), HomeostasisState, self.on_state, QoS.STATE),
+            Sub(self.keys.decision(), Decision, self.on_decision, QoS.STATE),
+        ]
 
     def on_state(self, msg: HomeostasisState) -> None:
         self.state = msg
@@ -80,6 +84,14 @@ class IdleMotionManager(Service):
     def on_tick(self, tick: Tick) -> None:
         deficits = self.state.deficits if self.state is not None else {}
         for req in self.policy.step(tick.t, deficits, self.sleeping, tick.dt):
-            self.publish(self.keys.expression(), Expression(
-                name=req.name, source=self.name, priority=self.config.priority, duration=req.duration,
-                params=req.params, t=tick.t))
+            self.publish(
+                self.keys.expression(),
+                Expression(
+                    name=req.name,
+                    source=self.name,
+                    priority=self.config.priority,
+                    duration=req.duration,
+                    params=req.params,
+                    t=tick.t,
+                ),
+            )

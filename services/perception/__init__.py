@@ -2,4 +2,4 @@
 
 from services.perception.service import PerceptionService
 
-__all__ = ['PerceptionService']
+__all__ = ["PerceptionService"]

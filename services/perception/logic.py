@@ -14,8 +14,9 @@ until it is turned off. Readings of devices that perceive nothing change nothing
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Iterable
+from typing import TYPE_CHECKING
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -45,13 +46,13 @@ class _Channel:
 @dataclass
 class Perception:
     params: PerceptionParams
-    perceived: Iterable["Perceived"]
+    perceived: Iterable[Perceived]
     channels: dict[str, _Channel] = field(default_factory=dict)
     user_id: str | None = None
 
     def __post_init__(self) -> None:
         self.perceived = list(self.perceived)
-        self.by_device: dict[str, list["Perceived"]] = {}
+        self.by_device: dict[str, list[Perceived]] = {}
         for p in self.perceived:
             self.by_device.setdefault(p.device.name, []).append(p)
         self.channels = {p.stimulus: _Channel() for p in self.perceived}

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 from functools import partial
 
-from minibus.config.devices import DeviceKind
 from minibus.bus.schemas import Feedback, Perception, Stimulus, Tick, TouchReading
+from minibus.config.devices import DeviceKind
 from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, derived
 from services.perception.logic import Perception as PerceptionLogic
 from services.perception.logic import PerceptionParams
@@ -33,11 +33,15 @@ class PerceptionConfig(PerceptionParams, ServiceConfig):
     devices: tuple[DeviceKind, ...] = derived((), "the devices it listens to")
 
     @classmethod
-    def from_spec(cls, spec, params) -> "PerceptionConfig":
+    def from_spec(cls, spec, params) -> PerceptionConfig:
         config = super().from_spec(spec, params)
         devices = dict.fromkeys([*spec.sensed_devices, *spec.feedback_devices])  # + the user's touches
-        return config.model_copy(update={"perceived": tuple(spec.perceived.values()),
-                                         "devices": tuple(spec.registry.sensor(d) for d in devices)})
+        return config.model_copy(
+            update={
+                "perceived": tuple(spec.perceived.values()),
+                "devices": tuple(spec.registry.sensor(d) for d in devices),
+            }
+        )
 
     def perceives(self, device: str) -> bool:
         """Some stimulus is perceived by ``device``."""
@@ -83,8 +87,12 @@ class PerceptionService(Service):
 
     def on_touch(self, device: str, msg: TouchReading) -> None:
         reward = self.logic.touch(device, msg)
-        self.publish(self.keys.feedback(), Feedback(gesture=msg.gesture, reward=reward, user_id=msg.user_id,
-                                                    t=self.clock.t, step=max(0, self.clock.step)))
+        self.publish(
+            self.keys.feedback(),
+            Feedback(
+                gesture=msg.gesture, reward=reward, user_id=msg.user_id, t=self.clock.t, step=max(0, self.clock.step)
+            ),
+        )
         if not self.sim and self.config.perceives(device):
             self._events()
 
@@ -101,11 +109,13 @@ class PerceptionService(Service):
             if on:
                 self.seen[name] = self.seen.get(name, 0) + 1
             if publish:
-                self.publish(self.keys.stimulus(name),
-                             Stimulus(name=name, present=on, t=t, step=step, source="perception"))
+                self.publish(
+                    self.keys.stimulus(name), Stimulus(name=name, present=on, t=t, step=step, source="perception")
+                )
         return present
 
     def on_tick(self, tick: Tick) -> None:
         present = self._events()
-        self.publish(self.keys.perception(), Perception(step=tick.step, t=tick.t, present=present,
-                                                        user_id=self.logic.user_id))
+        self.publish(
+            self.keys.perception(), Perception(step=tick.step, t=tick.t, present=present, user_id=self.logic.user_id)
+        )

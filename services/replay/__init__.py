@@ -2,4 +2,4 @@
 
 from services.replay.service import ReplayInputs
 
-__all__ = ['ReplayInputs']
+__all__ = ["ReplayInputs"]

@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import zenoh
 
+from minibus.bus.schemas import Tick
 from minibus.errors import ConfigError, UserError
 from minibus.record.recording import open_recording
 from minibus.record.replay import REPLAY_PHASE, plan_inputs
-from minibus.bus.schemas import Tick
 from minibus.service import Service, ServiceConfig, derived
 
 
@@ -30,7 +30,7 @@ class ReplayConfig(ServiceConfig):
     feedback_devices: tuple[str, ...] = derived((), "the devices whose touches are feedback")
 
     @classmethod
-    def from_spec(cls, spec, params) -> "ReplayConfig":
+    def from_spec(cls, spec, params) -> ReplayConfig:
         config = super().from_spec(spec, params)
         return config.model_copy(update={"feedback_devices": tuple(spec.feedback_devices)})
 
@@ -65,7 +65,8 @@ class ReplayInputs(Service):
             pub = self._pubs.get(key)
             if pub is None:
                 pub = self._pubs[key] = self.bus.session.declare_publisher(
-                    key, congestion_control=zenoh.CongestionControl.BLOCK)
+                    key, congestion_control=zenoh.CongestionControl.BLOCK
+                )
             pub.put(data)
             self.bus.stats.msgs_out += 1
             self.published += 1

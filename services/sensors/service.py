@@ -8,25 +8,30 @@ from typing import Any
 from pydantic import Field
 
 from hardware_adapters.base import SensorAdapter, call, load_adapter
+from minibus.bus.schemas import Message, Tick
 from minibus.config.devices import DeviceKind
 from minibus.errors import ConfigError
-from minibus.bus.schemas import Message, Tick
 from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, derived
 
 
 class SensorConfig(ServiceConfig):
     device: str = Field(description="the device kind (minibus.config.devices; the robot spec checks it is known)")
-    adapter: str = Field(description="package.module:Class of a SensorAdapter, e.g. hardware_adapters.mock.rfid:MockRfid")
+    adapter: str = Field(
+        description="package.module:Class of a SensorAdapter, e.g. hardware_adapters.mock.rfid:MockRfid"
+    )
     adapter_params: dict[str, Any] = Field(default_factory=dict)
     max_per_poll: int = Field(64, ge=1, description="readings taken from the adapter per poll (touch bursts)")
     kind: DeviceKind | None = derived(None, "the device kind (reading model, sense)")
 
     @classmethod
-    def from_spec(cls, spec, params) -> "SensorConfig":
+    def from_spec(cls, spec, params) -> SensorConfig:
         config = super().from_spec(spec, params)
         if config.device not in spec.registry.sensors():
-            raise ValueError("device", f"unknown sensor kind {config.device!r}; known: "
-                             f"{', '.join(spec.registry.sensors())} (add one under `devices:`)")
+            raise ValueError(
+                "device",
+                f"unknown sensor kind {config.device!r}; known: "
+                f"{', '.join(spec.registry.sensors())} (add one under `devices:`)",
+            )
         return config.model_copy(update={"kind": spec.registry.sensor(config.device)})
 
     @classmethod
@@ -68,11 +73,13 @@ class SensorService(Service):
         p = self.config
         self.kind = self.config.kind
         self.model: type[Message] = self.kind.reading
-        self.adapter: SensorAdapter = load_adapter(p.adapter, SensorAdapter, p.adapter_params,
-                                                   log=self.log.bind(device=p.device), kind=self.kind)
+        self.adapter: SensorAdapter = load_adapter(
+            p.adapter, SensorAdapter, p.adapter_params, log=self.log.bind(device=p.device), kind=self.kind
+        )
         if getattr(self.adapter, "model", None) is not self.model:
-            raise ConfigError(f"service {self.name!r}: adapter {p.adapter!r} does not read a {p.device} "
-                              f"({self.model.__name__})")
+            raise ConfigError(
+                f"service {self.name!r}: adapter {p.adapter!r} does not read a {p.device} ({self.model.__name__})"
+            )
         self.is_mock = callable(getattr(self.adapter, "inject", None))
         self._tick_at = 0.0  # the clock's now() when the last tick came
         self.published = 0

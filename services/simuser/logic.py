@@ -24,8 +24,8 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from minibus.errors import ConfigError, format_validation_error
 from minibus.bus.schemas import CameraReading, LightReading, Message, RfidReading, TouchReading
+from minibus.errors import ConfigError, format_validation_error
 
 ENDED = ("stopped", "finished", "idle")
 
@@ -48,20 +48,35 @@ class Scenario(BaseModel):
     present: bool = Field(False, description="the user is in front of Mini by default")
     dark_level: float = Field(0.05, ge=0, le=1, description="light level with the lights off")
     light_level: float = Field(0.8, ge=0, le=1, description="light level with the lights on")
-    interaction_stimulus: str | None = Field(None, description="the stimulus whose action the user touches Mini "
-                                             "during (default: the robot's user stimulus, seen by a presence device)")
-    visit_every: float | None = Field(None, gt=0, description="the user also comes by on their own every this "
-                                      "many seconds (first visit at visit_every), asked or not")
+    interaction_stimulus: str | None = Field(
+        None,
+        description="the stimulus whose action the user touches Mini "
+        "during (default: the robot's user stimulus, seen by a presence device)",
+    )
+    visit_every: float | None = Field(
+        None,
+        gt=0,
+        description="the user also comes by on their own every this "
+        "many seconds (first visit at visit_every), asked or not",
+    )
     visit_stay: float = Field(20.0, gt=0, description="seconds an unasked visit lasts if Mini does not play")
-    offer_probability: float = Field(0.0, ge=0, le=1, description="with each request, the probability that each "
-                                     "other stimulus comes along unasked (one per device)")
-    patience: float | None = Field(None, gt=0, description="seconds a brought stimulus stays if its action "
-                                   "never runs (default hold_max)")
-    take_back: Literal["each", "all"] = Field("each", description="each: a stimulus goes when its own action "
-                                              "ends; all: everything stays until an action has finished")
+    offer_probability: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="with each request, the probability that each other stimulus comes along unasked (one per device)",
+    )
+    patience: float | None = Field(
+        None, gt=0, description="seconds a brought stimulus stays if its action never runs (default hold_max)"
+    )
+    take_back: Literal["each", "all"] = Field(
+        "each",
+        description="each: a stimulus goes when its own action "
+        "ends; all: everything stays until an action has finished",
+    )
 
     @model_validator(mode="after")
-    def _ranges(self) -> "Scenario":
+    def _ranges(self) -> Scenario:
         if self.delay_min > self.delay_max:
             raise ValueError(f"delay_min {self.delay_min} > delay_max {self.delay_max}")
         lo, hi = self.touch_intensity
@@ -146,7 +161,8 @@ class SimUser:
         if missing:
             raise ConfigError(f"simulated user: no device brings stimulus {missing[0]!r}")
         self.interaction = self.scenario.interaction_stimulus or next(
-            (st for st, se in self.senses.items() if se.sense == "presence"), None)
+            (st for st, se in self.senses.items() if se.sense == "presence"), None
+        )
         self.sense_of = {se.device: se.sense for se in self.senses.values()}
 
     def device(self, stimulus: str) -> str:
@@ -159,7 +175,7 @@ class SimUser:
     def heard_expression(self, name: str, t: float) -> None:
         if not name.startswith("ask_for_"):
             return
-        stimulus = name[len("ask_for_"):]
+        stimulus = name[len("ask_for_") :]
         if stimulus not in self.actions:
             self.ignored.add(stimulus)
             return
@@ -180,7 +196,9 @@ class SimUser:
         if sense == "level":
             return WorldCommand(device, LightReading(level=s.light_level, t=t))
         if sense == "presence":
-            return WorldCommand(device, CameraReading(user_present=s.present, user_id=s.user_id if s.present else None, t=t))
+            return WorldCommand(
+                device, CameraReading(user_present=s.present, user_id=s.user_id if s.present else None, t=t)
+            )
         if sense == "tag":
             return WorldCommand(device, RfidReading(tag=None, t=t))
         return None
@@ -201,8 +219,9 @@ class SimUser:
         if sense == "tag":
             return WorldCommand(device, RfidReading(tag=what, t=t))
         lo, hi = s.touch_intensity
-        return WorldCommand(device, TouchReading(gesture=what, intensity=float(self.rng.uniform(lo, hi)),
-                                                 user_id=s.user_id, t=t))
+        return WorldCommand(
+            device, TouchReading(gesture=what, intensity=float(self.rng.uniform(lo, hi)), user_id=s.user_id, t=t)
+        )
 
     def _offer(self, asked: str, due: float) -> None:
         """The user of a visit for ``asked`` also brings, unasked, each other stimulus with
@@ -254,7 +273,8 @@ class SimUser:
         self.requests.clear()
         visit_over = s.take_back == "all" and any(
             place.ran and self.status.get(self.actions[place.stimulus]) == "finished"
-            for place in self.in_place.values())
+            for place in self.in_place.values()
+        )
         for stimulus in sorted(self.in_place):
             place = self.in_place[stimulus]
             # take_back all: what was brought stays while Mini moves between actions
@@ -287,8 +307,15 @@ class SimUser:
         if play is not None and self.feedback_device and self.status.get(play) == "running" and s.touch_prob > 0:
             if self.rng.random() < s.touch_prob:
                 lo, hi = s.touch_intensity
-                out.append(WorldCommand(self.feedback_device, TouchReading(
-                    gesture="caress" if s.attitude == "friendly" else "hit",
-                    intensity=float(self.rng.uniform(lo, hi)), user_id=s.user_id, t=t)))
+                out.append(
+                    WorldCommand(
+                        self.feedback_device,
+                        TouchReading(
+                            gesture="caress" if s.attitude == "friendly" else "hit",
+                            intensity=float(self.rng.uniform(lo, hi)),
+                            user_id=s.user_id,
+                            t=t,
+                        ),
+                    )
+                )
         return out
-

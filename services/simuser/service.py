@@ -2,23 +2,24 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from types import MappingProxyType
-from typing import Mapping
 
 from pydantic import Field
 
-from minibus.errors import ConfigError
-from minibus.config.paths import resolve
 from minibus.bus.schemas import ActionStatus, Expression, Tick
+from minibus.config.paths import resolve
+from minibus.errors import ConfigError
 from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, derived
 
 from .logic import Sense, SimUser, load_scenario, senses_of
 
 
 class SimUserConfig(ServiceConfig):
-    scenario: str = Field("config/scenarios/cooperative.yaml",
-                          description="scenario file, relative to the repo root or absolute")
+    scenario: str = Field(
+        "config/scenarios/cooperative.yaml", description="scenario file, relative to the repo root or absolute"
+    )
     #: which action each stimulus enables (stimulus -> action, in process order), how each
     #: stimulus is made present (its device and tag/gesture) and the device its touches
     #: are felt on (feedback)
@@ -27,17 +28,20 @@ class SimUserConfig(ServiceConfig):
     feedback_device: str | None = derived(None, "the device touches are felt on")
 
     @classmethod
-    def from_spec(cls, spec, params) -> "SimUserConfig":
+    def from_spec(cls, spec, params) -> SimUserConfig:
         config = super().from_spec(spec, params)
         model = spec.require_model()
         try:  # the scenario names stimuli of the robot: checked at load
             load_scenario(resolve(Path(config.scenario)), set(model.stimulus_names))
         except ConfigError as exc:
             raise ValueError("scenario", str(exc)) from None
-        return config.model_copy(update={
-            "actions": MappingProxyType(dict(zip(model.stimulus_names, model.action_names))),
-            "senses": MappingProxyType(senses_of(spec.perceived.values())),
-            "feedback_device": next(iter(spec.feedback_devices), None)})
+        return config.model_copy(
+            update={
+                "actions": MappingProxyType(dict(zip(model.stimulus_names, model.action_names))),
+                "senses": MappingProxyType(senses_of(spec.perceived.values())),
+                "feedback_device": next(iter(spec.feedback_devices), None),
+            }
+        )
 
 
 class SimulatedUser(Service):
@@ -82,16 +86,20 @@ class SimulatedUser(Service):
         return [Pub(self.keys.mock("*"), Message)]  # each device's own reading model
 
     def subscriptions(self) -> list[Sub]:
-        return [Sub(self.keys.expression(), Expression, self.on_expression, QoS.COMMANDS),
-                Sub(self.keys.action_status("*"), ActionStatus, self.on_status, QoS.COMMANDS)]
+        return [
+            Sub(self.keys.expression(), Expression, self.on_expression, QoS.COMMANDS),
+            Sub(self.keys.action_status("*"), ActionStatus, self.on_status, QoS.COMMANDS),
+        ]
 
     async def on_start(self) -> None:
         s = self.config
         scenario = load_scenario(self.scenario_path, set(s.actions))
-        self.user = SimUser(scenario, dict(s.actions), self.rng("world"), dict(s.senses),
-                            feedback_device=s.feedback_device)
-        self.log.info("scenario_loaded", scenario=str(self.scenario_path), attitude=scenario.attitude,
-                      brings=scenario.brings)
+        self.user = SimUser(
+            scenario, dict(s.actions), self.rng("world"), dict(s.senses), feedback_device=s.feedback_device
+        )
+        self.log.info(
+            "scenario_loaded", scenario=str(self.scenario_path), attitude=scenario.attitude, brings=scenario.brings
+        )
 
     def on_expression(self, msg: Expression) -> None:
         if self.user is None:

@@ -12,14 +12,15 @@ reading, filling a stimulus a profile leaves out with ``default_beta``.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from minibus.errors import ConfigError, format_validation_error
+
 
 class ProfileFile(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -59,8 +60,9 @@ def load_profiles(directory: Path, stimuli: Iterable[str], default_beta: float =
         if bad:
             raise ConfigError(f"user profile {path}: beta of {bad[0]!r} must be in [0, 10]")
         if pf.user_id in profiles:
-            raise ConfigError(f"user profile {path}: user_id {pf.user_id!r} already defined in "
-                              f"{profiles[pf.user_id].path}")
+            raise ConfigError(
+                f"user profile {path}: user_id {pf.user_id!r} already defined in {profiles[pf.user_id].path}"
+            )
         beta = {s: float(pf.beta.get(s, default_beta)) for s in stimuli}
         profiles[pf.user_id] = Profile(pf.user_id, pf.name or pf.user_id, beta, path)
     return profiles

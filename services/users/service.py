@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pydantic import Field
 
-from minibus.errors import ConfigError
-from minibus.config.paths import resolve  # config/users of the working directory, else of the source tree
 from minibus.bus.schemas import CameraReading, Tick, UserProfile
+from minibus.config.paths import resolve  # config/users of the working directory, else of the source tree
+from minibus.errors import ConfigError
 from minibus.service import Phase, Pub, QoS, Service, ServiceConfig, Sub, derived
 
 from .logic import ProfileBook, load_profiles
@@ -14,8 +14,9 @@ from .logic import ProfileBook, load_profiles
 
 class ProfilesConfig(ServiceConfig):
     directory: str = Field("config/users", description="profiles directory (relative to the repo root, or absolute)")
-    anonymous_id: str = Field("guest", pattern=r"^[a-z][a-z0-9_]*$",
-                              description="user id of a present but unrecognised user")
+    anonymous_id: str = Field(
+        "guest", pattern=r"^[a-z][a-z0-9_]*$", description="user id of a present but unrecognised user"
+    )
     #: the stimuli (sorted: a profile's β keys), ``users.default_beta``, and the presence
     #: devices (cameras) whose readings name the user
     stimuli: tuple[str, ...] = derived((), "the stimuli, sorted")
@@ -23,16 +24,20 @@ class ProfilesConfig(ServiceConfig):
     cameras: tuple[str, ...] = derived((), "the presence devices")
 
     @classmethod
-    def from_spec(cls, spec, params) -> "ProfilesConfig":
+    def from_spec(cls, spec, params) -> ProfilesConfig:
         config = super().from_spec(spec, params)
         model = spec.require_model()
         try:  # the profiles name stimuli of the robot: checked at load
             load_profiles(resolve(config.directory), model.stimulus_names, model.users.default_beta)
         except ConfigError as exc:
             raise ValueError("directory", str(exc)) from None
-        return config.model_copy(update={"stimuli": tuple(sorted(model.stimulus_names)),
-                                         "default_beta": model.users.default_beta,
-                                         "cameras": tuple(spec.presence_devices)})
+        return config.model_copy(
+            update={
+                "stimuli": tuple(sorted(model.stimulus_names)),
+                "default_beta": model.users.default_beta,
+                "cameras": tuple(spec.presence_devices),
+            }
+        )
 
 
 class UserProfiles(Service):

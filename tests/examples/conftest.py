@@ -34,8 +34,10 @@ class Minibus:
     def __init__(self, cwd: Path) -> None:
         self.cwd = cwd
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        self.env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-            p for p in (str(REPO_ROOT), os.environ.get("PYTHONPATH", "")) if p)}
+        self.env = {
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join(p for p in (str(REPO_ROOT), os.environ.get("PYTHONPATH", "")) if p),
+        }
         self.procs: list[subprocess.Popen] = []
 
     def config(self, raw: dict[str, Any], name: str = "robot.yaml") -> Path:
@@ -45,14 +47,27 @@ class Minibus:
         return path
 
     def run(self, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-m", "minibus.cli.main", *args], capture_output=True, text=True,
-                              timeout=timeout, cwd=self.cwd, env=self.env)
+        return subprocess.run(
+            [sys.executable, "-m", "minibus.cli.main", *args],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            cwd=self.cwd,
+            env=self.env,
+        )
 
     def start(self, *args: str) -> subprocess.Popen:
         n = len(self.procs)
         with open(self.cwd / f"proc{n}.out", "w") as out, open(self.cwd / f"proc{n}.err", "w") as err:
-            proc = subprocess.Popen([sys.executable, "-m", "minibus.cli.main", *args], cwd=self.cwd, env=self.env,
-                                    stdout=out, stderr=err, text=True, start_new_session=True)
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "minibus.cli.main", *args],
+                cwd=self.cwd,
+                env=self.env,
+                stdout=out,
+                stderr=err,
+                text=True,
+                start_new_session=True,
+            )
         self.procs.append(proc)
         return proc
 

@@ -54,8 +54,11 @@ async def test_the_sensor_service_publishes_its_levels():
 
 def test_the_sensor_service_passes_check_service_with_it():
     report = check_service(SensorService, CONFIG, steps=8)
-    assert [LightReading.model_validate_json(p.payload).level for p in report.published()
-            if p.key.endswith("/sensor/microphone")] == [0.8, 0.1, 0.8, 0.1]
+    assert [
+        LightReading.model_validate_json(p.payload).level
+        for p in report.published()
+        if p.key.endswith("/sensor/microphone")
+    ] == [0.8, 0.1, 0.8, 0.1]
 
 
 def test_a_recorded_sim_run_has_the_microphones_readings(minibus):

@@ -55,8 +55,10 @@ def test_it_passes_check_service(spec):
     keys = Keys(spec.runtime.robot_id)
 
     def inputs(step, tick):  # what homeostasis and the arbiter say in each step
-        return [(keys.homeostasis_state(), state(step, 20.0 + 10 * step)),
-                (keys.decision(), decision(step, "eat" if step % 2 else None))]
+        return [
+            (keys.homeostasis_state(), state(step, 20.0 + 10 * step)),
+            (keys.decision(), decision(step, "eat" if step % 2 else None)),
+        ]
 
     report = check_service(MoodService, spec, steps=4, seed=1, inputs=inputs)
     moods = [Mood.model_validate_json(p.payload) for p in report.published(keys.key("mood"))]
@@ -74,8 +76,9 @@ def test_minibus_up_records_it_and_echo_decodes_it(minibus):
 
     config = str(minibus.config(with_mood()))
     out = minibus.cwd / "run.mcap"
-    res = minibus.run("up", "--sim", "--steps", "8", "--seed", "3", "--record", str(out), "--config", config,
-                      timeout=300)
+    res = minibus.run(
+        "up", "--sim", "--steps", "8", "--seed", "3", "--record", str(out), "--config", config, timeout=300
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     info = json.loads(minibus.run("info", str(out), "--json").stdout)
     topics = {t["key"]: (t["schema"], t["count"]) for t in info["topics"]}

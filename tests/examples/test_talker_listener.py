@@ -29,8 +29,12 @@ async def test_the_listener_hears_what_the_talker_says():
 def test_both_pass_check_service():
     report = check_service(Talker, CONFIG, steps=3)
     assert [Chat.model_validate_json(p.payload).step for p in report.published("mini/chatty/chat")] == [0, 1, 2]
-    check_service(Listener, CONFIG, steps=3,
-                  inputs=lambda step, tick: [("mini/chatty/chat", Chat(step=step, t=float(step), text="hi"))])
+    check_service(
+        Listener,
+        CONFIG,
+        steps=3,
+        inputs=lambda step, tick: [("mini/chatty/chat", Chat(step=step, t=float(step), text="hi"))],
+    )
 
 
 def test_minibus_up_sim_runs_the_example(minibus):

@@ -9,9 +9,9 @@ from types import SimpleNamespace
 
 import pytest
 
+from minibus.bus.schemas import TickAck
 from minibus.run.clock import Clock
 from minibus.run.runner import GroupAcks
-from minibus.bus.schemas import TickAck
 from minibus.testing import ServiceHarness
 from tests.functional.test_group_acks import Member, run_group
 
@@ -58,10 +58,12 @@ async def test_a_forged_acknowledgement_over_the_bus_does_not_complete_a_step(ro
 
             def forge(tick) -> None:  # every tick, at once
                 forger.publish(h.keys.clock_ack("intruder"), TickAck(service="mute", step=tick.step, phase=0))
-                forger.publish(h.keys.clock_ack("intruder"),
-                               TickAck(service="intruder", step=tick.step, phase=0, also=("mute",)))
+                forger.publish(
+                    h.keys.clock_ack("intruder"), TickAck(service="intruder", step=tick.step, phase=0, also=("mute",))
+                )
 
             from minibus.bus.schemas import Tick
+
             forger.subscribe(h.keys.clock_tick("*"), Tick, forge)
             await h.start(c)
             await asyncio.wait_for(c.finished.wait(), 10.0)

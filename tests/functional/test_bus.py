@@ -55,8 +55,9 @@ async def test_invalid_payloads_are_rejected_counted_and_logged(router):
         rejected = [e for e in logs if e["event"] == "payload_rejected"]
         assert len(rejected) <= 1
         reasons += [e["reason"] for e in rejected]
-        assert all(e["key"] == key and e["model"] == "HomeostasisState" and e["log_level"] == "warning"
-                   for e in rejected)
+        assert all(
+            e["key"] == key and e["model"] == "HomeostasisState" and e["log_level"] == "warning" for e in rejected
+        )
     assert rec.messages == [good] * len(bad)
     assert receiver.stats.rejected == len(bad)
     assert receiver.stats.msgs_in == len(bad)
@@ -203,6 +204,7 @@ async def test_an_oversized_query_reply_is_refused_undecoded_by_a_tool(router):
     big = b'{"name": "pong", "source": "server", "pad": "' + b"x" * MAX_REPLY + b'"}'
     queryable = raw.declare_queryable("mini/mini/health/big", lambda q: q.reply("mini/mini/health/big", big))
     try:
+
         async def refused() -> bool:  # asked again until the queryable is routed (no reply, no reject)
             replies = await client.query(client.keys.health("*"), Expression, timeout=2.0)
             assert replies == []
@@ -217,6 +219,7 @@ async def test_an_oversized_query_reply_is_refused_undecoded_by_a_tool(router):
 
 async def test_subscribe_before_start_is_an_error(router):
     from minibus.bus import Bus
+
     bus = Bus(router.session(), "mini")
     try:
         bus.subscribe(bus.keys.perception(), Stimulus, lambda m: None)
@@ -245,8 +248,7 @@ async def test_a_garbage_flood_never_pushes_a_valid_message_out_of_a_full_queue(
     for msg in valid[1:]:
         sender.publish(key, msg)
     await sync(sender)
-    await wait_until(lambda: receiver.stats.rejected >= 200, 3, "200 rejects",
-                     seen=lambda: receiver.stats.rejected)
+    await wait_until(lambda: receiver.stats.rejected >= 200, 3, "200 rejects", seen=lambda: receiver.stats.rejected)
     gate.set()
     await wait_until(lambda: len(got) >= 4, 3, "the 4 valid messages", seen=lambda: got)
     assert got == valid  # a FIFO queue of 4 kept all four valid messages

@@ -14,8 +14,8 @@ import time
 import pytest
 
 from minibus.bus import Bus, BusSettings, Sender, open_session
-from minibus.bus.sender import DIRECT_MAX, PUT_OVERHEAD
 from minibus.bus.schemas import Expression, Stimulus, Vocabulary
+from minibus.bus.sender import DIRECT_MAX, PUT_OVERHEAD
 from minibus.testing import TEST_ZENOH, Recorder, free_port, wait_until
 from tests.functional.test_bus_stall import ROUTER  # a router in a process of its own, to SIGSTOP
 
@@ -23,7 +23,6 @@ VOCAB = Vocabulary(stimuli=frozenset({"broccoli"}))
 #: s a stopped router or subscriber stays stopped at most: far more than a loaded machine
 #: takes for the burst (the tests resume it as soon as the burst is over)
 STALL_BOUND = 45.0
-
 
 
 async def test_an_idle_bus_puts_on_the_loops_thread_and_never_starts_the_sender_thread(router):
@@ -63,8 +62,11 @@ async def test_a_mixed_sequence_of_direct_and_queued_puts_keeps_its_order(router
         sender_bus.publish(key, Expression(name=f"e_{i}", source="t", params=params))
         if i % size == size - 1:  # the thread has drained and the router answered its probe
             sender = sender_bus._sender
-            await wait_until(lambda: not sender.pending and sender._probe is None, 10.0,
-                             "the sender's thread drained and its probe answered")
+            await wait_until(
+                lambda: not sender.pending and sender._probe is None,
+                10.0,
+                "the sender's thread drained and its probe answered",
+            )
     await rec.wait_for(n, timeout=10.0)
     await wait_until(lambda: len(seen) >= n, 5.0, "every message in the handler", seen=lambda: len(seen))
     assert seen == list(range(n))  # a direct put never overtook a queued one
@@ -148,7 +150,7 @@ async def test_a_router_stalled_in_a_burst_of_direct_puts_never_freezes_the_loop
             return bool(heard)
 
         await wait_until(put_until_heard, 10.0, "the route to the listener", interval=0.02)
-        for i in range(200):  # the burst begins with the router reading: direct puts
+        for _ in range(200):  # the burst begins with the router reading: direct puts
             bus.publish(key, msg)
             await asyncio.sleep(0.002)  # paced: each put finds the budget and goes direct
         assert heard  # the route exists: the router forwards what the bus puts
@@ -192,8 +194,9 @@ async def test_a_router_stalled_in_a_burst_of_direct_puts_never_freezes_the_loop
 #: the router its egress to the stopped subscriber, our session its link to the router. On a
 #: loaded machine the burst can take longer than that to fill our link and the sender's
 #: backlog, and a closed link ends the stall the test is about: keep them open past STALL_BOUND.
-KEEP_BLOCKED_LINKS = {"transport/link/tx/queue/congestion_control/block/wait_before_close":
-                      int(2 * STALL_BOUND * 1e6)}  # us
+KEEP_BLOCKED_LINKS = {
+    "transport/link/tx/queue/congestion_control/block/wait_before_close": int(2 * STALL_BOUND * 1e6)
+}  # us
 PATIENT_ROUTER = f"""
 import sys, time
 from minibus.bus import BusSettings, open_session
@@ -240,13 +243,15 @@ async def test_samples_from_others_are_no_proof_the_router_reads_our_link():
     resume = threading.Timer(STALL_BOUND, resume_now)
     try:
         assert (await asyncio.to_thread(router.stdout.readline)).strip() == "up"
-        session = open_session(BusSettings(mode="client", connect=[endpoint],
-                                           zenoh={**TEST_ZENOH, **KEEP_BLOCKED_LINKS}))
+        session = open_session(
+            BusSettings(mode="client", connect=[endpoint], zenoh={**TEST_ZENOH, **KEEP_BLOCKED_LINKS})
+        )
         bus = Bus(session, "mini", VOCAB)
         await bus.start()
         key = bus.keys.expression()
-        slow = subprocess.Popen([sys.executable, "-c", SLOW_SUBSCRIBER, endpoint, key], stdout=subprocess.PIPE,
-                                text=True)
+        slow = subprocess.Popen(
+            [sys.executable, "-c", SLOW_SUBSCRIBER, endpoint, key], stdout=subprocess.PIPE, text=True
+        )
         assert (await asyncio.to_thread(slow.stdout.readline)).strip() == "up"
         # another session publishes to the bus all along: the router forwards it whatever our link does
         chatter = open_session(BusSettings(mode="client", connect=[endpoint], zenoh=dict(TEST_ZENOH)))
@@ -298,7 +303,7 @@ async def test_samples_from_others_are_no_proof_the_router_reads_our_link():
                 fresh.clear()
                 try:
                     await asyncio.wait_for(fresh.wait(), 0.05)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     pass
             elif i % 4 == 3:
                 await asyncio.sleep(0)  # a turn for the heartbeat
@@ -314,8 +319,9 @@ async def test_samples_from_others_are_no_proof_the_router_reads_our_link():
         points = [start, *(t for t in beats if start < t < end), end]
         gap = max(b - a for a, b in zip(points, points[1:]))
         # the loop may wait 0.5 s for room in the thread's full backlog, never for the router
-        assert len(points) >= 7 and gap < 2.0, \
+        assert len(points) >= 7 and gap < 2.0, (
             f"the loop ran {len(points) - 2} times, once not for {gap:.1f} s, while our link was not read"
+        )
         assert sum(heard) > 0  # other samples kept coming meanwhile
         assert bus.stats.dropped > 0  # our link really stopped being read: the thread's backlog filled up
     finally:

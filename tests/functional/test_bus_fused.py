@@ -47,9 +47,11 @@ async def test_an_awaitable_from_a_sync_handler_is_awaited_before_the_next_messa
     def handler(msg: Stimulus, k: str):
         events.append(f"{msg.step} start {k == key}")
         if msg.step == 0:
+
             async def rest():
                 await asyncio.sleep(0.1)  # a busy handler (what is under test): 1 and 2 arrive meanwhile
                 events.append("0 done")
+
             return rest()
         return None
 

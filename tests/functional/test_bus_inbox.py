@@ -59,11 +59,20 @@ async def _flood_a_frozen_loop(router, monkeypatch, n: int, **bounds) -> tuple:
         peak_bytes = max(peak_bytes, mailbox._posted_bytes - mailbox._taken_bytes)
         return len(mailbox._inbox) + mailbox.overrun >= n - 1
 
-    poll_until(arrived, ARRIVAL, "the flood in the inbox or dropped",
-               seen=lambda: (len(mailbox._inbox), mailbox.overrun), interval=0.01)
+    poll_until(
+        arrived,
+        ARRIVAL,
+        "the flood in the inbox or dropped",
+        seen=lambda: (len(mailbox._inbox), mailbox.overrun),
+        interval=0.01,
+    )
     await wait_until(lambda: not mailbox._inbox, 5, "the drain")
-    await wait_until(lambda: len(got) + receiver.stats.dropped >= n - 1, 5, "every sample handled or dropped",
-                     seen=lambda: (len(got), receiver.stats.dropped))
+    await wait_until(
+        lambda: len(got) + receiver.stats.dropped >= n - 1,
+        5,
+        "every sample handled or dropped",
+        seen=lambda: (len(got), receiver.stats.dropped),
+    )
     pub.undeclare()
     return receiver, got, peak, peak_bytes
 
@@ -103,8 +112,13 @@ async def test_a_flood_on_one_key_does_not_crowd_another_keys_samples_out(router
     for i in range(1, 5000):  # the loop frozen: 5,000 on the flooded key, then one on the other
         fpub.put(Stimulus(name="broccoli", present=True, step=i).model_dump_json().encode())
     tpub.put(Stimulus(name="broccoli", present=True, step=1).model_dump_json().encode())
-    poll_until(lambda: mailbox.overrun + sub.inboxed - sub.drained >= 4999, ARRIVAL, "the flood",
-               seen=lambda: (mailbox.overrun, sub.inboxed - sub.drained), interval=0.01)
+    poll_until(
+        lambda: mailbox.overrun + sub.inboxed - sub.drained >= 4999,
+        ARRIVAL,
+        "the flood",
+        seen=lambda: (mailbox.overrun, sub.inboxed - sub.drained),
+        interval=0.01,
+    )
     poll_until(lambda: tsub.inboxed > ticked, ARRIVAL, "the other key's sample in the inbox", interval=0.01)
     assert sub.inboxed - sub.drained <= sub.inbox_max == 1024
     await wait_until(lambda: 1 in ticks, 5, "the other key's sample")
@@ -129,8 +143,13 @@ async def test_oversize_payloads_count_against_their_keys_bound(router, monkeypa
         bpub.put(b"x" * 1000)
     tpub.put(Stimulus(name="broccoli", present=True, step=1).model_dump_json().encode())
     mailbox = receiver._mailbox
-    poll_until(lambda: mailbox.overrun + sub.inboxed - sub.drained >= 5000, ARRIVAL, "the flood",
-               seen=lambda: (mailbox.overrun, sub.inboxed - sub.drained), interval=0.01)
+    poll_until(
+        lambda: mailbox.overrun + sub.inboxed - sub.drained >= 5000,
+        ARRIVAL,
+        "the flood",
+        seen=lambda: (mailbox.overrun, sub.inboxed - sub.drained),
+        interval=0.01,
+    )
     poll_until(lambda: tsub.inboxed > ticked, ARRIVAL, "the tick in the inbox beside the flood", interval=0.01)
     assert sub.inboxed - sub.drained <= 1024
     await wait_until(lambda: 1 in ticks, 5, "the other key's tick")
@@ -152,14 +171,21 @@ async def test_a_flood_of_queries_is_bounded_and_each_one_answered(router):
     mailbox = service._mailbox
     finals = []
     for _ in range(3000):  # the loop frozen meanwhile
-        asker.get(key, zenoh.handlers.Callback(lambda reply: None, lambda: finals.append(1), indirect=False),
-                  timeout=10.0)
-    poll_until(lambda: len(mailbox._inbox) + mailbox.overrun >= 3000, ARRIVAL, "every query in the inbox or dropped",
-               seen=lambda: (len(mailbox._inbox), mailbox.overrun), interval=0.01)
+        asker.get(
+            key, zenoh.handlers.Callback(lambda reply: None, lambda: finals.append(1), indirect=False), timeout=10.0
+        )
+    poll_until(
+        lambda: len(mailbox._inbox) + mailbox.overrun >= 3000,
+        ARRIVAL,
+        "every query in the inbox or dropped",
+        seen=lambda: (len(mailbox._inbox), mailbox.overrun),
+        interval=0.01,
+    )
     assert len(mailbox._inbox) <= 1024
     dropped = mailbox.overrun
     assert dropped >= 3000 - 1024
     # the dropped ones are ended at once (the loop still frozen), not left to their 10 s timeout
-    poll_until(lambda: len(finals) >= dropped, 5.0, "the dropped queries ended", seen=lambda: len(finals),
-               interval=0.01)
+    poll_until(
+        lambda: len(finals) >= dropped, 5.0, "the dropped queries ended", seen=lambda: len(finals), interval=0.01
+    )
     await wait_until(lambda: len(finals) == 3000, 10, "every query answered once the loop ran")

@@ -15,8 +15,8 @@ import threading
 
 import zenoh
 
-from minibus.bus import stream as stream_mod
 from minibus.bus import Policy
+from minibus.bus import stream as stream_mod
 from minibus.bus.schemas import Stimulus, Vocabulary
 from minibus.testing import poll_until, routed, sync, wait_until
 
@@ -43,8 +43,14 @@ async def test_a_stream_keeps_its_own_order_under_a_burst_of_thousands(router):
     n = 6000
     keys = [f"{receiver.keys.prefix}/burst/{i}" for i in range(3)]  # one wildcard, three keys
     seen: list[tuple[int, str]] = []
-    sub = receiver.subscribe(f"{receiver.keys.prefix}/burst/*", Stimulus, lambda m, k: seen.append((m.step, k)),
-                             maxsize=n, with_key=True, stream=True)
+    sub = receiver.subscribe(
+        f"{receiver.keys.prefix}/burst/*",
+        Stimulus,
+        lambda m, k: seen.append((m.step, k)),
+        maxsize=n,
+        with_key=True,
+        stream=True,
+    )
     assert sub.reader is not None and sub.reader.alive
     await sync(receiver)
     for step in range(n):
@@ -65,8 +71,9 @@ async def test_fifo_overflow_is_dropped_and_counted_and_never_blocks_zenoh(route
     # an inline callback on the same session: it runs on Zenoh's receiving thread, which a
     # full channel would block behind the flood
     marker = threading.Event()
-    msub = receiver.session.declare_subscriber(marker_key, zenoh.handlers.Callback(lambda s: marker.set(),
-                                                                                     indirect=False))
+    msub = receiver.session.declare_subscriber(
+        marker_key, zenoh.handlers.Callback(lambda s: marker.set(), indirect=False)
+    )
     session, pub = raw_publisher(router, key)
     await sync(receiver)
     await routed(session, key)
@@ -78,9 +85,12 @@ async def test_fifo_overflow_is_dropped_and_counted_and_never_blocks_zenoh(route
         # the loop is blocked here (a slow loop): nothing is accepted, the reader drains
         arrived = marker.wait(10)
         assert arrived, "Zenoh's receiving thread was blocked by the stream's channel"
-        await wait_until(lambda: receiver.stats.msgs_in + receiver.stats.dropped >= n, 10,
-                         "every sample delivered or dropped",
-                         seen=lambda: (receiver.stats.msgs_in, receiver.stats.dropped))
+        await wait_until(
+            lambda: receiver.stats.msgs_in + receiver.stats.dropped >= n,
+            10,
+            "every sample delivered or dropped",
+            seen=lambda: (receiver.stats.msgs_in, receiver.stats.dropped),
+        )
         await asyncio.sleep(0.1)  # nothing more comes: an absence is waited for with time
     finally:
         msub.undeclare()
@@ -104,8 +114,12 @@ async def test_latest_keeps_the_newest_of_a_burst(router):
     # the loop is blocked while the burst arrives: the reader has taken every sample, of
     # which only the newest may wait
     handover = sub.handover
-    poll_until(lambda: handover._dropped + handover.pending() >= n, 30, "the burst read",
-               seen=lambda: (handover._dropped, handover.pending()))
+    poll_until(
+        lambda: handover._dropped + handover.pending() >= n,
+        30,
+        "the burst read",
+        seen=lambda: (handover._dropped, handover.pending()),
+    )
     await wait_until(lambda: got and got[-1] == n - 1, 5, "the newest sample", seen=lambda: got[-5:])
     await asyncio.sleep(0.1)  # nothing more comes: an absence is waited for with time
     assert got[-1] == n - 1 and got == sorted(got)
@@ -119,8 +133,11 @@ async def test_invalid_payloads_of_a_stream_are_rejected_and_counted(router):
     got: list[int] = []
     receiver.subscribe(key, Stimulus, lambda m: got.append(m.step), stream=True)
     await sync(receiver)
-    bad = [b"{not json", b'{"name": "broccoli"}', Stimulus(name="broccoli", present=True).model_dump_json().replace(
-        "broccoli", "spinach")]
+    bad = [
+        b"{not json",
+        b'{"name": "broccoli"}',
+        Stimulus(name="broccoli", present=True).model_dump_json().replace("broccoli", "spinach"),
+    ]
     for i in range(30):
         sender.publish_raw(key, bad[i % 3])
         sender.publish(key, Stimulus(name="broccoli", present=True, step=i))
@@ -185,6 +202,7 @@ async def test_a_failing_reader_is_logged_and_ends_without_raising(router):
     old = threading.excepthook
     threading.excepthook = lambda args: errors.append(args)  # an exception raised into nowhere
     try:
+
         def broken(sample):
             raise ValueError("convert failed")
 
@@ -200,8 +218,9 @@ async def test_a_failing_reader_is_logged_and_ends_without_raising(router):
         key, marker_key = f"{receiver.keys.prefix}/r", f"{receiver.keys.prefix}/marker"
         reader = stream_mod.ChannelReader(receiver.session, key, broken, lambda b: None, log=Log(), name="test")
         marker = threading.Event()
-        msub = receiver.session.declare_subscriber(marker_key, zenoh.handlers.Callback(lambda s: marker.set(),
-                                                                                         indirect=False))
+        msub = receiver.session.declare_subscriber(
+            marker_key, zenoh.handlers.Callback(lambda s: marker.set(), indirect=False)
+        )
         session, pub = raw_publisher(router, key)
         await sync(receiver)
         await routed(session, key)

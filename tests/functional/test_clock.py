@@ -10,8 +10,8 @@ import asyncio
 
 from structlog.testing import capture_logs
 
-from minibus.run.clock import Clock
 from minibus.bus.schemas import Perception, Tick, TickAck
+from minibus.run.clock import Clock
 from minibus.service import Phase, QoS, Service, ServiceConfig, Sub
 from minibus.testing import ServiceHarness, merged
 
@@ -64,8 +64,9 @@ JOURNAL: list[tuple[str, str | None, int]] = []
 
 def sim_clock(h, steps, wait_for, **params):
     JOURNAL.clear()
-    return h.service(JournalClock, "clock", params={"mode": "sim", "dt": 0.5, "steps": steps,
-                                            "wait_for": wait_for, **params})
+    return h.service(
+        JournalClock, "clock", params={"mode": "sim", "dt": 0.5, "steps": steps, "wait_for": wait_for, **params}
+    )
 
 
 def check_lock_step(trace, services, steps):
@@ -73,7 +74,8 @@ def check_lock_step(trace, services, steps):
     the journal shows every tick n+1 published after every service's ack of n."""
     assert [m.step for _, m in trace if isinstance(m, Tick)] == list(range(steps)), trace
     assert sorted((m.step, m.service) for _, m in trace if isinstance(m, TickAck)) == sorted(
-        (step, name) for step in range(steps) for name in services)
+        (step, name) for step in range(steps) for name in services
+    )
     assert [step for kind, _, step in JOURNAL if kind == "tick"] == list(range(steps))
     acked: dict[int, set[str]] = {}
     for kind, name, step in JOURNAL:
@@ -97,8 +99,11 @@ async def test_sim_clock_waits_for_every_stepped_service(router):
         await acks.wait_for(2 * steps)
         check_lock_step(merged(ticks, acks), {"a", "b"}, steps)
         assert a.steps == b.steps == list(range(steps))
-        assert [(m.t, m.dt, m.mode) for m in ticks.messages][:3] == [(0.0, 0.5, "sim"), (0.5, 0.5, "sim"),
-                                                                    (1.0, 0.5, "sim")]
+        assert [(m.t, m.dt, m.mode) for m in ticks.messages][:3] == [
+            (0.0, 0.5, "sim"),
+            (0.5, 0.5, "sim"),
+            (1.0, 0.5, "sim"),
+        ]
 
 
 async def test_a_slow_stepped_service_delays_the_clock(router):
@@ -245,12 +250,15 @@ async def test_a_stopped_clock_ticks_no_more(router):
         loop = asyncio.get_running_loop()
         published = 0  # ticks the clocks asked their bus to publish
         for i in range(15):
-            clock = h.service(Clock, f"clock{i}", params={"mode": "realtime", "dt": 0.002, "wait_for": ["a"],
-                                                         "ack_timeout": 0.001})
+            clock = h.service(
+                Clock, f"clock{i}", params={"mode": "realtime", "dt": 0.002, "wait_for": ["a"], "ack_timeout": 0.001}
+            )
             sent: list[Tick] = []
             publish = clock.publish
             clock.publish = lambda key, msg, publish=publish, sent=sent: (
-                sent.append(msg) if isinstance(msg, Tick) else None, publish(key, msg))
+                sent.append(msg) if isinstance(msg, Tick) else None,
+                publish(key, msg),
+            )
             await h.start(clock)
             await asyncio.sleep(0.01 + 0.003 * (i % 5))  # a stop at some moment of a step: under test
             start = loop.time()

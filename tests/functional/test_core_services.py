@@ -8,12 +8,27 @@ from __future__ import annotations
 
 import pytest
 
+from minibus.bus.schemas import (
+    ActionCommand,
+    ActionStatus,
+    Decision,
+    Dopamine,
+    Expression,
+    Feedback,
+    HomeostasisState,
+    Motivation,
+    Perception,
+    RfidReading,
+    Stimulus,
+    Tick,
+    TickAck,
+    TouchReading,
+)
 from minibus.config.runtime import default_config_path, read_yaml
 from minibus.config.spec import vocabulary_of
 from minibus.errors import ModelFileError
-from minibus.model.config import ModelConfig
 from minibus.model import persistence
-from minibus.bus.schemas import (ActionCommand, ActionStatus, Decision, Dopamine, Expression, Feedback, HomeostasisState, Motivation, Perception, RfidReading, Stimulus, Tick, TickAck, TouchReading)
+from minibus.model.config import ModelConfig
 from minibus.service import Phase
 from minibus.testing import ServiceHarness
 from services.actions.service import ActionService
@@ -39,8 +54,14 @@ async def tick(h: ServiceHarness, acks, step: int, phase: Phase, service: str, m
 
 def state(step: int, **deficits: float) -> HomeostasisState:
     d = {"fatigue": 10.0, "hunger": 10.0, "thirst": 10.0, "boredom": 10.0, **deficits}
-    return HomeostasisState(step=step, t=float(step), deficits=d, before=d, wellbeing=100 - sum(d.values()) / 4,
-                            active=[k for k, v in d.items() if v > 20])
+    return HomeostasisState(
+        step=step,
+        t=float(step),
+        deficits=d,
+        before=d,
+        wellbeing=100 - sum(d.values()) / 4,
+        active=[k for k, v in d.items() if v > 20],
+    )
 
 
 async def test_perception_turns_readings_into_stimuli_frames_and_feedback(router):
@@ -53,7 +74,7 @@ async def test_perception_turns_readings_into_stimuli_frames_and_feedback(router
         await tick(h, acks, 0, Phase.PERCEIVE, "perception")
         h.publish(h.keys.sensor("rfid"), RfidReading(tag="broccoli"))
         h.publish(h.keys.sensor("touch"), TouchReading(gesture="hit", intensity=3))
-        (_, fb), = await feedback.wait_for(1)
+        ((_, fb),) = await feedback.wait_for(1)
         assert fb.reward == -3.0 and fb.gesture == "hit"
         await tick(h, acks, 1, Phase.PERCEIVE, "perception")
         await frames.wait_for(2)
@@ -97,8 +118,9 @@ async def test_dopamine_learns_publishes_and_checkpoints(router, tmp_path):
         acks = await h.record(h.keys.clock_ack("*"), TickAck)
         tele = await h.record(h.keys.dopamine("eat"), Dopamine)
         motiv = await h.record(h.keys.motivation(), Motivation)
-        svc = h.service(DopamineService, "dopamine", {"checkpoint_every": 5}, config=RAW,
-                                        run={"state_dir": str(tmp_path)})
+        svc = h.service(
+            DopamineService, "dopamine", {"checkpoint_every": 5}, config=RAW, run={"state_dir": str(tmp_path)}
+        )
         await h.start(svc)
         present = {"lights_off": False, "broccoli": True, "water": False, "user": False}
         for step in range(8):
@@ -141,24 +163,28 @@ async def test_arbiter_decides_commands_and_gives_the_floor_back(router):
         commands = await h.record(h.keys.action_command("*"), ActionCommand)
         await h.start(h.service(ArbiterService, "arbiter", {"explore": False}, config=RAW))
         d = {"fatigue": 10.0, "hunger": 60.0, "thirst": 10.0, "boredom": 10.0}
-        h.publish(h.keys.motivation(), Motivation(step=0, t=0, intensities={"eat": 3.0}, candidates=["eat"],
-                                                  deficits=d))
+        h.publish(
+            h.keys.motivation(), Motivation(step=0, t=0, intensities={"eat": 3.0}, candidates=["eat"], deficits=d)
+        )
         await tick(h, acks, 0, Phase.VALUE, "arbiter")
-        (_, dec), = await decisions.wait_for(1)
+        ((_, dec),) = await decisions.wait_for(1)
         assert dec.action == "eat" and dec.intensity == 3.0
-        (_, cmd), = await commands.wait_for(1)
+        ((_, cmd),) = await commands.wait_for(1)
         assert (cmd.action, cmd.command) == ("eat", "start")
         # eat finishes on its own: the next motivation chooses again from scratch
         h.publish(h.keys.action_status("eat"), ActionStatus(action="eat", state="finished"))
         h.tick(Tick(step=1, phase=int(Phase.VALUE), t=1.0, dt=1.0, mode="sim"))  # its motivation follows its tick
-        h.publish(h.keys.motivation(), Motivation(step=1, t=1, intensities={"eat": 3.0}, candidates=["eat"],
-                                                  deficits=d))
+        h.publish(
+            h.keys.motivation(), Motivation(step=1, t=1, intensities={"eat": 3.0}, candidates=["eat"], deficits=d)
+        )
         await commands.wait_for(2)
         assert commands.messages[1].command == "start"
         # nothing to do: idle, and Mini wants what it anticipates most
         h.tick(Tick(step=2, phase=int(Phase.VALUE), t=2.0, dt=1.0, mode="sim"))
-        h.publish(h.keys.motivation(), Motivation(step=2, t=2, intensities={}, deficits=d,
-                                                  anticipation={"eat": 1.0, "drink": 0.0}))
+        h.publish(
+            h.keys.motivation(),
+            Motivation(step=2, t=2, intensities={}, deficits=d, anticipation={"eat": 1.0, "drink": 0.0}),
+        )
         await decisions.wait_for(3)
         assert decisions.messages[2].action is None
         assert decisions.messages[2].wants == "eat"  # eat lost its broccoli: paused, and Mini asks again

@@ -5,20 +5,20 @@ Sim mode: a reading told to a mock on ``mock/<device>`` is published on
 published at once (the fast path) and not again on the tick.
 """
 
-import asyncio
-
 import pytest
 
-from minibus.errors import ConfigError
 from minibus.bus.schemas import ActuatorCommand, Health, LightReading, RfidReading, Tick, TickAck, TouchReading
+from minibus.errors import ConfigError
 from minibus.service import Phase
 from minibus.testing import ServiceHarness, wait_until
 from services.actuators import ActuatorService
 from services.sensors import SensorService
 
-MOCK = {"photosensor": "hardware_adapters.mock.photosensor:MockPhotosensor",
-        "rfid": "hardware_adapters.mock.rfid:MockRfid",
-        "touch": "hardware_adapters.mock.touch:MockTouch"}
+MOCK = {
+    "photosensor": "hardware_adapters.mock.photosensor:MockPhotosensor",
+    "rfid": "hardware_adapters.mock.rfid:MockRfid",
+    "touch": "hardware_adapters.mock.touch:MockTouch",
+}
 
 
 def tick(step, mode="sim", phase=Phase.SENSE):
@@ -26,8 +26,12 @@ def tick(step, mode="sim", phase=Phase.SENSE):
 
 
 def sensor(h, device, adapter=None, **adapter_params):
-    return h.service(SensorService, device, {"device": device, "adapter": adapter or MOCK[device],
-                                            "adapter_params": adapter_params}, health_period=0.05)
+    return h.service(
+        SensorService,
+        device,
+        {"device": device, "adapter": adapter or MOCK[device], "adapter_params": adapter_params},
+        health_period=0.05,
+    )
 
 
 async def eventually(predicate, timeout=2.0, what="condition"):
@@ -61,7 +65,7 @@ async def test_realtime_mock_reading_is_published_at_once_and_not_again_on_the_t
         acks = await h.record(h.keys.clock_ack("rfid"), TickAck)
         await h.start(sensor(h, "rfid"))
         h.publish(h.keys.mock("rfid"), RfidReading(tag="water", t=0.5))  # no tick yet: real time
-        (_, first), = await readings.wait_for(1)
+        ((_, first),) = await readings.wait_for(1)
         assert first == RfidReading(tag="water", t=0.5)
         h.tick(tick(3, mode="realtime"))
         await acks.wait_for(1)
@@ -86,7 +90,10 @@ async def test_touches_in_sim_mode_are_all_published_in_order_on_the_tick(router
         h.tick(tick(1))
         await acks.wait_for(2)
         assert [(m.gesture, m.intensity, m.t) for m in touches.messages] == [
-            ("caress", 1.0, 1.0), ("hit", 2.0, 1.0), ("caress", 3.0, 1.0)]
+            ("caress", 1.0, 1.0),
+            ("hit", 2.0, 1.0),
+            ("caress", 3.0, 1.0),
+        ]
 
 
 async def test_real_photosensor_reports_a_changed_level_on_its_ticks(router, tmp_path):
@@ -95,8 +102,9 @@ async def test_real_photosensor_reports_a_changed_level_on_its_ticks(router, tmp
     async with ServiceHarness(router) as h:
         levels = await h.record(h.keys.sensor("photosensor"), LightReading)
         acks = await h.record(h.keys.clock_ack("photosensor"), TickAck)
-        light = sensor(h, "photosensor", "hardware_adapters.real.photosensor:IioPhotosensor",
-                       path=str(raw), max_raw=1000)
+        light = sensor(
+            h, "photosensor", "hardware_adapters.real.photosensor:IioPhotosensor", path=str(raw), max_raw=1000
+        )
         assert light.subscriptions() == []  # a real device: no mock/<device> input
         await h.start(light)
         h.tick(tick(0))
@@ -120,7 +128,7 @@ async def test_invalid_mock_payloads_are_rejected_and_counted_and_the_service_go
             h.publish_raw(h.keys.mock("photosensor"), payload)
             await health.wait_until(lambda ms: ms and ms[-1].rejected == n)
         h.publish(h.keys.mock("photosensor"), LightReading(level=0.2))
-        (_, msg), = await levels.wait_for(1)
+        ((_, msg),) = await levels.wait_for(1)
         assert msg.level == 0.2
         await health.wait_until(lambda ms: ms and ms[-1].msgs_in == 1)
         last = health.messages[-1]
@@ -130,11 +138,17 @@ async def test_invalid_mock_payloads_are_rejected_and_counted_and_the_service_go
 async def test_actuator_commands_reach_the_mock_adapter_in_order(router):
     async with ServiceHarness(router) as h:
         health = await h.record(h.keys.health("leds"), Health)
-        leds = h.service(ActuatorService, "leds", {"kind": "leds", "adapter": "hardware_adapters.mock.actuators:MockLeds"},
-                                         health_period=0.05)
+        leds = h.service(
+            ActuatorService,
+            "leds",
+            {"kind": "leds", "adapter": "hardware_adapters.mock.actuators:MockLeds"},
+            health_period=0.05,
+        )
         await h.start(leds)
-        sent = [ActuatorCommand(kind="leds", command="on", params={"color": "red"}, expression="eat"),
-                ActuatorCommand(kind="leds", command="off")]
+        sent = [
+            ActuatorCommand(kind="leds", command="on", params={"color": "red"}, expression="eat"),
+            ActuatorCommand(kind="leds", command="off"),
+        ]
         h.publish(h.keys.actuator("leds"), sent[0])
         h.publish(h.keys.actuator("leds"), ActuatorCommand(kind="eyes", command="blink"))  # not ours: skipped
         h.publish_raw(h.keys.actuator("leds"), b'{"kind": "leds"}')  # no command: rejected
@@ -148,9 +162,15 @@ async def test_real_eyes_adapter_writes_the_commands_it_receives(router, tmp_pat
     port = tmp_path / "ttyEYES"
     port.write_text("")
     async with ServiceHarness(router) as h:
-        eyes = h.service(ActuatorService, "eyes", {"kind": "eyes", "adapter": "hardware_adapters.real.lines:SerialEyes",
-                                                  "adapter_params": {"path": str(port), "format": "text",
-                                                                     "template": "EYES {command} {color}"}})
+        eyes = h.service(
+            ActuatorService,
+            "eyes",
+            {
+                "kind": "eyes",
+                "adapter": "hardware_adapters.real.lines:SerialEyes",
+                "adapter_params": {"path": str(port), "format": "text", "template": "EYES {command} {color}"},
+            },
+        )
         await h.start(eyes)
         h.publish(h.keys.actuator("eyes"), ActuatorCommand(kind="eyes", command="show", params={"color": "blue"}))
         await eventually(lambda: port.read_text() == "EYES show blue\n", what="the line on the port")
@@ -167,6 +187,7 @@ async def test_a_missing_device_stops_the_service_at_start_with_a_config_error(r
 
 def test_an_adapter_for_another_device_or_kind_is_a_config_error():
     from minibus.testing import service
+
     with pytest.raises(ConfigError, match="does not read a photosensor"):
         service(SensorService, "light", {"device": "photosensor", "adapter": MOCK["rfid"]})
     with pytest.raises(ConfigError, match="drives leds, not speaker"):

@@ -5,11 +5,11 @@ from __future__ import annotations
 import asyncio
 import json
 
+from minibus.bus.schemas import ServiceTopics
 from minibus.cli.graph import survey
 from minibus.cli.main import main
 from minibus.config.runtime import default_config_path, read_yaml
 from minibus.config.spec import vocabulary_of
-from minibus.bus.schemas import ServiceTopics
 from minibus.testing import ServiceHarness, alive_keys
 from services.arbiter.service import ArbiterService
 from services.homeostasis.service import HomeostasisService
@@ -20,9 +20,10 @@ VOCAB = vocabulary_of(RAW)
 
 async def test_services_answer_what_they_subscribe_and_publish(router):
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
-        await h.start(h.service(HomeostasisService, "homeostasis", config=RAW),
-                      h.service(ArbiterService, "arbiter", config=RAW))
-        (key, t), = await h.probe.query(h.keys.topics("arbiter"), ServiceTopics, timeout=5.0)
+        await h.start(
+            h.service(HomeostasisService, "homeostasis", config=RAW), h.service(ArbiterService, "arbiter", config=RAW)
+        )
+        ((key, t),) = await h.probe.query(h.keys.topics("arbiter"), ServiceTopics, timeout=5.0)
         assert key == h.keys.topics("arbiter") and t.cls == "services.arbiter.service:ArbiterService"
         assert {"motivation", "action/*/status", "clock/tick/4"} <= set(t.subscribes)
         assert {"decision", "action/*/command", "health/arbiter", "clock/ack/arbiter"} <= set(t.declared)
@@ -33,8 +34,11 @@ async def test_services_answer_what_they_subscribe_and_publish(router):
         assert services["homeostasis"]["alive"] and "homeostasis/state" in services["homeostasis"]["publishes"]
         topics = {row["key"]: row for row in graph["topics"]}
         # no service started here listens to the state
-        assert topics["homeostasis/state"] == {"key": "homeostasis/state", "publishers": ["homeostasis"],
-                                               "subscribers": []}
+        assert topics["homeostasis/state"] == {
+            "key": "homeostasis/state",
+            "publishers": ["homeostasis"],
+            "subscribers": [],
+        }
         assert topics["decision"]["publishers"] == ["arbiter"]
 
 

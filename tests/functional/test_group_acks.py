@@ -8,9 +8,10 @@ from __future__ import annotations
 import asyncio
 
 import pytest
+
+from minibus.bus.schemas import Expression, Tick, TickAck
 from minibus.run.clock import Clock
 from minibus.run.runner import serve_group
-from minibus.bus.schemas import Expression, Tick, TickAck
 from minibus.service import Phase, Pub, Service, ServiceConfig
 from minibus.testing import ServiceHarness, merged, wait_until
 
@@ -98,12 +99,21 @@ async def test_a_group_sends_one_acknowledgement_per_step_after_what_its_service
 async def test_one_acknowledgement_per_group_still_names_the_service_that_never_answered(router):
     async with ServiceHarness(router) as h:
         stop = asyncio.Event()
-        group = [h.service(Member, "steady"), h.service(Member, "mute", params={"mute_at": 2}),
-                 h.service(Member, "other")]
+        group = [
+            h.service(Member, "steady"),
+            h.service(Member, "mute", params={"mute_at": 2}),
+            h.service(Member, "other"),
+        ]
         task = await run_group(h, group, stop)
         try:
-            clock = clock_of(h, 5, {0: ["steady", "mute", "other"]}, ack_timeout=0.1, max_resends=2,
-                             groups=[["steady", "mute", "other"]])
+            clock = clock_of(
+                h,
+                5,
+                {0: ["steady", "mute", "other"]},
+                ack_timeout=0.1,
+                max_resends=2,
+                groups=[["steady", "mute", "other"]],
+            )
             await h.start(clock)
             await asyncio.wait_for(clock.finished.wait(), 10.0)
             assert clock.error == "step 2 never completed: no acknowledgement from mute after 2 resends"

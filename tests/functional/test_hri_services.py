@@ -10,16 +10,26 @@ Simulated user, cooperative scenario (delays 2..8 s, dt = 1 s)::
     next    WORLD tick  -> mock/rfid None
 """
 
-import asyncio
 import math
 
 import numpy as np
 import yaml
 
-from minibus.config.runtime import REPO_ROOT
-
-from minibus.bus.schemas import (ActionStatus, ActuatorCommand, CameraReading, Decision, Expression, HomeostasisState, RfidReading, Tick, TickAck, TouchReading, UserProfile, Vocabulary)
-from minibus.config.runtime import default_config_path, read_yaml
+from minibus.bus.schemas import (
+    ActionStatus,
+    ActuatorCommand,
+    CameraReading,
+    Decision,
+    Expression,
+    HomeostasisState,
+    RfidReading,
+    Tick,
+    TickAck,
+    TouchReading,
+    UserProfile,
+    Vocabulary,
+)
+from minibus.config.runtime import REPO_ROOT, default_config_path, read_yaml
 from minibus.service import Phase
 from minibus.testing import ServiceHarness, wait_until
 from services.expression import ExpressionManager
@@ -29,9 +39,11 @@ from services.users import UserProfiles
 
 ROBOT = read_yaml(default_config_path())  # the shipped robot: lights_off, broccoli, water, user
 PROCESSES = ROBOT["processes"]
-VOCAB = Vocabulary(stimuli=frozenset(p["stimulus"] for p in PROCESSES),
-                   actions=frozenset(p["action"] for p in PROCESSES),
-                   processes=frozenset(p[k] for p in PROCESSES for k in ("name", "deficit")))
+VOCAB = Vocabulary(
+    stimuli=frozenset(p["stimulus"] for p in PROCESSES),
+    actions=frozenset(p["action"] for p in PROCESSES),
+    processes=frozenset(p[k] for p in PROCESSES for k in ("name", "deficit")),
+)
 
 
 async def delivered(predicate, timeout=2.0):
@@ -73,9 +85,13 @@ async def test_expression_manager_drives_actuators_by_priority_and_expires(route
         h.tick(Tick(step=3, phase=Phase.EXPRESS, t=3.0, dt=1.0, mode="sim"))
         await cmds.wait_for(6)
         assert [(k.rsplit("/", 1)[1], m.command, m.expression) for k, m in cmds.items] == [
-            ("speaker", "say", "ask_for_broccoli"), ("eyes", "look", "ask_for_broccoli"),
-            ("speaker", "play_sound", "eat"), ("eyes", "show", "eat"),
-            ("eyes", "open", None), ("speaker", "silence", None)]
+            ("speaker", "say", "ask_for_broccoli"),
+            ("eyes", "look", "ask_for_broccoli"),
+            ("speaker", "play_sound", "eat"),
+            ("eyes", "show", "eat"),
+            ("eyes", "open", None),
+            ("speaker", "silence", None),
+        ]
         assert cmds.messages[0].params == {"text": "I'm hungry, can I have some broccoli?"}
         assert cmds.messages[2].params["sound"] == "chewing" and cmds.messages[-1].t == 3.0
 
@@ -83,9 +99,13 @@ async def test_expression_manager_drives_actuators_by_priority_and_expires(route
 async def test_idle_motion_blinks_breathes_by_state_and_not_while_sleeping(router):
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
         exprs = await h.record(h.keys.expression(), Expression)
-        svc = h.service(IdleMotionManager, "idle_motion", {"blink_period": 3.0, "blink_jitter": 0.0,
-                                                         "breathe_duration": 100.0, "sleep_action": "sleep"},
-                                          config=ROBOT, seed=7)
+        svc = h.service(
+            IdleMotionManager,
+            "idle_motion",
+            {"blink_period": 3.0, "blink_jitter": 0.0, "breathe_duration": 100.0, "sleep_action": "sleep"},
+            config=ROBOT,
+            seed=7,
+        )
         await h.start(svc)
         calm = {"fatigue": 5.0, "hunger": 5.0, "thirst": 5.0, "boredom": 5.0}
         h.publish(h.keys.homeostasis_state(), state(0, calm))
@@ -103,12 +123,15 @@ async def test_idle_motion_blinks_breathes_by_state_and_not_while_sleeping(route
         for step in range(14, 18):
             await tick_unstepped(h, svc, step, Phase.EXPRESS)
         # outputs and acks travel on different keys: wait for the outputs themselves
-        await exprs.wait_until(lambda ms: any(m.name == "blink" and m.t == 17.0 for m in ms)
-                               and any(m.name == "breathe" and m.t == 14.0 for m in ms))
+        await exprs.wait_until(
+            lambda ms: (
+                any(m.name == "blink" and m.t == 17.0 for m in ms)
+                and any(m.name == "breathe" and m.t == 14.0 for m in ms)
+            )
+        )
         seen = [(m.t, m.name, m.params.get("rate")) for m in exprs.messages]
         assert [t for t, name, _ in seen if name == "blink"] == [3.0, 6.0, 17.0]
-        assert [(t, rate) for t, name, rate in seen if name == "breathe"] == [
-            (0.0, 0.22), (7.0, 0.12), (14.0, 0.48)]
+        assert [(t, rate) for t, name, rate in seen if name == "breathe"] == [(0.0, 0.22), (7.0, 0.12), (14.0, 0.48)]
         assert {(m.source, m.priority) for m in exprs.messages} == {("idle_motion", 1)}
 
 
@@ -119,8 +142,11 @@ async def test_user_profiles_published_on_start_and_on_a_user_change_only(router
         svc = h.service(UserProfiles, "users", config={**ROBOT, "users": {"default_beta": 0.9}})
         await h.start(svc)
         await profiles.wait_for(1)
-        readings = {1: CameraReading(user_present=True, user_id="ana"), 3: CameraReading(user_present=True, user_id="zoe"),
-                    4: CameraReading(user_present=False)}
+        readings = {
+            1: CameraReading(user_present=True, user_id="ana"),
+            3: CameraReading(user_present=True, user_id="zoe"),
+            4: CameraReading(user_present=False),
+        }
         for step in range(6):
             if step in readings:
                 h.publish(h.keys.sensor("camera"), readings[step])
@@ -128,7 +154,11 @@ async def test_user_profiles_published_on_start_and_on_a_user_change_only(router
             await tick(h, acks, step, Phase.PERCEIVE)
         await profiles.wait_until(lambda ms: any(m.t == 4.0 for m in ms))
         assert [(m.t, m.user_id, m.beta.get("broccoli")) for m in profiles.messages] == [
-            (0.0, None, None), (1.0, "ana", 1.5), (3.0, "zoe", 0.9), (4.0, None, None)]
+            (0.0, None, None),
+            (1.0, "ana", 1.5),
+            (3.0, "zoe", 0.9),
+            (4.0, None, None),
+        ]
         assert profiles.messages[-1].beta == {}
 
 
@@ -136,8 +166,9 @@ async def test_simulated_user_brings_broccoli_after_the_delay_and_takes_it_away(
     async with ServiceHarness(router, vocabulary=VOCAB) as h:
         acks = await h.record(h.keys.clock_ack("simuser"), TickAck)
         rfid = await h.record(h.keys.mock("rfid"), RfidReading)
-        svc = h.service(SimulatedUser, "simuser", {"scenario": "config/scenarios/cooperative.yaml"},
-                                      config=ROBOT, seed=11)
+        svc = h.service(
+            SimulatedUser, "simuser", {"scenario": "config/scenarios/cooperative.yaml"}, config=ROBOT, seed=11
+        )
         expected = math.ceil(svc.rng("world").uniform(2.0, 8.0))  # the service's first draw
         await h.start(svc)
         await tick(h, acks, 0, Phase.WORLD)
@@ -154,7 +185,11 @@ async def test_simulated_user_brings_broccoli_after_the_delay_and_takes_it_away(
             step += 1
             await tick(h, acks, step, Phase.WORLD)
         await rfid.wait_for(3)
-        assert [(m.tag, m.t) for m in rfid.messages] == [(None, 0.0), ("broccoli", float(expected)), (None, float(step))]
+        assert [(m.tag, m.t) for m in rfid.messages] == [
+            (None, 0.0),
+            ("broccoli", float(expected)),
+            (None, float(step)),
+        ]
 
 
 async def test_unfriendly_user_hits_mini_while_it_plays(router):
@@ -162,8 +197,9 @@ async def test_unfriendly_user_hits_mini_while_it_plays(router):
         acks = await h.record(h.keys.clock_ack("simuser"), TickAck)
         touch = await h.record(h.keys.mock("touch"), TouchReading)
         cam = await h.record(h.keys.mock("camera"), CameraReading)
-        svc = h.service(SimulatedUser, "simuser", {"scenario": "config/scenarios/unfriendly.yaml"},
-                                      config=ROBOT, seed=3)
+        svc = h.service(
+            SimulatedUser, "simuser", {"scenario": "config/scenarios/unfriendly.yaml"}, config=ROBOT, seed=3
+        )
         await h.start(svc)
         await tick(h, acks, 0, Phase.WORLD)
         assert touch.messages == []

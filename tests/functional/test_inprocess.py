@@ -10,11 +10,10 @@ import asyncio
 import pytest
 
 from minibus.bus import Bus, BusSettings, open_session
-from minibus.config.runtime import REPO_ROOT, read_yaml
-from minibus.config.spec import parse_runtime, vocabulary_of
-from minibus.run.inprocess import InProcess, robot_ids, robot_seed, simulate
 from minibus.bus.schemas import Decision, Tick
-from minibus.config.spec import RobotSpec
+from minibus.config.runtime import REPO_ROOT, read_yaml
+from minibus.config.spec import RobotSpec, parse_runtime, vocabulary_of
+from minibus.run.inprocess import InProcess, robot_ids, robot_seed, simulate
 from minibus.testing import TEST_ZENOH, Recorder, free_port, wait_until
 
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
@@ -46,8 +45,9 @@ def test_fleet_robots_never_see_each_other():
     fleet = simulate(STEPS, seed=2, robots=2, **QUIET)
     assert sorted(fleet) == ["mini-1", "mini-2"]
     for index, rid in enumerate(sorted(fleet)):
-        alone = simulate(STEPS, seed=robot_seed(2, index, 2),
-                         overrides=lambda raw, rid=rid: raw.update(robot_id=rid), **QUIET)
+        alone = simulate(
+            STEPS, seed=robot_seed(2, index, 2), overrides=lambda raw, rid=rid: raw.update(robot_id=rid), **QUIET
+        )
         assert fleet[rid] == alone, rid
     runs = [fleet[r]["wellbeing"] + [s for _, s in fleet[r]["starts"]] for r in sorted(fleet)]
     assert runs[0] != runs[1]  # own seed streams: two different lives
@@ -59,8 +59,14 @@ async def test_in_process_robot_is_observable_from_outside():
     port = free_port()
     raw = {**ROBOT, "bus": {"mode": "embedded", "endpoint": f"tcp/127.0.0.1:{port}", "zenoh": TEST_ZENOH}}
     runtime = parse_runtime(raw)
-    run = InProcess(RobotSpec.from_mapping(raw).with_runtime(runtime), sim=True, steps=400, seed=1, robots=2,
-                    run={"state_dir": None, "model": None})
+    run = InProcess(
+        RobotSpec.from_mapping(raw).with_runtime(runtime),
+        sim=True,
+        steps=400,
+        seed=1,
+        robots=2,
+        run={"state_dir": None, "model": None},
+    )
     task = asyncio.create_task(run.run())
     session = None
     try:

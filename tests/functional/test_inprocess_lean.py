@@ -9,11 +9,11 @@ run makes (each run is a few hundred steps of ``minibus.run.inprocess.simulate``
 import asyncio
 import os
 
-from minibus.run.inprocess import simulate
+from hardware_adapters.mock.rfid import MockRfid
 from minibus.bus.schemas import RfidReading, Tick, TickAck
+from minibus.run.inprocess import simulate
 from minibus.service import Phase
 from minibus.testing import ServiceHarness, wait_until
-from hardware_adapters.mock.rfid import MockRfid
 from services.sensors import SensorService
 
 
@@ -87,8 +87,9 @@ async def test_a_sensor_with_an_async_adapter_still_publishes_then_acknowledges(
     async with ServiceHarness(router) as h:
         readings = await h.record(h.keys.sensor("rfid"), RfidReading)
         acks = await h.record(h.keys.clock_ack("rfid"), TickAck)
-        rfid = h.service(SensorService, "rfid", {"device": "rfid", "adapter": f"{__name__}:AsyncRfid"},
-                                       health_period=0.05)
+        rfid = h.service(
+            SensorService, "rfid", {"device": "rfid", "adapter": f"{__name__}:AsyncRfid"}, health_period=0.05
+        )
         await h.start(rfid)
         h.tick(Tick(step=0, phase=Phase.SENSE, t=0.0, dt=1.0, mode="sim"))
         await acks.wait_for(1)
@@ -120,13 +121,17 @@ async def test_a_local_message_with_known_names_is_shared_as_built_and_an_unknow
         got_a, got_b = [], []
         a.subscribe("mini/mini/motivation", Motivation, got_a.append)
         b.subscribe("mini/mini/motivation", Motivation, got_b.append)
-        good = Motivation(step=1, t=1.0, intensities={"eat": 2.5}, anticipation={"drink": 0.5},
-                          deficits={"hunger": 40.0})
+        good = Motivation(
+            step=1, t=1.0, intensities={"eat": 2.5}, anticipation={"drink": 0.5}, deficits={"hunger": 40.0}
+        )
         pub.publish("mini/mini/motivation", good)
         bad = Motivation(step=2, t=2.0, intensities={"cake": 1.0})
         pub.publish("mini/mini/motivation", bad)
-        await wait_until(lambda: got_a and got_b and a.stats.rejected and b.stats.rejected, 5,
-                         "the good one delivered, the bad one rejected by each bus")
+        await wait_until(
+            lambda: got_a and got_b and a.stats.rejected and b.stats.rejected,
+            5,
+            "the good one delivered, the bad one rejected by each bus",
+        )
         assert got_a == [good] and got_a[0] is good and got_b[0] is good
         assert a.stats.rejected == 1 and b.stats.rejected == 1
         expected = a.validate("k", bad.model_dump_json().encode(), Motivation)
@@ -142,8 +147,7 @@ def test_names_checked_on_publish_are_those_the_vocabulary_checks_and_other_shap
     from minibus.bus.local import names_known, vocabulary_fields
 
     assert vocabulary_fields(schemas.Tick) == ()
-    assert vocabulary_fields(schemas.Decision) == (("action", "actions"), ("previous", "actions"),
-                                                   ("wants", "actions"))
+    assert vocabulary_fields(schemas.Decision) == (("action", "actions"), ("previous", "actions"), ("wants", "actions"))
     assert ("deficits", "processes") in vocabulary_fields(schemas.HomeostasisState)
 
     class Nested(schemas.Message):  # names inside a list inside a dict: validated as JSON instead
@@ -153,7 +157,9 @@ def test_names_checked_on_publish_are_those_the_vocabulary_checks_and_other_shap
     vocab = schemas.Vocabulary(actions=frozenset({"eat"}))
     fields = vocabulary_fields(schemas.Decision)
     assert names_known(fields, schemas.Decision(step=0, t=0.0, action="eat", reason="r", intensity=1.0), vocab)
-    assert not names_known(fields, schemas.Decision(step=0, t=0.0, action=None, previous="nap", reason="r",
-                                                    intensity=1.0), vocab)
-    assert names_known(fields, schemas.Decision(step=0, t=0.0, action="nap", reason="r", intensity=1.0),
-                       schemas.Vocabulary())  # an empty set checks nothing
+    assert not names_known(
+        fields, schemas.Decision(step=0, t=0.0, action=None, previous="nap", reason="r", intensity=1.0), vocab
+    )
+    assert names_known(
+        fields, schemas.Decision(step=0, t=0.0, action="nap", reason="r", intensity=1.0), schemas.Vocabulary()
+    )  # an empty set checks nothing

@@ -35,10 +35,16 @@ async def test_local_delivery_is_validated_once_and_shared_in_order(router):
         a.subscribe("mini/stimulus/*", Stimulus, lambda msg, key: got_a.append((key, msg)), with_key=True)
         b.subscribe("mini/stimulus/broccoli", Stimulus, got_b.append)
         for step in range(50):
-            pub.publish(f"mini/stimulus/{'broccoli' if step % 2 else 'water'}",
-                        Stimulus(name="broccoli" if step % 2 else "water", present=True, step=step))
-        await wait_until(lambda: len(got_a) >= 50 and len(got_b) >= 25, 5, "every local delivery",
-                         seen=lambda: (len(got_a), len(got_b)))
+            pub.publish(
+                f"mini/stimulus/{'broccoli' if step % 2 else 'water'}",
+                Stimulus(name="broccoli" if step % 2 else "water", present=True, step=step),
+            )
+        await wait_until(
+            lambda: len(got_a) >= 50 and len(got_b) >= 25,
+            5,
+            "every local delivery",
+            seen=lambda: (len(got_a), len(got_b)),
+        )
         assert [m.step for _, m in got_a] == list(range(50))  # every message once, in order
         assert [m.step for m in got_b] == list(range(1, 50, 2))
         assert got_a[1][1] is got_b[0]  # one validated object shared by the two buses
@@ -107,8 +113,16 @@ def test_only_messages_without_vocabulary_checks_skip_validation_on_publish():
     from minibus.bus.local import self_valid
 
     assert self_valid(schemas.Tick) and self_valid(schemas.TickAck) and self_valid(schemas.Health)
-    for cls in (schemas.Stimulus, schemas.Motivation, schemas.Decision, schemas.Dopamine,
-                schemas.HomeostasisState, schemas.ActionCommand, schemas.ActionStatus, schemas.Perception):
+    for cls in (
+        schemas.Stimulus,
+        schemas.Motivation,
+        schemas.Decision,
+        schemas.Dopamine,
+        schemas.HomeostasisState,
+        schemas.ActionCommand,
+        schemas.ActionStatus,
+        schemas.Perception,
+    ):
         assert not self_valid(cls), cls.__name__
 
 

@@ -62,8 +62,25 @@ def test_metrics_mistakes(capsys, tmp_path, taken_port):
     cfg.write_text(yaml.safe_dump(raw))
     assert "a port is 0..65535" in argparse_error(capsys, ["up", "--sim", "--steps", "5", "--metrics", "99999"])
     # in a subprocess: `up` configures this process's logging once it has parsed its config
-    res = subprocess.run([sys.executable, "-m", "minibus.cli.main", "up", "--config", str(cfg), "--sim", "--steps",
-                          "5", "--metrics", str(taken_port)], capture_output=True, text=True, timeout=60, cwd=REPO_ROOT)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "minibus.cli.main",
+            "up",
+            "--config",
+            str(cfg),
+            "--sim",
+            "--steps",
+            "5",
+            "--metrics",
+            str(taken_port),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=REPO_ROOT,
+    )
     assert res.returncode == 2 and res.stderr.strip().count("\n") == 0, res.stderr
     assert f"cannot serve metrics on 127.0.0.1:{taken_port}" in res.stderr
     raw["metrics"] = {"enabled": True, "port": "many"}

@@ -6,10 +6,10 @@ from __future__ import annotations
 import asyncio
 import json
 
+from minibus.bus.schemas import Decision, Dopamine, Feedback, Health, LightReading, Stimulus, Tick
 from minibus.cli.main import main
 from minibus.record.recorder import BusRecorder
 from minibus.record.recording import RecordingWriter, RunInfo, open_recording, selector
-from minibus.bus.schemas import Decision, Dopamine, Feedback, Health, LightReading, Stimulus, Tick
 from minibus.testing import Recorder, ServiceHarness, sync, wait_until
 
 
@@ -26,8 +26,9 @@ async def test_the_recorder_writes_every_key_of_its_robot_with_step_and_times(ro
     await asyncio.to_thread(rec.start)
     for step in range(3):
         bus.publish(k.clock_tick(0), _tick(step))
-        bus.publish(k.dopamine("eat"), Dopamine(action="eat", step=step, t=step, dopamine=0.1 * step,
-                                                expected_reward=0.0))
+        bus.publish(
+            k.dopamine("eat"), Dopamine(action="eat", step=step, t=step, dopamine=0.1 * step, expected_reward=0.0)
+        )
         bus.publish(k.health("arbiter"), Health(service="arbiter", pid=1, host="h", started_at=0, uptime=1))
         other.publish(other.keys.decision(), Decision(step=step, t=step, action=None))
     bus.publish_raw(k.decision(), b"not json at all")  # recorded as it came: the recorder never decodes
@@ -35,8 +36,9 @@ async def test_the_recorder_writes_every_key_of_its_robot_with_step_and_times(ro
     bus.publish(k.dopamine("eat"), Dopamine(action="eat", step=3, t=3, dopamine=0.0, expected_reward=0.0))
     await probe.wait_for(1)
     # the recorder's reader takes them in order: the last one written means every one was seen
-    await wait_until(lambda: rec.writer.messages >= 8, 10, "the 8 kept messages written",
-                     seen=lambda: rec.writer.messages)
+    await wait_until(
+        lambda: rec.writer.messages >= 8, 10, "the 8 kept messages written", seen=lambda: rec.writer.messages
+    )
     await asyncio.to_thread(rec.stop)
     got = list(open_recording(path).messages())
     assert [m.key.split("/", 2)[2] for m in got] == ["clock/tick/0", "dopamine/eat"] * 3 + ["decision", "dopamine/eat"]
@@ -45,7 +47,6 @@ async def test_the_recorder_writes_every_key_of_its_robot_with_step_and_times(ro
     assert got[-2].data == b"not json at all"
     assert all(m.publish_ns > 0 and abs(m.publish_ns - m.log_ns) < 5e9 for m in got)  # the router's timestamp
     assert [m.log_ns for m in got] == sorted(m.log_ns for m in got)
-
 
 
 async def test_the_recorder_keeps_the_order_of_a_burst_across_keys_and_stop_ends_its_reader(router, tmp_path):
@@ -65,19 +66,25 @@ async def test_the_recorder_keeps_the_order_of_a_burst_across_keys_and_stop_ends
     for step in range(steps):  # 2,400 messages as fast as the bus sends them
         bus.publish(k.clock_tick(0), _tick(step))
         for action in ("eat", "drink", "play", "sleep", "walk", "rest", "look"):
-            bus.publish(k.dopamine(action), Dopamine(action=action, step=step, t=step, dopamine=0.0,
-                                                     expected_reward=0.0))
+            bus.publish(
+                k.dopamine(action), Dopamine(action=action, step=step, t=step, dopamine=0.0, expected_reward=0.0)
+            )
     probe = await Recorder(bus, k.decision(), Decision).start()
     bus.publish(k.decision(), Decision(step=steps, t=steps, action=None))
     await probe.wait_for(1, timeout=10)
-    await wait_until(lambda: rec.writer.messages + len(rec._queue) + rec.dropped >= steps * 8 + 1, 10,
-                     "the burst taken by the recorder's reader", seen=lambda: (rec.writer.messages, rec.dropped))
+    await wait_until(
+        lambda: rec.writer.messages + len(rec._queue) + rec.dropped >= steps * 8 + 1,
+        10,
+        "the burst taken by the recorder's reader",
+        seen=lambda: (rec.writer.messages, rec.dropped),
+    )
     await asyncio.to_thread(rec.stop)
     assert "recorder-reader" not in [t.name for t in threading.enumerate()]
     got = [m for m in open_recording(path).messages() if "/dopamine/" in m.key]
     assert len(got) == steps * 7 and rec.dropped == 0
     assert [json.loads(m.data)["step"] for m in got] == [m.step for m in got]  # each after its own tick
     assert [m.step for m in got] == sorted(m.step for m in got)
+
 
 async def test_the_recorder_is_bounded_in_bytes_and_refuses_payloads_over_the_robots_cap(router, tmp_path):
     """A flood of big payloads cannot grow the recorder's memory: a payload over the
@@ -98,8 +105,12 @@ async def test_the_recorder_is_bounded_in_bytes_and_refuses_payloads_over_the_ro
     probe = await Recorder(bus, k.clock_tick(0), Tick).start()
     bus.publish(k.clock_tick(0), _tick(1))  # a tick: recorded (it carries the step), after the rest
     await probe.wait_for(1)
-    await wait_until(lambda: len(rec._queue) >= 7, 10, "the tick queued behind the 6 that fit",
-                     seen=lambda: (len(rec._queue), rec.dropped))
+    await wait_until(
+        lambda: len(rec._queue) >= 7,
+        10,
+        "the tick queued behind the 6 that fit",
+        seen=lambda: (len(rec._queue), rec.dropped),
+    )
     assert rec.oversize == 1 and rec.dropped == 1 + 4, (rec.oversize, rec.dropped)
     await asyncio.to_thread(rec.stop)
     got = [m.data for m in open_recording(path).messages()]
@@ -112,10 +123,16 @@ async def test_the_replay_service_publishes_a_steps_inputs_on_its_tick(router, t
 
     path = tmp_path / "inputs.mcap"
     w = RecordingWriter(path, RunInfo(robot_id="mini"), config={"robot_id": "mini"})
-    rows = [("clock/tick/0", _tick(0)), ("sensor/photosensor", LightReading(level=0.2)),
-            ("clock/tick/2", _tick(0, 2)), ("stimulus/water", Stimulus(name="water", present=True, source="cli")),
-            ("clock/tick/0", _tick(1)), ("sensor/photosensor", LightReading(level=0.9)),
-            ("clock/tick/4", _tick(1, 4)), ("feedback", Feedback(gesture="hit", reward=-1.0))]
+    rows = [
+        ("clock/tick/0", _tick(0)),
+        ("sensor/photosensor", LightReading(level=0.2)),
+        ("clock/tick/2", _tick(0, 2)),
+        ("stimulus/water", Stimulus(name="water", present=True, source="cli")),
+        ("clock/tick/0", _tick(1)),
+        ("sensor/photosensor", LightReading(level=0.9)),
+        ("clock/tick/4", _tick(1, 4)),
+        ("feedback", Feedback(gesture="hit", reward=-1.0)),
+    ]
     step = 0
     for i, (rel, msg) in enumerate(rows):
         if rel.startswith("clock/tick"):
@@ -147,22 +164,29 @@ async def test_play_republishes_a_window_of_steps_in_order_without_the_clock(rou
     path = tmp_path / "play.mcap"
     w = RecordingWriter(path, RunInfo(robot_id="mini"), config={"robot_id": "mini"})
     for step in range(10):
-        w.write(f"mini/mini/clock/tick/0", _tick(step).model_dump_json().encode(), step * 10_000_000 + 1, None, step)
-        w.write(f"mini/mini/decision", Decision(step=step, t=step, action=None).model_dump_json().encode(),
-                step * 10_000_000 + 2, None, step)
+        w.write("mini/mini/clock/tick/0", _tick(step).model_dump_json().encode(), step * 10_000_000 + 1, None, step)
+        w.write(
+            "mini/mini/decision",
+            Decision(step=step, t=step, action=None).model_dump_json().encode(),
+            step * 10_000_000 + 2,
+            None,
+            step,
+        )
     w.close()
     bus = await router.bus()
     decisions = await Recorder(bus, bus.keys.decision(), Decision).start()
     ticks = await Recorder(bus, bus.keys.clock_tick(), Tick).start()
-    code = await asyncio.to_thread(main, ["play", str(path), "--start", "3", "--end", "6", "--rate", "10",
-                                          "--connect", router.endpoint])
+    code = await asyncio.to_thread(
+        main, ["play", str(path), "--start", "3", "--end", "6", "--rate", "10", "--connect", router.endpoint]
+    )
     assert code == 0
     await decisions.wait_for(4)
     assert [m.step for m in decisions.messages] == [3, 4, 5, 6]
     assert len(ticks) == 0
     decisions.clear()
-    code = await asyncio.to_thread(main, ["play", str(path), "--start", "0.025s", "--end", "0.045s",
-                                          "--connect", router.endpoint])  # by time into the recording
+    code = await asyncio.to_thread(
+        main, ["play", str(path), "--start", "0.025s", "--end", "0.045s", "--connect", router.endpoint]
+    )  # by time into the recording
     assert code == 0
     await decisions.wait_for(2)
     assert [m.step for m in decisions.messages] == [3, 4]

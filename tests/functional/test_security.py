@@ -16,15 +16,16 @@ import pytest
 import zenoh
 
 from minibus.bus import Bus, BusSettings, open_session
-from minibus.errors import UserError
 from minibus.bus.keys import Keys
-from minibus.config.paths import REPO_ROOT
 from minibus.bus.schemas import Decision, Feedback, Stimulus, Vocabulary
 from minibus.bus.secdir import OPERATOR
+from minibus.config.paths import REPO_ROOT
+from minibus.errors import UserError
 from minibus.testing import Recorder, Router, free_port, poll_until, sync
 
-VOCAB = Vocabulary(stimuli=frozenset({"lights_off", "broccoli", "water", "user"}),
-                   actions=frozenset({"sleep", "eat", "drink", "play"}))
+VOCAB = Vocabulary(
+    stimuli=frozenset({"lights_off", "broccoli", "water", "user"}), actions=frozenset({"sleep", "eat", "drink", "play"})
+)
 K = Keys("mini")
 
 
@@ -96,7 +97,6 @@ async def test_no_certificate_or_another_ca_is_refused(security_dir, other_ca_di
         await feedback.wait_for(1)
 
 
-
 def test_shipped_tls_example_authenticates_every_session(security_dir, other_ca_dir):
     """config/zenoh/tls.json5 only encrypted (any holder of the CA certificate got in); now
     it demands a client certificate of the robot's CA."""
@@ -109,8 +109,11 @@ def test_shipped_tls_example_authenticates_every_session(security_dir, other_ca_
     router = zenoh.open(conf)
     sessions = []
     try:
-        ca_only = BusSettings(mode="client", connect=[f"tls/127.0.0.1:{port}"],
-                              zenoh={"transport/link/tls/root_ca_certificate": f"{security_dir}/ca.pem"})
+        ca_only = BusSettings(
+            mode="client",
+            connect=[f"tls/127.0.0.1:{port}"],
+            zenoh={"transport/link/tls/root_ca_certificate": f"{security_dir}/ca.pem"},
+        )
         with pytest.raises(UserError):
             open_session(ca_only)
         other = BusSettings(mode="client", connect=[f"tls/127.0.0.1:{port}"], security=other_ca_dir)
@@ -180,9 +183,9 @@ async def test_publishing_an_undeclared_key_is_warned_once(router):
     dropped by a secured router, so the service says so (once per key)."""
     from structlog.testing import capture_logs
 
-    from minibus.testing.demo import Talker
     from minibus.bus.schemas import Expression, Tick
     from minibus.testing import ServiceHarness
+    from minibus.testing.demo import Talker
 
     class Forgetful(Talker):
         def publications(self) -> list[str]:

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import asyncio
 
-from minibus.bus.sender import DIRECT_BUDGET
 from minibus.bus.schemas import Perception
+from minibus.bus.sender import DIRECT_BUDGET
 from minibus.testing import Recorder, Router
 from tests.functional.test_security import VOCAB, K, _bus
 

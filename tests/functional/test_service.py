@@ -2,10 +2,10 @@
 
 import asyncio
 
-from minibus.testing.demo import Listener, Talker
 from minibus.bus.schemas import Expression, Health, Tick
 from minibus.service import Service, Sub
 from minibus.testing import ServiceHarness, alive_keys
+from minibus.testing.demo import Listener, Talker
 
 
 class Failing(Service):
@@ -42,12 +42,13 @@ async def test_listener_publishes_health_with_counters(router):
 
 async def test_health_is_answered_on_query(router):
     async with ServiceHarness(router) as h:
-        await h.start(h.service(Listener, "listener", health_period=10),
-                      h.service(Talker, "talker", health_period=10))
+        await h.start(h.service(Listener, "listener", health_period=10), h.service(Talker, "talker", health_period=10))
         replies = await h.probe.query(h.keys.health("*"), Health, timeout=1.0)
         assert sorted(key for key, _ in replies) == ["mini/mini/health/listener", "mini/mini/health/talker"]
         assert {key.rsplit("/", 1)[1]: msg.service for key, msg in replies} == {
-            "listener": "listener", "talker": "talker"}
+            "listener": "listener",
+            "talker": "talker",
+        }
         assert all(msg.state == "running" and msg.restarts == 0 for _, msg in replies)
 
 
@@ -60,7 +61,10 @@ async def test_talker_speaks_on_each_tick_and_listener_hears(router):
             h.tick(Tick(step=step, t=float(step), dt=1.0, mode="sim"))
         await heard.wait_for(3)
         assert [(m.name, m.source, m.params["step"]) for m in heard.messages] == [
-            ("hola", "talker", 0), ("hola", "talker", 1), ("hola", "talker", 2)]
+            ("hola", "talker", 0),
+            ("hola", "talker", 1),
+            ("hola", "talker", 2),
+        ]
         for _ in range(50):
             if listener.heard == 3:
                 break
@@ -90,4 +94,3 @@ async def test_liveliness_token_follows_the_service(router):
         await h.wait_gone("talker")
         assert await alive_keys(h.probe, []) == []
         assert talker.run_state == "stopping"
-

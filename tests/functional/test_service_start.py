@@ -72,7 +72,7 @@ async def test_messages_during_on_start_are_handled_after_it_in_order(router):
         # seen before: 5 of 5 handled during on_start (every flag False)
         assert service.heard == [(f"m{i}", True) for i in range(5)]
         assert service.ticks == [(0, True)]
-        (_, ack), = await acks.wait_for(1)  # the held tick is acknowledged once on_start is over
+        ((_, ack),) = await acks.wait_for(1)  # the held tick is acknowledged once on_start is over
         assert ack.step == 0
         # after start, handlers are called as usual
         h.publish(h.keys.expression(), Expression(name="later", source="probe"))

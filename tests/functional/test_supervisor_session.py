@@ -4,15 +4,13 @@ still hears its children's health, answers ``minibus list`` and stops its childr
 
 from __future__ import annotations
 
-
 import pytest
 
 from minibus.bus import Bus, BusSettings, open_session
 from minibus.cli.list import survey_all
-from minibus.config.spec import parse_runtime, vocabulary_of
+from minibus.config.spec import RobotSpec, parse_runtime, vocabulary_of
 from minibus.run.supervisor import Supervisor
 from minibus.testing import free_port, wait_until
-from minibus.config.spec import RobotSpec
 
 
 def demo(port: int) -> dict:
@@ -42,16 +40,21 @@ async def test_clock_on_the_router_session_supervisor_hears_health_serves_list_a
             # the children's heartbeats reach the supervisor's subscriber on the router session
             await wait_until(lambda: all(c.state == "running" for c in sup.children), 30, "children running")
             # `minibus list` from another session: the supervisor's queryable answers
-            bus = Bus(open_session(BusSettings(mode="client", connect=[f"tcp/127.0.0.1:{port}"])), "suptest",
-                      vocabulary, owns_session=True)
+            bus = Bus(
+                open_session(BusSettings(mode="client", connect=[f"tcp/127.0.0.1:{port}"])),
+                "suptest",
+                vocabulary,
+                owns_session=True,
+            )
             await bus.start()
             try:
+
                 async def listed() -> bool:
                     rows, sups = await survey_all(bus, 1.0)
                     seen["rows"], seen["sups"] = rows, sups
                     return bool(sups) and {"talker", "listener", "clock"} <= {r["service"] for r in rows}
-                await wait_until(listed, 20, "the supervisor and its services listed", seen=lambda: seen,
-                                 interval=0.2)
+
+                await wait_until(listed, 20, "the supervisor and its services listed", seen=lambda: seen, interval=0.2)
             finally:
                 await bus.close()
             seen["procs"] = [c.process for c in sup.children]
@@ -67,4 +70,3 @@ async def test_clock_on_the_router_session_supervisor_hears_health_serves_list_a
     assert all(r.get("pid") for r in seen["rows"] if r["service"] in ("talker", "listener"))
     assert all(p.exitcode is not None for p in seen["procs"])  # every child stopped
     assert sup.router is not None and sup.router.is_closed()
-

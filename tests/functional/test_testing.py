@@ -21,6 +21,7 @@ class NeverStops(Service):
 
 def test_free_port_is_bindable():
     import socket
+
     port = free_port()
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", port))
@@ -44,8 +45,11 @@ async def test_wait_for_fails_clearly_and_does_not_hang(router):
         await rec.wait_for(1)
         loop = asyncio.get_running_loop()
         start = loop.time()
-        with pytest.raises(AssertionError, match=r"mini/mini/expression: expected at least 2 message\(s\) "
-                                                 r"within 0.2s; got 1 message\(s\), last: .*'only'"):
+        with pytest.raises(
+            AssertionError,
+            match=r"mini/mini/expression: expected at least 2 message\(s\) "
+            r"within 0.2s; got 1 message\(s\), last: .*'only'",
+        ):
             await rec.wait_for(2, timeout=0.2)
         assert loop.time() - start < 1.0
         with pytest.raises(AssertionError, match="expected a bad name"):

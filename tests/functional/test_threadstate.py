@@ -34,7 +34,7 @@ def test_a_zenoh_thread_keeps_its_thread_state_from_one_inline_callback_to_the_n
     try:
         time.sleep(0.2)  # the route to the subscriber
         pub = sender.declare_publisher(key)
-        for i in range(SAMPLES):
+        for _i in range(SAMPLES):
             pub.put(b"x")
         assert done.wait(10), f"{count[0]} of {SAMPLES} samples arrived"
     finally:

@@ -13,11 +13,21 @@ import json
 
 import numpy as np
 
+from minibus.bus.schemas import (
+    ActionCommand,
+    Decision,
+    Feedback,
+    HomeostasisState,
+    Motivation,
+    Perception,
+    Stimulus,
+    Tick,
+    TickAck,
+)
 from minibus.config.runtime import default_config_path, read_yaml
 from minibus.config.spec import vocabulary_of
 from minibus.model import persistence
 from minibus.model.config import ModelConfig
-from minibus.bus.schemas import (ActionCommand, Decision, Feedback, HomeostasisState, Motivation, Perception, Stimulus, Tick, TickAck)
 from minibus.service import Phase
 from minibus.testing import ServiceHarness, routed, sync, wait_until
 from services.arbiter.service import ArbiterService
@@ -45,19 +55,22 @@ async def tick(h, acks, step: int, phase: Phase, service: str, mode: str = "sim"
 
 async def test_a_forged_far_future_motivation_does_not_stop_decisions(router):
     async with harness(router) as h:
-        acks = await h.record(h.keys.clock_ack("*"), TickAck)
+        await h.record(h.keys.clock_ack("*"), TickAck)
         decisions = await h.record(h.keys.decision(), Decision)
         arbiter = h.service(ArbiterService, "arbiter", {"explore": False}, config=RAW)
         await h.start(arbiter)
         h.tick(Tick(step=0, phase=int(Phase.VALUE), t=0.0, dt=1.0, mode="sim"))
-        h.publish(h.keys.motivation(), Motivation(step=0, t=0, intensities={"eat": 3.0}, candidates=["eat"],
-                                                  deficits=D))
+        h.publish(
+            h.keys.motivation(), Motivation(step=0, t=0, intensities={"eat": 3.0}, candidates=["eat"], deficits=D)
+        )
         await decisions.wait_for(1)
         h.publish(h.keys.motivation(), Motivation(step=FAR, t=0, intensities={}, deficits=D))  # the forgery
         for step in (1, 2):
             h.tick(Tick(step=step, phase=int(Phase.VALUE), t=float(step), dt=1.0, mode="sim"))
-            h.publish(h.keys.motivation(), Motivation(step=step, t=step, intensities={"eat": 3.0},
-                                                      candidates=["eat"], deficits=D))
+            h.publish(
+                h.keys.motivation(),
+                Motivation(step=step, t=step, intensities={"eat": 3.0}, candidates=["eat"], deficits=D),
+            )
         await decisions.wait_until(lambda ms: [m.step for m in ms] == [0, 1, 2], what="decisions of steps 0-2")
         assert all(m.action == "eat" for m in decisions.messages)
         assert arbiter.health().rejected == 1 and arbiter.acked_step == 2
@@ -123,8 +136,12 @@ async def test_an_oversized_payload_is_rejected_before_it_is_decoded(router):
         h.publish_raw(h.keys.stimulus("water"), valid[:-1] + " " * 200_000 + "}")  # valid JSON, 200 kB
         h.publish(h.keys.stimulus("water"), Stimulus(name="water", present=True, source="test"))
         await sync(h.probe)
-        await wait_until(lambda: svc.health().rejected + svc.health().msgs_in >= 2, 10, "both stimuli taken in",
-                         seen=lambda: svc.health())
+        await wait_until(
+            lambda: svc.health().rejected + svc.health().msgs_in >= 2,
+            10,
+            "both stimuli taken in",
+            seen=lambda: svc.health(),
+        )
         assert svc.health().rejected == 1 and svc.health().msgs_in == 1
 
 
@@ -133,15 +150,17 @@ async def test_stimulus_toggles_do_not_thrash_the_actions(router):
     stimulus makes the dopamine engine publish a preview on each change, and the arbiter
     paused and resumed eat on each. Now bounded by ``trust.preview_rate``."""
     async with harness(router) as h:
-        acks = await h.record(h.keys.clock_ack("*"), TickAck)
+        await h.record(h.keys.clock_ack("*"), TickAck)
         commands = await h.record(h.keys.action_command("*"), ActionCommand)
         arbiter = h.service(ArbiterService, "arbiter", {"explore": False}, config=RAW)
         await h.start(arbiter)
         h.tick(Tick(step=0, phase=int(Phase.VALUE), t=0.0, dt=1.0, mode="realtime"))
         on = dict(intensities={"eat": 3.0}, candidates=["eat"], deficits=D)
         h.publish(h.keys.motivation(), Motivation(step=0, t=0, **on))
-        await commands.wait_until(lambda ms: [(m.action, m.command) for m in ms] == [("eat", "start")],
-                                  what="eat started by the step's decision")
+        await commands.wait_until(
+            lambda ms: [(m.action, m.command) for m in ms] == [("eat", "start")],
+            what="eat started by the step's decision",
+        )
         commands.clear()
         loop = asyncio.get_running_loop()
         start = loop.time()
@@ -153,8 +172,12 @@ async def test_stimulus_toggles_do_not_thrash_the_actions(router):
                 sent += 1
             await asyncio.sleep(0.005)  # the pace of the toggles (a rate is under test)
         await sync(h.probe)
-        await wait_until(lambda: arbiter.health().msgs_in + arbiter.health().dropped >= sent + 2, 20,
-                         "every preview taken in by the arbiter", seen=lambda: arbiter.health())
+        await wait_until(
+            lambda: arbiter.health().msgs_in + arbiter.health().dropped >= sent + 2,
+            20,
+            "every preview taken in by the arbiter",
+            seen=lambda: arbiter.health(),
+        )
         await asyncio.sleep(0.3)  # its last commands arrive; no more come: an absence takes time
         elapsed = loop.time() - start
         n = len(commands)

@@ -11,19 +11,20 @@ import json
 import pytest
 from pydantic import ValidationError
 
+from minibus.bus.schemas import Dopamine, Health, HomeostasisState
 from minibus.config.runtime import default_config_path, read_yaml
 from minibus.config.spec import vocabulary_of
-from minibus.bus.schemas import Dopamine, Health, HomeostasisState
-from minibus.testing import ServiceHarness, free_port
 from minibus.observe.view import DEFAULT_TOPICS, FoxgloveView
+from minibus.testing import ServiceHarness, free_port
 from minibus.testing.wsclient import SUBPROTOCOL, FoxgloveClient
 
 VOCAB = vocabulary_of(read_yaml(default_config_path()))
 
 
 def dopamine(step: int, action: str = "eat", level: float = 1.25) -> Dopamine:
-    return Dopamine(action=action, step=step, t=float(step), situation=["hunger"], dopamine=level,
-                    expected_reward=0.5, live=True)
+    return Dopamine(
+        action=action, step=step, t=float(step), situation=["hunger"], dopamine=level, expected_reward=0.5, live=True
+    )
 
 
 async def test_view_serves_json_schema_channels_and_forwards_bus_messages(router):
@@ -33,8 +34,9 @@ async def test_view_serves_json_schema_channels_and_forwards_bus_messages(router
         async with FoxgloveClient(f"ws://127.0.0.1:{view.port}") as fg:
             assert fg.subprotocol == SUBPROTOCOL
             expected = [f"/dopamine/{a}" for a in ("drink", "eat", "play", "sleep")]
-            channels = await fg.wait_for_topics([*expected, "/motivation", "/homeostasis/state", "/decision",
-                                                 "/expression"])
+            channels = await fg.wait_for_topics(
+                [*expected, "/motivation", "/homeostasis/state", "/decision", "/expression"]
+            )
             assert fg.server_info["op"] == "serverInfo"
             eat = channels["/dopamine/eat"]
             assert (eat["encoding"], eat["schemaEncoding"], eat["schemaName"]) == ("json", "jsonschema", "Dopamine")
@@ -58,8 +60,9 @@ async def test_view_serves_json_schema_channels_and_forwards_bus_messages(router
             msg = Dopamine.model_validate_json(payload)
             assert topic == "/dopamine/eat" and msg.action == "eat" and msg.dopamine == 1.25 and log_time > 0
 
-            h.publish(h.keys.homeostasis_state(), HomeostasisState(
-                step=3, t=3.0, deficits={"hunger": 40.0}, wellbeing=72.5))
+            h.publish(
+                h.keys.homeostasis_state(), HomeostasisState(step=3, t=3.0, deficits={"hunger": 40.0}, wellbeing=72.5)
+            )
             h.publish(h.keys.health("arbiter"), Health(service="arbiter", pid=1, host="h", started_at=0, uptime=1))
             topic, _, payload = await fg.next_message()
             assert topic == "/homeostasis/state" and HomeostasisState.model_validate_json(payload).wellbeing == 72.5

@@ -17,8 +17,13 @@ BLOCKS = re.findall(r"```python\n(.*?)```", DOC, re.S)
 
 def test_the_guide_shows_the_mood_example_and_the_adapter():
     named = [block.splitlines()[0] for block in BLOCKS]
-    assert {"# examples/mood/messages.py", "# examples/mood/service.py", "# tests/examples/test_mood.py",
-            "# examples/adapter/sound.py", "# tests/examples/test_adapter.py"} <= set(named)
+    assert {
+        "# examples/mood/messages.py",
+        "# examples/mood/service.py",
+        "# tests/examples/test_mood.py",
+        "# examples/adapter/sound.py",
+        "# tests/examples/test_adapter.py",
+    } <= set(named)
     assert 'Pub(self.keys.key("mood"), Mood)' in DOC and "check_service" in DOC and "MemoryHub" in DOC
 
 
@@ -27,8 +32,9 @@ def test_each_python_block_is_an_excerpt_of_a_tested_file(block):
     first, _, code = block.partition("\n")
     path = REPO_ROOT / first.removeprefix("# ").strip()
     assert first.startswith("# ") and path.is_file(), f"a block must name its file on its first line: {first!r}"
-    assert code.strip() and code.rstrip("\n") in path.read_text(encoding="utf-8"), \
+    assert code.strip() and code.rstrip("\n") in path.read_text(encoding="utf-8"), (
         f"docs/services.md's block differs from {path.relative_to(REPO_ROOT)}: keep them in step"
+    )
 
 
 def test_the_config_entry_is_the_examples():

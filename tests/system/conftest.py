@@ -23,7 +23,6 @@ from minibus.testing import free_port, poll_until
 REPO = Path(__file__).resolve().parents[2]
 
 
-
 class Cli:
     """Runs ``minibus`` commands against one robot config on one endpoint."""
 
@@ -42,8 +41,9 @@ class Cli:
 
     def run(self, *args: str, timeout: float = 30, config: bool = True) -> subprocess.CompletedProcess:
         extra = ["--config", str(self.config_path)] if config else []
-        return subprocess.run(self.argv(*args, *extra), capture_output=True, text=True, timeout=timeout,
-                              cwd=self.tmp_path, env=self.env)
+        return subprocess.run(
+            self.argv(*args, *extra), capture_output=True, text=True, timeout=timeout, cwd=self.tmp_path, env=self.env
+        )
 
     def start(self, *args: str) -> subprocess.Popen:
         """Start ``minibus ARGS`` in the background; its output goes to files, never to a
@@ -51,8 +51,15 @@ class Cli:
         n = len(self.procs)
         out, err = self.tmp_path / f"proc{n}.out", self.tmp_path / f"proc{n}.err"
         with open(out, "w") as fo, open(err, "w") as fe:
-            proc = subprocess.Popen(self.argv(*args, "--config", str(self.config_path)), cwd=self.tmp_path, env=self.env,
-                                    stdout=fo, stderr=fe, text=True, start_new_session=True)
+            proc = subprocess.Popen(
+                self.argv(*args, "--config", str(self.config_path)),
+                cwd=self.tmp_path,
+                env=self.env,
+                stdout=fo,
+                stderr=fe,
+                text=True,
+                start_new_session=True,
+            )
         proc.out_path, proc.err_path = out, err
         self.procs.append(proc)
         return proc

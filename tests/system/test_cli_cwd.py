@@ -11,7 +11,7 @@ import yaml
 
 from minibus.testing import free_port
 
-SERVICE = '''
+SERVICE = """
 from minibus.bus.schemas import Expression, Tick
 from minibus.service import Phase, Pub, Service
 
@@ -25,19 +25,39 @@ class Greeter(Service):
     def on_tick(self, tick: Tick) -> None:
         self.log.info("greeted", step=tick.step)
         self.publish(self.keys.expression(), Expression(name="hi", source=self.name, t=tick.t))
-'''
+"""
 
 
 def test_the_console_script_imports_a_class_from_the_working_directory(tmp_path: Path):
     (tmp_path / "mypkg").mkdir()
     (tmp_path / "mypkg" / "__init__.py").write_text(SERVICE)
-    config = {"robot_id": "cwd", "bus": {"mode": "embedded", "endpoint": f"tcp/127.0.0.1:{free_port()}"},
-              "services": [{"name": "greeter", "class": "mypkg:Greeter"}]}
+    config = {
+        "robot_id": "cwd",
+        "bus": {"mode": "embedded", "endpoint": f"tcp/127.0.0.1:{free_port()}"},
+        "services": [{"name": "greeter", "class": "mypkg:Greeter"}],
+    }
     (tmp_path / "robot.yaml").write_text(yaml.safe_dump(config))
     script = Path(sys.executable).with_name("minibus")  # the installed entry point, not `python -m`
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    done = subprocess.run([str(script), "up", "--sim", "--steps", "3", "--log-level", "info", "--config", "robot.yaml",
-                           "--state", str(tmp_path / "state")],
-                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [
+            str(script),
+            "up",
+            "--sim",
+            "--steps",
+            "3",
+            "--log-level",
+            "info",
+            "--config",
+            "robot.yaml",
+            "--state",
+            str(tmp_path / "state"),
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     assert (done.stdout + done.stderr).count("greeted") == 3

@@ -14,8 +14,11 @@ def robot_with_rfid_at(path) -> dict:
     raw = copy.deepcopy(ROBOT)
     for s in raw["services"]:
         if s["name"] == "rfid":
-            s["params"] = {"device": "rfid", "adapter": "hardware_adapters.real.rfid:SerialRfid",
-                           "adapter_params": {"path": str(path), "tags": {"0A1B2C3D4E": "broccoli"}}}
+            s["params"] = {
+                "device": "rfid",
+                "adapter": "hardware_adapters.real.rfid:SerialRfid",
+                "adapter_params": {"path": str(path), "tags": {"0A1B2C3D4E": "broccoli"}},
+            }
     return raw
 
 

@@ -37,10 +37,16 @@ def test_graph_and_hz_of_a_running_robot(cli_factory, tmp_path):
     assert set(topics["clock/tick/*"]["subscribers"]) >= {"dopamine", "perception", "homeostasis", "simuser"}
     assert topics["sensor/rfid"] == {"key": "sensor/rfid", "publishers": ["rfid"], "subscribers": ["perception"]}
     # every key a service was seen publishing is one its class declares (Service.topics, as the ACL)
-    assert all(s["class"] and s["undeclared"] == [] for s in services.values()), \
-        {n: s["undeclared"] for n, s in services.items() if s["undeclared"]}
-    assert services["perception"]["publishes"] == ["clock/ack/perception", "feedback", "health/perception",
-                                                   "perception", "stimulus/*"]
+    assert all(s["class"] and s["undeclared"] == [] for s in services.values()), {
+        n: s["undeclared"] for n, s in services.items() if s["undeclared"]
+    }
+    assert services["perception"]["publishes"] == [
+        "clock/ack/perception",
+        "feedback",
+        "health/perception",
+        "perception",
+        "stimulus/*",
+    ]
     res = cli.run("graph", timeout=60)
     assert res.returncode == 0 and "health/" not in res.stdout and "motivation" in res.stdout
 

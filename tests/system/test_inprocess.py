@@ -24,8 +24,9 @@ def summary_bytes(cli, tmp_path, name: str, *args: str) -> tuple[bytes, str]:
 def test_in_process_summary_is_byte_identical_to_the_multi_process_one(cli_factory, tmp_path, seed):
     cli = cli_factory(ROBOT)
     multi, multi_err = summary_bytes(cli, tmp_path, f"multi-{seed}", "--steps", "120", "--seed", seed)
-    single, single_err = summary_bytes(cli, tmp_path, f"single-{seed}", "--steps", "120", "--seed", seed,
-                                       "--in-process")
+    single, single_err = summary_bytes(
+        cli, tmp_path, f"single-{seed}", "--steps", "120", "--seed", seed, "--in-process"
+    )
     assert single == multi
     summary = json.loads(single)
     assert summary["seed"] == int(seed) and summary["steps_recorded"] == 120
@@ -37,8 +38,9 @@ def test_in_process_summary_is_byte_identical_to_the_multi_process_one(cli_facto
 def test_a_fleet_writes_one_summary_per_robot(cli_factory, tmp_path):
     cli = cli_factory(ROBOT)
     out = tmp_path / "fleet.json"
-    res = cli.run("up", "--sim", "--steps", "40", "--robots", "3", "--seed", "4", "--summary-json", str(out),
-                  timeout=120)
+    res = cli.run(
+        "up", "--sim", "--steps", "40", "--robots", "3", "--seed", "4", "--summary-json", str(out), timeout=120
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     robots = json.loads(out.read_text())["robots"]
     assert sorted(robots) == ["mini-1", "mini-2", "mini-3"]
@@ -60,8 +62,11 @@ def test_an_in_process_run_stopped_early_exits_cleanly_with_its_summary(cli_fact
     cli = cli_factory(ROBOT)
     out = tmp_path / "early.json"
     proc = cli.start("up", "--sim", "--in-process", "--steps", "1000000", "--summary-json", str(out))
-    cli.wait_for(lambda: proc.poll() is not None or "up in one process" in proc.err_path.read_text(), 30,
-                 "the in-process robot up")
+    cli.wait_for(
+        lambda: proc.poll() is not None or "up in one process" in proc.err_path.read_text(),
+        30,
+        "the in-process robot up",
+    )
     time.sleep(1.5)  # some steps
     assert proc.poll() is None, proc.err_path.read_text()[-2000:]
     proc.send_signal(signal.SIGINT)

@@ -42,7 +42,9 @@ def test_metrics_of_a_running_sim_robot(cli_factory):
     def ready():
         m = scrape(port)
         ins = by_service(m, "minibus_messages_in_total")
-        phases = {dict(l)["phase"] for (n, l), v in m.items() if n == "minibus_step_phase_seconds_count" and v > 0}
+        phases = {
+            dict(labels)["phase"] for (n, labels), v in m.items() if n == "minibus_step_phase_seconds_count" and v > 0
+        }
         ok = SERVICES <= set(ins) and m.get(("minibus_step", ()), 0) > 20 and phases
         return m if ok else None
 
@@ -55,9 +57,9 @@ def test_metrics_of_a_running_sim_robot(cli_factory):
     ins = by_service(m, "minibus_messages_in_total")
     assert all(ins[s] > 0 for s in ("perception", "homeostasis", "dopamine", "arbiter", "clock")), ins
     assert 0 <= m[("minibus_wellbeing", ())] <= 100
-    deficits = {dict(l)["deficit"] for (n, l) in m if n == "minibus_deficit"}
+    deficits = {dict(labels)["deficit"] for (n, labels) in m if n == "minibus_deficit"}
     assert deficits == {p["deficit"] for p in ROBOT["processes"]}
-    phases = {dict(l)["phase"] for (n, l) in m if n == "minibus_step_phase_seconds_count"}
+    phases = {dict(labels)["phase"] for (n, labels) in m if n == "minibus_step_phase_seconds_count"}
     assert {"world", "sense", "perceive", "value"} <= phases
     value = dict(m)[("minibus_step_phase_seconds_sum", (("phase", "value"),))]
     assert value > 0

@@ -24,8 +24,11 @@ def beside_the_config(tmp_path) -> None:
     for package in ("tests", "tests/fixtures"):
         (tmp_path / package).mkdir(exist_ok=True)
         shutil.copy(REPO_ROOT / package / "__init__.py", tmp_path / package / "__init__.py")
-    shutil.copytree(REPO_ROOT / "tests" / "fixtures" / "mood", tmp_path / "tests" / "fixtures" / "mood",
-                    ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(
+        REPO_ROOT / "tests" / "fixtures" / "mood",
+        tmp_path / "tests" / "fixtures" / "mood",
+        ignore=shutil.ignore_patterns("__pycache__"),
+    )
 
 
 def test_a_services_own_message_is_allowed_recorded_and_echoed(cli_factory, tmp_path):

@@ -14,9 +14,9 @@ from pathlib import Path
 import yaml
 from mcap.reader import make_reader
 
+from minibus.bus.schemas import Decision
 from minibus.config.runtime import REPO_ROOT, read_yaml
 from minibus.record.recording import RecordingWriter, open_recording
-from minibus.bus.schemas import Decision
 from minibus.testing import Router
 
 GOLDEN = REPO_ROOT / "tests" / "golden" / "sim-30.mcap"
@@ -156,6 +156,7 @@ def test_a_killed_recorder_leaves_its_chunks_and_ctrl_c_a_clean_file(cli_factory
                 if not sizes or size > sizes[-1]:
                     sizes.append(size)
                 return len(sizes) >= 4
+
             cli.wait_for(grew_twice, 60, "two chunks in the killed recorder's file")
             os.kill(killed.pid, signal.SIGKILL)
             clean.send_signal(signal.SIGINT)

@@ -21,10 +21,9 @@ import pytest
 import yaml
 import zenoh
 
-from minibus.bus import waiting
-from minibus.bus import BusSettings, open_session
-from minibus.config.runtime import REPO_ROOT, read_yaml
+from minibus.bus import BusSettings, open_session, waiting
 from minibus.bus.keys import Keys
+from minibus.config.runtime import REPO_ROOT, read_yaml
 from minibus.model import persistence
 from minibus.model.config import ModelConfig
 
@@ -32,8 +31,13 @@ ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
 SERVICES = [s["name"] for s in ROBOT["services"]]
 
 
-def robot(*, simuser: dict | None | bool = True, initial: dict | None = None, dopamine: dict | None = None,
-          only_boredom_drifts: bool = False) -> dict:
+def robot(
+    *,
+    simuser: dict | None | bool = True,
+    initial: dict | None = None,
+    dopamine: dict | None = None,
+    only_boredom_drifts: bool = False,
+) -> dict:
     """The default robot config with a few changes."""
     raw = copy.deepcopy(ROBOT)
     raw["supervisor"].update(health_period=0.2, backoff_initial=0.1)
@@ -73,6 +77,7 @@ def sim(cli, *args: str, timeout: float = 120) -> dict:
 
 
 # -- poke and watch -----------------------------------------------------------------------
+
 
 def test_hungry_robot_eats_the_broccoli_it_is_shown(cli_factory, tmp_path):
     cli = cli_factory(robot(simuser=False, initial={"hunger": 80, "thirst": 5, "fatigue": 5, "boredom": 5}))
@@ -117,8 +122,11 @@ def test_killed_dopamine_engine_restarts_from_its_last_checkpoint(cli_factory, t
     shutil.copy(ckpt, tmp_path / "at-kill.npz")
     os.kill(pid, signal.SIGKILL)
     at_kill = float(np.abs(persistence.load(tmp_path / "at-kill.npz", config).w).sum())
-    new = cli.wait_for(lambda: (d := cli.services().get("dopamine")) and d.get("pid") not in (None, pid) and d,
-                       30, "dopamine restarted")
+    new = cli.wait_for(
+        lambda: (d := cli.services().get("dopamine")) and d.get("pid") not in (None, pid) and d,
+        30,
+        "dopamine restarted",
+    )
     assert new["restarts"] == 1
     cli.wait_for(lambda: cli.services().get("dopamine", {}).get("msgs_out", 0) > 20, 20, "dopamine publishing")
     sup.send_signal(signal.SIGINT)
@@ -132,13 +140,19 @@ def test_killed_dopamine_engine_restarts_from_its_last_checkpoint(cli_factory, t
 
 # -- the paper's behaviours, lock-stepped -------------------------------------------------
 
+
 def test_unfriendly_user_is_declined_and_friendly_one_is_played_with(cli_factory, tmp_path):
     common = dict(initial={"boredom": 60, "hunger": 0, "thirst": 0, "fatigue": 0}, only_boredom_drifts=True)
-    hostile = sim(cli_factory(robot(simuser=scenario(tmp_path, "unfriendly"), **common)),
-                  "--steps", "600", "--seed", "1")
-    friendly = sim(cli_factory(robot(simuser=scenario(tmp_path, "cooperative", visit_every=60.0,
-                                                      visit_stay=20.0), **common)),
-                   "--steps", "600", "--seed", "1")
+    hostile = sim(
+        cli_factory(robot(simuser=scenario(tmp_path, "unfriendly"), **common)), "--steps", "600", "--seed", "1"
+    )
+    friendly = sim(
+        cli_factory(robot(simuser=scenario(tmp_path, "cooperative", visit_every=60.0, visit_stay=20.0), **common)),
+        "--steps",
+        "600",
+        "--seed",
+        "1",
+    )
 
     def after(summary, step):
         onsets = [o["dopamine"] for o in summary["onsets"] if o["stimulus"] == "user" and o["step"] >= step]
@@ -176,9 +190,17 @@ def test_trained_robot_keeps_its_wellbeing_high_and_runs_are_reproducible(cli_fa
 
 # -- bad input ---------------------------------------------------------------------------
 
-GARBAGE = [b"garbage", b"", b"{}", b"[1, 2, 3]", b"\xff\xfe\x00", b'{"v": 99}', b"null",
-           b'{"v": 1, "step": -5, "t": -1, "level": 7, "intensity": "NaN", "deficits": {"hunger": 250}}',
-           b'{"v": 1, "name": "pizza", "present": true, "action": "dance", "tag": "../../etc"}']
+GARBAGE = [
+    b"garbage",
+    b"",
+    b"{}",
+    b"[1, 2, 3]",
+    b"\xff\xfe\x00",
+    b'{"v": 99}',
+    b"null",
+    b'{"v": 1, "step": -5, "t": -1, "level": 7, "intensity": "NaN", "deficits": {"hunger": 250}}',
+    b'{"v": 1, "name": "pizza", "present": true, "action": "dance", "tag": "../../etc"}',
+]
 
 
 def garbage_keys(robot_id: str) -> list[str]:
@@ -187,8 +209,15 @@ def garbage_keys(robot_id: str) -> list[str]:
     stimuli = [p["stimulus"] for p in procs] + ["pizza"]
     actions = [p["action"] for p in procs] + ["dance"]
     devices = ["photosensor", "rfid", "camera", "touch"]
-    keys = [k.perception(), k.feedback(), k.homeostasis_state(), k.motivation(), k.decision(), k.expression(),
-            k.user_profile()]
+    keys = [
+        k.perception(),
+        k.feedback(),
+        k.homeostasis_state(),
+        k.motivation(),
+        k.decision(),
+        k.expression(),
+        k.user_profile(),
+    ]
     keys += [k.sensor(d) for d in devices] + [k.mock(d) for d in devices]
     keys += [k.stimulus(s) for s in stimuli] + [k.clock_tick(p) for p in range(8)]
     keys += [k.clock_ack(s) for s in SERVICES] + [k.dopamine(a) for a in actions]
@@ -208,6 +237,7 @@ class Sprayer(threading.Thread):
 
     def run(self) -> None:
         settings = BusSettings(mode="client", connect=[self.endpoint])
+
         def opened():
             try:
                 return open_session(settings)
@@ -250,8 +280,10 @@ def test_garbage_on_every_key_is_counted_and_changes_nothing(cli_factory):
     sprayer = Sprayer(cli.endpoint, ROBOT["robot_id"], rounds=20)
     sprayer.start()
     sprayer.join(30)
-    listed = cli.wait_for(lambda: (s := cli.services()) and all((s.get(n) or {}).get("rejected", 0) > 0
-                                                                for n in SERVICES) and s,
-                          10, "every service counting rejects")
+    listed = cli.wait_for(
+        lambda: (s := cli.services()) and all((s.get(n) or {}).get("rejected", 0) > 0 for n in SERVICES) and s,
+        10,
+        "every service counting rejects",
+    )
     assert set(SERVICES) | {"clock"} <= set(listed)
     assert all(listed[n]["restarts"] == 0 and listed[n]["errors"] == 0 for n in SERVICES)

@@ -70,6 +70,7 @@ def test_a_failed_last_checkpoint_makes_the_run_fail_and_say_so(cli_factory, tmp
 
 # -- the watchdog -------------------------------------------------------------------------
 
+
 def test_a_stopped_arbiter_is_killed_and_restarted_by_the_watchdog(cli_factory, tmp_path):
     """kill -STOP of the arbiter used to mean 0 decisions for as long as it stayed stopped."""
     raw = robot()
@@ -79,8 +80,11 @@ def test_a_stopped_arbiter_is_killed_and_restarted_by_the_watchdog(cli_factory, 
     pid = cli.wait_for(lambda: cli.services().get("arbiter", {}).get("pid"), 60, "arbiter up")
     cli.wait_for(lambda: cli.services().get("arbiter", {}).get("msgs_out", 0) > 3, 30, "arbiter deciding")
     os.kill(pid, signal.SIGSTOP)
-    new = cli.wait_for(lambda: (a := cli.services().get("arbiter")) and a.get("pid") not in (None, pid) and a,
-                       30, "arbiter restarted with a new pid")
+    new = cli.wait_for(
+        lambda: (a := cli.services().get("arbiter")) and a.get("pid") not in (None, pid) and a,
+        30,
+        "arbiter restarted with a new pid",
+    )
     assert new["restarts"] == 1 and new["state"] in ("starting", "running")
     res = cli.run("echo", "decision", "--json", "--count", "3", "--timeout", "20")
     assert res.returncode == 0, res.stderr  # decisions again
@@ -91,13 +95,21 @@ def test_a_stopped_arbiter_is_killed_and_restarted_by_the_watchdog(cli_factory, 
 
 
 def test_a_crash_looping_device_group_is_isolated_and_the_robot_runs_on_degraded(cli_factory):
-    config = {**DEMO, "supervisor": {**DEMO["supervisor"], "max_restarts": 1},  # given up at the 2nd exit
-              "services": [*DEMO["services"], {"name": "flaky", "class": "minibus.testing.demo:Crasher",
-                                               "group": "devices", "params": {"after": 0.05}}]}
+    config = {
+        **DEMO,
+        "supervisor": {**DEMO["supervisor"], "max_restarts": 1},  # given up at the 2nd exit
+        "services": [
+            *DEMO["services"],
+            {"name": "flaky", "class": "minibus.testing.demo:Crasher", "group": "devices", "params": {"after": 0.05}},
+        ],
+    }
     cli = cli_factory(config)
     sup = cli.up("--tick", "0.1")
-    rows = cli.wait_for(lambda: (s := cli.services()) and s.get("flaky", {}).get("state") == "failed" and s,
-                        60, "the device group given up")
+    rows = cli.wait_for(
+        lambda: (s := cli.services()) and s.get("flaky", {}).get("state") == "failed" and s,
+        60,
+        "the device group given up",
+    )
     assert rows["flaky"]["robot_state"] == "degraded" and rows["flaky"]["pid"] is None
     assert rows["talker"]["state"] == "running"
     heard = rows["listener"].get("msgs_in", 0)
@@ -112,6 +124,7 @@ def test_a_crash_looping_device_group_is_isolated_and_the_robot_runs_on_degraded
 
 
 # -- echo and SIGINT ----------------------------------------------------------------------
+
 
 def test_echo_stops_on_sigint_while_its_topic_floods(cli_factory):
     """`minibus echo` once did not exit within 10 s of SIGINT: the mailbox's drain ran until
@@ -141,8 +154,9 @@ def test_echo_stops_on_sigint_while_its_topic_floods(cli_factory):
         thread = threading.Thread(target=flood, daemon=True)
         thread.start()
         try:
-            echo = cli.start("echo", "homeostasis", "--json", "--robot", "mini", "--connect", router.endpoint,
-                             "--timeout", "120")
+            echo = cli.start(
+                "echo", "homeostasis", "--json", "--robot", "mini", "--connect", router.endpoint, "--timeout", "120"
+            )
             cli.wait_for(lambda: echo.out_path.stat().st_size > 0, 60, "echo printing the flood")
             echo.send_signal(signal.SIGINT)
             start = time.monotonic()
@@ -173,8 +187,19 @@ def test_echo_refuses_a_payload_over_the_robots_cap_as_every_service_does(cli_fa
         key = Keys("mini").decision()
         big = Decision(step=1, t=1.0, action=None).model_dump_json().replace("{", "{" + " " * 70_000, 1)
         small = Decision(step=2, t=2.0, action=None).model_dump_json()
-        echo = cli.start("echo", "decision", "--json", "--count", "1", "--robot", "mini", "--connect", router.endpoint,
-                         "--timeout", "30")
+        echo = cli.start(
+            "echo",
+            "decision",
+            "--json",
+            "--count",
+            "1",
+            "--robot",
+            "mini",
+            "--connect",
+            router.endpoint,
+            "--timeout",
+            "30",
+        )
         deadline = time.monotonic() + 30
         while echo.poll() is None and time.monotonic() < deadline:
             session.put(key, big)
@@ -188,6 +213,7 @@ def test_echo_refuses_a_payload_over_the_robots_cap_as_every_service_does(cli_fa
 
 
 # -- bounded memory -----------------------------------------------------------------------
+
 
 def rss_kb(pid: int) -> int:
     for line in open(f"/proc/{pid}/status"):
@@ -221,8 +247,10 @@ def test_forged_future_steps_do_not_grow_the_supervisor(cli_factory, tmp_path):
     sent = [0]
 
     def flood() -> None:
-        pubs = [session.declare_publisher(k) for k in (keys.clock_ack("talker"), keys.dopamine("eat"),
-                                                        keys.homeostasis_state())]
+        pubs = [
+            session.declare_publisher(k)
+            for k in (keys.clock_ack("talker"), keys.dopamine("eat"), keys.homeostasis_state())
+        ]
         step = 10**9
         deadline = time.monotonic() + 60  # bounded whatever happens
         while not stop.is_set() and time.monotonic() < deadline:
@@ -248,14 +276,16 @@ def test_forged_future_steps_do_not_grow_the_supervisor(cli_factory, tmp_path):
     assert sent[0] > 50_000
     assert after - before < 12_000, f"supervisor grew {(after - before) / 1024:.1f} MB for {sent[0]} forged messages"
     # the clock's row with its health (under the flood a 0.5 s health query can go unanswered)
-    clock = cli.wait_for(lambda: (c := cli.services().get("clock")) and "rejected" in c and c, 20,
-                         "the clock listed with its counters")
+    clock = cli.wait_for(
+        lambda: (c := cli.services().get("clock")) and "rejected" in c and c, 20, "the clock listed with its counters"
+    )
     assert clock["rejected"] > 10_000  # the forgeries were refused and counted
     sup.send_signal(signal.SIGINT)
     cli.finish(sup, timeout=30)
 
 
 # -- split across machines ----------------------------------------------------------------
+
 
 def _listed(cli, ep: str, *extra: str) -> dict[str, dict]:
     """``minibus list --json`` through the router at ``ep``, by service ({} when it fails)."""
@@ -288,8 +318,7 @@ def test_a_robot_split_in_two_parts_runs_through_an_external_router(cli_factory,
             return _listed(cli, ep)
 
         devices = cli.start("up", "--connect", ep, "--only", "devices", "--state", str(tmp_path / "a"))
-        rest = cli.start("up", "--connect", ep, "--except", "devices", "--tick", "0.1", "--state",
-                         str(tmp_path / "b"))
+        rest = cli.start("up", "--connect", ep, "--except", "devices", "--tick", "0.1", "--state", str(tmp_path / "b"))
         every = {s["name"] for s in raw["services"] if s.get("enabled", True)} | {"clock"}
         rows = cli.wait_for(lambda: (r := listed()) and every <= set(r) and r, 90, "both parts listed")
         assert rows["photosensor"]["pid"] != rows["dopamine"]["pid"]
@@ -315,17 +344,30 @@ def test_a_secured_robot_split_in_two_parts(cli_factory, tmp_path):
     def listed() -> dict[str, dict]:
         return _listed(cli, ep, "--security", directory)
 
-    rest = cli.start("up", "--endpoint", ep, "--except", "devices", "--tick", "0.1", "--security", directory,
-                     "--state", str(tmp_path / "b"))
+    rest = cli.start(
+        "up",
+        "--endpoint",
+        ep,
+        "--except",
+        "devices",
+        "--tick",
+        "0.1",
+        "--security",
+        directory,
+        "--state",
+        str(tmp_path / "b"),
+    )
     cli.wait_for(lambda: "dopamine" in listed(), 90, "the secured part with the router")
     stranger = cli.run("up", "--connect", ep, "--only", "devices", "--state", str(tmp_path / "c"), timeout=60)
     assert stranger.returncode == 2 and "Traceback" not in stranger.stderr, stranger.stderr[-2000:]
-    devices = cli.start("up", "--connect", ep, "--only", "devices", "--security", directory,
-                        "--state", str(tmp_path / "a"))
+    devices = cli.start(
+        "up", "--connect", ep, "--only", "devices", "--security", directory, "--state", str(tmp_path / "a")
+    )
     every = {s["name"] for s in raw["services"] if s.get("enabled", True)} | {"clock"}
     cli.wait_for(lambda: every <= set(listed()), 90, "both parts listed")
     cli.wait_for(lambda: listed().get("photosensor", {}).get("msgs_out", 0) > 5, 30, "devices stepped")
-    res = cli.run("echo", "decision", "--json", "--count", "3", "--timeout", "20", "--connect", ep,
-                  "--security", directory)
+    res = cli.run(
+        "echo", "decision", "--json", "--count", "3", "--timeout", "20", "--connect", ep, "--security", directory
+    )
     assert res.returncode == 0, res.stderr
     _stop_parts(cli, devices, rest)

@@ -31,7 +31,9 @@ def test_secured_robot_runs_its_sim_and_says_where(cli_factory):
     res = cli.run("up", "--sim", "--steps", "20", "--security", directory, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
     # a sim listens on a free port, with the protocol of its secured bus
-    assert re.search(r"embedded router on (tls/127\.0\.0\.1:\d+) .*; tools: --connect \1\)", res.stderr), res.stderr[-2000:]
+    assert re.search(r"embedded router on (tls/127\.0\.0\.1:\d+) .*; tools: --connect \1\)", res.stderr), res.stderr[
+        -2000:
+    ]
     assert "minibus: 20 steps" in res.stderr
     assert "tick_resent" not in res.stderr and "phase_not_acked" not in res.stderr
 
@@ -46,8 +48,11 @@ def test_tools_connect_as_the_operator_and_strangers_are_refused(cli_factory, ot
         rows = [json.loads(line) for line in res.stdout.splitlines() if line.strip()] if res.returncode == 0 else []
         return {r["service"]: r for r in rows if r.get("pid")}
 
-    services = cli.wait_for(lambda: sup.poll() is not None or ({"talker", "listener", "clock"} <= set(listed())),
-                            40, "secured services listed")
+    services = cli.wait_for(
+        lambda: sup.poll() is not None or ({"talker", "listener", "clock"} <= set(listed())),
+        40,
+        "secured services listed",
+    )
     assert sup.poll() is None and services is True
     # a stranger: no certificate, or one of another CA, is one line and exit 2
     for extra in ([], ["--security", other_ca_dir]):
@@ -65,18 +70,35 @@ def test_tools_connect_as_the_operator_and_strangers_are_refused(cli_factory, ot
     assert sup.returncode == 0, err[-2000:]
 
 
-@pytest.mark.parametrize("change, secured, message", [
-    # a per-user ACL merged into bus.zenoh reached every service session too: services
-    # reported started, nothing was delivered, phase_not_acked for 60 s, no exit
-    ({"bus": {"zenoh": {"access_control": {"enabled": True, "default_permission": "deny",
-                                           "subjects": [{"id": "u", "usernames": ["mini"]}]}}}},
-     False, "bus.router_zenoh"),
-    ({"services": [*DEMO["services"], {"name": "stranger", "class": "minibus.testing.demo:Talker"}]},
-     True, "has no identity for stranger"),
-    ({"robot_id": "other"}, True, "is for robot 'systest', not 'other'"),
-])
-def test_a_misplaced_acl_or_an_outdated_security_directory_is_one_clear_error(cli_factory, change, secured,
-                                                                             message):
+@pytest.mark.parametrize(
+    "change, secured, message",
+    [
+        # a per-user ACL merged into bus.zenoh reached every service session too: services
+        # reported started, nothing was delivered, phase_not_acked for 60 s, no exit
+        (
+            {
+                "bus": {
+                    "zenoh": {
+                        "access_control": {
+                            "enabled": True,
+                            "default_permission": "deny",
+                            "subjects": [{"id": "u", "usernames": ["mini"]}],
+                        }
+                    }
+                }
+            },
+            False,
+            "bus.router_zenoh",
+        ),
+        (
+            {"services": [*DEMO["services"], {"name": "stranger", "class": "minibus.testing.demo:Talker"}]},
+            True,
+            "has no identity for stranger",
+        ),
+        ({"robot_id": "other"}, True, "is for robot 'systest', not 'other'"),
+    ],
+)
+def test_a_misplaced_acl_or_an_outdated_security_directory_is_one_clear_error(cli_factory, change, secured, message):
     from minibus.run.security import init
 
     cli = cli_factory(DEMO)

@@ -14,8 +14,10 @@ import socket
 
 from tests.system.test_supervisor import DEMO
 
-ROUTER_LINE = re.compile(r"^minibus: robot 'systest' up .* the embedded router on tcp/127\.0\.0\.1:(\d+) "
-                         r"\(simulation, .*; tools: --connect (tcp/127\.0\.0\.1:\d+)\)$")
+ROUTER_LINE = re.compile(
+    r"^minibus: robot 'systest' up .* the embedded router on tcp/127\.0\.0\.1:(\d+) "
+    r"\(simulation, .*; tools: --connect (tcp/127\.0\.0\.1:\d+)\)$"
+)
 
 
 def _hold(port: int) -> socket.socket:
@@ -32,9 +34,16 @@ def test_sim_runs_while_the_configured_port_is_taken_and_tools_find_it(cli_facto
         # a long run: `minibus list` of the same config finds it without --connect (its run
         # file), and the --connect of its first line reaches it from anywhere
         sup = cli.start("up", "--sim", "--steps", "200000")
-        services = cli.wait_for(lambda: (s := cli.services()) and {"talker", "listener", "clock"} <= set(s)
-                                and s["listener"].get("msgs_in", 0) > 5 and s, 30,
-                                "the sim robot stepping, listed through its run file")
+        services = cli.wait_for(
+            lambda: (
+                (s := cli.services())
+                and {"talker", "listener", "clock"} <= set(s)
+                and s["listener"].get("msgs_in", 0) > 5
+                and s
+            ),
+            30,
+            "the sim robot stepping, listed through its run file",
+        )
         assert services["listener"]["state"] == "running"
         first = [ln for ln in sup.err_path.read_text().splitlines() if ln.startswith("minibus:")][0]
         match = ROUTER_LINE.match(first)
@@ -50,8 +59,11 @@ def test_sim_runs_while_the_configured_port_is_taken_and_tools_find_it(cli_facto
 
         inproc = cli.run("up", "--sim", "--steps", "5", "--in-process", timeout=60)  # the same in one process
         assert inproc.returncode == 0, inproc.stderr[-2000:]
-        assert re.search(r"up in one process, the embedded router on (tcp/127\.0\.0\.1:\d+) .*; "
-                         r"tools: --connect \1\)", inproc.stderr), inproc.stderr[-2000:]
+        assert re.search(
+            r"up in one process, the embedded router on (tcp/127\.0\.0\.1:\d+) .*; "
+            r"tools: --connect \1\)",
+            inproc.stderr,
+        ), inproc.stderr[-2000:]
 
 
 def test_real_time_keeps_the_configured_endpoint(cli_factory):

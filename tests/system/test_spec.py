@@ -19,14 +19,34 @@ from minibus.config.runtime import REPO_ROOT, read_yaml
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
 
 #: the one entry that adds the fifth process (its stimulus on the existing touch sensor)
-SOCIAL = {"name": "social", "deficit": "loneliness", "ideal": 100, "rate": -0.3, "stimulus": "caress",
-          "action": "cuddle", "effect": 6, "sensor": {"device": "touch", "gesture": "caress"},
-          "ask": "I'm lonely, will you cuddle me?"}
+SOCIAL = {
+    "name": "social",
+    "deficit": "loneliness",
+    "ideal": 100,
+    "rate": -0.3,
+    "stimulus": "caress",
+    "action": "cuddle",
+    "effect": 6,
+    "sensor": {"device": "touch", "gesture": "caress"},
+    "ask": "I'm lonely, will you cuddle me?",
+}
 #: a sixth process on a new kind of sensor, registered by the config
-COMFORT = {"name": "comfort", "deficit": "cold", "ideal": 100, "rate": -0.3, "stimulus": "blanket",
-           "action": "snuggle", "effect": 6, "sensor": {"device": "thermal", "below": 0.3, "above": 0.4}}
-THERMAL = {"name": "thermal", "class": "services.sensors:SensorService", "group": "devices",
-           "params": {"device": "thermal", "adapter": "hardware_adapters.mock.sensors:MockSensor"}}
+COMFORT = {
+    "name": "comfort",
+    "deficit": "cold",
+    "ideal": 100,
+    "rate": -0.3,
+    "stimulus": "blanket",
+    "action": "snuggle",
+    "effect": 6,
+    "sensor": {"device": "thermal", "below": 0.3, "above": 0.4},
+}
+THERMAL = {
+    "name": "thermal",
+    "class": "services.sensors:SensorService",
+    "group": "devices",
+    "params": {"device": "thermal", "adapter": "hardware_adapters.mock.sensors:MockSensor"},
+}
 
 
 def five() -> dict:
@@ -48,8 +68,20 @@ def trained_run(cli, tmp_path, *up: str, rounds: str = "1000") -> dict:
     res = cli.run("train", "--rounds", rounds, "--seed", "1", "--out", str(model), timeout=120)
     assert res.returncode == 0, res.stderr
     out = tmp_path / "summary.json"
-    res = cli.run("up", "--sim", "--steps", "300", "--seed", "0", "--model", str(model), *up,
-                  "--summary-json", str(out), timeout=120)
+    res = cli.run(
+        "up",
+        "--sim",
+        "--steps",
+        "300",
+        "--seed",
+        "0",
+        "--model",
+        str(model),
+        *up,
+        "--summary-json",
+        str(out),
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     assert "unknown_expression" not in res.stderr and "unknown_request" not in res.stderr
     return json.loads(out.read_text())
@@ -73,9 +105,16 @@ def test_a_sixth_process_on_a_sensor_kind_added_by_config(cli_factory, tmp_path)
     assert summary["mean_wellbeing_60_300"] >= 80.0, summary["mean_wellbeing_60_300"]
 
 
-@pytest.mark.parametrize("verb", [("up", "--sim", "--steps", "3"), ("list", "--timeout", "0.1"),
-                                  ("pub", "stimulus", "caress", "--on"), ("train", "--rounds", "1", "--out"),
-                                  ("experiment", "selection", "--out")])
+@pytest.mark.parametrize(
+    "verb",
+    [
+        ("up", "--sim", "--steps", "3"),
+        ("list", "--timeout", "0.1"),
+        ("pub", "stimulus", "caress", "--on"),
+        ("train", "--rounds", "1", "--out"),
+        ("experiment", "selection", "--out"),
+    ],
+)
 def test_a_stimulus_no_sensor_perceives_is_one_line_and_exit_2_for_every_verb(cli_factory, tmp_path, verb):
     raw = five()
     raw["services"] = [s for s in raw["services"] if s["name"] != "touch"]
@@ -85,8 +124,10 @@ def test_a_stimulus_no_sensor_perceives_is_one_line_and_exit_2_for_every_verb(cl
     assert res.returncode == 2, (res.stdout, res.stderr)
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
-    assert "processes.social.sensor: no sensor service reads a 'touch' device, so stimulus 'caress' can never " \
-           "be perceived" in lines[0]
+    assert (
+        "processes.social.sensor: no sensor service reads a 'touch' device, so stimulus 'caress' can never "
+        "be perceived" in lines[0]
+    )
 
 
 def test_a_clock_dt_that_disagrees_is_refused(cli_factory):
@@ -100,18 +141,23 @@ def test_a_clock_dt_that_disagrees_is_refused(cli_factory):
 def test_pub_knows_the_configs_stimuli_and_device_kinds(cli_factory):
     cli = cli_factory(six())
     res = cli.run("pub", "sensor", "sonar", "1", timeout=30)
-    assert res.returncode == 2 and "unknown sensor kind 'sonar'; known: camera, photosensor, rfid, thermal, touch" \
-        in res.stderr, res.stderr
+    assert (
+        res.returncode == 2
+        and "unknown sensor kind 'sonar'; known: camera, photosensor, rfid, thermal, touch" in res.stderr
+    ), res.stderr
     res = cli.run("pub", "stimulus", "pizza", "--on", timeout=30)
     assert res.returncode == 2 and "unknown stimulus 'pizza'" in res.stderr and "blanket" in res.stderr, res.stderr
 
 
 def test_echo_and_hz_know_a_sensor_kind_added_by_config(cli_factory):
     cli = cli_factory(six())
-    for verb in (("echo", "sensor/thermal", "--count", "1", "--timeout", "0.2"),
-                 ("hz", "sensor/thermal", "--count", "1")):
+    for verb in (
+        ("echo", "sensor/thermal", "--count", "1", "--timeout", "0.2"),
+        ("hz", "sensor/thermal", "--count", "1"),
+    ):
         res = cli.run(*verb, "--connect", "tcp/127.0.0.1:1", timeout=30)  # nobody there: it gives up
         assert "unknown sensor" not in res.stderr and "no Zenoh router reachable" in res.stderr, (verb, res.stderr)
     res = cli.run("echo", "sensor/sonar", timeout=30)
-    assert res.returncode == 2 and "unknown sensor 'sonar'; known: camera, photosensor, rfid, thermal, touch" \
-        in res.stderr, res.stderr
+    assert (
+        res.returncode == 2 and "unknown sensor 'sonar'; known: camera, photosensor, rfid, thermal, touch" in res.stderr
+    ), res.stderr

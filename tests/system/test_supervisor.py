@@ -12,8 +12,14 @@ from tests.system.conftest import pid_alive
 
 DEMO = {
     "robot_id": "systest",
-    "supervisor": {"max_restarts": 3, "window": 30, "backoff_initial": 0.1, "backoff_max": 0.5,
-                   "stop_grace": 3, "health_period": 0.2},
+    "supervisor": {
+        "max_restarts": 3,
+        "window": 30,
+        "backoff_initial": 0.1,
+        "backoff_max": 0.5,
+        "stop_grace": 3,
+        "health_period": 0.2,
+    },
     "clock": {"dt": 1.0},
     "services": [
         {"name": "talker", "class": "minibus.testing.demo:Talker", "stepped": True},
@@ -26,17 +32,29 @@ def test_up_lists_services_restarts_killed_child_and_stops_cleanly(cli_factory):
     cli = cli_factory(DEMO)
     sup = cli.up("--tick", "0.1")
     # Both children and the clock announce themselves with pid and counters.
-    services = cli.wait_for(lambda: (s := cli.services()) and {"talker", "listener", "clock"} <= set(s) and
-                            all(s[n].get("pid") for n in ("talker", "listener")) and s, 20, "services listed")
+    services = cli.wait_for(
+        lambda: (
+            (s := cli.services())
+            and {"talker", "listener", "clock"} <= set(s)
+            and all(s[n].get("pid") for n in ("talker", "listener"))
+            and s
+        ),
+        20,
+        "services listed",
+    )
     old_pid = services["talker"]["pid"]
     assert services["listener"]["restarts"] == 0
     cli.wait_for(lambda: cli.services().get("listener", {}).get("msgs_in", 0) > 0, 10, "listener hears talker")
 
     # kill -9 one child: the supervisor restarts it with a new pid and a restart count.
     import os
+
     os.kill(old_pid, signal.SIGKILL)
-    restarted = cli.wait_for(lambda: (t := cli.services().get("talker")) and t.get("pid") not in (None, old_pid)
-                             and t, 20, "talker restarted")
+    restarted = cli.wait_for(
+        lambda: (t := cli.services().get("talker")) and t.get("pid") not in (None, old_pid) and t,
+        20,
+        "talker restarted",
+    )
     assert restarted["restarts"] == 1
     assert not pid_alive(old_pid)
 
@@ -46,8 +64,13 @@ def test_up_lists_services_restarts_killed_child_and_stops_cleanly(cli_factory):
     sup.send_signal(signal.SIGINT)
     out, err = cli.finish(sup, timeout=20)
     assert sup.returncode == 0, err
-    poll_until(lambda: not any(pid_alive(p) for p in pids), 5, "every child gone",
-               seen=lambda: [p for p in pids if pid_alive(p)], interval=0.1)
+    poll_until(
+        lambda: not any(pid_alive(p) for p in pids),
+        5,
+        "every child gone",
+        seen=lambda: [p for p in pids if pid_alive(p)],
+        interval=0.1,
+    )
     assert "service_stopped" in err
 
 
@@ -61,7 +84,10 @@ def test_sim_run_finishes_lockstepped(cli_factory):
 
 
 def test_crashing_service_makes_supervisor_give_up(cli_factory):
-    config = {**DEMO, "services": [{"name": "crasher", "class": "minibus.testing.demo:Crasher", "params": {"after": 0.05}}]}
+    config = {
+        **DEMO,
+        "services": [{"name": "crasher", "class": "minibus.testing.demo:Crasher", "params": {"after": 0.05}}],
+    }
     cli = cli_factory(config)
     res = cli.run("up", "--tick", "0.1", timeout=60)
     assert res.returncode == 1
@@ -69,11 +95,17 @@ def test_crashing_service_makes_supervisor_give_up(cli_factory):
     assert res.stderr.count("child_started") == 4  # first start + max_restarts (3)
 
 
-@pytest.mark.parametrize("services, message", [
-    ([{"name": "x", "class": "minibus.testing.demo:Nope"}], "cannot load service class"),
-    # checked at load, with its path in the file (was: the child's "invalid params" once started)
-    ([{"name": "x", "class": "minibus.testing.demo:Talker", "params": {"wrod": "hi"}}], "services.x.params: wrod: unknown key"),
-])
+@pytest.mark.parametrize(
+    "services, message",
+    [
+        ([{"name": "x", "class": "minibus.testing.demo:Nope"}], "cannot load service class"),
+        # checked at load, with its path in the file (was: the child's "invalid params" once started)
+        (
+            [{"name": "x", "class": "minibus.testing.demo:Talker", "params": {"wrod": "hi"}}],
+            "services.x.params: wrod: unknown key",
+        ),
+    ],
+)
 def test_bad_service_config_is_one_clear_error(cli_factory, services, message):
     cli = cli_factory({**DEMO, "services": services})
     res = cli.run("up", "--tick", "0.1", timeout=60)
@@ -131,8 +163,7 @@ def test_up_joins_an_existing_router_with_connect(cli_factory):
 
     cli = cli_factory(DEMO)
     with Router() as router:  # stands for a zenohd on another machine
-        res = cli.run("up", "--connect", router.endpoint, "--sim", "--steps", "20", "--log-level", "info",
-                      timeout=60)
+        res = cli.run("up", "--connect", router.endpoint, "--sim", "--steps", "20", "--log-level", "info", timeout=60)
     assert res.returncode == 0, res.stderr
     assert f"client of {router.endpoint}" in res.stderr
     assert sum(" heard " in line for line in res.stderr.splitlines()) == 20
@@ -144,8 +175,14 @@ def test_echo_and_list_stop_quietly_when_their_reader_goes(cli_factory):
     cli = cli_factory(DEMO)
     cli.up("--tick", "0.1")
     for args in (["echo", "expression", "--json"], ["list"]):
-        proc = subprocess.Popen(cli.argv(*args, "--config", str(cli.config_path)), stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True, cwd=cli.tmp_path, env=cli.env)
+        proc = subprocess.Popen(
+            cli.argv(*args, "--config", str(cli.config_path)),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=cli.tmp_path,
+            env=cli.env,
+        )
         try:
             assert proc.stdout.readline()  # like `| head -1`: read a line, then go
             proc.stdout.close()

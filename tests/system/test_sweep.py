@@ -10,8 +10,7 @@ import sys
 
 from minibus.testing import poll_until
 
-ARGS = ["sweep", "timing", "--grid", "dopamine.alpha_v=0.01,0.03,0.1,0.3", "--seeds", "1-3",
-        "--set", "timing.rounds=8"]
+ARGS = ["sweep", "timing", "--grid", "dopamine.alpha_v=0.01,0.03,0.1,0.3", "--seeds", "1-3", "--set", "timing.rounds=8"]
 
 
 def test_a_killed_sweep_resumes_without_rerunning_finished_runs(tmp_path):
@@ -19,12 +18,15 @@ def test_a_killed_sweep_resumes_without_rerunning_finished_runs(tmp_path):
     argv = [sys.executable, "-m", "minibus.cli.main", *ARGS, "--out", str(out)]
     killed, resumed = argv + ["--jobs", "2"], argv + ["--jobs", "1"]
     with open(tmp_path / "err", "w") as err:
-        proc = subprocess.Popen(killed, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=err,
-                                start_new_session=True)
+        proc = subprocess.Popen(killed, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
     try:
         table = out / "runs.jsonl"
-        poll_until(lambda: proc.poll() is not None or (table.exists() and table.read_text().count("\n") >= 1),
-                   90, "the first run of the sweep in its table", interval=0.02)
+        poll_until(
+            lambda: proc.poll() is not None or (table.exists() and table.read_text().count("\n") >= 1),
+            90,
+            "the first run of the sweep in its table",
+            interval=0.02,
+        )
         assert proc.poll() is None, (tmp_path / "err").read_text()
         os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its loky workers
         proc.wait(timeout=10)
@@ -41,6 +43,7 @@ def test_a_killed_sweep_resumes_without_rerunning_finished_runs(tmp_path):
     after = [json.loads(x) for x in table.read_text().splitlines()]
     assert after[: len(before)] == before  # finished runs kept as they were, not rerun
     assert len(after) == 12 and len({r["run_id"] for r in after}) == 12
-    assert {(r["dopamine.alpha_v"], r["seed"]) for r in after} == \
-        {(a, s) for a in (0.01, 0.03, 0.1, 0.3) for s in (1, 2, 3)}
+    assert {(r["dopamine.alpha_v"], r["seed"]) for r in after} == {
+        (a, s) for a in (0.01, 0.03, 0.1, 0.3) for s in (1, 2, 3)
+    }
     assert (out / "runs.csv").read_text().count("\n") == 13

@@ -5,8 +5,8 @@ from __future__ import annotations
 import asyncio
 import copy
 
-from minibus.config.runtime import REPO_ROOT, read_yaml
 from minibus.bus.schemas import Decision, Dopamine
+from minibus.config.runtime import REPO_ROOT, read_yaml
 from minibus.testing import free_port, wait_until
 from minibus.testing.wsclient import SUBPROTOCOL, FoxgloveClient
 

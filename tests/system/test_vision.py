@@ -7,9 +7,9 @@ from __future__ import annotations
 import copy
 import json
 
-from tests.vision import FACE_FRAMES, PLAN, write_video  # skips without the vision extra
 from minibus.config.runtime import REPO_ROOT, read_yaml
 from minibus.record.recording import open_recording
+from tests.vision import FACE_FRAMES, PLAN, write_video  # skips without the vision extra
 
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
 CAMERA = {"hits": 2, "window": 3, "stale_after": 3.0}
@@ -31,8 +31,11 @@ def robot_with_camera(video) -> dict:
         if s["name"] == "arbiter":
             s["params"] = {**s.get("params", {}), "policy": "largest_deficit"}
         if s["name"] == "camera":
-            s["params"] = {"device": "camera", "adapter": "hardware_adapters.real.camera:OpenCVCamera",
-                           "adapter_params": {"source": str(video), **CAMERA}}
+            s["params"] = {
+                "device": "camera",
+                "adapter": "hardware_adapters.real.camera:OpenCVCamera",
+                "adapter_params": {"source": str(video), **CAMERA},
+            }
     return raw
 
 
@@ -40,11 +43,27 @@ def test_mini_plays_when_the_camera_sees_a_face_and_sees_nobody_when_it_is_gone(
     video = write_video(tmp_path / "visit.avi", PLAN)
     cli = cli_factory(robot_with_camera(video))
     summary_path, recording = tmp_path / "summary.json", tmp_path / "run.mcap"
-    res = cli.run("up", "--sim", "--steps", "24", "--seed", "3", "--summary-json", str(summary_path),
-                  "--record", str(recording), "--state", str(tmp_path / "state"), timeout=300)
+    res = cli.run(
+        "up",
+        "--sim",
+        "--steps",
+        "24",
+        "--seed",
+        "3",
+        "--summary-json",
+        str(summary_path),
+        "--record",
+        str(recording),
+        "--state",
+        str(tmp_path / "state"),
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr[-3000:]
-    seen = [(m.step, m.json()["user_present"], m.json()["user_id"]) for m in open_recording(recording).messages()
-            if m.key.endswith("/sensor/camera")]
+    seen = [
+        (m.step, m.json()["user_present"], m.json()["user_id"])
+        for m in open_recording(recording).messages()
+        if m.key.endswith("/sensor/camera")
+    ]
     first, last = FACE_FRAMES[0], FACE_FRAMES[-1]
     # frame n is step n: on with the second face frame, nobody 3 s after the last one
     assert seen == [(first + 1, True, None), (last + 3, False, None)], seen
@@ -53,5 +72,5 @@ def test_mini_plays_when_the_camera_sees_a_face_and_sees_nobody_when_it_is_gone(
     plays = [step for step, action in summary["starts"] if action == "play"]
     assert plays and plays[0] == first + 1, summary["starts"]
     running = summary["running"]
-    assert set(running[:first + 1]) == {"idle"} and running[first + 1] == "play", running
+    assert set(running[: first + 1]) == {"idle"} and running[first + 1] == "play", running
     assert running[-1] == "idle", running  # nobody to play with any more

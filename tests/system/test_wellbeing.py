@@ -21,8 +21,22 @@ def test_the_experiments_run_is_minibus_up_in_process(cli_factory, tmp_path):
     res = cli.run("train", "--rounds", "200", "--seed", "2", "--out", str(model), config=False, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
     out = tmp_path / "results"
-    res = cli.run("experiment", "wellbeing", "--model", str(model), "--out", str(out), "--seed", "3",
-                  "--set", "wellbeing.seeds=0", "--set", f"wellbeing.steps={STEPS}", config=False, timeout=120)
+    res = cli.run(
+        "experiment",
+        "wellbeing",
+        "--model",
+        str(model),
+        "--out",
+        str(out),
+        "--seed",
+        "3",
+        "--set",
+        "wellbeing.seeds=0",
+        "--set",
+        f"wellbeing.steps={STEPS}",
+        config=False,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     metrics = json.loads((out / "wellbeing" / "metrics.json").read_text())
     assert (out / "wellbeing" / "wellbeing.png").stat().st_size > 10_000
@@ -34,8 +48,20 @@ def test_the_experiments_run_is_minibus_up_in_process(cli_factory, tmp_path):
     scenario.write_text(yaml.safe_dump(wellbeing.scenario(params, "paper")))
     robot = cli_factory(wellbeing.robot_config(setup.config, params, scenario, "trained", ROBOT))
     summary_path = tmp_path / "summary.json"
-    res = robot.run("up", "--sim", "--in-process", "--steps", STEPS, "--seed", str(metrics["run_seed"]),
-                    "--model", str(model), "--summary-json", str(summary_path), timeout=120)
+    res = robot.run(
+        "up",
+        "--sim",
+        "--in-process",
+        "--steps",
+        STEPS,
+        "--seed",
+        str(metrics["run_seed"]),
+        "--model",
+        str(model),
+        "--summary-json",
+        str(summary_path),
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     summary = json.loads(summary_path.read_text())
     assert metrics["wellbeing"] == summary["wellbeing"]

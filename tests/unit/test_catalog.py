@@ -10,7 +10,7 @@ from minibus.bus.keys import Keys
 from minibus.config.runtime import REPO_ROOT, read_yaml
 from minibus.config.spec import spec_of
 from minibus.errors import ConfigError, UserError
-from minibus.observe.catalog import catalog, catalog_of, framework
+from minibus.observe.catalog import catalog_of, framework
 from minibus.service import Pub, Service
 from tests.fixtures.mood import Mood
 
@@ -27,8 +27,11 @@ class PubService(Service):
     """Declares a key of its own and framework keys (with the framework's models)."""
 
     def publications(self):
-        return [Pub(self.keys.key("weather/today"), Mood), Pub(self.keys.decision(), s.Decision),
-                Pub(self.keys.expression(), s.Expression)]
+        return [
+            Pub(self.keys.key("weather/today"), Mood),
+            Pub(self.keys.decision(), s.Decision),
+            Pub(self.keys.expression(), s.Expression),
+        ]
 
 
 class WrongModel(Service):
@@ -45,8 +48,10 @@ class Readings(Service):
     """A wildcard framework key of several kinds, as the base Message and as a union."""
 
     def publications(self):
-        return [Pub(self.keys.mock("*"), s.Message),
-                Pub(self.keys.sensor("*"), s.LightReading | s.TouchReading | s.RfidReading | s.Message)]
+        return [
+            Pub(self.keys.mock("*"), s.Message),
+            Pub(self.keys.sensor("*"), s.LightReading | s.TouchReading | s.RfidReading | s.Message),
+        ]
 
 
 class TooNarrow(Service):
@@ -65,9 +70,16 @@ def test_a_services_own_key_and_model_are_in_the_catalog():
 def test_the_framework_keys_are_in_every_catalog():
     cat = catalog_of(ROBOT)
     assert framework(K.robot_id) == {k: v for k, v in cat.items()}  # robot.yaml's services add no key
-    expected = {K.decision(): s.Decision, K.clock_tick(): s.Tick, K.clock_ack("*"): s.TickAck,
-                K.health("*"): s.Health, K.dopamine("*"): s.Dopamine, K.sensor("rfid"): s.RfidReading,
-                K.mock("touch"): s.TouchReading, K.supervisor("*"): s.SupervisorStatus}
+    expected = {
+        K.decision(): s.Decision,
+        K.clock_tick(): s.Tick,
+        K.clock_ack("*"): s.TickAck,
+        K.health("*"): s.Health,
+        K.dopamine("*"): s.Dopamine,
+        K.sensor("rfid"): s.RfidReading,
+        K.mock("touch"): s.TouchReading,
+        K.supervisor("*"): s.SupervisorStatus,
+    }
     assert expected.items() <= cat.items()
     assert cat.model_for(K.dopamine("eat")) is s.Dopamine and cat.model_for(K.action_status("eat")) is s.ActionStatus
     assert cat.model_for(K.alive("x")) is None and cat.model_for("mini/other/decision") is None
@@ -100,7 +112,9 @@ def test_a_generic_pub_on_a_wildcard_of_several_kinds_keeps_each_kinds_reading(m
     assert dict(cat) == dict(framework(K.robot_id))  # every concrete key keeps its kind's reading
     assert cat.model_for(K.mock("photosensor")) is s.LightReading and cat.model_for(K.sensor("touch")) is s.TouchReading
     assert cat.model_for(K.mock("rfid")) is s.RfidReading
-    with pytest.raises(ConfigError, match="service 'narrow': mock/\\* carries .*Reading .*not LightReading | TouchReading"):
+    with pytest.raises(
+        ConfigError, match="service 'narrow': mock/\\* carries .*Reading .*not LightReading | TouchReading"
+    ):
         catalog_of(with_services({"name": "narrow", "class": "pub_fixture:TooNarrow"}))
 
 
@@ -126,8 +140,10 @@ def test_echo_hz_and_pub_find_a_services_own_key_by_its_name():
     cat = catalog_of(with_services(MOOD))
     assert resolve("mood", K, catalog=cat) == (K.key("mood"), Mood)
     assert resolve("mood", K, catalog=lambda: cat) == (K.key("mood"), Mood)
-    assert resolve("decision", K, catalog=lambda: pytest.fail("a named topic needs no catalog")) == \
-        (K.decision(), s.Decision)
+    assert resolve("decision", K, catalog=lambda: pytest.fail("a named topic needs no catalog")) == (
+        K.decision(),
+        s.Decision,
+    )
     with pytest.raises(UserError, match="unknown topic 'moody'; known: .*, mood$"):
         resolve("moody", K, catalog=cat)
     with pytest.raises(UserError, match="unknown topic 'mood'"):
@@ -149,8 +165,18 @@ def test_the_view_serves_a_services_own_key_with_its_schema():
     assert json_schema(Mood)["title"] == "Mood" and "valence" in json_schema(Mood)["properties"]
     # in the config itself, the view is built by the catalog it reads: no recursion
     _robot_id, rights = __import__("minibus.run.security", fromlist=["x"]).robot_rights(
-        {**raw, "services": [*raw["services"], {"name": "foxglove", "class": "minibus.observe.view:FoxgloveView",
-                                               "params": {"keys": ["mood"], "port": 0}}]})
+        {
+            **raw,
+            "services": [
+                *raw["services"],
+                {
+                    "name": "foxglove",
+                    "class": "minibus.observe.view:FoxgloveView",
+                    "params": {"keys": ["mood"], "port": 0},
+                },
+            ],
+        }
+    )
     assert K.key("mood") in rights["foxglove"].subscribe
     blind = service(FoxgloveView, "view", {"keys": ["mood"]}, config=ROBOT, robot_id=K.robot_id)
     with pytest.raises(ConfigError, match="no service of the robot declares the key 'mood'"):
@@ -163,13 +189,19 @@ def test_pub_raw_builds_a_services_own_message():
     from minibus.cli.pub import _build
 
     cat = catalog_of(with_services(MOOD))
-    args = SimpleNamespace(kind="raw", schema="Mood", key="mood", json='{"step": 1, "t": 1.0, "valence": 0.5}',
-                           unchecked=False)
+    args = SimpleNamespace(
+        kind="raw", schema="Mood", key="mood", json='{"step": 1, "t": 1.0, "valence": 0.5}', unchecked=False
+    )
     key, msg = _build(args, K, s.Vocabulary(), None, cat)
     assert key == K.key("mood") and msg == Mood(step=1, t=1.0, valence=0.5)
     with pytest.raises(ValueError):  # the model's own bounds hold
-        _build(SimpleNamespace(**{**vars(args), "json": '{"step": 1, "t": 1.0, "valence": 3}'}), K,
-               s.Vocabulary(), None, cat)
+        _build(
+            SimpleNamespace(**{**vars(args), "json": '{"step": 1, "t": 1.0, "valence": 3}'}),
+            K,
+            s.Vocabulary(),
+            None,
+            cat,
+        )
 
 
 def test_the_catalog_says_which_keys_services_bring():

@@ -56,8 +56,12 @@ def test_recorded_inputs_are_what_the_service_hears_in_recorded_order_with_its_t
     for step, rows in enumerate(steps):
         keys = [key.split("/", 2)[2] for key, _ in rows]
         assert keys[:2] == ["clock/tick/4", "motivation"], (step, keys)  # then its actions' statuses
-        assert set(keys[2:]) <= {"action/sleep/status", "action/eat/status", "action/drink/status",
-                                 "action/play/status"}
+        assert set(keys[2:]) <= {
+            "action/sleep/status",
+            "action/eat/status",
+            "action/drink/status",
+            "action/play/status",
+        }
         assert rows[0][1].step == step and rows[1][1].step == step
 
 
@@ -66,7 +70,9 @@ def test_each_run_keeps_its_state_in_a_directory_of_its_own(tmp_path):
 
     check_service(DopamineService, SPEC, steps=3, state_dir=tmp_path)  # the second run does not resume the first
     assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*.npz")) == [
-        "run-1/dopamine.npz", "run-2/dopamine.npz"]
+        "run-1/dopamine.npz",
+        "run-2/dopamine.npz",
+    ]
 
 
 def test_a_service_that_cannot_be_built_fails_the_build_check():
@@ -108,9 +114,18 @@ def test_the_arbiter_decides_on_every_motivation_it_is_given():
 
     def motivation(step: int, tick: Tick | None):
         intensities = {a: 10.0 * (i + 1) + step for i, a in enumerate(model.action_names)}
-        return [(k.motivation(), Motivation(step=step, t=float(step), intensities=intensities,
-                                            candidates=list(model.action_names),
-                                            deficits={d: 50.0 for d in model.deficit_names}))]
+        return [
+            (
+                k.motivation(),
+                Motivation(
+                    step=step,
+                    t=float(step),
+                    intensities=intensities,
+                    candidates=list(model.action_names),
+                    deficits={d: 50.0 for d in model.deficit_names},
+                ),
+            )
+        ]
 
     report = check_service(ArbiterService, SPEC, steps=3, inputs=motivation)
     decisions = [p.msg for p in report.published(k.decision())]
@@ -242,19 +257,23 @@ def test_a_correct_service_passes():
     assert len(report.published("mini/mini/expression")) == 3
 
 
-@pytest.mark.parametrize("cls, check, seen", [
-    (Undeclared, "declared", "mini/mini/actuator/leds"),
-    (HearsUndeclared, "declared", "subscribes mini/mini/decision"),
-    (AcksTwice, "acks", "saw 2 acknowledgement(s)"),
-    (NeverAcks, "acks", "saw 0 acknowledgement(s)"),
-    (AcksWithoutBeingStepped, "acks", "not stepped acknowledged 1 time"),
-    (FromRandom, "determinism", "run 1:"),
-    (FromTime, "determinism", "run 2:"),
-    (Invalid, "valid", "not a valid Expression: name"),
-    (TickFails, "errors", "step 1: 1 handler or tick failure"),
-    (StartFails, "start", "no device"),
-    (LeavesATask, "stop", "leaked-poller"),
-], ids=lambda v: v.__name__ if isinstance(v, type) else None)
+@pytest.mark.parametrize(
+    "cls, check, seen",
+    [
+        (Undeclared, "declared", "mini/mini/actuator/leds"),
+        (HearsUndeclared, "declared", "subscribes mini/mini/decision"),
+        (AcksTwice, "acks", "saw 2 acknowledgement(s)"),
+        (NeverAcks, "acks", "saw 0 acknowledgement(s)"),
+        (AcksWithoutBeingStepped, "acks", "not stepped acknowledged 1 time"),
+        (FromRandom, "determinism", "run 1:"),
+        (FromTime, "determinism", "run 2:"),
+        (Invalid, "valid", "not a valid Expression: name"),
+        (TickFails, "errors", "step 1: 1 handler or tick failure"),
+        (StartFails, "start", "no device"),
+        (LeavesATask, "stop", "leaked-poller"),
+    ],
+    ids=lambda v: v.__name__ if isinstance(v, type) else None,
+)
 def test_a_broken_service_fails_the_check_it_breaks(cls, check, seen):
     with pytest.raises(ServiceCheckError) as info:
         check_service(cls, steps=3)
@@ -277,10 +296,14 @@ def test_how_the_clock_drives_a_service_is_read_from_its_class():
     from services.actuators import ActuatorService
     from services.expression import ExpressionManager
 
-    drives = {name: (tick_phase(s), is_stepped(s)) for name, s in [
-        ("talker", build_service(Talker, name="talker")),
-        ("leds", build_service(ActuatorService, SPEC, name="leds")),
-        ("expression", build_service(ExpressionManager, SPEC))]}
+    drives = {
+        name: (tick_phase(s), is_stepped(s))
+        for name, s in [
+            ("talker", build_service(Talker, name="talker")),
+            ("leds", build_service(ActuatorService, SPEC, name="leds")),
+            ("expression", build_service(ExpressionManager, SPEC)),
+        ]
+    }
     assert drives == {"talker": (0, True), "leds": (None, False), "expression": (7, False)}
 
     class PhaseOnly:  # no context with a `stepped:` override: its phase alone says

@@ -27,8 +27,9 @@ def shipped_text_files():
 
 
 def test_no_shipped_file_names_a_path_outside_the_repository():
-    found = [f"{p.relative_to(ROOT)}: {needle}" for p, text in shipped_text_files()
-             for needle in OUTSIDE if needle in text]
+    found = [
+        f"{p.relative_to(ROOT)}: {needle}" for p, text in shipped_text_files() for needle in OUTSIDE if needle in text
+    ]
     assert found == []
 
 
@@ -36,8 +37,13 @@ def test_docs_model_states_every_equation_and_departure():
     text = (ROOT / "docs" / "model.md").read_text(encoding="utf-8")
     for n in range(1, 12):
         assert re.search(rf"Eq\. {n}\b", text), f"Eq. {n} missing"
-    for departure in ("Departure (Eq. 5", "Departure (Eq. 7", "Departure (Eq. 11",
-                      "Departure (the motivation formula)", "Candidate rule"):
+    for departure in (
+        "Departure (Eq. 5",
+        "Departure (Eq. 7",
+        "Departure (Eq. 11",
+        "Departure (the motivation formula)",
+        "Candidate rule",
+    ):
         assert departure in text
     for experiment in ("anticipation", "timing", "users", "selection", "wellbeing"):
         assert f"### {experiment}" in text

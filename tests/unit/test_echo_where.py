@@ -2,9 +2,9 @@
 
 import pytest
 
+from minibus.bus.schemas import Decision
 from minibus.cli.echo import _filters, _matches
 from minibus.errors import UserError
-from minibus.bus.schemas import Decision
 
 
 def matches(msg, *items: str) -> bool:

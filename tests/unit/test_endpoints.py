@@ -62,7 +62,7 @@ def test_a_forged_or_odd_run_file_is_ignored_not_a_crash_or_a_hang(tmp_path, mon
     config = tmp_path / "robot.yaml"
     run = RunFile(config).write("tcp/127.0.0.1:40003", "mini")
     assert running_endpoint(config) == "tcp/127.0.0.1:40003"
-    for pid in (10 ** 20, 0, -1, "x", None):  # 10**20 overflowed os.kill; 0 and -1 are process groups
+    for pid in (10**20, 0, -1, "x", None):  # 10**20 overflowed os.kill; 0 and -1 are process groups
         _forge(run, pid=pid)
         assert running_endpoint(config) is None, pid
     for endpoint in (7, ["tcp/127.0.0.1:1"], "tcp/" + "x" * 300, "tcp/127.0.0.1:1\x1b[2J\x1b]0;pwn\x07"):
@@ -104,14 +104,21 @@ def test_a_bad_endpoint_in_a_run_file_is_one_line_naming_the_file(tmp_path):
     config = tmp_path / "robot.yaml"
     config.write_text("robot_id: mini\n")
     env = {**os.environ, "MINIBUS_RUN_DIR": str(tmp_path / "run")}
-    code = ("import os, sys; os.environ.update(MINIBUS_RUN_DIR=sys.argv[1]); "
-            "from minibus.run.endpoints import RunFile; RunFile(sys.argv[2]).write('garbage', 'mini')")
+    code = (
+        "import os, sys; os.environ.update(MINIBUS_RUN_DIR=sys.argv[1]); "
+        "from minibus.run.endpoints import RunFile; RunFile(sys.argv[2]).write('garbage', 'mini')"
+    )
     subprocess.run([sys.executable, "-c", code, env["MINIBUS_RUN_DIR"], str(config)], check=True, timeout=30)
     path = json.loads(next((tmp_path / "run").glob("*.json")).read_text())
     path["pid"], path["started"] = os.getpid(), _started(os.getpid())  # the file's robot is alive (this test)
     next((tmp_path / "run").glob("*.json")).write_text(json.dumps(path))
-    out = subprocess.run([sys.executable, "-m", "minibus.cli.main", "list", "--config", str(config),
-                          "--timeout", "1"], capture_output=True, text=True, timeout=60, env=env)
+    out = subprocess.run(
+        [sys.executable, "-m", "minibus.cli.main", "list", "--config", str(config), "--timeout", "1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+    )
     assert out.returncode == 2, out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "run file" in lines[0] and "garbage" in lines[0], out.stderr

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from minibus.observe.graph import build, covered, declared, intersects, publications
 from minibus.bus.schemas import ServiceTopics
+from minibus.observe.graph import build, covered, declared, intersects, publications
 
 
 def test_key_expressions_intersect_like_zenohs():
@@ -24,15 +24,22 @@ def test_declared_keys_are_the_services_own_declarations_relative_to_the_robot()
     from minibus.service import Topics
 
     keys = Keys("mini")
-    fake = SimpleNamespace(keys=keys, topics=lambda: Topics(
-        publishes=(keys.sensor("rfid"), keys.health("rfid"), keys.clock_ack("rfid")),
-        subscribes=(), queryables=(), tokens=()))
+    fake = SimpleNamespace(
+        keys=keys,
+        topics=lambda: Topics(
+            publishes=(keys.sensor("rfid"), keys.health("rfid"), keys.clock_ack("rfid")),
+            subscribes=(),
+            queryables=(),
+            tokens=(),
+        ),
+    )
     assert declared(fake) == ["sensor/rfid", "health/rfid", "clock/ack/rfid"]
 
 
 def topics(name, subs, decl, published=()):
-    return ServiceTopics(service=name, cls="m:C", subscribes=list(subs), declared=[*decl, f"health/{name}"],
-                         published=list(published))
+    return ServiceTopics(
+        service=name, cls="m:C", subscribes=list(subs), declared=[*decl, f"health/{name}"], published=list(published)
+    )
 
 
 def test_build_joins_publishers_and_subscribers_by_intersection():
@@ -43,8 +50,14 @@ def test_build_joins_publishers_and_subscribers_by_intersection():
     ]
     g = build(["arbiter", "eat", "ghost"], answers)
     rows = {s["service"]: s for s in g["services"]}
-    assert rows["ghost"] == {"service": "ghost", "alive": True, "class": None, "publishes": None, "subscribes": None,
-                             "undeclared": None}
+    assert rows["ghost"] == {
+        "service": "ghost",
+        "alive": True,
+        "class": None,
+        "publishes": None,
+        "subscribes": None,
+        "undeclared": None,
+    }
     assert rows["eat"]["undeclared"] == ["odd/key"] and rows["arbiter"]["undeclared"] == []
     assert rows["dopamine"]["alive"] is False  # answered, but no token
     assert rows["eat"]["publishes"] == ["action/eat/status", "odd/key"]  # an undeclared key seen is shown

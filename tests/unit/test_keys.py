@@ -44,10 +44,32 @@ def test_every_key_function(key, expected):
 
 
 def test_every_key_function_is_covered_here():
-    tested = {"sensor", "mock", "user_profile", "stimulus", "perception", "feedback", "homeostasis_state",
-              "clock_tick", "clock_ack", "dopamine", "motivation", "decision", "action_command",
-              "action_status", "expression", "actuator", "health", "alive", "all", "service_of", "topics",
-              "relative", "supervisor", "key"}
+    tested = {
+        "sensor",
+        "mock",
+        "user_profile",
+        "stimulus",
+        "perception",
+        "feedback",
+        "homeostasis_state",
+        "clock_tick",
+        "clock_ack",
+        "dopamine",
+        "motivation",
+        "decision",
+        "action_command",
+        "action_status",
+        "expression",
+        "actuator",
+        "health",
+        "alive",
+        "all",
+        "service_of",
+        "topics",
+        "relative",
+        "supervisor",
+        "key",
+    }
     public = {n for n in dir(Keys) if not n.startswith("_") and callable(getattr(Keys, n))}
     assert public == tested, "add the new key function to EXPECTED"
 
@@ -61,10 +83,17 @@ def test_robot_prefix_is_in_every_key():
     assert keys.all() == "mini/robot-2.lab/**"
 
 
-@pytest.mark.parametrize("build", [
-    lambda k: k.sensor("*"), lambda k: k.stimulus("*"), lambda k: k.clock_ack("*"),
-    lambda k: k.dopamine("*"), lambda k: k.health("*"), lambda k: k.alive("*"),
-])
+@pytest.mark.parametrize(
+    "build",
+    [
+        lambda k: k.sensor("*"),
+        lambda k: k.stimulus("*"),
+        lambda k: k.clock_ack("*"),
+        lambda k: k.dopamine("*"),
+        lambda k: k.health("*"),
+        lambda k: k.alive("*"),
+    ],
+)
 def test_star_is_a_one_level_wildcard(build):
     key = build(K)
     assert key.endswith("/*") and key.count("*") == 1

@@ -8,8 +8,8 @@ import sys
 
 import pytest
 
-from minibus.run import loop as event_loop
 from minibus.errors import UserError
+from minibus.run import loop as event_loop
 
 
 async def _loop_type() -> str:

@@ -9,8 +9,7 @@ import threading
 
 from structlog.testing import capture_logs
 
-from minibus.bus import waiting
-from minibus.bus import BusStats, Mailbox, Policy, Subscription
+from minibus.bus import BusStats, Mailbox, Policy, Subscription, waiting
 from minibus.log import get_logger
 
 
@@ -27,6 +26,7 @@ def make_sub(policy, maxsize=10, name="a"):
 
 async def drain(mailbox, delivered, until):
     """Run the consumer until ``until()`` or 1 s, then stop it."""
+
     async def deliver(sub, item, key):
         delivered.append((key, item))
 
@@ -197,8 +197,7 @@ async def test_an_idle_consumer_hands_a_sync_handler_its_message_in_the_drain():
     # direct hand-over: delivered by the drain itself, the consumer task never wakes for it
     loop = asyncio.get_running_loop()
     delivered, woken = [], []
-    mailbox = Mailbox(loop, BusStats(), get_logger(),
-                      direct=lambda sub, item, key: delivered.append((key, item)))
+    mailbox = Mailbox(loop, BusStats(), get_logger(), direct=lambda sub, item, key: delivered.append((key, item)))
     sub = make_sub(Policy.FIFO)
 
     async def deliver(s, item, key):  # the queued path: must not be taken here

@@ -14,8 +14,9 @@ from minibus.testing import MemoryHub, build_service
 from services.homeostasis import HomeostasisService
 from services.perception import PerceptionService
 
-VOCABULARY = Vocabulary(actions=frozenset({"eat", "play"}), stimuli=frozenset({"broccoli"}),
-                        processes=frozenset({"hunger"}))
+VOCABULARY = Vocabulary(
+    actions=frozenset({"eat", "play"}), stimuli=frozenset({"broccoli"}), processes=frozenset({"hunger"})
+)
 
 
 def expression(name: str, n: int = 0) -> Expression:
@@ -63,13 +64,32 @@ async def test_what_a_bus_publishes_is_recorded_in_order_and_reaches_its_subscri
     listener.subscribe(k.expression(), Expression, lambda m: heard.append(m.name))
     for name in ("one", "two", "three"):
         talker.publish(k.expression(), expression(name))
-    talker.publish(k.decision(), Health(service="x", pid=1, host="h", started_at=0.0, uptime=0.0, msgs_in=0,
-                                        msgs_out=0, rejected=0, dropped=0, errors=0, restarts=0, state="running"))
+    talker.publish(
+        k.decision(),
+        Health(
+            service="x",
+            pid=1,
+            host="h",
+            started_at=0.0,
+            uptime=0.0,
+            msgs_in=0,
+            msgs_out=0,
+            rejected=0,
+            dropped=0,
+            errors=0,
+            restarts=0,
+            state="running",
+        ),
+    )
     hub.publish(k.expression(), expression("from_test"))
     await hub.settle()
     assert heard == ["one", "two", "three", "from_test"]
     assert [(p.key.rsplit("/", 1)[-1], getattr(p.msg, "name", None)) for p in talker.published] == [
-        ("expression", "one"), ("expression", "two"), ("expression", "three"), ("decision", None)]
+        ("expression", "one"),
+        ("expression", "two"),
+        ("expression", "three"),
+        ("decision", None),
+    ]
     assert listener.published == [] and talker.stats.msgs_out == 4
     assert [p.source for p in hub.published] == ["talker"] * 4 + ["test"]
     assert [m.name for m in hub.of(k.expression(), Expression)] == ["one", "two", "three", "from_test"]

@@ -5,9 +5,9 @@ from __future__ import annotations
 from prometheus_client import CollectorRegistry, generate_latest
 from prometheus_client.parser import text_string_to_metric_families
 
+from minibus.bus.schemas import Health, HomeostasisState
 from minibus.config.runtime import MetricsSettings
 from minibus.observe.metrics import MetricsState
-from minibus.bus.schemas import Health, HomeostasisState
 
 
 def scrape(state: MetricsState) -> dict[tuple[str, tuple], float]:

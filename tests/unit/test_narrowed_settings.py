@@ -18,16 +18,24 @@ from pydantic import BaseModel, ValidationError
 
 import services
 from minibus.config import spec as spec_module
-from minibus.run.clock import Clock
 from minibus.config.runtime import RuntimeConfig, default_config_path, read_yaml
-from minibus.errors import ConfigError
-from minibus.service import Service, ServiceConfig, ServiceContext
 from minibus.config.spec import RobotSpec
+from minibus.errors import ConfigError
+from minibus.run.clock import Clock
+from minibus.service import Service, ServiceConfig, ServiceContext
 
 ROBOT = read_yaml(default_config_path())
-SOCIAL = {"name": "social", "deficit": "loneliness", "ideal": 100, "rate": -0.3, "stimulus": "caress",
-          "action": "cuddle", "effect": 6, "sensor": {"device": "touch", "gesture": "caress"},
-          "ask": "I'm lonely, will you cuddle me?"}
+SOCIAL = {
+    "name": "social",
+    "deficit": "loneliness",
+    "ideal": 100,
+    "rate": -0.3,
+    "stimulus": "caress",
+    "action": "cuddle",
+    "effect": 6,
+    "sensor": {"device": "touch", "gesture": "caress"},
+    "ask": "I'm lonely, will you cuddle me?",
+}
 
 #: params of the shipped classes config/robot.yaml does not run
 EXTRA_PARAMS: dict[str, dict[str, Any]] = {
@@ -90,8 +98,11 @@ def reachable(root: Any, depth: int = 8):
             todo += [(v, d + 1) for v in obj]
         elif isinstance(obj, BaseModel):
             todo += [(getattr(obj, f), d + 1) for f in type(obj).model_fields]
-        elif hasattr(obj, "__dict__") and not callable(obj) and type(obj).__module__.split(".")[0] in (
-                "services", "minibus", "hardware_adapters"):
+        elif (
+            hasattr(obj, "__dict__")
+            and not callable(obj)
+            and type(obj).__module__.split(".")[0] in ("services", "minibus", "hardware_adapters")
+        ):
             todo += [(v, d + 1) for v in vars(obj).values()]
         elif dataclasses.is_dataclass(obj) and not isinstance(obj, type):
             todo += [(getattr(obj, f.name), d + 1) for f in dataclasses.fields(obj)]
@@ -108,13 +119,21 @@ def test_the_context_has_no_spec_and_no_raw_config():
 
 def test_every_shipped_service_class_declares_its_settings():
     classes = shipped_classes()
-    assert {"services.perception.service:PerceptionService", "services.dopamine.service:DopamineService",
-            "services.homeostasis.service:HomeostasisService", "services.arbiter.service:ArbiterService",
-            "services.actions.service:ActionService", "services.users.service:UserProfiles",
-            "services.simuser.service:SimulatedUser", "services.expression.service:ExpressionManager",
-            "services.sensors.service:SensorService", "services.actuators.service:ActuatorService",
-            "services.replay.service:ReplayInputs", "services.idle_motion.service:IdleMotionManager",
-            "minibus.run.clock:Clock"} <= set(classes)
+    assert {
+        "services.perception.service:PerceptionService",
+        "services.dopamine.service:DopamineService",
+        "services.homeostasis.service:HomeostasisService",
+        "services.arbiter.service:ArbiterService",
+        "services.actions.service:ActionService",
+        "services.users.service:UserProfiles",
+        "services.simuser.service:SimulatedUser",
+        "services.expression.service:ExpressionManager",
+        "services.sensors.service:SensorService",
+        "services.actuators.service:ActuatorService",
+        "services.replay.service:ReplayInputs",
+        "services.idle_motion.service:IdleMotionManager",
+        "minibus.run.clock:Clock",
+    } <= set(classes)
     for path, cls in classes.items():
         assert issubclass(cls.Config, ServiceConfig), path
         assert cls.Config.model_config["frozen"], path
@@ -135,7 +154,7 @@ def test_each_service_builds_from_its_narrowed_settings_alone_and_keeps_no_spec(
 
     monkeypatch.setattr(spec_module, "spec_of", no_spec)
     monkeypatch.setattr(RobotSpec, "from_mapping", classmethod(no_spec))
-    for name, cls, params, settings in built:
+    for name, cls, _params, settings in built:
         svc = cls(ServiceContext(name, settings=settings, vocabulary=spec.vocabulary, trust=spec.runtime.trust))
         assert isinstance(svc.config, cls.Config) and svc.ctx.settings is settings and svc.config is settings, name
         if type(settings).model_fields:
@@ -143,8 +162,7 @@ def test_each_service_builds_from_its_narrowed_settings_alone_and_keeps_no_spec(
                 setattr(settings, next(iter(type(settings).model_fields)), None)
         for obj in reachable(svc):
             assert not isinstance(obj, (RobotSpec, RuntimeConfig)), f"{name} keeps the robot spec"
-            assert not (isinstance(obj, dict) and {"processes", "services"} <= set(obj)), \
-                f"{name} keeps the raw config"
+            assert not (isinstance(obj, dict) and {"processes", "services"} <= set(obj)), f"{name} keeps the raw config"
 
 
 def test_the_five_processes_reach_each_service_through_its_own_settings():
@@ -188,7 +206,6 @@ def test_what_cannot_be_narrowed_is_one_line_naming_the_service():
 
 def test_the_runners_hand_each_service_its_settings_only():
     """The in-process runner and a supervisor's child build from the spec once, then narrow."""
-    from minibus.config.spec import parse_runtime, vocabulary_of
     from minibus.run.inprocess import InProcess
     from minibus.run.runner import build_service
 
@@ -199,8 +216,16 @@ def test_the_runners_hand_each_service_its_settings_only():
     for svc in [*robot.services, robot.clock]:
         assert isinstance(svc.ctx.settings, type(svc).Config), svc.name
         assert not any(isinstance(o, RobotSpec) for o in reachable(svc)), svc.name
-    child = build_service({"name": "cuddle", "cls": "services.actions:ActionService", "robot_id": "mini",
-                           "params": {"action": "cuddle"}, "bus": {}, "spec": RobotSpec.from_mapping(raw)})
+    child = build_service(
+        {
+            "name": "cuddle",
+            "cls": "services.actions:ActionService",
+            "robot_id": "mini",
+            "params": {"action": "cuddle"},
+            "bus": {},
+            "spec": RobotSpec.from_mapping(raw),
+        }
+    )
     assert child.config.deficit == "loneliness" and child.deficit == "loneliness"
     assert not any(isinstance(o, RobotSpec) for o in reachable(child))
 
@@ -213,8 +238,11 @@ def test_which_action_is_sleep_is_config_checked_against_the_processes():
     assert IdleMotionManager.configure(spec, "idle", {}).sleep_action is None  # no name in code
     shipped = next(s for s in spec.runtime.services if s.name == "idle_motion")
     assert IdleMotionManager.configure(spec, "idle_motion", shipped.params).sleep_action == "sleep"
-    with pytest.raises(ConfigError, match=r"^service 'idle': sleep_action 'nap' is not an action of the "
-                                          r"processes \(sleep, eat, drink, play\)$"):
+    with pytest.raises(
+        ConfigError,
+        match=r"^service 'idle': sleep_action 'nap' is not an action of the "
+        r"processes \(sleep, eat, drink, play\)$",
+    ):
         IdleMotionManager.configure(spec, "idle", {"sleep_action": "nap"})
     svc = IdleMotionManager(ServiceContext.of(IdleMotionManager, spec, "idle"))
     svc.state = type("State", (), {"action": "sleep"})()
@@ -236,9 +264,10 @@ def test_the_actions_expressions_and_the_phrases_come_from_the_processes():
     out = svc.arbiter.request("cuddle", "cuddle", 0, 5.0, 0.0, {})
     assert [(c.kind, c.command) for c in out] == [("motors", "hug")]
     out = svc.arbiter.request("sleep", "sleep", 0, 5.0, 10.0, {})  # the shipped process's expression
-    assert [(c.kind, c.command, c.params) for c in out if c.expression == "sleep"] == [("eyes", "close", {}),
-                                                                                ("speaker", "play_sound",
-                                                                                 {"sound": "snore", "loop": True})]
+    assert [(c.kind, c.command, c.params) for c in out if c.expression == "sleep"] == [
+        ("eyes", "close", {}),
+        ("speaker", "play_sound", {"sound": "snore", "loop": True}),
+    ]
     raw["processes"][-1]["expression"] = "hug"
     with pytest.raises(ConfigError, match=r"^config: processes\.social\.expression: an expression definition"):
         RobotSpec.from_mapping(raw)

@@ -13,14 +13,13 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from minibus.bus import schemas as s
+from minibus.bus.keys import HELPERS, MESSAGES, Keys
 from minibus.config.devices import sensor_models
 from minibus.errors import UserError
-from minibus.bus.keys import Keys
-from minibus.record.recording import (Recorded, RecordingWriter, RunInfo, open_recording, selector, summarize)
-from minibus.bus.keys import HELPERS, MESSAGES
 from minibus.observe.catalog import catalog_of, framework
-from minibus.record.replay import Outputs, compare, plan_inputs, replay_config
 from minibus.observe.topics import TOPICS
+from minibus.record.recording import Recorded, RecordingWriter, RunInfo, open_recording, selector, summarize
+from minibus.record.replay import Outputs, compare, plan_inputs, replay_config
 
 K = Keys("mini")
 NOT_MESSAGES = {*HELPERS, "alive"}  # helpers (a wildcard, a service's own key), liveliness tokens
@@ -29,8 +28,9 @@ model_for = CATALOG.model_for
 
 
 def test_every_key_of_the_keys_module_has_its_model():
-    assert set(MESSAGES) | set(HELPERS) == {n for n, _ in inspect.getmembers(Keys, inspect.isfunction)
-                                             if not n.startswith("_")}
+    assert set(MESSAGES) | set(HELPERS) == {
+        n for n, _ in inspect.getmembers(Keys, inspect.isfunction) if not n.startswith("_")
+    }
     for name, method in inspect.getmembers(Keys, inspect.isfunction):
         if name.startswith("_") or name in NOT_MESSAGES:
             continue
@@ -78,8 +78,14 @@ def _write(path, messages, **kw) -> RecordingWriter:
 def test_a_closed_recording_has_json_schema_channels_and_its_index(tmp_path):
     path = tmp_path / "a.mcap"
     dop = s.Dopamine(action="eat", step=1, t=1.0, dopamine=0.5, expected_reward=0.25)
-    w = _write(path, [(K.clock_tick(0), _tick(1, 0), 1), (K.dopamine("eat"), dop, 1),
-                      (K.decision(), s.Decision(step=1, t=1.0, action="eat"), 1)])
+    w = _write(
+        path,
+        [
+            (K.clock_tick(0), _tick(1, 0), 1),
+            (K.dopamine("eat"), dop, 1),
+            (K.decision(), s.Decision(step=1, t=1.0, action="eat"), 1),
+        ],
+    )
     w.close()
     with open(path, "rb") as f:  # the mcap library's own reader: summary, statistics, schemas
         reader = make_reader(f)
@@ -105,15 +111,14 @@ def test_a_cut_recording_is_refused_unless_recovered_and_its_complete_chunks_rea
     path = tmp_path / "cut.mcap"
     w = _write(path, [])
     for i in range(300):
-        w.write(K.decision(), s.Decision(step=i, t=float(i), action=None).model_dump_json().encode(),
-                10 + i, None, i)
+        w.write(K.decision(), s.Decision(step=i, t=float(i), action=None).model_dump_json().encode(), 10 + i, None, i)
         if i in (99, 199):
             w._writer.flush()  # what the periodic flush does: closes the chunk
     size_two_chunks = w.size()
     w.close()
     data = path.read_bytes()
     cut = tmp_path / "killed.mcap"
-    cut.write_bytes(data[:size_two_chunks + 50])  # as after kill -9: two chunks and the start of a third
+    cut.write_bytes(data[: size_two_chunks + 50])  # as after kill -9: two chunks and the start of a third
     with pytest.raises(UserError, match="incomplete"):
         open_recording(cut)
     rec = open_recording(cut, recover=True)
@@ -137,8 +142,7 @@ def test_memory_stays_bounded_whatever_the_length(tmp_path):
     def peak(n: int) -> int:
         payload = s.Decision(step=1, t=1.0, action="eat", reason="x" * 100).model_dump_json().encode()
         tracemalloc.start()
-        w = RecordingWriter(tmp_path / f"{n}.mcap", RunInfo(robot_id="mini"), chunk_size=64 * 1024,
-                            flush_every=1e9)
+        w = RecordingWriter(tmp_path / f"{n}.mcap", RunInfo(robot_id="mini"), chunk_size=64 * 1024, flush_every=1e9)
         for i in range(n):
             w.write(K.decision(), payload, i, None, i)
         w.close()
@@ -185,18 +189,22 @@ def test_inputs_belong_to_the_step_whose_phase_consumes_them():
         _rec(K.decision(), s.Decision(step=0, t=0.0, action=None)),  # an output
     ]
     plan = plan_inputs(messages)
-    assert [k for k, _ in plan[0]] == ["user/profile", "sensor/photosensor", "sensor/touch", "user/profile",
-                                      "feedback"]
+    assert [k for k, _ in plan[0]] == ["user/profile", "sensor/photosensor", "sensor/touch", "user/profile", "feedback"]
     assert [k for k, _ in plan[1]] == ["stimulus/broccoli", "feedback"]
     assert json.loads(plan[1][1][1])["reward"] == -1.0 and json.loads(plan[0][4][1])["reward"] == -2.0
 
 
 def test_replay_config_replaces_the_input_services_and_embeds_a_router():
-    raw = {"robot_id": "mini", "bus": {"mode": "client", "connect": ["tcp/10.0.0.1:27500"]}, "services": [
-        {"name": "simuser", "class": "services.simuser:SimulatedUser"},
-        {"name": "rfid", "class": "services.sensors:SensorService", "params": {"device": "rfid"}},
-        {"name": "users", "class": "services.users:UserProfiles"},
-        {"name": "dopamine", "class": "services.dopamine:DopamineService"}]}
+    raw = {
+        "robot_id": "mini",
+        "bus": {"mode": "client", "connect": ["tcp/10.0.0.1:27500"]},
+        "services": [
+            {"name": "simuser", "class": "services.simuser:SimulatedUser"},
+            {"name": "rfid", "class": "services.sensors:SensorService", "params": {"device": "rfid"}},
+            {"name": "users", "class": "services.users:UserProfiles"},
+            {"name": "dopamine", "class": "services.dopamine:DopamineService"},
+        ],
+    }
     out = replay_config(raw, "/x/rec.mcap", "tcp/127.0.0.1:9")
     enabled = [sv["name"] for sv in out["services"] if sv.get("enabled", True)]
     assert enabled == ["dopamine", "replay_inputs"]
@@ -207,8 +215,9 @@ def test_replay_config_replaces_the_input_services_and_embeds_a_router():
 def _outputs(values: list[float], preview_at: int | None = None) -> Outputs:
     msgs = []
     for step, x in enumerate(values):
-        msgs.append(_rec(K.dopamine("eat"), s.Dopamine(action="eat", step=step, t=step, dopamine=x,
-                                                       expected_reward=0.0)))
+        msgs.append(
+            _rec(K.dopamine("eat"), s.Dopamine(action="eat", step=step, t=step, dopamine=x, expected_reward=0.0))
+        )
         msgs.append(_rec(K.decision(), s.Decision(step=step, t=step, action=None)))
         if step == preview_at:
             msgs.append(_rec(K.decision(), s.Decision(step=step, t=step, action="eat", preview=True)))
@@ -235,9 +244,15 @@ def test_info_counts_steps_and_rates_per_topic(tmp_path):
         t = step * 100_000_000
         w.write(K.clock_tick(0), _tick(step, 0), t, None, step)
         for i, action in enumerate(("eat", "eat")):
-            w.write(K.dopamine(action), s.Dopamine(action=action, step=step, t=step, dopamine=0.0,
-                                                   expected_reward=0.0).model_dump_json().encode(),
-                    t + 1000 + i, None, step)
+            w.write(
+                K.dopamine(action),
+                s.Dopamine(action=action, step=step, t=step, dopamine=0.0, expected_reward=0.0)
+                .model_dump_json()
+                .encode(),
+                t + 1000 + i,
+                None,
+                step,
+            )
     w.close()
     info = summarize(open_recording(path))
     topics = {t["key"]: t for t in info["topics"]}
@@ -254,8 +269,13 @@ def test_info_of_a_recording_without_ticks_counts_its_steps_and_the_mode_the_rec
     w = RecordingWriter(path, RunInfo(robot_id="mini"))
     w.write(K.decision(), s.Decision(step=2, t=2.0, action=None).model_dump_json().encode(), 10, None, None)
     for step in range(3, 8):  # written before its first tick: step None (sequence 0), not a step
-        w.write(K.decision(), s.Decision(step=step, t=float(step), action="eat").model_dump_json().encode(),
-                100 + step, None, step)
+        w.write(
+            K.decision(),
+            s.Decision(step=step, t=float(step), action="eat").model_dump_json().encode(),
+            100 + step,
+            None,
+            step,
+        )
     w.observed_mode = "realtime"
     w.close()
     info = summarize(open_recording(path))

@@ -14,9 +14,11 @@ from minibus.observe.catalog import catalog_of
 ROBOT = read_yaml(REPO_ROOT / "config" / "robot.yaml")
 ROBOT_MOOD = {**ROBOT, "services": [*ROBOT["services"], {"name": "mood", "class": "tests.fixtures.mood:MoodService"}]}
 
-VOCAB = Vocabulary(stimuli=frozenset({"broccoli", "water", "user"}),
-                   actions=frozenset({"eat", "drink", "play", "sleep"}),
-                   processes=frozenset({"hunger", "thirst", "boredom", "fatigue"}))
+VOCAB = Vocabulary(
+    stimuli=frozenset({"broccoli", "water", "user"}),
+    actions=frozenset({"eat", "drink", "play", "sleep"}),
+    processes=frozenset({"hunger", "thirst", "boredom", "fatigue"}),
+)
 CTX = VOCAB.context()
 
 # One valid payload per message family (as JSON-ready dicts).
@@ -28,9 +30,15 @@ VALID = {
     s.Stimulus: {"name": "broccoli", "present": True, "step": 4},
     s.Perception: {"step": 1, "t": 1.0, "present": {"broccoli": True, "water": False}},
     s.Feedback: {"gesture": "hit", "reward": -0.5},
-    s.HomeostasisState: {"step": 2, "t": 2.0, "deficits": {"hunger": 40.0, "thirst": 0.0},
-                         "wellbeing": 80.0, "active": ["hunger"], "reductions": {"hunger": 2.0},
-                         "action": "eat"},
+    s.HomeostasisState: {
+        "step": 2,
+        "t": 2.0,
+        "deficits": {"hunger": 40.0, "thirst": 0.0},
+        "wellbeing": 80.0,
+        "active": ["hunger"],
+        "reductions": {"hunger": 2.0},
+        "action": "eat",
+    },
     s.Tick: {"step": 0, "t": 0.0, "dt": 1.0, "mode": "sim"},
     s.TickAck: {"service": "dopamine", "step": 0},
     s.Dopamine: {"action": "eat", "step": 3, "t": 3.0, "dopamine": 0.2, "expected_reward": 0.1},
@@ -42,10 +50,19 @@ VALID = {
     s.ActuatorCommand: {"kind": "leds", "command": "color", "params": {"rgb": "ff0000"}},
     s.UserProfile: {"user_id": "ana", "beta": {"broccoli": 1.5}},
     s.Health: {"service": "clock", "pid": 12, "host": "mini", "started_at": 1.0, "uptime": 0.5},
-    s.ServiceTopics: {"service": "arbiter", "cls": "services.arbiter:ArbiterService", "subscribes": ["motivation"],
-                      "declared": ["decision", "action/*/command"], "published": ["decision"]},
-    s.SupervisorStatus: {"supervisor": "supervisor_12", "host": "mini", "state": "degraded",
-                         "groups": {"devices": {"state": "failed", "services": ["rfid"], "restarts": 5}}},
+    s.ServiceTopics: {
+        "service": "arbiter",
+        "cls": "services.arbiter:ArbiterService",
+        "subscribes": ["motivation"],
+        "declared": ["decision", "action/*/command"],
+        "published": ["decision"],
+    },
+    s.SupervisorStatus: {
+        "supervisor": "supervisor_12",
+        "host": "mini",
+        "state": "degraded",
+        "groups": {"devices": {"state": "failed", "services": ["rfid"], "restarts": 5}},
+    },
 }
 
 # (model, field, bad value): a wrong type or an out-of-range value per family.
@@ -92,11 +109,20 @@ INVALID = [
 
 # Float fields to poison with NaN / inf, one per family that has floats.
 FLOATS = [
-    (s.LightReading, "level"), (s.TouchReading, "intensity"), (s.Feedback, "reward"),
-    (s.HomeostasisState, "wellbeing"), (s.Tick, "dt"), (s.Tick, "t"), (s.Dopamine, "dopamine"),
-    (s.Dopamine, "phi"), (s.Decision, "intensity"), (s.Expression, "duration"),
-    (s.Health, "started_at"), (s.Health, "uptime"),
-    (s.HomeostasisState, "reductions"), (s.UserProfile, "beta"),
+    (s.LightReading, "level"),
+    (s.TouchReading, "intensity"),
+    (s.Feedback, "reward"),
+    (s.HomeostasisState, "wellbeing"),
+    (s.Tick, "dt"),
+    (s.Tick, "t"),
+    (s.Dopamine, "dopamine"),
+    (s.Dopamine, "phi"),
+    (s.Decision, "intensity"),
+    (s.Expression, "duration"),
+    (s.Health, "started_at"),
+    (s.Health, "uptime"),
+    (s.HomeostasisState, "reductions"),
+    (s.UserProfile, "beta"),
 ]
 
 
@@ -121,8 +147,9 @@ def test_valid_payload_round_trips_through_json(model):
     assert json.loads(msg.model_dump_json())["v"] == 1
 
 
-@pytest.mark.parametrize(("model", "field", "value"), INVALID,
-                         ids=[f"{m.__name__}.{f}={v!r}"[:60] for m, f, v in INVALID])
+@pytest.mark.parametrize(
+    ("model", "field", "value"), INVALID, ids=[f"{m.__name__}.{f}={v!r}"[:60] for m, f, v in INVALID]
+)
 def test_wrong_type_or_out_of_range_is_rejected(model, field, value):
     with pytest.raises(ValidationError) as err:
         model.model_validate(_with(model, field, value), context=CTX)
@@ -143,7 +170,8 @@ def test_non_finite_json_literals_are_rejected(literal):
         s.Motivation.model_validate_json(payload)
     with pytest.raises(ValidationError):
         s.HomeostasisState.model_validate_json(
-            '{"step": 1, "t": 1.0, "deficits": {"hunger": %s}, "wellbeing": 50}' % literal)
+            '{"step": 1, "t": 1.0, "deficits": {"hunger": %s}, "wellbeing": 50}' % literal
+        )
 
 
 @pytest.mark.parametrize("deficit", [0.0, 0, 50.5, 100.0])
@@ -223,8 +251,7 @@ def test_names_follow_the_name_pattern(name):
 
 
 def test_every_message_family_is_covered_here():
-    families = {m for m in vars(s).values()
-                if isinstance(m, type) and issubclass(m, s.Message) and m is not s.Message}
+    families = {m for m in vars(s).values() if isinstance(m, type) and issubclass(m, s.Message) and m is not s.Message}
     assert families == set(VALID), "add a valid payload (and invalid ones) for the new message"
     # the framework's keys carry every one of them, and its services declare no other
     assert set(catalog_of(ROBOT).values()) == set(VALID), "a key's model has no valid payload here"
@@ -257,6 +284,10 @@ def test_sensor_models_cover_every_sensor_kind():
     from minibus.config.devices import sensor_models
 
     assert not hasattr(s, "SENSOR_MODELS")
-    assert sensor_models() == {"photosensor": s.LightReading, "rfid": s.RfidReading, "camera": s.CameraReading,
-                               "touch": s.TouchReading}
+    assert sensor_models() == {
+        "photosensor": s.LightReading,
+        "rfid": s.RfidReading,
+        "camera": s.CameraReading,
+        "touch": s.TouchReading,
+    }
     assert s.RfidReading(tag=None).tag is None

@@ -10,10 +10,10 @@ import pytest
 import yaml
 
 from minibus.bus import BusSettings, zenoh_config
+from minibus.bus.secdir import OPERATOR, SUPERVISOR
+from minibus.config.paths import REPO_ROOT
 from minibus.config.spec import parse_runtime
 from minibus.errors import ConfigError
-from minibus.config.paths import REPO_ROOT
-from minibus.bus.secdir import OPERATOR, SUPERVISOR
 from minibus.run.security import access_control, read_acl, robot_rights
 
 CONFIG = REPO_ROOT / "config" / "robot.yaml"
@@ -28,8 +28,13 @@ def rights():
 
 
 def test_each_service_may_publish_only_the_keys_it_owns(rights):
-    assert set(rights["perception"].put) == {"mini/mini/stimulus/*", "mini/mini/perception", "mini/mini/feedback",
-                                             "mini/mini/health/perception", "mini/mini/clock/ack/perception"}
+    assert set(rights["perception"].put) == {
+        "mini/mini/stimulus/*",
+        "mini/mini/perception",
+        "mini/mini/feedback",
+        "mini/mini/health/perception",
+        "mini/mini/clock/ack/perception",
+    }
     # what a service reads is not what it may write: the dopamine engine reads feedback
     assert "mini/mini/feedback" in rights["dopamine"].subscribe
     assert not any(k.endswith(("feedback", "stimulus/*", "decision")) for k in rights["dopamine"].put)
@@ -57,10 +62,15 @@ def test_acl_rules_never_let_a_reader_write(rights):
         assert rule["permission"] == "allow" and len(rule["flows"]) == 1
         if rule["flows"] == ["ingress"] and "put" in rule["messages"]:
             assert rule["id"].endswith("-put")  # the only ingress rule that carries data
-    assert by_id["dopamine-put"]["key_exprs"] == ["mini/mini/dopamine/sleep", "mini/mini/dopamine/eat",
-                                                  "mini/mini/dopamine/drink", "mini/mini/dopamine/play",
-                                                  "mini/mini/motivation", "mini/mini/health/dopamine",
-                                                  "mini/mini/clock/ack/dopamine"]
+    assert by_id["dopamine-put"]["key_exprs"] == [
+        "mini/mini/dopamine/sleep",
+        "mini/mini/dopamine/eat",
+        "mini/mini/dopamine/drink",
+        "mini/mini/dopamine/play",
+        "mini/mini/motivation",
+        "mini/mini/health/dopamine",
+        "mini/mini/clock/ack/dopamine",
+    ]
     subjects = {s["id"]: s for s in acl["subjects"]}
     assert subjects["leds"] == {"id": "leds", "cert_common_names": ["leds"]}
     assert access_control(rights, "mini/mini/**", "usrpwd")["subjects"][0].keys() == {"id", "usernames"}
@@ -129,8 +139,11 @@ def test_docker_compose_runs_the_secured_router_and_the_open_example_stays_on_lo
 def test_a_security_directory_that_does_not_fit_the_config_is_refused_before_start(tmp_path: Path):
     from minibus.run.security import check, init
 
-    raw = {"robot_id": "r1", "services": [{"name": "talker", "class": "minibus.testing.demo:Talker"}],
-           "bus": {"endpoint": "tcp/127.0.0.1:7000"}}
+    raw = {
+        "robot_id": "r1",
+        "services": [{"name": "talker", "class": "minibus.testing.demo:Talker"}],
+        "bus": {"endpoint": "tcp/127.0.0.1:7000"},
+    }
     directory = init(tmp_path / "sec", raw).path
     config = parse_runtime({**raw, "bus": {**raw["bus"], "security": str(directory)}})
     assert config.bus.endpoint == "tls/127.0.0.1:7000"

@@ -14,20 +14,27 @@ import copy
 import numpy as np
 import pytest
 
+from minibus.bus.schemas import LightReading, TouchReading
 from minibus.config.runtime import default_config_path, read_yaml
-from minibus.config.spec import parse_runtime
+from minibus.config.spec import RobotSpec, parse_runtime
 from minibus.errors import ConfigError
 from minibus.run.inprocess import InProcess
-from minibus.bus.schemas import LightReading, TouchReading
-from minibus.config.spec import RobotSpec
 from services.perception.logic import Perception, PerceptionParams
 from services.simuser import Scenario, SimUser, senses_of
 
 ROBOT = read_yaml(default_config_path())
 
-SOCIAL = {"name": "social", "deficit": "loneliness", "ideal": 100, "rate": -0.3, "stimulus": "caress",
-          "action": "cuddle", "effect": 6, "sensor": {"device": "touch", "gesture": "caress"},
-          "ask": "I'm lonely, will you cuddle me?"}
+SOCIAL = {
+    "name": "social",
+    "deficit": "loneliness",
+    "ideal": 100,
+    "rate": -0.3,
+    "stimulus": "caress",
+    "action": "cuddle",
+    "effect": 6,
+    "sensor": {"device": "touch", "gesture": "caress"},
+    "ask": "I'm lonely, will you cuddle me?",
+}
 
 
 def robot(**changes) -> dict:
@@ -52,8 +59,17 @@ def test_action_services_are_derived_from_the_processes_unless_declared():
     spec = RobotSpec.from_mapping(five(), "robot.yaml")
     actions = {s.name: s.params for s in spec.runtime.services if s.cls == "services.actions:ActionService"}
     assert actions == {a: {"action": a} for a in ("sleep", "eat", "drink", "play", "cuddle")}
-    declared = robot(services=[*ROBOT["services"], {"name": "eat", "class": "services.actions:ActionService",
-                                                    "group": "actions", "params": {"action": "eat", "ask_every": 5}}])
+    declared = robot(
+        services=[
+            *ROBOT["services"],
+            {
+                "name": "eat",
+                "class": "services.actions:ActionService",
+                "group": "actions",
+                "params": {"action": "eat", "ask_every": 5},
+            },
+        ]
+    )
     spec = RobotSpec.from_mapping(declared)
     eat = [s for s in spec.runtime.services if s.params.get("action") == "eat"]
     assert len(eat) == 1 and eat[0].params["ask_every"] == 5
@@ -65,7 +81,12 @@ def test_the_vocabulary_and_bindings_come_from_the_processes():
     assert spec.vocabulary.stimuli == {"lights_off", "broccoli", "water", "user", "caress"}
     assert spec.vocabulary.actions == {"sleep", "eat", "drink", "play", "cuddle"}
     assert {s: p.device.name for s, p in spec.perceived.items()} == {
-        "lights_off": "photosensor", "broccoli": "rfid", "water": "rfid", "user": "camera", "caress": "touch"}
+        "lights_off": "photosensor",
+        "broccoli": "rfid",
+        "water": "rfid",
+        "user": "camera",
+        "caress": "touch",
+    }
     assert spec.user_stimulus == "user" and spec.presence_devices == ["camera"]
     assert spec.asks["caress"] == "I'm lonely, will you cuddle me?"
 
@@ -81,47 +102,91 @@ def _rename_stimulus(raw: dict, old: str, new: str) -> None:
             p["stimulus"] = new
 
 
-@pytest.mark.parametrize("change, where, what", [
-    # a stimulus no sensor can perceive: the process's device is read by no service
-    (lambda r: r.update(services=[s for s in r["services"] if s["name"] != "touch"]),
-     "processes.social.sensor", "no sensor service reads a 'touch' device, so stimulus 'caress' can never be perceived"),
-    (lambda r: r["processes"][4].pop("sensor"), "processes.social.sensor", "has no sensor binding"),
-    (lambda r: r["processes"][4]["sensor"].update(device="sonar"), "processes.social.sensor.device",
-     "unknown sensor kind 'sonar'"),
-    (lambda r: r["processes"][4]["sensor"].pop("gesture"), "processes.social.sensor.gesture", "names its gesture"),
-    (lambda r: r["processes"][4].update(sensor={"device": "touch", "gesture": "pat"}),
-     "processes.social.sensor.gesture", "Input should be 'caress' or 'hit'"),
-    (lambda r: r["processes"][4].update(sensor={"device": "rfid", "tag": "broccoli"}),
-     "processes.social.sensor.tag", "tag 'broccoli' of rfid already means 'broccoli'"),
-    # a dt that disagrees (accepted on a7b92ce: homeostasis integrated the tick's dt, the engine its own)
-    (lambda r: r["clock"].update(dt=2.0), "clock.dt", "2 disagrees with homeostasis.dt and dopamine.dt (1)"),
-    # an action service for no process's action
-    (lambda r: r["services"].append({"name": "dance", "class": "services.actions:ActionService",
-                                     "params": {"action": "dance"}}),
-     "services.dance.params.action", "unknown action 'dance'"),
-    (lambda r: r["services"][0]["params"].update(device="sonar"), "services.photosensor.params.device",
-     "unknown sensor kind 'sonar'"),
-    (lambda r: r["services"][4]["params"].update(kind="arm"), "services.leds.params.kind", "unknown actuator kind 'arm'"),
-    (lambda r: r["services"].append({"name": "x", "class": "services.nope:Nothing"}), "services.x.class", "nope"),
-    (lambda r: r.update(devices={"touch": {"sense": "level"}}), "devices", "device kind 'touch' is built in"),
-    (lambda r: r.update(sensors={}), "sensors", "unknown section"),
-    (lambda r: r["homeostasis"].update(dt=0), "homeostasis.dt", "greater than 0"),
-    # what a child process died on 13-18 s after a "valid" start (review): its params, its
-    # adapter, the files it names
-    (lambda r: _service(r, "arbiter").setdefault("params", {}).update(resume_windw=10),
-     "services.arbiter.params", "resume_windw: unknown key"),
-    (lambda r: _service(r, "rfid")["params"].update(adapter="hardware_adapters.mock.rfid:MockRfdi"),
-     "services.rfid.params.adapter", "has no attribute 'MockRfdi'"),
-    (lambda r: _service(r, "users").setdefault("params", {}).update(directory="/nonexistent-profiles"),
-     "services.users.params.directory", "/nonexistent-profiles"),
-    (lambda r: _rename_stimulus(r, "water", "juice"), "services.users.params.directory",
-     "unknown stimulus 'water'"),
-    (lambda r: _service(r, "simuser").setdefault("params", {}).update(scenario="/nonexistent.yaml"),
-     "services.simuser.params.scenario", "/nonexistent.yaml does not exist"),
-    # what a service is narrowed to, too (review: the robot started, then idle motion died)
-    (lambda r: _service(r, "idle_motion")["params"].update(sleep_action="nap"),
-     "services.idle_motion.params", "sleep_action 'nap' is not an action"),
-])
+@pytest.mark.parametrize(
+    "change, where, what",
+    [
+        # a stimulus no sensor can perceive: the process's device is read by no service
+        (
+            lambda r: r.update(services=[s for s in r["services"] if s["name"] != "touch"]),
+            "processes.social.sensor",
+            "no sensor service reads a 'touch' device, so stimulus 'caress' can never be perceived",
+        ),
+        (lambda r: r["processes"][4].pop("sensor"), "processes.social.sensor", "has no sensor binding"),
+        (
+            lambda r: r["processes"][4]["sensor"].update(device="sonar"),
+            "processes.social.sensor.device",
+            "unknown sensor kind 'sonar'",
+        ),
+        (lambda r: r["processes"][4]["sensor"].pop("gesture"), "processes.social.sensor.gesture", "names its gesture"),
+        (
+            lambda r: r["processes"][4].update(sensor={"device": "touch", "gesture": "pat"}),
+            "processes.social.sensor.gesture",
+            "Input should be 'caress' or 'hit'",
+        ),
+        (
+            lambda r: r["processes"][4].update(sensor={"device": "rfid", "tag": "broccoli"}),
+            "processes.social.sensor.tag",
+            "tag 'broccoli' of rfid already means 'broccoli'",
+        ),
+        # a dt that disagrees (accepted on a7b92ce: homeostasis integrated the tick's dt, the engine its own)
+        (lambda r: r["clock"].update(dt=2.0), "clock.dt", "2 disagrees with homeostasis.dt and dopamine.dt (1)"),
+        # an action service for no process's action
+        (
+            lambda r: r["services"].append(
+                {"name": "dance", "class": "services.actions:ActionService", "params": {"action": "dance"}}
+            ),
+            "services.dance.params.action",
+            "unknown action 'dance'",
+        ),
+        (
+            lambda r: r["services"][0]["params"].update(device="sonar"),
+            "services.photosensor.params.device",
+            "unknown sensor kind 'sonar'",
+        ),
+        (
+            lambda r: r["services"][4]["params"].update(kind="arm"),
+            "services.leds.params.kind",
+            "unknown actuator kind 'arm'",
+        ),
+        (lambda r: r["services"].append({"name": "x", "class": "services.nope:Nothing"}), "services.x.class", "nope"),
+        (lambda r: r.update(devices={"touch": {"sense": "level"}}), "devices", "device kind 'touch' is built in"),
+        (lambda r: r.update(sensors={}), "sensors", "unknown section"),
+        (lambda r: r["homeostasis"].update(dt=0), "homeostasis.dt", "greater than 0"),
+        # what a child process died on 13-18 s after a "valid" start (review): its params, its
+        # adapter, the files it names
+        (
+            lambda r: _service(r, "arbiter").setdefault("params", {}).update(resume_windw=10),
+            "services.arbiter.params",
+            "resume_windw: unknown key",
+        ),
+        (
+            lambda r: _service(r, "rfid")["params"].update(adapter="hardware_adapters.mock.rfid:MockRfdi"),
+            "services.rfid.params.adapter",
+            "has no attribute 'MockRfdi'",
+        ),
+        (
+            lambda r: _service(r, "users").setdefault("params", {}).update(directory="/nonexistent-profiles"),
+            "services.users.params.directory",
+            "/nonexistent-profiles",
+        ),
+        (
+            lambda r: _rename_stimulus(r, "water", "juice"),
+            "services.users.params.directory",
+            "unknown stimulus 'water'",
+        ),
+        (
+            lambda r: _service(r, "simuser").setdefault("params", {}).update(scenario="/nonexistent.yaml"),
+            "services.simuser.params.scenario",
+            "/nonexistent.yaml does not exist",
+        ),
+        # what a service is narrowed to, too (review: the robot started, then idle motion died)
+        (
+            lambda r: _service(r, "idle_motion")["params"].update(sleep_action="nap"),
+            "services.idle_motion.params",
+            "sleep_action 'nap' is not an action",
+        ),
+    ],
+)
 def test_every_cross_reference_is_checked_at_load_with_its_path(change, where, what):
     raw = five()
     change(raw)
@@ -154,8 +219,13 @@ def test_the_simulated_user_brings_each_stimulus_on_its_own_device():
     """a7b92ce sent any stimulus but lights_off and user as an RFID tag (caress on the RFID reader)."""
     spec = RobotSpec.from_mapping(five())
     model = spec.model
-    u = SimUser(Scenario(delay_min=1, delay_max=1), dict(zip(model.stimulus_names, model.action_names)),
-                np.random.default_rng(0), senses_of(spec.perceived.values()), feedback_device="touch")
+    u = SimUser(
+        Scenario(delay_min=1, delay_max=1),
+        dict(zip(model.stimulus_names, model.action_names)),
+        np.random.default_rng(0),
+        senses_of(spec.perceived.values()),
+        feedback_device="touch",
+    )
     u.heard_expression("ask_for_caress", 0.0)
     assert {c.kind for c in u.step(0.0)} == {"photosensor", "rfid", "camera"}  # the default world
     brought = [c for t in (1.0, 2.0, 3.0) for c in u.step(t)]
@@ -170,12 +240,27 @@ def test_the_simulated_user_brings_each_stimulus_on_its_own_device():
 def test_a_sensor_kind_added_by_config_is_known_to_the_registry_and_its_stimulus_perceived():
     raw = five()
     raw["devices"] = {"thermal": {"sense": "level"}}
-    raw["processes"].append({"name": "comfort", "deficit": "cold", "ideal": 100, "rate": -0.3,
-                             "stimulus": "blanket", "action": "snuggle", "effect": 6,
-                             "sensor": {"device": "thermal", "below": 0.3, "above": 0.4}})
+    raw["processes"].append(
+        {
+            "name": "comfort",
+            "deficit": "cold",
+            "ideal": 100,
+            "rate": -0.3,
+            "stimulus": "blanket",
+            "action": "snuggle",
+            "effect": 6,
+            "sensor": {"device": "thermal", "below": 0.3, "above": 0.4},
+        }
+    )
     assert "no sensor service reads a 'thermal' device" in error(raw)
-    raw["services"].append({"name": "thermal", "class": "services.sensors:SensorService", "group": "devices",
-                            "params": {"device": "thermal", "adapter": "hardware_adapters.mock.sensors:MockSensor"}})
+    raw["services"].append(
+        {
+            "name": "thermal",
+            "class": "services.sensors:SensorService",
+            "group": "devices",
+            "params": {"device": "thermal", "adapter": "hardware_adapters.mock.sensors:MockSensor"},
+        }
+    )
     spec = RobotSpec.from_mapping(raw)
     assert "thermal" in spec.registry.sensors() and spec.perceived["blanket"].device.sense == "level"
     p = Perception(PerceptionParams(), spec.perceived.values())
@@ -188,8 +273,14 @@ def test_the_sensor_service_specialises_the_generic_mock_to_a_configured_kind():
     from services.sensors import SensorService
 
     raw = robot(devices={"thermal": {"sense": "level"}})
-    svc = SensorService(ServiceContext.of(SensorService, RobotSpec.from_mapping(raw), "thermal",
-                                          {"device": "thermal", "adapter": "hardware_adapters.mock.sensors:MockSensor"}))
+    svc = SensorService(
+        ServiceContext.of(
+            SensorService,
+            RobotSpec.from_mapping(raw),
+            "thermal",
+            {"device": "thermal", "adapter": "hardware_adapters.mock.sensors:MockSensor"},
+        )
+    )
     assert svc.adapter.kind == "thermal" and svc.adapter.model is LightReading
     svc.adapter.inject(LightReading(level=0.1))
     assert svc.adapter.poll(1.0) == LightReading(level=0.1, t=1.0)

@@ -10,8 +10,14 @@ async def test_a_fifo_hand_over_drops_what_is_beyond_its_byte_budget_and_counts_
     got: list = []
     dropped: list[int] = []
     loop = asyncio.get_running_loop()
-    h = HandOver(loop, lambda items, n: (got.extend(items), dropped.append(n)), latest=False,
-                 room=lambda: 1000, size=len, max_bytes=1000)
+    h = HandOver(
+        loop,
+        lambda items, n: (got.extend(items), dropped.append(n)),
+        latest=False,
+        room=lambda: 1000,
+        size=len,
+        max_bytes=1000,
+    )
     h.put([b"a" * 400, b"b" * 400, b"c" * 400, b"d" * 10])  # the third is over the budget: dropped alone
     assert h.pending() == 3
     h.put([b"e" * 200, b"g" * 100])  # 810 + 200 is over, 810 + 100 is not

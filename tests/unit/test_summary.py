@@ -14,7 +14,9 @@ def feed(c: SummaryCollector, steps: int) -> None:
             c._stimulus(Stimulus(name="broccoli", present=True, step=step, source="cli"))  # injected: not an onset
             c._command(ActionCommand(action="eat", command="start", step=step))
         c._feedback(Feedback(gesture="hit", reward=-1.0, step=step))
-        c._state(HomeostasisState(step=step, t=step, deficits={"hunger": float(50 - step % 50)}, wellbeing=float(step % 100)))
+        c._state(
+            HomeostasisState(step=step, t=step, deficits={"hunger": float(50 - step % 50)}, wellbeing=float(step % 100))
+        )
 
 
 def test_summary_counts_steps_onsets_and_decisions(tmp_path):
@@ -55,8 +57,11 @@ def test_a_window_keeps_the_run_figures_of_the_whole_run():
     assert s["steps_recorded"] == 100 and s["first_step"] == 200
     assert s["initial_wellbeing"] == whole["initial_wellbeing"] == 0.0
     assert s["mean_wellbeing"] == whole["mean_wellbeing"] == round(sum(round(i / 3, 6) for i in range(300)) / 300, 6)
-    assert s["mean_wellbeing_60_300"] == whole["mean_wellbeing_60_300"] == \
-        round(sum(round(i / 3, 6) for i in range(60, 300)) / 240, 6)
+    assert (
+        s["mean_wellbeing_60_300"]
+        == whole["mean_wellbeing_60_300"]
+        == round(sum(round(i / 3, 6) for i in range(60, 300)) / 240, 6)
+    )
 
 
 def test_a_run_without_homeostasis_says_why_it_has_no_wellbeing():
@@ -65,8 +70,19 @@ def test_a_run_without_homeostasis_says_why_it_has_no_wellbeing():
     from minibus.cli.up import print_summary
 
     out = io.StringIO()
-    print_summary({"steps": 5, "steps_recorded": 0, "initial_wellbeing": None, "mean_wellbeing": None,
-                   "final_deficits": {}, "actions": {}, "stimuli": {}}, 0.08, out=out)
+    print_summary(
+        {
+            "steps": 5,
+            "steps_recorded": 0,
+            "initial_wellbeing": None,
+            "mean_wellbeing": None,
+            "final_deficits": {},
+            "actions": {},
+            "stimuli": {},
+        },
+        0.08,
+        out=out,
+    )
     text = out.getvalue()
     assert text.startswith("minibus: 5 steps in 0.08 s; no well-being recorded") and "homeostasis" in text
     assert "0 steps" not in text and "initial -" not in text  # what it said before
@@ -79,8 +95,14 @@ def test_a_run_whose_summary_missed_steps_says_how_many_it_recorded():
 
     from minibus.cli.up import print_summary
 
-    base = {"initial_wellbeing": 59.4, "mean_wellbeing": 81.4, "mean_wellbeing_60_300": 85.6,
-            "final_deficits": {"hunger": 1.0}, "actions": {}, "stimuli": {}}
+    base = {
+        "initial_wellbeing": 59.4,
+        "mean_wellbeing": 81.4,
+        "mean_wellbeing_60_300": 85.6,
+        "final_deficits": {"hunger": 1.0},
+        "actions": {},
+        "stimuli": {},
+    }
     out = io.StringIO()
     print_summary({**base, "steps": 300, "steps_recorded": 288, "steps_heard": 288}, 72.33, out=out)
     first = out.getvalue().splitlines()[0]

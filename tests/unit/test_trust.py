@@ -57,13 +57,15 @@ def test_injected_stimuli_and_feedback_carry_no_step_and_pass_the_window_at_any_
     all (payload_rejected 'step 0 is outside 1052 ± 300') while pub said they were sent."""
     from argparse import Namespace
 
-    from minibus.cli.pub import _build
     from minibus.bus.keys import Keys
     from minibus.bus.schemas import Vocabulary
+    from minibus.cli.pub import _build
 
     vocab = Vocabulary(stimuli=frozenset({"water"}), actions=frozenset({"drink"}))
-    for args in (Namespace(kind="feedback", gesture="caress", intensity=5.0, user=None),
-                 Namespace(kind="stimulus", name="water", present=True)):
+    for args in (
+        Namespace(kind="feedback", gesture="caress", intensity=5.0, user=None),
+        Namespace(kind="stimulus", name="water", present=True),
+    ):
         _, msg = _build(args, Keys("mini"), vocab)
         assert msg.step is None
         assert check(msg, 1052, S) is None

@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 import re
 
+from minibus.bus.keys import Keys
 from minibus.config.runtime import REPO_ROOT, read_yaml
 from minibus.config.spec import vocabulary_of
-from minibus.bus.keys import Keys
 from minibus.observe.view import DEFAULT_TOPICS, json_schema, known_keys, topic_of
 
 LAYOUT = json.loads((REPO_ROOT / "config" / "foxglove" / "minibus-layout.json").read_text())
@@ -31,7 +31,9 @@ def _panels(node) -> list[str]:
 
 def test_layout_names_served_channels_and_existing_fields():
     keys = Keys(RAW["robot_id"])
-    served = {topic_of(k, keys.prefix): m for k, m in known_keys(keys, vocabulary_of(RAW), list(DEFAULT_TOPICS)).items()}
+    served = {
+        topic_of(k, keys.prefix): m for k, m in known_keys(keys, vocabulary_of(RAW), list(DEFAULT_TOPICS)).items()
+    }
     assert {f"/dopamine/{p['action']}" for p in RAW["processes"]} <= set(served)
     paths = _paths(LAYOUT["configById"])
     assert len(paths) >= 10

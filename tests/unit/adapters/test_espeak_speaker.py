@@ -29,7 +29,7 @@ def measure(path) -> tuple[float, float]:
     with wave.open(str(path)) as w:
         assert (w.getnchannels(), w.getsampwidth()) == (1, 2)
         frames = np.frombuffer(w.readframes(w.getnframes()), dtype="<i2").astype(float) / 32768
-        return w.getnframes() / w.getframerate(), float(np.sqrt(np.mean(frames ** 2))) if len(frames) else 0.0
+        return w.getnframes() / w.getframerate(), float(np.sqrt(np.mean(frames**2))) if len(frames) else 0.0
 
 
 @espeak
@@ -71,14 +71,20 @@ def test_a_newer_command_interrupts_the_utterance_still_running(tmp_path):
     try:
         speaker.apply(say("I'm bored, will you play with me?", "ask_for_user"))
         first = speaker.speaking
-        poll_until(lambda: (tmp_path / "said").exists() and "bored" in (tmp_path / "said").read_text(), 10,
-                   "the first text read: Mini is speaking")
+        poll_until(
+            lambda: (tmp_path / "said").exists() and "bored" in (tmp_path / "said").read_text(),
+            10,
+            "the first text read: Mini is speaking",
+        )
         speaker.apply(say("Ouch!", "hit"))  # a higher-priority expression took the speaker
         poll_until(lambda: first.poll() is not None, 10, "the first utterance stopped")
         assert first.returncode == -15 and speaker.interrupted == 1 and speaker.speaking.poll() is None
         assert "--stdin" in first.args and "Ouch!" not in " ".join(speaker.speaking.args)
-        poll_until(lambda: (tmp_path / "said").exists() and "Ouch!" in (tmp_path / "said").read_text(), 10,
-                   "the second text written to the program's stdin")
+        poll_until(
+            lambda: (tmp_path / "said").exists() and "Ouch!" in (tmp_path / "said").read_text(),
+            10,
+            "the second text written to the program's stdin",
+        )
         second = speaker.speaking
         speaker.apply(ActuatorCommand(kind="speaker", command="play_sound", params={"sound": "snore"}))
         poll_until(lambda: second.poll() is not None, 10, "silenced by a sound it cannot play")

@@ -10,13 +10,17 @@ from hardware_adapters.mock.camera import MockCamera
 from hardware_adapters.mock.photosensor import MockPhotosensor
 from hardware_adapters.mock.rfid import MockRfid
 from hardware_adapters.mock.touch import MockTouch
-from minibus.errors import ConfigError
 from minibus.bus.schemas import ActuatorCommand, CameraReading, LightReading, RfidReading, TouchReading
+from minibus.errors import ConfigError
 
 
 def test_each_mock_reads_its_devices_model():
     assert [a.model for a in (MockPhotosensor, MockRfid, MockCamera, MockTouch)] == [
-        LightReading, RfidReading, CameraReading, TouchReading]
+        LightReading,
+        RfidReading,
+        CameraReading,
+        TouchReading,
+    ]
 
 
 def test_level_mock_reports_a_reading_once_and_only_when_it_changed():
@@ -48,7 +52,10 @@ def test_touch_mock_reports_every_touch_in_order_one_per_poll():
         touch.inject(TouchReading(gesture=gesture, intensity=intensity))
     polled = [touch.poll(2.0) for _ in range(4)]
     assert [(r.gesture, r.intensity, r.t) for r in polled[:3]] == [
-        ("caress", 1.0, 2.0), ("caress", 1.0, 2.0), ("hit", 3.0, 2.0)]
+        ("caress", 1.0, 2.0),
+        ("caress", 1.0, 2.0),
+        ("hit", 3.0, 2.0),
+    ]
     assert polled[3] is None
 
 
@@ -70,11 +77,14 @@ def test_injecting_another_devices_reading_is_a_type_error():
         MockRfid().inject(LightReading(level=0.5))
 
 
-@pytest.mark.parametrize("cls,kind", [(MockLeds, "leds"), (MockEyes, "eyes"), (MockSpeaker, "speaker"),
-                                      (MockMotors, "motors")])
+@pytest.mark.parametrize(
+    "cls,kind", [(MockLeds, "leds"), (MockEyes, "eyes"), (MockSpeaker, "speaker"), (MockMotors, "motors")]
+)
 def test_mock_actuator_records_and_logs_each_command(cls, kind):
-    cmds = [ActuatorCommand(kind=kind, command="on", params={"color": "blue"}, expression="play", t=1.0),
-            ActuatorCommand(kind=kind, command="off", t=2.0)]
+    cmds = [
+        ActuatorCommand(kind=kind, command="on", params={"color": "blue"}, expression="play", t=1.0),
+        ActuatorCommand(kind=kind, command="off", t=2.0),
+    ]
     with capture_logs() as logs:
         actuator = cls()
         actuator.open()
@@ -84,7 +94,9 @@ def test_mock_actuator_records_and_logs_each_command(cls, kind):
     assert actuator.history == cmds
     events = [e for e in logs if e["event"] == "actuator_command"]
     assert [(e["device"], e["command"], e["params"], e["expression"]) for e in events] == [
-        (kind, "on", {"color": "blue"}, "play"), (kind, "off", {}, None)]
+        (kind, "on", {"color": "blue"}, "play"),
+        (kind, "off", {}, None),
+    ]
 
 
 def test_load_adapter_builds_the_class_named_in_config():
@@ -92,12 +104,15 @@ def test_load_adapter_builds_the_class_named_in_config():
     assert isinstance(adapter, MockRfid)
 
 
-@pytest.mark.parametrize("path,base,message", [
-    ("hardware_adapters.mock.rfid", SensorAdapter, "not of the form package.module:ClassName"),
-    ("hardware_adapters.mock.nothing:X", SensorAdapter, "cannot load adapter"),
-    ("hardware_adapters.mock.rfid:Nope", SensorAdapter, "cannot load adapter"),
-    ("hardware_adapters.mock.rfid:MockRfid", ActuatorAdapter, "is not a subclass of ActuatorAdapter"),
-])
+@pytest.mark.parametrize(
+    "path,base,message",
+    [
+        ("hardware_adapters.mock.rfid", SensorAdapter, "not of the form package.module:ClassName"),
+        ("hardware_adapters.mock.nothing:X", SensorAdapter, "cannot load adapter"),
+        ("hardware_adapters.mock.rfid:Nope", SensorAdapter, "cannot load adapter"),
+        ("hardware_adapters.mock.rfid:MockRfid", ActuatorAdapter, "is not a subclass of ActuatorAdapter"),
+    ],
+)
 def test_load_adapter_rejects_what_is_not_an_adapter(path, base, message):
     with pytest.raises(ConfigError, match=message):
         load_adapter(path, base, {})

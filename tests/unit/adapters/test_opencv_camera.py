@@ -9,11 +9,11 @@ import time
 
 import pytest
 
-from tests.vision import FACE_FRAMES, PLAN, frames, write_video  # skips without the vision extra
 from hardware_adapters.real.camera import OpenCVCamera
 from minibus.bus.schemas import CameraReading
 from minibus.errors import ConfigError
 from minibus.testing import poll_until
+from tests.vision import FACE_FRAMES, PLAN, frames, write_video  # skips without the vision extra
 
 
 async def poll(camera: OpenCVCamera, t: float) -> list[CameraReading]:
@@ -69,11 +69,13 @@ async def test_a_stepped_video_is_the_same_run_twice(tmp_path):
 
 def test_an_unstepped_source_is_read_on_a_thread_and_poll_never_waits(tmp_path):
     video = write_video(tmp_path / "v.avi", PLAN)
-    camera = OpenCVCamera({"source": str(video), "stepped": False, "fps": 30, "hits": 2, "window": 3,
-                           "stale_after": 0.5})
+    camera = OpenCVCamera(
+        {"source": str(video), "stepped": False, "fps": 30, "hits": 2, "window": 3, "stale_after": 0.5}
+    )
     camera.open()
     seen: list[bool] = []
     try:
+
         def watch() -> bool:
             reading = camera.poll(time.monotonic())
             assert not inspect.isawaitable(reading)
@@ -113,8 +115,15 @@ class Replugged:
 
 
 async def test_an_unplugged_camera_is_counted_retried_and_recovers(tmp_path, monkeypatch):
-    camera = OpenCVCamera({"source": str(write_video(tmp_path / "v.avi", [("face", 1)])), "hits": 1,
-                           "window": 1, "stale_after": 2.0, "retry_after": 0.01})
+    camera = OpenCVCamera(
+        {
+            "source": str(write_video(tmp_path / "v.avi", [("face", 1)])),
+            "hits": 1,
+            "window": 1,
+            "stale_after": 2.0,
+            "retry_after": 0.01,
+        }
+    )
     camera.open()
     camera.cap.release()
     camera.is_file, camera.cap = False, Unplugged()  # a camera, not a file: a missing frame is a failure
@@ -142,8 +151,9 @@ def test_a_missing_source_or_bad_params_are_config_errors(tmp_path):
     with pytest.raises(ConfigError, match="hits .* must not exceed window"):
         OpenCVCamera({"hits": 4, "window": 3})
     with pytest.raises(ConfigError, match="cannot load the face cascade"):
-        OpenCVCamera({"source": str(write_video(tmp_path / "v.avi", [("blank", 1)])),
-                      "cascade": str(tmp_path / "none.xml")}).open()
+        OpenCVCamera(
+            {"source": str(write_video(tmp_path / "v.avi", [("blank", 1)])), "cascade": str(tmp_path / "none.xml")}
+        ).open()
 
 
 def test_the_sensor_service_counts_its_adapters_failures_in_its_health(tmp_path):
@@ -151,9 +161,14 @@ def test_the_sensor_service_counts_its_adapters_failures_in_its_health(tmp_path)
     from services.sensors import SensorService
 
     video = write_video(tmp_path / "v.avi", [("blank", 1)])
-    service = build_service(SensorService, params={"device": "camera", "adapter":
-                                                   "hardware_adapters.real.camera:OpenCVCamera",
-                                                   "adapter_params": {"source": str(video)}})
+    service = build_service(
+        SensorService,
+        params={
+            "device": "camera",
+            "adapter": "hardware_adapters.real.camera:OpenCVCamera",
+            "adapter_params": {"source": str(video)},
+        },
+    )
     assert service.health().errors == 0
     service.adapter.failures = 3  # a camera that stopped giving frames, three times
     assert service.health().errors == 3  # `minibus list` shows them in its `errors` column

@@ -12,8 +12,8 @@ from structlog.testing import capture_logs
 from hardware_adapters.real.leds import SysfsLeds
 from hardware_adapters.real.lines import SerialEyes, SerialMotors
 from hardware_adapters.real.speaker import CommandSpeaker
-from minibus.errors import ConfigError
 from minibus.bus.schemas import ActuatorCommand
+from minibus.errors import ConfigError
 from minibus.testing import poll_until
 
 
@@ -88,7 +88,8 @@ def test_speaker_without_command_or_file_only_logs(tmp_path):
         speaker.apply(cmd("speaker", "say", text="hola"))
         speaker.close()
     assert [(e["event"], e["command"], e["params"]) for e in logs if e["event"] == "speaker_noop"] == [
-        ("speaker_noop", "say", {"text": "hola"})]
+        ("speaker_noop", "say", {"text": "hola"})
+    ]
 
 
 def test_speaker_appends_each_command_to_a_file(tmp_path):
@@ -149,8 +150,10 @@ def test_eyes_write_one_json_line_per_command_to_a_file(tmp_path):
     eyes.apply(cmd("eyes", "blink"))
     eyes.close()
     rows = [json.loads(line) for line in port.read_text().splitlines()]
-    assert rows == [{"command": "look", "params": {"x": 0.5}, "expression": "play", "t": 3.0},
-                    {"command": "blink", "params": {}, "expression": None, "t": 0.0}]
+    assert rows == [
+        {"command": "look", "params": {"x": 0.5}, "expression": "play", "t": 3.0},
+        {"command": "blink", "params": {}, "expression": None, "t": 0.0},
+    ]
 
 
 def test_motors_write_text_lines_to_a_fifo_read_by_a_controller(tmp_path):

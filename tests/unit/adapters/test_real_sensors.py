@@ -12,8 +12,8 @@ from hardware_adapters.real.camera import FaceFeedCamera
 from hardware_adapters.real.photosensor import IioPhotosensor
 from hardware_adapters.real.rfid import SerialRfid
 from hardware_adapters.real.touch import EV_ABS, EV_KEY, EV_SYN, EVENT, EvdevTouch
-from minibus.errors import ConfigError
 from minibus.bus.schemas import CameraReading, LightReading, RfidReading
+from minibus.errors import ConfigError
 
 BTN_TOUCH, ABS_PRESSURE = 330, 24
 
@@ -74,9 +74,11 @@ def test_photosensor_garbage_or_vanished_file_warns_once_and_recovers(tmp_path):
         raw.write_text("50")
         assert sensor.poll(5.0).level == 0.5
     warned = [(e["event"], e["reason"]) for e in events(logs)]
-    assert warned == [("sensor_read_failed", "not a non-negative integer"),
-                      ("sensor_read_failed", "No such file or directory"),
-                      ("sensor_read_failed", "not a non-negative integer")]
+    assert warned == [
+        ("sensor_read_failed", "not a non-negative integer"),
+        ("sensor_read_failed", "No such file or directory"),
+        ("sensor_read_failed", "not a non-negative integer"),
+    ]
     assert sensor.failures == 4
     assert [e["event"] for e in logs if e["event"] == "device_recovered"] == ["device_recovered"]
 
@@ -213,8 +215,9 @@ def test_camera_skips_garbage_lines_with_one_warning(tmp_path):
     with capture_logs() as logs:
         camera = FaceFeedCamera({"path": str(feed)})
         camera.open()
-        write_lines(feed, "not json", {"present": "yes"}, {"user_id": "ana"}, [1, 2],
-                    {"present": True, "user_id": "Not A Name"})
+        write_lines(
+            feed, "not json", {"present": "yes"}, {"user_id": "ana"}, [1, 2], {"present": True, "user_id": "Not A Name"}
+        )
         assert camera.poll(0.0) is None
         write_lines(feed, {"present": True, "user_id": "ana"})
         assert camera.poll(1.0).user_id == "ana"
@@ -248,15 +251,31 @@ def test_input_event_struct_is_the_kernels():
 def test_touch_key_press_is_one_caress_and_pressure_stroke_one_hit(tmp_path):
     dev = tmp_path / "event3"
     dev.write_bytes(b"")
-    touch = EvdevTouch({"path": str(dev), "keys": {BTN_TOUCH: "caress"}, "axes": {ABS_PRESSURE: "hit"},
-                        "scale": 0.5, "threshold": 10, "user_id": "ana"})
+    touch = EvdevTouch(
+        {
+            "path": str(dev),
+            "keys": {BTN_TOUCH: "caress"},
+            "axes": {ABS_PRESSURE: "hit"},
+            "scale": 0.5,
+            "threshold": 10,
+            "user_id": "ana",
+        }
+    )
     touch.open()
-    stream = (ev(EV_KEY, BTN_TOUCH, 1) + ev(EV_SYN, 0, 0) + ev(EV_KEY, BTN_TOUCH, 2)  # press, repeat
-              + ev(EV_KEY, BTN_TOUCH, 0) + ev(EV_SYN, 0, 0)  # release
-              + ev(EV_ABS, ABS_PRESSURE, 5)  # below threshold: nothing
-              + ev(EV_ABS, ABS_PRESSURE, 40) + ev(EV_ABS, ABS_PRESSURE, 120) + ev(EV_ABS, ABS_PRESSURE, 60)
-              + ev(EV_ABS, ABS_PRESSURE, 0)  # stroke ends: peak 120
-              + ev(EV_KEY, 331, 1) + ev(EV_ABS, 0, 500))  # unmapped codes
+    stream = (
+        ev(EV_KEY, BTN_TOUCH, 1)
+        + ev(EV_SYN, 0, 0)
+        + ev(EV_KEY, BTN_TOUCH, 2)  # press, repeat
+        + ev(EV_KEY, BTN_TOUCH, 0)
+        + ev(EV_SYN, 0, 0)  # release
+        + ev(EV_ABS, ABS_PRESSURE, 5)  # below threshold: nothing
+        + ev(EV_ABS, ABS_PRESSURE, 40)
+        + ev(EV_ABS, ABS_PRESSURE, 120)
+        + ev(EV_ABS, ABS_PRESSURE, 60)
+        + ev(EV_ABS, ABS_PRESSURE, 0)  # stroke ends: peak 120
+        + ev(EV_KEY, 331, 1)
+        + ev(EV_ABS, 0, 500)
+    )  # unmapped codes
     with dev.open("ab") as f:
         f.write(stream[:30])  # a partial struct first
     first = touch.poll(1.0)
@@ -272,8 +291,13 @@ def test_touch_key_press_is_one_caress_and_pressure_stroke_one_hit(tmp_path):
 
 def test_touch_intensity_is_clamped_and_several_touches_queue(tmp_path):
     dev = tmp_path / "event0"
-    dev.write_bytes(ev(EV_ABS, ABS_PRESSURE, 1000) + ev(EV_ABS, ABS_PRESSURE, 0)
-                    + ev(EV_KEY, BTN_TOUCH, 1) + ev(EV_KEY, BTN_TOUCH, 0) + ev(EV_KEY, BTN_TOUCH, 1))
+    dev.write_bytes(
+        ev(EV_ABS, ABS_PRESSURE, 1000)
+        + ev(EV_ABS, ABS_PRESSURE, 0)
+        + ev(EV_KEY, BTN_TOUCH, 1)
+        + ev(EV_KEY, BTN_TOUCH, 0)
+        + ev(EV_KEY, BTN_TOUCH, 1)
+    )
     touch = EvdevTouch({"path": str(dev), "keys": {BTN_TOUCH: "caress"}, "axes": {ABS_PRESSURE: "hit"}})
     touch.open()
     got = [(r.gesture, r.intensity) for r in iter(lambda: touch.poll(0.0), None)]

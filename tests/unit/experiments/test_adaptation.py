@@ -50,13 +50,13 @@ def test_the_counts_are_what_the_motivations_and_choices_show():
     r = m["extinction"]["rounds_to_motivation"]
     assert gap[r] < 0 and (gap[1:r] >= 0).all()
     r = m["recovery"]["rounds_to_motivation"]
-    assert gap[n_ext + r] > 0 and (gap[n_ext + 1:n_ext + r] <= 0).all()
+    assert gap[n_ext + r] > 0 and (gap[n_ext + 1 : n_ext + r] <= 0).all()
     # extinction: from rounds_to_choice on, `streak` rounds in a row without eat, and
     # no such streak earlier
     c = m["extinction"]["rounds_to_choice"]
     ext = choices[:n_ext]
-    assert (ext[c - 1:c + 2] != eat).all()
-    assert not any((ext[i:i + 3] != eat).all() for i in range(c - 1))
+    assert (ext[c - 1 : c + 2] != eat).all()
+    assert not any((ext[i : i + 3] != eat).all() for i in range(c - 1))
     assert m["extinction"]["choices"]["eat"] == int((ext == eat).sum())
 
 
@@ -110,8 +110,7 @@ def test_too_short_a_phase_fails():
 
 
 def test_the_action_is_configurable():
-    m = metrics(["adaptation.process=moisturising",
-                 "adaptation.others=[sleep, entertainment]"])
+    m = metrics(["adaptation.process=moisturising", "adaptation.others=[sleep, entertainment]"])
     assert m["action"] == "drink" and m["alternatives"] == ["sleep", "play"]
     assert m["preferred_before"] is True and m["pass"] is True
     # by action name: the same experiment
@@ -125,11 +124,14 @@ def test_same_seed_same_metrics(default):
     assert metrics() == default
 
 
-@pytest.mark.parametrize("override, message", [
-    ("adaptation.others=[]", "at least one process"),
-    ("adaptation.others=[feeding]", "other than"),
-    ("adaptation.process=dancing", "unknown process or action"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("adaptation.others=[]", "at least one process"),
+        ("adaptation.others=[feeding]", "other than"),
+        ("adaptation.process=dancing", "unknown process or action"),
+    ],
+)
 def test_bad_protocol_is_a_config_error(override, message):
     from minibus.errors import ConfigError
 

@@ -60,15 +60,18 @@ def test_a_reward_1_s_after_a_microstate_boundary_is_predicted():
     # issue 7, seen 1 (the pair the sweep left at 37 %): ST 40 / RT 241 has a 1 s
     # microstate before the reward; it enters the trace as a whole one when the reward
     # closes it, and the reward is predicted like any other (also with η = 1)
-    base = ["anticipation.stimulus_time=40", "anticipation.reward_time=241",
-            "anticipation.rounds=100", "anticipation.sweep_pairs=0"]
+    base = [
+        "anticipation.stimulus_time=40",
+        "anticipation.reward_time=241",
+        "anticipation.rounds=100",
+        "anticipation.sweep_pairs=0",
+    ]
     for extra in ([], ["dopamine.eta=1.0"]):
         m = metrics("anticipation", load_setup(overrides=base + extra))["rounds"]
         assert m["100"]["reward_peak"] <= 0.3 * m["1"]["reward_peak"], extra
         assert m["100"]["stimulus_peak"] > m["100"]["reward_peak"], extra
     # only the elapsed second in the trace: it learns slowly and the condition fails
-    m = metrics("anticipation", load_setup(overrides=base + [
-        "dopamine.closed_microstate_trace=elapsed"]))["rounds"]
+    m = metrics("anticipation", load_setup(overrides=base + ["dopamine.closed_microstate_trace=elapsed"]))["rounds"]
     assert m["100"]["reward_peak"] > 0.3 * m["1"]["reward_peak"]
 
 
@@ -76,9 +79,18 @@ def test_a_reward_1_s_after_a_microstate_boundary_is_predicted():
 def test_a_reward_inside_a_microstate_is_predicted():
     # issue 7, seen 1: 120/330 (the reward in the middle of microstate 10), also with η = 1
     for extra in ([], ["dopamine.eta=1.0"]):
-        m = metrics("anticipation", load_setup(overrides=[
-            "anticipation.stimulus_time=120", "anticipation.reward_time=330",
-            "anticipation.rounds=100", "anticipation.sweep_pairs=0"] + extra))["rounds"]
+        m = metrics(
+            "anticipation",
+            load_setup(
+                overrides=[
+                    "anticipation.stimulus_time=120",
+                    "anticipation.reward_time=330",
+                    "anticipation.rounds=100",
+                    "anticipation.sweep_pairs=0",
+                ]
+                + extra
+            ),
+        )["rounds"]
         assert m["100"]["reward_peak"] <= 0.3 * m["1"]["reward_peak"], extra
         assert m["100"]["stimulus_peak"] > m["100"]["reward_peak"], extra
 
@@ -86,8 +98,9 @@ def test_a_reward_inside_a_microstate_is_predicted():
 def test_the_sweep_condition_can_fail():
     # the onset grid of the starting reading (the reward never closes its microstate)
     # leaves most of the delays unpredicted: the same sweep fails
-    old = load_setup(overrides=["dopamine.reward_closes_microstate=false",
-                                "anticipation.rounds=1", "anticipation.sweep_pairs=10"])
+    old = load_setup(
+        overrides=["dopamine.reward_closes_microstate=false", "anticipation.rounds=1", "anticipation.sweep_pairs=10"]
+    )
     e = metrics("anticipation", old)["sweep"]["eta"]["1.0"]
     assert e["passing"] < e["total"] and e["worst_reward_ratio"] > 0.3
 
@@ -108,9 +121,10 @@ def test_learning_has_the_papers_pace(anticipation_metrics):
 def test_the_pace_conditions_can_fail():
     # λ per step (the starting reading): no stimulus response at round 30, still
     # growing after round 100, the onset weight overshoots the reward
-    pace = metrics("anticipation", load_setup(overrides=[
-        "dopamine.trace_decay=step", "dopamine.trace_input=unit",
-        "anticipation.sweep_pairs=0"]))["pace"]
+    pace = metrics(
+        "anticipation",
+        load_setup(overrides=["dopamine.trace_decay=step", "dopamine.trace_input=unit", "anticipation.sweep_pairs=0"]),
+    )["pace"]
     assert pace["stimulus_30_over_100"] < 0.25
     assert pace["change_100_150"] > 0.10 and pace["overshoot"] > 0.10
 
@@ -213,8 +227,9 @@ def test_selection(selection_result):
 def test_wellbeing(setup, selection_result):
     # the model trained by the selection experiment (1000 rounds, same seed) drives the robot
     params = setup.params["wellbeing"].model_copy(update={"seeds": 0})  # no baselines here
-    res = wellbeing.run(setup.config, params, np.random.default_rng(SEED),
-                        engine=copy.deepcopy(selection_result.engine))
+    res = wellbeing.run(
+        setup.config, params, np.random.default_rng(SEED), engine=copy.deepcopy(selection_result.engine)
+    )
     m = res.metrics
     # the runtime's first published state is after step 0's drift (50 before it)
     assert 49.0 < m["initial"] < 50.0 and len(m["wellbeing"]) == 300
@@ -230,8 +245,9 @@ def test_wellbeing_trains_its_own_model(setup):
 
 @pytest.mark.slow
 def test_same_seed_same_metrics_bit_for_bit(setup):
-    short = load_setup(overrides=["selection.rounds=30", "timing.rounds=30",
-                                  "users.rounds=20", "anticipation.rounds=100"])
+    short = load_setup(
+        overrides=["selection.rounds=30", "timing.rounds=30", "users.rounds=20", "anticipation.rounds=100"]
+    )
     for name in ("anticipation", "timing", "users"):
         assert metrics(name, short, 3) == metrics(name, short, 3)
     a = run_one("selection", short, 3, progress=False).metrics

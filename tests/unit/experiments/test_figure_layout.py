@@ -24,7 +24,8 @@ def test_five_process_selection_figure_keeps_its_title_above_the_panels(tmp_path
     t = np.arange(0.0, 60.0)
     result = SimpleNamespace(
         series={"t": t, "curves": np.zeros((n, len(actions), t.size)), "stimulus_time": 10.0, "reward_time": 30.0},
-        metrics={"situations": [{"deficits": ["fatigue", "hunger"], "correct": True}] * n, "correct": n, "total": n})
+        metrics={"situations": [{"deficits": ["fatigue", "hunger"], "correct": True}] * n, "correct": n, "total": n},
+    )
     fig = selection(result, tmp_path / "selection.png", SimpleNamespace(action_names=actions))
     assert (tmp_path / "selection.png").stat().st_size > 0
     canvas = FigureCanvasAgg(fig)  # the figure as saved (its pyplot canvas is closed)

@@ -13,8 +13,7 @@ NO_PHI = ["dopamine.phi_congruent=1", "dopamine.phi_inconsistent=1"]
 
 
 def metrics(overrides=(), seed=SEED):
-    return run_one("habituation", load_setup(overrides=list(overrides)), seed,
-                   progress=False).metrics
+    return run_one("habituation", load_setup(overrides=list(overrides)), seed, progress=False).metrics
 
 
 @pytest.fixture(scope="module")
@@ -91,8 +90,6 @@ def test_bad_protocol_is_a_config_error():
 
     cfg = load_setup().config
     with pytest.raises(ConfigError, match="different processes"):
-        habituation.run(cfg, habituation.HabituationParams(other="feeding"),
-                        np.random.default_rng(0))
+        habituation.run(cfg, habituation.HabituationParams(other="feeding"), np.random.default_rng(0))
     with pytest.raises(ConfigError, match="unknown process"):
-        habituation.run(cfg, habituation.HabituationParams(other="dancing"),
-                        np.random.default_rng(0))
+        habituation.run(cfg, habituation.HabituationParams(other="dancing"), np.random.default_rng(0))

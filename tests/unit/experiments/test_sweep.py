@@ -18,11 +18,9 @@ FAST = ["--set", "timing.rounds=3"]
 GRID = ["--grid", "dopamine.alpha_v=0.01,0.1", "--grid", "dopamine.lambda=0.5"]
 
 
-
 def children(psutil):
     """Child processes, but the resource trackers (one per interpreter, they end with it)."""
-    return {p.pid for p in psutil.Process().children(recursive=True)
-            if "resource_tracker" not in " ".join(p.cmdline())}
+    return {p.pid for p in psutil.Process().children(recursive=True) if "resource_tracker" not in " ".join(p.cmdline())}
 
 
 def read_rows(out):
@@ -40,6 +38,7 @@ def sweep_cli(out, *extra):
 @pytest.mark.slow
 def test_local_grid_runs_every_point_and_seed_like_minibus_experiment(tmp_path, capsys):
     import psutil  # a dependency of distributed (dev extra)
+
     out = tmp_path / "sweep"
     before = children(psutil)
     assert sweep_cli(out, "--jobs", "2", "--pass", "late.dip<-0.01") == 0
@@ -52,8 +51,21 @@ def test_local_grid_runs_every_point_and_seed_like_minibus_experiment(tmp_path, 
     # each row holds what `minibus experiment` writes for that point and seed
     for alpha, seed in ((0.01, 1), (0.1, 2)):
         exp = tmp_path / f"exp-{alpha}-{seed}"
-        code = main(["experiment", "timing", "--out", str(exp), "--seed", str(seed), *FAST,
-                     "--set", f"dopamine.alpha_v={alpha}", "--set", "dopamine.lambda=0.5"])
+        code = main(
+            [
+                "experiment",
+                "timing",
+                "--out",
+                str(exp),
+                "--seed",
+                str(seed),
+                *FAST,
+                "--set",
+                f"dopamine.alpha_v={alpha}",
+                "--set",
+                "dopamine.lambda=0.5",
+            ]
+        )
         metrics = json.loads((exp / "timing" / "metrics.json").read_text())
         assert code == (0 if metrics["pass"] else 1)
         row = rows[(alpha, 0.5, seed)]
@@ -64,24 +76,28 @@ def test_local_grid_runs_every_point_and_seed_like_minibus_experiment(tmp_path, 
     # the CSV is the same table, in plan order (first axis slowest, then seed)
     with open(out / "runs.csv", newline="") as f:
         table = list(csv.DictReader(f))
-    assert [(float(r["dopamine.alpha_v"]), int(r["seed"])) for r in table] == \
-        [(0.01, 1), (0.01, 2), (0.1, 1), (0.1, 2)]
-    assert list(table[0])[:5] == ["run_id", "experiment", "dopamine.alpha_v",
-                                  "dopamine.lambda", "seed"]
+    assert [(float(r["dopamine.alpha_v"]), int(r["seed"])) for r in table] == [(0.01, 1), (0.01, 2), (0.1, 1), (0.1, 2)]
+    assert list(table[0])[:5] == ["run_id", "experiment", "dopamine.alpha_v", "dopamine.lambda", "seed"]
     for r in table:
-        assert float(r["late.dip"]) == \
-            rows[(float(r["dopamine.alpha_v"]), 0.5, int(r["seed"]))]["late.dip"]
+        assert float(r["late.dip"]) == rows[(float(r["dopamine.alpha_v"]), 0.5, int(r["seed"]))]["late.dip"]
     assert (out / "pass-late.dip_lt_-0.01.png").stat().st_size > 5_000
 
 
 @pytest.mark.slow
 def test_dask_local_cluster_gives_the_same_table(tmp_path, capsys):
     import distributed
+
     local, remote = tmp_path / "local", tmp_path / "dask"
     assert sweep_cli(local, "--jobs", "1") == 0
-    with distributed.LocalCluster(processes=False, n_workers=1, threads_per_worker=2,
-                                  host="127.0.0.1", protocol="tcp", dashboard_address=None,
-                                  scheduler_port=0) as cluster:
+    with distributed.LocalCluster(
+        processes=False,
+        n_workers=1,
+        threads_per_worker=2,
+        host="127.0.0.1",
+        protocol="tcp",
+        dashboard_address=None,
+        scheduler_port=0,
+    ) as cluster:
         address = cluster.scheduler_address
         assert address.startswith("tcp://127.0.0.1:")
         assert sweep_cli(remote, "--scheduler", address, "--scheduler-timeout", "10") == 0
@@ -110,14 +126,33 @@ def test_resume_runs_nothing_new_then_only_what_is_missing(tmp_path, capsys):
     again = read_rows(out)
     assert len(again) == 4 and by_point(again) == by_point([json.loads(x) for x in lines])
     # a wider grid runs only the new points
-    assert main(["sweep", "timing", "--grid", "dopamine.alpha_v=0.01,0.1,0.3", "--grid",
-                 "dopamine.lambda=0.5", "--seeds", "1-2", *FAST, "--out", str(out),
-                 "--jobs", "1"]) == 0
+    assert (
+        main(
+            [
+                "sweep",
+                "timing",
+                "--grid",
+                "dopamine.alpha_v=0.01,0.1,0.3",
+                "--grid",
+                "dopamine.lambda=0.5",
+                "--seeds",
+                "1-2",
+                *FAST,
+                "--out",
+                str(out),
+                "--jobs",
+                "1",
+            ]
+        )
+        == 0
+    )
     assert "2 runs" in capsys.readouterr().out
     assert len(read_rows(out)) == 6
     # another fixed --set is another configuration: rerun, not skipped
-    assert main(["sweep", "timing", *GRID, "--seeds", "1", "--set", "timing.rounds=2",
-                 "--out", str(out), "--jobs", "1"]) == 0
+    assert (
+        main(["sweep", "timing", *GRID, "--seeds", "1", "--set", "timing.rounds=2", "--out", str(out), "--jobs", "1"])
+        == 0
+    )
     assert "2 runs" in capsys.readouterr().out
 
 
@@ -135,8 +170,7 @@ def test_grid_keys_are_those_of_set():
     runs = sw.plan("timing", sw.parse_grid(["dopamine.lambda=0.5,0.9"]), [1, 2])
     assert [r.setup.config.dopamine.lam for r in runs] == [0.5, 0.5, 0.9, 0.9]
     assert [r.seed for r in runs] == [1, 2, 1, 2]
-    runs = sw.plan("timing", sw.parse_grid(["timing.rounds=2,4", "processes.feeding.rate=-0.7"]),
-                   [0])
+    runs = sw.plan("timing", sw.parse_grid(["timing.rounds=2,4", "processes.feeding.rate=-0.7"]), [0])
     assert [r.setup.params["timing"].rounds for r in runs] == [2, 4]
     assert all(r.setup.config.processes[1].rate == -0.7 for r in runs)
 
@@ -167,8 +201,11 @@ def test_pass_fractions_count_per_cell_and_pool_other_axes():
     # cell (x=1, y=a): 3 of 4 pass; (x=2, y=b): 0 of 2 (one run lacks the metric)
     for z, ok in ((0, True), (0, True), (1, True), (1, False)):
         rows.append({"s.x": 1, "s.y": "a", "s.z": z, "ok": ok, "v": 1.0 if ok else 0.0})
-    rows += [{"s.x": 2, "s.y": "b", "s.z": 0, "ok": False, "v": 0.0},
-             {"s.x": 2, "s.y": "b", "s.z": 1, "ok": False, "v": 0.0}, {"s.x": 2, "s.y": "b"}]
+    rows += [
+        {"s.x": 2, "s.y": "b", "s.z": 0, "ok": False, "v": 0.0},
+        {"s.x": 2, "s.y": "b", "s.z": 1, "ok": False, "v": 0.0},
+        {"s.x": 2, "s.y": "b"},
+    ]
     xs, ys, frac, count = sw.pass_fractions(rows, axes, sw.Condition("ok"))
     assert xs == [1, 2] and ys == ["a", "b"]
     assert frac[0, 0] == 0.75 and count[0, 0] == 4
@@ -183,8 +220,25 @@ def test_pass_fractions_count_per_cell_and_pool_other_axes():
 
 def test_boolean_metrics_are_the_default_pass_conditions(tmp_path, capsys):
     out = tmp_path / "users"
-    assert main(["sweep", "users", "--grid", "dopamine.alpha_v=0.03,0.3", "--seeds", "1",
-                 "--set", "users.rounds=2", "--out", str(out), "--jobs", "1"]) == 0
+    assert (
+        main(
+            [
+                "sweep",
+                "users",
+                "--grid",
+                "dopamine.alpha_v=0.03,0.3",
+                "--seeds",
+                "1",
+                "--set",
+                "users.rounds=2",
+                "--out",
+                str(out),
+                "--jobs",
+                "1",
+            ]
+        )
+        == 0
+    )
     assert "5 heatmaps" in capsys.readouterr().out  # engages twice, the two conditions, and pass
     assert (out / "pass-pass.png").is_file() and (out / "pass-conditions.friendly_played.png").is_file()
     assert (out / "pass-friendly.engages.png").is_file()
@@ -213,12 +267,12 @@ def test_boolean_metrics_are_the_default_pass_conditions(tmp_path, capsys):
         (["timing", "--scheduler", "nowhere"], "bad --scheduler 'nowhere'"),
         (["timing", "--pass", "correct"], "bad --pass 'correct'"),
         (["timing", "--pass", "late.burst>=high"], "needs a number"),
-        (["timing", "--set", "timing.rounds=2", "--pass", "nope>=1", "--jobs", "1"],
-         "no metric 'nope'"),
-        (["timing", "--set", "timing.rounds=2", "--grid", "timing.rounds=2,3"],
-         "both a --set and a --grid key"),
-        (["timing", "--set", "timing.process=flying", "--grid", "timing.rounds=1,2",
-          "--jobs", "1"], "seed 7: unknown process 'flying'"),
+        (["timing", "--set", "timing.rounds=2", "--pass", "nope>=1", "--jobs", "1"], "no metric 'nope'"),
+        (["timing", "--set", "timing.rounds=2", "--grid", "timing.rounds=2,3"], "both a --set and a --grid key"),
+        (
+            ["timing", "--set", "timing.process=flying", "--grid", "timing.rounds=1,2", "--jobs", "1"],
+            "seed 7: unknown process 'flying'",
+        ),
     ],
 )
 def test_user_errors_exit_2_with_one_line(args, message, capsys, tmp_path):
@@ -230,8 +284,24 @@ def test_user_errors_exit_2_with_one_line(args, message, capsys, tmp_path):
 
 def test_unreachable_scheduler_is_one_line(capsys, tmp_path):
     address = f"tcp://127.0.0.1:{free_port()}"
-    assert main(["sweep", "timing", "--seeds", "1", *FAST, "--out", str(tmp_path),
-                 "--scheduler", address, "--scheduler-timeout", "1"]) == 2
+    assert (
+        main(
+            [
+                "sweep",
+                "timing",
+                "--seeds",
+                "1",
+                *FAST,
+                "--out",
+                str(tmp_path),
+                "--scheduler",
+                address,
+                "--scheduler-timeout",
+                "1",
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert err.startswith(f"minibus: error: cannot reach the Dask scheduler at {address}")
     assert err.count("\n") == 1
@@ -252,8 +322,15 @@ class _Tty(io.StringIO):
 
 def test_progress_bar_on_a_terminal(tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "stderr", _Tty())
-    rep = sw.sweep("timing", sw.parse_grid(["dopamine.tau=10,20"]), [1, 2], tmp_path,
-                   overrides=["timing.rounds=2"], jobs=1, heatmaps=False)
+    rep = sw.sweep(
+        "timing",
+        sw.parse_grid(["dopamine.tau=10,20"]),
+        [1, 2],
+        tmp_path,
+        overrides=["timing.rounds=2"],
+        jobs=1,
+        heatmaps=False,
+    )
     assert rep.ran == 4
     drawn = sys.stderr.getvalue()
     assert "sweep" in drawn and "4/4" in drawn
@@ -274,8 +351,7 @@ def test_an_interrupted_sweep_keeps_its_finished_runs(tmp_path, monkeypatch):
         sw.sweep("timing", axes, [1, 2], tmp_path, overrides=["timing.rounds=2"], jobs=1)
     assert len(read_rows(tmp_path)) == 2
     with open(tmp_path / "runs.csv", newline="") as f:
-        assert [(r["dopamine.tau"], r["seed"]) for r in csv.DictReader(f)] == \
-            [("10", "1"), ("10", "2")]
+        assert [(r["dopamine.tau"], r["seed"]) for r in csv.DictReader(f)] == [("10", "1"), ("10", "2")]
     monkeypatch.setattr(sw, "run_point", real)
     rep = sw.sweep("timing", axes, [1, 2], tmp_path, overrides=["timing.rounds=2"], jobs=1)
     assert (rep.ran, rep.skipped) == (2, 2)

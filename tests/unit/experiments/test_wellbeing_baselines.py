@@ -14,9 +14,9 @@ import pytest
 
 from minibus.experiments import selection, wellbeing
 from minibus.experiments.runner import load_setup
-from minibus.run.inprocess import simulate
 from minibus.model import persistence
 from minibus.model.dopamine import DopamineEngine
+from minibus.run.inprocess import simulate
 
 SEED = 7
 pytestmark = pytest.mark.slow  # 17 robot runs and more: seconds each on a loaded machine
@@ -38,16 +38,16 @@ def trained(setup):
 def two_seeds(setup, trained):
     """The whole experiment with 2 run seeds (17 robot runs, on 2 worker processes)."""
     p = setup.params["wellbeing"].model_copy(update={"seeds": 2})
-    return wellbeing.run(setup.config, p, np.random.default_rng(SEED), engine=copy.deepcopy(trained),
-                         robot=setup.robot, jobs=2)
+    return wellbeing.run(
+        setup.config, p, np.random.default_rng(SEED), engine=copy.deepcopy(trained), robot=setup.robot, jobs=2
+    )
 
 
 def test_the_fig8_run_is_the_runtimes_run(setup, trained, tmp_path):
     """The experiment's numbers are what the in-process robot gives with the same model,
     config and seed (nothing is computed by a loop of the experiment's own)."""
     p = setup.params["wellbeing"].model_copy(update={"seeds": 0, "steps": 120})
-    res = wellbeing.run(setup.config, p, np.random.default_rng(SEED), engine=copy.deepcopy(trained),
-                        robot=setup.robot)
+    res = wellbeing.run(setup.config, p, np.random.default_rng(SEED), engine=copy.deepcopy(trained), robot=setup.robot)
     scenario = tmp_path / "paper.yaml"
     import yaml
 
@@ -89,8 +89,15 @@ def test_the_several_condition_fails_for_random_weights_labelled_trained(setup, 
     # random draw's run is 53, another's 74)
     p = setup.params["wellbeing"].model_copy(update={"seeds": 4})
     fake = wellbeing.random_positive(trained, np.random.default_rng(1))
-    base = wellbeing.baselines(fake, p, np.random.default_rng(SEED), policies=("trained", "random"),
-                               users=("several",), robot=setup.robot, jobs=2)
+    base = wellbeing.baselines(
+        fake,
+        p,
+        np.random.default_rng(SEED),
+        policies=("trained", "random"),
+        users=("several",),
+        robot=setup.robot,
+        jobs=2,
+    )
     assert base["advantage"]["several"] < 3.0
     m = {"initial": 50.0, "mean_60_300": 90.0, "baselines": base}
     assert wellbeing.conditions(m, p)["several"] is False
@@ -99,29 +106,42 @@ def test_the_several_condition_fails_for_random_weights_labelled_trained(setup, 
 def test_the_paper_conditions_fail_for_an_untrained_model_labelled_trained(setup):
     p = setup.params["wellbeing"].model_copy(update={"seeds": 2})
     untrained = DopamineEngine(setup.config)
-    base = wellbeing.baselines(untrained, p, np.random.default_rng(SEED), policies=("trained",),
-                               users=("paper",), robot=setup.robot, jobs=2)
-    m = {"initial": 49.6, "mean_60_300": float(np.mean(base["users"]["paper"]["trained"]["means"])),
-         "baselines": base}
+    base = wellbeing.baselines(
+        untrained, p, np.random.default_rng(SEED), policies=("trained",), users=("paper",), robot=setup.robot, jobs=2
+    )
+    m = {"initial": 49.6, "mean_60_300": float(np.mean(base["users"]["paper"]["trained"]["means"])), "baselines": base}
     cond = wellbeing.conditions(m, p)
     assert cond["paper"] is False and cond["fig8"] is False
 
 
 def test_the_rises_condition_fails_from_no_deficit(setup, trained):
     p = setup.params["wellbeing"].model_copy(update={"seeds": 0, "steps": 150, "initial_deficit": 0.0})
-    m = wellbeing.run(setup.config, p, np.random.default_rng(SEED), engine=copy.deepcopy(trained),
-                      robot=setup.robot).metrics
+    m = wellbeing.run(
+        setup.config, p, np.random.default_rng(SEED), engine=copy.deepcopy(trained), robot=setup.robot
+    ).metrics
     assert m["initial"] > 99.0 and m["conditions"]["rises"] is False and m["pass"] is False
 
 
 def test_same_seed_same_numbers_one_by_one_or_on_workers(setup, trained):
-    p = setup.params["wellbeing"].model_copy(update={"seeds": 1, "steps": 80, "mean_from": 20,
-                                                     "visit_gap_min": 5.0, "visit_gap_max": 10.0})
-    runs = [wellbeing.baselines(trained, p, np.random.default_rng(3), policies=("random", "oracle"),
-                                users=("several",), robot=setup.robot, jobs=jobs) for jobs in (1, 2)]
+    p = setup.params["wellbeing"].model_copy(
+        update={"seeds": 1, "steps": 80, "mean_from": 20, "visit_gap_min": 5.0, "visit_gap_max": 10.0}
+    )
+    runs = [
+        wellbeing.baselines(
+            trained,
+            p,
+            np.random.default_rng(3),
+            policies=("random", "oracle"),
+            users=("several",),
+            robot=setup.robot,
+            jobs=jobs,
+        )
+        for jobs in (1, 2)
+    ]
     assert runs[0] == runs[1]
-    other = wellbeing.baselines(trained, p, np.random.default_rng(4), policies=("random", "oracle"),
-                                users=("several",), robot=setup.robot)
+    other = wellbeing.baselines(
+        trained, p, np.random.default_rng(4), policies=("random", "oracle"), users=("several",), robot=setup.robot
+    )
     assert other["seeds"] != runs[0]["seeds"] and other["users"] != runs[0]["users"]
 
 
@@ -129,8 +149,12 @@ def test_each_run_is_a_robot_config(setup, tmp_path):
     p = setup.params["wellbeing"]
     paper, several = wellbeing.scenario(p, "paper"), wellbeing.scenario(p, "several")
     assert (paper["delay_min"], paper["delay_max"], paper["offer_probability"]) == (2.0, 8.0, 0.0)
-    assert (several["delay_min"], several["delay_max"], several["offer_probability"], several["take_back"]) == \
-        (20.0, 40.0, 0.5, "all")
+    assert (several["delay_min"], several["delay_max"], several["offer_probability"], several["take_back"]) == (
+        20.0,
+        40.0,
+        0.5,
+        "all",
+    )
     assert paper["attitude"] == several["attitude"] == "friendly"  # the runtime's default user
     raw = wellbeing.robot_config(setup.config, p, tmp_path / "s.yaml", "oracle", setup.robot)
     by_class = {s["class"]: s.get("params", {}) for s in raw["services"]}
@@ -145,13 +169,16 @@ def test_each_run_is_a_robot_config(setup, tmp_path):
         wellbeing.robot_config(setup.config, p, "x", "psychic")
 
 
-@pytest.mark.parametrize("override, message", [
-    ("wellbeing.visit_gap_min=50", "visit_gap_min must not exceed visit_gap_max"),
-    ("wellbeing.seeds=-1", "wellbeing.seeds"),
-    ("wellbeing.offer_probability=0", "wellbeing.offer_probability"),
-    ("wellbeing.scenario=config/nope.yaml", "nope.yaml"),
-    ("wellbeing.scenario=config/robot.yaml", "wellbeing.scenario config/robot.yaml (paper user): processes"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("wellbeing.visit_gap_min=50", "visit_gap_min must not exceed visit_gap_max"),
+        ("wellbeing.seeds=-1", "wellbeing.seeds"),
+        ("wellbeing.offer_probability=0", "wellbeing.offer_probability"),
+        ("wellbeing.scenario=config/nope.yaml", "nope.yaml"),
+        ("wellbeing.scenario=config/robot.yaml", "wellbeing.scenario config/robot.yaml (paper user): processes"),
+    ],
+)
 def test_bad_values_are_one_line_errors(override, message, tmp_path, capsys):
     from minibus.cli.main import main
 

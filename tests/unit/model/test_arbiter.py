@@ -69,8 +69,10 @@ def test_epsilon_explores_untried_channels_but_never_negative_ones():
 def test_exploration_is_seeded():
     a = arbiter("arbiter.epsilon=0.5")
     M = np.array([1.0, 2.0, 0.5, 0.2])
-    runs = [[a.decide(M, ALL, D, rng=rng) for _ in range(50)]
-            for rng in (np.random.default_rng(3), np.random.default_rng(3))]
+    runs = [
+        [a.decide(M, ALL, D, rng=rng) for _ in range(50)]
+        for rng in (np.random.default_rng(3), np.random.default_rng(3))
+    ]
     assert runs[0] == runs[1] and len(set(runs[0])) > 1
 
 

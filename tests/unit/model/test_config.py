@@ -28,8 +28,7 @@ def test_default_config_is_the_papers_table():
 
 
 def test_runtime_sections_are_ignored():
-    data = raw() | {"robot_id": "mini1", "bus": {"mode": "peer"}, "services": [{"x": 1}],
-                    "adapters": {"rfid": "mock"}}
+    data = raw() | {"robot_id": "mini1", "bus": {"mode": "peer"}, "services": [{"x": 1}], "adapters": {"rfid": "mock"}}
     cfg = ModelConfig.from_mapping(data)
     assert cfg.n == 4
 
@@ -58,8 +57,9 @@ def test_invalid_values_are_refused_with_their_key(override, key):
 
 
 def test_overrides_reach_sections_and_processes():
-    cfg = load_model_config(overrides=["dopamine.tau=25", "processes.feeding.rate=-0.7",
-                                       "processes.3.effect=7", "arbiter.epsilon=0.2"])
+    cfg = load_model_config(
+        overrides=["dopamine.tau=25", "processes.feeding.rate=-0.7", "processes.3.effect=7", "arbiter.epsilon=0.2"]
+    )
     assert cfg.dopamine.tau == 25.0
     assert cfg.processes[1].rate == -0.7
     assert cfg.processes[3].effect == 7.0
@@ -105,9 +105,17 @@ def test_missing_or_malformed_file(tmp_path):
 
 def five_process_config(tmp_path):
     data = raw()
-    data["processes"].append({"name": "social", "deficit": "loneliness", "ideal": 100,
-                              "rate": -0.4, "stimulus": "caress", "action": "cuddle",
-                              "effect": 7})
+    data["processes"].append(
+        {
+            "name": "social",
+            "deficit": "loneliness",
+            "ideal": 100,
+            "rate": -0.4,
+            "stimulus": "caress",
+            "action": "cuddle",
+            "effect": 7,
+        }
+    )
     p = tmp_path / "robot5.yaml"
     p.write_text(yaml.safe_dump(data))
     return p

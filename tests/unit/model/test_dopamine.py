@@ -90,8 +90,7 @@ def reward_round(eng, reward_at=3):
 
 
 def test_reward_step_literal_trace_end():
-    eng = engine("dopamine.trace_end=reward", "dopamine.trace_decay=step",
-                 "dopamine.trace_input=unit")
+    eng = engine("dopamine.trace_end=reward", "dopamine.trace_decay=step", "dopamine.trace_input=unit")
     tel = reward_round(eng)[-1]
     # r = 10 * gamma = 10 * (1 + 50/100) = 15; x(3) = 0 so V = 0; eps = 15; dvr = 7.5
     # e = 0.75 * 1.75 + 1 = 2.3125 -> w_0 += 0.03 * 7.5 * 2.3125; p = 10 * 0.1 * 1.5 * 1
@@ -104,8 +103,7 @@ def test_reward_step_literal_trace_end():
 
 
 def test_reward_step_default_trace_runs_on():
-    eng = engine("dopamine.trace_decay=step", "dopamine.trace_input=unit",
-                 "dopamine.reward_closes_microstate=false")
+    eng = engine("dopamine.trace_decay=step", "dopamine.trace_input=unit", "dopamine.reward_closes_microstate=false")
     tel = reward_round(eng)[-1]
     assert tel.live[EAT] and tel.dvr[EAT] == pytest.approx(7.5)
     tel = eng.step(np.zeros(4, bool), hungry())
@@ -216,8 +214,7 @@ def test_telemetry_dict():
 
 @pytest.mark.parametrize("mode", ["horizon", "reward", "closes"])
 def test_bulk_trials_match_the_engine(mode):
-    over = ["dopamine.reward_closes_microstate=true"] if mode == "closes" else [
-        f"dopamine.trace_end={mode}"]
+    over = ["dopamine.reward_closes_microstate=true"] if mode == "closes" else [f"dopamine.trace_end={mode}"]
     cfg = load_model_config(overrides=over)
     eng = DopamineEngine(cfg)
     d = held_deficits(cfg, EAT, 50.0)
@@ -241,10 +238,10 @@ def test_a_microstate_closed_after_1_s_matches_the_engine(closed):
     ws = np.zeros((2, eng.K))
     for _ in range(3):
         tr = run_trial(eng, EAT, 70, 271, 420, d)  # microstate 10 began at 270
-        out = run_trials(ws, [70, 0], [271, 201], [15.0, 15.0], [15.0, 15.0], 420,
-                         cfg.dopamine, record=True)
-        fast = run_trials(ws, [70, 0], [271, 201], [15.0, 15.0], [15.0, 15.0], 420,
-                          cfg.dopamine, tail=20, closed_form=True).ws
+        out = run_trials(ws, [70, 0], [271, 201], [15.0, 15.0], [15.0, 15.0], 420, cfg.dopamine, record=True)
+        fast = run_trials(
+            ws, [70, 0], [271, 201], [15.0, 15.0], [15.0, 15.0], 420, cfg.dopamine, tail=20, closed_form=True
+        ).ws
         ws = out.ws
         assert np.allclose(out.dreg[0], tr.dreg, atol=1e-12)
         assert np.allclose(ws[0], eng.w[2, EAT], atol=1e-12)
@@ -263,8 +260,12 @@ def test_the_closing_topup_is_the_input_a_whole_microstate_gathers():
     assert np.isclose(g + top[0], whole)
     assert np.isclose(top[1], g * sum(lam**i for i in range(10, 20)))
     assert top[2] == 0 and top[3] == 0
-    assert (load_model_config(overrides=["dopamine.closed_microstate_trace=elapsed"])
-            .dopamine.closing_topup(np.array([201])) == 0).all()
+    assert (
+        load_model_config(overrides=["dopamine.closed_microstate_trace=elapsed"]).dopamine.closing_topup(
+            np.array([201])
+        )
+        == 0
+    ).all()
 
 
 @pytest.mark.parametrize("trace_end", ["horizon", "reward"])
@@ -311,6 +312,5 @@ def test_a_reward_can_close_its_microstate():
     plain = engine("dopamine.reward_closes_microstate=false")
     plain.w[2, EAT, :4] = [1.0, 2.0, 3.0, 4.0]
     plain.learning = False
-    V = [plain.step(see(EAT), hungry(), reduction=np.array([0, 10.0 * (t == 25), 0, 0])).V[EAT]
-         for t in range(50)]
+    V = [plain.step(see(EAT), hungry(), reduction=np.array([0, 10.0 * (t == 25), 0, 0])).V[EAT] for t in range(50)]
     assert V[25] == 2.0 and V[40] == 3.0

@@ -95,9 +95,17 @@ def test_other_format_version(tmp_path, trained, monkeypatch):
 def test_file_for_other_processes(tmp_path, trained):
     p = persistence.save(tmp_path / "m.npz", trained)
     data = load_yaml(DEFAULT_CONFIG_PATH)
-    data["processes"].append({"name": "social", "deficit": "loneliness", "ideal": 100,
-                              "rate": -0.4, "stimulus": "caress", "action": "cuddle",
-                              "effect": 7})
+    data["processes"].append(
+        {
+            "name": "social",
+            "deficit": "loneliness",
+            "ideal": 100,
+            "rate": -0.4,
+            "stimulus": "caress",
+            "action": "cuddle",
+            "effect": 7,
+        }
+    )
     other = tmp_path / "robot5.yaml"
     other.write_text(yaml.safe_dump(data))
     with pytest.raises(ModelFileError, match=r"made for processes \[sleep, feeding"):

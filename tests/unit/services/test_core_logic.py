@@ -5,13 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from minibus.config.runtime import default_config_path, read_yaml
-from minibus.errors import ConfigError
-from minibus.model.config import ModelConfig
 from minibus.bus.schemas import CameraReading, LightReading, RfidReading, TouchReading
+from minibus.config.runtime import default_config_path, read_yaml
+from minibus.config.spec import RobotSpec
+from minibus.model.config import ModelConfig
 from services.actions.logic import Lifecycle
 from services.arbiter.logic import ArbiterLogic, ArbiterServiceParams
-from minibus.config.spec import RobotSpec
 from services.perception.logic import Perception, PerceptionParams
 
 STIMULI = RobotSpec.load(default_config_path()).perceived.values()  # lights_off, broccoli, water, user
@@ -23,6 +22,7 @@ def model() -> ModelConfig:
 
 
 # -- perception -------------------------------------------------------------------------
+
 
 def test_rfid_tag_is_an_onset_then_an_offset():
     p = Perception(PerceptionParams(), STIMULI)
@@ -72,6 +72,7 @@ def test_touch_is_signed_feedback():
 
 # -- arbiter lifecycle ------------------------------------------------------------------
 
+
 def decide(arb, t, intensities, deficits, candidates=None, untried=(), anticipation=None, rng=None):
     candidates = list(intensities) if candidates is None else candidates
     return arb.decide(t, intensities, candidates, list(untried), anticipation or {}, deficits, rng)
@@ -116,8 +117,10 @@ def test_arbiter_exploration_is_seeded(model):
     def run(seed):
         arb = ArbiterLogic(model, ArbiterServiceParams(explore=True))
         rng = np.random.default_rng(seed)
-        return [decide(arb, t, {"eat": 0.0, "drink": 0.0}, D, untried=["eat", "drink"], rng=rng).action
-                for t in range(200)]
+        return [
+            decide(arb, t, {"eat": 0.0, "drink": 0.0}, D, untried=["eat", "drink"], rng=rng).action for t in range(200)
+        ]
+
     a, b = run(3), run(3)
     assert a == b
     first = next(i for i, x in enumerate(a) if x is not None)  # an untried channel gets explored
@@ -157,9 +160,9 @@ def test_the_oracle_policy_takes_and_asks_for_the_largest_active_deficit(model):
         arb = ArbiterLogic(model, ArbiterServiceParams(policy="largest_deficit"))
         rng = np.random.default_rng(seed)
         # the model prefers eat by far, and drink/play are untried (explorable): no matter
-        outs = [decide(arb, t, {"eat": 9.0, "drink": -1.0}, d, untried=["drink", "play"], rng=rng)
-                for t in range(50)]
+        outs = [decide(arb, t, {"eat": 9.0, "drink": -1.0}, d, untried=["drink", "play"], rng=rng) for t in range(50)]
         return arb, outs
+
     arb, outs = run(0)
     assert {o.action for o in outs} == {"drink"} and not any(o.explored for o in outs)
     assert outs[0].commands == [("drink", "start")]
@@ -173,18 +176,31 @@ def test_the_oracle_policy_takes_and_asks_for_the_largest_active_deficit(model):
     # anticipation says (the model's policy asks for eat here)
     idle = ArbiterLogic(model, ArbiterServiceParams(policy="largest_deficit"))
     antic = {"sleep": 0.0, "eat": 5.0, "drink": 1.0, "play": -2.0}
-    out = decide(idle, 0, {"sleep": 3.0}, {"fatigue": 10.0, "hunger": 40.0, "thirst": 70.0, "boredom": 90.0},
-                 candidates=[], anticipation=antic)
+    out = decide(
+        idle,
+        0,
+        {"sleep": 3.0},
+        {"fatigue": 10.0, "hunger": 40.0, "thirst": 70.0, "boredom": 90.0},
+        candidates=[],
+        anticipation=antic,
+    )
     assert out.action is None and out.wants == "play"
     model_policy = ArbiterLogic(model, ArbiterServiceParams(explore=False))
-    out = decide(model_policy, 0, {"sleep": 3.0}, {"fatigue": 10.0, "hunger": 40.0, "thirst": 70.0,
-                                                  "boredom": 90.0}, candidates=[], anticipation=antic)
+    out = decide(
+        model_policy,
+        0,
+        {"sleep": 3.0},
+        {"fatigue": 10.0, "hunger": 40.0, "thirst": 70.0, "boredom": 90.0},
+        candidates=[],
+        anticipation=antic,
+    )
     assert out.wants == "eat"
     with pytest.raises(ValueError):
         ArbiterServiceParams(policy="random")
 
 
 # -- action lifecycle -------------------------------------------------------------------
+
 
 def test_action_lifecycle():
     lc = Lifecycle()

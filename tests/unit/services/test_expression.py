@@ -19,8 +19,8 @@ from services.expression.logic import DEFAULT_DEFINITIONS
 def arbiter():
     """The shipped robot's expression manager's arbiter (actions' expressions and asks from its processes)."""
     from minibus.config.runtime import default_config_path, read_yaml
-    from minibus.service import ServiceContext
     from minibus.config.spec import RobotSpec
+    from minibus.service import ServiceContext
     from services.expression import ExpressionManager
 
     spec = RobotSpec.from_mapping(read_yaml(default_config_path()))
@@ -55,8 +55,10 @@ def test_equal_priority_the_newer_wins_and_a_repeat_only_extends_the_hold():
     assert a.expire(2.5) == []
     out = a.request("breathe", "idle_motion", 1, 2.0, 2.6, {"rate": 0.4})  # changed rate: re-sent
     assert short(out) == [("leds", "pulse", "breathe")] and out[0].params["rate"] == 0.4
-    assert short(a.request("sleep", "sleep", 0, 10.0, 3.0)) == [("eyes", "close", "sleep"),
-                                                                 ("speaker", "play_sound", "sleep")]
+    assert short(a.request("sleep", "sleep", 0, 10.0, 3.0)) == [
+        ("eyes", "close", "sleep"),
+        ("speaker", "play_sound", "sleep"),
+    ]
     out = a.request("play", "play", 50, 5.0, 4.0)  # equal priority to sleep: the newer wins
     assert short(out) == [("speaker", "play_music", "play"), ("motors", "dance", "play"), ("eyes", "show", "play")]
 
@@ -88,9 +90,13 @@ def test_unknown_and_stale_requests_are_dropped():
 
 
 def test_request_params_override_definition_params_and_custom_tables():
-    table = ExpressionTable({**DEFAULT_DEFINITIONS,
-                             "wave": {"priority": 20, "commands": {"motors": {"command": "wave", "params": {"arm": "left"}}}}},
-                            phrases={"water": "Water, please!"})
+    table = ExpressionTable(
+        {
+            **DEFAULT_DEFINITIONS,
+            "wave": {"priority": 20, "commands": {"motors": {"command": "wave", "params": {"arm": "left"}}}},
+        },
+        phrases={"water": "Water, please!"},
+    )
     assert table.commands("wave", {"arm": "right", "other": 1}) == {"motors": ("wave", {"arm": "right"})}
     assert table.commands("ask_for_water")["speaker"] == ("say", {"text": "Water, please!"})
     assert table.commands("ask_for_cake")["speaker"] == ("say", {"text": "Can I have some cake?"})

@@ -64,8 +64,16 @@ def test_the_managers_params_are_its_policys_settings_field_by_name():
     from minibus.testing import service
     from services.idle_motion import IdleMotionManager
 
-    params = {"blink_period": 5.0, "blink_jitter": 0.25, "blink_duration": 0.75, "rate_calm": 0.1,
-              "rate_stressed": 0.9, "sleep_factor": 0.5, "rate_step": 0.05, "breathe_duration": 7.0}
+    params = {
+        "blink_period": 5.0,
+        "blink_jitter": 0.25,
+        "blink_duration": 0.75,
+        "rate_calm": 0.1,
+        "rate_stressed": 0.9,
+        "sleep_factor": 0.5,
+        "rate_step": 0.05,
+        "breathe_duration": 7.0,
+    }
     svc = service(IdleMotionManager, "idle_motion", params)
     assert svc.policy.s is svc.config and svc.policy.s.model_dump(include=set(params)) == params
     with pytest.raises(ConfigError, match="invalid params: need 0 < rate_calm <= rate_stressed"):

@@ -8,13 +8,12 @@ Trace of the cooperative run (seed 0; delay drawn at the step after the request)
     eat running, then eat stopped       -> rfid None
 """
 
-
 import numpy as np
 import pytest
 
 from minibus.config.runtime import REPO_ROOT, default_config_path
-from minibus.errors import ConfigError
 from minibus.config.spec import RobotSpec
+from minibus.errors import ConfigError
 from services.simuser import Scenario, SimUser, load_scenario, senses_of
 
 SPEC = RobotSpec.load(default_config_path())  # the shipped robot: lights_off, broccoli, water, user
@@ -34,8 +33,11 @@ def test_brings_after_the_seeded_delay_and_takes_it_away_when_the_action_stops()
     u = user(delay_min=2.0, delay_max=8.0)
     u.heard_expression("ask_for_broccoli", 0.0)
     first = u.step(0.0)
-    assert world(first) == [("photosensor", {"level": 0.8}), ("rfid", {"tag": None}),
-                            ("camera", {"user_present": False, "user_id": None})]
+    assert world(first) == [
+        ("photosensor", {"level": 0.8}),
+        ("rfid", {"tag": None}),
+        ("camera", {"user_present": False, "user_id": None}),
+    ]
     due = u.pending["broccoli"]
     assert due == pytest.approx(np.random.default_rng(0).uniform(2.0, 8.0))
     brought = None
@@ -61,12 +63,17 @@ def test_each_device_and_hold_max():
     u.step(0.0)
     for name in ("lights_off", "user", "water"):
         u.heard_expression(f"ask_for_{name}", 0.0)
-    assert world(u.step(1.0)) == [("photosensor", {"level": 0.05}),
-                                  ("camera", {"user_present": True, "user_id": "ana"}),
-                                  ("rfid", {"tag": "water"})]
+    assert world(u.step(1.0)) == [
+        ("photosensor", {"level": 0.05}),
+        ("camera", {"user_present": True, "user_id": "ana"}),
+        ("rfid", {"tag": "water"}),
+    ]
     assert u.step(3.0) == []
-    assert sorted(world(u.step(4.0))) == [("camera", {"user_present": False, "user_id": None}),
-                                          ("photosensor", {"level": 0.8}), ("rfid", {"tag": None})]
+    assert sorted(world(u.step(4.0))) == [
+        ("camera", {"user_present": False, "user_id": None}),
+        ("photosensor", {"level": 0.8}),
+        ("rfid", {"tag": None}),
+    ]
 
 
 def test_one_object_on_the_rfid_reader():
@@ -94,8 +101,12 @@ def test_friendly_caresses_and_unfriendly_hits_only_while_playing():
 
 
 def test_absent_user_never_answers_and_unknown_requests_are_ignored():
-    u = SimUser(load_scenario(REPO_ROOT / "config/scenarios/absent.yaml", set(ACTIONS)), ACTIONS,
-                np.random.default_rng(0), SENSES)
+    u = SimUser(
+        load_scenario(REPO_ROOT / "config/scenarios/absent.yaml", set(ACTIONS)),
+        ACTIONS,
+        np.random.default_rng(0),
+        SENSES,
+    )
     u.step(0.0)
     u.heard_expression("ask_for_broccoli", 0.0)
     u.heard_expression("ask_for_cake", 0.0)
@@ -114,16 +125,26 @@ def test_same_seed_same_world():
             u.heard_status("play", "running" if 20 <= t < 40 else "idle")
             out += [(t, c.kind, c.reading.model_dump_json()) for c in u.step(float(t))]
         return out
+
     assert trace(1) == trace(1)
     assert trace(1) != trace(2)
 
 
 def test_shipped_scenarios_and_invalid_ones(tmp_path):
-    for name, attitude in (("cooperative", "friendly"), ("unfriendly", "unfriendly"), ("absent", "friendly"),
-                           ("several", "friendly")):
+    for name, attitude in (
+        ("cooperative", "friendly"),
+        ("unfriendly", "unfriendly"),
+        ("absent", "friendly"),
+        ("several", "friendly"),
+    ):
         assert load_scenario(REPO_ROOT / f"config/scenarios/{name}.yaml", set(ACTIONS)).attitude == attitude
-    bad = {"a.yaml": "delay_min: 5\ndelay_max: 2\n", "b.yaml": "attitude: grumpy\n",
-           "c.yaml": "brings: [cake]\n", "d.yaml": "colour: red\n", "e.yaml": "[unclosed\n"}
+    bad = {
+        "a.yaml": "delay_min: 5\ndelay_max: 2\n",
+        "b.yaml": "attitude: grumpy\n",
+        "c.yaml": "brings: [cake]\n",
+        "d.yaml": "colour: red\n",
+        "e.yaml": "[unclosed\n",
+    }
     for fname, text in bad.items():
         (tmp_path / fname).write_text(text)
         with pytest.raises(ConfigError, match=fname.replace(".", r"\.")):
@@ -151,12 +172,14 @@ def test_unasked_visits_come_and_go_and_last_while_mini_plays():
 
 def test_a_user_who_shows_several_stimuli_brings_unasked_ones_one_per_device():
     """The well-being experiment's "several" user (scenario ``offer_probability``)."""
+
     def visit(seed, p):
         u = user(seed=seed, delay_min=20.0, delay_max=40.0, offer_probability=p)
         u.step(0.0)
         u.heard_expression("ask_for_water", 0.0)
         brought = [c for t in range(1, 41) for c in u.step(float(t))]
         return u, brought
+
     kinds = []
     for seed in range(40):
         u, brought = visit(seed, 0.5)
@@ -189,6 +212,7 @@ def test_take_back_all_ends_the_visit_when_an_action_finishes_and_patience_bound
         u.heard_status("play", "finished")  # play's deficit reached 0
         u.step(4.0)
         return during, set(u.in_place)
+
     assert shown("all") == ({"broccoli", "lights_off", "user"}, set())  # all stay; then the visit is over
     assert shown("each") == ({"lights_off", "user"}, {"lights_off"})  # each goes with its action
     u = user(delay_min=0.0, delay_max=0.0, patience=5.0)

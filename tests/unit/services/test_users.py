@@ -30,12 +30,15 @@ def test_an_unknown_stimulus_is_an_error_naming_the_file(tmp_path):
         load_profiles(tmp_path, STIMULI)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("{user_id: Cleo}", "user_id"),
-    ("{user_id: cleo, beta: {water: 11}}", "beta of 'water' must be in"),
-    ("{user_id: cleo, colour: red}", "colour"),
-    ("user_id: [unclosed", "cannot read"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("{user_id: Cleo}", "user_id"),
+        ("{user_id: cleo, beta: {water: 11}}", "beta of 'water' must be in"),
+        ("{user_id: cleo, colour: red}", "colour"),
+        ("user_id: [unclosed", "cannot read"),
+    ],
+)
 def test_invalid_profiles_are_config_errors(tmp_path, text, message):
     write(tmp_path, "cleo.yaml", text)
     with pytest.raises(ConfigError, match=message) as err:
