@@ -20,6 +20,8 @@ def load_class(path: str, base: type[T], what: str) -> type[T]:
         cls = getattr(importlib.import_module(module_name), attr)
     except (ImportError, AttributeError) as exc:
         raise ConfigError(f"cannot load {what} {path!r}: {exc}") from None
+    except SyntaxError as exc:  # the user's module does not parse: where, in one line
+        raise ConfigError(f"cannot load {what} {path!r}: {exc.msg} ({exc.filename}, line {exc.lineno})") from None
     if not (isinstance(cls, type) and issubclass(cls, base)):
         raise ConfigError(f"{what} {path!r} is not a subclass of {base.__name__}")
     return cls

@@ -1,5 +1,5 @@
 """Idle-motion manager: spontaneous blinking and breathing by state (the paper's
-"liveliness manager"; renamed so that liveliness means Zenoh's liveliness tokens only)."""
+"liveliness manager"; here liveliness means Zenoh's liveliness tokens)."""
 
 from .logic import IdleMotion, IdleMotionSettings, breathing_rate
 from .service import IdleMotionManager
