@@ -6,7 +6,8 @@ runs them on asyncio's)
 (``@pytest.mark.async_timeout(seconds)``, default :data:`ASYNC_TIMEOUT`), so no
 pytest-asyncio is needed. The ``router`` fixture is an embedded Zenoh router on a free
 loopback port, one per test, with multicast scouting off (:class:`minibus.testing.Router`).
-Tests under ``tests/system`` are marked ``system``, tests that take seconds of CPU ``slow``;
+Tests under ``tests/system``, and those of ``tests/examples`` that run the ``minibus``
+command (its ``minibus`` fixture), are marked ``system``; tests of seconds of CPU ``slow``;
 the fast loop leaves both out: ``python -m pytest -q -m "not system and not slow"``.
 """
 
@@ -26,10 +27,11 @@ SYSTEM = Path(__file__).resolve().parent / "system"
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Mark every test under ``tests/system`` ``system`` (they start the CLI in
-    subprocesses). Markers are registered in pyproject.toml."""
+    """Mark ``system`` every test that starts the CLI in subprocesses: those under
+    ``tests/system`` and those using the examples' ``minibus`` fixture. Markers are
+    registered in pyproject.toml."""
     for item in items:
-        if SYSTEM in item.path.parents:
+        if SYSTEM in item.path.parents or "minibus" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.system)
 
 
