@@ -17,8 +17,7 @@ CAMERA = {"hits": 2, "window": 3, "stale_after": 3.0}
 
 def robot_with_camera(video) -> dict:
     """The default robot, bored and nothing else, no simulated user, the camera's mock
-    swapped for OpenCVCamera on ``video``; its arbiter chooses on the deficits (a fresh
-    model has learned no motivation yet: it would play only when it explores)."""
+    swapped for OpenCVCamera on ``video``; it runs the model ``minibus train`` makes."""
     raw = copy.deepcopy(ROBOT)
     for p in raw["processes"]:
         if p["deficit"] != "boredom":
@@ -28,8 +27,6 @@ def robot_with_camera(video) -> dict:
             s["enabled"] = False
         if s["name"] == "homeostasis":
             s["params"] = {"initial": {"boredom": 60, "hunger": 0, "thirst": 0, "fatigue": 0}}
-        if s["name"] == "arbiter":
-            s["params"] = {**s.get("params", {}), "policy": "largest_deficit"}
         if s["name"] == "camera":
             s["params"] = {
                 "device": "camera",
@@ -42,7 +39,9 @@ def robot_with_camera(video) -> dict:
 def test_mini_plays_when_the_camera_sees_a_face_and_sees_nobody_when_it_is_gone(cli_factory, tmp_path):
     video = write_video(tmp_path / "visit.avi", PLAN)
     cli = cli_factory(robot_with_camera(video))
-    summary_path, recording = tmp_path / "summary.json", tmp_path / "run.mcap"
+    summary_path, recording, model = tmp_path / "summary.json", tmp_path / "run.mcap", tmp_path / "model.npz"
+    trained = cli.run("train", "--out", str(model), timeout=300)
+    assert trained.returncode == 0, trained.stderr[-3000:]
     res = cli.run(
         "up",
         "--sim",
@@ -50,6 +49,8 @@ def test_mini_plays_when_the_camera_sees_a_face_and_sees_nobody_when_it_is_gone(
         "24",
         "--seed",
         "3",
+        "--model",
+        str(model),
         "--summary-json",
         str(summary_path),
         "--record",
