@@ -21,7 +21,7 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -57,7 +57,10 @@ def cascade_path(cv2: Any, cascade: str) -> Path:
 class OpenCVCameraParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    source: int | str = Field(0, description="camera index, /dev/videoN, video file or stream URL")
+    # a negative index is refused here: cv2.VideoCapture(-1) segfaults on some builds
+    source: Annotated[int, Field(ge=0)] | str = Field(
+        0, description="camera index (0 or more), /dev/videoN, video file or stream URL"
+    )
     stepped: bool | None = Field(None, description="one frame per poll time (default: for a video file)")
     loop: bool = Field(False, description="a video file starts over at its end")
     fps: float = Field(5.0, gt=0, le=60, description="frames a second read from an unstepped source, at most")

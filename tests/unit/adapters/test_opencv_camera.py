@@ -148,6 +148,9 @@ def test_a_missing_source_or_bad_params_are_config_errors(tmp_path):
         OpenCVCamera({"source": str(tmp_path / "nothing.avi")}).open()
     with pytest.raises(ConfigError, match="cannot open camera 63"):
         OpenCVCamera({"source": 63}).open()
+    with pytest.raises(ConfigError, match="source") as refused:  # cv2.VideoCapture(-1) segfaults
+        OpenCVCamera({"source": -1})
+    assert "\n" not in str(refused.value) and "greater than or equal to 0" in str(refused.value)
     with pytest.raises(ConfigError, match="hits .* must not exceed window"):
         OpenCVCamera({"hits": 4, "window": 3})
     with pytest.raises(ConfigError, match="cannot load the face cascade"):
