@@ -317,7 +317,8 @@ class Health(Message):
     dropped: int = 0
     errors: int = 0
     restarts: int = 0
-    state: Literal["starting", "running", "stopping"] = "running"
+    #: ``degraded``: running without its device (``minibus up --degraded``)
+    state: Literal["starting", "running", "degraded", "stopping"] = "running"
 
 
 class GroupState(BaseModel):

@@ -50,7 +50,8 @@ async def survey_all(bus: Bus, timeout: float) -> tuple[list[dict], list[Supervi
         row = {"service": name, **(h.model_dump(exclude={"v", "service"}) if h else {})}
         if name in group_of:
             sup, group = group_of[name]
-            row["state"] = group.state
+            # a service running without its device (up --degraded) says so itself
+            row["state"] = "degraded" if group.state == "running" and h and h.state == "degraded" else group.state
             row["robot_state"] = sup.state
             if group.state in ("restarting", "failed"):
                 row["pid"] = None if group.state == "failed" or name not in health else row.get("pid")

@@ -302,15 +302,22 @@ def run(args) -> int:
                 "run `minibus record OUT.mcap` beside the robot instead"
             )
     groups, run_clock = _part(args, config)
-    if not args.degraded:  # every device the config names opens, or no start (minibus doctor)
-        from minibus.cli.doctor import failing
+    from minibus.cli.doctor import failing
 
-        if bad := failing(config, groups):
+    # every device the config names opens, or no start (minibus doctor); with --degraded the
+    # robot starts anyway and each service whose device failed runs on without it
+    if bad := failing(config, groups):
+        if not args.degraded:
             raise UserError(
                 "a device failed its check: "
                 + "; ".join(c.line(0) for c in bad)
                 + " (`minibus doctor` checks them all; `--degraded` starts without it)"
             )
+        print(
+            f"minibus up: --degraded: starting without {', '.join(c.service for c in bad)}: "
+            + "; ".join(c.line(0) for c in bad),
+            file=sys.stderr,
+        )
     if args.sim and not run_clock:
         raise UserError(
             "--sim needs the clock in this part (a part without it runs in real time, stepped by the clock of another)"
@@ -326,6 +333,7 @@ def run(args) -> int:
         "state_dir": str(state.resolve()),
         "temporary_state": temp_state,
         "model": str(Path(args.model).resolve()) if args.model else None,
+        "degraded": bool(args.degraded),
     }
     if args.in_process or args.robots is not None:
         try:

@@ -77,12 +77,14 @@ class ServiceConfig(BaseModel):
 class RunOptions:
     """What the runner tells a service of the run: a simulation or not, where the robot's
     state lives (``temporary_state``: deleted when the run ends) and the model to start
-    from (``minibus up --state``, ``--model``)."""
+    from (``minibus up --state``, ``--model``); ``degraded``: a device service that cannot
+    open its device runs on without it (``minibus up --degraded``)."""
 
     sim: bool = False
     state_dir: str | None = None
     temporary_state: bool = False
     model: str | None = None
+    degraded: bool = False
 
     @classmethod
     def of(cls, options: dict[str, Any] | None) -> RunOptions:

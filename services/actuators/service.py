@@ -41,7 +41,8 @@ class ActuatorService(Service):
 
     Failure behaviour: an unknown adapter, invalid ``adapter_params``, an adapter for
     another kind or a missing device at start is a ConfigError (the child exits 2, no
-    restart). A command whose ``kind`` is not this service's is skipped with an
+    restart); with ``minibus up --degraded``, a device that does not open is logged once
+    (``device_missing``), its health is ``degraded`` and its commands go nowhere. A command whose ``kind`` is not this service's is skipped with an
     ``actuator_kind_mismatch`` warning; a write that fails is the adapter's warning
     (``actuator_write_failed``); an adapter that raises is logged (``actuator_failed``)
     and counted in ``errors``. Invalid payloads are rejected by the bus. Not stepped: it
@@ -59,16 +60,32 @@ class ActuatorService(Service):
         if self.adapter.kind and self.adapter.kind != p.kind:
             raise ConfigError(f"service {self.name!r}: adapter {p.adapter!r} drives {self.adapter.kind}, not {p.kind}")
         self.applied = 0
+        self.missing: str | None = None  # why the device did not open (up --degraded: runs on without it)
 
     def subscriptions(self) -> list[Sub]:
         return [Sub(self.keys.actuator(self.config.kind), ActuatorCommand, self.on_command, QoS.COMMANDS)]
 
     async def on_start(self) -> None:
-        await call(self.adapter.open)
+        try:
+            await call(self.adapter.open)
+        except ConfigError as exc:
+            if not self.ctx.run.degraded:
+                raise
+            self.missing = str(exc)  # up --degraded: run on without the device, and say so
+            self.log.warning("device_missing", device=self.config.kind, error=self.missing, running="without it")
+            return
         self.log.info("adapter_opened", device=self.config.kind, adapter=self.config.adapter)
 
     async def on_stop(self) -> None:
-        await call(self.adapter.close)
+        if self.missing is None:
+            await call(self.adapter.close)
+
+    def health(self):
+        """The service's health; ``degraded`` while it runs without its device (``up --degraded``)."""
+        health = super().health()
+        if self.missing is not None and health.state == "running":
+            return health.model_copy(update={"state": "degraded"})
+        return health
 
     def on_command(self, command: ActuatorCommand):
         """Apply ``command``: in the handler for a sync adapter (every mock: no wake-up of
@@ -77,6 +94,8 @@ class ActuatorService(Service):
             self.log.warning(
                 "actuator_kind_mismatch", kind=command.kind, expected=self.config.kind, command=command.command
             )
+            return None
+        if self.missing is not None:  # no device (up --degraded): the command goes nowhere
             return None
         try:
             result = self.adapter.apply(command)

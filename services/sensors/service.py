@@ -59,7 +59,9 @@ class SensorService(Service):
 
     Failure behaviour: an unknown adapter, invalid ``adapter_params``, an adapter for
     another device or a missing device at start is a ConfigError (the child exits 2, no
-    restart). A failing read is the adapter's warning (``sensor_read_failed``) and no
+    restart); with ``minibus up --degraded``, a device that does not open is logged once
+    (``device_missing``) and the service runs on without it, publishing nothing, its
+    health ``degraded``. A failing read is the adapter's warning (``sensor_read_failed``) and no
     reading, counted in ``errors`` (``minibus list``); an adapter that raises anyway is
     logged (``sensor_poll_failed``), counted in ``errors``, and the step is still
     acknowledged. Invalid ``mock/<device>`` payloads are rejected by the bus (``payload_rejected``, counted in ``rejected``).
@@ -82,6 +84,7 @@ class SensorService(Service):
             )
         self.is_mock = callable(getattr(self.adapter, "inject", None))
         self._tick_at = 0.0  # the clock's now() when the last tick came
+        self.missing: str | None = None  # why the device did not open (up --degraded: runs on without it)
         self.published = 0
 
     def publications(self) -> list[Pub]:
@@ -94,11 +97,19 @@ class SensorService(Service):
         return [Sub(self.keys.mock(self.config.device), self.model, self.on_mock, qos)]
 
     async def on_start(self) -> None:
-        await call(self.adapter.open)
+        try:
+            await call(self.adapter.open)
+        except ConfigError as exc:
+            if not self.ctx.run.degraded:
+                raise
+            self.missing = str(exc)  # up --degraded: run on without the device, and say so
+            self.log.warning("device_missing", device=self.config.device, error=self.missing, running="without it")
+            return
         self.log.info("adapter_opened", device=self.config.device, adapter=self.config.adapter)
 
     async def on_stop(self) -> None:
-        await call(self.adapter.close)
+        if self.missing is None:
+            await call(self.adapter.close)
 
     def on_tick(self, tick: Tick):
         self._tick_at = self.clock.now()
@@ -133,6 +144,8 @@ class SensorService(Service):
     def _poll(self, t: float):
         """:meth:`poll` without a coroutine while the adapter answers synchronously: ``None``
         when done, else an awaitable of the rest (the adapter's ``poll`` is ``async``)."""
+        if self.missing is not None:  # no device (up --degraded): no readings, the step goes on
+            return None
         key = self.keys.sensor(self.config.device)
         for n in range(self.config.max_per_poll):
             try:
@@ -164,8 +177,11 @@ class SensorService(Service):
 
     def health(self):
         """The service's health, its ``errors`` counting the adapter's device failures too
-        (a camera unplugged, a port gone): ``minibus list`` shows them."""
+        (a camera unplugged, a port gone): ``minibus list`` shows them; its ``state`` is
+        ``degraded`` while it runs without its device (``minibus up --degraded``)."""
         health = super().health()
+        if self.missing is not None and health.state == "running":
+            health = health.model_copy(update={"state": "degraded"})
         failures = getattr(self.adapter, "failures", 0)
         return health.model_copy(update={"errors": health.errors + failures}) if failures else health
 
