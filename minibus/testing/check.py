@@ -2,15 +2,14 @@
 
 Inputs: a service class, a robot spec (object, path, mapping or ``None``), its name and
 params (default: the spec's entry), ``steps`` ticks of its phase in sim mode, a ``seed``,
-and ``inputs``: what others publish in each step (a list by step, ``inputs(step, tick)``,
-or :func:`recorded_inputs`), ``(key, message)`` rows sent after the step's tick (or around
-it, where the rows hold it). The service is built and run twice, on a memory bus.
-Checks: it builds; it starts holding its liveliness token and stops without it, no task
-of its own left running, its work kept (``on_stop`` raises no ``WorkLost``); subscribes,
-answers, holds and publishes only on keys ``topics()`` declares (Zenoh ``includes``), only
-messages that validate against their ``Pub`` model; a stepped service acknowledges each
-tick exactly once, another never; no handler or tick fails; both runs publish the same
-messages in the same order.
+and ``inputs``: what others publish in each step (by step, ``inputs(step, tick)``, or
+:func:`recorded_inputs`), rows sent after the step's tick (or around it, where they hold it).
+It is built and run twice, on a memory bus. Checks: it builds; starts with its liveliness
+token, stops without it, no task left, its work kept (no ``WorkLost``); uses only keys
+``topics()`` declares, none of another's clock/health/topics keys nor ticks; publishes valid
+messages, any ``TickAck`` in its own name; a stepped one acknowledges each tick once (again
+per repeat of its ``QoS.STEP`` message), another never; no handler or tick fails or holds
+the loop over ``timeout``; both runs publish the same messages in the same order.
 Outputs: a :class:`CheckReport` of the first run's publications, step by step.
 Failures: :class:`ServiceCheckError` (an ``AssertionError``) naming the check and what was seen.
 """
@@ -26,8 +25,9 @@ from typing import Any
 import zenoh
 from pydantic import TypeAdapter
 
+from minibus.bus.keys import WILD
 from minibus.bus.mailbox import BusStats
-from minibus.bus.schemas import Message, Tick
+from minibus.bus.schemas import Message, Tick, TickAck
 from minibus.config.spec import RobotSpec
 from minibus.service import Service
 from minibus.testing.build import build_service, declared_publications, is_stepped, load_spec, tick_phase
@@ -212,10 +212,29 @@ async def _run(
     return report
 
 
+def _foreign_framework_key(service: Service, key: str) -> str | None:
+    """What is wrong with ``key`` (a key or key expression) as one ``service`` publishes
+    on: a tick, or another's key of the clock, health or topics families; else ``None``."""
+    keys, name = service.keys, service.name
+    expr = zenoh.KeyExpr(key)
+    if expr.intersects(zenoh.KeyExpr(keys.clock_tick())):
+        return "the clock's ticks"
+    for family in (keys.clock_ack, keys.health, keys.topics):
+        own = family(name)
+        if key != own and expr.intersects(zenoh.KeyExpr(family(WILD))):
+            return f"a key of another service than its own {own}"
+    return None
+
+
 def _declared_use(service: Service, bus: Any, hub: MemoryHub, fail: Callable[[str, str], ServiceCheckError]) -> None:
     """What the started service subscribes to, answers and holds is what ``topics()`` says:
-    the router's access control is derived from it, so anything else is refused there."""
+    the router's access control is derived from it, so anything else is refused there; it
+    declares no publication on the framework's keys but its own (the ACL would allow it)."""
     topics = service.topics()
+    for key in topics.publishes:
+        wrong = _foreign_framework_key(service, str(key))
+        if wrong is not None:
+            raise fail("declared", f"topics().publishes has {key}: {wrong}")
     used = {
         "subscribes": sorted({sub.key for sub in bus._subs if sub.kind == "message"}),
         "queryables": sorted({sub.key for sub in bus._subs if sub.kind == "query"}),
@@ -245,74 +264,164 @@ async def _steps(
     fail: Callable[[str, str], ServiceCheckError],
 ) -> None:
     """Tick ``steps`` steps, feed the inputs, check what the service published in each."""
-    keys, sname, phase = service.keys, report.name, report.phase
     exprs = [zenoh.KeyExpr(d) for d in report.declared]
     models = {p.key: p.model for p in service.publications()}  # Pub(key, Model): a class or a union
-    ack_key = keys.clock_ack(sname)
-    dt = robot.dt
-    context = robot.vocabulary.context()
-    stats = hub.buses[0].stats if hub.buses else None
-    for step in range(steps):
-        mark = len(hub.published)
-        errors = stats.errors if stats is not None else 0
-        tick = None
-        feed: list[Row] = []
-        given = _step_inputs(inputs, step, None)
-        if phase is not None:
-            tick = Tick(step=step, phase=phase, t=step * dt, dt=dt, mode="sim")
-            given = _step_inputs(inputs, step, tick)
-            tick_key = keys.clock_tick(phase)
-            at = next((i for i, (key, _) in enumerate(given) if key == tick_key), None)
-            if at is None:  # after the tick
-                feed = [(tick_key, tick), *given]
-            else:  # where the inputs place it
-                feed = [*given[:at], (tick_key, tick), *(row for row in given[at + 1 :] if row[0] != tick_key)]
-        else:
-            feed = given
-        for key, msg in feed:
-            if msg is None:
-                raise TypeError(f"check_service inputs: step {step}: a row on {key} without a message")
-            hub.publish(key, msg)
-        try:
-            await hub.settle(timeout)
-        except AssertionError as exc:
-            raise fail("settle", f"step {step}: {exc}") from None
-        out = [p for p in hub.published[mark:] if p.source == sname]
-        report.steps.append(out)
-        if stats is not None and stats.errors > errors:
-            raise fail(
-                "errors",
-                f"step {step}: {stats.errors - errors} handler or tick failure(s) "
-                "(the log has handler_failed / tick_failed with the traceback)",
+    ack_key = service.keys.clock_ack(report.name)
+    step_ends = [zenoh.KeyExpr(str(sub.key)) for sub in service.subscriptions() if sub.qos.ends_step]
+    lag = _LoopLag(asyncio.get_running_loop())
+    try:
+        for step in range(steps):
+            await _step(
+                service, hub, report, step, inputs, timeout, fail, exprs, models, ack_key, step_ends, robot.dt, lag
             )
-        for p in out:
-            kx = zenoh.KeyExpr(p.key)
-            if not any(e.includes(kx) for e in exprs):
-                raise fail(
-                    "declared",
-                    f"step {step}: published on {p.key}, which it does not declare (declared: {list(report.declared)})",
-                )
-            if p.error is not None:
-                raise fail("valid", f"step {step}: {p.key}: {p.error}")
-            model = models.get(p.key) or next((m for k, m in models.items() if zenoh.KeyExpr(k).includes(kx)), None)
-            if model is not None and not isinstance(p.msg, model):
-                try:
-                    TypeAdapter(model).validate_json(p.payload, context=context)
-                except Exception as exc:  # noqa: BLE001
-                    what = getattr(model, "__name__", None) or str(model)
-                    raise fail("valid", f"step {step}: {p.key}: not a {what}: {exc}") from None
-        acks = [p.msg for p in out if p.key == ack_key]
-        if report.stepped:
-            own = [a for a in acks if getattr(a, "step", None) == step and getattr(a, "service", None) == sname]
-            if len(acks) != 1 or len(own) != 1:
-                seen = [(getattr(a, "service", None), getattr(a, "step", None)) for a in acks]
-                raise fail(
-                    "acks",
-                    f"step {step}: a stepped service acknowledges each tick exactly once; "
-                    f"saw {len(acks)} acknowledgement(s) (service, step): {seen}",
-                )
-        elif acks:
-            raise fail("acks", f"step {step}: a service that is not stepped acknowledged {len(acks)} time(s)")
+    finally:
+        lag.close()
+
+
+class _LoopLag:
+    """How late the event loop ran a callback due every ``interval`` seconds: how long
+    something held the loop (a handler or tick that blocks it). A callback, not a task."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, interval: float = 0.02) -> None:
+        self.loop, self.interval, self.worst = loop, interval, 0.0
+        self._due = loop.time() + interval
+        self._handle = loop.call_at(self._due, self._beat)
+
+    def _beat(self) -> None:
+        now = self.loop.time()
+        self.worst = max(self.worst, now - self._due)
+        self._due = now + self.interval
+        self._handle = self.loop.call_at(self._due, self._beat)
+
+    def take(self) -> float:
+        """The longest hold since the last take (the one still going included)."""
+        worst, self.worst = max(self.worst, self.loop.time() - self._due), 0.0
+        return worst
+
+    def close(self) -> None:
+        self._handle.cancel()
+
+
+async def _step(
+    service: Service,
+    hub: MemoryHub,
+    report: CheckReport,
+    step: int,
+    inputs: Inputs | None,
+    timeout: float,
+    fail: Callable[[str, str], ServiceCheckError],
+    exprs: list[zenoh.KeyExpr],
+    models: dict[str, Any],
+    ack_key: str,
+    step_ends: list[zenoh.KeyExpr],
+    dt: float,
+    lag: _LoopLag,
+) -> None:
+    """One step: its tick and inputs, then the checks of what the service published in it."""
+    keys, sname, phase = service.keys, report.name, report.phase
+    context = hub.vocabulary.context()
+    stats = hub.buses[0].stats if hub.buses else None
+    mark = len(hub.published)
+    errors = stats.errors if stats is not None else 0
+    tick = None
+    feed: list[Row] = []
+    given = _step_inputs(inputs, step, None)
+    if phase is not None:
+        tick = Tick(step=step, phase=phase, t=step * dt, dt=dt, mode="sim")
+        given = _step_inputs(inputs, step, tick)
+        tick_key = keys.clock_tick(phase)
+        at = next((i for i, (key, _) in enumerate(given) if key == tick_key), None)
+        if at is None:  # after the tick
+            feed = [(tick_key, tick), *given]
+        else:  # where the inputs place it
+            feed = [*given[:at], (tick_key, tick), *(row for row in given[at + 1 :] if row[0] != tick_key)]
+    else:
+        feed = given
+    for key, msg in feed:
+        if msg is None:
+            raise TypeError(f"check_service inputs: step {step}: a row on {key} without a message")
+    lag.take()
+    try:
+        for key, msg in feed:
+            hub.publish(key, msg)
+        await hub.settle(timeout)
+    except AssertionError as exc:
+        settled: AssertionError | None = exc
+    else:
+        settled = None
+    held = lag.take()
+    if held > timeout:  # settle cannot time out while the loop is held: it is seen after
+        raise fail(
+            "blocking",
+            f"step {step}: a handler or on_tick held the event loop for {held:.1f}s, over the "
+            f"timeout of {timeout}s (every other service waits: await, or run it in a thread)",
+        )
+    if settled is not None:
+        raise fail("settle", f"step {step}: {settled}") from None
+    out = [p for p in hub.published[mark:] if p.source == sname]
+    report.steps.append(out)
+    if stats is not None and stats.errors > errors:
+        raise fail(
+            "errors",
+            f"step {step}: {stats.errors - errors} handler or tick failure(s) "
+            "(the log has handler_failed / tick_failed with the traceback)",
+        )
+    for p in out:
+        kx = zenoh.KeyExpr(p.key)
+        wrong = _foreign_framework_key(service, p.key)
+        if wrong is not None:
+            raise fail("declared", f"step {step}: published on {p.key}: {wrong}")
+        if isinstance(p.msg, TickAck) and p.msg.service != sname:
+            raise fail("acks", f"step {step}: published on {p.key} a TickAck of {p.msg.service!r}, not its own")
+        if not any(e.includes(kx) for e in exprs):
+            raise fail(
+                "declared",
+                f"step {step}: published on {p.key}, which it does not declare (declared: {list(report.declared)})",
+            )
+        if p.error is not None:
+            raise fail("valid", f"step {step}: {p.key}: {p.error}")
+        model = models.get(p.key) or next((m for k, m in models.items() if zenoh.KeyExpr(k).includes(kx)), None)
+        if model is not None and not isinstance(p.msg, model):
+            try:
+                TypeAdapter(model).validate_json(p.payload, context=context)
+            except Exception as exc:  # noqa: BLE001
+                what = getattr(model, "__name__", None) or str(model)
+                raise fail("valid", f"step {step}: {p.key}: not a {what}: {exc}") from None
+    acks = [p.msg for p in out if p.key == ack_key]
+    if report.stepped:
+        # the base acknowledges again each repeat of a step's QoS.STEP message (the
+        # arbiter re-sends its decision when the clock re-sends a tick): a step may have
+        # as many as the times its message came on one such key, one if none came
+        came = _step_messages(hub.published[mark:], step_ends)
+        steps_acked = [getattr(a, "step", None) for a in acks]
+        allowed = {s: n for s, n in came.items() if s != step}
+        allowed[step] = max(1, came.get(step, 0))
+        own = [s for s in steps_acked if s == step]
+        if not own or any(s not in allowed or steps_acked.count(s) > allowed[s] for s in steps_acked):
+            seen = [(getattr(a, "service", None), getattr(a, "step", None)) for a in acks]
+            raise fail(
+                "acks",
+                f"step {step}: a stepped service acknowledges each tick exactly once (again only "
+                f"for a repeated QoS.STEP message: {allowed}); "
+                f"saw {len(acks)} acknowledgement(s) (service, step): {seen}",
+            )
+    elif acks:
+        raise fail("acks", f"step {step}: a service that is not stepped acknowledged {len(acks)} time(s)")
+
+
+def _step_messages(published: list[Published], step_ends: list[zenoh.KeyExpr]) -> dict[int, int]:
+    """Step -> the most times a message of that step came on one ``QoS.STEP`` key."""
+    counts: dict[tuple[str, int], int] = {}
+    for p in published:
+        step = getattr(p.msg, "step", None)
+        if not isinstance(step, int) or getattr(p.msg, "preview", False) or p.error is not None:
+            continue
+        if any(e.includes(zenoh.KeyExpr(p.key)) for e in step_ends):
+            counts[p.key, step] = counts.get((p.key, step), 0) + 1
+    out: dict[int, int] = {}
+    for (_, step), n in counts.items():
+        out[step] = max(out.get(step, 0), n)
+    return out
 
 
 def _same(first: CheckReport, second: CheckReport) -> None:

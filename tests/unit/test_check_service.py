@@ -10,7 +10,7 @@ import pytest
 from pydantic import Field
 
 from minibus.bus.keys import Keys
-from minibus.bus.schemas import Expression, LightReading, Message, Motivation, Tick
+from minibus.bus.schemas import Expression, LightReading, Message, Motivation, Tick, TickAck
 from minibus.config.imports import load_class
 from minibus.config.spec import RobotSpec
 from minibus.service import Phase, Pub, QoS, Service, Sub
@@ -195,8 +195,9 @@ class HearsUndeclared(Base):
 
 class AcksTwice(Chained):
     """A service cannot acknowledge by hand in this API; what acknowledges a step twice is
-    a step that two messages end: two ``QoS.STEP`` subscriptions, both sent in each step
-    (the second is taken for a re-sent step, and acknowledged again)."""
+    a step that two messages end: two ``QoS.STEP`` subscriptions, both sent once in each
+    step (the second is taken for a re-sent step, and acknowledged again, though no
+    message came twice: a genuine double acknowledgement, unlike :class:`Repeated`'s)."""
 
     ends = sends = ("ready/a", "ready/b")
 
@@ -312,3 +313,71 @@ def test_how_the_clock_drives_a_service_is_read_from_its_class():
 
     assert (tick_phase(PhaseOnly(None)), is_stepped(PhaseOnly(None))) == (None, False)
     assert (tick_phase(PhaseOnly(4)), is_stepped(PhaseOnly(4))) == (4, True)
+
+
+# -- what the reviewer found ---------------------------------------------------------------
+
+
+class AcksForAnother(Base):
+    """Declares and publishes the arbiter's acknowledgement: a forged ack of another service."""
+
+    def publications(self) -> list[Pub]:
+        return [*super().publications(), Pub(self.keys.clock_ack("arbiter"), TickAck)]
+
+    def on_tick(self, tick: Tick) -> None:
+        self.say(tick)
+        self.publish(self.keys.clock_ack("arbiter"), TickAck(service="arbiter", step=tick.step, phase=tick.phase))
+
+
+class AcksInAnothersName(Base):
+    """Publishes on its own acknowledgement key a TickAck that names another service."""
+
+    def on_tick(self, tick: Tick) -> None:
+        self.say(tick)
+        self.publish(self.keys.clock_ack(self.name), TickAck(service="arbiter", step=tick.step, phase=tick.phase))
+
+
+class Ticks(Base):
+    """Declares and publishes the clock's ticks of another phase."""
+
+    def publications(self) -> list[Pub]:
+        return [*super().publications(), Pub(self.keys.clock_tick(9), Tick)]
+
+    def on_tick(self, tick: Tick) -> None:
+        self.say(tick)
+        self.publish(self.keys.clock_tick(9), Tick(step=tick.step, phase=9, t=tick.t, dt=tick.dt, mode="sim"))
+
+
+@pytest.mark.parametrize("cls", [AcksForAnother, AcksInAnothersName, Ticks], ids=lambda c: c.__name__)
+def test_a_service_that_publishes_on_anothers_framework_key_fails(cls):
+    with pytest.raises(ServiceCheckError) as info:
+        check_service(cls, steps=2)
+    assert info.value.check in ("declared", "acks"), str(info.value)
+
+
+class Repeated(Chained):
+    """Its step ends on a ``Ready`` another service sends, twice in each step (as the
+    arbiter re-sends its decision when the clock re-sends a tick)."""
+
+    sends = ()
+
+
+def test_a_step_message_that_arrives_twice_may_be_acknowledged_twice():
+    ready = Keys("mini").key("ready")
+    report = check_service(Repeated, steps=3, inputs=lambda step, tick: [(ready, Ready(step=step))] * 2)
+    assert [p.msg.step for p in report.published("mini/mini/clock/ack/repeated")] == [0, 0, 1, 1, 2, 2]
+
+
+class Blocks(Base):
+    def on_tick(self, tick: Tick) -> None:
+        time.sleep(1.5)  # blocks the event loop: every other service waits
+        self.say(tick)
+
+
+def test_a_tick_that_blocks_the_event_loop_longer_than_the_timeout_fails():
+    started = time.monotonic()
+    with pytest.raises(ServiceCheckError) as info:
+        check_service(Blocks, steps=3, timeout=0.5)
+    assert info.value.check == "blocking", str(info.value)
+    assert "step 0" in str(info.value)
+    assert time.monotonic() - started < 5.0  # the first blocked step fails it
