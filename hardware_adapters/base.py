@@ -166,3 +166,16 @@ async def call(fn, *args: Any) -> Any:
     """Call an adapter method, awaiting the result if the adapter made it ``async``."""
     result = fn(*args)
     return await result if inspect.isawaitable(result) else result
+
+
+async def open_or_missing(adapter: Adapter, *, degraded: bool) -> str | None:
+    """Open ``adapter``. A device that does not open (a :class:`ConfigError`) is raised,
+    or, under ``minibus up --degraded``, returned as the reason: its service runs on
+    without it. ``None``: the device is open."""
+    try:
+        await call(adapter.open)
+    except ConfigError as exc:
+        if not degraded:
+            raise
+        return str(exc)
+    return None

@@ -7,7 +7,7 @@ from typing import Any
 
 from pydantic import Field
 
-from hardware_adapters.base import ActuatorAdapter, call, load_adapter
+from hardware_adapters.base import ActuatorAdapter, call, load_adapter, open_or_missing
 from minibus.bus.schemas import ActuatorCommand
 from minibus.errors import ConfigError
 from minibus.service import QoS, Service, ServiceConfig, Sub
@@ -66,12 +66,8 @@ class ActuatorService(Service):
         return [Sub(self.keys.actuator(self.config.kind), ActuatorCommand, self.on_command, QoS.COMMANDS)]
 
     async def on_start(self) -> None:
-        try:
-            await call(self.adapter.open)
-        except ConfigError as exc:
-            if not self.ctx.run.degraded:
-                raise
-            self.missing = str(exc)  # up --degraded: run on without the device, and say so
+        self.missing = await open_or_missing(self.adapter, degraded=self.ctx.run.degraded)
+        if self.missing is not None:  # up --degraded: run on without the device, and say so
             self.log.warning("device_missing", device=self.config.kind, error=self.missing, running="without it")
             return
         self.log.info("adapter_opened", device=self.config.kind, adapter=self.config.adapter)

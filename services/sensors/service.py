@@ -7,7 +7,7 @@ from typing import Any
 
 from pydantic import Field
 
-from hardware_adapters.base import SensorAdapter, call, load_adapter
+from hardware_adapters.base import SensorAdapter, call, load_adapter, open_or_missing
 from minibus.bus.schemas import Message, Tick
 from minibus.config.devices import DeviceKind
 from minibus.errors import ConfigError
@@ -97,12 +97,8 @@ class SensorService(Service):
         return [Sub(self.keys.mock(self.config.device), self.model, self.on_mock, qos)]
 
     async def on_start(self) -> None:
-        try:
-            await call(self.adapter.open)
-        except ConfigError as exc:
-            if not self.ctx.run.degraded:
-                raise
-            self.missing = str(exc)  # up --degraded: run on without the device, and say so
+        self.missing = await open_or_missing(self.adapter, degraded=self.ctx.run.degraded)
+        if self.missing is not None:  # up --degraded: run on without the device, and say so
             self.log.warning("device_missing", device=self.config.device, error=self.missing, running="without it")
             return
         self.log.info("adapter_opened", device=self.config.device, adapter=self.config.adapter)
