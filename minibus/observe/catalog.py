@@ -24,6 +24,7 @@ import zenoh
 
 from minibus.bus.keys import Keys, builtin_models
 from minibus.bus.schemas import Message
+from minibus.config.devices import sensor_models
 from minibus.errors import ConfigError
 
 
@@ -87,8 +88,7 @@ def catalog(spec: Any) -> Catalog:
     from minibus.run.runner import built_services
 
     keys = Keys(spec.runtime.robot_id)
-    registry = spec.registry
-    builtin = builtin_models(keys, {k: registry.kinds[k].reading for k in registry.sensors()})
+    builtin = builtin_models(keys, sensor_models(spec.registry.kinds))
     models = dict(builtin)
     owner: dict[str, str] = {}
     for name, service in built_services(spec).items():
@@ -118,8 +118,6 @@ def catalog(spec: Any) -> Catalog:
 
 def framework(robot_id: str) -> Catalog:
     """The framework's keys alone (the built-in device kinds), for a robot without a config."""
-    from minibus.config.devices import sensor_models
-
     keys = Keys(robot_id)
     return Catalog(keys, builtin_models(keys, sensor_models()))
 

@@ -71,8 +71,7 @@ def sensor_models(raw: dict) -> dict[str, type[s.Message]]:
     """The sensor kinds of a robot config (built-in and added under ``devices:``) and their readings."""
     from minibus.config.spec import spec_of
 
-    reg = spec_of(raw).registry
-    return {k: reg.kinds[k].reading for k in reg.sensors()}
+    return dict(sorted(builtin_sensor_models(spec_of(raw).registry.kinds).items()))
 
 
 def schema(name: str, catalog: Catalog | None = None) -> type[s.Message]:

@@ -1,5 +1,4 @@
-"""How a test builds a service and reads how the clock drives it: the one place to adapt
-when the service-author API changes.
+"""How a test builds a service as a runner would, and reads how the clock drives it.
 
 Inputs: a service class, a robot spec (a :class:`~minibus.config.spec.RobotSpec`, a
 config path or mapping, or ``None`` for an empty config) and optionally its name and

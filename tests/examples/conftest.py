@@ -41,7 +41,7 @@ class Minibus:
         self.procs: list[subprocess.Popen] = []
 
     def config(self, raw: dict[str, Any], name: str = "robot.yaml") -> Path:
-        """Write ``raw`` into ``cwd`` with this endpoint (never the default 7447)."""
+        """Write ``raw`` into ``cwd`` with this endpoint (a free port, never the router's default)."""
         path = self.cwd / name
         path.write_text(yaml.safe_dump({**raw, "bus": {**raw.get("bus", {}), "endpoint": self.endpoint}}))
         return path
