@@ -222,6 +222,17 @@ def rss_kb(pid: int) -> int:
     return 0
 
 
+def retained_kb(pid: int) -> int:
+    """The least of three RSS readings 0.5 s apart (one second ending now): what the process
+    keeps, not a transient peak of its allocator between two collections."""
+    readings = []
+    for i in range(3):
+        if i:
+            time.sleep(0.5)  # the readings' spacing
+        readings.append(rss_kb(pid))
+    return min(readings)
+
+
 def test_forged_future_steps_do_not_grow_the_supervisor(cli_factory, tmp_path):
     """Forged messages with fresh step numbers grew the supervisor (which hosts the router,
     the clock and the run's summary) by 164 MB in 60 s. Stated bound: under a flood of
@@ -265,10 +276,10 @@ def test_forged_future_steps_do_not_grow_the_supervisor(cli_factory, tmp_path):
     thread = threading.Thread(target=flood, daemon=True)
     thread.start()
     try:
-        time.sleep(5)  # the stated bound is on the growth from the 5th to the 17th second of the flood:
-        before = rss_kb(sup.pid)  # the window is what is under test
-        time.sleep(12)
-        after = rss_kb(sup.pid)
+        time.sleep(4)  # the stated bound is on the growth from the 5th to the 17th second of the flood:
+        before = retained_kb(sup.pid)  # the window is what is under test
+        time.sleep(11)
+        after = retained_kb(sup.pid)
     finally:
         stop.set()
         thread.join(10)
